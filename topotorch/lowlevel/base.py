@@ -1,0 +1,67 @@
+"""The interface every low-level expert implements.
+
+A low-level expert sees only arrays and class labels (words): it never looks
+at a scene. It models whole trajectories X of shape (T, 2) per homotopy class
+and, given the first ``t_obs`` noisy points of a query and the class
+probabilities P(h | p) from a high-level predictor, returns a
+:class:`~topotorch.lowlevel.mixture.TrajectoryMixture` over the whole trajectory.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+
+import numpy as np
+
+from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.topology.words import Word
+
+
+class LowLevelExpert(ABC):
+    """scikit-learn style: hyperparameters in ``__init__``, learned attributes end in ``_``.
+
+    Learned attributes every expert provides after :meth:`fit`:
+
+    - ``classes_``: the words (homotopy classes) the expert has a model for;
+    - ``n_components_``: the total number of mixture components over all classes;
+    - ``n_steps_``: T, the number of points per trajectory.
+    """
+
+    @abstractmethod
+    def fit(self, X: np.ndarray, words: Sequence[Word]) -> LowLevelExpert:
+        """Fit on trajectories ``X`` (N, T, 2) in metres with their full words."""
+
+    @abstractmethod
+    def posterior(
+        self,
+        Y: np.ndarray,
+        t_obs: int,
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+    ) -> TrajectoryMixture:
+        """Condition on the first ``t_obs`` points of ``Y`` (B, >=t_obs, 2).
+
+        ``class_probs`` (B, C) gives P(h | p) over ``candidates`` (default
+        ``classes_``); ``None`` means the class frequencies seen in training.
+        Candidates the expert has no model for lose their mass, which is
+        renormalised over the modelled ones; if nothing is left, the training
+        class frequencies are used. ``t_obs = 0`` gives the prior.
+        """
+
+    def posterior_grid(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+    ) -> list[TrajectoryMixture]:
+        """One posterior per horizon; ``class_probs`` is (B, H, C) or None.
+
+        Experts with a faster all-horizon form override this.
+        """
+        out = []
+        for i, t in enumerate(horizons):
+            probs = None if class_probs is None else class_probs[:, i, :]
+            out.append(self.posterior(Y, int(t), probs, candidates))
+        return out

@@ -1,0 +1,1 @@
+"""topotorch.topology"""
