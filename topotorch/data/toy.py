@@ -1,0 +1,137 @@
+"""The paper's synthetic dataset: grid shortest paths around two obstacles.
+
+Agents start at random points on the left edge of a 10 m x 10 m square and
+walk a shortest path (Dijkstra on a 16-connected grid over the free space) to
+a random point on one of the other three edges. A long bar (obstacle 1) and a
+block above its right end (obstacle 2) split these paths into exactly the
+classes (), (1) and (1, 2) with upward rays, as in the paper's Fig. 4.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from topotorch.data.resampling import resample_by_arclength
+from topotorch.data.trajectories import DatasetSplits, TrajectorySet
+from topotorch.topology.scene import Obstacle, Scene
+from topotorch.topology.signature import signatures
+
+log = logging.getLogger(__name__)
+
+SIZE = 10.0
+
+
+def _box(x0, x1, y0, y1) -> np.ndarray:
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
+
+
+def toy_scene() -> Scene:
+    """The two-obstacle scene of the toy dataset."""
+    return Scene(
+        boundary=_box(0.0, SIZE, 0.0, SIZE),
+        obstacles=[
+            Obstacle(_box(2.0, 7.0, 3.5, 4.5), name="bar"),
+            Obstacle(_box(6.0, 8.0, 6.0, 7.5), name="block"),
+        ],
+        ray_direction=(0.0, 1.0),
+        name="toy",
+    )
+
+
+def _grid_graph(scene: Scene, cell: float, margin: float):
+    n = int(round(SIZE / cell)) + 1
+    xs = np.linspace(0.0, SIZE, n)
+    gx, gy = np.meshgrid(xs, xs, indexing="ij")
+    nodes = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    free = np.ones(len(nodes), dtype=bool)
+    for obs in scene.obstacles:
+        lo, hi = obs.polygon.min(0) - margin, obs.polygon.max(0) + margin
+        free &= ~np.all((nodes >= lo) & (nodes <= hi), axis=1)
+    ij = np.arange(n * n).reshape(n, n)
+    gi, gj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    rows, cols, wts = [], [], []
+    # 16-connected: knight moves make the paths less octilinear
+    for di, dj in [(1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1)]:
+        ti, tj = gi + di, gj + dj
+        inside = (ti < n) & (tj >= 0) & (tj < n)
+        a, b = ij[gi[inside], gj[inside]], ij[ti[inside], tj[inside]]
+        ok = free[a] & free[b]
+        rows.append(a[ok])
+        cols.append(b[ok])
+        wts.append(np.full(ok.sum(), cell * np.hypot(di, dj)))
+    r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(wts)
+    graph = coo_matrix((np.r_[w, w], (np.r_[r, c], np.r_[c, r])), shape=(n * n, n * n)).tocsr()
+    return nodes, free, graph, n
+
+
+def _edge_point(rng: np.random.Generator, edge: int) -> np.ndarray:
+    s = rng.uniform(0.05, 0.95) * SIZE
+    return {0: (0.0, s), 1: (s, SIZE), 2: (SIZE, s), 3: (s, 0.0)}[edge]
+
+
+def make_toy_trajectories(
+    n: int, seed: int = 0, n_steps: int = 50, cell: float = 0.2, margin: float = 0.2
+) -> TrajectorySet:
+    """``n`` shortest-path trajectories of ``n_steps`` points, with their words."""
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    scene = toy_scene()
+    rng = np.random.default_rng(seed)
+    nodes, free, graph, side = _grid_graph(scene, cell, margin)
+    free_idx = np.nonzero(free)[0]
+
+    def nearest(p):
+        return free_idx[np.argmin(((nodes[free_idx] - p) ** 2).sum(1))]
+
+    starts = [np.array(_edge_point(rng, 0)) for _ in range(n)]
+    ends = [np.array(_edge_point(rng, int(rng.integers(1, 4)))) for _ in range(n)]
+    start_nodes = np.array([nearest(p) for p in starts])
+    unique_starts, inverse = np.unique(start_nodes, return_inverse=True)
+    _, pred = dijkstra(graph, directed=False, indices=unique_starts, return_predecessors=True)
+    trajs = np.empty((n, n_steps, 2))
+    for i in range(n):
+        row, node = pred[inverse[i]], nearest(ends[i])
+        path = [node]
+        while path[-1] != start_nodes[i]:
+            path.append(row[path[-1]])
+        pts = nodes[path[::-1]].copy()
+        pts[0], pts[-1] = starts[i], ends[i]
+        trajs[i] = resample_by_arclength(pts, n_steps)
+    words = signatures(trajs, scene)
+    return TrajectorySet(trajs, words, scene, ids=[f"toy-{seed}-{i}" for i in range(n)])
+
+
+def make_toy_dataset(
+    n: int = 1000, seed: int = 0, n_steps: int = 50, test_fraction: float = 0.2
+) -> DatasetSplits:
+    """A seeded train/test split of :func:`make_toy_trajectories`."""
+    data = make_toy_trajectories(n, seed=seed, n_steps=n_steps)
+    perm = np.random.default_rng(seed + 1).permutation(n)
+    n_test = int(round(test_fraction * n))
+    test, train = data.subset(np.sort(perm[:n_test])), data.subset(np.sort(perm[n_test:]))
+    info = {"dataset": "toy", "n": n, "seed": seed, "classes": data.class_counts()}
+    return DatasetSplits(train=train, test=test, info=info)
+
+
+def main(argv=None) -> None:
+    """Demo: ``python -m topotorch.data.toy --out toy.png`` draws the scene and data."""
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("--n", type=int, default=300)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="toy.png")
+    args = parser.parse_args(argv)
+    from topotorch.plots import plot_dataset
+
+    data = make_toy_trajectories(args.n, seed=args.seed)
+    plot_dataset(data, path=args.out, title=f"toy dataset: {args.n} trajectories")
+    counts = data.class_counts()
+    print(f"wrote {args.out}; classes: " + ", ".join(f"{w}: {c}" for w, c in counts.items()))
+
+
+if __name__ == "__main__":
+    main()

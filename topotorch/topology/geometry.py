@@ -1,0 +1,132 @@
+"""Small planar geometry helpers for polygons (numpy only)."""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.path import Path
+
+
+def as_polygon(vertices, what: str) -> np.ndarray:
+    """Validate and return an (M, 2) float64 vertex array; drop a repeated closing vertex."""
+    try:
+        poly = np.asarray(vertices, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{what}: vertices must be numbers, got {vertices!r}") from err
+    if poly.ndim != 2 or poly.shape[1] != 2:
+        raise ValueError(f"{what}: expected a list of [x, y] vertices, got shape {poly.shape}")
+    if not np.isfinite(poly).all():
+        raise ValueError(f"{what}: vertices contain NaN or inf")
+    if len(poly) > 1 and np.array_equal(poly[0], poly[-1]):
+        poly = poly[:-1]
+    if len(poly) < 3:
+        raise ValueError(f"{what}: a polygon needs at least 3 vertices, got {len(poly)}")
+    if abs(signed_area(poly)) <= 1e-12:
+        raise ValueError(f"{what}: polygon has zero area")
+    if not is_simple(poly):
+        raise ValueError(f"{what}: polygon is self-intersecting")
+    return poly
+
+
+def signed_area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def centroid(poly: np.ndarray) -> np.ndarray:
+    """Area centroid of a simple polygon."""
+    x, y = poly[:, 0], poly[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    area = cross.sum() / 2.0
+    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * area)
+
+
+def edges(poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return poly, np.roll(poly, -1, axis=0)
+
+
+def _orient(a, b, c):
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+        c[..., 0] - a[..., 0]
+    )
+
+
+def segments_intersect(p1, p2, q1, q2) -> np.ndarray:
+    """Pairwise proper-or-touching intersection of segments p (n,2,.) against q (m,2,.)."""
+    p1, p2 = p1[:, None, :], p2[:, None, :]
+    q1, q2 = q1[None, :, :], q2[None, :, :]
+    d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
+    d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
+    # bounding boxes must overlap too: this settles the collinear case, where
+    # every orientation is zero
+    box = (
+        (np.minimum(p1[..., 0], p2[..., 0]) <= np.maximum(q1[..., 0], q2[..., 0]))
+        & (np.minimum(q1[..., 0], q2[..., 0]) <= np.maximum(p1[..., 0], p2[..., 0]))
+        & (np.minimum(p1[..., 1], p2[..., 1]) <= np.maximum(q1[..., 1], q2[..., 1]))
+        & (np.minimum(q1[..., 1], q2[..., 1]) <= np.maximum(p1[..., 1], p2[..., 1]))
+    )
+    return (d1 * d2 <= 0) & (d3 * d4 <= 0) & box
+
+
+def is_simple(poly: np.ndarray) -> bool:
+    """No two non-adjacent edges touch."""
+    a, b = edges(poly)
+    hit = segments_intersect(a, b, a, b)
+    m = len(poly)
+    idx = np.arange(m)
+    adjacent = (np.abs(idx[:, None] - idx[None, :]) <= 1) | (
+        np.abs(idx[:, None] - idx[None, :]) == m - 1
+    )
+    return not (hit & ~adjacent).any()
+
+
+def contains(poly: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Boolean mask of points strictly inside the polygon."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    return Path(poly).contains_points(points)
+
+
+def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    ea, eb = edges(a), edges(b)
+    if segments_intersect(ea[0], ea[1], eb[0], eb[1]).any():
+        return True
+    return bool(contains(a, b[:1]).any() or contains(b, a[:1]).any())
+
+
+def polygon_inside(inner: np.ndarray, outer: np.ndarray) -> bool:
+    """True when ``inner`` lies inside ``outer`` with no edge crossing."""
+    if not contains(outer, inner).all():
+        return False
+    ei, eo = edges(inner), edges(outer)
+    return not segments_intersect(ei[0], ei[1], eo[0], eo[1]).any()
+
+
+def ray_exit_length(origin: np.ndarray, direction: np.ndarray, poly: np.ndarray) -> float:
+    """Distance along ``direction`` from ``origin`` to the first edge of ``poly``."""
+    a, b = edges(poly)
+    e = b - a
+    denom = direction[0] * e[:, 1] - direction[1] * e[:, 0]
+    w = a - origin
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / denom  # along the ray
+        s = (w[:, 0] * direction[1] - w[:, 1] * direction[0]) / denom  # along the edge
+    ok = (np.abs(denom) > 1e-15) & (t > 1e-12) & (s >= 0) & (s <= 1)
+    return float(t[ok].min()) if ok.any() else float("inf")
+
+
+def ray_hits_polygon(origin, direction, length, poly) -> bool:
+    """Whether the ray segment [origin, origin + length * direction] touches ``poly``."""
+    end = origin + min(length, 1e9) * direction
+    a, b = edges(poly)
+    return bool(segments_intersect(origin[None], end[None], a, b).any())
+
+
+def distance_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Euclidean distance of each point to the closed polygon outline."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    a, b = edges(poly)
+    ab = b - a
+    ap = points[:, None, :] - a[None]
+    t = np.clip((ap * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    return np.sqrt(((points[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)

@@ -1,0 +1,226 @@
+"""Scene: the walkable region, its static obstacles and their rays, with YAML I/O."""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from topotorch.errors import SceneError
+from topotorch.topology import geometry as geo
+from topotorch.topology.words import Word, alphabet
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Obstacle:
+    """A static obstacle: a simple polygon and the point its ray starts from."""
+
+    polygon: np.ndarray
+    reference_point: np.ndarray | None = None
+    name: str | None = None
+
+    def __post_init__(self) -> None:
+        label = f"obstacle {self.name!r}" if self.name else "obstacle"
+        try:
+            self.polygon = geo.as_polygon(self.polygon, label)
+        except ValueError as err:
+            raise SceneError(str(err)) from None
+        if self.reference_point is None:
+            self.reference_point = geo.centroid(self.polygon)
+        ref = np.asarray(self.reference_point, dtype=np.float64).reshape(-1)
+        if ref.shape != (2,) or not np.isfinite(ref).all():
+            raise SceneError(f"{label}: reference_point must be two finite numbers, got {ref}")
+        if not geo.contains(self.polygon, ref[None])[0]:
+            raise SceneError(f"{label}: reference point {ref.tolist()} is not inside its polygon")
+        self.reference_point = ref
+
+
+@dataclass
+class Scene:
+    """A planar region with obstacles; ray k leaves obstacle k's reference point.
+
+    All rays share ``ray_direction`` (a unit vector, default +y) and end where
+    they first meet the region boundary. Crossing ray k with the ray pointing
+    up from left to right appends letter ``+k``; obstacles are numbered from 1
+    in list order.
+    """
+
+    boundary: np.ndarray
+    obstacles: list[Obstacle] = field(default_factory=list)
+    ray_direction: tuple[float, float] | np.ndarray = (0.0, 1.0)
+    name: str = ""
+    source: str = ""  # file it was read from, for messages
+
+    def __post_init__(self) -> None:
+        where = f" ({self.source})" if self.source else ""
+        try:
+            self.boundary = geo.as_polygon(self.boundary, f"scene boundary{where}")
+        except ValueError as err:
+            raise SceneError(str(err)) from None
+        self.obstacles = [
+            o if isinstance(o, Obstacle) else Obstacle(**o) for o in self.obstacles
+        ]
+        d = np.asarray(self.ray_direction, dtype=np.float64).reshape(-1)
+        if d.shape != (2,) or not np.isfinite(d).all() or np.hypot(*d) == 0:
+            raise SceneError(f"ray_direction must be a non-zero 2-vector{where}, got {d}")
+        self.ray_direction = d / np.hypot(*d)
+        for k, obs in enumerate(self.obstacles, start=1):
+            if not geo.polygon_inside(obs.polygon, self.boundary):
+                raise SceneError(
+                    f"obstacle {k} ({obs.name or 'unnamed'}) is not inside the region{where}"
+                )
+        for i in range(len(self.obstacles)):
+            for j in range(i + 1, len(self.obstacles)):
+                if geo.polygons_overlap(self.obstacles[i].polygon, self.obstacles[j].polygon):
+                    raise SceneError(f"obstacles {i + 1} and {j + 1} overlap{where}")
+        self.ray_lengths = np.array(
+            [
+                geo.ray_exit_length(o.reference_point, self.ray_direction, self.boundary)
+                for o in self.obstacles
+            ]
+        )
+        for k, obs in enumerate(self.obstacles):
+            for j, other in enumerate(self.obstacles):
+                if j != k and geo.ray_hits_polygon(
+                    obs.reference_point, self.ray_direction, self.ray_lengths[k], other.polygon
+                ):
+                    warnings.warn(
+                        f"the ray of obstacle {k + 1} passes through obstacle {j + 1}{where}: "
+                        "its letters then mix two obstacles; consider another ray_direction",
+                        stacklevel=2,
+                    )
+
+    # --- derived quantities -------------------------------------------------
+    @property
+    def n_obstacles(self) -> int:
+        return len(self.obstacles)
+
+    @property
+    def alphabet(self) -> Word:
+        return alphabet(self.n_obstacles)
+
+    @property
+    def reference_points(self) -> np.ndarray:
+        return np.array([o.reference_point for o in self.obstacles]).reshape(-1, 2)
+
+    @property
+    def ray_normal(self) -> np.ndarray:
+        """Unit vector pointing from the left side of the rays to the right side."""
+        d = self.ray_direction
+        return np.array([d[1], -d[0]])
+
+    def rays(self) -> np.ndarray:
+        """(n, 2, 2) ray segments from each reference point to the boundary."""
+        start = self.reference_points
+        end = start + self.ray_lengths[:, None] * self.ray_direction[None]
+        return np.stack([start, end], axis=1)
+
+    def in_region(self, points) -> np.ndarray:
+        pts = np.asarray(points, dtype=np.float64)
+        return geo.contains(self.boundary, pts).reshape(pts.shape[:-1])
+
+    def in_obstacle(self, points) -> np.ndarray:
+        """Boolean mask: the point lies inside some obstacle."""
+        pts = np.asarray(points, dtype=np.float64)
+        flat = pts.reshape(-1, 2)
+        out = np.zeros(len(flat), dtype=bool)
+        for obs in self.obstacles:
+            lo, hi = obs.polygon.min(0), obs.polygon.max(0)
+            box = np.all((flat >= lo) & (flat <= hi), axis=1)
+            if box.any():
+                out[box] |= geo.contains(obs.polygon, flat[box])
+        return out.reshape(pts.shape[:-1])
+
+    def contains(self, points) -> np.ndarray:
+        """Inside the region and outside every obstacle."""
+        return self.in_region(points) & ~self.in_obstacle(points)
+
+    def distance_to_boundary(self, points) -> np.ndarray:
+        pts = np.asarray(points, dtype=np.float64)
+        return geo.distance_to_polyline(pts.reshape(-1, 2), self.boundary).reshape(
+            pts.shape[:-1]
+        )
+
+    # --- serialisation ------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "ray_direction": [float(v) for v in self.ray_direction],
+            "boundary": self.boundary.tolist(),
+            "obstacles": [
+                {
+                    "name": o.name,
+                    "polygon": o.polygon.tolist(),
+                    "reference_point": o.reference_point.tolist(),
+                }
+                for o in self.obstacles
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "") -> Scene:
+        where = f" in {source}" if source else ""
+        if not isinstance(data, dict):
+            raise SceneError(f"a scene must be a mapping{where}, got {type(data).__name__}")
+        unknown = set(data) - {"name", "ray_direction", "boundary", "obstacles"}
+        if unknown:
+            raise SceneError(f"unknown scene keys {sorted(unknown)}{where}")
+        if "boundary" not in data:
+            raise SceneError(f"missing key 'boundary'{where}: the region's polygon [[x, y], ...]")
+        obstacles = []
+        for k, o in enumerate(data.get("obstacles") or [], start=1):
+            if not isinstance(o, dict) or "polygon" not in o:
+                raise SceneError(f"obstacle {k}{where}: expected a mapping with key 'polygon'")
+            extra = set(o) - {"name", "polygon", "reference_point"}
+            if extra:
+                raise SceneError(f"obstacle {k}{where}: unknown keys {sorted(extra)}")
+            try:
+                obstacles.append(
+                    Obstacle(o["polygon"], o.get("reference_point"), o.get("name") or str(k))
+                )
+            except SceneError as err:
+                raise SceneError(f"{err}{where}") from None
+        return cls(
+            boundary=data["boundary"],
+            obstacles=obstacles,
+            ray_direction=data.get("ray_direction", (0.0, 1.0)),
+            name=str(data.get("name") or ""),
+            source=source,
+        )
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> Scene:
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as err:
+            raise SceneError(f"cannot read scene file {path}: {err.strerror}") from None
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as err:
+            raise SceneError(f"scene file {path} is not valid YAML: {err}") from None
+        return cls.from_dict(data, source=str(path))
+
+    def to_yaml(self, path: str | Path) -> None:
+        Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+    def same_as(self, other: Scene, atol: float = 1e-9) -> bool:
+        """Geometric equality (names ignored): used to check a model against a scene."""
+        if self.n_obstacles != other.n_obstacles or self.boundary.shape != other.boundary.shape:
+            return False
+        if not np.allclose(self.ray_direction, other.ray_direction, atol=atol):
+            return False
+        if not np.allclose(self.boundary, other.boundary, atol=atol):
+            return False
+        return all(
+            a.polygon.shape == b.polygon.shape
+            and np.allclose(a.polygon, b.polygon, atol=atol)
+            and np.allclose(a.reference_point, b.reference_point, atol=atol)
+            for a, b in zip(self.obstacles, other.obstacles, strict=True)
+        )
