@@ -20,10 +20,10 @@ def as_polygon(vertices, what: str) -> np.ndarray:
         poly = poly[:-1]
     if len(poly) < 3:
         raise ValueError(f"{what}: a polygon needs at least 3 vertices, got {len(poly)}")
-    if abs(signed_area(poly)) <= 1e-12:
-        raise ValueError(f"{what}: polygon has zero area")
     if not is_simple(poly):
         raise ValueError(f"{what}: polygon is self-intersecting")
+    if abs(signed_area(poly)) <= 1e-12:
+        raise ValueError(f"{what}: polygon has zero area")
     return poly
 
 

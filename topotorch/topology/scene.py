@@ -130,11 +130,13 @@ class Scene:
         pts = np.asarray(points, dtype=np.float64)
         flat = pts.reshape(-1, 2)
         out = np.zeros(len(flat), dtype=bool)
+        x, y = flat[:, 0], flat[:, 1]
         for obs in self.obstacles:
             lo, hi = obs.polygon.min(0), obs.polygon.max(0)
-            box = np.all((flat >= lo) & (flat <= hi), axis=1)
-            if box.any():
-                out[box] |= geo.contains(obs.polygon, flat[box])
+            cand = np.nonzero((x >= lo[0]) & (x <= hi[0]))[0]
+            cand = cand[(y[cand] >= lo[1]) & (y[cand] <= hi[1])]
+            if len(cand):
+                out[cand] |= geo.contains(obs.polygon, flat[cand])
         return out.reshape(pts.shape[:-1])
 
     def contains(self, points) -> np.ndarray:

@@ -31,9 +31,14 @@ class CollisionWarning(UserWarning):
 def _flatten(trajs) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """Concatenate trajectories; return points (P,2), trajectory offsets (N+1,), valid masks."""
     if isinstance(trajs, np.ndarray) and trajs.ndim == 3:
-        arrays = list(trajs)
-    else:
-        arrays = list(trajs)
+        if trajs.shape[-1] != 2:
+            raise DataError(f"trajectories: expected shape (N, T, 2), got {trajs.shape}")
+        points = np.asarray(trajs, dtype=np.float64).reshape(-1, 2)
+        if np.isfinite(points).all():  # fast path: nothing to drop
+            n, t = trajs.shape[:2]
+            valid = np.ones(t, dtype=bool)
+            return points, np.arange(n + 1, dtype=np.int64) * t, [valid] * n
+    arrays = list(trajs)
     pieces, valids, lengths = [], [], []
     for i, a in enumerate(arrays):
         a = np.asarray(a, dtype=np.float64)
@@ -57,9 +62,10 @@ def _crossings(points: np.ndarray, offsets: np.ndarray, scene: Scene):
     empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64))
     if n_obs == 0 or len(points) < 2:
         return empty
-    rel = points[:, None, :] - scene.reference_points[None]  # (P, n, 2)
-    v = rel @ scene.ray_normal  # (P, n) signed offset across the ray
-    u = rel @ scene.ray_direction  # (P, n) distance along the ray
+    refs = scene.reference_points
+    # signed offset across each ray (P, n) and distance along it
+    v = (points @ scene.ray_normal)[:, None] - (refs @ scene.ray_normal)[None]
+    u_pts, u_refs = points @ scene.ray_direction, refs @ scene.ray_direction
     right = v >= 0
     change = right[:-1] != right[1:]  # (P-1, n)
     # a segment joins points of one trajectory only
@@ -72,7 +78,7 @@ def _crossings(points: np.ndarray, offsets: np.ndarray, scene: Scene):
         return empty
     va, vb = v[seg, obs], v[seg + 1, obs]
     lam = va / (va - vb)  # va and vb lie on opposite sides, so va != vb
-    u_cross = u[seg, obs] + lam * (u[seg + 1, obs] - u[seg, obs])
+    u_cross = u_pts[seg] + lam * (u_pts[seg + 1] - u_pts[seg]) - u_refs[obs]
     on_ray = (u_cross >= 0) & (u_cross < scene.ray_lengths[obs])
     seg, obs, lam = seg[on_ray], obs[on_ray], lam[on_ray]
     letters = np.where(right[seg, obs], -(obs + 1), obs + 1)  # started right -> moving left

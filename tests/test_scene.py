@@ -1,0 +1,74 @@
+import numpy as np
+import pytest
+
+from tests.conftest import square
+from topotorch.errors import SceneError
+from topotorch.topology.scene import Obstacle, Scene
+
+BOX = [[0, 0], [10, 0], [10, 10], [0, 10]]
+
+
+def test_yaml_round_trip(tmp_path, scene_a):
+    path = tmp_path / "scene.yaml"
+    scene_a.to_yaml(path)
+    back = Scene.from_yaml(path)
+    assert back.same_as(scene_a)
+    assert back.alphabet == (1, 2, -1, -2)
+    np.testing.assert_allclose(back.rays()[0], [[0, 0], [0, 10]])
+
+
+def test_reference_point_defaults_to_centroid():
+    o = Obstacle([[1, 1], [3, 1], [3, 2], [1, 2]])
+    np.testing.assert_allclose(o.reference_point, [2.0, 1.5])
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(obstacles=[Obstacle(square(11, 5))]), "not inside the region"),
+        (dict(obstacles=[Obstacle(square(5, 5, 1)), Obstacle(square(5.5, 5, 1))]), "overlap"),
+        (dict(boundary=[[0, 0], [1, 1]]), "at least 3 vertices"),
+        (dict(boundary=[[0, 0], [np.nan, 0], [1, 1]]), "NaN"),
+        (dict(boundary=[[0, 0], [10, 10], [10, 0], [0, 10]]), "self-intersecting"),
+        (dict(ray_direction=(0, 0)), "non-zero"),
+    ],
+)
+def test_invalid_scenes(kwargs, message):
+    args = dict(boundary=BOX, obstacles=[])
+    args.update(kwargs)
+    with pytest.raises(SceneError, match=message):
+        Scene(**args)
+
+
+def test_reference_point_outside_obstacle():
+    with pytest.raises(SceneError, match="not inside its polygon"):
+        Obstacle(square(5, 5), reference_point=[7, 7])
+
+
+def test_ray_through_another_obstacle_warns():
+    with pytest.warns(UserWarning, match="passes through obstacle 2"):
+        Scene(BOX, [Obstacle(square(5, 2)), Obstacle(square(5, 6))])
+
+
+def test_configurable_ray_direction():
+    s = Scene(BOX, [Obstacle(square(5, 5))], ray_direction=(1, 0))
+    np.testing.assert_allclose(s.rays()[0], [[5, 5], [10, 5]])
+
+
+def test_yaml_errors_name_the_file(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("obstacles: []\n")
+    with pytest.raises(SceneError, match="missing key 'boundary'.*bad.yaml"):
+        Scene.from_yaml(p)
+    p.write_text("boundary: [[0, 0], [1, 0], [1, 1]]\nobstacles:\n  - {polygon: [[0, 0]], x: 1}\n")
+    with pytest.raises(SceneError, match="obstacle 1.*unknown keys"):
+        Scene.from_yaml(p)
+    with pytest.raises(SceneError, match="cannot read"):
+        Scene.from_yaml(tmp_path / "missing.yaml")
+
+
+def test_containment_queries(scene_a):
+    pts = np.array([[0.0, 0.0], [1.0, 1.0], [20.0, 0.0]])
+    assert scene_a.in_obstacle(pts).tolist() == [True, False, False]
+    assert scene_a.contains(pts).tolist() == [False, True, False]
+    np.testing.assert_allclose(scene_a.distance_to_boundary(np.array([[9.0, 0.0]])), [1.0])
