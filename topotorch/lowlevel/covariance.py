@@ -1,0 +1,202 @@
+"""Fitting one class's Gaussian mixture under a chosen covariance structure.
+
+Every structure ends as plain float64 arrays (weights (k,), means (k, D),
+full covariances (k, D, D)), which is what the conditioning needs:
+
+- ``full``, ``diag``, ``tied``, ``spherical``: scikit-learn's GaussianMixture;
+- ``shrunk``: responsibilities of a diagonal GaussianMixture, then per
+  component the weighted sample covariance shrunk toward its diagonal with a
+  Ledoit-Wolf style intensity (estimated from the data, in [0, 1]);
+- ``lowrank``: hard assignments of a diagonal GaussianMixture, then per
+  component scikit-learn's FactorAnalysis (low rank plus diagonal).
+
+Time-coarsened fits are expanded to all T steps by linear interpolation in
+time (:func:`interpolation_matrix`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import cholesky, solve_triangular
+from sklearn.decomposition import FactorAnalysis
+from sklearn.mixture import GaussianMixture
+
+__all__ = [
+    "STRUCTURES",
+    "ComponentParams",
+    "fit_structure",
+    "interpolation_matrix",
+    "mixture_log_likelihood",
+    "n_parameters",
+]
+
+STRUCTURES = ("full", "diag", "tied", "spherical", "shrunk", "lowrank")
+_SKLEARN = ("full", "diag", "tied", "spherical")
+
+
+@dataclass
+class ComponentParams:
+    """One class's mixture: weights (k,), means (k, D), covariances (k, D, D)."""
+
+    weights: np.ndarray
+    means: np.ndarray
+    covs: np.ndarray
+    structure: str
+    gmm: GaussianMixture
+    n_factors: int = 0
+
+    @property
+    def n_components(self) -> int:
+        return len(self.weights)
+
+
+def _full_covariances(gmm: GaussianMixture, dim: int) -> np.ndarray:
+    cov, kind, k = gmm.covariances_, gmm.covariance_type, gmm.n_components
+    if kind == "full":
+        return np.array(cov, dtype=np.float64)
+    if kind == "tied":
+        return np.repeat(np.asarray(cov, dtype=np.float64)[None], k, axis=0)
+    if kind == "diag":
+        return np.einsum("kd,de->kde", cov, np.eye(dim))
+    return np.asarray(cov, dtype=np.float64)[:, None, None] * np.eye(dim)[None]
+
+
+def _shrunk_covariance(X: np.ndarray, resp: np.ndarray, reg: float) -> tuple:
+    """Weighted mean and covariance shrunk toward its diagonal (Ledoit-Wolf style)."""
+    nk = resp.sum()
+    mean = resp @ X / nk
+    Xc = X - mean
+    S = (resp[:, None] * Xc).T @ Xc / nk
+    # Variance of each entry of S: weighted spread of x_i x_j around s_ij,
+    # divided by the effective sample size of these weights.
+    n_eff = nk**2 / max(float((resp**2).sum()), 1e-300)
+    Xc2 = Xc**2
+    pi = (resp[:, None] * Xc2).T @ Xc2 / nk - S**2
+    off = ~np.eye(len(S), dtype=bool)
+    denom = float((S[off] ** 2).sum())
+    num = float(np.clip(pi[off], 0.0, None).sum()) / n_eff
+    lam = 1.0 if denom <= 0.0 else float(np.clip(num / denom, 0.0, 1.0))
+    cov = (1.0 - lam) * S + lam * np.diag(np.diag(S))
+    cov[np.diag_indices_from(cov)] += reg
+    return mean, cov
+
+
+def fit_structure(
+    X: np.ndarray,
+    n_components: int,
+    structure: str,
+    *,
+    reg_covar: float = 1e-6,
+    max_iter: int = 100,
+    n_init: int = 1,
+    random_state: int = 0,
+    n_factors: int = 5,
+) -> ComponentParams:
+    """Fit a ``n_components`` mixture with covariance ``structure`` to X (n, D)."""
+    if structure not in STRUCTURES:
+        raise ValueError(f"covariance must be one of {STRUCTURES}, got {structure!r}")
+    X = np.asarray(X, dtype=np.float64)
+    n, dim = X.shape
+    k = int(min(n_components, n))
+    if k < 1:
+        raise ValueError(f"cannot fit a mixture to {n} samples")
+    base = structure if structure in _SKLEARN else "diag"
+    gmm = GaussianMixture(
+        n_components=k,
+        covariance_type=base,
+        reg_covar=reg_covar,
+        max_iter=max_iter,
+        n_init=n_init,
+        random_state=random_state,
+    ).fit(X)
+    weights = np.asarray(gmm.weights_, dtype=np.float64)
+    means = np.asarray(gmm.means_, dtype=np.float64)
+    covs = _full_covariances(gmm, dim)
+    rank = 0
+    if structure == "shrunk":
+        resp = gmm.predict_proba(X)
+        for c in range(k):
+            if resp[:, c].sum() > 1e-8:
+                means[c], covs[c] = _shrunk_covariance(X, resp[:, c], reg_covar)
+    elif structure == "lowrank":
+        labels = gmm.predict(X)
+        counts = np.bincount(labels, minlength=k)
+        for c in range(k):
+            members = X[labels == c]
+            if len(members) < 2:
+                continue  # too few to fit factors: keep the diagonal component
+            rank = max(rank, min(n_factors, len(members) - 1))
+            fa = FactorAnalysis(
+                n_components=min(n_factors, len(members) - 1), random_state=random_state
+            ).fit(members)
+            means[c] = fa.mean_
+            covs[c] = fa.get_covariance() + reg_covar * np.eye(dim)
+        if counts.sum() > 0:
+            weights = np.maximum(counts, 0) / counts.sum()
+            # an empty component keeps a tiny weight rather than log(0)
+            weights = np.where(counts > 0, weights, 1e-12)
+            weights = weights / weights.sum()
+    covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
+    return ComponentParams(weights, means, covs, structure, gmm, n_factors=rank)
+
+
+def n_parameters(params: ComponentParams) -> int:
+    """Free parameters of a fitted mixture, for BIC."""
+    k, dim = params.means.shape
+    per_cov = {
+        "full": dim * (dim + 1) // 2,
+        "shrunk": dim * (dim + 1) // 2,
+        "diag": dim,
+        "spherical": 1,
+        "tied": 0,
+        "lowrank": dim * params.n_factors + dim - params.n_factors * (params.n_factors - 1) // 2,
+    }[params.structure]
+    total = (k - 1) + k * dim + k * per_cov
+    if params.structure == "tied":
+        total += dim * (dim + 1) // 2
+    return int(total)
+
+
+def mixture_log_likelihood(
+    X: np.ndarray, weights: np.ndarray, means: np.ndarray, covs: np.ndarray, noise: float = 0.0
+) -> np.ndarray:
+    """(n,) log density of X (n, D) under sum_k w_k N(m_k, C_k + noise I), via Cholesky."""
+    X = np.asarray(X, dtype=np.float64)
+    n, dim = X.shape
+    out = np.empty((len(weights), n))
+    with np.errstate(divide="ignore"):
+        log_w = np.log(weights)
+    for c in range(len(weights)):
+        L = cholesky(covs[c] + noise * np.eye(dim), lower=True)
+        z = solve_triangular(L, (X - means[c]).T, lower=True)
+        out[c] = (
+            log_w[c]
+            - 0.5 * (z**2).sum(axis=0)
+            - np.log(np.diag(L)).sum()
+            - 0.5 * dim * math.log(2.0 * math.pi)
+        )
+    top = out.max(axis=0)
+    return top + np.log(np.exp(out - top).sum(axis=0))
+
+
+def interpolation_matrix(n_steps: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """Coarse step indices and the (T, T') matrix interpolating them linearly to all T steps.
+
+    The coarse steps are every ``stride``-th step plus the last one, so the
+    endpoints are always modelled directly.
+    """
+    if stride < 1:
+        raise ValueError(f"time_stride must be >= 1, got {stride}")
+    idx = np.unique(np.r_[np.arange(0, n_steps, stride), n_steps - 1])
+    A = np.zeros((n_steps, len(idx)))
+    for s in range(n_steps):
+        j = int(np.searchsorted(idx, s, side="right")) - 1
+        if idx[j] == s:
+            A[s, j] = 1.0
+        else:
+            frac = (s - idx[j]) / (idx[j + 1] - idx[j])
+            A[s, j], A[s, j + 1] = 1.0 - frac, frac
+    return idx, A

@@ -1,0 +1,725 @@
+"""Per-class Gaussian mixtures (the paper's low level) and the naive GMM baseline.
+
+A trajectory of T points is the time-major vector x = [x1, y1, x2, y2, ...]
+of D = 2T entries, so an observed prefix of t points is the leading 2t block.
+Each component k is N(M_k, Sigma_k); observations are Y_o = X_o + e with
+e ~ N(0, sigma^2 I). With L the Cholesky factor of Sigma + sigma^2 I and the
+whitened residual z = L^{-1}(y - M) (whose first 2t entries are the whitened
+residual of the t-point prefix), every horizon t follows from one triangular
+solve per component and query:
+
+- log N(Y_o | M_o, Sigma_oo + sigma^2 I): cumulative sums of z^2 and log diag L;
+- unobserved steps u: E[X_u | Y_o] = M_u + L_uo z_o and
+  Cov = Sigma_uu - L_uo L_uo^T (per-step 2x2 blocks, the same for every query);
+- observed steps o (the posterior of the noise-free X_o given Y_o):
+  E[X_o | Y_o] = Y_o - sigma^2 L_oo^{-T} z_o and Cov = sigma^2 I - sigma^4 (L_oo L_oo^T)^{-1}.
+
+The leading 2t block of L^{-1} is the inverse of the leading block of L, so
+the observed-step terms are partial sums too. L^{-1} (the whitening operator,
+one triangular solve against the identity per component) is formed once at
+fit time; the covariance itself is never inverted.
+
+Component weights are w_k P(h | p) N(Y_o | M_o, Sigma_oo + sigma^2 I),
+normalised in log space. A class with P(h | p) = 0 keeps its components with
+log weight -inf (weight exactly 0); nothing else is ever -inf, NaN or inf.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import cholesky, solve_triangular
+from sklearn.exceptions import NotFittedError
+from sklearn.mixture import GaussianMixture
+
+from topotorch.lowlevel.base import LowLevelExpert
+from topotorch.lowlevel.covariance import (
+    STRUCTURES,
+    ComponentParams,
+    fit_structure,
+    interpolation_matrix,
+    mixture_log_likelihood,
+    n_parameters,
+)
+from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.topology.words import Word, reduce
+
+__all__ = ["ClassGMM", "GridPosterior", "NaiveGMM"]
+
+log = logging.getLogger(__name__)
+
+ALLOCATIONS = ("fixed", "proportional", "bic")
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass
+class GridPosterior:
+    """Posteriors of B queries at H horizons (arrays broadcast over their leading axes).
+
+    Attributes:
+        horizons: (H,) observed steps of each horizon.
+        log_weights: (B, H, K) normalised log weights (-inf only as exact zero).
+        means: (B, H, K, T, 2) conditional mean trajectories (a strided view).
+        covs: (1, H, K, T, 2, 2) per-step covariance blocks (query-independent).
+        component_class: (K,) class index of each component, -1 for none.
+        classes: the words ``component_class`` indexes.
+    """
+
+    horizons: np.ndarray
+    log_weights: np.ndarray
+    means: np.ndarray
+    covs: np.ndarray
+    component_class: np.ndarray
+    classes: list[Word]
+
+    def mixture(self, h: int) -> TrajectoryMixture:
+        """The TrajectoryMixture of horizon index ``h`` (a copy)."""
+        b = self.log_weights.shape[0]
+        return TrajectoryMixture(
+            log_weights=self.log_weights[:, h].copy(),
+            means=np.ascontiguousarray(self.means[:, h]),
+            covs=np.broadcast_to(self.covs[:, h], (b, *self.covs.shape[2:])).copy(),
+            component_class=self.component_class.copy(),
+            classes=list(self.classes),
+        )
+
+
+def _log_normalise(a: np.ndarray, axis: int = -1) -> np.ndarray:
+    top = np.max(a, axis=axis, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        lse = np.log(np.sum(np.exp(a - top), axis=axis, keepdims=True)) + top
+    return a - lse
+
+
+def _floor_blocks(c: np.ndarray, floor: float) -> np.ndarray:
+    """Keep 2x2 blocks symmetric positive definite against rounding."""
+    a = np.maximum(c[..., 0, 0], floor)
+    d = np.maximum(c[..., 1, 1], floor)
+    lim = np.sqrt(a * d) * (1.0 - 1e-9)
+    b = np.clip(0.5 * (c[..., 0, 1] + c[..., 1, 0]), -lim, lim)
+    return np.stack([np.stack([a, b], -1), np.stack([b, d], -1)], -2)
+
+
+class _ConditionedGaussianMixture(LowLevelExpert):
+    """Conditioning shared by ClassGMM and NaiveGMM; subclasses fill the component arrays."""
+
+    # -- set up after fit -----------------------------------------------------------
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "chol_"):
+            raise NotFittedError(f"{type(self).__name__} is not fitted: call fit(X, words) first")
+
+    @staticmethod
+    def _check_X(X: np.ndarray, what: str = "X") -> np.ndarray:
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < 2:
+            raise ValueError(f"{what} must have shape (N, T >= 2, 2), got {X.shape}")
+        bad = np.flatnonzero(~np.isfinite(X).all(axis=(1, 2)))
+        if bad.size:
+            raise ValueError(f"{what} has non-finite points in trajectories {bad[:10].tolist()}")
+        return X
+
+    def _set_components(self, means: np.ndarray, covs: np.ndarray) -> None:
+        """Cholesky factors of Sigma + sigma^2 I and the tables every horizon uses."""
+        noise = float(self.obs_noise)
+        if not noise > 0:
+            raise ValueError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
+        k, dim = means.shape
+        t = dim // 2
+        eye = np.eye(dim)
+        chol = np.empty((k, dim, dim))
+        linv = np.empty((k, dim, dim))
+        for c in range(k):
+            try:
+                chol[c] = cholesky(covs[c] + noise * eye, lower=True)
+            except np.linalg.LinAlgError as err:
+                raise ValueError(
+                    f"component {c}: Sigma + sigma^2 I is not positive definite"
+                ) from err
+            linv[c] = solve_triangular(chol[c], eye, lower=True)
+        self.means_ = means
+        self.covariances_ = covs
+        self.chol_ = chol
+        self.n_steps_ = t
+        # PT[k, j, i]: L[i, j] where j < i (unobserved mean), L^{-1}[j, i] where j >= i
+        # (observed posterior): one array, one cumulative sum serves both.
+        self._pt = (np.triu(np.swapaxes(chol, 1, 2), 1) + np.tril(linv)).reshape(k, t, 2, dim)
+        diag = np.diagonal(chol, axis1=1, axis2=2)
+        self._diag = diag
+        self._logdet_cum = np.concatenate(
+            [np.zeros((k, 1)), np.cumsum(np.log(diag).reshape(k, t, 2).sum(-1), axis=1)], axis=1
+        )
+        self._cov_table = self._step_cov_table(chol, linv, covs, noise)
+
+    @staticmethod
+    def _step_cov_table(chol, linv, covs, noise) -> np.ndarray:
+        """(K, T+1, T, 2, 2) per-step covariance blocks for every horizon t = 0..T."""
+        k, dim, _ = chol.shape
+        t = dim // 2
+        lr = chol.reshape(k, t, 2, t, 2)  # rows (s, a), columns (p, q)
+        unobs_cum = np.einsum("ksapq,ksbpq->kpsab", lr, lr)
+        li = linv.reshape(k, t, 2, t, 2)  # rows (p, q), columns (s, a)
+        obs_cum = np.einsum("kpqsa,kpqsb->kpsab", li, li)
+        zeros = np.zeros((k, 1, t, 2, 2))
+        unobs_cum = np.concatenate([zeros, np.cumsum(unobs_cum, axis=1)], axis=1)
+        obs_cum = np.concatenate([zeros, np.cumsum(obs_cum, axis=1)], axis=1)
+        prior = covs.reshape(k, t, 2, t, 2)[:, np.arange(t), :, np.arange(t), :]  # (T, K, 2, 2)
+        prior = np.moveaxis(prior, 0, 1)
+        unobs = prior[:, None] - unobs_cum
+        obs = noise * np.eye(2) - noise**2 * obs_cum
+        observed = np.arange(t)[None, :] < np.arange(t + 1)[:, None]  # (T+1, T): s < t
+        table = np.where(observed[None, :, :, None, None], obs, unobs)
+        scale = float(np.max(np.abs(prior))) if prior.size else 1.0
+        return _floor_blocks(table, max(1e-14 * scale, 1e-300))
+
+    # -- conditioning ---------------------------------------------------------------
+
+    def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:
+        """(*shape, K) log prior weight of each component."""
+        raise NotImplementedError
+
+    def _check_Y(self, Y: np.ndarray, t_max: int) -> np.ndarray:
+        Y = np.asarray(Y, dtype=np.float64)
+        if Y.ndim == 2:
+            Y = Y[None]
+        if Y.ndim != 3 or Y.shape[-1] != 2 or not t_max <= Y.shape[1] <= self.n_steps_:
+            raise ValueError(
+                f"Y must have shape (B, t, 2) with {t_max} <= t <= T={self.n_steps_}, "
+                f"got {Y.shape}"
+            )
+        bad = np.flatnonzero(~np.isfinite(Y[:, :t_max]).all(axis=(1, 2)))
+        if bad.size:
+            raise ValueError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
+        return Y
+
+    def _check_horizons(self, horizons) -> np.ndarray:
+        hs = np.atleast_1d(np.asarray(horizons))
+        if hs.ndim != 1 or hs.size == 0 or not np.issubdtype(hs.dtype, np.integer):
+            raise ValueError(f"horizons must be a non-empty 1-D list of ints, got {horizons!r}")
+        if hs.min() < 0 or hs.max() > self.n_steps_:
+            raise ValueError(f"horizons must lie in [0, T={self.n_steps_}], got {hs.tolist()}")
+        return hs.astype(np.int64)
+
+    def condition_grid(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        weights_only: bool = False,
+    ) -> GridPosterior:
+        """Posteriors of every query in ``Y`` (B, >= max(horizons), 2) at every horizon at once.
+
+        ``class_probs`` is (B, H, C) over ``candidates`` (default ``classes_``)
+        or None for the training class frequencies. Memory is about
+        B * K * T * (T + H) * 16 bytes: call it on chunks of queries.
+        ``weights_only`` skips the means and covariances (left as None).
+        """
+        self._check_fitted()
+        hs = self._check_horizons(horizons)
+        t_max = int(hs.max())
+        Y = self._check_Y(Y, t_max)
+        b, h = Y.shape[0], len(hs)
+        log_prior = self._component_log_prior(class_probs, candidates, (b, h))
+        k, t = self.means_.shape[0], self.n_steps_
+        dim, dy = 2 * t, 2 * t_max
+        y = Y[:, :t_max].reshape(b, dy)
+        r = y[:, None, :] - self.means_[None, :, :dy]  # (B, K, Dy)
+        z = np.empty_like(r)
+        for c in range(k):
+            if dy:
+                z[:, c] = solve_triangular(self.chol_[c, :dy, :dy], r[:, c].T, lower=True).T
+        # log marginal likelihood of every prefix
+        zz = np.concatenate(
+            [np.zeros((b, k, 1)), np.cumsum((z**2).reshape(b, k, t_max, 2).sum(-1), axis=2)],
+            axis=2,
+        )
+        loglik = -0.5 * zz[:, :, hs] - self._logdet_cum[None, :, hs] - hs * _LOG_2PI  # (B,K,H)
+        log_w = _log_normalise(log_prior + np.swapaxes(loglik, 1, 2), axis=-1)
+        if weights_only:
+            return GridPosterior(
+                hs, log_w, None, None, self.component_class_.copy(), list(self.classes_)
+            )
+
+        # cum[b, k, p, i] = sum over pairs p' <= p of PT[k, p', :, i] z[b, k, p', :]
+        zp = z.reshape(b, k, t_max, 2)
+        cum = self._pt[None, :, :t_max, 0, :] * zp[..., 0, None]
+        cum += self._pt[None, :, :t_max, 1, :] * zp[..., 1, None]
+        np.cumsum(cum, axis=2, out=cum)
+        if t_max and np.array_equal(hs, np.arange(1, t_max + 1)):
+            means = cum
+        else:
+            means = np.zeros((b, k, h, dim))
+            pos = hs > 0
+            means[:, :, pos] = cum[:, :, hs[pos] - 1]
+        # sum_{j<i} L_ij z_j = r_i - L_ii z_i: the part of cum that is not the observed sum
+        offset = r - self._diag[None, :, :dy] * z
+        noise = float(self.obs_noise)
+        for j, tt in enumerate(hs):
+            o = 2 * int(tt)
+            view = means[:, :, j]
+            view[..., o:] += self.means_[None, :, o:]
+            if o:
+                obs = view[..., :o]
+                obs -= offset[..., :o]
+                obs *= -noise
+                obs += y[:, None, :o]
+        means = np.swapaxes(means.reshape(b, k, h, t, 2), 1, 2)
+        covs = np.swapaxes(self._cov_table[:, hs], 0, 1)[None]
+        return GridPosterior(
+            horizons=hs,
+            log_weights=log_w,
+            means=means,
+            covs=covs,
+            component_class=self.component_class_.copy(),
+            classes=list(self.classes_),
+        )
+
+    def posterior(
+        self,
+        Y: np.ndarray,
+        t_obs: int,
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+    ) -> TrajectoryMixture:
+        """Mixture over whole trajectories given the first ``t_obs`` points of ``Y``.
+
+        Observed steps report the posterior of the noise-free positions given
+        the noisy observations; ``t_obs = 0`` gives the prior mixture.
+        """
+        probs = None if class_probs is None else np.asarray(class_probs, dtype=np.float64)
+        if probs is not None:
+            if probs.ndim != 2:
+                raise ValueError(f"class_probs must have shape (B, C), got {probs.shape}")
+            probs = probs[:, None, :]
+        return self.condition_grid(Y, [int(t_obs)], probs, candidates).mixture(0)
+
+    def posterior_grid(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+    ) -> list[TrajectoryMixture]:
+        grid = self.condition_grid(Y, horizons, class_probs, candidates)
+        return [grid.mixture(i) for i in range(len(grid.horizons))]
+
+    def score_samples(self, X: np.ndarray, words: Sequence[Word] | None = None) -> np.ndarray:
+        """(N,) log density of whole trajectories under N(M, Sigma + sigma^2 I) mixtures.
+
+        With ``words``, each trajectory is scored under its own class only
+        (class-conditional, -inf where the class has no model); otherwise
+        under the whole mixture with the training class frequencies.
+        """
+        self._check_fitted()
+        X = self._check_X(X)
+        if X.shape[1] != self.n_steps_:
+            raise ValueError(f"X must have T={self.n_steps_} points, got {X.shape[1]}")
+        n, k = len(X), self.means_.shape[0]
+        z = np.empty((n, k, 2 * self.n_steps_))
+        flat = X.reshape(n, -1)
+        for c in range(k):
+            z[:, c] = solve_triangular(self.chol_[c], (flat - self.means_[c]).T, lower=True).T
+        ll = -0.5 * (z**2).sum(-1) - self._logdet_cum[None, :, -1] - self.n_steps_ * _LOG_2PI
+        lp = self._component_log_prior(None, None, (n,))
+        if words is not None:
+            if len(words) != n:
+                raise ValueError(f"{len(words)} words for {n} trajectories")
+            index = {w: i for i, w in enumerate(self.classes_)}
+            labels = np.array([index.get(reduce(w), -2) for w in words])
+            own = self.component_class_[None, :] == labels[:, None]
+            lp = np.where(own, self._within_log_weights()[None, :], -np.inf)
+        with np.errstate(invalid="ignore"):
+            a = lp + ll
+        top = np.max(a, axis=1)
+        safe = np.where(np.isfinite(top), top, 0.0)
+        with np.errstate(divide="ignore"):
+            return np.log(np.exp(a - safe[:, None]).sum(1)) + safe
+
+    def _within_log_weights(self) -> np.ndarray:
+        return self.component_log_weights_
+
+
+class ClassGMM(_ConditionedGaussianMixture):
+    """One Gaussian mixture per homotopy class over the flattened (2T,) trajectory.
+
+    Args:
+        n_components: components per class (``fixed``), or the default
+            per-class count from which the total budget is derived.
+        allocation: ``fixed`` (n_components per class, the paper),
+            ``proportional`` (``total_components`` shared in proportion to
+            class sizes, at least 1 each) or ``bic`` (per class by BIC,
+            greedily under the total budget).
+        total_components: the budget of ``proportional`` and ``bic``;
+            default n_components * number of classes.
+        covariance: one of ``full``, ``diag``, ``tied``, ``spherical``,
+            ``shrunk``, ``lowrank`` or ``auto`` (per class, by held-out
+            log-likelihood on a seeded split).
+        time_stride: fit on every ``time_stride``-th step (plus the last) and
+            expand to all T steps by linear interpolation, adding the
+            interpolation residual's per-coordinate second moment to the diagonal.
+        reg_covar: added to the diagonal of every covariance.
+        obs_noise: sigma^2 (m^2) of the observation noise, in the likelihood
+            and in the conditioning alike.
+        min_class_size: smaller classes are skipped with a warning.
+        auto_candidates: the structures ``covariance="auto"`` chooses from.
+        auto_holdout: held-out fraction of the ``auto`` split.
+        n_factors: rank of ``lowrank``.
+        max_components: per-class cap of ``bic`` (default 2 * n_components).
+    """
+
+    def __init__(
+        self,
+        n_components: int = 3,
+        allocation: str = "fixed",
+        total_components: int | None = None,
+        covariance: str = "full",
+        time_stride: int = 1,
+        reg_covar: float = 1e-6,
+        obs_noise: float = 0.1,
+        min_class_size: int = 5,
+        max_iter: int = 100,
+        n_init: int = 1,
+        random_state: int = 0,
+        auto_candidates: Sequence[str] = ("full", "diag", "tied", "shrunk", "lowrank"),
+        auto_holdout: float = 0.25,
+        n_factors: int = 5,
+        max_components: int | None = None,
+    ) -> None:
+        self.n_components = n_components
+        self.allocation = allocation
+        self.total_components = total_components
+        self.covariance = covariance
+        self.time_stride = time_stride
+        self.reg_covar = reg_covar
+        self.obs_noise = obs_noise
+        self.min_class_size = min_class_size
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.random_state = random_state
+        self.auto_candidates = auto_candidates
+        self.auto_holdout = auto_holdout
+        self.n_factors = n_factors
+        self.max_components = max_components
+
+    def _validate(self) -> None:
+        if self.allocation not in ALLOCATIONS:
+            raise ValueError(f"allocation must be one of {ALLOCATIONS}, got {self.allocation!r}")
+        if self.covariance not in (*STRUCTURES, "auto"):
+            raise ValueError(
+                f"covariance must be one of {(*STRUCTURES, 'auto')}, got {self.covariance!r}"
+            )
+        bad = [s for s in self.auto_candidates if s not in STRUCTURES]
+        if bad or not self.auto_candidates:
+            raise ValueError(f"auto_candidates must be non-empty, from {STRUCTURES}; got {bad}")
+        if int(self.n_components) < 1:
+            raise ValueError(f"n_components must be >= 1, got {self.n_components}")
+        if not 0.0 < float(self.auto_holdout) < 1.0:
+            raise ValueError(f"auto_holdout must be in (0, 1), got {self.auto_holdout}")
+
+    # -- fitting --------------------------------------------------------------------
+
+    def _coarse(self, n_steps: int):
+        idx, A = interpolation_matrix(n_steps, int(self.time_stride))
+        return idx, np.kron(A, np.eye(2))  # time-major (2T, 2T')
+
+    def _fit_one(self, Xc: np.ndarray, k: int, structure: str, seed: int) -> ComponentParams:
+        return fit_structure(
+            Xc,
+            k,
+            structure,
+            reg_covar=float(self.reg_covar),
+            max_iter=int(self.max_iter),
+            n_init=int(self.n_init),
+            random_state=seed,
+            n_factors=int(self.n_factors),
+        )
+
+    def _choose_structure(self, Xc: np.ndarray, k: int, seed: int) -> tuple[str, dict]:
+        """Best of ``auto_candidates`` by mean held-out log-likelihood (noisy model)."""
+        n = len(Xc)
+        n_test = int(round(float(self.auto_holdout) * n))
+        if n_test < 1 or n - n_test < 2:
+            return "diag", {}  # too small to split: the most robust structure
+        perm = np.random.default_rng(seed).permutation(n)
+        test, train = Xc[perm[:n_test]], Xc[perm[n_test:]]
+        scores = {}
+        for s in self.auto_candidates:
+            p = self._fit_one(train, k, s, seed)
+            ll = mixture_log_likelihood(
+                test, p.weights, p.means, p.covs, noise=float(self.obs_noise)
+            )
+            scores[s] = float(np.mean(ll))
+        best = max(scores, key=lambda s: (scores[s], -list(self.auto_candidates).index(s)))
+        return best, scores
+
+    def _allocate(self, sizes: np.ndarray) -> np.ndarray:
+        n_classes = len(sizes)
+        k = int(self.n_components)
+        total = int(self.total_components) if self.total_components else k * n_classes
+        if total < n_classes and self.allocation != "fixed":
+            raise ValueError(
+                f"total_components={total} is below the number of classes ({n_classes})"
+            )
+        if self.allocation == "fixed":
+            return np.minimum(k, sizes)
+        raw = total * sizes / sizes.sum()
+        alloc = np.maximum(1, np.floor(raw)).astype(int)
+        rest = raw - np.floor(raw)
+        while alloc.sum() < total:
+            i = int(np.argmax(np.where(alloc < sizes, rest, -np.inf)))
+            if alloc[i] >= sizes[i]:
+                break
+            alloc[i] += 1
+            rest[i] = -1.0
+            if (rest < 0).all():
+                rest = raw - alloc
+        while alloc.sum() > total:  # the floors of 1 overshot: take from the largest
+            alloc[int(np.argmax(alloc))] -= 1
+        return np.minimum(alloc, sizes)
+
+    def fit(self, X: np.ndarray, words: Sequence[Word]) -> ClassGMM:
+        """Fit one mixture per class of ``words`` on ``X`` (N, T, 2) metres."""
+        self._validate()
+        X = self._check_X(X)
+        if len(words) != len(X):
+            raise ValueError(f"{len(words)} words for {len(X)} trajectories")
+        n, t, _ = X.shape
+        reduced = [reduce(w) for w in words]
+        groups: dict[Word, list[int]] = {}
+        for i, w in enumerate(reduced):
+            groups.setdefault(w, []).append(i)
+        order = sorted(groups, key=lambda w: (-len(groups[w]), len(w), w))
+        kept = [w for w in order if len(groups[w]) >= int(self.min_class_size)]
+        skipped = [w for w in order if w not in kept]
+        if skipped:
+            log.warning(
+                "ClassGMM: skipping %d classes with fewer than %d trajectories: %s",
+                len(skipped),
+                self.min_class_size,
+                ", ".join(f"{w} ({len(groups[w])})" for w in skipped[:10]),
+            )
+        if not kept:
+            raise ValueError(
+                f"no class has at least min_class_size={self.min_class_size} trajectories "
+                f"(largest: {len(groups[order[0]]) if order else 0})"
+            )
+        idx, A2 = self._coarse(t)
+        flat = X.reshape(n, 2 * t)
+        coarse = X[:, idx].reshape(n, 2 * len(idx))
+        sizes = np.array([len(groups[w]) for w in kept])
+        seeds = np.random.SeedSequence(int(self.random_state)).generate_state(len(kept))
+        structures, self.auto_scores_ = {}, {}
+        k_default = np.minimum(int(self.n_components), sizes)
+        for ci, w in enumerate(kept):
+            if self.covariance == "auto":
+                s, scores = self._choose_structure(
+                    coarse[groups[w]], int(k_default[ci]), int(seeds[ci])
+                )
+                structures[w], self.auto_scores_[w] = s, scores
+            else:
+                structures[w] = self.covariance
+        if self.allocation == "bic":
+            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds)
+        else:
+            alloc = self._allocate(sizes)
+            fits = [
+                self._fit_one(coarse[groups[w]], int(alloc[ci]), structures[w], int(seeds[ci]))
+                for ci, w in enumerate(kept)
+            ]
+        means, covs, comp_class, log_w = [], [], [], []
+        for ci, (w, p) in enumerate(zip(kept, fits, strict=True)):
+            m = p.means @ A2.T
+            c = A2[None] @ p.covs @ A2.T[None]
+            if int(self.time_stride) > 1:
+                resid = flat[groups[w]] - coarse[groups[w]] @ A2.T
+                c = c + np.diag((resid**2).mean(axis=0))[None]
+            means.append(m)
+            covs.append(c)
+            comp_class.append(np.full(p.n_components, ci))
+            log_w.append(np.log(p.weights))
+        self.classes_ = list(kept)
+        self.class_counts_ = {w: len(groups[w]) for w in kept}
+        self.class_log_prior_ = np.log(sizes / sizes.sum())
+        self.gmms_ = {w: p.gmm for w, p in zip(kept, fits, strict=True)}
+        self.covariance_ = structures
+        self.n_components_per_class_ = {w: p.n_components for w, p in zip(kept, fits, strict=True)}
+        self.component_class_ = np.concatenate(comp_class)
+        self.component_log_weights_ = np.concatenate(log_w)
+        self.n_components_ = int(len(self.component_class_))
+        self.n_fallbacks_ = 0
+        self._set_components(np.concatenate(means), np.concatenate(covs))
+        return self
+
+    def _fit_bic(self, kept, groups, coarse, sizes, structures, seeds) -> list[ComponentParams]:
+        n_classes = len(kept)
+        total = (
+            int(self.total_components)
+            if self.total_components
+            else int(self.n_components) * n_classes
+        )
+        if total < n_classes:
+            raise ValueError(
+                f"total_components={total} is below the number of classes ({n_classes})"
+            )
+        cap = int(self.max_components) if self.max_components else 2 * int(self.n_components)
+        curves: list[list[tuple[float, ComponentParams]]] = []
+        for ci, w in enumerate(kept):
+            Xc = coarse[groups[w]]
+            curve = []
+            for k in range(1, min(cap, int(sizes[ci]), total - n_classes + 1) + 1):
+                p = self._fit_one(Xc, k, structures[w], int(seeds[ci]))
+                ll = mixture_log_likelihood(Xc, p.weights, p.means, p.covs).sum()
+                curve.append((-2.0 * ll + n_parameters(p) * math.log(len(Xc)), p))
+            curves.append(curve)
+        chosen = [0] * n_classes
+        budget = total - n_classes
+        while budget > 0:
+            gains = [
+                curves[c][chosen[c]][0] - curves[c][chosen[c] + 1][0]
+                if chosen[c] + 1 < len(curves[c])
+                else -np.inf
+                for c in range(n_classes)
+            ]
+            best = int(np.argmax(gains))
+            if not gains[best] > 0:
+                break
+            chosen[best] += 1
+            budget -= 1
+        return [curves[c][chosen[c]][1] for c in range(n_classes)]
+
+    # -- class probabilities --------------------------------------------------------
+
+    def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:
+        """Map P(h | p) over candidates onto the modelled classes, then onto components."""
+        n_cls = len(self.classes_)
+        if class_probs is None:
+            cls = np.broadcast_to(self.class_log_prior_, (*shape, n_cls))
+        else:
+            cands = list(self.classes_) if candidates is None else [tuple(c) for c in candidates]
+            probs = np.asarray(class_probs, dtype=np.float64)
+            if probs.shape != (*shape, len(cands)):
+                raise ValueError(
+                    f"class_probs must have shape {(*shape, len(cands))} "
+                    f"(queries, horizons, candidates), got {probs.shape}"
+                )
+            if not (np.isfinite(probs).all() and (probs >= 0).all()):
+                raise ValueError("class_probs must be finite and >= 0")
+            index = {w: i for i, w in enumerate(self.classes_)}
+            to_model = np.zeros((len(cands), n_cls))
+            for j, w in enumerate(cands):
+                i = index.get(reduce(w))
+                if i is not None:
+                    to_model[j, i] = 1.0
+            mass = probs @ to_model
+            total = mass.sum(-1, keepdims=True)
+            empty = total[..., 0] <= 0
+            n_empty = int(empty.sum())
+            if n_empty:
+                self.n_fallbacks_ += n_empty
+                log.info(
+                    "ClassGMM: %d queries put no probability on a modelled class; "
+                    "using the training class frequencies",
+                    n_empty,
+                )
+                mass[empty] = np.exp(self.class_log_prior_)
+                total[empty] = 1.0
+            with np.errstate(divide="ignore"):
+                cls = np.log(mass / total)
+        return cls[..., self.component_class_] + self.component_log_weights_
+
+
+class NaiveGMM(_ConditionedGaussianMixture):
+    """The paper's baseline: one Gaussian mixture over all trajectories, no classes.
+
+    Conditioning is the same as :class:`ClassGMM`'s; ``class_probs`` and
+    ``words`` are accepted for the common interface and ignored. Components
+    have ``component_class = -1`` and the mixture's ``classes`` is empty.
+    """
+
+    def __init__(
+        self,
+        n_components: int = 3,
+        covariance: str = "full",
+        time_stride: int = 1,
+        reg_covar: float = 1e-6,
+        obs_noise: float = 0.1,
+        max_iter: int = 100,
+        n_init: int = 1,
+        random_state: int = 0,
+        n_factors: int = 5,
+    ) -> None:
+        self.n_components = n_components
+        self.covariance = covariance
+        self.time_stride = time_stride
+        self.reg_covar = reg_covar
+        self.obs_noise = obs_noise
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.random_state = random_state
+        self.n_factors = n_factors
+
+    @classmethod
+    def matching(cls, class_gmm: ClassGMM, **overrides) -> NaiveGMM:
+        """A NaiveGMM with as many components as the fitted ``class_gmm`` and its settings."""
+        class_gmm._check_fitted()
+        covariance = class_gmm.covariance
+        if covariance == "auto":
+            # one structure for everything: the one chosen for most tracks
+            votes: dict[str, int] = {}
+            for w, s in class_gmm.covariance_.items():
+                votes[s] = votes.get(s, 0) + class_gmm.class_counts_[w]
+            covariance = max(votes, key=votes.get)
+        params = dict(
+            n_components=class_gmm.n_components_,
+            covariance=covariance,
+            time_stride=class_gmm.time_stride,
+            reg_covar=class_gmm.reg_covar,
+            obs_noise=class_gmm.obs_noise,
+            max_iter=class_gmm.max_iter,
+            n_init=class_gmm.n_init,
+            random_state=class_gmm.random_state,
+            n_factors=class_gmm.n_factors,
+        )
+        params.update(overrides)
+        return cls(**params)
+
+    def fit(self, X: np.ndarray, words: Sequence[Word] | None = None) -> NaiveGMM:
+        """Fit one mixture to all of ``X`` (N, T, 2); ``words`` is ignored."""
+        if self.covariance not in STRUCTURES:
+            raise ValueError(f"covariance must be one of {STRUCTURES}, got {self.covariance!r}")
+        X = self._check_X(X)
+        n, t, _ = X.shape
+        idx, A = interpolation_matrix(t, int(self.time_stride))
+        A2 = np.kron(A, np.eye(2))
+        flat = X.reshape(n, 2 * t)
+        coarse = X[:, idx].reshape(n, 2 * len(idx))
+        p = fit_structure(
+            coarse,
+            int(self.n_components),
+            self.covariance,
+            reg_covar=float(self.reg_covar),
+            max_iter=int(self.max_iter),
+            n_init=int(self.n_init),
+            random_state=int(self.random_state),
+            n_factors=int(self.n_factors),
+        )
+        covs = A2[None] @ p.covs @ A2.T[None]
+        if int(self.time_stride) > 1:
+            resid = flat - coarse @ A2.T
+            covs = covs + np.diag((resid**2).mean(axis=0))[None]
+        self.classes_ = []
+        self.gmm_: GaussianMixture = p.gmm
+        self.component_class_ = np.full(p.n_components, -1)
+        self.component_log_weights_ = np.log(p.weights)
+        self.n_components_ = int(p.n_components)
+        self._set_components(p.means @ A2.T, covs)
+        return self
+
+    def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:
+        return np.broadcast_to(self.component_log_weights_, (*shape, self.n_components_))
