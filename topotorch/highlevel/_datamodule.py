@@ -1,0 +1,77 @@
+"""A small LightningDataModule over token sequences of words, for the autoregressive model."""
+
+from __future__ import annotations
+
+import lightning.pytorch as pl
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+__all__ = ["IGNORE", "WordDataModule", "pad_batch"]
+
+IGNORE = -100  # target value cross_entropy skips
+
+
+def pad_batch(pairs: list[tuple[list[int], list[int]]], pad: int):
+    """(inputs, targets) lists -> (B, T) int64 tensors, inputs padded with ``pad``."""
+    T = max(len(x) for x, _ in pairs)
+    inputs = torch.full((len(pairs), T), pad, dtype=torch.int64)
+    targets = torch.full((len(pairs), T), IGNORE, dtype=torch.int64)
+    for i, (x, y) in enumerate(pairs):
+        inputs[i, : len(x)] = torch.tensor(x, dtype=torch.int64)
+        targets[i, : len(y)] = torch.tensor(y, dtype=torch.int64)
+    return inputs, targets
+
+
+class _Collate:
+    def __init__(self, pad: int):
+        self.pad = pad
+
+    def __call__(self, pairs):
+        return pad_batch(pairs, self.pad)
+
+
+class WordDataModule(pl.LightningDataModule):
+    """Seeded train / held-out split of (inputs, targets) token sequences.
+
+    With fewer than 2 sequences the held-out set is the training set (nothing to split).
+    """
+
+    def __init__(
+        self,
+        pairs: list[tuple[list[int], list[int]]],
+        pad: int,
+        batch_size: int = 128,
+        val_fraction: float = 0.1,
+        seed: int = 0,
+    ):
+        super().__init__()
+        self.pairs = pairs
+        self.pad = pad
+        self.batch_size = batch_size
+        self.val_fraction = val_fraction
+        self.seed = seed
+
+    def setup(self, stage: str | None = None) -> None:
+        n = len(self.pairs)
+        perm = np.random.default_rng(self.seed).permutation(n)
+        n_val = min(n - 1, max(1, int(round(self.val_fraction * n)))) if n >= 2 else 0
+        if n_val == 0:
+            self.train_pairs = self.val_pairs = list(self.pairs)
+        else:
+            self.val_pairs = [self.pairs[i] for i in np.sort(perm[:n_val])]
+            self.train_pairs = [self.pairs[i] for i in np.sort(perm[n_val:])]
+
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(
+            self.train_pairs,
+            batch_size=self.batch_size,
+            shuffle=True,
+            generator=torch.Generator().manual_seed(self.seed),
+            collate_fn=_Collate(self.pad),
+        )
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(
+            self.val_pairs, batch_size=max(self.batch_size, 512), collate_fn=_Collate(self.pad)
+        )

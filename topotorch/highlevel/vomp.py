@@ -1,0 +1,397 @@
+"""Variable-order Markov process over letters: a prediction suffix tree and its automaton.
+
+Semantics (the paper's Algorithm 1 after Ron, Singer & Tishby):
+
+- A word h = (h1..hm) has P(h) = prod_i P(h_i | s_i), where s_i is the longest
+  suffix of (^, h1, ..., h_{i-1}) that is a node of the tree; ``^`` marks the
+  start, so the ``(^,)`` context is estimated from the first letters of all
+  training words, and the empty context counts every position. There is no end
+  marker: summed over all letter sequences of one fixed length, P is 1.
+- Counts are Laplace-smoothed: P(a | s) = (F(a|s) + 1) / (sum_b F(b|s) + |A|).
+- P(s), the weight in the growth test, is the fraction of the training positions
+  (letters) whose context ends with s: F(s) / N. Contexts s with 1 <= |s| <= L and
+  P(s) >= epsilon are examined (``^`` counts as one symbol of a context); s joins
+  the tree, with every suffix of it, when P(s) * KL(P(.|s) || P(.|suffix(s))) >=
+  epsilon, suffix(s) being s without its oldest symbol.
+- The grown tree is then closed under dropping the newest symbol (and the oldest),
+  so that its nodes are the states of a complete automaton: from state s, letter a
+  leads to the longest suffix of s·a that is a state. An added node predicts with
+  the distribution of its longest suffix in the grown tree, so P(h) is the same
+  through the tree and through the automaton.
+
+Contexts are tuples in time order (oldest first); ``START`` (0) stands for ``^``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from topotorch.errors import ModelFileError
+from topotorch.highlevel.base import HighLevelPredictor
+from topotorch.topology.words import Word
+
+__all__ = ["START", "VOMP", "PredictionSuffixTree", "SuffixAutomaton"]
+
+START = 0  # the start marker ^ inside contexts; 0 is never a letter
+
+
+@dataclass
+class PredictionSuffixTree:
+    """The grown tree: node contexts, next-letter counts and smoothed log-probabilities."""
+
+    contexts: list[tuple[int, ...]]  # () is the root; suffix-closed
+    counts: np.ndarray  # (n_nodes, |A|) int64 next-letter counts F(a | s)
+    log_probs: np.ndarray  # (n_nodes, |A|) float64 Laplace-smoothed log P(a | s)
+    alphabet: tuple[int, ...]
+
+    def __post_init__(self):
+        self.index = {c: i for i, c in enumerate(self.contexts)}
+        self._letter = {a: i for i, a in enumerate(self.alphabet)}
+        self.depth = max(len(c) for c in self.contexts)
+
+    def node(self, history: Sequence[int]) -> int:
+        """The deepest node matching the end of (^, *history), found by walking down."""
+        full = (START, *history)
+        node = self.index[()]
+        for d in range(1, min(self.depth, len(full)) + 1):
+            child = self.index.get(tuple(full[-d:]))
+            if child is None:
+                break  # suffix-closed: no deeper node can match either
+            node = child
+        return node
+
+    def log_prob(self, letters: Sequence[int]) -> float:
+        """log P of a letter sequence (taken as given, not reduced), by tree walks."""
+        letters = tuple(letters)
+        return float(
+            sum(self.log_probs[self.node(letters[:i]), self._letter[a]] for i, a in
+                enumerate(letters))
+        )
+
+
+@dataclass
+class SuffixAutomaton:
+    """States (contexts), the state x letter -> state table and per-state log P(a | state)."""
+
+    states: list[tuple[int, ...]]
+    transitions: np.ndarray  # (n_states, |A|) int64
+    log_probs: np.ndarray  # (n_states, |A|) float64
+    start: int
+    alphabet: tuple[int, ...]
+
+    def __post_init__(self):
+        self._letter = {a: i for i, a in enumerate(self.alphabet)}
+
+    def log_prob(self, letters: Sequence[int]) -> float:
+        """log P of a letter sequence (taken as given, not reduced), one lookup per letter."""
+        s, total = self.start, 0.0
+        for a in letters:
+            j = self._letter[a]
+            total += self.log_probs[s, j]
+            s = self.transitions[s, j]
+        return float(total)
+
+
+class _Codes:
+    """Contexts as base-B integers: newest symbol least significant, symbols 1..|A|+1."""
+
+    def __init__(self, alphabet: tuple[int, ...], max_context: int):
+        self.n = len(alphabet)
+        self.base = self.n + 2
+        self.start_sym = self.n + 1
+        if self.base ** (max_context + 1) >= 2**62:
+            raise ValueError(
+                f"max_context={max_context} is too long for an alphabet of {self.n} letters"
+            )
+        self.alphabet = alphabet
+        self.sym = {a: i + 1 for i, a in enumerate(alphabet)}
+        self.sym[START] = self.start_sym
+
+    def decode(self, code: int) -> tuple[int, ...]:
+        out = []
+        while code:
+            s = code % self.base
+            out.append(START if s == self.start_sym else self.alphabet[s - 1])
+            code //= self.base
+        return tuple(reversed(out))
+
+    def encode(self, context: Sequence[int]) -> int:
+        code = 0
+        for a in context:
+            code = code * self.base + self.sym[a]
+        return code
+
+    @staticmethod
+    def length(code: int, base: int) -> int:
+        k = 0
+        while code:
+            code //= base
+            k += 1
+        return k
+
+
+def _smoothed_log(counts: np.ndarray) -> np.ndarray:
+    counts = np.asarray(counts, dtype=np.float64)
+    n = counts.shape[-1]
+    return np.log(counts + 1.0) - np.log(counts.sum(-1, keepdims=True) + n)
+
+
+class VOMP(HighLevelPredictor):
+    """Variable-order Markov process (prediction suffix tree + suffix automaton).
+
+    Parameters: ``epsilon`` (growth threshold on P(s) * KL), ``max_context`` (the
+    maximum context length L, the start marker counting as one symbol), plus the
+    common ones of :class:`HighLevelPredictor`.
+
+    Learned: ``tree_`` (:class:`PredictionSuffixTree`, the grown tree),
+    ``automaton_`` (:class:`SuffixAutomaton`, the completed one), ``n_positions_``.
+    """
+
+    def __init__(
+        self,
+        epsilon: float = 0.001,
+        max_context: int = 2,
+        candidates: str = "observed",
+        length_prior: bool = True,
+        uniform_at_start: bool = False,
+        max_candidates: int = 100_000,
+    ):
+        super().__init__(
+            candidates=candidates,
+            length_prior=length_prior,
+            uniform_at_start=uniform_at_start,
+            max_candidates=max_candidates,
+        )
+        self.epsilon = epsilon
+        self.max_context = max_context
+
+    def _check_params(self) -> None:
+        super()._check_params()
+        eps = self.epsilon
+        if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not np.isfinite(eps) \
+                or eps < 0:
+            raise ValueError(f"epsilon must be a finite number >= 0, got {eps!r}")
+        L = self.max_context
+        if isinstance(L, bool) or not isinstance(L, (int, np.integer)) or L < 0:
+            raise ValueError(f"max_context must be an int >= 0, got {L!r}")
+
+    # ------------------------------------------------------------------ fitting
+    def _fit(self, words: list[Word]) -> None:
+        L = int(self.max_context)
+        codes = _Codes(self.alphabet_, L)
+        B, nA = codes.base, codes.n
+        lengths = np.array([len(w) for w in words], dtype=np.int64)
+        M = int(lengths.max())
+        self.n_positions_ = int(lengths.sum())
+        # Symbols: column 0 is ^, then the letters; L leading zero columns mean "before ^".
+        S = np.zeros((len(words), L + M + 1), dtype=np.int64)
+        S[:, L] = codes.start_sym
+        for i, w in enumerate(words):
+            S[i, L + 1 : L + 1 + len(w)] = [codes.sym[a] for a in w]
+        t = np.arange(1, M + 1)
+        valid = t[None, :] <= lengths[:, None]  # position t holds a letter
+        target = S[:, L + 1 :] - 1
+        all_codes, all_targets = [], []
+        code = np.zeros((len(words), M), dtype=np.int64)
+        for k in range(L + 1):
+            if k > 0:
+                sym = S[:, L + 1 - k : L + 1 - k + M]  # symbol k steps before position t
+                code = code + sym * B ** (k - 1)
+                valid = valid & (sym > 0)
+            all_codes.append(code[valid])
+            all_targets.append(target[valid])
+        ctx = np.concatenate(all_codes)
+        tgt = np.concatenate(all_targets)
+        uniq, inv = np.unique(ctx, return_inverse=True)
+        counts = np.bincount(inv * nA + tgt, minlength=len(uniq) * nA).reshape(len(uniq), nA)
+        if self.n_positions_ == 0:
+            grown = {0: np.zeros(nA, dtype=np.int64)}
+        else:
+            grown = self._grow(uniq, counts, codes)
+        self._build(grown, codes)
+
+    def _grow(self, uniq: np.ndarray, counts: np.ndarray, codes: _Codes) -> dict[int, np.ndarray]:
+        """Grown tree as {context code: counts}, by the P(s) * KL >= epsilon test."""
+        B = codes.base
+        eps = float(self.epsilon)
+        klen = np.zeros(len(uniq), dtype=np.int64)
+        c = uniq.copy()
+        while (c > 0).any():
+            klen += c > 0
+            c //= B
+        total = counts.sum(1)
+        p_s = total / self.n_positions_
+        logp = _smoothed_log(counts)
+        parent_code = uniq % (B ** np.maximum(klen - 1, 0))
+        parent = np.searchsorted(uniq, parent_code)  # a context's suffix occurs whenever it does
+        kl = (np.exp(logp) * (logp - logp[parent])).sum(1)
+        examined = (klen >= 1) & (p_s >= eps)
+        keep = examined & (p_s * kl >= eps)
+        row = {int(u): i for i, u in enumerate(uniq)}
+        nodes = {0}
+        for u, k in zip(uniq[keep].tolist(), klen[keep].tolist(), strict=True):
+            for j in range(1, k + 1):  # the path to s: every suffix of it
+                nodes.add(u % B**j)
+        return {u: counts[row[u]] for u in sorted(nodes)}
+
+    def _build(self, grown: dict[int, np.ndarray], codes: _Codes) -> None:
+        """Tree from grown nodes; complete it and build the automaton table."""
+        B, nA = codes.base, codes.n
+        order = sorted(grown, key=lambda u: (_Codes.length(u, B), codes.decode(u)))
+        tree_counts = np.array([grown[u] for u in order], dtype=np.int64).reshape(len(order), nA)
+        self.tree_ = PredictionSuffixTree(
+            contexts=[codes.decode(u) for u in order],
+            counts=tree_counts,
+            log_probs=_smoothed_log(tree_counts),
+            alphabet=self.alphabet_,
+        )
+        # Close under dropping the newest symbol (u // B) and the oldest (u % B^(k-1)).
+        states = set(order)
+        work = list(order)
+        while work:
+            u = work.pop()
+            k = _Codes.length(u, B)
+            for v in (u // B, u % B ** max(k - 1, 0)):
+                if v not in states:
+                    states.add(v)
+                    work.append(v)
+        st = sorted(states, key=lambda u: (_Codes.length(u, B), codes.decode(u)))
+        st_codes = np.array(st, dtype=np.int64)
+        st_len = np.array([_Codes.length(u, B) for u in st], dtype=np.int64)
+        sorted_idx = np.argsort(st_codes)
+        sorted_codes = st_codes[sorted_idx]
+
+        def lookup(q: np.ndarray) -> np.ndarray:
+            pos = np.clip(np.searchsorted(sorted_codes, q), 0, len(sorted_codes) - 1)
+            return np.where(sorted_codes[pos] == q, sorted_idx[pos], -1)
+
+        L = int(st_len.max())
+        # An added state predicts like its longest suffix in the grown tree.
+        tree_pos = {u: i for i, u in enumerate(order)}
+        log_probs = np.empty((len(st), nA))
+        for i, u in enumerate(st):
+            v, k = u, int(st_len[i])
+            while v not in tree_pos:
+                k -= 1
+                v = v % B**k
+            log_probs[i] = self.tree_.log_probs[tree_pos[v]]
+        # Transition: the longest suffix of s·a that is a state.
+        full = st_codes[:, None] * B + np.arange(1, nA + 1)[None, :]
+        full_len = np.broadcast_to(st_len[:, None] + 1, full.shape)
+        trans = np.full(full.shape, -1, dtype=np.int64)
+        for d in range(L, -1, -1):
+            todo = (trans < 0) & (full_len >= d)
+            if not todo.any():
+                break
+            hit = lookup(full[todo] % B**d)
+            sub = trans[todo]
+            sub[hit >= 0] = hit[hit >= 0]
+            trans[todo] = sub
+        start_code = codes.start_sym
+        start = int(lookup(np.array([start_code]))[0])
+        if start < 0:
+            start = int(lookup(np.array([0]))[0])
+        self.automaton_ = SuffixAutomaton(
+            states=[codes.decode(u) for u in st],
+            transitions=trans,
+            log_probs=log_probs,
+            start=start,
+            alphabet=self.alphabet_,
+        )
+        self._codes = codes
+
+    # ------------------------------------------------------------------ inference
+    def _letter_matrix(self, words: list[Word]) -> tuple[np.ndarray, np.ndarray]:
+        m = max((len(w) for w in words), default=0)
+        X = np.zeros((len(words), m), dtype=np.int64)
+        mask = np.zeros((len(words), m), dtype=bool)
+        li = self._letter_index
+        for i, w in enumerate(words):
+            X[i, : len(w)] = [li[a] for a in w]
+            mask[i, : len(w)] = True
+        return X, mask
+
+    def _walk(self, words: list[Word]) -> tuple[np.ndarray, np.ndarray]:
+        """Final automaton state and summed log P of each word, vectorised over words."""
+        A = self.automaton_
+        X, mask = self._letter_matrix(words)
+        state = np.full(len(words), A.start, dtype=np.int64)
+        total = np.zeros(len(words))
+        for t in range(X.shape[1]):
+            m, a = mask[:, t], X[:, t]
+            total += np.where(m, A.log_probs[state, a], 0.0)
+            state = np.where(m, A.transitions[state, a], state)
+        return state, total
+
+    def _log_prob_reduced(self, words: list[Word]) -> np.ndarray:
+        return self._walk(words)[1]
+
+    def _next_letter_log_proba(self, prefixes: list[Word]) -> np.ndarray:
+        return self.automaton_.log_probs[self._walk(prefixes)[0]]
+
+    # ------------------------------------------------------------------ online use
+    def initial_state(self) -> int:
+        """The automaton state before any letter (the context ``(^,)`` if it is a state)."""
+        self._check_fitted()
+        return int(self.automaton_.start)
+
+    def advance(self, state: int, letter: int) -> int:
+        """The state after ``letter``: one table lookup.
+
+        Letters are taken as given; to follow a reduced partial online, keep the
+        stack of states and pop it when a letter cancels the previous one.
+        """
+        self._check_fitted()
+        n = len(self.automaton_.states)
+        if not 0 <= state < n:
+            raise ValueError(f"state {state} is not one of the {n} automaton states")
+        j = self._letter_index.get(letter)
+        if j is None:
+            raise ValueError(f"letter {letter!r} is outside the alphabet {self.alphabet_}")
+        return int(self.automaton_.transitions[state, j])
+
+    def state_next_letter_proba(self, state: int) -> np.ndarray:
+        """P(next letter | state), in ``alphabet_`` order."""
+        self._check_fitted()
+        n = len(self.automaton_.states)
+        if not 0 <= state < n:
+            raise ValueError(f"state {state} is not one of the {n} automaton states")
+        return np.exp(self.automaton_.log_probs[state])
+
+    # ------------------------------------------------------------------ persistence
+    def _fitted_to_dict(self) -> dict:
+        return {
+            "tree_contexts": [list(c) for c in self.tree_.contexts],
+            "tree_counts": self.tree_.counts.tolist(),
+            "n_positions": self.n_positions_,
+        }
+
+    def _fitted_from_dict(self, d: dict, where: str) -> None:
+        codes = _Codes(self.alphabet_, int(self.max_context))
+        ctxs, counts = d["tree_contexts"], d["tree_counts"]
+        self.n_positions_ = int(d["n_positions"])
+        if not isinstance(ctxs, list) or not isinstance(counts, list) or len(ctxs) != len(counts):
+            raise ModelFileError(f"{where}: tree contexts and counts do not match")
+        grown: dict[int, np.ndarray] = {}
+        for c, row in zip(ctxs, counts, strict=True):
+            ok = (
+                isinstance(c, list)
+                and len(c) <= self.max_context
+                and all(isinstance(a, int) and (a in self._letter_index) for a in c[1:])
+                and (not c or c[0] == START or c[0] in self._letter_index)
+                and isinstance(row, list)
+                and len(row) == len(self.alphabet_)
+                and all(isinstance(x, int) and x >= 0 for x in row)
+            )
+            if not ok:
+                raise ModelFileError(f"{where}: bad tree node {c!r}: {row!r}")
+            grown[codes.encode(c)] = np.array(row, dtype=np.int64)
+        B = codes.base
+        if 0 not in grown or any(
+            u % B ** (_Codes.length(u, B) - 1) not in grown for u in grown if u
+        ):
+            raise ModelFileError(f"{where}: the tree has no root or is not suffix-closed")
+        self._build(grown, codes)
