@@ -266,6 +266,7 @@ def discover_obstacles(
     min_area: float = 1.0,
     min_count: int = 1,
     clearance: float = 0.3,
+    opening: float = 0.0,
     shape: str = "hull",
     simplify: float | None = None,
     grid: OccupancyGrid | None = None,
@@ -277,7 +278,8 @@ def discover_obstacles(
     cell outside it. Each hole is eroded by ``clearance`` metres (people's distance
     from an obstacle's edge), kept when its area is at least ``min_area`` m^2, and
     returned as its convex hull (``shape="hull"``) or its simplified outline
-    (``"outline"``), counter-clockwise, largest first.
+    (``"outline"``), counter-clockwise, largest first. ``opening`` (metres) first removes
+    the parts of a hole narrower than twice it.
     """
     if shape not in ("hull", "outline"):
         raise ValueError(f"shape must be 'hull' or 'outline', got {shape!r}")
@@ -293,9 +295,12 @@ def discover_obstacles(
     outside = np.unique(labels[~inside])
     hole_labels = np.setdiff1d(np.arange(1, n + 1), outside)
     r = int(np.floor(clearance / c + 1e-9))
+    r_open = int(np.floor(opening / c + 1e-9))
     found = []
     for lab in hole_labels:
         hole = labels == lab
+        if r_open > 0:
+            hole = ndimage.binary_opening(hole, structure=_disk(r_open))
         if r > 0:
             hole = ndimage.binary_erosion(hole, structure=_disk(r))
         if hole.sum() * c * c < min_area:
@@ -456,6 +461,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         preferred_ray=args.ray, name=args.name if args.name is not None else args.dataset,
     )
     scene.to_yaml(args.out)
+    # record how the file was made, without the machine's data path
+    given = list(argv if argv is not None else sys.argv[1:])
+    shown = []
+    for a in given:
+        if shown and shown[-1] == "--plot":
+            shown.pop()  # a figure path says nothing about the scene
+            continue
+        shown.append("<root>" if a == args.root else a)
+    header = "# made by: python -m topotorch.topology.discover " + " ".join(shown) + "\n"
+    with open(args.out) as fh:
+        body = fh.read()
+    with open(args.out, "w") as fh:
+        fh.write(header + body)
     print(f"wrote {args.out}: region of {len(scene.boundary)} vertices, "
           f"{abs(geo.signed_area(scene.boundary)):.0f} m^2; {scene.n_obstacles} obstacles")
     for k, o in enumerate(scene.obstacles, 1):

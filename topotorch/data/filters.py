@@ -1,0 +1,612 @@
+"""The paper's preprocessing as composable, logged steps over raw tracks.
+
+Each step is a callable over ``list[Track]`` that returns the tracks it keeps (possibly
+shortened) and logs ``"<step>: removed X of Y (<reason>)"``; :class:`Pipeline` runs
+steps in order and records their counts. Resampling turns tracks into (N, T, 2) arrays;
+word-level steps (:func:`drop_empty`, the splits) act on a
+:class:`~topotorch.data.trajectories.TrajectorySet`. Nothing is dropped without a count.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
+from topotorch.errors import DataError
+from topotorch.topology.scene import Scene
+from topotorch.topology.signature import signatures
+from topotorch.topology.words import Word, format_word
+
+__all__ = [
+    "AvoidObstacles",
+    "BoundaryToBoundary",
+    "CropToRegion",
+    "MaxGap",
+    "MinDisplacement",
+    "MinPathLength",
+    "MinPoints",
+    "MonotoneProgress",
+    "Pipeline",
+    "TrackStep",
+    "apply_filters",
+    "build_dataset",
+    "default_steps",
+    "drop_empty",
+    "load_scene",
+    "resample_fixed_rate",
+    "resample_normalized",
+    "resample_tracks",
+    "split_per_class",
+    "split_random",
+]
+
+log = logging.getLogger(__name__)
+
+
+def _record(step: str, removed: int, total: int, reason: str) -> dict:
+    log.info("%s: removed %d of %d (%s)", step, removed, total, reason)
+    return {"step": step, "removed": int(removed), "kept": int(total - removed), "reason": reason}
+
+
+def load_scene(scene: Scene | str | os.PathLike) -> Scene:
+    """A Scene as given, or read from a YAML path."""
+    if isinstance(scene, Scene):
+        return scene
+    path = Path(scene)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no scene file (expected a scene YAML)")
+    return Scene.from_yaml(path)
+
+
+def _concat(tracks: Sequence[Track]) -> tuple[np.ndarray, np.ndarray]:
+    """All points stacked (P, 2) and offsets (N+1,) so track i is points[o[i]:o[i+1]]."""
+    lengths = np.array([len(t) for t in tracks], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    if not tracks:
+        return np.zeros((0, 2)), offsets
+    return np.concatenate([t.points for t in tracks]), offsets
+
+
+# --- track-level steps --------------------------------------------------------------
+
+
+class TrackStep:
+    """Base of the steps over raw tracks: subclasses implement :meth:`apply`.
+
+    ``apply`` returns one entry per input track: the (possibly shortened) track to keep,
+    or None to drop it. Calling the step logs the count and stores it in ``last_``.
+    """
+
+    name = "step"
+    reason = ""
+
+    def apply(self, tracks: list[Track]) -> list[Track | None]:  # pragma: no cover
+        raise NotImplementedError
+
+    def __call__(self, tracks: Sequence[Track]) -> list[Track]:
+        tracks = list(tracks)
+        out = self.apply(tracks) if tracks else []
+        kept = [t for t in out if t is not None]
+        self.last_ = _record(self.name, len(tracks) - len(kept), len(tracks), self.reason)
+        return kept
+
+    def __repr__(self) -> str:
+        params = ", ".join(f"{k}={v!r}" for k, v in vars(self).items() if not k.endswith("_"))
+        return f"{type(self).__name__}({params})"
+
+
+class MinPoints(TrackStep):
+    """Drop tracks with fewer than ``n`` points (a path needs two)."""
+
+    name = "min_points"
+
+    def __init__(self, n: int = 2):
+        self.n = n
+
+    @property
+    def reason(self) -> str:
+        return f"fewer than {self.n} points"
+
+    def apply(self, tracks):
+        return [t if len(t) >= self.n else None for t in tracks]
+
+
+class CropToRegion(TrackStep):
+    """Restrict tracks to the scene's region.
+
+    ``mode="longest_run"`` keeps each track's longest run of consecutive points inside
+    the region (tracks with fewer than ``min_points`` inside are dropped);
+    ``mode="drop"`` drops every track with a point outside.
+    """
+
+    name = "crop"
+
+    def __init__(self, scene: Scene, mode: str = "longest_run", min_points: int = 2):
+        if mode not in ("longest_run", "drop"):
+            raise ValueError(f"crop mode must be 'longest_run' or 'drop', got {mode!r}")
+        self.scene = scene
+        self.mode = mode
+        self.min_points = min_points
+
+    @property
+    def reason(self) -> str:
+        if self.mode == "drop":
+            return "a point outside the region"
+        return f"fewer than {self.min_points} consecutive points inside the region"
+
+    def __repr__(self) -> str:
+        return f"CropToRegion(mode={self.mode!r}, min_points={self.min_points})"
+
+    def apply(self, tracks):
+        points, offsets = _concat(tracks)
+        inside = self.scene.in_region(points)
+        out: list[Track | None] = []
+        for i, t in enumerate(tracks):
+            m = inside[offsets[i] : offsets[i + 1]]
+            if m.all():
+                out.append(t)
+                continue
+            if self.mode == "drop" or not m.any():
+                out.append(None)
+                continue
+            # runs of True: start/end indices from the edges of the padded mask
+            edges = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
+            starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+            j = int(np.argmax(ends - starts))
+            a, b = int(starts[j]), int(ends[j])
+            if b - a < self.min_points:
+                out.append(None)
+                continue
+            out.append(Track(t.id, t.times[a:b], t.points[a:b], t.source))
+        return out
+
+
+class MaxGap(TrackStep):
+    """Drop tracks with a gap between consecutive observations longer than ``seconds``."""
+
+    name = "max_gap"
+
+    def __init__(self, seconds: float):
+        self.seconds = seconds
+
+    @property
+    def reason(self) -> str:
+        return f"an observation gap over {self.seconds:g} s"
+
+    def apply(self, tracks):
+        return [
+            t if len(t) < 2 or np.max(np.diff(t.times)) <= self.seconds else None for t in tracks
+        ]
+
+
+class BoundaryToBoundary(TrackStep):
+    """Keep tracks that start and end within ``eps`` of the region boundary."""
+
+    name = "boundary_to_boundary"
+
+    def __init__(self, scene: Scene, eps: float):
+        self.scene = scene
+        self.eps = eps
+
+    @property
+    def reason(self) -> str:
+        return f"start or end farther than {self.eps:g} from the region boundary"
+
+    def __repr__(self) -> str:
+        return f"BoundaryToBoundary(eps={self.eps!r})"
+
+    def apply(self, tracks):
+        ends = np.array([[t.points[0], t.points[-1]] for t in tracks])
+        d = self.scene.distance_to_boundary(ends.reshape(-1, 2)).reshape(-1, 2)
+        ok = (d <= self.eps).all(axis=1)
+        return [t if k else None for t, k in zip(tracks, ok, strict=True)]
+
+
+class MinDisplacement(TrackStep):
+    """Keep tracks whose start-to-end distance is over ``distance``."""
+
+    name = "min_displacement"
+
+    def __init__(self, distance: float):
+        self.distance = distance
+
+    @property
+    def reason(self) -> str:
+        return f"start-to-end distance <= {self.distance:g}"
+
+    def apply(self, tracks):
+        return [
+            t if np.hypot(*(t.points[-1] - t.points[0])) > self.distance else None for t in tracks
+        ]
+
+
+class MinPathLength(TrackStep):
+    """Keep tracks whose path length is over ``length``."""
+
+    name = "min_path_length"
+
+    def __init__(self, length: float):
+        self.length = length
+
+    @property
+    def reason(self) -> str:
+        return f"path length <= {self.length:g}"
+
+    def apply(self, tracks):
+        return [
+            t if np.hypot(*np.diff(t.points, axis=0).T).sum() > self.length else None
+            for t in tracks
+        ]
+
+
+class MonotoneProgress(TrackStep):
+    """Keep tracks with no step against the start-to-end direction (the authors' filter).
+
+    A step counts as against it when its projection on the unit start-to-end direction
+    is below ``-tolerance`` (metres); ``tolerance`` absorbs annotation jitter.
+    """
+
+    name = "monotone"
+
+    def __init__(self, tolerance: float = 0.0):
+        self.tolerance = tolerance
+
+    @property
+    def reason(self) -> str:
+        return f"a step backwards by more than {self.tolerance:g} along start-to-end"
+
+    def apply(self, tracks):
+        out = []
+        for t in tracks:
+            d = t.points[-1] - t.points[0]
+            n = np.hypot(*d)
+            if n == 0:
+                out.append(None)
+                continue
+            proj = np.diff(t.points, axis=0) @ (d / n)
+            out.append(t if proj.size == 0 or proj.min() >= -self.tolerance else None)
+        return out
+
+
+class AvoidObstacles(TrackStep):
+    """Drop tracks with an observed point inside an obstacle (annotation through it)."""
+
+    name = "avoid_obstacles"
+    reason = "a point inside an obstacle"
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+
+    def __repr__(self) -> str:
+        return "AvoidObstacles()"
+
+    def apply(self, tracks):
+        points, offsets = _concat(tracks)
+        hit = self.scene.in_obstacle(points).astype(np.int64)
+        cum = np.concatenate([[0], np.cumsum(hit)])
+        n_hit = cum[offsets[1:]] - cum[offsets[:-1]]
+        return [t if k == 0 else None for t, k in zip(tracks, n_hit, strict=True)]
+
+
+class Pipeline:
+    """Steps run in order; ``records_`` holds one ``{step, removed, kept, reason}`` each."""
+
+    def __init__(self, steps: Sequence[TrackStep]):
+        self.steps = list(steps)
+
+    def __call__(self, tracks: Sequence[Track]) -> list[Track]:
+        self.records_ = []
+        for step in self.steps:
+            tracks = step(tracks)
+            self.records_.append(dict(step.last_))
+        return list(tracks)
+
+
+def apply_filters(
+    tracks: Sequence[Track], steps: Sequence[TrackStep], info: dict | None = None
+) -> list[Track]:
+    """Run ``steps``; append their counts to ``info["steps"]`` when ``info`` is given."""
+    pipe = Pipeline(steps)
+    kept = pipe(tracks)
+    if info is not None:
+        info.setdefault("steps", []).extend(pipe.records_)
+    return kept
+
+
+def default_steps(
+    scene: Scene,
+    *,
+    crop: str | None = "longest_run",
+    max_gap: float | None = None,
+    boundary_eps: float | None = 2.0,
+    min_displacement: float | None = 10.0,
+    min_path_length: float | None = 10.0,
+    monotone: bool | float = False,
+    avoid_obstacles: bool = False,
+) -> list[TrackStep]:
+    """The paper's filters in order; a None/False argument leaves its step out.
+
+    ``monotone`` may be a tolerance in metres (True means 0).
+    """
+    steps: list[TrackStep] = [MinPoints(2)]
+    if crop:
+        steps.append(CropToRegion(scene, mode=crop))
+    if max_gap is not None:
+        steps.append(MaxGap(max_gap))
+    if boundary_eps is not None:
+        steps.append(BoundaryToBoundary(scene, boundary_eps))
+    if min_displacement is not None:
+        steps.append(MinDisplacement(min_displacement))
+    if min_path_length is not None:
+        steps.append(MinPathLength(min_path_length))
+    if monotone is not False and monotone is not None:
+        steps.append(MonotoneProgress(0.0 if monotone is True else float(monotone)))
+    if avoid_obstacles:
+        steps.append(AvoidObstacles(scene))
+    return steps
+
+
+# --- resampling ----------------------------------------------------------------------
+
+
+def _check_track(track: Track) -> None:
+    if len(track) < 2:
+        raise DataError(f"track {track.id} ({track.source}): needs at least 2 points to resample")
+    if np.any(np.diff(track.times) <= 0):
+        raise DataError(f"track {track.id} ({track.source}): times must strictly increase")
+
+
+def resample_normalized(track: Track, n_steps: int = 100, by: str = "time") -> np.ndarray:
+    """(T, 2) points uniform over the whole track: in time (the paper) or in sample index
+    (``by="index"``, the authors' code), linearly interpolated; ends kept exactly."""
+    _check_track(track)
+    if by == "time":
+        t = track.times
+    elif by == "index":
+        t = np.arange(len(track), dtype=np.float64)
+    else:
+        raise ValueError(f"by must be 'time' or 'index', got {by!r}")
+    grid = np.linspace(t[0], t[-1], n_steps)
+    return np.stack([np.interp(grid, t, track.points[:, k]) for k in (0, 1)], axis=-1)
+
+
+def resample_fixed_rate(
+    track: Track, n_steps: int, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 2) points every ``dt`` s from the first observation, and a (T,) validity mask.
+
+    Times after the last observation are not observed: those points hold the last
+    position and are marked False in the mask (for online prediction at a fixed rate).
+    """
+    _check_track(track)
+    if not dt > 0:
+        raise ValueError(f"dt must be positive, got {dt}")
+    grid = track.times[0] + dt * np.arange(n_steps)
+    # a tolerance so a last observation at t0 + k*dt up to rounding counts as reached
+    valid = grid <= track.times[-1] + 1e-9 * max(1.0, abs(track.times[-1]))
+    pts = np.stack([np.interp(grid, track.times, track.points[:, k]) for k in (0, 1)], -1)
+    return pts, valid
+
+
+def resample_tracks(
+    tracks: Sequence[Track], n_steps: int = 100, time_base: str = "normalized", dt: float = 0.8
+) -> tuple[np.ndarray, np.ndarray]:
+    """Resample many tracks: (N, T, 2) points and an (N, T) validity mask.
+
+    ``time_base``: "normalized" (uniform in time over each track), "index" (uniform in
+    sample index) or "fixed_rate" (every ``dt`` s; see :func:`resample_fixed_rate`).
+    """
+    if n_steps < 2:
+        raise ValueError(f"n_steps must be at least 2, got {n_steps}")
+    X = np.empty((len(tracks), n_steps, 2))
+    valid = np.ones((len(tracks), n_steps), dtype=bool)
+    for i, t in enumerate(tracks):
+        if time_base == "normalized":
+            X[i] = resample_normalized(t, n_steps, by="time")
+        elif time_base == "index":
+            X[i] = resample_normalized(t, n_steps, by="index")
+        elif time_base == "fixed_rate":
+            X[i], valid[i] = resample_fixed_rate(t, n_steps, dt)
+        else:
+            raise ValueError(
+                f"time_base must be 'normalized', 'index' or 'fixed_rate', got {time_base!r}"
+            )
+    return X, valid
+
+
+# --- word-level steps ----------------------------------------------------------------
+
+
+def drop_empty(data: TrajectorySet, info: dict | None = None) -> TrajectorySet:
+    """Remove trajectories with the empty signature () (the authors do)."""
+    keep = [i for i, w in enumerate(data.words) if len(w) > 0]
+    rec = _record("drop_empty", len(data) - len(keep), len(data), "empty signature ()")
+    if info is not None:
+        info.setdefault("steps", []).append(rec)
+    return data.subset(keep)
+
+
+_drop_empty_step = drop_empty  # build_dataset's flag of the same name shadows it
+
+
+def split_random(
+    data: TrajectorySet,
+    n_train: int | None = 5538,
+    n_test: int = 1000,
+    seed: int = 0,
+    info: dict | None = None,
+) -> tuple[TrajectorySet, TrajectorySet]:
+    """A seeded random split into ``n_train`` and ``n_test`` trajectories (the paper).
+
+    ``n_train=None`` puts every trajectory not in the test set into training; the rest
+    (when the two counts do not use everything) is logged as unused.
+    """
+    n = len(data)
+    if n_train is None:
+        n_train = n - n_test
+    if n_train < 1 or n_test < 1 or n_train + n_test > n:
+        raise DataError(
+            f"random split: asked for {n_train} train + {n_test} test trajectories but "
+            f"{n} passed the filters (lower n_train/n_test or relax the filters)"
+        )
+    perm = np.random.default_rng(seed).permutation(n)
+    train, test = np.sort(perm[:n_train]), np.sort(perm[n_train : n_train + n_test])
+    rec = _record("split_random", n - n_train - n_test, n, "not drawn for train or test")
+    if info is not None:
+        info.setdefault("steps", []).append(rec)
+    return data.subset(train), data.subset(test)
+
+
+def split_per_class(
+    data: TrajectorySet,
+    train_fraction: float = 0.8,
+    max_train: int | None = 100,
+    max_test: int | None = 20,
+    min_train: int = 100,
+    seed: int = 0,
+    info: dict | None = None,
+) -> tuple[TrajectorySet, TrajectorySet]:
+    """The authors' per-class split: each class shuffled and split ``train_fraction`` /
+    rest; classes whose train share is under ``min_train`` dropped; then at most
+    ``max_train`` train and ``max_test`` test kept per class."""
+    if not 0 < train_fraction < 1:
+        raise ValueError(f"train_fraction must be in (0, 1), got {train_fraction}")
+    rng = np.random.default_rng(seed)
+    by_class: dict[Word, list[int]] = {}
+    for i, w in enumerate(data.words):
+        by_class.setdefault(w, []).append(i)
+    train: list[int] = []
+    test: list[int] = []
+    dropped_classes: list[Word] = []
+    n_dropped = n_capped = 0
+    for w in sorted(by_class, key=lambda w: (len(w), w)):
+        idx = np.array(by_class[w])[rng.permutation(len(by_class[w]))]
+        n_tr = int(np.floor(train_fraction * len(idx)))
+        if n_tr < min_train:
+            dropped_classes.append(w)
+            n_dropped += len(idx)
+            continue
+        tr, te = idx[:n_tr], idx[n_tr:]
+        if max_train is not None:
+            tr = tr[:max_train]
+        if max_test is not None:
+            te = te[:max_test]
+        n_capped += len(idx) - len(tr) - len(te)
+        train.extend(tr.tolist())
+        test.extend(te.tolist())
+    n = len(data)
+    recs = [
+        _record(
+            "split_per_class_min_train",
+            n_dropped,
+            n,
+            f"{len(dropped_classes)} classes with under {min_train} train trajectories",
+        ),
+        _record(
+            "split_per_class_caps",
+            n_capped,
+            n - n_dropped,
+            f"over the caps of {max_train} train / {max_test} test per class",
+        ),
+    ]
+    if not train or not test:
+        raise DataError(
+            f"per-class split: no class has {min_train} train trajectories "
+            f"(largest class: {max((len(v) for v in by_class.values()), default=0)})"
+        )
+    if info is not None:
+        info.setdefault("steps", []).extend(recs)
+        info["dropped_classes"] = [format_word(w) for w in dropped_classes]
+    return data.subset(sorted(train)), data.subset(sorted(test))
+
+
+def _class_table(words: Sequence[Word]) -> dict[str, int]:
+    counts: dict[Word, int] = {}
+    for w in words:
+        counts[w] = counts.get(w, 0) + 1
+    order = sorted(counts.items(), key=lambda kv: (-kv[1], len(kv[0]), kv[0]))
+    return {format_word(w): c for w, c in order}
+
+
+def build_dataset(
+    tracks: Sequence[Track],
+    scene: Scene,
+    steps: Sequence[TrackStep],
+    *,
+    n_steps: int = 100,
+    time_base: str = "normalized",
+    dt: float = 0.8,
+    drop_empty: bool = False,
+    split: str = "random",
+    n_train: int | None = 5538,
+    n_test: int = 1000,
+    per_class_caps: tuple[int | None, int | None] = (100, 20),
+    min_class_train: int = 100,
+    train_fraction: float = 0.8,
+    seed: int = 0,
+) -> DatasetSplits:
+    """Filter raw tracks, resample them to ``n_steps`` points, label them with their
+    reduced h-signatures (of the resampled path, the one models see), optionally drop
+    the empty word, and split ("random": ``n_train``/``n_test``; "per_class": the
+    authors' recipe with ``per_class_caps`` = (train, test) caps and ``min_class_train``).
+
+    ``info`` holds ``steps`` (each step's removed/kept counts), ``n_read``, ``classes``
+    (after filtering), ``train_classes``, ``test_classes``, ``n_collisions`` (resampled
+    trajectories with a point inside an obstacle) and, for ``time_base="fixed_rate"``,
+    ``valid_steps`` per split (how many leading points were observed).
+    """
+    info: dict = {
+        "n_read": len(tracks),
+        "n_steps": n_steps,
+        "time_base": time_base,
+        "split": split,
+        "seed": seed,
+    }
+    kept = apply_filters(tracks, steps, info)
+    if not kept:
+        raise DataError(
+            f"no track passed the filters ({len(tracks)} read); counts: "
+            + ", ".join(f"{r['step']} -{r['removed']}" for r in info["steps"])
+        )
+    X, valid = resample_tracks(kept, n_steps, time_base, dt)
+    words = signatures(X, scene, on_collision="ignore")
+    collide = scene.in_obstacle(X).any(axis=1) if scene.n_obstacles else np.zeros(len(X), bool)
+    info["n_collisions"] = int(collide.sum())
+    if collide.any():
+        log.info(
+            "%d of %d resampled trajectories have a point inside an obstacle (kept; "
+            "AvoidObstacles drops them)", int(collide.sum()), len(X)
+        )
+    ids = [t.id for t in kept]
+    if len(set(ids)) != len(ids):
+        dup = next(i for i, c in Counter(ids).items() if c > 1)
+        raise DataError(f"track id {dup!r} occurs more than once; ids must be unique")
+    durations = np.array([t.times[-1] - t.times[0] for t in kept])
+    data = TrajectorySet(X, words, scene, ids=ids, durations=durations)
+    n_valid = dict(zip(data.ids, valid.sum(axis=1).tolist(), strict=True))
+    info["classes"] = _class_table(data.words)
+    if drop_empty:
+        data = _drop_empty_step(data, info)
+    if split == "random":
+        train, test = split_random(data, n_train, n_test, seed, info)
+    elif split == "per_class":
+        max_train, max_test = per_class_caps
+        train, test = split_per_class(
+            data, train_fraction, max_train, max_test, min_class_train, seed, info
+        )
+    else:
+        raise ValueError(f"split must be 'random' or 'per_class', got {split!r}")
+    info["train_classes"] = _class_table(train.words)
+    info["test_classes"] = _class_table(test.words)
+    if time_base == "fixed_rate":
+        info["valid_steps"] = {
+            "train": np.array([n_valid[i] for i in train.ids]),
+            "test": np.array([n_valid[i] for i in test.ids]),
+        }
+    return DatasetSplits(train, test, info)

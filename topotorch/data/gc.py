@@ -1,0 +1,268 @@
+"""Grand Central Station concourse pedestrians (OpenTraj layout).
+
+The root holds ``Annotation/NNNNNN.txt`` (one pedestrian per file, whitespace-separated
+numbers read as ``(x_px, y_px, frame)`` triplets on a 1920x1080 image, 25 fps) and
+``H.json`` (``{"homog": 3x3}``, pixels to metres). Times are ``frame / 25`` seconds.
+
+``H.json`` takes pixels in (row, column) = (y_px, x_px) order: so applied, walking speeds
+are uniform over the image (median 1.3 to 1.5 m/s in each ninth of it) and the booth comes
+out round; applied to (x_px, y_px) they range from 0.3 to 2.1 m/s, as no ground-plane
+mapping would give. ``read_gc_annotations(..., homography_input="xy")`` gives the other.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from topotorch.data.filters import build_dataset, default_steps, load_scene
+from topotorch.data.trajectories import DatasetSplits, Track
+from topotorch.topology.scene import Scene
+
+__all__ = [
+    "FPS",
+    "IMAGE_SIZE",
+    "apply_homography",
+    "default_gc_scene_path",
+    "load_homography",
+    "make_gc_dataset",
+    "read_gc_annotations",
+]
+
+log = logging.getLogger(__name__)
+
+FPS = 25.0
+IMAGE_SIZE = (1920, 1080)  # width, height in pixels
+
+
+def default_gc_scene_path() -> Path:
+    """``conf/scenes/gc.yaml`` of the source tree this package was installed from."""
+    return Path(__file__).resolve().parents[2] / "conf" / "scenes" / "gc.yaml"
+
+
+def _line_of_token(raw: bytes, index: int) -> int:
+    """1-based line number of the ``index``-th whitespace-separated token of ``raw``."""
+    seen = 0
+    for lineno, line in enumerate(raw.splitlines(), start=1):
+        n = len(line.split())
+        if seen + n > index:
+            return lineno
+        seen += n
+    return max(1, len(raw.splitlines()))
+
+
+def _parse_annotation(raw: bytes, source: str) -> np.ndarray:
+    """Parse one annotation file into an (n, 3) float64 array, with located errors."""
+    tokens = raw.split()
+    try:
+        values = np.array(tokens, dtype=np.float64)
+    except ValueError:
+        for i, tok in enumerate(tokens):
+            try:
+                float(tok)
+            except ValueError:
+                raise ValueError(
+                    f"{source}:{_line_of_token(raw, i)}: expected a number, got "
+                    f"{tok.decode(errors='replace')!r}"
+                ) from None
+        raise  # pragma: no cover - float() and np.array disagree only on exotic input
+    if len(values) == 0:
+        raise ValueError(f"{source}:1: empty annotation file (expected x y frame triplets)")
+    if len(values) % 3:
+        raise ValueError(
+            f"{source}:{_line_of_token(raw, len(values) - 1)}: {len(values)} numbers is not "
+            "a multiple of 3 (expected x y frame triplets)"
+        )
+    bad = np.flatnonzero(~np.isfinite(values))
+    if len(bad):
+        raise ValueError(
+            f"{source}:{_line_of_token(raw, int(bad[0]))}: non-finite value "
+            f"{tokens[bad[0]].decode(errors='replace')!r}"
+        )
+    rows = values.reshape(-1, 3)
+    steps = np.diff(rows[:, 2])
+    back = np.flatnonzero(steps <= 0)
+    if len(back):
+        j = int(back[0]) + 1
+        raise ValueError(
+            f"{source}:{_line_of_token(raw, 3 * j + 2)}: frame {rows[j, 2]:g} does not "
+            f"increase (previous frame {rows[j - 1, 2]:g})"
+        )
+    return rows
+
+
+def load_homography(root: str | os.PathLike) -> np.ndarray:
+    """The 3x3 pixel-to-metre homography of ``root/H.json`` (key ``homog``), checked."""
+    path = Path(root) / "H.json"
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no homography file (expected H.json)") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}:{err.lineno}: not valid JSON ({err.msg})") from None
+    if not isinstance(data, dict) or "homog" not in data:
+        raise ValueError(f"{path}: expected an object with key 'homog' (a 3x3 matrix)")
+    try:
+        H = np.asarray(data["homog"], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: 'homog' is not a numeric 3x3 matrix") from None
+    if H.shape != (3, 3) or not np.all(np.isfinite(H)):
+        raise ValueError(f"{path}: 'homog' must be a finite 3x3 matrix, got shape {H.shape}")
+    check_homography(H, IMAGE_SIZE[::-1], where=str(path))
+    return H
+
+
+def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Map (..., 2) points through ``H`` with the homogeneous division."""
+    points = np.asarray(points, dtype=np.float64)
+    w = points[..., 0] * H[2, 0] + points[..., 1] * H[2, 1] + H[2, 2]
+    if np.any(np.abs(w) < 1e-12):
+        raise ValueError("homography maps a point to infinity (w = 0): it is behind the horizon")
+    x = (points[..., 0] * H[0, 0] + points[..., 1] * H[0, 1] + H[0, 2]) / w
+    y = (points[..., 0] * H[1, 0] + points[..., 1] * H[1, 1] + H[1, 2]) / w
+    return np.stack([x, y], axis=-1)
+
+
+def check_homography(H: np.ndarray, image_size: Sequence[int], where: str = "homography") -> None:
+    """Check that ``H`` maps the image sensibly: the horizon stays outside the image and
+    the image becomes a convex quadrilateral of plausible size (0.5 m to 10 km a side).
+
+    ``image_size`` is the extent of the first and second input coordinates.
+    """
+    width, height = image_size
+    corners = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float64)
+    w = corners @ H[2, :2] + H[2, 2]
+    if not (np.all(w > 0) or np.all(w < 0)):
+        raise ValueError(f"{where}: the horizon (w = 0) crosses the {width}x{height} image")
+    quad = apply_homography(H, corners)
+    edges = np.roll(quad, -1, axis=0) - quad
+    sides = np.linalg.norm(edges, axis=1)
+    if np.any(sides < 0.5) or np.any(sides > 1e4):
+        raise ValueError(
+            f"{where}: image sides map to {np.round(sides, 2).tolist()} m, not a plausible scene"
+        )
+    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(
+        edges, -1, axis=0
+    )[:, 0]
+    if not (np.all(turns > 0) or np.all(turns < 0)):
+        raise ValueError(f"{where}: the image maps to a non-convex quadrilateral")
+
+
+def read_gc_annotations(
+    root: str | os.PathLike,
+    *,
+    limit: int | None = None,
+    homography: np.ndarray | None = None,
+    homography_input: str = "yx",
+) -> list[Track]:
+    """Read ``root/Annotation/*.txt`` into tracks in metres (sorted by file name).
+
+    ``limit`` reads only the first files (for quick looks and tests); ``homography``
+    overrides ``root/H.json``; ``homography_input`` is the pixel order it takes ("yx":
+    row, column, right for ``H.json``; "xy"). Times are ``frame / 25`` s.
+    """
+    if homography_input not in ("yx", "xy"):
+        raise ValueError(f"homography_input must be 'yx' or 'xy', got {homography_input!r}")
+    cols = [1, 0] if homography_input == "yx" else [0, 1]
+    root = Path(root)
+    folder = root / "Annotation"
+    if not folder.is_dir():
+        raise FileNotFoundError(
+            f"{folder}: no Annotation folder (expected the Grand Central dataset root)"
+        )
+    if homography is None:
+        H = load_homography(root)
+    else:
+        H = np.asarray(homography, dtype=np.float64)
+        check_homography(H, IMAGE_SIZE if homography_input == "xy" else IMAGE_SIZE[::-1])
+    names = sorted(n for n in os.listdir(folder) if n.endswith(".txt"))
+    if limit is not None:
+        names = names[:limit]
+    if not names:
+        raise FileNotFoundError(f"{folder}: no .txt annotation files")
+    tracks = []
+    for name in names:
+        path = folder / name
+        with open(path, "rb") as fh:
+            rows = _parse_annotation(fh.read(), str(path))
+        tracks.append(
+            Track(
+                id=name[:-4],
+                times=rows[:, 2] / FPS,
+                points=apply_homography(H, rows[:, cols]),
+                source=str(path),
+            )
+        )
+    log.info("read %d Grand Central tracks from %s", len(tracks), folder)
+    return tracks
+
+
+def make_gc_dataset(
+    root: str | os.PathLike,
+    scene: str | os.PathLike | Scene | None = None,
+    *,
+    n_steps: int = 100,
+    time_base: str = "normalized",
+    dt: float = 0.8,
+    crop: str = "longest_run",
+    max_gap: float | None = 8.0,
+    boundary_eps: float = 2.0,
+    min_displacement: float = 10.0,
+    min_path_length: float = 10.0,
+    monotone: bool = False,
+    drop_empty: bool = False,
+    split: str = "random",
+    n_train: int | None = 5538,
+    n_test: int = 1000,
+    per_class_caps: tuple[int, int] = (100, 20),
+    min_class_train: int = 100,
+    train_fraction: float = 0.8,
+    limit: int | None = None,
+    seed: int = 0,
+) -> DatasetSplits:
+    """Grand Central tracks, filtered as in the paper, resampled, labelled, and split.
+
+    Defaults (metres, seconds) fit the concourse: tracks are cropped to the walkable
+    region (their longest run inside it); a track with an annotation gap over ``max_gap``
+    s is dropped (some identities are reused minutes apart); start and end within
+    ``boundary_eps`` = 2 m of the region boundary (the paper's ATC value; the annotation
+    stops about a step short of the image edge); displacement and path length over 10 m
+    (the paper's ATC values; the booth is 4 m to 6 m across, so shorter walks cannot go
+    round it). See :func:`topotorch.data.filters.build_dataset` for the other arguments.
+    ``info`` records the count removed by every step.
+    """
+    scene_obj = load_scene(scene if scene is not None else default_gc_scene_path())
+    tracks = read_gc_annotations(root, limit=limit)
+    steps = default_steps(
+        scene_obj,
+        crop=crop,
+        max_gap=max_gap,
+        boundary_eps=boundary_eps,
+        min_displacement=min_displacement,
+        min_path_length=min_path_length,
+        monotone=monotone,
+    )
+    splits = build_dataset(
+        tracks,
+        scene_obj,
+        steps,
+        n_steps=n_steps,
+        time_base=time_base,
+        dt=dt,
+        drop_empty=drop_empty,
+        split=split,
+        n_train=n_train,
+        n_test=n_test,
+        per_class_caps=per_class_caps,
+        min_class_train=min_class_train,
+        train_fraction=train_fraction,
+        seed=seed,
+    )
+    splits.info["source"] = str(Path(root))
+    return splits
+
