@@ -147,6 +147,7 @@ class CropToRegion(TrackStep):
         points, offsets = _concat(tracks)
         inside = self.scene.in_region(points)
         out: list[Track | None] = []
+        self.n_shortened_ = 0
         for i, t in enumerate(tracks):
             m = inside[offsets[i] : offsets[i + 1]]
             if m.all():
@@ -164,6 +165,8 @@ class CropToRegion(TrackStep):
                 out.append(None)
                 continue
             out.append(Track(t.id, t.times[a:b], t.points[a:b], t.source))
+            self.n_shortened_ += 1
+        log.info("crop: shortened %d tracks to their longest run inside", self.n_shortened_)
         return out
 
 

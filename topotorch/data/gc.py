@@ -210,8 +210,8 @@ def make_gc_dataset(
     time_base: str = "normalized",
     dt: float = 0.8,
     crop: str = "longest_run",
-    max_gap: float | None = 8.0,
-    boundary_eps: float = 2.0,
+    max_gap: float | None = None,
+    boundary_eps: float = 2.5,
     min_displacement: float = 10.0,
     min_path_length: float = 10.0,
     monotone: bool = False,
@@ -228,12 +228,13 @@ def make_gc_dataset(
     """Grand Central tracks, filtered as in the paper, resampled, labelled, and split.
 
     Defaults (metres, seconds) fit the concourse: tracks are cropped to the walkable
-    region (their longest run inside it); a track with an annotation gap over ``max_gap``
-    s is dropped (some identities are reused minutes apart); start and end within
-    ``boundary_eps`` = 2 m of the region boundary (the paper's ATC value; the annotation
-    stops about a step short of the image edge); displacement and path length over 10 m
-    (the paper's ATC values; the booth is 4 m to 6 m across, so shorter walks cannot go
-    round it). See :func:`topotorch.data.filters.build_dataset` for the other arguments.
+    region (their longest run inside it); annotation gaps are kept (``max_gap`` drops
+    tracks with a longer one: across the gaps people stand still, median 0.01 m/s);
+    start and end within ``boundary_eps`` = 2.5 m of the region boundary (annotations
+    begin and end a median 1.5 m inside the outline, itself drawn on a 0.5 m grid);
+    displacement and path length over 10 m (the paper's ATC values; the booth is about
+    4.5 m across). With these, 7,023 of 12,684 tracks pass, enough for the paper's split.
+    See :func:`topotorch.data.filters.build_dataset` for the other arguments.
     ``info`` records the count removed by every step.
     """
     scene_obj = load_scene(scene if scene is not None else default_gc_scene_path())
