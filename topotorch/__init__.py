@@ -1,3 +1,19 @@
 """topotorch: topology-informed trajectory prediction with homotopy classes."""
 
 __version__ = "0.1.0"
+
+
+def load(path):
+    """Restore a fitted model file written by ``train.py`` (see :mod:`topotorch.predictor`)."""
+    from topotorch.predictor import load as _load
+
+    return _load(path)
+
+
+def __getattr__(name):
+    # heavy submodules load on first use
+    if name in ("TopologyInformedPredictor", "NaivePredictor"):
+        from topotorch import predictor
+
+        return getattr(predictor, name)
+    raise AttributeError(f"module 'topotorch' has no attribute {name!r}")

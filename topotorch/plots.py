@@ -67,3 +67,103 @@ def plot_dataset(data, path=None, title: str = "", max_per_class: int = 200):
     if path is not None:
         save(fig, path)
     return fig
+
+
+# --------------------------------------------------------------------------- results
+METHOD_STYLE = {"ours": ("tab:green", "topology-informed"), "naive": ("tab:red", "naive GMM")}
+
+
+def plot_horizon_metrics(result, path=None, metrics=("ade", "amd", "kld"), title: str = ""):
+    """The paper's Fig. 6: medians (markers) and 25-75% bars over the observed horizon."""
+    fig, axes = plt.subplots(len(metrics), 1, figsize=(6, 2.3 * len(metrics)), sharex=True)
+    axes = np.atleast_1d(axes)
+    x = result.fractions * 100
+    offsets = {"ours": 0.6, "naive": -0.6}
+    for ax, name in zip(axes, metrics, strict=True):
+        for method, values in result.methods.items():
+            color, label = METHOD_STYLE.get(method, ("tab:blue", method))
+            q25, q50, q75 = np.quantile(values[name], [0.25, 0.5, 0.75], axis=0)
+            xm = x + offsets.get(method, 0.0)
+            ax.errorbar(xm, q50, yerr=[q50 - q25, q75 - q50], fmt="o", ms=3, capsize=2,
+                        color=color, label=label)
+        ax.set_ylabel(name.upper())
+        if name in ("amd", "amd_sqrt", "nll") and all(
+            (v[name] > 0).all() for v in result.methods.values()
+        ):
+            ax.set_yscale("log")  # early horizons dwarf the rest
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("observed horizon (% of T)")
+    if title:
+        axes[0].set_title(title)
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def _draw_mixture(ax, mixture, b: int, colors, min_weight: float = 0.01):
+    w = mixture.weights[b]
+    order = np.argsort(w)
+    for c in order:
+        if w[c] < min_weight:
+            continue
+        cls = mixture.component_class[c]
+        color = colors.get(cls, "tab:blue") if cls >= 0 else plt.get_cmap("tab20")(c % 20)
+        mean = mixture.means[b, c]
+        std = np.sqrt(np.clip(np.trace(mixture.covs[b, c], axis1=-2, axis2=-1) / 2, 0, None))
+        tangent = np.gradient(mean, axis=0)
+        normal = np.stack([-tangent[:, 1], tangent[:, 0]], 1)
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+        upper, lower = mean + normal * std[:, None], mean - normal * std[:, None]
+        ring = np.vstack([upper, lower[::-1]])
+        alpha = float(np.clip(w[c], 0.05, 1.0))
+        ax.fill(ring[:, 0], ring[:, 1], color=color, alpha=0.25 * alpha, lw=0)
+        ax.plot(mean[:, 0], mean[:, 1], color=color, alpha=alpha, lw=1.2)
+
+
+def plot_snapshots(scene, truth, mixtures_by_method: dict, horizons, path=None,
+                   classes=None, title: str = ""):
+    """Fig. 5 style: one test trajectory at several horizons, one row per method.
+
+    ``mixtures_by_method[method][i]`` is the (batch of one) mixture at ``horizons[i]``.
+    """
+    methods = list(mixtures_by_method)
+    fig, axes = plt.subplots(len(methods), len(horizons),
+                             figsize=(2.6 * len(horizons), 2.6 * len(methods)), squeeze=False)
+    colors = {i: plt.get_cmap("tab10")(i % 10) for i in range(len(classes or []))}
+    for r, method in enumerate(methods):
+        for c, t in enumerate(horizons):
+            ax = axes[r, c]
+            plot_scene(scene, ax)
+            _draw_mixture(ax, mixtures_by_method[method][c], 0, colors)
+            ax.plot(truth[:, 0], truth[:, 1], "k--", lw=0.8)
+            ax.plot(truth[:t, 0], truth[:t, 1], "k-", lw=1.6)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            label = METHOD_STYLE.get(method, (None, method))[1]
+            ax.set_title(f"{label}, t={t}", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def plot_class_probabilities(probs: np.ndarray, candidates, path=None, title: str = "",
+                             truth=None, max_classes: int = 8):
+    """Fig. 4 style: P(h | p_t) of each candidate over the observed horizon t."""
+    fig, ax = plt.subplots(figsize=(6, 3))
+    t = np.arange(1, len(probs) + 1)
+    top = np.argsort(-probs.max(axis=0))[:max_classes]
+    for i in top:
+        lw = 2.5 if truth is not None and candidates[i] == truth else 1.2
+        ax.plot(t, probs[:, i], lw=lw, label=word_label(candidates[i]))
+    ax.set_xlabel("observed points t")
+    ax.set_ylabel("P(h | p_t)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(title or (f"class probabilities (true class {word_label(truth)})"
+                           if truth is not None else "class probabilities"))
+    if path is not None:
+        save(fig, path)
+    return fig

@@ -1,0 +1,8 @@
+# The paper's synthetic dataset: grid shortest paths around two obstacles, classes (), (1), (1, 2).
+defaults:
+  - toy_schema
+  - _self_
+n: 1000
+seed: ${seed}
+n_steps: 50
+test_fraction: 0.2

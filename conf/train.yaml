@@ -1,0 +1,36 @@
+# python train.py highlevel=vomp lowlevel=gmm [dataset=toy] [seed=0]
+defaults:
+  - train_schema
+  - dataset: toy
+  - highlevel: vomp
+  - lowlevel: gmm
+  - baseline: naive_gmm
+  - trainer: cpu
+  - _self_
+  - experiment: null
+
+name: ${hydra:runtime.choices.highlevel}-${hydra:runtime.choices.lowlevel}
+seed: 0
+obs_noise: 0.1          # sigma^2 of the observation noise (m^2), in likelihood and conditioning
+save_model: true
+optimized_metric: methods.ours.ade.50%   # a path into metrics.json, returned to sweepers
+
+evaluation:
+  step_fraction: 0.05   # evaluate at every 5% of T
+  k: 5                  # minADE_k / minFDE_k
+  progress: true        # progress bars (always off in multirun)
+  figures: true
+  snapshot_index: 0
+  snapshot_fractions: [0.1, 0.3, 0.5, 0.7, 0.9]
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/${hydra:runtime.choices.dataset}/${name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  callbacks:
+    sweep_summary:
+      _target_: topotorch.pipeline.callbacks.SweepSummary

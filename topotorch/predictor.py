@@ -1,0 +1,130 @@
+"""Where the two levels meet: P(h | p) from a high-level predictor weights a low-level expert."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from topotorch.data.trajectories import TrajectorySet
+from topotorch.errors import DataError, SceneError
+from topotorch.io import load_file, save_file
+from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.topology.scene import Scene
+from topotorch.topology.signature import partial_signatures
+from topotorch.topology.words import Word
+
+
+def _check_queries(Y: np.ndarray, t_obs: int, n_steps: int) -> np.ndarray:
+    Y = np.asarray(Y, dtype=np.float64)
+    if Y.ndim == 2:
+        Y = Y[None]
+    if Y.ndim != 3 or Y.shape[-1] != 2:
+        raise DataError(f"queries must have shape (B, t, 2), got {Y.shape}")
+    if not 0 <= t_obs <= n_steps:
+        raise DataError(f"t_obs must be in [0, {n_steps}], got {t_obs}")
+    if Y.shape[1] < t_obs:
+        raise DataError(f"t_obs={t_obs} but the queries have only {Y.shape[1]} points")
+    if not np.isfinite(Y[:, :t_obs]).all():
+        raise DataError("observed points contain NaN or inf")
+    return Y
+
+
+class TopologyInformedPredictor:
+    """The paper's model: P(X | p, Y_obs) = sum_h P(h | p) P(X | h, Y_obs).
+
+    ``highlevel`` is any :class:`~topotorch.highlevel.base.HighLevelPredictor`,
+    ``lowlevel`` any :class:`~topotorch.lowlevel.base.LowLevelExpert`.
+    """
+
+    def __init__(self, highlevel, lowlevel):
+        self.highlevel = highlevel
+        self.lowlevel = lowlevel
+
+    def fit(self, data: TrajectorySet) -> TopologyInformedPredictor:
+        self.scene_ = data.scene
+        self.highlevel.fit(data.words, alphabet=data.scene.alphabet)
+        self.lowlevel.fit(data.trajectories, data.words)
+        self.n_steps_ = data.n_steps
+        return self
+
+    @property
+    def candidates_(self) -> list[Word]:
+        return self.highlevel.candidates_
+
+    def check_scene(self, scene: Scene) -> None:
+        if not self.scene_.same_as(scene):
+            raise SceneError(
+                f"the model was trained on scene {self.scene_.name or '(unnamed)'} "
+                f"({self.scene_.n_obstacles} obstacles) but is used with scene "
+                f"{scene.name or '(unnamed)'} ({scene.n_obstacles} obstacles): the letters of "
+                "the two scenes do not mean the same thing"
+            )
+
+    def partial_words(self, Y: np.ndarray, t_obs: int) -> list[Word]:
+        """The reduced partial signature of each query's first ``t_obs`` points."""
+        if t_obs == 0:
+            return [()] * len(Y)
+        return [p[-1] for p in partial_signatures(list(Y[:, :t_obs]), self.scene_)]
+
+    def class_probs(self, partials: Sequence[Word]) -> np.ndarray:
+        """P(h | p): (B, len(candidates_))."""
+        return self.highlevel.predict_proba(partials)
+
+    def posterior(self, Y: np.ndarray, t_obs: int) -> TrajectoryMixture:
+        """The mixture over whole trajectories given the first ``t_obs`` points of each query."""
+        Y = _check_queries(Y, t_obs, self.n_steps_)
+        probs = self.class_probs(self.partial_words(Y, t_obs))
+        return self.lowlevel.posterior(Y, t_obs, probs, candidates=self.candidates_)
+
+    # --------------------------------------------------------------- storage
+    def save(self, path: str | os.PathLike, baseline=None, meta: dict | None = None) -> None:
+        """One file with both levels, the scene, an optional baseline and metadata."""
+        save_file(
+            path,
+            "TopologyInformedPredictor",
+            {
+                "scene": self.scene_.to_dict(),
+                "n_steps": int(self.n_steps_),
+                "highlevel": self.highlevel,
+                "lowlevel": self.lowlevel,
+                "baseline": None if baseline is None else baseline.expert,
+                "meta": meta or {},
+            },
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> TopologyInformedPredictor:
+        data = load_file(path, kind="TopologyInformedPredictor")
+        model = cls(data["highlevel"], data["lowlevel"])
+        model.scene_ = Scene.from_dict(data["scene"], source=str(path))
+        model.n_steps_ = int(data["n_steps"])
+        model.meta = data.get("meta", {})
+        model.baseline = None
+        if data.get("baseline") is not None:
+            model.baseline = NaivePredictor(data["baseline"])
+            model.baseline.scene_, model.baseline.n_steps_ = model.scene_, model.n_steps_
+        return model
+
+
+class NaivePredictor:
+    """The paper's baseline: one mixture over all trajectories, no topology."""
+
+    def __init__(self, expert):
+        self.expert = expert
+
+    def fit(self, data: TrajectorySet) -> NaivePredictor:
+        self.scene_ = data.scene
+        self.n_steps_ = data.n_steps
+        self.expert.fit(data.trajectories, data.words)
+        return self
+
+    def posterior(self, Y: np.ndarray, t_obs: int) -> TrajectoryMixture:
+        Y = _check_queries(Y, t_obs, self.n_steps_)
+        return self.expert.posterior(Y, t_obs)
+
+
+def load(path: str | os.PathLike) -> TopologyInformedPredictor:
+    """Restore a model written by :meth:`TopologyInformedPredictor.save` (no config needed)."""
+    return TopologyInformedPredictor.load(path)
