@@ -122,6 +122,7 @@ def _quiet_and_isolated() -> Iterator[None]:
             warnings.filterwarnings("ignore", category=PossibleUserWarning)
             warnings.filterwarnings("ignore", message=".*does not have many workers.*")
             warnings.filterwarnings("ignore", message=".*GPU available but not used.*")
+            warnings.filterwarnings("ignore", message=".*treespec.*")  # Lightning vs torch
             yield
     finally:
         for lg, lv in zip(loggers, levels, strict=True):
