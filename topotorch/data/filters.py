@@ -441,16 +441,20 @@ _drop_empty_step = drop_empty  # build_dataset's flag of the same name shadows i
 def split_random(
     data: TrajectorySet,
     n_train: int | None = 5538,
-    n_test: int = 1000,
+    n_test: int | None = 1000,
     seed: int = 0,
     info: dict | None = None,
+    test_fraction: float = 0.2,
 ) -> tuple[TrajectorySet, TrajectorySet]:
     """A seeded random split into ``n_train`` and ``n_test`` trajectories (the paper).
 
-    ``n_train=None`` puts every trajectory not in the test set into training; the rest
-    (when the two counts do not use everything) is logged as unused.
+    ``n_test=None`` holds out ``test_fraction`` of them; ``n_train=None`` puts every
+    trajectory not in the test set into training; the rest (when the two counts do not
+    use everything) is logged as unused.
     """
     n = len(data)
+    if n_test is None:
+        n_test = max(1, int(round(test_fraction * n)))
     if n_train is None:
         n_train = n - n_test
     if n_train < 1 or n_test < 1 or n_train + n_test > n:
@@ -548,7 +552,8 @@ def build_dataset(
     drop_empty: bool = False,
     split: str = "random",
     n_train: int | None = 5538,
-    n_test: int = 1000,
+    n_test: int | None = 1000,
+    test_fraction: float = 0.2,
     per_class_caps: tuple[int | None, int | None] = (100, 20),
     min_class_train: int = 100,
     train_fraction: float = 0.8,
@@ -597,7 +602,7 @@ def build_dataset(
     if drop_empty:
         data = _drop_empty_step(data, info)
     if split == "random":
-        train, test = split_random(data, n_train, n_test, seed, info)
+        train, test = split_random(data, n_train, n_test, seed, info, test_fraction)
     elif split == "per_class":
         max_train, max_test = per_class_caps
         train, test = split_per_class(

@@ -1,0 +1,219 @@
+"""Bring your own recordings: a CSV of (time, agent id, x, y) rows plus any scene YAML.
+
+Rows may come in any order (they are grouped by agent and sorted by time); a header is
+detected or stated; columns are chosen by name (with a header) or by index; the
+delimiter is sniffed unless given. Errors name the file and line.
+"""
+
+from __future__ import annotations
+
+import csv as _csv
+import logging
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from topotorch.data.filters import build_dataset, default_steps, load_scene
+from topotorch.data.trajectories import DatasetSplits, Track
+from topotorch.errors import DataError
+from topotorch.topology.scene import Scene
+
+__all__ = ["make_csv_dataset", "read_csv_tracks"]
+
+log = logging.getLogger(__name__)
+
+Column = int | str
+
+
+def _sniff(sample: str) -> str | None:
+    """The delimiter of ``sample``: one of , ; tab |, or None for runs of whitespace."""
+    lines = [ln for ln in sample.splitlines() if ln.strip()][:20]
+    for d in (",", ";", "\t", "|"):
+        counts = {ln.count(d) for ln in lines}
+        if len(counts) == 1 and counts.pop() > 0:
+            return d
+    return None
+
+
+def _split(line: str, delimiter: str | None) -> list[str]:
+    if delimiter is None:
+        return line.split()
+    return [f.strip() for f in next(_csv.reader([line], delimiter=delimiter))]
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def read_csv_tracks(
+    path: str | os.PathLike,
+    *,
+    time: Column = 0,
+    agent: Column = 1,
+    x: Column = 2,
+    y: Column = 3,
+    delimiter: str | None = "auto",
+    header: bool | None = None,
+    scale: float = 1.0,
+    id_prefix: str = "",
+) -> list[Track]:
+    """Tracks from a CSV: one row per observation, ``scale`` times x, y in metres.
+
+    ``time``/``agent``/``x``/``y`` are column indices (from 0) or header names;
+    ``delimiter="auto"`` sniffs it (None: whitespace); ``header=None`` detects one (the
+    first line has a non-numeric time, x or y). An agent's rows must have distinct times.
+    Tracks come sorted by first time; ids are ``id_prefix + agent``.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise FileNotFoundError(f"{path}: cannot read ({err.strerror})") from None
+    lines = text.splitlines()
+    first = next((i for i, ln in enumerate(lines) if ln.strip()), None)
+    if first is None:
+        raise DataError(f"{path}: empty file (expected time, agent, x, y rows)")
+    if delimiter == "auto":
+        delimiter = _sniff("\n".join(lines[first : first + 20]))
+    names = _split(lines[first], delimiter)
+    by_name = any(isinstance(c, str) for c in (time, agent, x, y))
+    if header is None:
+        header = by_name or not all(
+            _is_number(names[c]) for c in (time, x, y) if isinstance(c, int) and c < len(names)
+        )
+    cols = []
+    for what, c in (("time", time), ("agent", agent), ("x", x), ("y", y)):
+        if isinstance(c, str):
+            if not header:
+                raise DataError(f"{path}: column {what}={c!r} given by name but no header")
+            if c not in names:
+                raise DataError(f"{path}:{first + 1}: no column {c!r} for {what} in header {names}")
+            c = names.index(c)
+        cols.append(int(c))
+    start = first + 1 if header else first
+    t_col, a_col, x_col, y_col = cols
+    need = max(cols) + 1
+    times, xs, ys, agents, rows = [], [], [], [], []
+    for lineno in range(start, len(lines)):
+        line = lines[lineno]
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        f = _split(line, delimiter)
+        if len(f) < need:
+            raise DataError(
+                f"{path}:{lineno + 1}: {len(f)} fields, expected at least {need} "
+                f"(delimiter {delimiter!r})"
+            )
+        try:
+            tv, xv, yv = float(f[t_col]), float(f[x_col]), float(f[y_col])
+        except ValueError:
+            bad = next(f[c] for c in (t_col, x_col, y_col) if not _is_number(f[c]))
+            raise DataError(f"{path}:{lineno + 1}: expected a number, got {bad!r}") from None
+        if not np.isfinite([tv, xv, yv]).all():
+            raise DataError(f"{path}:{lineno + 1}: time, x and y must be finite")
+        times.append(tv)
+        xs.append(xv)
+        ys.append(yv)
+        agents.append(f[a_col])
+        rows.append(lineno + 1)
+    if not times:
+        raise DataError(f"{path}: no data rows")
+    return _group(
+        np.array(times), np.stack([xs, ys], -1) * scale, agents, np.array(rows), path, id_prefix
+    )
+
+
+def _group(times, points, agents, rows, path, id_prefix) -> list[Track]:
+    # normalise numeric ids so "7" and "7.0" name one agent
+    keys = [str(int(float(a))) if _is_number(a) and float(a).is_integer() else a for a in agents]
+    uniq, inv = np.unique(np.array(keys, dtype=object), return_inverse=True)
+    order = np.lexsort((times, inv))
+    inv_s, t_s = inv[order], times[order]
+    dup = np.flatnonzero((np.diff(inv_s) == 0) & (np.diff(t_s) <= 0))
+    if len(dup):
+        a, b = order[dup[0]], order[dup[0] + 1]
+        raise DataError(
+            f"{path}:{rows[b]}: agent {keys[b]!r} has two rows at time {times[b]:g} "
+            f"(the other on line {rows[a]})"
+        )
+    bounds = np.flatnonzero(np.diff(inv_s)) + 1
+    tracks = []
+    for idx in np.split(order, bounds):
+        tracks.append(
+            Track(
+                id=f"{id_prefix}{keys[idx[0]]}",
+                times=times[idx],
+                points=points[idx],
+                source=f"{path}:{rows[idx[0]]}",
+            )
+        )
+    tracks.sort(key=lambda t: (t.times[0], t.id))
+    log.info("read %d tracks (%d rows) from %s", len(tracks), len(times), path)
+    return tracks
+
+
+def make_csv_dataset(
+    path: str | os.PathLike | Sequence[str | os.PathLike],
+    scene: Scene | str | os.PathLike,
+    *,
+    time: Column = 0,
+    agent: Column = 1,
+    x: Column = 2,
+    y: Column = 3,
+    delimiter: str | None = "auto",
+    header: bool | None = None,
+    scale: float = 1.0,
+    n_steps: int = 100,
+    time_base: str = "normalized",
+    dt: float = 0.4,
+    crop: str | None = "longest_run",
+    max_gap: float | None = None,
+    boundary_eps: float | None = 2.0,
+    min_displacement: float | None = 10.0,
+    min_path_length: float | None = 10.0,
+    monotone: bool | float = False,
+    avoid_obstacles: bool = False,
+    drop_empty: bool = False,
+    split: str = "random",
+    n_train: int | None = None,
+    n_test: int | None = None,
+    test_fraction: float = 0.2,
+    per_class_caps: tuple[int | None, int | None] = (100, 20),
+    min_class_train: int = 100,
+    train_fraction: float = 0.8,
+    seed: int = 0,
+) -> DatasetSplits:
+    """A CSV file (or several: ids get the file stem as prefix) and a scene, through the
+    paper's filters (None switches a filter off; the defaults are the paper's metres),
+    resampled, labelled and split. With ``n_test=None`` the random split holds out
+    ``test_fraction``; with ``n_train=None`` the rest trains."""
+    paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
+    scene_obj = load_scene(scene)
+    tracks: list[Track] = []
+    for p in paths:
+        prefix = f"{Path(p).stem}/" if len(paths) > 1 else ""
+        tracks += read_csv_tracks(
+            p, time=time, agent=agent, x=x, y=y, delimiter=delimiter, header=header,
+            scale=scale, id_prefix=prefix,
+        )
+    steps = default_steps(
+        scene_obj, crop=crop, max_gap=max_gap, boundary_eps=boundary_eps,
+        min_displacement=min_displacement, min_path_length=min_path_length,
+        monotone=monotone, avoid_obstacles=avoid_obstacles,
+    )
+    out = build_dataset(
+        tracks, scene_obj, steps, n_steps=n_steps, time_base=time_base, dt=dt,
+        drop_empty=drop_empty, split=split, n_train=n_train, n_test=n_test,
+        test_fraction=test_fraction,
+        per_class_caps=per_class_caps, min_class_train=min_class_train,
+        train_fraction=train_fraction, seed=seed,
+    )
+    out.info["source"] = [str(p) for p in paths]
+    return out
+
