@@ -28,11 +28,12 @@ Column = int | str
 
 
 def _sniff(sample: str) -> str | None:
-    """The delimiter of ``sample``: one of , ; tab |, or None for runs of whitespace."""
+    """The delimiter of ``sample``: the first of , ; tab | that the first line contains
+    and most lines share the count of, or None for runs of whitespace."""
     lines = [ln for ln in sample.splitlines() if ln.strip()][:20]
     for d in (",", ";", "\t", "|"):
-        counts = {ln.count(d) for ln in lines}
-        if len(counts) == 1 and counts.pop() > 0:
+        n = lines[0].count(d)
+        if n > 0 and sum(ln.count(d) == n for ln in lines) * 2 >= len(lines):
             return d
     return None
 

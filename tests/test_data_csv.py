@@ -1,0 +1,120 @@
+import numpy as np
+import pytest
+
+from topotorch.data.atc import make_atc_dataset, read_atc_csv
+from topotorch.data.csv import make_csv_dataset, read_csv_tracks
+from topotorch.errors import DataError
+from topotorch.topology.scene import Obstacle, Scene
+
+
+def box(x0, x1, y0, y1):
+    return [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+
+
+def rows_for(agent, start, end, n=20, t0=0.0, dt=0.5):
+    pts = np.linspace(start, end, n)
+    return [(t0 + k * dt, agent, p[0], p[1]) for k, p in enumerate(pts)]
+
+
+def test_header_names_any_order_and_sniffed_semicolon(tmp_path):
+    path = tmp_path / "walks.csv"
+    lines = ["x;who;t;y", "1.0;b;0.5;2.0", "0.0;a;0.0;0.0", "1.5;a;1.0;1.0", "0.0;b;0.0;2.0",
+             "0.5;a;0.5;0.5"]
+    path.write_text("\n".join(lines) + "\n")
+    tracks = read_csv_tracks(path, time="t", agent="who", x="x", y="y")
+    assert [t.id for t in tracks] == ["a", "b"]
+    np.testing.assert_allclose(tracks[0].times, [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(tracks[0].points, [[0, 0], [0.5, 0.5], [1.5, 1.0]])
+    assert tracks[1].source.endswith("walks.csv:5")
+
+
+def test_indices_whitespace_no_header(tmp_path):
+    path = tmp_path / "w.txt"
+    path.write_text("7 0.0 1 1\n7 1.0 2 2\n8.0 0.0 5 5\n8 1.0 6 6\n")
+    tracks = read_csv_tracks(path, time=1, agent=0, x=2, y=3)
+    assert [t.id for t in tracks] == ["7", "8"]  # "8.0" and "8" are one agent
+    assert len(tracks[1]) == 2
+
+
+@pytest.mark.parametrize(
+    "text, line, message",
+    [
+        ("t,id,x,y\n0,1,0,0\n1,1,oops,0\n", 3, "expected a number, got 'oops'"),
+        ("0,1,0,0\n1,1,0\n", 2, "3 fields, expected at least 4"),
+        ("0,1,0,0\n0,1,1,1\n", 2, "two rows at time 0"),
+        ("0,1,0,0\n1,1,inf,0\n", 2, "finite"),
+    ],
+)
+def test_errors_name_file_and_line(tmp_path, text, line, message):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(DataError, match=message) as err:
+        read_csv_tracks(path)
+    assert f"bad.csv:{line}:" in str(err.value)
+
+
+def test_named_column_missing(tmp_path):
+    path = tmp_path / "h.csv"
+    path.write_text("time,id,px,py\n0,1,0,0\n")
+    with pytest.raises(DataError, match="no column 'x'"):
+        read_csv_tracks(path, time="time", agent="id", x="x", y="py")
+
+
+def _room_scene(tmp_path):
+    scene = Scene(boundary=box(0, 20, 0, 20), obstacles=[Obstacle(box(9, 11, 9, 11))])
+    path = tmp_path / "room.yaml"
+    scene.to_yaml(path)
+    return path
+
+
+def test_make_csv_dataset_with_scene_yaml(tmp_path):
+    rng = np.random.default_rng(1)
+    rows = []
+    for k in range(30):
+        y0, y1 = rng.uniform(12, 19, 2) if k % 3 == 0 else rng.uniform(1, 8, 2)
+        rows += rows_for(f"p{k}", (0.5, y0), (19.5, y1), t0=k * 3.0)
+    rows += rows_for("stray", (5, 5), (6, 6))  # starts inside: filtered
+    path = tmp_path / "mine.csv"
+    path.write_text("t,agent,x,y\n" + "".join(f"{t},{a},{x},{y}\n" for t, a, x, y in rows))
+    out = make_csv_dataset(path, _room_scene(tmp_path), time="t", agent="agent", x="x",
+                           y="y", n_steps=25, boundary_eps=1.0, seed=0)
+    assert len(out.train) + len(out.test) == 30
+    assert len(out.test) == 6
+    assert out.info["classes"] == {"": 20, "1": 10}
+    removed = {r["step"]: r["removed"] for r in out.info["steps"]}
+    assert removed["boundary_to_boundary"] == 1
+
+
+def test_atc_mm_to_metres_per_person(tmp_path):
+    # time, person id, x mm, y mm, z mm, velocity, motion angle, facing angle; interleaved
+    lines = [
+        "1351065600.000,101,-30000,-9000,1700,1200,0.5,0.4",
+        "1351065600.000,102,5000,1000,1650,900,1.0,1.1",
+        "1351065600.500,101,-29500,-8500,1700,1200,0.5,0.4",
+        "1351065600.500,102,5200,1400,1650,900,1.0,1.1",
+    ]
+    path = tmp_path / "atc-20121024.csv"
+    path.write_text("\n".join(lines) + "\n")
+    tracks = read_atc_csv(path)
+    assert [t.id for t in tracks] == ["101", "102"]
+    np.testing.assert_allclose(tracks[0].points, [[-30.0, -9.0], [-29.5, -8.5]])
+    np.testing.assert_allclose(np.diff(tracks[1].times), [0.5])
+
+
+def test_make_atc_dataset_pillars(tmp_path):
+    # walkers from the west edge to the east edge of the paper's region, passing below
+    # or above pillar 1 (x -30.9..-29.65, reference point y 0.78)
+    rng = np.random.default_rng(0)
+    lines, pid = [], 0
+    for k in range(40):
+        y = -6.0 if k % 2 else 5.0
+        y0, y1 = y + rng.uniform(-1, 1, 2)
+        for t, _, x, yy in rows_for(pid, (-37.5, y0), (12.5, y1), n=60, t0=k * 100.0):
+            lines.append(f"{t:.3f},{pid},{x * 1000:.0f},{yy * 1000:.0f},1700,1000,0,0")
+        pid += 1
+    path = tmp_path / "atc.csv"
+    path.write_text("\n".join(lines) + "\n")
+    out = make_atc_dataset(path, n_train=30, n_test=10)
+    # above every pillar except pillar 3 (reference y 9.5): crosses rays 1, 2, 4, 5
+    assert out.info["classes"] == {"": 20, "1 2 4 5": 20}
+    assert out.scene.n_obstacles == 5
