@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from types import SimpleNamespace
 
 import numpy as np
 
@@ -104,20 +103,33 @@ def min_fde_k(truth: np.ndarray, mixture, k: int = 5) -> np.ndarray:
     return _min_over_top_k(truth, mixture, k, final=True)
 
 
-def _step_mahalanobis(truth, means, covs) -> tuple[np.ndarray, np.ndarray]:
-    """Squared 2x2-block Mahalanobis distances (..., K, T) and log det of each block's factor.
+def _block_factors(covs: np.ndarray):
+    """Closed-form 2x2 Cholesky of each block: 1/l11, -l21/(l11 l22), 1/l22 and log det L.
 
-    Each block is factored in closed form (Cholesky of a 2x2); the pivots
-    are floored so that a rounding-level non-positive block cannot give NaN.
+    The pivots are floored so that a rounding-level non-positive block
+    cannot give NaN.
     """
     l11 = np.sqrt(np.maximum(covs[..., 0, 0], _PIVOT_FLOOR))
     l21 = 0.5 * (covs[..., 1, 0] + covs[..., 0, 1]) / l11
     l22 = np.sqrt(np.maximum(covs[..., 1, 1] - l21**2, _PIVOT_FLOOR))
-    log_det = np.log(l11) + np.log(l22)
-    d = np.asarray(truth, dtype=np.float64)[..., None, :, :] - means
-    u1 = d[..., 0] / l11
-    u2 = (d[..., 1] - l21 * u1) / l22
-    return u1 * u1 + u2 * u2, log_det
+    return 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22, np.log(l11) + np.log(l22)
+
+
+def _step_mahalanobis(truth, means, covs) -> tuple[np.ndarray, np.ndarray]:
+    """Squared 2x2-block Mahalanobis distances (..., K, T) and log det of each block's factor."""
+    a11, a21, a22, log_det = _block_factors(covs)
+    truth = np.asarray(truth, dtype=np.float64)
+    # whitened residual u = L^{-1} (x - m), one step at a time
+    d0 = truth[..., None, :, 0] - means[..., 0]
+    d1 = truth[..., None, :, 1] - means[..., 1]
+    d1 *= a22
+    u2 = np.multiply(d0, a21)
+    u2 += d1
+    d0 *= a11
+    np.square(d0, out=d0)
+    np.square(u2, out=u2)
+    d0 += u2
+    return d0, log_det
 
 
 def _weighted(lw: np.ndarray, per_component: np.ndarray) -> np.ndarray:
@@ -126,10 +138,13 @@ def _weighted(lw: np.ndarray, per_component: np.ndarray) -> np.ndarray:
 
 
 def _nll_from(lw, maha, log_det) -> np.ndarray:
-    log_n = -0.5 * maha - log_det - _LOG_2PI  # (..., K, T)
-    a = lw[..., None] + log_n
+    # log of w_k N(x_t | m_kt, S_kt), then a stable log-sum-exp over k
+    a = maha * -0.5
+    a += lw[..., None] - (log_det + _LOG_2PI)
     top = np.max(a, axis=-2, keepdims=True)
-    lse = np.log(np.sum(np.exp(a - top), axis=-2)) + top[..., 0, :]
+    a -= top
+    np.exp(a, out=a)
+    lse = np.log(np.sum(a, axis=-2)) + top[..., 0, :]
     return -lse.mean(-1)
 
 
@@ -169,7 +184,6 @@ def kld(log_w_full: np.ndarray, log_w_obs: np.ndarray) -> np.ndarray:
 
 
 def _metrics_of(truth, lw, means, covs, lw_full, k) -> dict[str, np.ndarray]:
-    mix = SimpleNamespace(log_weights=lw, means=means, covs=covs)
     maha, log_det = _step_mahalanobis(truth, means, covs)
     idx, alive = _top_k(lw, k)
     err = _distances(truth, _top_means(means, idx))  # (..., k, T)
@@ -180,7 +194,7 @@ def _metrics_of(truth, lw, means, covs, lw_full, k) -> dict[str, np.ndarray]:
         "amd": _weighted(lw, maha.mean(-1)),
         "amd_sqrt": _weighted(lw, np.sqrt(maha).mean(-1)),
         "kld": kld(lw_full, lw),
-        "nll": _nll_from(mix.log_weights, maha, log_det),
+        "nll": _nll_from(lw, maha, log_det),
         "min_ade": np.min(np.where(alive, ade_k, np.inf), axis=-1),
         "min_fde": np.min(np.where(alive, err[..., -1], np.inf), axis=-1),
     }
@@ -229,12 +243,12 @@ def horizon_metrics(
             raise ValueError(
                 f"full_class_probs must have shape (N={n}, C), got {full_class_probs.shape}"
             )
-    fast = hasattr(expert, "condition_grid")
+    fast = hasattr(expert, "stream_grid")
     if chunk_size is None:
         if fast:
-            # the mean grid and a few same-sized temporaries per query
-            per_query = int(expert.n_components_) * n_steps * 2 * 8 * (int(hs.max()) + 4 * h)
-            chunk_size = int(np.clip(1.5e9 // max(per_query, 1), 1, 256))
+            # a handful of (B, K, T, 2) arrays per horizon, kept near cache size
+            per_query = int(expert.n_components_) * n_steps * 2 * 8
+            chunk_size = int(np.clip(3e6 // max(per_query, 1), 1, 256))
         else:
             chunk_size = 64
     out = {name: np.empty((n, h)) for name in METRIC_NAMES}
@@ -249,15 +263,11 @@ def horizon_metrics(
         cp = None if class_probs is None else class_probs[sl]
         fcp = None if full_class_probs is None else full_class_probs[sl]
         if fast:
-            full = expert.condition_grid(
-                y, [n_steps], None if fcp is None else fcp[:, None], candidates, weights_only=True
-            ).log_weights[:, 0]
-            grid = expert.condition_grid(y, hs, cp, candidates)
-            res = _metrics_of(
-                y[:, None], grid.log_weights, grid.means, grid.covs, full[:, None], k
-            )
-            for name in METRIC_NAMES:
-                out[name][sl] = res[name]
+            lw_grid, full, per_horizon = expert.stream_grid(y, hs, cp, candidates, fcp)
+            for j, means, covs in per_horizon:
+                res = _metrics_of(y, lw_grid[:, j], means, covs, full, k)
+                for name in METRIC_NAMES:
+                    out[name][sl, j] = res[name]
         else:
             full = expert.posterior(y, n_steps, fcp, candidates).log_weights
             for j, t in enumerate(hs):

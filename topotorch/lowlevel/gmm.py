@@ -35,6 +35,7 @@ import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from sklearn.exceptions import NotFittedError
 from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
 
 from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.covariance import (
@@ -205,6 +206,97 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             raise ValueError(f"horizons must lie in [0, T={self.n_steps_}], got {hs.tolist()}")
         return hs.astype(np.int64)
 
+    def _whiten(self, Y, horizons, class_probs, candidates, full_class_probs=None, full=False):
+        """Whitened residuals of every prefix and the normalised log weights (B, H, K).
+
+        With ``full``, also the log weights given all T points under
+        ``full_class_probs`` (B, C), from the same solves.
+        """
+        self._check_fitted()
+        hs = self._check_horizons(horizons)
+        t_max = self.n_steps_ if full else int(hs.max())
+        Y = self._check_Y(Y, t_max)
+        b, h = Y.shape[0], len(hs)
+        log_prior = self._component_log_prior(class_probs, candidates, (b, h))
+        k, dy = self.means_.shape[0], 2 * t_max
+        y = Y[:, :t_max].reshape(b, dy)
+        # component-major so that each solve sees a Fortran-ordered right-hand side
+        rk = np.ascontiguousarray(y[None, :, :] - self.means_[:, None, :dy])  # (K, B, Dy)
+        zk = np.empty_like(rk)
+        if dy:
+            # small solves: BLAS threads only add overhead (and stall on a busy machine)
+            with threadpool_limits(1, user_api="blas"):
+                for c in range(k):
+                    zk[c] = solve_triangular(
+                        self.chol_[c, :dy, :dy], rk[c].T, lower=True, check_finite=False
+                    ).T
+        r, z = np.swapaxes(rk, 0, 1), np.swapaxes(zk, 0, 1)  # (B, K, Dy) views
+        # log marginal likelihood of every prefix: cumulative sums over steps
+        zz = np.concatenate(
+            [np.zeros((b, k, 1)), np.cumsum((z**2).reshape(b, k, t_max, 2).sum(-1), axis=2)],
+            axis=2,
+        )
+        ht = np.r_[hs, self.n_steps_] if full else hs
+        loglik = -0.5 * zz[:, :, ht] - self._logdet_cum[None, :, ht] - ht * _LOG_2PI  # (B,K,H)
+        loglik = np.swapaxes(loglik, 1, 2)
+        log_w = _log_normalise(log_prior + loglik[:, :h], axis=-1)
+        log_w_full = None
+        if full:
+            probs = None if full_class_probs is None else np.asarray(full_class_probs)[:, None]
+            prior_full = self._component_log_prior(probs, candidates, (b, 1))
+            log_w_full = _log_normalise(prior_full + loglik[:, h:], axis=-1)[:, 0]
+        return hs, y, r, z, log_w, log_w_full
+
+    def stream_grid(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        full_class_probs: np.ndarray | None = None,
+    ):
+        """The all-horizon form, memory-bounded: ``(log_w, log_w_full, per_horizon)``.
+
+        ``log_w`` (B, H, K) are the weights at every horizon, ``log_w_full``
+        (B, K) those given all T points of Y under ``full_class_probs``
+        (B, C) (None: training frequencies), and ``per_horizon`` yields
+        ``(j, means (B, K, T, 2), covs (K, T, 2, 2))`` in increasing horizon
+        order (j indexes ``horizons``; the arrays are reused, copy to keep).
+        One triangular solve per component serves the whole chunk; each
+        horizon adds one step's columns to a running sum, so memory stays
+        O(B K T) whatever the number of horizons.
+        """
+        hs, y, r, z, log_w, log_w_full = self._whiten(
+            Y, horizons, class_probs, candidates, full_class_probs, full=True
+        )
+        return log_w, log_w_full, self._iter_means(hs, y, r, z)
+
+    def _iter_means(self, hs, y, r, z):
+        b, k, t = y.shape[0], self.means_.shape[0], self.n_steps_
+        dim = 2 * t
+        noise = float(self.obs_noise)
+        # sum_{j<i} L_ij z_j = r_i - L_ii z_i: the part of the running sum that
+        # is not the observed-step sum
+        offset = r - self._diag[None, :, : r.shape[2]] * z
+        zp = z.reshape(b, k, -1, 2)
+        running = np.zeros((b, k, dim))
+        means = np.empty((b, k, dim))
+        done = 0
+        for j in np.argsort(hs, kind="stable"):
+            tt = int(hs[j])
+            # running[b, k, i] = sum_{j' < 2 tt} PT[k, j', i] z[b, k, j']
+            for p in range(done, tt):
+                running += np.einsum("kqi,bkq->bki", self._pt[:, p], zp[:, :, p])
+            done = max(done, tt)
+            o = 2 * tt
+            np.add(running[..., o:], self.means_[None, :, o:], out=means[..., o:])
+            if o:
+                obs = means[..., :o]
+                np.subtract(running[..., :o], offset[..., :o], out=obs)
+                obs *= -noise
+                obs += y[:, None, :o]
+            yield int(j), means.reshape(b, k, t, 2), self._cov_table[:, tt]
+
     def condition_grid(
         self,
         Y: np.ndarray,
@@ -213,64 +305,23 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         candidates: Sequence[Word] | None = None,
         weights_only: bool = False,
     ) -> GridPosterior:
-        """Posteriors of every query in ``Y`` (B, >= max(horizons), 2) at every horizon at once.
+        """Posteriors of every query in ``Y`` (B, >= max(horizons), 2) at every horizon.
 
         ``class_probs`` is (B, H, C) over ``candidates`` (default ``classes_``)
-        or None for the training class frequencies. Memory is about
-        B * K * T * (T + H) * 16 bytes: call it on chunks of queries.
+        or None for the training class frequencies. The means take
+        B * H * K * T * 16 bytes; :meth:`iter_grid` is the memory-bounded form.
         ``weights_only`` skips the means and covariances (left as None).
         """
-        self._check_fitted()
-        hs = self._check_horizons(horizons)
-        t_max = int(hs.max())
-        Y = self._check_Y(Y, t_max)
-        b, h = Y.shape[0], len(hs)
-        log_prior = self._component_log_prior(class_probs, candidates, (b, h))
-        k, t = self.means_.shape[0], self.n_steps_
-        dim, dy = 2 * t, 2 * t_max
-        y = Y[:, :t_max].reshape(b, dy)
-        r = y[:, None, :] - self.means_[None, :, :dy]  # (B, K, Dy)
-        z = np.empty_like(r)
-        for c in range(k):
-            if dy:
-                z[:, c] = solve_triangular(self.chol_[c, :dy, :dy], r[:, c].T, lower=True).T
-        # log marginal likelihood of every prefix
-        zz = np.concatenate(
-            [np.zeros((b, k, 1)), np.cumsum((z**2).reshape(b, k, t_max, 2).sum(-1), axis=2)],
-            axis=2,
-        )
-        loglik = -0.5 * zz[:, :, hs] - self._logdet_cum[None, :, hs] - hs * _LOG_2PI  # (B,K,H)
-        log_w = _log_normalise(log_prior + np.swapaxes(loglik, 1, 2), axis=-1)
+        hs, y, r, z, log_w, _ = self._whiten(Y, horizons, class_probs, candidates)
         if weights_only:
             return GridPosterior(
                 hs, log_w, None, None, self.component_class_.copy(), list(self.classes_)
             )
-
-        # cum[b, k, p, i] = sum over pairs p' <= p of PT[k, p', :, i] z[b, k, p', :]
-        zp = z.reshape(b, k, t_max, 2)
-        cum = self._pt[None, :, :t_max, 0, :] * zp[..., 0, None]
-        cum += self._pt[None, :, :t_max, 1, :] * zp[..., 1, None]
-        np.cumsum(cum, axis=2, out=cum)
-        if t_max and np.array_equal(hs, np.arange(1, t_max + 1)):
-            means = cum
-        else:
-            means = np.zeros((b, k, h, dim))
-            pos = hs > 0
-            means[:, :, pos] = cum[:, :, hs[pos] - 1]
-        # sum_{j<i} L_ij z_j = r_i - L_ii z_i: the part of cum that is not the observed sum
-        offset = r - self._diag[None, :, :dy] * z
-        noise = float(self.obs_noise)
-        for j, tt in enumerate(hs):
-            o = 2 * int(tt)
-            view = means[:, :, j]
-            view[..., o:] += self.means_[None, :, o:]
-            if o:
-                obs = view[..., :o]
-                obs -= offset[..., :o]
-                obs *= -noise
-                obs += y[:, None, :o]
-        means = np.swapaxes(means.reshape(b, k, h, t, 2), 1, 2)
-        covs = np.swapaxes(self._cov_table[:, hs], 0, 1)[None]
+        b, h, k, t = y.shape[0], len(hs), len(self.means_), self.n_steps_
+        means = np.empty((b, h, k, t, 2))
+        covs = np.empty((1, h, k, t, 2, 2))
+        for j, m, c in self._iter_means(hs, y, r, z):
+            means[:, j], covs[0, j] = m, c
         return GridPosterior(
             horizons=hs,
             log_weights=log_w,
@@ -554,6 +605,49 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.n_components_ = int(len(self.component_class_))
         self.n_fallbacks_ = 0
         self._set_components(np.concatenate(means), np.concatenate(covs))
+        return self
+
+    @classmethod
+    def from_components(
+        cls,
+        means: np.ndarray,
+        covs: np.ndarray,
+        component_class: np.ndarray,
+        classes: Sequence[Word],
+        log_weights: np.ndarray | None = None,
+        class_counts: Sequence[int] | None = None,
+        **params,
+    ) -> ClassGMM:
+        """A fitted ClassGMM from given components (K, T, 2) or (K, 2T) means, (K, 2T, 2T) covs.
+
+        ``log_weights`` are within each class (default uniform);
+        ``class_counts`` give the class frequencies (default equal).
+        """
+        self = cls(**params)
+        means = np.asarray(means, dtype=np.float64)
+        k = len(means)
+        means = means.reshape(k, -1)
+        covs = np.asarray(covs, dtype=np.float64)
+        if covs.shape != (k, means.shape[1], means.shape[1]):
+            raise ValueError(f"covs must have shape {(k, means.shape[1], means.shape[1])}")
+        comp = np.asarray(component_class, dtype=np.int64)
+        classes = [tuple(w) for w in classes]
+        if comp.shape != (k,) or comp.min() < 0 or comp.max() >= len(classes):
+            raise ValueError(f"component_class must be (K={k},) ints in [0, {len(classes)})")
+        if log_weights is None:
+            sizes = np.bincount(comp, minlength=len(classes))
+            log_weights = -np.log(sizes[comp])
+        counts = np.ones(len(classes)) if class_counts is None else np.asarray(class_counts)
+        self.classes_ = classes
+        self.class_counts_ = {w: int(c) for w, c in zip(classes, counts, strict=True)}
+        self.class_log_prior_ = np.log(counts / counts.sum())
+        self.gmms_ = {}
+        self.covariance_ = {w: "given" for w in classes}
+        self.component_class_ = comp
+        self.component_log_weights_ = np.asarray(log_weights, dtype=np.float64)
+        self.n_components_ = k
+        self.n_fallbacks_ = 0
+        self._set_components(means, covs)
         return self
 
     def _fit_bic(self, kept, groups, coarse, sizes, structures, seeds) -> list[ComponentParams]:
