@@ -1,0 +1,267 @@
+"""ClassGMM / NaiveGMM: conditioning against dense linear algebra, weights, numerics."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from topotorch.data.toy import make_toy_dataset
+from topotorch.lowlevel.covariance import mixture_log_likelihood
+from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
+from topotorch.metrics import horizon_metrics
+
+T = 6
+D = 2 * T
+NOISE = 0.1
+
+
+def random_model(seed=0, n_classes=2, per_class=2, t=T):
+    rng = np.random.default_rng(seed)
+    k, d = n_classes * per_class, 2 * t
+    means = rng.normal(scale=2.0, size=(k, d))
+    covs = []
+    for _ in range(k):
+        a = rng.normal(size=(d, d))
+        covs.append(a @ a.T / d + 0.05 * np.eye(d))
+    comp = np.repeat(np.arange(n_classes), per_class)
+    log_w = np.log(rng.dirichlet(np.ones(per_class), size=n_classes).ravel())
+    model = ClassGMM.from_components(
+        means,
+        np.array(covs),
+        comp,
+        [(c + 1,) for c in range(n_classes)],
+        log_weights=log_w,
+        class_counts=np.arange(1, n_classes + 1) * 10,
+        obs_noise=NOISE,
+    )
+    return model, means, np.array(covs), log_w, comp
+
+
+def dense_posterior(means, covs, log_w, y, t, noise):
+    """Straightforward per-horizon conditioning with numpy.linalg."""
+    k, d = means.shape
+    o = 2 * t
+    lw, mu, blocks = np.empty(k), np.empty((k, d)), np.empty((k, d // 2, 2, 2))
+    for c in range(k):
+        m, S = means[c], covs[c]
+        if o == 0:
+            lw[c], mu[c], post = log_w[c], m, S
+        else:
+            A = S[:o, :o] + noise * np.eye(o)
+            res = y[:o] - m[:o]
+            lw[c] = log_w[c] + multivariate_normal(m[:o], A).logpdf(y[:o])
+            gain = np.linalg.solve(A, S[:o, :]).T  # (d, o): S[:, o] A^{-1}
+            mu[c] = m + gain @ res
+            post = S - gain @ S[:o, :]
+        for s in range(d // 2):
+            blocks[c, s] = post[2 * s : 2 * s + 2, 2 * s : 2 * s + 2]
+    lw -= np.logaddexp.reduce(lw)
+    return lw, mu, blocks
+
+
+def test_conditioning_matches_dense_solve_at_every_horizon():
+    model, means, covs, log_w, comp = random_model()
+    rng = np.random.default_rng(1)
+    Y = rng.normal(scale=2.0, size=(3, T, 2))
+    probs = np.array([[0.3, 0.7], [1.0, 0.0], [0.5, 0.5]])
+    grid = model.condition_grid(Y, list(range(T + 1)), np.repeat(probs[:, None], T + 1, 1))
+    for t in range(T + 1):
+        mix = model.posterior(Y, t, probs)
+        for b in range(3):
+            with np.errstate(divide="ignore"):
+                prior = log_w + np.log(probs[b][comp])
+            lw, mu, blocks = dense_posterior(means, covs, prior, Y[b].ravel(), t, NOISE)
+            finite = np.isfinite(lw)
+            for got in (mix.log_weights[b], grid.log_weights[b, t]):
+                np.testing.assert_array_equal(np.isfinite(got), finite)
+                np.testing.assert_allclose(got[finite], lw[finite], rtol=0, atol=1e-8)
+            np.testing.assert_allclose(mix.means[b].reshape(-1, D), mu, rtol=0, atol=1e-8)
+            np.testing.assert_allclose(grid.means[b, t].reshape(-1, D), mu, rtol=0, atol=1e-8)
+            np.testing.assert_allclose(mix.covs[b], blocks, rtol=0, atol=1e-8)
+            np.testing.assert_allclose(grid.covs[0, t], blocks, rtol=0, atol=1e-8)
+
+
+def test_one_component_reduces_to_the_gaussian_formula():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(D, D))
+    S = a @ a.T / D + 0.1 * np.eye(D)
+    m = rng.normal(size=D)
+    model = ClassGMM.from_components(m[None], S[None], [0], [()], obs_noise=NOISE)
+    y = rng.normal(size=(1, T, 2))
+    t, o = 2, 4
+    mix = model.posterior(y, t)
+    np.testing.assert_allclose(mix.log_weights, [[0.0]], atol=1e-12)
+    # x_u | y_o = N(m_u + S_uo (S_oo + s I)^-1 (y_o - m_o), S_uu - S_uo (S_oo + s I)^-1 S_ou)
+    A = S[:o, :o] + NOISE * np.eye(o)
+    mean_u = m[o:] + S[o:, :o] @ np.linalg.solve(A, y.ravel()[:o] - m[:o])
+    cov_u = S[o:, o:] - S[o:, :o] @ np.linalg.solve(A, S[:o, o:])
+    np.testing.assert_allclose(mix.means[0, 0].ravel()[o:], mean_u, atol=1e-10)
+    np.testing.assert_allclose(mix.covs[0, 0, t], cov_u[:2, :2], atol=1e-10)
+    # the observed steps: posterior of the noise-free position
+    mean_o = m[:o] + S[:o, :o] @ np.linalg.solve(A, y.ravel()[:o] - m[:o])
+    np.testing.assert_allclose(mix.means[0, 0].ravel()[:o], mean_o, atol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def toy():
+    return make_toy_dataset(300, seed=0)
+
+
+@pytest.fixture(scope="module")
+def fitted(toy):
+    return ClassGMM(random_state=0).fit(toy.train.trajectories, toy.train.words)
+
+
+def test_weights_sum_to_one_and_are_finite_at_every_horizon(fitted, toy):
+    Y = toy.test.trajectories[:10]
+    hs = list(range(0, fitted.n_steps_ + 1))
+    grid = fitted.condition_grid(Y, hs)
+    np.testing.assert_allclose(np.logaddexp.reduce(grid.log_weights, axis=-1), 0.0, atol=1e-12)
+    assert np.isfinite(grid.log_weights).all()
+    assert np.isfinite(grid.means).all() and np.isfinite(grid.covs).all()
+
+
+def test_zero_probability_classes_get_exact_zero_weight_and_finite_metrics(fitted, toy):
+    Y = toy.test.trajectories[:8]
+    n_c = len(fitted.classes_)
+    hs = np.arange(1, fitted.n_steps_ + 1)
+    onehot = np.zeros((len(Y), len(hs), n_c))
+    onehot[..., 0] = 1.0
+    grid = fitted.condition_grid(Y, hs, onehot)
+    dead = fitted.component_class_ != 0
+    assert np.all(grid.log_weights[..., dead] == -np.inf)
+    assert np.isfinite(grid.log_weights[..., ~dead]).all()
+    res = horizon_metrics(fitted, Y, hs, class_probs=onehot, full_class_probs=onehot[:, 0])
+    for name, v in res.items():
+        assert v.shape == (len(Y), len(hs)) and np.isfinite(v).all(), name
+
+
+def test_unmodelled_candidates_lose_mass_and_empty_rows_fall_back(fitted, toy):
+    Y = toy.test.trajectories[:2]
+    cands = [fitted.classes_[0], (9, 9)]
+    mix = fitted.posterior(Y, 5, np.array([[0.2, 0.8], [0.0, 1.0]]), cands)
+    cls = mix.class_log_probs()
+    # row 0: all modelled mass is on class 0; row 1: nothing modelled -> frequencies
+    assert np.all(cls[0, 1:] == -np.inf)
+    assert fitted.n_fallbacks_ == 1
+    assert np.isfinite(cls[1]).all()
+
+
+def test_singular_sample_covariance_stays_finite(toy):
+    X, words = toy.train.trajectories, list(toy.train.words)
+    small = [i for i, w in enumerate(words) if w == (1, 2)][:8]  # 8 tracks in 100 dims
+    keep = [i for i, w in enumerate(words) if w != (1, 2)] + small
+    model = ClassGMM(random_state=0).fit(X[keep], [words[i] for i in keep])
+    assert (1, 2) in model.classes_
+    hs = np.arange(0, model.n_steps_ + 1)
+    res = horizon_metrics(model, toy.test.trajectories[:6], hs)
+    for name, v in res.items():
+        assert np.isfinite(v).all(), name
+
+
+def test_small_classes_are_skipped_with_a_warning(toy, caplog):
+    X, words = toy.train.trajectories, list(toy.train.words)
+    keep = [i for i, w in enumerate(words) if w != (1, 2)]
+    keep += [i for i, w in enumerate(words) if w == (1, 2)][:3]
+    with caplog.at_level(logging.WARNING):
+        model = ClassGMM(min_class_size=5).fit(X[keep], [words[i] for i in keep])
+    assert (1, 2) not in model.classes_
+    assert "skipping 1 classes" in caplog.text
+
+
+@pytest.mark.parametrize("allocation", ["fixed", "proportional", "bic"])
+def test_naive_baseline_has_as_many_components(toy, allocation):
+    X, words = toy.train.trajectories, toy.train.words
+    model = ClassGMM(allocation=allocation, covariance="diag", max_iter=20).fit(X, words)
+    naive = NaiveGMM.matching(model, max_iter=20).fit(X)
+    assert naive.n_components_ == model.n_components_
+    assert model.n_components_ <= 3 * len(model.classes_)
+    mix = naive.posterior(toy.test.trajectories[:3], 10)
+    assert mix.classes == [] and np.all(mix.component_class == -1)
+    assert mix.n_components == model.n_components_
+
+
+def test_proportional_allocation_follows_class_sizes(toy):
+    model = ClassGMM(allocation="proportional", total_components=6, covariance="diag")
+    model.fit(toy.train.trajectories, toy.train.words)
+    counts = [model.n_components_per_class_[w] for w in model.classes_]
+    assert sum(counts) == 6 and min(counts) >= 1
+    assert counts == sorted(counts, reverse=True)  # classes_ go largest first
+
+
+def test_fast_and_generic_horizon_metrics_agree(fitted, toy):
+    class Generic:  # hides stream_grid so that horizon_metrics asks posterior()
+        def __init__(self, inner):
+            self.inner, self.n_steps_ = inner, inner.n_steps_
+
+        def posterior(self, *a, **kw):
+            return self.inner.posterior(*a, **kw)
+
+    Y = toy.test.trajectories[:5]
+    hs = [0, 3, 17, 30, 50]
+    fast = horizon_metrics(fitted, Y, hs, chunk_size=2)
+    slow = horizon_metrics(Generic(fitted), Y, hs)
+    for name in fast:
+        np.testing.assert_allclose(fast[name], slow[name], rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+def test_same_seed_same_numbers(toy):
+    X, w = toy.train.trajectories, toy.train.words
+    a = ClassGMM(random_state=3, covariance="diag").fit(X, w)
+    b = ClassGMM(random_state=3, covariance="diag").fit(X, w)
+    np.testing.assert_array_equal(a.means_, b.means_)
+    np.testing.assert_array_equal(a.chol_, b.chol_)
+
+
+def test_time_stride_fits_coarse_and_predicts_all_steps(toy):
+    X, w = toy.train.trajectories, toy.train.words
+    model = ClassGMM(time_stride=5, covariance="diag").fit(X, w)
+    assert model.means_.shape[1] == 2 * X.shape[1]
+    ll = model.score_samples(toy.test.trajectories, toy.test.words)
+    assert np.isfinite(ll).all()
+    mix = model.posterior(toy.test.trajectories[:4], 20)
+    assert mix.means.shape == (4, model.n_components_, X.shape[1], 2)
+    # observed steps sit near the observations; the interpolation does not distort them
+    assert np.abs(mix.means[:, mix.top_component()[0], :20] - toy.test.trajectories[:4, :20]).max() < 1
+
+
+def test_small_recording_structures_and_auto(toy):
+    X, w = toy.train.trajectories[:60], toy.train.words[:60]
+    test = toy.test
+    scores = {}
+    for cov in ["full", "diag", "tied", "spherical", "shrunk", "lowrank", "auto"]:
+        model = ClassGMM(covariance=cov, min_class_size=5, random_state=0).fit(X, w)
+        keep = [i for i, word in enumerate(test.words) if word in model.classes_]
+        ll = model.score_samples(test.trajectories[keep], [test.words[i] for i in keep])
+        assert np.isfinite(ll).all(), cov
+        grid = model.condition_grid(test.trajectories[:3], [0, 10, 25, 50])
+        assert np.isfinite(grid.log_weights).all() and np.isfinite(grid.means).all(), cov
+        scores[cov] = float(np.mean(ll))
+    assert scores["auto"] >= scores["full"]
+
+
+def test_score_samples_matches_the_dense_density():
+    model, means, covs, log_w, comp = random_model(seed=5)
+    X = np.random.default_rng(6).normal(size=(4, T, 2))
+    got = model.score_samples(X, [(1,)] * 4)
+    sel = comp == 0
+    want = mixture_log_likelihood(X.reshape(4, -1), np.exp(log_w[sel]), means[sel], covs[sel], NOISE)
+    np.testing.assert_allclose(got, want, atol=1e-10)
+
+
+def test_bad_input_is_explained(fitted):
+    with pytest.raises(ValueError, match="shape"):
+        fitted.posterior(np.zeros((2, 3)), 2)
+    with pytest.raises(ValueError, match="horizons"):
+        fitted.condition_grid(np.zeros((1, 50, 2)), [51])
+    with pytest.raises(ValueError, match="class_probs"):
+        fitted.posterior(np.zeros((1, 50, 2)), 4, np.ones((1, 7)))
+    bad = np.zeros((1, 50, 2))
+    bad[0, 1, 0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        fitted.posterior(bad, 4)
+    with pytest.raises(ValueError, match="covariance"):
+        ClassGMM(covariance="banana").fit(np.zeros((10, 5, 2)), [()] * 10)
