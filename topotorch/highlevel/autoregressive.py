@@ -104,6 +104,19 @@ class SignatureLMSystem(pl.LightningModule):
 
 
 @contextlib.contextmanager
+def _threads(n: int | None) -> Iterator[None]:
+    """Run with ``n`` torch intra-op threads (None: leave the setting), restoring it after."""
+    before = torch.get_num_threads()
+    if n is not None and n != before:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
+
+
+@contextlib.contextmanager
 def _quiet_and_isolated() -> Iterator[None]:
     """Silence Lightning's chatter; restore global RNG and determinism flags afterwards."""
     loggers = [logging.getLogger(n) for n in ("lightning.pytorch", "lightning.fabric",
@@ -141,8 +154,11 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
     training (``learning_rate``, ``weight_decay``, ``batch_size``, ``max_epochs``,
     ``patience`` epochs without held-out improvement before stopping,
     ``val_fraction`` of the training words held out), ``seed``, ``accelerator``
-    (Lightning's, ``"auto"`` by default), ``enable_progress_bar``, plus the common
-    ones of :class:`HighLevelPredictor`. Inference runs on the CPU in float64.
+    (Lightning's, ``"auto"`` by default), ``enable_progress_bar``, ``num_threads``
+    (torch intra-op threads while training and scoring, restored afterwards; None
+    leaves torch's setting: a network this small gains nothing from more threads and
+    slows down several-fold when they compete for shared cores), plus the common ones
+    of :class:`HighLevelPredictor`. Inference runs on the CPU in float64.
 
     Learned: ``network_`` (:class:`SignatureGRU`, the weights with the best held-out
     log-loss), ``best_val_logloss_`` (nats per word), ``n_epochs_``.
@@ -164,6 +180,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         seed: int = 0,
         accelerator: str = "auto",
         enable_progress_bar: bool = False,
+        num_threads: int | None = 1,
         candidates: str = "observed",
         length_prior: bool = True,
         uniform_at_start: bool = False,
@@ -187,6 +204,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         self.seed = seed
         self.accelerator = accelerator
         self.enable_progress_bar = enable_progress_bar
+        self.num_threads = num_threads
 
     def _check_params(self) -> None:
         super()._check_params()
@@ -194,6 +212,10 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        nt = self.num_threads
+        if nt is not None and (isinstance(nt, bool) or not isinstance(nt, (int, np.integer))
+                               or nt < 1):
+            raise ValueError(f"num_threads must be None or an int >= 1, got {nt!r}")
         for name in ("patience", "seed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
@@ -218,7 +240,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
     # ------------------------------------------------------------------ fitting
     def _fit(self, words: list[Word]) -> None:
         pairs = [self._tokens(w) for w in words]
-        with _quiet_and_isolated(), tempfile.TemporaryDirectory() as tmp:
+        with _threads(self.num_threads), _quiet_and_isolated(), \
+                tempfile.TemporaryDirectory() as tmp:
             pl.seed_everything(int(self.seed), workers=True, verbose=False)
             system = SignatureLMSystem(self._new_network(), float(self.learning_rate),
                                        float(self.weight_decay))
@@ -248,8 +271,11 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         self.n_epochs_ = int(trainer.current_epoch)
 
     # ------------------------------------------------------------------ inference
-    @torch.no_grad()
     def _log_prob_reduced(self, words: list[Word]) -> np.ndarray:
+        with _threads(self.num_threads), torch.no_grad():
+            return self._score_words(words)
+
+    def _score_words(self, words: list[Word]) -> np.ndarray:
         out = np.empty(len(words))
         pad = len(self.alphabet_) + 2
         for lo in range(0, len(words), _CHUNK):
@@ -260,9 +286,9 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
             out[lo : lo + len(inputs)] = (picked * valid).sum(1).numpy()
         return out
 
-    @torch.no_grad()
     def _next_letter_log_proba(self, prefixes: list[Word]) -> np.ndarray:
-        return self._next_token_log_proba(prefixes)[:, : len(self.alphabet_)]
+        with _threads(self.num_threads):
+            return self._next_token_log_proba(prefixes)[:, : len(self.alphabet_)]
 
     def _next_token_log_proba(self, prefixes: list[Word]) -> np.ndarray:
         pad = len(self.alphabet_) + 2
@@ -282,7 +308,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         ps = self._validated_list(prefixes, "prefix")
         if not ps:
             return np.zeros(0)
-        return np.exp(self._next_token_log_proba(ps)[:, -1])
+        with _threads(self.num_threads):
+            return np.exp(self._next_token_log_proba(ps)[:, -1])
 
     # ------------------------------------------------------------------ persistence
     def _fitted_to_dict(self) -> dict:
