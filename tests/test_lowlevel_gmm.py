@@ -225,7 +225,8 @@ def test_time_stride_fits_coarse_and_predicts_all_steps(toy):
     mix = model.posterior(toy.test.trajectories[:4], 20)
     assert mix.means.shape == (4, model.n_components_, X.shape[1], 2)
     # observed steps sit near the observations; the interpolation does not distort them
-    assert np.abs(mix.means[:, mix.top_component()[0], :20] - toy.test.trajectories[:4, :20]).max() < 1
+    top = mix.means[np.arange(4), mix.top_component()]
+    assert np.abs(top[:, :20] - toy.test.trajectories[:4, :20]).max() < 1
 
 
 def test_small_recording_structures_and_auto(toy):
@@ -248,7 +249,8 @@ def test_score_samples_matches_the_dense_density():
     X = np.random.default_rng(6).normal(size=(4, T, 2))
     got = model.score_samples(X, [(1,)] * 4)
     sel = comp == 0
-    want = mixture_log_likelihood(X.reshape(4, -1), np.exp(log_w[sel]), means[sel], covs[sel], NOISE)
+    flat = X.reshape(4, -1)
+    want = mixture_log_likelihood(flat, np.exp(log_w[sel]), means[sel], covs[sel], NOISE)
     np.testing.assert_allclose(got, want, atol=1e-10)
 
 
