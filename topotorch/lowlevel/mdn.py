@@ -12,14 +12,19 @@ A query's posterior weights are, in log space,
 
     log w(h, k) = log P(h | p) + log P(Y_obs | h) + log pi_k(h, Y_obs) + const,
 
-where P(Y_obs | h) is the likelihood of the observed points under the class's
-unconditioned (t = 0) prediction with the observation noise sigma^2 I added to
-each step, so that the observed points also inform the class (as the GMM's
-marginal likelihood does). ``prefix_evidence=False`` drops that term.
+so that the observed points also inform the class, as the GMM's marginal
+likelihood does. By default (``prefix_evidence="sequential"``) P(Y_obs | h) is
+the chain rule prod_s p(y_s | y_1..y_{s-1}, h), each factor the network's own
+prediction of step s at horizon s, with the observation noise sigma^2 I added
+to its covariance. ``"unconditioned"`` scores the prefix under the t = 0
+prediction instead; with steps independent within a component it counts
+strongly correlated steps as independent evidence and is overconfident.
+``"none"`` drops the term.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import inspect
 import logging
@@ -27,7 +32,7 @@ import math
 import os
 import tempfile
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import lightning as L
@@ -59,6 +64,9 @@ FORMAT_VERSION = 1
 # |correlation| of a full 2x2 block stays below this, so that its smallest
 # eigenvalue is at least (1 - MAX_CORR) * min_scale^2.
 MAX_CORR = 0.95
+EVIDENCE = ("sequential", "unconditioned", "none")
+# Rows per network call at prediction time (bounds memory for many queries x classes x steps).
+CHUNK_ROWS = 8192
 
 
 # ----------------------------------------------------------------------------- network
@@ -270,7 +278,8 @@ class ClassConditionedMDN(LowLevelExpert):
         obs_noise: sigma^2 in m^2, the variance of the observation noise: added
             to the prefix inputs in training and to each step's covariance when
             scoring the prefix.
-        prefix_evidence: multiply the weights by P(Y_obs | h) (see module doc).
+        prefix_evidence: how P(Y_obs | h) enters the weights: ``"sequential"``,
+            ``"unconditioned"`` or ``"none"`` (see the module doc).
         max_epochs, batch_size, lr, patience: training; early stopping watches
             the validation NLL with ``patience`` epochs, and the best epoch's
             weights are kept.
@@ -279,6 +288,10 @@ class ClassConditionedMDN(LowLevelExpert):
         seed: seeds the split, the initialisation, the batches and the horizons.
         accelerator, devices, enable_progress_bar: passed to Lightning's Trainer.
         min_class_size: classes with fewer trajectories get no model (warning).
+        num_threads: torch intra-op threads while training and predicting,
+            restored afterwards (None: leave torch's setting). The network is
+            small; a second thread gains little and, on a busy machine, makes
+            every step wait for a free core (measured 10x slower).
 
     Learned attributes: ``classes_``, ``class_counts_``, ``n_components_``
     (K x number of classes), ``n_steps_``, ``center_`` (2,) and ``scale_``
@@ -296,7 +309,7 @@ class ClassConditionedMDN(LowLevelExpert):
         min_scale: float = 0.01,
         covariance: str = "full2x2",
         obs_noise: float = 0.1,
-        prefix_evidence: bool = True,
+        prefix_evidence: str = "sequential",
         max_epochs: int = 300,
         batch_size: int = 128,
         lr: float = 2e-3,
@@ -307,6 +320,7 @@ class ClassConditionedMDN(LowLevelExpert):
         devices: int | str = 1,
         enable_progress_bar: bool = False,
         min_class_size: int = 2,
+        num_threads: int | None = 1,
     ) -> None:
         self.n_components = n_components
         self.hidden_sizes = hidden_sizes
@@ -325,6 +339,7 @@ class ClassConditionedMDN(LowLevelExpert):
         self.devices = devices
         self.enable_progress_bar = enable_progress_bar
         self.min_class_size = min_class_size
+        self.num_threads = num_threads
 
     # -- parameters -----------------------------------------------------------------
 
@@ -346,6 +361,10 @@ class ClassConditionedMDN(LowLevelExpert):
             raise ValueError(f"min_scale must be a positive number of metres, got {self.min_scale}")
         if not (math.isfinite(self.obs_noise) and self.obs_noise >= 0):
             raise ValueError(f"obs_noise must be a variance >= 0 in m^2, got {self.obs_noise}")
+        if self.prefix_evidence not in EVIDENCE:
+            raise ValueError(
+                f"prefix_evidence must be one of {EVIDENCE}, got {self.prefix_evidence!r}"
+            )
         if int(self.max_epochs) < 0:
             raise ValueError(f"max_epochs must be >= 0, got {self.max_epochs}")
         if int(self.patience) < 1:
@@ -414,7 +433,8 @@ class ClassConditionedMDN(LowLevelExpert):
             callbacks.append(EarlyStopping(monitor="val_nll", patience=int(self.patience)))
         self.n_epochs_ = 0
         if int(self.max_epochs) > 0:
-            self.n_epochs_ = self._train(system, data, callbacks)
+            with self._threads():
+                self.n_epochs_ = self._train(system, data, callbacks)
         if keep.state is not None:
             network.load_state_dict(keep.state)
         self.best_epoch_ = keep.epoch
@@ -459,6 +479,18 @@ class ClassConditionedMDN(LowLevelExpert):
                 torch.use_deterministic_algorithms(was_deterministic)
         return int(trainer.current_epoch)
 
+    @contextlib.contextmanager
+    def _threads(self) -> Iterator[None]:
+        before = torch.get_num_threads()
+        n = self.num_threads
+        if n is not None and int(n) != before:
+            torch.set_num_threads(int(n))
+        try:
+            yield
+        finally:
+            if torch.get_num_threads() != before:
+                torch.set_num_threads(before)
+
     def _check_fitted(self) -> None:
         if not hasattr(self, "network_"):
             raise NotFittedError("ClassConditionedMDN is not fitted: call fit(X, words) first")
@@ -466,43 +498,96 @@ class ClassConditionedMDN(LowLevelExpert):
     # -- prediction -----------------------------------------------------------------
 
     @torch.no_grad()
-    def _predict(
-        self, Y: np.ndarray | None, t_obs: int, n_queries: int
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Every class's prediction for every query, in metres, float64.
+    def _network_rows(
+        self, x: torch.Tensor, horizons: torch.Tensor, labels: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The network on rows of normalised trajectories, in chunks to bound memory."""
+        outs = []
+        for i in range(0, len(x), CHUNK_ROWS):
+            sl = slice(i, i + CHUNK_ROWS)
+            prefix, mask, frac = horizon_inputs(x[sl], horizons[sl])
+            outs.append(self.network_(prefix, mask, frac, labels[sl]))
+        return tuple(torch.cat(parts) for parts in zip(*outs, strict=True))  # type: ignore[return-value]
 
-        Returns log weights (B, C, K), means (B, C, K, T, 2) and covariance
-        blocks (B, C, K, T, 2, 2).
-        """
-        n_classes, n_steps = len(self.classes_), self.n_steps_
-        x = torch.zeros((n_queries, n_steps, 2), dtype=torch.float32)
-        if t_obs > 0 and Y is not None:
-            x[:, :t_obs] = torch.as_tensor((Y[:, :t_obs] - self.center_) / self.scale_)
-        # Every query against every class in one network call.
-        xb = x.repeat_interleave(n_classes, dim=0)
-        labels = torch.arange(n_classes).repeat(n_queries)
-        horizons = torch.full((n_queries * n_classes,), t_obs, dtype=torch.long)
-        prefix, mask, frac = horizon_inputs(xb, horizons)
-        log_w, means, scales, corr = self.network_(prefix, mask, frac, labels)
-        k = int(self.n_components)
-        log_w = log_w.double().reshape(n_queries, n_classes, k)
+    def _normalised(self, Y: np.ndarray, t_max: int) -> torch.Tensor:
+        """(B, T, 2) float32 network input: the first ``t_max`` points of Y, zeros after."""
+        x = torch.zeros((Y.shape[0], self.n_steps_, 2), dtype=torch.float32)
+        if t_max > 0:
+            x[:, :t_max] = torch.as_tensor((Y[:, :t_max] - self.center_) / self.scale_)
+        return x
+
+    def _to_metres(
+        self, means: torch.Tensor, scales: torch.Tensor, corr: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Means and 2x2 covariance blocks in metres, float64."""
         means = means.double() * self.scale_ + torch.as_tensor(self.center_)
-        means = means.reshape(n_queries, n_classes, k, n_steps, 2)
         tril = scale_tril(scales.double() * self.scale_, corr.double())
-        covs = (tril @ tril.transpose(-1, -2)).reshape(n_queries, n_classes, k, n_steps, 2, 2)
-        return log_w, means, covs
+        return means, tril @ tril.transpose(-1, -2)
 
-    def _prefix_log_evidence(self, Y: np.ndarray, t_obs: int) -> torch.Tensor:
-        """(B, C) log P(Y_obs | h) under each class's t=0 prediction, noise sigma^2 I added."""
+    def _predict(
+        self, x: torch.Tensor, t_obs: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Every class's prediction for every query at horizon ``t_obs``, metres, float64.
+
+        ``x`` is the normalised input (B, T, 2). Returns log weights (B, C, K),
+        means (B, C, K, T, 2) and covariance blocks (B, C, K, T, 2, 2).
+        """
+        n_queries, n_classes, n_steps = x.shape[0], len(self.classes_), self.n_steps_
+        k = int(self.n_components)
+        rows = n_queries * n_classes
+        log_w, means, scales, corr = self._network_rows(
+            x.repeat_interleave(n_classes, dim=0),
+            torch.full((rows,), t_obs, dtype=torch.long),
+            torch.arange(n_classes).repeat(n_queries),
+        )
+        means, covs = self._to_metres(means, scales, corr)
+        return (
+            log_w.double().reshape(n_queries, n_classes, k),
+            means.reshape(n_queries, n_classes, k, n_steps, 2),
+            covs.reshape(n_queries, n_classes, k, n_steps, 2, 2),
+        )
+
+    def _log_evidence(self, Y: np.ndarray, x: torch.Tensor, t_max: int) -> torch.Tensor:
+        """(B, C, t_max + 1): log P(Y_1..t | h) for every t up to ``t_max`` (0 at t = 0).
+
+        ``"sequential"``: the chain rule, prod_s p(y_s | y_<s, h), each factor
+        the network's prediction of step s at horizon s with sigma^2 I added.
+        ``"unconditioned"``: the t = 0 prediction, steps independent within a
+        component. ``"none"``: zero.
+        """
         n_queries, n_classes = Y.shape[0], len(self.classes_)
-        if t_obs == 0 or not self.prefix_evidence:
-            return torch.zeros((n_queries, n_classes), dtype=torch.float64)
-        log_w0, mu0, cov0 = (a[0] for a in self._predict(None, 0, 1))  # (C, K, ...)
-        cov = cov0[:, :, :t_obs] + float(self.obs_noise) * torch.eye(2, dtype=torch.float64)
-        step = MultivariateNormal(mu0[:, :, :t_obs], covariance_matrix=cov)
-        y = torch.as_tensor(Y[:, None, None, :t_obs], dtype=torch.float64)  # (B, 1, 1, t, 2)
-        per_comp = step.log_prob(y).sum(dim=-1) + log_w0  # (B, C, K)
-        return torch.logsumexp(per_comp, dim=-1)
+        out = torch.zeros((n_queries, n_classes, t_max + 1), dtype=torch.float64)
+        if t_max == 0 or self.prefix_evidence == "none":
+            return out
+        noise = float(self.obs_noise) * torch.eye(2, dtype=torch.float64)
+        y = torch.as_tensor(Y[:, :t_max], dtype=torch.float64)  # (B, t, 2)
+        if self.prefix_evidence == "unconditioned":
+            log_w0, mu0, cov0 = (a[0] for a in self._predict(x[:1], 0))  # (C, K, ...)
+            step = MultivariateNormal(
+                mu0[:, :, :t_max], covariance_matrix=cov0[:, :, :t_max] + noise
+            )
+            per_step = step.log_prob(y[:, None, None])  # (B, C, K, t)
+            cum = torch.cumsum(per_step, dim=-1) + log_w0[None, :, :, None]
+            out[:, :, 1:] = torch.logsumexp(cum, dim=2)
+            return out
+        # Rows (query, class, step s): predict step s from the s points before it.
+        b, c, s = torch.meshgrid(
+            torch.arange(n_queries), torch.arange(n_classes), torch.arange(t_max), indexing="ij"
+        )
+        b, c, s = b.reshape(-1), c.reshape(-1), s.reshape(-1)
+        per_row = torch.empty(len(b), dtype=torch.float64)
+        for i in range(0, len(b), CHUNK_ROWS):
+            sl = slice(i, i + CHUNK_ROWS)
+            bi, ci, si = b[sl], c[sl], s[sl]
+            log_w, means, scales, corr = self._network_rows(x[bi], si, ci)
+            rows = torch.arange(len(bi))
+            mu, cov = self._to_metres(
+                means[rows, :, si], scales[rows, :, si], corr[rows, :, si]
+            )  # (R, K, 2), (R, K, 2, 2)
+            dist = MultivariateNormal(mu, covariance_matrix=cov + noise)
+            per_row[sl] = torch.logsumexp(log_w.double() + dist.log_prob(y[bi, si][:, None]), -1)
+        out[:, :, 1:] = torch.cumsum(per_row.reshape(n_queries, n_classes, t_max), dim=-1)
+        return out
 
     def _class_log_probs(
         self, class_probs: np.ndarray | None, candidates: Sequence[Word] | None, n_queries: int
@@ -545,6 +630,37 @@ class ClassConditionedMDN(LowLevelExpert):
         with np.errstate(divide="ignore"):
             return np.log(mapped / total)
 
+    def _check_queries(self, Y: np.ndarray, t_max: int) -> np.ndarray:
+        self._check_fitted()
+        if self.prefix_evidence not in EVIDENCE:
+            raise ValueError(
+                f"prefix_evidence must be one of {EVIDENCE}, got {self.prefix_evidence!r}"
+            )
+        Y = np.asarray(Y, dtype=np.float64)
+        if not 0 <= t_max <= self.n_steps_:
+            raise ValueError(f"t_obs must be in [0, {self.n_steps_}], got {t_max}")
+        if Y.ndim != 3 or Y.shape[-1] != 2 or Y.shape[1] < t_max:
+            raise ValueError(f"Y must have shape (B, >= t_obs={t_max}, 2), got {Y.shape}")
+        bad = np.flatnonzero(~np.isfinite(Y[:, :t_max]).all(axis=(1, 2)))
+        if bad.size:
+            raise ValueError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
+        return Y
+
+    @torch.no_grad()
+    def _mixture(self, x: torch.Tensor, t_obs: int, log_class: torch.Tensor) -> TrajectoryMixture:
+        """The posterior at ``t_obs`` given (B, C) unnormalised class log weights."""
+        log_pi, means, covs = self._predict(x, t_obs)
+        n_queries, n_classes, k = log_pi.shape
+        log_w = (log_class[:, :, None] + log_pi).reshape(n_queries, -1)
+        log_w = log_w - torch.logsumexp(log_w, dim=1, keepdim=True)
+        return TrajectoryMixture(
+            log_weights=log_w.numpy(),
+            means=means.reshape(n_queries, n_classes * k, self.n_steps_, 2).numpy(),
+            covs=covs.reshape(n_queries, n_classes * k, self.n_steps_, 2, 2).numpy(),
+            component_class=np.repeat(np.arange(n_classes), k),
+            classes=list(self.classes_),
+        )
+
     def posterior(
         self,
         Y: np.ndarray,
@@ -557,31 +673,110 @@ class ClassConditionedMDN(LowLevelExpert):
         Components are ordered class by class (``classes_`` order), K each;
         a class with P(h | p) = 0 keeps its components with weight exactly 0.
         """
-        self._check_fitted()
-        Y = np.asarray(Y, dtype=np.float64)
         t_obs = int(t_obs)
-        if not 0 <= t_obs <= self.n_steps_:
-            raise ValueError(f"t_obs must be in [0, {self.n_steps_}], got {t_obs}")
-        if Y.ndim != 3 or Y.shape[-1] != 2 or Y.shape[1] < t_obs:
-            raise ValueError(f"Y must have shape (B, >= t_obs={t_obs}, 2), got {Y.shape}")
-        n_queries = Y.shape[0]
-        bad = np.flatnonzero(~np.isfinite(Y[:, :t_obs]).all(axis=(1, 2)))
-        if bad.size:
-            raise ValueError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
-        log_prior = torch.as_tensor(self._class_log_probs(class_probs, candidates, n_queries))
-        log_pi, means, covs = self._predict(Y, t_obs, n_queries)
-        log_class = log_prior + self._prefix_log_evidence(Y, t_obs)  # (B, C)
-        log_w = (log_class[:, :, None] + log_pi).reshape(n_queries, -1)
-        log_w = log_w - torch.logsumexp(log_w, dim=1, keepdim=True)
-        k = int(self.n_components)
-        n_classes = len(self.classes_)
-        return TrajectoryMixture(
-            log_weights=log_w.numpy(),
-            means=means.reshape(n_queries, n_classes * k, self.n_steps_, 2).numpy(),
-            covs=covs.reshape(n_queries, n_classes * k, self.n_steps_, 2, 2).numpy(),
-            component_class=np.repeat(np.arange(n_classes), k),
-            classes=list(self.classes_),
-        )
+        Y = self._check_queries(Y, t_obs)
+        log_prior = torch.as_tensor(self._class_log_probs(class_probs, candidates, len(Y)))
+        with self._threads():
+            x = self._normalised(Y, t_obs)
+            evidence = self._log_evidence(Y, x, t_obs)[:, :, t_obs]
+            return self._mixture(x, t_obs, log_prior + evidence)
+
+    def _iter_mixtures(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None,
+        candidates: Sequence[Word] | None,
+    ):
+        """Yield ``(j, TrajectoryMixture)`` per horizon; the prefix evidence is computed once."""
+        horizons = [int(t) for t in horizons]
+        if not horizons:
+            return
+        if min(horizons) < 0:
+            raise ValueError(f"t_obs must be in [0, {self.n_steps_}], got {min(horizons)}")
+        t_max = max(horizons)
+        Y = self._check_queries(Y, t_max)
+        if class_probs is not None:
+            class_probs = np.asarray(class_probs, dtype=np.float64)
+            if class_probs.ndim != 3 or class_probs.shape[:2] != (len(Y), len(horizons)):
+                raise ValueError(
+                    f"class_probs must have shape (B, H, C) = ({len(Y)}, {len(horizons)}, C), "
+                    f"got {class_probs.shape}"
+                )
+        x_full = self._normalised(Y, t_max)
+        evidence = self._log_evidence(Y, x_full, t_max)
+        for j, t in enumerate(horizons):
+            probs = None if class_probs is None else class_probs[:, j, :]
+            log_prior = torch.as_tensor(self._class_log_probs(probs, candidates, len(Y)))
+            # The network masks steps >= t, so the full input serves every horizon.
+            yield j, self._mixture(x_full, t, log_prior + evidence[:, :, t])
+
+    def posterior_grid(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+    ) -> list[TrajectoryMixture]:
+        """One posterior per horizon; ``class_probs`` is (B, H, C) or None."""
+        with self._threads():
+            return [mix for _, mix in self._iter_mixtures(Y, horizons, class_probs, candidates)]
+
+    def stream_grid(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        full_class_probs: np.ndarray | None = None,
+    ):
+        """All horizons at once: ``(log_w (B, H, K), log_w_full (B, K), per_horizon)``.
+
+        The form :func:`topotorch.metrics.horizon_metrics` uses (as
+        ``ClassGMM.stream_grid``). ``log_w_full`` are the weights given all T
+        points of Y under ``full_class_probs`` (B, C) (None: training
+        frequencies); ``per_horizon`` yields ``(j, means (B, K, T, 2), covs
+        (B, K, T, 2, 2))`` in increasing horizon order, ``j`` indexing
+        ``horizons``. The prefix evidence is computed once for all horizons.
+        """
+        hs = [int(t) for t in horizons]
+        if not hs or min(hs) < 0:
+            raise ValueError(f"horizons must be non-empty ints in [0, {self.n_steps_}], got {hs}")
+        n_steps = self.n_steps_
+        Y = self._check_queries(Y, n_steps)
+        if class_probs is not None:
+            class_probs = np.asarray(class_probs, dtype=np.float64)
+            if class_probs.ndim != 3 or class_probs.shape[:2] != (len(Y), len(hs)):
+                raise ValueError(
+                    f"class_probs must have shape (B, H, C) = ({len(Y)}, {len(hs)}, C), "
+                    f"got {class_probs.shape}"
+                )
+        for t in hs:
+            if t > n_steps:
+                raise ValueError(f"t_obs must be in [0, {n_steps}], got {t}")
+        with self._threads():
+            x = self._normalised(Y, n_steps)
+            evidence = self._log_evidence(Y, x, n_steps)
+            log_class = []
+            for j, t in enumerate(hs):
+                probs = None if class_probs is None else class_probs[:, j, :]
+                prior = self._class_log_probs(probs, candidates, len(Y))
+                log_class.append(torch.as_tensor(prior) + evidence[:, :, t])
+            log_w = np.stack(
+                [self._mixture(x, t, lc).log_weights for t, lc in zip(hs, log_class, strict=True)],
+                axis=1,
+            )
+            prior_full = self._class_log_probs(full_class_probs, candidates, len(Y))
+            full = self._mixture(x, n_steps, torch.as_tensor(prior_full) + evidence[:, :, -1])
+
+        def per_horizon():
+            # Means and covariances are recomputed here so memory stays one horizon's worth.
+            for j in np.argsort(hs, kind="stable"):
+                with self._threads():
+                    mix = self._mixture(x, hs[j], log_class[j])
+                yield int(j), mix.means, mix.covs
+
+        return log_w, full.log_weights, per_horizon()
 
     @torch.no_grad()
     def nll(self, X: np.ndarray, words: Sequence[Word], t_obs: int = 0) -> np.ndarray:
@@ -602,15 +797,20 @@ class ClassConditionedMDN(LowLevelExpert):
         out = np.full(len(X), np.inf)
         ok = labels >= 0
         if ok.any():
-            xs = torch.as_tensor((X[ok] - self.center_) / self.scale_)  # float64
-            horizons = torch.full((len(xs),), int(t_obs), dtype=torch.long)
-            prefix, mask, frac = horizon_inputs(xs.float(), horizons)
-            outs = self.network_(prefix, mask, frac, torch.as_tensor(labels[ok]))
-            dist = mixture_distribution(*(o.double() for o in outs), full=self.network_.full)
-            per_step = -dist.log_prob(xs).numpy() / self.n_steps_
-            # Back from normalised units to metres: the density scales by 1/scale per dim.
-            out[ok] = per_step + 2.0 * math.log(self.scale_)
+            with self._threads():
+                out[ok] = self._nll_rows(X[ok], labels[ok], int(t_obs))
         return out
+
+    @torch.no_grad()
+    def _nll_rows(self, X: np.ndarray, labels: np.ndarray, t_obs: int) -> np.ndarray:
+        xs = torch.as_tensor((X - self.center_) / self.scale_)  # float64
+        horizons = torch.full((len(xs),), t_obs, dtype=torch.long)
+        prefix, mask, frac = horizon_inputs(xs.float(), horizons)
+        outs = self.network_(prefix, mask, frac, torch.as_tensor(labels))
+        dist = mixture_distribution(*(o.double() for o in outs), full=self.network_.full)
+        per_step = -dist.log_prob(xs).numpy() / self.n_steps_
+        # Back from normalised units to metres: the density scales by 1/scale per dimension.
+        return per_step + 2.0 * math.log(self.scale_)
 
     # -- persistence ----------------------------------------------------------------
 
