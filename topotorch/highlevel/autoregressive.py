@@ -128,6 +128,7 @@ def _quiet_and_isolated() -> Iterator[None]:
     det = torch.are_deterministic_algorithms_enabled()
     det_warn = torch.is_deterministic_algorithms_warn_only_enabled()
     cudnn = (torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark)
+    cuda_states = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None
     try:
         for lg in loggers:
             lg.setLevel(logging.WARNING)
@@ -143,6 +144,8 @@ def _quiet_and_isolated() -> Iterator[None]:
         random.setstate(py_state)
         np.random.set_state(np_state)  # noqa: NPY002
         torch.set_rng_state(torch_state)
+        if cuda_states is not None:
+            torch.cuda.set_rng_state_all(cuda_states)
         torch.use_deterministic_algorithms(det, warn_only=det_warn)
         torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = cudnn
 

@@ -356,7 +356,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
             idx[i] = j
         self.n_fallbacks_ += int(self._cache_fallback[idx].sum())
         out = (self._cache_logrows if log else self._cache_rows)[idx]
-        if self._cache_n > self._cache_cap:
+        if self._cache_n > self._cache_cap or len(raw) > 4 * self._cache_cap:
             self._reset_cache()  # keeps memory bounded; rows are recomputed on demand
         return out
 
@@ -404,7 +404,8 @@ class HighLevelPredictor(BaseEstimator, ABC):
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
             "class": type(self).__name__,
-            "params": self.get_params(deep=False),
+            "params": {k: v.item() if isinstance(v, np.generic) else v
+                       for k, v in self.get_params(deep=False).items()},
             "alphabet": list(self.alphabet_),
             "candidates": [list(h) for h in self.candidates_],
             "length_counts": [int(c) for c in self.length_counts_],
