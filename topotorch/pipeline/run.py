@@ -150,14 +150,13 @@ def train(cfg: DictConfig, output_dir=None) -> float:
         if cfg.save_model:
             model.save(out / MODEL_FILE, baseline=baseline,
                        meta={"config": OmegaConf.to_container(cfg, resolve=True)})
-        summary = write_results(out, model, baseline, data, result, cfg.evaluation,
-                                extra={"fit_s": round(fit_s, 2)})
+        summary = write_results(out, model, baseline, data, result, cfg.evaluation)
         _log_summary(summary)
         value = _select(summary, cfg.optimized_metric)
     except BaseException as err:
         status.fail(f"{type(err).__name__}: {err}")
         raise
-    status.finish(optimized_metric=value)
+    status.finish(optimized_metric=value, fit_s=round(fit_s, 2))
     log.info("run folder: %s", out)
     return value
 
@@ -190,7 +189,7 @@ def evaluate(cfg: DictConfig, output_dir=None) -> float:
                                  progress=bool(cfg.evaluation.progress) and not _is_multirun(),
                                  k=cfg.evaluation.k)
         summary = write_results(out, model, model.baseline, data, result, cfg.evaluation,
-                                extra={"model_path": str(path)})
+                                extra={"model_path": str(path.resolve())})
         _log_summary(summary)
         value = _select(summary, cfg.optimized_metric)
     except BaseException as err:

@@ -1,0 +1,164 @@
+"""End-to-end tests of the application: Hydra composition, train, evaluate, sweeps."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ConfigKeyError, ValidationError
+
+import topotorch
+from topotorch.pipeline import evaluate, register, train
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+
+TINY = [
+    "name=test",
+    "dataset.n=150",
+    "dataset.n_steps=20",
+    "evaluation.step_fraction=0.25",
+    "evaluation.progress=false",
+    "evaluation.figures=false",
+    "highlevel.max_epochs=2",  # only for neural high-level models, filtered below
+]
+NEURAL = {
+    "autoregressive": ["highlevel.max_epochs=2", "highlevel.hidden_size=8"],
+    "mdn": ["lowlevel.max_epochs=2", "lowlevel.hidden_sizes=[16]", "lowlevel.patience=1"],
+}
+
+
+def tiny(highlevel: str, lowlevel: str, *extra: str) -> list[str]:
+    base = [o for o in TINY if not o.startswith("highlevel.")]
+    return [f"highlevel={highlevel}", f"lowlevel={lowlevel}", *base,
+            *NEURAL.get(highlevel, []), *NEURAL.get(lowlevel, []), *extra]
+
+
+def compose_train(overrides: list[str]):
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="test"):
+        return compose("train", overrides=overrides)
+
+
+def compose_evaluate(overrides: list[str]):
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="test"):
+        return compose("evaluate", overrides=overrides)
+
+
+@pytest.mark.parametrize("lowlevel", ["gmm", "mdn"])
+@pytest.mark.parametrize("highlevel", ["vomp", "ngram", "autoregressive"])
+def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
+    cfg = compose_train(tiny(highlevel, lowlevel))
+    value = train(cfg, output_dir=tmp_path)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert value == metrics["methods"]["ours"]["ade"]["50%"]
+    assert metrics["n_components"]["ours"] == metrics["n_components"]["naive"]
+    for method in ("ours", "naive"):
+        for name in ("ade", "amd", "kld", "nll"):
+            assert set(metrics["methods"][method][name]) == {"25%", "50%", "75%"}
+    assert json.loads((tmp_path / "status.json").read_text())["status"] == "completed"
+    rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
+    assert rows[0].startswith("t,fraction,method,ade_median")
+    assert len(rows) == 1 + 2 * 4  # header + (ours, naive) x 4 horizons
+    model = topotorch.load(tmp_path / "model.pt")
+    assert type(model.highlevel).__name__ == cfg.highlevel._target_.rsplit(".", 1)[1]
+    assert type(model.lowlevel).__name__ == cfg.lowlevel._target_.rsplit(".", 1)[1]
+    assert type(model.baseline.expert).__name__ == "NaiveGMM"
+
+
+def test_figures_are_written(tmp_path):
+    cfg = compose_train(tiny("vomp", "gmm", "evaluation.figures=true"))
+    train(cfg, output_dir=tmp_path)
+    for name in ("horizon_metrics.png", "snapshots.png", "class_probabilities.png"):
+        assert (tmp_path / name).stat().st_size > 5_000, name
+
+
+def test_same_config_twice_gives_identical_metrics(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    train(compose_train(tiny("vomp", "gmm")), output_dir=a)
+    train(compose_train(tiny("vomp", "gmm")), output_dir=b)
+    assert (a / "metrics.json").read_text().replace(str(a), "") == (
+        b / "metrics.json"
+    ).read_text().replace(str(b), "")
+
+
+def test_evaluate_reproduces_train_metrics(tmp_path):
+    run, ev = tmp_path / "run", tmp_path / "eval"
+    train(compose_train(tiny("ngram", "gmm")), output_dir=run)
+    evaluate(compose_evaluate([f"run_dir={run}", "evaluation.step_fraction=0.25",
+                               "evaluation.progress=false", "evaluation.figures=false"]),
+             output_dir=ev)
+    trained = json.loads((run / "metrics.json").read_text())
+    again = json.loads((ev / "metrics.json").read_text())
+    for method in ("ours", "naive"):
+        for name, by_t in trained["methods"][method].items():
+            for key, value in by_t.items():
+                assert again["methods"][method][name][key] == pytest.approx(value, rel=1e-9)
+
+
+def test_evaluate_on_another_dataset(tmp_path):
+    run, ev = tmp_path / "run", tmp_path / "eval"
+    train(compose_train(tiny("vomp", "gmm")), output_dir=run)
+    cfg = compose_evaluate([f"model_path={run / 'model.pt'}", "dataset=toy", "dataset.seed=7",
+                            "dataset.n=60", "dataset.n_steps=20", "evaluation.progress=false",
+                            "evaluation.figures=false", "evaluation.step_fraction=0.5"])
+    evaluate(cfg, output_dir=ev)
+    assert json.loads((ev / "metrics.json").read_text())["n_test"] == 12
+
+
+@pytest.mark.parametrize(
+    "override, error",
+    [
+        ("highlevel.epsilonn=0.1", ConfigKeyError),  # a key the component does not have
+        ("highlevel.max_context=two", ValidationError),  # a wrong type
+        ("seed=abc", ValidationError),
+    ],
+)
+def test_wrong_override_fails_at_composition(override, error):
+    with pytest.raises((error, ConfigCompositionException)):
+        compose_train(["highlevel=vomp", override])
+
+
+def test_unknown_group_option_fails_with_the_choices():
+    expected = "(?s)highlevel/lstm.*Available options.*vomp"
+    with pytest.raises(ConfigCompositionException, match=expected):
+        compose_train(["highlevel=lstm"])
+
+
+# ---- the command line ------------------------------------------------------------------
+def _run(args, tmp_path, timeout=240):
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+SWEEP_TINY = [o for o in tiny("vomp", "gmm") if not o.startswith(("highlevel=", "name="))]
+
+
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_multirun_writes_results(tmp_path, launcher):
+    pytest.importorskip({"joblib": "hydra_plugins.hydra_joblib_launcher",
+                         "submitit_local": "hydra_plugins.hydra_submitit_launcher"}[launcher])
+    sweep = tmp_path / "sweep"
+    proc = _run(["train.py", "-m", "highlevel=vomp,ngram", *SWEEP_TINY,
+                 f"hydra/launcher={launcher}", f"hydra.sweep.dir={sweep}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    results = (sweep / "results.csv").read_text().splitlines()
+    assert len(results) == 3, results  # header + one row per run
+    md = (sweep / "results.md").read_text()
+    assert "highlevel=vomp" in md and "highlevel=ngram" in md
+    assert (sweep / "results.png").stat().st_size > 5_000
+
+
+def test_cli_error_is_one_line_and_nonzero(tmp_path):
+    proc = _run(["evaluate.py", f"model_path={tmp_path / 'missing.pt'}",
+                 f"hydra.run.dir={tmp_path / 'out'}"], tmp_path, timeout=120)
+    assert proc.returncode == 2
+    assert "error: model file" in proc.stderr and "Traceback" not in proc.stderr
