@@ -1,0 +1,151 @@
+"""All-horizon GMM conditioning and metrics vs a per-horizon dense solve.
+
+30 classes x 3 components, T = 100 (200 dimensions), 1,000 test
+trajectories, all 100 horizons. The fast path is the whole metric
+computation (``horizon_metrics``); the reference conditions every query at
+every horizon for every component with numpy.linalg.solve on the observed
+block, then evaluates the same metric functions. The reference runs on a few
+queries and is extrapolated linearly to all of them (the JSON says so).
+Prints one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from topotorch.lowlevel.gmm import ClassGMM
+from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.metrics import METRIC_NAMES, horizon_metrics, kld
+from topotorch.metrics import _metrics_of as metrics_of
+
+
+def synthetic(n_classes: int, per_class: int, n_test: int, n_steps: int, seed: int):
+    """Smooth random paths: a class mean (start to end through a via point) plus smooth noise."""
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0.0, 1.0, n_steps)[:, None]
+    ends = rng.uniform(0.0, 20.0, size=(n_classes, 3, 2))
+    mean = (1 - s) ** 2 * ends[:, None, 0] + 2 * s * (1 - s) * ends[:, None, 1]
+    mean = mean + s**2 * ends[:, None, 2]  # (C, T, 2) quadratic Bezier
+    basis = np.stack([np.sin(np.pi * (j + 1) * s[:, 0]) for j in range(4)], axis=1)  # (T, 4)
+
+    def draw(labels):
+        coef = rng.normal(scale=0.8, size=(len(labels), 4, 2)) / np.arange(1, 5)[None, :, None]
+        x = mean[labels] + np.einsum("tj,njd->ntd", basis, coef)
+        return x + rng.normal(scale=0.05, size=x.shape)
+
+    train_labels = np.repeat(np.arange(n_classes), per_class)
+    test_labels = rng.integers(0, n_classes, size=n_test)
+    return draw(train_labels), train_labels, draw(test_labels)
+
+
+def reference_metrics(model: ClassGMM, Y: np.ndarray, horizons, k: int) -> dict:
+    """Per query, per horizon, per component: a dense solve of the observed block."""
+    n_steps, noise = model.n_steps_, float(model.obs_noise)
+    means, covs = model.means_, model.covariances_
+    n_comp, dim = means.shape
+    prior = model._component_log_prior(None, None, (1,))[0]
+    out = {name: np.empty((len(Y), len(horizons))) for name in METRIC_NAMES}
+    for b, y in enumerate(Y.reshape(len(Y), -1)):
+
+        def condition(t, y=y):
+            o = 2 * t
+            lw = np.empty(n_comp)
+            mu = np.empty((n_comp, dim))
+            blocks = np.empty((n_comp, n_steps, 2, 2))
+            for c in range(n_comp):
+                m, S = means[c], covs[c]
+                A = S[:o, :o] + noise * np.eye(o)
+                res = y[:o] - m[:o]
+                sol = np.linalg.solve(A, np.column_stack([S[:o, :], res]))
+                _, logdet = np.linalg.slogdet(A)
+                lw[c] = prior[c] - 0.5 * (res @ sol[:, -1] + logdet + o * math.log(2 * math.pi))
+                mu[c] = m + S[:, :o] @ sol[:, -1]
+                post = S - S[:, :o] @ sol[:, :-1]
+                idx = np.arange(n_steps)
+                blocks[c] = post.reshape(n_steps, 2, n_steps, 2)[idx, :, idx, :]
+            lw -= np.logaddexp.reduce(lw)
+            return lw, mu.reshape(n_comp, n_steps, 2), blocks
+
+        lw_full, _, _ = condition(n_steps)
+        for j, t in enumerate(horizons):
+            lw, mu, blocks = condition(int(t))
+            mix = TrajectoryMixture(lw[None], mu[None], blocks[None], model.component_class_)
+            res = metrics_of(Y[b : b + 1], mix.log_weights, mix.means, mix.covs, lw_full[None], k)
+            res["kld"] = kld(lw_full[None], lw[None])
+            for name in METRIC_NAMES:
+                out[name][b, j] = res[name][0]
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--classes", type=int, default=30)
+    parser.add_argument("--per-class", type=int, default=60)
+    parser.add_argument("--test", type=int, default=1000)
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--ref-queries", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    X, labels, Y = synthetic(args.classes, args.per_class, args.test, args.steps, args.seed)
+    words = [(int(c) + 1,) for c in labels]
+    t0 = time.perf_counter()
+    model = ClassGMM(n_components=3, random_state=args.seed).fit(X, words)
+    fit_s = time.perf_counter() - t0
+    horizons = np.arange(1, args.steps + 1)
+
+    t0 = time.perf_counter()
+    fast = horizon_metrics(model, Y, horizons, k=5)
+    eval_s = time.perf_counter() - t0
+    peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB -> GiB
+
+    n_ref = min(args.ref_queries, args.test)
+    t0 = time.perf_counter()
+    # one BLAS thread, as the fast path's solves use: both see the same machine
+    with threadpool_limits(1, user_api="blas"):
+        ref = reference_metrics(model, Y[:n_ref], horizons, k=5)
+    ref_s = time.perf_counter() - t0
+    ref_full_s = ref_s * args.test / n_ref
+    diffs = {
+        name: float(np.max(np.abs(fast[name][:n_ref] - ref[name]) / (1.0 + np.abs(ref[name]))))
+        for name in METRIC_NAMES
+    }
+    max_diff = max(diffs.values())
+    finite = all(np.isfinite(v).all() for v in fast.values())
+    speedup = ref_full_s / eval_s
+    print(
+        json.dumps(
+            {
+                "benchmark": "lowlevel_all_horizon_metrics",
+                "classes": args.classes,
+                "components": int(model.n_components_),
+                "T": args.steps,
+                "dims": 2 * args.steps,
+                "test_trajectories": args.test,
+                "horizons": len(horizons),
+                "fit_s": round(fit_s, 2),
+                "eval_s": round(eval_s, 2),
+                "reference": "per query x horizon x component numpy.linalg.solve + same metrics",
+                "reference_queries_run": n_ref,
+                "reference_s_measured": round(ref_s, 2),
+                "reference_s_extrapolated": round(ref_full_s, 1),
+                "reference_extrapolated": n_ref < args.test,
+                "speedup": round(speedup, 1),
+                "peak_rss_gib": round(peak_gb, 2),
+                "max_rel_diff_vs_reference": max_diff,
+                "agree": bool(max_diff < 1e-6 and finite),
+                "targets_met": bool(eval_s <= 30 and speedup >= 20 and peak_gb <= 4),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
