@@ -19,11 +19,16 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class Obstacle:
-    """A static obstacle: a simple polygon and the point its ray starts from."""
+    """A static obstacle: a simple polygon and the point its ray starts from.
+
+    ``ray_direction``, when given, overrides the scene's direction for this
+    obstacle's ray (so each ray can leave through open floor).
+    """
 
     polygon: np.ndarray
     reference_point: np.ndarray | None = None
     name: str | None = None
+    ray_direction: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         label = f"obstacle {self.name!r}" if self.name else "obstacle"
@@ -32,21 +37,33 @@ class Obstacle:
         except ValueError as err:
             raise SceneError(str(err)) from None
         if self.reference_point is None:
-            self.reference_point = geo.centroid(self.polygon)
+            # centroid about the bounding-box centre: symmetric shapes get their centre
+            # exactly, so paths through it are not decided by rounding
+            mid = 0.5 * (self.polygon.min(axis=0) + self.polygon.max(axis=0))
+            self.reference_point = mid + geo.centroid(self.polygon - mid)
         ref = np.asarray(self.reference_point, dtype=np.float64).reshape(-1)
         if ref.shape != (2,) or not np.isfinite(ref).all():
             raise SceneError(f"{label}: reference_point must be two finite numbers, got {ref}")
         if not geo.contains(self.polygon, ref[None])[0]:
             raise SceneError(f"{label}: reference point {ref.tolist()} is not inside its polygon")
         self.reference_point = ref
+        if self.ray_direction is not None:
+            self.ray_direction = _unit(self.ray_direction, f"{label}: ray_direction")
+
+
+def _unit(direction, what: str) -> np.ndarray:
+    d = np.asarray(direction, dtype=np.float64).reshape(-1)
+    if d.shape != (2,) or not np.isfinite(d).all() or np.hypot(*d) == 0:
+        raise SceneError(f"{what} must be a non-zero 2-vector, got {d}")
+    return d / np.hypot(*d)
 
 
 @dataclass
 class Scene:
     """A planar region with obstacles; ray k leaves obstacle k's reference point.
 
-    All rays share ``ray_direction`` (a unit vector, default +y) and end where
-    they first meet the region boundary. Crossing ray k with the ray pointing
+    Rays point along ``ray_direction`` (a unit vector, default +y), unless an
+    obstacle sets its own, and end where they first meet the region boundary. Crossing ray k with the ray pointing
     up from left to right appends letter ``+k``; obstacles are numbered from 1
     in list order.
     """
@@ -66,10 +83,12 @@ class Scene:
         self.obstacles = [
             o if isinstance(o, Obstacle) else Obstacle(**o) for o in self.obstacles
         ]
-        d = np.asarray(self.ray_direction, dtype=np.float64).reshape(-1)
-        if d.shape != (2,) or not np.isfinite(d).all() or np.hypot(*d) == 0:
-            raise SceneError(f"ray_direction must be a non-zero 2-vector{where}, got {d}")
-        self.ray_direction = d / np.hypot(*d)
+        self.ray_direction = _unit(self.ray_direction, f"ray_direction{where}")
+        dirs = [
+            self.ray_direction if o.ray_direction is None else o.ray_direction
+            for o in self.obstacles
+        ]
+        self.ray_directions = np.array(dirs, dtype=np.float64).reshape(-1, 2)
         for k, obs in enumerate(self.obstacles, start=1):
             if not geo.polygon_inside(obs.polygon, self.boundary):
                 raise SceneError(
@@ -81,14 +100,15 @@ class Scene:
                     raise SceneError(f"obstacles {i + 1} and {j + 1} overlap{where}")
         self.ray_lengths = np.array(
             [
-                geo.ray_exit_length(o.reference_point, self.ray_direction, self.boundary)
-                for o in self.obstacles
+                geo.ray_exit_length(o.reference_point, d, self.boundary)
+                for o, d in zip(self.obstacles, self.ray_directions, strict=True)
             ]
         )
         for k, obs in enumerate(self.obstacles):
             for j, other in enumerate(self.obstacles):
                 if j != k and geo.ray_hits_polygon(
-                    obs.reference_point, self.ray_direction, self.ray_lengths[k], other.polygon
+                    obs.reference_point, self.ray_directions[k], self.ray_lengths[k],
+                    other.polygon,
                 ):
                     warnings.warn(
                         f"the ray of obstacle {k + 1} passes through obstacle {j + 1}{where}: "
@@ -111,14 +131,20 @@ class Scene:
 
     @property
     def ray_normal(self) -> np.ndarray:
-        """Unit vector pointing from the left side of the rays to the right side."""
+        """Unit vector from the left of the scene's ray direction to its right."""
         d = self.ray_direction
         return np.array([d[1], -d[0]])
+
+    @property
+    def ray_normals(self) -> np.ndarray:
+        """(n, 2) unit vectors from the left of each obstacle's ray to its right."""
+        d = self.ray_directions
+        return np.stack([d[:, 1], -d[:, 0]], axis=-1)
 
     def rays(self) -> np.ndarray:
         """(n, 2, 2) ray segments from each reference point to the boundary."""
         start = self.reference_points
-        end = start + self.ray_lengths[:, None] * self.ray_direction[None]
+        end = start + self.ray_lengths[:, None] * self.ray_directions
         return np.stack([start, end], axis=1)
 
     def in_region(self, points) -> np.ndarray:
@@ -155,14 +181,7 @@ class Scene:
             "name": self.name,
             "ray_direction": [float(v) for v in self.ray_direction],
             "boundary": self.boundary.tolist(),
-            "obstacles": [
-                {
-                    "name": o.name,
-                    "polygon": o.polygon.tolist(),
-                    "reference_point": o.reference_point.tolist(),
-                }
-                for o in self.obstacles
-            ],
+            "obstacles": [_obstacle_dict(o) for o in self.obstacles],
         }
 
     @classmethod
@@ -179,12 +198,17 @@ class Scene:
         for k, o in enumerate(data.get("obstacles") or [], start=1):
             if not isinstance(o, dict) or "polygon" not in o:
                 raise SceneError(f"obstacle {k}{where}: expected a mapping with key 'polygon'")
-            extra = set(o) - {"name", "polygon", "reference_point"}
+            extra = set(o) - {"name", "polygon", "reference_point", "ray_direction"}
             if extra:
                 raise SceneError(f"obstacle {k}{where}: unknown keys {sorted(extra)}")
             try:
                 obstacles.append(
-                    Obstacle(o["polygon"], o.get("reference_point"), o.get("name") or str(k))
+                    Obstacle(
+                        o["polygon"],
+                        o.get("reference_point"),
+                        o.get("name") or str(k),
+                        o.get("ray_direction"),
+                    )
                 )
             except SceneError as err:
                 raise SceneError(f"{err}{where}") from None
@@ -216,7 +240,7 @@ class Scene:
         """Geometric equality (names ignored): used to check a model against a scene."""
         if self.n_obstacles != other.n_obstacles or self.boundary.shape != other.boundary.shape:
             return False
-        if not np.allclose(self.ray_direction, other.ray_direction, atol=atol):
+        if not np.allclose(self.ray_directions, other.ray_directions, atol=atol):
             return False
         if not np.allclose(self.boundary, other.boundary, atol=atol):
             return False
@@ -226,3 +250,11 @@ class Scene:
             and np.allclose(a.reference_point, b.reference_point, atol=atol)
             for a, b in zip(self.obstacles, other.obstacles, strict=True)
         )
+
+
+def _obstacle_dict(o: Obstacle) -> dict:
+    out = {"name": o.name, "polygon": o.polygon.tolist(),
+           "reference_point": o.reference_point.tolist()}
+    if o.ray_direction is not None:
+        out["ray_direction"] = [float(v) for v in o.ray_direction]
+    return out

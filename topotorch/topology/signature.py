@@ -62,10 +62,15 @@ def _crossings(points: np.ndarray, offsets: np.ndarray, scene: Scene):
     empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64))
     if n_obs == 0 or len(points) < 2:
         return empty
-    refs = scene.reference_points
-    # signed offset across each ray (P, n) and distance along it
-    v = (points @ scene.ray_normal)[:, None] - (refs @ scene.ray_normal)[None]
-    u_pts, u_refs = points @ scene.ray_direction, refs @ scene.ray_direction
+    refs, normals, dirs = scene.reference_points, scene.ray_normals, scene.ray_directions
+    # offsets from each reference point first (exact on grid coordinates), then the
+    # signed offset across each ray (P, n) and the distance along it; each ray has
+    # its own direction
+    dx = points[:, 0, None] - refs[None, :, 0]
+    dy = points[:, 1, None] - refs[None, :, 1]
+    v = dx * normals[None, :, 0] + dy * normals[None, :, 1]
+    u_pts = dx * dirs[None, :, 0] + dy * dirs[None, :, 1]
+    del dx, dy
     right = v >= 0
     change = right[:-1] != right[1:]  # (P-1, n)
     # a segment joins points of one trajectory only
@@ -78,7 +83,8 @@ def _crossings(points: np.ndarray, offsets: np.ndarray, scene: Scene):
         return empty
     va, vb = v[seg, obs], v[seg + 1, obs]
     lam = va / (va - vb)  # va and vb lie on opposite sides, so va != vb
-    u_cross = u_pts[seg] + lam * (u_pts[seg + 1] - u_pts[seg]) - u_refs[obs]
+    ua = u_pts[seg, obs]
+    u_cross = ua + lam * (u_pts[seg + 1, obs] - ua)
     on_ray = (u_cross >= 0) & (u_cross < scene.ray_lengths[obs])
     seg, obs, lam = seg[on_ray], obs[on_ray], lam[on_ray]
     letters = np.where(right[seg, obs], -(obs + 1), obs + 1)  # started right -> moving left
