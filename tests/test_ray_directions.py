@@ -44,7 +44,8 @@ def test_same_direction_override_changes_nothing():
     plain = Scene(BOX, [Obstacle(square(0, 0)), Obstacle(square(4, 0))], ray_direction=(1, 1))
     override = Scene(
         BOX,
-        [Obstacle(square(0, 0), ray_direction=(1, 1)), Obstacle(square(4, 0), ray_direction=(1, 1))],
+        [Obstacle(square(0, 0), ray_direction=(1, 1)),
+         Obstacle(square(4, 0), ray_direction=(1, 1))],
         ray_direction=(0, 1),
     )
     a = signatures(paths, plain, on_collision="ignore")

@@ -63,9 +63,9 @@ class Scene:
     """A planar region with obstacles; ray k leaves obstacle k's reference point.
 
     Rays point along ``ray_direction`` (a unit vector, default +y), unless an
-    obstacle sets its own, and end where they first meet the region boundary. Crossing ray k with the ray pointing
-    up from left to right appends letter ``+k``; obstacles are numbered from 1
-    in list order.
+    obstacle sets its own, and end where they first meet the region boundary.
+    Crossing ray k with the ray pointing up from left to right appends letter
+    ``+k``; obstacles are numbered from 1 in list order.
     """
 
     boundary: np.ndarray
