@@ -1,0 +1,33 @@
+# Your own recordings: a CSV of (time s, agent id, x m, y m) rows and a scene YAML.
+#   python train.py dataset=csv dataset.path=tracks.csv dataset.scene=my_scene.yaml
+# Columns are indices or header names; scale converts units to metres (0.001 for mm).
+defaults:
+  - csv_schema
+  - _self_
+path: ???                       # a CSV file or a list of them
+scene: ???                      # a scene YAML (region boundary, obstacles, rays)
+time: 0
+agent: 1
+x: 2
+y: 3
+delimiter: auto
+header: null                    # null: detect a header row
+scale: 1.0
+n_steps: 100
+time_base: normalized           # normalized | index | fixed_rate (every dt s)
+dt: 0.4
+crop: longest_run               # longest_run | drop | null
+max_gap: null
+boundary_eps: 2.0               # null switches a filter off
+min_displacement: 10.0
+min_path_length: 10.0
+monotone: false
+avoid_obstacles: false
+drop_empty: false
+split: random                   # random | per_class
+n_train: null                   # null: all the rest
+n_test: null                    # null: test_fraction of the tracks
+test_fraction: 0.2
+min_class_train: 100
+train_fraction: 0.8
+seed: ${seed}
