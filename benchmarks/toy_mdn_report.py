@@ -23,7 +23,6 @@ import math
 import time
 
 import numpy as np
-import torch
 
 from topotorch.data.toy import make_toy_dataset
 from topotorch.lowlevel.mdn import EVIDENCE, ClassConditionedMDN
@@ -65,13 +64,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--threads", type=int, default=0, help="torch threads (0: leave torch's default)"
-    )
     args = parser.parse_args()
-    if args.threads > 0:
-        # Small networks on a shared machine: one thread avoids waiting on a busy second core.
-        torch.set_num_threads(args.threads)
 
     data = make_toy_dataset(args.n, seed=args.seed)
     train, test = data.train, data.test
@@ -126,7 +119,7 @@ def main() -> None:
                 "n_test": len(test),
                 "T": n_steps,
                 "classes": [list(w) for w in model.classes_],
-                "torch_threads": torch.get_num_threads(),
+                "num_threads": model.num_threads,
                 "fit_s": round(fit_s, 2),
                 "epochs": model.n_epochs_,
                 "best_epoch": model.best_epoch_,

@@ -248,7 +248,7 @@ def test_factorised_density_equals_torch_mixture():
 
 
 def test_diag_covariance(toy):
-    model = ClassConditionedMDN(**{**TINY, "max_epochs": 2, "covariance": "diag"})
+    model = ClassConditionedMDN(**{**TINY, "max_epochs": 3, "covariance": "diag", "lr_patience": 1})
     model.fit(toy.train.trajectories, toy.train.words)
     mix = model.posterior(toy.test.trajectories[:3], 4)
     assert (mix.covs[..., 0, 1] == 0).all() and (mix.covs[..., 1, 0] == 0).all()

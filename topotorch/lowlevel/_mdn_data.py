@@ -13,6 +13,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, TensorDataset
 
+VAL_HORIZONS = 4  # horizons drawn per validation trajectory
+
 
 class MDNDataModule(L.LightningDataModule):
     """Trajectories ``X`` (N, T, 2), already normalised, and class indices ``labels`` (N,)."""
@@ -48,8 +50,14 @@ class MDNDataModule(L.LightningDataModule):
         self.train_set = TensorDataset(x[train_idx], y[train_idx])
         self.val_set: TensorDataset | None = None
         if n_val > 0:
-            horizons = torch.as_tensor(rng.integers(0, n_steps + 1, size=n_val), dtype=torch.long)
-            self.val_set = TensorDataset(x[val_idx], y[val_idx], horizons)
+            # Several horizons per validation trajectory: a steadier signal for early stopping.
+            reps = VAL_HORIZONS
+            horizons = rng.integers(0, n_steps + 1, size=n_val * reps)
+            self.val_set = TensorDataset(
+                x[val_idx].repeat(reps, 1, 1),
+                y[val_idx].repeat(reps),
+                torch.as_tensor(horizons, dtype=torch.long),
+            )
 
     @property
     def has_validation(self) -> bool:

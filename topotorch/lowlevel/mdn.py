@@ -214,11 +214,18 @@ class MDNSystem(L.LightningModule):
     noise the posterior assumes.
     """
 
-    def __init__(self, network: MDNNetwork, lr: float = 1e-3, noise_std: float = 0.0) -> None:
+    def __init__(
+        self,
+        network: MDNNetwork,
+        lr: float = 1e-3,
+        noise_std: float = 0.0,
+        lr_patience: int = 0,
+    ) -> None:
         super().__init__()
         self.network = network
         self.lr = float(lr)
         self.noise_std = float(noise_std)
+        self.lr_patience = int(lr_patience)
 
     def nll(self, x: torch.Tensor, labels: torch.Tensor, horizons: torch.Tensor) -> torch.Tensor:
         """(B,) NLL of ``x`` under its class's prediction, per step (divided by T)."""
@@ -239,8 +246,17 @@ class MDNSystem(L.LightningModule):
         self.log("val_nll", loss, on_step=False, on_epoch=True, batch_size=x.shape[0])
         return loss
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        return torch.optim.Adam(self.parameters(), lr=self.lr)
+    def configure_optimizers(self) -> Any:
+        optimizer = torch.optim.Adam(self.parameters(), lr=self.lr)
+        if self.lr_patience <= 0:
+            return optimizer
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer, factor=0.5, patience=self.lr_patience
+        )
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "monitor": "val_nll", "interval": "epoch"},
+        }
 
 
 class _KeepBest(Callback):
@@ -283,6 +299,8 @@ class ClassConditionedMDN(LowLevelExpert):
         max_epochs, batch_size, lr, patience: training; early stopping watches
             the validation NLL with ``patience`` epochs, and the best epoch's
             weights are kept.
+        lr_patience: halve the learning rate after this many epochs without a
+            better validation NLL (0: constant rate; needs validation).
         val_fraction: share of the training trajectories held out for
             validation (0: no validation, train for ``max_epochs``).
         seed: seeds the split, the initialisation, the batches and the horizons.
@@ -314,6 +332,7 @@ class ClassConditionedMDN(LowLevelExpert):
         batch_size: int = 128,
         lr: float = 2e-3,
         patience: int = 20,
+        lr_patience: int = 0,
         val_fraction: float = 0.2,
         seed: int = 0,
         accelerator: str = "auto",
@@ -333,6 +352,7 @@ class ClassConditionedMDN(LowLevelExpert):
         self.batch_size = batch_size
         self.lr = lr
         self.patience = patience
+        self.lr_patience = lr_patience
         self.val_fraction = val_fraction
         self.seed = seed
         self.accelerator = accelerator
@@ -419,13 +439,18 @@ class ClassConditionedMDN(LowLevelExpert):
 
         L.seed_everything(int(self.seed), workers=True, verbose=False)
         network = self._build_network()
-        system = MDNSystem(network, lr=self.lr, noise_std=math.sqrt(self.obs_noise) / self.scale_)
         data = MDNDataModule(
             ((Xk - self.center_) / self.scale_).astype(np.float32),
             labels,
             batch_size=self.batch_size,
             val_fraction=self.val_fraction,
             seed=self.seed,
+        )
+        system = MDNSystem(
+            network,
+            lr=self.lr,
+            noise_std=math.sqrt(self.obs_noise) / self.scale_,
+            lr_patience=int(self.lr_patience) if data.has_validation else 0,
         )
         keep = _KeepBest()
         callbacks: list[Callback] = [keep]
