@@ -5,6 +5,15 @@ walk a shortest path (Dijkstra on a 16-connected grid over the free space) to
 a random point on one of the other three edges. A long bar (obstacle 1) and a
 block above its right end (obstacle 2) split these paths into exactly the
 classes (), (1) and (1, 2) with upward rays, as in the paper's Fig. 4.
+
+The paths have no timestamps. ``time_base="normalized"`` (the default, the paper's)
+spaces the ``n_steps`` points evenly along each whole path. ``time_base="fixed_rate"``
+gives the agent a constant walking ``speed`` (m/s), so the path has times, and takes
+one point every ``dt`` seconds from the start, for ``n_steps`` points: a path that ends
+sooner is held at its exit point for the remaining steps (see
+:func:`topotorch.data.filters.resample_fixed_rate`). The defaults (1.3 m/s, 0.25 s,
+50 steps: 12.25 s, 15.9 m) cover the longest toy paths (about 11 s); a longer path
+would be cut at the horizon, and its word is that of the part kept.
 """
 
 from __future__ import annotations
@@ -16,8 +25,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from topotorch.data.filters import resample_fixed_rate
 from topotorch.data.resampling import resample_by_arclength
-from topotorch.data.trajectories import DatasetSplits, TrajectorySet
+from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.topology.scene import Obstacle, Scene
 from topotorch.topology.signature import signatures
 
@@ -74,12 +84,21 @@ def _edge_point(rng: np.random.Generator, edge: int) -> np.ndarray:
     return {0: (0.0, s), 1: (s, SIZE), 2: (SIZE, s), 3: (s, 0.0)}[edge]
 
 
-def make_toy_trajectories(
-    n: int, seed: int = 0, n_steps: int = 50, cell: float = 0.2, margin: float = 0.2
-) -> TrajectorySet:
-    """``n`` shortest-path trajectories of ``n_steps`` points, with their words."""
+TIME_BASES = ("normalized", "fixed_rate")
+
+
+def _check_time_base(time_base: str, dt: float, speed: float) -> None:
+    if time_base not in TIME_BASES:
+        raise ValueError(f"time_base must be one of {TIME_BASES}, got {time_base!r}")
+    if time_base == "fixed_rate" and not (dt > 0 and speed > 0):
+        raise ValueError(f"fixed_rate needs dt > 0 s and speed > 0 m/s, got {dt}, {speed}")
+
+
+def _toy_paths(n, seed, n_steps, cell, margin, time_base, dt, speed):
+    """The trajectory set and the (n, n_steps) mask of points reached before the exit."""
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
+    _check_time_base(time_base, dt, speed)
     scene = toy_scene()
     rng = np.random.default_rng(seed)
     nodes, free, graph, side = _grid_graph(scene, cell, margin)
@@ -94,6 +113,8 @@ def make_toy_trajectories(
     unique_starts, inverse = np.unique(start_nodes, return_inverse=True)
     _, pred = dijkstra(graph, directed=False, indices=unique_starts, return_predecessors=True)
     trajs = np.empty((n, n_steps, 2))
+    valid = np.ones((n, n_steps), dtype=bool)
+    durations = np.empty(n)
     for i in range(n):
         row, node = pred[inverse[i]], nearest(ends[i])
         path = [node]
@@ -101,20 +122,65 @@ def make_toy_trajectories(
             path.append(row[path[-1]])
         pts = nodes[path[::-1]].copy()
         pts[0], pts[-1] = starts[i], ends[i]
-        trajs[i] = resample_by_arclength(pts, n_steps)
+        step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        durations[i] = step.sum() / speed
+        if time_base == "normalized":
+            trajs[i] = resample_by_arclength(pts, n_steps)
+        else:
+            # the start and end points replace grid nodes and may coincide with a neighbour
+            moved = np.r_[True, step > 0]
+            times = np.concatenate([[0.0], np.cumsum(step[step > 0])]) / speed
+            track = Track(f"toy-{seed}-{i}", times, pts[moved], source="toy")
+            trajs[i], valid[i] = resample_fixed_rate(track, n_steps, dt)
     words = signatures(trajs, scene)
-    return TrajectorySet(trajs, words, scene, ids=[f"toy-{seed}-{i}" for i in range(n)])
+    ids = [f"toy-{seed}-{i}" for i in range(n)]
+    return TrajectorySet(trajs, words, scene, ids=ids, durations=durations), valid
+
+
+def make_toy_trajectories(
+    n: int,
+    seed: int = 0,
+    n_steps: int = 50,
+    cell: float = 0.2,
+    margin: float = 0.2,
+    time_base: str = "normalized",
+    dt: float = 0.25,
+    speed: float = 1.3,
+) -> TrajectorySet:
+    """``n`` shortest-path trajectories of ``n_steps`` points, with their words.
+
+    ``durations`` holds each path's walking time at ``speed``; with
+    ``time_base="fixed_rate"`` the points are ``dt`` s apart (held at the exit point
+    once the path has ended).
+    """
+    return _toy_paths(n, seed, n_steps, cell, margin, time_base, dt, speed)[0]
 
 
 def make_toy_dataset(
-    n: int = 1000, seed: int = 0, n_steps: int = 50, test_fraction: float = 0.2
+    n: int = 1000,
+    seed: int = 0,
+    n_steps: int = 50,
+    test_fraction: float = 0.2,
+    time_base: str = "normalized",
+    dt: float = 0.25,
+    speed: float = 1.3,
 ) -> DatasetSplits:
-    """A seeded train/test split of :func:`make_toy_trajectories`."""
-    data = make_toy_trajectories(n, seed=seed, n_steps=n_steps)
+    """A seeded train/test split of :func:`make_toy_trajectories`.
+
+    ``time_base`` is "normalized" (the paper) or "fixed_rate" (every ``dt`` s at
+    ``speed`` m/s; ``info["valid_steps"]`` then counts each split's observed points).
+    """
+    data, valid = _toy_paths(n, seed, n_steps, 0.2, 0.2, time_base, dt, speed)
     perm = np.random.default_rng(seed + 1).permutation(n)
     n_test = int(round(test_fraction * n))
-    test, train = data.subset(np.sort(perm[:n_test])), data.subset(np.sort(perm[n_test:]))
-    info = {"dataset": "toy", "n": n, "seed": seed, "classes": data.class_counts()}
+    test_idx, train_idx = np.sort(perm[:n_test]), np.sort(perm[n_test:])
+    test, train = data.subset(test_idx), data.subset(train_idx)
+    info = {"dataset": "toy", "n": n, "seed": seed, "classes": data.class_counts(),
+            "time_base": time_base}
+    if time_base == "fixed_rate":
+        info["dt"], info["speed"] = dt, speed
+        counts = valid.sum(axis=1)
+        info["valid_steps"] = {"train": counts[train_idx], "test": counts[test_idx]}
     return DatasetSplits(train=train, test=test, info=info)
 
 

@@ -331,6 +331,49 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             classes=list(self.classes_),
         )
 
+    def conditioning_tables(self) -> dict:
+        """Read-only views of the fit-time arrays conditioning uses (for incremental updates).
+
+        ``means`` (K, 2T); ``chol`` (K, 2T, 2T), the lower factors of Sigma + sigma^2 I;
+        ``pt`` (K, T, 2, 2T): ``pt[k, s, a, i]`` is L[i, 2s+a] below the diagonal and
+        L^{-1}[2s+a, i] on and above it, so the running sum over observed entries j of
+        ``pt[k, j] z_j`` gives both the unobserved means and the observed posterior;
+        ``logdet_cum`` (K, T+1), log det of each prefix block of L; ``cov_table``
+        (K, T+1, T, 2, 2), the per-step covariance blocks at every horizon;
+        ``obs_noise``, sigma^2.
+        """
+        self._check_fitted()
+        out = {
+            "means": self.means_,
+            "chol": self.chol_,
+            "pt": self._pt.reshape(self.means_.shape[0], self.n_steps_, 2, -1),
+            "logdet_cum": self._logdet_cum,
+            "cov_table": self._cov_table,
+        }
+        views = {}
+        for name, a in out.items():
+            v = a.view()
+            v.flags.writeable = False
+            views[name] = v
+        views["obs_noise"] = float(self.obs_noise)
+        return views
+
+    def component_log_prior(
+        self, class_probs: np.ndarray | None = None, candidates: Sequence[Word] | None = None
+    ) -> np.ndarray:
+        """(B, K) log prior weight of each component given P(h | p) (B, C) over ``candidates``.
+
+        The weights :meth:`posterior` starts from before the likelihood of the observed
+        points; ``None`` means the training class frequencies (B = 1).
+        """
+        self._check_fitted()
+        if class_probs is None:
+            return np.array(self._component_log_prior(None, None, (1,)))
+        probs = np.asarray(class_probs, dtype=np.float64)
+        if probs.ndim != 2:
+            raise ValueError(f"class_probs must have shape (B, C), got {probs.shape}")
+        return self._component_log_prior(probs, candidates, (probs.shape[0],))
+
     def posterior(
         self,
         Y: np.ndarray,
