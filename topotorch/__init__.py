@@ -16,4 +16,8 @@ def __getattr__(name):
         from topotorch import predictor
 
         return getattr(predictor, name)
+    if name in ("OnlinePredictor", "Prediction"):
+        from topotorch import online
+
+        return getattr(online, name)
     raise AttributeError(f"module 'topotorch' has no attribute {name!r}")
