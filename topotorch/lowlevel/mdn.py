@@ -87,7 +87,7 @@ class MDNNetwork(nn.Module):
         n_classes: int,
         n_steps: int,
         n_components: int = 3,
-        hidden_sizes: Sequence[int] = (256, 256),
+        hidden_sizes: Sequence[int] = (128, 128),
         embedding_dim: int = 16,
         covariance: str = "full2x2",
         min_scale: float = 1e-3,
@@ -322,7 +322,7 @@ class ClassConditionedMDN(LowLevelExpert):
     def __init__(
         self,
         n_components: int = 3,
-        hidden_sizes: Sequence[int] = (256, 256),
+        hidden_sizes: Sequence[int] = (128, 128),
         embedding_dim: int = 16,
         min_scale: float = 0.01,
         covariance: str = "full2x2",
