@@ -55,7 +55,16 @@ from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word, reduce
 
-__all__ = ["ClassConditionedMDN", "MDNNetwork", "MDNSystem", "ModelFileError"]
+__all__ = [
+    "EVIDENCE",
+    "ClassConditionedMDN",
+    "MDNNetwork",
+    "MDNSystem",
+    "ModelFileError",
+    "horizon_inputs",
+    "mixture_distribution",
+    "trajectory_log_prob",
+]
 
 log = logging.getLogger(__name__)
 
