@@ -13,6 +13,7 @@ name: ${hydra:runtime.choices.highlevel}-${hydra:runtime.choices.lowlevel}
 seed: 0
 obs_noise: 0.1          # sigma^2 of the observation noise (m^2), in likelihood and conditioning
 save_model: true
+skip_completed: true   # rerunning a sweep into the same folder skips the runs that finished
 optimized_metric: methods.ours.ade.50%   # a path into metrics.json, returned to sweepers
 
 evaluation:

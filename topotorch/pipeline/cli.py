@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 
 from topotorch.errors import TopotorchError
 
@@ -13,6 +15,12 @@ def guarded(fn, cfg):
 
     ``HYDRA_FULL_ERROR=1`` or ``TOPOTORCH_DEBUG=1`` shows the full traceback instead.
     """
+    def _terminate(signum, frame):
+        # turn SIGTERM into an exception so the run marks itself failed and cleans up
+        raise SystemExit(128 + signum)
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
         return fn(cfg)
     except TopotorchError as err:
@@ -20,3 +28,6 @@ def guarded(fn, cfg):
             raise
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)

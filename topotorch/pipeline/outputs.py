@@ -65,9 +65,18 @@ class RunStatus:
         self._write("failed", error=error)
 
 
-def is_completed(run_dir: str | os.PathLike) -> bool:
-    path = Path(run_dir) / STATUS_FILE
+def read_status(run_dir: str | os.PathLike) -> dict:
     try:
-        return json.loads(path.read_text()).get("status") == "completed"
+        return json.loads((Path(run_dir) / STATUS_FILE).read_text())
     except (OSError, ValueError):
-        return False
+        return {}
+
+
+def is_completed(run_dir: str | os.PathLike) -> bool:
+    return read_status(run_dir).get("status") == "completed"
+
+
+def remove_partial_files(run_dir: str | os.PathLike) -> None:
+    """Delete temporary files an interrupted write left behind."""
+    for tmp in Path(run_dir).glob(".*.tmp"):
+        tmp.unlink(missing_ok=True)

@@ -14,7 +14,15 @@ from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError
 from topotorch.evaluation import EvaluationResult, horizon_grid
 from topotorch.evaluation import evaluate as evaluate_models
-from topotorch.pipeline.outputs import RunStatus, write_csv, write_json, write_text
+from topotorch.pipeline.outputs import (
+    RunStatus,
+    is_completed,
+    read_status,
+    remove_partial_files,
+    write_csv,
+    write_json,
+    write_text,
+)
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
 from topotorch.topology.signature import partial_signatures
 
@@ -126,6 +134,10 @@ def _write_figures(out, model, baseline, data, result, cfg_eval) -> None:
 def train(cfg: DictConfig, output_dir=None) -> float:
     """Fit both levels and the baseline, evaluate on the test split, write the run folder."""
     out = _output_dir(output_dir)
+    if cfg.skip_completed and is_completed(out):
+        # a resumed sweep: this run finished before, keep its results
+        log.info("skipping %s: it completed in an earlier invocation", out)
+        return float(read_status(out).get("optimized_metric", float("nan")))
     out.mkdir(parents=True, exist_ok=True)
     status = RunStatus(out)
     status.start()
@@ -154,6 +166,7 @@ def train(cfg: DictConfig, output_dir=None) -> float:
         _log_summary(summary)
         value = _select(summary, cfg.optimized_metric)
     except BaseException as err:
+        remove_partial_files(out)
         status.fail(f"{type(err).__name__}: {err}")
         raise
     status.finish(optimized_metric=value, fit_s=round(fit_s, 2))
@@ -193,6 +206,7 @@ def evaluate(cfg: DictConfig, output_dir=None) -> float:
         _log_summary(summary)
         value = _select(summary, cfg.optimized_metric)
     except BaseException as err:
+        remove_partial_files(out)
         status.fail(f"{type(err).__name__}: {err}")
         raise
     status.finish(optimized_metric=value)

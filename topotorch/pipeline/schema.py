@@ -108,6 +108,7 @@ class TrainConfig:
     seed: int = 0
     obs_noise: float = 0.1
     save_model: bool = True
+    skip_completed: bool = True  # a rerun into a completed run folder keeps it (resumed sweeps)
     optimized_metric: str = "methods.ours.ade.50%"
     name: str = "topotorch"
 

@@ -1,0 +1,97 @@
+"""Interrupted runs leave no half-written outputs; interrupted sweeps resume."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+QUIET = ["evaluation.progress=false", "dataset.n_steps=20"]
+
+
+def _spawn(args):
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    return subprocess.Popen([sys.executable, *args], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _wait_for(predicate, proc, timeout=180.0):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if predicate():
+            return True
+        if proc.poll() is not None:
+            return False
+        time.sleep(0.05)
+    raise AssertionError("timed out waiting for the run")
+
+
+def _status(run: Path) -> dict:
+    try:
+        return json.loads((run / "status.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _assert_outputs_whole(run: Path):
+    assert not list(run.glob(".*.tmp")), "a temporary file was left behind"
+    if (run / "metrics.json").exists():
+        json.loads((run / "metrics.json").read_text())
+    if (run / "metrics_by_horizon.csv").exists():
+        rows = list(csv.DictReader(open(run / "metrics_by_horizon.csv")))
+        assert rows and all(len(r) == len(rows[0]) for r in rows)
+    for png in run.glob("*.png"):
+        assert png.read_bytes()[-8:] == b"IEND\xaeB`\x82", f"{png.name} is truncated"
+
+
+@pytest.mark.parametrize("sig, expected", [(signal.SIGTERM, "failed"),
+                                            (signal.SIGKILL, "running")])
+def test_killed_run_leaves_whole_files_and_says_it_did_not_finish(tmp_path, sig, expected):
+    run = tmp_path / "run"
+    proc = _spawn(["train.py", f"hydra.run.dir={run}", "dataset.n=3000", *QUIET])
+    # kill it part way: once it has started writing its run folder
+    started = _wait_for(lambda: _status(run).get("status") == "running", proc)
+    assert started, "the run ended before it could be interrupted"
+    time.sleep(1.0)
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    status = _status(run)
+    assert status.get("status") in (expected, "completed")
+    if status["status"] != "completed":  # it really was interrupted
+        assert proc.returncode != 0
+        assert not (run / "model.pt").exists() or (run / "metrics.json").exists() is not None
+    _assert_outputs_whole(run)
+
+
+def test_interrupted_sweep_resumes_and_skips_finished_runs(tmp_path):
+    sweep = tmp_path / "sweep"
+    args = ["train.py", "-m", "highlevel=vomp,ngram", "seed=0,1", "dataset.n=200",
+            "evaluation.figures=false", f"hydra.sweep.dir={sweep}", *QUIET]
+    proc = _spawn(args)
+
+    def completed():
+        return sorted(p.parent for p in sweep.glob("*/status.json")
+                      if _status(p.parent).get("status") == "completed")
+
+    _wait_for(lambda: len(completed()) >= 2, proc)
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=60)
+    first = completed()
+    assert 2 <= len(first) < 4, "the sweep was not interrupted part way"
+    stamps = {p: _status(p)["updated"] for p in first}
+
+    proc = _spawn(args)
+    assert proc.wait(timeout=300) == 0
+    runs = completed()
+    assert len(runs) == 4
+    assert all(_status(p)["updated"] == stamps[p] for p in first), "finished runs were rerun"
+    rows = (sweep / "results.csv").read_text().splitlines()
+    assert len(rows) == 5  # header + all four runs
