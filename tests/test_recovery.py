@@ -67,7 +67,6 @@ def test_killed_run_leaves_whole_files_and_says_it_did_not_finish(tmp_path, sig,
     assert status.get("status") in (expected, "completed")
     if status["status"] != "completed":  # it really was interrupted
         assert proc.returncode != 0
-        assert not (run / "model.pt").exists() or (run / "metrics.json").exists() is not None
     _assert_outputs_whole(run)
 
 
