@@ -334,6 +334,11 @@ class OnlinePredictor:
         return self._t
 
     @property
+    def last_prediction(self) -> Prediction | None:
+        """What the latest update returned (None before the first update of a track)."""
+        return self._last
+
+    @property
     def partial(self) -> Word:
         return self._words.word
 

@@ -1,0 +1,328 @@
+"""OnlinePredictor: equal to the batch posterior on every prefix, incremental signatures,
+timestamp checks, off-scene tracks; the fixed-rate toy time base."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import topotorch
+from tests.conftest import make_scene_a
+from topotorch.data.filters import resample_fixed_rate
+from topotorch.data.toy import make_toy_dataset
+from topotorch.data.trajectories import Track
+from topotorch.errors import ConfigError, DataError
+from topotorch.highlevel.ngram import NGram
+from topotorch.highlevel.vomp import VOMP
+from topotorch.lowlevel.base import LowLevelExpert
+from topotorch.lowlevel.gmm import ClassGMM
+from topotorch.online import OffSceneWarning, OnlinePredictor
+from topotorch.predictor import TopologyInformedPredictor
+from topotorch.topology.signature import partial_signatures, signatures
+from topotorch.topology.words import reduce
+
+TOL = 1e-8
+DT = 0.5
+
+
+@pytest.fixture(scope="module")
+def toy():
+    return make_toy_dataset(300, seed=1, n_steps=25)
+
+
+@pytest.fixture(scope="module")
+def toy_model(toy):
+    return TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2)).fit(toy.train)
+
+
+@pytest.fixture(scope="module")
+def fixed_rate_model():
+    data = make_toy_dataset(300, seed=2, n_steps=25, time_base="fixed_rate", dt=DT)
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2)).fit(data.train)
+    model.meta = {"config": {"dataset": {"time_base": "fixed_rate", "dt": DT}}}
+    return model
+
+
+def assert_same_posterior(pred, batch):
+    mix = pred.mixture
+    np.testing.assert_allclose(mix.weights, batch.weights, rtol=0, atol=TOL)
+    np.testing.assert_allclose(mix.means, batch.means, rtol=0, atol=TOL)
+    np.testing.assert_allclose(mix.covs, batch.covs, rtol=0, atol=TOL)
+    np.testing.assert_array_equal(mix.component_class, batch.component_class)
+    assert mix.classes == batch.classes
+
+
+def candidate_posterior(model, batch):
+    """P(h | p, Y) over the candidates from a batch mixture's class weights."""
+    out = np.zeros(len(model.candidates_))
+    probs = np.exp(batch.class_log_probs()[0])
+    for c, w in enumerate(batch.classes):
+        out[model.candidates_.index(reduce(w))] += probs[c]
+    return out / out.sum()
+
+
+# ------------------------------------------------------------------ batch equality
+def test_every_step_equals_the_batch_posterior_on_the_same_prefix(toy, toy_model):
+    online = OnlinePredictor(toy_model)
+    T = toy.train.n_steps
+    for Y in toy.test.trajectories[:4]:
+        online.reset()
+        for t in range(1, T + 1):
+            pred = online.update(Y[t - 1])
+            batch = toy_model.posterior(Y[None, :t], t)
+            assert pred.step == t and pred.time is None
+            assert_same_posterior(pred, batch)
+            partial = toy_model.partial_words(Y[None], t)[0]
+            assert pred.partial == partial
+            np.testing.assert_allclose(pred.prior_probs, toy_model.class_probs([partial])[0])
+            posterior = candidate_posterior(toy_model, batch)
+            np.testing.assert_allclose(pred.class_probs, posterior, atol=TOL)
+            assert pred.top_class == toy_model.candidates_[int(np.argmax(posterior))]
+        assert pred.complete
+        np.testing.assert_array_equal(pred.future_mean(), np.zeros((0, 2)))
+
+
+def test_fixed_rate_stream_is_resampled_onto_the_grid_as_it_arrives(fixed_rate_model):
+    """Irregular observations: some updates complete no step, some several; every
+    prediction equals the batch posterior on the resampled prefix."""
+    model = fixed_rate_model
+    online = OnlinePredictor(model)
+    assert online.dt == DT
+    rng = np.random.default_rng(3)
+    gaps = rng.choice([0.1, 0.2, 1.3], size=60)
+    times = 2.0 + np.concatenate([[0.0], np.cumsum(gaps)])
+    # a smooth walk from the left edge towards the right, 1 m/s
+    arc = times - times[0]
+    points = np.stack([0.7 * arc, 1.0 + 0.1 * arc + 0.2 * np.sin(arc)], -1)
+    keep = points[:, 0] < 9.5
+    track = Track("walk", times[keep], points[keep])
+    grid, valid = resample_fixed_rate(track, model.n_steps_, DT)
+    seen_zero = seen_many = False
+    last = 0
+    for p, t in zip(track.points, track.times, strict=True):
+        pred = online.update(p, t=t)
+        expected = int(np.sum(valid & (times[0] + DT * np.arange(model.n_steps_) <= t + 1e-9)))
+        assert pred.step == expected
+        seen_zero |= pred.step == last
+        seen_many |= pred.step > last + 1
+        last = pred.step
+        np.testing.assert_allclose(pred.time, times[0] + DT * (pred.step - 1))
+        assert_same_posterior(pred, model.posterior(grid[None, : pred.step], pred.step))
+    assert seen_zero and seen_many
+    assert last == valid.sum()
+
+
+def test_an_expert_without_incremental_conditioning_is_asked_on_the_whole_prefix(toy, toy_model):
+    class PosteriorOnly(LowLevelExpert):
+        """Delegates to a fitted ClassGMM but hides its conditioning tables."""
+
+        def __init__(self, inner):
+            self.inner = inner
+            self.classes_, self.n_steps_ = inner.classes_, inner.n_steps_
+            self.n_components_ = inner.n_components_
+            self.calls = 0
+
+        def fit(self, X, words):
+            return self
+
+        def posterior(self, Y, t_obs, class_probs=None, candidates=None):
+            self.calls += 1
+            return self.inner.posterior(Y, t_obs, class_probs, candidates)
+
+    wrapped = PosteriorOnly(toy_model.lowlevel)
+    model = TopologyInformedPredictor(toy_model.highlevel, wrapped)
+    model.scene_, model.n_steps_ = toy_model.scene_, toy_model.n_steps_
+    online = OnlinePredictor(model)
+    Y = toy.test.trajectories[5]
+    for t in range(1, 11):
+        pred = online.update(Y[t - 1])
+        assert_same_posterior(pred, toy_model.posterior(Y[None, :t], t))
+    assert wrapped.calls == 10
+
+
+def test_points_after_the_last_step_are_checked_but_not_used(toy, toy_model):
+    online = OnlinePredictor(toy_model)
+    Y = toy.test.trajectories[0]
+    T = toy_model.n_steps_
+    for p in Y:
+        online.update(p)
+    again = online.update(Y[-1] + 0.1)
+    assert again.step == T and again.complete
+    assert_same_posterior(again, toy_model.posterior(Y[None], T))
+    with pytest.raises(DataError, match="two finite numbers"):
+        online.update([np.nan, 1.0])
+
+
+# ------------------------------------------------------------------ partial signatures
+def scene_a_model(highlevel, n_steps: int = 40):
+    """A ClassGMM over Scene A's classes, from given components (no fitting)."""
+    scene = make_scene_a()
+    words = [(1,), (1,), (1, 2), (), (-1,), (2,), (-2, -1), (1, -2)]
+    classes = sorted(set(words), key=lambda w: (len(w), w))
+    rng = np.random.default_rng(0)
+    tt = np.arange(n_steps)
+    kt = np.exp(-0.5 * ((tt[:, None] - tt[None]) / 6.0) ** 2)
+    covs = np.array([np.kron(kt, np.eye(2)) + 1e-3 * np.eye(2 * n_steps)] * len(classes))
+    means = rng.normal(0, 2, (len(classes), n_steps, 2))
+    gmm = ClassGMM.from_components(means, covs, np.arange(len(classes)), classes)
+    model = TopologyInformedPredictor(highlevel.fit(words, alphabet=scene.alphabet), gmm)
+    model.scene_, model.n_steps_ = scene, n_steps
+    return model
+
+
+WORKED_PATHS = [
+    [(-1, 1), (1, 1)],
+    [(1, 1), (-1, 1)],
+    [(-1, -1), (1, -1)],
+    [(-1, 1), (3, 1)],
+    [(3, 1), (-1, 1)],
+    [(-1, 1), (0, 1), (1, 1)],
+    [(-1, 1), (0, 1), (-1, 1)],
+    [(-1, 1), (0.5, 1), (-0.5, 2), (1, 1)],
+    [(1, 0), (0, 1), (-1, 0), (0, -1), (1, 0)],
+    [(0, 1), (0, 3), (1, 3)],  # along the ray, then off it
+]
+
+
+def random_walks(n: int, n_steps: int, seed: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    start = rng.uniform([-2, -1], [4, 3], (n, 1, 2))
+    return list(start + np.cumsum(rng.normal(0, 0.9, (n, n_steps, 2)), axis=1))
+
+
+@pytest.mark.parametrize("highlevel", [VOMP(), NGram(n=2)], ids=["vomp", "ngram"])
+def test_partial_signature_sequence_equals_partial_signatures(highlevel):
+    model = scene_a_model(highlevel)
+    online = OnlinePredictor(model)
+    paths = [np.array(p, dtype=float) for p in WORKED_PATHS] + random_walks(30, 40, seed=4)
+    n_letters = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OffSceneWarning)  # random walks may cross obstacles
+        for path in paths:
+            online.reset()
+            got = []
+            for p in path:
+                pred = online.update(p)
+                got.append(pred.partial)
+                expected_next = model.highlevel.next_letter_proba([pred.partial])[0]
+                np.testing.assert_allclose(pred.next_letter_probs, expected_next, atol=1e-12)
+            assert got == partial_signatures(path, model.scene_)
+            assert got[-1] == signatures([path], model.scene_, on_collision="ignore")[0]
+            n_letters += len(signatures([path], model.scene_, reduce=False,
+                                        on_collision="ignore")[0])
+    assert n_letters > 50  # the walks do cross rays, in both directions
+
+
+def test_automaton_state_follows_the_reduced_partial_through_cancellations():
+    model = scene_a_model(VOMP(max_context=2, epsilon=0.0))
+    online = OnlinePredictor(model)
+    # across ray 1 and back (cancels), across ray 1 and ray 2
+    path = np.array([(-1, 1), (0.5, 1), (-0.5, 1.5), (0.5, 2), (3, 2)], dtype=float)
+    partials = []
+    for p in path:
+        online.update(p)
+        partials.append(online.partial)
+        state = model.highlevel._walk([online.partial])[0][0]
+        assert online.automaton_state == state
+    assert partials == [(), (1,), (), (1,), (1, 2)]
+
+
+# ------------------------------------------------------------------ bad input
+def test_out_of_order_repeated_and_mixed_timestamps_are_clear_errors(fixed_rate_model):
+    online = OnlinePredictor(fixed_rate_model)
+    online.update([0.5, 2.0], t=10.0)
+    online.update([0.8, 2.0], t=10.6)
+    with pytest.raises(DataError, match=r"time 10\.6 s repeats the previous time"):
+        online.update([0.9, 2.0], t=10.6)
+    with pytest.raises(DataError, match=r"time 9\.0 s is before the previous time 10\.6 s"):
+        online.update([0.9, 2.0], t=9.0)
+    with pytest.raises(DataError, match="no timestamp after timed updates"):
+        online.update([0.9, 2.0])
+    with pytest.raises(DataError, match="not finite"):
+        online.update([0.9, 2.0], t=float("inf"))
+    # a rejected update changes nothing: the next good one continues the track
+    pred = online.update([1.1, 2.0], t=11.1)
+    grid, _ = resample_fixed_rate(
+        Track("t", np.array([10.0, 10.6, 11.1]), np.array([[0.5, 2.0], [0.8, 2.0], [1.1, 2.0]])),
+        fixed_rate_model.n_steps_, DT,
+    )
+    assert pred.step == 3
+    assert_same_posterior(pred, fixed_rate_model.posterior(grid[None, :3], 3))
+    online.reset()
+    online.update([0.5, 2.0])
+    with pytest.raises(DataError, match="a timestamp after untimed updates"):
+        online.update([0.6, 2.0], t=1.0)
+
+
+def test_dt_comes_from_the_model_or_the_caller(toy_model, fixed_rate_model):
+    assert OnlinePredictor(toy_model).dt is None
+    assert OnlinePredictor(fixed_rate_model).dt == DT
+    assert OnlinePredictor(fixed_rate_model, dt=0.2).dt == 0.2
+    with pytest.raises(ConfigError, match="dt must be a positive"):
+        OnlinePredictor(toy_model, dt=-1.0)
+    with pytest.raises(ConfigError, match="fitted TopologyInformedPredictor"):
+        OnlinePredictor(TopologyInformedPredictor(VOMP(), ClassGMM()))
+    assert topotorch.OnlinePredictor is OnlinePredictor
+
+
+@pytest.mark.parametrize(
+    "bad_point, flag",
+    [((-3.0, 5.0), "outside_region"), ((4.0, 4.0), "in_obstacle")],
+    ids=["leaves-region", "enters-obstacle"],
+)
+def test_off_scene_track_is_flagged_and_the_next_track_is_clean(toy, toy_model, bad_point, flag):
+    online = OnlinePredictor(toy_model)
+    Y = toy.test.trajectories[1]
+    online.update(Y[0])
+    online.update(Y[1])
+    with pytest.warns(OffSceneWarning, match="outside the scene's region|inside an obstacle"):
+        pred = online.update(bad_point)
+    assert getattr(pred, flag) and pred.step == 3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # warned once per track, not at every point
+        pred = online.update(Y[3])
+    assert getattr(pred, flag)
+    online.reset()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for t in range(1, 6):
+            pred = online.update(Y[t - 1])
+    assert not pred.outside_region and not pred.in_obstacle
+    assert_same_posterior(pred, toy_model.posterior(Y[None, :5], 5))
+
+
+def test_points_on_the_region_boundary_are_inside(toy, toy_model):
+    online = OnlinePredictor(toy_model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pred = online.update([0.0, 5.0])  # toy tracks start on the left edge
+    assert not pred.outside_region
+
+
+# ------------------------------------------------------------------ toy time bases
+def test_fixed_rate_toy_points_are_dt_apart_and_held_at_the_exit():
+    speed, dt = 1.3, 0.25
+    fixed = make_toy_dataset(120, seed=4, n_steps=50, time_base="fixed_rate", dt=dt)
+    norm = make_toy_dataset(120, seed=4, n_steps=50)
+    valid = fixed.info["valid_steps"]
+    for split in ("train", "test"):
+        data, n_valid = getattr(fixed, split), valid[split]
+        assert data.ids == getattr(norm, split).ids
+        ref = getattr(norm, split).trajectories  # the same paths, spaced along their length
+        step = np.linalg.norm(np.diff(data.trajectories, axis=1), axis=2)
+        for X, R, k, d, s in zip(data.trajectories, ref, n_valid, data.durations, step,
+                                 strict=True):
+            assert k == min(50, int(np.floor(d / dt + 1e-9)) + 1)
+            # a chord of the path is no longer than the walk along it
+            assert np.all(s[: k - 1] <= speed * dt + 1e-9)
+            # after the exit, the exit point (the path's end) is held
+            np.testing.assert_array_equal(X[k:], np.repeat(R[-1:], 50 - k, axis=0))
+            np.testing.assert_array_equal(X[0], R[0])
+        assert data.words == signatures(data.trajectories, data.scene)
+    assert fixed.info["time_base"] == "fixed_rate" and norm.info["time_base"] == "normalized"
+    with pytest.raises(ValueError, match="time_base must be one of"):
+        make_toy_dataset(20, time_base="index")
+    with pytest.raises(ValueError, match="dt > 0"):
+        make_toy_dataset(20, time_base="fixed_rate", dt=0.0)

@@ -1,0 +1,238 @@
+"""Run the online predictor over every track of a CSV and write per-step predictions.
+
+    python -m topotorch.predict model_path=<model file> input=<csv> output=<jsonl> \\
+        [plot=<png>] [top_k=3] [dt=<s>] [plot_track=<id>] [scale=1.0]
+
+``input`` has rows (time s, agent id, x, y) in any order, with or without a header
+(see :func:`topotorch.data.csv.read_csv_tracks`); ``scale`` converts x, y to metres.
+Each track is streamed through one :class:`~topotorch.online.OnlinePredictor`, reset
+between tracks. ``output`` gets one JSON object per line and model step:
+``track``, ``step`` (points observed), ``time`` (s, of that step), ``partial`` (the
+reduced partial signature, letters separated by spaces), ``top_classes`` (the
+``top_k`` most likely classes with P(h | p, Y)), ``top_component`` and
+``top_component_class``, ``future_mean`` (the mean of the top component over the
+steps not yet observed, [[x, y], ...] metres), ``outside_region`` and
+``in_obstacle``.
+
+A model trained with ``time_base: fixed_rate`` (or any model given ``dt``) is fed
+the raw observations with their times and predicts causally. A model trained with
+the normalized time base needs the whole track first: each track is resampled over
+its whole duration and then replayed step by step (the paper's evaluation, not an
+online prediction; the command says so on stderr).
+
+``plot`` draws one track (``plot_track``, default the first): the scene, the track
+and the top component's predicted future at a quarter, half and three quarters of
+its steps, and P(h | p, Y) of its most likely classes over the steps.
+
+Errors are one line on stderr with exit code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from topotorch.errors import ConfigError, DataError, TopotorchError
+from topotorch.topology.words import format_word
+
+REQUIRED = ("model_path", "input", "output")
+OPTIONAL = {"plot": None, "top_k": "3", "dt": None, "plot_track": None, "scale": "1.0"}
+USAGE = (
+    "usage: python -m topotorch.predict model_path=<file> input=<csv> output=<jsonl> "
+    "[plot=<png>] [top_k=3] [dt=<s>] [plot_track=<id>] [scale=1.0]"
+)
+
+
+def parse_args(argv: list[str]) -> dict:
+    """``key=value`` arguments, checked: every required key once, no unknown key."""
+    known = (*REQUIRED, *OPTIONAL)
+    args: dict = {}
+    for item in argv:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"argument {item!r} is not key=value; {USAGE}")
+        if key not in known:
+            raise ConfigError(f"unknown argument {key!r} (expected one of {', '.join(known)})")
+        if key in args:
+            raise ConfigError(f"argument {key!r} is given twice")
+        if value == "":
+            raise ConfigError(f"argument {key!r} has an empty value")
+        args[key] = value
+    missing = [k for k in REQUIRED if k not in args]
+    if missing:
+        raise ConfigError(f"missing argument(s) {', '.join(missing)}; {USAGE}")
+    for key, default in OPTIONAL.items():
+        args.setdefault(key, default)
+    args["top_k"] = _number(args, "top_k", int)
+    args["scale"] = _number(args, "scale", float)
+    if args["dt"] is not None:
+        args["dt"] = _number(args, "dt", float)
+    return args
+
+
+def _number(args: dict, key: str, kind):
+    try:
+        value = kind(args[key])
+    except ValueError:
+        raise ConfigError(
+            f"argument {key}={args[key]!r} is not a{'n integer' if kind is int else ' number'}"
+        ) from None
+    if not (np.isfinite(value) and value > 0):
+        raise ConfigError(f"argument {key}={args[key]!r} must be positive")
+    return value
+
+
+def _record(track_id: str, pred, top_k: int) -> dict:
+    comp = pred.top_component
+    cls = int(pred.mixture.component_class[comp])
+    return {
+        "track": track_id,
+        "step": pred.step,
+        "time": None if pred.time is None else round(float(pred.time), 6),
+        "partial": format_word(pred.partial),
+        "top_classes": [
+            {"class": format_word(w), "prob": round(p, 6)} for w, p in pred.top_classes(top_k)
+        ],
+        "top_component": comp,
+        "top_component_class": format_word(pred.mixture.classes[cls]) if cls >= 0 else None,
+        "future_mean": np.round(pred.future_mean(), 4).tolist(),
+        "outside_region": pred.outside_region,
+        "in_obstacle": pred.in_obstacle,
+    }
+
+
+def _stream(online, track, replay: bool, n_steps: int):
+    """Yield the Prediction after each update that completed a model step."""
+    from topotorch.data.filters import resample_normalized
+
+    online.reset()
+    if replay:
+        points = resample_normalized(track, n_steps)
+        times = np.linspace(track.times[0], track.times[-1], n_steps)
+        for p, t in zip(points, times, strict=True):
+            pred = online.update(p)
+            yield pred, float(t)
+        return
+    last = 0
+    for p, t in zip(track.points, track.times, strict=True):
+        pred = online.update(p, t=float(t))
+        if pred.step > last:
+            last = pred.step
+            yield pred, pred.time
+
+
+def run(args: dict) -> int:
+    """Predict every track; returns the number of lines written."""
+    import topotorch
+    from topotorch.data.csv import read_csv_tracks
+    from topotorch.online import OffSceneWarning, OnlinePredictor
+
+    model = topotorch.load(args["model_path"])
+    online = OnlinePredictor(model, dt=args["dt"])
+    replay = online.dt is None
+    if replay:
+        print(
+            f"note: {args['model_path']} uses the normalized time base (no dt): each track "
+            "is resampled over its whole duration and replayed, which is not causal; give "
+            "dt=<s> or train with dataset.time_base=fixed_rate for online prediction",
+            file=sys.stderr,
+        )
+    tracks = read_csv_tracks(args["input"], scale=args["scale"])
+    plot_id = args["plot_track"] or tracks[0].id
+    if args["plot"] and plot_id not in {t.id for t in tracks}:
+        raise DataError(f"plot_track={plot_id!r}: no such track in {args['input']}")
+    out_path = Path(args["output"])
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    n_lines, skipped, flagged, shown = 0, [], [], None
+    with open(out_path, "w", encoding="utf-8") as out, warnings.catch_warnings():
+        warnings.simplefilter("ignore", OffSceneWarning)  # flagged per line and summarised
+        for track in tracks:
+            if replay and len(track) < 2:
+                skipped.append(track.id)
+                continue
+            preds = []
+            for pred, t in _stream(online, track, replay, online.n_steps_):
+                rec = _record(track.id, pred, args["top_k"])
+                if replay:
+                    rec["time"] = round(t, 6)
+                out.write(json.dumps(rec, allow_nan=False) + "\n")
+                n_lines += 1
+                if track.id == plot_id:
+                    preds.append(pred)
+            last = online.last_prediction
+            if last is not None and (last.outside_region or last.in_obstacle):
+                flagged.append(track.id)
+            if track.id == plot_id:
+                shown = (track, preds)
+    if skipped:
+        print(
+            f"note: skipped {len(skipped)} track(s) with one point (cannot be resampled): "
+            + ", ".join(skipped[:10]),
+            file=sys.stderr,
+        )
+    if flagged:
+        print(
+            f"note: {len(flagged)} track(s) left the region or entered an obstacle "
+            "(see outside_region / in_obstacle): " + ", ".join(flagged[:10]),
+            file=sys.stderr,
+        )
+    if args["plot"] and shown is not None:
+        plot_track(model.scene_, *shown, args["plot"], list(model.candidates_))
+    print(f"wrote {n_lines} predictions for {len(tracks) - len(skipped)} tracks to {out_path}",
+          file=sys.stderr)
+    return n_lines
+
+
+def plot_track(scene, track, preds, path, candidates, max_classes: int = 6) -> None:
+    """The track, the predicted futures at 1/4, 1/2, 3/4 of its steps, and P(h | p, Y)."""
+    import matplotlib.pyplot as plt
+
+    from topotorch import plots
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
+    plots.plot_scene(scene, ax)
+    ax.plot(track.points[:, 0], track.points[:, 1], color="0.6", lw=1, label="track")
+    if preds:
+        cmap = plt.get_cmap("viridis")
+        picks = sorted({max(0, min(len(preds) - 1, int(f * len(preds)))) for f in (.25, .5, .75)})
+        for n, i in enumerate(picks):
+            p = preds[i]
+            future = p.future_mean()
+            color = cmap(n / max(1, len(picks) - 1) * 0.8)
+            seen = p.mixture.means[0, p.top_component, : p.step]
+            ax.plot(seen[-1:, 0], seen[-1:, 1], "o", color=color, ms=4)
+            ax.plot(future[:, 0], future[:, 1], "--", color=color, lw=1.4,
+                    label=f"step {p.step}: {plots.word_label(p.top_class)}")
+        probs = np.array([p.class_probs for p in preds])
+        steps = [p.step for p in preds]
+        for j in np.argsort(-probs.max(axis=0))[:max_classes]:
+            bx.plot(steps, probs[:, j], label=plots.word_label(candidates[j]))
+    ax.legend(fontsize=7)
+    ax.set_title(f"track {track.id}")
+    bx.set_xlabel("observed steps")
+    bx.set_ylabel("P(h | p, Y)")
+    bx.set_ylim(-0.02, 1.02)
+    bx.legend(fontsize=7)
+    plots.save(fig, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        run(parse_args(argv))
+    except (TopotorchError, OSError, ValueError) as err:
+        if os.environ.get("TOPOTORCH_DEBUG") == "1":
+            raise
+        message = " ".join(str(err).split())  # one line, whatever the error's layout
+        print(f"error: {message}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
