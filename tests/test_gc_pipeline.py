@@ -1,0 +1,126 @@
+"""The Grand Central experiment end to end through Hydra's compose API, on a few files."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+from omegaconf.errors import ConfigKeyError, ValidationError
+
+from topotorch.pipeline import evaluate, register, train
+from topotorch.topology.scene import Scene
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+GC_ROOT = Path(os.environ.get("TOPOTORCH_GC_ROOT", ROOT.parent / "shared" / "data" / "gc"))
+needs_data = pytest.mark.skipif(
+    not (GC_ROOT / "Annotation").is_dir(),
+    reason=f"Grand Central data not found at {GC_ROOT} (set TOPOTORCH_GC_ROOT)",
+)
+
+# a few hundred files, 20 points per track, horizons at every quarter of T
+SMALL = [
+    f"dataset.root={GC_ROOT}",
+    "dataset.limit=800",
+    "dataset.n_steps=20",
+    "dataset.n_train=250",
+    "dataset.n_test=80",
+    "evaluation.step_fraction=0.25",
+    "evaluation.progress=false",
+    "evaluation.figures=false",
+    "name=test",
+]
+
+
+def compose_cfg(config: str, overrides: list[str]):
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="test_gc"):
+        return compose(config, overrides=overrides)
+
+
+def with_scene(name: str) -> str:
+    return f"dataset.scene={CONF / 'scenes' / name}"
+
+
+def test_gc_config_defaults_and_validation():
+    cfg = compose_cfg("train", ["dataset=gc"])
+    assert cfg.dataset._target_ == "topotorch.data.gc.make_gc_dataset"
+    assert (cfg.dataset.n_train, cfg.dataset.n_test, cfg.dataset.n_steps) == (5538, 1000, 100)
+    assert Scene.from_yaml(ROOT / cfg.dataset.scene).n_obstacles == 1
+    with pytest.raises((ConfigKeyError, ConfigCompositionException)):
+        compose_cfg("train", ["dataset=gc", "dataset.n_tset=1000"])
+    with pytest.raises((ValidationError, ConfigCompositionException)):
+        compose_cfg("train", ["dataset=gc", "dataset.n_test=many"])
+
+
+def test_gc_root_falls_back_to_the_environment(monkeypatch):
+    monkeypatch.setenv("TOPOTORCH_GC_ROOT", "/elsewhere/gc")
+    assert compose_cfg("train", ["dataset=gc"]).dataset.root == "/elsewhere/gc"
+    monkeypatch.delenv("TOPOTORCH_GC_ROOT")
+    assert compose_cfg("train", ["dataset=gc"]).dataset.root == "../shared/data/gc"
+
+
+@pytest.mark.parametrize("dataset, key", [("atc", "paths"), ("csv", "path")])
+def test_user_data_configs_require_their_paths(dataset, key):
+    cfg = compose_cfg("train", [f"dataset={dataset}"])
+    assert cfg.dataset._target_.endswith(f"make_{dataset}_dataset")
+    assert OmegaConf.is_missing(cfg.dataset, key)
+
+
+@pytest.mark.parametrize("experiment", ["gc_paper", "gc_best"])
+def test_gc_experiments_compose_with_existing_scenes(experiment):
+    cfg = compose_cfg("train", [f"experiment={experiment}"])
+    assert cfg.dataset._target_ == "topotorch.data.gc.make_gc_dataset"
+    scene = Scene.from_yaml(ROOT / cfg.dataset.scene)
+    assert scene.n_obstacles >= 1
+    assert cfg.lowlevel.obs_noise == cfg.obs_noise == cfg.baseline.obs_noise
+
+
+def test_gc_scene_variants_are_valid():
+    paper = Scene.from_yaml(CONF / "scenes" / "gc.yaml")
+    for path in sorted((CONF / "scenes").glob("gc_*.yaml")):
+        s = Scene.from_yaml(path)
+        # the booth is obstacle 1 everywhere; virtual obstacles carry the name prefix
+        np.testing.assert_allclose(s.obstacles[0].polygon, paper.obstacles[0].polygon)
+        assert all(o.name.startswith("virtual") for o in s.obstacles[1:]), path.name
+
+
+@needs_data
+def test_gc_trains_evaluates_and_reloads(tmp_path):
+    cfg = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *SMALL])
+    value = train(cfg, output_dir=tmp_path / "run")
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert (m["n_train"], m["n_test"]) == (250, 80)
+    assert m["n_components"] == {"ours": 3 * m["n_classes"], "naive": 3 * m["n_classes"]}
+    assert m["n_classes"] >= 3  # (), (1) and (-1) at least
+    assert np.isfinite(value) and value == m["methods"]["ours"]["ade"]["50%"]
+    for method in ("ours", "naive"):
+        ade = [m["methods"][method]["ade"][k] for k in ("25%", "50%", "75%")]
+        assert all(np.isfinite(ade)) and ade[0] > ade[1] > ade[2] > 0  # more seen, less error
+    # the saved model re-evaluates to the same numbers without the training config
+    ecfg = compose_cfg("evaluate", [f"run_dir={tmp_path / 'run'}", "evaluation.figures=false",
+                                    "evaluation.progress=false", "evaluation.step_fraction=0.25"])
+    again = evaluate(ecfg, output_dir=tmp_path / "eval")
+    assert again == pytest.approx(value, rel=1e-9)
+
+
+@needs_data
+def test_gc_virtual_obstacle_scene_runs_and_splits_classes(tmp_path):
+    plain = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *SMALL])
+    virtual = compose_cfg("train", ["dataset=gc", with_scene("gc_virtual.yaml"), *SMALL])
+    train(virtual, output_dir=tmp_path / "v")
+    from hydra.utils import instantiate
+
+    a = instantiate(plain.dataset, _convert_="all")
+    b = instantiate(virtual.dataset, _convert_="all")
+    # the same tracks in the same split, labelled with one more obstacle
+    assert a.train.ids == b.train.ids
+    assert len(b.train.class_counts()) > len(a.train.class_counts())
+    m = json.loads((tmp_path / "v" / "metrics.json").read_text())
+    assert m["n_classes"] > 3 and m["n_components"]["ours"] == m["n_components"]["naive"]
