@@ -1,14 +1,15 @@
 """Online updates against recomputing the posterior from scratch at every step.
 
-    python benchmarks/bench_online.py [--tracks 100] [--ref-tracks 100]
+    python -m benchmarks.bench_online [--tracks 100] [--ref-tracks 20]
 
 A Grand Central-sized model (30 classes x 3 components, T = 100, on an ATC-like
 scene with five pillars; seeded synthetic data) streams ``--tracks`` test tracks
 point by point through :class:`topotorch.OnlinePredictor` (timestamps every dt,
 so each update completes one step). The reference calls
 ``TopologyInformedPredictor.posterior`` on the whole prefix after every point of
-the first ``--ref-tracks`` tracks; both must agree to 1e-8 on every step (weights,
-means, covariance blocks). Prints one JSON line.
+the first ``--ref-tracks`` tracks (20 by default: recomputing is the slow part, about
+15 ms a step); both must agree to 1e-8 on every step (weights, means, covariance
+blocks). The speed-up compares the two on the same steps. Prints one JSON line.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def max_diff(a, b) -> float:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tracks", type=int, default=100)
-    parser.add_argument("--ref-tracks", type=int, default=100)
+    parser.add_argument("--ref-tracks", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")  # random paths may cut through pillars: flagged, not shown

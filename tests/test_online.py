@@ -251,7 +251,9 @@ def test_out_of_order_repeated_and_mixed_timestamps_are_clear_errors(fixed_rate_
     assert pred.step == 3
     assert_same_posterior(pred, fixed_rate_model.posterior(grid[None, :3], 3))
     online.reset()
-    online.update([0.5, 2.0])
+    with pytest.raises(DataError, match="not finite"):
+        online.update([0.5, 2.0], t=float("nan"))
+    online.update([0.5, 2.0])  # the rejected timestamp did not make the track timed
     with pytest.raises(DataError, match="a timestamp after untimed updates"):
         online.update([0.6, 2.0], t=1.0)
 

@@ -358,9 +358,7 @@ class OnlinePredictor:
         """
         point = self._check_point(xy)
         timed = t is not None
-        if self._timed is None:
-            self._timed = timed
-        elif timed != self._timed:
+        if self._timed is not None and timed != self._timed:
             raise DataError(
                 f"update {self.n_updates_ + 1} of this track: "
                 + ("a timestamp after untimed updates" if timed else "no timestamp after "
@@ -369,6 +367,7 @@ class OnlinePredictor:
             )
         if timed:
             t = self._check_time(t)
+        self._timed = timed  # only once the update is accepted
         self._check_scene(point)
         if timed and self.dt is not None:
             new = self._grid_points(point, t)
