@@ -103,6 +103,9 @@ def _figure(curves: dict, path: Path) -> None:
             ax.plot(x, y, "k--", lw=1.2, label="naive GMM (mean over runs)")
             ax.set_ylabel(f"median {name.upper()}")
             ax.grid(alpha=0.3)
+    for ax, name in zip(axes, HEADLINE, strict=True):
+        if name == "amd" and all(v > 0 for line in ax.get_lines() for v in line.get_ydata()):
+            ax.set_yscale("log")  # early horizons dwarf the rest
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("observed horizon (% of T)")
     plots.save(fig, path)
