@@ -489,10 +489,16 @@ class ClassConditionedMDN(LowLevelExpert):
 
     def _train(self, system: MDNSystem, data: MDNDataModule, callbacks: list[Callback]) -> int:
         was_deterministic = torch.are_deterministic_algorithms_enabled()
+        # Lightning's banner lines ("GPU available", tips) are noise inside a pipeline
+        chatty = [logging.getLogger(n) for n in ("lightning.pytorch", "lightning.fabric")]
+        levels = [lg.level for lg in chatty]
+        for lg in chatty:
+            lg.setLevel(logging.WARNING)
         with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
             # Small in-memory tensors: worker processes would cost more than they save.
             warnings.filterwarnings("ignore", message=r".*does not have many workers.*")
             warnings.filterwarnings("ignore", message=r".*smaller than the logging interval.*")
+            warnings.filterwarnings("ignore", message=r".*treespec.*")  # Lightning vs torch
             trainer = L.Trainer(
                 max_epochs=int(self.max_epochs),
                 accelerator=self.accelerator,
@@ -511,6 +517,8 @@ class ClassConditionedMDN(LowLevelExpert):
             finally:
                 # Lightning switches deterministic algorithms on for the whole process.
                 torch.use_deterministic_algorithms(was_deterministic)
+                for lg, level in zip(chatty, levels, strict=True):
+                    lg.setLevel(level)
         return int(trainer.current_epoch)
 
     @contextlib.contextmanager
