@@ -75,7 +75,9 @@ def read_csv_tracks(
     try:
         text = path.read_text()
     except OSError as err:
-        raise FileNotFoundError(f"{path}: cannot read ({err.strerror})") from None
+        raise DataError(f"{path}: cannot read ({err.strerror})") from None
+    except UnicodeDecodeError as err:
+        raise DataError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
     lines = text.splitlines()
     first = next((i for i, ln in enumerate(lines) if ln.strip()), None)
     if first is None:
@@ -144,6 +146,15 @@ def _group(times, points, agents, rows, path, id_prefix) -> list[Track]:
             f"(the other on line {rows[a]})"
         )
     bounds = np.flatnonzero(np.diff(inv_s)) + 1
+    # rows of one agent not already in time order are sorted: say so, it may hide a mix-up
+    by_agent = np.argsort(inv, kind="stable")  # each agent's rows in file order
+    inv_f, t_f = inv[by_agent], times[by_agent]
+    unsorted = np.unique(inv_f[:-1][(np.diff(inv_f) == 0) & (np.diff(t_f) < 0)])
+    if len(unsorted):
+        log.info(
+            "%s: sorted the rows of %d agent(s) by time (first: %r)",
+            path, len(unsorted), str(uniq[unsorted[0]]),
+        )
     tracks = []
     for idx in np.split(order, bounds):
         tracks.append(

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
-from topotorch.errors import DataError
+from topotorch.errors import ConfigError, DataError, SceneError
 from topotorch.topology.scene import Scene
 from topotorch.topology.signature import signatures
 from topotorch.topology.words import Word, format_word
@@ -60,7 +60,7 @@ def load_scene(scene: Scene | str | os.PathLike) -> Scene:
         return scene
     path = Path(scene)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no scene file (expected a scene YAML)")
+        raise SceneError(f"{path}: no scene file (expected a scene YAML)")
     return Scene.from_yaml(path)
 
 
@@ -129,7 +129,7 @@ class CropToRegion(TrackStep):
 
     def __init__(self, scene: Scene, mode: str = "longest_run", min_points: int = 2):
         if mode not in ("longest_run", "drop"):
-            raise ValueError(f"crop mode must be 'longest_run' or 'drop', got {mode!r}")
+            raise ConfigError(f"crop mode must be 'longest_run' or 'drop', got {mode!r}")
         self.scene = scene
         self.mode = mode
         self.min_points = min_points
@@ -374,7 +374,7 @@ def resample_normalized(track: Track, n_steps: int = 100, by: str = "time") -> n
     elif by == "index":
         t = np.arange(len(track), dtype=np.float64)
     else:
-        raise ValueError(f"by must be 'time' or 'index', got {by!r}")
+        raise ConfigError(f"by must be 'time' or 'index', got {by!r}")
     grid = np.linspace(t[0], t[-1], n_steps)
     return np.stack([np.interp(grid, t, track.points[:, k]) for k in (0, 1)], axis=-1)
 
@@ -389,7 +389,7 @@ def resample_fixed_rate(
     """
     _check_track(track)
     if not dt > 0:
-        raise ValueError(f"dt must be positive, got {dt}")
+        raise ConfigError(f"dt must be positive, got {dt}")
     grid = track.times[0] + dt * np.arange(n_steps)
     # a tolerance so a last observation at t0 + k*dt up to rounding counts as reached
     valid = grid <= track.times[-1] + 1e-9 * max(1.0, abs(track.times[-1]))
@@ -406,7 +406,13 @@ def resample_tracks(
     sample index) or "fixed_rate" (every ``dt`` s; see :func:`resample_fixed_rate`).
     """
     if n_steps < 2:
-        raise ValueError(f"n_steps must be at least 2, got {n_steps}")
+        raise ConfigError(f"n_steps must be at least 2, got {n_steps}")
+    short = sum(len(t) < n_steps for t in tracks)
+    if short and time_base != "fixed_rate":
+        log.info(
+            "resample: %d of %d tracks have fewer than n_steps=%d points; upsampled by "
+            "linear interpolation", short, len(tracks), n_steps,
+        )
     X = np.empty((len(tracks), n_steps, 2))
     valid = np.ones((len(tracks), n_steps), dtype=bool)
     for i, t in enumerate(tracks):
@@ -417,7 +423,7 @@ def resample_tracks(
         elif time_base == "fixed_rate":
             X[i], valid[i] = resample_fixed_rate(t, n_steps, dt)
         else:
-            raise ValueError(
+            raise ConfigError(
                 f"time_base must be 'normalized', 'index' or 'fixed_rate', got {time_base!r}"
             )
     return X, valid
@@ -483,7 +489,7 @@ def split_per_class(
     rest; classes whose train share is under ``min_train`` dropped; then at most
     ``max_train`` train and ``max_test`` test kept per class."""
     if not 0 < train_fraction < 1:
-        raise ValueError(f"train_fraction must be in (0, 1), got {train_fraction}")
+        raise ConfigError(f"train_fraction must be in (0, 1), got {train_fraction}")
     rng = np.random.default_rng(seed)
     by_class: dict[Word, list[int]] = {}
     for i, w in enumerate(data.words):
@@ -594,7 +600,11 @@ def build_dataset(
     ids = [t.id for t in kept]
     if len(set(ids)) != len(ids):
         dup = next(i for i, c in Counter(ids).items() if c > 1)
-        raise DataError(f"track id {dup!r} occurs more than once; ids must be unique")
+        sources = [t.source for t in kept if t.id == dup]
+        raise DataError(
+            f"track id {dup!r} occurs more than once (from {', '.join(sources)}); "
+            "ids must be unique"
+        )
     durations = np.array([t.times[-1] - t.times[0] for t in kept])
     data = TrajectorySet(X, words, scene, ids=ids, durations=durations)
     n_valid = dict(zip(data.ids, valid.sum(axis=1).tolist(), strict=True))
@@ -609,7 +619,7 @@ def build_dataset(
             data, train_fraction, max_train, max_test, min_class_train, seed, info
         )
     else:
-        raise ValueError(f"split must be 'random' or 'per_class', got {split!r}")
+        raise ConfigError(f"split must be 'random' or 'per_class', got {split!r}")
     info["train_classes"] = _class_table(train.words)
     info["test_classes"] = _class_table(test.words)
     if time_base == "fixed_rate":

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from topotorch.errors import DataError
 from topotorch.topology.scene import Scene
 from topotorch.topology.words import Word
 
@@ -37,16 +38,16 @@ class TrajectorySet:
     def __post_init__(self) -> None:
         self.trajectories = np.asarray(self.trajectories, dtype=np.float64)
         if self.trajectories.ndim != 3 or self.trajectories.shape[-1] != 2:
-            raise ValueError(
+            raise DataError(
                 f"trajectories must have shape (N, T, 2), got {self.trajectories.shape}"
             )
         n = len(self.trajectories)
         if len(self.words) != n:
-            raise ValueError(f"{len(self.words)} words for {n} trajectories")
+            raise DataError(f"{len(self.words)} words for {n} trajectories")
         if not self.ids:
             self.ids = [str(i) for i in range(n)]
         elif len(self.ids) != n:
-            raise ValueError(f"{len(self.ids)} ids for {n} trajectories")
+            raise DataError(f"{len(self.ids)} ids for {n} trajectories")
 
     def __len__(self) -> int:
         return len(self.trajectories)
