@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 from sklearn.base import BaseEstimator
 
-from topotorch.errors import ModelFileError
+from topotorch.errors import DataError, ModelFileError
 from topotorch.topology.words import Word, reduce
 
 __all__ = [
@@ -58,7 +58,7 @@ def _as_word(obj: Any, what: str) -> Word:
     try:
         return reduce(letters)
     except ValueError as err:
-        raise ValueError(f"{what} = {obj!r}: {err}") from None
+        raise DataError(f"{what} = {obj!r}: {err}") from None
 
 
 def _sorted_words(words) -> list[Word]:
@@ -178,14 +178,14 @@ class HighLevelPredictor(BaseEstimator, ABC):
         if isinstance(words, (str, bytes)) or not hasattr(words, "__len__"):
             raise TypeError("words must be a sequence of words (tuples of int letters)")
         if len(words) == 0:
-            raise ValueError(f"{type(self).__name__}.fit: no training words")
+            raise DataError(f"{type(self).__name__}.fit: no training words")
         reduced = [_as_word(w, f"training word {i}") for i, w in enumerate(words)]
         self.alphabet_ = self._resolve_alphabet(reduced, alphabet)
         self._letter_index = {a: i for i, a in enumerate(self.alphabet_)}
         for i, w in enumerate(reduced):
             bad = [a for a in w if a not in self._letter_index]
             if bad:
-                raise ValueError(
+                raise DataError(
                     f"training word {i} = {w} has letter(s) {bad} outside the alphabet "
                     f"{self.alphabet_}"
                 )
@@ -217,8 +217,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         if isinstance(alphabet, (str, bytes)):
             raise TypeError(f"alphabet must be a sequence of int letters, got {alphabet!r}")
         letters = tuple(alphabet)
-        if len(letters) == 0:
-            raise ValueError("alphabet must have at least one letter")
+        # an empty alphabet is a scene without obstacles: every word is ()
         clean = []
         for a in letters:
             if isinstance(a, bool) or not isinstance(a, (int, np.integer)) or a == 0:
@@ -285,7 +284,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         w = _as_word(obj, what)
         bad = [a for a in w if a not in self._letter_index]
         if bad:
-            raise ValueError(
+            raise DataError(
                 f"{what} = {tuple(obj)} has letter(s) {bad} outside the alphabet {self.alphabet_}"
             )
         return w
@@ -444,7 +443,6 @@ class HighLevelPredictor(BaseEstimator, ABC):
         alphabet = d["alphabet"]
         if (
             not isinstance(alphabet, (list, tuple))
-            or not alphabet
             or not all(isinstance(a, int) and not isinstance(a, bool) and a for a in alphabet)
             or len(set(alphabet)) != len(alphabet)
         ):

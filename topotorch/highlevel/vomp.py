@@ -136,6 +136,8 @@ class _Codes:
 def _smoothed_log(counts: np.ndarray) -> np.ndarray:
     counts = np.asarray(counts, dtype=np.float64)
     n = counts.shape[-1]
+    if n == 0:  # no letters (a scene without obstacles): nothing to smooth
+        return counts.copy()
     return np.log(counts + 1.0) - np.log(counts.sum(-1, keepdims=True) + n)
 
 
