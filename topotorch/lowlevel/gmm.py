@@ -37,6 +37,7 @@ from sklearn.exceptions import NotFittedError
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
+from topotorch.errors import DataError
 from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.covariance import (
     STRUCTURES,
@@ -119,10 +120,10 @@ class _ConditionedGaussianMixture(LowLevelExpert):
     def _check_X(X: np.ndarray, what: str = "X") -> np.ndarray:
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < 2:
-            raise ValueError(f"{what} must have shape (N, T >= 2, 2), got {X.shape}")
+            raise DataError(f"{what} must have shape (N, T >= 2, 2), got {X.shape}")
         bad = np.flatnonzero(~np.isfinite(X).all(axis=(1, 2)))
         if bad.size:
-            raise ValueError(f"{what} has non-finite points in trajectories {bad[:10].tolist()}")
+            raise DataError(f"{what} has non-finite points in trajectories {bad[:10].tolist()}")
         return X
 
     def _set_components(self, means: np.ndarray, covs: np.ndarray) -> None:
@@ -189,21 +190,21 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         if Y.ndim == 2:
             Y = Y[None]
         if Y.ndim != 3 or Y.shape[-1] != 2 or not t_max <= Y.shape[1] <= self.n_steps_:
-            raise ValueError(
+            raise DataError(
                 f"Y must have shape (B, t, 2) with {t_max} <= t <= T={self.n_steps_}, "
                 f"got {Y.shape}"
             )
         bad = np.flatnonzero(~np.isfinite(Y[:, :t_max]).all(axis=(1, 2)))
         if bad.size:
-            raise ValueError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
+            raise DataError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
         return Y
 
     def _check_horizons(self, horizons) -> np.ndarray:
         hs = np.atleast_1d(np.asarray(horizons))
         if hs.ndim != 1 or hs.size == 0 or not np.issubdtype(hs.dtype, np.integer):
-            raise ValueError(f"horizons must be a non-empty 1-D list of ints, got {horizons!r}")
+            raise DataError(f"horizons must be a non-empty 1-D list of ints, got {horizons!r}")
         if hs.min() < 0 or hs.max() > self.n_steps_:
-            raise ValueError(f"horizons must lie in [0, T={self.n_steps_}], got {hs.tolist()}")
+            raise DataError(f"horizons must lie in [0, T={self.n_steps_}], got {hs.tolist()}")
         return hs.astype(np.int64)
 
     def _whiten(self, Y, horizons, class_probs, candidates, full_class_probs=None, full=False):
@@ -232,10 +233,18 @@ class _ConditionedGaussianMixture(LowLevelExpert):
                     ).T
         r, z = np.swapaxes(rk, 0, 1), np.swapaxes(zk, 0, 1)  # (B, K, Dy) views
         # log marginal likelihood of every prefix: cumulative sums over steps
-        zz = np.concatenate(
-            [np.zeros((b, k, 1)), np.cumsum((z**2).reshape(b, k, t_max, 2).sum(-1), axis=2)],
-            axis=2,
-        )
+        with np.errstate(over="ignore", invalid="ignore"):
+            zz = np.concatenate(
+                [np.zeros((b, k, 1)), np.cumsum((z**2).reshape(b, k, t_max, 2).sum(-1), axis=2)],
+                axis=2,
+            )
+        far = np.flatnonzero(~np.isfinite(zz[:, :, -1]).all(axis=1))
+        if far.size:
+            # finite but astronomically far points overflow the squared residual
+            raise DataError(
+                f"Y: observed points of queries {far[:10].tolist()} are too far from every "
+                f"component to condition on (largest |coordinate| {np.abs(y[far]).max():.3g} m)"
+            )
         ht = np.r_[hs, self.n_steps_] if full else hs
         loglik = -0.5 * zz[:, :, ht] - self._logdet_cum[None, :, ht] - ht * _LOG_2PI  # (B,K,H)
         loglik = np.swapaxes(loglik, 1, 2)
@@ -371,7 +380,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             return np.array(self._component_log_prior(None, None, (1,)))
         probs = np.asarray(class_probs, dtype=np.float64)
         if probs.ndim != 2:
-            raise ValueError(f"class_probs must have shape (B, C), got {probs.shape}")
+            raise DataError(f"class_probs must have shape (B, C), got {probs.shape}")
         return self._component_log_prior(probs, candidates, (probs.shape[0],))
 
     def posterior(
@@ -389,7 +398,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         probs = None if class_probs is None else np.asarray(class_probs, dtype=np.float64)
         if probs is not None:
             if probs.ndim != 2:
-                raise ValueError(f"class_probs must have shape (B, C), got {probs.shape}")
+                raise DataError(f"class_probs must have shape (B, C), got {probs.shape}")
             probs = probs[:, None, :]
         return self.condition_grid(Y, [int(t_obs)], probs, candidates).mixture(0)
 
@@ -582,7 +591,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         self._validate()
         X = self._check_X(X)
         if len(words) != len(X):
-            raise ValueError(f"{len(words)} words for {len(X)} trajectories")
+            raise DataError(f"{len(words)} words for {len(X)} trajectories")
         n, t, _ = X.shape
         reduced = [reduce(w) for w in words]
         groups: dict[Word, list[int]] = {}
@@ -599,7 +608,7 @@ class ClassGMM(_ConditionedGaussianMixture):
                 ", ".join(f"{w} ({len(groups[w])})" for w in skipped[:10]),
             )
         if not kept:
-            raise ValueError(
+            raise DataError(
                 f"no class has at least min_class_size={self.min_class_size} trajectories "
                 f"(largest: {len(groups[order[0]]) if order else 0})"
             )
@@ -622,6 +631,12 @@ class ClassGMM(_ConditionedGaussianMixture):
             fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds)
         else:
             alloc = self._allocate(sizes)
+            for ci, w in enumerate(kept):
+                if alloc[ci] < int(self.n_components) and self.allocation == "fixed":
+                    log.info(
+                        "ClassGMM: class %s has %d trajectories, fewer than n_components=%d; "
+                        "fitting %d components", w, sizes[ci], self.n_components, alloc[ci],
+                    )
             fits = [
                 self._fit_one(coarse[groups[w]], int(alloc[ci]), structures[w], int(seeds[ci]))
                 for ci, w in enumerate(kept)
@@ -741,12 +756,16 @@ class ClassGMM(_ConditionedGaussianMixture):
             cands = list(self.classes_) if candidates is None else [tuple(c) for c in candidates]
             probs = np.asarray(class_probs, dtype=np.float64)
             if probs.shape != (*shape, len(cands)):
-                raise ValueError(
+                raise DataError(
                     f"class_probs must have shape {(*shape, len(cands))} "
                     f"(queries, horizons, candidates), got {probs.shape}"
                 )
-            if not (np.isfinite(probs).all() and (probs >= 0).all()):
-                raise ValueError("class_probs must be finite and >= 0")
+            ok = (np.isfinite(probs) & (probs >= 0)).reshape(-1, len(cands))
+            bad = np.flatnonzero(~ok.all(1))
+            if bad.size:
+                raise DataError(
+                    f"class_probs must be finite and >= 0; rows {bad[:10].tolist()} are not"
+                )
             index = {w: i for i, w in enumerate(self.classes_)}
             to_model = np.zeros((len(cands), n_cls))
             for j, w in enumerate(cands):

@@ -49,7 +49,7 @@ from torch.distributions import (
     Normal,
 )
 
-from topotorch.errors import ModelFileError
+from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.lowlevel._mdn_data import MDNDataModule
 from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.mixture import TrajectoryMixture
@@ -643,13 +643,13 @@ class ClassConditionedMDN(LowLevelExpert):
         probs = np.asarray(class_probs, dtype=np.float64)
         cands = self.classes_ if candidates is None else [reduce(w) for w in candidates]
         if probs.shape != (n_queries, len(cands)):
-            raise ValueError(
+            raise DataError(
                 f"class_probs must have shape (B, C) = ({n_queries}, {len(cands)}) "
                 f"for {n_queries} queries and {len(cands)} candidates, got {probs.shape}"
             )
         bad = np.flatnonzero(~(np.isfinite(probs) & (probs >= 0)).all(axis=1))
         if bad.size:
-            raise ValueError(
+            raise DataError(
                 f"class_probs must be finite and >= 0; rows {bad[:10].tolist()} are not"
             )
         index = {w: i for i, w in enumerate(self.classes_)}
@@ -675,17 +675,17 @@ class ClassConditionedMDN(LowLevelExpert):
     def _check_queries(self, Y: np.ndarray, t_max: int) -> np.ndarray:
         self._check_fitted()
         if self.prefix_evidence not in EVIDENCE:
-            raise ValueError(
+            raise ConfigError(
                 f"prefix_evidence must be one of {EVIDENCE}, got {self.prefix_evidence!r}"
             )
         Y = np.asarray(Y, dtype=np.float64)
         if not 0 <= t_max <= self.n_steps_:
-            raise ValueError(f"t_obs must be in [0, {self.n_steps_}], got {t_max}")
+            raise DataError(f"t_obs must be in [0, {self.n_steps_}], got {t_max}")
         if Y.ndim != 3 or Y.shape[-1] != 2 or Y.shape[1] < t_max:
-            raise ValueError(f"Y must have shape (B, >= t_obs={t_max}, 2), got {Y.shape}")
+            raise DataError(f"Y must have shape (B, >= t_obs={t_max}, 2), got {Y.shape}")
         bad = np.flatnonzero(~np.isfinite(Y[:, :t_max]).all(axis=(1, 2)))
         if bad.size:
-            raise ValueError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
+            raise DataError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
         return Y
 
     @torch.no_grad()
@@ -695,6 +695,19 @@ class ClassConditionedMDN(LowLevelExpert):
         n_queries, n_classes, k = log_pi.shape
         log_w = (log_class[:, :, None] + log_pi).reshape(n_queries, -1)
         log_w = log_w - torch.logsumexp(log_w, dim=1, keepdim=True)
+        bad = ~(
+            ~torch.isnan(log_w).any(1)
+            & torch.isfinite(means.reshape(n_queries, -1)).all(1)
+            & torch.isfinite(covs.reshape(n_queries, -1)).all(1)
+        )
+        if bad.any():
+            # points far outside the training data overflow the network or the evidence
+            rows = torch.nonzero(bad)[:, 0][:10].tolist()
+            raise DataError(
+                f"Y: observed points of queries {rows} are too far from the training data "
+                f"to condition on (largest |coordinate| {float(x[bad].abs().max()):.3g} "
+                "training scales from its centre)"
+            )
         return TrajectoryMixture(
             log_weights=log_w.numpy(),
             means=means.reshape(n_queries, n_classes * k, self.n_steps_, 2).numpy(),
@@ -735,13 +748,13 @@ class ClassConditionedMDN(LowLevelExpert):
         if not horizons:
             return
         if min(horizons) < 0:
-            raise ValueError(f"t_obs must be in [0, {self.n_steps_}], got {min(horizons)}")
+            raise DataError(f"t_obs must be in [0, {self.n_steps_}], got {min(horizons)}")
         t_max = max(horizons)
         Y = self._check_queries(Y, t_max)
         if class_probs is not None:
             class_probs = np.asarray(class_probs, dtype=np.float64)
             if class_probs.ndim != 3 or class_probs.shape[:2] != (len(Y), len(horizons)):
-                raise ValueError(
+                raise DataError(
                     f"class_probs must have shape (B, H, C) = ({len(Y)}, {len(horizons)}, C), "
                     f"got {class_probs.shape}"
                 )
@@ -783,19 +796,19 @@ class ClassConditionedMDN(LowLevelExpert):
         """
         hs = [int(t) for t in horizons]
         if not hs or min(hs) < 0:
-            raise ValueError(f"horizons must be non-empty ints in [0, {self.n_steps_}], got {hs}")
+            raise DataError(f"horizons must be non-empty ints in [0, {self.n_steps_}], got {hs}")
         n_steps = self.n_steps_
         Y = self._check_queries(Y, n_steps)
         if class_probs is not None:
             class_probs = np.asarray(class_probs, dtype=np.float64)
             if class_probs.ndim != 3 or class_probs.shape[:2] != (len(Y), len(hs)):
-                raise ValueError(
+                raise DataError(
                     f"class_probs must have shape (B, H, C) = ({len(Y)}, {len(hs)}, C), "
                     f"got {class_probs.shape}"
                 )
         for t in hs:
             if t > n_steps:
-                raise ValueError(f"t_obs must be in [0, {n_steps}], got {t}")
+                raise DataError(f"t_obs must be in [0, {n_steps}], got {t}")
         with self._threads():
             x = self._normalised(Y, n_steps)
             evidence = self._log_evidence(Y, x, n_steps)
