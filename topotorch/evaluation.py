@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -15,6 +16,8 @@ from topotorch.topology.words import Word
 TRAJECTORY_METRICS = ("ade", "fde", "amd", "amd_sqrt", "kld", "nll", "min_ade", "min_fde")
 HEADLINE_METRICS = ("ade", "amd", "kld")
 SUMMARY_FRACTIONS = (0.25, 0.5, 0.75)
+
+log = logging.getLogger(__name__)
 
 
 def horizon_grid(n_steps: int, step_fraction: float = 0.05) -> np.ndarray:
@@ -102,6 +105,15 @@ def evaluate(
     partials_all = partial_signatures(Y, test.scene)  # N lists of T words
     partials = [[p[t - 1] for t in horizons] for p in partials_all]
     flat = [w for row in partials for w in row]
+    known = set(model.candidates_)
+    unseen = [w for w in test.words if w not in known]
+    if unseen:
+        # their P(h | p) falls back to the longest known prefix (counted in n_fallbacks_)
+        log.info(
+            "%d of %d test trajectories have a word never seen in training (first: %s); "
+            "they can only be predicted through the fallback", len(unseen), len(test.words),
+            unseen[0],
+        )
     distinct = list(dict.fromkeys(flat + [p[-1] for p in partials_all]))
     table = dict(zip(distinct, model.class_probs(distinct), strict=True))
     class_probs = np.array([[table[w] for w in row] for row in partials])  # (N, H, C)

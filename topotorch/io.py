@@ -139,4 +139,13 @@ def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:
         )
     if kind is not None and blob.get("kind") != kind:
         raise ModelFileError(f"{path} holds a {blob.get('kind')!r}, expected a {kind!r}")
-    return decode(blob["payload"], str(path))
+    if "payload" not in blob:
+        raise ModelFileError(f"{path}: no payload")
+    try:
+        return decode(blob["payload"], str(path))
+    except ModelFileError:
+        raise
+    except Exception as err:  # a component's from_dict meeting damaged data
+        raise ModelFileError(
+            f"{path}: damaged model data ({type(err).__name__}: {err})"
+        ) from None

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from topotorch.data.trajectories import TrajectorySet
-from topotorch.errors import DataError, SceneError
+from topotorch.errors import DataError, ModelFileError, SceneError
 from topotorch.io import load_file, save_file
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.scene import Scene
@@ -22,6 +22,11 @@ def _check_queries(Y: np.ndarray, t_obs: int, n_steps: int) -> np.ndarray:
         Y = Y[None]
     if Y.ndim != 3 or Y.shape[-1] != 2:
         raise DataError(f"queries must have shape (B, t, 2), got {Y.shape}")
+    if Y.shape[1] > n_steps:
+        raise DataError(
+            f"queries have {Y.shape[1]} points, more than the model's T={n_steps} "
+            "(resample them to T points)"
+        )
     if not 0 <= t_obs <= n_steps:
         raise DataError(f"t_obs must be in [0, {n_steps}], got {t_obs}")
     if Y.shape[1] < t_obs:
@@ -97,9 +102,17 @@ class TopologyInformedPredictor:
     @classmethod
     def load(cls, path: str | os.PathLike) -> TopologyInformedPredictor:
         data = load_file(path, kind="TopologyInformedPredictor")
+        if not isinstance(data, dict):
+            raise ModelFileError(f"{path}: the payload is not a mapping")
+        missing = [k for k in ("scene", "n_steps", "highlevel", "lowlevel") if k not in data]
+        if missing:
+            raise ModelFileError(f"{path}: missing {', '.join(map(repr, missing))}")
         model = cls(data["highlevel"], data["lowlevel"])
-        model.scene_ = Scene.from_dict(data["scene"], source=str(path))
-        model.n_steps_ = int(data["n_steps"])
+        try:
+            model.scene_ = Scene.from_dict(data["scene"], source=str(path))
+            model.n_steps_ = int(data["n_steps"])
+        except (SceneError, TypeError, ValueError) as err:
+            raise ModelFileError(f"{path}: bad scene or n_steps: {err}") from None
         model.meta = data.get("meta", {})
         model.baseline = None
         if data.get("baseline") is not None:
