@@ -44,6 +44,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from matplotlib.path import Path as MplPath
 
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.mixture import TrajectoryMixture
@@ -115,10 +116,9 @@ class Prediction:
 
 
 def _log_normalise(a: np.ndarray) -> np.ndarray:
-    top = np.max(a)
-    top = top if np.isfinite(top) else 0.0
-    with np.errstate(divide="ignore"):
-        return a - (np.log(np.sum(np.exp(a - top))) + top)
+    """``a`` minus its log-sum-exp; some entry of ``a`` is finite."""
+    top = float(a.max())
+    return a - (math.log(float(np.exp(a - top).sum())) + top)
 
 
 class _SegmentCrossings:
@@ -211,6 +211,7 @@ class _GaussianStream:
         self.offset = np.zeros((self.dim, k))
         self.running = np.zeros((self.dim, k))
         self.y = np.zeros(self.dim)
+        self._tmp = np.empty((self.dim, k))  # scratch: no large allocation per update
         self.reset()
 
     def reset(self) -> None:
@@ -230,8 +231,11 @@ class _GaussianStream:
         zb[0], zb[1] = z0, z1
         np.subtract(r, self.diag[o : o + 2] * zb, out=self.offset[o : o + 2])
         self.zz = self.zz + (z0 * z0 + z1 * z1)
-        self.running += pt[0] * z0
-        self.running += pt[1] * z1
+        tmp = self._tmp
+        np.multiply(pt[0], z0, out=tmp)
+        self.running += tmp
+        np.multiply(pt[1], z1, out=tmp)
+        self.running += tmp
         self.y[o : o + 2] = point
         self.t += 1
 
@@ -243,14 +247,16 @@ class _GaussianStream:
     def means(self) -> np.ndarray:
         """(K, T, 2) conditional means; observed steps: the noise-free posterior."""
         o = 2 * self.t
-        out = np.empty((self.dim, self.k))
-        np.add(self.running[o:], self.m[o:], out=out[o:])
+        work = self._tmp
+        np.add(self.running[o:], self.m[o:], out=work[o:])
         if o:
-            obs = out[:o]
+            obs = work[:o]
             np.subtract(self.running[:o], self.offset[:o], out=obs)
             obs *= -self.noise
             obs += self.y[:o, None]
-        return np.ascontiguousarray(out.T).reshape(self.k, self.n_steps, 2)
+        out = np.empty((self.k, self.dim))
+        np.copyto(out, work.T)
+        return out.reshape(self.k, self.n_steps, 2)
 
     def covs(self) -> np.ndarray:
         return self.cov_table[:, self.t]
@@ -290,9 +296,12 @@ class OnlinePredictor:
         self.candidates_ = list(model.candidates_)
         high, low = model.highlevel, model.lowlevel
         self._crossings = _SegmentCrossings(self.scene_)
-        polys = [o.polygon for o in self.scene_.obstacles]
-        self._obs_lo = np.array([p.min(0) for p in polys]).reshape(-1, 2)
-        self._obs_hi = np.array([p.max(0) for p in polys]).reshape(-1, 2)
+        # bounding boxes as plain floats: a handful of comparisons beat numpy calls here
+        self._obs_boxes = [
+            (k, *map(float, o.polygon.min(0)), *map(float, o.polygon.max(0)))
+            for k, o in enumerate(self.scene_.obstacles)
+        ]
+        self._region = MplPath(self.scene_.boundary)  # built once, asked at every update
         self._words = _WordTracker(high)
         self._stream = _GaussianStream(low) if hasattr(low, "conditioning_tables") else None
         self._alphabet = tuple(getattr(high, "alphabet_", ()))
@@ -425,7 +434,7 @@ class OnlinePredictor:
 
     def _check_scene(self, point: np.ndarray) -> None:
         scene = self.scene_
-        if not self._outside and not scene.in_region(point[None])[0]:
+        if not self._outside and not self._region.contains_point(point):
             if scene.distance_to_boundary(point[None])[0] > self.region_tolerance:
                 self._outside = True
                 warnings.warn(
@@ -444,10 +453,11 @@ class OnlinePredictor:
             )
 
     def _in_obstacle(self, point: np.ndarray) -> bool:
-        # bounding boxes first: most points are near no obstacle
-        near = np.flatnonzero(((point >= self._obs_lo) & (point <= self._obs_hi)).all(1))
+        x, y = float(point[0]), float(point[1])
         return any(
-            geometry.contains(self.scene_.obstacles[k].polygon, point[None])[0] for k in near
+            x0 <= x <= x1 and y0 <= y <= y1
+            and geometry.contains(self.scene_.obstacles[k].polygon, point[None])[0]
+            for k, x0, y0, x1, y1 in self._obs_boxes
         )
 
     def _grid_points(self, point: np.ndarray, t: float) -> list[tuple[np.ndarray, float]]:
