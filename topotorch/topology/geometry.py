@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.path import Path
 
+MAX_COORDINATE = 1e12  # metres; far beyond any scene, far below where geometry overflows
+
 
 def as_polygon(vertices, what: str) -> np.ndarray:
     """Validate and return an (M, 2) float64 vertex array; drop a repeated closing vertex."""
@@ -16,6 +18,12 @@ def as_polygon(vertices, what: str) -> np.ndarray:
         raise ValueError(f"{what}: expected a list of [x, y] vertices, got shape {poly.shape}")
     if not np.isfinite(poly).all():
         raise ValueError(f"{what}: vertices contain NaN or inf")
+    if np.abs(poly).max(initial=0.0) > MAX_COORDINATE:
+        # products of such coordinates overflow the orientation tests
+        raise ValueError(
+            f"{what}: a vertex lies {np.abs(poly).max():.3g} m from the origin, beyond "
+            f"{MAX_COORDINATE:g} m (coordinates are metres)"
+        )
     if len(poly) > 1 and np.array_equal(poly[0], poly[-1]):
         poly = poly[:-1]
     if len(poly) < 3:

@@ -41,7 +41,7 @@ class Obstacle:
             # exactly, so paths through it are not decided by rounding
             mid = 0.5 * (self.polygon.min(axis=0) + self.polygon.max(axis=0))
             self.reference_point = mid + geo.centroid(self.polygon - mid)
-        ref = np.asarray(self.reference_point, dtype=np.float64).reshape(-1)
+        ref = _vector(self.reference_point, f"{label}: reference_point")
         if ref.shape != (2,) or not np.isfinite(ref).all():
             raise SceneError(f"{label}: reference_point must be two finite numbers, got {ref}")
         if not geo.contains(self.polygon, ref[None])[0]:
@@ -51,8 +51,15 @@ class Obstacle:
             self.ray_direction = _unit(self.ray_direction, f"{label}: ray_direction")
 
 
+def _vector(value, what: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise SceneError(f"{what} must be two numbers, got {value!r}") from None
+
+
 def _unit(direction, what: str) -> np.ndarray:
-    d = np.asarray(direction, dtype=np.float64).reshape(-1)
+    d = _vector(direction, what)
     if d.shape != (2,) or not np.isfinite(d).all() or np.hypot(*d) == 0:
         raise SceneError(f"{what} must be a non-zero 2-vector, got {d}")
     return d / np.hypot(*d)
@@ -194,8 +201,13 @@ class Scene:
             raise SceneError(f"unknown scene keys {sorted(unknown)}{where}")
         if "boundary" not in data:
             raise SceneError(f"missing key 'boundary'{where}: the region's polygon [[x, y], ...]")
+        raw_obstacles = data.get("obstacles") or []
+        if not isinstance(raw_obstacles, list):
+            raise SceneError(
+                f"'obstacles'{where} must be a list of obstacles, got {raw_obstacles!r}"
+            )
         obstacles = []
-        for k, o in enumerate(data.get("obstacles") or [], start=1):
+        for k, o in enumerate(raw_obstacles, start=1):
             if not isinstance(o, dict) or "polygon" not in o:
                 raise SceneError(f"obstacle {k}{where}: expected a mapping with key 'polygon'")
             extra = set(o) - {"name", "polygon", "reference_point", "ray_direction"}
@@ -206,7 +218,7 @@ class Scene:
                     Obstacle(
                         o["polygon"],
                         o.get("reference_point"),
-                        o.get("name") or str(k),
+                        str(o.get("name") or k),
                         o.get("ray_direction"),
                     )
                 )
