@@ -93,9 +93,11 @@ class GridPosterior:
 def _log_normalise(a: np.ndarray, axis: int = -1) -> np.ndarray:
     top = np.max(a, axis=axis, keepdims=True)
     top = np.where(np.isfinite(top), top, 0.0)
+    # shift before taking the log-sum: at |a| ~ 1e25 (points far away) adding log(K)
+    # to the top would be lost to rounding and the weights would not sum to one
+    shifted = a - top
     with np.errstate(divide="ignore"):
-        lse = np.log(np.sum(np.exp(a - top), axis=axis, keepdims=True)) + top
-    return a - lse
+        return shifted - np.log(np.sum(np.exp(shifted), axis=axis, keepdims=True))
 
 
 def _floor_blocks(c: np.ndarray, floor: float) -> np.ndarray:

@@ -694,6 +694,10 @@ class ClassConditionedMDN(LowLevelExpert):
         log_pi, means, covs = self._predict(x, t_obs)
         n_queries, n_classes, k = log_pi.shape
         log_w = (log_class[:, :, None] + log_pi).reshape(n_queries, -1)
+        # shift by the row maximum first: with a huge evidence the log-sum's log(K) would
+        # be lost to rounding
+        top = log_w.max(dim=1, keepdim=True).values
+        log_w = log_w - torch.where(torch.isfinite(top), top, torch.zeros_like(top))
         log_w = log_w - torch.logsumexp(log_w, dim=1, keepdim=True)
         bad = ~(
             ~torch.isnan(log_w).any(1)
