@@ -2,6 +2,17 @@
 
 Each also derives from ValueError, so callers that catch ValueError keep working.
 Messages name the file, line or trajectory and say what was expected.
+
+Errors: ``DataError`` covers trajectory files and arrays (the CSV, ATC and Grand
+Central readers, a missing or unreadable recording, NaN/inf/non-numeric values,
+repeated or backward times, duplicate track ids, queries, class probabilities and
+partial signatures given to ``signature``/``predict_proba``/``posterior``);
+``SceneError`` covers scenes (a missing or invalid scene YAML, bad polygons, obstacles
+outside the region or overlapping, a reference point outside its obstacle, a model used
+with another scene); ``ModelFileError`` covers model files (missing, truncated, another
+format or version, not a model file, damaged content); ``ConfigError`` covers settings
+that contradict each other or name an unknown mode. Arguments of the wrong Python type
+(a string where words are expected) raise TypeError, as usual in Python.
 """
 
 from __future__ import annotations

@@ -45,8 +45,10 @@ class LowLevelExpert(ABC):
         ``class_probs`` (B, C) gives P(h | p) over ``candidates`` (default
         ``classes_``); ``None`` means the class frequencies seen in training.
         Candidates the expert has no model for lose their mass, which is
-        renormalised over the modelled ones; if nothing is left, the training
-        class frequencies are used. ``t_obs = 0`` gives the prior.
+        renormalised over the modelled ones (so rows need not sum to one); if
+        nothing is left (an all-zero row), the training class frequencies are
+        used. Negative, NaN or inf entries raise DataError naming the rows, as
+        do non-finite observed points. ``t_obs = 0`` gives the prior.
         """
 
     def posterior_grid(
