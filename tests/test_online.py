@@ -3,7 +3,9 @@ timestamp checks, off-scene tracks; the fixed-rate toy time base."""
 
 from __future__ import annotations
 
+import os
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -328,3 +330,26 @@ def test_fixed_rate_toy_points_are_dt_apart_and_held_at_the_exit():
         make_toy_dataset(20, time_base="index")
     with pytest.raises(ValueError, match="dt > 0"):
         make_toy_dataset(20, time_base="fixed_rate", dt=0.0)
+
+
+GC_ROOT = Path(os.environ.get("TOPOTORCH_GC_ROOT",
+                              Path(__file__).resolve().parents[2] / "shared" / "data" / "gc"))
+
+
+@pytest.mark.skipif(not (GC_ROOT / "Annotation").is_dir(),
+                    reason=f"Grand Central data not found at {GC_ROOT} (set TOPOTORCH_GC_ROOT)")
+def test_grand_central_fixed_rate_model_streams_like_the_batch_posterior():
+    from topotorch.data.gc import make_gc_dataset
+
+    dt = 2.0
+    data = make_gc_dataset(GC_ROOT, limit=600, n_steps=20, time_base="fixed_rate", dt=dt,
+                           n_train=150, n_test=30)
+    valid = data.info["valid_steps"]["test"]
+    assert valid.min() >= 1 and valid.max() <= 20
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2)).fit(data.train)
+    online = OnlinePredictor(model, dt=dt)
+    Y = data.test.trajectories[int(np.argmax(valid))]
+    for k in range(20):
+        pred = online.update(Y[k], t=1000.0 + dt * k)  # one observation per grid step
+        assert pred.step == k + 1
+        assert_same_posterior(pred, model.posterior(Y[None, : k + 1], k + 1))
