@@ -127,9 +127,12 @@ def read_csv_tracks(
         rows.append(lineno + 1)
     if not times:
         raise DataError(f"{path}: no data rows")
-    return _group(
-        np.array(times), np.stack([xs, ys], -1) * scale, agents, np.array(rows), path, id_prefix
-    )
+    with np.errstate(over="ignore"):
+        points = np.stack([xs, ys], -1) * scale
+    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
+    if len(bad):
+        raise DataError(f"{path}:{rows[bad[0]]}: x, y times scale={scale:g} is not finite")
+    return _group(np.array(times), points, agents, np.array(rows), path, id_prefix)
 
 
 def _group(times, points, agents, rows, path, id_prefix) -> list[Track]:

@@ -38,10 +38,19 @@ def _flatten(trajs) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
             n, t = trajs.shape[:2]
             valid = np.ones(t, dtype=bool)
             return points, np.arange(n + 1, dtype=np.int64) * t, [valid] * n
-    arrays = list(trajs)
+    try:
+        arrays = list(trajs)
+    except TypeError:
+        raise DataError(
+            f"trajectories: expected an (N, T, 2) array or a list of (T, 2) arrays, "
+            f"got {type(trajs).__name__}"
+        ) from None
     pieces, valids, lengths = [], [], []
     for i, a in enumerate(arrays):
-        a = np.asarray(a, dtype=np.float64)
+        try:
+            a = np.asarray(a, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise DataError(f"trajectory {i}: expected a (T, 2) array of numbers") from None
         if a.ndim != 2 or a.shape[1] != 2:
             raise DataError(f"trajectory {i}: expected shape (T, 2), got {a.shape}")
         valid = ~np.isnan(a).any(axis=1)
