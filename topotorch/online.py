@@ -288,8 +288,13 @@ class OnlinePredictor:
         self.model = model
         self.time_base_, model_dt = _model_time_base(model)
         self.dt = model_dt if dt is None else dt
-        if self.dt is not None and not (np.isfinite(self.dt) and self.dt > 0):
-            raise ConfigError(f"dt must be a positive number of seconds, got {self.dt!r}")
+        if self.dt is not None:
+            try:
+                self.dt = float(self.dt)
+            except (TypeError, ValueError):
+                self.dt = float("nan")
+            if not (np.isfinite(self.dt) and self.dt > 0):
+                raise ConfigError(f"dt must be a positive number of seconds, got {dt!r}")
         self.region_tolerance = float(region_tolerance)
         self.scene_ = model.scene_
         self.n_steps_ = int(model.n_steps_)
