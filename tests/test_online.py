@@ -353,3 +353,15 @@ def test_grand_central_fixed_rate_model_streams_like_the_batch_posterior():
         pred = online.update(Y[k], t=1000.0 + dt * k)  # one observation per grid step
         assert pred.step == k + 1
         assert_same_posterior(pred, model.posterior(Y[None, : k + 1], k + 1))
+
+
+def test_far_away_points_still_give_weights_that_sum_to_one(toy, toy_model):
+    online = OnlinePredictor(toy_model)
+    Y = toy.test.trajectories[2] + 1e9  # far outside the region and every component
+    with pytest.warns(OffSceneWarning):
+        for t in range(1, 4):
+            pred = online.update(Y[t - 1])
+            batch = toy_model.posterior(Y[None, :t], t)
+            assert pred.mixture.weights.sum() == pytest.approx(1.0, abs=1e-12)
+            np.testing.assert_allclose(pred.mixture.weights, batch.weights, atol=TOL)
+            assert np.isfinite(pred.mixture.means).all() and np.isfinite(pred.class_probs).all()

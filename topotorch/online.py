@@ -116,9 +116,10 @@ class Prediction:
 
 
 def _log_normalise(a: np.ndarray) -> np.ndarray:
-    """``a`` minus its log-sum-exp; some entry of ``a`` is finite."""
-    top = float(a.max())
-    return a - (math.log(float(np.exp(a - top).sum())) + top)
+    """``a`` minus its log-sum-exp, as the GMM experts do it; some entry of ``a`` is finite."""
+    # shift first: far from every component |a| is huge and top + log(K) would round to top
+    shifted = a - float(a.max())
+    return shifted - math.log(float(np.exp(shifted).sum()))
 
 
 class _SegmentCrossings:
