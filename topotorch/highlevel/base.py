@@ -490,9 +490,12 @@ class HighLevelPredictor(BaseEstimator, ABC):
     def load(cls, path: str | os.PathLike) -> HighLevelPredictor:
         """Read a file written by :meth:`save`; ModelFileError names the file when it is bad."""
         path = os.fspath(path)
-        with open(path, "rb") as f:
-            data = f.read()
         where = f"model file {path!r}"
+        try:
+            with open(path, "rb") as f:
+                data = f.read()
+        except OSError as err:
+            raise ModelFileError(f"{where}: cannot read ({err.strerror})") from None
         if data[:2] == b"PK":  # torch.save writes a zip archive
             import torch
 

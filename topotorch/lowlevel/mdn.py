@@ -945,7 +945,7 @@ class ClassConditionedMDN(LowLevelExpert):
         try:
             data = torch.load(path, map_location="cpu", weights_only=True)
         except FileNotFoundError:
-            raise
+            raise ModelFileError(f"model file {path} does not exist") from None
         except Exception as err:  # torch raises many types for a bad file; all mean the same
             raise ModelFileError(f"{path}: cannot read as a {FORMAT} model file: {err}") from err
         return cls.from_dict(data, source=str(path))
