@@ -1,0 +1,658 @@
+"""Every kind of bad input, with its documented outcome: a specific error or a logged repair.
+
+The table ``CASES`` is the documentation: each case builds its bad input in a temporary
+folder and runs the real code path. ``python -m tests.test_bad_inputs --table`` prints it
+as Markdown (name | input | outcome).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import re
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+
+# --- inputs ---------------------------------------------------------------------------
+
+REGION = [[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]]
+BOX = [[8.0, 8.0], [12.0, 8.0], [12.0, 12.0], [8.0, 12.0]]
+# pixels (row, column) to metres: x = 0.05 * column, y = 0.05 * row
+H_GC = [[0.0, 0.05, 0.0], [0.05, 0.0, 0.0], [0.0, 0.0, 1.0]]
+
+
+def write_scene(tmp: Path, name: str = "scene.yaml", **changes) -> Path:
+    """A 20 m square with one 4 m box in the middle (ray up), with keys replaced."""
+    data = {"name": "box", "boundary": REGION, "obstacles": [{"name": "box", "polygon": BOX}]}
+    data.update(changes)
+    data = {k: v for k, v in data.items() if v is not None}
+    path = tmp / name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def walk(agent: int, n: int = 20) -> list[tuple[float, int, float, float]]:
+    """(time, agent, x, y) rows of a left-to-right walk, below the box (even agents) or
+    above it (odd agents, crossing the box's ray)."""
+    y = 3.0 + 0.3 * agent if agent % 2 == 0 else 15.0 + 0.3 * agent
+    return [(0.5 * i, agent, 0.5 + 19.0 * i / (n - 1), y) for i in range(n)]
+
+
+def good_rows(n_agents: int = 10, n: int = 20) -> list[tuple]:
+    return [r for a in range(1, n_agents + 1) for r in walk(a, n)]
+
+
+def write_csv(path: Path, rows: list[tuple], header: str = "time,agent,x,y") -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lines = [header] + [",".join(str(v) for v in r) for r in rows]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def csv_with(tmp: Path, extra_lines: list[str]) -> Path:
+    """Good tracks followed by some raw lines."""
+    path = write_csv(tmp / "tracks.csv", good_rows())
+    with path.open("a") as f:
+        f.write("\n".join(extra_lines) + "\n")
+    return path
+
+
+def csv_dataset(tmp: Path, rows: list[tuple], **kwargs):
+    from topotorch.data.csv import make_csv_dataset
+
+    path = write_csv(tmp / "tracks.csv", rows)
+    return make_csv_dataset(path, write_scene(tmp), n_steps=kwargs.pop("n_steps", 20),
+                            n_test=2, **kwargs)
+
+
+def gc_root(tmp: Path, files: dict[str, str]) -> Path:
+    """A Grand Central layout: H.json and one annotation file per track."""
+    root = tmp / "gc"
+    (root / "Annotation").mkdir(parents=True)
+    (root / "H.json").write_text(json.dumps({"homog": H_GC}))
+    for name, text in files.items():
+        (root / "Annotation" / name).write_text(text)
+    return root
+
+
+def gc_track(agent: int, n: int = 20) -> str:
+    """The annotation text of :func:`walk` (x_px y_px frame triplets)."""
+    return "".join(f"{20 * x:g} {20 * y:g} {10 * i}\n" for i, (_, _, x, y)
+                   in enumerate(walk(agent, n)))
+
+
+def gc_files(**bad: str) -> dict[str, str]:
+    files = {f"{a:06d}.txt": gc_track(a) for a in range(1, 11)}
+    files.update({f"{name}.txt": text for name, text in bad.items()})
+    return files
+
+
+def read_gc(tmp: Path, text: str):
+    from topotorch.data.gc import read_gc_annotations
+
+    return read_gc_annotations(gc_root(tmp, {"000077.txt": text}))
+
+
+def gc_dataset(tmp: Path, **bad: str):
+    from topotorch.data.gc import make_gc_dataset
+
+    return make_gc_dataset(gc_root(tmp, gc_files(**bad)), write_scene(tmp), n_steps=20,
+                           n_train=None, n_test=2)
+
+
+@functools.cache
+def toy():
+    """A small fitted model on the toy data: (data, model, baseline)."""
+    from topotorch.data.toy import make_toy_dataset
+    from topotorch.highlevel.vomp import VOMP
+    from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
+    from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
+
+    data = make_toy_dataset(120, seed=0, n_steps=20)
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2)).fit(data.train)
+    baseline = NaivePredictor(NaiveGMM.matching(model.lowlevel)).fit(data.train)
+    return data, model, baseline
+
+
+def toy_model_file(tmp: Path) -> Path:
+    _, model, baseline = toy()
+    path = tmp / "model.pt"
+    model.save(path, baseline=baseline)
+    return path
+
+
+def load_model(path: Path):
+    import topotorch
+
+    return topotorch.load(path)
+
+
+def evaluate_on(model, baseline, test):
+    from topotorch.evaluation import evaluate
+
+    return evaluate(model, baseline, test, [5, 10, 20])
+
+
+def finite_result(result) -> bool:
+    arrays = [result.class_probs, *result.signature.values()]
+    arrays += [v for m in result.methods.values() for v in m.values()]
+    return all(np.isfinite(np.asarray(a, dtype=np.float64)).all() for a in arrays)
+
+
+def compose_train(overrides: list[str]):
+    from hydra import compose, initialize_config_dir
+
+    from topotorch.pipeline import register
+
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="bad"):
+        return compose("train", overrides=overrides)
+
+
+def compose_evaluate(overrides: list[str]):
+    from hydra import compose, initialize_config_dir
+
+    from topotorch.pipeline import register
+
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="bad"):
+        return compose("evaluate", overrides=overrides)
+
+
+# --- the cases ------------------------------------------------------------------------
+
+
+def _data_error():
+    from topotorch.errors import DataError
+
+    return DataError
+
+
+def _scene_error():
+    from topotorch.errors import SceneError
+
+    return SceneError
+
+
+def _model_error():
+    from topotorch.errors import ModelFileError
+
+    return ModelFileError
+
+
+@dataclass(frozen=True)
+class Case:
+    """One bad input. ``error`` (a zero-argument callable giving the exception type) and
+    ``match`` (a regex on its message), or no error and ``match`` on the log (a repair);
+    ``check`` asserts on the result of ``run`` where an outcome also has a value."""
+
+    name: str
+    input: str
+    outcome: str
+    run: Callable[[Path], object]
+    error: Callable[[], type[BaseException]] | None = None
+    match: str = ""
+    check: Callable[[object], bool] | None = None
+    pending: str = ""  # why the library does not do this yet (an expected failure)
+
+
+def _case_csv_missing(tmp):
+    from topotorch.data.csv import read_csv_tracks
+
+    return read_csv_tracks(tmp / "nowhere.csv")
+
+
+def _case_csv(text_lines):
+    def run(tmp):
+        from topotorch.data.csv import read_csv_tracks
+
+        return read_csv_tracks(csv_with(tmp, text_lines))
+
+    return run
+
+
+def _case_csv_empty(tmp):
+    from topotorch.data.csv import read_csv_tracks
+
+    (tmp / "tracks.csv").write_text("\n  \n")
+    return read_csv_tracks(tmp / "tracks.csv")
+
+
+def _case_csv_out_of_order(tmp):
+    rows = good_rows()
+    rows[3], rows[7] = rows[7], rows[3]  # agent 1's rows 4 and 8 swapped
+    return csv_dataset(tmp, rows)
+
+
+def _case_csv_duplicate_ids(tmp):
+    from topotorch.data.csv import make_csv_dataset
+
+    a = write_csv(tmp / "day1" / "tracks.csv", good_rows())
+    b = write_csv(tmp / "day2" / "tracks.csv", good_rows())
+    return make_csv_dataset([a, b], write_scene(tmp), n_steps=20, n_test=2)
+
+
+def _case_gc_missing(tmp):
+    from topotorch.data.gc import read_gc_annotations
+
+    return read_gc_annotations(tmp / "no_such_root")
+
+
+def _case_scene_missing(tmp):
+    from topotorch.data.csv import make_csv_dataset
+
+    return make_csv_dataset(write_csv(tmp / "tracks.csv", good_rows()), tmp / "nope.yaml")
+
+
+def _load_scene(**changes):
+    def run(tmp):
+        from topotorch.topology.scene import Scene
+
+        return Scene.from_yaml(write_scene(tmp, **changes))
+
+    return run
+
+
+def _case_no_obstacles(tmp):
+    from topotorch.pipeline import evaluate, train
+
+    csv = write_csv(tmp / "tracks.csv", good_rows(12))
+    scene = write_scene(tmp, obstacles=[])
+    overrides = ["name=no_obstacles", "dataset=csv", f"dataset.path={csv}",
+                 f"dataset.scene={scene}", "dataset.n_steps=20", "dataset.n_test=3",
+                 "lowlevel.n_components=2",
+                 "evaluation.step_fraction=0.25", "evaluation.progress=false",
+                 "evaluation.figures=false"]
+    train(compose_train(overrides), output_dir=tmp / "run")
+    evaluate(compose_evaluate([f"run_dir={tmp / 'run'}", "evaluation.progress=false",
+                               "evaluation.figures=false", "evaluation.step_fraction=0.25"]),
+             output_dir=tmp / "eval")
+    return json.loads((tmp / "eval" / "metrics.json").read_text())
+
+
+def _no_obstacle_metrics_ok(metrics) -> bool:
+    ours = metrics["methods"]["ours"]
+    return metrics["n_classes"] == 1 and all(
+        np.isfinite(v) for m in ours.values() for v in m.values()
+    )
+
+
+def _case_unseen_signature(tmp):
+    data, _, baseline = toy()
+    from topotorch.highlevel.vomp import VOMP
+    from topotorch.lowlevel.gmm import ClassGMM
+    from topotorch.predictor import TopologyInformedPredictor
+
+    seen = [i for i, w in enumerate(data.train.words) if w != (1, 2)]
+    unseen = [i for i, w in enumerate(data.train.words) if w == (1, 2)]
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2))
+    model.fit(data.train.subset(seen))
+    return evaluate_on(model, baseline, data.train.subset(unseen))
+
+
+def _case_letter_outside(tmp):
+    _, model, _ = toy()
+    return model.highlevel.predict_proba([(1,), (1, 7)])
+
+
+def _case_small_class(min_class_size):
+    def run(tmp):
+        from topotorch.lowlevel.gmm import ClassGMM
+
+        data, _, _ = toy()
+        keep = [i for i, w in enumerate(data.train.words) if w != (1, 2)]
+        keep += [i for i, w in enumerate(data.train.words) if w == (1, 2)][:2]
+        sub = data.train.subset(sorted(keep))
+        gmm = ClassGMM(n_components=3, min_class_size=min_class_size).fit(
+            sub.trajectories, sub.words
+        )
+        return gmm.posterior(data.test.trajectories, 10)
+
+    return run
+
+
+def _mixture_ok(mix) -> bool:
+    w = np.exp(mix.log_weights)
+    return bool(
+        np.isfinite(mix.means).all() and np.isfinite(mix.covs).all()
+        and np.allclose(w.sum(1), 1.0)
+    )
+
+
+def _case_one_class(tmp):
+    from topotorch.highlevel.vomp import VOMP
+    from topotorch.lowlevel.gmm import ClassGMM
+    from topotorch.predictor import TopologyInformedPredictor
+
+    data, _, baseline = toy()
+    one = [i for i, w in enumerate(data.train.words) if w == (1,)]
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2))
+    model.fit(data.train.subset(one))
+    test = data.test.subset([i for i, w in enumerate(data.test.words) if w == (1,)])
+    return model.candidates_, evaluate_on(model, baseline, test)
+
+
+def _one_class_ok(out) -> bool:
+    candidates, result = out
+    return candidates == [(1,)] and np.all(result.class_probs == 1.0) and finite_result(result)
+
+
+def _case_upsample(tmp):
+    return csv_dataset(tmp, good_rows(10, n=8), n_steps=50)
+
+
+def _case_query_too_long(tmp):
+    _, model, _ = toy()
+    return model.posterior(np.zeros((2, 25, 2)) + 5.0, 10)
+
+
+def _case_t_obs_beyond(tmp):
+    _, model, _ = toy()
+    return model.posterior(np.zeros((2, 20, 2)) + 5.0, 21)
+
+
+def _case_other_scene(tmp):
+    from topotorch.data.trajectories import TrajectorySet
+    from topotorch.topology.scene import Scene
+
+    data, model, baseline = toy()
+    other = Scene.from_yaml(write_scene(tmp))
+    test = TrajectorySet(data.test.trajectories, data.test.words, other, data.test.ids)
+    return evaluate_on(model, baseline, test)
+
+
+def _case_model_missing(tmp):
+    return load_model(tmp / "model.pt")
+
+
+def _case_model_truncated(tmp):
+    path = toy_model_file(tmp)
+    blob = path.read_bytes()
+    path.write_bytes(blob[: len(blob) // 2])
+    return load_model(path)
+
+
+def _case_model_version(tmp):
+    path = toy_model_file(tmp)
+    blob = torch.load(path, weights_only=True)
+    blob["format_version"] = 99
+    torch.save(blob, path)
+    return load_model(path)
+
+
+def _case_model_other_format(tmp):
+    path = tmp / "model.pt"
+    torch.save({"state_dict": {"w": torch.zeros(3)}}, path)
+    return load_model(path)
+
+
+def _case_model_pickle(tmp):
+    path = tmp / "model.pt"
+    torch.save({"estimator": Case}, path)  # arbitrary code a weights-only load refuses
+    return load_model(path)
+
+
+def _case_model_renamed(tmp):
+    path = tmp / "model.pt"
+    path.write_bytes(write_scene(tmp).read_bytes())
+    return load_model(path)
+
+
+def _case_model_bad_payload(tmp):
+    path = toy_model_file(tmp)
+    blob = torch.load(path, weights_only=True)
+    del blob["payload"]["__dict__"]["lowlevel"]
+    torch.save(blob, path)
+    return load_model(path)
+
+
+def _compose(*overrides):
+    def run(tmp):
+        return compose_train(list(overrides))
+
+    return run
+
+
+def _config_error():
+    from hydra.errors import ConfigCompositionException
+    from omegaconf.errors import OmegaConfBaseException
+
+    return (ConfigCompositionException, OmegaConfBaseException)
+
+
+D, S, M = _data_error, _scene_error, _model_error
+# the Grand Central reader still raises ValueError/FileNotFoundError (being edited elsewhere)
+GC_PENDING = "topotorch.data.gc raises ValueError/FileNotFoundError, not DataError, yet"
+
+CASES: list[Case] = [
+    # trajectory files: CSV reader
+    Case("csv_missing_file", "CSV path that does not exist",
+         "DataError naming the path", _case_csv_missing, D, r"nowhere\.csv: cannot read"),
+    Case("csv_nan", "CSV row with x = nan",
+         "DataError naming file:line", _case_csv(["5.0,99,nan,3.0"]), D,
+         r"tracks\.csv:202: time, x and y must be finite"),
+    Case("csv_inf", "CSV row with y = inf",
+         "DataError naming file:line", _case_csv(["5.0,99,1.0,inf"]), D,
+         r"tracks\.csv:202: time, x and y must be finite"),
+    Case("csv_non_numeric", "CSV row with x = 'abc'",
+         "DataError naming file:line and the token", _case_csv(["5.0,99,abc,3.0"]), D,
+         r"tracks\.csv:202: expected a number, got 'abc'"),
+    Case("csv_wrong_columns", "CSV row with 3 fields",
+         "DataError naming file:line and the field count", _case_csv(["5.0,99,3.0"]), D,
+         r"tracks\.csv:202: 3 fields, expected at least 4"),
+    Case("csv_empty", "empty CSV file (blank lines only)",
+         "DataError: empty file", _case_csv_empty, D, r"tracks\.csv: empty file"),
+    Case("csv_single_point", "an agent with one row",
+         "dropped by the min_points filter, logged",
+         lambda tmp: csv_dataset(tmp, good_rows() + [(0.0, 99, 5.0, 5.0)]),
+         match=r"min_points: removed 1 of 11"),
+    Case("csv_identical_points", "an agent whose 20 rows are one position",
+         "dropped by the min_displacement filter, logged",
+         lambda tmp: csv_dataset(tmp, good_rows() + [(0.5 * i, 99, 0.5, 5.0) for i in range(20)]),
+         match=r"min_displacement: removed 1 of 11"),
+    Case("csv_huge_coordinates", "an agent at x = 1e12 m",
+         "cropped away (outside the region), logged",
+         lambda tmp: csv_dataset(tmp, good_rows() + [(0.5 * i, 99, 1e12 + i, 5.0)
+                                                     for i in range(20)]),
+         match=r"crop: removed 1 of 11"),
+    Case("csv_time_out_of_order", "an agent's rows not in time order",
+         "rows sorted by time per agent, logged", _case_csv_out_of_order,
+         match=r"sorted the rows of 1 agent\(s\) by time"),
+    Case("csv_time_repeated", "an agent with two rows at one time",
+         "DataError naming both lines", _case_csv(["9.5,1,19.5,3.3"]), D,
+         r"tracks\.csv:202: agent '1' has two rows at time 9\.5 \(the other on line 21\)"),
+    Case("csv_duplicate_ids", "two files with the same stem (same track ids)",
+         "DataError naming the id and both sources", _case_csv_duplicate_ids, D,
+         r"track id 'tracks/1' occurs more than once.*day1.*day2"),
+    # trajectory files: Grand Central annotations
+    Case("gc_missing_root", "GC root without an Annotation folder",
+         "DataError naming the folder", _case_gc_missing, D, r"no_such_root.*Annotation",
+         pending=GC_PENDING),
+    Case("gc_nan", "GC annotation with a nan token",
+         "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 0\n3 nan 10\n"), D,
+         r"000077\.txt:2: non-finite value 'nan'", pending=GC_PENDING),
+    Case("gc_inf", "GC annotation with an inf token",
+         "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 0\ninf 4 10\n"), D,
+         r"000077\.txt:2: non-finite value 'inf'", pending=GC_PENDING),
+    Case("gc_non_numeric", "GC annotation with the token 'x4'",
+         "DataError naming file:line and the token",
+         lambda tmp: read_gc(tmp, "1 2 0\nx4 4 10\n"), D,
+         r"000077\.txt:2: expected a number, got 'x4'", pending=GC_PENDING),
+    Case("gc_wrong_columns", "GC annotation of 5 numbers (not triplets)",
+         "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 0\n3 4\n"), D,
+         r"000077\.txt:2: 5 numbers is not a multiple of 3", pending=GC_PENDING),
+    Case("gc_empty", "empty GC annotation file",
+         "DataError naming the file", lambda tmp: read_gc(tmp, ""), D,
+         r"000077\.txt:1: empty annotation file", pending=GC_PENDING),
+    Case("gc_single_point", "GC track of one triplet",
+         "dropped by the min_points filter, logged",
+         lambda tmp: gc_dataset(tmp, **{"000099": "10 100 0\n"}),
+         match=r"min_points: removed 1 of 11"),
+    Case("gc_identical_points", "GC track of 20 identical positions",
+         "dropped by the min_displacement filter, logged",
+         lambda tmp: gc_dataset(tmp, **{"000099": "".join(f"10 100 {10 * i}\n"
+                                                          for i in range(20))}),
+         match=r"min_displacement: removed 1 of 11"),
+    Case("gc_huge_coordinates", "GC track at 1e12 pixels",
+         "cropped away (outside the region), logged",
+         lambda tmp: gc_dataset(tmp, **{"000099": "".join(f"1e12 {100 + i} {10 * i}\n"
+                                                          for i in range(20))}),
+         match=r"crop: removed 1 of 11"),
+    Case("gc_frames_out_of_order", "GC frames 0, 20, 10",
+         "DataError naming file:line and both frames",
+         lambda tmp: read_gc(tmp, "1 2 0\n3 4 20\n5 6 10\n"), D,
+         r"000077\.txt:3: frame 10 does not increase \(previous frame 20\)", pending=GC_PENDING),
+    Case("gc_frames_repeated", "GC frames 0, 10, 10",
+         "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 0\n3 4 10\n5 6 10\n"), D,
+         r"000077\.txt:3: frame 10 does not increase", pending=GC_PENDING),
+    # scene files
+    Case("scene_missing_file", "scene path that does not exist",
+         "SceneError naming the path", _case_scene_missing, S, r"nope\.yaml.*scene"),
+    Case("scene_missing_boundary", "scene YAML without 'boundary'",
+         "SceneError naming the key and file", _load_scene(boundary=None), S,
+         r"missing key 'boundary' in .*scene\.yaml"),
+    Case("scene_missing_polygon", "obstacle without 'polygon'",
+         "SceneError naming the obstacle and file", _load_scene(obstacles=[{"name": "x"}]), S,
+         r"obstacle 1 in .*scene\.yaml: expected a mapping with key 'polygon'"),
+    Case("scene_self_intersecting", "bow-tie obstacle polygon",
+         "SceneError naming the obstacle and file",
+         _load_scene(obstacles=[{"polygon": [[8, 8], [12, 12], [12, 8], [8, 12]]}]), S,
+         r"obstacle '1': polygon is self-intersecting in .*scene\.yaml"),
+    Case("scene_obstacle_outside", "obstacle beyond the region",
+         "SceneError naming the obstacle and file",
+         _load_scene(obstacles=[{"polygon": [[18, 8], [25, 8], [25, 12], [18, 12]]}]), S,
+         r"obstacle 1 \(1\) is not inside the region \(.*scene\.yaml\)"),
+    Case("scene_overlapping_obstacles", "two obstacles that overlap",
+         "SceneError naming both obstacles and the file",
+         _load_scene(obstacles=[{"polygon": BOX},
+                                {"polygon": [[11, 11], [14, 11], [14, 14], [11, 14]]}]), S,
+         r"obstacles 1 and 2 overlap \(.*scene\.yaml\)"),
+    Case("scene_reference_outside", "reference point outside its obstacle",
+         "SceneError naming the obstacle and file",
+         _load_scene(obstacles=[{"polygon": BOX, "reference_point": [2, 2]}]), S,
+         r"obstacle '1': reference point \[2\.0, 2\.0\] is not inside its polygon in "
+         r".*scene\.yaml"),
+    Case("scene_no_obstacles", "scene with obstacles: []",
+         "works: every word is (), one class; train and evaluate run end to end",
+         _case_no_obstacles, check=_no_obstacle_metrics_ok),
+    # data versus model
+    Case("unseen_test_signature", "test word (1, 2) never seen in training",
+         "P(h | p) falls back to the longest known prefix; counted and logged",
+         _case_unseen_signature,
+         match=r"test trajectories have a word never seen in training",
+         check=finite_result),
+    Case("letter_outside_alphabet", "partial signature (1, 7) in a 2-obstacle scene",
+         "DataError naming the partial and the alphabet", _case_letter_outside, D,
+         r"partial 1 = \(1, 7\) has letter\(s\) \[7\] outside the alphabet"),
+    Case("class_below_min_size", "a class of 2 trajectories (min_class_size=5)",
+         "class skipped with a logged warning; its mass goes to the others",
+         _case_small_class(5), match=r"skipping 1 classes with fewer than 5",
+         check=_mixture_ok),
+    Case("class_below_components", "a class of 2 trajectories, n_components=3",
+         "that class gets 2 components, logged", _case_small_class(1),
+         match=r"class \(1, 2\) has 2 trajectories, fewer than n_components=3",
+         check=_mixture_ok),
+    Case("one_class", "all training trajectories in class (1,)",
+         "works: one candidate with P = 1, finite metrics", _case_one_class,
+         check=_one_class_ok),
+    Case("t_longer_than_tracks", "n_steps=50 for tracks of 8 points",
+         "tracks upsampled by linear interpolation, logged", _case_upsample,
+         match=r"10 of 10 tracks have fewer than n_steps=50 points"),
+    Case("query_longer_than_t", "queries of 25 points for a model of T=20",
+         "DataError naming both lengths", _case_query_too_long, D,
+         r"queries have 25 points, more than the model's T=20"),
+    Case("t_obs_beyond_t", "t_obs=21 for a model of T=20",
+         "DataError naming the range", _case_t_obs_beyond, D, r"t_obs must be in \[0, 20\]"),
+    Case("other_scene", "model used with a scene other than its own",
+         "SceneError naming both scenes", _case_other_scene, S,
+         r"trained on scene toy \(2 obstacles\) but is used with scene box \(1 obstacles\)"),
+    # model files
+    Case("model_missing", "model path that does not exist",
+         "ModelFileError naming the path", _case_model_missing, M,
+         r"model file .*model\.pt does not exist"),
+    Case("model_truncated", "model.pt cut to half its size",
+         "ModelFileError naming the file", _case_model_truncated, M,
+         r"model\.pt is not a readable topotorch model file"),
+    Case("model_other_version", "model.pt of format version 99",
+         "ModelFileError naming both versions", _case_model_version, M,
+         r"model\.pt has model format version 99; this topotorch reads version 1"),
+    Case("model_other_format", "a torch file of a state dict",
+         "ModelFileError: no topotorch header", _case_model_other_format, M,
+         r"model\.pt is not a topotorch model file"),
+    Case("model_pickled_code", "a torch file holding a pickled class",
+         "ModelFileError (never unpickles code)", _case_model_pickle, M,
+         r"model\.pt is not a readable topotorch model file"),
+    Case("model_renamed_yaml", "a scene YAML renamed to model.pt",
+         "ModelFileError naming the file", _case_model_renamed, M,
+         r"model\.pt is not a readable topotorch model file"),
+    Case("model_bad_payload", "a model file missing its low-level part",
+         "ModelFileError naming the missing part", _case_model_bad_payload, M,
+         r"model\.pt: missing 'lowlevel'"),
+    # configuration
+    Case("config_wrong_key", "override highlevel.epsilonn=0.1",
+         "Hydra composition error naming the key", _compose("highlevel.epsilonn=0.1"),
+         _config_error, r"epsilonn"),
+    Case("config_wrong_type", "override lowlevel.n_components=three",
+         "Hydra composition error naming the key and value",
+         _compose("lowlevel.n_components=three"), _config_error, r"n_components.*three"),
+    Case("config_unknown_option", "override highlevel=lstm",
+         "Hydra composition error listing the options", _compose("highlevel=lstm"),
+         _config_error, r"(?s)highlevel/lstm.*autoregressive.*ngram.*vomp"),
+    Case("config_dataset_key", "override dataset.n_stepz=20",
+         "Hydra composition error naming the key", _compose("dataset.n_stepz=20"),
+         _config_error, r"n_stepz"),
+]
+
+
+def _params():
+    for c in CASES:
+        marks = [pytest.mark.xfail(strict=True, reason=c.pending)] if c.pending else []
+        yield pytest.param(c, id=c.name, marks=marks)
+
+
+@pytest.mark.parametrize("case", list(_params()))
+def test_bad_input(case: Case, tmp_path, caplog):
+    caplog.set_level(logging.INFO)
+    if case.error is not None:
+        with pytest.raises(case.error()) as info:
+            case.run(tmp_path)
+        assert re.search(case.match, str(info.value)), str(info.value)
+        return
+    result = case.run(tmp_path)
+    if case.match:
+        assert re.search(case.match, caplog.text), caplog.text[-2000:]
+    if case.check is not None:
+        assert case.check(result)
+
+
+def test_table_covers_every_case_once():
+    names = [c.name for c in CASES]
+    assert len(set(names)) == len(names)
+    assert all(c.input and c.outcome and (c.error or c.match or c.check) for c in CASES)
+    assert table().count("\n") == len(CASES) + 2
+
+
+def table() -> str:
+    """The cases as a Markdown table: name | input | outcome."""
+    lines = ["| name | input | outcome |", "| --- | --- | --- |"]
+    lines += [f"| {c.name} | {c.input} | {c.outcome} |" for c in CASES]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    if "--table" in sys.argv[1:]:
+        sys.stdout.write(table())
+    else:
+        sys.stderr.write("usage: python -m tests.test_bad_inputs --table\n")
+        sys.exit(2)
