@@ -1,7 +1,6 @@
 """High-level predictors: distributions over h-signatures and P(h | partial signature)."""
 
 from topotorch.errors import ModelFileError
-from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.highlevel.evaluation import signature_metrics
 from topotorch.highlevel.ngram import NGram
@@ -17,3 +16,12 @@ __all__ = [
     "SuffixAutomaton",
     "signature_metrics",
 ]
+
+
+def __getattr__(name: str):
+    # the GRU model pulls in Lightning (seconds to import): load it only when asked for
+    if name == "AutoregressiveSignatureModel":
+        from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
+
+        return AutoregressiveSignatureModel
+    raise AttributeError(f"module 'topotorch.highlevel' has no attribute {name!r}")

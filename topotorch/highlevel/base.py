@@ -427,6 +427,8 @@ class HighLevelPredictor(BaseEstimator, ABC):
         _check_keys(d, ["class", "params", "alphabet", "candidates", "length_counts", "fitted"],
                     where)
         name = d["class"]
+        if name == "AutoregressiveSignatureModel":
+            import topotorch.highlevel.autoregressive  # noqa: F401  (registers it; lazy: Lightning)
         target = HighLevelPredictor._registry.get(name) if isinstance(name, str) else None
         if target is None or name == "HighLevelPredictor":
             raise ModelFileError(f"{where}: unknown predictor class {name!r}")
