@@ -8,6 +8,7 @@ TypeError only for arguments of the wrong Python type), and whatever is returned
 from __future__ import annotations
 
 import functools
+import shutil
 import tempfile
 import warnings
 from pathlib import Path
@@ -37,6 +38,14 @@ WILD = st.one_of(
 def _workdir() -> Path:
     # one folder for the whole module: hypothesis examples cannot take tmp_path
     return Path(tempfile.mkdtemp(prefix="topotorch-fuzz-"))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _remove_workdir():
+    yield
+    if _workdir.cache_info().currsize:
+        shutil.rmtree(_workdir(), ignore_errors=True)
+        _workdir.cache_clear()
 
 
 def _write(name: str, data: bytes | str) -> Path:
