@@ -24,6 +24,7 @@ import yaml
 METRICS = ("ade", "amd", "kld")
 # below this the naive median is numerically zero: the improvement is not defined
 _ZERO = 1e-6
+_KLD_FLOOR = 1e-6
 
 
 def find_runs(paths: list[str]) -> list[Path]:
@@ -32,7 +33,7 @@ def find_runs(paths: list[str]) -> list[Path]:
         if (p / "metrics_by_horizon.csv").exists():
             runs.append(p)
         else:
-            runs.extend(sorted(q.parent for q in p.glob("*/metrics_by_horizon.csv")))
+            runs.extend(sorted(q.parent for q in p.glob("**/metrics_by_horizon.csv")))
     if not runs:
         raise SystemExit(f"no metrics_by_horizon.csv under {paths}")
     return runs
@@ -70,6 +71,12 @@ def improvement(ours: np.ndarray, naive: np.ndarray) -> np.ndarray:
     return np.where(tie, np.nan, np.where(np.abs(naive) < _ZERO, -np.inf, imp))
 
 
+def _nan_safe(fn, values: np.ndarray) -> float | None:
+    """fn over the defined (non-NaN) values, None when every one is a tie."""
+    values = values[~np.isnan(values)]
+    return round(float(fn(values)), 4) if values.size else None
+
+
 def summarise(run: Path, fractions: list[float]) -> dict:
     c = read_curves(run)
     fr = c["fraction"]
@@ -83,11 +90,15 @@ def summarise(run: Path, fractions: list[float]) -> dict:
             "ours": [float(f"{o[j]:.4g}") for j in cols],
             "naive": [float(f"{n[j]:.4g}") for j in cols],
             "improvement": [None if np.isnan(imp[j]) else round(float(imp[j]), 4) for j in cols],
-            "worst_all": round(float(np.nanmin(imp)), 4),
-            "worst_after_half": round(float(np.nanmin(imp[late])), 4),
-            "mean_after_half": round(float(np.nanmean(imp[late])), 4),
+            "worst_all": _nan_safe(np.nanmin, imp),
+            "worst_after_half": _nan_safe(np.nanmin, imp[late]),
+            "mean_after_half": _nan_safe(np.nanmean, imp[late]),
         }
     return res
+
+
+def _pct(v: float | None) -> str:
+    return "tie" if v is None else f"{100 * v:+.1f}%"
 
 
 def markdown(results: list[dict], fractions: list[float]) -> str:
@@ -103,13 +114,14 @@ def markdown(results: list[dict], fractions: list[float]) -> str:
                 cells.append(f"{o:.3g} vs {n:.3g} ({pct})")
             lines.append(
                 f"| {r['label']} | {m.upper()} | " + " | ".join(cells)
-                + f" | {100 * d['worst_all']:+.1f}% | {100 * d['worst_after_half']:+.1f}% |"
+                + f" | {_pct(d['worst_all'])} | {_pct(d['worst_after_half'])} |"
             )
     return "\n".join(lines)
 
 
 def figure(runs: list[Path], names: list[str], path: Path) -> None:
-    """Median ADE, AMD and KLD against the observed fraction, interquartile bands (Fig. 6)."""
+    """Median ADE, AMD and KLD against the observed fraction (Fig. 6): each run's
+    topology-informed model (solid, interquartile band) and its naive GMM (dashed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -121,19 +133,21 @@ def figure(runs: list[Path], names: list[str], path: Path) -> None:
         c = read_curves(run)
         x = 100 * c["fraction"]
         for ax, m in zip(axes, METRICS, strict=True):
-            methods = (("ours", name), ("naive", "naive GMM")) if k == 0 else (("ours", name),)
-            for method, lab in methods:
-                d = c[method][m]
-                col = "0.4" if method == "naive" else colours[k % len(colours)]
-                style = "--" if method == "naive" else "-"
+            col = colours[k % len(colours)]
+            for method, style, lab in (("ours", "-", name), ("naive", "--", f"{name}: naive")):
+                floor = _KLD_FLOOR if m == "kld" else 0.0
+                d = {q: np.maximum(v, floor) for q, v in c[method][m].items()}
                 ax.plot(x, d["median"], style, color=col, label=lab, lw=1.5)
-                ax.fill_between(x, d["q25"], d["q75"], color=col, alpha=0.12, lw=0)
+                if method == "ours":  # one band per run keeps the figure readable
+                    ax.fill_between(x, d["q25"], d["q75"], color=col, alpha=0.12, lw=0)
     for ax, m in zip(axes, METRICS, strict=True):
         ax.set_xlabel("observed (% of T)")
         ax.set_title(f"median {m.upper()}")
-        ax.set_yscale("log" if m == "kld" else "linear")
+        ax.set_yscale("log")
+        if m == "kld":  # medians fall to 1e-300 once the class is certain: floor the axis
+            ax.set_ylim(bottom=_KLD_FLOOR)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("m (ADE, AMD); nats (KLD)")
+    axes[0].set_ylabel("metres (ADE); AMD and KLD unitless")
     axes[0].legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=90)

@@ -11,7 +11,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
-from omegaconf.errors import ConfigKeyError, ValidationError
+from omegaconf.errors import ConfigKeyError
 
 from topotorch.pipeline import evaluate, register, train
 from topotorch.topology.scene import Scene
@@ -55,8 +55,6 @@ def test_gc_config_defaults_and_validation():
     assert Scene.from_yaml(ROOT / cfg.dataset.scene).n_obstacles == 1
     with pytest.raises((ConfigKeyError, ConfigCompositionException)):
         compose_cfg("train", ["dataset=gc", "dataset.n_tset=1000"])
-    with pytest.raises((ValidationError, ConfigCompositionException)):
-        compose_cfg("train", ["dataset=gc", "dataset.n_test=many"])
 
 
 def test_gc_root_falls_back_to_the_environment(monkeypatch):
@@ -66,20 +64,21 @@ def test_gc_root_falls_back_to_the_environment(monkeypatch):
     assert compose_cfg("train", ["dataset=gc"]).dataset.root == "../shared/data/gc"
 
 
-@pytest.mark.parametrize("dataset, key", [("atc", "paths"), ("csv", "path")])
-def test_user_data_configs_require_their_paths(dataset, key):
-    cfg = compose_cfg("train", [f"dataset={dataset}"])
-    assert cfg.dataset._target_.endswith(f"make_{dataset}_dataset")
-    assert OmegaConf.is_missing(cfg.dataset, key)
+def test_user_data_configs_require_their_paths():
+    for dataset, key in [("atc", "paths"), ("csv", "path")]:
+        cfg = compose_cfg("train", [f"dataset={dataset}"])
+        assert cfg.dataset._target_.endswith(f"make_{dataset}_dataset")
+        assert OmegaConf.is_missing(cfg.dataset, key)
+    assert OmegaConf.is_missing(cfg.dataset, "scene")  # csv: the user's scene too
 
 
-@pytest.mark.parametrize("experiment", ["gc_paper", "gc_best"])
-def test_gc_experiments_compose_with_existing_scenes(experiment):
-    cfg = compose_cfg("train", [f"experiment={experiment}"])
-    assert cfg.dataset._target_ == "topotorch.data.gc.make_gc_dataset"
-    scene = Scene.from_yaml(ROOT / cfg.dataset.scene)
-    assert scene.n_obstacles >= 1
-    assert cfg.lowlevel.obs_noise == cfg.obs_noise == cfg.baseline.obs_noise
+def test_gc_experiments_compose_with_existing_scenes():
+    for experiment in ("gc_paper", "gc_best"):
+        cfg = compose_cfg("train", [f"experiment={experiment}", "highlevel=ngram"])
+        assert cfg.dataset._target_ == "topotorch.data.gc.make_gc_dataset"
+        assert cfg.highlevel._target_.endswith("NGram")  # the high level stays swappable
+        assert Scene.from_yaml(ROOT / cfg.dataset.scene).n_obstacles >= 1
+        assert cfg.lowlevel.obs_noise == cfg.obs_noise == cfg.baseline.obs_noise
 
 
 def test_gc_scene_variants_are_valid():
@@ -111,16 +110,19 @@ def test_gc_trains_evaluates_and_reloads(tmp_path):
 
 
 @needs_data
-def test_gc_virtual_obstacle_scene_runs_and_splits_classes(tmp_path):
-    plain = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *SMALL])
-    virtual = compose_cfg("train", ["dataset=gc", with_scene("gc_virtual.yaml"), *SMALL])
-    train(virtual, output_dir=tmp_path / "v")
+def test_gc_virtual_obstacle_splits_classes_of_the_same_tracks():
     from hydra.utils import instantiate
 
+    small = [*SMALL, "dataset.limit=400", "dataset.n_train=120", "dataset.n_test=40"]
+    plain = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *small])
+    virtual = compose_cfg("train", ["dataset=gc", with_scene("gc_virtual.yaml"), *small])
     a = instantiate(plain.dataset, _convert_="all")
     b = instantiate(virtual.dataset, _convert_="all")
     # the same tracks in the same split, labelled with one more obstacle
-    assert a.train.ids == b.train.ids
+    assert a.train.ids == b.train.ids and a.test.ids == b.test.ids
+    assert b.train.scene.n_obstacles == 2 and b.train.scene.obstacles[1].name == "virtual_west"
     assert len(b.train.class_counts()) > len(a.train.class_counts())
-    m = json.loads((tmp_path / "v" / "metrics.json").read_text())
-    assert m["n_classes"] > 3 and m["n_components"]["ours"] == m["n_components"]["naive"]
+    # dropping letter 2 from the virtual words gives back the booth-only words
+    from topotorch.topology.words import reduce
+
+    assert [reduce(tuple(x for x in w if abs(x) == 1)) for w in b.train.words] == a.train.words

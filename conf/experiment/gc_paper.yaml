@@ -1,7 +1,8 @@
 # @package _global_
 # The paper's recipe on Grand Central: the booth as the only obstacle (ray up, to the top
-# gates), VOMP (epsilon 0.001, L = 2), 3 full-covariance components per class, the naive
-# GMM with as many, sigma^2 = 0.1 m^2, T = 100 uniform in time, 5,538 train / 1,000 test.
+# gates), VOMP (conf/highlevel/vomp.yaml: epsilon 0.001, L = 2), 3 full-covariance
+# components per class, the naive GMM with as many, sigma^2 = 0.1 m^2, T = 100 uniform
+# in time, 5,538 train / 1,000 test. Another high level: highlevel=ngram|autoregressive.
 # python train.py experiment=gc_paper
 defaults:
   - override /dataset: gc
@@ -13,9 +14,6 @@ dataset:
   time_base: normalized
   n_train: 5538
   n_test: 1000
-highlevel:
-  epsilon: 0.001
-  max_context: 2
 lowlevel:
   n_components: 3
   allocation: fixed
