@@ -643,10 +643,14 @@ def test_table_covers_every_case_once():
     assert table().count("\n") == len(CASES) + 2
 
 
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")  # a bare pipe would split the cell
+
+
 def table() -> str:
     """The cases as a Markdown table: name | input | outcome."""
     lines = ["| name | input | outcome |", "| --- | --- | --- |"]
-    lines += [f"| {c.name} | {c.input} | {c.outcome} |" for c in CASES]
+    lines += [f"| {c.name} | {_cell(c.input)} | {_cell(c.outcome)} |" for c in CASES]
     return "\n".join(lines) + "\n"
 
 
