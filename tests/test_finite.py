@@ -46,8 +46,8 @@ def dataset(name: str):
         pytest.skip(f"Grand Central data not found at {GC_ROOT} (set TOPOTORCH_GC_ROOT)")
     from topotorch.data.gc import make_gc_dataset
 
-    # the first 2,000 annotation files: about 1,100 tracks pass the filters
-    return make_gc_dataset(GC_ROOT, limit=2000, n_train=None, n_test=100, n_steps=100)
+    # the first 3,000 annotation files: 1,678 tracks pass the filters (300 for testing)
+    return make_gc_dataset(GC_ROOT, limit=3000, n_train=None, n_test=300, n_steps=100)
 
 
 @functools.cache
