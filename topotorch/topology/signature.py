@@ -72,14 +72,13 @@ def _crossings(points: np.ndarray, offsets: np.ndarray, scene: Scene):
     if n_obs == 0 or len(points) < 2:
         return empty
     refs, normals, dirs = scene.reference_points, scene.ray_normals, scene.ray_directions
-    # offsets from each reference point first (exact on grid coordinates), then the
-    # signed offset across each ray (P, n) and the distance along it; each ray has
-    # its own direction
-    dx = points[:, 0, None] - refs[None, :, 0]
-    dy = points[:, 1, None] - refs[None, :, 1]
-    v = dx * normals[None, :, 0] + dy * normals[None, :, 1]
-    u_pts = dx * dirs[None, :, 0] + dy * dirs[None, :, 1]
-    del dx, dy
+    # signed offset across each ray (P, n)
+    if (normals == normals[0]).all():  # one shared direction: one product for all rays
+        v = (points @ normals[0])[:, None] - (refs @ normals[0])[None]
+    else:  # per-obstacle directions: one column per ray
+        v = np.empty((len(points), n_obs))
+        for k in range(n_obs):
+            np.subtract(points @ normals[k], refs[k] @ normals[k], out=v[:, k])
     right = v >= 0
     change = right[:-1] != right[1:]  # (P-1, n)
     # a segment joins points of one trajectory only
@@ -92,8 +91,11 @@ def _crossings(points: np.ndarray, offsets: np.ndarray, scene: Scene):
         return empty
     va, vb = v[seg, obs], v[seg + 1, obs]
     lam = va / (va - vb)  # va and vb lie on opposite sides, so va != vb
-    ua = u_pts[seg, obs]
-    u_cross = ua + lam * (u_pts[seg + 1, obs] - ua)
+    # distance along the ray, only where a segment changes side
+    d, r = dirs[obs], refs[obs]
+    ua = np.einsum("ij,ij->i", points[seg] - r, d)
+    ub = np.einsum("ij,ij->i", points[seg + 1] - r, d)
+    u_cross = ua + lam * (ub - ua)
     on_ray = (u_cross >= 0) & (u_cross < scene.ray_lengths[obs])
     seg, obs, lam = seg[on_ray], obs[on_ray], lam[on_ray]
     letters = np.where(right[seg, obs], -(obs + 1), obs + 1)  # started right -> moving left
