@@ -79,6 +79,9 @@ def test_gc_experiments_compose_with_existing_scenes():
         assert cfg.highlevel._target_.endswith("NGram")  # the high level stays swappable
         assert Scene.from_yaml(ROOT / cfg.dataset.scene).n_obstacles >= 1
         assert cfg.lowlevel.obs_noise == cfg.obs_noise == cfg.baseline.obs_noise
+    # the paper's recipe leaves the low level swappable too
+    mdn = compose_cfg("train", ["experiment=gc_paper", "lowlevel=mdn"])
+    assert mdn.lowlevel._target_.endswith("ClassConditionedMDN")
 
 
 def test_gc_scene_variants_are_valid():

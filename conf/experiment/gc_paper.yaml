@@ -2,7 +2,8 @@
 # The paper's recipe on Grand Central: the booth as the only obstacle (ray up, to the top
 # gates), VOMP (conf/highlevel/vomp.yaml: epsilon 0.001, L = 2), 3 full-covariance
 # components per class, the naive GMM with as many, sigma^2 = 0.1 m^2, T = 100 uniform
-# in time, 5,538 train / 1,000 test. Another high level: highlevel=ngram|autoregressive.
+# in time, 5,538 train / 1,000 test (conf/lowlevel/gmm.yaml's defaults: 3 per class, fixed,
+# full). Other levels: highlevel=ngram|autoregressive, lowlevel=mdn.
 # python train.py experiment=gc_paper
 defaults:
   - override /dataset: gc
@@ -14,8 +15,4 @@ dataset:
   time_base: normalized
   n_train: 5538
   n_test: 1000
-lowlevel:
-  n_components: 3
-  allocation: fixed
-  covariance: full
 obs_noise: 0.1
