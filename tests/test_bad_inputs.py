@@ -433,7 +433,6 @@ def _config_error():
 
 D, S, M = _data_error, _scene_error, _model_error
 # the Grand Central reader still raises ValueError/FileNotFoundError (being edited elsewhere)
-GC_PENDING = "topotorch.data.gc raises ValueError/FileNotFoundError, not DataError, yet"
 
 CASES: list[Case] = [
     # trajectory files: CSV reader
@@ -477,24 +476,23 @@ CASES: list[Case] = [
          r"track id 'tracks/1' occurs more than once.*day1.*day2"),
     # trajectory files: Grand Central annotations
     Case("gc_missing_root", "GC root without an Annotation folder",
-         "DataError naming the folder", _case_gc_missing, D, r"no_such_root.*Annotation",
-         pending=GC_PENDING),
+         "DataError naming the folder", _case_gc_missing, D, r"no_such_root.*Annotation"),
     Case("gc_nan", "GC annotation with a nan token",
          "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 0\n3 nan 10\n"), D,
-         r"000077\.txt:2: non-finite value 'nan'", pending=GC_PENDING),
+         r"000077\.txt:2: non-finite value 'nan'"),
     Case("gc_inf", "GC annotation with an inf token",
          "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 0\ninf 4 10\n"), D,
-         r"000077\.txt:2: non-finite value 'inf'", pending=GC_PENDING),
+         r"000077\.txt:2: non-finite value 'inf'"),
     Case("gc_non_numeric", "GC annotation with the token 'x4'",
          "DataError naming file:line and the token",
          lambda tmp: read_gc(tmp, "1 2 0\nx4 4 10\n"), D,
-         r"000077\.txt:2: expected a number, got 'x4'", pending=GC_PENDING),
+         r"000077\.txt:2: expected a number, got 'x4'"),
     Case("gc_wrong_columns", "GC annotation of 5 numbers (not triplets)",
          "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 0\n3 4\n"), D,
-         r"000077\.txt:2: 5 numbers is not a multiple of 3", pending=GC_PENDING),
+         r"000077\.txt:2: 5 numbers is not a multiple of 3"),
     Case("gc_empty", "empty GC annotation file",
          "DataError naming the file", lambda tmp: read_gc(tmp, ""), D,
-         r"000077\.txt:1: empty annotation file", pending=GC_PENDING),
+         r"000077\.txt:1: empty annotation file"),
     Case("gc_single_point", "GC track of one triplet",
          "dropped by the min_points filter, logged",
          lambda tmp: gc_dataset(tmp, **{"000099": "10 100 0\n"}),
@@ -512,10 +510,10 @@ CASES: list[Case] = [
     Case("gc_frames_out_of_order", "GC frames 0, 20, 10",
          "DataError naming file:line and both frames",
          lambda tmp: read_gc(tmp, "1 2 0\n3 4 20\n5 6 10\n"), D,
-         r"000077\.txt:3: frame 10 does not increase \(previous frame 20\)", pending=GC_PENDING),
+         r"000077\.txt:3: frame 10 does not increase \(previous frame 20\)"),
     Case("gc_frames_repeated", "GC frames 0, 10, 10",
          "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 0\n3 4 10\n5 6 10\n"), D,
-         r"000077\.txt:3: frame 10 does not increase", pending=GC_PENDING),
+         r"000077\.txt:3: frame 10 does not increase"),
     # scene files
     Case("scene_missing_file", "scene path that does not exist",
          "SceneError naming the path", _case_scene_missing, S, r"nope\.yaml.*scene"),

@@ -116,7 +116,6 @@ def test_atc_reader(text):
     _finite_tracks(tracks)
 
 
-@pytest.mark.xfail(strict=True, reason="topotorch.data.gc raises ValueError, not DataError, yet")
 @FUZZ_SLOW
 @given(data=st.one_of(table_text().map(lambda s: s.encode("utf-8", "surrogatepass")),
                       st.binary(max_size=200)))

@@ -22,6 +22,7 @@ import numpy as np
 
 from topotorch.data.filters import build_dataset, default_steps, load_scene
 from topotorch.data.trajectories import DatasetSplits, Track
+from topotorch.errors import ConfigError, DataError
 from topotorch.topology.scene import Scene
 
 __all__ = [
@@ -66,21 +67,21 @@ def _parse_annotation(raw: bytes, source: str) -> np.ndarray:
             try:
                 float(tok)
             except ValueError:
-                raise ValueError(
+                raise DataError(
                     f"{source}:{_line_of_token(raw, i)}: expected a number, got "
                     f"{tok.decode(errors='replace')!r}"
                 ) from None
         raise  # pragma: no cover - float() and np.array disagree only on exotic input
     if len(values) == 0:
-        raise ValueError(f"{source}:1: empty annotation file (expected x y frame triplets)")
+        raise DataError(f"{source}:1: empty annotation file (expected x y frame triplets)")
     if len(values) % 3:
-        raise ValueError(
+        raise DataError(
             f"{source}:{_line_of_token(raw, len(values) - 1)}: {len(values)} numbers is not "
             "a multiple of 3 (expected x y frame triplets)"
         )
     bad = np.flatnonzero(~np.isfinite(values))
     if len(bad):
-        raise ValueError(
+        raise DataError(
             f"{source}:{_line_of_token(raw, int(bad[0]))}: non-finite value "
             f"{tokens[bad[0]].decode(errors='replace')!r}"
         )
@@ -89,7 +90,7 @@ def _parse_annotation(raw: bytes, source: str) -> np.ndarray:
     back = np.flatnonzero(steps <= 0)
     if len(back):
         j = int(back[0]) + 1
-        raise ValueError(
+        raise DataError(
             f"{source}:{_line_of_token(raw, 3 * j + 2)}: frame {rows[j, 2]:g} does not "
             f"increase (previous frame {rows[j - 1, 2]:g})"
         )
@@ -102,17 +103,17 @@ def load_homography(root: str | os.PathLike) -> np.ndarray:
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: no homography file (expected H.json)") from None
+        raise DataError(f"{path}: no homography file (expected H.json)") from None
     except json.JSONDecodeError as err:
-        raise ValueError(f"{path}:{err.lineno}: not valid JSON ({err.msg})") from None
+        raise DataError(f"{path}:{err.lineno}: not valid JSON ({err.msg})") from None
     if not isinstance(data, dict) or "homog" not in data:
-        raise ValueError(f"{path}: expected an object with key 'homog' (a 3x3 matrix)")
+        raise DataError(f"{path}: expected an object with key 'homog' (a 3x3 matrix)")
     try:
         H = np.asarray(data["homog"], dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"{path}: 'homog' is not a numeric 3x3 matrix") from None
+        raise DataError(f"{path}: 'homog' is not a numeric 3x3 matrix") from None
     if H.shape != (3, 3) or not np.all(np.isfinite(H)):
-        raise ValueError(f"{path}: 'homog' must be a finite 3x3 matrix, got shape {H.shape}")
+        raise DataError(f"{path}: 'homog' must be a finite 3x3 matrix, got shape {H.shape}")
     check_homography(H, IMAGE_SIZE[::-1], where=str(path))
     return H
 
@@ -122,7 +123,7 @@ def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     w = points[..., 0] * H[2, 0] + points[..., 1] * H[2, 1] + H[2, 2]
     if np.any(np.abs(w) < 1e-12):
-        raise ValueError("homography maps a point to infinity (w = 0): it is behind the horizon")
+        raise DataError("homography maps a point to infinity (w = 0): it is behind the horizon")
     x = (points[..., 0] * H[0, 0] + points[..., 1] * H[0, 1] + H[0, 2]) / w
     y = (points[..., 0] * H[1, 0] + points[..., 1] * H[1, 1] + H[1, 2]) / w
     return np.stack([x, y], axis=-1)
@@ -138,19 +139,19 @@ def check_homography(H: np.ndarray, image_size: Sequence[int], where: str = "hom
     corners = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float64)
     w = corners @ H[2, :2] + H[2, 2]
     if not (np.all(w > 0) or np.all(w < 0)):
-        raise ValueError(f"{where}: the horizon (w = 0) crosses the {width}x{height} image")
+        raise DataError(f"{where}: the horizon (w = 0) crosses the {width}x{height} image")
     quad = apply_homography(H, corners)
     edges = np.roll(quad, -1, axis=0) - quad
     sides = np.linalg.norm(edges, axis=1)
     if np.any(sides < 0.5) or np.any(sides > 1e4):
-        raise ValueError(
+        raise DataError(
             f"{where}: image sides map to {np.round(sides, 2).tolist()} m, not a plausible scene"
         )
     turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(
         edges, -1, axis=0
     )[:, 0]
     if not (np.all(turns > 0) or np.all(turns < 0)):
-        raise ValueError(f"{where}: the image maps to a non-convex quadrilateral")
+        raise DataError(f"{where}: the image maps to a non-convex quadrilateral")
 
 
 def read_gc_annotations(
@@ -167,12 +168,12 @@ def read_gc_annotations(
     row, column, right for ``H.json``; "xy"). Times are ``frame / 25`` s.
     """
     if homography_input not in ("yx", "xy"):
-        raise ValueError(f"homography_input must be 'yx' or 'xy', got {homography_input!r}")
+        raise ConfigError(f"homography_input must be 'yx' or 'xy', got {homography_input!r}")
     cols = [1, 0] if homography_input == "yx" else [0, 1]
     root = Path(root)
     folder = root / "Annotation"
     if not folder.is_dir():
-        raise FileNotFoundError(
+        raise DataError(
             f"{folder}: no Annotation folder (expected the Grand Central dataset root)"
         )
     if homography is None:
@@ -184,12 +185,16 @@ def read_gc_annotations(
     if limit is not None:
         names = names[:limit]
     if not names:
-        raise FileNotFoundError(f"{folder}: no .txt annotation files")
+        raise DataError(f"{folder}: no .txt annotation files")
     tracks = []
     for name in names:
         path = folder / name
-        with open(path, "rb") as fh:
-            rows = _parse_annotation(fh.read(), str(path))
+        try:
+            with open(path, "rb") as fh:
+                raw = fh.read()
+        except OSError as err:
+            raise DataError(f"{path}: cannot read ({err.strerror})") from None
+        rows = _parse_annotation(raw, str(path))
         tracks.append(
             Track(
                 id=name[:-4],
