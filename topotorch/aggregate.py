@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from topotorch.errors import DataError
 from topotorch.pipeline.outputs import is_completed, write_csv, write_text
 
 HEADLINE = ("ade", "amd", "kld")
@@ -56,7 +57,7 @@ def aggregate(sweep_dir: str | Path, at: str = "50%") -> list[dict]:
             with open(by_h) as fh:
                 curves[row["combination"]].append(list(csv.DictReader(fh)))
     if not rows:
-        raise FileNotFoundError(f"no finished runs (completed, with metrics.json) in {sweep_dir}")
+        raise DataError(f"no finished runs (completed, with metrics.json) in {sweep_dir}")
     write_csv(sweep_dir / "results.csv", rows)
     write_text(sweep_dir / "results.md", _markdown(rows, at))
     _figure(curves, sweep_dir / "results.png")
@@ -116,7 +117,10 @@ def main(argv=None) -> None:
     parser.add_argument("sweep_dir")
     parser.add_argument("--at", default="50%", help="horizon of the table (25%%, 50%% or 75%%)")
     args = parser.parse_args(argv)
-    rows = aggregate(args.sweep_dir, at=args.at)
+    try:
+        rows = aggregate(args.sweep_dir, at=args.at)
+    except DataError as err:
+        raise SystemExit(f"error: {err}") from None
     print((Path(args.sweep_dir) / "results.md").read_text())
     print(f"{len(rows)} runs")
 

@@ -8,6 +8,8 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
+from topotorch.errors import DataError
+
 log = logging.getLogger("topotorch")
 
 
@@ -18,7 +20,7 @@ class SweepSummary(Callback):
         sweep_dir = config.hydra.sweep.dir
         try:
             table = aggregate(sweep_dir)
-        except FileNotFoundError as err:
+        except DataError as err:
             log.warning("no sweep summary: %s", err)
             return
         log.info("sweep summary (%d runs) written to %s/results.md", len(table), sweep_dir)
