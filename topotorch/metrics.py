@@ -18,6 +18,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import torch
 
 from topotorch.topology.words import Word
 
@@ -118,18 +119,17 @@ def _block_factors(covs: np.ndarray):
 def _step_mahalanobis(truth, means, covs) -> tuple[np.ndarray, np.ndarray]:
     """Squared 2x2-block Mahalanobis distances (..., K, T) and log det of each block's factor."""
     a11, a21, a22, log_det = _block_factors(covs)
-    truth = np.asarray(truth, dtype=np.float64)
-    # whitened residual u = L^{-1} (x - m), one step at a time
+    truth = torch.from_numpy(np.asarray(truth, dtype=np.float64))
+    means = torch.from_numpy(np.ascontiguousarray(means, dtype=np.float64))
+    # whitened residual u = L^{-1} (x - m), one step at a time; torch for its
+    # threaded, allocation-free in-place kernels on these large (..., K, T) arrays
     d0 = truth[..., None, :, 0] - means[..., 0]
     d1 = truth[..., None, :, 1] - means[..., 1]
-    d1 *= a22
-    u2 = np.multiply(d0, a21)
-    u2 += d1
-    d0 *= a11
-    np.square(d0, out=d0)
-    np.square(u2, out=u2)
-    d0 += u2
-    return d0, log_det
+    d1.mul_(torch.from_numpy(np.ascontiguousarray(a22)))
+    d1.addcmul_(d0, torch.from_numpy(np.ascontiguousarray(a21)))
+    d0.mul_(torch.from_numpy(np.ascontiguousarray(a11)))
+    d0.square_().add_(d1.square_())
+    return d0.numpy(), log_det
 
 
 def _weighted(lw: np.ndarray, per_component: np.ndarray) -> np.ndarray:
@@ -143,7 +143,13 @@ def _nll_from(lw, maha, log_det) -> np.ndarray:
     a += lw[..., None] - (log_det + _LOG_2PI)
     top = np.max(a, axis=-2, keepdims=True)
     a -= top
-    np.exp(a, out=a)
+    # Terms more than 700 nats below the largest are clamped there: they add at most
+    # K * 1e-304 to a sum that is >= 1, far below float64 resolution, and it keeps
+    # exp and the sum off subnormal numbers (a slow path, and the bulk of this
+    # metric's time). torch's float64 exp is several times faster than numpy's on
+    # CPUs without AVX-512; from_numpy shares the buffer, so this is in place.
+    ta = torch.from_numpy(a)
+    ta.clamp_(min=-700.0).exp_()
     lse = np.log(np.sum(a, axis=-2)) + top[..., 0, :]
     return -lse.mean(-1)
 

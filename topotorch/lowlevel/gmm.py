@@ -32,6 +32,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 from scipy.linalg import cholesky, solve_triangular
 from sklearn.exceptions import NotFittedError
 from sklearn.mixture import GaussianMixture
@@ -289,23 +290,28 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         # sum_{j<i} L_ij z_j = r_i - L_ii z_i: the part of the running sum that
         # is not the observed-step sum
         offset = r - self._diag[None, :, : r.shape[2]] * z
-        zp = z.reshape(b, k, -1, 2)
-        running = np.zeros((b, k, dim))
+        # component-major (k, b, .) so each step's update is one batched matmul
+        # accumulated in place (torch's baddbmm: no temporaries, threaded)
+        zp = torch.from_numpy(np.ascontiguousarray(z.reshape(b, k, -1, 2).transpose(1, 2, 0, 3)))
+        pt = torch.from_numpy(self._pt)
+        running = torch.zeros((k, b, dim), dtype=torch.float64)
+        run_v = running.permute(1, 0, 2)  # (b, k, dim) view of the same memory
         means = np.empty((b, k, dim))
+        means_t, prior_t = torch.from_numpy(means), torch.from_numpy(self.means_)[None]
+        offset_t, y_t = torch.from_numpy(offset), torch.from_numpy(y)[:, None]
         done = 0
         for j in np.argsort(hs, kind="stable"):
             tt = int(hs[j])
-            # running[b, k, i] = sum_{j' < 2 tt} PT[k, j', i] z[b, k, j']
+            # running[k, b, i] = sum_{j' < 2 tt} PT[k, j', i] z[b, k, j']
             for p in range(done, tt):
-                running += np.einsum("kqi,bkq->bki", self._pt[:, p], zp[:, :, p])
+                running.baddbmm_(zp[:, p], pt[:, p])
             done = max(done, tt)
             o = 2 * tt
-            np.add(running[..., o:], self.means_[None, :, o:], out=means[..., o:])
+            torch.add(run_v[..., o:], prior_t[..., o:], out=means_t[..., o:])
             if o:
-                obs = means[..., :o]
-                np.subtract(running[..., :o], offset[..., :o], out=obs)
-                obs *= -noise
-                obs += y[:, None, :o]
+                obs = means_t[..., :o]
+                torch.sub(run_v[..., :o], offset_t[..., :o], out=obs)
+                obs.mul_(-noise).add_(y_t[..., :o])
             yield int(j), means.reshape(b, k, t, 2), self._cov_table[:, tt]
 
     def condition_grid(
