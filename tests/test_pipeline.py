@@ -162,3 +162,23 @@ def test_cli_error_is_one_line_and_nonzero(tmp_path):
                  f"hydra.run.dir={tmp_path / 'out'}"], tmp_path, timeout=120)
     assert proc.returncode == 2
     assert "error: model file" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_own_recordings_as_csv_and_scene_run_end_to_end(tmp_path):
+    """How a user (or an outside check) brings data: a CSV of time, id, x, y and a scene."""
+    from topotorch.data.toy import make_toy_trajectories
+
+    data = make_toy_trajectories(120, seed=9, n_steps=30)
+    data.scene.to_yaml(tmp_path / "scene.yaml")
+    lines = ["time,id,x,y"] + [
+        f"{0.4 * k:.2f},walker{i},{x:.5f},{y:.5f}"
+        for i, traj in enumerate(data.trajectories) for k, (x, y) in enumerate(traj)
+    ]
+    (tmp_path / "tracks.csv").write_text("\n".join(lines) + "\n")
+    overrides = [o for o in tiny("vomp", "gmm") if not o.startswith("dataset.")]
+    cfg = compose_train([*overrides, "dataset=csv", f"dataset.path={tmp_path / 'tracks.csv'}",
+                         f"dataset.scene={tmp_path / 'scene.yaml'}", "dataset.n_steps=20"])
+    train(cfg, output_dir=tmp_path / "run")
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["n_train"] + metrics["n_test"] > 60
+    assert metrics["n_classes"] == 3

@@ -19,8 +19,8 @@ dt: 0.4
 crop: longest_run               # longest_run | drop | null
 max_gap: null
 boundary_eps: 2.0               # null switches a filter off
-min_displacement: 10.0
-min_path_length: 10.0
+min_displacement: 2.0             # metres; the paper used 10 m on ATC: set it for your scene
+min_path_length: 2.0
 monotone: false
 avoid_obstacles: false
 drop_empty: false
