@@ -9,13 +9,17 @@ probabilities P(h | p) from a high-level predictor, returns a
 
 from __future__ import annotations
 
+import logging
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
 
+from topotorch.errors import DataError
 from topotorch.lowlevel.mixture import TrajectoryMixture
-from topotorch.topology.words import Word
+from topotorch.topology.words import Word, reduce
+
+log = logging.getLogger(__name__)
 
 
 class LowLevelExpert(ABC):
@@ -67,3 +71,34 @@ class LowLevelExpert(ABC):
             probs = None if class_probs is None else class_probs[:, i, :]
             out.append(self.posterior(Y, int(t), probs, candidates))
         return out
+
+
+def group_by_class(
+    words: Sequence[Word], min_class_size: int, owner: str
+) -> tuple[list[Word], dict[Word, list[int]]]:
+    """Group reduced words into classes: (kept classes, member indices of every class).
+
+    Kept classes are those with at least ``min_class_size`` members, largest
+    first (ties by length, then letters); the others are skipped with a logged
+    warning. No class large enough is a DataError.
+    """
+    groups: dict[Word, list[int]] = {}
+    for i, w in enumerate(words):
+        groups.setdefault(reduce(w), []).append(i)
+    order = sorted(groups, key=lambda w: (-len(groups[w]), len(w), w))
+    kept = [w for w in order if len(groups[w]) >= int(min_class_size)]
+    skipped = [w for w in order if len(groups[w]) < int(min_class_size)]
+    if skipped:
+        log.warning(
+            "%s: skipping %d classes with fewer than %d trajectories: %s",
+            owner,
+            len(skipped),
+            min_class_size,
+            ", ".join(f"{w} ({len(groups[w])})" for w in skipped[:10]),
+        )
+    if not kept:
+        raise DataError(
+            f"{owner}: no class has at least min_class_size={min_class_size} trajectories "
+            f"(largest: {len(groups[order[0]]) if order else 0})"
+        )
+    return kept, groups

@@ -39,7 +39,7 @@ from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
 from topotorch.errors import DataError
-from topotorch.lowlevel.base import LowLevelExpert
+from topotorch.lowlevel.base import LowLevelExpert, group_by_class
 from topotorch.lowlevel.covariance import (
     STRUCTURES,
     ComponentParams,
@@ -601,25 +601,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         if len(words) != len(X):
             raise DataError(f"{len(words)} words for {len(X)} trajectories")
         n, t, _ = X.shape
-        reduced = [reduce(w) for w in words]
-        groups: dict[Word, list[int]] = {}
-        for i, w in enumerate(reduced):
-            groups.setdefault(w, []).append(i)
-        order = sorted(groups, key=lambda w: (-len(groups[w]), len(w), w))
-        kept = [w for w in order if len(groups[w]) >= int(self.min_class_size)]
-        skipped = [w for w in order if w not in kept]
-        if skipped:
-            log.warning(
-                "ClassGMM: skipping %d classes with fewer than %d trajectories: %s",
-                len(skipped),
-                self.min_class_size,
-                ", ".join(f"{w} ({len(groups[w])})" for w in skipped[:10]),
-            )
-        if not kept:
-            raise DataError(
-                f"no class has at least min_class_size={self.min_class_size} trajectories "
-                f"(largest: {len(groups[order[0]]) if order else 0})"
-            )
+        kept, groups = group_by_class(words, int(self.min_class_size), "ClassGMM")
         idx, A2 = self._coarse(t)
         flat = X.reshape(n, 2 * t)
         coarse = X[:, idx].reshape(n, 2 * len(idx))

@@ -51,7 +51,7 @@ from torch.distributions import (
 
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.lowlevel._mdn_data import MDNDataModule
-from topotorch.lowlevel.base import LowLevelExpert
+from topotorch.lowlevel.base import LowLevelExpert, group_by_class
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word, reduce
 
@@ -415,23 +415,8 @@ class ClassConditionedMDN(LowLevelExpert):
         if bad.size:
             raise ValueError(f"X has non-finite values in trajectories {bad[:10].tolist()}")
         words = [reduce(w) for w in words]
-        counts: dict[Word, int] = {}
-        for w in words:
-            counts[w] = counts.get(w, 0) + 1
-        kept = {w: c for w, c in counts.items() if c >= self.min_class_size}
-        skipped = [w for w in counts if w not in kept]
-        if skipped:
-            log.warning(
-                "ClassConditionedMDN: skipping %d classes with fewer than %d trajectories: %s",
-                len(skipped),
-                self.min_class_size,
-                ", ".join(f"{w} ({counts[w]})" for w in skipped[:10]),
-            )
-        if not kept:
-            raise ValueError(
-                f"no class has at least min_class_size={self.min_class_size} trajectories"
-            )
-        classes = sorted(kept, key=lambda w: (-kept[w], len(w), w))
+        classes, groups = group_by_class(words, int(self.min_class_size), "ClassConditionedMDN")
+        kept = {w: len(groups[w]) for w in classes}
         index = {w: i for i, w in enumerate(classes)}
         rows = np.array([i for i, w in enumerate(words) if w in index], dtype=int)
         labels = np.array([index[words[i]] for i in rows], dtype=np.int64)
