@@ -63,6 +63,12 @@ def _build_dataset(node) -> DatasetSplits:
     return data
 
 
+def _build_component(node, progress: bool):
+    """Instantiate a component; neural ones show Lightning's progress bar unless quiet."""
+    extra = {"enable_progress_bar": progress} if "enable_progress_bar" in node else {}
+    return instantiate(node, _convert_="all", **extra)
+
+
 def _build_baseline(cfg: DictConfig, lowlevel) -> NaivePredictor:
     """The paper's naive GMM with as many components as the fitted expert."""
     from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
@@ -148,15 +154,15 @@ def train(cfg: DictConfig, output_dir=None) -> float:
         data = _build_dataset(cfg.dataset)
         log.info("dataset: %d train, %d test, classes %s", len(data.train), len(data.test),
                  {str(k): v for k, v in data.train.class_counts().items()})
-        model = TopologyInformedPredictor(instantiate(cfg.highlevel, _convert_="all"),
-                                          instantiate(cfg.lowlevel, _convert_="all"))
+        progress = bool(cfg.evaluation.progress) and not _is_multirun()
+        model = TopologyInformedPredictor(_build_component(cfg.highlevel, progress),
+                                          _build_component(cfg.lowlevel, progress))
         model.fit(data.train)
         baseline = _build_baseline(cfg, model.lowlevel).fit(data.train)
         fit_s = time.perf_counter() - t0
         log.info("fitted in %.1f s: %d components (ours), %d (naive)", fit_s,
                  model.lowlevel.n_components_, baseline.expert.n_components_)
         horizons = horizon_grid(data.test.n_steps, cfg.evaluation.step_fraction)
-        progress = bool(cfg.evaluation.progress) and not _is_multirun()
         result = evaluate_models(model, baseline, data.test, horizons, progress=progress,
                                  k=cfg.evaluation.k)
         if cfg.save_model:
