@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from topotorch.data.trajectories import TrajectorySet
+from topotorch.errors import ConfigError
 from topotorch.metrics import horizon_metrics
 from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word
@@ -23,7 +24,7 @@ log = logging.getLogger(__name__)
 def horizon_grid(n_steps: int, step_fraction: float = 0.05) -> np.ndarray:
     """Observed point counts at every ``step_fraction`` of T, from the first step to T."""
     if not 0 < step_fraction <= 1:
-        raise ValueError(f"step_fraction must be in (0, 1], got {step_fraction}")
+        raise ConfigError(f"step_fraction must be in (0, 1], got {step_fraction}")
     fractions = np.arange(1, int(round(1 / step_fraction)) + 1) * step_fraction
     return np.unique(np.clip(np.round(fractions * n_steps).astype(int), 1, n_steps))
 

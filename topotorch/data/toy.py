@@ -28,6 +28,7 @@ from scipy.sparse.csgraph import dijkstra
 from topotorch.data.filters import resample_fixed_rate
 from topotorch.data.resampling import resample_by_arclength
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
+from topotorch.errors import ConfigError
 from topotorch.topology.scene import Obstacle, Scene
 from topotorch.topology.signature import signatures
 
@@ -89,15 +90,15 @@ TIME_BASES = ("normalized", "fixed_rate")
 
 def _check_time_base(time_base: str, dt: float, speed: float) -> None:
     if time_base not in TIME_BASES:
-        raise ValueError(f"time_base must be one of {TIME_BASES}, got {time_base!r}")
+        raise ConfigError(f"time_base must be one of {TIME_BASES}, got {time_base!r}")
     if time_base == "fixed_rate" and not (dt > 0 and speed > 0):
-        raise ValueError(f"fixed_rate needs dt > 0 s and speed > 0 m/s, got {dt}, {speed}")
+        raise ConfigError(f"fixed_rate needs dt > 0 s and speed > 0 m/s, got {dt}, {speed}")
 
 
 def _toy_paths(n, seed, n_steps, cell, margin, time_base, dt, speed):
     """The trajectory set and the (n, n_steps) mask of points reached before the exit."""
     if n < 1:
-        raise ValueError(f"n must be >= 1, got {n}")
+        raise ConfigError(f"n must be >= 1, got {n}")
     _check_time_base(time_base, dt, speed)
     scene = toy_scene()
     rng = np.random.default_rng(seed)

@@ -24,7 +24,7 @@ from lightning.pytorch.callbacks import EarlyStopping
 from torch import nn
 from torch.nn import functional as F
 
-from topotorch.errors import ModelFileError
+from topotorch.errors import ConfigError, ModelFileError
 from topotorch.highlevel._datamodule import IGNORE, WordDataModule, pad_batch
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.topology.words import Word
@@ -214,21 +214,21 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         for name in ("embedding_dim", "hidden_size", "num_layers", "batch_size", "max_epochs"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+                raise ConfigError(f"{name} must be an int >= 1, got {v!r}")
         nt = self.num_threads
         if nt is not None and (isinstance(nt, bool) or not isinstance(nt, (int, np.integer))
                                or nt < 1):
-            raise ValueError(f"num_threads must be None or an int >= 1, got {nt!r}")
+            raise ConfigError(f"num_threads must be None or an int >= 1, got {nt!r}")
         for name in ("patience", "seed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ValueError(f"{name} must be an int >= 0, got {v!r}")
+                raise ConfigError(f"{name} must be an int >= 0, got {v!r}")
         if not (isinstance(self.learning_rate, (int, float)) and self.learning_rate > 0):
-            raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
+            raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate!r}")
         if not (isinstance(self.weight_decay, (int, float)) and self.weight_decay >= 0):
-            raise ValueError(f"weight_decay must be >= 0, got {self.weight_decay!r}")
+            raise ConfigError(f"weight_decay must be >= 0, got {self.weight_decay!r}")
         if not (isinstance(self.val_fraction, (int, float)) and 0 < self.val_fraction < 1):
-            raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
+            raise ConfigError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
 
     # ------------------------------------------------------------------ tokens
     def _tokens(self, w: Word) -> tuple[list[int], list[int]]:

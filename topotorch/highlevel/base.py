@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 from sklearn.base import BaseEstimator
 
-from topotorch.errors import DataError, ModelFileError
+from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.topology.words import Word, reduce
 
 __all__ = [
@@ -204,7 +204,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
                 f"candidates must be 'observed' or 'all', got {self.candidates!r}"
             )
         if not isinstance(self.max_candidates, (int, np.integer)) or self.max_candidates < 1:
-            raise ValueError(f"max_candidates must be a positive int, got {self.max_candidates!r}")
+            raise ConfigError(f"max_candidates must be a positive int, got {self.max_candidates!r}")
 
     def _resolve_alphabet(self, words: list[Word], alphabet) -> tuple[int, ...]:
         if alphabet is None:

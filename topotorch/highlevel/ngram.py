@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from topotorch.errors import ModelFileError
+from topotorch.errors import ConfigError, ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.topology.words import Word
 
@@ -58,10 +58,10 @@ class NGram(HighLevelPredictor):
     def _check_params(self) -> None:
         super()._check_params()
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
-            raise ValueError(f"n must be an int >= 1, got {self.n!r}")
+            raise ConfigError(f"n must be an int >= 1, got {self.n!r}")
         k = self.k
         if isinstance(k, bool) or not isinstance(k, (int, float)) or not np.isfinite(k) or k <= 0:
-            raise ValueError(f"k must be a finite number > 0, got {k!r}")
+            raise ConfigError(f"k must be a finite number > 0, got {k!r}")
 
     def _fit(self, words: list[Word]) -> None:
         n, V = int(self.n), len(self.alphabet_) + 1

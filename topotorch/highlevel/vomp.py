@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from topotorch.errors import ModelFileError
+from topotorch.errors import ConfigError, ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.topology.words import Word
 
@@ -175,10 +175,10 @@ class VOMP(HighLevelPredictor):
         eps = self.epsilon
         if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not np.isfinite(eps) \
                 or eps < 0:
-            raise ValueError(f"epsilon must be a finite number >= 0, got {eps!r}")
+            raise ConfigError(f"epsilon must be a finite number >= 0, got {eps!r}")
         L = self.max_context
         if isinstance(L, bool) or not isinstance(L, (int, np.integer)) or L < 0:
-            raise ValueError(f"max_context must be an int >= 0, got {L!r}")
+            raise ConfigError(f"max_context must be an int >= 0, got {L!r}")
 
     # ------------------------------------------------------------------ fitting
     def _fit(self, words: list[Word]) -> None:

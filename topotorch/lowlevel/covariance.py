@@ -24,6 +24,8 @@ from scipy.linalg import cholesky, solve_triangular
 from sklearn.decomposition import FactorAnalysis
 from sklearn.mixture import GaussianMixture
 
+from topotorch.errors import ConfigError
+
 __all__ = [
     "STRUCTURES",
     "ComponentParams",
@@ -97,7 +99,7 @@ def fit_structure(
 ) -> ComponentParams:
     """Fit a ``n_components`` mixture with covariance ``structure`` to X (n, D)."""
     if structure not in STRUCTURES:
-        raise ValueError(f"covariance must be one of {STRUCTURES}, got {structure!r}")
+        raise ConfigError(f"covariance must be one of {STRUCTURES}, got {structure!r}")
     X = np.asarray(X, dtype=np.float64)
     n, dim = X.shape
     k = int(min(n_components, n))
@@ -189,7 +191,7 @@ def interpolation_matrix(n_steps: int, stride: int) -> tuple[np.ndarray, np.ndar
     endpoints are always modelled directly.
     """
     if stride < 1:
-        raise ValueError(f"time_stride must be >= 1, got {stride}")
+        raise ConfigError(f"time_stride must be >= 1, got {stride}")
     idx = np.unique(np.r_[np.arange(0, n_steps, stride), n_steps - 1])
     A = np.zeros((n_steps, len(idx)))
     for s in range(n_steps):

@@ -38,7 +38,7 @@ from sklearn.exceptions import NotFittedError
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
-from topotorch.errors import DataError
+from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.base import LowLevelExpert, group_by_class
 from topotorch.lowlevel.covariance import (
     STRUCTURES,
@@ -133,7 +133,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         """Cholesky factors of Sigma + sigma^2 I and the tables every horizon uses."""
         noise = float(self.obs_noise)
         if not noise > 0:
-            raise ValueError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
+            raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
         k, dim = means.shape
         t = dim // 2
         eye = np.eye(dim)
@@ -143,7 +143,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             try:
                 chol[c] = cholesky(covs[c] + noise * eye, lower=True)
             except np.linalg.LinAlgError as err:
-                raise ValueError(
+                raise ConfigError(
                     f"component {c}: Sigma + sigma^2 I is not positive definite"
                 ) from err
             linv[c] = solve_triangular(chol[c], eye, lower=True)
@@ -520,18 +520,18 @@ class ClassGMM(_ConditionedGaussianMixture):
 
     def _validate(self) -> None:
         if self.allocation not in ALLOCATIONS:
-            raise ValueError(f"allocation must be one of {ALLOCATIONS}, got {self.allocation!r}")
+            raise ConfigError(f"allocation must be one of {ALLOCATIONS}, got {self.allocation!r}")
         if self.covariance not in (*STRUCTURES, "auto"):
-            raise ValueError(
+            raise ConfigError(
                 f"covariance must be one of {(*STRUCTURES, 'auto')}, got {self.covariance!r}"
             )
         bad = [s for s in self.auto_candidates if s not in STRUCTURES]
         if bad or not self.auto_candidates:
-            raise ValueError(f"auto_candidates must be non-empty, from {STRUCTURES}; got {bad}")
+            raise ConfigError(f"auto_candidates must be non-empty, from {STRUCTURES}; got {bad}")
         if int(self.n_components) < 1:
-            raise ValueError(f"n_components must be >= 1, got {self.n_components}")
+            raise ConfigError(f"n_components must be >= 1, got {self.n_components}")
         if not 0.0 < float(self.auto_holdout) < 1.0:
-            raise ValueError(f"auto_holdout must be in (0, 1), got {self.auto_holdout}")
+            raise ConfigError(f"auto_holdout must be in (0, 1), got {self.auto_holdout}")
 
     # -- fitting --------------------------------------------------------------------
 
@@ -838,7 +838,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
     def fit(self, X: np.ndarray, words: Sequence[Word] | None = None) -> NaiveGMM:
         """Fit one mixture to all of ``X`` (N, T, 2); ``words`` is ignored."""
         if self.covariance not in STRUCTURES:
-            raise ValueError(f"covariance must be one of {STRUCTURES}, got {self.covariance!r}")
+            raise ConfigError(f"covariance must be one of {STRUCTURES}, got {self.covariance!r}")
         X = self._check_X(X)
         n, t, _ = X.shape
         idx, A = interpolation_matrix(t, int(self.time_stride))

@@ -103,7 +103,7 @@ class MDNNetwork(nn.Module):
     ) -> None:
         super().__init__()
         if covariance not in ("diag", "full2x2"):
-            raise ValueError(f"covariance must be 'diag' or 'full2x2', got {covariance!r}")
+            raise ConfigError(f"covariance must be 'diag' or 'full2x2', got {covariance!r}")
         self.n_steps = int(n_steps)
         self.n_components = int(n_components)
         self.full = covariance == "full2x2"
@@ -383,23 +383,23 @@ class ClassConditionedMDN(LowLevelExpert):
 
     def _check_params(self) -> None:
         if int(self.n_components) < 1:
-            raise ValueError(f"n_components must be >= 1, got {self.n_components}")
+            raise ConfigError(f"n_components must be >= 1, got {self.n_components}")
         if self.covariance not in ("diag", "full2x2"):
-            raise ValueError(f"covariance must be 'diag' or 'full2x2', got {self.covariance!r}")
+            raise ConfigError(f"covariance must be 'diag' or 'full2x2', got {self.covariance!r}")
         if not (math.isfinite(self.min_scale) and self.min_scale > 0):
-            raise ValueError(f"min_scale must be a positive number of metres, got {self.min_scale}")
+            raise ConfigError(f"min_scale must be a positive length (m), got {self.min_scale}")
         if not (math.isfinite(self.obs_noise) and self.obs_noise >= 0):
-            raise ValueError(f"obs_noise must be a variance >= 0 in m^2, got {self.obs_noise}")
+            raise ConfigError(f"obs_noise must be a variance >= 0 in m^2, got {self.obs_noise}")
         if self.prefix_evidence not in EVIDENCE:
-            raise ValueError(
+            raise ConfigError(
                 f"prefix_evidence must be one of {EVIDENCE}, got {self.prefix_evidence!r}"
             )
         if int(self.max_epochs) < 0:
-            raise ValueError(f"max_epochs must be >= 0, got {self.max_epochs}")
+            raise ConfigError(f"max_epochs must be >= 0, got {self.max_epochs}")
         if int(self.patience) < 1:
-            raise ValueError(f"patience must be >= 1, got {self.patience}")
+            raise ConfigError(f"patience must be >= 1, got {self.patience}")
         if any(int(h) < 1 for h in self.hidden_sizes):
-            raise ValueError(f"hidden_sizes must be positive, got {self.hidden_sizes}")
+            raise ConfigError(f"hidden_sizes must be positive, got {self.hidden_sizes}")
 
     # -- fitting --------------------------------------------------------------------
 
