@@ -137,6 +137,17 @@ def _write_figures(out, model, baseline, data, result, cfg_eval) -> None:
                                    truth=test.words[i])
 
 
+def _evaluate_and_report(out: Path, model, baseline, data: DatasetSplits, cfg: DictConfig,
+                         progress: bool, extra: dict | None = None) -> float:
+    """Evaluate ours and the baseline on the test split, write the results, return the metric."""
+    horizons = horizon_grid(data.test.n_steps, cfg.evaluation.step_fraction)
+    result = evaluate_models(model, baseline, data.test, horizons, progress=progress,
+                             k=cfg.evaluation.k)
+    summary = write_results(out, model, baseline, data, result, cfg.evaluation, extra=extra)
+    _log_summary(summary)
+    return _select(summary, cfg.optimized_metric)
+
+
 def train(cfg: DictConfig, output_dir=None) -> float:
     """Fit both levels and the baseline, evaluate on the test split, write the run folder."""
     out = _output_dir(output_dir)
@@ -162,15 +173,10 @@ def train(cfg: DictConfig, output_dir=None) -> float:
         fit_s = time.perf_counter() - t0
         log.info("fitted in %.1f s: %d components (ours), %d (naive)", fit_s,
                  model.lowlevel.n_components_, baseline.expert.n_components_)
-        horizons = horizon_grid(data.test.n_steps, cfg.evaluation.step_fraction)
-        result = evaluate_models(model, baseline, data.test, horizons, progress=progress,
-                                 k=cfg.evaluation.k)
         if cfg.save_model:
             model.save(out / MODEL_FILE, baseline=baseline,
                        meta={"config": OmegaConf.to_container(cfg, resolve=True)})
-        summary = write_results(out, model, baseline, data, result, cfg.evaluation)
-        _log_summary(summary)
-        value = _select(summary, cfg.optimized_metric)
+        value = _evaluate_and_report(out, model, baseline, data, cfg, progress)
     except BaseException as err:
         remove_partial_files(out)
         status.fail(f"{type(err).__name__}: {err}")
@@ -203,14 +209,9 @@ def evaluate(cfg: DictConfig, output_dir=None) -> float:
         else:
             _seed_everything(cfg.seed)
         data = _build_dataset(node)
-        horizons = horizon_grid(data.test.n_steps, cfg.evaluation.step_fraction)
-        result = evaluate_models(model, model.baseline, data.test, horizons,
-                                 progress=bool(cfg.evaluation.progress) and not _is_multirun(),
-                                 k=cfg.evaluation.k)
-        summary = write_results(out, model, model.baseline, data, result, cfg.evaluation,
-                                extra={"model_path": str(path.resolve())})
-        _log_summary(summary)
-        value = _select(summary, cfg.optimized_metric)
+        progress = bool(cfg.evaluation.progress) and not _is_multirun()
+        value = _evaluate_and_report(out, model, model.baseline, data, cfg, progress,
+                                     extra={"model_path": str(path.resolve())})
     except BaseException as err:
         remove_partial_files(out)
         status.fail(f"{type(err).__name__}: {err}")
