@@ -17,9 +17,8 @@ import numpy as np
 import yaml
 
 from topotorch.errors import DataError
+from topotorch.evaluation import HEADLINE_METRICS
 from topotorch.pipeline.outputs import is_completed, write_csv, write_text
-
-HEADLINE = ("ade", "amd", "kld")
 
 
 def _runs(sweep_dir: Path):
@@ -45,7 +44,7 @@ def aggregate(sweep_dir: str | Path, at: str = "50%") -> list[dict]:
         seed = next((o.split("=", 1)[1] for o in overrides if o.startswith("seed=")), "0")
         row = {"run": str(run.relative_to(sweep_dir)), "combination": _combination(overrides),
                "seed": seed}
-        for name in HEADLINE:
+        for name in HEADLINE_METRICS:
             for method in ("ours", "naive"):
                 row[f"{method}_{name}_{at}"] = m["methods"][method][name][at]
             row[f"improvement_{name}_{at}"] = m["improvement"][name][at]
@@ -69,13 +68,13 @@ def _markdown(rows: list[dict], at: str) -> str:
     for r in rows:
         groups[r["combination"]].append(r)
     head = ["combination", "seeds"]
-    for name in HEADLINE:
+    for name in HEADLINE_METRICS:
         head += [f"{name.upper()} ours", f"{name.upper()} naive", f"{name.upper()} impr."]
     lines = [f"Medians at {at} of T, mean over seeds (improvement = (naive - ours) / naive).", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for combo, rs in sorted(groups.items()):
         cells = [combo, str(len(rs))]
-        for name in HEADLINE:
+        for name in HEADLINE_METRICS:
             ours = np.mean([r[f"ours_{name}_{at}"] for r in rs])
             naive = np.mean([r[f"naive_{name}_{at}"] for r in rs])
             imp = np.mean([r[f"improvement_{name}_{at}"] for r in rs])
@@ -87,24 +86,24 @@ def _markdown(rows: list[dict], at: str) -> str:
 def _figure(curves: dict, path: Path) -> None:
     from topotorch import plots
 
-    fig, axes = plots.plt.subplots(len(HEADLINE), 1, figsize=(7, 2.4 * len(HEADLINE)),
-                                   sharex=True)
+    n = len(HEADLINE_METRICS)
+    fig, axes = plots.plt.subplots(n, 1, figsize=(7, 2.4 * n), sharex=True)
     for combo, runs in sorted(curves.items()):
         ours = [[r for r in run if r["method"] == "ours"] for run in runs]
         x = [100 * float(r["fraction"]) for r in ours[0]]
-        for ax, name in zip(axes, HEADLINE, strict=True):
+        for ax, name in zip(axes, HEADLINE_METRICS, strict=True):
             y = np.mean([[float(r[f"{name}_median"]) for r in run] for run in ours], axis=0)
             ax.plot(x, y, marker="o", ms=2, label=combo)
     naive = [[r for r in run if r["method"] == "naive"] for runs in curves.values()
              for run in runs]
     if naive:
         x = [100 * float(r["fraction"]) for r in naive[0]]
-        for ax, name in zip(axes, HEADLINE, strict=True):
+        for ax, name in zip(axes, HEADLINE_METRICS, strict=True):
             y = np.mean([[float(r[f"{name}_median"]) for r in run] for run in naive], axis=0)
             ax.plot(x, y, "k--", lw=1.2, label="naive GMM (mean over runs)")
             ax.set_ylabel(f"median {name.upper()}")
             ax.grid(alpha=0.3)
-    for ax, name in zip(axes, HEADLINE, strict=True):
+    for ax, name in zip(axes, HEADLINE_METRICS, strict=True):
         if name == "amd" and all(v > 0 for line in ax.get_lines() for v in line.get_ydata()):
             ax.set_yscale("log")  # early horizons dwarf the rest
     axes[0].legend(fontsize=7)

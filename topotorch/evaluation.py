@@ -14,8 +14,7 @@ from topotorch.metrics import horizon_metrics
 from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word
 
-TRAJECTORY_METRICS = ("ade", "fde", "amd", "amd_sqrt", "kld", "nll", "min_ade", "min_fde")
-HEADLINE_METRICS = ("ade", "amd", "kld")
+HEADLINE_METRICS = ("ade", "amd", "kld")  # the paper's three
 SUMMARY_FRACTIONS = (0.25, 0.5, 0.75)
 
 log = logging.getLogger(__name__)

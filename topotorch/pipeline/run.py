@@ -12,7 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 from topotorch import plots
 from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError
-from topotorch.evaluation import EvaluationResult, horizon_grid
+from topotorch.evaluation import HEADLINE_METRICS, EvaluationResult, horizon_grid
 from topotorch.evaluation import evaluate as evaluate_models
 from topotorch.pipeline.outputs import (
     RunStatus,
@@ -91,7 +91,7 @@ def _select(summary: dict, dotted: str) -> float:
 
 
 def _log_summary(summary: dict) -> None:
-    for name in ("ade", "amd", "kld"):
+    for name in HEADLINE_METRICS:
         parts = []
         for key, value in summary["methods"]["ours"][name].items():
             naive = summary["methods"].get("naive", {}).get(name, {}).get(key)
