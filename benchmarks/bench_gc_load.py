@@ -53,7 +53,7 @@ def main() -> None:
         "bench": "gc_load", "n_files": len(tracks), "read_s": round(t_read, 3),
         "loadtxt_reference_s": round(t_ref, 3), "speedup": round(t_ref / t_read, 2),
         "agree": bool(agree), "make_gc_dataset_s": round(t_build, 3),
-        "n_train": len(splits.train), "n_test": len(splits.test),
+        "n_train": len(splits.train), "n_val": len(splits.val), "n_test": len(splits.test),
     }))
 
 

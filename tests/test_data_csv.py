@@ -78,8 +78,8 @@ def test_make_csv_dataset_with_scene_yaml(tmp_path):
     path.write_text("t,agent,x,y\n" + "".join(f"{t},{a},{x},{y}\n" for t, a, x, y in rows))
     out = make_csv_dataset(path, _room_scene(tmp_path), time="t", agent="agent", x="x",
                            y="y", n_steps=25, boundary_eps=1.0, seed=0)
-    assert len(out.train) + len(out.test) == 30
-    assert len(out.test) == 6
+    assert sum(out.sizes.values()) == 30
+    assert out.sizes == {"train": 22, "val": 2, "test": 6}
     assert out.info["classes"] == {"": 20, "1": 10}
     removed = {r["step"]: r["removed"] for r in out.info["steps"]}
     assert removed["boundary_to_boundary"] == 1

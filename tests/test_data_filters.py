@@ -20,9 +20,8 @@ from topotorch.data.filters import (
     resample_fixed_rate,
     resample_normalized,
     resample_tracks,
-    split_per_class,
-    split_random,
 )
+from topotorch.data.splits import split_per_class, split_random
 from topotorch.data.trajectories import Track, TrajectorySet
 from topotorch.errors import DataError
 from topotorch.topology.scene import Obstacle, Scene
@@ -198,14 +197,20 @@ def test_build_dataset_labels_and_info(scene):
         tracks.append(Track(f"p{k}", np.arange(30) * 0.5, pts, "test"))
     out = build_dataset(tracks, scene, default_steps(scene, boundary_eps=1.0), n_steps=20,
                         n_train=30, n_test=10, seed=0)
-    assert out.train.trajectories.shape == (30, 20, 2)
+    assert out.train.trajectories.shape == (27, 20, 2)  # 3 of the 30 carved out for val
+    assert out.sizes == {"train": 27, "val": 3, "test": 10} and out.info["n_val"] == 3
     # left-to-right above the pillar crosses its upward ray: (1,); below: ()
     assert out.info["classes"] == {"": 20, "1": 20}
-    for ts in (out.train, out.test):
+    for ts in (out.train, out.val, out.test):
         for w, x in zip(ts.words, ts.trajectories, strict=True):
             assert w == ((1,) if x[:, 1].mean() > 10 else ())
     assert out.info["n_read"] == 40
     assert out.info["steps"][-1]["step"] == "split_random"
     fixed = build_dataset(tracks, scene, [], n_steps=40, time_base="fixed_rate", dt=0.5,
                           n_train=30, n_test=10)
-    assert (fixed.info["valid_steps"]["train"] == 30).all()
+    for part in (fixed.train, fixed.val, fixed.test):
+        # 30 observations 0.5 s apart span 14.5 s: grid points 0..29 of 40 are observed
+        assert (part.valid_mask.sum(axis=1) == 30).all()
+        assert not part.valid_mask[:, 30:].any()
+    assert out.val.valid is None and out.train.valid_mask.all()
+    assert "valid_steps" not in fixed.info

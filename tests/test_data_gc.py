@@ -101,8 +101,11 @@ def test_homography_gives_uniform_walking_speed():
 @needs_gc
 def test_make_gc_dataset_paper_split():
     out = make_gc_dataset(GC_ROOT)
-    assert len(out.train) == 5538 and len(out.test) == 1000
-    assert not set(out.train.ids) & set(out.test.ids)
+    # the paper's 5,538 train, of which 10% (554) are carved out for validation
+    assert out.sizes == {"train": 5538 - 554, "val": 554, "test": 1000}
+    ids = [set(part.ids) for part in (out.train, out.val, out.test)]
+    assert not (ids[0] & ids[1] or ids[0] & ids[2] or ids[1] & ids[2])
+    assert sum(out.info["val_classes"].values()) == out.info["n_val"] == 554
     steps = out.info["steps"]
     assert steps[0]["kept"] + steps[0]["removed"] == 12684
     for a, b in zip(steps, steps[1:], strict=False):

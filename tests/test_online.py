@@ -310,9 +310,9 @@ def test_fixed_rate_toy_points_are_dt_apart_and_held_at_the_exit():
     speed, dt = 1.3, 0.25
     fixed = make_toy_dataset(120, seed=4, n_steps=50, time_base="fixed_rate", dt=dt)
     norm = make_toy_dataset(120, seed=4, n_steps=50)
-    valid = fixed.info["valid_steps"]
     for split in ("train", "test"):
-        data, n_valid = getattr(fixed, split), valid[split]
+        data = getattr(fixed, split)
+        n_valid = data.valid_mask.sum(axis=1)
         assert data.ids == getattr(norm, split).ids
         ref = getattr(norm, split).trajectories  # the same paths, spaced along their length
         step = np.linalg.norm(np.diff(data.trajectories, axis=1), axis=2)
@@ -344,7 +344,7 @@ def test_grand_central_fixed_rate_model_streams_like_the_batch_posterior():
     dt = 2.0
     data = make_gc_dataset(GC_ROOT, limit=600, n_steps=20, time_base="fixed_rate", dt=dt,
                            n_train=150, n_test=30)
-    valid = data.info["valid_steps"]["test"]
+    valid = data.test.valid_mask.sum(axis=1)
     assert valid.min() >= 1 and valid.max() <= 20
     model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2)).fit(data.train)
     online = OnlinePredictor(model, dt=dt)

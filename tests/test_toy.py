@@ -26,7 +26,9 @@ def test_toy_paths_run_from_left_edge_to_another_edge():
 def test_same_seed_same_data_and_split():
     a, b = make_toy_dataset(200, seed=5), make_toy_dataset(200, seed=5)
     np.testing.assert_array_equal(a.train.trajectories, b.train.trajectories)
-    assert a.test.ids == b.test.ids and len(a.test) == 40 and len(a.train) == 160
+    assert a.test.ids == b.test.ids and a.val.ids == b.val.ids
+    # 20% test, then 10% of the other 160 for validation
+    assert a.sizes == {"train": 144, "val": 16, "test": 40}
     c = make_toy_dataset(200, seed=6)
     assert not np.array_equal(a.train.trajectories, c.train.trajectories)
 

@@ -17,4 +17,6 @@ drop_empty: false
 split: random                   # per_class (with drop_empty=true) is the authors' code
 n_train: 5538
 n_test: 1000
+val_fraction: 0.1               # validation: this share of the training part (after the split)
+n_val: null                     # or this many tracks (overrides val_fraction)
 seed: ${seed}

@@ -28,6 +28,8 @@ split: random                   # random | per_class
 n_train: null                   # null: all the rest
 n_test: null                    # null: test_fraction of the tracks
 test_fraction: 0.2
+val_fraction: 0.1               # validation: this share of the training part (after the split)
+n_val: null                     # or this many tracks (overrides val_fraction)
 min_class_train: 100
 train_fraction: 0.8
 seed: ${seed}

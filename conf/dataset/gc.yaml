@@ -16,5 +16,7 @@ drop_empty: false
 split: random                   # random (n_train / n_test) | per_class (the authors' caps)
 n_train: 5538
 n_test: 1000
+val_fraction: 0.1               # validation: this share of the training part (after the split)
+n_val: null                     # or this many tracks (overrides val_fraction)
 limit: null                     # read only the first files (quick looks, tests)
 seed: ${seed}

@@ -47,13 +47,16 @@ def make_atc_dataset(
     split: str = "random",
     n_train: int | None = 5538,
     n_test: int | None = 1000,
+    val_fraction: float = 0.1,
+    n_val: int | None = None,
     seed: int = 0,
     **kwargs,
 ) -> DatasetSplits:
     """The paper's ATC data: days of raw CSV (the paper used 2012-10-24 and 2012-10-28)
     cropped to its region, start and end within 2 m of the boundary, displacement and
     path length over 10 m, no step against the start-to-end direction; random 5,538 /
-    1,000 split (``split="per_class"`` with ``drop_empty=True`` is the authors' code).
+    1,000 split (``split="per_class"`` with ``drop_empty=True`` is the authors' code),
+    then ``n_val`` tracks (or ``val_fraction``) of the training part for validation.
     Other keyword arguments go to :func:`topotorch.data.csv.make_csv_dataset`."""
     return make_csv_dataset(
         paths, scene if scene is not None else default_atc_scene_path(),
@@ -61,5 +64,5 @@ def make_atc_dataset(
         n_steps=n_steps, time_base=time_base, boundary_eps=boundary_eps,
         min_displacement=min_displacement, min_path_length=min_path_length,
         monotone=monotone, drop_empty=drop_empty, split=split, n_train=n_train,
-        n_test=n_test, seed=seed, **kwargs,
+        n_test=n_test, val_fraction=val_fraction, n_val=n_val, seed=seed, **kwargs,
     )

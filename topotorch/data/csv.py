@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from topotorch.data.filters import build_dataset, default_steps, load_scene
+from topotorch.data.splits import check_validation_settings
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import DataError
 from topotorch.topology.scene import Scene
@@ -202,12 +203,17 @@ def make_csv_dataset(
     per_class_caps: tuple[int | None, int | None] = (100, 20),
     min_class_train: int = 100,
     train_fraction: float = 0.8,
+    val_fraction: float = 0.1,
+    n_val: int | None = None,
     seed: int = 0,
 ) -> DatasetSplits:
     """A CSV file (or several: ids get the file stem as prefix) and a scene, through the
     paper's filters (None switches a filter off; the defaults are the paper's metres),
     resampled, labelled and split. With ``n_test=None`` the random split holds out
-    ``test_fraction``; with ``n_train=None`` the rest trains."""
+    ``test_fraction``; with ``n_train=None`` the rest trains. The validation set
+    (``n_val`` tracks, or ``val_fraction`` of the training part) is carved out of the
+    training part after the split, so the test split does not depend on it."""
+    check_validation_settings(val_fraction, n_val)
     paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
     scene_obj = load_scene(scene)
     tracks: list[Track] = []
@@ -227,7 +233,7 @@ def make_csv_dataset(
         drop_empty=drop_empty, split=split, n_train=n_train, n_test=n_test,
         test_fraction=test_fraction,
         per_class_caps=per_class_caps, min_class_train=min_class_train,
-        train_fraction=train_fraction, seed=seed,
+        train_fraction=train_fraction, val_fraction=val_fraction, n_val=n_val, seed=seed,
     )
     out.info["source"] = [str(p) for p in paths]
     return out

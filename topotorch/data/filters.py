@@ -3,8 +3,9 @@
 Each step is a callable over ``list[Track]`` that returns the tracks it keeps (possibly
 shortened) and logs ``"<step>: removed X of Y (<reason>)"``; :class:`Pipeline` runs
 steps in order and records their counts. Resampling turns tracks into (N, T, 2) arrays;
-word-level steps (:func:`drop_empty`, the splits) act on a
-:class:`~topotorch.data.trajectories.TrajectorySet`. Nothing is dropped without a count.
+word-level steps (:func:`drop_empty`) act on a
+:class:`~topotorch.data.trajectories.TrajectorySet`; the splits live in
+:mod:`topotorch.data.splits`. Nothing is dropped without a count.
 """
 
 from __future__ import annotations
@@ -17,11 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
+from topotorch.data._steps import class_table, record
+from topotorch.data.splits import (
+    carve_validation,
+    check_validation_settings,
+    split_per_class,
+    split_random,
+)
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError, DataError, SceneError
 from topotorch.topology.scene import Scene
 from topotorch.topology.signature import signatures
-from topotorch.topology.words import Word, format_word
 
 __all__ = [
     "AvoidObstacles",
@@ -42,16 +49,9 @@ __all__ = [
     "resample_fixed_rate",
     "resample_normalized",
     "resample_tracks",
-    "split_per_class",
-    "split_random",
 ]
 
 log = logging.getLogger(__name__)
-
-
-def _record(step: str, removed: int, total: int, reason: str) -> dict:
-    log.info("%s: removed %d of %d (%s)", step, removed, total, reason)
-    return {"step": step, "removed": int(removed), "kept": int(total - removed), "reason": reason}
 
 
 def load_scene(scene: Scene | str | os.PathLike) -> Scene:
@@ -93,7 +93,7 @@ class TrackStep:
         tracks = list(tracks)
         out = self.apply(tracks) if tracks else []
         kept = [t for t in out if t is not None]
-        self.last_ = _record(self.name, len(tracks) - len(kept), len(tracks), self.reason)
+        self.last_ = record(self.name, len(tracks) - len(kept), len(tracks), self.reason)
         return kept
 
     def __repr__(self) -> str:
@@ -435,116 +435,13 @@ def resample_tracks(
 def drop_empty(data: TrajectorySet, info: dict | None = None) -> TrajectorySet:
     """Remove trajectories with the empty signature () (the authors do)."""
     keep = [i for i, w in enumerate(data.words) if len(w) > 0]
-    rec = _record("drop_empty", len(data) - len(keep), len(data), "empty signature ()")
+    rec = record("drop_empty", len(data) - len(keep), len(data), "empty signature ()")
     if info is not None:
         info.setdefault("steps", []).append(rec)
     return data.subset(keep)
 
 
 _drop_empty_step = drop_empty  # build_dataset's flag of the same name shadows it
-
-
-def split_random(
-    data: TrajectorySet,
-    n_train: int | None = 5538,
-    n_test: int | None = 1000,
-    seed: int = 0,
-    info: dict | None = None,
-    test_fraction: float = 0.2,
-) -> tuple[TrajectorySet, TrajectorySet]:
-    """A seeded random split into ``n_train`` and ``n_test`` trajectories (the paper).
-
-    ``n_test=None`` holds out ``test_fraction`` of them; ``n_train=None`` puts every
-    trajectory not in the test set into training; the rest (when the two counts do not
-    use everything) is logged as unused.
-    """
-    n = len(data)
-    if n_test is None:
-        n_test = max(1, int(round(test_fraction * n)))
-    if n_train is None:
-        n_train = n - n_test
-    if n_train < 1 or n_test < 1 or n_train + n_test > n:
-        raise DataError(
-            f"random split: asked for {n_train} train + {n_test} test trajectories but "
-            f"{n} passed the filters (lower n_train/n_test or relax the filters)"
-        )
-    perm = np.random.default_rng(seed).permutation(n)
-    train, test = np.sort(perm[:n_train]), np.sort(perm[n_train : n_train + n_test])
-    rec = _record("split_random", n - n_train - n_test, n, "not drawn for train or test")
-    if info is not None:
-        info.setdefault("steps", []).append(rec)
-    return data.subset(train), data.subset(test)
-
-
-def split_per_class(
-    data: TrajectorySet,
-    train_fraction: float = 0.8,
-    max_train: int | None = 100,
-    max_test: int | None = 20,
-    min_train: int = 100,
-    seed: int = 0,
-    info: dict | None = None,
-) -> tuple[TrajectorySet, TrajectorySet]:
-    """The authors' per-class split: each class shuffled and split ``train_fraction`` /
-    rest; classes whose train share is under ``min_train`` dropped; then at most
-    ``max_train`` train and ``max_test`` test kept per class."""
-    if not 0 < train_fraction < 1:
-        raise ConfigError(f"train_fraction must be in (0, 1), got {train_fraction}")
-    rng = np.random.default_rng(seed)
-    by_class: dict[Word, list[int]] = {}
-    for i, w in enumerate(data.words):
-        by_class.setdefault(w, []).append(i)
-    train: list[int] = []
-    test: list[int] = []
-    dropped_classes: list[Word] = []
-    n_dropped = n_capped = 0
-    for w in sorted(by_class, key=lambda w: (len(w), w)):
-        idx = np.array(by_class[w])[rng.permutation(len(by_class[w]))]
-        n_tr = int(np.floor(train_fraction * len(idx)))
-        if n_tr < min_train:
-            dropped_classes.append(w)
-            n_dropped += len(idx)
-            continue
-        tr, te = idx[:n_tr], idx[n_tr:]
-        if max_train is not None:
-            tr = tr[:max_train]
-        if max_test is not None:
-            te = te[:max_test]
-        n_capped += len(idx) - len(tr) - len(te)
-        train.extend(tr.tolist())
-        test.extend(te.tolist())
-    n = len(data)
-    recs = [
-        _record(
-            "split_per_class_min_train",
-            n_dropped,
-            n,
-            f"{len(dropped_classes)} classes with under {min_train} train trajectories",
-        ),
-        _record(
-            "split_per_class_caps",
-            n_capped,
-            n - n_dropped,
-            f"over the caps of {max_train} train / {max_test} test per class",
-        ),
-    ]
-    if not train or not test:
-        raise DataError(
-            f"per-class split: no class has {min_train} train trajectories "
-            f"(largest class: {max((len(v) for v in by_class.values()), default=0)})"
-        )
-    if info is not None:
-        info.setdefault("steps", []).extend(recs)
-        info["dropped_classes"] = [format_word(w) for w in dropped_classes]
-    return data.subset(sorted(train)), data.subset(sorted(test))
-
-
-def _class_table(words: Sequence[Word]) -> dict[str, int]:
-    counts: dict[Word, int] = {}
-    for w in words:
-        counts[w] = counts.get(w, 0) + 1
-    order = sorted(counts.items(), key=lambda kv: (-kv[1], len(kv[0]), kv[0]))
-    return {format_word(w): c for w, c in order}
 
 
 def build_dataset(
@@ -563,24 +460,33 @@ def build_dataset(
     per_class_caps: tuple[int | None, int | None] = (100, 20),
     min_class_train: int = 100,
     train_fraction: float = 0.8,
+    val_fraction: float = 0.1,
+    n_val: int | None = None,
     seed: int = 0,
 ) -> DatasetSplits:
     """Filter raw tracks, resample them to ``n_steps`` points, label them with their
     reduced h-signatures (of the resampled path, the one models see), optionally drop
-    the empty word, and split ("random": ``n_train``/``n_test``; "per_class": the
-    authors' recipe with ``per_class_caps`` = (train, test) caps and ``min_class_train``).
+    the empty word, split ("random": ``n_train``/``n_test``; "per_class": the authors'
+    recipe with ``per_class_caps`` = (train, test) caps and ``min_class_train``), and
+    carve the validation set out of the training part (``n_val`` tracks, or
+    ``val_fraction`` of it; per class for "per_class"): the test split does not depend
+    on it (see :func:`topotorch.data.splits.carve_validation`).
 
     ``info`` holds ``steps`` (each step's removed/kept counts), ``n_read``, ``classes``
-    (after filtering), ``train_classes``, ``test_classes``, ``n_collisions`` (resampled
-    trajectories with a point inside an obstacle) and, for ``time_base="fixed_rate"``,
-    ``valid_steps`` per split (how many leading points were observed).
+    (after filtering), ``train_classes``, ``val_classes``, ``test_classes``, ``n_val``,
+    ``n_collisions`` (resampled trajectories with a point inside an obstacle). With
+    ``time_base="fixed_rate"`` each set's ``valid`` mask marks the observed steps.
     """
+    check_validation_settings(val_fraction, n_val)
+    if split not in ("random", "per_class"):
+        raise ConfigError(f"split must be 'random' or 'per_class', got {split!r}")
     info: dict = {
         "n_read": len(tracks),
         "n_steps": n_steps,
         "time_base": time_base,
         "split": split,
         "seed": seed,
+        "val_fraction": val_fraction,
     }
     kept = apply_filters(tracks, steps, info)
     if not kept:
@@ -606,9 +512,11 @@ def build_dataset(
             "ids must be unique"
         )
     durations = np.array([t.times[-1] - t.times[0] for t in kept])
-    data = TrajectorySet(X, words, scene, ids=ids, durations=durations)
-    n_valid = dict(zip(data.ids, valid.sum(axis=1).tolist(), strict=True))
-    info["classes"] = _class_table(data.words)
+    data = TrajectorySet(
+        X, words, scene, ids=ids, durations=durations,
+        valid=valid if time_base == "fixed_rate" else None,
+    )
+    info["classes"] = class_table(data.words)
     if drop_empty:
         data = _drop_empty_step(data, info)
     if split == "random":
@@ -620,11 +528,9 @@ def build_dataset(
         )
     else:
         raise ConfigError(f"split must be 'random' or 'per_class', got {split!r}")
-    info["train_classes"] = _class_table(train.words)
-    info["test_classes"] = _class_table(test.words)
-    if time_base == "fixed_rate":
-        info["valid_steps"] = {
-            "train": np.array([n_valid[i] for i in train.ids]),
-            "test": np.array([n_valid[i] for i in test.ids]),
-        }
-    return DatasetSplits(train, test, info)
+    train, val = carve_validation(train, val_fraction, n_val, seed, stratify=split == "per_class")
+    info["n_val"] = len(val)
+    info["train_classes"] = class_table(train.words)
+    info["val_classes"] = class_table(val.words)
+    info["test_classes"] = class_table(test.words)
+    return DatasetSplits(train=train, val=val, test=test, info=info)

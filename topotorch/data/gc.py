@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from topotorch.data.filters import build_dataset, default_steps, load_scene
+from topotorch.data.splits import check_validation_settings
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology.scene import Scene
@@ -227,6 +228,8 @@ def make_gc_dataset(
     per_class_caps: tuple[int, int] = (100, 20),
     min_class_train: int = 100,
     train_fraction: float = 0.8,
+    val_fraction: float = 0.1,
+    n_val: int | None = None,
     limit: int | None = None,
     seed: int = 0,
 ) -> DatasetSplits:
@@ -239,9 +242,12 @@ def make_gc_dataset(
     begin and end a median 1.5 m inside the outline, itself drawn on a 0.5 m grid);
     displacement and path length over 10 m (the paper's ATC values; the booth is about
     4.5 m across). With these, 7,023 of 12,684 tracks pass, enough for the paper's split.
-    See :func:`topotorch.data.filters.build_dataset` for the other arguments.
+    The validation set (``n_val`` tracks, or ``val_fraction`` of the training part) is
+    carved out of the training part after the split, so the test split does not depend
+    on it. See :func:`topotorch.data.filters.build_dataset` for the other arguments.
     ``info`` records the count removed by every step.
     """
+    check_validation_settings(val_fraction, n_val)
     scene_obj = load_scene(scene if scene is not None else default_gc_scene_path())
     tracks = read_gc_annotations(root, limit=limit)
     steps = default_steps(
@@ -267,6 +273,8 @@ def make_gc_dataset(
         per_class_caps=per_class_caps,
         min_class_train=min_class_train,
         train_fraction=train_fraction,
+        val_fraction=val_fraction,
+        n_val=n_val,
         seed=seed,
     )
     splits.info["source"] = str(Path(root))

@@ -25,8 +25,10 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from topotorch.data._steps import class_table
 from topotorch.data.filters import resample_fixed_rate
 from topotorch.data.resampling import resample_by_arclength
+from topotorch.data.splits import carve_validation, check_validation_settings
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError
 from topotorch.topology.scene import Obstacle, Scene
@@ -96,7 +98,7 @@ def _check_time_base(time_base: str, dt: float, speed: float) -> None:
 
 
 def _toy_paths(n, seed, n_steps, cell, margin, time_base, dt, speed):
-    """The trajectory set and the (n, n_steps) mask of points reached before the exit."""
+    """The trajectory set; under fixed_rate, ``valid`` marks the points reached before the exit."""
     if n < 1:
         raise ConfigError(f"n must be >= 1, got {n}")
     _check_time_base(time_base, dt, speed)
@@ -135,7 +137,9 @@ def _toy_paths(n, seed, n_steps, cell, margin, time_base, dt, speed):
             trajs[i], valid[i] = resample_fixed_rate(track, n_steps, dt)
     words = signatures(trajs, scene)
     ids = [f"toy-{seed}-{i}" for i in range(n)]
-    return TrajectorySet(trajs, words, scene, ids=ids, durations=durations), valid
+    data = TrajectorySet(trajs, words, scene, ids=ids, durations=durations,
+                         valid=valid if time_base == "fixed_rate" else None)
+    return data
 
 
 def make_toy_trajectories(
@@ -152,9 +156,9 @@ def make_toy_trajectories(
 
     ``durations`` holds each path's walking time at ``speed``; with
     ``time_base="fixed_rate"`` the points are ``dt`` s apart (held at the exit point
-    once the path has ended).
+    once the path has ended, those steps False in ``valid``).
     """
-    return _toy_paths(n, seed, n_steps, cell, margin, time_base, dt, speed)[0]
+    return _toy_paths(n, seed, n_steps, cell, margin, time_base, dt, speed)
 
 
 def make_toy_dataset(
@@ -165,24 +169,31 @@ def make_toy_dataset(
     time_base: str = "normalized",
     dt: float = 0.25,
     speed: float = 1.3,
+    val_fraction: float = 0.1,
+    n_val: int | None = None,
 ) -> DatasetSplits:
-    """A seeded train/test split of :func:`make_toy_trajectories`.
+    """A seeded train/validation/test split of :func:`make_toy_trajectories`.
 
-    ``time_base`` is "normalized" (the paper) or "fixed_rate" (every ``dt`` s at
-    ``speed`` m/s; ``info["valid_steps"]`` then counts each split's observed points).
+    ``test_fraction`` of the paths are held out for test; the validation set (``n_val``
+    paths, or ``val_fraction`` of the training part) is then carved out of the rest, so
+    the test split does not depend on it. ``time_base`` is "normalized" (the paper) or
+    "fixed_rate" (every ``dt`` s at ``speed`` m/s; each set's ``valid`` mask then marks
+    the steps walked before the exit).
     """
-    data, valid = _toy_paths(n, seed, n_steps, 0.2, 0.2, time_base, dt, speed)
+    check_validation_settings(val_fraction, n_val)
+    data = _toy_paths(n, seed, n_steps, 0.2, 0.2, time_base, dt, speed)
     perm = np.random.default_rng(seed + 1).permutation(n)
     n_test = int(round(test_fraction * n))
     test_idx, train_idx = np.sort(perm[:n_test]), np.sort(perm[n_test:])
     test, train = data.subset(test_idx), data.subset(train_idx)
-    info = {"dataset": "toy", "n": n, "seed": seed, "classes": data.class_counts(),
-            "time_base": time_base}
+    train, val = carve_validation(train, val_fraction, n_val, seed)
+    info = {"dataset": "toy", "n": n, "seed": seed, "classes": class_table(data.words),
+            "time_base": time_base, "val_fraction": val_fraction, "n_val": len(val),
+            "train_classes": class_table(train.words), "val_classes": class_table(val.words),
+            "test_classes": class_table(test.words)}
     if time_base == "fixed_rate":
         info["dt"], info["speed"] = dt, speed
-        counts = valid.sum(axis=1)
-        info["valid_steps"] = {"train": counts[train_idx], "test": counts[test_idx]}
-    return DatasetSplits(train=train, test=test, info=info)
+    return DatasetSplits(train=train, val=val, test=test, info=info)
 
 
 def main(argv=None) -> None:

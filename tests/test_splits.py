@@ -1,0 +1,339 @@
+import logging
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from topotorch.data.csv import make_csv_dataset
+from topotorch.data.filters import build_dataset
+from topotorch.data.gc import make_gc_dataset
+from topotorch.data.splits import (
+    carve_validation,
+    fold_splits,
+    split_random,
+    stratified_folds,
+)
+from topotorch.data.toy import make_toy_dataset, make_toy_trajectories
+from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
+from topotorch.errors import ConfigError, DataError, SceneError
+from topotorch.topology.scene import Obstacle, Scene
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def box(x0, x1, y0, y1):
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
+
+
+@pytest.fixture
+def scene():
+    return Scene(boundary=box(0, 20, 0, 20), obstacles=[Obstacle(box(9, 11, 9, 11))])
+
+
+def make_set(scene, counts, n_steps=5, valid=False, prefix="t"):
+    """A set with ``counts[k]`` trajectories of class (k+1,) (the class () for k = 0)."""
+    words = [() if k == 0 else (k,) for k, c in enumerate(counts) for _ in range(c)]
+    n = len(words)
+    rng = np.random.default_rng(0)
+    X = rng.uniform(0, 20, (n, n_steps, 2))
+    mask = None
+    if valid:
+        lengths = 1 + np.arange(n) % n_steps
+        mask = np.arange(n_steps)[None, :] < lengths[:, None]
+    return TrajectorySet(X, words, scene, ids=[f"{prefix}{i:03d}" for i in range(n)],
+                         durations=np.arange(n, dtype=float), valid=mask)
+
+
+def id_set(data):
+    return set(data.ids)
+
+
+# ------------------------------------------------------------------ TrajectorySet
+
+
+def test_valid_mask_defaults_to_all_true_and_is_checked(scene):
+    data = make_set(scene, [4])
+    assert data.valid is None
+    assert data.valid_mask.shape == (4, 5) and data.valid_mask.dtype == bool
+    assert data.valid_mask.all()
+    with pytest.raises(DataError, match=r"valid must have shape \(N, T\)"):
+        TrajectorySet(data.trajectories, data.words, scene, valid=np.ones((4, 4), bool))
+    with pytest.raises(DataError, match="valid must be a bool mask"):
+        TrajectorySet(data.trajectories, data.words, scene, valid=np.ones((4, 5)))
+    with pytest.raises(DataError, match="durations must have shape"):
+        TrajectorySet(data.trajectories, data.words, scene, durations=np.ones(3))
+
+
+def test_subset_and_concat_carry_the_mask_and_durations(scene):
+    data = make_set(scene, [6, 4], valid=True)
+    sub = data.subset([7, 2])
+    assert sub.ids == ["t007", "t002"]
+    np.testing.assert_array_equal(sub.valid, data.valid[[7, 2]])
+    np.testing.assert_array_equal(sub.durations, [7.0, 2.0])
+    # one set with a mask, one without: the maskless one counts as all valid
+    plain = make_set(scene, [3], prefix="p")
+    both = TrajectorySet.concat([sub, plain])
+    assert both.ids == ["t007", "t002", "p000", "p001", "p002"]
+    np.testing.assert_array_equal(both.valid[:2], data.valid[[7, 2]])
+    assert both.valid[2:].all()
+    np.testing.assert_array_equal(both.durations, [7.0, 2.0, 0.0, 1.0, 2.0])
+    np.testing.assert_array_equal(both.trajectories[2:], plain.trajectories)
+    assert TrajectorySet.concat([plain, plain.subset([0])]).valid is None
+
+
+def test_empty_sets_are_allowed(scene):
+    data = make_set(scene, [3], valid=True)
+    empty = data.subset([])
+    assert len(empty) == 0 and empty.trajectories.shape == (0, 5, 2)
+    assert empty.valid_mask.shape == (0, 5) and empty.class_counts() == {}
+    assert len(TrajectorySet.concat([empty, data])) == 3
+    assert len(TrajectorySet(np.zeros((0, 5, 2)), [], scene)) == 0
+
+
+def test_concat_needs_one_scene_and_one_length(scene):
+    other = Scene(boundary=box(0, 30, 0, 30), obstacles=[Obstacle(box(1, 2, 1, 2))])
+    with pytest.raises(SceneError, match="share one scene"):
+        TrajectorySet.concat([make_set(scene, [2]), make_set(other, [2])])
+    with pytest.raises(DataError, match="same T"):
+        TrajectorySet.concat([make_set(scene, [2]), make_set(scene, [2], n_steps=6)])
+    with pytest.raises(DataError, match="at least one"):
+        TrajectorySet.concat([])
+
+
+def test_dataset_splits_by_keyword_sizes_and_pooled(scene):
+    data = make_set(scene, [5, 5], valid=True)
+    parts = {"train": data.subset([9, 0, 4]), "val": data.subset([3]),
+             "test": data.subset([8, 1, 2, 5, 6, 7])}
+    splits = DatasetSplits(**parts, info={"x": 1})
+    assert splits.sizes == {"train": 3, "val": 1, "test": 6}
+    pooled = splits.pooled()
+    assert pooled.ids == sorted(data.ids)
+    np.testing.assert_array_equal(pooled.trajectories, data.trajectories)
+    np.testing.assert_array_equal(pooled.valid, data.valid)
+    assert pooled.words == data.words
+    with pytest.raises(TypeError):
+        DatasetSplits(parts["train"], parts["val"], parts["test"])  # keyword only
+    dup = DatasetSplits(train=parts["train"], val=parts["train"], test=parts["test"])
+    with pytest.raises(DataError, match="more than one split"):
+        dup.pooled()
+
+
+# ------------------------------------------------------------------ validation carve-out
+
+
+def test_carve_validation_disjoint_complete_and_seeded(scene):
+    data = make_set(scene, [30, 20, 10])
+    train, val = carve_validation(data, val_fraction=0.25, seed=1)
+    assert len(val) == 15 and len(train) == 45
+    assert not id_set(train) & id_set(val)
+    assert id_set(train) | id_set(val) == id_set(data)
+    assert train.ids == sorted(train.ids) and val.ids == sorted(val.ids)  # original order
+    again = carve_validation(data, val_fraction=0.25, seed=1)[1]
+    other = carve_validation(data, val_fraction=0.25, seed=2)[1]
+    assert again.ids == val.ids and other.ids != val.ids
+    assert len(carve_validation(data, val_fraction=0.25, n_val=7)[1]) == 7  # n_val wins
+
+
+def test_empty_validation_warns(scene, caplog):
+    data = make_set(scene, [10])
+    with caplog.at_level(logging.WARNING, logger="topotorch.data.splits"):
+        train, val = carve_validation(data, val_fraction=0.0)
+    assert len(val) == 0 and train.ids == data.ids
+    assert "fall back to internal holdouts" in caplog.text
+    assert len(carve_validation(data, n_val=0)[1]) == 0
+
+
+def test_stratified_validation_takes_the_share_per_class(scene):
+    counts = [40, 25, 12, 3]
+    data = make_set(scene, counts)
+    train, val = carve_validation(data, val_fraction=0.2, seed=0, stratify=True)
+    assert len(val) == round(0.2 * sum(counts))
+    got = Counter(val.words)
+    for k, c in enumerate(counts):
+        w = () if k == 0 else (k,)
+        assert np.floor(0.2 * c) <= got[w] <= np.ceil(0.2 * c)
+        assert train.words.count(w) >= 1  # never a class's last training track
+    assert not id_set(train) & id_set(val)
+    # a request that would empty a class is refused
+    with pytest.raises(ConfigError, match="n_val"):
+        carve_validation(make_set(scene, [2, 1]), n_val=2, stratify=True)
+
+
+@pytest.mark.parametrize("kwargs, key", [
+    ({"val_fraction": 1.0}, "val_fraction"),
+    ({"val_fraction": -0.1}, "val_fraction"),
+    ({"val_fraction": "0.1"}, "val_fraction"),
+    ({"n_val": -1}, "n_val"),
+    ({"n_val": 2.5}, "n_val"),
+    ({"n_val": 10}, "n_val"),  # all 10 tracks: nothing left to train on
+])
+def test_bad_validation_settings_name_the_key(scene, kwargs, key):
+    with pytest.raises(ConfigError, match=key):
+        carve_validation(make_set(scene, [10]), **kwargs)
+
+
+# ------------------------------------------------------------------ factories
+
+
+def test_toy_test_split_does_not_depend_on_validation():
+    ref = make_toy_dataset(100, seed=2, n_steps=10)
+    assert ref.sizes == {"train": 72, "val": 8, "test": 20}
+    assert ref.info["n_val"] == 8 and sum(ref.info["val_classes"].values()) == 8
+    pool = id_set(ref.train) | id_set(ref.val)
+    for kw in ({"val_fraction": 0.0}, {"val_fraction": 0.3}, {"n_val": 5}):
+        out = make_toy_dataset(100, seed=2, n_steps=10, **kw)
+        assert out.test.ids == ref.test.ids
+        assert id_set(out.train) | id_set(out.val) == pool
+        assert not id_set(out.train) & id_set(out.val)
+    assert len(make_toy_dataset(100, seed=2, n_steps=10, n_val=5).val) == 5
+    assert make_toy_dataset(100, seed=3, n_steps=10).val.ids != ref.val.ids
+
+
+def test_toy_fixed_rate_mask_marks_the_walked_steps():
+    dt, T = 0.25, 30  # 7.25 s: shorter than most paths, longer than some
+    data = make_toy_trajectories(60, seed=1, n_steps=T, time_base="fixed_rate", dt=dt)
+    mask = data.valid_mask
+    expected = np.minimum(T, np.floor(data.durations / dt + 1e-9).astype(int) + 1)
+    np.testing.assert_array_equal(mask.sum(axis=1), expected)
+    # a leading run of True, then the held exit point
+    np.testing.assert_array_equal(mask, np.arange(T)[None, :] < expected[:, None])
+    assert (expected < T).any() and (expected == T).any()
+    for X, k in zip(data.trajectories, expected, strict=True):
+        np.testing.assert_array_equal(X[k:], np.repeat(X[-1:], T - k, axis=0))
+    splits = make_toy_dataset(60, seed=1, n_steps=T, time_base="fixed_rate", dt=dt)
+    for part in (splits.train, splits.val, splits.test):
+        idx = [data.ids.index(i) for i in part.ids]
+        np.testing.assert_array_equal(part.valid, mask[idx])
+    assert "valid_steps" not in splits.info
+    assert make_toy_dataset(60, seed=1, n_steps=T).train.valid is None
+
+
+def _tracks(n, seed=0):
+    rng = np.random.default_rng(seed)
+    tracks = []
+    for k in range(n):
+        y0, y1 = rng.uniform(12, 19, 2) if k % 3 == 0 else rng.uniform(1, 8, 2)
+        tracks.append(Track(f"p{k:03d}", np.arange(20) * 0.5,
+                            np.linspace([0.5, y0], [19.5, y1], 20), "test"))
+    return tracks
+
+
+def test_build_dataset_random_split_test_unchanged_by_validation(scene):
+    tracks = _tracks(60)
+    kw = dict(n_steps=10, n_train=None, n_test=12, seed=4)
+    ref = build_dataset(tracks, scene, [], **kw)
+    assert ref.sizes == {"train": 43, "val": 5, "test": 12}
+    no_val = build_dataset(tracks, scene, [], val_fraction=0.0, **kw)
+    assert no_val.test.ids == ref.test.ids and len(no_val.val) == 0
+    assert id_set(no_val.train) == id_set(ref.train) | id_set(ref.val)
+    # the train/test split is the plain split_random one
+    pool = DatasetSplits(train=no_val.train, val=no_val.val, test=no_val.test).pooled()
+    assert split_random(pool, None, 12, seed=4)[1].ids == ref.test.ids
+
+
+def test_build_dataset_per_class_split_has_a_per_class_validation_share(scene):
+    tracks = _tracks(90)  # 30 of class (1,), 60 of ()
+    out = build_dataset(tracks, scene, [], n_steps=10, split="per_class",
+                        per_class_caps=(None, None), min_class_train=5, val_fraction=0.25)
+    train_plus_val = Counter(out.train.words) + Counter(out.val.words)
+    assert train_plus_val == {(): 48, (1,): 24}
+    assert Counter(out.val.words) == {(): 12, (1,): 6}
+    assert out.info["val_classes"] == {"": 12, "1": 6}
+    assert out.info["train_classes"] == {"": 36, "1": 18}
+
+
+def test_factories_check_validation_settings_first(tmp_path):
+    missing = tmp_path / "nowhere"
+    with pytest.raises(ConfigError, match="val_fraction"):
+        make_toy_dataset(20, val_fraction=1.5)
+    with pytest.raises(ConfigError, match="n_val"):
+        make_toy_dataset(20, n_val=-2)
+    with pytest.raises(ConfigError, match="n_val"):
+        make_toy_dataset(20, n_val=16)  # 16 training paths: none left
+    # before any file is read
+    with pytest.raises(ConfigError, match="val_fraction"):
+        make_gc_dataset(missing, val_fraction=-0.5)
+    with pytest.raises(ConfigError, match="n_val"):
+        make_csv_dataset(missing / "x.csv", missing / "s.yaml", n_val=1.5)
+
+
+@pytest.mark.parametrize("name", ["toy", "gc", "csv", "atc"])
+def test_dataset_configs_name_the_validation_settings(name):
+    from topotorch.pipeline.schema import COMPONENTS, schema_for
+
+    cfg = yaml.safe_load((ROOT / "conf" / "dataset" / f"{name}.yaml").read_text())
+    assert cfg["val_fraction"] == 0.1 and cfg["n_val"] is None
+    fields = schema_for(COMPONENTS["dataset"][name], name).__dataclass_fields__
+    assert fields["val_fraction"].default == 0.1 and fields["n_val"].default is None
+
+
+# ------------------------------------------------------------------ k-fold
+
+
+def test_stratified_folds_test_every_track_once_balanced_and_stratified():
+    counts = {(): 23, (1,): 17, (1, 2): 9, (-1,): 3, (2,): 2, (3,): 1}
+    words = [w for w, c in counts.items() for _ in range(c)]
+    rng = np.random.default_rng(0)
+    words = [words[i] for i in rng.permutation(len(words))]
+    k = 5
+    folds = stratified_folds(words, k, seed=3)
+    assert len(folds) == k
+    everything = np.sort(np.concatenate(folds))
+    np.testing.assert_array_equal(everything, np.arange(len(words)))  # each exactly once
+    sizes = [len(f) for f in folds]
+    assert max(sizes) - min(sizes) <= 1
+    for w, c in counts.items():
+        per_fold = [sum(words[i] == w for i in f) for f in folds]
+        assert sum(per_fold) == c
+        if c >= k:  # stratified: within one of the class's share
+            assert all(np.floor(c / k) <= n <= np.ceil(c / k) for n in per_fold), (w, per_fold)
+        else:  # too small: at most one per fold
+            assert max(per_fold) <= 1
+    same = stratified_folds(words, k, seed=3)
+    assert all(np.array_equal(a, b) for a, b in zip(folds, same, strict=True))
+    other = stratified_folds(words, k, seed=4)
+    assert not all(np.array_equal(a, b) for a, b in zip(folds, other, strict=True))
+
+
+def test_small_classes_alone_still_fill_folds_evenly():
+    words = [(i,) for i in range(1, 11)]  # ten classes of one
+    folds = stratified_folds(words, 3, seed=0)
+    assert sorted(len(f) for f in folds) == [3, 3, 4]
+
+
+@pytest.mark.parametrize("n_folds", [1, 0, 11, 2.5])
+def test_bad_n_folds_name_the_key(n_folds):
+    with pytest.raises(ConfigError, match="n_folds"):
+        stratified_folds([()] * 10, n_folds)
+
+
+def test_fold_splits_disjoint_and_every_track_tested_once(scene):
+    data = make_set(scene, [20, 12, 6], valid=True)
+    folds = fold_splits(data, 4, val_fraction=0.2, seed=1)
+    assert len(folds) == 4
+    tested = []
+    for i, f in enumerate(folds):
+        parts = [id_set(f.train), id_set(f.val), id_set(f.test)]
+        assert not (parts[0] & parts[1] or parts[0] & parts[2] or parts[1] & parts[2])
+        assert parts[0] | parts[1] | parts[2] == id_set(data)
+        assert f.info["fold"] == i and f.info["n_folds"] == 4
+        assert f.info["sizes"] == f.sizes and f.sizes["val"] == round(0.2 * (38 - len(f.test)))
+        for part in (f.train, f.val, f.test):  # the mask travels with each track
+            idx = [data.ids.index(t) for t in part.ids]
+            np.testing.assert_array_equal(part.valid, data.valid[idx])
+        tested += f.test.ids
+    assert sorted(tested) == sorted(data.ids)
+    # each fold's validation draw is its own
+    assert len({tuple(f.val.ids) for f in folds}) == 4
+    again = fold_splits(data, 4, val_fraction=0.2, seed=1)
+    assert [f.val.ids for f in again] == [f.val.ids for f in folds]
+    # from DatasetSplits: the pooled tracks, whatever the original split
+    splits = DatasetSplits(train=data.subset(range(30)), val=data.subset([]),
+                           test=data.subset(range(30, 38)))
+    from_splits = fold_splits(splits, 4, val_fraction=0.2, seed=1)
+    assert [f.test.ids for f in from_splits] == [f.test.ids for f in folds]
+    with pytest.raises(ConfigError, match="n_val"):
+        fold_splits(data, 4, n_val=-1)
+    assert all(len(f.val) == 3 for f in fold_splits(data, 4, n_val=3))
