@@ -9,9 +9,10 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from topotorch.data.toy import make_toy_dataset
+from topotorch.errors import DataError
+from topotorch.evaluation.horizons import horizon_metrics
 from topotorch.lowlevel.covariance import mixture_log_likelihood
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
-from topotorch.metrics import horizon_metrics
 
 T = 6
 D = 2 * T
@@ -267,3 +268,82 @@ def test_bad_input_is_explained(fitted):
         fitted.posterior(bad, 4)
     with pytest.raises(ValueError, match="covariance"):
         ClassGMM(covariance="banana").fit(np.zeros((10, 5, 2)), [()] * 10)
+
+
+def correlated_class(n, seed, t=8):
+    """Tracks with strongly correlated steps: a random offset, slope and wiggle per track."""
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0.0, 1.0, t)[None, :, None]
+    a, b, c = (rng.normal(size=(n, 1, 2)) for _ in range(3))
+    return a + b * s + 0.5 * c * np.sin(np.pi * s)
+
+
+def test_auto_structure_follows_the_validation_tracks(caplog):
+    X = correlated_class(200, 0)
+    words = [(1,)] * 100 + [(2,)] * 100
+    params = dict(covariance="auto", auto_candidates=("full", "diag"), n_components=1,
+                  obs_noise=0.01, min_class_size=5)
+    # validation A: tracks like the training ones (correlated steps) -> full
+    val_a = correlated_class(40, 1)
+    # validation B: the class mean plus independent per-step noise of the same marginal
+    # spread -> every correlation the full structure learnt is wrong; diag wins
+    rng = np.random.default_rng(2)
+    val_b = X.mean(0) + X.std(0) * rng.normal(size=(40, *X.shape[1:]))
+    words_val = [(1,)] * 20 + [(2,)] * 20
+    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
+        a = ClassGMM(**params).fit(X, words, X_val=val_a, words_val=words_val)
+    assert not any("holdout" in r.message for r in caplog.records)
+    b = ClassGMM(**params).fit(X, words, X_val=val_b, words_val=words_val)
+    assert a.covariance_ == {(1,): "full", (2,): "full"}
+    assert b.covariance_ == {(1,): "diag", (2,): "diag"}
+    assert a.auto_source_ == b.auto_source_ == {(1,): "validation", (2,): "validation"}
+    for w in a.classes_:
+        assert a.auto_scores_[w]["full"] > a.auto_scores_[w]["diag"]
+        assert b.auto_scores_[w]["diag"] > b.auto_scores_[w]["full"]
+    # the scores are the mean log-likelihood of the class's validation tracks under the
+    # candidate fitted on all of the class's training tracks (which is what was kept)
+    coarse = val_b[20:].reshape(20, -1)
+    p = b.gmms_[(2,)]
+    want = mixture_log_likelihood(coarse, p.weights_, p.means_,
+                                  np.einsum("kd,de->kde", p.covariances_, np.eye(coarse.shape[1])),
+                                  noise=0.01).mean()
+    assert b.auto_scores_[(2,)]["diag"] == pytest.approx(want, rel=1e-10)
+
+
+def test_auto_without_validation_uses_the_seeded_holdout(caplog):
+    X = correlated_class(200, 0)
+    words = [(1,)] * 100 + [(2,)] * 100
+    params = dict(covariance="auto", auto_candidates=("full", "diag"), n_components=1,
+                  obs_noise=0.01, min_class_size=5)
+    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
+        plain = ClassGMM(**params).fit(X, words)
+    notes = [r.message for r in caplog.records if "holdout" in r.message]
+    assert len(notes) == 1 and "no validation tracks given" in notes[0]
+    assert plain.auto_source_ == {(1,): "holdout", (2,): "holdout"}
+    # the holdout scores are those of the internal seeded split, as before validation
+    seeds = np.random.SeedSequence(0).generate_state(2)
+    for ci, w in enumerate(plain.classes_):
+        rows = [i for i, word in enumerate(words) if word == w]
+        s, scores = plain._choose_structure(X[rows].reshape(len(rows), -1), 1, int(seeds[ci]))
+        assert plain.auto_scores_[w] == scores and plain.covariance_[w] == s
+    # validation tracks of class (2,) only: class (1,) falls back, (2,) follows them
+    rng = np.random.default_rng(2)
+    val_b = X.mean(0) + X.std(0) * rng.normal(size=(20, *X.shape[1:]))
+    mixed = ClassGMM(**params).fit(X, words, X_val=val_b, words_val=[(2,)] * 20)
+    assert mixed.auto_source_ == {(1,): "holdout", (2,): "validation"}
+    assert mixed.auto_scores_[(1,)] == plain.auto_scores_[(1,)]
+    assert mixed.covariance_[(2,)] == "diag"
+    # NaiveGMM accepts the same keywords and ignores them
+    naive = NaiveGMM(n_components=1, covariance="diag")
+    a = naive.fit(X, X_val=val_b, words_val=[(2,)] * 20).means_
+    np.testing.assert_array_equal(a, NaiveGMM(n_components=1, covariance="diag").fit(X).means_)
+
+
+def test_validation_arguments_are_checked():
+    X = correlated_class(20, 0)
+    with pytest.raises(DataError, match="without words_val"):
+        ClassGMM(covariance="auto").fit(X, [(1,)] * 20, X_val=X[:3])
+    with pytest.raises(DataError, match="X_val must have shape"):
+        ClassGMM(covariance="auto").fit(X, [(1,)] * 20, X_val=X[:3, :4], words_val=[(1,)] * 3)
+    with pytest.raises(DataError, match="2 words_val for 3"):
+        ClassGMM(covariance="auto").fit(X, [(1,)] * 20, X_val=X[:3], words_val=[(1,)] * 2)

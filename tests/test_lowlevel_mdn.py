@@ -348,3 +348,38 @@ def test_bad_input_errors(fitted, toy):
         ClassConditionedMDN(covariance="full").fit(Y, [(), ()])
     with pytest.raises(ValueError, match="not fitted"):
         ClassConditionedMDN().posterior(Y, 0)
+
+
+def test_validation_tracks_choose_the_epoch(toy, caplog):
+    from topotorch.lowlevel._mdn_data import VAL_HORIZONS, MDNDataModule
+    from topotorch.lowlevel.mdn import MDNSystem
+
+    train, val = toy.train, toy.test  # any split not trained on serves as validation here
+    params = {**TINY, "max_epochs": 6, "patience": 2}
+    model = ClassConditionedMDN(**params).fit(
+        train.trajectories, train.words, X_val=val.trajectories[:50], words_val=val.words[:50]
+    )
+    assert model.validation_source_ == "validation"
+    # every training track trains; the validation NLL that kept the epoch is X_val's
+    index = {w: i for i, w in enumerate(model.classes_)}
+    norm = lambda x: ((x - model.center_) / model.scale_).astype(np.float32)  # noqa: E731
+    data = MDNDataModule(
+        norm(train.trajectories), np.array([index[w] for w in train.words]),
+        X_val=norm(val.trajectories[:50]), labels_val=np.array([index[w] for w in val.words[:50]]),
+        seed=params["seed"],
+    )
+    assert len(data.train_set) == len(train) and len(data.val_set) == 50 * VAL_HORIZONS
+    system = MDNSystem(model.network_).eval()
+    with torch.no_grad():
+        nll = torch.cat([system.nll(*batch) for batch in data.val_dataloader()]).mean()
+    assert float(nll) == pytest.approx(model.best_val_nll_, rel=1e-5)
+    assert ClassConditionedMDN.from_dict(model.to_dict()).validation_source_ == "validation"
+    # without X_val (or with no usable track) the internal holdout validates
+    plain = ClassConditionedMDN(**{**params, "max_epochs": 1}).fit(train.trajectories, train.words)
+    assert plain.validation_source_ == "holdout"
+    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.mdn"):
+        other = ClassConditionedMDN(**{**params, "max_epochs": 1}).fit(
+            train.trajectories, train.words, X_val=val.trajectories[:3], words_val=[(9, 9)] * 3
+        )
+    assert other.validation_source_ == "holdout"
+    assert "no usable validation tracks" in caplog.text

@@ -1,16 +1,19 @@
-"""Low-level experts: whole-trajectory mixtures per homotopy class."""
+"""Low-level experts: whole-trajectory mixtures per homotopy class, and baselines."""
 
 from topotorch.lowlevel.base import LowLevelExpert
+from topotorch.lowlevel.baselines import ConstantVelocity
 from topotorch.lowlevel.gmm import ClassGMM, GridPosterior, NaiveGMM
-from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.mixture import TrajectoryMixture, sample_mixture
 
 __all__ = [
     "ClassConditionedMDN",
     "ClassGMM",
+    "ConstantVelocity",
     "GridPosterior",
     "LowLevelExpert",
     "NaiveGMM",
     "TrajectoryMixture",
+    "sample_mixture",
 ]
 
 

@@ -1,9 +1,11 @@
 """LightningDataModule for :class:`~topotorch.lowlevel.mdn.ClassConditionedMDN`.
 
-Holds normalised trajectories and class indices, split once (seeded) into a
-training and a validation part. Training horizons are drawn per sample inside
-the training step; validation horizons are drawn once here so that the
-validation NLL that early stopping watches is the same quantity every epoch.
+Holds normalised trajectories and class indices and a validation part: the
+given validation tracks (``X_val``, ``labels_val``: the run's validation
+split) or, without them, a seeded ``val_fraction`` of the training tracks.
+Training horizons are drawn per sample inside the training step; validation
+horizons are drawn once here so that the validation NLL that early stopping
+watches is the same quantity every epoch.
 """
 
 from __future__ import annotations
@@ -17,7 +19,12 @@ VAL_HORIZONS = 4  # horizons drawn per validation trajectory
 
 
 class MDNDataModule(L.LightningDataModule):
-    """Trajectories ``X`` (N, T, 2), already normalised, and class indices ``labels`` (N,)."""
+    """Trajectories ``X`` (N, T, 2), already normalised, and class indices ``labels`` (N,).
+
+    With ``X_val`` (M, T, 2) and ``labels_val`` (M,), every training track
+    trains and these validate (``val_fraction`` is not used);
+    ``validation_source`` says which: ``"validation"``, ``"holdout"`` or ``"none"``.
+    """
 
     def __init__(
         self,
@@ -26,6 +33,8 @@ class MDNDataModule(L.LightningDataModule):
         batch_size: int = 64,
         val_fraction: float = 0.2,
         seed: int = 0,
+        X_val: np.ndarray | None = None,
+        labels_val: np.ndarray | None = None,
     ) -> None:
         super().__init__()
         if X.ndim != 3 or X.shape[-1] != 2:
@@ -41,21 +50,33 @@ class MDNDataModule(L.LightningDataModule):
         n, n_steps = X.shape[0], X.shape[1]
         rng = np.random.default_rng(self.seed)
         order = rng.permutation(n)
-        n_val = int(round(val_fraction * n))
-        # Keep at least one training sample; a validation part that small is no use anyway.
-        n_val = min(n_val, n - 1)
-        val_idx, train_idx = np.sort(order[:n_val]), np.sort(order[n_val:])
         x = torch.as_tensor(X, dtype=torch.float32)
         y = torch.as_tensor(labels, dtype=torch.long)
-        self.train_set = TensorDataset(x[train_idx], y[train_idx])
+        if X_val is not None and len(X_val) > 0:
+            if X_val.ndim != 3 or X_val.shape[1:] != X.shape[1:]:
+                raise ValueError(f"X_val must have shape (M, {n_steps}, 2), got {X_val.shape}")
+            if labels_val is None or len(labels_val) != len(X_val):
+                raise ValueError("X_val needs one label per trajectory")
+            self.train_set = TensorDataset(x, y)
+            x_val = torch.as_tensor(X_val, dtype=torch.float32)
+            y_val = torch.as_tensor(labels_val, dtype=torch.long)
+            self.validation_source = "validation"
+        else:
+            n_val = int(round(val_fraction * n))
+            # Keep at least one training sample; a validation part that small is no use anyway.
+            n_val = min(n_val, n - 1)
+            val_idx, train_idx = np.sort(order[:n_val]), np.sort(order[n_val:])
+            self.train_set = TensorDataset(x[train_idx], y[train_idx])
+            x_val, y_val = x[val_idx], y[val_idx]
+            self.validation_source = "holdout" if n_val > 0 else "none"
         self.val_set: TensorDataset | None = None
-        if n_val > 0:
+        if len(x_val) > 0:
             # Several horizons per validation trajectory: a steadier signal for early stopping.
             reps = VAL_HORIZONS
-            horizons = rng.integers(0, n_steps + 1, size=n_val * reps)
+            horizons = rng.integers(0, n_steps + 1, size=len(x_val) * reps)
             self.val_set = TensorDataset(
-                x[val_idx].repeat(reps, 1, 1),
-                y[val_idx].repeat(reps),
+                x_val.repeat(reps, 1, 1),
+                y_val.repeat(reps),
                 torch.as_tensor(horizons, dtype=torch.long),
             )
 

@@ -33,8 +33,38 @@ class LowLevelExpert(ABC):
     """
 
     @abstractmethod
-    def fit(self, X: np.ndarray, words: Sequence[Word]) -> LowLevelExpert:
-        """Fit on trajectories ``X`` (N, T, 2) in metres with their full words."""
+    def fit(
+        self,
+        X: np.ndarray,
+        words: Sequence[Word] | None = None,
+        *,
+        X_val: np.ndarray | None = None,
+        words_val: Sequence[Word] | None = None,
+        valid: np.ndarray | None = None,
+    ) -> LowLevelExpert:
+        """Fit on trajectories ``X`` (N, T, 2) in metres with their full words.
+
+        Parameters
+        ----------
+        X : ndarray of shape (N, T, 2)
+            Training trajectories in metres.
+        words : sequence of Word, length N, or None
+            Their full h-signatures (experts without classes ignore them).
+        X_val : ndarray of shape (M, T, 2), optional
+            Validation trajectories. Everything the expert chooses (covariance
+            structures, early stopping) is chosen on them when given; without
+            them an expert falls back to a seeded internal holdout of ``X``.
+            The test split is never passed here.
+        words_val : sequence of Word, length M, optional
+            The words of ``X_val``.
+        valid : bool ndarray of shape (N, T), optional
+            True at real steps, False at steps held at the exit point (fixed
+            time base); experts that use residuals ignore the invalid ones.
+
+        Returns
+        -------
+        self
+        """
 
     @abstractmethod
     def posterior(
@@ -102,3 +132,49 @@ def group_by_class(
             f"(largest: {len(groups[order[0]]) if order else 0})"
         )
     return kept, groups
+
+
+def check_fit_extras(
+    X: np.ndarray,
+    X_val: np.ndarray | None,
+    words_val: Sequence[Word] | None,
+    valid: np.ndarray | None,
+    owner: str,
+    need_words: bool = True,
+) -> tuple[np.ndarray | None, list[Word] | None, np.ndarray | None]:
+    """Check the keyword arguments of ``fit``: (X_val float64, reduced words_val, valid bool).
+
+    ``X_val`` must be (M, T, 2) with the T of ``X`` and finite; ``words_val``
+    must have M words (required with ``X_val`` when ``need_words``);
+    ``valid`` must be an (N, T) boolean mask. Bad input is a DataError.
+    """
+    n, t = X.shape[0], X.shape[1]
+    xv, wv, mask = None, None, None
+    if X_val is not None:
+        xv = np.asarray(X_val, dtype=np.float64)
+        if xv.ndim != 3 or xv.shape[1:] != (t, 2):
+            raise DataError(f"{owner}: X_val must have shape (M, T={t}, 2), got {xv.shape}")
+        bad = np.flatnonzero(~np.isfinite(xv).all(axis=(1, 2)))
+        if bad.size:
+            raise DataError(
+                f"{owner}: X_val has non-finite points in trajectories {bad[:10].tolist()}"
+            )
+        if words_val is None:
+            if need_words:
+                raise DataError(f"{owner}: X_val was given without words_val")
+        else:
+            if len(words_val) != len(xv):
+                raise DataError(
+                    f"{owner}: {len(words_val)} words_val for {len(xv)} trajectories in X_val"
+                )
+            wv = [reduce(w) for w in words_val]
+    elif words_val is not None:
+        raise DataError(f"{owner}: words_val was given without X_val")
+    if valid is not None:
+        mask = np.asarray(valid)
+        if mask.shape != (n, t) or mask.dtype != np.bool_:
+            raise DataError(
+                f"{owner}: valid must be a boolean mask of shape (N, T)={(n, t)}, "
+                f"got {mask.dtype} {mask.shape}"
+            )
+    return xv, wv, mask

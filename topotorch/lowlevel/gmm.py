@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+import weakref
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +41,7 @@ from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
 from topotorch.errors import ConfigError, DataError
-from topotorch.lowlevel.base import LowLevelExpert, group_by_class
+from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.covariance import (
     STRUCTURES,
     ComponentParams,
@@ -47,6 +49,7 @@ from topotorch.lowlevel.covariance import (
     interpolation_matrix,
     mixture_log_likelihood,
     n_parameters,
+    robust_cholesky,
 )
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word, reduce
@@ -57,6 +60,10 @@ log = logging.getLogger(__name__)
 
 ALLOCATIONS = ("fixed", "proportional", "bic")
 _LOG_2PI = math.log(2.0 * math.pi)
+# future_scale_tril factors kept per fitted model (K * Du^2 floats each), outside the
+# model's __dict__ so that they never reach a model file
+_FACTOR_CACHE = 4
+_FACTORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 @dataclass
@@ -70,6 +77,9 @@ class GridPosterior:
         covs: (1, H, K, T, 2, 2) per-step covariance blocks (query-independent).
         component_class: (K,) class index of each component, -1 for none.
         classes: the words ``component_class`` indexes.
+        factors: ``t_obs -> (K, Du, Du)`` lower Cholesky factors of the
+            unobserved block's conditional covariance (the expert's
+            ``future_scale_tril``), or None.
     """
 
     horizons: np.ndarray
@@ -78,16 +88,21 @@ class GridPosterior:
     covs: np.ndarray
     component_class: np.ndarray
     classes: list[Word]
+    factors: Callable[[int], np.ndarray] | None = None
 
     def mixture(self, h: int) -> TrajectoryMixture:
-        """The TrajectoryMixture of horizon index ``h`` (a copy)."""
+        """The TrajectoryMixture of horizon index ``h`` (a copy; the factor is a read-only view)."""
         b = self.log_weights.shape[0]
+        t_obs = int(self.horizons[h])
+        fac = None if self.factors is None else self.factors(t_obs)[None]
         return TrajectoryMixture(
             log_weights=self.log_weights[:, h].copy(),
             means=np.ascontiguousarray(self.means[:, h]),
             covs=np.broadcast_to(self.covs[:, h], (b, *self.covs.shape[2:])).copy(),
             component_class=self.component_class.copy(),
             classes=list(self.classes),
+            t_obs=t_obs,
+            future_scale_tril=fac,
         )
 
 
@@ -160,6 +175,40 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             [np.zeros((k, 1)), np.cumsum(np.log(diag).reshape(k, t, 2).sum(-1), axis=1)], axis=1
         )
         self._cov_table = self._step_cov_table(chol, linv, covs, noise)
+        _FACTORS[self] = OrderedDict()  # a new fit: forget the old factors
+
+    def future_scale_tril(self, t_obs: int) -> np.ndarray:
+        """(K, Du, Du) lower Cholesky factors of Cov(X_u | Y_o), Du = 2 (T - t_obs).
+
+        The conditional covariance of each component's whole unobserved block
+        given ``t_obs`` noisy observed points, Sigma_uu - L_uo L_uo^T with L
+        the stored factor of Sigma + sigma^2 I; the same for every query. It
+        is what :func:`~topotorch.lowlevel.mixture.sample_mixture` draws
+        coherent futures from. float64; a tiny relative jitter is added only
+        where rounding left it not positive definite. The last few horizons
+        asked for are cached (read-only arrays; the cache is cleared on fit).
+        """
+        self._check_fitted()
+        t = int(t_obs)
+        if not 0 <= t <= self.n_steps_:
+            raise DataError(f"t_obs must be in [0, T={self.n_steps_}], got {t_obs}")
+        cache = _FACTORS.get(self)
+        if cache is None:  # restored from a file, or copied
+            cache = _FACTORS[self] = OrderedDict()
+        hit = cache.get(t)
+        if hit is not None:
+            cache.move_to_end(t)
+            return hit
+        o = 2 * t
+        l_uo = self.chol_[:, o:, :o]
+        with threadpool_limits(1, user_api="blas"):
+            cond = self.covariances_[:, o:, o:] - l_uo @ np.swapaxes(l_uo, 1, 2)
+        fac = robust_cholesky(cond)
+        fac.flags.writeable = False
+        cache[t] = fac
+        while len(cache) > _FACTOR_CACHE:
+            cache.popitem(last=False)
+        return fac
 
     @staticmethod
     def _step_cov_table(chol, linv, covs, noise) -> np.ndarray:
@@ -332,7 +381,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         hs, y, r, z, log_w, _ = self._whiten(Y, horizons, class_probs, candidates)
         if weights_only:
             return GridPosterior(
-                hs, log_w, None, None, self.component_class_.copy(), list(self.classes_)
+                hs, log_w, None, None, self.component_class_.copy(), list(self.classes_), None
             )
         b, h, k, t = y.shape[0], len(hs), len(self.means_), self.n_steps_
         means = np.empty((b, h, k, t, 2))
@@ -346,6 +395,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             covs=covs,
             component_class=self.component_class_.copy(),
             classes=list(self.classes_),
+            factors=self.future_scale_tril,
         )
 
     def conditioning_tables(self) -> dict:
@@ -401,7 +451,9 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         """Mixture over whole trajectories given the first ``t_obs`` points of ``Y``.
 
         Observed steps report the posterior of the noise-free positions given
-        the noisy observations; ``t_obs = 0`` gives the prior mixture.
+        the noisy observations; ``t_obs = 0`` gives the prior mixture. The
+        mixture has ``t_obs`` and ``future_scale_tril`` (1, K, Du, Du) set
+        (:meth:`future_scale_tril`), so its samples are coherent futures.
         """
         probs = None if class_probs is None else np.asarray(class_probs, dtype=np.float64)
         if probs is not None:
@@ -469,8 +521,9 @@ class ClassGMM(_ConditionedGaussianMixture):
         total_components: the budget of ``proportional`` and ``bic``;
             default n_components * number of classes.
         covariance: one of ``full``, ``diag``, ``tied``, ``spherical``,
-            ``shrunk``, ``lowrank`` or ``auto`` (per class, by held-out
-            log-likelihood on a seeded split).
+            ``shrunk``, ``lowrank`` or ``auto`` (per class, by the mean
+            log-likelihood of the class's validation tracks given to ``fit``;
+            without them, of a seeded holdout of its training tracks).
         time_stride: fit on every ``time_stride``-th step (plus the last) and
             expand to all T steps by linear interpolation, adding the
             interpolation residual's per-coordinate second moment to the diagonal.
@@ -479,7 +532,7 @@ class ClassGMM(_ConditionedGaussianMixture):
             and in the conditioning alike.
         min_class_size: smaller classes are skipped with a warning.
         auto_candidates: the structures ``covariance="auto"`` chooses from.
-        auto_holdout: held-out fraction of the ``auto`` split.
+        auto_holdout: held-out fraction of the ``auto`` fallback split.
         n_factors: rank of ``lowrank``.
         max_components: per-class cap of ``bic`` (default 2 * n_components).
     """
@@ -551,6 +604,29 @@ class ClassGMM(_ConditionedGaussianMixture):
             n_factors=int(self.n_factors),
         )
 
+    def _best(self, scores: dict) -> str:
+        order = list(self.auto_candidates)
+        return max(scores, key=lambda s: (scores[s], -order.index(s)))
+
+    def _choose_on_validation(
+        self, Xc: np.ndarray, Xv: np.ndarray, k: int, seed: int, fitted: dict, ci: int
+    ) -> tuple[str, dict]:
+        """Best of ``auto_candidates`` fitted on the class's training tracks ``Xc``,
+        by mean log-likelihood (noisy model) of its validation tracks ``Xv``.
+
+        The fits land in ``fitted[(ci, structure, k)]`` for reuse.
+        """
+        scores = {}
+        for s in self.auto_candidates:
+            p = fitted.get((ci, s, k))
+            if p is None:
+                p = fitted[(ci, s, k)] = self._fit_one(Xc, k, s, seed)
+            ll = mixture_log_likelihood(
+                Xv, p.weights, p.means, p.covs, noise=float(self.obs_noise)
+            )
+            scores[s] = float(np.mean(ll))
+        return self._best(scores), scores
+
     def _choose_structure(self, Xc: np.ndarray, k: int, seed: int) -> tuple[str, dict]:
         """Best of ``auto_candidates`` by mean held-out log-likelihood (noisy model)."""
         n = len(Xc)
@@ -566,8 +642,7 @@ class ClassGMM(_ConditionedGaussianMixture):
                 test, p.weights, p.means, p.covs, noise=float(self.obs_noise)
             )
             scores[s] = float(np.mean(ll))
-        best = max(scores, key=lambda s: (scores[s], -list(self.auto_candidates).index(s)))
-        return best, scores
+        return self._best(scores), scores
 
     def _allocate(self, sizes: np.ndarray) -> np.ndarray:
         n_classes = len(sizes)
@@ -594,12 +669,47 @@ class ClassGMM(_ConditionedGaussianMixture):
             alloc[int(np.argmax(alloc))] -= 1
         return np.minimum(alloc, sizes)
 
-    def fit(self, X: np.ndarray, words: Sequence[Word]) -> ClassGMM:
-        """Fit one mixture per class of ``words`` on ``X`` (N, T, 2) metres."""
+    def fit(
+        self,
+        X: np.ndarray,
+        words: Sequence[Word],
+        *,
+        X_val: np.ndarray | None = None,
+        words_val: Sequence[Word] | None = None,
+        valid: np.ndarray | None = None,
+    ) -> ClassGMM:
+        """Fit one mixture per class of ``words`` on ``X`` (N, T, 2) metres.
+
+        Parameters
+        ----------
+        X : ndarray of shape (N, T, 2)
+            Training trajectories.
+        words : sequence of Word, length N
+            Their full words; classes are the reduced words.
+        X_val, words_val : ndarray of shape (M, T, 2) and M words, optional
+            Validation tracks. With ``covariance="auto"``, each class's
+            structure is the candidate (fitted on that class's training
+            tracks) with the highest mean log-likelihood of that class's
+            validation tracks; classes without validation tracks (or every
+            class, without ``X_val``) fall back to a seeded holdout of their
+            training tracks (logged once). Ignored for a fixed structure.
+        valid : bool ndarray of shape (N, T), optional
+            Accepted for the common interface and ignored: the mixture models
+            the whole resampled trajectory, held-at-exit steps included.
+
+        Returns
+        -------
+        self
+            With ``covariance_`` (class -> structure), ``auto_scores_`` (class
+            -> {structure: mean log-likelihood}) and ``auto_source_`` (class ->
+            ``"validation"``, ``"holdout"`` or ``"too_small"``, the data that
+            chose it) when ``covariance="auto"``.
+        """
         self._validate()
         X = self._check_X(X)
         if len(words) != len(X):
             raise DataError(f"{len(words)} words for {len(X)} trajectories")
+        xv, wv, _ = check_fit_extras(X, X_val, words_val, valid, "ClassGMM")
         n, t, _ = X.shape
         kept, groups = group_by_class(words, int(self.min_class_size), "ClassGMM")
         idx, A2 = self._coarse(t)
@@ -607,16 +717,39 @@ class ClassGMM(_ConditionedGaussianMixture):
         coarse = X[:, idx].reshape(n, 2 * len(idx))
         sizes = np.array([len(groups[w]) for w in kept])
         seeds = np.random.SeedSequence(int(self.random_state)).generate_state(len(kept))
-        structures, self.auto_scores_ = {}, {}
+        structures, self.auto_scores_, self.auto_source_ = {}, {}, {}
         k_default = np.minimum(int(self.n_components), sizes)
+        fitted: dict[tuple[int, str, int], ComponentParams] = {}
+        val_groups: dict[Word, list[int]] = {}
+        for i, w in enumerate(wv or []):
+            val_groups.setdefault(w, []).append(i)
+        coarse_val = None if xv is None else xv[:, idx].reshape(len(xv), 2 * len(idx))
+        on_holdout = []
         for ci, w in enumerate(kept):
             if self.covariance == "auto":
-                s, scores = self._choose_structure(
-                    coarse[groups[w]], int(k_default[ci]), int(seeds[ci])
-                )
+                k_c, seed_c = int(k_default[ci]), int(seeds[ci])
+                if w in val_groups:
+                    s, scores = self._choose_on_validation(
+                        coarse[groups[w]], coarse_val[val_groups[w]], k_c, seed_c, fitted, ci
+                    )
+                    source = "validation"
+                else:
+                    s, scores = self._choose_structure(coarse[groups[w]], k_c, seed_c)
+                    source = "holdout" if scores else "too_small"
+                    on_holdout.append(w)
                 structures[w], self.auto_scores_[w] = s, scores
+                self.auto_source_[w] = source
             else:
                 structures[w] = self.covariance
+        if on_holdout:
+            log.info(
+                "ClassGMM: %s; covariance='auto' chooses the structure of %d classes on a "
+                "seeded %.0f%% holdout of their training tracks: %s",
+                "no validation tracks given" if xv is None else "no validation tracks of them",
+                len(on_holdout),
+                100 * float(self.auto_holdout),
+                ", ".join(str(w) for w in on_holdout[:10]),
+            )
         if self.allocation == "bic":
             fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds)
         else:
@@ -628,7 +761,8 @@ class ClassGMM(_ConditionedGaussianMixture):
                         "fitting %d components", w, sizes[ci], self.n_components, alloc[ci],
                     )
             fits = [
-                self._fit_one(coarse[groups[w]], int(alloc[ci]), structures[w], int(seeds[ci]))
+                fitted.get((ci, structures[w], int(alloc[ci])))
+                or self._fit_one(coarse[groups[w]], int(alloc[ci]), structures[w], int(seeds[ci]))
                 for ci, w in enumerate(kept)
             ]
         means, covs, comp_class, log_w = [], [], [], []
@@ -835,11 +969,25 @@ class NaiveGMM(_ConditionedGaussianMixture):
         params.update(overrides)
         return cls(**params)
 
-    def fit(self, X: np.ndarray, words: Sequence[Word] | None = None) -> NaiveGMM:
-        """Fit one mixture to all of ``X`` (N, T, 2); ``words`` is ignored."""
+    def fit(
+        self,
+        X: np.ndarray,
+        words: Sequence[Word] | None = None,
+        *,
+        X_val: np.ndarray | None = None,
+        words_val: Sequence[Word] | None = None,
+        valid: np.ndarray | None = None,
+    ) -> NaiveGMM:
+        """Fit one mixture to all of ``X`` (N, T, 2).
+
+        ``words``, ``X_val``, ``words_val`` and ``valid`` are accepted for the
+        common interface and ignored (the baseline chooses nothing; its
+        structure is given). They are still checked for shape.
+        """
         if self.covariance not in STRUCTURES:
             raise ConfigError(f"covariance must be one of {STRUCTURES}, got {self.covariance!r}")
         X = self._check_X(X)
+        check_fit_extras(X, X_val, words_val, valid, "NaiveGMM", need_words=False)
         n, t, _ = X.shape
         idx, A = interpolation_matrix(t, int(self.time_stride))
         A2 = np.kron(A, np.eye(2))

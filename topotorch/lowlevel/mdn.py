@@ -51,7 +51,7 @@ from torch.distributions import (
 
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.lowlevel._mdn_data import MDNDataModule
-from topotorch.lowlevel.base import LowLevelExpert, group_by_class
+from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word, reduce
 
@@ -310,8 +310,10 @@ class ClassConditionedMDN(LowLevelExpert):
             weights are kept.
         lr_patience: halve the learning rate after this many epochs without a
             better validation NLL (0: constant rate; needs validation).
-        val_fraction: share of the training trajectories held out for
-            validation (0: no validation, train for ``max_epochs``).
+        val_fraction: without validation tracks given to ``fit``, the share
+            of the training trajectories held out for early stopping (0: no
+            validation, train for ``max_epochs``). Ignored when ``fit`` gets
+            ``X_val``.
         seed: seeds the split, the initialisation, the batches and the horizons.
         accelerator, devices, enable_progress_bar: passed to Lightning's Trainer.
         min_class_size: classes with fewer trajectories get no model (warning).
@@ -323,7 +325,9 @@ class ClassConditionedMDN(LowLevelExpert):
     Learned attributes: ``classes_``, ``class_counts_``, ``n_components_``
     (K x number of classes), ``n_steps_``, ``center_`` (2,) and ``scale_``
     (the normaliser, metres), ``network_``, ``n_epochs_``, ``best_epoch_``,
-    ``best_val_nll_`` (per step, normalised units), ``n_fallbacks_``
+    ``best_val_nll_`` (per step, normalised units), ``validation_source_``
+    (``"validation"``: the given validation tracks chose the epoch;
+    ``"holdout"``: the internal ``val_fraction`` split; ``"none"``), ``n_fallbacks_``
     (queries whose candidates had no modelled mass left, so the training class
     frequencies were used).
     """
@@ -403,8 +407,37 @@ class ClassConditionedMDN(LowLevelExpert):
 
     # -- fitting --------------------------------------------------------------------
 
-    def fit(self, X: np.ndarray, words: Sequence[Word]) -> ClassConditionedMDN:
-        """Fit on trajectories ``X`` (N, T, 2) in metres with their full words."""
+    def fit(
+        self,
+        X: np.ndarray,
+        words: Sequence[Word],
+        *,
+        X_val: np.ndarray | None = None,
+        words_val: Sequence[Word] | None = None,
+        valid: np.ndarray | None = None,
+    ) -> ClassConditionedMDN:
+        """Fit on trajectories ``X`` (N, T, 2) in metres with their full words.
+
+        Parameters
+        ----------
+        X : ndarray of shape (N, T, 2)
+            Training trajectories.
+        words : sequence of Word, length N
+            Their full words.
+        X_val, words_val : ndarray of shape (M, T, 2) and M words, optional
+            Validation tracks: early stopping, the learning-rate schedule and
+            the kept epoch watch their NLL, and every training track trains.
+            Tracks of classes without a model are left out (logged); without
+            any left (or without ``X_val``) a seeded ``val_fraction`` of the
+            training tracks validates instead.
+        valid : bool ndarray of shape (N, T), optional
+            Accepted for the common interface and ignored (checked for shape):
+            the network models the whole resampled trajectory.
+
+        Returns
+        -------
+        self
+        """
         self._check_params()
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < 1:
@@ -415,6 +448,7 @@ class ClassConditionedMDN(LowLevelExpert):
         if bad.size:
             raise ValueError(f"X has non-finite values in trajectories {bad[:10].tolist()}")
         words = [reduce(w) for w in words]
+        xv, wv, _ = check_fit_extras(X, X_val, words_val, valid, "ClassConditionedMDN")
         classes, groups = group_by_class(words, int(self.min_class_size), "ClassConditionedMDN")
         kept = {w: len(groups[w]) for w in classes}
         index = {w: i for i, w in enumerate(classes)}
@@ -431,6 +465,26 @@ class ClassConditionedMDN(LowLevelExpert):
         self.scale_ = spread if spread > 0 else 1.0
         self.n_fallbacks_ = 0
 
+        x_val = labels_val = None
+        if xv is not None:
+            val_rows = np.array([i for i, w in enumerate(wv) if w in index], dtype=int)
+            if len(val_rows) < len(xv):
+                log.info(
+                    "ClassConditionedMDN: %d of %d validation tracks are of classes without "
+                    "a model and do not validate",
+                    len(xv) - len(val_rows),
+                    len(xv),
+                )
+            if len(val_rows):
+                x_val = ((xv[val_rows] - self.center_) / self.scale_).astype(np.float32)
+                labels_val = np.array([index[wv[i]] for i in val_rows], dtype=np.int64)
+            else:
+                log.info(
+                    "ClassConditionedMDN: no usable validation tracks; holding out "
+                    "val_fraction=%s of the training tracks instead",
+                    self.val_fraction,
+                )
+
         L.seed_everything(int(self.seed), workers=True, verbose=False)
         network = self._build_network()
         data = MDNDataModule(
@@ -439,7 +493,10 @@ class ClassConditionedMDN(LowLevelExpert):
             batch_size=self.batch_size,
             val_fraction=self.val_fraction,
             seed=self.seed,
+            X_val=x_val,
+            labels_val=labels_val,
         )
+        self.validation_source_ = data.validation_source
         system = MDNSystem(
             network,
             lr=self.lr,
@@ -697,12 +754,15 @@ class ClassConditionedMDN(LowLevelExpert):
                 f"to condition on (largest |coordinate| {float(x[bad].abs().max()):.3g} "
                 "training scales from its centre)"
             )
+        # t_obs set, no future factor: components keep no cross-step correlation, so
+        # samples draw each unobserved step from its own 2x2 block
         return TrajectoryMixture(
             log_weights=log_w.numpy(),
             means=means.reshape(n_queries, n_classes * k, self.n_steps_, 2).numpy(),
             covs=covs.reshape(n_queries, n_classes * k, self.n_steps_, 2, 2).numpy(),
             component_class=np.repeat(np.arange(n_classes), k),
             classes=list(self.classes_),
+            t_obs=int(t_obs),
         )
 
     def posterior(
@@ -875,6 +935,7 @@ class ClassConditionedMDN(LowLevelExpert):
             "n_epochs": int(self.n_epochs_),
             "best_epoch": int(self.best_epoch_),
             "best_val_nll": float(self.best_val_nll_),
+            "validation_source": str(getattr(self, "validation_source_", "unknown")),
             "state_dict": {
                 k: v.detach().cpu().clone() for k, v in self.network_.state_dict().items()
             },
@@ -910,6 +971,8 @@ class ClassConditionedMDN(LowLevelExpert):
             model.n_epochs_ = int(data["n_epochs"])
             model.best_epoch_ = int(data["best_epoch"])
             model.best_val_nll_ = float(data["best_val_nll"])
+            # absent from files written before validation splits: unknown
+            model.validation_source_ = str(data.get("validation_source", "unknown"))
             model.n_fallbacks_ = 0
             network = model._build_network()
             network.load_state_dict(data["state_dict"])

@@ -1,7 +1,18 @@
-"""TrajectoryMixture: a batched Gaussian mixture over whole trajectories."""
+"""TrajectoryMixture: a batched Gaussian mixture over whole trajectories, and its sampler.
+
+A component's unobserved block (the steps ``t_obs .. T-1``) is one Gaussian
+over the time-major flattened future ``[x_t, y_t, x_{t+1}, y_{t+1}, ...]`` of
+``Du = 2 (T - t_obs)`` entries. Experts that know its full covariance (the
+GMMs, constant velocity) store the lower Cholesky factor of it in
+``future_scale_tril``, so samples are whole coherent futures rather than
+independent per-step jitter; :func:`sample_mixture` is the one sampler.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -13,7 +24,169 @@ from torch.distributions import (
     MultivariateNormal,
 )
 
+from topotorch.errors import ConfigError, DataError
 from topotorch.topology.words import Word
+
+__all__ = ["TrajectoryMixture", "sample_mixture"]
+
+# floats of gathered per-query factors held at once by sample_mixture (32 MiB)
+_GATHER_FLOATS = 1 << 22
+
+
+def _generator(generator: torch.Generator | None, seed: int | None) -> torch.Generator:
+    if generator is not None:
+        if not isinstance(generator, torch.Generator):
+            raise TypeError(f"generator must be a torch.Generator, got {type(generator).__name__}")
+        return generator
+    return torch.Generator().manual_seed(0 if seed is None else int(seed))
+
+
+def _tensor(a) -> torch.Tensor:
+    """float64 tensor sharing memory with ``a`` (read-only arrays included: never written)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*NumPy array is not writable.*")
+        return torch.as_tensor(np.asarray(a, dtype=np.float64))
+
+
+def _chol2x2(c: torch.Tensor) -> torch.Tensor:
+    """(..., 2, 2) lower factors of symmetric PSD 2x2 blocks (closed form, never NaN)."""
+    a = c[..., 0, 0].clamp_min(0.0)
+    b = 0.5 * (c[..., 0, 1] + c[..., 1, 0])
+    d = c[..., 1, 1].clamp_min(0.0)
+    l11 = torch.sqrt(a)
+    l21 = torch.where(l11 > 0, b / torch.where(l11 > 0, l11, torch.ones_like(l11)), 0.0)
+    l22 = torch.sqrt((d - l21 * l21).clamp_min(0.0))
+    zero = torch.zeros_like(l11)
+    return torch.stack([torch.stack([l11, zero], -1), torch.stack([l21, l22], -1)], -2)
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int | None) -> Iterator[None]:
+    before = torch.get_num_threads()
+    if n is not None and int(n) != before:
+        torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
+
+
+def _check_t_obs(t_obs: int | None, n_steps: int) -> int | None:
+    if t_obs is None:
+        return None
+    t = int(t_obs)
+    if not 0 <= t <= n_steps:
+        raise DataError(f"t_obs must be in [0, T={n_steps}], got {t_obs}")
+    return t
+
+
+def sample_mixture(
+    log_weights: np.ndarray,
+    means: np.ndarray,
+    future_scale_tril: np.ndarray | None = None,
+    covs: np.ndarray | None = None,
+    t_obs: int | None = None,
+    n: int = 1,
+    generator: torch.Generator | None = None,
+    seed: int | None = None,
+    num_threads: int | None = 1,
+) -> np.ndarray:
+    """(n, B, T, 2) samples of B mixtures over trajectories of T points.
+
+    Each draw picks a component from the weights ``exp(log_weights)`` (B, K)
+    (a weight of exactly 0, log weight -inf, is never drawn), then:
+
+    - observed steps ``s < t_obs`` are the component mean ``means`` (B, K, T, 2);
+    - with ``future_scale_tril`` (1 or B, K, Du, Du), Du = 2 (T - t_obs), the
+      unobserved steps are drawn jointly: mean + L eps over the time-major
+      flattened future, eps ~ N(0, I) (coherent futures). Draws are grouped by
+      component, so a query-independent factor (leading axis 1, the GMMs')
+      costs one matmul per component for all queries and samples;
+    - without a factor, each unobserved step is drawn on its own from its 2x2
+      block of ``covs`` (B, K, T, 2, 2) (block-diagonal: what the MDN gives,
+      whose components carry no cross-step correlation). ``t_obs=None`` then
+      draws every step.
+
+    Randomness comes from ``generator`` (a torch.Generator) or else ``seed``
+    (default 0), so the same call gives the same numbers. float64 throughout.
+    ``num_threads`` caps torch's intra-op threads for the call (restored
+    after; None leaves them): these matmuls are small, and on a busy machine
+    a second thread that waits for a free core made calls 100x slower.
+    """
+    with _torch_threads(num_threads):
+        return _sample(log_weights, means, future_scale_tril, covs, t_obs, n, generator, seed)
+
+
+def _sample(log_weights, means, future_scale_tril, covs, t_obs, n, generator, seed) -> np.ndarray:
+    lw = np.asarray(log_weights, dtype=np.float64)
+    mu = np.asarray(means, dtype=np.float64)
+    if lw.ndim != 2 or mu.ndim != 4 or mu.shape[:2] != lw.shape or mu.shape[-1] != 2:
+        raise DataError(
+            f"log_weights (B, K) and means (B, K, T, 2) do not match: {lw.shape}, {mu.shape}"
+        )
+    if int(n) < 1:
+        raise ConfigError(f"the number of samples n must be >= 1, got {n}")
+    n = int(n)
+    b, k, t, _ = mu.shape
+    t_obs = _check_t_obs(t_obs, t)
+    bad = np.flatnonzero(np.isnan(lw).any(1) | np.isposinf(lw).any(1) | ~np.isfinite(lw).any(1))
+    if bad.size:
+        raise DataError(
+            f"log_weights of queries {bad[:10].tolist()} are NaN, +inf or all -inf"
+        )
+    gen = _generator(generator, seed)
+    w = np.exp(lw - lw.max(axis=1, keepdims=True))  # exactly 0 where lw = -inf
+    comp = torch.multinomial(torch.from_numpy(w), n, replacement=True, generator=gen).T  # (n, B)
+    mu_t = _tensor(mu)
+    rows = torch.arange(b)[None, :].expand(n, b)
+    out = mu_t[rows, comp].clone()  # (n, B, T, 2)
+    start = 0 if t_obs is None else t_obs
+    if start >= t:
+        return out.numpy()
+    if future_scale_tril is not None:
+        if t_obs is None:
+            raise DataError("future_scale_tril needs t_obs (the number of observed steps)")
+        fac = _tensor(future_scale_tril)
+        du = 2 * (t - t_obs)
+        if fac.ndim != 4 or fac.shape[0] not in (1, b) or fac.shape[1:] != (k, du, du):
+            raise DataError(
+                f"future_scale_tril must have shape (1 or B={b}, K={k}, {du}, {du}) for "
+                f"t_obs={t_obs}, T={t}; got {tuple(fac.shape)}"
+            )
+        flat_comp = comp.reshape(-1)
+        m = flat_comp.numel()
+        eps = torch.randn((m, du), generator=gen, dtype=torch.float64)
+        noise = torch.empty_like(eps)
+        order = torch.argsort(flat_comp, stable=True)
+        counts = torch.bincount(flat_comp, minlength=k).tolist()
+        lo = 0
+        for c, cnt in enumerate(counts):
+            if cnt == 0:
+                continue
+            idx = order[lo : lo + cnt]
+            lo += cnt
+            if fac.shape[0] == 1:
+                noise[idx] = eps[idx] @ fac[0, c].T
+            else:
+                # per-query factors: gather them in bounded chunks (Du^2 floats per draw)
+                q = rows.reshape(-1)[idx]  # the query of each draw
+                step = max(1, _GATHER_FLOATS // (du * du))
+                for j in range(0, cnt, step):
+                    sl = idx[j : j + step]
+                    noise[sl] = (fac[q[j : j + step], c] @ eps[sl, :, None])[..., 0]
+        out[:, :, t_obs:] += noise.reshape(n, b, t - t_obs, 2)
+        return out.numpy()
+    if covs is None:
+        raise DataError("sample_mixture needs future_scale_tril or covs")
+    cv = torch.as_tensor(np.asarray(covs, dtype=np.float64))
+    if cv.shape != (b, k, t, 2, 2):
+        raise DataError(f"covs must have shape {(b, k, t, 2, 2)}, got {tuple(cv.shape)}")
+    chol = _chol2x2(cv[:, :, start:])  # (B, K, Tu, 2, 2)
+    lt = chol[rows, comp]  # (n, B, Tu, 2, 2)
+    eps = torch.randn((n, b, t - start, 2), generator=gen, dtype=torch.float64)
+    out[:, :, start:] += (lt @ eps[..., None])[..., 0]
+    return out.numpy()
 
 
 @dataclass
@@ -21,13 +194,21 @@ class TrajectoryMixture:
     """B queries, K components each, over trajectories of T points in the plane.
 
     Attributes:
-        log_weights: (B, K) log mixture weights; each row log-sums to 0.
+        log_weights: (B, K) log mixture weights; each row log-sums to 0
+            (-inf only as an exact zero weight).
         means: (B, K, T, 2) component mean trajectories.
-        covs: (B, K, T, 2, 2) per-step covariance blocks (the marginal of each
-            step; cross-step correlations are not kept here).
+        covs: (B, K, T, 2, 2) per-step covariance blocks (each step's marginal).
         component_class: (K,) index into ``classes`` of each component's
             homotopy class, -1 where a component has no class (naive GMM).
         classes: the words that ``component_class`` indexes.
+        t_obs: the number of observed steps the mixture was conditioned on
+            (None: unknown, every step is treated as unobserved).
+        future_scale_tril: (1 or B, K, Du, Du), Du = 2 (T - t_obs): the lower
+            Cholesky factor of each component's covariance of the whole
+            unobserved block, time-major flattened ``[x_t, y_t, x_{t+1}, ...]``
+            (leading axis 1 when it is the same for every query). None where
+            the expert keeps only per-step blocks (the MDN); then samples and
+            :meth:`to_distribution` treat the steps as independent.
     """
 
     log_weights: np.ndarray
@@ -35,6 +216,26 @@ class TrajectoryMixture:
     covs: np.ndarray
     component_class: np.ndarray
     classes: list[Word] = field(default_factory=list)
+    t_obs: int | None = None
+    future_scale_tril: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.t_obs is not None:
+            self.t_obs = _check_t_obs(self.t_obs, self.means.shape[2])
+        if self.future_scale_tril is not None:
+            if self.t_obs is None:
+                raise DataError("future_scale_tril needs t_obs (the number of observed steps)")
+            du = 2 * (self.n_steps - self.t_obs)
+            shape = np.shape(self.future_scale_tril)
+            if len(shape) != 4 or shape[0] not in (1, self.batch_size) or shape[1:] != (
+                self.n_components,
+                du,
+                du,
+            ):
+                raise DataError(
+                    f"future_scale_tril must have shape (1 or B, K={self.n_components}, "
+                    f"{du}, {du}) for t_obs={self.t_obs}, T={self.n_steps}; got {shape}"
+                )
 
     @property
     def weights(self) -> np.ndarray:
@@ -52,6 +253,15 @@ class TrajectoryMixture:
     def n_steps(self) -> int:
         return self.means.shape[2]
 
+    @property
+    def is_coherent(self) -> bool:
+        """True when the unobserved block has a joint factor (and at least one step)."""
+        return (
+            self.future_scale_tril is not None
+            and self.t_obs is not None
+            and self.t_obs < self.n_steps
+        )
+
     def top_component(self) -> np.ndarray:
         """(B,) index of the highest-weight component of each query."""
         return np.argmax(self.log_weights, axis=1)
@@ -65,14 +275,40 @@ class TrajectoryMixture:
                 out[:, c] = np.logaddexp.reduce(self.log_weights[:, sel], axis=1)
         return out
 
-    def to_distribution(self) -> MixtureSameFamily:
-        """Per-query mixture over (T, 2) trajectories with independent steps.
+    def flatten_future(self, x: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """(B, Du) the unobserved steps of trajectories ``x`` (B, T, 2), time-major flattened.
 
-        ``log_prob(x)`` of an x of shape (B, T, 2) is the joint log-density
-        under per-step independence within each component; use
-        :meth:`step_distribution` for per-step log-likelihoods.
+        The argument :meth:`to_distribution`'s ``log_prob`` takes when the mixture
+        is coherent.
+        """
+        if self.t_obs is None:
+            raise DataError("flatten_future needs t_obs (the number of observed steps)")
+        x = torch.as_tensor(x, dtype=torch.float64)
+        if x.ndim != 3 or x.shape[1:] != (self.n_steps, 2):
+            raise DataError(f"x must have shape (B, T={self.n_steps}, 2), got {tuple(x.shape)}")
+        return x[:, self.t_obs :].reshape(x.shape[0], -1)
+
+    def to_distribution(self) -> MixtureSameFamily:
+        """Per-query torch mixture: over the flattened future when coherent.
+
+        When ``t_obs < T`` and ``future_scale_tril`` are set, a
+        MixtureSameFamily over MultivariateNormal(scale_tril=...) of dimension
+        Du = 2 (T - t_obs): ``log_prob`` takes the (B, Du) unobserved block
+        (:meth:`flatten_future`) and gives its joint log-density, cross-step
+        correlations included. Otherwise (no factor, e.g. the MDN, or nothing
+        unobserved) the old form: a mixture over whole (T, 2) trajectories with
+        independent steps within each component, ``log_prob`` of an x of shape
+        (B, T, 2). :meth:`step_distribution` gives per-step log-likelihoods.
         """
         mix = Categorical(logits=torch.as_tensor(self.log_weights))
+        if self.is_coherent:
+            b, k = self.batch_size, self.n_components
+            loc = torch.as_tensor(self.means)[:, :, self.t_obs :].reshape(b, k, -1)
+            tril = _tensor(self.future_scale_tril)
+            tril = tril.expand(b, k, *tril.shape[2:])
+            return MixtureSameFamily(
+                mix, MultivariateNormal(loc, scale_tril=tril, validate_args=False)
+            )
         comp = Independent(
             MultivariateNormal(
                 torch.as_tensor(self.means), covariance_matrix=torch.as_tensor(self.covs)
@@ -90,15 +326,22 @@ class TrajectoryMixture:
             Categorical(logits=logits), MultivariateNormal(means, covariance_matrix=covs)
         )
 
-    def sample(self, n: int, seed: int | None = None) -> np.ndarray:
-        """(n, B, T, 2) samples (steps independent within a component)."""
-        gen = torch.Generator().manual_seed(0 if seed is None else int(seed))
-        comp = torch.multinomial(
-            torch.as_tensor(self.weights), n, replacement=True, generator=gen
-        ).T  # (n, B)
-        chol = torch.linalg.cholesky(torch.as_tensor(self.covs))  # (B, K, T, 2, 2)
-        b = torch.arange(self.batch_size)
-        mu = torch.as_tensor(self.means)[b[None, :], comp]  # (n, B, T, 2)
-        lt = chol[b[None, :], comp]
-        eps = torch.randn(mu.shape, generator=gen, dtype=mu.dtype)
-        return (mu + (lt @ eps[..., None])[..., 0]).numpy()
+    def sample(
+        self, n: int, generator: torch.Generator | None = None, seed: int | None = None
+    ) -> np.ndarray:
+        """(n, B, T, 2) samples; see :func:`sample_mixture`.
+
+        Coherent futures when ``future_scale_tril`` is set (observed steps at
+        the component means); otherwise steps drawn independently from their
+        2x2 blocks. ``generator`` or ``seed`` (default 0) makes it repeatable.
+        """
+        return sample_mixture(
+            self.log_weights,
+            self.means,
+            self.future_scale_tril,
+            self.covs,
+            self.t_obs,
+            n,
+            generator=generator,
+            seed=seed,
+        )
