@@ -92,3 +92,91 @@ def test_bad_hyperparameters():
         tiny(val_fraction=1.5).fit(WORDS)
     with pytest.raises(ValueError, match="num_threads"):
         tiny(num_threads=0).fit(WORDS)
+
+
+# ---- early stopping on the run's validation split -------------------------------------
+SOURCE = MarkovWordSource(ALPHABET, order=2, seed=4)
+VALIDATION = SOURCE.sample(60, seed=5)  # same distribution as the training words
+POISON = [(-2, -2, -2, -2, -2, -2, -2)] * 20  # a validation set the training words never show
+
+
+def stopping(**kw):
+    return tiny(**{"max_epochs": 10, "patience": 2, **kw})
+
+
+def _words_of(pairs):
+    return [tuple(ALPHABET[t] for t in x[1:]) for x, _ in pairs]
+
+
+def test_datamodule_with_validation_words_trains_on_all_and_validates_on_exactly_them(model):
+    train = [model._tokens(w) for w in WORDS]
+    val = [model._tokens(w) for w in VALIDATION]
+    data = WordDataModule(train, pad=len(ALPHABET) + 2, val_fraction=0.3, seed=0,
+                          val_pairs=val)
+    data.setup()
+    assert data.validation_source == "validation"
+    assert data.train_pairs == train  # nothing held out
+    assert data.val_pairs == val
+    assert _words_of(data.val_pairs) == list(VALIDATION)
+    held = WordDataModule(train, pad=len(ALPHABET) + 2, val_fraction=0.3, seed=0,
+                          val_pairs=[])  # empty: the internal hold-out
+    held.setup()
+    assert held.validation_source == "holdout"
+    assert len(held.val_pairs) == 36 and len(held.train_pairs) == 84
+    assert sorted(held.val_pairs + held.train_pairs) == sorted(train)
+
+
+def test_checkpoint_is_chosen_on_the_given_validation_words():
+    m = stopping().fit(WORDS, alphabet=ALPHABET, validation_words=VALIDATION)
+    assert m.validation_source_ == "validation"
+    assert m.score(VALIDATION) == pytest.approx(m.best_val_logloss_, rel=1e-5)
+    assert 0 <= m.best_epoch_ < m.n_epochs_ <= m.max_epochs
+
+
+def test_without_validation_words_the_holdout_chooses_and_says_so(caplog):
+    with caplog.at_level("INFO", logger="topotorch.highlevel.autoregressive"):
+        m = stopping(max_epochs=2).fit(WORDS, alphabet=ALPHABET)
+    assert m.validation_source_ == "holdout"
+    assert any("held-out" in r.getMessage() and "no validation words" in r.getMessage()
+               for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level("INFO", logger="topotorch.highlevel.autoregressive"):
+        stopping(max_epochs=2).fit(WORDS, alphabet=ALPHABET, validation_words=VALIDATION)
+    assert not any("held-out" in r.getMessage() for r in caplog.records)
+
+
+def test_validation_words_choose_the_stop_and_the_same_ones_give_the_same_model():
+    clean = stopping().fit(WORDS, alphabet=ALPHABET, validation_words=VALIDATION)
+    poisoned = stopping().fit(WORDS, alphabet=ALPHABET, validation_words=POISON)
+    # identical training words, different validation words: a different stop and model
+    assert poisoned.validation_source_ == clean.validation_source_ == "validation"
+    assert poisoned.best_epoch_ == 0  # the poison only gets worse as training goes on
+    assert poisoned.n_epochs_ == poisoned.patience + 1 < clean.n_epochs_
+    assert poisoned.score(POISON) == pytest.approx(poisoned.best_val_logloss_, rel=1e-5)
+    assert not np.allclose(poisoned.log_prob(WORDS), clean.log_prob(WORDS))
+    # the same validation words (seeded) give the identical model
+    again = stopping().fit(WORDS, alphabet=ALPHABET, validation_words=list(POISON))
+    assert again.n_epochs_ == poisoned.n_epochs_ and again.best_epoch_ == poisoned.best_epoch_
+    for (k, v), (k2, v2) in zip(again.network_.state_dict().items(),
+                                poisoned.network_.state_dict().items(), strict=True):
+        assert k == k2
+        torch.testing.assert_close(v, v2, rtol=0, atol=0)
+
+
+def test_validation_source_survives_save_and_load(tmp_path):
+    m = stopping(max_epochs=2).fit(WORDS, alphabet=ALPHABET, validation_words=VALIDATION)
+    m.save(tmp_path / "ar.pt")
+    back = HighLevelPredictor.load(tmp_path / "ar.pt")
+    assert back.validation_source_ == "validation" and back.best_epoch_ == m.best_epoch_
+    d = torch.load(tmp_path / "ar.pt", weights_only=True)
+    d["fitted"]["validation_source"] = "test"
+    torch.save(d, tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match="validation_source"):
+        HighLevelPredictor.load(tmp_path / "bad.pt")
+
+
+def test_bad_validation_words_are_named():
+    with pytest.raises(ValueError, match="validation word 1"):
+        tiny(max_epochs=1).fit(WORDS, alphabet=ALPHABET, validation_words=[(1,), (3,)])
+    with pytest.raises(TypeError, match="validation_words"):
+        tiny(max_epochs=1).fit(WORDS, alphabet=ALPHABET, validation_words="12")

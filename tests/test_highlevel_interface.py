@@ -249,3 +249,11 @@ def test_mismatched_version_and_class(tmp_path):
     p.write_text(json.dumps({**d, "params": {**d["params"], "epsilon": -1}}))
     with pytest.raises(ModelFileError, match="epsilon"):
         VOMP.load(p)
+
+
+@pytest.mark.parametrize("name", ["vomp", "ngram"])
+def test_models_that_choose_nothing_ignore_validation_words(name):
+    plain = FACTORIES[name]().fit(WORDS, alphabet=ALPHA)
+    given = FACTORIES[name]().fit(WORDS, alphabet=ALPHA, validation_words=[(2, 2, 2), (-2,)])
+    np.testing.assert_array_equal(given.predict_proba(PARTIALS), plain.predict_proba(PARTIALS))
+    assert given.to_dict() == plain.to_dict()

@@ -2,7 +2,6 @@
 
 from topotorch.errors import ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
-from topotorch.highlevel.evaluation import signature_metrics
 from topotorch.highlevel.ngram import NGram
 from topotorch.highlevel.vomp import VOMP, PredictionSuffixTree, SuffixAutomaton
 
@@ -14,7 +13,6 @@ __all__ = [
     "NGram",
     "PredictionSuffixTree",
     "SuffixAutomaton",
-    "signature_metrics",
 ]
 
 

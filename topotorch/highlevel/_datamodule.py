@@ -32,9 +32,14 @@ class _Collate:
 
 
 class WordDataModule(pl.LightningDataModule):
-    """Seeded train / held-out split of (inputs, targets) token sequences.
+    """Training and validation (inputs, targets) token sequences.
 
-    With fewer than 2 sequences the held-out set is the training set (nothing to split).
+    With ``val_pairs`` (the run's validation words, non-empty) every training pair
+    trains and validation (early stopping, the best checkpoint) uses exactly
+    ``val_pairs``: ``validation_source == "validation"``. Without them a seeded
+    ``val_fraction`` of the training pairs is held out for validation and the rest
+    trains: ``validation_source == "holdout"``; with fewer than 2 training pairs the
+    held-out set is the training set (nothing to split).
     """
 
     def __init__(
@@ -44,6 +49,7 @@ class WordDataModule(pl.LightningDataModule):
         batch_size: int = 128,
         val_fraction: float = 0.1,
         seed: int = 0,
+        val_pairs: list[tuple[list[int], list[int]]] | None = None,
     ):
         super().__init__()
         self.pairs = pairs
@@ -51,8 +57,14 @@ class WordDataModule(pl.LightningDataModule):
         self.batch_size = batch_size
         self.val_fraction = val_fraction
         self.seed = seed
+        self.given_val_pairs = list(val_pairs) if val_pairs else None
+        self.validation_source = "validation" if self.given_val_pairs else "holdout"
 
     def setup(self, stage: str | None = None) -> None:
+        if self.given_val_pairs is not None:
+            self.train_pairs = list(self.pairs)
+            self.val_pairs = list(self.given_val_pairs)
+            return
         n = len(self.pairs)
         perm = np.random.default_rng(self.seed).permutation(n)
         n_val = min(n - 1, max(1, int(round(self.val_fraction * n)))) if n >= 2 else 0

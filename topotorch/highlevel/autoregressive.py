@@ -31,6 +31,10 @@ from topotorch.topology.words import Word
 
 __all__ = ["AutoregressiveSignatureModel", "SignatureGRU", "SignatureLMSystem"]
 
+log = logging.getLogger(__name__)
+
+VALIDATION_SOURCES = ("validation", "holdout")
+
 _CHUNK = 8192  # candidates scored per forward pass; bounds memory only
 
 
@@ -61,7 +65,8 @@ def _nll_sum(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
 class SignatureLMSystem(pl.LightningModule):
     """Training system: per-token cross-entropy; held-out log-loss per word as ``val_logloss``.
 
-    Keeps a copy of the weights with the best held-out log-loss (``best_state``).
+    Keeps a copy of the weights with the best held-out log-loss (``best_state``) and
+    the (0-based) epoch they come from (``best_epoch``).
     """
 
     def __init__(self, network: SignatureGRU, learning_rate: float = 0.01,
@@ -72,6 +77,7 @@ class SignatureLMSystem(pl.LightningModule):
         self.weight_decay = weight_decay
         self.best_val = float("inf")
         self.best_state: dict[str, torch.Tensor] | None = None
+        self.best_epoch = -1
         self._val_sum = 0.0
         self._val_words = 0
 
@@ -95,6 +101,7 @@ class SignatureLMSystem(pl.LightningModule):
         self.log("val_logloss", value)
         if value < self.best_val:
             self.best_val = value
+            self.best_epoch = int(self.current_epoch)
             self.best_state = {k: v.detach().cpu().clone()
                                for k, v in self.network.state_dict().items()}
 
@@ -155,19 +162,29 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
 
     Parameters: network size (``embedding_dim``, ``hidden_size``, ``num_layers``),
     training (``learning_rate``, ``weight_decay``, ``batch_size``, ``max_epochs``,
-    ``patience`` epochs without held-out improvement before stopping,
-    ``val_fraction`` of the training words held out), ``seed``, ``accelerator``
+    ``patience`` epochs without validation improvement before stopping,
+    ``val_fraction`` of the training words held out for early stopping when ``fit``
+    gets no ``validation_words``), ``seed``, ``accelerator``
     (Lightning's, ``"auto"`` by default), ``enable_progress_bar``, ``num_threads``
     (torch intra-op threads while training and scoring, restored afterwards; None
     leaves torch's setting: a network this small gains nothing from more threads and
     slows down several-fold when they compete for shared cores), plus the common ones
     of :class:`HighLevelPredictor`. Inference runs on the CPU in float64.
 
-    Learned: ``network_`` (:class:`SignatureGRU`, the weights with the best held-out
-    log-loss), ``best_val_logloss_`` (nats per word), ``n_epochs_``.
+    ``fit(words, alphabet=None, validation_words=None)``: with validation words (the
+    run's validation split, non-empty) early stopping and the kept checkpoint are
+    chosen on them and every training word trains; without them a seeded
+    ``val_fraction`` of the training words is held out for that (logged at info).
+
+    Learned: ``network_`` (:class:`SignatureGRU`, the weights with the best validation
+    log-loss), ``best_val_logloss_`` (nats per word, on the validation data),
+    ``n_epochs_`` (epochs trained), ``best_epoch_`` (0-based epoch of the kept weights),
+    ``validation_source_`` (which data chose them: ``"validation"`` for the given
+    validation words, ``"holdout"`` for the internal hold-out of the training words).
     """
 
     _file_kind = "torch"
+    _uses_validation_words = True
 
     def __init__(
         self,
@@ -241,8 +258,15 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
                             int(self.num_layers))
 
     # ------------------------------------------------------------------ fitting
-    def _fit(self, words: list[Word]) -> None:
+    def _fit(self, words: list[Word], validation_words: list[Word] | None = None) -> None:
         pairs = [self._tokens(w) for w in words]
+        val_pairs = [self._tokens(w) for w in validation_words] if validation_words else None
+        if val_pairs is None:
+            log.info(
+                "%s: no validation words; early stopping on a held-out %.0f%% of the %d "
+                "training words", type(self).__name__, 100 * float(self.val_fraction),
+                len(words),
+            )
         with _threads(self.num_threads), _quiet_and_isolated(), \
                 tempfile.TemporaryDirectory() as tmp:
             pl.seed_everything(int(self.seed), workers=True, verbose=False)
@@ -250,7 +274,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
                                        float(self.weight_decay))
             data = WordDataModule(pairs, pad=len(self.alphabet_) + 2,
                                   batch_size=int(self.batch_size),
-                                  val_fraction=float(self.val_fraction), seed=int(self.seed))
+                                  val_fraction=float(self.val_fraction), seed=int(self.seed),
+                                  val_pairs=val_pairs)
             trainer = pl.Trainer(
                 max_epochs=int(self.max_epochs),
                 accelerator=self.accelerator,
@@ -272,6 +297,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         self.network_ = net.double().eval()
         self.best_val_logloss_ = float(system.best_val)
         self.n_epochs_ = int(trainer.current_epoch)
+        self.best_epoch_ = int(system.best_epoch)
+        self.validation_source_ = data.validation_source
 
     # ------------------------------------------------------------------ inference
     def _log_prob_reduced(self, words: list[Word]) -> np.ndarray:
@@ -321,6 +348,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
                            self.network_.state_dict().items()},
             "best_val_logloss": self.best_val_logloss_,
             "n_epochs": self.n_epochs_,
+            "best_epoch": self.best_epoch_,
+            "validation_source": self.validation_source_,
         }
 
     def _fitted_from_dict(self, d: dict, where: str) -> None:
@@ -334,3 +363,10 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         self.network_ = net.eval()
         self.best_val_logloss_ = float(d["best_val_logloss"])
         self.n_epochs_ = int(d["n_epochs"])
+        self.best_epoch_ = int(d.get("best_epoch", -1))  # -1: a file from before it was kept
+        source = d.get("validation_source", "holdout")  # older files: always the hold-out
+        if source not in VALIDATION_SOURCES:
+            raise ModelFileError(
+                f"{where}: validation_source {source!r} is not one of {VALIDATION_SOURCES}"
+            )
+        self.validation_source_ = source

@@ -133,6 +133,9 @@ class HighLevelPredictor(BaseEstimator, ABC):
 
     _registry: ClassVar[dict[str, type[HighLevelPredictor]]] = {}
     _file_kind: ClassVar[str] = "json"  # or "torch" for models with tensors
+    # True for models that choose something (e.g. an early-stopping epoch) on validation
+    # words: their ``_fit`` takes ``validation_words=`` (reduced, validated, or None).
+    _uses_validation_words: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -153,7 +156,11 @@ class HighLevelPredictor(BaseEstimator, ABC):
     # ------------------------------------------------------------------ model hooks
     @abstractmethod
     def _fit(self, words: list[Word]) -> None:
-        """Learn from reduced words whose letters are all in ``alphabet_``."""
+        """Learn from reduced words whose letters are all in ``alphabet_``.
+
+        Models with ``_uses_validation_words = True`` also get ``validation_words``
+        (a non-empty list of reduced, validated words, or None).
+        """
 
     @abstractmethod
     def _log_prob_reduced(self, words: list[Word]) -> np.ndarray:
@@ -172,8 +179,20 @@ class HighLevelPredictor(BaseEstimator, ABC):
         """Restore the model-specific learned state; raise ModelFileError on bad content."""
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, words: Sequence[Sequence[int]], alphabet: Sequence[int] | None = None):
-        """Learn P(h) from training words (reduced first). Returns self."""
+    def fit(
+        self,
+        words: Sequence[Sequence[int]],
+        alphabet: Sequence[int] | None = None,
+        validation_words: Sequence[Sequence[int]] | None = None,
+    ):
+        """Learn P(h) from training words (reduced first). Returns self.
+
+        ``validation_words`` are the run's validation split, for models that choose
+        something while fitting (the GRU's early-stopping epoch and checkpoint). Models
+        that choose nothing (VOMP, NGram) accept it and ignore it; models that use it
+        reduce it and check its letters against the alphabet like the training words.
+        None or an empty sequence means no validation words.
+        """
         self._check_params()
         if isinstance(words, (str, bytes)) or not hasattr(words, "__len__"):
             raise TypeError("words must be a sequence of words (tuples of int letters)")
@@ -194,9 +213,32 @@ class HighLevelPredictor(BaseEstimator, ABC):
             np.array([len(w) for w in reduced], dtype=np.int64), minlength=max_len + 1
         ).astype(np.int64)
         self.candidates_ = self._make_candidates(reduced, max_len)
-        self._fit(reduced)
+        if self._uses_validation_words:
+            self._fit(reduced, validation_words=self._validation_list(validation_words))
+        else:
+            self._fit(reduced)
         self._finalize()
         return self
+
+    def _validation_list(self, words) -> list[Word] | None:
+        """Reduced, alphabet-checked validation words; None when there are none."""
+        if words is None:
+            return None
+        if isinstance(words, (str, bytes)) or not hasattr(words, "__len__"):
+            raise TypeError("validation_words must be a sequence of words (tuples of int letters)")
+        if len(words) == 0:
+            return None
+        out = []
+        for i, w in enumerate(words):
+            r = _as_word(w, f"validation word {i}")
+            bad = [a for a in r if a not in self._letter_index]
+            if bad:
+                raise DataError(
+                    f"validation word {i} = {r} has letter(s) {bad} outside the alphabet "
+                    f"{self.alphabet_}"
+                )
+            out.append(r)
+        return out
 
     def _check_params(self) -> None:
         if self.candidates not in ("observed", "all"):

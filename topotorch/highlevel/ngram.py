@@ -33,6 +33,9 @@ class NGram(HighLevelPredictor):
     Parameters: ``n`` (the order: 1 is order 0, the unigram), ``k`` (add-k pseudo-count),
     plus the common ones of :class:`HighLevelPredictor`.
 
+    ``fit(words, alphabet=None, validation_words=None)``: ``validation_words`` is
+    accepted and ignored: nothing of this model is chosen while fitting.
+
     Learned: ``counts_`` ({context tuple: (|A| + 1,) int64 counts}, the last column
     for the end marker; contexts are oldest first with ``0`` for the start marker).
     """

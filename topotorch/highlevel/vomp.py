@@ -148,6 +148,9 @@ class VOMP(HighLevelPredictor):
     maximum context length L, the start marker counting as one symbol), plus the
     common ones of :class:`HighLevelPredictor`.
 
+    ``fit(words, alphabet=None, validation_words=None)``: ``validation_words`` is
+    accepted and ignored: nothing of this model is chosen while fitting.
+
     Learned: ``tree_`` (:class:`PredictionSuffixTree`, the grown tree),
     ``automaton_`` (:class:`SuffixAutomaton`, the completed one), ``n_positions_``.
     """
