@@ -6,6 +6,14 @@ computation (``horizon_metrics``); the reference conditions every query at
 every horizon for every component with numpy.linalg.solve on the observed
 block, then evaluates the same metric functions. The reference runs on a few
 queries and is extrapolated linearly to all of them (the JSON says so).
+
+Also measured in the same run: the added cost of coherent best-of-20
+sampling at every horizon, ``factor_s`` (``future_scale_tril`` at all
+horizons) and ``sample_s`` (``sample_mixture`` for all queries, 20 draws,
+grouped by component), the conditional means coming from the same
+``stream_grid`` the metrics use (its time is not counted). Their reference:
+dense conditional covariances (numpy.linalg.solve + cholesky) at a few
+horizons, and a per-draw loop on a few queries, both extrapolated.
 Prints one JSON line.
 """
 
@@ -20,10 +28,11 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from topotorch.evaluation.horizons import BASE_METRICS as METRIC_NAMES
+from topotorch.evaluation.horizons import horizon_metrics, mixture_metrics
+from topotorch.evaluation.metrics import kld
 from topotorch.lowlevel.gmm import ClassGMM
-from topotorch.lowlevel.mixture import TrajectoryMixture
-from topotorch.metrics import METRIC_NAMES, horizon_metrics, kld
-from topotorch.metrics import _metrics_of as metrics_of
+from topotorch.lowlevel.mixture import TrajectoryMixture, sample_mixture
 
 
 def synthetic(n_classes: int, per_class: int, n_test: int, n_steps: int, seed: int):
@@ -77,11 +86,63 @@ def reference_metrics(model: ClassGMM, Y: np.ndarray, horizons, k: int) -> dict:
         for j, t in enumerate(horizons):
             lw, mu, blocks = condition(int(t))
             mix = TrajectoryMixture(lw[None], mu[None], blocks[None], model.component_class_)
-            res = metrics_of(Y[b : b + 1], mix.log_weights, mix.means, mix.covs, lw_full[None], k)
+            res = mixture_metrics(Y[b : b + 1], None, None, int(t), mix, lw_full[None], k=k)
             res["kld"] = kld(lw_full[None], lw[None])
             for name in METRIC_NAMES:
                 out[name][b, j] = res[name][0]
     return out
+
+
+def sampling_cost(model: ClassGMM, Y: np.ndarray, horizons, n_samples: int, seed: int) -> dict:
+    """Seconds for the factors and the coherent samples at every horizon (means excluded)."""
+    import torch
+
+    gen = torch.Generator().manual_seed(seed)
+    log_w, _, per_horizon = model.stream_grid(Y, horizons)
+    factor_s = sample_s = 0.0
+    finite = True
+    for j, means, _ in per_horizon:
+        t = int(horizons[j])
+        t0 = time.perf_counter()
+        fac = model.future_scale_tril(t)
+        factor_s += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        s = sample_mixture(log_w[:, j], means, fac[None], None, t, n_samples, generator=gen)
+        sample_s += time.perf_counter() - t0
+        finite = finite and bool(np.isfinite(s).all())
+    return {"factor_s": factor_s, "sample_s": sample_s, "finite": finite}
+
+
+def reference_sampling(model: ClassGMM, Y, horizons, n_samples, n_queries, ref_horizons, seed):
+    """Dense factors at ``ref_horizons`` (max rel diff, seconds) and a per-draw sampling loop."""
+    noise = float(model.obs_noise)
+    covs = model.covariances_
+    factor_s, diff = 0.0, 0.0
+    for t in ref_horizons:
+        o = 2 * int(t)
+        t0 = time.perf_counter()
+        dense = []
+        for c in range(len(covs)):
+            S = covs[c]
+            gain = np.linalg.solve(S[:o, :o] + noise * np.eye(o), S[:o, o:])
+            dense.append(np.linalg.cholesky(S[o:, o:] - S[o:, :o] @ gain))
+        factor_s += time.perf_counter() - t0
+        fast = model.future_scale_tril(int(t))
+        for c, L in enumerate(dense):
+            diff = max(diff, float(np.max(np.abs(fast[c] - L)) / np.max(np.abs(L))))
+    rng = np.random.default_rng(seed)
+    grid = model.condition_grid(Y[:n_queries], horizons)
+    t0 = time.perf_counter()
+    for j, t in enumerate(horizons):
+        fac = model.future_scale_tril(int(t))
+        w = np.exp(grid.log_weights[:, j])
+        for b in range(n_queries):
+            for _ in range(n_samples):
+                c = rng.choice(len(w[b]), p=w[b] / w[b].sum())
+                x = grid.means[b, j, c].copy()
+                x[int(t):] += (fac[c] @ rng.standard_normal(fac.shape[-1])).reshape(-1, 2)
+    loop_s = time.perf_counter() - t0
+    return {"factor_s": factor_s, "factor_rel_diff": diff, "loop_s": loop_s}
 
 
 def main() -> None:
@@ -92,6 +153,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--ref-queries", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--samples", type=int, default=20)
+    parser.add_argument("--ref-horizons", type=int, default=5)
     args = parser.parse_args()
 
     X, labels, Y = synthetic(args.classes, args.per_class, args.test, args.steps, args.seed)
@@ -118,6 +181,13 @@ def main() -> None:
         for name in METRIC_NAMES
     }
     max_diff = max(diffs.values())
+
+    samp = sampling_cost(model, Y, horizons, args.samples, args.seed)
+    ref_h = np.unique(np.linspace(1, args.steps - 1, args.ref_horizons).astype(int))
+    with threadpool_limits(1, user_api="blas"):
+        ref_samp = reference_sampling(model, Y, horizons, args.samples, n_ref, ref_h, args.seed)
+    ref_factor_full = ref_samp["factor_s"] * len(horizons) / len(ref_h)
+    ref_sample_full = ref_samp["loop_s"] * args.test / n_ref
     finite = all(np.isfinite(v).all() for v in fast.values())
     speedup = ref_full_s / eval_s
     print(
@@ -142,6 +212,16 @@ def main() -> None:
                 "max_rel_diff_vs_reference": max_diff,
                 "agree": bool(max_diff < 1e-6 and finite),
                 "targets_met": bool(eval_s <= 30 and speedup >= 20 and peak_gb <= 4),
+                "samples_per_query": args.samples,
+                "factor_s": round(samp["factor_s"], 2),
+                "sample_s": round(samp["sample_s"], 2),
+                "sampling_added_s": round(samp["factor_s"] + samp["sample_s"], 2),
+                "samples_finite": samp["finite"],
+                "sampling_reference": "dense solve + cholesky per component (factors), "
+                "per-draw matmul loop (samples)",
+                "reference_factor_s_extrapolated": round(ref_factor_full, 1),
+                "reference_sample_s_extrapolated": round(ref_sample_full, 1),
+                "factor_max_rel_diff_vs_reference": ref_samp["factor_rel_diff"],
             }
         )
     )

@@ -13,7 +13,8 @@ import json
 import time
 
 from topotorch.data.toy import make_toy_dataset
-from topotorch.highlevel import VOMP, AutoregressiveSignatureModel, NGram, signature_metrics
+from topotorch.evaluation.signature_metrics import signature_metrics
+from topotorch.highlevel import VOMP, AutoregressiveSignatureModel, NGram
 from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import alphabet
 

@@ -14,8 +14,8 @@ import json
 import numpy as np
 
 from topotorch.data.toy import make_toy_dataset
+from topotorch.evaluation.horizons import horizon_metrics
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
-from topotorch.metrics import horizon_metrics
 
 
 def main() -> None:

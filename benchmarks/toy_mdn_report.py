@@ -4,7 +4,7 @@ Fits the MDN with default settings on ``make_toy_dataset(1000, seed=0)`` (its
 seeded 80/20 split), then, with the true (one-hot) class probabilities:
 
 - medians of ADE, AMD (the paper's squared form) and KLD at t = 25%, 50%, 75%
-  of T, from :func:`topotorch.metrics.horizon_metrics` (the all-horizon path);
+  of T, from :func:`topotorch.evaluation.horizons.horizon_metrics` (the all-horizon path);
 - the same numbers from a straightforward reference: one ``posterior`` call
   per horizon and the metrics written out directly (dense 2x2 solves); the
   two must agree;
@@ -25,8 +25,8 @@ import time
 import numpy as np
 
 from topotorch.data.toy import make_toy_dataset
+from topotorch.evaluation.horizons import horizon_metrics
 from topotorch.lowlevel.mdn import EVIDENCE, ClassConditionedMDN
-from topotorch.metrics import horizon_metrics
 
 FRACTIONS = (0.25, 0.5, 0.75)
 

@@ -7,10 +7,16 @@ defaults:
 run_dir: null
 model_path: null
 seed: 0
-optimized_metric: methods.ours.ade.50%
+optimized_metric: validation.methods.ours.ade.50%
 evaluation:
+  protocol: paper
   step_fraction: 0.05
+  t_obs: null
   k: 5
+  n_samples: 20
+  n_resamples: 2000
+  cv_folds: null
+  topology_metrics: true
   progress: true
   figures: true
   snapshot_index: 0

@@ -4,7 +4,8 @@ defaults:
   - dataset: toy
   - highlevel: vomp
   - lowlevel: gmm
-  - baseline: naive_gmm
+  - baseline@baseline.naive: naive_gmm
+  - baseline@baseline.constant_velocity: constant_velocity
   - trainer: cpu
   - _self_
   - experiment: null
@@ -14,11 +15,17 @@ seed: 0
 obs_noise: 0.1          # sigma^2 of the observation noise (m^2), in likelihood and conditioning
 save_model: true
 skip_completed: true   # rerunning a sweep into the same folder skips the runs that finished
-optimized_metric: methods.ours.ade.50%   # a path into metrics.json, returned to sweepers
+optimized_metric: validation.methods.ours.ade.50%   # a path into metrics.json (validation split), returned to sweepers
 
 evaluation:
-  step_fraction: 0.05   # evaluate at every 5% of T
-  k: 5                  # minADE_k / minFDE_k
+  protocol: paper       # paper: all T points | future: the unobserved steps only (the field's)
+  step_fraction: 0.05   # evaluate at every 5% of T ...
+  t_obs: null           # ... or at these absolute observed counts, e.g. [8]
+  k: 5                  # minADE_k / minFDE_k over the top-k components
+  n_samples: 20         # minADE_N / minFDE_N over N coherent samples (0: off)
+  n_resamples: 2000     # bootstrap resamples of the paired 95% confidence intervals
+  cv_folds: null        # K: stratified K-fold cross-validation (every track tested once)
+  topology_metrics: true  # obstacle_cut, class_accuracy
   progress: true        # progress bars (always off in multirun)
   figures: true
   snapshot_index: 0

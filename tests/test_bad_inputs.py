@@ -128,7 +128,7 @@ def toy():
 def toy_model_file(tmp: Path) -> Path:
     _, model, baseline = toy()
     path = tmp / "model.pt"
-    model.save(path, baseline=baseline)
+    model.save(path, baselines={"naive": baseline})
     return path
 
 
@@ -139,9 +139,9 @@ def load_model(path: Path):
 
 
 def evaluate_on(model, baseline, test):
-    from topotorch.evaluation import evaluate
+    from topotorch.evaluation.horizons import evaluate
 
-    return evaluate(model, baseline, test, [5, 10, 20])
+    return evaluate(model, {"naive": baseline}, test, [5, 10, 20])
 
 
 def finite_result(result) -> bool:
@@ -548,7 +548,7 @@ CASES: list[Case] = [
     Case("unseen_test_signature", "test word (1, 2) never seen in training",
          "P(h | p) falls back to the longest known prefix; counted and logged",
          _case_unseen_signature,
-         match=r"test trajectories have a word never seen in training",
+         match=r"evaluated trajectories have a word never seen in training",
          check=finite_result),
     Case("letter_outside_alphabet", "partial signature (1, 7) in a 2-obstacle scene",
          "DataError naming the partial and the alphabet", _case_letter_outside, D,

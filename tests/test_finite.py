@@ -68,7 +68,7 @@ def _finite(name: str, a) -> None:
 @pytest.mark.parametrize("highlevel", sorted(HIGHLEVEL))
 @pytest.mark.parametrize("data_name", ["toy", "gc"])
 def test_every_number_is_finite(data_name, highlevel, lowlevel):
-    from topotorch.evaluation import evaluate
+    from topotorch.evaluation.horizons import evaluate
     from topotorch.predictor import TopologyInformedPredictor
 
     data = dataset(data_name)
@@ -76,7 +76,7 @@ def test_every_number_is_finite(data_name, highlevel, lowlevel):
     model.fit(data.train)
     T = data.test.n_steps
     horizons = np.arange(1, T + 1)
-    result = evaluate(model, baseline(data_name), data.test, horizons)
+    result = evaluate(model, {"naive": baseline(data_name)}, data.test, horizons)
 
     # P(h | p) at every horizon: finite rows that sum to one
     _finite("class_probs", result.class_probs)

@@ -196,7 +196,7 @@ def toy_models():
     model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2)).fit(data.train)
     baseline = NaivePredictor(NaiveGMM.matching(model.lowlevel)).fit(data.train)
     path = _workdir() / "good.pt"
-    model.save(path, baseline=baseline)
+    model.save(path, baselines={"naive": baseline})
     return data, model, baseline, path.read_bytes()
 
 

@@ -78,7 +78,7 @@ def test_gc_experiments_compose_with_existing_scenes():
         assert cfg.dataset._target_ == "topotorch.data.gc.make_gc_dataset"
         assert cfg.highlevel._target_.endswith("NGram")  # the high level stays swappable
         assert Scene.from_yaml(ROOT / cfg.dataset.scene).n_obstacles >= 1
-        assert cfg.lowlevel.obs_noise == cfg.obs_noise == cfg.baseline.obs_noise
+        assert cfg.lowlevel.obs_noise == cfg.obs_noise == cfg.baseline.naive.obs_noise
     # the paper's recipe leaves the low level swappable too
     mdn = compose_cfg("train", ["experiment=gc_paper", "lowlevel=mdn"])
     assert mdn.lowlevel._target_.endswith("ClassConditionedMDN")
@@ -98,10 +98,11 @@ def test_gc_trains_evaluates_and_reloads(tmp_path):
     cfg = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *SMALL])
     value = train(cfg, output_dir=tmp_path / "run")
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
-    assert (m["n_train"], m["n_test"]) == (250, 80)
-    assert m["n_components"] == {"ours": 3 * m["n_classes"], "naive": 3 * m["n_classes"]}
+    assert m["splits"] == {"train": 225, "val": 25, "test": 80}  # 10% of 250 validates
+    assert m["n_components"] == {"ours": 3 * m["n_classes"], "naive": 3 * m["n_classes"],
+                                 "constant_velocity": 1}
     assert m["n_classes"] >= 3  # (), (1) and (-1) at least
-    assert np.isfinite(value) and value == m["methods"]["ours"]["ade"]["50%"]
+    assert np.isfinite(value) and value == m["validation"]["methods"]["ours"]["ade"]["50%"]
     for method in ("ours", "naive"):
         ade = [m["methods"][method]["ade"][k] for k in ("25%", "50%", "75%")]
         assert all(np.isfinite(ade)) and ade[0] > ade[1] > ade[2] > 0  # more seen, less error

@@ -7,8 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from topotorch.lowlevel.mixture import TrajectoryMixture
-from topotorch.metrics import (
+from topotorch.evaluation.metrics import (
     LOG_FLOOR,
     ade,
     amd,
@@ -19,6 +18,7 @@ from topotorch.metrics import (
     min_fde_k,
     nll,
 )
+from topotorch.lowlevel.mixture import TrajectoryMixture
 
 
 def mixture(weights, offsets, covs=None, t=2):
@@ -124,3 +124,88 @@ def test_metrics_broadcast_over_leading_axes():
             lw[1, 2][None], means[1, 2][None], covs[0, 0][None], np.zeros(k, int)
         )
         assert out[1, 2] == pytest.approx(fn(truth[1], one)[0], rel=1e-12)
+
+
+# --- the field's protocol, best-of-N and topology metrics ------------------------------
+def test_future_only_ade_and_fde_equal_a_direct_computation():
+    from topotorch.evaluation.metrics import step_mask
+
+    rng = np.random.default_rng(0)
+    t, t_obs = 6, 2
+    truth = rng.normal(size=(1, t, 2))
+    means = rng.normal(size=(1, 1, t, 2))
+    mix = TrajectoryMixture(np.zeros((1, 1)), means, np.broadcast_to(np.eye(2), (1, 1, t, 2, 2)),
+                            np.zeros(1, int))
+    future = step_mask(t, t_obs, future_only=True)
+    assert future.tolist() == [False, False, True, True, True, True]
+    dist = np.linalg.norm(truth[0] - means[0, 0], axis=-1)
+    assert ade(truth, mix, future) == pytest.approx([dist[2:].mean()])
+    assert fde(truth, mix, future) == pytest.approx([dist[-1]])
+    # held steps (a track that ended at step 4) are never scored
+    valid = np.array([[True] * 4 + [False] * 2])
+    mask = step_mask(t, t_obs, valid, future_only=True)
+    assert ade(truth, mix, mask) == pytest.approx([dist[2:4].mean()])
+    assert fde(truth, mix, mask) == pytest.approx([dist[3]])
+    # nothing left to score: NaN, which summaries leave out
+    assert np.isnan(ade(truth, mix, step_mask(t, 6, valid, future_only=True)))
+    # NLL over the same steps: the mean of the per-step values
+    per_step = 0.5 * ((truth[0] - means[0, 0]) ** 2).sum(-1) + math.log(2 * math.pi)
+    assert nll(truth, mix, future) == pytest.approx([per_step[2:].mean()])
+
+
+def test_best_of_n_takes_the_closest_sample():
+    from topotorch.evaluation.metrics import min_ade_n, min_fde_n
+
+    truth = np.zeros((1, 3, 2))
+    samples = np.zeros((3, 1, 3, 2))
+    samples[0, 0, :, 0] = [3.0, 3.0, 3.0]
+    samples[1, 0, :, 0] = [1.0, 2.0, 0.0]  # best on average, exact at the end
+    samples[2, 0, :, 0] = [2.0, 2.0, 2.0]
+    assert min_ade_n(truth, samples) == pytest.approx([1.0])
+    assert min_fde_n(truth, samples) == pytest.approx([0.0])
+    steps = np.array([False, True, True])
+    assert min_ade_n(truth, samples, steps) == pytest.approx([1.0])
+
+
+def _box_scene():
+    from topotorch.topology.scene import Obstacle, Scene
+
+    box = np.array([[4.0, 4.0], [6.0, 4.0], [6.0, 6.0], [4.0, 6.0]])
+    return Scene(boundary=np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]),
+                 obstacles=[Obstacle(polygon=box)])
+
+
+def test_obstacle_cut_on_hand_made_paths():
+    from topotorch.evaluation.metrics import cuts_obstacle
+
+    scene = _box_scene()
+    around = np.array([[1.0, 5.0], [1.0, 8.0], [9.0, 8.0], [9.0, 5.0]])  # goes round
+    through = np.array([[1.0, 5.0], [3.0, 5.0], [7.0, 5.0], [9.0, 5.0]])  # jumps across
+    inside = np.array([[1.0, 5.0], [3.0, 5.0], [5.0, 5.0], [9.0, 5.0]])  # a point inside
+    corner = np.array([[1.0, 1.0], [3.0, 3.0], [7.0, 7.0], [9.0, 9.0]])  # the diagonal
+    paths = np.stack([around, through, inside, corner])
+    assert cuts_obstacle(paths, scene).tolist() == [False, True, True, True]
+    # only the scored (future) part counts, with the step into it: leaving the box from
+    # step 2 to step 3 still crosses its edge
+    late = np.array([False, False, False, True])
+    assert cuts_obstacle(paths, scene, late).tolist() == [False, False, True, False]
+    from_two = np.array([False, False, True, True])
+    assert cuts_obstacle(paths, scene, from_two).tolist() == [False, True, True, True]
+    # samples axis in front
+    assert cuts_obstacle(np.stack([paths, paths[::-1]]), scene).shape == (2, 4)
+
+
+def test_class_accuracy_on_hand_made_paths():
+    from topotorch.evaluation.metrics import class_accuracy
+    from topotorch.topology.signature import signature
+
+    scene = _box_scene()
+    above = np.array([[1.0, 8.0], [5.0, 8.0], [9.0, 8.0]])
+    below = np.array([[1.0, 2.0], [5.0, 2.0], [9.0, 2.0]])
+    w_above, w_below = signature(above, scene), signature(below, scene)
+    assert w_above != w_below
+    got = class_accuracy(np.stack([above, below]), [w_above, w_above], scene)
+    assert got.tolist() == [True, False]
+    samples = np.stack([np.stack([above, below]), np.stack([below, below])])
+    assert class_accuracy(samples, [w_above, w_below], scene).tolist() == [
+        [True, True], [False, True]]

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
@@ -58,19 +59,27 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     cfg = compose_train(tiny(highlevel, lowlevel))
     value = train(cfg, output_dir=tmp_path)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert value == metrics["methods"]["ours"]["ade"]["50%"]
+    # sweepers receive the validation figure; the test split is scored once, beside it
+    assert value == metrics["validation"]["methods"]["ours"]["ade"]["50%"]
+    assert metrics["scored_on"] == "test" and metrics["validation"]["scored_on"] == "validation"
+    assert metrics["splits"] == {"train": 108, "val": 12, "test": 30}
     assert metrics["n_components"]["ours"] == metrics["n_components"]["naive"]
-    for method in ("ours", "naive"):
-        for name in ("ade", "amd", "kld", "nll"):
+    assert metrics["baselines"] == ["naive", "constant_velocity"]
+    for method in ("ours", "naive", "constant_velocity"):
+        for name in ("ade", "amd", "nll", "min_ade_n", "obstacle_cut", "class_accuracy"):
             assert set(metrics["methods"][method][name]) == {"25%", "50%", "75%"}
+    for b in ("naive", "constant_velocity"):
+        c = metrics["paired"][b]["ade"]["50%"]
+        assert c["n"] == 30 and c["ci"][0] <= c["improvement"] <= c["ci"][1]
     assert json.loads((tmp_path / "status.json").read_text())["status"] == "completed"
     rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
-    assert rows[0].startswith("t,fraction,method,ade_median")
-    assert len(rows) == 1 + 2 * 4  # header + (ours, naive) x 4 horizons
+    assert rows[0].startswith("t,label,fraction,method,protocol,ade_median")
+    assert len(rows) == 1 + 3 * 4  # header + (ours, naive, constant velocity) x 4 horizons
     model = topotorch.load(tmp_path / "model.pt")
     assert type(model.highlevel).__name__ == cfg.highlevel._target_.rsplit(".", 1)[1]
     assert type(model.lowlevel).__name__ == cfg.lowlevel._target_.rsplit(".", 1)[1]
-    assert type(model.baseline.expert).__name__ == "NaiveGMM"
+    assert type(model.baselines["naive"].expert).__name__ == "NaiveGMM"
+    assert type(model.baselines["constant_velocity"].expert).__name__ == "ConstantVelocity"
 
 
 def test_figures_are_written(tmp_path):
@@ -110,7 +119,67 @@ def test_evaluate_on_another_dataset(tmp_path):
                             "dataset.n=60", "dataset.n_steps=20", "evaluation.progress=false",
                             "evaluation.figures=false", "evaluation.step_fraction=0.5"])
     evaluate(cfg, output_dir=ev)
-    assert json.loads((ev / "metrics.json").read_text())["n_test"] == 12
+    assert json.loads((ev / "metrics.json").read_text())["splits"]["test"] == 12
+
+
+def test_nothing_is_chosen_on_test(tmp_path, monkeypatch):
+    """Poison the test split: every choice (auto covariance, early stopping, the
+    optimized metric, the validation figures) must stay exactly where it was."""
+    from topotorch.data.trajectories import TrajectorySet
+    from topotorch.pipeline import run
+
+    overrides = tiny("autoregressive", "gmm", "lowlevel.covariance=auto")
+    clean = tmp_path / "clean"
+    value = train(compose_train(overrides), output_dir=clean)
+    original = run._build_dataset
+
+    def poisoned(node):
+        data = original(node)
+        rng = np.random.default_rng(1)
+        t = data.test
+        data.test = TrajectorySet(t.trajectories[::-1] + rng.normal(0, 3.0, t.trajectories.shape),
+                                  list(reversed(t.words)), t.scene, ids=list(reversed(t.ids)))
+        return data
+
+    monkeypatch.setattr(run, "_build_dataset", poisoned)
+    dirty = tmp_path / "dirty"
+    assert train(compose_train(overrides), output_dir=dirty) == value
+    a, b = (json.loads((d / "metrics.json").read_text()) for d in (clean, dirty))
+    assert a["validation"] == b["validation"]
+    assert a["methods"]["ours"]["ade"] != b["methods"]["ours"]["ade"]  # the poison did land
+    ma, mb = topotorch.load(clean / "model.pt"), topotorch.load(dirty / "model.pt")
+    assert ma.lowlevel.covariance_ == mb.lowlevel.covariance_
+    assert ma.highlevel.n_epochs_ == mb.highlevel.n_epochs_
+
+
+def test_cross_validation_tests_every_track_once(tmp_path):
+    cfg = compose_train(tiny("vomp", "gmm", "dataset.n=60", "evaluation.cv_folds=3"))
+    train(cfg, output_dir=tmp_path)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["cv_folds"] == 3 and metrics["splits"]["test"] == 60
+    assert sum(f["test"] for f in metrics["folds"]) == 60
+    assert all(n == 60 for n in metrics["n_scored"]["ours"].values())
+    assert metrics["paired"]["naive"]["ade"]["50%"]["n"] == 60
+    rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
+    assert len(rows) == 1 + 3 * 4
+    for i in range(3):  # every fold's model is kept
+        model = topotorch.load(tmp_path / "folds" / str(i) / "model.pt")
+        assert model.meta["fold"] == i
+
+
+def test_future_protocol_at_absolute_horizons(tmp_path):
+    paper, future = tmp_path / "paper", tmp_path / "future"
+    common = ["evaluation.t_obs=[8,12]"]
+    train(compose_train(tiny("vomp", "gmm", *common)), output_dir=paper)
+    train(compose_train(tiny("vomp", "gmm", *common, "evaluation.protocol=future")),
+          output_dir=future)
+    p, f = (json.loads((d / "metrics.json").read_text()) for d in (paper, future))
+    assert list(f["horizons"]) == ["t=8", "t=12"] and f["protocol"] == "future"
+    # the future-only errors leave out the well-predicted observed steps: larger
+    for label in ("t=8", "t=12"):
+        assert f["methods"]["ours"]["ade"][label] > p["methods"]["ours"]["ade"][label]
+        assert f["methods"]["ours"]["fde"][label] == p["methods"]["ours"]["fde"][label]
+        assert f["methods"]["ours"]["amd"][label] == p["methods"]["ours"]["amd"][label]
 
 
 @pytest.mark.parametrize(
@@ -150,8 +219,8 @@ def test_multirun_writes_results(tmp_path, launcher):
     proc = _run(["train.py", "-m", "highlevel=vomp,ngram", *SWEEP_TINY,
                  f"hydra/launcher={launcher}", f"hydra.sweep.dir={sweep}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    results = (sweep / "results.csv").read_text().splitlines()
-    assert len(results) == 3, results  # header + one row per run
+    runs = (sweep / "runs.csv").read_text().splitlines()
+    assert len(runs) == 3, runs  # header + one row per run
     md = (sweep / "results.md").read_text()
     assert "highlevel=vomp" in md and "highlevel=ngram" in md
     assert (sweep / "results.png").stat().st_size > 5_000
@@ -180,5 +249,5 @@ def test_own_recordings_as_csv_and_scene_run_end_to_end(tmp_path):
                          f"dataset.scene={tmp_path / 'scene.yaml'}", "dataset.n_steps=20"])
     train(cfg, output_dir=tmp_path / "run")
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
-    assert metrics["n_train"] + metrics["n_test"] > 60
+    assert sum(metrics["splits"].values()) > 60
     assert metrics["n_classes"] == 3

@@ -70,32 +70,79 @@ def plot_dataset(data, path=None, title: str = "", max_per_class: int = 200):
 
 
 # --------------------------------------------------------------------------- results
-METHOD_STYLE = {"ours": ("tab:green", "topology-informed"), "naive": ("tab:red", "naive GMM")}
+METHOD_STYLE = {"ours": ("tab:green", "topology-informed"), "naive": ("tab:red", "naive GMM"),
+                "constant_velocity": ("tab:purple", "constant velocity")}
 
 
-def plot_horizon_metrics(result, path=None, metrics=("ade", "amd", "kld"), title: str = ""):
-    """The paper's Fig. 6: medians (markers) and 25-75% bars over the observed horizon."""
-    fig, axes = plt.subplots(len(metrics), 1, figsize=(6, 2.3 * len(metrics)), sharex=True)
-    axes = np.atleast_1d(axes)
+def _style(method: str) -> tuple:
+    return METHOD_STYLE.get(method, ("tab:blue", method))
+
+
+def plot_horizon_metrics(result, path=None, metrics=("ade", "amd", "kld"), title: str = "",
+                         curves=None):
+    """Fig. 6 style, honest: per metric, the medians of every method (markers, 25-75% bars)
+    beside the paired improvement of ours over each baseline with its 95% CI band.
+
+    ``curves`` is :meth:`EvaluationResult.curves` ({baseline: {metric: [H comparisons]}});
+    without it only the medians are drawn.
+    """
+    from topotorch.evaluation.horizons import CONTINUOUS_METRICS
+
+    cols = 2 if curves else 1
+    fig, axes = plt.subplots(len(metrics), cols, figsize=(5.5 * cols, 2.4 * len(metrics)),
+                             sharex=True, squeeze=False)
     x = result.fractions * 100
-    offsets = {"ours": 0.6, "naive": -0.6}
-    for ax, name in zip(axes, metrics, strict=True):
-        for method, values in result.methods.items():
-            color, label = METHOD_STYLE.get(method, ("tab:blue", method))
-            q25, q50, q75 = np.quantile(values[name], [0.25, 0.5, 0.75], axis=0)
-            xm = x + offsets.get(method, 0.0)
-            ax.errorbar(xm, q50, yerr=[q50 - q25, q75 - q50], fmt="o", ms=3, capsize=2,
+    methods = list(result.methods)
+    spread = 1.2 / max(len(methods), 1)
+    for r, name in enumerate(metrics):
+        ax = axes[r, 0]
+        for i, method in enumerate(methods):
+            values = result.methods[method].get(name)
+            if values is None:
+                continue
+            color, label = _style(method)
+            q = np.full((3, values.shape[1]), np.nan)
+            for j in range(values.shape[1]):
+                v = values[:, j][np.isfinite(values[:, j])]
+                if v.size:
+                    q[:, j] = (np.quantile(v, [0.25, 0.5, 0.75]) if name in CONTINUOUS_METRICS
+                               else v.mean())
+            xm = x + (i - (len(methods) - 1) / 2) * spread
+            ax.errorbar(xm, q[1], yerr=[q[1] - q[0], q[2] - q[1]], fmt="o", ms=3, capsize=2,
                         color=color, label=label)
         ax.set_ylabel(name.upper())
-        if name in ("amd", "amd_sqrt", "nll") and all(
-            (v[name] > 0).all() for v in result.methods.values()
-        ):
+        finite = [v[name][np.isfinite(v[name])] for v in result.methods.values() if name in v]
+        if name in ("amd", "amd_sqrt") and all(f.size and (f > 0).all() for f in finite):
             ax.set_yscale("log")  # early horizons dwarf the rest
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[-1].set_xlabel("observed horizon (% of T)")
+        if curves:
+            ax = axes[r, 1]
+            for b, per_metric in curves.items():
+                comps = per_metric.get(name)
+                if not comps:
+                    continue
+                color, label = _style(b)
+                imp = np.array([100 * c.improvement for c in comps])
+                lo = np.array([100 * c.ci[0] for c in comps])
+                hi = np.array([100 * c.ci[1] for c in comps])
+                ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
+                ax.plot(x, imp, "o-", ms=3, color=color, label=f"vs {label}")
+            ax.axhline(0.0, color="black", lw=0.8)
+            ax.set_ylabel(f"{name.upper()} improvement (%)")
+            lims = ax.get_ylim()
+            ax.set_ylim(max(lims[0], -200), min(lims[1], 105))  # one bad horizon, readable rest
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    axes[0, 0].set_title("medians, 25-75% over tracks", fontsize=9)
+    if curves:
+        axes[0, 1].legend(fontsize=7)
+        axes[0, 1].set_title("paired improvement of ours, 95% CI (band)", fontsize=9)
+    label = ("observed points t" if getattr(result, "absolute", False)
+             else "observed horizon (% of T)")
+    for ax in axes[-1]:
+        ax.set_xlabel(label)
     if title:
-        axes[0].set_title(title)
+        fig.suptitle(f"{title} ({getattr(result, 'protocol', 'paper')} protocol)", fontsize=10)
     if path is not None:
         save(fig, path)
     return fig
@@ -140,7 +187,7 @@ def plot_snapshots(scene, truth, mixtures_by_method: dict, horizons, path=None,
             ax.plot(truth[:t, 0], truth[:t, 1], "k-", lw=1.6)
             ax.set_xticks([])
             ax.set_yticks([])
-            label = METHOD_STYLE.get(method, (None, method))[1]
+            label = _style(method)[1]
             ax.set_title(f"{label}, t={t}", fontsize=8)
     if title:
         fig.suptitle(title)
@@ -150,20 +197,29 @@ def plot_snapshots(scene, truth, mixtures_by_method: dict, horizons, path=None,
 
 
 def plot_class_probabilities(probs: np.ndarray, candidates, path=None, title: str = "",
-                             truth=None, max_classes: int = 8):
-    """Fig. 4 style: P(h | p_t) of each candidate over the observed horizon t."""
-    fig, ax = plt.subplots(figsize=(6, 3))
+                             truth=None, max_classes: int = 8, posterior=None):
+    """Fig. 4 style: P(h | p_t) of each candidate over the observed horizon t and, with
+    ``posterior`` (T, C), the class weights given the observed points as well."""
+    panels = 2 if posterior is not None else 1
+    fig, axes = plt.subplots(panels, 1, figsize=(6, 2.8 * panels), sharex=True, squeeze=False)
     t = np.arange(1, len(probs) + 1)
-    top = np.argsort(-probs.max(axis=0))[:max_classes]
-    for i in top:
-        lw = 2.5 if truth is not None and candidates[i] == truth else 1.2
-        ax.plot(t, probs[:, i], lw=lw, label=word_label(candidates[i]))
-    ax.set_xlabel("observed points t")
-    ax.set_ylabel("P(h | p_t)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title(title or (f"class probabilities (true class {word_label(truth)})"
-                           if truth is not None else "class probabilities"))
+    score = probs.max(axis=0) if posterior is None else np.maximum(probs.max(0),
+                                                                   posterior.max(0))
+    top = np.argsort(-score)[:max_classes]
+    colors = class_colors(list(candidates))
+    for ax, values, ylabel in zip(axes[:, 0], [probs, posterior],
+                                  ["P(h | p_t)", "P(h | p_t, Y_1:t)"], strict=False):
+        for i in top:
+            lw = 2.5 if truth is not None and candidates[i] == truth else 1.2
+            ax.plot(t, values[:, i], lw=lw, color=colors[candidates[i]],
+                    label=word_label(candidates[i]))
+        ax.set_ylabel(ylabel)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=2)
+    axes[-1, 0].set_xlabel("observed points t")
+    axes[0, 0].set_title(title or (f"class probabilities (true class {word_label(truth)})"
+                                   if truth is not None else "class probabilities"))
     if path is not None:
         save(fig, path)
     return fig

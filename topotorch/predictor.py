@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import inspect
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -36,6 +37,26 @@ def _check_queries(Y: np.ndarray, t_obs: int, n_steps: int) -> np.ndarray:
     return Y
 
 
+def _supported(fn, **kwargs) -> dict:
+    """The keyword arguments ``fn`` accepts (a third-party component may predate them)."""
+    params = inspect.signature(fn).parameters
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        return kwargs
+    return {k: v for k, v in kwargs.items() if k in params}
+
+
+def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = None):
+    """Fit a low-level expert on ``data``; choices it makes use ``validation``."""
+    has_val = validation is not None and len(validation) > 0
+    extra = _supported(
+        expert.fit,
+        X_val=validation.trajectories if has_val else None,
+        words_val=list(validation.words) if has_val else None,
+        valid=data.valid,
+    )
+    return expert.fit(data.trajectories, data.words, **extra)
+
+
 class TopologyInformedPredictor:
     """The paper's model: P(X | p, Y_obs) = sum_h P(h | p) P(X | h, Y_obs).
 
@@ -47,10 +68,16 @@ class TopologyInformedPredictor:
         self.highlevel = highlevel
         self.lowlevel = lowlevel
 
-    def fit(self, data: TrajectorySet) -> TopologyInformedPredictor:
+    def fit(self, data: TrajectorySet,
+            validation: TrajectorySet | None = None) -> TopologyInformedPredictor:
+        """Fit both levels on ``data``; whatever they choose (structures, early stopping)
+        is chosen on ``validation`` when it is given and not empty."""
         self.scene_ = data.scene
-        self.highlevel.fit(data.words, alphabet=data.scene.alphabet)
-        self.lowlevel.fit(data.trajectories, data.words)
+        has_val = validation is not None and len(validation) > 0
+        extra = _supported(self.highlevel.fit,
+                           validation_words=list(validation.words) if has_val else None)
+        self.highlevel.fit(data.words, alphabet=data.scene.alphabet, **extra)
+        fit_expert(self.lowlevel, data, validation)
         self.n_steps_ = data.n_steps
         return self
 
@@ -84,8 +111,10 @@ class TopologyInformedPredictor:
         return self.lowlevel.posterior(Y, t_obs, probs, candidates=self.candidates_)
 
     # --------------------------------------------------------------- storage
-    def save(self, path: str | os.PathLike, baseline=None, meta: dict | None = None) -> None:
-        """One file with both levels, the scene, an optional baseline and metadata."""
+    def save(self, path: str | os.PathLike, baselines: Mapping | None = None,
+             meta: dict | None = None) -> None:
+        """One file with both levels, the scene, the baselines by name and metadata."""
+        baselines = dict(baselines or {})
         save_file(
             path,
             "TopologyInformedPredictor",
@@ -94,7 +123,7 @@ class TopologyInformedPredictor:
                 "n_steps": int(self.n_steps_),
                 "highlevel": self.highlevel,
                 "lowlevel": self.lowlevel,
-                "baseline": None if baseline is None else baseline.expert,
+                "baselines": {name: b.expert for name, b in baselines.items()},
                 "meta": meta or {},
             },
         )
@@ -114,23 +143,28 @@ class TopologyInformedPredictor:
         except (SceneError, TypeError, ValueError) as err:
             raise ModelFileError(f"{path}: bad scene or n_steps: {err}") from None
         model.meta = data.get("meta", {})
-        model.baseline = None
-        if data.get("baseline") is not None:
-            model.baseline = NaivePredictor(data["baseline"])
-            model.baseline.scene_, model.baseline.n_steps_ = model.scene_, model.n_steps_
+        experts = dict(data.get("baselines") or {})
+        if data.get("baseline") is not None:  # files of format 1 hold one naive baseline
+            experts.setdefault("naive", data["baseline"])
+        model.baselines = {}
+        for name, expert in experts.items():
+            b = NaivePredictor(expert)
+            b.scene_, b.n_steps_ = model.scene_, model.n_steps_
+            model.baselines[name] = b
         return model
 
 
 class NaivePredictor:
-    """The paper's baseline: one mixture over all trajectories, no topology."""
+    """A baseline without topology around one expert: the paper's naive GMM, or constant
+    velocity."""
 
     def __init__(self, expert):
         self.expert = expert
 
-    def fit(self, data: TrajectorySet) -> NaivePredictor:
+    def fit(self, data: TrajectorySet, validation: TrajectorySet | None = None) -> NaivePredictor:
         self.scene_ = data.scene
         self.n_steps_ = data.n_steps
-        self.expert.fit(data.trajectories, data.words)
+        fit_expert(self.expert, data, validation)
         return self
 
     def posterior(self, Y: np.ndarray, t_obs: int) -> TrajectoryMixture:

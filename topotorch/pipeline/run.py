@@ -6,14 +6,21 @@ import logging
 import time
 from pathlib import Path
 
+import numpy as np
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from topotorch import plots
 from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError
-from topotorch.evaluation import HEADLINE_METRICS, EvaluationResult, horizon_grid
-from topotorch.evaluation import evaluate as evaluate_models
+from topotorch.evaluation.horizons import (
+    HEADLINE_METRICS,
+    PROTOCOLS,
+    EvaluationResult,
+    horizon_grid,
+)
+from topotorch.evaluation.horizons import evaluate as evaluate_models
+from topotorch.evaluation.stats import PairedComparison, format_comparison, format_number
 from topotorch.pipeline.outputs import (
     RunStatus,
     is_completed,
@@ -69,87 +76,237 @@ def _build_component(node, progress: bool):
     return instantiate(node, _convert_="all", **extra)
 
 
-def _build_baseline(cfg: DictConfig, lowlevel) -> NaivePredictor:
-    """The paper's naive GMM with as many components as the fitted expert."""
+def _baseline_nodes(cfg: DictConfig) -> dict:
+    """name -> config node of every baseline (``baseline`` is a mapping of them)."""
+    node = cfg.get("baseline")
+    if node is None:
+        return {}
+    if "_target_" in node:  # a single baseline node (configs written before the list)
+        return {"naive": node}
+    return {str(name): sub for name, sub in node.items() if sub is not None}
+
+
+def _build_baselines(cfg: DictConfig, lowlevel) -> dict[str, NaivePredictor]:
+    """Every baseline; the paper's naive GMM gets as many components as the fitted expert."""
     from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 
-    if isinstance(lowlevel, ClassGMM) and cfg.baseline._target_.endswith("NaiveGMM"):
-        expert = NaiveGMM.matching(lowlevel, random_state=cfg.seed)
-    else:
-        expert = instantiate(cfg.baseline, n_components=int(lowlevel.n_components_))
-    return NaivePredictor(expert)
+    out = {}
+    for name, node in _baseline_nodes(cfg).items():
+        target = str(node.get("_target_", ""))
+        if target.endswith("NaiveGMM"):
+            if isinstance(lowlevel, ClassGMM):
+                expert = NaiveGMM.matching(lowlevel, random_state=cfg.seed)
+            else:
+                expert = instantiate(node, n_components=int(lowlevel.n_components_))
+        else:
+            expert = instantiate(node, _convert_="all")
+        out[name] = NaivePredictor(expert)
+    return out
 
 
 def _select(summary: dict, dotted: str) -> float:
-    node = summary
+    """The value at a dotted path of metrics.json. A horizon label like ``50%`` that the
+    grid does not hold exactly reads the summary horizon nearest that fraction of T."""
+    node, walked, grid = summary, [], None
     for part in dotted.split("."):
+        if isinstance(node, dict) and "horizons" in node and "n_steps" in node:
+            grid = node  # the section whose horizons the labels below refer to
+        if (isinstance(node, dict) and part not in node and part.endswith("%") and grid
+                and any(k in grid["horizons"] for k in node)):
+            want = float(part[:-1]) / 100.0
+            labels = [k for k in node if k in grid["horizons"]]
+            near = min(labels, key=lambda k: abs(grid["horizons"][k] / grid["n_steps"] - want))
+            log.debug("optimized_metric: %s read at %s", part, near)
+            part = near
         if not isinstance(node, dict) or part not in node:
-            raise ConfigError(f"optimized_metric {dotted!r}: no {part!r} in metrics.json "
+            raise ConfigError(f"optimized_metric {dotted!r}: no {part!r} in metrics.json at "
+                              f"{'.'.join(walked) or 'the top'} "
                               f"(have {sorted(node) if isinstance(node, dict) else node})")
         node = node[part]
+        walked.append(part)
+    if node is None:
+        return float("nan")
     return float(node)
 
 
-def _log_summary(summary: dict) -> None:
+def _log_summary(summary: dict, split: str) -> None:
+    """Medians and, per baseline, the paired improvement with its CI, one line each."""
+    methods = summary["methods"]
     for name in HEADLINE_METRICS:
-        parts = []
-        for key, value in summary["methods"]["ours"][name].items():
-            naive = summary["methods"].get("naive", {}).get(name, {}).get(key)
-            imp = summary["improvement"].get(name, {}).get(key)
-            parts.append(f"{key}: {value:.3f}" + (f" vs {naive:.3f} ({100 * imp:+.1f}%)"
-                                                  if naive is not None else ""))
-        log.info("%s median, ours vs naive: %s", name.upper(), "; ".join(parts))
+        for label in summary["horizons"]:
+            meds = ", ".join(f"{m} {format_number(methods[m][name][label])}"
+                             for m in methods if methods[m].get(name, {}).get(label) is not None)
+            log.info("[%s] %s %s medians: %s", split, name.upper(), label, meds)
+            for b, per_metric in summary.get("paired", {}).items():
+                c = per_metric.get(name, {}).get(label)
+                if c is not None:
+                    log.info("[%s] %s", split, format_comparison(
+                        name, label, PairedComparison(**{**c, "ci": tuple(c["ci"]),
+                                                         "median_diff_ci": tuple(
+                                                             c["median_diff_ci"])}), b))
 
 
-def write_results(out: Path, model, baseline, data: DatasetSplits, result: EvaluationResult,
-                  cfg_eval, extra: dict | None = None) -> dict:
-    """metrics.json, metrics_by_horizon.csv and the figures."""
-    summary = result.summary()
-    summary["n_train"], summary["n_test"] = len(data.train), len(data.test)
+def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool):
+    """Ours and every baseline, fitted on ``train_set``, choosing on ``val_set``."""
+    model = TopologyInformedPredictor(_build_component(cfg.highlevel, progress),
+                                      _build_component(cfg.lowlevel, progress))
+    model.fit(train_set, val_set)
+    baselines = {name: b.fit(train_set, val_set)
+                 for name, b in _build_baselines(cfg, model.lowlevel).items()}
+    return model, baselines
+
+
+def _evaluate_split(cfg: DictConfig, fitted, tracks, progress: bool) -> EvaluationResult:
+    model, baselines = fitted
+    ev = cfg.evaluation
+    t_obs = ev.get("t_obs")
+    horizons = horizon_grid(tracks.n_steps, ev.step_fraction,
+                            None if t_obs is None else list(t_obs))
+    return evaluate_models(model, baselines, tracks, horizons, progress=progress, k=ev.k,
+                           protocol=ev.protocol, n_samples=int(ev.n_samples),
+                           seed=int(cfg.seed), absolute=t_obs is not None,
+                           topology=bool(ev.topology_metrics))
+
+
+def _model_meta(cfg: DictConfig, **extra) -> dict:
+    return {"config": OmegaConf.to_container(cfg, resolve=True), **extra}
+
+
+def write_results(out: Path, fitted, data: DatasetSplits, result: EvaluationResult,
+                  cfg_eval, validation: EvaluationResult | None = None, seed: int = 0,
+                  extra: dict | None = None, figures_data=None) -> dict:
+    """metrics.json, metrics_by_horizon.csv and the figures; returns metrics.json's content."""
+    model, baselines = fitted
+    n_boot = int(cfg_eval.n_resamples)
+    summary = {"scored_on": "test"}
+    summary.update(result.summary(n_resamples=n_boot, seed=seed))
     summary["n_components"] = {"ours": int(model.lowlevel.n_components_),
-                               "naive": int(baseline.expert.n_components_)}
+                               **{b: int(getattr(p.expert, "n_components_", 1))
+                                  for b, p in baselines.items()}}
     summary["n_classes"] = len(model.candidates_)
     summary.update(extra or {})
+    if validation is not None:
+        summary["validation"] = {"scored_on": "validation",
+                                 **validation.summary(n_resamples=n_boot, seed=seed)}
+    curves = result.curves(HEADLINE_METRICS, n_resamples=n_boot, seed=seed)
     write_json(out / "metrics.json", summary)
-    write_csv(out / "metrics_by_horizon.csv", result.by_horizon())
+    write_csv(out / "metrics_by_horizon.csv", result.by_horizon(curves))
     if cfg_eval.figures:
-        _write_figures(out, model, baseline, data, result, cfg_eval)
+        _write_figures(out, fitted, figures_data or data.test, result, curves, cfg_eval)
     return summary
 
 
-def _write_figures(out, model, baseline, data, result, cfg_eval) -> None:
-    test = data.test
+def _write_figures(out, fitted, test, result, curves, cfg_eval) -> None:
+    model, baselines = fitted
     name = test.scene.name or "scene"
-    plots.plot_horizon_metrics(result, out / "horizon_metrics.png",
-                               title=f"{name}: topology-informed vs naive GMM")
+    plots.plot_horizon_metrics(result, out / "horizon_metrics.png", curves=curves,
+                               title=f"{name}: topology-informed vs baselines")
     i = int(cfg_eval.snapshot_index) % len(test)
     truth = test.trajectories[i]
     T = test.n_steps
     ts = [max(1, min(T, int(round(f * T)))) for f in cfg_eval.snapshot_fractions]
     Y = truth[None]
-    mixtures = {"ours": [model.posterior(Y, t) for t in ts],
-                "naive": [baseline.posterior(Y, t) for t in ts]}
+    mixtures = {"ours": [model.posterior(Y, t) for t in ts]}
+    mixtures.update({b: [p.posterior(Y, t) for t in ts] for b, p in baselines.items()})
     plots.plot_snapshots(test.scene, truth, mixtures, ts, out / "snapshots.png",
                          classes=model.candidates_, title=f"test trajectory {test.ids[i]}")
+    j = _class_figure_track(test, model)
+    truth = test.trajectories[j]
     partials = partial_signatures(truth, test.scene)
     probs = model.class_probs(partials)
+    weights = np.stack([_class_weights(model, truth, t) for t in range(1, T + 1)])
     plots.plot_class_probabilities(probs, model.candidates_, out / "class_probabilities.png",
-                                   truth=test.words[i])
+                                   truth=test.words[j], posterior=weights,
+                                   title=f"test trajectory {test.ids[j]}, true class "
+                                         f"{plots.word_label(test.words[j])}")
 
 
-def _evaluate_and_report(out: Path, model, baseline, data: DatasetSplits, cfg: DictConfig,
+def _class_figure_track(test, model) -> int:
+    """A test track that crosses at least one ray (as the paper's Fig. 4), with a modelled
+    class; the first track when none does."""
+    known = set(model.candidates_)
+    for i, w in enumerate(test.words):
+        if len(w) and w in known:
+            return i
+    for i, w in enumerate(test.words):
+        if len(w):
+            return i
+    return 0
+
+
+def _class_weights(model, truth, t: int) -> np.ndarray:
+    """Posterior class weights given the first t points, over ``model.candidates_``."""
+    mix = model.posterior(truth[None], t)
+    per_class = np.exp(mix.class_log_probs()[0])
+    out = np.zeros(len(model.candidates_))
+    index = {w: c for c, w in enumerate(model.candidates_)}
+    for c, w in enumerate(mix.classes):
+        if w in index:
+            out[index[w]] = per_class[c]
+    return out
+
+
+def _evaluate_and_report(out: Path, fitted, data: DatasetSplits, cfg: DictConfig,
                          progress: bool, extra: dict | None = None) -> float:
-    """Evaluate ours and the baseline on the test split, write the results, return the metric."""
-    horizons = horizon_grid(data.test.n_steps, cfg.evaluation.step_fraction)
-    result = evaluate_models(model, baseline, data.test, horizons, progress=progress,
-                             k=cfg.evaluation.k)
-    summary = write_results(out, model, baseline, data, result, cfg.evaluation, extra=extra)
-    _log_summary(summary)
+    """Score validation (what sweeps choose on), then test once; write; return the metric."""
+    validation = None
+    if len(data.val):
+        validation = _evaluate_split(cfg, fitted, data.val, progress)
+    result = _evaluate_split(cfg, fitted, data.test, progress)
+    info = {"splits": data.sizes, "cv_folds": None, **(extra or {})}
+    summary = write_results(out, fitted, data, result, cfg.evaluation, validation,
+                            seed=int(cfg.seed), extra=info)
+    if "validation" in summary:
+        _log_summary(summary["validation"], "validation")
+    _log_summary(summary, "test")
+    return _select(summary, cfg.optimized_metric)
+
+
+def _cross_validate(out: Path, cfg: DictConfig, data: DatasetSplits, progress: bool) -> float:
+    """``evaluation.cv_folds=K``: K stratified folds; every track tested exactly once.
+
+    Each fold's model is kept, in ``folds/<i>/model.pt``.
+    """
+    from topotorch.data.splits import fold_splits
+    from topotorch.evaluation.crossval import cross_validate
+
+    k = int(cfg.evaluation.cv_folds)
+    pool = data.pooled()
+    ds = cfg.dataset
+    folds = fold_splits(pool, k, val_fraction=float(ds.get("val_fraction", 0.1)),
+                        n_val=ds.get("n_val"), seed=int(cfg.seed))
+    last = {}
+
+    def fit(fold, i):
+        fitted = _fit_all(cfg, fold.train, fold.val, progress)
+        last["fitted"] = fitted
+        return fitted
+
+    def keep(fitted, i):
+        if cfg.save_model:
+            model, baselines = fitted
+            model.save(out / "folds" / str(i) / MODEL_FILE, baselines=baselines,
+                       meta=_model_meta(cfg, fold=i, n_folds=k))
+
+    cv = cross_validate(folds, fit, lambda fitted, tracks: _evaluate_split(
+        cfg, fitted, tracks, progress), keep)
+    info = {"splits": {"train": sum(s["train"] for s in cv.sizes) // k,
+                       "val": sum(s["val"] for s in cv.sizes) // k, "test": len(pool)},
+            "cv_folds": k, "folds": cv.sizes,
+            "models": f"folds/<i>/{MODEL_FILE}, one per fold" if cfg.save_model else None}
+    by_id = {t: i for i, t in enumerate(pool.ids)}
+    tested = pool.subset([by_id[t] for t in cv.test.ids])
+    summary = write_results(out, last["fitted"], data, cv.test, cfg.evaluation, cv.validation,
+                            seed=int(cfg.seed), extra=info, figures_data=tested)
+    if "validation" in summary:
+        _log_summary(summary["validation"], "validation")
+    _log_summary(summary, f"test, {k}-fold")
     return _select(summary, cfg.optimized_metric)
 
 
 def train(cfg: DictConfig, output_dir=None) -> float:
-    """Fit both levels and the baseline, evaluate on the test split, write the run folder."""
+    """Fit ours and the baselines (choosing on validation), score the test split once, write
+    the run folder; with ``evaluation.cv_folds`` cross-validate instead."""
     out = _output_dir(output_dir)
     if cfg.skip_completed and is_completed(out):
         # a resumed sweep: this run finished before, keep its results
@@ -162,21 +319,26 @@ def train(cfg: DictConfig, output_dir=None) -> float:
     try:
         t0 = time.perf_counter()
         _seed_everything(cfg.seed)
+        if cfg.evaluation.protocol not in PROTOCOLS:
+            raise ConfigError(f"evaluation.protocol must be one of {PROTOCOLS}, "
+                              f"got {cfg.evaluation.protocol!r}")
         data = _build_dataset(cfg.dataset)
-        log.info("dataset: %d train, %d test, classes %s", len(data.train), len(data.test),
+        log.info("dataset: %d train, %d validation, %d test, classes %s", len(data.train),
+                 len(data.val), len(data.test),
                  {str(k): v for k, v in data.train.class_counts().items()})
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
-        model = TopologyInformedPredictor(_build_component(cfg.highlevel, progress),
-                                          _build_component(cfg.lowlevel, progress))
-        model.fit(data.train)
-        baseline = _build_baseline(cfg, model.lowlevel).fit(data.train)
-        fit_s = time.perf_counter() - t0
-        log.info("fitted in %.1f s: %d components (ours), %d (naive)", fit_s,
-                 model.lowlevel.n_components_, baseline.expert.n_components_)
-        if cfg.save_model:
-            model.save(out / MODEL_FILE, baseline=baseline,
-                       meta={"config": OmegaConf.to_container(cfg, resolve=True)})
-        value = _evaluate_and_report(out, model, baseline, data, cfg, progress)
+        if cfg.evaluation.get("cv_folds"):
+            value = _cross_validate(out, cfg, data, progress)
+            fit_s = time.perf_counter() - t0
+        else:
+            fitted = _fit_all(cfg, data.train, data.val, progress)
+            model, baselines = fitted
+            fit_s = time.perf_counter() - t0
+            log.info("fitted in %.1f s: %d components (ours); baselines %s", fit_s,
+                     model.lowlevel.n_components_, ", ".join(baselines) or "none")
+            if cfg.save_model:
+                model.save(out / MODEL_FILE, baselines=baselines, meta=_model_meta(cfg))
+            value = _evaluate_and_report(out, fitted, data, cfg, progress)
     except BaseException as err:
         remove_partial_files(out)
         status.fail(f"{type(err).__name__}: {err}")
@@ -194,8 +356,8 @@ def evaluate(cfg: DictConfig, output_dir=None) -> float:
         raise ConfigError("give exactly one of run_dir=<run folder> or model_path=<model file>")
     path = Path(cfg.model_path) if cfg.model_path else Path(cfg.run_dir) / MODEL_FILE
     model = TopologyInformedPredictor.load(path)
-    if model.baseline is None:
-        raise ConfigError(f"{path} holds no naive baseline to compare against")
+    if not model.baselines:
+        raise ConfigError(f"{path} holds no baseline to compare against")
     status = RunStatus(out)
     status.start()
     try:
@@ -210,7 +372,7 @@ def evaluate(cfg: DictConfig, output_dir=None) -> float:
             _seed_everything(cfg.seed)
         data = _build_dataset(node)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
-        value = _evaluate_and_report(out, model, model.baseline, data, cfg, progress,
+        value = _evaluate_and_report(out, (model, model.baselines), data, cfg, progress,
                                      extra={"model_path": str(path.resolve())})
     except BaseException as err:
         remove_partial_files(out)
@@ -218,5 +380,3 @@ def evaluate(cfg: DictConfig, output_dir=None) -> float:
         raise
     status.finish(optimized_metric=value)
     return value
-
-

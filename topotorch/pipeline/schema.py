@@ -36,7 +36,10 @@ COMPONENTS: dict[str, dict[str, str]] = {
         "gmm": "topotorch.lowlevel.gmm:ClassGMM",
         "mdn": "topotorch.lowlevel.mdn:ClassConditionedMDN",
     },
-    "baseline": {"naive_gmm": "topotorch.lowlevel.gmm:NaiveGMM"},
+    "baseline": {
+        "naive_gmm": "topotorch.lowlevel.gmm:NaiveGMM",
+        "constant_velocity": "topotorch.lowlevel.baselines:ConstantVelocity",
+    },
 }
 
 _SIMPLE = {"int": int, "float": float, "str": str, "bool": bool}
@@ -89,8 +92,14 @@ class TrainerConfig:
 
 @dataclasses.dataclass
 class EvaluationConfig:
-    step_fraction: float = 0.05
-    k: int = 5
+    protocol: str = "paper"  # paper: all T points | future: the unobserved steps only
+    step_fraction: float = 0.05  # horizons at every step_fraction of T ...
+    t_obs: Optional[list] = None  # noqa: UP045 - ... or these absolute observed counts
+    k: int = 5  # minADE_k / minFDE_k over the top-k components
+    n_samples: int = 20  # minADE_N / minFDE_N over N coherent samples (0: off)
+    n_resamples: int = 2000  # bootstrap resamples of the paired 95% CIs
+    cv_folds: Optional[int] = None  # noqa: UP045 - K-fold cross-validation instead of one split
+    topology_metrics: bool = True  # obstacle_cut and class_accuracy
     progress: bool = True
     figures: bool = True
     snapshot_index: int = 0
@@ -109,7 +118,7 @@ class TrainConfig:
     obs_noise: float = 0.1
     save_model: bool = True
     skip_completed: bool = True  # a rerun into a completed run folder keeps it (resumed sweeps)
-    optimized_metric: str = "methods.ours.ade.50%"
+    optimized_metric: str = "validation.methods.ours.ade.50%"
     name: str = "topotorch"
 
 
@@ -121,7 +130,7 @@ class EvaluateConfig:
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
     seed: int = 0
     obs_noise: float = 0.1
-    optimized_metric: str = "methods.ours.ade.50%"
+    optimized_metric: str = "validation.methods.ours.ade.50%"
 
 
 def register() -> None:

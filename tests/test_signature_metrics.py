@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from topotorch.highlevel import VOMP, signature_metrics
-from topotorch.highlevel.evaluation import FLOOR_PROBABILITY
+from topotorch.evaluation.signature_metrics import FLOOR_PROBABILITY, signature_metrics
+from topotorch.highlevel import VOMP
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,74 @@
+"""Paired bootstrap comparisons: coverage, ties, formatting."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from topotorch.evaluation.stats import (
+    format_comparison,
+    format_number,
+    format_percent,
+    paired_bootstrap,
+    paired_bootstrap_columns,
+)
+
+
+def test_ci_covers_the_true_median_difference_in_at_least_90_percent():
+    # paired data whose per-track difference has a known population median (0.3):
+    # baseline = ours + d, d ~ 0.3 + Laplace(0, 0.5) (median 0.3), ours heavy-tailed
+    true_median = 0.3
+    covered = 0
+    for rep in range(200):
+        rng = np.random.default_rng(rep)
+        ours = rng.gamma(2.0, 1.0, size=120)
+        d = true_median + rng.laplace(0.0, 0.5, size=120)
+        c = paired_bootstrap(ours + d, ours, n_resamples=1000, seed=rep)
+        lo, hi = c.median_diff_ci
+        covered += lo <= true_median <= hi
+    assert covered >= 180, covered
+
+
+def test_a_clear_improvement_is_not_a_tie_and_no_difference_is():
+    rng = np.random.default_rng(0)
+    base = rng.gamma(2.0, 1.0, size=300)
+    better = paired_bootstrap(base, 0.7 * base, seed=1)
+    assert not better.tie and better.ci[0] > 0
+    assert better.improvement == pytest.approx(0.3)
+    assert better.better_share == 1.0
+    noise = paired_bootstrap(base, base + rng.normal(0, 0.01, size=300), seed=1)
+    assert noise.tie and noise.ci[0] <= 0 <= noise.ci[1]
+
+
+def test_seeded_and_nan_pairs_left_out():
+    rng = np.random.default_rng(3)
+    a, b = rng.random(50), rng.random(50)
+    assert paired_bootstrap(a, b, seed=5) == paired_bootstrap(a, b, seed=5)
+    assert paired_bootstrap(a, b, seed=5) != paired_bootstrap(a, b, seed=6)
+    a[:10] = np.nan
+    c = paired_bootstrap(a, b, seed=5)
+    assert c.n == 40 and np.isfinite(c.ci).all()
+    empty = paired_bootstrap([np.nan], [1.0])
+    assert empty.n == 0 and empty.tie
+
+
+def test_columns_and_bad_shapes():
+    rng = np.random.default_rng(0)
+    base = rng.random((40, 3)) + 1
+    comps = paired_bootstrap_columns(base, base * np.array([1.0, 0.5, 2.0]), n_resamples=200)
+    assert [round(c.improvement, 6) for c in comps] == [0.0, 0.5, -1.0]
+    with pytest.raises(ValueError, match="shapes"):
+        paired_bootstrap([1.0, 2.0], [1.0])
+
+
+def test_small_numbers_keep_significant_digits():
+    assert format_number(0.000342) == "0.000342"
+    assert format_number(5.57e-07) == "5.57e-07"
+    assert format_number(3.4912) == "3.49"
+    assert format_number(0.0) == "0"
+    assert format_number(float("nan")) == "nan"
+    assert format_percent(0.061) == "+6.1%"
+    c = paired_bootstrap(np.full(20, 4e-7), np.full(20, 1e-7), n_resamples=50)
+    line = format_comparison("kld", "50%", c)
+    assert line.startswith("KLD 50%: +75.0% [+75.0, +75.0], ours better on 100%")
+    assert "1e-07 vs 4e-07" in line

@@ -1,0 +1,1 @@
+"""Evaluation: trajectory and signature metrics, the horizon driver, paired statistics, CV."""

@@ -1,0 +1,167 @@
+"""Paired comparisons over tracks: median differences and improvements with bootstrap CIs.
+
+Every comparison topotorch reports is paired: the same test track scored by a
+baseline and by ours. The per-track difference is ``baseline - ours`` (so a
+positive difference means ours is better for error-like metrics), and its
+uncertainty comes from resampling tracks with replacement (a seeded
+percentile bootstrap). An interval that contains zero is a tie, and is
+reported as one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+__all__ = [
+    "PairedComparison",
+    "format_comparison",
+    "format_number",
+    "format_percent",
+    "paired_bootstrap",
+    "paired_bootstrap_columns",
+]
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """One metric at one horizon: ours against one baseline, paired per track.
+
+    Attributes:
+        n: tracks scored by both (non-finite pairs, e.g. a fully masked future, are left out).
+        baseline_median, ours_median: the two medians.
+        improvement: (median(baseline) - median(ours)) / median(baseline), the paper's
+            relative improvement; 0 when both medians are 0.
+        ci: its 95% bootstrap interval (low, high).
+        median_diff: median over tracks of baseline - ours, in the metric's units.
+        median_diff_ci: its bootstrap interval.
+        better_share: share of tracks on which ours is strictly better.
+        tie: True when the improvement's interval contains 0.
+    """
+
+    n: int
+    baseline_median: float
+    ours_median: float
+    improvement: float
+    ci: tuple[float, float]
+    median_diff: float
+    median_diff_ci: tuple[float, float]
+    better_share: float
+    tie: bool
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["ci"], d["median_diff_ci"] = list(self.ci), list(self.median_diff_ci)
+        return d
+
+
+def _relative(base: np.ndarray, ours: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = (base - ours) / np.abs(base)
+    # both medians 0: no difference; a zero baseline with a worse ours: -inf is not
+    # informative, so it is clipped to -100% per unit, i.e. "ours worse by all of it"
+    rel = np.where((base == 0) & (ours == 0), 0.0, rel)
+    return np.where(np.isfinite(rel), rel, np.where(ours > base, -1.0, 1.0))
+
+
+def _nan_comparison() -> PairedComparison:
+    nan = float("nan")
+    return PairedComparison(0, nan, nan, nan, (nan, nan), nan, (nan, nan), nan, True)
+
+
+def paired_bootstrap(
+    baseline,
+    ours,
+    n_resamples: int = 2000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> PairedComparison:
+    """Compare per-track values of ``ours`` and ``baseline`` (both (N,), lower is better).
+
+    Pairs where either value is NaN or inf are left out (``n`` counts the rest).
+    The interval is the percentile bootstrap over ``n_resamples`` resamples of
+    the tracks, drawn from ``numpy.random.default_rng(seed)``.
+    """
+    base = np.asarray(baseline, dtype=np.float64).ravel()
+    mine = np.asarray(ours, dtype=np.float64).ravel()
+    if base.shape != mine.shape:
+        raise ValueError(f"paired values need equal shapes, got {base.shape} and {mine.shape}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if int(n_resamples) < 1:
+        raise ValueError(f"n_resamples must be >= 1, got {n_resamples}")
+    ok = np.isfinite(base) & np.isfinite(mine)
+    base, mine = base[ok], mine[ok]
+    n = len(base)
+    if n == 0:
+        return _nan_comparison()
+    diff = base - mine
+    idx = np.random.default_rng(seed).integers(0, n, size=(int(n_resamples), n))
+    mb = np.median(base[idx], axis=1)
+    mo = np.median(mine[idx], axis=1)
+    md = np.median(diff[idx], axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    q = [alpha, 1.0 - alpha]
+    rel_lo, rel_hi = np.quantile(_relative(mb, mo), q)
+    d_lo, d_hi = np.quantile(md, q)
+    base_med, ours_med = float(np.median(base)), float(np.median(mine))
+    improvement = float(_relative(np.array(base_med), np.array(ours_med)))
+    return PairedComparison(
+        n=int(n),
+        baseline_median=base_med,
+        ours_median=ours_med,
+        improvement=improvement,
+        ci=(float(rel_lo), float(rel_hi)),
+        median_diff=float(np.median(diff)),
+        median_diff_ci=(float(d_lo), float(d_hi)),
+        better_share=float(np.mean(mine < base)),
+        tie=bool(rel_lo <= 0.0 <= rel_hi),
+    )
+
+
+def paired_bootstrap_columns(
+    baseline, ours, n_resamples: int = 2000, seed: int = 0, confidence: float = 0.95
+) -> list[PairedComparison]:
+    """:func:`paired_bootstrap` of every column of (N, H) arrays (one seed for all columns)."""
+    base = np.asarray(baseline, dtype=np.float64)
+    mine = np.asarray(ours, dtype=np.float64)
+    if base.ndim != 2 or base.shape != mine.shape:
+        raise ValueError(f"need two (N, H) arrays of one shape, got {base.shape}, {mine.shape}")
+    return [
+        paired_bootstrap(base[:, j], mine[:, j], n_resamples, seed, confidence)
+        for j in range(base.shape[1])
+    ]
+
+
+def format_number(x: float, digits: int = 3) -> str:
+    """``digits`` significant digits: 0.000342, 5.57e-07, 3.49, 1.2e+04; 'nan' for NaN."""
+    if x is None or not math.isfinite(float(x)):
+        return "nan" if x is None or math.isnan(float(x)) else ("inf" if x > 0 else "-inf")
+    x = float(x)
+    if x == 0:
+        return "0"
+    return f"{x:.{digits}g}"
+
+
+def format_percent(f: float, digits: int = 1) -> str:
+    """A signed percentage of a fraction: 0.061 -> '+6.1%'."""
+    if f is None or not math.isfinite(float(f)):
+        return "n/a"
+    return f"{100.0 * float(f):+.{digits}f}%"
+
+
+def format_comparison(name: str, label: str, c: PairedComparison, baseline: str = "") -> str:
+    """One log line: ``ADE 50%: +6.1% [+2.3, +9.8], ours better on 58%`` (``tie`` if CI holds 0)."""
+    if c.n == 0:
+        return f"{name.upper()} {label}: no tracks to compare"
+    vs = f" vs {baseline}" if baseline else ""
+    lo, hi = c.ci
+    verdict = " (tie)" if c.tie else ""
+    return (
+        f"{name.upper()} {label}{vs}: {format_percent(c.improvement)} "
+        f"[{100 * lo:+.1f}, {100 * hi:+.1f}]{verdict}, ours better on "
+        f"{100 * c.better_share:.0f}% ({format_number(c.ours_median)} vs "
+        f"{format_number(c.baseline_median)}, n={c.n})"
+    )
