@@ -92,5 +92,5 @@ def test_interrupted_sweep_resumes_and_skips_finished_runs(tmp_path):
     runs = completed()
     assert len(runs) == 4
     assert all(_status(p)["updated"] == stamps[p] for p in first), "finished runs were rerun"
-    rows = (sweep / "results.csv").read_text().splitlines()
+    rows = (sweep / "runs.csv").read_text().splitlines()
     assert len(rows) == 5  # header + all four runs

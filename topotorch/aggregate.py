@@ -1,123 +1,545 @@
-"""Summarise a sweep folder: ``python -m topotorch.aggregate <sweep dir>``.
+"""Summarise a sweep folder: ``python -m topotorch.aggregate <sweep dir> [--at LABEL]``.
 
-Writes ``results.csv`` and ``results.md`` (a row per finished run: its
-overrides, seed, headline medians and improvement over the naive baseline) and
-``results.png`` (ADE, AMD and KLD over the horizon per combination, mean over seeds).
+Every finished run (``status.json`` says ``completed``) with a ``metrics.json``
+is read; runs are grouped into *combinations* by their Hydra overrides
+(``.hydra/overrides.yaml``) minus ``seed`` and ``hydra.*``. For each
+combination, metric and summary horizon the seeds are summarised as mean ± sd
+of the per-run medians (ours and every baseline), mean ± sd of the paired
+improvement ``(baseline - ours) / baseline`` over each baseline, the mean of
+its 95% CI bounds, and how many seeds have a CI above 0 (ours better), below 0
+(ours worse) or containing 0 (a tie).
+
+Writes, atomically, into the sweep folder:
+
+- ``results.md``: one table per headline metric at one horizon label (``--at``;
+  default the label whose observed steps are nearest 50% of ``n_steps``), with
+  ``≈`` on a combination whose mean improvement is within noise of the next one
+  in the ranking by that mean;
+- ``results.csv``: one row per combination x metric x horizon with the numbers;
+- ``runs.csv``: one row per finished run (folder, combination, seed);
+- ``results.png``: per combination the improvement over each baseline with its
+  band (mean CI bounds over seeds) and the seeds as points, one panel per
+  headline metric, over the summary horizons every run shares
+  (``aggregate(..., figure=False)`` skips it).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
-from collections import defaultdict
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from topotorch.errors import DataError
-from topotorch.evaluation import HEADLINE_METRICS
+from topotorch.evaluation.horizons import HEADLINE_METRICS
+from topotorch.evaluation.stats import format_number, format_percent
 from topotorch.pipeline.outputs import is_completed, write_csv, write_text
 
+__all__ = [
+    "CellSummary",
+    "Run",
+    "aggregate",
+    "combination_name",
+    "load_runs",
+    "main",
+    "nearest_half_label",
+    "render_markdown",
+    "summarise",
+]
 
-def _runs(sweep_dir: Path):
-    for metrics in sorted(sweep_dir.glob("**/metrics.json")):
-        run = metrics.parent
-        if not is_completed(run):
-            continue
-        overrides_file = run / ".hydra" / "overrides.yaml"
-        overrides = yaml.safe_load(overrides_file.read_text()) if overrides_file.exists() else []
-        yield run, overrides or [], json.loads(metrics.read_text())
+log = logging.getLogger(__name__)
+
+NOISE_MARK = "≈"
+_REQUIRED = ("n_steps", "horizons", "methods")
 
 
-def _combination(overrides: list[str]) -> str:
-    kept = [o for o in overrides if not o.startswith(("seed=", "hydra."))]
+# ---------------------------------------------------------------------- reading runs
+@dataclass
+class Run:
+    """One finished run: its folder (relative to the sweep), grouping and metrics.json."""
+
+    name: str
+    combination: str
+    seed: str
+    metrics: dict
+
+    @property
+    def baselines(self) -> list[str]:
+        names = self.metrics.get("baselines")
+        if names is None:
+            names = [k for k in self.metrics["methods"] if k != "ours"]
+        return list(names)
+
+    def fraction(self, label: str) -> float:
+        return float(self.metrics["horizons"][label]) / float(self.metrics["n_steps"])
+
+
+def _strip(override: str) -> str:
+    return override.lstrip("+~")
+
+
+def combination_name(overrides: Sequence[str]) -> str:
+    """The run's overrides without ``seed`` and ``hydra.*``, sorted; ``(defaults)`` if none."""
+    kept = [o for o in overrides if not _strip(o).startswith(("seed=", "hydra.", "hydra/"))]
     return " ".join(sorted(kept)) or "(defaults)"
 
 
-def aggregate(sweep_dir: str | Path, at: str = "50%") -> list[dict]:
-    """Write the sweep summary files; return the rows."""
+def _seed(overrides: Sequence[str]) -> str:
+    return next((_strip(o).split("=", 1)[1] for o in overrides
+                 if _strip(o).startswith("seed=")), "0")
+
+
+def _read_metrics(path: Path) -> dict:
+    try:
+        m = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise DataError(f"{path}: unreadable metrics.json ({err})") from None
+    if not isinstance(m, dict):
+        raise DataError(f"{path}: metrics.json is not a mapping")
+    missing = [k for k in _REQUIRED if k not in m]
+    if missing:
+        raise DataError(f"{path}: metrics.json lacks {missing} (written by an older topotorch?)")
+    if "ours" not in m["methods"]:
+        raise DataError(f"{path}: metrics.json has no 'ours' under 'methods'")
+    if not m["horizons"] or not float(m["n_steps"]) > 0:
+        raise DataError(f"{path}: metrics.json needs horizons and n_steps > 0")
+    return m
+
+
+def load_runs(sweep_dir: str | Path) -> list[Run]:
+    """Every completed run with a metrics.json under ``sweep_dir``, in folder order.
+
+    Runs whose status is not ``completed`` (still running, failed, interrupted) are
+    left out and counted in the log; a completed run with a malformed metrics.json
+    is a DataError naming the file.
+    """
     sweep_dir = Path(sweep_dir)
-    rows, curves = [], defaultdict(list)
-    for run, overrides, m in _runs(sweep_dir):
-        seed = next((o.split("=", 1)[1] for o in overrides if o.startswith("seed=")), "0")
-        row = {"run": str(run.relative_to(sweep_dir)), "combination": _combination(overrides),
-               "seed": seed}
-        for name in HEADLINE_METRICS:
-            for method in ("ours", "naive"):
-                row[f"{method}_{name}_{at}"] = m["methods"][method][name][at]
-            row[f"improvement_{name}_{at}"] = m["improvement"][name][at]
-        if "signature" in m:
-            row[f"sig_top1_{at}"] = m["signature"]["top1_accuracy"][at]
-        rows.append(row)
-        by_h = run / "metrics_by_horizon.csv"
-        if by_h.exists():
-            with open(by_h) as fh:
-                curves[row["combination"]].append(list(csv.DictReader(fh)))
-    if not rows:
-        raise DataError(f"no finished runs (completed, with metrics.json) in {sweep_dir}")
-    write_csv(sweep_dir / "results.csv", rows)
-    write_text(sweep_dir / "results.md", _markdown(rows, at))
-    _figure(curves, sweep_dir / "results.png")
-    return rows
+    runs, skipped = [], 0
+    for path in sorted(sweep_dir.glob("**/metrics.json")):
+        run = path.parent
+        if not is_completed(run):
+            skipped += 1
+            continue
+        overrides_file = run / ".hydra" / "overrides.yaml"
+        overrides = yaml.safe_load(overrides_file.read_text()) if overrides_file.exists() else []
+        overrides = [str(o) for o in overrides or []]
+        runs.append(Run(str(run.relative_to(sweep_dir)), combination_name(overrides),
+                        _seed(overrides), _read_metrics(path)))
+    if skipped:
+        log.info("aggregate: left out %d run(s) of %s that did not complete", skipped, sweep_dir)
+    return runs
 
 
-def _markdown(rows: list[dict], at: str) -> str:
-    groups = defaultdict(list)
-    for r in rows:
-        groups[r["combination"]].append(r)
-    head = ["combination", "seeds"]
-    for name in HEADLINE_METRICS:
-        head += [f"{name.upper()} ours", f"{name.upper()} naive", f"{name.upper()} impr."]
-    lines = [f"Medians at {at} of T, mean over seeds (improvement = (naive - ours) / naive).", "",
-             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+# ---------------------------------------------------------------------- horizon labels
+def nearest_half_label(horizons: dict[str, float], n_steps: float) -> str:
+    """The label whose observed steps ``t`` make ``t / n_steps`` nearest 0.5 (earlier on ties)."""
+    if not horizons:
+        raise DataError("no horizons to choose from")
+    return min(horizons, key=lambda k: (abs(float(horizons[k]) / float(n_steps) - 0.5),
+                                        float(horizons[k])))
+
+
+def _shared_labels(runs: Sequence[Run]) -> list[str]:
+    """Horizon labels every run has, ordered by their fraction of the first run's n_steps."""
+    shared = set(runs[0].metrics["horizons"])
+    for r in runs[1:]:
+        shared &= set(r.metrics["horizons"])
+    return sorted(shared, key=runs[0].fraction)
+
+
+# ---------------------------------------------------------------------- statistics
+def _mean_sd(values: Sequence[float]) -> tuple[float, float | None]:
+    """Mean and sample sd (ddof=1) over seeds; sd is None with one seed."""
+    a = np.asarray(values, dtype=np.float64)
+    if a.size == 0:
+        return math.nan, None
+    return float(a.mean()), (float(a.std(ddof=1)) if a.size > 1 else None)
+
+
+def _get(d, *keys):
+    for k in keys:
+        if not isinstance(d, dict) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
+def _as_float(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+@dataclass
+class Comparison:
+    """Ours against one baseline over the seeds of one combination, metric and horizon."""
+
+    mean: float
+    sd: float | None
+    ci_low: float  # mean over seeds of the CI bounds
+    ci_high: float
+    better: int  # seeds whose CI is above 0
+    worse: int  # seeds whose CI is below 0
+    tie: int  # seeds whose CI contains 0 (or has none)
+    seeds: list[float]  # the per-seed improvements
+    seed_cis: list[tuple[float, float]]
+    within_noise: bool = False  # of the next combination in the ranking by ``mean``
+
+
+@dataclass
+class CellSummary:
+    """One combination, metric and horizon label, summarised over its seeds."""
+
+    combination: str
+    metric: str
+    label: str
+    t: float
+    fraction: float
+    n_seeds: int
+    medians: dict[str, tuple[float, float | None]]  # method -> (mean, sd) of the medians
+    comparisons: dict[str, Comparison] = field(default_factory=dict)  # baseline -> ...
+
+
+def _comparison(runs: Sequence[Run], baseline: str, metric: str, label: str
+                ) -> Comparison | None:
+    """None when no run compares ours with ``baseline`` on this metric and label."""
+    if all(_get(r.metrics, "paired", baseline, metric, label) is None
+           and _get(r.metrics, "improvement", baseline, metric, label) is None for r in runs):
+        return None
+    imps, cis = [], []
+    for r in runs:
+        p = _get(r.metrics, "paired", baseline, metric, label)
+        if isinstance(p, dict):
+            imps.append(_as_float(p.get("improvement")))
+            ci = p.get("ci") or (None, None)
+            cis.append((_as_float(ci[0]), _as_float(ci[1])))
+        else:  # no paired record: the improvement alone, without an interval
+            imps.append(_as_float(_get(r.metrics, "improvement", baseline, metric, label)))
+            cis.append((math.nan, math.nan))
+    mean, sd = _mean_sd(imps)
+    lows = np.array([c[0] for c in cis])
+    highs = np.array([c[1] for c in cis])
+    better = int(np.sum(lows > 0))
+    worse = int(np.sum(highs < 0))
+    return Comparison(mean, sd, float(lows.mean()), float(highs.mean()), better, worse,
+                      len(runs) - better - worse, imps, cis)
+
+
+def _metrics_of(runs: Sequence[Run]) -> list[str]:
+    shared = set(runs[0].metrics["methods"]["ours"])
+    for r in runs[1:]:
+        shared &= set(r.metrics["methods"]["ours"])
+    first = [m for m in HEADLINE_METRICS if m in shared]
+    return first + sorted(shared - set(first))
+
+
+def _baselines_of(runs: Sequence[Run]) -> list[str]:
+    names = runs[0].baselines
+    return [b for b in names if all(b in r.baselines for r in runs)]
+
+
+def _mark_noise(cells: list[CellSummary]) -> None:
+    """Set ``within_noise`` on each comparison that is within noise of the next-ranked one.
+
+    Cells of one metric and horizon, ranked per baseline by mean improvement (best
+    first); a cell is within noise of the next when the difference of the means is
+    below sqrt(sd_a^2 + sd_b^2) (or zero), or, when either has a single seed, when
+    their mean CIs overlap.
+    """
+    baselines = {b for c in cells for b in c.comparisons}
+    for b in baselines:
+        ranked = sorted((c.comparisons[b] for c in cells
+                         if b in c.comparisons and math.isfinite(c.comparisons[b].mean)),
+                        key=lambda x: -x.mean)
+        for a, nxt in zip(ranked, ranked[1:], strict=False):
+            if a.sd is not None and nxt.sd is not None:
+                diff = a.mean - nxt.mean
+                a.within_noise = diff == 0 or diff < math.hypot(a.sd, nxt.sd)
+            else:
+                a.within_noise = a.ci_low <= nxt.ci_high and nxt.ci_low <= a.ci_high
+
+
+def summarise(runs: Sequence[Run]) -> list[CellSummary]:
+    """Summaries over seeds for every combination x metric x shared horizon label.
+
+    Metrics and baselines are those every run of a combination has; horizons are
+    the labels every run of the combination has. ``within_noise`` compares
+    combinations at the same metric and label.
+    """
+    groups: dict[str, list[Run]] = {}
+    for r in runs:
+        groups.setdefault(r.combination, []).append(r)
+    cells: list[CellSummary] = []
     for combo, rs in sorted(groups.items()):
-        cells = [combo, str(len(rs))]
-        for name in HEADLINE_METRICS:
-            ours = np.mean([r[f"ours_{name}_{at}"] for r in rs])
-            naive = np.mean([r[f"naive_{name}_{at}"] for r in rs])
-            imp = np.mean([r[f"improvement_{name}_{at}"] for r in rs])
-            cells += [f"{ours:.3f}", f"{naive:.3f}", f"{100 * imp:+.1f}%"]
-        lines.append("| " + " | ".join(cells) + " |")
+        baselines = _baselines_of(rs)
+        for metric in _metrics_of(rs):
+            for label in _shared_labels(rs):
+                medians = {}
+                for method in ["ours", *baselines]:
+                    values = [_get(r.metrics, "methods", method, metric, label) for r in rs]
+                    if method == "ours" or any(v is not None for v in values):
+                        medians[method] = _mean_sd([_as_float(v) for v in values])
+                cell = CellSummary(combo, metric, label, float(rs[0].metrics["horizons"][label]),
+                                   rs[0].fraction(label), len(rs), medians)
+                for b in baselines:
+                    comp = _comparison(rs, b, metric, label)
+                    if comp is not None:
+                        cell.comparisons[b] = comp
+                cells.append(cell)
+    by_key: dict[tuple[str, str], list[CellSummary]] = {}
+    for c in cells:
+        by_key.setdefault((c.metric, c.label), []).append(c)
+    for group in by_key.values():
+        _mark_noise(group)
+    return cells
+
+
+def _chosen_labels(runs: Sequence[Run], at: str | None) -> dict[str, str]:
+    """combination -> the table's horizon label (``at``, or the one nearest 50%)."""
+    groups: dict[str, list[Run]] = {}
+    for r in runs:
+        groups.setdefault(r.combination, []).append(r)
+    out = {}
+    for combo, rs in groups.items():
+        labels = _shared_labels(rs)
+        if not labels:
+            raise DataError(f"the runs of {combo!r} share no horizon label")
+        if at is None:
+            first = rs[0].metrics
+            out[combo] = nearest_half_label({k: first["horizons"][k] for k in labels},
+                                            first["n_steps"])
+        elif at in labels:
+            out[combo] = at
+        else:
+            raise DataError(f"horizon {at!r} is not in every run of {combo!r} "
+                            f"(shared labels: {labels})")
+    return out
+
+
+# ---------------------------------------------------------------------- outputs
+def _short_names(combinations: Sequence[str]) -> tuple[dict[str, str], list[str]]:
+    """Display names without the overrides every combination shares, and those shared."""
+    combos = sorted(set(combinations))
+    if len(combos) < 2:
+        return {c: c for c in combos}, []
+    parts = [set(c.split(" ")) for c in combos]
+    shared = set.intersection(*parts) - {"(defaults)"}
+    names = {c: " ".join(o for o in c.split(" ") if o not in shared) or "(shared only)"
+             for c in combos}
+    return names, sorted(shared)
+
+
+def _num_pm(mean: float, sd: float | None) -> str:
+    return format_number(mean) + ("" if sd is None else f" ± {format_number(sd)}")
+
+
+def _pct_pm(mean: float, sd: float | None) -> str:
+    return format_percent(mean) + ("" if sd is None else f" ± {format_percent(sd).lstrip('+')}")
+
+
+def render_markdown(runs: Sequence[Run], cells: Sequence[CellSummary], at: str | None = None
+                    ) -> str:
+    """results.md: one table per headline metric at the chosen label of each combination."""
+    chosen = _chosen_labels(runs, at)
+    baselines: list[str] = []
+    for r in runs:
+        baselines += [b for b in r.baselines if b not in baselines]
+    protocols = sorted({str(r.metrics.get("protocol", "?")) for r in runs})
+    scored = sorted({str(r.metrics.get("scored_on", "?")) for r in runs})
+    labels = sorted(set(chosen.values()))
+    lines = [
+        f"# Sweep summary: {len(runs)} runs, {len(chosen)} combinations",
+        "",
+        f"Protocol {', '.join(protocols)}, scored on {', '.join(scored)}; horizon "
+        f"{', '.join(labels)} ({'as asked' if at else 'the label nearest 50% of T'}).",
+        "Each cell: mean ± sd over seeds of the run's median over tracks. Improvement = "
+        "(baseline - ours) / baseline of the medians, positive = ours better.",
+        "`+/-/=`: seeds whose paired 95% CI of the improvement is above 0 (ours better) / "
+        "below 0 (ours worse) / contains 0 (tie).",
+        f"`{NOISE_MARK}`: within noise of the next combination when ranked by that mean "
+        "improvement (difference below sqrt(sd_a² + sd_b²) over seeds; with one seed, "
+        "overlapping CIs).",
+    ]
+    names, shared = _short_names(chosen)
+    if shared:
+        lines.append(f"Every combination also has: `{' '.join(shared)}`.")
+    index = {(c.combination, c.metric, c.label): c for c in cells}
+    for metric in HEADLINE_METRICS:
+        rows = [index[(combo, metric, label)] for combo, label in sorted(chosen.items())
+                if (combo, metric, label) in index]
+        if not rows:
+            continue
+        first = baselines[0] if baselines else None
+
+        def rank(c: CellSummary, first=first) -> tuple:
+            comp = c.comparisons.get(first) if first else None
+            m = comp.mean if comp is not None and math.isfinite(comp.mean) else -math.inf
+            return (-m, c.combination)
+
+        rows.sort(key=rank)
+        head = ["combination", "horizon", "seeds", "ours", *baselines]
+        for b in baselines:
+            head += [f"vs {b}", f"+/-/= {b}"]
+        lines += ["", f"## {metric.upper()}", "", "| " + " | ".join(head) + " |",
+                  "|" + "---|" * len(head)]
+        for c in rows:
+            cells_ = [names[c.combination], c.label, str(c.n_seeds)]
+            for method in ["ours", *baselines]:
+                cells_.append(_num_pm(*c.medians[method]) if method in c.medians else "—")
+            for b in baselines:
+                comp = c.comparisons.get(b)
+                if comp is None:
+                    cells_ += ["—", "—"]
+                    continue
+                mark = f" {NOISE_MARK}" if comp.within_noise else ""
+                cells_ += [_pct_pm(comp.mean, comp.sd) + mark,
+                           f"{comp.better}/{comp.worse}/{comp.tie}"]
+            lines.append("| " + " | ".join(cells_) + " |")
     return "\n".join(lines) + "\n"
 
 
-def _figure(curves: dict, path: Path) -> None:
+def _csv_rows(cells: Sequence[CellSummary], chosen: dict[str, str]) -> list[dict]:
+    rows = []
+    for c in cells:
+        row = {"combination": c.combination, "metric": c.metric, "horizon": c.label,
+               "t": c.t, "fraction": c.fraction, "in_table": chosen.get(c.combination) == c.label,
+               "n_seeds": c.n_seeds}
+        for method, (mean, sd) in c.medians.items():
+            row[f"{method}_mean"], row[f"{method}_sd"] = mean, sd
+        for b, comp in c.comparisons.items():
+            row.update({
+                f"improvement_{b}_mean": comp.mean,
+                f"improvement_{b}_sd": comp.sd,
+                f"improvement_{b}_ci_low": comp.ci_low,
+                f"improvement_{b}_ci_high": comp.ci_high,
+                f"{b}_ci_better": comp.better,
+                f"{b}_ci_worse": comp.worse,
+                f"{b}_ci_tie": comp.tie,
+                f"{b}_within_noise": comp.within_noise,
+            })
+        rows.append(row)
+    return rows
+
+
+def _run_rows(runs: Sequence[Run], chosen: dict[str, str]) -> list[dict]:
+    rows = []
+    for r in runs:
+        label = chosen[r.combination]
+        row = {"run": r.name, "combination": r.combination, "seed": r.seed, "horizon": label}
+        for metric in HEADLINE_METRICS:
+            row[f"ours_{metric}"] = _get(r.metrics, "methods", "ours", metric, label)
+            for b in r.baselines:
+                row[f"{b}_{metric}"] = _get(r.metrics, "methods", b, metric, label)
+                p = _get(r.metrics, "paired", b, metric, label)
+                row[f"improvement_{b}_{metric}"] = (
+                    p.get("improvement") if isinstance(p, dict)
+                    else _get(r.metrics, "improvement", b, metric, label))
+        rows.append(row)
+    return rows
+
+
+def _figure(runs: Sequence[Run], cells: Sequence[CellSummary], path: Path) -> bool:
+    """results.png; False (and nothing written) when the runs share no horizon label."""
+    labels = _shared_labels(runs)
+    if not labels:
+        log.warning("aggregate: the runs share no horizon label; no results.png")
+        return False
     from topotorch import plots
 
-    n = len(HEADLINE_METRICS)
-    fig, axes = plots.plt.subplots(n, 1, figsize=(7, 2.4 * n), sharex=True)
-    for combo, runs in sorted(curves.items()):
-        ours = [[r for r in run if r["method"] == "ours"] for run in runs]
-        x = [100 * float(r["fraction"]) for r in ours[0]]
-        for ax, name in zip(axes, HEADLINE_METRICS, strict=True):
-            y = np.mean([[float(r[f"{name}_median"]) for r in run] for run in ours], axis=0)
-            ax.plot(x, y, marker="o", ms=2, label=combo)
-    naive = [[r for r in run if r["method"] == "naive"] for runs in curves.values()
-             for run in runs]
-    if naive:
-        x = [100 * float(r["fraction"]) for r in naive[0]]
-        for ax, name in zip(axes, HEADLINE_METRICS, strict=True):
-            y = np.mean([[float(r[f"{name}_median"]) for r in run] for run in naive], axis=0)
-            ax.plot(x, y, "k--", lw=1.2, label="naive GMM (mean over runs)")
-            ax.set_ylabel(f"median {name.upper()}")
-            ax.grid(alpha=0.3)
-    for ax, name in zip(axes, HEADLINE_METRICS, strict=True):
-        if name == "amd" and all(v > 0 for line in ax.get_lines() for v in line.get_ydata()):
-            ax.set_yscale("log")  # early horizons dwarf the rest
-    axes[0].legend(fontsize=7)
-    axes[-1].set_xlabel("observed horizon (% of T)")
+    metrics = [m for m in HEADLINE_METRICS if any(c.metric == m for c in cells)]
+    if not metrics:
+        return False
+    index = {(c.combination, c.metric, c.label): c for c in cells}
+    combos = sorted({c.combination for c in cells})
+    baselines: list[str] = []
+    for c in cells:
+        baselines += [b for b in c.comparisons if b not in baselines]
+    names, _ = _short_names(combos)
+    colors = plots.plt.get_cmap("tab10" if len(combos) <= 10 else "tab20")
+    styles = ["-", "--", ":", "-."]
+    x = np.arange(len(labels), dtype=float)
+    fig, axes = plots.plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6),
+                                   squeeze=False)
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        shown = [0.0]  # the means and seed points set the y range; wide bands are clipped
+        for i, combo in enumerate(combos):
+            color = colors(i % colors.N)
+            for j, b in enumerate(baselines):
+                got = [index.get((combo, metric, lb)) for lb in labels]
+                comps = [g.comparisons.get(b) if g is not None else None for g in got]
+                if all(c is None for c in comps):
+                    continue
+                mean = np.array([c.mean if c else np.nan for c in comps]) * 100
+                lo = np.array([c.ci_low if c else np.nan for c in comps]) * 100
+                hi = np.array([c.ci_high if c else np.nan for c in comps]) * 100
+                shift = (j - (len(baselines) - 1) / 2) * 0.06  # keep the seed points apart
+                ax.plot(x + shift, mean, styles[j % len(styles)], color=color, marker="o", ms=3,
+                        label=f"{names[combo]} vs {b}")
+                shown += list(mean[np.isfinite(mean)])
+                ax.fill_between(x + shift, lo, hi, color=color, alpha=0.15, lw=0)
+                for k, c in enumerate(comps):
+                    if c is not None:
+                        pts = 100 * np.array(c.seeds)
+                        ax.scatter(np.full(len(pts), x[k] + shift), pts, color=color, s=9,
+                                   alpha=0.8, zorder=3)
+                        shown += list(pts[np.isfinite(pts)])
+        lo_y, hi_y = min(shown), max(shown)
+        pad = max(0.15 * (hi_y - lo_y), 2.0)
+        ax.set_ylim(lo_y - pad, hi_y + pad)
+        ax.axhline(0, color="black", lw=0.8)
+        ax.set_xticks(x, labels)
+        ax.set_title(f"{metric.upper()}: improvement over baseline")
+        ax.set_xlabel("observed horizon")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("(baseline - ours) / baseline, %")
+    handles, names = axes[0][0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, names, fontsize=7, loc="upper center",
+                   bbox_to_anchor=(0.5, 0.0), ncol=min(3, len(handles)))
+    fig.suptitle("Paired improvement, mean over seeds; band: mean 95% CI; points: seeds",
+                 fontsize=9)
+    fig.tight_layout()
     plots.save(fig, path)
+    return True
+
+
+def aggregate(sweep_dir: str | Path, at: str | None = None, figure: bool = True) -> list[dict]:
+    """Write results.md, results.csv, runs.csv (and results.png unless ``figure=False``).
+
+    ``at`` is the table's horizon label (default: the label nearest 50% of T, per
+    combination). Returns one dict per finished run (its folder, combination, seed
+    and headline values at the table's label), the rows of ``runs.csv``. A DataError
+    when no run finished, or when ``at`` is not a label every run of a combination has.
+    """
+    sweep_dir = Path(sweep_dir)
+    runs = load_runs(sweep_dir)
+    if not runs:
+        raise DataError(f"no finished runs (completed, with metrics.json) in {sweep_dir}")
+    chosen = _chosen_labels(runs, at)
+    cells = summarise(runs)
+    run_rows = _run_rows(runs, chosen)
+    write_csv(sweep_dir / "results.csv", _csv_rows(cells, chosen))
+    write_csv(sweep_dir / "runs.csv", run_rows)
+    write_text(sweep_dir / "results.md", render_markdown(runs, cells, at))
+    if figure:
+        _figure(runs, cells, sweep_dir / "results.png")
+    return run_rows
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description="Summarise a topotorch sweep folder.")
     parser.add_argument("sweep_dir")
-    parser.add_argument("--at", default="50%", help="horizon of the table (25%%, 50%% or 75%%)")
+    parser.add_argument("--at", default=None,
+                        help="horizon label of the table, e.g. 50%% or t=8 (default: the "
+                             "label nearest 50%% of T)")
+    parser.add_argument("--no-figure", action="store_true", help="skip results.png")
     args = parser.parse_args(argv)
     try:
-        rows = aggregate(args.sweep_dir, at=args.at)
+        rows = aggregate(args.sweep_dir, at=args.at, figure=not args.no_figure)
     except DataError as err:
         raise SystemExit(f"error: {err}") from None
     print((Path(args.sweep_dir) / "results.md").read_text())
