@@ -1,0 +1,113 @@
+"""Grand Central screen, chosen on validation and scored on test once.
+
+    python -m benchmarks.gc_validation_screen [--out outputs/gc_screen] [--seeds 0 1 2]
+        [--screen-seed 0] [--settings paper shrunk_prop18_down ...]
+
+Step 1 (the screen) runs every setting on ``--screen-seed`` and ranks them by the
+sweepers' objective, ``optimized_metric`` (validation median ADE of ours at half way);
+the test split plays no part in the ranking. Step 2 runs the validation winner and the
+paper's recipe on every seed of ``--seeds``. Each run is an ordinary run folder
+(``train.py``'s outputs; a finished one is not rerun). Prints Markdown tables: the
+screen with its validation numbers and, beside them, the test numbers of the same
+runs (reported, not used), then the seed check with the paired 95% CIs on test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from hydra import compose, initialize_config_dir
+
+from topotorch.evaluation.stats import format_number, format_percent
+from topotorch.pipeline import register, train
+
+ROOT = Path(__file__).resolve().parents[1]
+QUIET = ["evaluation.progress=false", "save_model=false"]
+SETTINGS = {
+    "paper": ["experiment=gc_paper"],
+    "proportional9": ["experiment=gc_paper", "lowlevel.allocation=proportional",
+                      "lowlevel.total_components=9"],
+    "shrunk3": ["experiment=gc_paper", "lowlevel.covariance=shrunk"],
+    "shrunk_prop18_up": ["experiment=gc_best", "dataset.scene=conf/scenes/gc.yaml"],
+    "shrunk_prop18_west": ["experiment=gc_best", "dataset.scene=conf/scenes/gc_left.yaml"],
+    "shrunk_prop18_down": ["experiment=gc_best"],
+    "shrunk_prop27_down": ["experiment=gc_best", "lowlevel.total_components=27"],
+    "full_prop18_down": ["experiment=gc_best", "lowlevel.covariance=full"],
+    "shrunk_prop18_down_noise0.1": ["experiment=gc_best", "obs_noise=0.1"],
+}
+LABELS = ("25%", "50%", "75%")
+
+
+def _run(name: str, overrides: list[str], seed: int, out: Path) -> dict:
+    run_dir = out / name / f"seed{seed}"
+    register()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3",
+                               job_name="gc_screen"):
+        cfg = compose("train", overrides=[*overrides, f"seed={seed}", *QUIET])
+    train(cfg, output_dir=run_dir)
+    return json.loads((run_dir / "metrics.json").read_text())
+
+
+def _imp(section: dict, metric: str, label: str, baseline: str = "naive") -> str:
+    c = section["paired"][baseline][metric][label]
+    tie = " tie" if c["tie"] else ""
+    lo, hi = c["ci"]
+    return f"{format_percent(c['improvement'])} [{100 * lo:+.0f}, {100 * hi:+.0f}]{tie}"
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="outputs/gc_screen")
+    parser.add_argument("--screen-seed", type=int, default=0)
+    parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
+    parser.add_argument("--settings", nargs="*", default=list(SETTINGS))
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    screen = {name: _run(name, SETTINGS[name], args.screen_seed, out) for name in args.settings}
+    objective = {n: m["validation"]["methods"]["ours"]["ade"]["50%"] for n, m in screen.items()}
+    ranked = sorted(screen, key=objective.get)
+    print(f"## Screen (seed {args.screen_seed}), ranked by validation median ADE at 50%\n")
+    print("| setting | val ADE 50% ours / naive | val ADE improvement 25 / 50 / 75% | "
+          "test ADE 50% ours / naive | test ADE improvement 25 / 50 / 75% |")
+    print("|---|---|---|---|---|")
+    for n in ranked:
+        v, t = screen[n]["validation"], screen[n]
+        print(f"| {n} | {format_number(v['methods']['ours']['ade']['50%'])} / "
+              f"{format_number(v['methods']['naive']['ade']['50%'])} | "
+              + " / ".join(_imp(v, "ade", lb) for lb in LABELS) + " | "
+              f"{format_number(t['methods']['ours']['ade']['50%'])} / "
+              f"{format_number(t['methods']['naive']['ade']['50%'])} | "
+              + " / ".join(_imp(t, "ade", lb) for lb in LABELS) + " |")
+    winner = ranked[0]
+    print(f"\nvalidation winner: {winner}\n")
+    for name in dict.fromkeys([winner, "paper"]):
+        runs = [_run(name, SETTINGS[name], s, out) for s in args.seeds]
+        print(f"## {name}, seeds {args.seeds} (test split)\n")
+        print("| metric | baseline | " + " | ".join(LABELS) + " |")
+        print("|---|---|" + "---|" * len(LABELS))
+        for metric in ("ade", "fde", "amd", "nll", "min_ade_n"):
+            for b in runs[0]["baselines"]:
+                if metric not in runs[0]["paired"].get(b, {}):
+                    continue
+                cells = []
+                for lb in LABELS:
+                    imps = np.array([r["paired"][b][metric][lb]["improvement"] for r in runs])
+                    ours = np.array([r["methods"]["ours"][metric][lb] for r in runs])
+                    base = np.array([r["methods"][b][metric][lb] for r in runs])
+                    wins = sum(not r["paired"][b][metric][lb]["tie"]
+                               and r["paired"][b][metric][lb]["improvement"] > 0 for r in runs)
+                    losses = sum(not r["paired"][b][metric][lb]["tie"]
+                                 and r["paired"][b][metric][lb]["improvement"] < 0 for r in runs)
+                    cells.append(f"{format_number(ours.mean())} vs {format_number(base.mean())}"
+                                 f" ({100 * imps.mean():+.1f} ± {100 * imps.std(ddof=1):.1f}%;"
+                                 f" {wins} better / {losses} worse / "
+                                 f"{len(runs) - wins - losses} tie)")
+                print(f"| {metric.upper()} | {b} | " + " | ".join(cells) + " |")
+        print()
+
+
+if __name__ == "__main__":
+    main()
