@@ -129,6 +129,8 @@ def mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol="paper", k=5, 
     The metrics without samples or scene are :data:`BASE_METRICS`.
     """
     n_steps = y.shape[1]
+    if valid is None:
+        valid = np.ones(y.shape[:2], dtype=bool)
     future = M.step_mask(n_steps, t, valid, future_only=True)
     scored = future if protocol == "future" else M.step_mask(n_steps, t, valid)
     lw, means, covs = M._arrays(mix)
