@@ -46,7 +46,7 @@ def _run(name: str, overrides: list[str], seed: int, out: Path) -> dict:
     register()
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3",
                                job_name="gc_screen"):
-        cfg = compose("train", overrides=[*overrides, f"seed={seed}", *QUIET])
+        cfg = compose("train", overrides=[*overrides, f"seed={seed}", f"name={name}", *QUIET])
     train(cfg, output_dir=run_dir)
     return json.loads((run_dir / "metrics.json").read_text())
 

@@ -27,7 +27,7 @@ import torch
 from topotorch.data.trajectories import TrajectorySet
 from topotorch.errors import ConfigError
 from topotorch.evaluation import metrics as M
-from topotorch.evaluation.stats import PairedComparison, paired_bootstrap
+from topotorch.evaluation.stats import ABSOLUTE_METRICS, PairedComparison, paired_bootstrap
 from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word
 
@@ -322,7 +322,9 @@ class EvaluationResult:
         cols = range(len(self.horizons)) if columns is None else columns
         base = self.methods[baseline][metric]
         ours = self.methods["ours"][metric]
-        return [paired_bootstrap(base[:, j], ours[:, j], n_resamples, seed + j) for j in cols]
+        relative = metric not in ABSOLUTE_METRICS
+        return [paired_bootstrap(base[:, j], ours[:, j], n_resamples, seed + j,
+                                 relative=relative) for j in cols]
 
     def summary(self, fractions: Sequence[float] = SUMMARY_FRACTIONS,
                 n_resamples: int = 2000, seed: int = 0) -> dict:

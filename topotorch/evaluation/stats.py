@@ -15,7 +15,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+# metrics whose improvement is reported as a difference (nats), not relative to the baseline
+ABSOLUTE_METRICS = ("nll",)
+
 __all__ = [
+    "ABSOLUTE_METRICS",
     "PairedComparison",
     "format_comparison",
     "format_number",
@@ -33,7 +37,9 @@ class PairedComparison:
         n: tracks scored by both (non-finite pairs, e.g. a fully masked future, are left out).
         baseline_median, ours_median: the two medians.
         improvement: (median(baseline) - median(ours)) / median(baseline), the paper's
-            relative improvement; 0 when both medians are 0.
+            relative improvement; 0 when both medians are 0. For a metric without a
+            natural zero (NLL, whose sign is arbitrary) it is the difference of the
+            medians in the metric's units (``relative=False``).
         ci: its 95% bootstrap interval (low, high).
         median_diff: median over tracks of baseline - ours, in the metric's units.
         median_diff_ci: its bootstrap interval.
@@ -77,6 +83,7 @@ def paired_bootstrap(
     n_resamples: int = 2000,
     seed: int = 0,
     confidence: float = 0.95,
+    relative: bool = True,
 ) -> PairedComparison:
     """Compare per-track values of ``ours`` and ``baseline`` (both (N,), lower is better).
 
@@ -104,10 +111,11 @@ def paired_bootstrap(
     md = np.median(diff[idx], axis=1)
     alpha = (1.0 - confidence) / 2.0
     q = [alpha, 1.0 - alpha]
-    rel_lo, rel_hi = np.quantile(_relative(mb, mo), q)
+    rel_lo, rel_hi = np.quantile(_relative(mb, mo) if relative else mb - mo, q)
     d_lo, d_hi = np.quantile(md, q)
     base_med, ours_med = float(np.median(base)), float(np.median(mine))
-    improvement = float(_relative(np.array(base_med), np.array(ours_med)))
+    improvement = (float(_relative(np.array(base_med), np.array(ours_med))) if relative
+                   else base_med - ours_med)
     return PairedComparison(
         n=int(n),
         baseline_median=base_med,
@@ -122,7 +130,8 @@ def paired_bootstrap(
 
 
 def paired_bootstrap_columns(
-    baseline, ours, n_resamples: int = 2000, seed: int = 0, confidence: float = 0.95
+    baseline, ours, n_resamples: int = 2000, seed: int = 0, confidence: float = 0.95,
+    relative: bool = True,
 ) -> list[PairedComparison]:
     """:func:`paired_bootstrap` of every column of (N, H) arrays (one seed for all columns)."""
     base = np.asarray(baseline, dtype=np.float64)
@@ -130,7 +139,7 @@ def paired_bootstrap_columns(
     if base.ndim != 2 or base.shape != mine.shape:
         raise ValueError(f"need two (N, H) arrays of one shape, got {base.shape}, {mine.shape}")
     return [
-        paired_bootstrap(base[:, j], mine[:, j], n_resamples, seed, confidence)
+        paired_bootstrap(base[:, j], mine[:, j], n_resamples, seed, confidence, relative)
         for j in range(base.shape[1])
     ]
 
@@ -159,9 +168,12 @@ def format_comparison(name: str, label: str, c: PairedComparison, baseline: str 
     vs = f" vs {baseline}" if baseline else ""
     lo, hi = c.ci
     verdict = " (tie)" if c.tie else ""
+    if name in ABSOLUTE_METRICS:  # a difference in the metric's units, not a percentage
+        change = f"{c.improvement:+.3g} [{lo:+.3g}, {hi:+.3g}]"
+    else:
+        change = f"{format_percent(c.improvement)} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
     return (
-        f"{name.upper()} {label}{vs}: {format_percent(c.improvement)} "
-        f"[{100 * lo:+.1f}, {100 * hi:+.1f}]{verdict}, ours better on "
+        f"{name.upper()} {label}{vs}: {change}{verdict}, ours better on "
         f"{100 * c.better_share:.0f}% ({format_number(c.ours_median)} vs "
         f"{format_number(c.baseline_median)}, n={c.n})"
     )

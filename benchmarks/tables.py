@@ -1,0 +1,119 @@
+"""Markdown tables of finished runs for the README and docs, over seeds, with paired CIs.
+
+    python -m benchmarks.tables <run dir or sweep dir> [...] [--metrics ade fde amd nll]
+
+Groups run folders by their Hydra overrides minus ``seed`` (a run folder given directly is
+its own group) and prints, per group, one row per metric and baseline: at each summary
+horizon the mean over seeds of ours' and the baseline's medians, the mean ± sd over seeds
+of the paired improvement (baseline - ours) / baseline, and how many seeds have a 95% CI
+above zero (ours better), below it (ours worse) or around it (a tie). Then the topology
+shares (obstacle cuts, class accuracy) of every method, mean over seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from topotorch.evaluation.stats import ABSOLUTE_METRICS, format_number
+
+DEFAULT_METRICS = ("ade", "fde", "amd", "nll", "min_ade_n", "kld")
+SHARES = ("obstacle_cut", "obstacle_cut_samples", "class_accuracy", "class_accuracy_samples")
+
+
+def find_runs(paths) -> list[Path]:
+    out = []
+    for p in map(Path, paths):
+        out += sorted(m.parent for m in p.rglob("metrics.json")) if p.is_dir() else []
+    return [r for r in out if json.loads((r / "status.json").read_text()).get("status")
+            == "completed"]
+
+
+def group_runs(runs: list[Path]) -> dict[str, list[dict]]:
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for r in runs:
+        ov = r / ".hydra" / "overrides.yaml"
+        if ov.exists():
+            keep = [o for o in yaml.safe_load(ov.read_text()) or []
+                    if not o.startswith(("seed=", "hydra"))]
+            name = " ".join(keep) or "(defaults)"
+        else:
+            name = r.parent.name
+        groups[name].append(json.loads((r / "metrics.json").read_text()))
+    return dict(groups)
+
+
+def seed_table(runs: list[dict], metrics=DEFAULT_METRICS) -> str:
+    """Rows per metric x baseline; cells per summary horizon (see the module docstring)."""
+    labels = list(runs[0]["horizons"])
+    head = "| metric | vs | " + " | ".join(labels) + " |"
+    lines = [head, "|---|---|" + "---|" * len(labels)]
+    for metric in metrics:
+        for b in runs[0].get("baselines", []):
+            if metric not in runs[0]["paired"].get(b, {}):
+                continue
+            cells = []
+            for lb in labels:
+                comps = [r["paired"][b][metric][lb] for r in runs]
+                if any(c["n"] == 0 for c in comps):
+                    cells.append("n/a")
+                    continue
+                absolute = metric in ABSOLUTE_METRICS
+                scale, unit = (1.0, " nats") if absolute else (100.0, "%")
+                # a difference of the medians for NLL (the tie flag does not depend on it)
+                imps = np.array([c["baseline_median"] - c["ours_median"] if absolute
+                                 else scale * c["improvement"] for c in comps])
+                sd = f" ± {imps.std(ddof=1):.3g}" if len(runs) > 1 else ""
+                wins = sum((not c["tie"]) and c["improvement"] > 0 for c in comps)
+                losses = sum((not c["tie"]) and c["improvement"] < 0 for c in comps)
+                ours = np.mean([c["ours_median"] for c in comps])
+                base = np.mean([c["baseline_median"] for c in comps])
+                ci = ""
+                if len(runs) == 1 and not absolute:
+                    lo, hi = scale * np.array(comps[0]["ci"])
+                    ci = f" [{lo:+.3g}, {hi:+.3g}]"
+                cells.append(f"{format_number(ours)} vs {format_number(base)}: "
+                             f"{imps.mean():+.3g}{sd}{unit}{ci} ({wins}/{losses}/"
+                             f"{len(runs) - wins - losses})")
+            lines.append(f"| {metric.upper()} | {b} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def share_table(runs: list[dict]) -> str:
+    labels = list(runs[0]["horizons"])
+    methods = list(runs[0]["methods"])
+    lines = ["| share | method | " + " | ".join(labels) + " |",
+             "|---|---|" + "---|" * len(labels)]
+    for name in SHARES:
+        for m in methods:
+            if name not in runs[0]["methods"][m]:
+                continue
+            vals = [np.mean([r["methods"][m][name][lb] for r in runs]) for lb in labels]
+            lines.append(f"| {name} | {m} | " + " | ".join(f"{100 * v:.1f}%" for v in vals)
+                         + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("paths", nargs="+")
+    parser.add_argument("--metrics", nargs="*", default=list(DEFAULT_METRICS))
+    args = parser.parse_args(argv)
+    for name, runs in group_runs(find_runs(args.paths)).items():
+        r0 = runs[0]
+        cv = f", {r0['cv_folds']}-fold CV" if r0.get("cv_folds") else ""
+        print(f"### {name}: {len(runs)} seed(s), {r0['protocol']} protocol, splits "
+              f"{r0['splits']}{cv}\n")
+        print(seed_table(runs, args.metrics))
+        print()
+        print(share_table(runs))
+        print()
+
+
+if __name__ == "__main__":
+    main()
