@@ -110,27 +110,31 @@ def plot_horizon_metrics(result, path=None, metrics=("ade", "amd", "kld"), title
             xm = x + (i - (len(methods) - 1) / 2) * spread
             ax.errorbar(xm, q[1], yerr=[q[1] - q[0], q[2] - q[1]], fmt="o", ms=3, capsize=2,
                         color=color, label=label)
-        ax.set_ylabel(name.upper())
-        finite = [v[name][np.isfinite(v[name])] for v in result.methods.values() if name in v]
-        if name in ("amd", "amd_sqrt") and all(f.size and (f > 0).all() for f in finite):
-            ax.set_yscale("log")  # early horizons dwarf the rest
+        ax.set_ylabel(name.upper() if name in CONTINUOUS_METRICS else f"{name} (share)")
+        if name in ("amd", "amd_sqrt"):
+            ax.set_yscale("log")  # early horizons dwarf the rest (zeros are left off)
         ax.grid(alpha=0.3)
         if curves:
             ax = axes[r, 1]
+            share = name not in CONTINUOUS_METRICS
             for b, per_metric in curves.items():
                 comps = per_metric.get(name)
                 if not comps:
                     continue
                 color, label = _style(b)
-                imp = np.array([100 * c.improvement for c in comps])
+                mid = np.array([100 * (c.difference if share else c.improvement)
+                                for c in comps])
                 lo = np.array([100 * c.ci[0] for c in comps])
                 hi = np.array([100 * c.ci[1] for c in comps])
                 ax.fill_between(x, lo, hi, color=color, alpha=0.2, lw=0)
-                ax.plot(x, imp, "o-", ms=3, color=color, label=f"vs {label}")
+                ax.plot(x, mid, "o-", ms=3, color=color, label=f"vs {label}")
             ax.axhline(0.0, color="black", lw=0.8)
-            ax.set_ylabel(f"{name.upper()} improvement (%)")
-            lims = ax.get_ylim()
-            ax.set_ylim(max(lims[0], -200), min(lims[1], 105))  # one bad horizon, readable rest
+            if share:
+                ax.set_ylabel("ours - baseline (points)")
+            else:
+                ax.set_ylabel(f"{name.upper()} improvement (%)")
+                lims = ax.get_ylim()
+                ax.set_ylim(max(lims[0], -200), min(lims[1], 105))  # one bad horizon, readable
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7)
     axes[0, 0].set_title("medians, 25-75% over tracks", fontsize=9)

@@ -27,7 +27,13 @@ import torch
 from topotorch.data.trajectories import TrajectorySet
 from topotorch.errors import ConfigError
 from topotorch.evaluation import metrics as M
-from topotorch.evaluation.stats import ABSOLUTE_METRICS, PairedComparison, paired_bootstrap
+from topotorch.evaluation.stats import (
+    ABSOLUTE_METRICS,
+    PairedComparison,
+    ShareDifference,
+    paired_bootstrap,
+    paired_share_difference,
+)
 from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word
 
@@ -326,6 +332,15 @@ class EvaluationResult:
         return [paired_bootstrap(base[:, j], ours[:, j], n_resamples, seed + j,
                                  relative=relative) for j in cols]
 
+    def share_differences(self, baseline: str, metric: str, columns: Sequence[int] | None = None,
+                          n_resamples: int = 2000, seed: int = 0) -> list[ShareDifference]:
+        """Ours minus ``baseline`` of a topology share at each of ``columns`` (default all)."""
+        cols = range(len(self.horizons)) if columns is None else columns
+        base = self.methods[baseline][metric]
+        ours = self.methods["ours"][metric]
+        return [paired_share_difference(base[:, j], ours[:, j], n_resamples, seed + j)
+                for j in cols]
+
     def summary(self, fractions: Sequence[float] = SUMMARY_FRACTIONS,
                 n_resamples: int = 2000, seed: int = 0) -> dict:
         """Medians (shares for the topology metrics), paired comparisons with 95% CIs."""
@@ -357,6 +372,13 @@ class EvaluationResult:
                 out["improvement"].setdefault(b, {})[name] = {
                     self.labels[j]: c.improvement for j, c in zip(cols, comps, strict=True)
                 }
+            for name in SHARE_METRICS:
+                if name not in self.methods[b] or name not in self.methods["ours"]:
+                    continue
+                diffs = self.share_differences(b, name, cols, n_resamples, seed)
+                out.setdefault("share_difference", {}).setdefault(b, {})[name] = {
+                    self.labels[j]: d.to_dict() for j, d in zip(cols, diffs, strict=True)
+                }
         if self.signature:
             sig = out.setdefault("signature", {})
             for name in SIGNATURE_SUMMARY:
@@ -365,13 +387,18 @@ class EvaluationResult:
         return out
 
     def curves(self, metrics: Sequence[str] = HEADLINE_METRICS, n_resamples: int = 2000,
-               seed: int = 0) -> dict[str, dict[str, list[PairedComparison]]]:
-        """Paired comparisons at every horizon: {baseline: {metric: [H comparisons]}}."""
-        return {
-            b: {m: self.paired(b, m, None, n_resamples, seed) for m in metrics
-                if m in self.methods[b]}
-            for b in self.baselines
-        }
+               seed: int = 0) -> dict[str, dict[str, list]]:
+        """Paired comparisons at every horizon: {baseline: {metric: [H comparisons]}}
+        (:class:`ShareDifference` for the topology shares)."""
+        out = {}
+        for b in self.baselines:
+            out[b] = {}
+            for m in metrics:
+                if m not in self.methods[b] or m not in self.methods["ours"]:
+                    continue
+                out[b][m] = (self.share_differences(b, m, None, n_resamples, seed)
+                             if m in SHARE_METRICS else self.paired(b, m, None, n_resamples, seed))
+        return out
 
     def by_horizon(self, curves: Mapping | None = None) -> list[dict]:
         """Rows for ``metrics_by_horizon.csv``: per horizon and method, median and quartiles
@@ -397,8 +424,14 @@ class EvaluationResult:
                 if curves and method in curves:
                     for name, comps in curves[method].items():
                         c = comps[j]
-                        row[f"{name}_improvement_of_ours"] = c.improvement
-                        row[f"{name}_improvement_ci_low"], row[f"{name}_improvement_ci_high"] = c.ci
+                        if isinstance(c, ShareDifference):
+                            row[f"{name}_ours_minus_this"] = c.difference
+                            row[f"{name}_difference_ci_low"], row[f"{name}_difference_ci_high"] = (
+                                c.ci)
+                        else:
+                            row[f"{name}_improvement_of_ours"] = c.improvement
+                            (row[f"{name}_improvement_ci_low"],
+                             row[f"{name}_improvement_ci_high"]) = c.ci
                 if method == "ours" and self.signature:
                     for name in SIGNATURE_SUMMARY:
                         row[f"sig_{name}"] = float(self.signature[name][j])

@@ -21,11 +21,13 @@ ABSOLUTE_METRICS = ("nll",)
 __all__ = [
     "ABSOLUTE_METRICS",
     "PairedComparison",
+    "ShareDifference",
     "format_comparison",
     "format_number",
     "format_percent",
     "paired_bootstrap",
     "paired_bootstrap_columns",
+    "paired_share_difference",
 ]
 
 
@@ -142,6 +144,42 @@ def paired_bootstrap_columns(
         paired_bootstrap(base[:, j], mine[:, j], n_resamples, seed, confidence, relative)
         for j in range(base.shape[1])
     ]
+
+
+@dataclass(frozen=True)
+class ShareDifference:
+    """A per-track share (0/1 or a fraction of samples), ours minus a baseline, paired.
+
+    ``difference`` is mean(ours) - mean(baseline), ``ci`` its 95% bootstrap interval.
+    """
+
+    n: int
+    ours: float
+    baseline: float
+    difference: float
+    ci: tuple[float, float]
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["ci"] = list(self.ci)
+        return d
+
+
+def paired_share_difference(baseline, ours, n_resamples: int = 2000, seed: int = 0,
+                            confidence: float = 0.95) -> ShareDifference:
+    """Mean of ours minus mean of the baseline over tracks scored by both, with a CI."""
+    base = np.asarray(baseline, dtype=np.float64).ravel()
+    mine = np.asarray(ours, dtype=np.float64).ravel()
+    ok = np.isfinite(base) & np.isfinite(mine)
+    d = mine[ok] - base[ok]
+    if d.size == 0:
+        nan = float("nan")
+        return ShareDifference(0, nan, nan, nan, (nan, nan))
+    idx = np.random.default_rng(seed).integers(0, d.size, size=(int(n_resamples), d.size))
+    alpha = (1.0 - confidence) / 2.0
+    lo, hi = np.quantile(d[idx].mean(axis=1), [alpha, 1.0 - alpha])
+    return ShareDifference(int(d.size), float(mine[ok].mean()), float(base[ok].mean()),
+                           float(d.mean()), (float(lo), float(hi)))
 
 
 def format_number(x: float, digits: int = 3) -> str:

@@ -36,6 +36,8 @@ from topotorch.topology.signature import partial_signatures
 log = logging.getLogger("topotorch")
 
 MODEL_FILE = "model.pt"
+# the horizon figure and the per-horizon CIs of metrics_by_horizon.csv
+FIGURE_METRICS = (*HEADLINE_METRICS, "obstacle_cut", "class_accuracy")
 
 
 def _output_dir(output_dir) -> Path:
@@ -139,7 +141,7 @@ def _log_summary(summary: dict, split: str) -> None:
             log.info("[%s] %s %s medians: %s", split, name.upper(), label, meds)
             for b, per_metric in summary.get("paired", {}).items():
                 c = per_metric.get(name, {}).get(label)
-                if c is not None:
+                if c is not None and c["n"] > 0:  # KLD of a one-component baseline: none
                     log.info("[%s] %s", split, format_comparison(
                         name, label, PairedComparison(**{**c, "ci": tuple(c["ci"]),
                                                          "median_diff_ci": tuple(
@@ -188,7 +190,7 @@ def write_results(out: Path, fitted, data: DatasetSplits, result: EvaluationResu
     if validation is not None:
         summary["validation"] = {"scored_on": "validation",
                                  **validation.summary(n_resamples=n_boot, seed=seed)}
-    curves = result.curves(HEADLINE_METRICS, n_resamples=n_boot, seed=seed)
+    curves = result.curves(FIGURE_METRICS, n_resamples=n_boot, seed=seed)
     write_json(out / "metrics.json", summary)
     write_csv(out / "metrics_by_horizon.csv", result.by_horizon(curves))
     if cfg_eval.figures:
@@ -200,6 +202,7 @@ def _write_figures(out, fitted, test, result, curves, cfg_eval) -> None:
     model, baselines = fitted
     name = test.scene.name or "scene"
     plots.plot_horizon_metrics(result, out / "horizon_metrics.png", curves=curves,
+                               metrics=[m for m in FIGURE_METRICS if m in result.methods["ours"]],
                                title=f"{name}: topology-informed vs baselines")
     i = int(cfg_eval.snapshot_index) % len(test)
     truth = test.trajectories[i]
