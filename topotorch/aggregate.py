@@ -210,6 +210,9 @@ def _comparison(runs: Sequence[Run], baseline: str, metric: str, label: str
     if all(_get(r.metrics, "paired", baseline, metric, label) is None
            and _get(r.metrics, "improvement", baseline, metric, label) is None for r in runs):
         return None
+    records = [_get(r.metrics, "paired", baseline, metric, label) for r in runs]
+    if all(isinstance(p, dict) and p.get("n") == 0 for p in records):
+        return None  # nothing to compare (KLD of a one-component baseline)
     imps, cis = [], []
     for r in runs:
         p = _get(r.metrics, "paired", baseline, metric, label)
