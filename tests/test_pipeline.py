@@ -251,3 +251,19 @@ def test_own_recordings_as_csv_and_scene_run_end_to_end(tmp_path):
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert sum(metrics["splits"].values()) > 60
     assert metrics["n_classes"] == 3
+
+
+def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
+    from topotorch.pipeline.run import _class_figure_track
+
+    class Model:
+        candidates_ = [(), (1,), (1, 2)]
+
+    data = compose_train(tiny("vomp", "gmm"))  # only for the toy settings below
+    from hydra.utils import instantiate
+
+    splits = instantiate(data.dataset, _convert_="all")
+    test = splits.test
+    i = _class_figure_track(test, Model())
+    assert len(test.words[i]) > 0 and test.words[i] in Model.candidates_
+    assert all(len(w) == 0 for w in test.words[:i])
