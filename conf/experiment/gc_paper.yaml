@@ -3,7 +3,8 @@
 # gates), VOMP (conf/highlevel/vomp.yaml: epsilon 0.001, L = 2), 3 full-covariance
 # components per class, the naive GMM with as many, sigma^2 = 0.1 m^2, T = 100 uniform
 # in time, 5,538 train (of which 10%, 554, are carved out for validation) / 1,000 test
-# (conf/lowlevel/gmm.yaml's defaults: 3 per class, fixed, full). Other levels: highlevel=ngram|autoregressive, lowlevel=mdn.
+# (conf/lowlevel/gmm.yaml's defaults: 3 per class, fixed, full).
+# Other levels: highlevel=ngram|autoregressive, lowlevel=mdn.
 # python train.py experiment=gc_paper
 defaults:
   - override /dataset: gc
