@@ -493,6 +493,10 @@ def _figure(runs: Sequence[Run], cells: Sequence[CellSummary], path: Path) -> bo
         lo_y, hi_y = min(shown), max(shown)
         pad = max(0.15 * (hi_y - lo_y), 2.0)
         ax.set_ylim(lo_y - pad, hi_y + pad)
+        if lo_y < -200:
+            # one very bad combination (thousands of per cent) would flatten the rest:
+            # linear within +-10%, logarithmic beyond
+            ax.set_yscale("symlog", linthresh=10.0)
         ax.axhline(0, color="black", lw=0.8)
         ax.set_xticks(x, labels)
         ax.set_title(f"{metric.upper()}: improvement over baseline")
