@@ -26,17 +26,24 @@ from topotorch.pipeline import register, train
 
 ROOT = Path(__file__).resolve().parents[1]
 QUIET = ["evaluation.progress=false", "save_model=false"]
+_BEST = ["experiment=gc_best", "lowlevel.allocation=proportional",
+         "lowlevel.total_components=18", "lowlevel.covariance=shrunk", "obs_noise=0.01"]
 SETTINGS = {
     "paper": ["experiment=gc_paper"],
     "proportional9": ["experiment=gc_paper", "lowlevel.allocation=proportional",
                       "lowlevel.total_components=9"],
     "shrunk3": ["experiment=gc_paper", "lowlevel.covariance=shrunk"],
-    "shrunk_prop18_up": ["experiment=gc_best", "dataset.scene=conf/scenes/gc.yaml"],
-    "shrunk_prop18_west": ["experiment=gc_best", "dataset.scene=conf/scenes/gc_left.yaml"],
-    "shrunk_prop18_down": ["experiment=gc_best"],
-    "shrunk_prop27_down": ["experiment=gc_best", "lowlevel.total_components=27"],
-    "full_prop18_down": ["experiment=gc_best", "lowlevel.covariance=full"],
-    "shrunk_prop18_down_noise0.1": ["experiment=gc_best", "obs_noise=0.1"],
+    # gc_best's settings with the ray, budget, structure or noise changed; spelled out,
+    # so the screen does not depend on what gc_best became
+    "shrunk_prop18_up": [*_BEST, "dataset.scene=conf/scenes/gc.yaml"],
+    "shrunk_prop18_west": [*_BEST, "dataset.scene=conf/scenes/gc_left.yaml"],
+    "shrunk_prop18_down": [*_BEST, "dataset.scene=conf/scenes/gc_down.yaml"],
+    "shrunk_prop27_down": [*_BEST, "dataset.scene=conf/scenes/gc_down.yaml",
+                           "lowlevel.total_components=27"],
+    "full_prop18_down": [*_BEST, "dataset.scene=conf/scenes/gc_down.yaml",
+                         "lowlevel.covariance=full"],
+    "shrunk_prop18_down_noise0.1": [*_BEST, "dataset.scene=conf/scenes/gc_down.yaml",
+                                    "obs_noise=0.1"],
 }
 LABELS = ("25%", "50%", "75%")
 
