@@ -267,3 +267,16 @@ def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
     i = _class_figure_track(test, Model())
     assert len(test.words[i]) > 0 and test.words[i] in Model.candidates_
     assert all(len(w) == 0 for w in test.words[:i])
+
+
+def test_fixed_rate_held_steps_are_never_scored(tmp_path):
+    cfg = compose_train(tiny("vomp", "gmm", "dataset.time_base=fixed_rate",
+                             "evaluation.protocol=future"))
+    train(cfg, output_dir=tmp_path)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    scored = m["n_scored"]["ours"]
+    # tracks that have ended leave no future to score: fewer at every later horizon
+    assert scored["25%"] == 30 and scored["25%"] > scored["50%"] > scored["75%"]
+    assert m["paired"]["naive"]["ade"]["75%"]["n"] == scored["75%"]
+    for method in m["methods"].values():
+        assert all(v is None or np.isfinite(v) for v in method["ade"].values())
