@@ -94,7 +94,10 @@ class GridPosterior:
         """The TrajectoryMixture of horizon index ``h`` (a copy; the factor is a read-only view)."""
         b = self.log_weights.shape[0]
         t_obs = int(self.horizons[h])
-        fac = None if self.factors is None else self.factors(t_obs)[None]
+        fac = None
+        if self.factors is not None:
+            factors = self.factors
+            fac = lambda: factors(t_obs)[None]  # noqa: E731 - computed when first used
         return TrajectoryMixture(
             log_weights=self.log_weights[:, h].copy(),
             means=np.ascontiguousarray(self.means[:, h]),

@@ -208,7 +208,10 @@ class TrajectoryMixture:
             unobserved block, time-major flattened ``[x_t, y_t, x_{t+1}, ...]``
             (leading axis 1 when it is the same for every query). None where
             the expert keeps only per-step blocks (the MDN); then samples and
-            :meth:`to_distribution` treat the steps as independent.
+            :meth:`to_distribution` treat the steps as independent. A
+            zero-argument callable may stand in for the array: it is called on
+            first access (the GMM experts pass one, so that a posterior whose
+            samples nobody draws never pays for the Cholesky factors).
     """
 
     log_weights: np.ndarray
@@ -222,20 +225,25 @@ class TrajectoryMixture:
     def __post_init__(self) -> None:
         if self.t_obs is not None:
             self.t_obs = _check_t_obs(self.t_obs, self.means.shape[2])
-        if self.future_scale_tril is not None:
+        factor = self.__dict__.get("_future_scale_tril")
+        if factor is not None:
             if self.t_obs is None:
                 raise DataError("future_scale_tril needs t_obs (the number of observed steps)")
-            du = 2 * (self.n_steps - self.t_obs)
-            shape = np.shape(self.future_scale_tril)
-            if len(shape) != 4 or shape[0] not in (1, self.batch_size) or shape[1:] != (
-                self.n_components,
-                du,
-                du,
-            ):
-                raise DataError(
-                    f"future_scale_tril must have shape (1 or B, K={self.n_components}, "
-                    f"{du}, {du}) for t_obs={self.t_obs}, T={self.n_steps}; got {shape}"
-                )
+            if not callable(factor):
+                self._check_factor(factor)
+
+    def _check_factor(self, factor) -> None:
+        du = 2 * (self.n_steps - self.t_obs)
+        shape = np.shape(factor)
+        if len(shape) != 4 or shape[0] not in (1, self.batch_size) or shape[1:] != (
+            self.n_components,
+            du,
+            du,
+        ):
+            raise DataError(
+                f"future_scale_tril must have shape (1 or B, K={self.n_components}, "
+                f"{du}, {du}) for t_obs={self.t_obs}, T={self.n_steps}; got {shape}"
+            )
 
     @property
     def weights(self) -> np.ndarray:
@@ -257,7 +265,7 @@ class TrajectoryMixture:
     def is_coherent(self) -> bool:
         """True when the unobserved block has a joint factor (and at least one step)."""
         return (
-            self.future_scale_tril is not None
+            self.__dict__.get("_future_scale_tril") is not None
             and self.t_obs is not None
             and self.t_obs < self.n_steps
         )
@@ -345,3 +353,23 @@ class TrajectoryMixture:
             generator=generator,
             seed=seed,
         )
+
+
+def _get_future_scale_tril(self: TrajectoryMixture):
+    factor = self.__dict__.get("_future_scale_tril")
+    if callable(factor):  # computed on first use, then kept
+        factor = np.asarray(factor())
+        self._check_factor(factor)
+        self.__dict__["_future_scale_tril"] = factor
+    return factor
+
+
+def _set_future_scale_tril(self: TrajectoryMixture, value) -> None:
+    self.__dict__["_future_scale_tril"] = value
+
+
+# a property over the dataclass field: the generated __init__ assigns through the setter
+TrajectoryMixture.future_scale_tril = property(
+    _get_future_scale_tril, _set_future_scale_tril,
+    doc="(1 or B, K, Du, Du) lower Cholesky factor of the unobserved block, or None.",
+)
