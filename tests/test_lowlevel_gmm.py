@@ -347,3 +347,39 @@ def test_validation_arguments_are_checked():
         ClassGMM(covariance="auto").fit(X, [(1,)] * 20, X_val=X[:3, :4], words_val=[(1,)] * 3)
     with pytest.raises(DataError, match="2 words_val for 3"):
         ClassGMM(covariance="auto").fit(X, [(1,)] * 20, X_val=X[:3], words_val=[(1,)] * 2)
+
+
+def _bundles(rng, n, offsets, word, t=5):
+    """n straight tracks split between bundles at the given y offsets, all with one word."""
+    base = np.linspace(0.0, 4.0, t)
+    parts = [np.stack([base, np.full(t, y0)], -1)[None]
+             + rng.normal(0.0, 0.05, (len(chunk), t, 2))
+             for y0, chunk in zip(offsets, np.array_split(np.arange(n), len(offsets)),
+                                  strict=True)]
+    X = np.concatenate(parts)
+    return X, [word] * len(X)
+
+
+def _join(*sets):
+    return np.concatenate([x for x, _ in sets]), [w for _, ws in sets for w in ws]
+
+
+def test_validation_allocation_follows_the_validation_split():
+    """Both classes want two components, the budget allows one of them two: the class
+    whose validation tracks gain more gets them, so swapping the validation counts swaps
+    the allocation (the training tracks are the same)."""
+    rng = np.random.default_rng(0)
+    X, words = _join(_bundles(rng, 60, [0.0, 3.0], (1,)), _bundles(rng, 60, [8.0, 11.0], ()))
+    params = dict(allocation="validation", total_components=3, covariance="diag",
+                  obs_noise=0.01)
+    v1 = _join(_bundles(rng, 20, [0.0, 3.0], (1,)), _bundles(rng, 2, [8.0, 11.0], ()))
+    v2 = _join(_bundles(rng, 2, [0.0, 3.0], (1,)), _bundles(rng, 20, [8.0, 11.0], ()))
+    a = ClassGMM(**params).fit(X, words, X_val=v1[0], words_val=v1[1])
+    b = ClassGMM(**params).fit(X, words, X_val=v2[0], words_val=v2[1])
+    assert a.allocation_source_ == {(1,): "validation", (): "validation"}
+    assert a.n_components_per_class_ == {(1,): 2, (): 1}
+    assert b.n_components_per_class_ == {(1,): 1, (): 2}
+    # a class without validation tracks falls back to BIC, and says so
+    v3 = _bundles(rng, 20, [0.0, 3.0], (1,))
+    c = ClassGMM(**params).fit(X, words, X_val=v3[0], words_val=v3[1])
+    assert c.allocation_source_ == {(1,): "validation", (): "bic"}

@@ -58,7 +58,7 @@ __all__ = ["ClassGMM", "GridPosterior", "NaiveGMM"]
 
 log = logging.getLogger(__name__)
 
-ALLOCATIONS = ("fixed", "proportional", "bic")
+ALLOCATIONS = ("fixed", "proportional", "bic", "validation")
 _LOG_2PI = math.log(2.0 * math.pi)
 # future_scale_tril factors kept per fitted model (K * Du^2 floats each), outside the
 # model's __dict__ so that they never reach a model file
@@ -519,9 +519,13 @@ class ClassGMM(_ConditionedGaussianMixture):
             per-class count from which the total budget is derived.
         allocation: ``fixed`` (n_components per class, the paper),
             ``proportional`` (``total_components`` shared in proportion to
-            class sizes, at least 1 each) or ``bic`` (per class by BIC,
-            greedily under the total budget).
-        total_components: the budget of ``proportional`` and ``bic``;
+            class sizes, at least 1 each), ``bic`` (per class by BIC on the
+            training tracks, greedily under the total budget) or
+            ``validation`` (the same greedy search, each class's count chosen
+            by the log-likelihood of its validation tracks, ``X_val``; classes
+            without validation tracks fall back to BIC, recorded in
+            ``allocation_source_``).
+        total_components: the budget of ``proportional``, ``bic`` and ``validation``;
             default n_components * number of classes.
         covariance: one of ``full``, ``diag``, ``tied``, ``spherical``,
             ``shrunk``, ``lowrank`` or ``auto`` (per class, by the mean
@@ -537,7 +541,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         auto_candidates: the structures ``covariance="auto"`` chooses from.
         auto_holdout: held-out fraction of the ``auto`` fallback split.
         n_factors: rank of ``lowrank``.
-        max_components: per-class cap of ``bic`` (default 2 * n_components).
+        max_components: per-class cap of ``bic`` and ``validation`` (default
+            2 * n_components).
     """
 
     def __init__(
@@ -753,7 +758,15 @@ class ClassGMM(_ConditionedGaussianMixture):
                 100 * float(self.auto_holdout),
                 ", ".join(str(w) for w in on_holdout[:10]),
             )
-        if self.allocation == "bic":
+        if self.allocation == "validation":
+            val = {w: coarse_val[val_groups[w]] for w in kept if w in val_groups}
+            missing = [w for w in kept if w not in val]
+            if missing:
+                log.info("ClassGMM: allocation='validation': %d classes have no validation "
+                         "tracks and are sized by BIC on their training tracks: %s",
+                         len(missing), ", ".join(str(w) for w in missing[:10]))
+            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, val)
+        elif self.allocation == "bic":
             fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds)
         else:
             alloc = self._allocate(sizes)
@@ -835,8 +848,13 @@ class ClassGMM(_ConditionedGaussianMixture):
         self._set_components(means, covs)
         return self
 
-    def _fit_bic(self, kept, groups, coarse, sizes, structures, seeds) -> list[ComponentParams]:
+    def _fit_bic(self, kept, groups, coarse, sizes, structures, seeds,
+                 val: dict | None = None) -> list[ComponentParams]:
+        """Component counts per class, greedily under the budget, by each class's criterion:
+        BIC on its training tracks, or (``val``: class -> validation tracks) -2 times the
+        log-likelihood of its validation tracks under the noisy model."""
         n_classes = len(kept)
+        self.allocation_source_ = {}
         total = (
             int(self.total_components)
             if self.total_components
@@ -851,10 +869,17 @@ class ClassGMM(_ConditionedGaussianMixture):
         for ci, w in enumerate(kept):
             Xc = coarse[groups[w]]
             curve = []
+            Xv = None if val is None else val.get(w)
+            self.allocation_source_[w] = "bic" if Xv is None else "validation"
             for k in range(1, min(cap, int(sizes[ci]), total - n_classes + 1) + 1):
                 p = self._fit_one(Xc, k, structures[w], int(seeds[ci]))
-                ll = mixture_log_likelihood(Xc, p.weights, p.means, p.covs).sum()
-                curve.append((-2.0 * ll + n_parameters(p) * math.log(len(Xc)), p))
+                if Xv is None:
+                    ll = mixture_log_likelihood(Xc, p.weights, p.means, p.covs).sum()
+                    curve.append((-2.0 * ll + n_parameters(p) * math.log(len(Xc)), p))
+                else:
+                    ll = mixture_log_likelihood(Xv, p.weights, p.means, p.covs,
+                                                noise=float(self.obs_noise)).sum()
+                    curve.append((-2.0 * ll, p))
             curves.append(curve)
         chosen = [0] * n_classes
         budget = total - n_classes
