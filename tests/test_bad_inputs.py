@@ -322,6 +322,28 @@ def _case_small_class(min_class_size):
     return run
 
 
+def _case_one_track_class(tmp):
+    from topotorch.lowlevel.gmm import ClassGMM
+
+    data, _, _ = toy()
+    keep = [i for i, w in enumerate(data.train.words) if w != (1, 2)]
+    one = [i for i, w in enumerate(data.train.words) if w == (1, 2)][0]
+    sub = data.train.subset(sorted([*keep, one]))
+    gmm = ClassGMM(n_components=3, min_class_size=1, pooling="shrink").fit(sub.trajectories,
+                                                                            sub.words)
+    return gmm, data.train.trajectories[one], gmm.posterior(data.test.trajectories, 10)
+
+
+def _one_track_class_ok(out) -> bool:
+    gmm, track, mix = out
+    k = np.flatnonzero(gmm.component_class_ == gmm.classes_.index((1, 2)))
+    return bool(
+        len(k) == 1 and np.array_equal(gmm.means_[k[0]], track.ravel())
+        and np.array_equal(gmm.covariances_[k[0]], gmm.pooled_covariance_)
+        and _mixture_ok(mix)
+    )
+
+
 def _mixture_ok(mix) -> bool:
     w = np.exp(mix.log_weights)
     return bool(
@@ -557,6 +579,10 @@ CASES: list[Case] = [
          "class skipped with a logged warning; its mass goes to the others",
          _case_small_class(5), match=r"skipping 1 classes with fewer than 5",
          check=_mixture_ok),
+    Case("class_of_one_track", "a class of 1 trajectory (min_class_size=1)",
+         "modelled: mean = the track, covariance = the pooled within-component one, logged",
+         _case_one_track_class, match=r"1 classes of one track: mean = the track",
+         check=_one_track_class_ok),
     Case("class_below_components", "a class of 2 trajectories, n_components=3",
          "that class gets 2 components, logged", _case_small_class(1),
          match=r"class \(1, 2\) has 2 trajectories, fewer than n_components=3",

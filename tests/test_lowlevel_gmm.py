@@ -9,9 +9,9 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from topotorch.data.toy import make_toy_dataset
-from topotorch.errors import DataError
+from topotorch.errors import ConfigError, DataError
 from topotorch.evaluation.horizons import horizon_metrics
-from topotorch.lowlevel.covariance import mixture_log_likelihood
+from topotorch.lowlevel.covariance import fit_structure, mixture_log_likelihood
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 
 T = 6
@@ -235,7 +235,9 @@ def test_small_recording_structures_and_auto(toy):
     test = toy.test
     scores = {}
     for cov in ["full", "diag", "tied", "spherical", "shrunk", "lowrank", "auto"]:
-        model = ClassGMM(covariance=cov, min_class_size=5, random_state=0).fit(X, w)
+        # the structures as fitted (pooling is applied after the structure is chosen)
+        model = ClassGMM(covariance=cov, min_class_size=5, random_state=0,
+                         pooling="none").fit(X, w)
         keep = [i for i, word in enumerate(test.words) if word in model.classes_]
         ll = model.score_samples(test.trajectories[keep], [test.words[i] for i in keep])
         assert np.isfinite(ll).all(), cov
@@ -383,3 +385,222 @@ def test_validation_allocation_follows_the_validation_split():
     v3 = _bundles(rng, 20, [0.0, 3.0], (1,))
     c = ClassGMM(**params).fit(X, words, X_val=v3[0], words_val=v3[1])
     assert c.allocation_source_ == {(1,): "validation", (): "bic"}
+
+
+# -- pooling strength across classes ------------------------------------------------------
+
+
+def independent_class(n, seed, t=8, centre=5.0):
+    """Tracks whose steps scatter independently (unit variance) around a fixed point."""
+    return centre + np.random.default_rng(seed).normal(size=(n, t, 2))
+
+
+def within_component_covariance(model, X, words, reg):
+    """The documented S_pooled, straight from the fitted scikit-learn mixtures:
+    sum over tracks and components of r_ik (x_i - m_k)(x_i - m_k)^T over N - K, + reg I."""
+    flat = X.reshape(len(X), -1)
+    scatter, n, k = np.zeros((flat.shape[1],) * 2), 0, 0
+    for w in model.classes_:
+        rows = flat[[i for i, v in enumerate(words) if v == w]]
+        gmm = model.gmms_[w]
+        n += len(rows)
+        if gmm is None:  # a class of one track: one component on it
+            k += 1
+            continue
+        k += gmm.n_components
+        resp = gmm.predict_proba(rows)
+        for c in range(gmm.n_components):
+            d = rows - gmm.means_[c]
+            scatter += (resp[:, c, None] * d).T @ d
+    return scatter / (n - k) + reg * np.eye(len(scatter))
+
+
+@pytest.mark.parametrize("pooling", ["shrink", "none"])
+def test_a_one_track_class_is_its_track_with_the_pooled_covariance(pooling, caplog):
+    X = np.concatenate([correlated_class(40, 0), independent_class(30, 1),
+                        independent_class(1, 2, centre=-4.0)])
+    words = [(1,)] * 40 + [(2,)] * 30 + [(3,)]
+    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
+        model = ClassGMM(min_class_size=1, n_components=2, obs_noise=0.01, pooling=pooling).fit(X,
+                                                                                                words)
+    assert "1 classes of one track" in caplog.text
+    assert model.classes_[-1] == (3,) and model.n_components_per_class_[(3,)] == 1
+    (k,) = np.flatnonzero(model.component_class_ == 2)
+    np.testing.assert_array_equal(model.means_[k], X[-1].ravel())
+    np.testing.assert_array_equal(model.covariances_[k], model.pooled_covariance_)
+    assert model.pooling_basis_ == "components" and model.pooling_weights_[k] == 0.0
+    want = within_component_covariance(model, X, words, model.reg_covar)
+    np.testing.assert_allclose(model.pooled_covariance_, want, rtol=1e-9, atol=1e-12)
+    # the pooled covariance is a real spread (not reg_covar * I, all one track could give):
+    # fresh tracks of the one-track class score far better under it
+    assert np.linalg.eigvalsh(model.pooled_covariance_).min() > 100 * model.reg_covar
+    fresh = independent_class(10, 3, centre=-4.0)
+    lone = mixture_log_likelihood(fresh.reshape(10, -1), np.ones(1), X[-1].reshape(1, -1),
+                                  model.reg_covar * np.eye(16)[None], noise=0.01)
+    assert model.score_samples(fresh, [(3,)] * 10).mean() > lone.mean() + 100
+    np.linalg.cholesky(model.covariances_[k] + model.obs_noise * np.eye(16))
+
+
+@pytest.mark.parametrize("covariance", ["full", "diag", "tied", "spherical", "shrunk",
+                                        "lowrank", "auto"])
+@pytest.mark.parametrize("pooling", ["shrink", "none"])
+def test_classes_of_one_to_six_tracks_never_raise(covariance, pooling):
+    X = np.concatenate([independent_class(s, s, centre=3.0 * s) for s in range(1, 7)])
+    words = [(s,) for s in range(1, 7) for _ in range(s)]
+    Xv = np.concatenate([independent_class(2, 10 + s, centre=3.0 * s) for s in range(1, 7)])
+    wv = [(s,) for s in range(1, 7) for _ in range(2)]
+    for val in ({}, {"X_val": Xv, "words_val": wv}):
+        model = ClassGMM(min_class_size=1, n_components=3, covariance=covariance, pooling=pooling,
+                         obs_noise=0.01).fit(X, words, **val)
+        assert model.classes_ == [(s,) for s in range(6, 0, -1)]
+        assert model.n_components_per_class_ == {(s,): min(3, s) for s in range(1, 7)}
+        ll = model.score_samples(Xv, wv)
+        assert np.isfinite(ll).all()
+        grid = model.condition_grid(Xv, [0, 3, 8])
+        assert np.isfinite(grid.log_weights).all() and np.isfinite(grid.means).all()
+        for c in model.covariances_:  # every covariance positive definite on its own
+            np.linalg.cholesky(c)
+        if pooling == "shrink":
+            # a component of fewer than two tracks' worth of weight takes the pooled one
+            single = model.component_n_tracks_ < 2
+            assert single.any()
+            np.testing.assert_array_equal(model.pooling_weights_[single], 0.0)
+            for c in np.flatnonzero(single):
+                np.testing.assert_array_equal(model.covariances_[c], model.pooled_covariance_)
+
+
+def test_pooling_kappa_is_chosen_on_the_validation_split():
+    X = np.concatenate([correlated_class(40, 0), independent_class(40, 1)])
+    words = [(1,)] * 40 + [(2,)] * 40
+    wv = [(1,)] * 20 + [(2,)] * 20 + [(9,)] * 3  # class (9,) is not modelled: left out
+    # A: fresh tracks like the training ones -> each class's own covariance (small kappa)
+    va = np.concatenate([correlated_class(20, 2), independent_class(20, 3),
+                         independent_class(3, 7, centre=50.0)])
+    # B: the classes' spreads swapped -> only the pooled covariance knows both (large kappa)
+    vb = np.concatenate([independent_class(20, 5, centre=0.0), correlated_class(20, 6) + 5.0,
+                         independent_class(3, 7, centre=50.0)])
+    params = dict(pooling="shrink", min_class_size=1, n_components=1, obs_noise=0.01)
+    a = ClassGMM(**params).fit(X, words, X_val=va, words_val=wv)
+    b = ClassGMM(**params).fit(X, words, X_val=vb, words_val=wv)
+    assert a.pooling_source_ == b.pooling_source_ == "validation"
+    assert a.pooling_kappa_ == 0.0 and b.pooling_kappa_ == 300.0
+    for m, v in ((a, va), (b, vb)):
+        assert list(m.pooling_scores_) == [0.0, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0]
+        assert m.pooling_kappa_ == max(m.pooling_scores_, key=m.pooling_scores_.get)
+        # the score is the kept model's mean validation log-likelihood, modelled classes only
+        want = m.score_samples(v[:40], wv[:40]).mean()
+        assert m.pooling_scores_[m.pooling_kappa_] == pytest.approx(want, rel=1e-10)
+        n_k = m.component_n_tracks_
+        np.testing.assert_allclose(n_k, [40.0, 40.0], rtol=1e-12)
+        w = n_k / (n_k + m.pooling_kappa_)
+        np.testing.assert_array_equal(m.pooling_weights_, w)
+    # the EM fits are shared: only the covariances differ
+    np.testing.assert_array_equal(a.means_, b.means_)
+    raw = ClassGMM(min_class_size=1, n_components=1, obs_noise=0.01, pooling="none").fit(X, words)
+    np.testing.assert_array_equal(a.covariances_, raw.covariances_)
+    w = b.pooling_weights_[:, None, None]
+    np.testing.assert_allclose(b.covariances_, w * raw.covariances_
+                               + (1 - w) * b.pooled_covariance_[None], rtol=1e-12, atol=1e-15)
+
+
+def test_pooling_kappa_given_or_defaulted(caplog):
+    X = np.concatenate([correlated_class(40, 0), independent_class(40, 1)])
+    words = [(1,)] * 40 + [(2,)] * 40
+    given = ClassGMM(pooling="shrink", min_class_size=1, n_components=1, pooling_kappa=30)
+    given.fit(X, words, X_val=X[:3], words_val=words[:3])
+    assert (given.pooling_kappa_, given.pooling_source_, given.pooling_scores_) == (30.0,
+                                                                                    "given", {})
+    np.testing.assert_array_equal(given.pooling_weights_, [40 / 70, 40 / 70])
+    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
+        plain = ClassGMM(pooling="shrink", min_class_size=1, n_components=1,
+                         pooling_kappa=None).fit(X, words)
+    assert (plain.pooling_kappa_, plain.pooling_source_) == (3.0, "default")
+    assert "no validation tracks to choose pooling_kappa on" in caplog.text
+    # validation tracks only of classes the model lacks: nothing to choose on either
+    other = ClassGMM(pooling="shrink", min_class_size=1, n_components=1).fit(X, words, X_val=X[:2],
+                                                                             words_val=[(7,), (7,)])
+    assert other.pooling_source_ == "default"
+
+
+def test_pooling_none_is_the_plain_per_class_fit(toy):
+    X, words = toy.train.trajectories, list(toy.train.words)
+    model = ClassGMM(min_class_size=1, pooling="none").fit(X, words)
+    zero = ClassGMM(pooling="shrink", min_class_size=1, pooling_kappa=0.0).fit(X, words)
+    assert model.pooling_kappa_ is None and model.pooling_source_ == "none"
+    seeds = np.random.SeedSequence(0).generate_state(len(model.classes_))
+    start = 0
+    for ci, w in enumerate(model.classes_):
+        rows = X[[i for i, v in enumerate(words) if v == w]].reshape(-1, 2 * X.shape[1])
+        p = fit_structure(rows, 3, "full", random_state=int(seeds[ci]))
+        sel = slice(start, start + p.n_components)
+        start += p.n_components
+        np.testing.assert_array_equal(model.means_[sel], p.means)
+        np.testing.assert_array_equal(model.covariances_[sel], p.covs)
+        np.testing.assert_array_equal(model.component_log_weights_[sel], np.log(p.weights))
+    assert start == model.n_components_
+    # kappa = 0 changes nothing where every component has two tracks or more
+    assert model.component_n_tracks_.min() >= 2
+    np.testing.assert_array_equal(zero.covariances_, model.covariances_)
+    np.testing.assert_array_equal(zero.chol_, model.chol_)
+
+
+def test_naive_gmm_pools_toward_its_own_within_component_covariance():
+    X = np.concatenate([correlated_class(40, 0), independent_class(40, 1)])
+    raw = NaiveGMM(n_components=2, obs_noise=0.01, pooling="none").fit(X)
+    shrunk = NaiveGMM(pooling="shrink", n_components=2, obs_noise=0.01, pooling_kappa=10).fit(X)
+    np.testing.assert_array_equal(shrunk.means_, raw.means_)
+    flat = X.reshape(len(X), -1)
+    resp = raw.gmm_.predict_proba(flat)
+    scatter = sum((resp[:, c, None] * (flat - raw.gmm_.means_[c])).T
+                  @ (flat - raw.gmm_.means_[c]) for c in range(2))
+    pooled = scatter / (len(X) - 2) + raw.reg_covar * np.eye(flat.shape[1])
+    np.testing.assert_allclose(shrunk.pooled_covariance_, pooled, rtol=1e-9, atol=1e-12)
+    n_k = np.exp(raw.component_log_weights_) * len(X)
+    np.testing.assert_allclose(shrunk.component_n_tracks_, n_k, rtol=1e-12)
+    w = (n_k / (n_k + 10.0))[:, None, None]
+    np.testing.assert_allclose(shrunk.covariances_, w * raw.covariances_
+                               + (1 - w) * pooled[None], rtol=1e-9, atol=1e-12)
+    # matching() copies the pooling setting; "auto" lets the baseline choose its own kappa
+    # on the same validation tracks by its own (whole-mixture) likelihood
+    words = [(1,)] * 40 + [(2,)] * 40
+    vb = np.concatenate([independent_class(20, 5, centre=0.0), correlated_class(20, 6) + 5.0])
+    wv = [(1,)] * 20 + [(2,)] * 20
+    ours = ClassGMM(pooling="shrink", min_class_size=1, n_components=1, obs_noise=0.01)
+    ours.fit(X, words, X_val=vb, words_val=wv)
+    naive = NaiveGMM.matching(ours)
+    assert (naive.pooling, naive.pooling_kappa) == ("shrink", "auto")
+    naive.fit(X, X_val=vb)
+    assert naive.pooling_source_ == "validation"
+    assert naive.pooling_kappa_ == max(naive.pooling_scores_, key=naive.pooling_scores_.get)
+    assert naive.pooling_scores_[naive.pooling_kappa_] == pytest.approx(
+        naive.score_samples(vb).mean(), rel=1e-10)
+    fixed = NaiveGMM.matching(ClassGMM(pooling="shrink", min_class_size=1, n_components=1,
+                                       pooling_kappa=3).fit(X, words))
+    assert fixed.fit(X, X_val=vb).pooling_kappa_ == 3.0 and fixed.pooling_source_ == "given"
+    assert NaiveGMM.matching(raw_class := ClassGMM(min_class_size=1, n_components=1,
+                                                   pooling="none").fit(
+        X, words)).pooling == raw_class.pooling == "none"
+    # a single track: its mean, reg_covar * I (no spread to pool)
+    one = NaiveGMM(pooling="shrink", n_components=3).fit(X[:1])
+    assert one.n_components_ == 1 and one.pooling_basis_ == "none"
+    np.testing.assert_array_equal(one.covariances_[0], one.reg_covar * np.eye(16))
+
+
+@pytest.mark.parametrize("params, key", [
+    ({"pooling": "banana"}, "pooling must be one of"),
+    ({"pooling": None}, "pooling must be one of"),
+    ({"pooling_kappa": -1.0}, "pooling_kappa must be finite and >= 0"),
+    ({"pooling_kappa": float("nan")}, "pooling_kappa must be finite and >= 0"),
+    ({"pooling_kappa": float("inf")}, "pooling_kappa must be finite and >= 0"),
+    ({"pooling_kappa": "big"}, "pooling_kappa must be a number"),
+    ({"pooling_kappa": True}, "pooling_kappa must be a number"),
+    ({"min_class_size": 0}, "min_class_size must be an integer >= 1"),
+])
+def test_bad_pooling_settings_name_the_key(params, key):
+    X = correlated_class(10, 0)
+    with pytest.raises(ConfigError, match=key) as info:
+        ClassGMM(**params).fit(X, [(1,)] * 10)
+    assert "\n" not in str(info.value)
+    if "min_class_size" not in params:
+        with pytest.raises(ConfigError, match=key):
+            NaiveGMM(**params).fit(X)

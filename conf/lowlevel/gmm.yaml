@@ -3,7 +3,10 @@ defaults:
   - gmm_schema
   - _self_
 n_components: 3
-allocation: fixed       # fixed | proportional | bic
+allocation: fixed       # fixed | proportional | bic | validation
 covariance: full        # full | diag | tied | spherical | shrunk | lowrank | auto
+min_class_size: 5       # smaller classes are skipped (1: every class is modelled; a one-track class gets its track and the pooled covariance)
+pooling: none           # shrink: covariances shrunk toward the pooled within-component one (opt-in until validated across data sizes)
+pooling_kappa: auto     # tracks; auto: chosen on the validation split (0..300), 3 without one
 obs_noise: ${obs_noise}
 random_state: ${seed}

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from topotorch.errors import DataError
+from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word, reduce
 
@@ -110,8 +110,13 @@ def group_by_class(
 
     Kept classes are those with at least ``min_class_size`` members, largest
     first (ties by length, then letters); the others are skipped with a logged
-    warning. No class large enough is a DataError.
+    warning. ``min_class_size=1`` keeps every class. No class large enough is a
+    DataError; a ``min_class_size`` that is not an integer >= 1 is a ConfigError.
     """
+    if (isinstance(min_class_size, bool) or not isinstance(min_class_size, (int, np.integer))
+            or min_class_size < 1):
+        raise ConfigError(f"{owner}: min_class_size must be an integer >= 1, "
+                          f"got {min_class_size!r}")
     groups: dict[Word, list[int]] = {}
     for i, w in enumerate(words):
         groups.setdefault(reduce(w), []).append(i)

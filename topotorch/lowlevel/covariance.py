@@ -12,6 +12,16 @@ full covariances (k, D, D)), which is what the conditioning needs:
 
 Time-coarsened fits are expanded to all T steps by linear interpolation in
 time (:func:`interpolation_matrix`).
+
+Pooling strength across classes (``pooling="shrink"``): each component's
+covariance S_k becomes w S_k + (1 - w) S_pooled with w = n_k / (n_k + kappa),
+n_k the component's effective number of tracks (its weight times the class
+size) and S_pooled the pooled *within-component* covariance of all training
+tracks (:func:`pooled_within_covariance`: every track's scatter around the
+means of its own class's components, weighted by its responsibilities,
+summed over classes and divided by N - K degrees of freedom). A component
+with fewer than two tracks' worth of weight has no spread of its own and
+takes S_pooled (w = 0) whatever kappa is (:func:`shrinkage_weights`).
 """
 
 from __future__ import annotations
@@ -33,15 +43,32 @@ log = logging.getLogger(__name__)
 __all__ = [
     "STRUCTURES",
     "ComponentParams",
+    "DEFAULT_KAPPA",
+    "POOLINGS",
+    "POOLING_GRID",
+    "check_pooling",
+    "component_log_densities",
     "fit_structure",
     "interpolation_matrix",
     "mixture_log_likelihood",
     "n_parameters",
+    "pooled_within_covariance",
     "robust_cholesky",
+    "shrink_covariances",
+    "shrinkage_weights",
 ]
 
 STRUCTURES = ("full", "diag", "tied", "spherical", "shrunk", "lowrank")
 _SKLEARN = ("full", "diag", "tied", "spherical")
+POOLINGS = ("none", "shrink")
+# kappa values (in tracks) that a validation split chooses from
+POOLING_GRID = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0)
+# kappa without validation tracks: a component of 3 tracks keeps half its own covariance
+# (on toy subsamples of 8, 20 and 60 tracks per class, held-out likelihood was best at
+# kappa 10, 3 and 0; 3 is within 0.1, 0 and 1.1 nats of those)
+DEFAULT_KAPPA = 3.0
+# components with less weight than this many tracks have no spread of their own
+MIN_OWN_TRACKS = 2.0
 
 
 @dataclass
@@ -110,6 +137,11 @@ def fit_structure(
     k = int(min(n_components, n))
     if k < 1:
         raise ValueError(f"cannot fit a mixture to {n} samples")
+    if n == 1:
+        # no EM on one sample (scikit-learn needs two): its mean is the sample, its
+        # covariance reg_covar * I, for the caller to replace by a pooled one
+        return ComponentParams(np.ones(1), X.copy(), reg_covar * np.eye(dim)[None],
+                               structure, None)
     base = structure if structure in _SKLEARN else "diag"
     gmm = GaussianMixture(
         n_components=k,
@@ -171,6 +203,15 @@ def mixture_log_likelihood(
     X: np.ndarray, weights: np.ndarray, means: np.ndarray, covs: np.ndarray, noise: float = 0.0
 ) -> np.ndarray:
     """(n,) log density of X (n, D) under sum_k w_k N(m_k, C_k + noise I), via Cholesky."""
+    out = component_log_densities(X, weights, means, covs, noise)
+    top = out.max(axis=0)
+    return top + np.log(np.exp(out - top).sum(axis=0))
+
+
+def component_log_densities(
+    X: np.ndarray, weights: np.ndarray, means: np.ndarray, covs: np.ndarray, noise: float = 0.0
+) -> np.ndarray:
+    """(K, n) log w_k + log N(x_i | m_k, C_k + noise I), via Cholesky."""
     X = np.asarray(X, dtype=np.float64)
     n, dim = X.shape
     out = np.empty((len(weights), n))
@@ -185,8 +226,89 @@ def mixture_log_likelihood(
             - np.log(np.diag(L)).sum()
             - 0.5 * dim * math.log(2.0 * math.pi)
         )
-    top = out.max(axis=0)
-    return top + np.log(np.exp(out - top).sum(axis=0))
+    return out
+
+
+def check_pooling(pooling, kappa, owner: str) -> float | None:
+    """Check ``pooling`` / ``pooling_kappa``: the given kappa, or None (chosen on validation).
+
+    Bad values are a ConfigError naming the key.
+    """
+    if not isinstance(pooling, str) or pooling not in POOLINGS:
+        raise ConfigError(f"{owner}: pooling must be one of {POOLINGS}, got {pooling!r}")
+    if kappa is None or (isinstance(kappa, str) and kappa == "auto"):
+        return None
+    if isinstance(kappa, (bool, np.bool_)) or not isinstance(kappa, (int, float, np.number)):
+        raise ConfigError(
+            f"{owner}: pooling_kappa must be a number of tracks >= 0, None or 'auto', "
+            f"got {kappa!r}"
+        )
+    value = float(kappa)
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ConfigError(f"{owner}: pooling_kappa must be finite and >= 0, got {kappa!r}")
+    return value
+
+
+def pooled_within_covariance(
+    blocks: list[tuple[np.ndarray, ComponentParams]], reg_covar: float
+) -> tuple[np.ndarray, str]:
+    """The pooled within-component covariance (D, D) of every block's tracks, and its basis.
+
+    ``blocks`` holds, per class, its tracks X_c (n_c, D) and its fitted mixture.
+    S = sum_c sum_i sum_k r_ik (x_i - m_k)(x_i - m_k)^T / (N - K), r the
+    responsibilities of the class's own fitted components (K of them in all).
+    Where the components leave no degrees of freedom (N <= K: every component a
+    single track) the scatter is taken around each class's mean (N - C), and
+    failing that around the mean of all tracks (N - 1); ``reg_covar`` is added
+    to the diagonal, so S is positive definite (reg_covar * I for one track).
+    The basis is ``"components"``, ``"classes"``, ``"all"`` or ``"none"``.
+    """
+    dim = blocks[0][0].shape[1]
+    n = sum(len(x) for x, _ in blocks)
+    k = sum(p.n_components for _, p in blocks)
+    scatter = np.zeros((dim, dim))
+    if n > k:
+        basis, dof = "components", n - k
+        for x, p in blocks:
+            if len(x) == 1:
+                continue  # one track on its own mean: no scatter
+            logd = component_log_densities(x, p.weights, p.means, p.covs)
+            resp = np.exp(logd - logd.max(axis=0, keepdims=True))
+            resp /= resp.sum(axis=0, keepdims=True)
+            for c in range(p.n_components):
+                xc = x - p.means[c]
+                scatter += (resp[c][:, None] * xc).T @ xc
+    elif n > len(blocks):
+        basis, dof = "classes", n - len(blocks)
+        for x, _ in blocks:
+            xc = x - x.mean(axis=0)
+            scatter += xc.T @ xc
+    elif n > 1:
+        basis, dof = "all", n - 1
+        allx = np.concatenate([x for x, _ in blocks])
+        xc = allx - allx.mean(axis=0)
+        scatter = xc.T @ xc
+    else:
+        basis, dof = "none", 1
+    cov = scatter / dof
+    cov = 0.5 * (cov + cov.T)
+    cov[np.diag_indices_from(cov)] += reg_covar
+    return cov, basis
+
+
+def shrinkage_weights(n_tracks: np.ndarray, kappa: float) -> np.ndarray:
+    """w = n_k / (n_k + kappa) per component; 0 below two tracks' worth of weight."""
+    n_tracks = np.asarray(n_tracks, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(kappa > 0, n_tracks / (n_tracks + kappa), 1.0)
+    return np.where(n_tracks < MIN_OWN_TRACKS, 0.0, w)
+
+
+def shrink_covariances(covs: np.ndarray, pooled: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(K, D, D) w_k C_k + (1 - w_k) S_pooled, exactly C_k where w_k = 1."""
+    w = np.asarray(w, dtype=np.float64)[:, None, None]
+    out = w * covs + (1.0 - w) * pooled[None]
+    return np.where(w == 1.0, covs, out)
 
 
 def interpolation_matrix(n_steps: int, stride: int) -> tuple[np.ndarray, np.ndarray]:

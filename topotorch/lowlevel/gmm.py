@@ -43,13 +43,19 @@ from threadpoolctl import threadpool_limits
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.covariance import (
+    DEFAULT_KAPPA,
+    POOLING_GRID,
     STRUCTURES,
     ComponentParams,
+    check_pooling,
     fit_structure,
     interpolation_matrix,
     mixture_log_likelihood,
     n_parameters,
+    pooled_within_covariance,
     robust_cholesky,
+    shrink_covariances,
+    shrinkage_weights,
 )
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word, reduce
@@ -511,6 +517,32 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         return self.component_log_weights_
 
 
+def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
+                  score: Callable[[np.ndarray], float] | None, n_val: int):
+    """(kappa, {kappa: validation score}, source) of ``pooling="shrink"``.
+
+    A given kappa is kept (``"given"``); otherwise each of ``POOLING_GRID`` is
+    scored by ``score(shrinkage weights)`` and the best kept, ties to the
+    smaller kappa (``"validation"``); without validation tracks
+    (``score`` None), ``DEFAULT_KAPPA`` (``"default"``).
+    """
+    given = check_pooling("shrink", setting, owner)
+    if given is not None:
+        return given, {}, "given"
+    if score is None:
+        log.info("%s: no validation tracks to choose pooling_kappa on; using kappa=%g tracks",
+                 owner, DEFAULT_KAPPA)
+        return DEFAULT_KAPPA, {}, "default"
+    scores = {}
+    for kappa in POOLING_GRID:
+        s = score(shrinkage_weights(n_tracks, kappa))
+        scores[float(kappa)] = s if math.isfinite(s) else -math.inf
+    best = max(scores, key=lambda k: (scores[k], -k))
+    log.info("%s: pooling_kappa=%g tracks chosen on %d validation tracks (mean log-likelihood "
+             "%.4g; kappa=0: %.4g)", owner, best, n_val, scores[best], scores[0.0])
+    return best, scores, "validation"
+
+
 class ClassGMM(_ConditionedGaussianMixture):
     """One Gaussian mixture per homotopy class over the flattened (2T,) trajectory.
 
@@ -537,7 +569,29 @@ class ClassGMM(_ConditionedGaussianMixture):
         reg_covar: added to the diagonal of every covariance.
         obs_noise: sigma^2 (m^2) of the observation noise, in the likelihood
             and in the conditioning alike.
-        min_class_size: smaller classes are skipped with a warning.
+        min_class_size: smaller classes are skipped with a warning (default
+            5; 1: every class is modelled, a class of one track gets that
+            track as its mean and the pooled covariance, without EM).
+        pooling: ``"none"`` (default) or ``"shrink"``, which pools strength
+            across classes (opt-in until it is validated across data sizes:
+            on 72 toy training tracks it improved AMD but cost ADE): each
+            component's covariance S_k becomes w S_k + (1 - w) S_pooled with
+            w = n_k / (n_k + kappa), n_k its effective number of tracks
+            (weight times class size) and S_pooled the pooled
+            within-component covariance of all training tracks (each track
+            around its own class's component means, weighted by
+            responsibility, over N - K degrees of freedom), all in the
+            coarse space of ``time_stride``; a component with less than two
+            tracks' worth of weight takes S_pooled outright. ``"none"``: the
+            per-class fits as they are (a class of one track still gets
+            S_pooled, the only covariance it can have). Covariance
+            structures and component counts are chosen on the unpooled fits.
+        pooling_kappa: kappa in tracks, or ``"auto"`` / None: chosen from
+            ``POOLING_GRID`` (0, 1, 3, 10, 30, 100, 300) by the mean
+            log-likelihood of the validation tracks (each under its own
+            class's mixture, noisy model, as :meth:`score_samples` with
+            words; tracks of classes not modelled are left out), reusing the
+            EM fits; without validation tracks ``DEFAULT_KAPPA`` (3).
         auto_candidates: the structures ``covariance="auto"`` chooses from.
         auto_holdout: held-out fraction of the ``auto`` fallback split.
         n_factors: rank of ``lowrank``.
@@ -562,6 +616,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         auto_holdout: float = 0.25,
         n_factors: int = 5,
         max_components: int | None = None,
+        pooling: str = "none",
+        pooling_kappa: float | str | None = "auto",
     ) -> None:
         self.n_components = n_components
         self.allocation = allocation
@@ -578,6 +634,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.auto_holdout = auto_holdout
         self.n_factors = n_factors
         self.max_components = max_components
+        self.pooling = pooling
+        self.pooling_kappa = pooling_kappa
 
     def _validate(self) -> None:
         if self.allocation not in ALLOCATIONS:
@@ -593,6 +651,9 @@ class ClassGMM(_ConditionedGaussianMixture):
             raise ConfigError(f"n_components must be >= 1, got {self.n_components}")
         if not 0.0 < float(self.auto_holdout) < 1.0:
             raise ConfigError(f"auto_holdout must be in (0, 1), got {self.auto_holdout}")
+        check_pooling(self.pooling, self.pooling_kappa, "ClassGMM")
+        if not float(self.obs_noise) > 0:
+            raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
 
     # -- fitting --------------------------------------------------------------------
 
@@ -711,7 +772,14 @@ class ClassGMM(_ConditionedGaussianMixture):
             With ``covariance_`` (class -> structure), ``auto_scores_`` (class
             -> {structure: mean log-likelihood}) and ``auto_source_`` (class ->
             ``"validation"``, ``"holdout"`` or ``"too_small"``, the data that
-            chose it) when ``covariance="auto"``.
+            chose it) when ``covariance="auto"``. Pooling: ``pooling_kappa_``
+            (None for ``"none"``), ``pooling_scores_`` (kappa -> mean
+            validation log-likelihood; empty unless chosen on validation),
+            ``pooling_source_`` (``"validation"``, ``"given"``, ``"default"`` or
+            ``"none"``), ``pooled_covariance_`` (2T, 2T) (S_pooled expanded to
+            all steps, reg_covar included), ``pooling_basis_`` (what it is
+            taken around: ``"components"`` unless no degrees of freedom are
+            left), ``component_n_tracks_`` (n_k) and ``pooling_weights_`` (w).
         """
         self._validate()
         X = self._check_X(X)
@@ -736,7 +804,9 @@ class ClassGMM(_ConditionedGaussianMixture):
         for ci, w in enumerate(kept):
             if self.covariance == "auto":
                 k_c, seed_c = int(k_default[ci]), int(seeds[ci])
-                if w in val_groups:
+                if sizes[ci] < 2:  # one track: no EM, the pooled covariance
+                    s, scores, source = "diag", {}, "too_small"
+                elif w in val_groups:
                     s, scores = self._choose_on_validation(
                         coarse[groups[w]], coarse_val[val_groups[w]], k_c, seed_c, fitted, ci
                     )
@@ -781,17 +851,59 @@ class ClassGMM(_ConditionedGaussianMixture):
                 or self._fit_one(coarse[groups[w]], int(alloc[ci]), structures[w], int(seeds[ci]))
                 for ci, w in enumerate(kept)
             ]
-        means, covs, comp_class, log_w = [], [], [], []
-        for ci, (w, p) in enumerate(zip(kept, fits, strict=True)):
-            m = p.means @ A2.T
-            c = A2[None] @ p.covs @ A2.T[None]
-            if int(self.time_stride) > 1:
-                resid = flat[groups[w]] - coarse[groups[w]] @ A2.T
-                c = c + np.diag((resid**2).mean(axis=0))[None]
-            means.append(m)
-            covs.append(c)
-            comp_class.append(np.full(p.n_components, ci))
-            log_w.append(np.log(p.weights))
+        # pooling: the EM fits stay; only each component's covariance is shrunk (coarse space)
+        pooled, basis = pooled_within_covariance(
+            [(coarse[groups[w]], p) for w, p in zip(kept, fits, strict=True)], float(self.reg_covar)
+        )
+        n_tracks = np.concatenate([p.weights * sizes[ci] for ci, p in enumerate(fits)])
+        singles = [w for ci, w in enumerate(kept) if sizes[ci] < 2]
+        if singles:
+            log.info("ClassGMM: %d classes of one track: mean = the track, covariance = the "
+                     "pooled one: %s", len(singles), ", ".join(str(w) for w in singles[:10]))
+
+        def expand(weights_k):
+            means, covs, start = [], [], 0
+            for w, p in zip(kept, fits, strict=True):
+                own = shrink_covariances(p.covs, pooled, weights_k[start:start + p.n_components])
+                start += p.n_components
+                c = A2[None] @ own @ A2.T[None]
+                if int(self.time_stride) > 1:
+                    resid = flat[groups[w]] - coarse[groups[w]] @ A2.T
+                    c = c + np.diag((resid**2).mean(axis=0))[None]
+                means.append(p.means @ A2.T)
+                covs.append(c)
+            return means, covs
+
+        val_rows = {ci: val_groups[w] for ci, w in enumerate(kept) if w in val_groups}
+        flat_val = None if xv is None else xv.reshape(len(xv), 2 * t)
+
+        def score(weights_k) -> float:
+            means, covs = expand(weights_k)
+            ll = [mixture_log_likelihood(flat_val[rows], fits[ci].weights, means[ci], covs[ci],
+                                         noise=float(self.obs_noise))
+                  for ci, rows in val_rows.items()]
+            return float(np.mean(np.concatenate(ll)))
+
+        if self.pooling == "none":
+            kappa, scores, source = None, {}, "none"
+            weights_k = np.concatenate([np.full(p.n_components, 0.0 if sizes[ci] < 2 else 1.0)
+                                        for ci, p in enumerate(fits)])
+        else:
+            kappa, scores, source = _choose_kappa(
+                "ClassGMM", self.pooling_kappa, n_tracks, score if val_rows else None,
+                sum(len(r) for r in val_rows.values()),
+            )
+            weights_k = shrinkage_weights(n_tracks, kappa)
+        means, covs = expand(weights_k)
+        comp_class = [np.full(p.n_components, ci) for ci, p in enumerate(fits)]
+        log_w = [np.log(p.weights) for p in fits]
+        self.pooling_kappa_ = kappa
+        self.pooling_scores_ = scores
+        self.pooling_source_ = source
+        self.pooling_basis_ = basis
+        self.pooling_weights_ = np.asarray(weights_k, dtype=np.float64)
+        self.component_n_tracks_ = n_tracks
+        self.pooled_covariance_ = A2 @ pooled @ A2.T
         self.classes_ = list(kept)
         self.class_counts_ = {w: len(groups[w]) for w in kept}
         self.class_log_prior_ = np.log(sizes / sizes.sum())
@@ -948,6 +1060,13 @@ class NaiveGMM(_ConditionedGaussianMixture):
     Conditioning is the same as :class:`ClassGMM`'s; ``class_probs`` and
     ``words`` are accepted for the common interface and ignored. Components
     have ``component_class = -1`` and the mixture's ``classes`` is empty.
+
+    ``pooling`` / ``pooling_kappa`` as in :class:`ClassGMM`, with its own
+    pooled within-component covariance (every track around the means of the
+    one mixture's components, over N - K degrees of freedom) and n_k = weight
+    times N; ``"auto"`` chooses kappa from ``POOLING_GRID`` by the mean
+    log-likelihood of all validation tracks under the whole mixture (noisy
+    model), the baseline's own criterion on the same validation data.
     """
 
     def __init__(
@@ -961,6 +1080,8 @@ class NaiveGMM(_ConditionedGaussianMixture):
         n_init: int = 1,
         random_state: int = 0,
         n_factors: int = 5,
+        pooling: str = "none",
+        pooling_kappa: float | str | None = "auto",
     ) -> None:
         self.n_components = n_components
         self.covariance = covariance
@@ -971,10 +1092,19 @@ class NaiveGMM(_ConditionedGaussianMixture):
         self.n_init = n_init
         self.random_state = random_state
         self.n_factors = n_factors
+        self.pooling = pooling
+        self.pooling_kappa = pooling_kappa
 
     @classmethod
     def matching(cls, class_gmm: ClassGMM, **overrides) -> NaiveGMM:
-        """A NaiveGMM with as many components as the fitted ``class_gmm`` and its settings."""
+        """A NaiveGMM with as many components as the fitted ``class_gmm`` and its settings.
+
+        Pooling is copied as a *setting*: ``pooling`` and ``pooling_kappa`` as
+        given to ``class_gmm``, so with ``"auto"`` the baseline chooses its own
+        kappa on the same validation tracks by its own likelihood (rather
+        than inheriting a kappa tuned for the per-class model); a given kappa
+        is used by both.
+        """
         class_gmm._check_fitted()
         covariance = class_gmm.covariance
         if covariance == "auto":
@@ -993,6 +1123,8 @@ class NaiveGMM(_ConditionedGaussianMixture):
             n_init=class_gmm.n_init,
             random_state=class_gmm.random_state,
             n_factors=class_gmm.n_factors,
+            pooling=class_gmm.pooling,
+            pooling_kappa=class_gmm.pooling_kappa,
         )
         params.update(overrides)
         return cls(**params)
@@ -1008,14 +1140,20 @@ class NaiveGMM(_ConditionedGaussianMixture):
     ) -> NaiveGMM:
         """Fit one mixture to all of ``X`` (N, T, 2).
 
-        ``words``, ``X_val``, ``words_val`` and ``valid`` are accepted for the
-        common interface and ignored (the baseline chooses nothing; its
-        structure is given). They are still checked for shape.
+        ``words``, ``words_val`` and ``valid`` are accepted for the common
+        interface and ignored; ``X_val`` chooses only ``pooling_kappa`` (when
+        ``"auto"``; its structure is given). They are still checked for shape.
+        Records ``pooling_kappa_``, ``pooling_scores_``, ``pooling_source_``,
+        ``pooled_covariance_``, ``pooling_basis_``, ``component_n_tracks_``
+        and ``pooling_weights_`` as :meth:`ClassGMM.fit` does.
         """
         if self.covariance not in STRUCTURES:
             raise ConfigError(f"covariance must be one of {STRUCTURES}, got {self.covariance!r}")
+        check_pooling(self.pooling, self.pooling_kappa, "NaiveGMM")
+        if not float(self.obs_noise) > 0:
+            raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
         X = self._check_X(X)
-        check_fit_extras(X, X_val, words_val, valid, "NaiveGMM", need_words=False)
+        xv, _, _ = check_fit_extras(X, X_val, words_val, valid, "NaiveGMM", need_words=False)
         n, t, _ = X.shape
         idx, A = interpolation_matrix(t, int(self.time_stride))
         A2 = np.kron(A, np.eye(2))
@@ -1031,10 +1169,38 @@ class NaiveGMM(_ConditionedGaussianMixture):
             random_state=int(self.random_state),
             n_factors=int(self.n_factors),
         )
-        covs = A2[None] @ p.covs @ A2.T[None]
-        if int(self.time_stride) > 1:
-            resid = flat - coarse @ A2.T
-            covs = covs + np.diag((resid**2).mean(axis=0))[None]
+        pooled, basis = pooled_within_covariance([(coarse, p)], float(self.reg_covar))
+        n_tracks = p.weights * n
+
+        def expand(weights_k):
+            covs = A2[None] @ shrink_covariances(p.covs, pooled, weights_k) @ A2.T[None]
+            if int(self.time_stride) > 1:
+                resid = flat - coarse @ A2.T
+                covs = covs + np.diag((resid**2).mean(axis=0))[None]
+            return covs
+
+        def score(weights_k) -> float:
+            ll = mixture_log_likelihood(xv.reshape(len(xv), 2 * t), p.weights, p.means @ A2.T,
+                                        expand(weights_k), noise=float(self.obs_noise))
+            return float(np.mean(ll))
+
+        if self.pooling == "none":
+            kappa, scores, source = None, {}, "none"
+            weights_k = np.full(p.n_components, 0.0 if n < 2 else 1.0)
+        else:
+            kappa, scores, source = _choose_kappa(
+                "NaiveGMM", self.pooling_kappa, n_tracks,
+                score if xv is not None and len(xv) else None, 0 if xv is None else len(xv),
+            )
+            weights_k = shrinkage_weights(n_tracks, kappa)
+        covs = expand(weights_k)
+        self.pooling_kappa_ = kappa
+        self.pooling_scores_ = scores
+        self.pooling_source_ = source
+        self.pooling_basis_ = basis
+        self.pooling_weights_ = np.asarray(weights_k, dtype=np.float64)
+        self.component_n_tracks_ = n_tracks
+        self.pooled_covariance_ = A2 @ pooled @ A2.T
         self.classes_ = []
         self.gmm_: GaussianMixture = p.gmm
         self.component_class_ = np.full(p.n_components, -1)
