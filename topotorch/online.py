@@ -115,13 +115,6 @@ class Prediction:
         return [(self.candidates[i], float(self.class_probs[i])) for i in order]
 
 
-def _log_normalise(a: np.ndarray) -> np.ndarray:
-    """``a`` minus its log-sum-exp, as the GMM experts do it; some entry of ``a`` is finite."""
-    # shift first: far from every component |a| is huge and top + log(K) would round to top
-    shifted = a - float(a.max())
-    return shifted - math.log(float(np.exp(shifted).sum()))
-
-
 class _SegmentCrossings:
     """The letters one segment adds, exactly as :func:`topotorch.topology.signature` counts."""
 
@@ -520,7 +513,8 @@ class OnlinePredictor:
         t = self._t
         if self._stream is not None:
             low = self.model.lowlevel
-            log_w = _log_normalise(comp_prior + self._stream.log_likelihood())
+            # the expert's own rule (its class_weighting), as in the batch posterior
+            log_w = low.combine_log_weights(comp_prior, self._stream.log_likelihood())
             mixture = TrajectoryMixture(
                 log_weights=log_w[None],
                 means=self._stream.means()[None],

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import logging
 import os
 from collections.abc import Mapping, Sequence
 
@@ -15,6 +16,8 @@ from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.scene import Scene
 from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word
+
+log = logging.getLogger(__name__)
 
 
 def _check_queries(Y: np.ndarray, t_obs: int, n_steps: int) -> np.ndarray:
@@ -57,6 +60,10 @@ def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = N
     return expert.fit(data.trajectories, data.words, **extra)
 
 
+# the exponents ``tempered`` class weighting chooses from (0: the paper's, 1: joint)
+TAU_GRID = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0)
+
+
 class TopologyInformedPredictor:
     """The paper's model: P(X | p, Y_obs) = sum_h P(h | p) P(X | h, Y_obs).
 
@@ -79,7 +86,35 @@ class TopologyInformedPredictor:
         self.highlevel.fit(data.words, alphabet=data.scene.alphabet, **extra)
         fit_expert(self.lowlevel, data, validation)
         self.n_steps_ = data.n_steps
+        if (getattr(self.lowlevel, "class_weighting", None) == "tempered"
+                and getattr(self.lowlevel, "tau", None) == "auto"):
+            self._choose_tau(validation if has_val else None)
         return self
+
+    def _choose_tau(self, validation: TrajectorySet | None) -> None:
+        """``tempered`` weighting: the exponent of P(Y | h) with the highest mean log-likelihood
+        of the validation tracks' unobserved points given their observed ones, at 25, 50
+        and 75% of T (P(h | p) from the fitted high level); 1 without validation."""
+        low = self.lowlevel
+        low.tau_scores_ = {}
+        if validation is None:
+            low.tau_, low.tau_source_ = 1.0, "default"
+            log.info("tempered class weighting: no validation split; tau = 1 (joint)")
+            return
+        T = validation.n_steps
+        hs = sorted({max(1, min(T - 1, int(round(f * T)))) for f in (0.25, 0.5, 0.75)})
+        partials = partial_signatures(validation.trajectories, self.scene_)
+        probs = np.stack([self.class_probs([p[t - 1] for p in partials]) for t in hs], axis=1)
+        for tau in TAU_GRID:
+            low.tau_ = float(tau)
+            ll = low.future_log_likelihood(validation.trajectories, hs, probs, self.candidates_)
+            low.tau_scores_[float(tau)] = float(np.mean(ll))
+        # ties (within rounding) go to the larger tau, the nearest to the joint rule
+        best = max(low.tau_scores_, key=lambda t: (round(low.tau_scores_[t], 9), t))
+        low.tau_, low.tau_source_ = best, "validation"
+        log.info("tempered class weighting: tau = %g chosen on %d validation tracks (%s)", best,
+                 len(validation), ", ".join(f"{t:g}: {v:.3f}"
+                                            for t, v in low.tau_scores_.items()))
 
     @property
     def candidates_(self) -> list[Word]:

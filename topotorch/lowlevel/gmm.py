@@ -58,6 +58,7 @@ from topotorch.lowlevel.covariance import (
     shrinkage_weights,
 )
 from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS, combine_log_weights
 from topotorch.topology.words import Word, reduce
 
 __all__ = ["ClassGMM", "GridPosterior", "NaiveGMM"]
@@ -113,16 +114,6 @@ class GridPosterior:
             t_obs=t_obs,
             future_scale_tril=fac,
         )
-
-
-def _log_normalise(a: np.ndarray, axis: int = -1) -> np.ndarray:
-    top = np.max(a, axis=axis, keepdims=True)
-    top = np.where(np.isfinite(top), top, 0.0)
-    # shift before taking the log-sum: at |a| ~ 1e25 (points far away) adding log(K)
-    # to the top would be lost to rounding and the weights would not sum to one
-    shifted = a - top
-    with np.errstate(divide="ignore"):
-        return shifted - np.log(np.sum(np.exp(shifted), axis=axis, keepdims=True))
 
 
 def _floor_blocks(c: np.ndarray, floor: float) -> np.ndarray:
@@ -268,11 +259,13 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             raise DataError(f"horizons must lie in [0, T={self.n_steps_}], got {hs.tolist()}")
         return hs.astype(np.int64)
 
-    def _whiten(self, Y, horizons, class_probs, candidates, full_class_probs=None, full=False):
+    def _whiten(self, Y, horizons, class_probs, candidates, full_class_probs=None, full=False,
+                return_loglik=False):
         """Whitened residuals of every prefix and the normalised log weights (B, H, K).
 
         With ``full``, also the log weights given all T points under
-        ``full_class_probs`` (B, C), from the same solves.
+        ``full_class_probs`` (B, C), from the same solves; with ``return_loglik``
+        also the components' log-likelihoods (B, H (+1 with ``full``), K).
         """
         self._check_fitted()
         hs = self._check_horizons(horizons)
@@ -309,13 +302,45 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         ht = np.r_[hs, self.n_steps_] if full else hs
         loglik = -0.5 * zz[:, :, ht] - self._logdet_cum[None, :, ht] - ht * _LOG_2PI  # (B,K,H)
         loglik = np.swapaxes(loglik, 1, 2)
-        log_w = _log_normalise(log_prior + loglik[:, :h], axis=-1)
+        log_w = self.combine_log_weights(log_prior, loglik[:, :h])
         log_w_full = None
         if full:
             probs = None if full_class_probs is None else np.asarray(full_class_probs)[:, None]
             prior_full = self._component_log_prior(probs, candidates, (b, 1))
-            log_w_full = _log_normalise(prior_full + loglik[:, h:], axis=-1)[:, 0]
+            log_w_full = self.combine_log_weights(prior_full, loglik[:, h:])[:, 0]
+        if return_loglik:
+            return hs, y, r, z, log_w, log_w_full, loglik
         return hs, y, r, z, log_w, log_w_full
+
+    def combine_log_weights(self, log_prior: np.ndarray, loglik: np.ndarray) -> np.ndarray:
+        """Normalised log weights from the prior log weights and the observed points'
+        log-likelihoods (..., K), by the expert's ``class_weighting`` (see
+        :mod:`topotorch.lowlevel.weighting`); the online path uses it too."""
+        return combine_log_weights(
+            log_prior, loglik, self.component_class_,
+            getattr(self, "class_weighting", "joint"), float(getattr(self, "tau_", 1.0)),
+        )
+
+    def future_log_likelihood(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+    ) -> np.ndarray:
+        """(B, H) log p(y_{t+1..T} | y_{1..t}) of each query's unobserved points under the
+        mixture conditioned on its first t points (noisy model), at every horizon t."""
+        hs, _, _, _, log_w, _, loglik = self._whiten(
+            Y, horizons, class_probs, candidates, None, full=True, return_loglik=True
+        )
+        h = len(hs)
+        future = loglik[:, h:] - loglik[:, :h]  # log N(y | k) - log N(y_o | k)
+        with np.errstate(invalid="ignore"):
+            a = log_w + future
+        top = np.max(a, axis=-1, keepdims=True)
+        safe = np.where(np.isfinite(top), top, 0.0)
+        with np.errstate(divide="ignore"):
+            return np.log(np.sum(np.exp(a - safe), axis=-1)) + safe[..., 0]
 
     def stream_grid(
         self,
@@ -597,6 +622,14 @@ class ClassGMM(_ConditionedGaussianMixture):
         n_factors: rank of ``lowrank``.
         max_components: per-class cap of ``bic`` and ``validation`` (default
             2 * n_components).
+        class_weighting: how P(h | p) and the observed points combine into the
+            class weights (:mod:`topotorch.lowlevel.weighting`): ``joint``
+            (P(h | p) P(Y | h), the default), ``paper`` (P(h | p) alone, the
+            weights within a class from Y) or ``tempered`` (P(h | p) P(Y | h)^tau).
+        tau: the exponent of ``tempered``, or ``"auto"``: chosen by
+            :class:`~topotorch.predictor.TopologyInformedPredictor` on the
+            validation split (the log-likelihood of the unobserved points given
+            the observed ones); ``tau_`` is the value in use.
     """
 
     def __init__(
@@ -618,6 +651,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         max_components: int | None = None,
         pooling: str = "none",
         pooling_kappa: float | str | None = "auto",
+        class_weighting: str = "joint",
+        tau: float | str = "auto",
     ) -> None:
         self.n_components = n_components
         self.allocation = allocation
@@ -636,8 +671,16 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.max_components = max_components
         self.pooling = pooling
         self.pooling_kappa = pooling_kappa
+        self.class_weighting = class_weighting
+        self.tau = tau
 
     def _validate(self) -> None:
+        if self.class_weighting not in CLASS_WEIGHTINGS:
+            raise ConfigError(f"class_weighting must be one of {CLASS_WEIGHTINGS}, "
+                              f"got {self.class_weighting!r}")
+        if self.tau != "auto" and not (isinstance(self.tau, (int, float))
+                                       and 0.0 <= float(self.tau) <= 10.0):
+            raise ConfigError(f"tau must be 'auto' or a number in [0, 10], got {self.tau!r}")
         if self.allocation not in ALLOCATIONS:
             raise ConfigError(f"allocation must be one of {ALLOCATIONS}, got {self.allocation!r}")
         if self.covariance not in (*STRUCTURES, "auto"):
@@ -914,6 +957,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.component_log_weights_ = np.concatenate(log_w)
         self.n_components_ = int(len(self.component_class_))
         self.n_fallbacks_ = 0
+        # "auto" starts at 1 (joint) until the predictor chooses tau on validation
+        self.tau_ = 1.0 if self.tau == "auto" else float(self.tau)
         self._set_components(np.concatenate(means), np.concatenate(covs))
         return self
 
