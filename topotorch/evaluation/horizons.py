@@ -34,6 +34,7 @@ from topotorch.evaluation.stats import (
     paired_bootstrap,
     paired_share_difference,
 )
+from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word
 
@@ -95,11 +96,13 @@ def horizon_labels(horizons: Sequence[int], n_steps: int, absolute: bool = False
 
 
 def _mixture_of(lw, means, covs, t, factors):
-    """A TrajectoryMixture at one horizon, with the expert's coherent future factor."""
-    from topotorch.lowlevel.mixture import TrajectoryMixture
+    """A TrajectoryMixture at one horizon, with the expert's coherent future factor.
 
+    ``covs`` (K, T, 2, 2) are the query-independent blocks of the stream; the
+    metrics broadcast them over the queries, and sampling uses the factor.
+    """
     factor = None if factors is None else factors(int(t))[None]
-    b, k = lw.shape
+    k = lw.shape[1]
     return TrajectoryMixture(
         log_weights=lw, means=means, covs=covs, component_class=np.full(k, -1),
         t_obs=int(t), future_scale_tril=factor,
