@@ -80,6 +80,14 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     assert type(model.lowlevel).__name__ == cfg.lowlevel._target_.rsplit(".", 1)[1]
     assert type(model.baselines["naive"].expert).__name__ == "NaiveGMM"
     assert type(model.baselines["constant_velocity"].expert).__name__ == "ConstantVelocity"
+    # what the fits chose, and on which data, is recorded
+    chosen = metrics["chosen"]
+    if highlevel == "autoregressive":
+        assert chosen["highlevel"]["validation_source"] == "validation"
+    if lowlevel == "mdn":
+        assert chosen["lowlevel"]["validation_source"] == "validation"
+    else:
+        assert set(chosen["lowlevel"]["n_components_per_class"]) == {"()", "(1)", "(1, 2)"}
 
 
 def test_figures_are_written(tmp_path):

@@ -170,6 +170,37 @@ def _evaluate_split(cfg: DictConfig, fitted, tracks, progress: bool) -> Evaluati
                            topology=bool(ev.topology_metrics))
 
 
+# learned attributes that record a choice a fit made (and on which data), by component
+_CHOICES = ("covariance_", "auto_source_", "allocation_source_", "n_components_per_class_",
+            "pooling_kappa_", "pooling_source_", "tau_", "tau_source_", "tau_scores_",
+            "validation_source_", "best_epoch_", "n_epochs_")
+
+
+def _plain(value):
+    """JSON-ready: words as labels like ``(1, 2)`` and ``()``, numpy scalars as numbers."""
+    if isinstance(value, dict):
+        return {(plots.word_label(k) if isinstance(k, tuple) else str(k)): _plain(v)
+                for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def chosen_settings(fitted) -> dict:
+    """What each fitted component chose during fitting, for metrics.json and the log."""
+    model, baselines = fitted
+    parts = {"highlevel": model.highlevel, "lowlevel": model.lowlevel,
+             **{f"baseline.{name}": b.expert for name, b in baselines.items()}}
+    out = {}
+    for name, part in parts.items():
+        got = {a.rstrip("_"): _plain(getattr(part, a)) for a in _CHOICES if hasattr(part, a)}
+        if got:
+            out[name] = got
+    return out
+
+
 def _model_meta(cfg: DictConfig, **extra) -> dict:
     return {"config": OmegaConf.to_container(cfg, resolve=True), **extra}
 
@@ -186,6 +217,7 @@ def write_results(out: Path, fitted, data: DatasetSplits, result: EvaluationResu
                                **{b: int(getattr(p.expert, "n_components_", 1))
                                   for b, p in baselines.items()}}
     summary["n_classes"] = len(model.candidates_)
+    summary["chosen"] = chosen_settings(fitted)
     summary.update(extra or {})
     if validation is not None:
         summary["validation"] = {"scored_on": "validation",
@@ -339,6 +371,8 @@ def train(cfg: DictConfig, output_dir=None) -> float:
             fit_s = time.perf_counter() - t0
             log.info("fitted in %.1f s: %d components (ours); baselines %s", fit_s,
                      model.lowlevel.n_components_, ", ".join(baselines) or "none")
+            for part, choices in chosen_settings(fitted).items():
+                log.info("chosen by %s: %s", part, choices)
             if cfg.save_model:
                 model.save(out / MODEL_FILE, baselines=baselines, meta=_model_meta(cfg))
             value = _evaluate_and_report(out, fitted, data, cfg, progress)
