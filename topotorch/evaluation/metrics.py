@@ -27,6 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from topotorch.topology.geometry import segments_intersect
 from topotorch.topology.words import Word
 
 __all__ = [
@@ -262,27 +263,6 @@ def kld(log_w_full: np.ndarray, log_w_obs: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- topology
 
 
-def _segment_hits(p1, p2, q1, q2) -> np.ndarray:
-    """Whether segments p (S, 2) touch or cross segments q (E, 2): (S, E) bool."""
-
-    def orient(a, b, c):
-        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
-            c[..., 0] - a[..., 0]
-        )
-
-    p1, p2 = p1[:, None], p2[:, None]
-    q1, q2 = q1[None], q2[None]
-    d1, d2 = orient(q1, q2, p1), orient(q1, q2, p2)
-    d3, d4 = orient(p1, p2, q1), orient(p1, p2, q2)
-    box = (
-        (np.minimum(p1[..., 0], p2[..., 0]) <= np.maximum(q1[..., 0], q2[..., 0]))
-        & (np.minimum(q1[..., 0], q2[..., 0]) <= np.maximum(p1[..., 0], p2[..., 0]))
-        & (np.minimum(p1[..., 1], p2[..., 1]) <= np.maximum(q1[..., 1], q2[..., 1]))
-        & (np.minimum(q1[..., 1], q2[..., 1]) <= np.maximum(p1[..., 1], p2[..., 1]))
-    )
-    return (d1 * d2 <= 0) & (d3 * d4 <= 0) & box
-
-
 def cuts_obstacle(paths: np.ndarray, scene, steps=None) -> np.ndarray:
     """Whether each path (..., T, 2) enters or crosses an obstacle polygon: (...,) bool.
 
@@ -316,7 +296,7 @@ def cuts_obstacle(paths: np.ndarray, scene, steps=None) -> np.ndarray:
         if rows.size == 0:
             continue
         e1, e2 = poly, np.roll(poly, -1, axis=0)
-        hit = _segment_hits(seg_a[rows, cols], seg_b[rows, cols], e1, e2).any(-1)
+        hit = segments_intersect(seg_a[rows, cols], seg_b[rows, cols], e1, e2).any(-1)
         out[rows[hit]] = True
     return out.reshape(lead)
 

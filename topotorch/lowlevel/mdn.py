@@ -24,7 +24,6 @@ strongly correlated steps as independent evidence and is overconfident.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import inspect
 import logging
@@ -32,7 +31,7 @@ import math
 import os
 import tempfile
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import lightning as L
@@ -52,7 +51,7 @@ from torch.distributions import (
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.lowlevel._mdn_data import MDNDataModule
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
-from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.mixture import TrajectoryMixture, torch_threads
 from topotorch.topology.words import Word, reduce
 
 __all__ = [
@@ -563,17 +562,8 @@ class ClassConditionedMDN(LowLevelExpert):
                     lg.setLevel(level)
         return int(trainer.current_epoch)
 
-    @contextlib.contextmanager
-    def _threads(self) -> Iterator[None]:
-        before = torch.get_num_threads()
-        n = self.num_threads
-        if n is not None and int(n) != before:
-            torch.set_num_threads(int(n))
-        try:
-            yield
-        finally:
-            if torch.get_num_threads() != before:
-                torch.set_num_threads(before)
+    def _threads(self):
+        return torch_threads(self.num_threads)
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "network_"):

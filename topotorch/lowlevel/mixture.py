@@ -61,7 +61,8 @@ def _chol2x2(c: torch.Tensor) -> torch.Tensor:
 
 
 @contextlib.contextmanager
-def _torch_threads(n: int | None) -> Iterator[None]:
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run the block with ``n`` torch threads (None: as set), restoring the count after."""
     before = torch.get_num_threads()
     if n is not None and int(n) != before:
         torch.set_num_threads(int(n))
@@ -114,7 +115,7 @@ def sample_mixture(
     after; None leaves them): these matmuls are small, and on a busy machine
     a second thread that waits for a free core made calls 100x slower.
     """
-    with _torch_threads(num_threads):
+    with torch_threads(num_threads):
         return _sample(log_weights, means, future_scale_tril, covs, t_obs, n, generator, seed)
 
 
