@@ -18,9 +18,9 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 from hydra import compose, initialize_config_dir
 
+from benchmarks.tables import seed_table, share_table
 from topotorch.evaluation.stats import format_number, format_percent
 from topotorch.pipeline import register, train
 
@@ -93,26 +93,9 @@ def main(argv=None) -> None:
     for name in dict.fromkeys([winner, "paper"]):
         runs = [_run(name, SETTINGS[name], s, out) for s in args.seeds]
         print(f"## {name}, seeds {args.seeds} (test split)\n")
-        print("| metric | baseline | " + " | ".join(LABELS) + " |")
-        print("|---|---|" + "---|" * len(LABELS))
-        for metric in ("ade", "fde", "amd", "nll", "min_ade_n"):
-            for b in runs[0]["baselines"]:
-                if metric not in runs[0]["paired"].get(b, {}):
-                    continue
-                cells = []
-                for lb in LABELS:
-                    imps = np.array([r["paired"][b][metric][lb]["improvement"] for r in runs])
-                    ours = np.array([r["methods"]["ours"][metric][lb] for r in runs])
-                    base = np.array([r["methods"][b][metric][lb] for r in runs])
-                    wins = sum(not r["paired"][b][metric][lb]["tie"]
-                               and r["paired"][b][metric][lb]["improvement"] > 0 for r in runs)
-                    losses = sum(not r["paired"][b][metric][lb]["tie"]
-                                 and r["paired"][b][metric][lb]["improvement"] < 0 for r in runs)
-                    cells.append(f"{format_number(ours.mean())} vs {format_number(base.mean())}"
-                                 f" ({100 * imps.mean():+.1f} ± {100 * imps.std(ddof=1):.1f}%;"
-                                 f" {wins} better / {losses} worse / "
-                                 f"{len(runs) - wins - losses} tie)")
-                print(f"| {metric.upper()} | {b} | " + " | ".join(cells) + " |")
+        print(seed_table(runs, ("ade", "fde", "amd", "nll", "min_ade_n")))
+        print()
+        print(share_table(runs))
         print()
 
 
