@@ -206,3 +206,16 @@ def test_hydra_compose_builds_it():
     assert isinstance(data, DatasetSplits)
     assert len(data.train) + len(data.val) + len(data.test) == 40
     assert data.info["seed"] == 7 and data.train.trajectories.shape[1] == 20
+
+
+def test_learning_curve_settings_share_the_hall_and_the_test_set():
+    kw = dict(n=120, n_steps=20, n_test=40, data_seed=3, test_seed=0)
+    a = make_pillars_dataset(seed=0, n_train=30, **kw)
+    b = make_pillars_dataset(seed=1, n_train=60, **kw)
+    assert a.test.ids == b.test.ids
+    np.testing.assert_array_equal(a.test.trajectories, b.test.trajectories)
+    assert len(a.train) + len(a.val) == 30 and len(b.train) + len(b.val) == 60
+    assert set(a.train.ids) != set(b.train.ids)
+    assert a.info["data_seed"] == 3 and a.info["test_seed"] == 0
+    with pytest.raises(ConfigError, match="data_seed"):
+        make_pillars_dataset(n=30, data_seed="x")

@@ -337,3 +337,39 @@ def test_fold_splits_disjoint_and_every_track_tested_once(scene):
     with pytest.raises(ConfigError, match="n_val"):
         fold_splits(data, 4, n_val=-1)
     assert all(len(f.val) == 3 for f in fold_splits(data, 4, n_val=3))
+
+
+def test_test_seed_fixes_the_test_set_across_seeds_and_train_sizes(scene):
+    data = make_set(scene, [30, 30, 40])
+    tests, trains = set(), []
+    for seed in (0, 1, 2):
+        for n_train in (10, 40, 70):
+            train, test = split_random(data, n_train, 30, seed=seed, test_seed=7)
+            assert len(train) == n_train and len(test) == 30
+            assert not id_set(train) & id_set(test)
+            tests.add(tuple(test.ids))
+            if n_train < 70:
+                trains.append(id_set(train))
+            else:  # the whole rest
+                assert id_set(train) == set(data.ids) - id_set(test)
+    assert len(tests) == 1  # one test set for every run of the curve
+    assert len({frozenset(t) for t in trains}) == len(trains)  # training draws differ
+    # without test_seed the test set moves with the seed, as before
+    assert split_random(data, 40, 30, seed=0)[1].ids != split_random(data, 40, 30, seed=1)[1].ids
+    info: dict = {}
+    split_random(data, 40, 30, seed=0, info=info, test_seed=7)
+    assert info["test_seed"] == 7
+    with pytest.raises(ConfigError, match="test_seed"):
+        split_random(data, 40, 30, seed=0, test_seed=1.5)
+
+
+def test_build_dataset_test_seed_only_with_the_random_split(scene):
+    tracks = _tracks(60)
+    a = build_dataset(tracks, scene, [], n_steps=10, n_train=20, n_test=12, seed=0,
+                      test_seed=3)
+    b = build_dataset(tracks, scene, [], n_steps=10, n_train=40, n_test=12, seed=5,
+                      test_seed=3)
+    assert a.test.ids == b.test.ids and a.train.ids != b.train.ids
+    with pytest.raises(ConfigError, match="test_seed"):
+        build_dataset(tracks, scene, [], n_steps=10, split="per_class", min_class_train=5,
+                      test_seed=3)

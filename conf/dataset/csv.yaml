@@ -33,3 +33,4 @@ n_val: null                     # or this many tracks (overrides val_fraction)
 min_class_train: 100
 train_fraction: 0.8
 seed: ${seed}
+test_seed: null                 # an int fixes the test set whatever seed and n_train are

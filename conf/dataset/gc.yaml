@@ -20,3 +20,4 @@ val_fraction: 0.1               # validation: this share of the training part (a
 n_val: null                     # or this many tracks (overrides val_fraction)
 limit: null                     # read only the first files (quick looks, tests)
 seed: ${seed}
+test_seed: null                 # an int fixes the test set whatever seed and n_train are

@@ -206,13 +206,15 @@ def make_csv_dataset(
     val_fraction: float = 0.1,
     n_val: int | None = None,
     seed: int = 0,
+    test_seed: int | None = None,
 ) -> DatasetSplits:
     """A CSV file (or several: ids get the file stem as prefix) and a scene, through the
     paper's filters (None switches a filter off; the defaults are the paper's metres),
     resampled, labelled and split. With ``n_test=None`` the random split holds out
     ``test_fraction``; with ``n_train=None`` the rest trains. The validation set
     (``n_val`` tracks, or ``val_fraction`` of the training part) is carved out of the
-    training part after the split, so the test split does not depend on it."""
+    training part after the split, so the test split does not depend on it; ``test_seed``
+    fixes the test set whatever ``seed`` and ``n_train`` are (a learning curve)."""
     check_validation_settings(val_fraction, n_val)
     paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
     scene_obj = load_scene(scene)
@@ -234,6 +236,7 @@ def make_csv_dataset(
         test_fraction=test_fraction,
         per_class_caps=per_class_caps, min_class_train=min_class_train,
         train_fraction=train_fraction, val_fraction=val_fraction, n_val=n_val, seed=seed,
+        test_seed=test_seed,
     )
     out.info["source"] = [str(p) for p in paths]
     return out

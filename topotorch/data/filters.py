@@ -463,11 +463,14 @@ def build_dataset(
     val_fraction: float = 0.1,
     n_val: int | None = None,
     seed: int = 0,
+    test_seed: int | None = None,
 ) -> DatasetSplits:
     """Filter raw tracks, resample them to ``n_steps`` points, label them with their
     reduced h-signatures (of the resampled path, the one models see), optionally drop
     the empty word, split ("random": ``n_train``/``n_test``; "per_class": the authors'
-    recipe with ``per_class_caps`` = (train, test) caps and ``min_class_train``), and
+    recipe with ``per_class_caps`` = (train, test) caps and ``min_class_train``; with
+    ``test_seed`` the random split draws a test set fixed by that seed alone first, see
+    :func:`topotorch.data.splits.split_random`), and
     carve the validation set out of the training part (``n_val`` tracks, or
     ``val_fraction`` of it; per class for "per_class"): the test split does not depend
     on it (see :func:`topotorch.data.splits.carve_validation`).
@@ -480,6 +483,9 @@ def build_dataset(
     check_validation_settings(val_fraction, n_val)
     if split not in ("random", "per_class"):
         raise ConfigError(f"split must be 'random' or 'per_class', got {split!r}")
+    if test_seed is not None and split != "random":
+        raise ConfigError(f"test_seed fixes the random split's test set; split={split!r} "
+                          "has none (use split=random or test_seed=null)")
     info: dict = {
         "n_read": len(tracks),
         "n_steps": n_steps,
@@ -520,7 +526,8 @@ def build_dataset(
     if drop_empty:
         data = _drop_empty_step(data, info)
     if split == "random":
-        train, test = split_random(data, n_train, n_test, seed, info, test_fraction)
+        train, test = split_random(data, n_train, n_test, seed, info, test_fraction,
+                                   test_seed=test_seed)
     elif split == "per_class":
         max_train, max_test = per_class_caps
         train, test = split_per_class(

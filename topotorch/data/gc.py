@@ -232,6 +232,7 @@ def make_gc_dataset(
     n_val: int | None = None,
     limit: int | None = None,
     seed: int = 0,
+    test_seed: int | None = None,
 ) -> DatasetSplits:
     """Grand Central tracks, filtered as in the paper, resampled, labelled, and split.
 
@@ -244,7 +245,9 @@ def make_gc_dataset(
     4.5 m across). With these, 7,023 of 12,684 tracks pass, enough for the paper's split.
     The validation set (``n_val`` tracks, or ``val_fraction`` of the training part) is
     carved out of the training part after the split, so the test split does not depend
-    on it. See :func:`topotorch.data.filters.build_dataset` for the other arguments.
+    on it. ``test_seed`` fixes the test set whatever ``seed`` and ``n_train`` are (a
+    learning curve). See :func:`topotorch.data.filters.build_dataset` for the other
+    arguments.
     ``info`` records the count removed by every step.
     """
     check_validation_settings(val_fraction, n_val)
@@ -276,6 +279,7 @@ def make_gc_dataset(
         val_fraction=val_fraction,
         n_val=n_val,
         seed=seed,
+        test_seed=test_seed,
     )
     splits.info["source"] = str(Path(root))
     return splits

@@ -275,6 +275,10 @@ def make_pillars_dataset(
     val_fraction: float = 0.1,
     n_val: int | None = None,
     time_base: str = "normalized",
+    n_train: int | None = None,
+    n_test: int | None = None,
+    data_seed: int | None = None,
+    test_seed: int | None = None,
 ) -> DatasetSplits:
     """A seeded train/validation/test split of :func:`make_pillars_trajectories`.
 
@@ -285,6 +289,11 @@ def make_pillars_dataset(
     tracks are held out for test (a random split); the validation set (``n_val`` tracks,
     or ``val_fraction`` of the training part) is then carved out of the rest. Only
     ``time_base="normalized"`` exists (``n_steps`` points uniform in time over each track).
+    ``n_test`` / ``n_train`` give the split in tracks instead (``n_train=None``: every
+    track not in test). ``data_seed`` (default ``seed``) seeds the walkers alone and
+    ``test_seed`` the test draw alone (:func:`topotorch.data.splits.split_random`), so
+    that runs of a learning curve share one hall and one test set while ``seed`` draws
+    their training tracks and fits.
     ``info`` holds the class tables, the settings, the seed, the redraw counts and how
     often consecutive sides were kept or changed.
     """
@@ -296,14 +305,18 @@ def make_pillars_dataset(
             f"test_fraction={test_fraction} of n={n} tracks leaves no test track or too few "
             "to train on"
         )
-    data, stats = _pillar_paths(n, seed, n_steps, persistence, clearance, lateral_noise,
-                                time_base)
-    info: dict = {"dataset": "pillars", "n": n, "seed": seed, "n_steps": n_steps,
+    if data_seed is not None and not _is_int(data_seed):
+        raise ConfigError(f"data_seed must be an integer or None, got {data_seed!r}")
+    walker_seed = seed if data_seed is None else int(data_seed)
+    data, stats = _pillar_paths(n, walker_seed, n_steps, persistence, clearance,
+                                lateral_noise, time_base)
+    info: dict = {"dataset": "pillars", "n": n, "seed": seed, "data_seed": walker_seed,
+                  "n_steps": n_steps,
                   "time_base": time_base, "persistence": persistence, "clearance": clearance,
                   "lateral_noise": lateral_noise, "test_fraction": test_fraction,
                   **stats, "classes": class_table(data.words)}
-    train, test = split_random(data, n_train=None, n_test=None, seed=seed, info=info,
-                               test_fraction=test_fraction)
+    train, test = split_random(data, n_train=n_train, n_test=n_test, seed=seed, info=info,
+                               test_fraction=test_fraction, test_seed=test_seed)
     train, val = carve_validation(train, val_fraction, n_val, seed)
     info.update({"val_fraction": val_fraction, "n_val": len(val),
                  "train_classes": class_table(train.words),

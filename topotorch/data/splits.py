@@ -72,12 +72,18 @@ def split_random(
     seed: int = 0,
     info: dict | None = None,
     test_fraction: float = 0.2,
+    test_seed: int | None = None,
 ) -> tuple[TrajectorySet, TrajectorySet]:
     """A seeded random split into ``n_train`` and ``n_test`` trajectories (the paper).
 
     ``n_test=None`` holds out ``test_fraction`` of them; ``n_train=None`` puts every
     trajectory not in the test set into training; the rest (when the two counts do not
     use everything) is logged as unused.
+
+    With ``test_seed`` the test set is drawn first, by ``test_seed`` alone, and the
+    training set from the rest by ``seed``: runs that differ in ``seed`` or ``n_train``
+    (a learning curve) then share one fixed test set. Without it one permutation by
+    ``seed`` gives both (train first), as before.
     """
     n = len(data)
     if n_test is None:
@@ -89,11 +95,20 @@ def split_random(
             f"random split: asked for {n_train} train + {n_test} test trajectories but "
             f"{n} passed the filters (lower n_train/n_test or relax the filters)"
         )
-    perm = np.random.default_rng(seed).permutation(n)
-    train, test = np.sort(perm[:n_train]), np.sort(perm[n_train : n_train + n_test])
+    if test_seed is None:
+        perm = np.random.default_rng(seed).permutation(n)
+        train, test = np.sort(perm[:n_train]), np.sort(perm[n_train : n_train + n_test])
+    else:
+        if not _is_int(test_seed):
+            raise ConfigError(f"test_seed must be an integer or None, got {test_seed!r}")
+        order = np.random.default_rng(int(test_seed)).permutation(n)
+        test, rest = np.sort(order[:n_test]), order[n_test:]
+        train = np.sort(rest[np.random.default_rng(seed).permutation(len(rest))[:n_train]])
     rec = record("split_random", n - n_train - n_test, n, "not drawn for train or test")
     if info is not None:
         info.setdefault("steps", []).append(rec)
+        if test_seed is not None:
+            info["test_seed"] = int(test_seed)
     return data.subset(train), data.subset(test)
 
 
