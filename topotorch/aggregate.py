@@ -20,7 +20,9 @@ Writes, atomically, into the sweep folder:
 - ``results.png``: per combination the improvement over each baseline with its
   band (mean CI bounds over seeds) and the seeds as points, one panel per
   headline metric, over the summary horizons every run shares
-  (``aggregate(..., figure=False)`` skips it).
+  (``aggregate(..., figure=False)`` skips it);
+- and, when the combinations differ in ``dataset.n_train`` (a learning curve),
+  ``learning_curve.md``, ``.csv`` and ``.png`` (:mod:`topotorch.learning_curve`).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ import yaml
 from topotorch.errors import DataError
 from topotorch.evaluation.horizons import HEADLINE_METRICS
 from topotorch.evaluation.stats import format_number, format_percent
+from topotorch.learning_curve import is_learning_curve, write_learning_curve
 from topotorch.pipeline.outputs import is_completed, write_csv, write_text
 
 __all__ = [
@@ -534,6 +537,10 @@ def aggregate(sweep_dir: str | Path, at: str | None = None, figure: bool = True)
     write_text(sweep_dir / "results.md", render_markdown(runs, cells, at))
     if figure:
         _figure(runs, cells, sweep_dir / "results.png")
+    if is_learning_curve([r.combination for r in runs]):
+        baselines = _baselines_of(runs)
+        if baselines:
+            write_learning_curve(sweep_dir, cells, baselines[0], figure=figure)
     return run_rows
 
 

@@ -1,0 +1,62 @@
+"""The learning curve of a sweep over dataset.n_train: per recipe and size, over seeds."""
+
+import csv
+
+import pytest
+
+from tests.test_aggregate import run_metrics, write_run
+from topotorch.aggregate import aggregate, load_runs, summarise
+from topotorch.learning_curve import curve_points, is_learning_curve, render_learning_curve
+
+
+def curve_sweep(tmp_path, improvements):
+    """improvements: {(recipe, n_train): [improvement of seed 0, seed 1, ...]}."""
+    sweep = tmp_path / "sweep"
+    k = 0
+    for (recipe, n), imps in improvements.items():
+        for seed, imp in enumerate(imps):
+            ci = (imp - 0.05, imp + 0.05)
+            m = run_metrics(1.0, imp={"naive": imp, "constant_velocity": 0.0},
+                            ci={"naive": ci, "constant_velocity": (-0.1, 0.1)})
+            write_run(sweep, str(k), [f"+recipe={recipe}", f"dataset.n_train={n}",
+                                      f"seed={seed}"], m)
+            k += 1
+    return sweep
+
+
+def test_points_per_recipe_and_size_with_seed_statistics(tmp_path):
+    sweep = curve_sweep(tmp_path, {("paper", 30): [0.2, 0.4], ("paper", 300): [0.0, 0.02],
+                                   ("library", 30): [-0.1, -0.3], ("library", 300): [0.1, 0.1]})
+    runs = load_runs(sweep)
+    assert is_learning_curve([r.combination for r in runs])
+    points = curve_points(summarise(runs), "naive")
+    ade = {(p.recipe, p.n_train): p for p in points if p.metric == "ade" and p.label == "48%"}
+    assert set(ade) == {("+recipe=paper", 30), ("+recipe=paper", 300),
+                        ("+recipe=library", 30), ("+recipe=library", 300)}
+    p = ade[("+recipe=paper", 30)]
+    assert p.comparison.mean == pytest.approx(0.3) and p.n_seeds == 2
+    assert (p.comparison.better, p.comparison.worse, p.comparison.tie) == (2, 0, 0)
+    q = ade[("+recipe=paper", 300)]
+    assert (q.comparison.better, q.comparison.worse, q.comparison.tie) == (0, 0, 2)
+    assert ade[("+recipe=library", 30)].comparison.worse == 2
+    md = render_learning_curve(points)
+    section = md.split("## +recipe=paper: ADE\n", 1)[1].split("\n## ", 1)[0]
+    rows = [r for r in section.splitlines() if r.startswith("| ")][1:]
+    assert [r.split("|")[1].strip() for r in rows] == ["30", "300"]  # sizes ascending
+    assert "+30.0% ± 14.1% [+25, +35] (2/0/0)" in rows[0]
+
+
+def test_aggregate_writes_the_curve_only_for_a_size_sweep(tmp_path):
+    sweep = curve_sweep(tmp_path, {("paper", 30): [0.2], ("paper", 60): [0.1]})
+    aggregate(sweep)
+    assert (sweep / "learning_curve.md").exists() and (sweep / "learning_curve.png").exists()
+    with open(sweep / "learning_curve.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["n_train"] for r in rows} == {"30", "60"}
+    assert {r["metric"] for r in rows} == {"ade", "amd", "nll"}
+    other = tmp_path / "other"
+    write_run(other, "0", ["lowlevel.n_components=2", "seed=0"], run_metrics(1.0))
+    write_run(other, "1", ["lowlevel.n_components=3", "seed=0"], run_metrics(1.0))
+    aggregate(other)
+    assert not (other / "learning_curve.md").exists()
+    assert not is_learning_curve(["dataset.n_train=30 x=1", "x=2"])  # one without a size

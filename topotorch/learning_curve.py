@@ -1,0 +1,247 @@
+"""The learning curve of a sweep over the training size: ``python -m topotorch.aggregate``.
+
+A sweep whose runs differ in ``dataset.n_train`` (``experiment=gc_learning_curve``,
+``experiment=pillars_learning_curve``) is summarised per *recipe* (the combination
+without its ``dataset.n_train`` override) and training size, with the same per-seed
+statistics as the sweep summary (the cells of :func:`topotorch.aggregate.summarise`,
+which calls this module): the mean ± sd
+over seeds of the paired improvement of ours over a baseline, the mean over seeds of
+its 95% CI bounds, and how many seeds have a CI above / below / around zero.
+
+:func:`write_learning_curve` writes ``learning_curve.md`` (one table per recipe and
+metric: training sizes down, horizons across), ``learning_curve.csv`` and
+``learning_curve.png`` (improvement against the training size, one panel per metric and
+horizon, a line per recipe with its band and the seeds as points).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from topotorch.evaluation.stats import ABSOLUTE_METRICS, format_number, format_percent
+from topotorch.pipeline.outputs import write_csv, write_text
+
+__all__ = [
+    "CURVE_METRICS",
+    "CurvePoint",
+    "SIZE_KEY",
+    "curve_points",
+    "is_learning_curve",
+    "render_learning_curve",
+    "write_learning_curve",
+]
+
+if TYPE_CHECKING:  # the summaries are topotorch.aggregate's, which imports this module
+    from topotorch.aggregate import CellSummary, Comparison
+
+log = logging.getLogger(__name__)
+
+SIZE_KEY = "dataset.n_train"
+CURVE_METRICS = ("ade", "amd", "nll")
+_SIZE = re.compile(r"^\+{0,2}" + re.escape(SIZE_KEY) + r"=(\S+)$")
+
+
+@dataclass
+class CurvePoint:
+    """One recipe, training size, metric and horizon, over its seeds."""
+
+    recipe: str
+    n_train: int
+    metric: str
+    label: str
+    fraction: float
+    n_seeds: int
+    medians: dict[str, tuple[float, float | None]]
+    comparison: Comparison | None  # against the baseline, None where it has none
+
+
+def _split_size(combination: str) -> tuple[str, int | None]:
+    """(the combination without its n_train override, the n_train) of a combination name."""
+    rest, size = [], None
+    for part in combination.split(" "):
+        m = _SIZE.match(part)
+        if m and m.group(1).lstrip("-").isdigit():
+            size = int(m.group(1))
+        else:
+            rest.append(part)
+    return " ".join(rest) or "(defaults)", size
+
+
+def is_learning_curve(combinations: Sequence[str]) -> bool:
+    """True when every combination sets ``dataset.n_train`` and they use two values or more."""
+    sizes = {_split_size(c)[1] for c in combinations}
+    return None not in sizes and len(sizes) >= 2
+
+
+def curve_points(cells: Sequence[CellSummary], baseline: str = "naive",
+                 metrics: Sequence[str] = CURVE_METRICS) -> list[CurvePoint]:
+    """The curve's points from the sweep's cells, recipe by recipe, sizes ascending."""
+    points = []
+    for c in cells:
+        if c.metric not in metrics:
+            continue
+        recipe, size = _split_size(c.combination)
+        if size is None:
+            continue
+        points.append(CurvePoint(recipe, size, c.metric, c.label, c.fraction, c.n_seeds,
+                                 c.medians, c.comparisons.get(baseline)))
+    points.sort(key=lambda p: (p.recipe, p.metric, p.n_train, p.fraction))
+    return points
+
+
+def _cell(p: CurvePoint) -> str:
+    comp = p.comparison
+    if comp is None or not math.isfinite(comp.mean):
+        return "—"
+    if p.metric in ABSOLUTE_METRICS:
+        value = f"{comp.mean:+.3g}" + ("" if comp.sd is None else f" ± {comp.sd:.2g}")
+        band = f"[{comp.ci_low:+.2g}, {comp.ci_high:+.2g}]"
+    else:
+        value = format_percent(comp.mean) + (
+            "" if comp.sd is None else f" ± {format_percent(comp.sd).lstrip('+')}")
+        band = f"[{100 * comp.ci_low:+.0f}, {100 * comp.ci_high:+.0f}]"
+    return f"{value} {band} ({comp.better}/{comp.worse}/{comp.tie})"
+
+
+def _labels(points: Sequence[CurvePoint], keep_full: bool = False) -> list[str]:
+    """Horizon labels in order of their fraction (100% left out unless ``keep_full``)."""
+    pairs = sorted({(p.fraction, p.label) for p in points})
+    return [lb for f, lb in pairs if keep_full or f < 1.0]
+
+
+def render_learning_curve(points: Sequence[CurvePoint], baseline: str = "naive") -> str:
+    """learning_curve.md: per recipe and metric, sizes down and horizons across."""
+    lines = [
+        f"# Learning curve: ours against {baseline}",
+        "",
+        "Each cell: the paired improvement (baseline - ours) / baseline of the medians "
+        "over the test tracks (NLL: the difference in nats), mean ± sd over seeds; in "
+        "brackets the mean over seeds of its 95% CI bounds; then how many seeds have a CI "
+        "above 0 (ours better) / below 0 (ours worse) / around 0 (a tie). Positive = ours "
+        "better. Every run scores the same test tracks when the sweep fixes `test_seed`.",
+    ]
+    labels = _labels(points)
+    recipes = sorted({p.recipe for p in points})
+    index = {(p.recipe, p.metric, p.n_train, p.label): p for p in points}
+    metrics = [m for m in CURVE_METRICS if any(p.metric == m for p in points)]
+    metrics += sorted({p.metric for p in points} - set(metrics))
+    for recipe in recipes:
+        for metric in metrics:
+            sizes = sorted({p.n_train for p in points if p.recipe == recipe
+                            and p.metric == metric})
+            if not sizes:
+                continue
+            lines += ["", f"## {recipe}: {metric.upper()}", "",
+                      "| n_train | seeds | " + " | ".join(
+                          f"{lb} ours / {baseline}" for lb in labels[:1])
+                      + " | " + " | ".join(labels) + " |",
+                      "|---|---|---|" + "---|" * len(labels)]
+            for n in sizes:
+                row = [index.get((recipe, metric, n, lb)) for lb in labels]
+                first = next((p for p in row if p is not None), None)
+                seeds = str(first.n_seeds) if first else "0"
+                med = "—"
+                if first is not None and baseline in first.medians:
+                    med = (f"{format_number(first.medians['ours'][0])} / "
+                           f"{format_number(first.medians[baseline][0])}")
+                lines.append(f"| {n} | {seeds} | {med} | "
+                             + " | ".join(_cell(p) if p else "—" for p in row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _csv_rows(points: Sequence[CurvePoint], baseline: str) -> list[dict]:
+    rows = []
+    for p in points:
+        comp = p.comparison
+        row = {"recipe": p.recipe, "n_train": p.n_train, "metric": p.metric,
+               "horizon": p.label, "fraction": p.fraction, "n_seeds": p.n_seeds,
+               "baseline": baseline}
+        for method, (mean, sd) in p.medians.items():
+            row[f"{method}_mean"], row[f"{method}_sd"] = mean, sd
+        if comp is not None:
+            row.update({"improvement_mean": comp.mean, "improvement_sd": comp.sd,
+                        "ci_low": comp.ci_low, "ci_high": comp.ci_high,
+                        "better": comp.better, "worse": comp.worse, "tie": comp.tie})
+        rows.append(row)
+    return rows
+
+
+def plot_learning_curve(points: Sequence[CurvePoint], path, baseline: str = "naive",
+                        title: str = "") -> bool:
+    """learning_curve.png: improvement against n_train (log axis); False if nothing to draw."""
+    from topotorch import plots
+
+    labels = _labels(points)
+    metrics = [m for m in CURVE_METRICS if any(p.metric == m for p in points)]
+    if not labels or not metrics:
+        return False
+    recipes = sorted({p.recipe for p in points})
+    index = {(p.recipe, p.metric, p.n_train, p.label): p for p in points}
+    colors = plots.plt.get_cmap("tab10")
+    fig, axes = plots.plt.subplots(len(metrics), len(labels), squeeze=False,
+                                   figsize=(3.6 * len(labels), 2.9 * len(metrics)))
+    for r, metric in enumerate(metrics):
+        scale = 1.0 if metric in ABSOLUTE_METRICS else 100.0
+        for c, label in enumerate(labels):
+            ax = axes[r][c]
+            for i, recipe in enumerate(recipes):
+                sizes = sorted({p.n_train for p in points if p.recipe == recipe})
+                comps = [getattr(index.get((recipe, metric, n, label)), "comparison", None)
+                         for n in sizes]
+                keep = [(n, cp) for n, cp in zip(sizes, comps, strict=True) if cp is not None]
+                if not keep:
+                    continue
+                x = np.array([n for n, _ in keep], dtype=float)
+                mean = scale * np.array([cp.mean for _, cp in keep])
+                lo = scale * np.array([cp.ci_low for _, cp in keep])
+                hi = scale * np.array([cp.ci_high for _, cp in keep])
+                color = colors(i % colors.N)
+                ax.plot(x, mean, "-o", color=color, ms=3, label=recipe)
+                ax.fill_between(x, lo, hi, color=color, alpha=0.15, lw=0)
+                for n, cp in keep:
+                    pts = scale * np.asarray(cp.seeds, dtype=float)
+                    ax.scatter(np.full(len(pts), n), pts, color=color, s=7, alpha=0.7,
+                               zorder=3)
+            ax.axhline(0, color="black", lw=0.8)
+            ax.set_xscale("log")
+            ax.grid(alpha=0.3)
+            ax.set_title(f"{metric.upper()} at {label} of T", fontsize=9)
+            if r == len(metrics) - 1:
+                ax.set_xlabel("training tracks (n_train)")
+            if c == 0:
+                ax.set_ylabel("improvement, nats" if metric in ABSOLUTE_METRICS
+                              else "improvement, %")
+            low, high = ax.get_ylim()
+            if low < -300:  # one recipe thousands of per cent worse would flatten the rest
+                ax.set_yscale("symlog", linthresh=20.0)
+    handles, names = axes[0][0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, names, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                   ncol=min(3, len(handles)))
+    fig.suptitle(title or f"Ours against {baseline}: paired improvement, mean over seeds; "
+                 "band: mean 95% CI; points: seeds", fontsize=9)
+    fig.tight_layout()
+    plots.save(fig, path)
+    return True
+
+
+def write_learning_curve(sweep_dir: str | Path, cells: Sequence[CellSummary],
+                         baseline: str = "naive", figure: bool = True) -> list[CurvePoint]:
+    """Write learning_curve.md, .csv (and .png unless ``figure=False``) into ``sweep_dir``."""
+    sweep_dir = Path(sweep_dir)
+    points = curve_points(cells, baseline)
+    write_text(sweep_dir / "learning_curve.md", render_learning_curve(points, baseline))
+    write_csv(sweep_dir / "learning_curve.csv", _csv_rows(points, baseline))
+    if figure:
+        plot_learning_curve(points, sweep_dir / "learning_curve.png", baseline)
+    log.info("learning curve: %d recipes x %d sizes written to %s",
+             len({p.recipe for p in points}), len({p.n_train for p in points}), sweep_dir)
+    return points
