@@ -11,7 +11,9 @@ full covariances (k, D, D)), which is what the conditioning needs:
   component scikit-learn's FactorAnalysis (low rank plus diagonal).
 
 Time-coarsened fits are expanded to all T steps by linear interpolation in
-time (:func:`interpolation_matrix`).
+time (:func:`interpolation_matrix`); fits over basis weights by the basis
+(:mod:`topotorch.lowlevel.basis`). Either way the fitting here sees only the
+reduced features.
 
 Pooling strength across classes (``pooling="shrink"``): each component's
 covariance S_k becomes w S_k + (1 - w) S_pooled with w = n_k / (n_k + kappa),
@@ -200,25 +202,39 @@ def n_parameters(params: ComponentParams) -> int:
 
 
 def mixture_log_likelihood(
-    X: np.ndarray, weights: np.ndarray, means: np.ndarray, covs: np.ndarray, noise: float = 0.0
+    X: np.ndarray, weights: np.ndarray, means: np.ndarray, covs: np.ndarray,
+    noise: float | np.ndarray = 0.0,
 ) -> np.ndarray:
-    """(n,) log density of X (n, D) under sum_k w_k N(m_k, C_k + noise I), via Cholesky."""
+    """(n,) log density of X (n, D) under sum_k w_k N(m_k, C_k + noise I), via Cholesky.
+
+    ``noise`` is a variance (times I) or a (D, D) noise covariance.
+    """
     out = component_log_densities(X, weights, means, covs, noise)
     top = out.max(axis=0)
     return top + np.log(np.exp(out - top).sum(axis=0))
 
 
 def component_log_densities(
-    X: np.ndarray, weights: np.ndarray, means: np.ndarray, covs: np.ndarray, noise: float = 0.0
+    X: np.ndarray, weights: np.ndarray, means: np.ndarray, covs: np.ndarray,
+    noise: float | np.ndarray = 0.0,
 ) -> np.ndarray:
-    """(K, n) log w_k + log N(x_i | m_k, C_k + noise I), via Cholesky."""
+    """(K, n) log w_k + log N(x_i | m_k, C_k + noise I), via Cholesky.
+
+    ``noise`` is a variance (times I) or a (D, D) noise covariance.
+    """
     X = np.asarray(X, dtype=np.float64)
     n, dim = X.shape
     out = np.empty((len(weights), n))
     with np.errstate(divide="ignore"):
         log_w = np.log(weights)
+    if np.ndim(noise) == 0:
+        extra = noise * np.eye(dim)
+    else:
+        extra = np.asarray(noise, dtype=np.float64)
+        if extra.shape != (dim, dim):
+            raise ValueError(f"noise must be a scalar or ({dim}, {dim}), got {extra.shape}")
     for c in range(len(weights)):
-        L = cholesky(covs[c] + noise * np.eye(dim), lower=True)
+        L = cholesky(covs[c] + extra, lower=True)
         z = solve_triangular(L, (X - means[c]).T, lower=True)
         out[c] = (
             log_w[c]

@@ -42,6 +42,12 @@ from threadpoolctl import threadpool_limits
 
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
+from topotorch.lowlevel.basis import (
+    basis_matrix,
+    check_basis,
+    expansion_matrix,
+    projection_matrix,
+)
 from topotorch.lowlevel.covariance import (
     DEFAULT_KAPPA,
     POOLING_GRID,
@@ -568,6 +574,62 @@ def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
     return best, scores, "validation"
 
 
+@dataclass
+class _CoarseSpace:
+    """The space the mixtures are fitted in and its linear expansion to all T steps.
+
+    ``encode`` maps trajectories (N, T, 2) to features (N, D'): the points at
+    every ``time_stride``-th step (plus the last), or the least-squares basis
+    weights. ``expand`` (2T, D') maps features back to time-major flattened
+    trajectories (interpolation kron(A, I2), or the basis expansion
+    kron(Phi, I2)). ``project`` (D', 2T) is the basis' least-squares
+    projection (None without a basis). ``residual``: whether trajectories
+    leave a residual off the expansion's range, whose per-coordinate second
+    moment goes onto the expanded covariances' diagonal.
+    """
+
+    expand: np.ndarray
+    idx: np.ndarray | None = None
+    project: np.ndarray | None = None
+    residual: bool = False
+    phi: np.ndarray | None = None
+
+    def encode(self, X: np.ndarray) -> np.ndarray:
+        n = len(X)
+        if self.project is None:
+            return X[:, self.idx].reshape(n, 2 * len(self.idx))
+        return X.reshape(n, -1) @ self.project.T
+
+    def residual_variance(self, flat: np.ndarray, coarse: np.ndarray) -> np.ndarray:
+        """(2T,) per-coordinate mean squared residual of ``flat`` off its expanded features."""
+        resid = flat - coarse @ self.expand.T
+        return (resid**2).mean(axis=0)
+
+    def noise(self, obs_noise: float, resid_var: np.ndarray | None):
+        """The observation noise of the features: ``obs_noise`` (a variance) for subsampled
+        steps, where the residual is zero; with a basis the (D', D') covariance
+        P (diag(resid_var) + obs_noise I) P^T of the projected noise and residual."""
+        if self.project is None:
+            return float(obs_noise)
+        P = self.project
+        extra = float(obs_noise) * (P @ P.T)
+        if resid_var is not None:
+            extra = extra + (P * resid_var[None, :]) @ P.T
+        return 0.5 * (extra + extra.T)
+
+
+def _coarse_space(n_steps: int, time_stride, basis: str, n_basis) -> _CoarseSpace:
+    """The fitting space of a GMM with these settings (checked by :func:`check_basis`)."""
+    if basis == "none":
+        idx, A = interpolation_matrix(n_steps, int(time_stride))
+        return _CoarseSpace(expand=np.kron(A, np.eye(2)), idx=idx,
+                            residual=int(time_stride) > 1)
+    phi = basis_matrix(basis, n_steps, int(n_basis))
+    return _CoarseSpace(expand=expansion_matrix(phi),
+                        project=np.kron(projection_matrix(phi), np.eye(2)),
+                        residual=True, phi=phi)
+
+
 class ClassGMM(_ConditionedGaussianMixture):
     """One Gaussian mixture per homotopy class over the flattened (2T,) trajectory.
 
@@ -591,6 +653,23 @@ class ClassGMM(_ConditionedGaussianMixture):
         time_stride: fit on every ``time_stride``-th step (plus the last) and
             expand to all T steps by linear interpolation, adding the
             interpolation residual's per-coordinate second moment to the diagonal.
+        basis: ``"none"`` (default: the mixture is over the 2T coordinates,
+            or the ``time_stride`` steps), ``"bspline"`` or ``"dct"`` (a
+            ProMP-style trajectory basis, :mod:`topotorch.lowlevel.basis`):
+            each track is projected per axis onto ``n_basis`` functions of
+            time by least squares (tiny ridge), the mixture is fitted to the
+            2 * n_basis weights, and each component N(m, C) over weights is
+            expanded to all T steps as N(Phi m, Phi C Phi^T + diag(r)), Phi =
+            kron(basis, I2) and r the per-coordinate mean squared residual of
+            the class's tracks off their reconstruction (as with
+            ``time_stride``). Conditioning on observed points is then exact
+            Gaussian conditioning of the weights through the basis rows at
+            the observed steps, with noise sigma^2 + r there. Structure
+            choice, allocation by validation and pooling work in weight
+            space (validation tracks scored with their projected noise).
+            Cannot be combined with ``time_stride > 1``.
+        n_basis: basis functions per axis (``bspline``: >= 4, ``dct``: >= 2;
+            at most T); ignored with ``basis="none"``.
         reg_covar: added to the diagonal of every covariance.
         obs_noise: sigma^2 (m^2) of the observation noise, in the likelihood
             and in the conditioning alike.
@@ -639,6 +718,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         total_components: int | None = None,
         covariance: str = "full",
         time_stride: int = 1,
+        basis: str = "none",
+        n_basis: int = 10,
         reg_covar: float = 1e-6,
         obs_noise: float = 0.1,
         min_class_size: int = 5,
@@ -659,6 +740,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.total_components = total_components
         self.covariance = covariance
         self.time_stride = time_stride
+        self.basis = basis
+        self.n_basis = n_basis
         self.reg_covar = reg_covar
         self.obs_noise = obs_noise
         self.min_class_size = min_class_size
@@ -695,14 +778,15 @@ class ClassGMM(_ConditionedGaussianMixture):
         if not 0.0 < float(self.auto_holdout) < 1.0:
             raise ConfigError(f"auto_holdout must be in (0, 1), got {self.auto_holdout}")
         check_pooling(self.pooling, self.pooling_kappa, "ClassGMM")
+        check_basis(self.basis, self.n_basis, self.time_stride, "ClassGMM")
         if not float(self.obs_noise) > 0:
             raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
 
     # -- fitting --------------------------------------------------------------------
 
-    def _coarse(self, n_steps: int):
-        idx, A = interpolation_matrix(n_steps, int(self.time_stride))
-        return idx, np.kron(A, np.eye(2))  # time-major (2T, 2T')
+    def _coarse(self, n_steps: int) -> _CoarseSpace:
+        """The fitting space: time-stride steps or basis weights, and its (2T, D') expansion."""
+        return _coarse_space(n_steps, self.time_stride, self.basis, self.n_basis)
 
     def _fit_one(self, Xc: np.ndarray, k: int, structure: str, seed: int) -> ComponentParams:
         return fit_structure(
@@ -721,26 +805,31 @@ class ClassGMM(_ConditionedGaussianMixture):
         return max(scores, key=lambda s: (scores[s], -order.index(s)))
 
     def _choose_on_validation(
-        self, Xc: np.ndarray, Xv: np.ndarray, k: int, seed: int, fitted: dict, ci: int
+        self, Xc: np.ndarray, Xv: np.ndarray, k: int, seed: int, fitted: dict, ci: int,
+        noise=None,
     ) -> tuple[str, dict]:
         """Best of ``auto_candidates`` fitted on the class's training tracks ``Xc``,
         by mean log-likelihood (noisy model) of its validation tracks ``Xv``.
 
-        The fits land in ``fitted[(ci, structure, k)]`` for reuse.
+        The fits land in ``fitted[(ci, structure, k)]`` for reuse. ``noise``:
+        the features' noise (default ``obs_noise``; a matrix in basis weight space).
         """
+        noise = float(self.obs_noise) if noise is None else noise
         scores = {}
         for s in self.auto_candidates:
             p = fitted.get((ci, s, k))
             if p is None:
                 p = fitted[(ci, s, k)] = self._fit_one(Xc, k, s, seed)
             ll = mixture_log_likelihood(
-                Xv, p.weights, p.means, p.covs, noise=float(self.obs_noise)
+                Xv, p.weights, p.means, p.covs, noise=noise
             )
             scores[s] = float(np.mean(ll))
         return self._best(scores), scores
 
-    def _choose_structure(self, Xc: np.ndarray, k: int, seed: int) -> tuple[str, dict]:
+    def _choose_structure(self, Xc: np.ndarray, k: int, seed: int,
+                          noise=None) -> tuple[str, dict]:
         """Best of ``auto_candidates`` by mean held-out log-likelihood (noisy model)."""
+        noise = float(self.obs_noise) if noise is None else noise
         n = len(Xc)
         n_test = int(round(float(self.auto_holdout) * n))
         if n_test < 1 or n - n_test < 2:
@@ -751,7 +840,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         for s in self.auto_candidates:
             p = self._fit_one(train, k, s, seed)
             ll = mixture_log_likelihood(
-                test, p.weights, p.means, p.covs, noise=float(self.obs_noise)
+                test, p.weights, p.means, p.covs, noise=noise
             )
             scores[s] = float(np.mean(ll))
         return self._best(scores), scores
@@ -823,6 +912,11 @@ class ClassGMM(_ConditionedGaussianMixture):
             all steps, reg_covar included), ``pooling_basis_`` (what it is
             taken around: ``"components"`` unless no degrees of freedom are
             left), ``component_n_tracks_`` (n_k) and ``pooling_weights_`` (w).
+            ``basis_matrix_`` (T, n_basis): the basis functions at the T steps
+            (None without a basis); ``residual_variance_``: class -> (2T,)
+            per-coordinate mean squared residual off the basis reconstruction
+            or time-stride interpolation, on the covariances' diagonal (None
+            where there is none).
         """
         self._validate()
         X = self._check_X(X)
@@ -831,9 +925,15 @@ class ClassGMM(_ConditionedGaussianMixture):
         xv, wv, _ = check_fit_extras(X, X_val, words_val, valid, "ClassGMM")
         n, t, _ = X.shape
         kept, groups = group_by_class(words, int(self.min_class_size), "ClassGMM")
-        idx, A2 = self._coarse(t)
+        space = self._coarse(t)
+        A2 = space.expand  # time-major (2T, D')
         flat = X.reshape(n, 2 * t)
-        coarse = X[:, idx].reshape(n, 2 * len(idx))
+        coarse = space.encode(X)
+        # each class's residual off the expansion (None: exactly zero, nothing to add)
+        resid_var = {w: space.residual_variance(flat[groups[w]], coarse[groups[w]])
+                     if space.residual else None for w in kept}
+        # the features' observation noise per class, for scoring validation tracks there
+        noise_c = {w: space.noise(float(self.obs_noise), resid_var[w]) for w in kept}
         sizes = np.array([len(groups[w]) for w in kept])
         seeds = np.random.SeedSequence(int(self.random_state)).generate_state(len(kept))
         structures, self.auto_scores_, self.auto_source_ = {}, {}, {}
@@ -842,7 +942,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         val_groups: dict[Word, list[int]] = {}
         for i, w in enumerate(wv or []):
             val_groups.setdefault(w, []).append(i)
-        coarse_val = None if xv is None else xv[:, idx].reshape(len(xv), 2 * len(idx))
+        coarse_val = None if xv is None else space.encode(xv)
         on_holdout = []
         for ci, w in enumerate(kept):
             if self.covariance == "auto":
@@ -851,11 +951,13 @@ class ClassGMM(_ConditionedGaussianMixture):
                     s, scores, source = "diag", {}, "too_small"
                 elif w in val_groups:
                     s, scores = self._choose_on_validation(
-                        coarse[groups[w]], coarse_val[val_groups[w]], k_c, seed_c, fitted, ci
+                        coarse[groups[w]], coarse_val[val_groups[w]], k_c, seed_c, fitted, ci,
+                        noise_c[w],
                     )
                     source = "validation"
                 else:
-                    s, scores = self._choose_structure(coarse[groups[w]], k_c, seed_c)
+                    s, scores = self._choose_structure(coarse[groups[w]], k_c, seed_c,
+                                                       noise_c[w])
                     source = "holdout" if scores else "too_small"
                     on_holdout.append(w)
                 structures[w], self.auto_scores_[w] = s, scores
@@ -878,7 +980,7 @@ class ClassGMM(_ConditionedGaussianMixture):
                 log.info("ClassGMM: allocation='validation': %d classes have no validation "
                          "tracks and are sized by BIC on their training tracks: %s",
                          len(missing), ", ".join(str(w) for w in missing[:10]))
-            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, val)
+            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, val, noise_c)
         elif self.allocation == "bic":
             fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds)
         else:
@@ -895,7 +997,7 @@ class ClassGMM(_ConditionedGaussianMixture):
                 for ci, w in enumerate(kept)
             ]
         # pooling: the EM fits stay; only each component's covariance is shrunk (coarse space)
-        pooled, basis = pooled_within_covariance(
+        pooled, pool_basis = pooled_within_covariance(
             [(coarse[groups[w]], p) for w, p in zip(kept, fits, strict=True)], float(self.reg_covar)
         )
         n_tracks = np.concatenate([p.weights * sizes[ci] for ci, p in enumerate(fits)])
@@ -910,9 +1012,8 @@ class ClassGMM(_ConditionedGaussianMixture):
                 own = shrink_covariances(p.covs, pooled, weights_k[start:start + p.n_components])
                 start += p.n_components
                 c = A2[None] @ own @ A2.T[None]
-                if int(self.time_stride) > 1:
-                    resid = flat[groups[w]] - coarse[groups[w]] @ A2.T
-                    c = c + np.diag((resid**2).mean(axis=0))[None]
+                if resid_var[w] is not None:
+                    c = c + np.diag(resid_var[w])[None]
                 means.append(p.means @ A2.T)
                 covs.append(c)
             return means, covs
@@ -943,10 +1044,12 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.pooling_kappa_ = kappa
         self.pooling_scores_ = scores
         self.pooling_source_ = source
-        self.pooling_basis_ = basis
+        self.pooling_basis_ = pool_basis
         self.pooling_weights_ = np.asarray(weights_k, dtype=np.float64)
         self.component_n_tracks_ = n_tracks
         self.pooled_covariance_ = A2 @ pooled @ A2.T
+        self.basis_matrix_ = space.phi
+        self.residual_variance_ = resid_var
         self.classes_ = list(kept)
         self.class_counts_ = {w: len(groups[w]) for w in kept}
         self.class_log_prior_ = np.log(sizes / sizes.sum())
@@ -1006,10 +1109,11 @@ class ClassGMM(_ConditionedGaussianMixture):
         return self
 
     def _fit_bic(self, kept, groups, coarse, sizes, structures, seeds,
-                 val: dict | None = None) -> list[ComponentParams]:
+                 val: dict | None = None, noise: dict | None = None) -> list[ComponentParams]:
         """Component counts per class, greedily under the budget, by each class's criterion:
         BIC on its training tracks, or (``val``: class -> validation tracks) -2 times the
-        log-likelihood of its validation tracks under the noisy model."""
+        log-likelihood of its validation tracks under the noisy model (``noise``: class ->
+        the features' noise; default ``obs_noise``)."""
         n_classes = len(kept)
         self.allocation_source_ = {}
         total = (
@@ -1034,8 +1138,9 @@ class ClassGMM(_ConditionedGaussianMixture):
                     ll = mixture_log_likelihood(Xc, p.weights, p.means, p.covs).sum()
                     curve.append((-2.0 * ll + n_parameters(p) * math.log(len(Xc)), p))
                 else:
+                    nz = float(self.obs_noise) if noise is None else noise[w]
                     ll = mixture_log_likelihood(Xv, p.weights, p.means, p.covs,
-                                                noise=float(self.obs_noise)).sum()
+                                                noise=nz).sum()
                     curve.append((-2.0 * ll, p))
             curves.append(curve)
         chosen = [0] * n_classes
@@ -1112,6 +1217,10 @@ class NaiveGMM(_ConditionedGaussianMixture):
     times N; ``"auto"`` chooses kappa from ``POOLING_GRID`` by the mean
     log-likelihood of all validation tracks under the whole mixture (noisy
     model), the baseline's own criterion on the same validation data.
+
+    ``time_stride``, ``basis`` and ``n_basis`` as in :class:`ClassGMM` (the
+    residual off the basis reconstruction of all tracks on the diagonal);
+    :meth:`matching` copies them, so the baseline is fitted in the same space.
     """
 
     def __init__(
@@ -1119,6 +1228,8 @@ class NaiveGMM(_ConditionedGaussianMixture):
         n_components: int = 3,
         covariance: str = "full",
         time_stride: int = 1,
+        basis: str = "none",
+        n_basis: int = 10,
         reg_covar: float = 1e-6,
         obs_noise: float = 0.1,
         max_iter: int = 100,
@@ -1131,6 +1242,8 @@ class NaiveGMM(_ConditionedGaussianMixture):
         self.n_components = n_components
         self.covariance = covariance
         self.time_stride = time_stride
+        self.basis = basis
+        self.n_basis = n_basis
         self.reg_covar = reg_covar
         self.obs_noise = obs_noise
         self.max_iter = max_iter
@@ -1162,6 +1275,9 @@ class NaiveGMM(_ConditionedGaussianMixture):
             n_components=class_gmm.n_components_,
             covariance=covariance,
             time_stride=class_gmm.time_stride,
+            # models saved before the basis existed have none
+            basis=getattr(class_gmm, "basis", "none"),
+            n_basis=getattr(class_gmm, "n_basis", 10),
             reg_covar=class_gmm.reg_covar,
             obs_noise=class_gmm.obs_noise,
             max_iter=class_gmm.max_iter,
@@ -1189,21 +1305,24 @@ class NaiveGMM(_ConditionedGaussianMixture):
         interface and ignored; ``X_val`` chooses only ``pooling_kappa`` (when
         ``"auto"``; its structure is given). They are still checked for shape.
         Records ``pooling_kappa_``, ``pooling_scores_``, ``pooling_source_``,
-        ``pooled_covariance_``, ``pooling_basis_``, ``component_n_tracks_``
-        and ``pooling_weights_`` as :meth:`ClassGMM.fit` does.
+        ``pooled_covariance_``, ``pooling_basis_``, ``component_n_tracks_``,
+        ``pooling_weights_`` and ``basis_matrix_`` as :meth:`ClassGMM.fit`
+        does, and ``residual_variance_`` (2T,) (or None) of all tracks.
         """
         if self.covariance not in STRUCTURES:
             raise ConfigError(f"covariance must be one of {STRUCTURES}, got {self.covariance!r}")
         check_pooling(self.pooling, self.pooling_kappa, "NaiveGMM")
+        check_basis(self.basis, self.n_basis, self.time_stride, "NaiveGMM")
         if not float(self.obs_noise) > 0:
             raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
         X = self._check_X(X)
         xv, _, _ = check_fit_extras(X, X_val, words_val, valid, "NaiveGMM", need_words=False)
         n, t, _ = X.shape
-        idx, A = interpolation_matrix(t, int(self.time_stride))
-        A2 = np.kron(A, np.eye(2))
+        space = _coarse_space(t, self.time_stride, self.basis, self.n_basis)
+        A2 = space.expand
         flat = X.reshape(n, 2 * t)
-        coarse = X[:, idx].reshape(n, 2 * len(idx))
+        coarse = space.encode(X)
+        resid_var = space.residual_variance(flat, coarse) if space.residual else None
         p = fit_structure(
             coarse,
             int(self.n_components),
@@ -1214,14 +1333,13 @@ class NaiveGMM(_ConditionedGaussianMixture):
             random_state=int(self.random_state),
             n_factors=int(self.n_factors),
         )
-        pooled, basis = pooled_within_covariance([(coarse, p)], float(self.reg_covar))
+        pooled, pool_basis = pooled_within_covariance([(coarse, p)], float(self.reg_covar))
         n_tracks = p.weights * n
 
         def expand(weights_k):
             covs = A2[None] @ shrink_covariances(p.covs, pooled, weights_k) @ A2.T[None]
-            if int(self.time_stride) > 1:
-                resid = flat - coarse @ A2.T
-                covs = covs + np.diag((resid**2).mean(axis=0))[None]
+            if resid_var is not None:
+                covs = covs + np.diag(resid_var)[None]
             return covs
 
         def score(weights_k) -> float:
@@ -1242,10 +1360,12 @@ class NaiveGMM(_ConditionedGaussianMixture):
         self.pooling_kappa_ = kappa
         self.pooling_scores_ = scores
         self.pooling_source_ = source
-        self.pooling_basis_ = basis
+        self.pooling_basis_ = pool_basis
         self.pooling_weights_ = np.asarray(weights_k, dtype=np.float64)
         self.component_n_tracks_ = n_tracks
         self.pooled_covariance_ = A2 @ pooled @ A2.T
+        self.basis_matrix_ = space.phi
+        self.residual_variance_ = resid_var
         self.classes_ = []
         self.gmm_: GaussianMixture = p.gmm
         self.component_class_ = np.full(p.n_components, -1)

@@ -1,0 +1,182 @@
+"""Low-dimensional trajectory bases (ProMP style) for the per-class Gaussian mixtures.
+
+A trajectory of T planar points is written per axis as x(t) = Phi w_x + r_x,
+y(t) = Phi w_y + r_y, with Phi (T, n) a fixed basis over normalised time and
+r the residual off its span. The mixtures are then fitted to the weights,
+2n numbers per track, and expanded back to all T steps by the linear map
+``expansion_matrix(Phi)`` (2T, 2n); see :class:`~topotorch.lowlevel.gmm.ClassGMM`.
+
+Bases (:func:`basis_matrix`):
+
+- ``bspline``: clamped cubic B-splines on uniform knots over normalised time
+  s = t / (T - 1) in [0, 1]. Non-negative, a partition of unity at every
+  step, the first and last function equal to 1 at the first and last step
+  (the endpoints are interpolated). Needs ``n_basis >= 4`` (a cubic piece
+  has four coefficients).
+- ``dct``: DCT-II cosines, Phi[t, k] = c_k cos(pi k (2t + 1) / (2T)) with
+  c_0 = sqrt(1 / T), c_k = sqrt(2 / T): orthonormal columns, the first one
+  constant. Needs ``n_basis >= 2`` (a constant and at least the slowest cosine).
+
+Both need ``n_basis <= T``. Everything is float64 and uses the repository's
+time-major flattening (x0, y0, x1, y1, ...); the weight vector is likewise
+basis-major, axis-minor (wx0, wy0, wx1, wy1, ...), so that the expansion is
+``kron(Phi, I2)``, the same form as the time-stride interpolation's
+``kron(A, I2)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+from topotorch.errors import ConfigError
+
+__all__ = [
+    "BASES",
+    "DEFAULT_RIDGE",
+    "basis_matrix",
+    "check_basis",
+    "expansion_matrix",
+    "project",
+    "projection_matrix",
+    "reconstruct",
+]
+
+BASES = ("none", "bspline", "dct")
+# smallest n_basis per basis
+MIN_BASIS = {"bspline": 4, "dct": 2}
+# ridge of the least-squares projection, relative to the mean diagonal of Phi^T Phi
+DEFAULT_RIDGE = 1e-12
+_DEGREE = 3
+
+
+def check_basis(basis, n_basis, time_stride=1, owner: str = "ClassGMM") -> None:
+    """Check ``basis`` / ``n_basis`` / ``time_stride`` together; ConfigError naming the key.
+
+    ``n_basis`` is only checked when a basis is used; its upper bound (the
+    number of steps T) is checked by :func:`basis_matrix` at fit time.
+    """
+    if not isinstance(basis, str) or basis not in BASES:
+        raise ConfigError(f"{owner}: basis must be one of {BASES}, got {basis!r}")
+    if basis == "none":
+        return
+    if isinstance(n_basis, (bool, np.bool_)) or not isinstance(n_basis, (int, np.integer)):
+        raise ConfigError(f"{owner}: n_basis must be an integer, got {n_basis!r}")
+    if int(n_basis) < MIN_BASIS[basis]:
+        raise ConfigError(
+            f"{owner}: n_basis must be >= {MIN_BASIS[basis]} for basis={basis!r}, got {n_basis}"
+        )
+    if int(time_stride) != 1:
+        raise ConfigError(
+            f"{owner}: basis={basis!r} cannot be combined with time_stride={time_stride} "
+            "(both reduce the time axis; use one)"
+        )
+
+
+def _clamped_knots(n_basis: int) -> np.ndarray:
+    """Clamped uniform knot vector on [0, 1] of a cubic spline with ``n_basis`` functions."""
+    inner = np.linspace(0.0, 1.0, n_basis - _DEGREE + 1)
+    return np.concatenate([np.zeros(_DEGREE), inner, np.ones(_DEGREE)])
+
+
+def _bspline(s: np.ndarray, n_basis: int) -> np.ndarray:
+    """(len(s), n_basis) cubic B-splines at s in [0, 1] by the Cox-de Boor recursion."""
+    knots = _clamped_knots(n_basis)
+    n_knots = len(knots)
+    # degree 0: the indicator of the knot span [k_i, k_{i+1}); s = 1 goes to the last
+    # non-empty span, so that the right end is covered too
+    span = np.searchsorted(knots, s, side="right") - 1
+    span = np.minimum(span, n_knots - _DEGREE - 2)
+    B = np.zeros((len(s), n_knots - 1))
+    B[np.arange(len(s)), span] = 1.0
+    for d in range(1, _DEGREE + 1):
+        m = n_knots - 1 - d
+        left_den = knots[d:d + m] - knots[:m]
+        right_den = knots[d + 1:d + 1 + m] - knots[1:1 + m]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            left = np.where(left_den > 0, (s[:, None] - knots[:m]) / left_den, 0.0)
+            right = np.where(right_den > 0, (knots[d + 1:d + 1 + m] - s[:, None]) / right_den,
+                             0.0)
+        B = left * B[:, :m] + right * B[:, 1:m + 1]
+    return B
+
+
+def basis_matrix(kind: str, n_steps: int, n_basis: int) -> np.ndarray:
+    """(T, n_basis) float64 basis functions at the T steps of a trajectory.
+
+    Parameters
+    ----------
+    kind : {"bspline", "dct"}
+        Clamped cubic B-splines on uniform knots over normalised time (a
+        partition of unity that interpolates the endpoints), or DCT-II
+        cosines (orthonormal columns).
+    n_steps : int
+        T >= 2, the number of steps.
+    n_basis : int
+        Functions per axis: >= 4 for ``bspline``, >= 2 for ``dct``, and <= T.
+
+    Returns
+    -------
+    ndarray of shape (T, n_basis)
+
+    Raises
+    ------
+    ConfigError
+        For an unknown ``kind`` or an ``n_basis`` / ``n_steps`` out of range.
+    """
+    if kind not in BASES[1:]:
+        raise ConfigError(f"basis must be one of {BASES[1:]} to build a matrix, got {kind!r}")
+    if isinstance(n_steps, (bool, np.bool_)) or not isinstance(n_steps, (int, np.integer)) \
+            or n_steps < 2:
+        raise ConfigError(f"n_steps must be an integer >= 2, got {n_steps!r}")
+    if isinstance(n_basis, (bool, np.bool_)) or not isinstance(n_basis, (int, np.integer)):
+        raise ConfigError(f"n_basis must be an integer, got {n_basis!r}")
+    n_steps, n_basis = int(n_steps), int(n_basis)
+    if n_basis < MIN_BASIS[kind]:
+        raise ConfigError(f"n_basis must be >= {MIN_BASIS[kind]} for basis={kind!r}, "
+                          f"got {n_basis}")
+    if n_basis > n_steps:
+        raise ConfigError(f"n_basis={n_basis} exceeds the T={n_steps} steps of the trajectories")
+    if kind == "bspline":
+        s = np.arange(n_steps, dtype=np.float64) / (n_steps - 1)
+        return _bspline(s, n_basis)
+    t = np.arange(n_steps, dtype=np.float64)[:, None]
+    k = np.arange(n_basis, dtype=np.float64)[None, :]
+    phi = np.cos(np.pi * k * (2.0 * t + 1.0) / (2.0 * n_steps)) * np.sqrt(2.0 / n_steps)
+    phi[:, 0] = np.sqrt(1.0 / n_steps)
+    return phi
+
+
+def projection_matrix(phi: np.ndarray, ridge: float = DEFAULT_RIDGE) -> np.ndarray:
+    """(n, T) least-squares projection P = (Phi^T Phi + lambda I)^{-1} Phi^T.
+
+    ``lambda = ridge`` times the mean diagonal of Phi^T Phi: a tiny ridge that
+    keeps the normal equations well conditioned (solved by Cholesky) without
+    visibly changing the fit; ``P Phi = I`` to about ``ridge / smallest
+    eigenvalue``.
+    """
+    phi = np.asarray(phi, dtype=np.float64)
+    gram = phi.T @ phi
+    lam = float(ridge) * float(np.mean(np.diag(gram)))
+    gram[np.diag_indices_from(gram)] += lam
+    return cho_solve(cho_factor(gram, lower=True), phi.T)
+
+
+def expansion_matrix(phi: np.ndarray) -> np.ndarray:
+    """(2T, 2n) map of weight vectors to time-major flattened trajectories: kron(Phi, I2)."""
+    return np.kron(np.asarray(phi, dtype=np.float64), np.eye(2))
+
+
+def project(X: np.ndarray, phi: np.ndarray, ridge: float = DEFAULT_RIDGE) -> np.ndarray:
+    """(N, 2n) weights of trajectories X (N, T, 2): least squares per axis (see
+    :func:`projection_matrix`), basis-major, axis-minor (wx0, wy0, wx1, ...)."""
+    X = np.asarray(X, dtype=np.float64)
+    P = projection_matrix(phi, ridge)
+    return np.einsum("kt,ntd->nkd", P, X).reshape(len(X), -1)
+
+
+def reconstruct(W: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """(N, T, 2) trajectories Phi w of weights W (N, 2n) as :func:`project` gives them."""
+    W = np.asarray(W, dtype=np.float64)
+    phi = np.asarray(phi, dtype=np.float64)
+    return np.einsum("tk,nkd->ntd", phi, W.reshape(len(W), phi.shape[1], 2))
