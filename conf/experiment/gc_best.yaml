@@ -21,4 +21,5 @@ lowlevel:
   allocation: proportional
   total_components: 18
   covariance: shrunk
+  pooling: none         # as screened (the screen had no pooling)
 obs_noise: 0.01

@@ -4,15 +4,11 @@
 defaults:
   - override /dataset: toy
   - override /highlevel: vomp
-  - override /lowlevel: gmm
+  - override /lowlevel: gmm_paper   # 3 full components per class, no pooling
 dataset:
   n: 1000
   n_steps: 50
 highlevel:
   epsilon: 0.001
   max_context: 2
-lowlevel:
-  n_components: 3
-  allocation: fixed
-  covariance: full
 obs_noise: 0.1

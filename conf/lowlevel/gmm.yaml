@@ -7,8 +7,8 @@ allocation: fixed       # fixed | proportional | bic | validation
 covariance: full        # full | diag | tied | spherical | shrunk | lowrank | auto
 basis: none             # none | bspline | dct: fit each component over n_basis weights per axis (ProMP style), expanded to all steps
 n_basis: 10             # basis functions per axis (bspline >= 4, dct >= 2, <= T); unused with basis none
-min_class_size: 5       # smaller classes are skipped (1: every class is modelled; a one-track class gets its track and the pooled covariance)
-pooling: none           # shrink: covariances shrunk toward the pooled within-component one (opt-in until validated across data sizes)
+min_class_size: 1       # every class is modelled (a one-track class gets its track and the pooled covariance); larger: smaller classes are skipped
+pooling: shrink         # covariances shrunk toward the pooled within-component one by n_k / (n_k + kappa); none: the per-class fits as they are
 pooling_kappa: auto     # tracks; auto: chosen on the validation split (0..300), 3 without one
 obs_noise: ${obs_noise}
 random_state: ${seed}

@@ -674,11 +674,12 @@ class ClassGMM(_ConditionedGaussianMixture):
         obs_noise: sigma^2 (m^2) of the observation noise, in the likelihood
             and in the conditioning alike.
         min_class_size: smaller classes are skipped with a warning (default
-            5; 1: every class is modelled, a class of one track gets that
-            track as its mean and the pooled covariance, without EM).
-        pooling: ``"none"`` (default) or ``"shrink"``, which pools strength
-            across classes (opt-in until it is validated across data sizes:
-            on 72 toy training tracks it improved AMD but cost ADE): each
+            1: every class is modelled, a class of one track gets that track
+            as its mean and the pooled covariance, without EM).
+        pooling: ``"shrink"`` (default), which pools strength across classes
+            with a strength chosen on validation (kappa = 0, no shrinkage of
+            components with two tracks' worth of weight or more, is on the
+            grid, and is what large classes choose): each
             component's covariance S_k becomes w S_k + (1 - w) S_pooled with
             w = n_k / (n_k + kappa), n_k its effective number of tracks
             (weight times class size) and S_pooled the pooled
@@ -722,7 +723,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         n_basis: int = 10,
         reg_covar: float = 1e-6,
         obs_noise: float = 0.1,
-        min_class_size: int = 5,
+        min_class_size: int = 1,
         max_iter: int = 100,
         n_init: int = 1,
         random_state: int = 0,
@@ -730,7 +731,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         auto_holdout: float = 0.25,
         n_factors: int = 5,
         max_components: int | None = None,
-        pooling: str = "none",
+        pooling: str = "shrink",
         pooling_kappa: float | str | None = "auto",
         class_weighting: str = "joint",
         tau: float | str = "auto",
@@ -1236,7 +1237,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         n_init: int = 1,
         random_state: int = 0,
         n_factors: int = 5,
-        pooling: str = "none",
+        pooling: str = "shrink",
         pooling_kappa: float | str | None = "auto",
     ) -> None:
         self.n_components = n_components

@@ -1,0 +1,10 @@
+# The paper's low level, pinned whatever the library's defaults are: one GaussianMixture
+# per class, 3 full-covariance components each, and no strength pooled across classes.
+defaults:
+  - gmm
+  - _self_
+n_components: 3
+allocation: fixed
+covariance: full
+basis: none
+pooling: none
