@@ -18,8 +18,8 @@ def curve_sweep(tmp_path, improvements):
             ci = (imp - 0.05, imp + 0.05)
             m = run_metrics(1.0, imp={"naive": imp, "constant_velocity": 0.0},
                             ci={"naive": ci, "constant_velocity": (-0.1, 0.1)})
-            write_run(sweep, str(k), [f"+recipe={recipe}", f"dataset.n_train={n}",
-                                      f"seed={seed}"], m)
+            write_run(sweep, str(k), ["experiment=curve", f"+recipe={recipe}",
+                                      f"dataset.n_train={n}", f"seed={seed}"], m)
             k += 1
     return sweep
 

@@ -93,6 +93,14 @@ def curve_points(cells: Sequence[CellSummary], baseline: str = "naive",
             continue
         points.append(CurvePoint(recipe, size, c.metric, c.label, c.fraction, c.n_seeds,
                                  c.medians, c.comparisons.get(baseline)))
+    # name a recipe by what sets it apart (the sweep's shared overrides left out)
+    parts = {p.recipe: set(p.recipe.split(" ")) for p in points}
+    if len(parts) > 1:
+        shared = set.intersection(*parts.values())
+        names = {r: " ".join(o for o in r.split(" ") if o not in shared) or "(shared only)"
+                 for r in parts}
+        for p in points:
+            p.recipe = names[p.recipe]
     points.sort(key=lambda p: (p.recipe, p.metric, p.n_train, p.fraction))
     return points
 
