@@ -22,7 +22,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
@@ -39,8 +39,9 @@ __all__ = [
     "write_learning_curve",
 ]
 
-if TYPE_CHECKING:  # the summaries are topotorch.aggregate's, which imports this module
-    from topotorch.aggregate import CellSummary, Comparison
+# The cells are topotorch.aggregate's CellSummary (with their Comparison records), read by
+# attribute: aggregate imports this module, so this one does not import it back.
+CellSummary = Comparison = Any
 
 log = logging.getLogger(__name__)
 
