@@ -327,6 +327,19 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             getattr(self, "class_weighting", "joint"), float(getattr(self, "tau_", 1.0)),
         )
 
+    def _set_pooling_state(self, kappa, scores, source, pool_basis, weights_k, n_tracks,
+                           pooled_covariance, basis_matrix, residual_variance) -> None:
+        """The learned pooling and fitting-space attributes, alike for both mixtures."""
+        self.pooling_kappa_ = kappa
+        self.pooling_scores_ = scores
+        self.pooling_source_ = source
+        self.pooling_basis_ = pool_basis
+        self.pooling_weights_ = np.asarray(weights_k, dtype=np.float64)
+        self.component_n_tracks_ = n_tracks
+        self.pooled_covariance_ = pooled_covariance
+        self.basis_matrix_ = basis_matrix
+        self.residual_variance_ = residual_variance
+
     def future_log_likelihood(
         self,
         Y: np.ndarray,
@@ -1042,15 +1055,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         means, covs = expand(weights_k)
         comp_class = [np.full(p.n_components, ci) for ci, p in enumerate(fits)]
         log_w = [np.log(p.weights) for p in fits]
-        self.pooling_kappa_ = kappa
-        self.pooling_scores_ = scores
-        self.pooling_source_ = source
-        self.pooling_basis_ = pool_basis
-        self.pooling_weights_ = np.asarray(weights_k, dtype=np.float64)
-        self.component_n_tracks_ = n_tracks
-        self.pooled_covariance_ = A2 @ pooled @ A2.T
-        self.basis_matrix_ = space.phi
-        self.residual_variance_ = resid_var
+        self._set_pooling_state(kappa, scores, source, pool_basis, weights_k, n_tracks,
+                                A2 @ pooled @ A2.T, space.phi, resid_var)
         self.classes_ = list(kept)
         self.class_counts_ = {w: len(groups[w]) for w in kept}
         self.class_log_prior_ = np.log(sizes / sizes.sum())
@@ -1358,15 +1364,8 @@ class NaiveGMM(_ConditionedGaussianMixture):
             )
             weights_k = shrinkage_weights(n_tracks, kappa)
         covs = expand(weights_k)
-        self.pooling_kappa_ = kappa
-        self.pooling_scores_ = scores
-        self.pooling_source_ = source
-        self.pooling_basis_ = pool_basis
-        self.pooling_weights_ = np.asarray(weights_k, dtype=np.float64)
-        self.component_n_tracks_ = n_tracks
-        self.pooled_covariance_ = A2 @ pooled @ A2.T
-        self.basis_matrix_ = space.phi
-        self.residual_variance_ = resid_var
+        self._set_pooling_state(kappa, scores, source, pool_basis, weights_k, n_tracks,
+                                A2 @ pooled @ A2.T, space.phi, resid_var)
         self.classes_ = []
         self.gmm_: GaussianMixture = p.gmm
         self.component_class_ = np.full(p.n_components, -1)
