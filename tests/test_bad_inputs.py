@@ -283,8 +283,11 @@ def _case_no_obstacles(tmp):
 
 def _no_obstacle_metrics_ok(metrics) -> bool:
     ours = metrics["methods"]["ours"]
+    # KLD is undefined (null) for a one-component mixture: its weights cannot move
+    one = metrics["n_components"]["ours"] == 1
     return metrics["n_classes"] == 1 and all(
-        np.isfinite(v) for m in ours.values() for v in m.values()
+        (v is None) if (name == "kld" and one) else np.isfinite(v)
+        for name, m in ours.items() for v in m.values()
     )
 
 

@@ -99,8 +99,10 @@ def test_gc_trains_evaluates_and_reloads(tmp_path):
     value = train(cfg, output_dir=tmp_path / "run")
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["splits"] == {"train": 225, "val": 25, "test": 80}  # 10% of 250 validates
-    assert m["n_components"] == {"ours": 3 * m["n_classes"], "naive": 3 * m["n_classes"],
-                                 "constant_velocity": 1}
+    # the budget is 3 per class, spent on validation; the naive GMM gets the same count
+    n_ours = m["n_components"]["ours"]
+    assert m["n_classes"] <= n_ours <= 3 * m["n_classes"]
+    assert m["n_components"] == {"ours": n_ours, "naive": n_ours, "constant_velocity": 1}
     assert m["n_classes"] >= 3  # (), (1) and (-1) at least
     assert np.isfinite(value) and value == m["validation"]["methods"]["ours"]["ade"]["50%"]
     for method in ("ours", "naive"):

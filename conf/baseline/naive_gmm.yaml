@@ -1,8 +1,12 @@
 # The paper's baseline: one GaussianMixture over all tracks, no topology. Its
 # n_components is always set to the fitted expert's total (with a ClassGMM it
-# also copies the expert's covariance settings and its basis).
+# also copies the expert's covariance, basis and pooling settings; with another expert,
+# these below: each chosen on the validation split by the baseline's own likelihood).
 defaults:
   - naive_gmm_schema
   - _self_
+covariance: auto
+basis: auto
+n_basis: auto
 obs_noise: ${obs_noise}
 random_state: ${seed}

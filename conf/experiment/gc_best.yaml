@@ -21,5 +21,6 @@ lowlevel:
   allocation: proportional
   total_components: 18
   covariance: shrunk
-  pooling: none         # as screened (the screen had no pooling)
+  basis: none           # as screened (no basis, no pooling)
+  pooling: none
 obs_noise: 0.01

@@ -3,10 +3,10 @@ defaults:
   - gmm_schema
   - _self_
 n_components: 3
-allocation: fixed       # fixed | proportional | bic | validation
-covariance: full        # full | diag | tied | spherical | shrunk | lowrank | auto
-basis: none             # none | bspline | dct: fit each component over n_basis weights per axis (ProMP style), expanded to all steps
-n_basis: 10             # basis functions per axis (bspline >= 4, dct >= 2, <= T); unused with basis none
+allocation: validation  # fixed | proportional | bic | validation: per-class counts greedily by validation log-likelihood, up to max_components each, within total_components
+covariance: auto        # full | diag | tied | spherical | shrunk | lowrank | auto: per class by validation log-likelihood (the naive GMM: its own, likewise)
+basis: auto             # none | bspline | dct: fit each component over n_basis weights per axis (ProMP style), expanded to all steps; auto: the best of basis_candidates on validation
+n_basis: auto           # basis functions per axis (bspline >= 4, dct >= 2, < T); auto: 6, 10 or 16 on validation; unused with basis none
 min_class_size: 1       # every class is modelled (a one-track class gets its track and the pooled covariance); larger: smaller classes are skipped
 pooling: shrink         # covariances shrunk toward the pooled within-component one by n_k / (n_k + kappa); none: the per-class fits as they are
 pooling_kappa: auto     # tracks; auto: chosen on the validation split (0..300), 3 without one

@@ -7,5 +7,6 @@ lowlevel:
   n_components: 3
   allocation: fixed
   covariance: full
+  basis: none
   pooling: none
   min_class_size: 1

@@ -17,7 +17,9 @@ Bases (:func:`basis_matrix`):
   c_0 = sqrt(1 / T), c_k = sqrt(2 / T): orthonormal columns, the first one
   constant. Needs ``n_basis >= 2`` (a constant and at least the slowest cosine).
 
-Both need ``n_basis <= T``. Everything is float64 and uses the repository's
+Both need ``n_basis <= T``. ``basis="auto"`` and ``n_basis="auto"`` leave the
+choice to the validation split (:func:`basis_candidates` lists what is tried;
+:mod:`topotorch.lowlevel.selection` tries it). Everything is float64 and uses the repository's
 time-major flattening (x0, y0, x1, y1, ...); the weight vector is likewise
 basis-major, axis-minor (wx0, wy0, wx1, wy1, ...), so that the expansion is
 ``kron(Phi, I2)``, the same form as the time-stride interpolation's
@@ -32,8 +34,11 @@ from scipy.linalg import cho_factor, cho_solve
 from topotorch.errors import ConfigError
 
 __all__ = [
+    "AUTO_BASES",
     "BASES",
     "DEFAULT_RIDGE",
+    "N_BASIS_GRID",
+    "basis_candidates",
     "basis_matrix",
     "check_basis",
     "expansion_matrix",
@@ -43,6 +48,9 @@ __all__ = [
 ]
 
 BASES = ("none", "bspline", "dct")
+# what basis="auto" tries by default, and the sizes n_basis="auto" tries (clipped to T)
+AUTO_BASES = ("none", "bspline")
+N_BASIS_GRID = (6, 10, 16)
 # smallest n_basis per basis
 MIN_BASIS = {"bspline": 4, "dct": 2}
 # ridge of the least-squares projection, relative to the mean diagonal of Phi^T Phi
@@ -50,27 +58,67 @@ DEFAULT_RIDGE = 1e-12
 _DEGREE = 3
 
 
-def check_basis(basis, n_basis, time_stride=1, owner: str = "ClassGMM") -> None:
+def check_basis(basis, n_basis, time_stride=1, owner: str = "ClassGMM",
+                candidates=AUTO_BASES) -> None:
     """Check ``basis`` / ``n_basis`` / ``time_stride`` together; ConfigError naming the key.
 
-    ``n_basis`` is only checked when a basis is used; its upper bound (the
-    number of steps T) is checked by :func:`basis_matrix` at fit time.
+    ``basis`` may be ``"auto"`` (chosen from ``candidates``) and ``n_basis``
+    ``"auto"`` (chosen from :data:`N_BASIS_GRID`). ``n_basis`` is only checked
+    when a basis is used; its upper bound (the number of steps T) is checked
+    by :func:`basis_matrix` at fit time.
     """
-    if not isinstance(basis, str) or basis not in BASES:
-        raise ConfigError(f"{owner}: basis must be one of {BASES}, got {basis!r}")
-    if basis == "none":
+    if not isinstance(basis, str) or basis not in (*BASES, "auto"):
+        raise ConfigError(f"{owner}: basis must be one of {(*BASES, 'auto')}, got {basis!r}")
+    if basis == "auto":
+        bad = [b for b in candidates if b not in BASES] if not isinstance(candidates, str) else [0]
+        if bad or not len(candidates):
+            raise ConfigError(f"{owner}: basis_candidates must be a non-empty list from {BASES}, "
+                              f"got {candidates!r}")
+        used = [b for b in candidates if b != "none"]
+    else:
+        used = [] if basis == "none" else [basis]
+    if not used:
         return
-    if isinstance(n_basis, (bool, np.bool_)) or not isinstance(n_basis, (int, np.integer)):
-        raise ConfigError(f"{owner}: n_basis must be an integer, got {n_basis!r}")
-    if int(n_basis) < MIN_BASIS[basis]:
-        raise ConfigError(
-            f"{owner}: n_basis must be >= {MIN_BASIS[basis]} for basis={basis!r}, got {n_basis}"
-        )
+    if n_basis != "auto":
+        if isinstance(n_basis, (bool, np.bool_)) or not isinstance(n_basis, (int, np.integer)):
+            raise ConfigError(f"{owner}: n_basis must be an integer or 'auto', got {n_basis!r}")
+        for b in used:
+            if int(n_basis) < MIN_BASIS[b]:
+                raise ConfigError(
+                    f"{owner}: n_basis must be >= {MIN_BASIS[b]} for basis={b!r}, got {n_basis}"
+                )
     if int(time_stride) != 1:
         raise ConfigError(
             f"{owner}: basis={basis!r} cannot be combined with time_stride={time_stride} "
-            "(both reduce the time axis; use one)"
+            "(both reduce the time axis; use one, or basis: none)"
         )
+
+
+def basis_candidates(basis: str, n_basis, n_steps: int,
+                     candidates=AUTO_BASES) -> list[tuple[str, int | None]]:
+    """The (basis, n_basis) settings a fit tries, in order of preference on ties.
+
+    A fixed basis and size give one setting; ``basis="auto"`` tries each of
+    ``candidates`` (``"none"`` once, with n_basis None), and ``n_basis="auto"``
+    each size of :data:`N_BASIS_GRID` that the basis allows and that is below
+    ``n_steps`` (a basis of T functions spans everything: it is ``"none"``).
+    """
+    bases = list(candidates) if basis == "auto" else [basis]
+    out: list[tuple[str, int | None]] = []
+    for b in bases:
+        if b == "none":
+            out.append(("none", None))
+            continue
+        if n_basis != "auto":
+            out.append((b, int(n_basis)))
+            continue
+        sizes = [n for n in N_BASIS_GRID if MIN_BASIS[b] <= n < n_steps]
+        if not sizes and basis != "auto":
+            # too few steps for the grid: the largest size short of T, or the smallest
+            # allowed (which basis_matrix refuses with a clear message when T is below it)
+            sizes = [max(MIN_BASIS[b], n_steps - 1)]
+        out.extend((b, n) for n in sizes)
+    return out or [("none", None)]
 
 
 def _clamped_knots(n_basis: int) -> np.ndarray:

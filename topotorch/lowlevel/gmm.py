@@ -43,6 +43,8 @@ from threadpoolctl import threadpool_limits
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import (
+    AUTO_BASES,
+    basis_candidates,
     basis_matrix,
     check_basis,
     expansion_matrix,
@@ -64,6 +66,13 @@ from topotorch.lowlevel.covariance import (
     shrinkage_weights,
 )
 from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.selection import (
+    best_structure,
+    choose_setting,
+    estimator_params,
+    holdout_split,
+    structure_scores,
+)
 from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS, combine_log_weights
 from topotorch.topology.words import Word, reduce
 
@@ -587,6 +596,42 @@ def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
     return best, scores, "validation"
 
 
+def _basis_label(basis: str, n_basis) -> str:
+    return "none" if basis == "none" else f"{basis}-{int(n_basis)}"
+
+
+def _fit_over_bases(est, X, fit_kwargs: dict, score, n_val: int) -> None:
+    """``basis`` / ``n_basis`` ``"auto"``: fit a copy of ``est`` per candidate of
+    :func:`~topotorch.lowlevel.basis.basis_candidates` (each choosing its
+    structure, components and pooling as ``est`` would), keep the one with the
+    best validation ``score`` (a callable of the fitted copy), and take on its
+    fitted state. Records ``basis_``, ``n_basis_`` (None for ``"none"``),
+    ``basis_scores_`` (label -> score) and ``basis_source_``."""
+    params = estimator_params(est)
+    spare = est.n_basis if est.n_basis != "auto" else 10  # unused by "none"
+    settings = [(_basis_label(b, nb), {"basis": b, "n_basis": spare if nb is None else nb})
+                for b, nb in basis_candidates(est.basis, est.n_basis, X.shape[1],
+                                              est.basis_candidates)]
+
+    def fit(setting):
+        return type(est)(**{**params, **setting}).fit(X, **fit_kwargs)
+
+    model, label, scores, source = choose_setting(type(est).__name__, "trajectory basis",
+                                                  settings, fit, score, n_val)
+    est.__dict__.update({k: v for k, v in vars(model).items() if k not in params})
+    _FACTORS[est] = OrderedDict()
+    est.basis_ = model.basis
+    est.n_basis_ = None if model.basis == "none" else int(model.n_basis)
+    est.basis_scores_, est.basis_source_ = scores, source
+
+
+def _record_basis(est) -> None:
+    """A fixed basis: record it as :func:`_fit_over_bases` records a chosen one."""
+    est.basis_ = est.basis
+    est.n_basis_ = None if est.basis == "none" else int(est.n_basis)
+    est.basis_scores_, est.basis_source_ = {}, "given"
+
+
 @dataclass
 class _CoarseSpace:
     """The space the mixtures are fitted in and its linear expansion to all T steps.
@@ -733,7 +778,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         covariance: str = "full",
         time_stride: int = 1,
         basis: str = "none",
-        n_basis: int = 10,
+        n_basis: int | str = 10,
         reg_covar: float = 1e-6,
         obs_noise: float = 0.1,
         min_class_size: int = 1,
@@ -748,6 +793,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         pooling_kappa: float | str | None = "auto",
         class_weighting: str = "joint",
         tau: float | str = "auto",
+        basis_candidates: Sequence[str] = AUTO_BASES,
     ) -> None:
         self.n_components = n_components
         self.allocation = allocation
@@ -770,6 +816,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.pooling_kappa = pooling_kappa
         self.class_weighting = class_weighting
         self.tau = tau
+        self.basis_candidates = basis_candidates
 
     def _validate(self) -> None:
         if self.class_weighting not in CLASS_WEIGHTINGS:
@@ -792,7 +839,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         if not 0.0 < float(self.auto_holdout) < 1.0:
             raise ConfigError(f"auto_holdout must be in (0, 1), got {self.auto_holdout}")
         check_pooling(self.pooling, self.pooling_kappa, "ClassGMM")
-        check_basis(self.basis, self.n_basis, self.time_stride, "ClassGMM")
+        check_basis(self.basis, self.n_basis, self.time_stride, "ClassGMM",
+                    self.basis_candidates)
         if not float(self.obs_noise) > 0:
             raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
 
@@ -814,10 +862,6 @@ class ClassGMM(_ConditionedGaussianMixture):
             n_factors=int(self.n_factors),
         )
 
-    def _best(self, scores: dict) -> str:
-        order = list(self.auto_candidates)
-        return max(scores, key=lambda s: (scores[s], -order.index(s)))
-
     def _choose_on_validation(
         self, Xc: np.ndarray, Xv: np.ndarray, k: int, seed: int, fitted: dict, ci: int,
         noise=None,
@@ -829,35 +873,23 @@ class ClassGMM(_ConditionedGaussianMixture):
         the features' noise (default ``obs_noise``; a matrix in basis weight space).
         """
         noise = float(self.obs_noise) if noise is None else noise
-        scores = {}
-        for s in self.auto_candidates:
-            p = fitted.get((ci, s, k))
-            if p is None:
-                p = fitted[(ci, s, k)] = self._fit_one(Xc, k, s, seed)
-            ll = mixture_log_likelihood(
-                Xv, p.weights, p.means, p.covs, noise=noise
-            )
-            scores[s] = float(np.mean(ll))
-        return self._best(scores), scores
+        cache = {s: fitted[(ci, s, k)] for s in self.auto_candidates if (ci, s, k) in fitted}
+        scores = structure_scores(lambda s: self._fit_one(Xc, k, s, seed), Xv,
+                                  self.auto_candidates, noise, cache)
+        fitted.update({(ci, s, k): p for s, p in cache.items()})
+        return best_structure(scores, self.auto_candidates), scores
 
     def _choose_structure(self, Xc: np.ndarray, k: int, seed: int,
                           noise=None) -> tuple[str, dict]:
         """Best of ``auto_candidates`` by mean held-out log-likelihood (noisy model)."""
         noise = float(self.obs_noise) if noise is None else noise
-        n = len(Xc)
-        n_test = int(round(float(self.auto_holdout) * n))
-        if n_test < 1 or n - n_test < 2:
+        split = holdout_split(len(Xc), float(self.auto_holdout), seed)
+        if split is None:
             return "diag", {}  # too small to split: the most robust structure
-        perm = np.random.default_rng(seed).permutation(n)
-        test, train = Xc[perm[:n_test]], Xc[perm[n_test:]]
-        scores = {}
-        for s in self.auto_candidates:
-            p = self._fit_one(train, k, s, seed)
-            ll = mixture_log_likelihood(
-                test, p.weights, p.means, p.covs, noise=noise
-            )
-            scores[s] = float(np.mean(ll))
-        return self._best(scores), scores
+        train, test = Xc[split[0]], Xc[split[1]]
+        scores = structure_scores(lambda s: self._fit_one(train, k, s, seed), test,
+                                  self.auto_candidates, noise)
+        return best_structure(scores, self.auto_candidates), scores
 
     def _allocate(self, sizes: np.ndarray) -> np.ndarray:
         n_classes = len(sizes)
@@ -937,6 +969,9 @@ class ClassGMM(_ConditionedGaussianMixture):
         if len(words) != len(X):
             raise DataError(f"{len(words)} words for {len(X)} trajectories")
         xv, wv, _ = check_fit_extras(X, X_val, words_val, valid, "ClassGMM")
+        if self.basis == "auto" or (self.basis != "none" and self.n_basis == "auto"):
+            self._fit_basis_on_validation(X, words, xv, wv, X_val, words_val, valid)
+            return self
         n, t, _ = X.shape
         kept, groups = group_by_class(words, int(self.min_class_size), "ClassGMM")
         space = self._coarse(t)
@@ -994,9 +1029,10 @@ class ClassGMM(_ConditionedGaussianMixture):
                 log.info("ClassGMM: allocation='validation': %d classes have no validation "
                          "tracks and are sized by BIC on their training tracks: %s",
                          len(missing), ", ".join(str(w) for w in missing[:10]))
-            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, val, noise_c)
+            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, val, noise_c,
+                                 fitted)
         elif self.allocation == "bic":
-            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds)
+            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, fitted=fitted)
         else:
             alloc = self._allocate(sizes)
             for ci, w in enumerate(kept):
@@ -1069,8 +1105,23 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.n_fallbacks_ = 0
         # "auto" starts at 1 (joint) until the predictor chooses tau on validation
         self.tau_ = 1.0 if self.tau == "auto" else float(self.tau)
+        _record_basis(self)
         self._set_components(np.concatenate(means), np.concatenate(covs))
         return self
+
+    def _fit_basis_on_validation(self, X, words, xv, wv, X_val, words_val, valid) -> None:
+        """The basis (and size) with the best mean log-likelihood of the validation tracks,
+        each under its own class's mixture (tracks of classes not modelled left out)."""
+        sizes: dict[Word, int] = {}
+        for w in words:
+            sizes[reduce(w)] = sizes.get(reduce(w), 0) + 1
+        rows = [i for i, w in enumerate(wv or []) if sizes.get(w, 0) >= int(self.min_class_size)]
+
+        def score(model) -> float:
+            return float(np.mean(model.score_samples(xv[rows], words=[wv[i] for i in rows])))
+
+        _fit_over_bases(self, X, dict(words=words, X_val=X_val, words_val=words_val, valid=valid),
+                        score if rows else None, len(rows))
 
     @classmethod
     def from_components(
@@ -1116,11 +1167,14 @@ class ClassGMM(_ConditionedGaussianMixture):
         return self
 
     def _fit_bic(self, kept, groups, coarse, sizes, structures, seeds,
-                 val: dict | None = None, noise: dict | None = None) -> list[ComponentParams]:
+                 val: dict | None = None, noise: dict | None = None,
+                 fitted: dict | None = None) -> list[ComponentParams]:
         """Component counts per class, greedily under the budget, by each class's criterion:
         BIC on its training tracks, or (``val``: class -> validation tracks) -2 times the
         log-likelihood of its validation tracks under the noisy model (``noise``: class ->
-        the features' noise; default ``obs_noise``)."""
+        the features' noise; default ``obs_noise``). Fits already in ``fitted``
+        ((class index, structure, k) -> params, same seed) are reused."""
+        fitted = {} if fitted is None else fitted
         n_classes = len(kept)
         self.allocation_source_ = {}
         total = (
@@ -1140,7 +1194,9 @@ class ClassGMM(_ConditionedGaussianMixture):
             Xv = None if val is None else val.get(w)
             self.allocation_source_[w] = "bic" if Xv is None else "validation"
             for k in range(1, min(cap, int(sizes[ci]), total - n_classes + 1) + 1):
-                p = self._fit_one(Xc, k, structures[w], int(seeds[ci]))
+                p = fitted.get((ci, structures[w], k))
+                if p is None:
+                    p = self._fit_one(Xc, k, structures[w], int(seeds[ci]))
                 if Xv is None:
                     ll = mixture_log_likelihood(Xc, p.weights, p.means, p.covs).sum()
                     curve.append((-2.0 * ll + n_parameters(p) * math.log(len(Xc)), p))
@@ -1236,7 +1292,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         covariance: str = "full",
         time_stride: int = 1,
         basis: str = "none",
-        n_basis: int = 10,
+        n_basis: int | str = 10,
         reg_covar: float = 1e-6,
         obs_noise: float = 0.1,
         max_iter: int = 100,
@@ -1245,6 +1301,9 @@ class NaiveGMM(_ConditionedGaussianMixture):
         n_factors: int = 5,
         pooling: str = "shrink",
         pooling_kappa: float | str | None = "auto",
+        auto_candidates: Sequence[str] = ("full", "diag", "tied", "shrunk", "lowrank"),
+        auto_holdout: float = 0.25,
+        basis_candidates: Sequence[str] = AUTO_BASES,
     ) -> None:
         self.n_components = n_components
         self.covariance = covariance
@@ -1259,32 +1318,34 @@ class NaiveGMM(_ConditionedGaussianMixture):
         self.n_factors = n_factors
         self.pooling = pooling
         self.pooling_kappa = pooling_kappa
+        self.auto_candidates = auto_candidates
+        self.auto_holdout = auto_holdout
+        self.basis_candidates = basis_candidates
 
     @classmethod
     def matching(cls, class_gmm: ClassGMM, **overrides) -> NaiveGMM:
         """A NaiveGMM with as many components as the fitted ``class_gmm`` and its settings.
 
-        Pooling is copied as a *setting*: ``pooling`` and ``pooling_kappa`` as
-        given to ``class_gmm``, so with ``"auto"`` the baseline chooses its own
-        kappa on the same validation tracks by its own likelihood (rather
-        than inheriting a kappa tuned for the per-class model); a given kappa
-        is used by both.
+        Choices are copied as *settings*: ``covariance``, ``basis``,
+        ``n_basis``, ``pooling`` and ``pooling_kappa`` as given to
+        ``class_gmm``, so with ``"auto"`` the baseline chooses its own
+        structure, basis and kappa on the same validation tracks by its own
+        likelihood (rather than inheriting choices tuned for the per-class
+        model); a given setting is used by both.
         """
         class_gmm._check_fitted()
-        covariance = class_gmm.covariance
-        if covariance == "auto":
-            # one structure for everything: the one chosen for most tracks
-            votes: dict[str, int] = {}
-            for w, s in class_gmm.covariance_.items():
-                votes[s] = votes.get(s, 0) + class_gmm.class_counts_[w]
-            covariance = max(votes, key=votes.get)
         params = dict(
             n_components=class_gmm.n_components_,
-            covariance=covariance,
+            # "auto" stays a setting: the baseline chooses its own structure and basis on
+            # the same validation tracks by its own likelihood
+            covariance=class_gmm.covariance,
             time_stride=class_gmm.time_stride,
             # models saved before the basis existed have none
             basis=getattr(class_gmm, "basis", "none"),
             n_basis=getattr(class_gmm, "n_basis", 10),
+            basis_candidates=getattr(class_gmm, "basis_candidates", AUTO_BASES),
+            auto_candidates=class_gmm.auto_candidates,
+            auto_holdout=class_gmm.auto_holdout,
             reg_covar=class_gmm.reg_covar,
             obs_noise=class_gmm.obs_noise,
             max_iter=class_gmm.max_iter,
@@ -1316,30 +1377,69 @@ class NaiveGMM(_ConditionedGaussianMixture):
         ``pooling_weights_`` and ``basis_matrix_`` as :meth:`ClassGMM.fit`
         does, and ``residual_variance_`` (2T,) (or None) of all tracks.
         """
-        if self.covariance not in STRUCTURES:
-            raise ConfigError(f"covariance must be one of {STRUCTURES}, got {self.covariance!r}")
+        if self.covariance not in (*STRUCTURES, "auto"):
+            raise ConfigError(f"covariance must be one of {(*STRUCTURES, 'auto')}, "
+                              f"got {self.covariance!r}")
+        bad = [s for s in self.auto_candidates if s not in STRUCTURES]
+        if bad or not self.auto_candidates:
+            raise ConfigError(f"auto_candidates must be non-empty, from {STRUCTURES}; got {bad}")
         check_pooling(self.pooling, self.pooling_kappa, "NaiveGMM")
-        check_basis(self.basis, self.n_basis, self.time_stride, "NaiveGMM")
+        check_basis(self.basis, self.n_basis, self.time_stride, "NaiveGMM",
+                    self.basis_candidates)
         if not float(self.obs_noise) > 0:
             raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
         X = self._check_X(X)
         xv, _, _ = check_fit_extras(X, X_val, words_val, valid, "NaiveGMM", need_words=False)
+        has_val = xv is not None and len(xv) > 0
+        if self.basis == "auto" or (self.basis != "none" and self.n_basis == "auto"):
+            def score_val(model) -> float:
+                return float(np.mean(model.score_samples(xv)))
+
+            _fit_over_bases(self, X, dict(words=words, X_val=X_val, words_val=words_val,
+                                          valid=valid),
+                            score_val if has_val else None, 0 if xv is None else len(xv))
+            return self
         n, t, _ = X.shape
         space = _coarse_space(t, self.time_stride, self.basis, self.n_basis)
         A2 = space.expand
         flat = X.reshape(n, 2 * t)
         coarse = space.encode(X)
         resid_var = space.residual_variance(flat, coarse) if space.residual else None
-        p = fit_structure(
-            coarse,
-            int(self.n_components),
-            self.covariance,
-            reg_covar=float(self.reg_covar),
-            max_iter=int(self.max_iter),
-            n_init=int(self.n_init),
-            random_state=int(self.random_state),
-            n_factors=int(self.n_factors),
-        )
+        k = int(self.n_components)
+
+        def fit_one(structure, Xfit=coarse):
+            return fit_structure(
+                Xfit, k, structure,
+                reg_covar=float(self.reg_covar),
+                max_iter=int(self.max_iter),
+                n_init=int(self.n_init),
+                random_state=int(self.random_state),
+                n_factors=int(self.n_factors),
+            )
+
+        if self.covariance == "auto":
+            noise = space.noise(float(self.obs_noise), resid_var)
+            cache: dict = {}
+            split = None if has_val else holdout_split(n, float(self.auto_holdout),
+                                                       int(self.random_state))
+            if has_val:
+                scores = structure_scores(fit_one, space.encode(xv), self.auto_candidates,
+                                          noise, cache)
+                source = "validation"
+            elif split is not None and len(split[0]) >= k:
+                scores = structure_scores(lambda s: fit_one(s, coarse[split[0]]),
+                                          coarse[split[1]], self.auto_candidates, noise)
+                source = "holdout"
+            else:
+                scores, source = {}, "too_small"
+            structure = best_structure(scores, self.auto_candidates) if scores else "diag"
+            log.info("NaiveGMM: covariance=%s chosen on %s (%s)", structure, source,
+                     ", ".join(f"{c}: {v:.4g}" for c, v in scores.items()) or "no scores")
+            p = cache.get(structure) or fit_one(structure)
+        else:
+            structure, scores, source = self.covariance, {}, "given"
+            p = fit_one(structure)
+        self.covariance_, self.auto_scores_, self.auto_source_ = structure, scores, source
         pooled, pool_basis = pooled_within_covariance([(coarse, p)], float(self.reg_covar))
         n_tracks = p.weights * n
 
@@ -1371,6 +1471,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         self.component_class_ = np.full(p.n_components, -1)
         self.component_log_weights_ = np.log(p.weights)
         self.n_components_ = int(p.n_components)
+        _record_basis(self)
         self._set_components(p.means @ A2.T, covs)
         return self
 

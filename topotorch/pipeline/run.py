@@ -99,7 +99,8 @@ def _build_baselines(cfg: DictConfig, lowlevel) -> dict[str, NaivePredictor]:
             if isinstance(lowlevel, ClassGMM):
                 expert = NaiveGMM.matching(lowlevel, random_state=cfg.seed)
             else:
-                expert = instantiate(node, n_components=int(lowlevel.n_components_))
+                expert = instantiate(node, _convert_="all",
+                                     n_components=int(lowlevel.n_components_))
         else:
             expert = instantiate(node, _convert_="all")
         out[name] = NaivePredictor(expert)
@@ -171,7 +172,9 @@ def _evaluate_split(cfg: DictConfig, fitted, tracks, progress: bool) -> Evaluati
 
 
 # learned attributes that record a choice a fit made (and on which data), by component
-_CHOICES = ("covariance_", "auto_source_", "allocation_source_", "n_components_per_class_",
+_CHOICES = ("basis_", "n_basis_", "basis_source_", "basis_scores_",
+            "covariance_", "auto_source_", "allocation_source_", "n_components_per_class_",
+            "n_components_",
             "pooling_kappa_", "pooling_source_", "tau_", "tau_source_", "tau_scores_",
             "validation_source_", "best_epoch_", "n_epochs_")
 

@@ -1,0 +1,167 @@
+"""Model selection on validation: the trajectory basis and its size, the naive GMM's structure."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from topotorch.data.toy import make_toy_dataset
+from topotorch.errors import ConfigError
+from topotorch.io import load_file, save_file
+from topotorch.lowlevel.basis import N_BASIS_GRID, basis_candidates
+from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
+from topotorch.lowlevel.selection import (
+    best_structure,
+    choose_setting,
+    estimator_params,
+    holdout_split,
+)
+from topotorch.pipeline import train
+
+
+@pytest.fixture(scope="module")
+def toy():
+    return make_toy_dataset(240, seed=1)
+
+
+def test_basis_candidates_cover_the_grid_below_T():
+    assert basis_candidates("auto", "auto", 50) == [
+        ("none", None), *(("bspline", n) for n in N_BASIS_GRID)]
+    assert basis_candidates("auto", 8, 50, ("none", "dct")) == [("none", None), ("dct", 8)]
+    assert basis_candidates("dct", "auto", 12) == [("dct", 6), ("dct", 10)]
+    # a grid that does not fit T: the largest size short of T for a fixed basis
+    assert basis_candidates("bspline", "auto", 5) == [("bspline", 4)]
+    # ... and only "none" for auto (a basis of T functions spans everything)
+    assert basis_candidates("auto", "auto", 5) == [("none", None)]
+    assert basis_candidates("none", "auto", 50) == [("none", None)]
+
+
+def test_choose_setting_keeps_the_best_and_breaks_ties_to_the_first():
+    fits = []
+
+    def fit(setting):
+        fits.append(setting["v"])
+        return setting["v"]
+
+    model, label, scores, source = choose_setting(
+        "X", "thing", [("a", {"v": 1.0}), ("b", {"v": 3.0}), ("c", {"v": 3.0}),
+                       ("d", {"v": float("nan")})], fit, lambda m: m)
+    assert (model, label, source) == (3.0, "b", "validation")
+    assert scores == {"a": 1.0, "b": 3.0, "c": 3.0, "d": -np.inf}
+    fits.clear()
+    model, label, scores, source = choose_setting("X", "thing", [("a", {"v": 1.0}),
+                                                                 ("b", {"v": 2.0})], fit, None)
+    assert (model, label, scores, source, fits) == (1.0, "a", {}, "default", [1.0])
+    assert choose_setting("X", "t", [("a", {"v": 5.0})], fit, lambda m: m)[3] == "given"
+    assert best_structure({"full": 1.0, "diag": 1.0}, ["diag", "full"]) == "diag"
+    assert holdout_split(2, 0.25, 0) is None
+    train_idx, test_idx = holdout_split(20, 0.25, 0)
+    assert len(test_idx) == 5 and sorted([*train_idx, *test_idx]) == list(range(20))
+
+
+@pytest.mark.parametrize("cls", [ClassGMM, NaiveGMM])
+def test_auto_basis_keeps_the_validation_best_and_equals_that_fit(toy, cls):
+    X, w = toy.train.trajectories, toy.train.words
+    Xv, wv = toy.val.trajectories, toy.val.words
+    model = cls(basis="auto", n_basis="auto").fit(X, w, X_val=Xv, words_val=wv)
+    labels = ["none", *(f"bspline-{n}" for n in N_BASIS_GRID)]
+    assert list(model.basis_scores_) == labels and model.basis_source_ == "validation"
+    best = max(labels, key=lambda k: model.basis_scores_[k])
+    assert (model.basis_ if model.basis_ == "none" else f"{model.basis_}-{model.n_basis_}") == best
+    # the settings stay as given (a clone chooses again); the fitted state is the winner's
+    assert (model.basis, model.n_basis) == ("auto", "auto")
+    fixed = {"basis": "none"} if best == "none" else {"basis": "bspline",
+                                                       "n_basis": int(best.split("-")[1])}
+    direct = cls(**fixed).fit(X, w, X_val=Xv, words_val=wv)
+    np.testing.assert_array_equal(model.means_, direct.means_)
+    np.testing.assert_array_equal(model.covariances_, direct.covariances_)
+    # the score it was chosen by is the validation log-likelihood of the kept model
+    if cls is ClassGMM:
+        got = model.score_samples(Xv, words=wv).mean()
+    else:
+        got = model.score_samples(Xv).mean()
+    assert got == pytest.approx(model.basis_scores_[best], rel=1e-12)
+    Y = toy.test.trajectories[:5]
+    np.testing.assert_array_equal(model.condition_grid(Y, [3, 20]).means,
+                                  direct.condition_grid(Y, [3, 20]).means)
+
+
+def test_auto_basis_without_validation_uses_the_first_candidate(toy, caplog):
+    X, w = toy.train.trajectories, toy.train.words
+    with caplog.at_level("INFO"):
+        model = ClassGMM(basis="auto", n_basis="auto").fit(X, w)
+    assert (model.basis_, model.n_basis_, model.basis_source_) == ("none", None, "default")
+    assert "no validation tracks to choose the trajectory basis on" in caplog.text
+    fixed = ClassGMM(basis="bspline", n_basis=6).fit(X, w)
+    assert (fixed.basis_, fixed.n_basis_, fixed.basis_source_) == ("bspline", 6, "given")
+
+
+def test_naive_auto_covariance_is_its_own_validation_choice(toy):
+    X = toy.train.trajectories
+    Xv = toy.val.trajectories
+    naive = NaiveGMM(n_components=4, covariance="auto").fit(X, X_val=Xv)
+    assert naive.auto_source_ == "validation"
+    assert set(naive.auto_scores_) == {"full", "diag", "tied", "shrunk", "lowrank"}
+    assert naive.covariance_ == max(naive.auto_scores_, key=naive.auto_scores_.get)
+    direct = NaiveGMM(n_components=4, covariance=naive.covariance_).fit(X, X_val=Xv)
+    np.testing.assert_array_equal(naive.covariances_, direct.covariances_)
+    # without validation: a seeded holdout of the training tracks
+    held = NaiveGMM(n_components=4, covariance="auto").fit(X)
+    assert held.auto_source_ == "holdout" and held.covariance_ in held.auto_scores_
+    with pytest.raises(ConfigError, match="auto_candidates must be non-empty"):
+        NaiveGMM(covariance="auto", auto_candidates=("full", "bogus")).fit(X)
+
+
+def test_matching_passes_the_auto_settings_on(toy):
+    X, w = toy.train.trajectories, toy.train.words
+    ours = ClassGMM(covariance="auto", basis="auto", n_basis="auto").fit(
+        X, w, X_val=toy.val.trajectories, words_val=toy.val.words)
+    naive = NaiveGMM.matching(ours)
+    assert (naive.covariance, naive.basis, naive.n_basis) == ("auto", "auto", "auto")
+    assert naive.n_components == ours.n_components_
+    assert estimator_params(naive)["basis_candidates"] == ours.basis_candidates
+
+
+@pytest.mark.parametrize("params, key", [
+    ({"basis": "auto", "basis_candidates": ("none", "spline")}, "basis_candidates must be"),
+    ({"basis": "auto", "basis_candidates": ()}, "basis_candidates must be"),
+    ({"basis": "auto", "n_basis": 3}, "n_basis must be >= 4 for basis='bspline'"),
+    ({"basis": "bspline", "n_basis": "many"}, "n_basis must be an integer or 'auto'"),
+])
+def test_bad_auto_basis_settings_are_config_errors(toy, params, key):
+    with pytest.raises(ConfigError, match=key):
+        ClassGMM(**params).fit(toy.train.trajectories[:30], toy.train.words[:30])
+
+
+def test_auto_models_round_trip_through_a_model_file(toy, tmp_path):
+    X, w = toy.train.trajectories, toy.train.words
+    ours = ClassGMM(basis="auto", n_basis="auto").fit(X, w, X_val=toy.val.trajectories,
+                                                      words_val=toy.val.words)
+    save_file(tmp_path / "m.pt", "test", {"ours": ours})
+    back = load_file(tmp_path / "m.pt", kind="test")["ours"]
+    assert (back.basis_, back.n_basis_, back.basis_scores_) == (
+        ours.basis_, ours.n_basis_, ours.basis_scores_)
+    Y = toy.test.trajectories[:4]
+    np.testing.assert_array_equal(back.condition_grid(Y, [0, 10]).means,
+                                  ours.condition_grid(Y, [0, 10]).means)
+
+
+def test_the_default_run_chooses_on_validation_and_records_it(tmp_path):
+    from tests.test_pipeline import compose_train, tiny
+
+    cfg = compose_train(tiny("vomp", "gmm", "evaluation.n_samples=0",
+                             "evaluation.n_resamples=200"))
+    assert (cfg.lowlevel.basis, cfg.lowlevel.n_basis, cfg.lowlevel.covariance,
+            cfg.lowlevel.allocation) == ("auto", "auto", "auto", "validation")
+    train(cfg, output_dir=tmp_path)
+    chosen = json.loads((tmp_path / "metrics.json").read_text())["chosen"]
+    for part in ("lowlevel", "baseline.naive"):
+        assert chosen[part]["basis_source"] == "validation"
+        assert set(chosen[part]["basis_scores"]) >= {"none", "bspline-6"}
+        assert chosen[part]["pooling_source"] == "validation"
+    assert chosen["lowlevel"]["allocation_source"]
+    assert chosen["baseline.naive"]["covariance"] in ("full", "diag", "tied", "shrunk",
+                                                      "lowrank")
+    assert chosen["lowlevel"]["n_components"] == chosen["baseline.naive"]["n_components"]
