@@ -139,7 +139,7 @@ def test_nothing_is_chosen_on_test(tmp_path, monkeypatch):
     overrides = tiny("autoregressive", "gmm", "lowlevel.covariance=auto")
     clean = tmp_path / "clean"
     value = train(compose_train(overrides), output_dir=clean)
-    original = run._build_dataset
+    original = run.build_data
 
     def poisoned(node):
         data = original(node)
@@ -149,7 +149,7 @@ def test_nothing_is_chosen_on_test(tmp_path, monkeypatch):
                                   list(reversed(t.words)), t.scene, ids=list(reversed(t.ids)))
         return data
 
-    monkeypatch.setattr(run, "_build_dataset", poisoned)
+    monkeypatch.setattr(run, "build_data", poisoned)
     dirty = tmp_path / "dirty"
     assert train(compose_train(overrides), output_dir=dirty) == value
     a, b = (json.loads((d / "metrics.json").read_text()) for d in (clean, dirty))

@@ -62,7 +62,7 @@ def plot_dataset(data, path=None, title: str = "", max_per_class: int = 200):
             t = data.trajectories[i]
             ax.plot(t[:, 0], t[:, 1], color=colors[w], lw=0.6, alpha=0.5,
                     label=f"{word_label(w)}: {c}" if j == 0 else None)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.set_title(title)
     if path is not None:
         save(fig, path)

@@ -18,10 +18,11 @@ time_base: normalized           # normalized | index | fixed_rate (every dt s)
 dt: 0.4
 crop: longest_run               # longest_run | drop | null
 max_gap: null
-boundary_eps: 2.0               # null switches a filter off
-min_displacement: 2.0             # metres; the paper used 10 m on ATC: set it for your scene
-min_path_length: 2.0
-monotone: false
+filters: scene                  # scene: no start/end assumption, lengths scaled to the region | paper: the paper's ATC filters | none
+boundary_eps: auto              # metres from the region boundary at both ends; auto: the preset's (scene: off); null: off
+min_displacement: auto          # start-to-end metres; auto: the preset's (scene: 10% of the region's diagonal); null: off
+min_path_length: auto           # metres walked; auto: the preset's (scene: 20% of the region's diagonal); null: off
+monotone: auto                  # no step against the start-to-end direction; auto: the preset's (scene: off)
 avoid_obstacles: false
 drop_empty: false
 split: random                   # random | per_class

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from topotorch.data.filters import build_dataset, default_steps, load_scene
+from topotorch.data.filters import build_dataset, default_steps, filter_settings, load_scene
 from topotorch.data.splits import check_validation_settings
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import DataError
@@ -190,10 +190,11 @@ def make_csv_dataset(
     dt: float = 0.4,
     crop: str | None = "longest_run",
     max_gap: float | None = None,
-    boundary_eps: float | None = 2.0,
-    min_displacement: float | None = 10.0,
-    min_path_length: float | None = 10.0,
-    monotone: bool | float = False,
+    filters: str = "scene",
+    boundary_eps: float | str | None = "auto",
+    min_displacement: float | str | None = "auto",
+    min_path_length: float | str | None = "auto",
+    monotone: bool | float | str = "auto",
     avoid_obstacles: bool = False,
     drop_empty: bool = False,
     split: str = "random",
@@ -209,7 +210,10 @@ def make_csv_dataset(
     test_seed: int | None = None,
 ) -> DatasetSplits:
     """A CSV file (or several: ids get the file stem as prefix) and a scene, through the
-    paper's filters (None switches a filter off; the defaults are the paper's metres),
+    filters of the ``filters`` preset (:func:`~topotorch.data.filters.filter_settings`:
+    ``"scene"``, the default, assumes nothing about where tracks start and end and
+    scales the minimum lengths to the region; ``"paper"`` is the paper's ATC filters;
+    a threshold given instead of ``"auto"`` wins, None switches a filter off),
     resampled, labelled and split. With ``n_test=None`` the random split holds out
     ``test_fraction``; with ``n_train=None`` the rest trains. The validation set
     (``n_val`` tracks, or ``val_fraction`` of the training part) is carved out of the
@@ -225,11 +229,11 @@ def make_csv_dataset(
             p, time=time, agent=agent, x=x, y=y, delimiter=delimiter, header=header,
             scale=scale, id_prefix=prefix,
         )
-    steps = default_steps(
-        scene_obj, crop=crop, max_gap=max_gap, boundary_eps=boundary_eps,
-        min_displacement=min_displacement, min_path_length=min_path_length,
-        monotone=monotone, avoid_obstacles=avoid_obstacles,
-    )
+    chosen = filter_settings(scene_obj, filters, boundary_eps=boundary_eps,
+                             min_displacement=min_displacement,
+                             min_path_length=min_path_length, monotone=monotone)
+    steps = default_steps(scene_obj, crop=crop, max_gap=max_gap,
+                          avoid_obstacles=avoid_obstacles, **chosen)
     out = build_dataset(
         tracks, scene_obj, steps, n_steps=n_steps, time_base=time_base, dt=dt,
         drop_empty=drop_empty, split=split, n_train=n_train, n_test=n_test,
@@ -239,5 +243,6 @@ def make_csv_dataset(
         test_seed=test_seed,
     )
     out.info["source"] = [str(p) for p in paths]
+    out.info["filters"] = {"preset": filters, **chosen}
     return out
 

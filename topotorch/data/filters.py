@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from topotorch.data._steps import class_table, record
+from topotorch.data._steps import class_table, record, relax_hint
 from topotorch.data.splits import (
     carve_validation,
     check_validation_settings,
@@ -31,6 +31,9 @@ from topotorch.topology.scene import Scene
 from topotorch.topology.signature import signatures
 
 __all__ = [
+    "FILTER_PRESETS",
+    "PAPER_FILTERS",
+    "filter_settings",
     "AvoidObstacles",
     "BoundaryToBoundary",
     "CropToRegion",
@@ -322,6 +325,63 @@ def apply_filters(
     return kept
 
 
+FILTER_PRESETS = ("scene", "paper", "none")
+# the scene preset's minimum lengths, as shares of the region's bounding-box diagonal
+SCENE_MIN_DISPLACEMENT = 0.1
+SCENE_MIN_PATH_LENGTH = 0.2
+# the paper's ATC filters (both ends within 2 m of the region boundary, start-to-end
+# displacement and path length over 10 m, no step against the start-to-end direction)
+PAPER_FILTERS = {"boundary_eps": 2.0, "min_displacement": 10.0, "min_path_length": 10.0,
+                 "monotone": True}
+
+
+def filter_settings(
+    scene: Scene,
+    filters: str = "scene",
+    *,
+    boundary_eps: float | str | None = "auto",
+    min_displacement: float | str | None = "auto",
+    min_path_length: float | str | None = "auto",
+    monotone: bool | float | str = "auto",
+) -> dict:
+    """The filter thresholds of a preset, with any given value (not ``"auto"``) kept.
+
+    ``filters``: ``"scene"`` (the default for recordings: no assumption about where
+    tracks start and end, so no boundary-to-boundary filter; minimum displacement and
+    path length of 10% and 20% of the region's diagonal, which drops people standing
+    or loitering at any scale), ``"paper"`` (the paper's ATC filters,
+    :data:`PAPER_FILTERS`) or ``"none"`` (only crop and the two-point minimum).
+    Returns ``{boundary_eps, min_displacement, min_path_length, monotone}`` (None or
+    False: the step is off) and logs what the preset chose.
+    """
+    if filters not in FILTER_PRESETS:
+        raise ConfigError(f"dataset.filters must be one of {FILTER_PRESETS}, got {filters!r}")
+    lo, hi = scene.boundary.min(axis=0), scene.boundary.max(axis=0)
+    diagonal = float(np.hypot(*(hi - lo)))
+    preset = {
+        "scene": {"boundary_eps": None,
+                  "min_displacement": round(SCENE_MIN_DISPLACEMENT * diagonal, 3),
+                  "min_path_length": round(SCENE_MIN_PATH_LENGTH * diagonal, 3),
+                  "monotone": False},
+        "paper": dict(PAPER_FILTERS),
+        "none": {"boundary_eps": None, "min_displacement": None, "min_path_length": None,
+                 "monotone": False},
+    }[filters]
+    given = {"boundary_eps": boundary_eps, "min_displacement": min_displacement,
+             "min_path_length": min_path_length, "monotone": monotone}
+    out = {k: preset[k] if v == "auto" else v for k, v in given.items()}
+    for key in ("boundary_eps", "min_displacement", "min_path_length"):
+        v = out[key]
+        if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                  and v >= 0):
+            raise ConfigError(f"dataset.{key} must be a distance in metres >= 0, null or "
+                              f"'auto', got {v!r}")
+    log.info("filters=%s (region diagonal %.3g m): %s", filters, diagonal,
+             ", ".join(f"{k}={out[k]}" + ("" if given[k] == "auto" else " (given)")
+                       for k in out))
+    return out
+
+
 def default_steps(
     scene: Scene,
     *,
@@ -496,9 +556,12 @@ def build_dataset(
     }
     kept = apply_filters(tracks, steps, info)
     if not kept:
+        worst = max(info["steps"], key=lambda r: r["removed"]) if info["steps"] else None
         raise DataError(
             f"no track passed the filters ({len(tracks)} read); counts: "
             + ", ".join(f"{r['step']} -{r['removed']}" for r in info["steps"])
+            + (f"; {worst['step']} removed the most ({worst['reason']})"
+               f"{relax_hint(worst['step'])}" if worst and worst["removed"] else "")
         )
     X, valid = resample_tracks(kept, n_steps, time_base, dt)
     words = signatures(X, scene, on_collision="ignore")

@@ -7,12 +7,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from topotorch import plots
 from topotorch.data.trajectories import DatasetSplits
-from topotorch.errors import ConfigError
+from topotorch.errors import ConfigError, TopotorchError
 from topotorch.evaluation.horizons import (
     HEADLINE_METRICS,
     PROTOCOLS,
@@ -64,8 +65,15 @@ def _seed_everything(seed: int) -> None:
     lightning.seed_everything(seed, workers=True, verbose=False)
 
 
-def _build_dataset(node) -> DatasetSplits:
-    data = instantiate(node, _convert_="all")
+def build_data(node) -> DatasetSplits:
+    """The dataset of a ``dataset`` config node; a topotorch error raised while building
+    it arrives as itself (one line), not wrapped in Hydra's "Error in call to target"."""
+    try:
+        data = instantiate(node, _convert_="all")
+    except InstantiationException as err:
+        if isinstance(err.__cause__, TopotorchError):
+            raise err.__cause__ from None
+        raise
     if not isinstance(data, DatasetSplits):
         raise ConfigError(f"dataset target {node.get('_target_')} returned "
                           f"{type(data).__name__}, expected DatasetSplits")
@@ -360,7 +368,7 @@ def train(cfg: DictConfig, output_dir=None) -> float:
         if cfg.evaluation.protocol not in PROTOCOLS:
             raise ConfigError(f"evaluation.protocol must be one of {PROTOCOLS}, "
                               f"got {cfg.evaluation.protocol!r}")
-        data = _build_dataset(cfg.dataset)
+        data = build_data(cfg.dataset)
         log.info("dataset: %d train, %d validation, %d test, classes %s", len(data.train),
                  len(data.val), len(data.test),
                  {str(k): v for k, v in data.train.class_counts().items()})
@@ -410,7 +418,7 @@ def evaluate(cfg: DictConfig, output_dir=None) -> float:
             _seed_everything(int(trained.get("seed", cfg.seed)))
         else:
             _seed_everything(cfg.seed)
-        data = _build_dataset(node)
+        data = build_data(node)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
         value = _evaluate_and_report(out, (model, model.baselines), data, cfg, progress,
                                      extra={"model_path": str(path.resolve())})

@@ -134,11 +134,19 @@ class EvaluateConfig:
     optimized_metric: str = "validation.methods.ours.ade.50%"
 
 
+@dataclasses.dataclass
+class DescribeConfig:
+    dataset: Any = dataclasses.MISSING
+    seed: int = 0
+    max_per_class: int = 200  # tracks drawn per class in describe.png
+
+
 def register() -> None:
     """Put every schema in Hydra's ConfigStore (idempotent)."""
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="evaluate_schema", node=EvaluateConfig)
+    cs.store(name="describe_schema", node=DescribeConfig)
     for group, options in COMPONENTS.items():
         for option, path in options.items():
             try:

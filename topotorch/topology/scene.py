@@ -111,17 +111,24 @@ class Scene:
                 for o, d in zip(self.obstacles, self.ray_directions, strict=True)
             ]
         )
+        for k, j in self.ray_conflicts():
+            warnings.warn(
+                f"the ray of obstacle {k} passes through obstacle {j}{where}: "
+                "its letters then mix two obstacles; consider another ray_direction",
+                stacklevel=2,
+            )
+
+    def ray_conflicts(self) -> list[tuple[int, int]]:
+        """(k, j) for every ray k that passes through another obstacle j (numbered from 1)."""
+        out = []
         for k, obs in enumerate(self.obstacles):
             for j, other in enumerate(self.obstacles):
                 if j != k and geo.ray_hits_polygon(
                     obs.reference_point, self.ray_directions[k], self.ray_lengths[k],
                     other.polygon,
                 ):
-                    warnings.warn(
-                        f"the ray of obstacle {k + 1} passes through obstacle {j + 1}{where}: "
-                        "its letters then mix two obstacles; consider another ray_direction",
-                        stacklevel=2,
-                    )
+                    out.append((k + 1, j + 1))
+        return out
 
     # --- derived quantities -------------------------------------------------
     @property

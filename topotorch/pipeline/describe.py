@@ -1,0 +1,34 @@
+"""describe(cfg): what a dataset config yields, before any training."""
+
+from __future__ import annotations
+
+import logging
+
+from omegaconf import DictConfig
+
+from topotorch import plots
+from topotorch.data.report import describe_dataset, format_report
+from topotorch.pipeline.outputs import write_json, write_text
+from topotorch.pipeline.run import _output_dir, build_data
+
+__all__ = ["describe"]
+
+log = logging.getLogger("topotorch")
+
+
+def describe(cfg: DictConfig, output_dir=None) -> dict:
+    """Build ``cfg.dataset`` as ``train`` would, print its report and write ``describe.txt``,
+    ``describe.json`` and ``describe.png`` (the scene, its rays, the tracks by class)."""
+    out = _output_dir(output_dir)
+    data = build_data(cfg.dataset)
+    report = describe_dataset(data)
+    text = format_report(report)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "describe.txt", text + "\n")
+    write_json(out / "describe.json", report)
+    plots.plot_dataset(data.pooled(), out / "describe.png",
+                       title=f"{report['n_tracks']} tracks, {report['n_classes']} classes",
+                       max_per_class=int(cfg.max_per_class))
+    print(text)
+    print(f"written: {out / 'describe.txt'}, {out / 'describe.json'}, {out / 'describe.png'}")
+    return report
