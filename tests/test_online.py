@@ -365,3 +365,65 @@ def test_far_away_points_still_give_weights_that_sum_to_one(toy, toy_model):
             assert pred.mixture.weights.sum() == pytest.approx(1.0, abs=1e-12)
             np.testing.assert_allclose(pred.mixture.weights, batch.weights, atol=TOL)
             assert np.isfinite(pred.mixture.means).all() and np.isfinite(pred.class_probs).all()
+
+
+# -- one crossing kernel online and offline, per-obstacle ray directions included ---------
+
+
+def _mixed_direction_scene():
+    from topotorch.topology.scene import Obstacle, Scene
+
+    return Scene(
+        boundary=[[0, 0], [16, 0], [16, 10], [0, 10]],
+        obstacles=[
+            Obstacle([[3, 4], [4, 4], [4, 5], [3, 5]]),
+            Obstacle([[7, 4.5], [9, 4.5], [9, 5.5], [7, 5.5]], ray_direction=[1, 0]),
+            Obstacle([[11, 2], [12, 2], [12, 3], [11, 3]], ray_direction=[-0.6, -0.8]),
+        ],
+    )
+
+
+def test_signature_tracker_follows_the_batch_kernel_with_mixed_ray_directions():
+    from topotorch.topology.signature import SignatureTracker
+
+    scene = _mixed_direction_scene()
+    tracker = SignatureTracker(scene)
+    # the issue's example: obstacle 2's ray points right, the path passes right of it
+    for p in ([8.0, 1.0], [8.0, 9.0]):
+        tracker.update(p)
+    assert tracker.word == signatures(np.array([[[8.0, 1.0], [8.0, 9.0]]]), scene)[0] == (-2,)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        n = int(rng.integers(2, 40))
+        path = np.cumsum(rng.normal(0, 1.5, (n, 2)), axis=0) + [8.0, 5.0]
+        path = np.clip(path, 0.1, [15.9, 9.9])
+        expected = partial_signatures(path[None], scene)[0]
+        tracker.reset()
+        got = []
+        for p in path:
+            tracker.update(p)
+            got.append(tracker.word)
+        assert got == list(expected)
+
+
+def test_online_partials_equal_the_batch_ones_with_mixed_ray_directions():
+    scene = _mixed_direction_scene()
+    rng = np.random.default_rng(1)
+    n, t = 120, 20
+    starts = np.column_stack([rng.uniform(0.5, 2, n), rng.uniform(0.5, 9.5, n)])
+    ends = np.column_stack([rng.uniform(14, 15.5, n), rng.uniform(0.5, 9.5, n)])
+    s = np.linspace(0, 1, t)[None, :, None]
+    mid = np.column_stack([rng.uniform(5, 11, n), rng.uniform(0.5, 9.5, n)])[:, None]
+    X = (1 - s) ** 2 * starts[:, None] + 2 * (1 - s) * s * mid + s**2 * ends[:, None]
+    from topotorch.data.trajectories import TrajectorySet
+
+    data = TrajectorySet(X, signatures(X, scene, on_collision="ignore"), scene)
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=1)).fit(data)
+    online = OnlinePredictor(model)
+    for i in range(10):
+        online.reset()
+        expected = partial_signatures(X[i][None], scene)[0]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            got = [online.update(p, t=k * 1.0).partial for k, p in enumerate(X[i])]
+        assert got == list(expected), i

@@ -7,9 +7,10 @@ candidate words, the mixture over the whole trajectory given the points so far (
 same one ``model.posterior(Y, t)`` gives for the same prefix) and the most likely
 class. Nothing is recomputed from scratch:
 
-- the partial signature grows by the crossings of the newest segment only, with the
-  rules of :mod:`topotorch.topology.signature` (half-open test, crossings of one
-  segment ordered along it); a stack of letters reduces it as it grows;
+- the partial signature grows by the crossings of the newest segment only, found by
+  :class:`~topotorch.topology.signature.SignatureTracker` with the batch kernel of
+  :mod:`topotorch.topology.signature` (half-open test, per-obstacle ray directions,
+  crossings of one segment ordered along it); a stack of letters reduces it;
 - a VOMP high level follows the reduced partial through its suffix automaton, one
   table lookup per letter, with a stack of states so that a cancelling crossing pops
   back to the state before; P(h | p) rows are computed once per distinct partial;
@@ -49,6 +50,7 @@ from matplotlib.path import Path as MplPath
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology import geometry
+from topotorch.topology.signature import SignatureTracker
 from topotorch.topology.words import Word, reduce
 
 __all__ = ["OffSceneWarning", "OnlinePredictor", "Prediction"]
@@ -113,42 +115,6 @@ class Prediction:
         """The ``k`` most likely classes with P(h | p, Y), most likely first."""
         order = np.argsort(-self.class_probs, kind="stable")[: max(0, int(k))]
         return [(self.candidates[i], float(self.class_probs[i])) for i in order]
-
-
-class _SegmentCrossings:
-    """The letters one segment adds, exactly as :func:`topotorch.topology.signature` counts."""
-
-    def __init__(self, scene):
-        self.n = scene.n_obstacles
-        refs = scene.reference_points
-        self.normal = scene.ray_normal
-        self.direction = np.asarray(scene.ray_direction, dtype=np.float64)
-        self.ref_v = refs @ self.normal
-        self.ref_u = refs @ self.direction
-        self.lengths = np.asarray(scene.ray_lengths, dtype=np.float64)
-        self.labels = np.arange(1, self.n + 1)
-
-    def offsets(self, point: np.ndarray) -> tuple[np.ndarray, float]:
-        """Signed offsets across every ray (n,) and the position along them."""
-        p = point[None]
-        return (p @ self.normal)[0] - self.ref_v, float((p @ self.direction)[0])
-
-    def letters(self, va, ua, vb, ub) -> list[int]:
-        if self.n == 0:
-            return []
-        ra = va >= 0
-        change = np.flatnonzero(ra != (vb >= 0))
-        if change.size == 0:
-            return []
-        a, b = va[change], vb[change]
-        lam = a / (a - b)  # opposite sides, so a != b
-        u = ua + lam * (ub - ua) - self.ref_u[change]
-        on_ray = (u >= 0) & (u < self.lengths[change])
-        if not on_ray.any():
-            return []
-        change, lam = change[on_ray], lam[on_ray]
-        letters = np.where(ra[change], -self.labels[change], self.labels[change])
-        return letters[np.argsort(lam, kind="stable")].tolist()
 
 
 class _WordTracker:
@@ -294,7 +260,7 @@ class OnlinePredictor:
         self.n_steps_ = int(model.n_steps_)
         self.candidates_ = list(model.candidates_)
         high, low = model.highlevel, model.lowlevel
-        self._crossings = _SegmentCrossings(self.scene_)
+        self._signature = SignatureTracker(self.scene_)
         # bounding boxes as plain floats: a handful of comparisons beat numpy calls here
         self._obs_boxes = [
             (k, *map(float, o.polygon.min(0)), *map(float, o.polygon.max(0)))
@@ -328,7 +294,7 @@ class OnlinePredictor:
         self._last_point: np.ndarray | None = None
         self._timed: bool | None = None
         self._step_time: float | None = None
-        self._v_prev: tuple | None = None
+        self._signature.reset()
         self._outside = self._inside_obstacle = False
         self._last: Prediction | None = None
         self._words.reset()
@@ -479,11 +445,8 @@ class OnlinePredictor:
         return out
 
     def _advance(self, point: np.ndarray) -> None:
-        v, u = self._crossings.offsets(point)
-        if self._v_prev is not None:
-            for letter in self._crossings.letters(*self._v_prev, v, u):
-                self._words.push(letter)
-        self._v_prev = (v, u)
+        for letter in self._signature.update(point):
+            self._words.push(letter)
         self._Y[self._t] = point
         if self._stream is not None:
             self._stream.add(point)

@@ -21,7 +21,8 @@ from topotorch.errors import DataError
 from topotorch.topology.scene import Scene
 from topotorch.topology.words import Word
 
-__all__ = ["partial_signatures", "signature", "signatures", "CollisionWarning"]
+__all__ = ["partial_signatures", "signature", "signatures", "CollisionWarning",
+           "SignatureTracker"]
 
 
 class CollisionWarning(UserWarning):
@@ -101,6 +102,44 @@ def _crossings(points: np.ndarray, offsets: np.ndarray, scene: Scene):
     letters = np.where(right[seg, obs], -(obs + 1), obs + 1)  # started right -> moving left
     order = np.lexsort((lam, seg))
     return seg[order], lam[order], letters[order]
+
+
+class SignatureTracker:
+    """The reduced partial signature of a path that arrives one point at a time.
+
+    Each new point adds the crossings of the segment from the previous one, found by
+    the same kernel as :func:`signatures` (so the online and batch words agree,
+    per-obstacle ray directions included); the reduced word is kept as a stack.
+    """
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self._offsets = np.array([0, 2], dtype=np.int64)
+        self.reset()
+
+    def reset(self) -> None:
+        self._last: np.ndarray | None = None
+        self._stack: list[int] = []
+
+    @property
+    def word(self) -> Word:
+        """The reduced partial signature so far."""
+        return tuple(self._stack)
+
+    def update(self, point) -> list[int]:
+        """Add ``point`` (2,); returns the letters its segment adds, in crossing order."""
+        p = np.asarray(point, dtype=np.float64).reshape(2)
+        letters: list[int] = []
+        if self._last is not None:
+            _, _, found = _crossings(np.stack([self._last, p]), self._offsets, self.scene)
+            letters = found.tolist()
+            for a in letters:
+                if self._stack and self._stack[-1] == -a:
+                    self._stack.pop()
+                else:
+                    self._stack.append(a)
+        self._last = p
+        return letters
 
 
 def _reduce_prefixes(letters: Sequence[int]) -> list[Word]:
