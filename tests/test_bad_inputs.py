@@ -602,8 +602,8 @@ CASES: list[Case] = [
     Case("t_obs_beyond_t", "t_obs=21 for a model of T=20",
          "DataError naming the range", _case_t_obs_beyond, D, r"t_obs must be in \[0, 20\]"),
     Case("other_scene", "model used with a scene other than its own",
-         "SceneError naming both scenes", _case_other_scene, S,
-         r"trained on scene toy \(2 obstacles\) but is used with scene box \(1 obstacles\)"),
+         "SceneError naming both scenes and what differs", _case_other_scene, S,
+         r"trained on scene toy but is used with scene box, which differs: 2 obstacles vs 1"),
     # model files
     Case("model_missing", "model path that does not exist",
          "ModelFileError naming the path", _case_model_missing, M,

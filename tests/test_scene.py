@@ -72,3 +72,24 @@ def test_containment_queries(scene_a):
     assert scene_a.in_obstacle(pts).tolist() == [True, False, False]
     assert scene_a.contains(pts).tolist() == [False, True, False]
     np.testing.assert_allclose(scene_a.distance_to_boundary(np.array([[9.0, 0.0]])), [1.0])
+
+
+def test_same_as_compares_in_absolute_metres_and_names_what_differs():
+    from topotorch.topology.scene import Obstacle, Scene
+
+    def utm(dx=0.0, ref=None, direction=None):
+        x0, y0 = 500_000.0, 5_000_000.0
+        box = [[x0 + 10 + dx, y0 + 10], [x0 + 12 + dx, y0 + 10], [x0 + 12 + dx, y0 + 12],
+               [x0 + 10 + dx, y0 + 12]]
+        return Scene(boundary=[[x0, y0], [x0 + 40, y0], [x0 + 40, y0 + 30], [x0, y0 + 30]],
+                     obstacles=[Obstacle(box, reference_point=ref, ray_direction=direction)])
+
+    base = utm()
+    assert base.same_as(utm()) and base.differences(utm(dx=1e-7)) == []
+    # 3 m at 5,000,000 m is within np.allclose's default rtol; not here
+    assert not base.same_as(utm(dx=3.0))
+    assert base.differences(utm(dx=3.0)) == ["obstacle 1 moved by 3 m"]
+    assert base.differences(utm(ref=[500_011.0, 5_000_011.5])) == [
+        "obstacle 1's reference point moved by 0.5 m"]
+    assert base.differences(utm(direction=[1.0, 0.0])) == [
+        "the ray of obstacle 1 points along [0.0, 1.0] vs [1.0, 0.0]"]

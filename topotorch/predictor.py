@@ -121,12 +121,12 @@ class TopologyInformedPredictor:
         return self.highlevel.candidates_
 
     def check_scene(self, scene: Scene) -> None:
-        if not self.scene_.same_as(scene):
+        diff = self.scene_.differences(scene)
+        if diff:
             raise SceneError(
-                f"the model was trained on scene {self.scene_.name or '(unnamed)'} "
-                f"({self.scene_.n_obstacles} obstacles) but is used with scene "
-                f"{scene.name or '(unnamed)'} ({scene.n_obstacles} obstacles): the letters of "
-                "the two scenes do not mean the same thing"
+                f"the model was trained on scene {self.scene_.name or '(unnamed)'} but is used "
+                f"with scene {scene.name or '(unnamed)'}, which differs: {'; '.join(diff[:4])}"
+                " (the letters of the two scenes do not mean the same thing)"
             )
 
     def partial_words(self, Y: np.ndarray, t_obs: int) -> list[Word]:

@@ -255,20 +255,39 @@ class Scene:
     def to_yaml(self, path: str | Path) -> None:
         Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
 
-    def same_as(self, other: Scene, atol: float = 1e-9) -> bool:
-        """Geometric equality (names ignored): used to check a model against a scene."""
-        if self.n_obstacles != other.n_obstacles or self.boundary.shape != other.boundary.shape:
-            return False
-        if not np.allclose(self.ray_directions, other.ray_directions, atol=atol):
-            return False
-        if not np.allclose(self.boundary, other.boundary, atol=atol):
-            return False
-        return all(
-            a.polygon.shape == b.polygon.shape
-            and np.allclose(a.polygon, b.polygon, atol=atol)
-            and np.allclose(a.reference_point, b.reference_point, atol=atol)
-            for a, b in zip(self.obstacles, other.obstacles, strict=True)
-        )
+    def differences(self, other: Scene, atol: float = 1e-6) -> list[str]:
+        """What differs geometrically from ``other`` (names ignored), in absolute metres:
+        a point is the same within ``atol`` m whatever the coordinates' size (UTM-sized
+        coordinates included); ray directions (unit vectors) within 1e-9."""
+        out = []
+        if self.n_obstacles != other.n_obstacles:
+            return [f"{self.n_obstacles} obstacles vs {other.n_obstacles}"]
+
+        def shift(a, b) -> float:
+            return float(np.max(np.linalg.norm(np.asarray(a) - np.asarray(b), axis=-1)))
+
+        if self.boundary.shape != other.boundary.shape:
+            out.append(f"the region boundary has {len(self.boundary)} vertices vs "
+                       f"{len(other.boundary)}")
+        elif shift(self.boundary, other.boundary) > atol:
+            out.append(f"the region boundary moved by {shift(self.boundary, other.boundary):.3g} m")
+        for k, (a, b) in enumerate(zip(self.obstacles, other.obstacles, strict=True), start=1):
+            if a.polygon.shape != b.polygon.shape:
+                out.append(f"obstacle {k} has {len(a.polygon)} vertices vs {len(b.polygon)}")
+            elif shift(a.polygon, b.polygon) > atol:
+                out.append(f"obstacle {k} moved by {shift(a.polygon, b.polygon):.3g} m")
+            elif shift(a.reference_point, b.reference_point) > atol:
+                out.append(f"obstacle {k}'s reference point moved by "
+                           f"{shift(a.reference_point, b.reference_point):.3g} m")
+            if shift(self.ray_directions[k - 1], other.ray_directions[k - 1]) > 1e-9:
+                out.append(f"the ray of obstacle {k} points along "
+                           f"{np.round(self.ray_directions[k - 1], 4).tolist()} vs "
+                           f"{np.round(other.ray_directions[k - 1], 4).tolist()}")
+        return out
+
+    def same_as(self, other: Scene, atol: float = 1e-6) -> bool:
+        """Geometric equality within ``atol`` metres (names ignored): see :meth:`differences`."""
+        return not self.differences(other, atol)
 
 
 def _obstacle_dict(o: Obstacle) -> dict:
