@@ -165,6 +165,11 @@ def test_bad_files_are_one_line_errors(fixed_rate_run, tmp_path, capsys):
         assert main([*args, f"output={tmp_path / 'o.jsonl'}"]) == 2
         err = capsys.readouterr().err
         assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
+    # the predictions never replace the recording they are made from
+    before = dup.read_text()
+    assert main([f"model_path={model}", f"input={dup}", f"output={dup}"]) == 2
+    assert "is the input recording" in capsys.readouterr().err
+    assert dup.read_text() == before
 
 
 def test_module_entry_point_exits_non_zero_with_the_message():

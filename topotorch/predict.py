@@ -142,6 +142,9 @@ def run(args: dict) -> int:
             "dt=<s> or train with dataset.time_base=fixed_rate for online prediction",
             file=sys.stderr,
         )
+    if Path(args["output"]).resolve() == Path(args["input"]).resolve():
+        raise ConfigError(f"output={args['output']} is the input recording: give the "
+                          "predictions another file (they would replace the recording)")
     tracks = read_csv_tracks(args["input"], scale=args["scale"])
     plot_id = args["plot_track"] or tracks[0].id
     if args["plot"] and plot_id not in {t.id for t in tracks}:

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
@@ -24,9 +25,11 @@ from topotorch.evaluation.horizons import evaluate as evaluate_models
 from topotorch.evaluation.stats import PairedComparison, format_comparison, format_number
 from topotorch.pipeline.outputs import (
     RunStatus,
+    config_differences,
     is_completed,
     read_status,
     remove_partial_files,
+    run_folder_lock,
     write_csv,
     write_json,
     write_text,
@@ -354,13 +357,34 @@ def train(cfg: DictConfig, output_dir=None) -> float:
     """Fit ours and the baselines (choosing on validation), score the test split once, write
     the run folder; with ``evaluation.cv_folds`` cross-validate instead."""
     out = _output_dir(output_dir)
+    with run_folder_lock(out):
+        return _train_in(out, cfg)
+
+
+def _stored_config_differences(out: Path, cfg: DictConfig) -> list[str]:
+    """How ``cfg`` (resolved) differs from the config a completed run folder was made with."""
+    try:
+        stored = yaml.safe_load((out / "config.yaml").read_text())
+    except (OSError, yaml.YAMLError):
+        return ["config.yaml: missing or unreadable"]
+    return config_differences(stored, yaml.safe_load(OmegaConf.to_yaml(cfg, resolve=True)))
+
+
+def _train_in(out: Path, cfg: DictConfig) -> float:
     if cfg.skip_completed and is_completed(out):
-        # a resumed sweep: this run finished before, keep its results
-        log.info("skipping %s: it completed in an earlier invocation", out)
-        return float(read_status(out).get("optimized_metric", float("nan")))
-    out.mkdir(parents=True, exist_ok=True)
+        diff = _stored_config_differences(out, cfg)
+        if not diff:
+            # a resumed sweep: this run finished before with this config, keep its results
+            log.info("skipping %s: it completed in an earlier invocation", out)
+            return float(read_status(out).get("optimized_metric", float("nan")))
+        more = f" (and {len(diff) - 5} more)" if len(diff) > 5 else ""
+        raise ConfigError(
+            f"run folder {out} holds a completed run of another config ({'; '.join(diff[:5])}"
+            f"{more}): give this run another hydra.run.dir, or skip_completed=false to "
+            "replace it"
+        )
     status = RunStatus(out)
-    status.start()
+    status.start(kind="train")
     write_text(out / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     try:
         t0 = time.perf_counter()
@@ -399,15 +423,30 @@ def train(cfg: DictConfig, output_dir=None) -> float:
 def evaluate(cfg: DictConfig, output_dir=None) -> float:
     """Re-evaluate a saved run or model file, optionally on another dataset."""
     out = _output_dir(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     if (cfg.run_dir is None) == (cfg.model_path is None):
         raise ConfigError("give exactly one of run_dir=<run folder> or model_path=<model file>")
+    if _holds_training_run(out):
+        # never overwrite a training run's results: evaluations get their own folder
+        out = out / "evaluations" / time.strftime("%Y-%m-%d_%H-%M-%S")
+        log.info("%s holds a training run; writing this evaluation to %s", out.parents[1], out)
+    with run_folder_lock(out):
+        return _evaluate_in(out, cfg)
+
+
+def _holds_training_run(folder: Path) -> bool:
+    status = read_status(folder)
+    if status.get("kind"):
+        return status["kind"] == "train"
+    return (folder / MODEL_FILE).exists() or (folder / "config.yaml").exists()
+
+
+def _evaluate_in(out: Path, cfg: DictConfig) -> float:
     path = Path(cfg.model_path) if cfg.model_path else Path(cfg.run_dir) / MODEL_FILE
     model = TopologyInformedPredictor.load(path)
     if not model.baselines:
         raise ConfigError(f"{path} holds no baseline to compare against")
     status = RunStatus(out)
-    status.start()
+    status.start(kind="evaluate")
     try:
         node = cfg.dataset
         if node is None:
