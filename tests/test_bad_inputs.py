@@ -485,6 +485,22 @@ CASES: list[Case] = [
          "dropped by the min_displacement filter, logged",
          lambda tmp: csv_dataset(tmp, good_rows() + [(0.5 * i, 99, 0.5, 5.0) for i in range(20)]),
          match=r"min_displacement: removed 1 of 11"),
+    Case("csv_goal_to_goal", "tracks that start and end inside the room, not at its walls",
+         "kept: dataset=csv assumes nothing about where tracks start and end",
+         lambda tmp: csv_dataset(tmp, [(t, a, x, 6.0 + 0.1 * a) for (t, a, x, _) in good_rows()
+                                       if 4.0 < x < 16.0]),
+         match=r"filters=scene .*boundary_eps=None"),
+    Case("csv_filters_remove_all", "min_path_length longer than any track",
+         "DataError naming the filter that removed the most and the override relaxing it",
+         lambda tmp: csv_dataset(tmp, good_rows(), min_path_length=100.0), D,
+         r"min_path_length removed the most .* relax it with dataset.min_path_length=null"),
+    Case("csv_filters_remove_most", "filters=paper on tracks that end inside the room",
+         "kept, with a warning naming the filter and the override",
+         lambda tmp: csv_dataset(tmp, good_rows() + [(0.5 * i, 40 + a, 2.0 + 0.3 * i, 9.0)
+                                                     for a in range(12) for i in range(20)],
+                                 filters="paper"),
+         match=r"boundary_to_boundary removed 12 of 22 tracks .* relax it with "
+               r"dataset\.boundary_eps=null"),
     Case("csv_huge_coordinates", "an agent at x = 1e12 m",
          "cropped away (outside the region), logged",
          lambda tmp: csv_dataset(tmp, good_rows() + [(0.5 * i, 99, 1e12 + i, 5.0)
