@@ -73,7 +73,7 @@ def csv_dataset(tmp: Path, rows: list[tuple], **kwargs):
 
     path = write_csv(tmp / "tracks.csv", rows)
     return make_csv_dataset(path, write_scene(tmp), n_steps=kwargs.pop("n_steps", 20),
-                            n_test=2, **kwargs)
+                            n_test=kwargs.pop("n_test", 2), **kwargs)
 
 
 def gc_root(tmp: Path, files: dict[str, str]) -> Path:
@@ -449,6 +449,24 @@ def _compose(*overrides):
     return run
 
 
+def _train_with(*overrides):
+    """A tiny toy training run with these overrides (a setting checked before any work)."""
+    def run(tmp):
+        from topotorch.pipeline import train
+
+        base = ["name=bad", "dataset.n=120", "evaluation.n_samples=0",
+                "evaluation.n_resamples=50", "evaluation.progress=false"]
+        return train(compose_train([*base, *overrides]), output_dir=tmp / "run")
+
+    return run
+
+
+def _cfg_error():
+    from topotorch.errors import ConfigError
+
+    return ConfigError
+
+
 def _config_error():
     from hydra.errors import ConfigCompositionException
     from omegaconf.errors import OmegaConfBaseException
@@ -655,6 +673,27 @@ CASES: list[Case] = [
     Case("config_dataset_key", "override dataset.n_stepz=20",
          "Hydra composition error naming the key", _compose("dataset.n_stepz=20"),
          _config_error, r"n_stepz"),
+    Case("config_reg_covar", "override lowlevel.reg_covar=-1",
+         "ConfigError naming the key", _train_with("lowlevel.reg_covar=-1"), _cfg_error,
+         r"ClassGMM: reg_covar .* must be >= 0, got -1"),
+    Case("config_n_init", "override lowlevel.n_init=0",
+         "ConfigError naming the key", _train_with("lowlevel.n_init=0"), _cfg_error,
+         r"ClassGMM: n_init must be an integer >= 1, got 0"),
+    Case("config_total_components", "lowlevel.allocation=proportional lowlevel.total_components=1",
+         "ConfigError naming the key and the class count",
+         _train_with("lowlevel.allocation=proportional", "lowlevel.total_components=1"),
+         _cfg_error, r"total_components=1 is below the number of classes \(3\)"),
+    Case("config_seed", "override seed=-1", "ConfigError naming the range",
+         _train_with("seed=-1"), _cfg_error, r"seed must be an integer in \[0, 2\*\*32 - 1\]"),
+    Case("config_k", "override evaluation.k=0", "ConfigError (not minADE_1 in disguise)",
+         _train_with("evaluation.k=0"), _cfg_error, r"evaluation.k .* must be >= 1, got 0"),
+    Case("config_snapshots", "override evaluation.snapshot_fractions=[]",
+         "ConfigError naming the key", _train_with("evaluation.snapshot_fractions=[]"),
+         _cfg_error, r"evaluation.snapshot_fractions must be a non-empty list"),
+    Case("config_test_fraction", "override dataset.test_fraction=-0.5 (a CSV recording)",
+         "ConfigError naming the key (not a 50/50 split)",
+         lambda tmp: csv_dataset(tmp, good_rows(), n_test=None, test_fraction=-0.5), _cfg_error,
+         r"dataset.test_fraction must be in \(0, 1\), got -0.5"),
 ]
 
 

@@ -87,6 +87,8 @@ def split_random(
     """
     n = len(data)
     if n_test is None:
+        if not 0.0 < float(test_fraction) < 1.0:
+            raise ConfigError(f"dataset.test_fraction must be in (0, 1), got {test_fraction}")
         n_test = max(1, int(round(test_fraction * n)))
     if n_train is None:
         n_train = n - n_test

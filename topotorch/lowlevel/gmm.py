@@ -596,6 +596,17 @@ def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
     return best, scores, "validation"
 
 
+def _check_em_settings(est, owner: str) -> None:
+    """EM settings scikit-learn would reject with its own message: ours names the key."""
+    if not float(est.reg_covar) >= 0:
+        raise ConfigError(f"{owner}: reg_covar (added to every covariance's diagonal) must be "
+                          f">= 0, got {est.reg_covar}")
+    for key in ("n_init", "max_iter"):
+        value = getattr(est, key)
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ConfigError(f"{owner}: {key} must be an integer >= 1, got {value!r}")
+
+
 def _basis_label(basis: str, n_basis) -> str:
     return "none" if basis == "none" else f"{basis}-{int(n_basis)}"
 
@@ -839,6 +850,11 @@ class ClassGMM(_ConditionedGaussianMixture):
         if not 0.0 < float(self.auto_holdout) < 1.0:
             raise ConfigError(f"auto_holdout must be in (0, 1), got {self.auto_holdout}")
         check_pooling(self.pooling, self.pooling_kappa, "ClassGMM")
+        _check_em_settings(self, "ClassGMM")
+        if self.allocation == "fixed" and self.total_components is not None:
+            log.warning("ClassGMM: total_components=%s is not used with allocation='fixed' "
+                        "(n_components=%s per class); set allocation=proportional, bic or "
+                        "validation to use it", self.total_components, self.n_components)
         check_basis(self.basis, self.n_basis, self.time_stride, "ClassGMM",
                     self.basis_candidates)
         if not float(self.obs_noise) > 0:
@@ -896,8 +912,9 @@ class ClassGMM(_ConditionedGaussianMixture):
         k = int(self.n_components)
         total = int(self.total_components) if self.total_components else k * n_classes
         if total < n_classes and self.allocation != "fixed":
-            raise ValueError(
-                f"total_components={total} is below the number of classes ({n_classes})"
+            raise ConfigError(
+                f"total_components={total} is below the number of classes ({n_classes}): "
+                "every class needs a component"
             )
         if self.allocation == "fixed":
             return np.minimum(k, sizes)
@@ -1183,8 +1200,9 @@ class ClassGMM(_ConditionedGaussianMixture):
             else int(self.n_components) * n_classes
         )
         if total < n_classes:
-            raise ValueError(
-                f"total_components={total} is below the number of classes ({n_classes})"
+            raise ConfigError(
+                f"total_components={total} is below the number of classes ({n_classes}): "
+                "every class needs a component"
             )
         cap = int(self.max_components) if self.max_components else 2 * int(self.n_components)
         curves: list[list[tuple[float, ComponentParams]]] = []
@@ -1384,6 +1402,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         if bad or not self.auto_candidates:
             raise ConfigError(f"auto_candidates must be non-empty, from {STRUCTURES}; got {bad}")
         check_pooling(self.pooling, self.pooling_kappa, "NaiveGMM")
+        _check_em_settings(self, "NaiveGMM")
         check_basis(self.basis, self.n_basis, self.time_stride, "NaiveGMM",
                     self.basis_candidates)
         if not float(self.obs_noise) > 0:

@@ -353,6 +353,25 @@ def _cross_validate(out: Path, cfg: DictConfig, data: DatasetSplits, progress: b
     return _select(summary, cfg.optimized_metric)
 
 
+def check_run_settings(cfg: DictConfig) -> None:
+    """The run-level settings, checked before any work; a ConfigError names the key."""
+    seed = cfg.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise ConfigError(f"seed must be an integer in [0, 2**32 - 1], got {seed!r}")
+    ev = cfg.evaluation
+    if ev.protocol not in PROTOCOLS:
+        raise ConfigError(f"evaluation.protocol must be one of {PROTOCOLS}, "
+                          f"got {ev.protocol!r}")
+    if int(ev.k) < 1:
+        raise ConfigError(f"evaluation.k (minADE_k over the top k components) must be >= 1, "
+                          f"got {ev.k}")
+    fractions = list(ev.get("snapshot_fractions") or [])
+    if ev.get("figures", True) and (not fractions or not all(0 < float(f) <= 1
+                                                             for f in fractions)):
+        raise ConfigError("evaluation.snapshot_fractions must be a non-empty list of fractions "
+                          f"of T in (0, 1] (or evaluation.figures=false), got {fractions}")
+
+
 def train(cfg: DictConfig, output_dir=None) -> float:
     """Fit ours and the baselines (choosing on validation), score the test split once, write
     the run folder; with ``evaluation.cv_folds`` cross-validate instead."""
@@ -388,10 +407,8 @@ def _train_in(out: Path, cfg: DictConfig) -> float:
     write_text(out / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     try:
         t0 = time.perf_counter()
+        check_run_settings(cfg)
         _seed_everything(cfg.seed)
-        if cfg.evaluation.protocol not in PROTOCOLS:
-            raise ConfigError(f"evaluation.protocol must be one of {PROTOCOLS}, "
-                              f"got {cfg.evaluation.protocol!r}")
         data = build_data(cfg.dataset)
         log.info("dataset: %d train, %d validation, %d test, classes %s", len(data.train),
                  len(data.val), len(data.test),
@@ -441,6 +458,7 @@ def _holds_training_run(folder: Path) -> bool:
 
 
 def _evaluate_in(out: Path, cfg: DictConfig) -> float:
+    check_run_settings(cfg)
     path = Path(cfg.model_path) if cfg.model_path else Path(cfg.run_dir) / MODEL_FILE
     model = TopologyInformedPredictor.load(path)
     if not model.baselines:
