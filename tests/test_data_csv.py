@@ -30,10 +30,18 @@ def test_header_names_any_order_and_sniffed_semicolon(tmp_path):
 
 def test_indices_whitespace_no_header(tmp_path):
     path = tmp_path / "w.txt"
-    path.write_text("7 0.0 1 1\n7 1.0 2 2\n8.0 0.0 5 5\n8 1.0 6 6\n")
+    path.write_text("7 0.0 1 1\n7 1.0 2 2\n8 0.0 5 5\n8 1.0 6 6\n")
     tracks = read_csv_tracks(path, time=1, agent=0, x=2, y=3)
-    assert [t.id for t in tracks] == ["7", "8"]  # "8.0" and "8" are one agent
+    assert [t.id for t in tracks] == ["7", "8"]
     assert len(tracks[1]) == 2
+
+
+def test_agent_ids_are_kept_as_text(tmp_path):
+    path = tmp_path / "ids.csv"
+    path.write_text("0,1,0,0\n1,1,1,0\n0,01,5,5\n1,01,6,5\n0,1.0,9,9\n1,1.0,9,8\n")
+    tracks = read_csv_tracks(path)
+    assert sorted(t.id for t in tracks) == ["01", "1", "1.0"]  # three agents, not one
+    assert all(len(t) == 2 for t in tracks)
 
 
 @pytest.mark.parametrize(

@@ -93,3 +93,17 @@ def test_same_as_compares_in_absolute_metres_and_names_what_differs():
         "obstacle 1's reference point moved by 0.5 m"]
     assert base.differences(utm(direction=[1.0, 0.0])) == [
         "the ray of obstacle 1 points along [0.0, 1.0] vs [1.0, 0.0]"]
+
+
+def test_a_concave_obstacle_gets_a_reference_point_inside_it():
+    from topotorch.topology import geometry as geo
+
+    u_shape = [[0, 0], [6, 0], [6, 5], [4, 5], [4, 1], [2, 1], [2, 5], [0, 5]]  # centroid outside
+    poly = np.asarray(u_shape, dtype=float)
+    mid = 0.5 * (poly.min(0) + poly.max(0))
+    assert not geo.contains(poly, (mid + geo.centroid(poly - mid))[None])[0]
+    o = Obstacle(u_shape)
+    assert geo.contains(poly, o.reference_point[None])[0]
+    # well inside: at least 0.4 m from the outline of arms 2 m wide
+    assert geo.distance_to_polyline(o.reference_point[None], poly)[0] >= 0.4
+    np.testing.assert_array_equal(Obstacle(u_shape).reference_point, o.reference_point)

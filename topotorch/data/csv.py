@@ -137,8 +137,9 @@ def read_csv_tracks(
 
 
 def _group(times, points, agents, rows, path, id_prefix) -> list[Track]:
-    # normalise numeric ids so "7" and "7.0" name one agent
-    keys = [str(int(float(a))) if _is_number(a) and float(a).is_integer() else a for a in agents]
+    # ids are text, as written: "1", "01" and "1.0" are three agents (a recording's ids
+    # may be zero-padded codes; merging them would join different people's tracks)
+    keys = [a.strip() for a in agents]
     uniq, inv = np.unique(np.array(keys, dtype=object), return_inverse=True)
     order = np.lexsort((times, inv))
     inv_s, t_s = inv[order], times[order]

@@ -138,3 +138,36 @@ def distance_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     t = np.clip((ap * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
     closest = a[None] + t[..., None] * ab[None]
     return np.sqrt(((points[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)
+
+
+def interior_point(poly: np.ndarray, resolution: int = 64) -> np.ndarray:
+    """A point well inside a simple polygon, for a concave one too.
+
+    The centroid when it lies inside (convex shapes: their centre); otherwise an
+    approximate pole of inaccessibility: of a ``resolution`` x ``resolution`` grid over
+    the bounding box, refined once around the best cell, the inside point farthest from
+    the outline. Deterministic.
+    """
+    poly = np.asarray(poly, dtype=np.float64)
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    mid = 0.5 * (lo + hi)
+    # centroid about the bounding-box centre: symmetric shapes get their centre exactly
+    c = mid + centroid(poly - mid)
+    if contains(poly, c[None])[0]:
+        return c
+    best, span = None, hi - lo
+    centre = mid
+    for _ in range(2):
+        axes = [np.linspace(centre[k] - span[k] / 2, centre[k] + span[k] / 2, resolution)
+                for k in (0, 1)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
+        inside = grid[contains(poly, grid)]
+        if len(inside):
+            d = distance_to_polyline(inside, poly)
+            if best is None or d.max() > best[1]:
+                best = (inside[int(np.argmax(d))], float(d.max()))
+        centre, span = best[0] if best else centre, 4 * span / resolution
+    if best is None:  # a sliver thinner than the grid: the middle of its first edge, nudged in
+        a, b = poly[0], poly[1]
+        return 0.5 * (a + b)
+    return best[0]

@@ -37,10 +37,10 @@ class Obstacle:
         except ValueError as err:
             raise SceneError(str(err)) from None
         if self.reference_point is None:
-            # centroid about the bounding-box centre: symmetric shapes get their centre
-            # exactly, so paths through it are not decided by rounding
-            mid = 0.5 * (self.polygon.min(axis=0) + self.polygon.max(axis=0))
-            self.reference_point = mid + geo.centroid(self.polygon - mid)
+            # the centroid (about the bounding-box centre: symmetric shapes get their centre
+            # exactly, so paths through it are not decided by rounding), or for a concave
+            # shape whose centroid falls outside, a point well inside it
+            self.reference_point = geo.interior_point(self.polygon)
         ref = _vector(self.reference_point, f"{label}: reference_point")
         if ref.shape != (2,) or not np.isfinite(ref).all():
             raise SceneError(f"{label}: reference_point must be two finite numbers, got {ref}")
