@@ -467,11 +467,56 @@ def _cfg_error():
     return ConfigError
 
 
+def _not_fitted():
+    from sklearn.exceptions import NotFittedError
+
+    return NotFittedError
+
+
+def _case_unfitted(what):
+    def run(tmp):
+        from topotorch.highlevel.vomp import VOMP
+        from topotorch.lowlevel.gmm import ClassGMM
+        from topotorch.predictor import TopologyInformedPredictor
+
+        model = TopologyInformedPredictor(VOMP(), ClassGMM())
+        if what == "save":
+            return model.save(tmp / "model.pt")
+        return model.posterior(np.zeros((1, 20, 2)), 3)
+
+    return run
+
+
+def _case_empty_batch(tmp):
+    _, model, _ = toy()
+    return model.posterior(np.zeros((0, 20, 2)), 3)
+
+
+def _case_evaluate_other_t(tmp):
+    from topotorch.pipeline import evaluate, train
+
+    run = tmp / "run"
+    train(compose_train(["name=t20", "dataset.n=120", "dataset.n_steps=20",
+                         "evaluation.n_samples=0", "evaluation.n_resamples=50",
+                         "evaluation.progress=false", "evaluation.figures=false"]),
+          output_dir=run)
+    return evaluate(compose_evaluate([f"model_path={run / 'model.pt'}", "dataset=toy",
+                                      "dataset.seed=7", "evaluation.n_samples=0",
+                                      "evaluation.n_resamples=50", "evaluation.progress=false",
+                                      "evaluation.figures=false"]), output_dir=tmp / "eval")
+
+
 def _config_error():
     from hydra.errors import ConfigCompositionException
     from omegaconf.errors import OmegaConfBaseException
 
     return (ConfigCompositionException, OmegaConfBaseException)
+
+
+def _gpu_pending() -> str:
+    import torch
+
+    return "this machine has a GPU" if torch.cuda.is_available() else ""
 
 
 D, S, M = _data_error, _scene_error, _model_error
@@ -690,6 +735,26 @@ CASES: list[Case] = [
     Case("config_snapshots", "override evaluation.snapshot_fractions=[]",
          "ConfigError naming the key", _train_with("evaluation.snapshot_fractions=[]"),
          _cfg_error, r"evaluation.snapshot_fractions must be a non-empty list"),
+    Case("config_candidates", "override highlevel.candidates=bogus",
+         "ConfigError naming the key and its options", _train_with("highlevel.candidates=bogus"),
+         _cfg_error, r"highlevel.candidates must be 'observed' or 'all', got 'bogus'"),
+    Case("config_gpu_missing", "trainer=gpu lowlevel=mdn on a machine without a GPU",
+         "ConfigError saying so and naming trainer=cpu",
+         _train_with("trainer=gpu", "lowlevel=mdn", "lowlevel.max_epochs=1"), _cfg_error,
+         r"accelerator='gpu'.* on this machine; use trainer=cpu", pending=_gpu_pending()),
+    Case("mdn_no_epochs", "override lowlevel=mdn lowlevel.max_epochs=0",
+         "the k-means start is scored, with a warning saying nothing was trained",
+         _train_with("lowlevel=mdn", "lowlevel.max_epochs=0"),
+         match=r"max_epochs=0 trains nothing: the network stays at its k-means start"),
+    Case("predictor_unfitted_posterior", "TopologyInformedPredictor.posterior() before fit",
+         "NotFittedError", _case_unfitted("posterior"), _not_fitted, r"not fitted: call fit"),
+    Case("predictor_unfitted_save", "TopologyInformedPredictor.save() before fit",
+         "NotFittedError", _case_unfitted("save"), _not_fitted, r"not fitted: call fit"),
+    Case("empty_query_batch", "posterior() of zero queries", "DataError: empty batch",
+         _case_empty_batch, D, r"queries: an empty batch"),
+    Case("evaluate_other_t", "evaluate.py model_path=<a T=20 model> dataset=toy dataset.seed=7",
+         "evaluated at the model's T=20 (the toy default is 50), logged",
+         _case_evaluate_other_t, match=r"dataset.n_steps=50 differs from the model's T=20"),
     Case("config_test_fraction", "override dataset.test_fraction=-0.5 (a CSV recording)",
          "ConfigError naming the key (not a 50/50 split)",
          lambda tmp: csv_dataset(tmp, good_rows(), n_test=None, test_fraction=-0.5), _cfg_error,

@@ -8,6 +8,7 @@ import os
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from sklearn.exceptions import NotFittedError
 
 from topotorch.data.trajectories import TrajectorySet
 from topotorch.errors import DataError, ModelFileError, SceneError
@@ -26,6 +27,8 @@ def _check_queries(Y: np.ndarray, t_obs: int, n_steps: int) -> np.ndarray:
         Y = Y[None]
     if Y.ndim != 3 or Y.shape[-1] != 2:
         raise DataError(f"queries must have shape (B, t, 2), got {Y.shape}")
+    if len(Y) == 0:
+        raise DataError("queries: an empty batch (B = 0); give at least one query")
     if Y.shape[1] > n_steps:
         raise DataError(
             f"queries have {Y.shape[1]} points, more than the model's T={n_steps} "
@@ -139,8 +142,13 @@ class TopologyInformedPredictor:
         """P(h | p): (B, len(candidates_))."""
         return self.highlevel.predict_proba(partials)
 
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "n_steps_"):
+            raise NotFittedError(f"{type(self).__name__} is not fitted: call fit(data) first")
+
     def posterior(self, Y: np.ndarray, t_obs: int) -> TrajectoryMixture:
         """The mixture over whole trajectories given the first ``t_obs`` points of each query."""
+        self._check_fitted()
         Y = _check_queries(Y, t_obs, self.n_steps_)
         probs = self.class_probs(self.partial_words(Y, t_obs))
         return self.lowlevel.posterior(Y, t_obs, probs, candidates=self.candidates_)
@@ -149,6 +157,7 @@ class TopologyInformedPredictor:
     def save(self, path: str | os.PathLike, baselines: Mapping | None = None,
              meta: dict | None = None) -> None:
         """One file with both levels, the scene, the baselines by name and metadata."""
+        self._check_fitted()
         baselines = dict(baselines or {})
         save_file(
             path,
@@ -203,6 +212,8 @@ class NaivePredictor:
         return self
 
     def posterior(self, Y: np.ndarray, t_obs: int) -> TrajectoryMixture:
+        if not hasattr(self, "n_steps_"):
+            raise NotFittedError("NaivePredictor is not fitted: call fit(data) first")
         Y = _check_queries(Y, t_obs, self.n_steps_)
         return self.expert.posterior(Y, t_obs)
 

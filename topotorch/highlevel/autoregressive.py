@@ -24,6 +24,7 @@ from lightning.pytorch.callbacks import EarlyStopping
 from torch import nn
 from torch.nn import functional as F
 
+from topotorch._lightning import make_trainer
 from topotorch.errors import ConfigError, ModelFileError
 from topotorch.highlevel._datamodule import IGNORE, WordDataModule, pad_batch
 from topotorch.highlevel.base import HighLevelPredictor
@@ -276,7 +277,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
                                   batch_size=int(self.batch_size),
                                   val_fraction=float(self.val_fraction), seed=int(self.seed),
                                   val_pairs=val_pairs)
-            trainer = pl.Trainer(
+            trainer = make_trainer(
                 max_epochs=int(self.max_epochs),
                 accelerator=self.accelerator,
                 devices=1,

@@ -242,8 +242,8 @@ class HighLevelPredictor(BaseEstimator, ABC):
 
     def _check_params(self) -> None:
         if self.candidates not in ("observed", "all"):
-            raise ValueError(
-                f"candidates must be 'observed' or 'all', got {self.candidates!r}"
+            raise ConfigError(
+                f"highlevel.candidates must be 'observed' or 'all', got {self.candidates!r}"
             )
         if not isinstance(self.max_candidates, (int, np.integer)) or self.max_candidates < 1:
             raise ConfigError(f"max_candidates must be a positive int, got {self.max_candidates!r}")

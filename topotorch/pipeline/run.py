@@ -475,6 +475,11 @@ def _evaluate_in(out: Path, cfg: DictConfig) -> float:
             _seed_everything(int(trained.get("seed", cfg.seed)))
         else:
             _seed_everything(cfg.seed)
+            if "n_steps" in node and int(node.n_steps) != int(model.n_steps_):
+                # the model predicts T points: a dataset of another T cannot be scored
+                log.info("dataset.n_steps=%s differs from the model's T=%d: using T=%d",
+                         node.n_steps, model.n_steps_, model.n_steps_)
+                node = OmegaConf.merge(node, {"n_steps": int(model.n_steps_)})
         data = build_data(node)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
         value = _evaluate_and_report(out, (model, model.baselines), data, cfg, progress,

@@ -67,6 +67,7 @@ from lightning.pytorch.callbacks import Callback, EarlyStopping
 from sklearn.cluster import KMeans
 from sklearn.exceptions import NotFittedError
 
+from topotorch._lightning import make_trainer
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import MIN_BASIS, basis_matrix
@@ -341,6 +342,9 @@ class ClassConditionedMDN(LowLevelExpert):
         self
         """
         self._check_params()
+        if int(self.max_epochs) == 0:
+            log.warning("ClassConditionedMDN: max_epochs=0 trains nothing: the network stays "
+                        "at its k-means start (set lowlevel.max_epochs >= 1 to train it)")
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < 2:
             raise DataError(f"X must have shape (N, T >= 2, 2), got {X.shape}")
@@ -525,7 +529,7 @@ class ClassConditionedMDN(LowLevelExpert):
             warnings.filterwarnings("ignore", message=r".*does not have many workers.*")
             warnings.filterwarnings("ignore", message=r".*smaller than the logging interval.*")
             warnings.filterwarnings("ignore", message=r".*treespec.*")  # Lightning vs torch
-            trainer = L.Trainer(
+            trainer = make_trainer(
                 max_epochs=int(self.max_epochs),
                 accelerator=self.accelerator,
                 devices=self.devices,
