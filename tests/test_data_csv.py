@@ -126,3 +126,32 @@ def test_make_atc_dataset_pillars(tmp_path):
     # above every pillar except pillar 3 (reference y 9.5): crosses rays 1, 2, 4, 5
     assert out.info["classes"] == {"": 20, "1 2 4 5": 20}
     assert out.scene.n_obstacles == 5
+
+
+@pytest.mark.parametrize("ids", [
+    ["1", "2", "3"],              # canonical integers: the int64 fast path
+    ["1", "01", "1.0"],           # the same number, three texts: three agents
+    ["100", "1e2", "12e2"],       # an exponent of 2 has the width of the integer
+    ["-5", "+5", "5"],
+    ["a1", "b2", "c3"],           # text ids: the regular-expression path
+])
+def test_the_fast_reader_gives_the_line_by_line_tracks(tmp_path, ids):
+    rng = np.random.default_rng(0)
+    lines = [f"{0.5 * k:.1f},{a},{x:.3f},{y:.3f}"
+             for a in ids for k, (x, y) in enumerate(rng.normal(0, 5, (6, 2)))]
+    path = tmp_path / "t.csv"
+    path.write_text("\n".join(lines) + "\n")
+    fast, slow = read_csv_tracks(path), read_csv_tracks(path, fast=False)
+    assert sorted(t.id for t in fast) == sorted(ids)
+    assert [(t.id, t.source) for t in fast] == [(t.id, t.source) for t in slow]
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(a.times, b.times)
+        np.testing.assert_array_equal(a.points, b.points)
+
+
+def test_a_bad_line_is_named_whichever_path_reads_the_file(tmp_path):
+    good = [f"{k}.0,p{k % 3},{k}.5,{k}.25" for k in range(30)]
+    path = tmp_path / "t.csv"
+    path.write_text("\n".join(good[:17] + ["17.0,p2,oops,1"] + good[18:]) + "\n")
+    with pytest.raises(DataError, match=r"t\.csv:18: expected a number, got 'oops'"):
+        read_csv_tracks(path)

@@ -8,8 +8,11 @@ delimiter is sniffed unless given. Errors name the file and line.
 from __future__ import annotations
 
 import csv as _csv
+import io
 import logging
 import os
+import re
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -64,8 +67,13 @@ def read_csv_tracks(
     header: bool | None = None,
     scale: float = 1.0,
     id_prefix: str = "",
+    fast: bool = True,
 ) -> list[Track]:
     """Tracks from a CSV: one row per observation, ``scale`` times x, y in metres.
+
+    A clean file (no blank or comment lines, no quotes) is parsed vectorised; anything
+    else, or ``fast=False``, line by line, which names the file and line of the first
+    bad row. Both give the same tracks.
 
     ``time``/``agent``/``x``/``y`` are column indices (from 0) or header names;
     ``delimiter="auto"`` sniffs it (None: whitespace); ``header=None`` detects one (the
@@ -101,6 +109,24 @@ def read_csv_tracks(
             c = names.index(c)
         cols.append(int(c))
     start = first + 1 if header else first
+    parsed = _parse_fast(text, lines, start, delimiter, cols) if fast else None
+    if parsed is None:  # the line-numbered path: finds and names the first bad line
+        parsed = _parse_rows(path, lines, start, delimiter, cols)
+    times, xs, ys, agents, rows = parsed
+    if not len(times):
+        raise DataError(f"{path}: no data rows")
+    with np.errstate(over="ignore"):
+        points = np.stack([np.asarray(xs, dtype=np.float64),
+                           np.asarray(ys, dtype=np.float64)], -1) * scale
+    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
+    if len(bad):
+        raise DataError(f"{path}:{rows[bad[0]]}: x, y times scale={scale:g} is not finite")
+    return _group(np.asarray(times, dtype=np.float64), points, agents, np.asarray(rows), path,
+                  id_prefix)
+
+
+def _parse_rows(path, lines, start, delimiter, cols):
+    """(times, xs, ys, agents, line numbers) line by line; a bad line is a DataError naming it."""
     t_col, a_col, x_col, y_col = cols
     need = max(cols) + 1
     times, xs, ys, agents, rows = [], [], [], [], []
@@ -126,28 +152,125 @@ def read_csv_tracks(
         ys.append(yv)
         agents.append(f[a_col])
         rows.append(lineno + 1)
-    if not times:
-        raise DataError(f"{path}: no data rows")
-    with np.errstate(over="ignore"):
-        points = np.stack([xs, ys], -1) * scale
-    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
-    if len(bad):
-        raise DataError(f"{path}:{rows[bad[0]]}: x, y times scale={scale:g} is not finite")
-    return _group(np.array(times), points, agents, np.array(rows), path, id_prefix)
+    return times, xs, ys, agents, rows
+
+
+def _parse_fast(text, lines, start, delimiter, cols):
+    """The same as :func:`_parse_rows` for a clean file, vectorised: numpy's C parser for
+    the numbers, the agent ids kept as text (as int64 when every id is written as a
+    canonical integer, "12" but not "012", "+12" or "12.0"; otherwise by one regular
+    expression). None when the file has blank or comment lines, quotes, carriage
+    returns, or anything the parser refuses, so that the line-numbered path reads it
+    (and names the first bad line)."""
+    if "\r" in text or '"' in text or "#" in text:
+        return None
+    offset = 0
+    for _ in range(start):  # the lines before the data: a header, leading blank lines
+        offset = text.index("\n", offset) + 1
+    body = text[offset:]
+    if not body.strip() or "\n\n" in body.rstrip("\n"):
+        return None
+    t_col, a_col, x_col, y_col = cols
+    n = len(lines) - start
+    agents = None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # e.g. "input contained no data"
+            try:
+                num = np.loadtxt(io.StringIO(body), delimiter=delimiter,
+                                 usecols=(t_col, a_col, x_col, y_col), dtype=np.float64,
+                                 ndmin=2, comments=None)
+                if len(num) == n and delimiter is not None \
+                        and _canonical_integers(body, delimiter, a_col, num[:, 1]):
+                    agents = num[:, 1].astype(np.int64)
+                num = num[:, [0, 2, 3]]
+            except ValueError:  # ids that are not numbers: read the numbers alone
+                num = np.loadtxt(io.StringIO(body), delimiter=delimiter,
+                                 usecols=(t_col, x_col, y_col), dtype=np.float64, ndmin=2,
+                                 comments=None)
+    except (ValueError, IndexError, UserWarning):
+        return None
+    if num.shape != (n, 3) or not np.isfinite(num).all():
+        return None
+    if agents is None:
+        agents = _field(delimiter, a_col).findall(body)
+        if len(agents) != n:
+            return None
+    rows = np.arange(start + 1, start + n + 1)
+    return num[:, 0], num[:, 1], num[:, 2], agents, rows
+
+
+def _field(delimiter, k: int) -> re.Pattern:
+    """A regular expression whose group is field ``k`` of each line."""
+    if delimiter is None:
+        return re.compile(r"^\s*(?:\S+\s+){" + str(k) + r"}(\S+)", re.MULTILINE)
+    d = re.escape(delimiter)
+    return re.compile(r"^(?:[^" + d + r"\n]*" + d + "){" + str(k) + r"}([^" + d + r"\n]*)",
+                      re.MULTILINE)
+
+
+def _canonical_integers(body: str, delimiter: str, k: int, values: np.ndarray) -> bool:
+    """Whether field ``k`` of every line is written as its value's canonical integer text
+    (digits, an optional leading minus, no leading zero), so that reading the ids as
+    int64 loses nothing of their text. Vectorised over the bytes of ``body``."""
+    if len(delimiter) != 1 or not ((np.abs(values) < 2**53).all()
+                                   and (values == np.round(values)).all()):
+        return False
+    raw = body.encode()
+    if len(raw) != len(body):  # not ASCII: let the regular expression read the ids
+        return False
+    b = np.frombuffer(raw, dtype=np.uint8)
+    ends = np.flatnonzero(b == 10)
+    if not len(ends) or ends[-1] != len(b) - 1:
+        ends = np.r_[ends, len(b)]
+    starts = np.r_[0, ends[:-1] + 1]
+    if len(starts) != len(values):
+        return False
+    delims = np.flatnonzero(b == ord(delimiter))
+    first = np.searchsorted(delims, starts)  # index of each line's first delimiter
+    if k:
+        if (first + k > len(delims)).any():
+            return False
+        lo = delims[np.minimum(first + k - 1, len(delims) - 1)] + 1
+    else:
+        lo = starts
+    nxt = first + k
+    hi = np.where(nxt < len(delims), delims[np.minimum(nxt, len(delims) - 1)], len(b))
+    hi = np.minimum(hi, ends)  # the field ends at the delimiter or the line's end
+    if k and (lo > ends).any():
+        return False
+    width = hi - lo
+    v = values.astype(np.int64)
+    digits = np.where(v == 0, 1, np.floor(np.log10(np.maximum(np.abs(v), 1))).astype(np.int64)
+                      + 1) + (v < 0)
+    if not np.array_equal(width, digits):
+        return False
+    # the same width as the canonical text, yet another text: only an exponent of
+    # exactly 2 ("1e2" for 100, "12e2" for 1200) can do that; reject any
+    long = width >= 3
+    return not np.isin(b[hi[long] - 2], (ord("e"), ord("E"))).any()
 
 
 def _group(times, points, agents, rows, path, id_prefix) -> list[Track]:
     # ids are text, as written: "1", "01" and "1.0" are three agents (a recording's ids
-    # may be zero-padded codes; merging them would join different people's tracks)
-    keys = [a.strip() for a in agents]
-    uniq, inv = np.unique(np.array(keys, dtype=object), return_inverse=True)
+    # may be zero-padded codes; merging them would join different people's tracks).
+    # ``agents`` is that text per row, or (a clean file's fast path) int64 ids whose
+    # text is their canonical decimal form.
+    if isinstance(agents, np.ndarray) and agents.dtype.kind == "i":
+        uniq, inv = np.unique(agents, return_inverse=True)
+        labels = [str(int(u)) for u in uniq]
+    else:
+        uniq, inv = np.unique(np.array([a.strip() for a in agents], dtype=object),
+                              return_inverse=True)
+        labels = [str(u) for u in uniq]
+    inv = inv.reshape(-1)
     order = np.lexsort((times, inv))
     inv_s, t_s = inv[order], times[order]
     dup = np.flatnonzero((np.diff(inv_s) == 0) & (np.diff(t_s) <= 0))
     if len(dup):
         a, b = order[dup[0]], order[dup[0] + 1]
         raise DataError(
-            f"{path}:{rows[b]}: agent {keys[b]!r} has two rows at time {times[b]:g} "
+            f"{path}:{rows[b]}: agent {labels[inv[b]]!r} has two rows at time {times[b]:g} "
             f"(the other on line {rows[a]})"
         )
     bounds = np.flatnonzero(np.diff(inv_s)) + 1
@@ -158,13 +281,13 @@ def _group(times, points, agents, rows, path, id_prefix) -> list[Track]:
     if len(unsorted):
         log.info(
             "%s: sorted the rows of %d agent(s) by time (first: %r)",
-            path, len(unsorted), str(uniq[unsorted[0]]),
+            path, len(unsorted), labels[unsorted[0]],
         )
     tracks = []
     for idx in np.split(order, bounds):
         tracks.append(
             Track(
-                id=f"{id_prefix}{keys[idx[0]]}",
+                id=f"{id_prefix}{labels[inv[idx[0]]]}",
                 times=times[idx],
                 points=points[idx],
                 source=f"{path}:{rows[idx[0]]}",
