@@ -353,20 +353,33 @@ def make_csv_dataset(
             p, time=time, agent=agent, x=x, y=y, delimiter=delimiter, header=header,
             scale=scale, id_prefix=prefix,
         )
-    chosen = filter_settings(scene_obj, filters, boundary_eps=boundary_eps,
-                             min_displacement=min_displacement,
-                             min_path_length=min_path_length, monotone=monotone)
-    steps = default_steps(scene_obj, crop=crop, max_gap=max_gap,
-                          avoid_obstacles=avoid_obstacles, **chosen)
-    out = build_dataset(
-        tracks, scene_obj, steps, n_steps=n_steps, time_base=time_base, dt=dt,
-        drop_empty=drop_empty, split=split, n_train=n_train, n_test=n_test,
-        test_fraction=test_fraction,
+    return dataset_from_tracks(
+        tracks, scene_obj, [str(p) for p in paths], filters=filters, crop=crop,
+        max_gap=max_gap, boundary_eps=boundary_eps, min_displacement=min_displacement,
+        min_path_length=min_path_length, monotone=monotone, avoid_obstacles=avoid_obstacles,
+        n_steps=n_steps, time_base=time_base, dt=dt, drop_empty=drop_empty, split=split,
+        n_train=n_train, n_test=n_test, test_fraction=test_fraction,
         per_class_caps=per_class_caps, min_class_train=min_class_train,
         train_fraction=train_fraction, val_fraction=val_fraction, n_val=n_val, seed=seed,
         test_seed=test_seed,
     )
-    out.info["source"] = [str(p) for p in paths]
+
+
+def dataset_from_tracks(tracks: list[Track], scene: Scene, sources: list[str], *,
+                        filters: str = "scene", crop="longest_run", max_gap=None,
+                        boundary_eps="auto", min_displacement="auto", min_path_length="auto",
+                        monotone="auto", avoid_obstacles: bool = False,
+                        **build) -> DatasetSplits:
+    """Raw tracks of a recording through a filter preset (with any given thresholds), then
+    resampled, labelled and split by :func:`~topotorch.data.filters.build_dataset`
+    (``build``: its keyword arguments)."""
+    chosen = filter_settings(scene, filters, boundary_eps=boundary_eps,
+                             min_displacement=min_displacement,
+                             min_path_length=min_path_length, monotone=monotone)
+    steps = default_steps(scene, crop=crop, max_gap=max_gap,
+                          avoid_obstacles=avoid_obstacles, **chosen)
+    out = build_dataset(tracks, scene, steps, **build)
+    out.info["source"] = sources
     out.info["filters"] = {"preset": filters, **chosen}
     return out
 

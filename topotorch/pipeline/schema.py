@@ -26,6 +26,7 @@ COMPONENTS: dict[str, dict[str, str]] = {
         "gc": "topotorch.data.gc:make_gc_dataset",
         "csv": "topotorch.data.csv:make_csv_dataset",
         "atc": "topotorch.data.atc:make_atc_dataset",
+        "eth_ucy": "topotorch.data.eth_ucy:make_eth_ucy_dataset",
         "pillars": "topotorch.data.pillars:make_pillars_dataset",
     },
     "highlevel": {
