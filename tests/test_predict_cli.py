@@ -113,6 +113,17 @@ def test_predict_writes_one_line_per_step_and_a_figure(fixed_rate_run, tracks_cs
         assert last["outside_region"] == (track.id == "agent2")
 
 
+def test_rows_past_the_models_horizon_are_reported_not_dropped_silently(
+        fixed_rate_run, tracks_csv, tmp_path, capsys):
+    out = tmp_path / "pred.jsonl"
+    assert main([f"model_path={fixed_rate_run / 'model.pt'}", f"input={tracks_csv}",
+                 f"output={out}", "dt=0.01"]) == 0
+    err = capsys.readouterr().err
+    assert f"last longer than the model's T={N_STEPS} steps of dt=0.01 s" in err
+    assert "later rows were not predicted" in err
+    assert max(r["step"] for r in read_lines(out)) == N_STEPS
+
+
 def test_a_normalized_model_replays_each_resampled_track(tracks_csv, tmp_path, capsys):
     data = make_toy_dataset(150, seed=3, n_steps=N_STEPS)
     model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2)).fit(data.train)

@@ -151,7 +151,7 @@ def run(args: dict) -> int:
         raise DataError(f"plot_track={plot_id!r}: no such track in {args['input']}")
     out_path = Path(args["output"])
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    n_lines, skipped, flagged, shown = 0, [], [], None
+    n_lines, skipped, flagged, shown, truncated = 0, [], [], None, []
     with open(out_path, "w", encoding="utf-8") as out, warnings.catch_warnings():
         warnings.simplefilter("ignore", OffSceneWarning)  # flagged per line and summarised
         for track in tracks:
@@ -159,6 +159,11 @@ def run(args: dict) -> int:
                 skipped.append(track.id)
                 continue
             preds = []
+            if not replay:
+                end = track.times[0] + online.dt * (online.n_steps_ - 1)
+                beyond = int(np.sum(track.times > end + 1e-9 * max(1.0, abs(end))))
+                if beyond:
+                    truncated.append((track.id, beyond))
             for pred, t in _stream(online, track, replay, online.n_steps_):
                 rec = _record(track.id, pred, args["top_k"])
                 if replay:
@@ -176,6 +181,16 @@ def run(args: dict) -> int:
         print(
             f"note: skipped {len(skipped)} track(s) with one point (cannot be resampled): "
             + ", ".join(skipped[:10]),
+            file=sys.stderr,
+        )
+    if truncated:
+        horizon = online.dt * (online.n_steps_ - 1)
+        print(
+            f"note: {len(truncated)} track(s) last longer than the model's T={online.n_steps_} "
+            f"steps of dt={online.dt:g} s ({horizon:g} s): predictions stop at step T, so "
+            f"{sum(n for _, n in truncated)} later rows were not predicted (first: "
+            + ", ".join(f"{i} ({n} rows)" for i, n in truncated[:5])
+            + "); split long tracks, or train a model of more steps",
             file=sys.stderr,
         )
     if flagged:
