@@ -181,6 +181,8 @@ def make_toy_dataset(
     the steps walked before the exit).
     """
     check_validation_settings(val_fraction, n_val)
+    if not 0.0 < float(test_fraction) < 1.0:
+        raise ConfigError(f"dataset.test_fraction must be in (0, 1), got {test_fraction}")
     data = _toy_paths(n, seed, n_steps, 0.2, 0.2, time_base, dt, speed)
     perm = np.random.default_rng(seed + 1).permutation(n)
     n_test = int(round(test_fraction * n))
