@@ -397,6 +397,69 @@ def _case_other_scene(tmp):
     return evaluate_on(model, baseline, test)
 
 
+def _case_scene_moved(tmp):
+    from topotorch.data.trajectories import TrajectorySet
+    from topotorch.topology.scene import Scene
+
+    data, model, baseline = toy()
+    moved = model.scene_.to_dict()
+    moved["obstacles"][0]["polygon"] = [[x, y - 3.0] for x, y in moved["obstacles"][0]["polygon"]]
+    moved["obstacles"][0].pop("reference_point", None)
+    other = Scene.from_dict(moved)
+    test = TrajectorySet(data.test.trajectories, data.test.words, other, data.test.ids)
+    return evaluate_on(model, baseline, test)
+
+
+def _case_agent_ids_text(tmp):
+    from topotorch.data.csv import read_csv_tracks
+
+    path = write_csv(tmp / "ids.csv", [(t, a, x, y) for a in ("1", "01", "1.0")
+                                       for t, x, y in ((0.0, 1.0, 1.0), (1.0, 2.0, 1.0))])
+    return read_csv_tracks(path)
+
+
+def _case_concave_obstacle(tmp):
+    from topotorch.topology import geometry as geo
+    from topotorch.topology.scene import Obstacle
+
+    u_shape = [[0, 0], [6, 0], [6, 5], [4, 5], [4, 1], [2, 1], [2, 5], [0, 5]]
+    o = Obstacle(u_shape)
+    return geo.contains(o.polygon, o.reference_point[None])[0]
+
+
+def _tiny_train(extra=()):
+    return compose_train(["name=folder", "dataset.n=120", "evaluation.n_samples=0",
+                          "evaluation.n_resamples=50", "evaluation.progress=false",
+                          "evaluation.figures=false", *extra])
+
+
+def _case_run_folder_held(tmp):
+    from topotorch.pipeline import train
+    from topotorch.pipeline.outputs import run_folder_lock
+
+    with run_folder_lock(tmp / "run"):
+        return train(_tiny_train(), output_dir=tmp / "run")
+
+
+def _case_rerun_other_config(tmp):
+    from topotorch.pipeline import train
+
+    train(_tiny_train(), output_dir=tmp / "run")
+    return train(_tiny_train(["lowlevel.n_components=2"]), output_dir=tmp / "run")
+
+
+def _case_evaluate_into_training_folder(tmp):
+    from topotorch.pipeline import evaluate, train
+
+    train(_tiny_train(), output_dir=tmp / "run")
+    before = (tmp / "run" / "metrics.json").read_text()
+    evaluate(compose_evaluate([f"run_dir={tmp / 'run'}", "evaluation.n_samples=0",
+                               "evaluation.n_resamples=50", "evaluation.progress=false",
+                               "evaluation.figures=false"]), output_dir=tmp / "run")
+    return (before == (tmp / "run" / "metrics.json").read_text()
+            and len(list((tmp / "run" / "evaluations").glob("*/metrics.json"))) == 1)
+
+
 def _case_model_missing(tmp):
     return load_model(tmp / "model.pt")
 
@@ -564,6 +627,12 @@ CASES: list[Case] = [
                                  filters="paper"),
          match=r"boundary_to_boundary removed 12 of 22 tracks .* relax it with "
                r"dataset\.boundary_eps=null"),
+    Case("csv_agent_ids_text", "agent ids 1, 01 and 1.0", "three tracks: ids are kept as text",
+         _case_agent_ids_text, check=lambda tracks: sorted(t.id for t in tracks)
+         == ["01", "1", "1.0"]),
+    Case("concave_obstacle", "a U-shaped obstacle without reference_point",
+         "a reference point well inside it (not an error about a point never given)",
+         _case_concave_obstacle, check=lambda inside: bool(inside)),
     Case("csv_huge_coordinates", "an agent at x = 1e12 m",
          "cropped away (outside the region), logged",
          lambda tmp: csv_dataset(tmp, good_rows() + [(0.5 * i, 99, 1e12 + i, 5.0)
@@ -683,6 +752,21 @@ CASES: list[Case] = [
     Case("other_scene", "model used with a scene other than its own",
          "SceneError naming both scenes and what differs", _case_other_scene, S,
          r"trained on scene toy but is used with scene box, which differs: 2 obstacles vs 1"),
+    Case("scene_moved", "model used with its scene's obstacle 1 moved by 3 m",
+         "SceneError saying what moved and by how much", _case_scene_moved, S,
+         r"which differs: obstacle 1 moved by 3 m"),
+    # run folders
+    Case("run_folder_held", "a second run into a run folder in use",
+         "ConfigError naming the folder and the holder", _case_run_folder_held, _cfg_error,
+         r"run folder .*run is in use by another run \(pid \d+\)"),
+    Case("rerun_other_config", "a rerun with another config into a completed run folder",
+         "ConfigError naming the differing keys (the old results kept)",
+         _case_rerun_other_config, _cfg_error,
+         r"holds a completed run of another config \(lowlevel.n_components: 3 -> 2\)"),
+    Case("evaluate_into_training_folder", "evaluate.py hydra.run.dir=<a training run>",
+         "written to <run>/evaluations/<time>/, the training metrics kept, logged",
+         _case_evaluate_into_training_folder, match=r"holds a training run; writing this "
+         r"evaluation to", check=lambda kept: kept is True),
     # model files
     Case("model_missing", "model path that does not exist",
          "ModelFileError naming the path", _case_model_missing, M,
