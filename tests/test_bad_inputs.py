@@ -460,6 +460,49 @@ def _case_evaluate_into_training_folder(tmp):
             and len(list((tmp / "run" / "evaluations").glob("*/metrics.json"))) == 1)
 
 
+def _saved_toy_model(tmp):
+    data, model, baseline = toy()
+    model.save(tmp / "model.pt", baselines={"naive": baseline},
+               meta={"config": {"dataset": {"time_base": "fixed_rate", "dt": 0.5}}})
+    rows = [(0.5 * i, a, 0.3 + 0.45 * i, 2.0 + a) for a in (1, 2) for i in range(20)]
+    return tmp / "model.pt", write_csv(tmp / "tracks.csv", rows)
+
+
+def _case_predict_into_input(tmp):
+    from topotorch.predict import parse_args, run
+
+    model, tracks = _saved_toy_model(tmp)
+    return run(parse_args([f"model_path={model}", f"input={tracks}", f"output={tracks}"]))
+
+
+def _case_predict_past_t(tmp):
+    import contextlib
+    import io
+
+    from topotorch.predict import parse_args, run
+
+    model, tracks = _saved_toy_model(tmp)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        run(parse_args([f"model_path={model}", f"input={tracks}",
+                        f"output={tmp / 'p.jsonl'}", "dt=0.01"]))
+    return err.getvalue()
+
+
+def _case_online_ray_direction(tmp):
+    from topotorch.topology.scene import Obstacle, Scene
+    from topotorch.topology.signature import SignatureTracker, signatures
+
+    scene = Scene(boundary=[[0, 0], [16, 0], [16, 10], [0, 10]],
+                  obstacles=[Obstacle([[3, 4], [4, 4], [4, 5], [3, 5]]),
+                             Obstacle([[6, 4.5], [7, 4.5], [7, 5.5], [6, 5.5]],
+                                      ray_direction=[1, 0])])
+    tracker = SignatureTracker(scene)
+    for p in ([8.0, 1.0], [8.0, 9.0]):
+        tracker.update(p)
+    return tracker.word, signatures(np.array([[[8.0, 1.0], [8.0, 9.0]]]), scene)[0]
+
+
 def _case_model_missing(tmp):
     return load_model(tmp / "model.pt")
 
@@ -767,6 +810,16 @@ CASES: list[Case] = [
          "written to <run>/evaluations/<time>/, the training metrics kept, logged",
          _case_evaluate_into_training_folder, match=r"holds a training run; writing this "
          r"evaluation to", check=lambda kept: kept is True),
+    Case("predict_into_input", "python -m topotorch.predict ... input=t.csv output=t.csv",
+         "ConfigError: the predictions would replace the recording", _case_predict_into_input,
+         _cfg_error, r"is the input recording"),
+    Case("predict_past_t", "predict with dt=0.01 on tracks longer than T steps of dt",
+         "every step up to T predicted; the rows after it counted and named",
+         _case_predict_past_t,
+         check=lambda err: "later rows were not predicted" in err and "T=20" in err),
+    Case("online_ray_direction", "online signature past an obstacle whose ray points right",
+         "the offline word, (-2,): one crossing kernel serves both",
+         _case_online_ray_direction, check=lambda words: words == ((-2,), (-2,))),
     # model files
     Case("model_missing", "model path that does not exist",
          "ModelFileError naming the path", _case_model_missing, M,
@@ -839,6 +892,11 @@ CASES: list[Case] = [
     Case("evaluate_other_t", "evaluate.py model_path=<a T=20 model> dataset=toy dataset.seed=7",
          "evaluated at the model's T=20 (the toy default is 50), logged",
          _case_evaluate_other_t, match=r"dataset.n_steps=50 differs from the model's T=20"),
+    Case("config_total_components_fixed",
+         "lowlevel.total_components=1 with lowlevel.allocation=fixed",
+         "a warning that it is not used with allocation=fixed",
+         _train_with("lowlevel.allocation=fixed", "lowlevel.total_components=1"),
+         match=r"total_components=1 is not used with allocation='fixed'"),
     Case("config_test_fraction_toy", "override dataset.test_fraction=0 (the toy data)",
          "ConfigError naming the key", _train_with("dataset.test_fraction=0"), _cfg_error,
          r"dataset.test_fraction must be in \(0, 1\), got 0"),
