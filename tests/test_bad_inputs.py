@@ -490,8 +490,8 @@ def _case_predict_past_t(tmp):
 
 
 def _case_online_ray_direction(tmp):
+    from topotorch.topology._signature import SignatureTracker, signatures
     from topotorch.topology.scene import Obstacle, Scene
-    from topotorch.topology.signature import SignatureTracker, signatures
 
     scene = Scene(boundary=[[0, 0], [16, 0], [16, 10], [0, 10]],
                   obstacles=[Obstacle([[3, 4], [4, 4], [4, 5], [3, 5]]),

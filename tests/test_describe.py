@@ -17,8 +17,8 @@ from topotorch.data.filters import PAPER_FILTERS, filter_settings
 from topotorch.errors import ConfigError, DataError
 from topotorch.pipeline import register, train
 from topotorch.pipeline.describe import describe
+from topotorch.topology._signature import signatures
 from topotorch.topology.scene import Scene
-from topotorch.topology.signature import signatures
 
 
 @pytest.fixture(scope="module")

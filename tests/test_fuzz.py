@@ -106,6 +106,23 @@ def test_csv_reader(text):
 
 @FUZZ
 @given(text=TEXT)
+def test_the_fast_reader_agrees_with_the_line_by_line_one(text):
+    from topotorch.data.csv import read_csv_tracks
+
+    path = _write("f.csv", text)
+
+    def read(fast):
+        try:
+            return [(t.id, t.source, t.times.tolist(), t.points.tolist())
+                    for t in read_csv_tracks(path, fast=fast)]
+        except DataError as err:
+            return ("DataError", str(err))
+
+    assert read(True) == read(False)
+
+
+@FUZZ
+@given(text=TEXT)
 def test_atc_reader(text):
     from topotorch.data.atc import read_atc_csv
 
@@ -252,7 +269,7 @@ def _valid_word(w, scene) -> bool:
 @FUZZ
 @given(trajs=st.one_of(TRAJ, RAGGED))
 def test_signatures(trajs):
-    from topotorch.topology.signature import partial_signatures, signature, signatures
+    from topotorch.topology._signature import partial_signatures, signature, signatures
 
     scene = _scene()
     with warnings.catch_warnings():

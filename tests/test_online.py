@@ -22,7 +22,7 @@ from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.gmm import ClassGMM
 from topotorch.online import OffSceneWarning, OnlinePredictor
 from topotorch.predictor import TopologyInformedPredictor
-from topotorch.topology.signature import partial_signatures, signatures
+from topotorch.topology._signature import partial_signatures, signatures
 from topotorch.topology.words import reduce
 
 TOL = 1e-8
@@ -384,7 +384,7 @@ def _mixed_direction_scene():
 
 
 def test_signature_tracker_follows_the_batch_kernel_with_mixed_ray_directions():
-    from topotorch.topology.signature import SignatureTracker
+    from topotorch.topology._signature import SignatureTracker
 
     scene = _mixed_direction_scene()
     tracker = SignatureTracker(scene)

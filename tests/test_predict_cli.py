@@ -22,7 +22,7 @@ from topotorch.online import OffSceneWarning, OnlinePredictor
 from topotorch.pipeline import register, train
 from topotorch.predict import main
 from topotorch.predictor import TopologyInformedPredictor
-from topotorch.topology.signature import partial_signatures
+from topotorch.topology._signature import partial_signatures
 from topotorch.topology.words import format_word
 
 ROOT = Path(__file__).resolve().parents[1]

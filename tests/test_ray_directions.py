@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from topotorch.errors import SceneError
+from topotorch.topology._signature import partial_signatures, signature, signatures
 from topotorch.topology.scene import Obstacle, Scene
-from topotorch.topology.signature import partial_signatures, signature, signatures
 
 from .conftest import square
 

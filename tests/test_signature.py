@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from tests.conftest import make_scene_a
 from topotorch.errors import DataError
-from topotorch.topology.signature import (
+from topotorch.topology._signature import (
     CollisionWarning,
     partial_signatures,
     signature,

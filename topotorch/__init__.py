@@ -1,6 +1,9 @@
 """topotorch: topology-informed trajectory prediction with homotopy classes."""
 
-__version__ = "0.1.0"
+from topotorch._version import __version__
+
+__all__ = ["NaivePredictor", "OnlinePredictor", "Prediction", "TopologyInformedPredictor",
+           "__version__", "load"]
 
 
 def load(path):

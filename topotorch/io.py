@@ -102,7 +102,7 @@ def decode(value: Any, where: str) -> Any:
 
 def save_file(path: str | os.PathLike, kind: str, payload: dict) -> None:
     """Write ``payload`` (plain data after :func:`encode`) atomically."""
-    from topotorch import __version__
+    from topotorch._version import __version__
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

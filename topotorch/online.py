@@ -8,8 +8,8 @@ same one ``model.posterior(Y, t)`` gives for the same prefix) and the most likel
 class. Nothing is recomputed from scratch:
 
 - the partial signature grows by the crossings of the newest segment only, found by
-  :class:`~topotorch.topology.signature.SignatureTracker` with the batch kernel of
-  :mod:`topotorch.topology.signature` (half-open test, per-obstacle ray directions,
+  :class:`~topotorch.topology._signature.SignatureTracker` with the batch kernel of
+  :mod:`topotorch.topology._signature` (half-open test, per-obstacle ray directions,
   crossings of one segment ordered along it); a stack of letters reduces it;
 - a VOMP high level follows the reduced partial through its suffix automaton, one
   table lookup per letter, with a stack of states so that a cancelling crossing pops
@@ -50,7 +50,7 @@ from matplotlib.path import Path as MplPath
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology import geometry
-from topotorch.topology.signature import SignatureTracker
+from topotorch.topology._signature import SignatureTracker
 from topotorch.topology.words import Word, reduce
 
 __all__ = ["OffSceneWarning", "OnlinePredictor", "Prediction"]

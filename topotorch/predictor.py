@@ -14,8 +14,8 @@ from topotorch.data.trajectories import TrajectorySet
 from topotorch.errors import DataError, ModelFileError, SceneError
 from topotorch.io import load_file, save_file
 from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.topology._signature import partial_signatures
 from topotorch.topology.scene import Scene
-from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word
 
 log = logging.getLogger(__name__)

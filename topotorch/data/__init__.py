@@ -1,8 +1,10 @@
 """topotorch.data: trajectory containers, the dataset factories and the splits."""
 
 from topotorch.data.atc import make_atc_dataset
-from topotorch.data.csv import make_csv_dataset
+from topotorch.data.csv import make_csv_dataset, read_csv_tracks
+from topotorch.data.eth_ucy import make_eth_ucy_dataset, read_obsmat
 from topotorch.data.gc import make_gc_dataset
+from topotorch.data.pillars import make_pillars_dataset
 from topotorch.data.splits import (
     carve_validation,
     fold_splits,
@@ -21,9 +23,13 @@ __all__ = [
     "fold_splits",
     "make_atc_dataset",
     "make_csv_dataset",
+    "make_eth_ucy_dataset",
     "make_gc_dataset",
+    "make_pillars_dataset",
     "make_toy_dataset",
     "make_toy_trajectories",
+    "read_csv_tracks",
+    "read_obsmat",
     "split_per_class",
     "split_random",
     "stratified_folds",

@@ -166,7 +166,9 @@ def _parse_fast(text, lines, start, delimiter, cols):
         return None
     offset = 0
     for _ in range(start):  # the lines before the data: a header, leading blank lines
-        offset = text.index("\n", offset) + 1
+        offset = text.find("\n", offset) + 1
+        if offset == 0:  # no line after the header: nothing for the fast path
+            return None
     body = text[offset:]
     if not body.strip() or "\n\n" in body.rstrip("\n"):
         return None

@@ -27,8 +27,8 @@ from topotorch.data.splits import (
 )
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError, DataError, SceneError
+from topotorch.topology._signature import signatures
 from topotorch.topology.scene import Scene
-from topotorch.topology.signature import signatures
 
 __all__ = [
     "FILTER_PRESETS",

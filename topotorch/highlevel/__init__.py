@@ -1,6 +1,5 @@
 """High-level predictors: distributions over h-signatures and P(h | partial signature)."""
 
-from topotorch.errors import ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.highlevel.ngram import NGram
 from topotorch.highlevel.vomp import VOMP, PredictionSuffixTree, SuffixAutomaton
@@ -9,7 +8,6 @@ __all__ = [
     "VOMP",
     "AutoregressiveSignatureModel",
     "HighLevelPredictor",
-    "ModelFileError",
     "NGram",
     "PredictionSuffixTree",
     "SuffixAutomaton",

@@ -14,6 +14,7 @@ in ``n_fallbacks_``.
 
 from __future__ import annotations
 
+import importlib
 import io
 import json
 import math
@@ -113,6 +114,14 @@ def _word_list(obj: Any, where: str) -> list[Word]:
     return out
 
 
+# where the library's predictors live, for model files that do not record their module
+_LIBRARY_MODULES = {
+    "VOMP": "topotorch.highlevel.vomp",
+    "NGram": "topotorch.highlevel.ngram",
+    "AutoregressiveSignatureModel": "topotorch.highlevel.autoregressive",
+}
+
+
 class HighLevelPredictor(BaseEstimator, ABC):
     """Distribution over full words h and the conditional P(h | p) given a partial p.
 
@@ -131,6 +140,8 @@ class HighLevelPredictor(BaseEstimator, ABC):
     ``n_fallbacks_`` (running count of ``predict_proba`` rows that fell back).
     """
 
+    # class name -> class, filled as each defining module is imported (no import of a
+    # subclass module from here: the file records the module, loaded on demand)
     _registry: ClassVar[dict[str, type[HighLevelPredictor]]] = {}
     _file_kind: ClassVar[str] = "json"  # or "torch" for models with tensors
     # True for models that choose something (e.g. an early-stopping epoch) on validation
@@ -445,6 +456,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
             "class": type(self).__name__,
+            "module": type(self).__module__,
             "params": {k: v.item() if isinstance(v, np.generic) else v
                        for k, v in self.get_params(deep=False).items()},
             "alphabet": list(self.alphabet_),
@@ -469,8 +481,16 @@ class HighLevelPredictor(BaseEstimator, ABC):
         _check_keys(d, ["class", "params", "alphabet", "candidates", "length_counts", "fitted"],
                     where)
         name = d["class"]
-        if name == "AutoregressiveSignatureModel":
-            import topotorch.highlevel.autoregressive  # noqa: F401  (registers it; lazy: Lightning)
+        if isinstance(name, str) and name not in HighLevelPredictor._registry:
+            # the defining module registers the class when imported; files written before
+            # the module was recorded name one of the library's own
+            module = d.get("module") or _LIBRARY_MODULES.get(name)
+            if isinstance(module, str) and module.startswith("topotorch.highlevel."):
+                try:
+                    importlib.import_module(module)
+                except ImportError as err:
+                    raise ModelFileError(f"{where}: cannot import {module} for {name}: "
+                                         f"{err}") from None
         target = HighLevelPredictor._registry.get(name) if isinstance(name, str) else None
         if target is None or name == "HighLevelPredictor":
             raise ModelFileError(f"{where}: unknown predictor class {name!r}")

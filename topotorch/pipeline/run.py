@@ -35,7 +35,7 @@ from topotorch.pipeline.outputs import (
     write_text,
 )
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
-from topotorch.topology.signature import partial_signatures
+from topotorch.topology._signature import partial_signatures
 
 log = logging.getLogger("topotorch")
 

@@ -1,0 +1,104 @@
+"""The house rules that code review keeps forgetting: no import cycles, public faces."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "topotorch"
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the topotorch modules it imports anywhere (top level or in a function)."""
+    mods = {}
+    for p in PACKAGE.rglob("*.py"):
+        name = ".".join(p.relative_to(PACKAGE.parent).with_suffix("").parts)
+        mods[name.removesuffix(".__init__")] = p
+
+    def resolve(name: str) -> str | None:
+        while name and name not in mods:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph = {m: set() for m in mods}
+    for m, p in mods.items():
+        pkg = m if p.name == "__init__.py" else m.rpartition(".")[0]
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parts = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                    base = ".".join([*parts, base] if base else parts)
+                # "from package import submodule" imports the submodule; any other
+                # name comes from the module itself
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base
+                           for a in node.names]
+            else:
+                continue
+            for t in targets:
+                if t.startswith("topotorch"):
+                    r = resolve(t)
+                    if r and r != m:
+                        graph[m].add(r)
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_package_has_no_import_cycle():
+    graph = import_graph()
+    assert "topotorch.highlevel.autoregressive" in graph["topotorch.highlevel"]  # it sees lazy ones
+    assert cycles(graph) == []
+    # the detector finds one when there is one
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == [["a", "b", "c"]]
+
+
+def test_a_saved_gru_loads_in_a_fresh_process_without_importing_it_first(tmp_path):
+    from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
+
+    model = AutoregressiveSignatureModel(max_epochs=1, enable_progress_bar=False)
+    model.fit([(1,), (1, 2), ()] * 10, alphabet=(1, 2, -1, -2))
+    model.save(tmp_path / "gru.pt")
+    code = ("import sys\n"
+            "from topotorch.highlevel.base import HighLevelPredictor\n"
+            "assert 'topotorch.highlevel.autoregressive' not in sys.modules\n"
+            f"m = HighLevelPredictor.load({str(tmp_path / 'gru.pt')!r})\n"
+            "print(type(m).__name__, m.predict_proba([()]).shape)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=PACKAGE.parent, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["AutoregressiveSignatureModel", "(1,", "3)"]
