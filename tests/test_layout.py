@@ -102,3 +102,27 @@ def test_a_saved_gru_loads_in_a_fresh_process_without_importing_it_first(tmp_pat
                          cwd=PACKAGE.parent, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["AutoregressiveSignatureModel", "(1,", "3)"]
+
+
+def test_every_estimator_clones_with_scikit_learn():
+    import numpy as np
+    from sklearn.base import clone
+    from sklearn.exceptions import NotFittedError
+
+    from topotorch.data.toy import make_toy_dataset
+    from topotorch.highlevel import VOMP, NGram
+    from topotorch.lowlevel.baselines import ConstantVelocity
+    from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
+    from topotorch.lowlevel.mdn import ClassConditionedMDN
+
+    for est in (ClassGMM(n_components=2, basis="auto"), NaiveGMM(covariance="auto"),
+                ConstantVelocity(), ClassConditionedMDN(max_epochs=3), VOMP(epsilon=0.01),
+                NGram()):
+        twin = clone(est)
+        assert type(twin) is type(est) and twin.get_params() == est.get_params()
+    data = make_toy_dataset(120, seed=0, n_steps=20)
+    fitted = ClassGMM(n_components=2).fit(data.train.trajectories, data.train.words)
+    twin = clone(fitted).set_params(n_components=1)
+    assert twin.n_components == 1 and not hasattr(twin, "means_")
+    with np.testing.assert_raises(NotFittedError):
+        twin.score_samples(data.test.trajectories)

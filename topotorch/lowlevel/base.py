@@ -14,6 +14,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
+from sklearn.base import BaseEstimator
 
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.mixture import TrajectoryMixture
@@ -22,8 +23,10 @@ from topotorch.topology.words import Word, reduce
 log = logging.getLogger(__name__)
 
 
-class LowLevelExpert(ABC):
-    """scikit-learn style: hyperparameters in ``__init__``, learned attributes end in ``_``.
+class LowLevelExpert(BaseEstimator, ABC):
+    """scikit-learn style: hyperparameters in ``__init__``, learned attributes end in ``_``;
+    a :class:`~sklearn.base.BaseEstimator`, so ``get_params``, ``set_params`` and
+    ``sklearn.base.clone`` work on every expert.
 
     Learned attributes every expert provides after :meth:`fit`:
 
