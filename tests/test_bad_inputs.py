@@ -469,7 +469,7 @@ def _saved_toy_model(tmp):
 
 
 def _case_predict_into_input(tmp):
-    from topotorch.predict import parse_args, run
+    from topotorch.cli.predict import parse_args, run
 
     model, tracks = _saved_toy_model(tmp)
     return run(parse_args([f"model_path={model}", f"input={tracks}", f"output={tracks}"]))
@@ -479,7 +479,7 @@ def _case_predict_past_t(tmp):
     import contextlib
     import io
 
-    from topotorch.predict import parse_args, run
+    from topotorch.cli.predict import parse_args, run
 
     model, tracks = _saved_toy_model(tmp)
     err = io.StringIO()
@@ -810,7 +810,7 @@ CASES: list[Case] = [
          "written to <run>/evaluations/<time>/, the training metrics kept, logged",
          _case_evaluate_into_training_folder, match=r"holds a training run; writing this "
          r"evaluation to", check=lambda kept: kept is True),
-    Case("predict_into_input", "python -m topotorch.predict ... input=t.csv output=t.csv",
+    Case("predict_into_input", "python -m topotorch.cli.predict ... input=t.csv output=t.csv",
          "ConfigError: the predictions would replace the recording", _case_predict_into_input,
          _cfg_error, r"is the input recording"),
     Case("predict_past_t", "predict with dt=0.01 on tracks longer than T steps of dt",

@@ -1,4 +1,4 @@
-"""``python -m topotorch.predict``: per-step JSON lines from a model file and a CSV."""
+"""``python -m topotorch.cli.predict``: per-step JSON lines from a model file and a CSV."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 import topotorch
+from topotorch.cli.predict import main
 from topotorch.data.csv import read_csv_tracks
 from topotorch.data.filters import resample_fixed_rate, resample_normalized
 from topotorch.data.toy import make_toy_dataset
@@ -20,7 +21,6 @@ from topotorch.highlevel.vomp import VOMP
 from topotorch.lowlevel.gmm import ClassGMM
 from topotorch.online import OffSceneWarning, OnlinePredictor
 from topotorch.pipeline import register, train
-from topotorch.predict import main
 from topotorch.predictor import TopologyInformedPredictor
 from topotorch.topology._signature import partial_signatures
 from topotorch.topology.words import format_word
@@ -185,8 +185,14 @@ def test_bad_files_are_one_line_errors(fixed_rate_run, tmp_path, capsys):
 
 def test_module_entry_point_exits_non_zero_with_the_message():
     proc = subprocess.run(
-        [sys.executable, "-m", "topotorch.predict", "input=a.csv"],
+        [sys.executable, "-m", "topotorch.cli.predict", "input=a.csv"],
         capture_output=True, text=True, cwd=ROOT, timeout=120,
     )
     assert proc.returncode == 2
     assert proc.stderr.startswith("error: missing argument(s) model_path, output")
+
+
+def test_help_prints_the_usage(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert "python -m topotorch.cli.predict model_path=<model file>" in out and "dt=<s>" in out

@@ -1,6 +1,6 @@
 """Run the online predictor over every track of a CSV and write per-step predictions.
 
-    python -m topotorch.predict model_path=<model file> input=<csv> output=<jsonl> \\
+    python -m topotorch.cli.predict model_path=<model file> input=<csv> output=<jsonl> \\
         [plot=<png>] [top_k=3] [dt=<s>] [plot_track=<id>] [scale=1.0]
 
 ``input`` has rows (time s, agent id, x, y) in any order, with or without a header
@@ -43,7 +43,7 @@ from topotorch.topology.words import format_word
 REQUIRED = ("model_path", "input", "output")
 OPTIONAL = {"plot": None, "top_k": "3", "dt": None, "plot_track": None, "scale": "1.0"}
 USAGE = (
-    "usage: python -m topotorch.predict model_path=<file> input=<csv> output=<jsonl> "
+    "usage: python -m topotorch.cli.predict model_path=<file> input=<csv> output=<jsonl> "
     "[plot=<png>] [top_k=3] [dt=<s>] [plot_track=<id>] [scale=1.0]"
 )
 
@@ -241,6 +241,9 @@ def plot_track(scene, track, preds, path, candidates, max_classes: int = 6) -> N
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__.strip())
+        return 0
     try:
         run(parse_args(argv))
     except (TopotorchError, OSError, ValueError) as err:
