@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 from sklearn.base import clone
+from sklearn.exceptions import NotFittedError
 
 from topotorch.errors import ModelFileError
 from topotorch.highlevel import VOMP, AutoregressiveSignatureModel, HighLevelPredictor, NGram
@@ -139,7 +140,7 @@ def test_alphabet_is_inferred(make):
 
 
 def test_unfitted_predictor_says_so(make):
-    with pytest.raises(RuntimeError, match="not fitted"):
+    with pytest.raises(NotFittedError, match="not fitted"):
         make().predict_proba([()])
 
 

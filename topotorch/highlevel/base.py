@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from sklearn.exceptions import NotFittedError
 
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.topology.words import Word, reduce
@@ -331,7 +332,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
     # ------------------------------------------------------------------ helpers
     def _check_fitted(self) -> None:
         if not hasattr(self, "candidates_"):
-            raise RuntimeError(f"this {type(self).__name__} is not fitted yet: call fit first")
+            raise NotFittedError(f"this {type(self).__name__} is not fitted yet: call fit first")
 
     def _validated(self, obj: Any, what: str) -> Word:
         w = _as_word(obj, what)
