@@ -2,13 +2,13 @@ import numpy as np
 import pytest
 from matplotlib.path import Path
 
+from topotorch.cli.discover import main
 from topotorch.data.toy import make_toy_dataset
 from topotorch.topology import geometry as geo
 from topotorch.topology.discover import (
     choose_ray_direction,
     discover_obstacles,
     discover_region,
-    main,
     mask_outline,
     occupancy_grid,
     simplify_polygon,
@@ -99,4 +99,4 @@ def test_cli_on_toy(tmp_path):
     assert main(["toy", "--n-toy", "300", "--out", str(out), "--min-area", "0.5"]) == 0
     scene = Scene.from_yaml(out)
     assert scene.n_obstacles == 2
-    assert out.read_text().startswith("# made by: python -m topotorch.topology.discover toy")
+    assert out.read_text().startswith("# made by: python -m topotorch.cli.discover toy")

@@ -7,15 +7,12 @@ inside the region that no path of free cells joins to the outside. People keep a
 clearance from obstacles, so a hole is eroded by ``clearance`` before it becomes a
 polygon.
 
-CLI: ``python -m topotorch.topology.discover gc --root DIR --out scene.yaml --plot
-scene.png`` (or ``toy``, or a CSV path with ``--format csv|atc``).
+The command is :mod:`topotorch.cli.discover` (``python -m topotorch.cli.discover``).
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
-import sys
 from collections.abc import Sequence
 
 import numpy as np
@@ -400,107 +397,3 @@ def discover_scene(
     obstacles = [Obstacle(np.round(p, 3), name=f"hole{k}") for k, p in enumerate(kept, 1)]
     ray = choose_ray_direction(obstacles, region, preferred_ray) if obstacles else preferred_ray
     return Scene(boundary=np.round(region, 3), obstacles=obstacles, ray_direction=ray, name=name)
-
-
-# --- CLI -----------------------------------------------------------------------------
-
-
-def _load_trajectories(args) -> list[np.ndarray]:
-    if args.dataset == "gc":
-        if not args.root:
-            raise SystemExit("discover gc: --root (the Grand Central dataset folder) is required")
-        from topotorch.data.gc import read_gc_annotations
-
-        return [t.points for t in read_gc_annotations(args.root)]
-    if args.dataset == "toy":
-        from topotorch.data.toy import make_toy_trajectories
-
-        return list(make_toy_trajectories(args.n_toy, seed=args.seed).trajectories)
-    if args.format == "atc":
-        from topotorch.data.atc import read_atc_csv
-
-        return [t.points for t in read_atc_csv(args.dataset)]
-    from topotorch.data.csv import read_csv_tracks
-
-    return [t.points for t in read_csv_tracks(args.dataset)]
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Discover a scene from a dataset and write it as YAML (and a figure)."""
-    p = argparse.ArgumentParser(prog="python -m topotorch.topology.discover",
-                                description=main.__doc__)
-    p.add_argument("dataset", help="'gc', 'toy', or a CSV file path")
-    p.add_argument("--root", help="dataset folder (for gc)")
-    p.add_argument("--format", choices=["csv", "atc"], default="csv",
-                   help="format of a CSV path")
-    p.add_argument("--out", required=True, help="scene YAML to write")
-    p.add_argument("--plot", help="PNG figure of the occupancy and the scene")
-    p.add_argument("--cell", type=float, default=0.25, help="obstacle grid cell (m)")
-    p.add_argument("--region-cell", type=float, default=None,
-                   help="region grid cell (m), default twice --cell")
-    p.add_argument("--min-area", type=float, default=1.0, help="smallest obstacle (m^2)")
-    p.add_argument("--min-count", type=int, default=1,
-                   help="trajectories through a cell for it to count as walked")
-    p.add_argument("--region-min-count", type=int, default=None)
-    p.add_argument("--clearance", type=float, default=0.3,
-                   help="distance people keep from an obstacle (m)")
-    p.add_argument("--closing", type=float, default=1.0, help="region gaps to close (m)")
-    p.add_argument("--shape", choices=["hull", "outline"], default="hull")
-    p.add_argument("--ray", type=float, nargs=2, default=(0.0, 1.0),
-                   help="preferred ray direction")
-    p.add_argument("--name", default=None)
-    p.add_argument("--n-toy", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
-    args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    trajs = _load_trajectories(args)
-    scene = discover_scene(
-        trajs, cell=args.cell, min_area=args.min_area, min_count=args.min_count,
-        clearance=args.clearance, region_cell=args.region_cell,
-        region_min_count=args.region_min_count, closing=args.closing, shape=args.shape,
-        preferred_ray=args.ray, name=args.name if args.name is not None else args.dataset,
-    )
-    scene.to_yaml(args.out)
-    # record how the file was made, without the machine's data path
-    given = list(argv if argv is not None else sys.argv[1:])
-    shown = []
-    for a in given:
-        if shown and shown[-1] == "--plot":
-            shown.pop()  # a figure path says nothing about the scene
-            continue
-        shown.append("<root>" if a == args.root else a)
-    header = "# made by: python -m topotorch.topology.discover " + " ".join(shown) + "\n"
-    with open(args.out) as fh:
-        body = fh.read()
-    with open(args.out, "w") as fh:
-        fh.write(header + body)
-    print(f"wrote {args.out}: region of {len(scene.boundary)} vertices, "
-          f"{abs(geo.signed_area(scene.boundary)):.0f} m^2; {scene.n_obstacles} obstacles")
-    for k, o in enumerate(scene.obstacles, 1):
-        lo, hi = o.polygon.min(0), o.polygon.max(0)
-        print(f"  obstacle {k}: centre {np.round(o.reference_point, 2).tolist()}, "
-              f"box {np.round(lo, 2).tolist()}-{np.round(hi, 2).tolist()}, "
-              f"area {abs(geo.signed_area(o.polygon)):.1f} m^2")
-    print(f"  ray direction {np.round(scene.ray_direction, 4).tolist()}")
-    if args.plot:
-        _plot(trajs, scene, args.plot, args.cell)
-        print(f"wrote {args.plot}")
-    return 0
-
-
-def _plot(trajs, scene: Scene, path: str, cell: float) -> None:
-    from topotorch.plots import plot_scene, plt
-
-    grid = occupancy_grid(trajs, cell)
-    fig, ax = plt.subplots(figsize=(8, 8))
-    ny, nx = grid.shape
-    ext = [grid.origin[0], grid.origin[0] + nx * cell, grid.origin[1], grid.origin[1] + ny * cell]
-    ax.imshow(np.log1p(grid.counts), origin="lower", extent=ext, cmap="Greys", alpha=0.8)
-    plot_scene(scene, ax=ax)
-    ax.set_title(f"{scene.name}: {scene.n_obstacles} obstacles (occupancy, log scale)")
-    fig.savefig(path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
