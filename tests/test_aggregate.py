@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import yaml
 
-from topotorch.aggregate import aggregate, load_runs, main, nearest_half_label, summarise
+from topotorch.aggregate import aggregate, load_runs, nearest_half_label, summarise
+from topotorch.cli.aggregate import main
 from topotorch.errors import DataError
 from topotorch.pipeline.outputs import RunStatus
 

@@ -1,4 +1,4 @@
-"""Summarise a sweep folder: ``python -m topotorch.aggregate <sweep dir> [--at LABEL]``.
+"""Summarise a sweep folder: ``python -m topotorch.cli.aggregate <sweep dir> [--at LABEL]``.
 
 Every finished run (``status.json`` says ``completed``) with a ``metrics.json``
 is read; runs are grouped into *combinations* by their Hydra overrides
@@ -27,7 +27,6 @@ Writes, atomically, into the sweep folder:
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
@@ -50,7 +49,6 @@ __all__ = [
     "aggregate",
     "combination_name",
     "load_runs",
-    "main",
     "nearest_half_label",
     "render_markdown",
     "summarise",
@@ -542,23 +540,3 @@ def aggregate(sweep_dir: str | Path, at: str | None = None, figure: bool = True)
         if baselines:
             write_learning_curve(sweep_dir, cells, baselines[0], figure=figure)
     return run_rows
-
-
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description="Summarise a topotorch sweep folder.")
-    parser.add_argument("sweep_dir")
-    parser.add_argument("--at", default=None,
-                        help="horizon label of the table, e.g. 50%% or t=8 (default: the "
-                             "label nearest 50%% of T)")
-    parser.add_argument("--no-figure", action="store_true", help="skip results.png")
-    args = parser.parse_args(argv)
-    try:
-        rows = aggregate(args.sweep_dir, at=args.at, figure=not args.no_figure)
-    except DataError as err:
-        raise SystemExit(f"error: {err}") from None
-    print((Path(args.sweep_dir) / "results.md").read_text())
-    print(f"{len(rows)} runs")
-
-
-if __name__ == "__main__":
-    main()

@@ -1,4 +1,4 @@
-"""The learning curve of a sweep over the training size: ``python -m topotorch.aggregate``.
+"""The learning curve of a sweep over the training size: ``python -m topotorch.cli.aggregate``.
 
 A sweep whose runs differ in ``dataset.n_train`` (``experiment=gc_learning_curve``,
 ``experiment=pillars_learning_curve``) is summarised per *recipe* (the combination

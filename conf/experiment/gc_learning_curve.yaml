@@ -2,7 +2,7 @@
 # The learning curve on Grand Central: how the topology-informed model's paired
 # improvement over the naive GMM changes with the number of training tracks.
 #   python train.py -m experiment=gc_learning_curve
-#   python -m topotorch.aggregate multirun/gc_learning_curve   # learning_curve.md/.csv/.png
+#   python -m topotorch.cli.aggregate multirun/gc_learning_curve   # learning_curve.md/.csv/.png
 # Every run scores the same 1,000 test tracks (test_seed fixes them, drawn first); the
 # seed draws the training tracks (10% of them carved out for validation) and seeds the
 # fits. Two recipes: the paper's low level pinned (conf/recipe/paper.yaml) and the

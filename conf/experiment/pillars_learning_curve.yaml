@@ -3,7 +3,7 @@
 # classes, sides drawn from a Markov chain), as experiment=gc_learning_curve does it on
 # Grand Central.
 #   python train.py -m experiment=pillars_learning_curve
-#   python -m topotorch.aggregate multirun/pillars_learning_curve
+#   python -m topotorch.cli.aggregate multirun/pillars_learning_curve
 # One hall of 3,500 walkers (data_seed) and one test set of 1,000 of them (test_seed) for
 # every run; the seed draws the training tracks (10% of them for validation) and seeds
 # the fits. 7 sizes x 5 seeds x 2 recipes = 70 runs.
