@@ -126,3 +126,17 @@ def test_every_estimator_clones_with_scikit_learn():
     assert twin.n_components == 1 and not hasattr(twin, "means_")
     with np.testing.assert_raises(NotFittedError):
         twin.score_samples(data.test.trajectories)
+
+
+def test_library_modules_carry_no_command_line():
+    # every command lives in topotorch/cli/; topotorch/describe.py only forwards
+    # ``python -m topotorch.describe`` there
+    offenders = []
+    for p in PACKAGE.rglob("*.py"):
+        rel = p.relative_to(PACKAGE).as_posix()
+        if rel.startswith("cli/") or rel == "describe.py":
+            continue
+        text = p.read_text()
+        if "__main__" in text or "import argparse" in text:
+            offenders.append(rel)
+    assert offenders == []

@@ -34,7 +34,7 @@ def test_same_seed_same_data_and_split():
 
 
 def test_demo_writes_a_png(tmp_path, capsys):
-    from topotorch.data.toy import main
+    from topotorch.cli.toy import main
 
     out = tmp_path / "toy.png"
     main(["--n", "30", "--out", str(out)])

@@ -18,7 +18,6 @@ would be cut at the horizon, and its word is that of the part kept.
 
 from __future__ import annotations
 
-import argparse
 import logging
 
 import numpy as np
@@ -196,22 +195,3 @@ def make_toy_dataset(
     if time_base == "fixed_rate":
         info["dt"], info["speed"] = dt, speed
     return DatasetSplits(train=train, val=val, test=test, info=info)
-
-
-def main(argv=None) -> None:
-    """Demo: ``python -m topotorch.data.toy --out toy.png`` draws the scene and data."""
-    parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("--n", type=int, default=300)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="toy.png")
-    args = parser.parse_args(argv)
-    from topotorch.plots import plot_dataset
-
-    data = make_toy_trajectories(args.n, seed=args.seed)
-    plot_dataset(data, path=args.out, title=f"toy dataset: {args.n} trajectories")
-    counts = data.class_counts()
-    print(f"wrote {args.out}; classes: " + ", ".join(f"{w}: {c}" for w, c in counts.items()))
-
-
-if __name__ == "__main__":
-    main()

@@ -1,0 +1,29 @@
+"""Draw the toy scene and a seeded toy dataset (coloured by class) to a PNG.
+
+    python -m topotorch.cli.toy [--n 300] [--seed 0] [--out toy.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from topotorch.data.toy import make_toy_trajectories
+
+
+def main(argv=None) -> None:
+    """Draw the toy scene and its trajectories, coloured by class."""
+    parser = argparse.ArgumentParser(prog="python -m topotorch.cli.toy", description=main.__doc__)
+    parser.add_argument("--n", type=int, default=300, help="trajectories to draw")
+    parser.add_argument("--seed", type=int, default=0, help="the toy data's seed")
+    parser.add_argument("--out", default="toy.png", help="the PNG to write")
+    args = parser.parse_args(argv)
+    from topotorch.plots import plot_dataset
+
+    data = make_toy_trajectories(args.n, seed=args.seed)
+    plot_dataset(data, path=args.out, title=f"toy dataset: {args.n} trajectories")
+    counts = data.class_counts()
+    print(f"wrote {args.out}; classes: " + ", ".join(f"{w}: {c}" for w, c in counts.items()))
+
+
+if __name__ == "__main__":
+    main()
