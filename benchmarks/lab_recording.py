@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.small_recording import paired_vs_naive
+
 ROOT = Path(__file__).resolve().parents[1]
 
 ROOM = (12.0, 9.0)
@@ -136,13 +138,7 @@ def main(argv=None) -> None:
         _, train_s = _run([sys.executable, "train.py", *dataset, f"hydra.run.dir={run}"])
         report = json.loads((folder / "describe" / "describe.json").read_text())
         metrics = json.loads((run / "metrics.json").read_text())
-        imp = {}
-        for metric in ("ade", "amd"):
-            for label, p in metrics["paired"]["naive"][metric].items():
-                if label in ("25%", "50%", "75%"):
-                    imp[f"{metric}_{label}"] = (
-                        f"{100 * p['improvement']:+.1f}% "
-                        f"[{100 * p['ci'][0]:+.0f}, {100 * p['ci'][1]:+.0f}]")
+        imp = paired_vs_naive(metrics)
         print(json.dumps({
             "benchmark": "lab_recording", "n_tracks": args.n_tracks,
             "kept": report["n_tracks"], "n_classes": report["n_classes"],

@@ -42,6 +42,18 @@ def write_recording(folder: Path, n_tracks: int, seed: int) -> tuple[list[str], 
             f"dataset.scene={folder / 'scene.yaml'}"], counts
 
 
+def paired_vs_naive(metrics: dict) -> dict[str, str]:
+    """Ours' paired ADE / AMD improvement over the naive GMM at 25 / 50 / 75% of T from a
+    run's metrics.json, as ``{"ade_25%": "+12.3% [+4, +20]", ...}``."""
+    out = {}
+    for metric in ("ade", "amd"):
+        for label, p in metrics["paired"]["naive"][metric].items():
+            if label in ("25%", "50%", "75%"):
+                out[f"{metric}_{label}"] = (f"{100 * p['improvement']:+.1f}% "
+                                            f"[{100 * p['ci'][0]:+.0f}, {100 * p['ci'][1]:+.0f}]")
+    return out
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-tracks", type=int, default=70)
@@ -64,13 +76,7 @@ def main(argv=None) -> None:
         skipped = [line for line in proc.stderr.splitlines()
                    if "skipped" in line or "skipping" in line]
         fallback = metrics.get("signature", {}).get("fallback_rate", {})
-        imp = {}
-        for metric in ("ade", "amd"):
-            for label, p in metrics["paired"]["naive"][metric].items():
-                if label in ("25%", "50%", "75%"):
-                    imp[f"{metric}_{label}"] = (
-                        f"{100 * p['improvement']:+.1f}% "
-                        f"[{100 * p['ci'][0]:+.0f}, {100 * p['ci'][1]:+.0f}]")
+        imp = paired_vs_naive(metrics)
         out = {"benchmark": "small_recording", "n_tracks": args.n_tracks,
                "n_classes": len(counts), "class_sizes": dict(counts.most_common()),
                "tracks_tested": metrics["splits"]["test"],

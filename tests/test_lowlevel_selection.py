@@ -15,7 +15,6 @@ from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 from topotorch.lowlevel.selection import (
     best_structure,
     choose_setting,
-    estimator_params,
     holdout_split,
 )
 from topotorch.pipeline import train
@@ -121,7 +120,7 @@ def test_matching_passes_the_auto_settings_on(toy):
     naive = NaiveGMM.matching(ours)
     assert (naive.covariance, naive.basis, naive.n_basis) == ("auto", "auto", "auto")
     assert naive.n_components == ours.n_components_
-    assert estimator_params(naive)["basis_candidates"] == ours.basis_candidates
+    assert naive.get_params()["basis_candidates"] == ours.basis_candidates
 
 
 @pytest.mark.parametrize("params, key", [

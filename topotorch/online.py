@@ -51,7 +51,7 @@ from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology import geometry
 from topotorch.topology._signature import SignatureTracker
-from topotorch.topology.words import Word, reduce
+from topotorch.topology.words import Word, push_reduced, reduce
 
 __all__ = ["OffSceneWarning", "OnlinePredictor", "Prediction"]
 
@@ -131,13 +131,11 @@ class _WordTracker:
         self.word: Word = ()
 
     def push(self, letter: int) -> None:
-        if self.letters and self.letters[-1] == -letter:
-            self.letters.pop()
-            if self.automaton:
+        cancelled = push_reduced(self.letters, letter)
+        if self.automaton:
+            if cancelled:
                 self.states.pop()
-        else:
-            self.letters.append(letter)
-            if self.automaton:
+            else:
                 self.states.append(self.highlevel.advance(self.states[-1], letter))
         self.word = tuple(self.letters)
 

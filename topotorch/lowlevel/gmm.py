@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from scipy.linalg import cholesky, solve_triangular
+from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
@@ -69,7 +70,6 @@ from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.lowlevel.selection import (
     best_structure,
     choose_setting,
-    estimator_params,
     holdout_split,
     structure_scores,
 )
@@ -618,14 +618,14 @@ def _fit_over_bases(est, X, fit_kwargs: dict, score, n_val: int) -> None:
     best validation ``score`` (a callable of the fitted copy), and take on its
     fitted state. Records ``basis_``, ``n_basis_`` (None for ``"none"``),
     ``basis_scores_`` (label -> score) and ``basis_source_``."""
-    params = estimator_params(est)
+    params = est.get_params(deep=False)
     spare = est.n_basis if est.n_basis != "auto" else 10  # unused by "none"
     settings = [(_basis_label(b, nb), {"basis": b, "n_basis": spare if nb is None else nb})
                 for b, nb in basis_candidates(est.basis, est.n_basis, X.shape[1],
                                               est.basis_candidates)]
 
     def fit(setting):
-        return type(est)(**{**params, **setting}).fit(X, **fit_kwargs)
+        return clone(est).set_params(**setting).fit(X, **fit_kwargs)
 
     model, label, scores, source = choose_setting(type(est).__name__, "trajectory basis",
                                                   settings, fit, score, n_val)

@@ -18,7 +18,6 @@ the baseline choose by one procedure.
 
 from __future__ import annotations
 
-import inspect
 import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -30,18 +29,11 @@ from topotorch.lowlevel.covariance import ComponentParams, mixture_log_likelihoo
 __all__ = [
     "best_structure",
     "choose_setting",
-    "estimator_params",
     "holdout_split",
     "structure_scores",
 ]
 
 log = logging.getLogger(__name__)
-
-
-def estimator_params(estimator) -> dict:
-    """The constructor arguments of ``estimator`` as set (scikit-learn's convention)."""
-    names = [p for p in inspect.signature(type(estimator).__init__).parameters if p != "self"]
-    return {p: getattr(estimator, p) for p in names}
 
 
 def structure_scores(

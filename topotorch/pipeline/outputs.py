@@ -60,24 +60,22 @@ class RunStatus:
     def __init__(self, run_dir: str | os.PathLike):
         self.path = Path(run_dir) / STATUS_FILE
         self.started = time.time()
+        self.kind: str | None = None  # "train" or "evaluate", once started
 
     def _write(self, status: str, **extra) -> None:
+        kind = {"kind": self.kind} if self.kind else {}
         write_json(self.path, {"status": status, "started": self.started,
-                               "updated": time.time(), **extra})
+                               "updated": time.time(), **kind, **extra})
 
     def start(self, kind: str | None = None) -> None:
         self.kind = kind
-        self._write("running", pid=os.getpid(), **({"kind": kind} if kind else {}))
-
-    def _write_kind(self, status: str, **extra) -> None:
-        kind = getattr(self, "kind", None)
-        self._write(status, **({"kind": kind} if kind else {}), **extra)
+        self._write("running", pid=os.getpid())
 
     def finish(self, **extra) -> None:
-        self._write_kind("completed", wall_s=round(time.time() - self.started, 2), **extra)
+        self._write("completed", wall_s=round(time.time() - self.started, 2), **extra)
 
     def fail(self, error: str) -> None:
-        self._write_kind("failed", error=error)
+        self._write("failed", error=error)
 
 
 def read_status(run_dir: str | os.PathLike) -> dict:

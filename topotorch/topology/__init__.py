@@ -22,6 +22,7 @@ from topotorch.topology.words import (
     inverse,
     is_prefix,
     parse_word,
+    push_reduced,
     reduce,
 )
 
@@ -39,6 +40,7 @@ __all__ = [
     "is_prefix",
     "parse_word",
     "partial_signatures",
+    "push_reduced",
     "reduce",
     "signature",
     "signatures",

@@ -19,7 +19,7 @@ import numpy as np
 
 from topotorch.errors import DataError
 from topotorch.topology.scene import Scene
-from topotorch.topology.words import Word
+from topotorch.topology.words import Word, push_reduced
 
 __all__ = ["partial_signatures", "signature", "signatures", "CollisionWarning",
            "SignatureTracker"]
@@ -134,10 +134,7 @@ class SignatureTracker:
             _, _, found = _crossings(np.stack([self._last, p]), self._offsets, self.scene)
             letters = found.tolist()
             for a in letters:
-                if self._stack and self._stack[-1] == -a:
-                    self._stack.pop()
-                else:
-                    self._stack.append(a)
+                push_reduced(self._stack, a)
         self._last = p
         return letters
 
@@ -147,10 +144,7 @@ def _reduce_prefixes(letters: Sequence[int]) -> list[Word]:
     stack: list[int] = []
     out: list[Word] = [()]
     for a in letters:
-        if stack and stack[-1] == -a:
-            stack.pop()
-        else:
-            stack.append(a)
+        push_reduced(stack, a)
         out.append(tuple(stack))
     return out
 

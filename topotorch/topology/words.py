@@ -20,8 +20,19 @@ __all__ = [
     "inverse",
     "is_prefix",
     "parse_word",
+    "push_reduced",
     "reduce",
 ]
+
+
+def push_reduced(stack: list[int], letter: int) -> bool:
+    """Append ``letter`` to the reduced word ``stack`` in place, cancelling it against the
+    last letter when that is its inverse; True when it cancelled (the stack shrank)."""
+    if stack and stack[-1] == -letter:
+        stack.pop()
+        return True
+    stack.append(letter)
+    return False
 
 
 def reduce(word: Iterable[int]) -> Word:
@@ -31,10 +42,7 @@ def reduce(word: Iterable[int]) -> Word:
         letter = int(letter)
         if letter == 0:
             raise ValueError("0 is not a letter: obstacles are numbered from 1")
-        if stack and stack[-1] == -letter:
-            stack.pop()
-        else:
-            stack.append(letter)
+        push_reduced(stack, letter)
     return tuple(stack)
 
 
