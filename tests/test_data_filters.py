@@ -3,24 +3,21 @@ import logging
 import numpy as np
 import pytest
 
+from topotorch.data.building import build_dataset, drop_empty
 from topotorch.data.filters import (
     AvoidObstacles,
     BoundaryToBoundary,
     CropToRegion,
+    FilterChain,
     MaxGap,
     MinDisplacement,
     MinPathLength,
     MinPoints,
     MonotoneProgress,
-    Pipeline,
     apply_filters,
-    build_dataset,
     default_steps,
-    drop_empty,
-    resample_fixed_rate,
-    resample_normalized,
-    resample_tracks,
 )
+from topotorch.data.resampling import resample_fixed_rate, resample_normalized, resample_tracks
 from topotorch.data.splits import split_per_class, split_random
 from topotorch.data.trajectories import Track, TrajectorySet
 from topotorch.errors import DataError
@@ -118,7 +115,7 @@ def test_pipeline_records_every_step(scene):
     assert removed == {"min_points": 1, "crop": 0, "boundary_to_boundary": 1,
                        "min_displacement": 1, "min_path_length": 0}
     assert sum(removed.values()) + len(kept) == len(tracks)
-    pipe = Pipeline(default_steps(scene, boundary_eps=1.0))
+    pipe = FilterChain(default_steps(scene, boundary_eps=1.0))
     pipe(tracks)
     assert [r["kept"] for r in pipe.records_][-1] == 1
 

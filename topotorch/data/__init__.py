@@ -1,10 +1,13 @@
 """topotorch.data: trajectory containers, the dataset factories and the splits."""
 
 from topotorch.data.atc import make_atc_dataset
+from topotorch.data.building import build_dataset, load_scene
 from topotorch.data.csv import make_csv_dataset, read_csv_tracks
 from topotorch.data.eth_ucy import make_eth_ucy_dataset, read_obsmat
+from topotorch.data.filters import FilterChain, apply_filters, default_steps
 from topotorch.data.gc import make_gc_dataset
 from topotorch.data.pillars import make_pillars_dataset
+from topotorch.data.resampling import resample_fixed_rate, resample_normalized, resample_tracks
 from topotorch.data.splits import (
     carve_validation,
     fold_splits,
@@ -17,8 +20,13 @@ from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 
 __all__ = [
     "DatasetSplits",
+    "FilterChain",
     "Track",
     "TrajectorySet",
+    "apply_filters",
+    "build_dataset",
+    "default_steps",
+    "load_scene",
     "carve_validation",
     "fold_splits",
     "make_atc_dataset",
@@ -30,6 +38,9 @@ __all__ = [
     "make_toy_trajectories",
     "read_csv_tracks",
     "read_obsmat",
+    "resample_fixed_rate",
+    "resample_normalized",
+    "resample_tracks",
     "split_per_class",
     "split_random",
     "stratified_folds",

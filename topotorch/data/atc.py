@@ -12,6 +12,7 @@ from pathlib import Path
 
 from topotorch.data.csv import make_csv_dataset, read_csv_tracks
 from topotorch.data.trajectories import DatasetSplits, Track
+from topotorch.resources import config_dir
 from topotorch.topology.scene import Scene
 
 __all__ = ["ATC_COLUMNS", "default_atc_scene_path", "make_atc_dataset", "read_atc_csv"]
@@ -21,8 +22,8 @@ ATC_COLUMNS = ("time", "person_id", "x_mm", "y_mm", "z_mm", "velocity", "motion_
 
 
 def default_atc_scene_path() -> Path:
-    """``conf/scenes/atc.yaml`` of the source tree (the paper's region and five pillars)."""
-    return Path(__file__).resolve().parents[2] / "conf" / "scenes" / "atc.yaml"
+    """The packaged ``atc`` scene (``topotorch/conf/scenes/atc.yaml``)."""
+    return config_dir() / "scenes" / "atc.yaml"
 
 
 def read_atc_csv(path: str | os.PathLike, id_prefix: str = "") -> list[Track]:

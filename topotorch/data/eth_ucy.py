@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from topotorch.data.building import load_scene
 from topotorch.data.csv import dataset_from_tracks, read_csv_tracks
-from topotorch.data.filters import load_scene
 from topotorch.data.splits import check_validation_settings
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import ConfigError, DataError

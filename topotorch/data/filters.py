@@ -1,33 +1,25 @@
-"""The paper's preprocessing as composable, logged steps over raw tracks.
+"""Track filters: the paper's preprocessing as composable, logged steps over raw tracks.
 
-Each step is a callable over ``list[Track]`` that returns the tracks it keeps (possibly
-shortened) and logs ``"<step>: removed X of Y (<reason>)"``; :class:`Pipeline` runs
-steps in order and records their counts. Resampling turns tracks into (N, T, 2) arrays;
-word-level steps (:func:`drop_empty`) act on a
-:class:`~topotorch.data.trajectories.TrajectorySet`; the splits live in
-:mod:`topotorch.data.splits`. Nothing is dropped without a count.
+Each step is a :class:`TrackStep`, a callable over ``list[Track]`` that returns the
+tracks it keeps (possibly shortened) and logs ``"<step>: removed X of Y (<reason>)"``;
+:class:`FilterChain` runs steps in order and records their counts,
+:func:`apply_filters` adds those counts to a build's ``info``, and
+:func:`filter_settings` and :func:`default_steps` turn a preset into steps. Nothing is
+dropped without a count. Resampling lives in :mod:`topotorch.data.resampling`,
+dataset building in :mod:`topotorch.data.building`, the splits in
+:mod:`topotorch.data.splits`.
 """
 
 from __future__ import annotations
 
 import logging
-import os
-from collections import Counter
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
-from topotorch.data._steps import class_table, record, relax_hint
-from topotorch.data.splits import (
-    carve_validation,
-    check_validation_settings,
-    split_per_class,
-    split_random,
-)
-from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
-from topotorch.errors import ConfigError, DataError, SceneError
-from topotorch.topology._signature import signatures
+from topotorch.data._steps import record
+from topotorch.data.trajectories import Track
+from topotorch.errors import ConfigError
 from topotorch.topology.scene import Scene
 
 __all__ = [
@@ -37,34 +29,18 @@ __all__ = [
     "AvoidObstacles",
     "BoundaryToBoundary",
     "CropToRegion",
+    "FilterChain",
     "MaxGap",
     "MinDisplacement",
     "MinPathLength",
     "MinPoints",
     "MonotoneProgress",
-    "Pipeline",
     "TrackStep",
     "apply_filters",
-    "build_dataset",
     "default_steps",
-    "drop_empty",
-    "load_scene",
-    "resample_fixed_rate",
-    "resample_normalized",
-    "resample_tracks",
 ]
 
 log = logging.getLogger(__name__)
-
-
-def load_scene(scene: Scene | str | os.PathLike) -> Scene:
-    """A Scene as given, or read from a YAML path."""
-    if isinstance(scene, Scene):
-        return scene
-    path = Path(scene)
-    if not path.is_file():
-        raise SceneError(f"{path}: no scene file (expected a scene YAML)")
-    return Scene.from_yaml(path)
 
 
 def _concat(tracks: Sequence[Track]) -> tuple[np.ndarray, np.ndarray]:
@@ -300,7 +276,7 @@ class AvoidObstacles(TrackStep):
         return [t if k == 0 else None for t, k in zip(tracks, n_hit, strict=True)]
 
 
-class Pipeline:
+class FilterChain:
     """Steps run in order; ``records_`` holds one ``{step, removed, kept, reason}`` each."""
 
     def __init__(self, steps: Sequence[TrackStep]):
@@ -318,7 +294,7 @@ def apply_filters(
     tracks: Sequence[Track], steps: Sequence[TrackStep], info: dict | None = None
 ) -> list[Track]:
     """Run ``steps``; append their counts to ``info["steps"]`` when ``info`` is given."""
-    pipe = Pipeline(steps)
+    pipe = FilterChain(steps)
     kept = pipe(tracks)
     if info is not None:
         info.setdefault("steps", []).extend(pipe.records_)
@@ -413,194 +389,3 @@ def default_steps(
     if avoid_obstacles:
         steps.append(AvoidObstacles(scene))
     return steps
-
-
-# --- resampling ----------------------------------------------------------------------
-
-
-def _check_track(track: Track) -> None:
-    if len(track) < 2:
-        raise DataError(f"track {track.id} ({track.source}): needs at least 2 points to resample")
-    if np.any(np.diff(track.times) <= 0):
-        raise DataError(f"track {track.id} ({track.source}): times must strictly increase")
-
-
-def resample_normalized(track: Track, n_steps: int = 100, by: str = "time") -> np.ndarray:
-    """(T, 2) points uniform over the whole track: in time (the paper) or in sample index
-    (``by="index"``, the authors' code), linearly interpolated; ends kept exactly."""
-    _check_track(track)
-    if by == "time":
-        t = track.times
-    elif by == "index":
-        t = np.arange(len(track), dtype=np.float64)
-    else:
-        raise ConfigError(f"by must be 'time' or 'index', got {by!r}")
-    grid = np.linspace(t[0], t[-1], n_steps)
-    return np.stack([np.interp(grid, t, track.points[:, k]) for k in (0, 1)], axis=-1)
-
-
-def resample_fixed_rate(
-    track: Track, n_steps: int, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """(T, 2) points every ``dt`` s from the first observation, and a (T,) validity mask.
-
-    Times after the last observation are not observed: those points hold the last
-    position and are marked False in the mask (for online prediction at a fixed rate).
-    """
-    _check_track(track)
-    if not dt > 0:
-        raise ConfigError(f"dt must be positive, got {dt}")
-    grid = track.times[0] + dt * np.arange(n_steps)
-    # a tolerance so a last observation at t0 + k*dt up to rounding counts as reached
-    valid = grid <= track.times[-1] + 1e-9 * max(1.0, abs(track.times[-1]))
-    pts = np.stack([np.interp(grid, track.times, track.points[:, k]) for k in (0, 1)], -1)
-    return pts, valid
-
-
-def resample_tracks(
-    tracks: Sequence[Track], n_steps: int = 100, time_base: str = "normalized", dt: float = 0.8
-) -> tuple[np.ndarray, np.ndarray]:
-    """Resample many tracks: (N, T, 2) points and an (N, T) validity mask.
-
-    ``time_base``: "normalized" (uniform in time over each track), "index" (uniform in
-    sample index) or "fixed_rate" (every ``dt`` s; see :func:`resample_fixed_rate`).
-    """
-    if n_steps < 2:
-        raise ConfigError(f"n_steps must be at least 2, got {n_steps}")
-    short = sum(len(t) < n_steps for t in tracks)
-    if short and time_base != "fixed_rate":
-        log.info(
-            "resample: %d of %d tracks have fewer than n_steps=%d points; upsampled by "
-            "linear interpolation", short, len(tracks), n_steps,
-        )
-    X = np.empty((len(tracks), n_steps, 2))
-    valid = np.ones((len(tracks), n_steps), dtype=bool)
-    for i, t in enumerate(tracks):
-        if time_base == "normalized":
-            X[i] = resample_normalized(t, n_steps, by="time")
-        elif time_base == "index":
-            X[i] = resample_normalized(t, n_steps, by="index")
-        elif time_base == "fixed_rate":
-            X[i], valid[i] = resample_fixed_rate(t, n_steps, dt)
-        else:
-            raise ConfigError(
-                f"time_base must be 'normalized', 'index' or 'fixed_rate', got {time_base!r}"
-            )
-    return X, valid
-
-
-# --- word-level steps ----------------------------------------------------------------
-
-
-def drop_empty(data: TrajectorySet, info: dict | None = None) -> TrajectorySet:
-    """Remove trajectories with the empty signature () (the authors do)."""
-    keep = [i for i, w in enumerate(data.words) if len(w) > 0]
-    rec = record("drop_empty", len(data) - len(keep), len(data), "empty signature ()")
-    if info is not None:
-        info.setdefault("steps", []).append(rec)
-    return data.subset(keep)
-
-
-_drop_empty_step = drop_empty  # build_dataset's flag of the same name shadows it
-
-
-def build_dataset(
-    tracks: Sequence[Track],
-    scene: Scene,
-    steps: Sequence[TrackStep],
-    *,
-    n_steps: int = 100,
-    time_base: str = "normalized",
-    dt: float = 0.8,
-    drop_empty: bool = False,
-    split: str = "random",
-    n_train: int | None = 5538,
-    n_test: int | None = 1000,
-    test_fraction: float = 0.2,
-    per_class_caps: tuple[int | None, int | None] = (100, 20),
-    min_class_train: int = 100,
-    train_fraction: float = 0.8,
-    val_fraction: float = 0.1,
-    n_val: int | None = None,
-    seed: int = 0,
-    test_seed: int | None = None,
-) -> DatasetSplits:
-    """Filter raw tracks, resample them to ``n_steps`` points, label them with their
-    reduced h-signatures (of the resampled path, the one models see), optionally drop
-    the empty word, split ("random": ``n_train``/``n_test``; "per_class": the authors'
-    recipe with ``per_class_caps`` = (train, test) caps and ``min_class_train``; with
-    ``test_seed`` the random split draws a test set fixed by that seed alone first, see
-    :func:`topotorch.data.splits.split_random`), and
-    carve the validation set out of the training part (``n_val`` tracks, or
-    ``val_fraction`` of it; per class for "per_class"): the test split does not depend
-    on it (see :func:`topotorch.data.splits.carve_validation`).
-
-    ``info`` holds ``steps`` (each step's removed/kept counts), ``n_read``, ``classes``
-    (after filtering), ``train_classes``, ``val_classes``, ``test_classes``, ``n_val``,
-    ``n_collisions`` (resampled trajectories with a point inside an obstacle). With
-    ``time_base="fixed_rate"`` each set's ``valid`` mask marks the observed steps.
-    """
-    check_validation_settings(val_fraction, n_val)
-    if split not in ("random", "per_class"):
-        raise ConfigError(f"split must be 'random' or 'per_class', got {split!r}")
-    if test_seed is not None and split != "random":
-        raise ConfigError(f"test_seed fixes the random split's test set; split={split!r} "
-                          "has none (use split=random or test_seed=null)")
-    info: dict = {
-        "n_read": len(tracks),
-        "n_steps": n_steps,
-        "time_base": time_base,
-        "split": split,
-        "seed": seed,
-        "val_fraction": val_fraction,
-    }
-    kept = apply_filters(tracks, steps, info)
-    if not kept:
-        worst = max(info["steps"], key=lambda r: r["removed"]) if info["steps"] else None
-        raise DataError(
-            f"no track passed the filters ({len(tracks)} read); counts: "
-            + ", ".join(f"{r['step']} -{r['removed']}" for r in info["steps"])
-            + (f"; {worst['step']} removed the most ({worst['reason']})"
-               f"{relax_hint(worst['step'])}" if worst and worst["removed"] else "")
-        )
-    X, valid = resample_tracks(kept, n_steps, time_base, dt)
-    words = signatures(X, scene, on_collision="ignore")
-    collide = scene.in_obstacle(X).any(axis=1) if scene.n_obstacles else np.zeros(len(X), bool)
-    info["n_collisions"] = int(collide.sum())
-    if collide.any():
-        log.info(
-            "%d of %d resampled trajectories have a point inside an obstacle (kept; "
-            "AvoidObstacles drops them)", int(collide.sum()), len(X)
-        )
-    ids = [t.id for t in kept]
-    if len(set(ids)) != len(ids):
-        dup = next(i for i, c in Counter(ids).items() if c > 1)
-        sources = [t.source for t in kept if t.id == dup]
-        raise DataError(
-            f"track id {dup!r} occurs more than once (from {', '.join(sources)}); "
-            "ids must be unique"
-        )
-    durations = np.array([t.times[-1] - t.times[0] for t in kept])
-    data = TrajectorySet(
-        X, words, scene, ids=ids, durations=durations,
-        valid=valid if time_base == "fixed_rate" else None,
-    )
-    info["classes"] = class_table(data.words)
-    if drop_empty:
-        data = _drop_empty_step(data, info)
-    if split == "random":
-        train, test = split_random(data, n_train, n_test, seed, info, test_fraction,
-                                   test_seed=test_seed)
-    elif split == "per_class":
-        max_train, max_test = per_class_caps
-        train, test = split_per_class(
-            data, train_fraction, max_train, max_test, min_class_train, seed, info
-        )
-    else:
-        raise ConfigError(f"split must be 'random' or 'per_class', got {split!r}")
-    train, val = carve_validation(train, val_fraction, n_val, seed, stratify=split == "per_class")
-    info["n_val"] = len(val)
-    info["train_classes"] = class_table(train.words)
-    info["val_classes"] = class_table(val.words)
-    info["test_classes"] = class_table(test.words)
-    return DatasetSplits(train=train, val=val, test=test, info=info)

@@ -20,10 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from topotorch.data.filters import build_dataset, default_steps, load_scene
+from topotorch.data.building import build_dataset, load_scene
+from topotorch.data.filters import default_steps
 from topotorch.data.splits import check_validation_settings
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import ConfigError, DataError
+from topotorch.resources import config_dir
 from topotorch.topology.scene import Scene
 
 __all__ = [
@@ -43,8 +45,8 @@ IMAGE_SIZE = (1920, 1080)  # width, height in pixels
 
 
 def default_gc_scene_path() -> Path:
-    """``conf/scenes/gc.yaml`` of the source tree this package was installed from."""
-    return Path(__file__).resolve().parents[2] / "conf" / "scenes" / "gc.yaml"
+    """The packaged ``gc`` scene (``topotorch/conf/scenes/gc.yaml``)."""
+    return config_dir() / "scenes" / "gc.yaml"
 
 
 def _line_of_token(raw: bytes, index: int) -> int:
@@ -246,7 +248,7 @@ def make_gc_dataset(
     The validation set (``n_val`` tracks, or ``val_fraction`` of the training part) is
     carved out of the training part after the split, so the test split does not depend
     on it. ``test_seed`` fixes the test set whatever ``seed`` and ``n_train`` are (a
-    learning curve). See :func:`topotorch.data.filters.build_dataset` for the other
+    learning curve). See :func:`topotorch.data.building.build_dataset` for the other
     arguments.
     ``info`` records the count removed by every step.
     """

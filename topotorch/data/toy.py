@@ -11,7 +11,7 @@ spaces the ``n_steps`` points evenly along each whole path. ``time_base="fixed_r
 gives the agent a constant walking ``speed`` (m/s), so the path has times, and takes
 one point every ``dt`` seconds from the start, for ``n_steps`` points: a path that ends
 sooner is held at its exit point for the remaining steps (see
-:func:`topotorch.data.filters.resample_fixed_rate`). The defaults (1.3 m/s, 0.25 s,
+:func:`topotorch.data.resampling.resample_fixed_rate`). The defaults (1.3 m/s, 0.25 s,
 50 steps: 12.25 s, 15.9 m) cover the longest toy paths (about 11 s); a longer path
 would be cut at the horizon, and its word is that of the part kept.
 """
@@ -25,8 +25,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from topotorch.data._steps import class_table
-from topotorch.data.filters import resample_fixed_rate
-from topotorch.data.resampling import resample_by_arclength
+from topotorch.data.resampling import resample_by_arclength, resample_fixed_rate
 from topotorch.data.splits import carve_validation, check_validation_settings
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError
