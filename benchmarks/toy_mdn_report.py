@@ -76,7 +76,7 @@ def main() -> None:
     train, val, test = data.train, data.val, data.test
     n_steps = train.n_steps
     fit_s, models = {}, {}
-    for name, model in (("mdn", ClassConditionedMDN(seed=args.seed)),
+    for name, model in (("mdn", ClassConditionedMDN(random_state=args.seed)),
                         ("gmm", ClassGMM(random_state=args.seed))):
         t0 = time.perf_counter()
         models[name] = model.fit(train.trajectories, train.words, X_val=val.trajectories,

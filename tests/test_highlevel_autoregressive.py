@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from topotorch.highlevel import AutoregressiveSignatureModel, HighLevelPredictor
-from topotorch.highlevel._datamodule import WordDataModule
+from topotorch.highlevel.autoregressive import WordDataModule
 from topotorch.highlevel.synthetic import MarkovWordSource
 
 ALPHABET = (1, 2, -1, -2)
@@ -28,7 +28,7 @@ def model():
 def test_same_seed_same_model_other_seed_other_model(model):
     again = tiny().fit(WORDS, alphabet=ALPHABET)
     np.testing.assert_array_equal(again.log_prob(WORDS), model.log_prob(WORDS))
-    other = tiny(seed=1).fit(WORDS, alphabet=ALPHABET)
+    other = tiny(random_state=1).fit(WORDS, alphabet=ALPHABET)
     assert not np.allclose(other.log_prob(WORDS), model.log_prob(WORDS))
 
 
@@ -66,21 +66,25 @@ def test_log_prob_is_the_chain_of_next_token_probabilities(model):
 
 def test_keeps_the_weights_with_the_best_held_out_loss(model):
     data = WordDataModule([model._tokens(w) for w in WORDS], pad=len(ALPHABET) + 2,
-                          val_fraction=model.val_fraction, seed=model.seed)
+                          val_fraction=model.val_fraction, seed=model.random_state)
     data.setup()
     held_out = [tuple(ALPHABET[t] for t in x[1:]) for x, _ in data.val_pairs]
     assert model.score(held_out) == pytest.approx(model.best_val_logloss_, rel=1e-5)
     assert 1 <= model.n_epochs_ <= model.max_epochs
 
 
-def test_file_is_a_torch_state_dict_with_metadata(model, tmp_path):
+def test_file_is_plain_data_with_a_versioned_header(model, tmp_path):
     path = tmp_path / "ar.pt"
     model.save(path)
-    d = torch.load(path, weights_only=True)
+    blob = torch.load(path, weights_only=True)  # no pickled code
+    assert blob["format"] == "topotorch-model" and blob["kind"] == "component"
+    d = model.to_dict()
     assert d["format"] == "topotorch.highlevel" and d["class"] == "AutoregressiveSignatureModel"
     assert all(isinstance(v, torch.Tensor) for v in d["fitted"]["state_dict"].values())
     d["fitted"]["state_dict"]["out.weight"] = torch.zeros(3, 3)
-    torch.save(d, path)
+    with pytest.raises(ValueError, match="ar.pt"):
+        HighLevelPredictor.from_dict(d, str(path))
+    torch.save(d, path)  # a bare dictionary, as earlier versions wrote
     with pytest.raises(ValueError, match="ar.pt"):
         HighLevelPredictor.load(path)
 
@@ -168,9 +172,9 @@ def test_validation_source_survives_save_and_load(tmp_path):
     m.save(tmp_path / "ar.pt")
     back = HighLevelPredictor.load(tmp_path / "ar.pt")
     assert back.validation_source_ == "validation" and back.best_epoch_ == m.best_epoch_
-    d = torch.load(tmp_path / "ar.pt", weights_only=True)
+    d = m.to_dict()
     d["fitted"]["validation_source"] = "test"
-    torch.save(d, tmp_path / "bad.pt")
+    torch.save(d, tmp_path / "bad.pt")  # a bare dictionary, as earlier versions wrote
     with pytest.raises(ValueError, match="validation_source"):
         HighLevelPredictor.load(tmp_path / "bad.pt")
 
@@ -180,3 +184,20 @@ def test_bad_validation_words_are_named():
         tiny(max_epochs=1).fit(WORDS, alphabet=ALPHABET, validation_words=[(1,), (3,)])
     with pytest.raises(TypeError, match="validation_words"):
         tiny(max_epochs=1).fit(WORDS, alphabet=ALPHABET, validation_words="12")
+
+
+def test_a_file_from_before_the_split_and_the_rename_loads(model, tmp_path):
+    # such files name the module topotorch.highlevel.autoregressive and store ``seed``
+    d = model.to_dict()
+    assert d["module"] == "topotorch.highlevel.autoregressive.estimator"
+    params = {("seed" if k == "random_state" else k): v for k, v in d["params"].items()}
+    old = {**d, "module": "topotorch.highlevel.autoregressive", "params": params}
+    torch.save(old, tmp_path / "old.pt")
+    back = HighLevelPredictor.load(tmp_path / "old.pt")
+    assert back.get_params() == model.get_params()
+    np.testing.assert_array_equal(back.log_prob(WORDS), model.log_prob(WORDS))
+    # a model bundle records "module:Class"; the old module path still resolves
+    from topotorch.io import resolve_class
+
+    assert resolve_class("topotorch.highlevel.autoregressive", "AutoregressiveSignatureModel",
+                         "test") is AutoregressiveSignatureModel

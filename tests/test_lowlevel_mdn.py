@@ -36,7 +36,7 @@ TINY = dict(
     batch_size=128,
     patience=5,
     accelerator="cpu",
-    seed=0,
+    random_state=0,
 )
 
 
@@ -428,9 +428,11 @@ def test_save_load_round_trip(fitted, toy, tmp_path):
     try:
         path = tmp_path / "mdn.pt"
         fitted.save(path)
-        raw = torch.load(path, weights_only=True)
-        assert raw["version"] == FORMAT_VERSION == 2
-        assert raw["classes"] == [list(w) for w in fitted.classes_]
+        raw = torch.load(path, weights_only=True)  # plain data: no pickled code
+        assert (raw["format"], raw["kind"]) == ("topotorch-model", "component")
+        d = fitted.to_dict()
+        assert d["version"] == FORMAT_VERSION == 2
+        assert d["classes"] == [list(w) for w in fitted.classes_]
         loaded = ClassConditionedMDN.load(path)
         assert loaded.get_params() == fitted.get_params()
         assert loaded.classes_ == fitted.classes_
@@ -485,6 +487,17 @@ def test_corrupt_truncated_foreign_and_old_files(fitted, tmp_path):
                                        "params": {**fitted.get_params(), "rank": -1}})
 
 
+def test_a_file_with_the_old_parameter_names_loads(fitted):
+    # files written before the rename store ``lr`` and ``seed``
+    d = fitted.to_dict()
+    old = {"learning_rate": "lr", "random_state": "seed"}
+    params = {old.get(k, k): v for k, v in d["params"].items()}
+    assert "lr" in params and "seed" in params
+    back = ClassConditionedMDN.from_dict({**d, "params": params})
+    assert back.get_params() == fitted.get_params()
+    np.testing.assert_array_equal(back.engine_.means_, fitted.engine_.means_)
+
+
 # ----------------------------------------------------------------------------- conventions
 
 
@@ -495,9 +508,9 @@ def test_same_seed_same_parameters_and_no_files(toy, tmp_path, monkeypatch):
                 batch_size=16, accelerator="cpu")
     deterministic_before = torch.are_deterministic_algorithms_enabled()
     threads_before = torch.get_num_threads()
-    a = ClassConditionedMDN(**tiny, seed=5).fit(X, words)
-    b = ClassConditionedMDN(**tiny, seed=5).fit(X, words)
-    c = ClassConditionedMDN(**tiny, seed=6).fit(X, words)
+    a = ClassConditionedMDN(**tiny, random_state=5).fit(X, words)
+    b = ClassConditionedMDN(**tiny, random_state=5).fit(X, words)
+    c = ClassConditionedMDN(**tiny, random_state=6).fit(X, words)
     sa, sb, sc = (m.network_.state_dict() for m in (a, b, c))
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
     assert not all(torch.equal(sa[k], sc[k]) for k in sa)
@@ -550,7 +563,7 @@ def test_the_conditional_objective_trains(toy):
     {"min_scale": 0.0}, {"obs_noise": 0.0}, {"obs_noise": float("nan")},
     {"class_weighting": "bayes"}, {"tau": -1.0}, {"tau": "best"}, {"hidden_sizes": (0,)},
     {"embedding_dim": 0}, {"val_fraction": 1.0}, {"max_epochs": -1}, {"patience": 0},
-    {"lr": 0.0}, {"weight_decay": -1.0}, {"batch_size": 0}, {"noise_in_fit": "yes"},
+    {"learning_rate": 0.0}, {"weight_decay": -1.0}, {"batch_size": 0}, {"noise_in_fit": "yes"},
 ])
 def test_bad_params_are_config_errors(bad, toy):
     with pytest.raises(ConfigError, match=next(iter(bad))):

@@ -55,27 +55,26 @@ import inspect
 import logging
 import math
 import os
-import tempfile
-import warnings
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import lightning as L
 import numpy as np
 import torch
 from lightning.pytorch.callbacks import Callback, EarlyStopping
 from sklearn.cluster import KMeans
-from sklearn.exceptions import NotFittedError
+from sklearn.utils.validation import check_is_fitted
 
-from topotorch._lightning import make_trainer
+from topotorch._lightning import KeepBest, fit_quietly, torch_threads
 from topotorch.errors import ConfigError, DataError, ModelFileError
+from topotorch.io import load_component, save_component
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import MIN_BASIS, basis_matrix
 from topotorch.lowlevel.gmm import ClassGMM, GridPosterior
 from topotorch.lowlevel.mdn.data import MDNDataModule
 from topotorch.lowlevel.mdn.network import MDNNetwork, lowrank_log_prob
-from topotorch.lowlevel.mdn.system import OBJECTIVES, KeepBest, MDNSystem
-from topotorch.lowlevel.mixture import TrajectoryMixture, torch_threads
+from topotorch.lowlevel.mdn.system import OBJECTIVES, MDNSystem
+from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS
 from topotorch.topology.words import Word, reduce
 
@@ -143,18 +142,34 @@ class ClassConditionedMDN(LowLevelExpert):
     tau : float or "auto"
         Exponent of ``tempered``; ``"auto"``: chosen by the predictor on the
         validation split (``tau_`` is the value in use).
-    max_epochs, batch_size, lr, weight_decay, patience, lr_patience : training
-        Adam(W) with early stopping on ``monitor`` after ``patience``
-        epochs without improvement; the best epoch's weights are kept;
-        ``lr_patience`` > 0 halves the rate on plateaus.
+    max_epochs : int
+        Upper bound on the training epochs (0: keep the k-means start).
+    batch_size : int
+        Training batch size.
+    learning_rate : float
+        AdamW's learning rate (model files from before store it as ``lr``).
+    weight_decay : float
+        AdamW's (decoupled) weight decay.
+    patience : int
+        Early stopping on ``monitor`` after this many epochs without
+        improvement; the best epoch's weights are kept.
+    lr_patience : int
+        > 0: halve the learning rate after this many epochs without a better
+        validation NLL (0: a constant rate).
     val_fraction : float
         Without validation tracks given to ``fit``: the seeded share of the
         training tracks held out for early stopping (0: none, train for
         ``max_epochs``).
-    seed : int
-        Seeds the split, the initialisation and the batches.
-    accelerator, devices, enable_progress_bar
-        Passed to Lightning's Trainer.
+    random_state : int
+        Seeds the split, the k-means start, the initialisation and the batches
+        (model files from before store it as ``seed``). The fit leaves the
+        global generators seeded with it.
+    accelerator : str
+        Lightning's accelerator (``"auto"``, ``"cpu"``, ``"gpu"``, ...).
+    devices : int or str
+        Lightning's devices.
+    enable_progress_bar : bool
+        Show Lightning's progress bar while training.
     min_class_size : int
         Classes with fewer training trajectories get no model (warning).
     num_threads : int or None
@@ -162,24 +177,42 @@ class ClassConditionedMDN(LowLevelExpert):
 
     Attributes
     ----------
-    classes_, class_counts_, n_components_, n_steps_ : as every expert
+    classes_ : list of Word
+        The modelled classes, in component order.
+    class_counts_ : dict of Word to int
+        Training trajectories per class.
+    n_components_ : int
+        Components over all classes (K per class).
+    n_steps_ : int
+        T, the steps of a trajectory.
     center_ : ndarray of shape (2,)
+        The normaliser's origin (metres).
     scale_ : float
         The normaliser (metres) of the network's units.
     network_ : MDNNetwork
+        The kept weights, on the CPU, in eval mode.
     engine_ : ClassGMM
         The network's components as a ClassGMM (what conditioning runs on).
     component_class_ : ndarray of shape (n_components_,)
-    n_epochs_, best_epoch_ : training record (epochs run, 0-based epoch of the
-        kept weights, -1: the k-means start)
-    best_val_score_, best_val_nll_ : the kept weights' ``monitor`` value and
-        validation loss (per step, normalised units)
-    validation_source_ : str
-        ``"validation"``, ``"holdout"`` or ``"none"``: what chose the epoch.
+        The class index of each component.
+    n_epochs_ : int
+        Epochs trained.
+    best_epoch_ : int
+        0-based epoch of the kept weights (-1: the k-means start).
+    best_val_score_ : float
+        The kept weights' ``monitor`` value (NaN without validation).
+    best_val_nll_ : float
+        Their validation loss (per step, normalised units; NaN without validation).
+    validation_source_ : {"validation", "holdout", "none"}
+        What chose the epoch.
     tau_ : float
+        The exponent of ``tempered`` in use.
     n_fallbacks_ : int
         Queries whose candidates had no modelled mass (training frequencies used).
     """
+
+    # parameters that model files written before store under their old names
+    _renamed_params: ClassVar[dict[str, str]] = {"lr": "learning_rate", "seed": "random_state"}
 
     def __init__(
         self,
@@ -199,12 +232,12 @@ class ClassConditionedMDN(LowLevelExpert):
         tau: float | str = "auto",
         max_epochs: int = 500,
         batch_size: int = 128,
-        lr: float = 1e-4,
+        learning_rate: float = 1e-4,
         weight_decay: float = 0.0,
         patience: int = 30,
         lr_patience: int = 0,
         val_fraction: float = 0.2,
-        seed: int = 0,
+        random_state: int = 0,
         accelerator: str = "auto",
         devices: int | str = 1,
         enable_progress_bar: bool = False,
@@ -227,12 +260,12 @@ class ClassConditionedMDN(LowLevelExpert):
         self.tau = tau
         self.max_epochs = max_epochs
         self.batch_size = batch_size
-        self.lr = lr
+        self.learning_rate = learning_rate
         self.weight_decay = weight_decay
         self.patience = patience
         self.lr_patience = lr_patience
         self.val_fraction = val_fraction
-        self.seed = seed
+        self.random_state = random_state
         self.accelerator = accelerator
         self.devices = devices
         self.enable_progress_bar = enable_progress_bar
@@ -280,7 +313,7 @@ class ClassConditionedMDN(LowLevelExpert):
                           ("patience", 1), ("lr_patience", 0)):
             integer(name, low)
         for name, low, strict in (("min_scale", 0.0, True), ("obs_noise", 0.0, True),
-                                  ("lr", 0.0, True), ("weight_decay", 0.0, False)):
+                                  ("learning_rate", 0.0, True), ("weight_decay", 0.0, False)):
             number(name, low, strict)
         if self.basis not in MIN_BASIS:
             raise ConfigError(f"basis must be one of {tuple(MIN_BASIS)}, got {self.basis!r}")
@@ -382,10 +415,11 @@ class ClassConditionedMDN(LowLevelExpert):
                 log.info("ClassConditionedMDN: no usable validation tracks; holding out "
                          "val_fraction=%s of the training tracks instead", self.val_fraction)
 
-        L.seed_everything(int(self.seed), workers=True, verbose=False)
+        # the global generators stay seeded after the fit, as they always have
+        L.seed_everything(int(self.random_state), workers=True, verbose=False)
         data = MDNDataModule(
             self._normalise(Xk).astype(np.float32), labels, batch_size=int(self.batch_size),
-            val_fraction=float(self.val_fraction), seed=int(self.seed),
+            val_fraction=float(self.val_fraction), seed=int(self.random_state),
             X_val=x_val, labels_val=labels_val,
             val_horizons=VAL_HORIZONS if self.objective == "conditional" else 0,
         )
@@ -396,7 +430,8 @@ class ClassConditionedMDN(LowLevelExpert):
                                                    network.basis.double()))
         self.validation_source_ = data.validation_source
         system = MDNSystem(
-            network, lr=float(self.lr), weight_decay=float(self.weight_decay),
+            network, learning_rate=float(self.learning_rate),
+            weight_decay=float(self.weight_decay),
             noise_var=self._fit_noise_var(),
             lr_patience=int(self.lr_patience) if data.has_validation else 0,
             objective=self.objective, obs_var=float(self.obs_noise) / self.scale_**2,
@@ -417,7 +452,11 @@ class ClassConditionedMDN(LowLevelExpert):
         self.n_epochs_ = 0
         if int(self.max_epochs) > 0:
             with torch_threads(self.num_threads):
-                self.n_epochs_ = self._train(system, data, callbacks)
+                self.n_epochs_ = fit_quietly(
+                    system, data, max_epochs=int(self.max_epochs),
+                    accelerator=self.accelerator, devices=self.devices,
+                    callbacks=callbacks, enable_progress_bar=bool(self.enable_progress_bar),
+                )
         if keep.state is not None:
             network.load_state_dict(keep.state)
         self.best_epoch_ = int(keep.epoch)
@@ -466,7 +505,7 @@ class ClassConditionedMDN(LowLevelExpert):
         for c in range(n_cls):
             xc = flat[labels == c]
             if len(xc) >= k:
-                km = KMeans(n_clusters=k, n_init=3, random_state=int(self.seed)).fit(xc)
+                km = KMeans(n_clusters=k, n_init=3, random_state=int(self.random_state)).fit(xc)
                 groups = [xc[km.labels_ == j] for j in range(k)]
             else:  # fewer tracks than components: one track each, repeated
                 groups = [xc[[j % len(xc)]] for j in range(k)]
@@ -516,40 +555,6 @@ class ClassConditionedMDN(LowLevelExpert):
             min_var=self._min_var(),
             learn_location=bool(self.learn_location),
         )
-
-    def _train(self, system: MDNSystem, data: MDNDataModule, callbacks: list[Callback]) -> int:
-        was_deterministic = torch.are_deterministic_algorithms_enabled()
-        # Lightning's banner lines ("GPU available", tips) are noise inside a pipeline
-        chatty = [logging.getLogger(n) for n in ("lightning.pytorch", "lightning.fabric")]
-        levels = [lg.level for lg in chatty]
-        for lg in chatty:
-            lg.setLevel(logging.WARNING)
-        with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
-            # small in-memory tensors: worker processes would cost more than they save
-            warnings.filterwarnings("ignore", message=r".*does not have many workers.*")
-            warnings.filterwarnings("ignore", message=r".*smaller than the logging interval.*")
-            warnings.filterwarnings("ignore", message=r".*treespec.*")  # Lightning vs torch
-            trainer = make_trainer(
-                max_epochs=int(self.max_epochs),
-                accelerator=self.accelerator,
-                devices=self.devices,
-                deterministic=True,
-                logger=False,
-                enable_checkpointing=False,
-                enable_progress_bar=bool(self.enable_progress_bar),
-                enable_model_summary=False,
-                num_sanity_val_steps=0,
-                default_root_dir=tmp,
-                callbacks=callbacks,
-            )
-            try:
-                trainer.fit(system, datamodule=data)
-            finally:
-                # Lightning switches deterministic algorithms on for the whole process
-                torch.use_deterministic_algorithms(was_deterministic)
-                for lg, level in zip(chatty, levels, strict=True):
-                    lg.setLevel(level)
-        return int(trainer.current_epoch)
 
     @torch.no_grad()
     def components(self) -> dict[str, np.ndarray]:
@@ -616,8 +621,7 @@ class ClassConditionedMDN(LowLevelExpert):
         self.engine_ = self._engine_from(self.network_, tau)
 
     def _check_fitted(self) -> None:
-        if not hasattr(self, "network_"):
-            raise NotFittedError("ClassConditionedMDN is not fitted: call fit(X, words) first")
+        check_is_fitted(self, "network_", msg="%(name)s is not fitted: call fit(X, words) first")
 
     def _engine(self) -> ClassGMM:
         self._check_fitted()
@@ -805,7 +809,11 @@ class ClassConditionedMDN(LowLevelExpert):
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "model dict") -> ClassConditionedMDN:
-        """Inverse of :meth:`to_dict`; ``source`` names where ``data`` came from in errors."""
+        """Inverse of :meth:`to_dict`; ``source`` names where ``data`` came from in errors.
+
+        Parameters stored under their names from before (``lr``, ``seed``) load as
+        ``learning_rate`` and ``random_state``.
+        """
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             found = data.get("format") if isinstance(data, dict) else type(data).__name__
             raise ModelFileError(f"{source}: not a {FORMAT} model (found format {found!r})")
@@ -816,6 +824,9 @@ class ClassConditionedMDN(LowLevelExpert):
             )
         try:
             params = dict(data["params"])
+            for old, new in cls._renamed_params.items():  # files from before the rename
+                if old in params and new not in params:
+                    params[new] = params.pop(old)
             unknown = set(params) - set(cls._param_names())
             if unknown:
                 raise ModelFileError(f"{source}: unknown hyperparameters {sorted(unknown)}")
@@ -851,16 +862,12 @@ class ClassConditionedMDN(LowLevelExpert):
         return model
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write the fitted model to one file (``torch.save`` of :meth:`to_dict`)."""
-        torch.save(self.to_dict(), path)
+        """Write the fitted model to one model file (:func:`topotorch.io.save_component`)."""
+        self._check_fitted()
+        save_component(path, self)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ClassConditionedMDN:
-        """Read a file written by :meth:`save`; a corrupt or foreign file raises ModelFileError."""
-        try:
-            data = torch.load(path, map_location="cpu", weights_only=True)
-        except FileNotFoundError:
-            raise ModelFileError(f"model file {path} does not exist") from None
-        except Exception as err:  # torch raises many types for a bad file; all mean the same
-            raise ModelFileError(f"{path}: cannot read as a {FORMAT} model file: {err}") from err
-        return cls.from_dict(data, source=str(path))
+        """Read a file written by :meth:`save` (or a bare :meth:`to_dict` of an earlier
+        version); a corrupt or foreign file raises ModelFileError naming it."""
+        return load_component(path, cls)

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import copy
-import math
-from collections.abc import Callable
 from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import Callback
 
+# KeepBest lives with the rest of the Lightning plumbing; it is imported from here too
+from topotorch._lightning import KeepBest
 from topotorch.errors import ConfigError
 from topotorch.lowlevel.mdn.network import MDNNetwork, conditional_log_prob, mixture_log_prob
 
@@ -42,8 +40,10 @@ class MDNSystem(L.LightningModule):
     ----------
     network : MDNNetwork
         The model.
-    lr, weight_decay : float
-        Adam's learning rate and (decoupled) weight decay.
+    learning_rate : float
+        AdamW's learning rate.
+    weight_decay : float
+        AdamW's (decoupled) weight decay.
     noise_var : float
         Isotropic variance added in the likelihood.
     lr_patience : int
@@ -58,7 +58,7 @@ class MDNSystem(L.LightningModule):
     def __init__(
         self,
         network: MDNNetwork,
-        lr: float = 1e-3,
+        learning_rate: float = 1e-3,
         weight_decay: float = 0.0,
         noise_var: float = 0.0,
         lr_patience: int = 0,
@@ -71,7 +71,7 @@ class MDNSystem(L.LightningModule):
         self.objective = objective
         self.obs_var = float(obs_var)
         self.network = network
-        self.lr = float(lr)
+        self.learning_rate = float(learning_rate)
         self.weight_decay = float(weight_decay)
         self.noise_var = float(noise_var)
         self.lr_patience = int(lr_patience)
@@ -121,7 +121,7 @@ class MDNSystem(L.LightningModule):
         return loss
 
     def configure_optimizers(self) -> Any:
-        optimizer = torch.optim.AdamW(self.parameters(), lr=self.lr,
+        optimizer = torch.optim.AdamW(self.parameters(), lr=self.learning_rate,
                                       weight_decay=self.weight_decay)
         if self.lr_patience <= 0:
             return optimizer
@@ -132,43 +132,3 @@ class MDNSystem(L.LightningModule):
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": scheduler, "monitor": "val_nll", "interval": "epoch"},
         }
-
-
-class KeepBest(Callback):
-    """Keeps (in memory) the network weights of the epoch with the lowest ``monitor``.
-
-    Without ``score``, ``monitor`` is a logged validation metric; with it,
-    ``score(network)`` (lower is better: a validation criterion that is not a
-    loss) is computed after every validation epoch and logged as ``monitor``,
-    for early stopping to watch too. ``epoch`` is the 0-based epoch of the
-    kept weights (-1: the weights before training, offered with :meth:`consider`).
-    """
-
-    def __init__(self, monitor: str = "val_nll",
-                 score: Callable[[torch.nn.Module], float] | None = None) -> None:
-        self.monitor = monitor
-        self.score = score
-        self.best = math.inf
-        self.state: dict[str, torch.Tensor] | None = None
-        self.epoch = -1
-
-    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        if trainer.sanity_checking:
-            return
-        if self.score is not None:
-            value = float(self.score(pl_module.network))
-            value = value if math.isfinite(value) else math.inf
-            pl_module.log(self.monitor, value)
-        else:
-            value = trainer.callback_metrics.get(self.monitor)
-            if value is None:
-                return
-        self.consider(float(value), pl_module.network, trainer.current_epoch)
-
-    def consider(self, value: float, network: torch.nn.Module, epoch: int) -> None:
-        """Keep ``network``'s weights if ``value`` is the lowest validation NLL so far."""
-        if value < self.best:
-            self.best, self.epoch = value, int(epoch)
-            self.state = copy.deepcopy(
-                {k: v.detach().cpu() for k, v in network.state_dict().items()}
-            )

@@ -1,4 +1,4 @@
-"""A small LightningDataModule over token sequences of words, for the autoregressive model."""
+"""The GRU's batches: padded (inputs, targets) token sequences of words."""
 
 from __future__ import annotations
 
@@ -40,6 +40,28 @@ class WordDataModule(pl.LightningDataModule):
     ``val_fraction`` of the training pairs is held out for validation and the rest
     trains: ``validation_source == "holdout"``; with fewer than 2 training pairs the
     held-out set is the training set (nothing to split).
+
+    Parameters
+    ----------
+    pairs : list of (list of int, list of int)
+        The training words as (inputs, targets) token lists.
+    pad : int
+        The padding token of the inputs.
+    batch_size : int
+        Training batch size (validation batches: at least 512).
+    val_fraction : float
+        Without ``val_pairs``: the share of ``pairs`` held out for validation.
+    seed : int
+        Seeds the hold-out and the order of the training batches.
+    val_pairs : list of (list of int, list of int), optional
+        The validation words; None or empty: the hold-out.
+
+    Attributes
+    ----------
+    validation_source : {"validation", "holdout"}
+        What validates.
+    train_pairs, val_pairs : list
+        After :meth:`setup`: what trains and what validates.
     """
 
     def __init__(

@@ -1,191 +1,105 @@
-"""A tiny GRU language model over letters with start and end tokens, trained with Lightning.
+"""AutoregressiveSignatureModel: the GRU as a scikit-learn style high-level predictor.
 
 Tokens: the letters of ``alphabet_`` (0..|A|-1), end ``$`` (|A|), start ``^``
 (|A|+1, input only) and padding (|A|+2, input only). P(h) is the product of the
 network's next-token probabilities over h1..hm and ``$``; P(h | p) is exact: every
 candidate is scored once after training (one batched forward pass) and the
-common machinery of :class:`HighLevelPredictor` conditions on p.
+common machinery of :class:`~topotorch.highlevel.base.HighLevelPredictor`
+conditions on p.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import random
-import tempfile
-import warnings
-from collections.abc import Iterator
+from typing import ClassVar
 
 import lightning.pytorch as pl
 import numpy as np
 import torch
-from lightning.fabric.utilities.warnings import PossibleUserWarning
 from lightning.pytorch.callbacks import EarlyStopping
-from torch import nn
-from torch.nn import functional as F
 
-from topotorch._lightning import make_trainer
+from topotorch._lightning import fit_quietly, isolated_rng, torch_threads
 from topotorch.errors import ConfigError, ModelFileError
-from topotorch.highlevel._datamodule import IGNORE, WordDataModule, pad_batch
+from topotorch.highlevel.autoregressive.data import IGNORE, WordDataModule, pad_batch
+from topotorch.highlevel.autoregressive.network import SignatureGRU
+from topotorch.highlevel.autoregressive.system import SignatureLMSystem
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.topology.words import Word
 
-__all__ = ["AutoregressiveSignatureModel", "SignatureGRU", "SignatureLMSystem"]
+__all__ = ["VALIDATION_SOURCES", "AutoregressiveSignatureModel"]
 
-log = logging.getLogger(__name__)
+# the package's name, as before it was split (tests and users filter on it)
+log = logging.getLogger("topotorch.highlevel.autoregressive")
 
 VALIDATION_SOURCES = ("validation", "holdout")
 
 _CHUNK = 8192  # candidates scored per forward pass; bounds memory only
 
 
-class SignatureGRU(nn.Module):
-    """Embedding -> GRU -> linear logits over the letters and the end token."""
-
-    def __init__(self, n_letters: int, embedding_dim: int = 16, hidden_size: int = 32,
-                 num_layers: int = 1):
-        super().__init__()
-        self.n_letters = n_letters
-        self.embed = nn.Embedding(n_letters + 3, embedding_dim, padding_idx=n_letters + 2)
-        self.gru = nn.GRU(embedding_dim, hidden_size, num_layers=num_layers, batch_first=True)
-        self.out = nn.Linear(hidden_size, n_letters + 1)
-
-    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
-        """(B, T) input tokens -> (B, T, |A| + 1) logits of the next token."""
-        h, _ = self.gru(self.embed(tokens))
-        return self.out(h)
-
-
-def _nll_sum(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-    return F.cross_entropy(
-        logits.reshape(-1, logits.shape[-1]), targets.reshape(-1), ignore_index=IGNORE,
-        reduction="sum",
-    )
-
-
-class SignatureLMSystem(pl.LightningModule):
-    """Training system: per-token cross-entropy; held-out log-loss per word as ``val_logloss``.
-
-    Keeps a copy of the weights with the best held-out log-loss (``best_state``) and
-    the (0-based) epoch they come from (``best_epoch``).
-    """
-
-    def __init__(self, network: SignatureGRU, learning_rate: float = 0.01,
-                 weight_decay: float = 0.0):
-        super().__init__()
-        self.network = network
-        self.learning_rate = learning_rate
-        self.weight_decay = weight_decay
-        self.best_val = float("inf")
-        self.best_state: dict[str, torch.Tensor] | None = None
-        self.best_epoch = -1
-        self._val_sum = 0.0
-        self._val_words = 0
-
-    def training_step(self, batch, batch_idx):
-        inputs, targets = batch
-        n_tokens = (targets != IGNORE).sum().clamp(min=1)
-        loss = _nll_sum(self.network(inputs), targets) / n_tokens
-        self.log("train_loss", loss, on_step=False, on_epoch=True, batch_size=len(inputs))
-        return loss
-
-    def on_validation_epoch_start(self) -> None:
-        self._val_sum, self._val_words = 0.0, 0
-
-    def validation_step(self, batch, batch_idx):
-        inputs, targets = batch
-        self._val_sum += float(_nll_sum(self.network(inputs), targets))
-        self._val_words += len(inputs)
-
-    def on_validation_epoch_end(self) -> None:
-        value = self._val_sum / max(self._val_words, 1)
-        self.log("val_logloss", value)
-        if value < self.best_val:
-            self.best_val = value
-            self.best_epoch = int(self.current_epoch)
-            self.best_state = {k: v.detach().cpu().clone()
-                               for k, v in self.network.state_dict().items()}
-
-    def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.learning_rate,
-                                weight_decay=self.weight_decay)
-
-
-@contextlib.contextmanager
-def _threads(n: int | None) -> Iterator[None]:
-    """Run with ``n`` torch intra-op threads (None: leave the setting), restoring it after."""
-    before = torch.get_num_threads()
-    if n is not None and n != before:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        if torch.get_num_threads() != before:
-            torch.set_num_threads(before)
-
-
-@contextlib.contextmanager
-def _quiet_and_isolated() -> Iterator[None]:
-    """Silence Lightning's chatter; restore global RNG and determinism flags afterwards."""
-    loggers = [logging.getLogger(n) for n in ("lightning.pytorch", "lightning.fabric",
-                                              "lightning")]
-    levels = [lg.level for lg in loggers]
-    # seed_everything reseeds the global generators; give callers theirs back.
-    py_state, torch_state = random.getstate(), torch.get_rng_state()
-    np_state = np.random.get_state()  # noqa: NPY002 (the legacy global is what it reseeds)
-    det = torch.are_deterministic_algorithms_enabled()
-    det_warn = torch.is_deterministic_algorithms_warn_only_enabled()
-    cudnn = (torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark)
-    cuda_states = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None
-    try:
-        for lg in loggers:
-            lg.setLevel(logging.WARNING)
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", category=PossibleUserWarning)
-            warnings.filterwarnings("ignore", message=".*does not have many workers.*")
-            warnings.filterwarnings("ignore", message=".*GPU available but not used.*")
-            warnings.filterwarnings("ignore", message=".*treespec.*")  # Lightning vs torch
-            yield
-    finally:
-        for lg, lv in zip(loggers, levels, strict=True):
-            lg.setLevel(lv)
-        random.setstate(py_state)
-        np.random.set_state(np_state)  # noqa: NPY002
-        torch.set_rng_state(torch_state)
-        if cuda_states is not None:
-            torch.cuda.set_rng_state_all(cuda_states)
-        torch.use_deterministic_algorithms(det, warn_only=det_warn)
-        torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = cudnn
-
-
 class AutoregressiveSignatureModel(HighLevelPredictor):
     """Tiny GRU language model over words, with exact P(h | p) over the candidates.
 
-    Parameters: network size (``embedding_dim``, ``hidden_size``, ``num_layers``),
-    training (``learning_rate``, ``weight_decay``, ``batch_size``, ``max_epochs``,
-    ``patience`` epochs without validation improvement before stopping,
-    ``val_fraction`` of the training words held out for early stopping when ``fit``
-    gets no ``validation_words``), ``seed``, ``accelerator``
-    (Lightning's, ``"auto"`` by default), ``enable_progress_bar``, ``num_threads``
-    (torch intra-op threads while training and scoring, restored afterwards; None
-    leaves torch's setting: a network this small gains nothing from more threads and
-    slows down several-fold when they compete for shared cores), plus the common ones
-    of :class:`HighLevelPredictor`. Inference runs on the CPU in float64.
+    Inference runs on the CPU in float64.
 
-    ``fit(words, alphabet=None, validation_words=None)``: with validation words (the
-    run's validation split, non-empty) early stopping and the kept checkpoint are
-    chosen on them and every training word trains; without them a seeded
-    ``val_fraction`` of the training words is held out for that (logged at info).
+    Parameters
+    ----------
+    embedding_dim, hidden_size, num_layers : int
+        Network size (:class:`~topotorch.highlevel.autoregressive.network.SignatureGRU`).
+    learning_rate : float
+        Adam's learning rate.
+    weight_decay : float
+        Adam's (L2) weight decay.
+    batch_size : int
+        Training batch size.
+    max_epochs : int
+        Upper bound on the training epochs.
+    patience : int
+        Epochs without validation improvement before stopping.
+    val_fraction : float
+        The share of the training words held out for early stopping when ``fit``
+        gets no ``validation_words``.
+    random_state : int
+        Seeds the hold-out, the initialisation and the batches (model files from
+        before store it as ``seed``; they load).
+    accelerator : str
+        Lightning's (``"auto"`` by default).
+    enable_progress_bar : bool
+        Show Lightning's progress bar while training.
+    num_threads : int or None
+        torch intra-op threads while training and scoring, restored afterwards;
+        None leaves torch's setting (a network this small gains nothing from more
+        threads and slows down several-fold when they compete for shared cores).
+    candidates, length_prior, uniform_at_start, max_candidates
+        As every :class:`~topotorch.highlevel.base.HighLevelPredictor`.
 
-    Learned: ``network_`` (:class:`SignatureGRU`, the weights with the best validation
-    log-loss), ``best_val_logloss_`` (nats per word, on the validation data),
-    ``n_epochs_`` (epochs trained), ``best_epoch_`` (0-based epoch of the kept weights),
-    ``validation_source_`` (which data chose them: ``"validation"`` for the given
-    validation words, ``"holdout"`` for the internal hold-out of the training words).
+    Attributes
+    ----------
+    network_ : SignatureGRU
+        The weights with the best validation log-loss (float64, eval mode).
+    best_val_logloss_ : float
+        Their log-loss on the validation data, nats per word.
+    n_epochs_ : int
+        Epochs trained.
+    best_epoch_ : int
+        0-based epoch of the kept weights.
+    validation_source_ : {"validation", "holdout"}
+        Which data chose them: the given validation words, or the internal
+        hold-out of the training words.
+    alphabet_, candidates_, length_counts_, n_fallbacks_
+        As every :class:`~topotorch.highlevel.base.HighLevelPredictor`.
+
+    Notes
+    -----
+    ``fit(words, alphabet=None, validation_words=None)``: with validation words
+    (the run's validation split, non-empty) early stopping and the kept
+    checkpoint are chosen on them and every training word trains; without them a
+    seeded ``val_fraction`` of the training words is held out for that (logged at
+    info). Fitting leaves the global random generators, torch's thread count and
+    its determinism flags as it found them.
     """
 
-    _file_kind = "torch"
     _uses_validation_words = True
+    _renamed_params: ClassVar[dict[str, str]] = {"seed": "random_state"}
 
     def __init__(
         self,
@@ -198,7 +112,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         max_epochs: int = 30,
         patience: int = 3,
         val_fraction: float = 0.1,
-        seed: int = 0,
+        random_state: int = 0,
         accelerator: str = "auto",
         enable_progress_bar: bool = False,
         num_threads: int | None = 1,
@@ -222,7 +136,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         self.max_epochs = max_epochs
         self.patience = patience
         self.val_fraction = val_fraction
-        self.seed = seed
+        self.random_state = random_state
         self.accelerator = accelerator
         self.enable_progress_bar = enable_progress_bar
         self.num_threads = num_threads
@@ -237,7 +151,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         if nt is not None and (isinstance(nt, bool) or not isinstance(nt, (int, np.integer))
                                or nt < 1):
             raise ConfigError(f"num_threads must be None or an int >= 1, got {nt!r}")
-        for name in ("patience", "seed"):
+        for name in ("patience", "random_state"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
                 raise ConfigError(f"{name} must be an int >= 0, got {v!r}")
@@ -268,42 +182,36 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
                 "training words", type(self).__name__, 100 * float(self.val_fraction),
                 len(words),
             )
-        with _threads(self.num_threads), _quiet_and_isolated(), \
-                tempfile.TemporaryDirectory() as tmp:
-            pl.seed_everything(int(self.seed), workers=True, verbose=False)
+        # seed_everything reseeds the global generators: the caller gets its own back
+        with torch_threads(self.num_threads), isolated_rng():
+            pl.seed_everything(int(self.random_state), workers=True, verbose=False)
             system = SignatureLMSystem(self._new_network(), float(self.learning_rate),
                                        float(self.weight_decay))
             data = WordDataModule(pairs, pad=len(self.alphabet_) + 2,
                                   batch_size=int(self.batch_size),
-                                  val_fraction=float(self.val_fraction), seed=int(self.seed),
-                                  val_pairs=val_pairs)
-            trainer = make_trainer(
+                                  val_fraction=float(self.val_fraction),
+                                  seed=int(self.random_state), val_pairs=val_pairs)
+            n_epochs = fit_quietly(
+                system, data,
                 max_epochs=int(self.max_epochs),
                 accelerator=self.accelerator,
                 devices=1,
-                logger=False,
-                enable_checkpointing=False,
                 enable_progress_bar=bool(self.enable_progress_bar),
-                enable_model_summary=False,
-                deterministic=True,
-                num_sanity_val_steps=0,
-                default_root_dir=tmp,
                 callbacks=[EarlyStopping(monitor="val_logloss", mode="min",
                                          patience=int(self.patience))],
             )
-            trainer.fit(system, datamodule=data)
         net = system.network.cpu()
         if system.best_state is not None:
             net.load_state_dict(system.best_state)
         self.network_ = net.double().eval()
         self.best_val_logloss_ = float(system.best_val)
-        self.n_epochs_ = int(trainer.current_epoch)
+        self.n_epochs_ = n_epochs
         self.best_epoch_ = int(system.best_epoch)
         self.validation_source_ = data.validation_source
 
     # ------------------------------------------------------------------ inference
     def _log_prob_reduced(self, words: list[Word]) -> np.ndarray:
-        with _threads(self.num_threads), torch.no_grad():
+        with torch_threads(self.num_threads), torch.no_grad():
             return self._score_words(words)
 
     def _score_words(self, words: list[Word]) -> np.ndarray:
@@ -318,7 +226,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         return out
 
     def _next_letter_log_proba(self, prefixes: list[Word]) -> np.ndarray:
-        with _threads(self.num_threads):
+        with torch_threads(self.num_threads):
             return self._next_token_log_proba(prefixes)[:, : len(self.alphabet_)]
 
     def _next_token_log_proba(self, prefixes: list[Word]) -> np.ndarray:
@@ -339,7 +247,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         ps = self._validated_list(prefixes, "prefix")
         if not ps:
             return np.zeros(0)
-        with _threads(self.num_threads):
+        with torch_threads(self.num_threads):
             return np.exp(self._next_token_log_proba(ps)[:, -1])
 
     # ------------------------------------------------------------------ persistence

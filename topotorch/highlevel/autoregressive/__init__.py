@@ -1,0 +1,21 @@
+"""The autoregressive high-level predictor: a tiny GRU over letters, trained with Lightning.
+
+- :mod:`~topotorch.highlevel.autoregressive.network`: :class:`SignatureGRU` (the nn.Module);
+- :mod:`~topotorch.highlevel.autoregressive.system`: :class:`SignatureLMSystem`
+  (the LightningModule);
+- :mod:`~topotorch.highlevel.autoregressive.data`: :class:`WordDataModule` and the
+  padding of token batches;
+- :mod:`~topotorch.highlevel.autoregressive.estimator`:
+  :class:`AutoregressiveSignatureModel`, the scikit-learn style predictor.
+
+Model files written before the split record this package as the module of
+``AutoregressiveSignatureModel``, files written since ``...autoregressive.estimator``;
+both load.
+"""
+
+from topotorch.highlevel.autoregressive.data import WordDataModule
+from topotorch.highlevel.autoregressive.estimator import AutoregressiveSignatureModel
+from topotorch.highlevel.autoregressive.network import SignatureGRU
+from topotorch.highlevel.autoregressive.system import SignatureLMSystem
+
+__all__ = ["AutoregressiveSignatureModel", "SignatureGRU", "SignatureLMSystem", "WordDataModule"]

@@ -1,0 +1,90 @@
+"""The GRU's LightningModule: per-token cross-entropy, held-out log-loss per word."""
+
+from __future__ import annotations
+
+import lightning.pytorch as pl
+import torch
+from torch.nn import functional as F
+
+from topotorch._lightning import BestWeights
+from topotorch.highlevel.autoregressive.data import IGNORE
+from topotorch.highlevel.autoregressive.network import SignatureGRU
+
+__all__ = ["SignatureLMSystem"]
+
+
+def _nll_sum(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    return F.cross_entropy(
+        logits.reshape(-1, logits.shape[-1]), targets.reshape(-1), ignore_index=IGNORE,
+        reduction="sum",
+    )
+
+
+class SignatureLMSystem(pl.LightningModule):
+    """Training system: per-token cross-entropy; held-out log-loss per word as ``val_logloss``.
+
+    Keeps a copy of the weights with the best held-out log-loss (``best_state``) and
+    the (0-based) epoch they come from (``best_epoch``).
+
+    Parameters
+    ----------
+    network : SignatureGRU
+        The model.
+    learning_rate : float
+        Adam's learning rate.
+    weight_decay : float
+        Adam's (L2) weight decay.
+
+    Attributes
+    ----------
+    kept : BestWeights
+        The best validation epoch so far; ``best_val`` (nats per word),
+        ``best_state`` (None before any validation) and ``best_epoch`` (-1 before
+        any) read it.
+    """
+
+    def __init__(self, network: SignatureGRU, learning_rate: float = 0.01,
+                 weight_decay: float = 0.0):
+        super().__init__()
+        self.network = network
+        self.learning_rate = learning_rate
+        self.weight_decay = weight_decay
+        self.kept = BestWeights()
+        self._val_sum = 0.0
+        self._val_words = 0
+
+    @property
+    def best_val(self) -> float:
+        return self.kept.best
+
+    @property
+    def best_state(self) -> dict[str, torch.Tensor] | None:
+        return self.kept.state
+
+    @property
+    def best_epoch(self) -> int:
+        return self.kept.epoch
+
+    def training_step(self, batch, batch_idx):
+        inputs, targets = batch
+        n_tokens = (targets != IGNORE).sum().clamp(min=1)
+        loss = _nll_sum(self.network(inputs), targets) / n_tokens
+        self.log("train_loss", loss, on_step=False, on_epoch=True, batch_size=len(inputs))
+        return loss
+
+    def on_validation_epoch_start(self) -> None:
+        self._val_sum, self._val_words = 0.0, 0
+
+    def validation_step(self, batch, batch_idx):
+        inputs, targets = batch
+        self._val_sum += float(_nll_sum(self.network(inputs), targets))
+        self._val_words += len(inputs)
+
+    def on_validation_epoch_end(self) -> None:
+        value = self._val_sum / max(self._val_words, 1)
+        self.log("val_logloss", value)
+        self.kept.consider(value, self.network, self.current_epoch)
+
+    def configure_optimizers(self):
+        return torch.optim.Adam(self.parameters(), lr=self.learning_rate,
+                                weight_decay=self.weight_decay)
