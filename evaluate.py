@@ -1,22 +1,10 @@
-"""Re-evaluate a saved run or model file, optionally on another dataset.
+"""Re-evaluate a run: ``python evaluate.py run_dir=<a run folder>`` (``--help`` for more).
 
-    python evaluate.py run_dir=<a run folder>
-    python evaluate.py model_path=<file> dataset=toy dataset.seed=7
+A shim for running from a checkout; the command is :mod:`topotorch.cli.evaluate`
+(``topotorch-evaluate`` when installed).
 """
 
-import hydra
-from omegaconf import DictConfig
-
-from topotorch.pipeline import evaluate, register
-from topotorch.pipeline.cli import guarded
-
-register()
-
-
-@hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
-def main(cfg: DictConfig) -> float:
-    return guarded(evaluate, cfg)
-
+from topotorch.cli.evaluate import main
 
 if __name__ == "__main__":
     main()

@@ -1,22 +1,10 @@
-"""Train and evaluate a topology-informed predictor against the naive GMM baseline.
+"""Train and evaluate: ``python train.py highlevel=vomp lowlevel=gmm`` (``--help`` for more).
 
-    python train.py highlevel=vomp lowlevel=gmm
-    python train.py -m highlevel=vomp,ngram,autoregressive lowlevel=gmm,mdn seed=0,1,2
+A shim for running from a checkout; the command is :mod:`topotorch.cli.train`
+(``topotorch-train`` when installed).
 """
 
-import hydra
-from omegaconf import DictConfig
-
-from topotorch.pipeline import register, train
-from topotorch.pipeline.cli import guarded
-
-register()
-
-
-@hydra.main(version_base="1.3", config_path="conf", config_name="train")
-def main(cfg: DictConfig) -> float:
-    return guarded(train, cfg)
-
+from topotorch.cli.train import main
 
 if __name__ == "__main__":
     main()

@@ -27,7 +27,7 @@ from topotorch.highlevel.vomp import VOMP
 from topotorch.lowlevel.gmm import ClassGMM
 from topotorch.online import OnlinePredictor
 from topotorch.predictor import TopologyInformedPredictor
-from topotorch.topology._signature import signatures
+from topotorch.topology import signatures
 
 N_CLASSES, N_PER_CLASS, T, DT = 30, 3, 100, 0.5
 

@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 
 from benchmarks.scenes import atc_like_scene, random_boundary_trajectories
-from topotorch.topology._signature import partial_signatures, signatures
+from topotorch.topology import partial_signatures, signatures
 
 
 def reference_letters(path, scene):

@@ -23,6 +23,7 @@ from hydra import compose, initialize_config_dir
 from benchmarks.tables import seed_table, share_table
 from topotorch.evaluation.stats import format_number, format_percent
 from topotorch.pipeline import register, train
+from topotorch.resources import config_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 QUIET = ["evaluation.progress=false", "save_model=false"]
@@ -35,14 +36,14 @@ SETTINGS = {
     "shrunk3": ["experiment=gc_paper", "lowlevel.covariance=shrunk"],
     # gc_best's settings with the ray, budget, structure or noise changed; spelled out,
     # so the screen does not depend on what gc_best became
-    "shrunk_prop18_up": [*_BEST, "dataset.scene=conf/scenes/gc.yaml"],
-    "shrunk_prop18_west": [*_BEST, "dataset.scene=conf/scenes/gc_left.yaml"],
-    "shrunk_prop18_down": [*_BEST, "dataset.scene=conf/scenes/gc_down.yaml"],
-    "shrunk_prop27_down": [*_BEST, "dataset.scene=conf/scenes/gc_down.yaml",
+    "shrunk_prop18_up": [*_BEST, "dataset.scene=gc"],
+    "shrunk_prop18_west": [*_BEST, "dataset.scene=gc_left"],
+    "shrunk_prop18_down": [*_BEST, "dataset.scene=gc_down"],
+    "shrunk_prop27_down": [*_BEST, "dataset.scene=gc_down",
                            "lowlevel.total_components=27"],
-    "full_prop18_down": [*_BEST, "dataset.scene=conf/scenes/gc_down.yaml",
+    "full_prop18_down": [*_BEST, "dataset.scene=gc_down",
                          "lowlevel.covariance=full"],
-    "shrunk_prop18_down_noise0.1": [*_BEST, "dataset.scene=conf/scenes/gc_down.yaml",
+    "shrunk_prop18_down_noise0.1": [*_BEST, "dataset.scene=gc_down",
                                     "obs_noise=0.1"],
 }
 LABELS = ("25%", "50%", "75%")
@@ -51,7 +52,7 @@ LABELS = ("25%", "50%", "75%")
 def _run(name: str, overrides: list[str], seed: int, out: Path) -> dict:
     run_dir = out / name / f"seed{seed}"
     register()
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3",
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3",
                                job_name="gc_screen"):
         cfg = compose("train", overrides=[*overrides, f"seed={seed}", f"name={name}", *QUIET])
     train(cfg, output_dir=run_dir)

@@ -15,7 +15,7 @@ import time
 from topotorch.data.toy import make_toy_dataset
 from topotorch.evaluation.signature_metrics import signature_metrics
 from topotorch.highlevel import VOMP, AutoregressiveSignatureModel, NGram
-from topotorch.topology._signature import partial_signatures
+from topotorch.topology import partial_signatures
 from topotorch.topology.words import alphabet
 
 FRACTIONS = (0.25, 0.5, 0.75)

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import yaml
 
-from topotorch.aggregate import aggregate, load_runs, nearest_half_label, summarise
 from topotorch.cli.aggregate import main
 from topotorch.errors import DataError
 from topotorch.pipeline.outputs import RunStatus
+from topotorch.pipeline.sweep import aggregate, load_runs, nearest_half_label, summarise
 
 HORIZONS = {"24%": 12, "48%": 24, "76%": 38}  # n_steps = 50: "48%" is the nearest to half
 BASELINES = ("naive", "constant_velocity")
@@ -240,8 +240,11 @@ def test_no_finished_run_is_a_data_error_and_a_one_line_cli_error(tmp_path, caps
     write_run(sweep, "0", ["seed=0"], run_metrics(0.3), completed=False)
     with pytest.raises(DataError, match="no finished runs"):
         aggregate(sweep, figure=False)
-    with pytest.raises(SystemExit, match="^error: no finished runs"):
+    with pytest.raises(SystemExit) as exit_:
         main([str(sweep), "--no-figure"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: no finished runs") and err.count("\n") == 1
 
 
 def test_old_metrics_shape_is_named(tmp_path):

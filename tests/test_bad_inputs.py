@@ -21,8 +21,10 @@ import pytest
 import torch
 import yaml
 
+from topotorch.resources import config_dir
+
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
+CONF = config_dir()
 
 # --- inputs ---------------------------------------------------------------------------
 
@@ -462,8 +464,7 @@ def _case_evaluate_into_training_folder(tmp):
 
 def _saved_toy_model(tmp):
     data, model, baseline = toy()
-    model.save(tmp / "model.pt", baselines={"naive": baseline},
-               meta={"config": {"dataset": {"time_base": "fixed_rate", "dt": 0.5}}})
+    model.save(tmp / "model.pt", baselines={"naive": baseline}, time_base="fixed_rate", dt=0.5)
     rows = [(0.5 * i, a, 0.3 + 0.45 * i, 2.0 + a) for a in (1, 2) for i in range(20)]
     return tmp / "model.pt", write_csv(tmp / "tracks.csv", rows)
 
@@ -490,7 +491,7 @@ def _case_predict_past_t(tmp):
 
 
 def _case_online_ray_direction(tmp):
-    from topotorch.topology._signature import SignatureTracker, signatures
+    from topotorch.topology import SignatureTracker, signatures
     from topotorch.topology.scene import Obstacle, Scene
 
     scene = Scene(boundary=[[0, 0], [16, 0], [16, 10], [0, 10]],

@@ -17,7 +17,7 @@ from topotorch.data.filters import PAPER_FILTERS, filter_settings
 from topotorch.errors import ConfigError, DataError
 from topotorch.pipeline import register, train
 from topotorch.pipeline.describe import describe
-from topotorch.topology._signature import signatures
+from topotorch.topology import signatures
 from topotorch.topology.scene import Scene
 
 

@@ -236,7 +236,7 @@ def test_model_file_loader(cut, flips, junk, kind):
             raw[min(len(raw) - 1, int(where * len(raw)))] = value
         blob = bytes(raw)
     try:
-        model = topotorch.load(_write("model.pt", blob))
+        model = topotorch.load(_write("model.pt", blob)).model
     except ModelFileError:
         return
     # a file that still loads must still predict
@@ -269,7 +269,7 @@ def _valid_word(w, scene) -> bool:
 @FUZZ
 @given(trajs=st.one_of(TRAJ, RAGGED))
 def test_signatures(trajs):
-    from topotorch.topology._signature import partial_signatures, signature, signatures
+    from topotorch.topology import partial_signatures, signature, signatures
 
     scene = _scene()
     with warnings.catch_warnings():

@@ -13,11 +13,13 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 from omegaconf.errors import ConfigKeyError
 
+from topotorch.data import load_scene
 from topotorch.pipeline import evaluate, register, train
-from topotorch.topology.scene import Scene
+from topotorch.resources import config_dir
+from topotorch.topology import Scene
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
+CONF = config_dir()
 GC_ROOT = Path(os.environ.get("TOPOTORCH_GC_ROOT", ROOT.parent / "shared" / "data" / "gc"))
 needs_data = pytest.mark.skipif(
     not (GC_ROOT / "Annotation").is_dir(),
@@ -52,7 +54,7 @@ def test_gc_config_defaults_and_validation():
     cfg = compose_cfg("train", ["dataset=gc"])
     assert cfg.dataset._target_ == "topotorch.data.gc.make_gc_dataset"
     assert (cfg.dataset.n_train, cfg.dataset.n_test, cfg.dataset.n_steps) == (5538, 1000, 100)
-    assert Scene.from_yaml(ROOT / cfg.dataset.scene).n_obstacles == 1
+    assert load_scene(cfg.dataset.scene).n_obstacles == 1
     with pytest.raises((ConfigKeyError, ConfigCompositionException)):
         compose_cfg("train", ["dataset=gc", "dataset.n_tset=1000"])
 
@@ -77,7 +79,7 @@ def test_gc_experiments_compose_with_existing_scenes():
         cfg = compose_cfg("train", [f"experiment={experiment}", "highlevel=ngram"])
         assert cfg.dataset._target_ == "topotorch.data.gc.make_gc_dataset"
         assert cfg.highlevel._target_.endswith("NGram")  # the high level stays swappable
-        assert Scene.from_yaml(ROOT / cfg.dataset.scene).n_obstacles >= 1
+        assert load_scene(cfg.dataset.scene).n_obstacles >= 1
         assert cfg.lowlevel.obs_noise == cfg.obs_noise == cfg.baseline.naive.obs_noise
     # the paper's recipe leaves the low level swappable too
     mdn = compose_cfg("train", ["experiment=gc_paper", "lowlevel=mdn"])

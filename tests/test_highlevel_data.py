@@ -6,7 +6,7 @@ import pytest
 from topotorch.data.toy import make_toy_dataset
 from topotorch.highlevel import VOMP, AutoregressiveSignatureModel, NGram
 from topotorch.highlevel.synthetic import MarkovWordSource
-from topotorch.topology._signature import partial_signatures
+from topotorch.topology import partial_signatures
 from topotorch.topology.words import alphabet
 
 

@@ -140,3 +140,52 @@ def test_library_modules_carry_no_command_line():
         if "__main__" in text or "import argparse" in text:
             offenders.append(rel)
     assert offenders == []
+
+
+# what each room may import from outside itself (design.md, "Target layout")
+ALLOWED = {
+    "topology": {"topotorch.errors"},
+    "highlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
+                  "topotorch.topology.words"},
+    "lowlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
+                 "topotorch.topology.words"},
+    "data": {"topotorch.errors", "topotorch.resources", "topotorch.topology*"},
+    "evaluation": {"topotorch.errors", "topotorch.data.trajectories", "topotorch.topology*",
+                   "topotorch.highlevel.base", "topotorch.lowlevel.mixture"},
+    "io": {"topotorch.errors", "topotorch._version"},
+}
+
+
+def _room(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "topotorch"
+
+
+def _allowed(target: str, rules: set[str]) -> bool:
+    return any(target == r or (r.endswith("*") and target.startswith(r[:-1])) for r in rules)
+
+
+def test_each_room_imports_only_the_floors_below_it():
+    graph = import_graph()
+    offenders = sorted(
+        f"{m} -> {t}"
+        for m, targets in graph.items() if _room(m) in ALLOWED
+        for t in targets
+        if _room(t) != _room(m) and not _allowed(t, ALLOWED[_room(m)])
+    )
+    assert offenders == []
+    # the rule bites: topology importing data would be caught
+    assert not _allowed("topotorch.data.csv", ALLOWED["topology"])
+
+
+def test_only_pipeline_and_cli_read_hydra_config():
+    offenders = []
+    for p in PACKAGE.rglob("*.py"):
+        rel = p.relative_to(PACKAGE).as_posix()
+        if rel.startswith(("pipeline/", "cli/")):
+            continue
+        for node in ast.walk(ast.parse(p.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            offenders += [f"{rel}: {n}" for n in names if n.split(".")[0] in ("hydra", "omegaconf")]
+    assert offenders == []

@@ -295,8 +295,9 @@ def test_hydra_run_with_a_bspline_basis(tmp_path):
     train(cfg, output_dir=tmp_path)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert np.isfinite(metrics["methods"]["ours"]["ade"]["50%"])
-    model = topotorch.load(tmp_path / "model.pt")
+    bundle = topotorch.load(tmp_path / "model.pt")
+    model = bundle.model
     assert (model.lowlevel.basis, model.lowlevel.n_basis) == ("bspline", 6)
-    naive = model.baselines["naive"].expert
+    naive = bundle.baselines["naive"].expert
     assert (naive.basis, naive.n_basis) == ("bspline", 6)
     assert model.lowlevel.basis_matrix_.shape == (20, 6)

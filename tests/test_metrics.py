@@ -197,7 +197,7 @@ def test_obstacle_cut_on_hand_made_paths():
 
 def test_class_accuracy_on_hand_made_paths():
     from topotorch.evaluation.metrics import class_accuracy
-    from topotorch.topology._signature import signature
+    from topotorch.topology import signature
 
     scene = _box_scene()
     above = np.array([[1.0, 8.0], [5.0, 8.0], [9.0, 8.0]])

@@ -12,17 +12,18 @@ import pytest
 
 import topotorch
 from tests.conftest import make_scene_a
-from topotorch.data.filters import resample_fixed_rate
+from topotorch.data.resampling import resample_fixed_rate
 from topotorch.data.toy import make_toy_dataset
 from topotorch.data.trajectories import Track
-from topotorch.errors import ConfigError, DataError
+from topotorch.errors import ConfigError, DataError, OffSceneWarning
 from topotorch.highlevel.ngram import NGram
 from topotorch.highlevel.vomp import VOMP
+from topotorch.io import ModelBundle
 from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.gmm import ClassGMM
-from topotorch.online import OffSceneWarning, OnlinePredictor
+from topotorch.online import OnlinePredictor
 from topotorch.predictor import TopologyInformedPredictor
-from topotorch.topology._signature import partial_signatures, signatures
+from topotorch.topology import partial_signatures, signatures
 from topotorch.topology.words import reduce
 
 TOL = 1e-8
@@ -43,8 +44,12 @@ def toy_model(toy):
 def fixed_rate_model():
     data = make_toy_dataset(300, seed=2, n_steps=25, time_base="fixed_rate", dt=DT)
     model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2)).fit(data.train)
-    model.meta = {"config": {"dataset": {"time_base": "fixed_rate", "dt": DT}}}
     return model
+
+
+def fixed_rate(model):
+    """What topotorch.load returns for a model trained with time_base: fixed_rate."""
+    return ModelBundle(model, time_base="fixed_rate", dt=DT)
 
 
 def assert_same_posterior(pred, batch):
@@ -90,7 +95,7 @@ def test_fixed_rate_stream_is_resampled_onto_the_grid_as_it_arrives(fixed_rate_m
     """Irregular observations: some updates complete no step, some several; every
     prediction equals the batch posterior on the resampled prefix."""
     model = fixed_rate_model
-    online = OnlinePredictor(model)
+    online = OnlinePredictor(fixed_rate(model))
     assert online.dt == DT
     rng = np.random.default_rng(3)
     gaps = rng.choice([0.1, 0.2, 1.3], size=60)
@@ -233,7 +238,7 @@ def test_automaton_state_follows_the_reduced_partial_through_cancellations():
 
 # ------------------------------------------------------------------ bad input
 def test_out_of_order_repeated_and_mixed_timestamps_are_clear_errors(fixed_rate_model):
-    online = OnlinePredictor(fixed_rate_model)
+    online = OnlinePredictor(fixed_rate(fixed_rate_model))
     online.update([0.5, 2.0], t=10.0)
     online.update([0.8, 2.0], t=10.6)
     with pytest.raises(DataError, match=r"time 10\.6 s repeats the previous time"):
@@ -260,10 +265,18 @@ def test_out_of_order_repeated_and_mixed_timestamps_are_clear_errors(fixed_rate_
         online.update([0.6, 2.0], t=1.0)
 
 
-def test_dt_comes_from_the_model_or_the_caller(toy_model, fixed_rate_model):
+def test_dt_comes_from_the_model_file_or_the_caller(toy_model, fixed_rate_model, tmp_path):
     assert OnlinePredictor(toy_model).dt is None
-    assert OnlinePredictor(fixed_rate_model).dt == DT
-    assert OnlinePredictor(fixed_rate_model, dt=0.2).dt == 0.2
+    assert OnlinePredictor(fixed_rate_model).dt is None  # a bare predictor has no time base
+    fixed_rate_model.save(tmp_path / "m.pt", time_base="fixed_rate", dt=DT)
+    bundle = topotorch.load(tmp_path / "m.pt")
+    assert (bundle.time_base, bundle.dt) == ("fixed_rate", DT)
+    assert OnlinePredictor(bundle).dt == DT
+    assert OnlinePredictor(bundle, dt=0.2).dt == 0.2
+    toy_model.save(tmp_path / "n.pt")
+    assert OnlinePredictor(topotorch.load(tmp_path / "n.pt")).dt is None
+    with pytest.raises(ConfigError, match="needs dt > 0"):
+        toy_model.save(tmp_path / "bad.pt", time_base="fixed_rate")
     with pytest.raises(ConfigError, match="dt must be a positive"):
         OnlinePredictor(toy_model, dt=-1.0)
     with pytest.raises(ConfigError, match="fitted TopologyInformedPredictor"):
@@ -384,7 +397,7 @@ def _mixed_direction_scene():
 
 
 def test_signature_tracker_follows_the_batch_kernel_with_mixed_ray_directions():
-    from topotorch.topology._signature import SignatureTracker
+    from topotorch.topology import SignatureTracker
 
     scene = _mixed_direction_scene()
     tracker = SignatureTracker(scene)

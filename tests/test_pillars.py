@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
@@ -13,9 +11,10 @@ from topotorch.data.pillars import NEAR, make_pillars_dataset, make_pillars_traj
 from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError
 from topotorch.pipeline import register
+from topotorch.resources import config_dir
 from topotorch.topology.words import format_word
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
+CONF = config_dir()
 
 
 @pytest.fixture(scope="module")

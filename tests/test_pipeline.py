@@ -16,9 +16,10 @@ from omegaconf.errors import ConfigKeyError, ValidationError
 
 import topotorch
 from topotorch.pipeline import evaluate, register, train
+from topotorch.resources import config_dir
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
+CONF = config_dir()
 
 TINY = [
     "name=test",
@@ -75,11 +76,13 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
     assert rows[0].startswith("t,label,fraction,method,protocol,ade_median")
     assert len(rows) == 1 + 3 * 4  # header + (ours, naive, constant velocity) x 4 horizons
-    model = topotorch.load(tmp_path / "model.pt")
+    bundle = topotorch.load(tmp_path / "model.pt")
+    model = bundle.model
     assert type(model.highlevel).__name__ == cfg.highlevel._target_.rsplit(".", 1)[1]
     assert type(model.lowlevel).__name__ == cfg.lowlevel._target_.rsplit(".", 1)[1]
-    assert type(model.baselines["naive"].expert).__name__ == "NaiveGMM"
-    assert type(model.baselines["constant_velocity"].expert).__name__ == "ConstantVelocity"
+    assert type(bundle.baselines["naive"].expert).__name__ == "NaiveGMM"
+    assert type(bundle.baselines["constant_velocity"].expert).__name__ == "ConstantVelocity"
+    assert (bundle.time_base, bundle.dt) == ("normalized", None)
     # what the fits chose, and on which data, is recorded
     chosen = metrics["chosen"]
     if highlevel == "autoregressive":
@@ -155,7 +158,7 @@ def test_nothing_is_chosen_on_test(tmp_path, monkeypatch):
     a, b = (json.loads((d / "metrics.json").read_text()) for d in (clean, dirty))
     assert a["validation"] == b["validation"]
     assert a["methods"]["ours"]["ade"] != b["methods"]["ours"]["ade"]  # the poison did land
-    ma, mb = topotorch.load(clean / "model.pt"), topotorch.load(dirty / "model.pt")
+    ma, mb = (topotorch.load(d / "model.pt").model for d in (clean, dirty))
     assert ma.lowlevel.covariance_ == mb.lowlevel.covariance_
     assert ma.highlevel.n_epochs_ == mb.highlevel.n_epochs_
 
@@ -171,8 +174,8 @@ def test_cross_validation_tests_every_track_once(tmp_path):
     rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 4
     for i in range(3):  # every fold's model is kept
-        model = topotorch.load(tmp_path / "folds" / str(i) / "model.pt")
-        assert model.meta["fold"] == i
+        bundle = topotorch.load(tmp_path / "folds" / str(i) / "model.pt")
+        assert bundle.meta["fold"] == i
 
 
 def test_future_protocol_at_absolute_horizons(tmp_path):

@@ -15,14 +15,16 @@ from hydra import compose, initialize_config_dir
 import topotorch
 from topotorch.cli.predict import main
 from topotorch.data.csv import read_csv_tracks
-from topotorch.data.filters import resample_fixed_rate, resample_normalized
+from topotorch.data.resampling import resample_fixed_rate, resample_normalized
 from topotorch.data.toy import make_toy_dataset
+from topotorch.errors import OffSceneWarning
 from topotorch.highlevel.vomp import VOMP
 from topotorch.lowlevel.gmm import ClassGMM
-from topotorch.online import OffSceneWarning, OnlinePredictor
+from topotorch.online import OnlinePredictor
 from topotorch.pipeline import register, train
 from topotorch.predictor import TopologyInformedPredictor
-from topotorch.topology._signature import partial_signatures
+from topotorch.resources import config_dir
+from topotorch.topology import partial_signatures
 from topotorch.topology.words import format_word
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,7 +36,7 @@ def fixed_rate_run(tmp_path_factory):
     """A toy model trained through the application with ``dataset.time_base=fixed_rate``."""
     out = tmp_path_factory.mktemp("run")
     register()
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3",
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3",
                                job_name="test"):
         cfg = compose("train", overrides=[
             "name=test", "dataset.n=150", f"dataset.n_steps={N_STEPS}",
@@ -73,9 +75,10 @@ def read_lines(path: Path) -> list[dict]:
 def test_fixed_rate_run_records_its_time_base(fixed_rate_run):
     metrics = json.loads((fixed_rate_run / "metrics.json").read_text())
     assert {"ade", "amd", "kld"} <= set(metrics["methods"]["ours"])
-    model = topotorch.load(fixed_rate_run / "model.pt")
-    assert OnlinePredictor(model).dt == 0.6
-    assert model.meta["config"]["dataset"]["time_base"] == "fixed_rate"
+    bundle = topotorch.load(fixed_rate_run / "model.pt")
+    assert (bundle.time_base, bundle.dt) == ("fixed_rate", 0.6)
+    assert OnlinePredictor(bundle).dt == 0.6
+    assert bundle.meta["config"]["dataset"]["time_base"] == "fixed_rate"
 
 
 def test_predict_writes_one_line_per_step_and_a_figure(fixed_rate_run, tracks_csv, tmp_path,
@@ -95,7 +98,7 @@ def test_predict_writes_one_line_per_step_and_a_figure(fixed_rate_run, tracks_cs
         grid, valid = resample_fixed_rate(track, N_STEPS, 0.6)
         n = int(valid.sum())
         assert [r["step"] for r in mine] == list(range(1, n + 1))
-        partials = partial_signatures(grid[:n], model.scene_)
+        partials = partial_signatures(grid[:n], model.scene)
         assert [r["partial"] for r in mine] == [format_word(p) for p in partials]
         online.reset()
         with warnings.catch_warnings():
@@ -148,18 +151,23 @@ def test_a_normalized_model_replays_each_resampled_track(tracks_csv, tmp_path, c
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["input=x.csv", "output=o.jsonl"], "missing argument(s) model_path"),
-        (["model_path=m", "input=x", "output=o", "colour=red"], "unknown argument 'colour'"),
-        (["model_path=m", "input=x", "output=o", "top_k=two"], "top_k='two' is not an integer"),
-        (["model_path=m", "input=x", "output=o", "dt=-1"], "dt='-1' must be positive"),
-        (["model_path", "input=x", "output=o"], "is not key=value"),
-        (["model_path=m", "model_path=n", "input=x", "output=o"], "given twice"),
+        (["input=x.csv", "output=o.jsonl"], "the following arguments are required: --model"),
+        (["model_path=m", "input=x", "output=o", "colour=red"],
+         "unrecognized arguments: colour=red"),
+        (["model_path=m", "input=x", "output=o", "top_k=two"], "--top-k: 'two' is not an integer"),
+        (["--model", "m", "--input", "x", "--output", "o", "--dt", "-1"],
+         "--dt: '-1' must be positive"),
+        (["model_path", "--model", "m", "input=x", "output=o"],
+         "unrecognized arguments: model_path"),
+        (["model_path=m", "--model", "n", "input=x", "output=o"], "--model is given twice"),
     ],
 )
-def test_bad_arguments_are_one_line_errors(args, message, capsys):
-    assert main(args) == 2
+def test_bad_arguments_are_usage_errors(args, message, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(args)
+    assert exit_.value.code == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and message in err and err.count("\n") == 1
+    assert err.startswith("usage: ") and err.splitlines()[-1].endswith(message), err
 
 
 def test_bad_files_are_one_line_errors(fixed_rate_run, tmp_path, capsys):
@@ -173,12 +181,14 @@ def test_bad_files_are_one_line_errors(fixed_rate_run, tmp_path, capsys):
         ([f"model_path={model}", f"input={dup}"], "two rows at time 0.5"),
     ]
     for args, message in cases:
-        assert main([*args, f"output={tmp_path / 'o.jsonl'}"]) == 2
+        with pytest.raises(SystemExit, match="2"):
+            main([*args, f"output={tmp_path / 'o.jsonl'}"])
         err = capsys.readouterr().err
         assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
     # the predictions never replace the recording they are made from
     before = dup.read_text()
-    assert main([f"model_path={model}", f"input={dup}", f"output={dup}"]) == 2
+    with pytest.raises(SystemExit, match="2"):
+        main([f"model_path={model}", f"input={dup}", f"output={dup}"])
     assert "is the input recording" in capsys.readouterr().err
     assert dup.read_text() == before
 
@@ -189,10 +199,16 @@ def test_module_entry_point_exits_non_zero_with_the_message():
         capture_output=True, text=True, cwd=ROOT, timeout=120,
     )
     assert proc.returncode == 2
-    assert proc.stderr.startswith("error: missing argument(s) model_path, output")
+    assert proc.stderr.splitlines()[-1].endswith(
+        "error: the following arguments are required: --model, --output")
 
 
-def test_help_prints_the_usage(capsys):
-    assert main(["--help"]) == 0
+def test_help_prints_every_option(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
     out = capsys.readouterr().out
-    assert "python -m topotorch.cli.predict model_path=<model file>" in out and "dt=<s>" in out
+    for flag in ("--model", "--input", "--output", "--plot", "--plot-track", "--top-k", "--dt",
+                 "--scale"):
+        assert flag in out
+    assert "model_path=<model file>" in out  # the name=value spelling is documented

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from topotorch.errors import SceneError
-from topotorch.topology._signature import partial_signatures, signature, signatures
+from topotorch.topology import partial_signatures, signature, signatures
 from topotorch.topology.scene import Obstacle, Scene
 
 from .conftest import square

@@ -4,9 +4,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.conftest import make_scene_a
-from topotorch.errors import DataError
-from topotorch.topology._signature import (
-    CollisionWarning,
+from topotorch.errors import CollisionWarning, DataError
+from topotorch.topology import (
     partial_signatures,
     signature,
     signatures,

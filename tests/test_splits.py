@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import yaml
 
+from topotorch.data.building import build_dataset
 from topotorch.data.csv import make_csv_dataset
-from topotorch.data.filters import build_dataset
 from topotorch.data.gc import make_gc_dataset
 from topotorch.data.splits import (
     carve_validation,
@@ -18,6 +18,7 @@ from topotorch.data.splits import (
 from topotorch.data.toy import make_toy_dataset, make_toy_trajectories
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError, DataError, SceneError
+from topotorch.resources import config_dir
 from topotorch.topology.scene import Obstacle, Scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -263,7 +264,7 @@ def test_factories_check_validation_settings_first(tmp_path):
 def test_dataset_configs_name_the_validation_settings(name):
     from topotorch.pipeline.schema import COMPONENTS, schema_for
 
-    cfg = yaml.safe_load((ROOT / "conf" / "dataset" / f"{name}.yaml").read_text())
+    cfg = yaml.safe_load((config_dir() / "dataset" / f"{name}.yaml").read_text())
     assert cfg["val_fraction"] == 0.1 and cfg["n_val"] is None
     fields = schema_for(COMPONENTS["dataset"][name], name).__dataclass_fields__
     assert fields["val_fraction"].default == 0.1 and fields["n_val"].default is None

@@ -1,7 +1,7 @@
 import numpy as np
 
 from topotorch.data.toy import make_toy_dataset, make_toy_trajectories
-from topotorch.topology._signature import signatures
+from topotorch.topology import signatures
 
 
 def test_toy_dataset_has_exactly_the_papers_three_classes():

@@ -2,12 +2,13 @@
 
 from topotorch._version import __version__
 
-__all__ = ["NaivePredictor", "OnlinePredictor", "Prediction", "TopologyInformedPredictor",
-           "__version__", "load"]
+__all__ = ["ModelBundle", "NaivePredictor", "OnlinePredictor", "Prediction",
+           "TopologyInformedPredictor", "__version__", "load"]
 
 
 def load(path):
-    """Restore a fitted model file written by ``train.py`` (see :mod:`topotorch.predictor`)."""
+    """Restore a model file written by ``train.py``: a :class:`~topotorch.io.ModelBundle`
+    (``.model``, ``.baselines``, ``.time_base``, ``.dt``, ``.meta``)."""
     from topotorch.predictor import load as _load
 
     return _load(path)
@@ -19,6 +20,10 @@ def __getattr__(name):
         from topotorch import predictor
 
         return getattr(predictor, name)
+    if name == "ModelBundle":
+        from topotorch.io import ModelBundle
+
+        return ModelBundle
     if name in ("OnlinePredictor", "Prediction"):
         from topotorch import online
 

@@ -36,3 +36,11 @@ class ModelFileError(TopotorchError):
 
 class ConfigError(TopotorchError):
     """A configuration is inconsistent in a way the schema cannot catch."""
+
+
+class CollisionWarning(UserWarning):
+    """A trajectory has points inside an obstacle: its word may not mean what it says."""
+
+
+class OffSceneWarning(UserWarning):
+    """A streamed track left the region or entered an obstacle."""

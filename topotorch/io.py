@@ -1,16 +1,29 @@
-"""One-file model storage: a torch file of plain data, loadable with ``weights_only=True``.
+"""The one file format: a torch file of plain data, loadable with ``weights_only=True``.
 
-Estimators are stored as data, never as pickled code: components with
-``to_dict``/``from_dict`` (the neural models, the high-level predictors) store
-what those return; any other estimator (scikit-learn style) stores its class
-name and its attribute dictionary, with numpy arrays as tensors. Only classes
-from ``topotorch`` and ``sklearn`` are restored.
+Every file has a versioned header (``format``, ``format_version``, the versions that
+wrote it, ``kind``) and a payload. Components are stored as data, never as pickled
+code: each topotorch component implements ``to_dict``/``from_dict`` and stores what
+those return; a plain scikit-learn estimator inside one (a ``GaussianMixture``) stores
+its class name and attribute dictionary, with numpy arrays as tensors. Only classes
+from ``topotorch`` and ``sklearn`` (or modules already imported by the caller) are
+restored.
+
+- :func:`save_file` / :func:`load_file`: any payload under a ``kind``;
+- :func:`save_component` / :func:`load_component`: one component per file (what
+  ``HighLevelPredictor.save`` and ``ClassConditionedMDN.save`` write); files written by
+  earlier versions (bare dictionaries, JSON for the count-based high levels) still load;
+- :class:`ModelBundle`: what a model file holds (the predictor, the baselines, the
+  scene, the time base and metadata), written by ``TopologyInformedPredictor.save``.
 """
 
 from __future__ import annotations
 
 import importlib
+import io
+import json
 import os
+import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,17 +42,36 @@ def _qualname(obj: Any) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"
 
 
-def _import(name: str, where: str) -> type:
-    module, _, qual = name.partition(":")
-    if not module.startswith(_ALLOWED_MODULES):
-        raise ModelFileError(f"{where}: refusing to restore class {name!r} (not topotorch/sklearn)")
+def resolve_class(module: str, qualname: str, where: str, base: type | None = None) -> type:
+    """The class ``module:qualname`` names in a file, imported only from trusted modules.
+
+    Trusted: ``topotorch`` and ``sklearn``. With ``base`` (the class the caller expects),
+    a subclass of it from a module the caller has already imported is trusted too (a
+    user's own component, defined before its file is loaded).
+    """
+    name = f"{module}:{qualname}"
+    trusted = isinstance(module, str) and (
+        module.startswith(_ALLOWED_MODULES) or (base is not None and module in sys.modules))
+    if not trusted:
+        raise ModelFileError(
+            f"{where}: refusing to restore class {name!r} (not from topotorch or sklearn"
+            + ("; import its module first to trust it)" if base is not None else ")")
+        )
     try:
         obj = importlib.import_module(module)
-        for part in qual.split("."):
+        for part in qualname.split("."):
             obj = getattr(obj, part)
-    except (ImportError, AttributeError) as err:
-        raise ModelFileError(f"{where}: class {name!r} does not exist in this version") from err
+    except (ImportError, AttributeError):
+        raise ModelFileError(f"{where}: class {name!r} does not exist in this version") from None
+    if not isinstance(obj, type) or (base is not None and not issubclass(obj, base)):
+        raise ModelFileError(f"{where}: {name!r} is not a "
+                             + (base.__name__ if base is not None else "class"))
     return obj
+
+
+def _import(name: str, where: str) -> type:
+    module, _, qual = name.partition(":")
+    return resolve_class(module, qual, where)
 
 
 def encode(value: Any, path: str = "model") -> Any:
@@ -110,6 +142,8 @@ def save_file(path: str | os.PathLike, kind: str, payload: dict) -> None:
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "topotorch_version": __version__,
+        "torch_version": str(torch.__version__),
+        "numpy_version": str(np.__version__),
         "kind": kind,
         "payload": encode(payload),
     }
@@ -149,3 +183,99 @@ def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:
         raise ModelFileError(
             f"{path}: damaged model data ({type(err).__name__}: {err})"
         ) from None
+
+
+# ----------------------------------------------------------------------------- components
+COMPONENT = "component"
+
+
+def save_component(path: str | os.PathLike, component: Any) -> None:
+    """Write one component (anything with ``to_dict``/``from_dict``) to its own file."""
+    save_file(path, COMPONENT, {"component": component})
+
+
+def _read_legacy(raw: bytes, where: str) -> Any:
+    """A file of an earlier version: a bare ``to_dict`` (torch zip or JSON), or None."""
+    if raw[:2] == b"PK":  # torch.save writes a zip archive
+        try:
+            return torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+        except Exception as err:  # torch raises many types for a damaged archive
+            raise ModelFileError(f"{where}: unreadable torch file ({err})") from None
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ModelFileError(f"{where}: neither a topotorch model file nor JSON ({err})") from None
+
+
+def load_component(path: str | os.PathLike, expected: type) -> Any:
+    """Read a file written by :func:`save_component`, holding an ``expected`` instance.
+
+    Files written by earlier versions (``expected.to_dict()`` saved bare, as a torch
+    file or JSON) are passed to ``expected.from_dict``. Anything else is a
+    ModelFileError naming the file.
+    """
+    path = Path(path)
+    where = f"model file {os.fspath(path)!r}"
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise ModelFileError(f"{where}: cannot read ({err.strerror})") from None
+    if raw[:2] == b"PK":
+        try:
+            blob = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+        except Exception as err:  # torch raises many types for a damaged archive
+            raise ModelFileError(f"{where}: unreadable torch file ({err})") from None
+        if isinstance(blob, dict) and blob.get("format") == FORMAT:
+            obj = load_file(path, kind=COMPONENT)
+            obj = obj.get("component") if isinstance(obj, dict) else None
+            if not isinstance(obj, expected):
+                found = type(obj).__name__ if obj is not None else "nothing"
+                raise ModelFileError(f"{where}: holds a {found}, not a {expected.__name__}")
+            return obj
+    legacy = _read_legacy(raw, where)
+    try:
+        return expected.from_dict(legacy, where)
+    except ModelFileError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, RuntimeError) as err:
+        raise ModelFileError(f"{where}: damaged model data ({type(err).__name__}: {err})") from None
+
+
+# ----------------------------------------------------------------------------- model files
+TIME_BASES = ("normalized", "index", "fixed_rate")
+
+
+@dataclass
+class ModelBundle:
+    """Everything a model file holds: load it with :func:`topotorch.load`.
+
+    Attributes
+    ----------
+    model : TopologyInformedPredictor
+        The fitted predictor (high level, low level, scene, T).
+    baselines : dict of str to NaivePredictor
+        The baselines trained beside it, by name (``naive``, ``constant_velocity``).
+    time_base : str
+        How tracks were put on the model's T steps: ``normalized`` (whole track),
+        ``index`` or ``fixed_rate`` (one step every ``dt`` seconds).
+    dt : float or None
+        Seconds per step for ``fixed_rate``; None otherwise.
+    meta : dict
+        What the run recorded: its configuration, fold, versions.
+    """
+
+    model: Any
+    baselines: dict[str, Any] = field(default_factory=dict)
+    time_base: str = "normalized"
+    dt: float | None = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def scene(self):
+        """The scene the model was trained in."""
+        return self.model.scene_
+
+    @property
+    def n_steps(self) -> int:
+        """T, the points per trajectory."""
+        return int(self.model.n_steps_)

@@ -5,21 +5,18 @@
 time. After each it reports the reduced partial signature p, P(h | p, Y) over the
 candidate words, the mixture over the whole trajectory given the points so far (the
 same one ``model.posterior(Y, t)`` gives for the same prefix) and the most likely
-class. Nothing is recomputed from scratch:
+class. It composes each level's own incremental form and re-implements none:
 
 - the partial signature grows by the crossings of the newest segment only, found by
-  :class:`~topotorch.topology._signature.SignatureTracker` with the batch kernel of
-  :mod:`topotorch.topology._signature` (half-open test, per-obstacle ray directions,
-  crossings of one segment ordered along it); a stack of letters reduces it;
-- a VOMP high level follows the reduced partial through its suffix automaton, one
-  table lookup per letter, with a stack of states so that a cancelling crossing pops
-  back to the state before; P(h | p) rows are computed once per distinct partial;
-- a ClassGMM or NaiveGMM low level extends the whitened residual z = L^{-1}(y - M) by
-  one 2-vector per observation with the Cholesky factors computed at fit time
-  (forward substitution against one block row of L: O(K T)), and keeps the running
-  sum that gives the conditional means (O(K T) per observation); the per-step
-  covariance blocks of every horizon are precomputed. Other experts (the MDN) are
-  asked ``posterior`` on the whole prefix at every step.
+  :class:`~topotorch.topology.SignatureTracker` with the batch crossing kernel;
+- the high level's :meth:`~topotorch.highlevel.base.HighLevelPredictor.tracker` keeps
+  the reduced partial (VOMP: its suffix automaton, one table lookup per letter, with a
+  stack of states so that a cancelling crossing pops back); P(h | p) rows are computed
+  once per distinct partial;
+- the low level's :meth:`~topotorch.lowlevel.base.LowLevelExpert.stream` conditions
+  on the growing prefix (ClassGMM / NaiveGMM: O(K T) per point with the Cholesky
+  factors of fit time, :mod:`topotorch.lowlevel.gaussian_stream`; other experts, the
+  MDN: ``posterior`` on the whole prefix at every step).
 
 Time bases. The model's T steps are either evenly spaced over each whole trajectory
 (``time_base: normalized``, the paper; the step index of a point is then only known
@@ -40,27 +37,22 @@ prediction is final (``complete``); later points are checked but not used.
 from __future__ import annotations
 
 import dataclasses
-import math
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from matplotlib.path import Path as MplPath
 
-from topotorch.errors import ConfigError, DataError
+from topotorch.errors import ConfigError, DataError, OffSceneWarning
+from topotorch.io import ModelBundle
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology import geometry
 from topotorch.topology._signature import SignatureTracker
-from topotorch.topology.words import Word, push_reduced, reduce
+from topotorch.topology.words import Word, reduce
 
-__all__ = ["OffSceneWarning", "OnlinePredictor", "Prediction"]
+__all__ = ["OnlinePredictor", "Prediction"]
 
-_LOG_2PI = math.log(2.0 * math.pi)
 _CACHE_WORDS = 4096  # distinct partials whose rows are kept between tracks
-
-
-class OffSceneWarning(UserWarning):
-    """A streamed track left the region or entered an obstacle."""
 
 
 @dataclass
@@ -117,135 +109,31 @@ class Prediction:
         return [(self.candidates[i], float(self.class_probs[i])) for i in order]
 
 
-class _WordTracker:
-    """The reduced partial as a stack of letters, with the automaton state after each."""
-
-    def __init__(self, highlevel):
-        self.highlevel = highlevel
-        self.automaton = hasattr(highlevel, "advance") and hasattr(highlevel, "initial_state")
-        self.reset()
-
-    def reset(self) -> None:
-        self.letters: list[int] = []
-        self.states: list[int] = [self.highlevel.initial_state()] if self.automaton else []
-        self.word: Word = ()
-
-    def push(self, letter: int) -> None:
-        cancelled = push_reduced(self.letters, letter)
-        if self.automaton:
-            if cancelled:
-                self.states.pop()
-            else:
-                self.states.append(self.highlevel.advance(self.states[-1], letter))
-        self.word = tuple(self.letters)
-
-    @property
-    def state(self) -> int | None:
-        return self.states[-1] if self.automaton else None
-
-
-class _GaussianStream:
-    """Incremental conditioning of a ClassGMM/NaiveGMM on a growing prefix.
-
-    Arrays are stored entry-major, (2T, K), so that the observed block is a leading,
-    contiguous slice. ``pt[s, a]`` (2T, K) holds row 2s+a of L^{-1} up to the
-    diagonal (the whitening of the new entry) and column 2s+a of L below it (its
-    contribution to the conditional means of later steps): one table serves both.
-    """
-
-    def __init__(self, expert):
-        tab = expert.conditioning_tables()
-        k, t = tab["means"].shape[0], tab["means"].shape[1] // 2
-        self.k, self.dim, self.n_steps = k, 2 * t, t
-        self.m = np.ascontiguousarray(tab["means"].T)  # (2T, K)
-        self.pt = np.ascontiguousarray(np.moveaxis(tab["pt"], 0, -1))  # (T, 2, 2T, K)
-        self.diag = np.ascontiguousarray(np.diagonal(tab["chol"], axis1=1, axis2=2).T)
-        self.logdet_cum, self.cov_table = tab["logdet_cum"], tab["cov_table"]
-        self.noise = tab["obs_noise"]
-        self.r = np.zeros((self.dim, k))
-        self.z = np.zeros((self.dim, k))
-        # r - diag(L) z on observed entries: the part of the running sum that is not
-        # the observed-step posterior correction
-        self.offset = np.zeros((self.dim, k))
-        self.running = np.zeros((self.dim, k))
-        self.y = np.zeros(self.dim)
-        self._tmp = np.empty((self.dim, k))  # scratch: no large allocation per update
-        self.reset()
-
-    def reset(self) -> None:
-        self.t = 0
-        self.running[:] = 0.0
-        self.zz = np.zeros(self.k)
-
-    def add(self, point: np.ndarray) -> None:
-        """Observe the next step: one 2-vector block of z = L^{-1}(y - M), O(K T)."""
-        s, o = self.t, 2 * self.t
-        pt = self.pt[s]
-        r = self.r[o : o + 2]
-        np.subtract(point[:, None], self.m[o : o + 2], out=r)
-        z0 = np.einsum("ik,ik->k", pt[0, : o + 1], self.r[: o + 1])
-        z1 = np.einsum("ik,ik->k", pt[1, : o + 2], self.r[: o + 2])
-        zb = self.z[o : o + 2]
-        zb[0], zb[1] = z0, z1
-        np.subtract(r, self.diag[o : o + 2] * zb, out=self.offset[o : o + 2])
-        self.zz = self.zz + (z0 * z0 + z1 * z1)
-        tmp = self._tmp
-        np.multiply(pt[0], z0, out=tmp)
-        self.running += tmp
-        np.multiply(pt[1], z1, out=tmp)
-        self.running += tmp
-        self.y[o : o + 2] = point
-        self.t += 1
-
-    def log_likelihood(self) -> np.ndarray:
-        """(K,) log N(Y_o | M_o, Sigma_oo + sigma^2 I) of the prefix under each component."""
-        t = self.t
-        return -0.5 * self.zz - self.logdet_cum[:, t] - t * _LOG_2PI
-
-    def means(self) -> np.ndarray:
-        """(K, T, 2) conditional means; observed steps: the noise-free posterior."""
-        o = 2 * self.t
-        work = self._tmp
-        np.add(self.running[o:], self.m[o:], out=work[o:])
-        if o:
-            obs = work[:o]
-            np.subtract(self.running[:o], self.offset[:o], out=obs)
-            obs *= -self.noise
-            obs += self.y[:o, None]
-        out = np.empty((self.k, self.dim))
-        np.copyto(out, work.T)
-        return out.reshape(self.k, self.n_steps, 2)
-
-    def covs(self) -> np.ndarray:
-        return self.cov_table[:, self.t]
-
-
-def _model_time_base(model) -> tuple[str | None, float | None]:
-    """The time base and dt a model was trained with, where its file records them."""
-    cfg = (getattr(model, "meta", None) or {}).get("config") or {}
-    ds = cfg.get("dataset") or {}
-    base = ds.get("time_base")
-    dt = ds.get("dt") if base == "fixed_rate" else None
-    return base, (None if dt is None else float(dt))
-
-
 class OnlinePredictor:
     """Streaming predictions from a fitted TopologyInformedPredictor, one point at a time.
 
-    Args:
-        model: a fitted :class:`~topotorch.predictor.TopologyInformedPredictor`.
-        dt: seconds between model steps, for ``update(xy, t)``; default: the ``dt`` of
-            a model trained with ``time_base: fixed_rate`` (recorded in its file).
-        region_tolerance: metres a point may lie outside the region before the track
-            is flagged (points on the boundary count as inside).
+    Parameters
+    ----------
+    model : ModelBundle or TopologyInformedPredictor
+        What :func:`topotorch.load` returns (its time base comes with it), or a fitted
+        predictor (taken as ``time_base="normalized"`` unless ``dt`` is given).
+    dt : float, optional
+        Seconds between model steps, for ``update(xy, t)``; default: the bundle's ``dt``
+        for a model trained with ``time_base: fixed_rate``.
+    region_tolerance : float
+        Metres a point may lie outside the region before the track is flagged (points
+        on the boundary count as inside).
     """
 
     def __init__(self, model, dt: float | None = None, region_tolerance: float = 1e-6):
+        bundle = model if isinstance(model, ModelBundle) else None
+        model = bundle.model if bundle is not None else model
         if not hasattr(model, "scene_") or not hasattr(model, "n_steps_"):
-            raise ConfigError("OnlinePredictor needs a fitted TopologyInformedPredictor")
+            raise ConfigError("OnlinePredictor needs a fitted TopologyInformedPredictor "
+                              "(or the ModelBundle topotorch.load returns)")
         self.model = model
-        self.time_base_, model_dt = _model_time_base(model)
-        self.dt = model_dt if dt is None else dt
+        self.time_base_ = bundle.time_base if bundle is not None else None
+        self.dt = (bundle.dt if bundle is not None else None) if dt is None else dt
         if self.dt is not None:
             try:
                 self.dt = float(self.dt)
@@ -257,30 +145,22 @@ class OnlinePredictor:
         self.scene_ = model.scene_
         self.n_steps_ = int(model.n_steps_)
         self.candidates_ = list(model.candidates_)
-        high, low = model.highlevel, model.lowlevel
+        # each level's own incremental form: the crossing kernel of the batch path, the
+        # high level's tracker (VOMP: its automaton), the expert's stream (GMMs: O(K T))
         self._signature = SignatureTracker(self.scene_)
+        self._words = model.highlevel.tracker()
+        self._stream = model.lowlevel.stream()
         # bounding boxes as plain floats: a handful of comparisons beat numpy calls here
         self._obs_boxes = [
             (k, *map(float, o.polygon.min(0)), *map(float, o.polygon.max(0)))
             for k, o in enumerate(self.scene_.obstacles)
         ]
         self._region = MplPath(self.scene_.boundary)  # built once, asked at every update
-        self._words = _WordTracker(high)
-        self._stream = _GaussianStream(low) if hasattr(low, "conditioning_tables") else None
-        self._alphabet = tuple(getattr(high, "alphabet_", ()))
+        self._alphabet = tuple(getattr(model.highlevel, "alphabet_", ()))
         self._cand_index = {w: j for j, w in enumerate(self.candidates_)}
-        self._class_map: tuple[list[Word], np.ndarray] = ([], np.zeros(0, dtype=int))
-        self._comp_to_cand = None
-        if self._stream is not None:
-            # (K, C) 0/1: which candidate each component's class is
-            self._comp_to_cand = np.zeros((len(low.component_class_), len(self.candidates_)))
-            classes = list(getattr(low, "classes_", []))
-            for k, c in enumerate(low.component_class_):
-                j = self._cand_index.get(reduce(classes[c])) if c >= 0 else None
-                if j is not None:
-                    self._comp_to_cand[k, j] = 1.0
-        self._rows: dict[Word, tuple] = {}
-        self._Y = np.zeros((self.n_steps_, 2))
+        # (modelled classes, component classes) -> (K, C) 0/1 map onto the candidates
+        self._class_map: tuple[list[Word], np.ndarray, np.ndarray] | None = None
+        self._priors: dict[Word, np.ndarray] = {}
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -296,8 +176,7 @@ class OnlinePredictor:
         self._outside = self._inside_obstacle = False
         self._last: Prediction | None = None
         self._words.reset()
-        if self._stream is not None:
-            self._stream.reset()
+        self._stream.reset()
         self.n_updates_ = 0
 
     @property
@@ -316,7 +195,7 @@ class OnlinePredictor:
 
     @property
     def automaton_state(self) -> int | None:
-        """The VOMP automaton state of the current partial (None for other high levels)."""
+        """The high level's own state for the partial (VOMP: its automaton state; else None)."""
         return self._words.state
 
     # ------------------------------------------------------------------ updates
@@ -445,54 +324,27 @@ class OnlinePredictor:
     def _advance(self, point: np.ndarray) -> None:
         for letter in self._signature.update(point):
             self._words.push(letter)
-        self._Y[self._t] = point
-        if self._stream is not None:
-            self._stream.add(point)
+        self._stream.add(point)
         self._t += 1
 
     # ------------------------------------------------------------------ prediction
-    def _rows_for(self, word: Word) -> tuple:
-        """P(h | p) and the low level's component log prior for a partial, cached."""
-        row = self._rows.get(word)
+    def _prior_for(self, word: Word) -> np.ndarray:
+        """P(h | p) over the candidates for a partial, computed once per partial."""
+        row = self._priors.get(word)
         if row is None:
-            if len(self._rows) >= _CACHE_WORDS:
-                self._rows.clear()
-            prior = self.model.class_probs([word])  # (1, C)
-            comp = None
-            if self._stream is not None:
-                comp = self.model.lowlevel.component_log_prior(prior, self.candidates_)[0]
-            nxt = None
-            if not self._words.automaton and hasattr(self.model.highlevel, "next_letter_proba"):
-                nxt = self.model.highlevel.next_letter_proba([word])[0]
-            row = (prior[0], comp, nxt)
-            self._rows[word] = row
+            if len(self._priors) >= _CACHE_WORDS:
+                self._priors.clear()
+            row = self.model.class_probs([word])[0]  # (C,)
+            self._priors[word] = row
         return row
 
     def _predict(self) -> Prediction:
         word = self._words.word
-        prior, comp_prior, nxt = self._rows_for(word)
+        prior = self._prior_for(word)
         t = self._t
-        if self._stream is not None:
-            low = self.model.lowlevel
-            # the expert's own rule (its class_weighting), as in the batch posterior
-            log_w = low.combine_log_weights(comp_prior, self._stream.log_likelihood())
-            mixture = TrajectoryMixture(
-                log_weights=log_w[None],
-                means=self._stream.means()[None],
-                covs=self._stream.covs()[None].copy(),
-                component_class=low.component_class_.copy(),
-                classes=list(low.classes_),
-            )
-        else:
-            mixture = self.model.lowlevel.posterior(
-                self._Y[None, :t], t, prior[None], candidates=self.candidates_
-            )
-        if self._comp_to_cand is not None:
-            class_probs = self._normalised(np.exp(mixture.log_weights[0]) @ self._comp_to_cand)
-        else:
-            class_probs = self._candidate_probs(mixture)
-        if self._words.automaton:
-            nxt = self.model.highlevel.state_next_letter_proba(self._words.state)
+        mixture = self._stream.posterior(prior, self.candidates_, key=word)
+        class_probs = self._candidate_probs(mixture)
+        nxt = self._words.next_letter_proba() if self._alphabet else None
         return Prediction(
             step=t,
             time=self._step_time,
@@ -502,7 +354,7 @@ class OnlinePredictor:
             class_probs=class_probs,
             mixture=mixture,
             top_class=self.candidates_[int(np.argmax(class_probs))],
-            next_letter_probs=None if nxt is None else np.array(nxt),
+            next_letter_probs=nxt,
             alphabet=self._alphabet,
             outside_region=self._outside,
             in_obstacle=self._inside_obstacle,
@@ -510,22 +362,25 @@ class OnlinePredictor:
         )
 
     def _candidate_probs(self, mixture: TrajectoryMixture) -> np.ndarray:
-        """P(h | p, Y) over the candidates from the mixture's per-class weights."""
-        out = np.zeros(len(self.candidates_))
-        if mixture.classes:
-            if self._class_map[0] != mixture.classes:
-                # each modelled class -> its column among the candidates (-1: none)
-                cols = [self._cand_index.get(reduce(w), -1) for w in mixture.classes]
-                self._class_map = (list(mixture.classes), np.array(cols, dtype=int))
-            cols = self._class_map[1]
-            probs = np.exp(mixture.class_log_probs()[0])
-            keep = cols >= 0
-            np.add.at(out, cols[keep], probs[keep])
-        return self._normalised(out)
+        """P(h | p, Y) over the candidates: the mixture's component weights summed per class."""
+        if not mixture.classes:
+            return self._normalised(np.zeros(len(self.candidates_)))
+        cached = self._class_map
+        if (cached is None or cached[0] != mixture.classes
+                or not np.array_equal(cached[1], mixture.component_class)):
+            # (K, C) 0/1: which candidate each component's class is (none: a zero row)
+            to_cand = np.zeros((len(mixture.component_class), len(self.candidates_)))
+            for k, c in enumerate(mixture.component_class):
+                j = self._cand_index.get(reduce(mixture.classes[c])) if c >= 0 else None
+                if j is not None:
+                    to_cand[k, j] = 1.0
+            cached = self._class_map = (list(mixture.classes),
+                                        np.array(mixture.component_class), to_cand)
+        return self._normalised(np.exp(mixture.log_weights[0]) @ cached[2])
 
     def _normalised(self, out: np.ndarray) -> np.ndarray:
         total = out.sum()
         if not total > 0:
             # no class-aware expert (or no modelled candidate): the high level's belief
-            return self._rows_for(self._words.word)[0].copy()
+            return self._prior_for(self._words.word).copy()
         return out / total

@@ -8,11 +8,12 @@ import os
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from sklearn.exceptions import NotFittedError
+from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
 
 from topotorch.data.trajectories import TrajectorySet
-from topotorch.errors import DataError, ModelFileError, SceneError
-from topotorch.io import load_file, save_file
+from topotorch.errors import ConfigError, DataError, ModelFileError, SceneError
+from topotorch.io import TIME_BASES, ModelBundle, load_file, save_file
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology._signature import partial_signatures
 from topotorch.topology.scene import Scene
@@ -67,7 +68,7 @@ def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = N
 TAU_GRID = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0)
 
 
-class TopologyInformedPredictor:
+class TopologyInformedPredictor(BaseEstimator):
     """The paper's model: P(X | p, Y_obs) = sum_h P(h | p) P(X | h, Y_obs).
 
     ``highlevel`` is any :class:`~topotorch.highlevel.base.HighLevelPredictor`,
@@ -143,8 +144,7 @@ class TopologyInformedPredictor:
         return self.highlevel.predict_proba(partials)
 
     def _check_fitted(self) -> None:
-        if not hasattr(self, "n_steps_"):
-            raise NotFittedError(f"{type(self).__name__} is not fitted: call fit(data) first")
+        check_is_fitted(self, "n_steps_", msg="%(name)s is not fitted: call fit(data) first")
 
     def posterior(self, Y: np.ndarray, t_obs: int) -> TrajectoryMixture:
         """The mixture over whole trajectories given the first ``t_obs`` points of each query."""
@@ -154,10 +154,30 @@ class TopologyInformedPredictor:
         return self.lowlevel.posterior(Y, t_obs, probs, candidates=self.candidates_)
 
     # --------------------------------------------------------------- storage
-    def save(self, path: str | os.PathLike, baselines: Mapping | None = None,
-             meta: dict | None = None) -> None:
-        """One file with both levels, the scene, the baselines by name and metadata."""
+    def save(self, path: str | os.PathLike, baselines: Mapping[str, NaivePredictor] | None = None,
+             meta: dict | None = None, time_base: str = "normalized",
+             dt: float | None = None) -> None:
+        """Write one model file: both levels, the scene, the baselines, the time base.
+
+        Parameters
+        ----------
+        path : path-like
+            The file to write (atomically).
+        baselines : mapping of str to NaivePredictor, optional
+            Baselines trained beside this model, stored by name.
+        meta : dict, optional
+            Anything the caller records (a run's configuration, its fold).
+        time_base : {"normalized", "index", "fixed_rate"}
+            How tracks were put on T steps; the online predictor reads it from the file.
+        dt : float, optional
+            Seconds per step, for ``time_base="fixed_rate"``.
+        """
         self._check_fitted()
+        if time_base not in TIME_BASES:
+            raise ConfigError(f"time_base must be one of {', '.join(TIME_BASES)}, "
+                              f"got {time_base!r}")
+        if time_base == "fixed_rate" and not (dt is not None and float(dt) > 0):
+            raise ConfigError(f"time_base='fixed_rate' needs dt > 0 seconds, got {dt!r}")
         baselines = dict(baselines or {})
         save_file(
             path,
@@ -168,37 +188,19 @@ class TopologyInformedPredictor:
                 "highlevel": self.highlevel,
                 "lowlevel": self.lowlevel,
                 "baselines": {name: b.expert for name, b in baselines.items()},
+                "time_base": time_base,
+                "dt": None if time_base != "fixed_rate" else float(dt),
                 "meta": meta or {},
             },
         )
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> TopologyInformedPredictor:
-        data = load_file(path, kind="TopologyInformedPredictor")
-        if not isinstance(data, dict):
-            raise ModelFileError(f"{path}: the payload is not a mapping")
-        missing = [k for k in ("scene", "n_steps", "highlevel", "lowlevel") if k not in data]
-        if missing:
-            raise ModelFileError(f"{path}: missing {', '.join(map(repr, missing))}")
-        model = cls(data["highlevel"], data["lowlevel"])
-        try:
-            model.scene_ = Scene.from_dict(data["scene"], source=str(path))
-            model.n_steps_ = int(data["n_steps"])
-        except (SceneError, TypeError, ValueError) as err:
-            raise ModelFileError(f"{path}: bad scene or n_steps: {err}") from None
-        model.meta = data.get("meta", {})
-        experts = dict(data.get("baselines") or {})
-        if data.get("baseline") is not None:  # files of format 1 hold one naive baseline
-            experts.setdefault("naive", data["baseline"])
-        model.baselines = {}
-        for name, expert in experts.items():
-            b = NaivePredictor(expert)
-            b.scene_, b.n_steps_ = model.scene_, model.n_steps_
-            model.baselines[name] = b
-        return model
+        """The predictor of a model file (:func:`load_bundle` gives the baselines too)."""
+        return load_bundle(path).model
 
 
-class NaivePredictor:
+class NaivePredictor(BaseEstimator):
     """A baseline without topology around one expert: the paper's naive GMM, or constant
     velocity."""
 
@@ -212,12 +214,55 @@ class NaivePredictor:
         return self
 
     def posterior(self, Y: np.ndarray, t_obs: int) -> TrajectoryMixture:
-        if not hasattr(self, "n_steps_"):
-            raise NotFittedError("NaivePredictor is not fitted: call fit(data) first")
+        check_is_fitted(self, "n_steps_", msg="%(name)s is not fitted: call fit(data) first")
         Y = _check_queries(Y, t_obs, self.n_steps_)
         return self.expert.posterior(Y, t_obs)
 
 
-def load(path: str | os.PathLike) -> TopologyInformedPredictor:
-    """Restore a model written by :meth:`TopologyInformedPredictor.save` (no config needed)."""
-    return TopologyInformedPredictor.load(path)
+def _legacy_time_base(meta: dict) -> tuple[str, float | None]:
+    """Files written before the time base had its own entry kept it in the run's config."""
+    cfg = meta.get("config") if isinstance(meta, dict) else None
+    ds = (cfg or {}).get("dataset") if isinstance(cfg, dict) else None
+    ds = ds if isinstance(ds, dict) else {}
+    base = ds.get("time_base") or "normalized"
+    dt = ds.get("dt") if base == "fixed_rate" else None
+    return base, (None if dt is None else float(dt))
+
+
+def load_bundle(path: str | os.PathLike) -> ModelBundle:
+    """Everything a model file written by :meth:`TopologyInformedPredictor.save` holds."""
+    data = load_file(path, kind="TopologyInformedPredictor")
+    if not isinstance(data, dict):
+        raise ModelFileError(f"{path}: the payload is not a mapping")
+    missing = [k for k in ("scene", "n_steps", "highlevel", "lowlevel") if k not in data]
+    if missing:
+        raise ModelFileError(f"{path}: missing {', '.join(map(repr, missing))}")
+    model = TopologyInformedPredictor(data["highlevel"], data["lowlevel"])
+    try:
+        model.scene_ = Scene.from_dict(data["scene"], source=str(path))
+        model.n_steps_ = int(data["n_steps"])
+    except (SceneError, TypeError, ValueError) as err:
+        raise ModelFileError(f"{path}: bad scene or n_steps: {err}") from None
+    meta = data.get("meta") or {}
+    if "time_base" in data:
+        time_base, dt = data["time_base"], data.get("dt")
+    else:
+        time_base, dt = _legacy_time_base(meta)
+    if time_base not in TIME_BASES or (time_base == "fixed_rate" and not (
+            isinstance(dt, (int, float)) and dt > 0)):
+        raise ModelFileError(f"{path}: bad time base {time_base!r} (dt={dt!r})")
+    experts = dict(data.get("baselines") or {})
+    if data.get("baseline") is not None:  # files of format 1 hold one naive baseline
+        experts.setdefault("naive", data["baseline"])
+    baselines = {}
+    for name, expert in experts.items():
+        b = NaivePredictor(expert)
+        b.scene_, b.n_steps_ = model.scene_, model.n_steps_
+        baselines[name] = b
+    return ModelBundle(model=model, baselines=baselines, time_base=time_base,
+                       dt=None if dt is None else float(dt), meta=meta)
+
+
+def load(path: str | os.PathLike) -> ModelBundle:
+    """Restore a model file (no config needed): the predictor, its baselines, the time base."""
+    return load_bundle(path)

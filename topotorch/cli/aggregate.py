@@ -2,7 +2,7 @@
 
     python -m topotorch.cli.aggregate <sweep folder> [--at 50%] [--no-figure]
 
-The tables are :func:`topotorch.aggregate.aggregate`'s; ``--help`` lists the options.
+The tables are :func:`topotorch.pipeline.sweep.aggregate`'s; ``--help`` lists the options.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from topotorch.aggregate import aggregate
-from topotorch.errors import DataError
+from topotorch.cli._guard import guarded
+from topotorch.pipeline.sweep import aggregate
 
 
 def main(argv=None) -> None:
@@ -23,10 +23,7 @@ def main(argv=None) -> None:
                              "label nearest 50%% of T)")
     parser.add_argument("--no-figure", action="store_true", help="skip results.png")
     args = parser.parse_args(argv)
-    try:
-        rows = aggregate(args.sweep_dir, at=args.at, figure=not args.no_figure)
-    except DataError as err:
-        raise SystemExit(f"error: {err}") from None
+    rows = guarded(aggregate, args.sweep_dir, at=args.at, figure=not args.no_figure)
     print((Path(args.sweep_dir) / "results.md").read_text())
     print(f"{len(rows)} runs")
 

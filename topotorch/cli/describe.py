@@ -7,22 +7,18 @@ lengths and durations, each ray's crossings and the warnings, and writes them wi
 figure of the scene and the tracks (coloured by class) to the run folder.
 """
 
-from pathlib import Path
-
 import hydra
 from omegaconf import DictConfig
 
+from topotorch.cli._guard import guarded
 from topotorch.pipeline import register
-from topotorch.pipeline.cli import guarded
 from topotorch.pipeline.describe import describe
+from topotorch.resources import config_dir
 
 register()
 
-# the repository's conf/ (an absolute path: a module run with -m has no file-relative one)
-CONF = str(Path(__file__).resolve().parents[2] / "conf")
 
-
-@hydra.main(version_base="1.3", config_path=CONF, config_name="describe")
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="describe")
 def main(cfg: DictConfig) -> None:
     guarded(describe, cfg)
 

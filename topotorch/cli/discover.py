@@ -17,6 +17,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from topotorch.cli._guard import guarded
+from topotorch.errors import ConfigError
 from topotorch.topology import geometry as geo
 from topotorch.topology.discover import discover_scene, occupancy_grid
 from topotorch.topology.scene import Scene
@@ -25,7 +27,7 @@ from topotorch.topology.scene import Scene
 def _load_trajectories(args) -> list[np.ndarray]:
     if args.dataset == "gc":
         if not args.root:
-            raise SystemExit("discover gc: --root (the Grand Central dataset folder) is required")
+            raise ConfigError("discover gc: --root (the Grand Central dataset folder) is required")
         from topotorch.data.gc import read_gc_annotations
 
         return [t.points for t in read_gc_annotations(args.root)]
@@ -58,17 +60,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--min-area", type=float, default=1.0, help="smallest obstacle (m^2)")
     p.add_argument("--min-count", type=int, default=1,
                    help="trajectories through a cell for it to count as walked")
-    p.add_argument("--region-min-count", type=int, default=None)
+    p.add_argument("--region-min-count", type=int, default=None,
+                   help="trajectories through a cell for it to count as inside the region "
+                        "(default: --min-count)")
     p.add_argument("--clearance", type=float, default=0.3,
                    help="distance people keep from an obstacle (m)")
     p.add_argument("--closing", type=float, default=1.0, help="region gaps to close (m)")
-    p.add_argument("--shape", choices=["hull", "outline"], default="hull")
+    p.add_argument("--shape", choices=["hull", "outline"], default="hull",
+                   help="each obstacle: the convex hull of its hole, or its simplified outline")
     p.add_argument("--ray", type=float, nargs=2, default=(0.0, 1.0),
                    help="preferred ray direction")
-    p.add_argument("--name", default=None)
-    p.add_argument("--n-toy", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--name", default=None, help="the scene's name (default: the dataset argument)")
+    p.add_argument("--n-toy", type=int, default=1000, help="toy trajectories to draw (for toy)")
+    p.add_argument("--seed", type=int, default=0, help="the toy data's seed (for toy)")
     args = p.parse_args(argv)
+    return guarded(_run, args, argv)
+
+
+def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     trajs = _load_trajectories(args)
     scene = discover_scene(

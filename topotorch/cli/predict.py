@@ -1,7 +1,11 @@
 """Run the online predictor over every track of a CSV and write per-step predictions.
 
-    python -m topotorch.cli.predict model_path=<model file> input=<csv> output=<jsonl> \\
-        [plot=<png>] [top_k=3] [dt=<s>] [plot_track=<id>] [scale=1.0]
+    topotorch-predict --model <model file> --input <csv> --output <jsonl> \\
+        [--plot <png>] [--top-k 3] [--dt <s>] [--plot-track <id>] [--scale 1.0]
+    python -m topotorch.cli.predict model_path=<model file> input=<csv> output=<jsonl>
+
+Each option may also be written ``name=value`` (``model_path``, ``input``, ``output``,
+``plot``, ``plot_track``, ``top_k``, ``dt``, ``scale``), as in the train command.
 
 ``input`` has rows (time s, agent id, x, y) in any order, with or without a header
 (see :func:`topotorch.data.csv.read_csv_tracks`); ``scale`` converts x, y to metres.
@@ -24,67 +28,85 @@ online prediction; the command says so on stderr).
 and the top component's predicted future at a quarter, half and three quarters of
 its steps, and P(h | p, Y) of its most likely classes over the steps.
 
-Errors are one line on stderr with exit code 2.
+A bad input file is one line on stderr with exit code 2 (a bad option: argparse's usage
+and exit code 2).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import os
 import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from topotorch.errors import ConfigError, DataError, TopotorchError
+from topotorch.cli._guard import guarded
+from topotorch.errors import ConfigError, DataError
 from topotorch.topology.words import format_word
 
-REQUIRED = ("model_path", "input", "output")
-OPTIONAL = {"plot": None, "top_k": "3", "dt": None, "plot_track": None, "scale": "1.0"}
-USAGE = (
-    "usage: python -m topotorch.cli.predict model_path=<file> input=<csv> output=<jsonl> "
-    "[plot=<png>] [top_k=3] [dt=<s>] [plot_track=<id>] [scale=1.0]"
-)
+# option -> (dest, help); ``dest=value`` is accepted too, as in the train and evaluate commands
+OPTIONS = {
+    "--model": ("model_path", "FILE", "the model file (a run's model.pt)"),
+    "--input": ("input", "CSV", "the CSV of (time s, agent id, x, y) rows to predict"),
+    "--output": ("output", "JSONL", "the JSON-lines file to write (never the input)"),
+    "--plot": ("plot", "PNG", "a figure of one track's predictions"),
+    "--plot-track": ("plot_track", "ID", "the id of the track to plot (default: the first)"),
+    "--top-k": ("top_k", "K", "classes listed per step (default 3)"),
+    "--dt": ("dt", "SECONDS", "seconds per model step (default: the model's own time base)"),
+    "--scale": ("scale", "FACTOR", "factor converting x, y to metres (default 1.0)"),
+}
+_BY_DEST = {dest: flag for flag, (dest, _, _) in OPTIONS.items()}
+
+
+def _positive(kind):
+    def convert(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not a{'n integer' if kind is int else ' number'}") from None
+        if not (np.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{text!r} must be positive")
+        return value
+
+    convert.__name__ = kind.__name__
+    return convert
+
+
+def build_parser() -> argparse.ArgumentParser:
+    doc = __doc__.strip()
+    parser = argparse.ArgumentParser(
+        prog="python -m topotorch.cli.predict", description=doc.splitlines()[0],
+        epilog="\n".join(doc.splitlines()[2:]),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    types = {"top_k": _positive(int), "dt": _positive(float), "scale": _positive(float)}
+    defaults = {"top_k": 3, "scale": 1.0}
+    for flag, (dest, metavar, help_text) in OPTIONS.items():
+        parser.add_argument(flag, dest=dest, help=help_text, type=types.get(dest, str),
+                            default=defaults.get(dest), metavar=metavar,
+                            required=dest in ("model_path", "input", "output"))
+    return parser
 
 
 def parse_args(argv: list[str]) -> dict:
-    """``key=value`` arguments, checked: every required key once, no unknown key."""
-    known = (*REQUIRED, *OPTIONAL)
-    args: dict = {}
+    """The checked arguments as a dict; ``key=value`` items are read as ``--option value``."""
+    translated = []
     for item in argv:
         key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"argument {item!r} is not key=value; {USAGE}")
-        if key not in known:
-            raise ConfigError(f"unknown argument {key!r} (expected one of {', '.join(known)})")
-        if key in args:
-            raise ConfigError(f"argument {key!r} is given twice")
-        if value == "":
-            raise ConfigError(f"argument {key!r} has an empty value")
-        args[key] = value
-    missing = [k for k in REQUIRED if k not in args]
-    if missing:
-        raise ConfigError(f"missing argument(s) {', '.join(missing)}; {USAGE}")
-    for key, default in OPTIONAL.items():
-        args.setdefault(key, default)
-    args["top_k"] = _number(args, "top_k", int)
-    args["scale"] = _number(args, "scale", float)
-    if args["dt"] is not None:
-        args["dt"] = _number(args, "dt", float)
-    return args
-
-
-def _number(args: dict, key: str, kind):
-    try:
-        value = kind(args[key])
-    except ValueError:
-        raise ConfigError(
-            f"argument {key}={args[key]!r} is not a{'n integer' if kind is int else ' number'}"
-        ) from None
-    if not (np.isfinite(value) and value > 0):
-        raise ConfigError(f"argument {key}={args[key]!r} must be positive")
-    return value
+        if sep and not item.startswith("-") and key in _BY_DEST:
+            translated += [_BY_DEST[key], value]
+        else:
+            translated.append(item)
+    parser = build_parser()
+    given = [a.partition("=")[0] for a in translated]
+    given = [a for a in given if a in OPTIONS]
+    for flag in set(given):
+        if given.count(flag) > 1:  # argparse would keep the last one without a word
+            parser.error(f"argument {flag} is given twice")
+    return vars(parser.parse_args(translated))
 
 
 def _record(track_id: str, pred, top_k: int) -> dict:
@@ -108,7 +130,7 @@ def _record(track_id: str, pred, top_k: int) -> dict:
 
 def _stream(online, track, replay: bool, n_steps: int):
     """Yield the Prediction after each update that completed a model step."""
-    from topotorch.data.filters import resample_normalized
+    from topotorch.data.resampling import resample_normalized
 
     online.reset()
     if replay:
@@ -130,10 +152,11 @@ def run(args: dict) -> int:
     """Predict every track; returns the number of lines written."""
     import topotorch
     from topotorch.data.csv import read_csv_tracks
-    from topotorch.online import OffSceneWarning, OnlinePredictor
+    from topotorch.errors import OffSceneWarning
+    from topotorch.online import OnlinePredictor
 
-    model = topotorch.load(args["model_path"])
-    online = OnlinePredictor(model, dt=args["dt"])
+    bundle = topotorch.load(args["model_path"])
+    online = OnlinePredictor(bundle, dt=args["dt"])
     replay = online.dt is None
     if replay:
         print(
@@ -200,7 +223,7 @@ def run(args: dict) -> int:
             file=sys.stderr,
         )
     if args["plot"] and shown is not None:
-        plot_track(model.scene_, *shown, args["plot"], list(model.candidates_))
+        plot_track(online.scene_, *shown, args["plot"], list(online.candidates_))
     print(f"wrote {n_lines} predictions for {len(tracks) - len(skipped)} tracks to {out_path}",
           file=sys.stderr)
     return n_lines
@@ -240,18 +263,9 @@ def plot_track(scene, track, preds, path, candidates, max_classes: int = 6) -> N
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if any(a in ("-h", "--help") for a in argv):
-        print(__doc__.strip())
-        return 0
-    try:
-        run(parse_args(argv))
-    except (TopotorchError, OSError, ValueError) as err:
-        if os.environ.get("TOPOTORCH_DEBUG") == "1":
-            raise
-        message = " ".join(str(err).split())  # one line, whatever the error's layout
-        print(f"error: {message}", file=sys.stderr)
-        return 2
+    """Predict every track of a CSV; 0 on success, 2 on a bad argument or input."""
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    guarded(run, args)
     return 0
 
 

@@ -7,16 +7,24 @@ from __future__ import annotations
 
 import argparse
 
+from topotorch.cli._guard import guarded
 from topotorch.data.toy import make_toy_trajectories
 
 
 def main(argv=None) -> None:
     """Draw the toy scene and its trajectories, coloured by class."""
+    guarded(_run, _parser().parse_args(argv))
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m topotorch.cli.toy", description=main.__doc__)
     parser.add_argument("--n", type=int, default=300, help="trajectories to draw")
     parser.add_argument("--seed", type=int, default=0, help="the toy data's seed")
     parser.add_argument("--out", default="toy.png", help="the PNG to write")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _run(args: argparse.Namespace) -> None:
     from topotorch.plots import plot_dataset
 
     data = make_toy_trajectories(args.n, seed=args.seed)

@@ -14,9 +14,6 @@ in ``n_fallbacks_``.
 
 from __future__ import annotations
 
-import importlib
-import io
-import json
 import math
 import os
 from abc import ABC, abstractmethod
@@ -25,9 +22,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 from sklearn.base import BaseEstimator
-from sklearn.exceptions import NotFittedError
+from sklearn.utils.validation import check_is_fitted
 
 from topotorch.errors import ConfigError, DataError, ModelFileError
+from topotorch.highlevel.tracking import WordTracker
+from topotorch.io import load_component, resolve_class, save_component
 from topotorch.topology.words import Word, reduce
 
 __all__ = [
@@ -141,17 +140,9 @@ class HighLevelPredictor(BaseEstimator, ABC):
     ``n_fallbacks_`` (running count of ``predict_proba`` rows that fell back).
     """
 
-    # class name -> class, filled as each defining module is imported (no import of a
-    # subclass module from here: the file records the module, loaded on demand)
-    _registry: ClassVar[dict[str, type[HighLevelPredictor]]] = {}
-    _file_kind: ClassVar[str] = "json"  # or "torch" for models with tensors
     # True for models that choose something (e.g. an early-stopping epoch) on validation
     # words: their ``_fit`` takes ``validation_words=`` (reduced, validated, or None).
     _uses_validation_words: ClassVar[bool] = False
-
-    def __init_subclass__(cls, **kwargs):
-        super().__init_subclass__(**kwargs)
-        HighLevelPredictor._registry[cls.__name__] = cls
 
     def __init__(
         self,
@@ -331,8 +322,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
 
     # ------------------------------------------------------------------ helpers
     def _check_fitted(self) -> None:
-        if not hasattr(self, "candidates_"):
-            raise NotFittedError(f"this {type(self).__name__} is not fitted yet: call fit first")
+        check_is_fitted(self, "candidates_", msg="this %(name)s is not fitted yet: call fit first")
 
     def _validated(self, obj: Any, what: str) -> Word:
         w = _as_word(obj, what)
@@ -367,6 +357,15 @@ class HighLevelPredictor(BaseEstimator, ABC):
         if not ps:
             return np.zeros((0, len(self.alphabet_)))
         return np.exp(self._next_letter_log_proba(ps))
+
+    def tracker(self) -> WordTracker:
+        """A fresh incremental state for one growing partial (the online predictor's).
+
+        The default keeps the reduced partial and asks :meth:`next_letter_proba` of it;
+        models with an automaton override this with a cheaper state.
+        """
+        self._check_fitted()
+        return WordTracker(self)
 
     def score(self, words: Sequence[Sequence[int]]) -> float:
         """Mean log-loss -log P(h) per word, in nats (lower is better)."""
@@ -482,24 +481,21 @@ class HighLevelPredictor(BaseEstimator, ABC):
         _check_keys(d, ["class", "params", "alphabet", "candidates", "length_counts", "fitted"],
                     where)
         name = d["class"]
-        if isinstance(name, str) and name not in HighLevelPredictor._registry:
-            # the defining module registers the class when imported; files written before
-            # the module was recorded name one of the library's own
-            module = d.get("module") or _LIBRARY_MODULES.get(name)
-            if isinstance(module, str) and module.startswith("topotorch.highlevel."):
-                try:
-                    importlib.import_module(module)
-                except ImportError as err:
-                    raise ModelFileError(f"{where}: cannot import {module} for {name}: "
-                                         f"{err}") from None
-        target = HighLevelPredictor._registry.get(name) if isinstance(name, str) else None
-        if target is None or name == "HighLevelPredictor":
+        # the file names the defining module (files of the first format may not): it is
+        # imported on demand, from topotorch or a module the caller already imported
+        module = d.get("module") or (_LIBRARY_MODULES.get(name) if isinstance(name, str) else None)
+        if not isinstance(name, str) or not isinstance(module, str) or name == "HighLevelPredictor":
             raise ModelFileError(f"{where}: unknown predictor class {name!r}")
+        target = resolve_class(module, name, where, base=HighLevelPredictor)
         if not issubclass(target, cls):
             raise ModelFileError(f"{where}: holds a {name}, not a {cls.__name__}")
         params = d["params"]
         if not isinstance(params, dict):
             raise ModelFileError(f"{where}: params must be a mapping")
+        # files written before a parameter was renamed store its old name (old -> new)
+        for old, new in getattr(target, "_renamed_params", {}).items():
+            if old in params and new not in params:
+                params = {new if k == old else k: v for k, v in params.items()}
         try:
             model = target(**params)
             model._check_params()
@@ -540,37 +536,12 @@ class HighLevelPredictor(BaseEstimator, ABC):
         return model
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write the fitted predictor to one file (JSON, or a torch file for neural models)."""
-        d = self.to_dict()
-        path = os.fspath(path)
-        if self._file_kind == "torch":
-            import torch
-
-            torch.save(d, path)
-        else:
-            with open(path, "w", encoding="utf-8") as f:
-                json.dump(d, f, allow_nan=False)
+        """Write the fitted predictor to one model file (:func:`topotorch.io.save_component`)."""
+        self._check_fitted()
+        save_component(path, self)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> HighLevelPredictor:
-        """Read a file written by :meth:`save`; ModelFileError names the file when it is bad."""
-        path = os.fspath(path)
-        where = f"model file {path!r}"
-        try:
-            with open(path, "rb") as f:
-                data = f.read()
-        except OSError as err:
-            raise ModelFileError(f"{where}: cannot read ({err.strerror})") from None
-        if data[:2] == b"PK":  # torch.save writes a zip archive
-            import torch
-
-            try:
-                d = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
-            except Exception as err:  # torch raises many types for a damaged archive
-                raise ModelFileError(f"{where}: unreadable torch file ({err})") from None
-        else:
-            try:
-                d = json.loads(data.decode("utf-8"))
-            except (UnicodeDecodeError, json.JSONDecodeError) as err:
-                raise ModelFileError(f"{where}: neither JSON nor a torch file ({err})") from None
-        return cls.from_dict(d, where)
+        """Read a file written by :meth:`save` (or by an earlier version: JSON, or a bare
+        torch dictionary); ModelFileError names the file when it is bad."""
+        return load_component(path, cls)

@@ -31,6 +31,7 @@ import numpy as np
 
 from topotorch.errors import ConfigError, ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
+from topotorch.highlevel.tracking import AutomatonTracker
 from topotorch.topology.words import Word
 
 __all__ = ["START", "VOMP", "PredictionSuffixTree", "SuffixAutomaton"]
@@ -338,6 +339,11 @@ class VOMP(HighLevelPredictor):
         return self.automaton_.log_probs[self._walk(prefixes)[0]]
 
     # ------------------------------------------------------------------ online use
+    def tracker(self) -> AutomatonTracker:
+        """The automaton's incremental state: one table lookup per letter."""
+        self._check_fitted()
+        return AutomatonTracker(self)
+
     def initial_state(self) -> int:
         """The automaton state before any letter (the context ``(^,)`` if it is a state)."""
         self._check_fitted()

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 from sklearn.base import BaseEstimator
 
-from topotorch.errors import ConfigError, DataError
+from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word, reduce
 
@@ -104,6 +104,144 @@ class LowLevelExpert(BaseEstimator, ABC):
             probs = None if class_probs is None else class_probs[:, i, :]
             out.append(self.posterior(Y, int(t), probs, candidates))
         return out
+
+    def stream(self) -> ExpertStream:
+        """A fresh incremental posterior for one growing prefix (the online predictor's).
+
+        The default recomputes :meth:`posterior` on the whole prefix at every step;
+        experts with an incremental form (the Gaussian mixtures) override this.
+        """
+        return ExpertStream(self)
+
+    # ------------------------------------------------------------------ persistence
+    def to_dict(self) -> dict:
+        """The expert as data: its hyperparameters and its learned state.
+
+        The state is every attribute set by ``fit`` (numpy arrays, and plain
+        scikit-learn estimators, which :mod:`topotorch.io` stores as data too).
+        """
+        params = self.get_params(deep=False)
+        state = {k: v for k, v in vars(self).items() if k not in params}
+        return {"params": params, "state": state}
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "model data") -> LowLevelExpert:
+        """Inverse of :meth:`to_dict`; a bad mapping is a ModelFileError naming ``where``."""
+        if not isinstance(data, dict) or not isinstance(data.get("params"), dict) \
+                or not isinstance(data.get("state"), dict):
+            raise ModelFileError(f"{where}: not a {cls.__name__} (expected params and state)")
+        try:
+            expert = cls(**data["params"])
+        except TypeError as err:
+            raise ModelFileError(f"{where}: bad params for {cls.__name__}: {err}") from None
+        expert.__dict__.update(data["state"])
+        return expert
+
+    def modelled_class_log_probs(
+        self,
+        class_probs: np.ndarray | None,
+        candidates: Sequence[Word] | None,
+        shape: tuple[int, ...],
+    ) -> np.ndarray:
+        """log P(h | p) renormalised over the modelled classes: (*shape, len(classes_)).
+
+        Parameters
+        ----------
+        class_probs : ndarray of shape (*shape, C), or None
+            P(h | p) over ``candidates``; None gives the training class frequencies
+            (``class_log_prior_``).
+        candidates : sequence of Word, length C, or None
+            The words ``class_probs`` is over (default ``classes_``).
+        shape : tuple of int
+            The leading shape of ``class_probs`` (queries, or queries and horizons).
+
+        Returns
+        -------
+        ndarray
+            Candidates without a model lose their mass; a row left with none falls back
+            to the training class frequencies (counted in ``n_fallbacks_``, logged).
+            Negative or non-finite entries, or a wrong shape, raise DataError.
+        """
+        n_cls = len(self.classes_)
+        if class_probs is None:
+            return np.broadcast_to(self.class_log_prior_, (*shape, n_cls))
+        cands = list(self.classes_) if candidates is None else [tuple(c) for c in candidates]
+        probs = np.asarray(class_probs, dtype=np.float64)
+        if probs.shape != (*shape, len(cands)):
+            raise DataError(
+                f"class_probs must have shape {(*shape, len(cands))} "
+                f"(queries, horizons, candidates), got {probs.shape}"
+            )
+        ok = (np.isfinite(probs) & (probs >= 0)).reshape(-1, len(cands))
+        bad = np.flatnonzero(~ok.all(1))
+        if bad.size:
+            raise DataError(
+                f"class_probs must be finite and >= 0; rows {bad[:10].tolist()} are not"
+            )
+        index = {w: i for i, w in enumerate(self.classes_)}
+        to_model = np.zeros((len(cands), n_cls))
+        for j, w in enumerate(cands):
+            i = index.get(reduce(w))
+            if i is not None:
+                to_model[j, i] = 1.0
+        mass = probs @ to_model
+        total = mass.sum(-1, keepdims=True)
+        empty = total[..., 0] <= 0
+        n_empty = int(empty.sum())
+        if n_empty:
+            self.n_fallbacks_ = getattr(self, "n_fallbacks_", 0) + n_empty
+            log.info(
+                "%s: %d queries put no probability on a modelled class; "
+                "using the training class frequencies",
+                type(self).__name__,
+                n_empty,
+            )
+            mass[empty] = np.exp(self.class_log_prior_)
+            total[empty] = 1.0
+        with np.errstate(divide="ignore"):
+            return np.log(mass / total)
+
+
+class ExpertStream:
+    """An expert's posterior over one growing prefix, one point at a time.
+
+    This default keeps the points and asks the expert's ``posterior`` on the whole
+    prefix; :meth:`LowLevelExpert.stream` returns it unless an expert has a faster
+    incremental form.
+
+    Parameters
+    ----------
+    expert : LowLevelExpert
+        A fitted expert.
+    """
+
+    def __init__(self, expert: LowLevelExpert):
+        self.expert = expert
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the prefix (a new trajectory starts)."""
+        self.t = 0
+        self._points: list[np.ndarray] = []
+
+    def add(self, point: np.ndarray) -> None:
+        """Observe the next step's (2,) point."""
+        self._points.append(np.asarray(point, dtype=np.float64))
+        self.t += 1
+
+    def posterior(
+        self,
+        class_probs: np.ndarray,
+        candidates: Sequence[Word],
+        key: object = None,
+    ) -> TrajectoryMixture:
+        """The mixture (batch of one) given the points so far and P(h | p) over ``candidates``.
+
+        ``key`` names ``class_probs`` (the partial it came from) for experts that cache
+        work per partial; this one does not.
+        """
+        Y = np.array(self._points, dtype=np.float64).reshape(1, self.t, 2)
+        return self.expert.posterior(Y, self.t, np.asarray(class_probs)[None], candidates)
 
 
 def group_by_class(

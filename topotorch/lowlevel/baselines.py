@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from sklearn.base import BaseEstimator
-from sklearn.exceptions import NotFittedError
+from sklearn.utils.validation import check_is_fitted
 
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras
@@ -207,8 +207,7 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
     # -- prediction -----------------------------------------------------------------
 
     def _check_fitted(self) -> None:
-        if not hasattr(self, "scale_"):
-            raise NotFittedError("ConstantVelocity is not fitted: call fit(X) first")
+        check_is_fitted(self, "scale_", msg="%(name)s is not fitted: call fit(X) first")
 
     def posterior(
         self,

@@ -9,14 +9,13 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from topotorch.errors import DataError
+from topotorch.pipeline.sweep import aggregate
 
 log = logging.getLogger("topotorch")
 
 
 class SweepSummary(Callback):
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        from topotorch.aggregate import aggregate
-
         sweep_dir = config.hydra.sweep.dir
         try:
             table = aggregate(sweep_dir)

@@ -34,7 +34,7 @@ from topotorch.pipeline.outputs import (
     write_json,
     write_text,
 )
-from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
+from topotorch.predictor import NaivePredictor, TopologyInformedPredictor, load_bundle
 from topotorch.topology._signature import partial_signatures
 
 log = logging.getLogger("topotorch")
@@ -219,6 +219,13 @@ def _model_meta(cfg: DictConfig, **extra) -> dict:
     return {"config": OmegaConf.to_container(cfg, resolve=True), **extra}
 
 
+def _time_base(cfg: DictConfig) -> dict:
+    """The model file's own record of how tracks were put on T steps."""
+    base = str(cfg.dataset.get("time_base", "normalized"))
+    dt = cfg.dataset.get("dt") if base == "fixed_rate" else None
+    return {"time_base": base, "dt": None if dt is None else float(dt)}
+
+
 def write_results(out: Path, fitted, data: DatasetSplits, result: EvaluationResult,
                   cfg_eval, validation: EvaluationResult | None = None, seed: int = 0,
                   extra: dict | None = None, figures_data=None) -> dict:
@@ -335,7 +342,7 @@ def _cross_validate(out: Path, cfg: DictConfig, data: DatasetSplits, progress: b
         if cfg.save_model:
             model, baselines = fitted
             model.save(out / "folds" / str(i) / MODEL_FILE, baselines=baselines,
-                       meta=_model_meta(cfg, fold=i, n_folds=k))
+                       meta=_model_meta(cfg, fold=i, n_folds=k), **_time_base(cfg))
 
     cv = cross_validate(folds, fit, lambda fitted, tracks: _evaluate_split(
         cfg, fitted, tracks, progress), keep)
@@ -426,7 +433,8 @@ def _train_in(out: Path, cfg: DictConfig) -> float:
             for part, choices in chosen_settings(fitted).items():
                 log.info("chosen by %s: %s", part, choices)
             if cfg.save_model:
-                model.save(out / MODEL_FILE, baselines=baselines, meta=_model_meta(cfg))
+                model.save(out / MODEL_FILE, baselines=baselines, meta=_model_meta(cfg),
+                           **_time_base(cfg))
             value = _evaluate_and_report(out, fitted, data, cfg, progress)
     except BaseException as err:
         remove_partial_files(out)
@@ -460,15 +468,16 @@ def _holds_training_run(folder: Path) -> bool:
 def _evaluate_in(out: Path, cfg: DictConfig) -> float:
     check_run_settings(cfg)
     path = Path(cfg.model_path) if cfg.model_path else Path(cfg.run_dir) / MODEL_FILE
-    model = TopologyInformedPredictor.load(path)
-    if not model.baselines:
+    bundle = load_bundle(path)
+    model = bundle.model
+    if not bundle.baselines:
         raise ConfigError(f"{path} holds no baseline to compare against")
     status = RunStatus(out)
     status.start(kind="evaluate")
     try:
         node = cfg.dataset
         if node is None:
-            trained = model.meta.get("config", {})
+            trained = bundle.meta.get("config", {})
             if "dataset" not in trained:
                 raise ConfigError(f"{path} does not record its dataset: pass dataset=<name>")
             node = OmegaConf.create(trained["dataset"])
@@ -482,7 +491,7 @@ def _evaluate_in(out: Path, cfg: DictConfig) -> float:
                 node = OmegaConf.merge(node, {"n_steps": int(model.n_steps_)})
         data = build_data(node)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
-        value = _evaluate_and_report(out, (model, model.baselines), data, cfg, progress,
+        value = _evaluate_and_report(out, (model, bundle.baselines), data, cfg, progress,
                                      extra={"model_path": str(path.resolve())})
     except BaseException as err:
         remove_partial_files(out)

@@ -22,7 +22,7 @@ Writes, atomically, into the sweep folder:
   headline metric, over the summary horizons every run shares
   (``aggregate(..., figure=False)`` skips it);
 - and, when the combinations differ in ``dataset.n_train`` (a learning curve),
-  ``learning_curve.md``, ``.csv`` and ``.png`` (:mod:`topotorch.learning_curve`).
+  ``learning_curve.md``, ``.csv`` and ``.png`` (:mod:`topotorch.pipeline.learning_curve`).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import yaml
 from topotorch.errors import DataError
 from topotorch.evaluation.horizons import HEADLINE_METRICS
 from topotorch.evaluation.stats import format_number, format_percent
-from topotorch.learning_curve import is_learning_curve, write_learning_curve
+from topotorch.pipeline.learning_curve import is_learning_curve, write_learning_curve
 from topotorch.pipeline.outputs import is_completed, write_csv, write_text
 
 __all__ = [

@@ -6,7 +6,6 @@ the operations on words.
 """
 
 from topotorch.topology._signature import (
-    CollisionWarning,
     SignatureTracker,
     partial_signatures,
     signature,
@@ -27,7 +26,6 @@ from topotorch.topology.words import (
 )
 
 __all__ = [
-    "CollisionWarning",
     "Obstacle",
     "Scene",
     "SignatureTracker",

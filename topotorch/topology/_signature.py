@@ -17,16 +17,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from topotorch.errors import DataError
+from topotorch.errors import CollisionWarning, DataError
 from topotorch.topology.scene import Scene
 from topotorch.topology.words import Word, push_reduced
 
-__all__ = ["partial_signatures", "signature", "signatures", "CollisionWarning",
-           "SignatureTracker"]
-
-
-class CollisionWarning(UserWarning):
-    """A trajectory has points inside an obstacle: its word may not mean what it says."""
+__all__ = ["partial_signatures", "signature", "signatures", "SignatureTracker"]
 
 
 def _flatten(trajs) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:

@@ -5,7 +5,7 @@ defaults:
   - gc_schema
   - _self_
 root: ${oc.env:TOPOTORCH_GC_ROOT,../shared/data/gc}
-scene: conf/scenes/gc.yaml      # the booth as obstacle 1 (conf/scenes/gc_*.yaml: variants)
+scene: gc                       # the booth as obstacle 1; a packaged scene (gc, gc_left, gc_down) or a path
 n_steps: 100
 time_base: normalized           # normalized | index | fixed_rate
 boundary_eps: 2.5

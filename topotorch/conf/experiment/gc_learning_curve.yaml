@@ -13,7 +13,7 @@ defaults:
   - override /highlevel: vomp
   - override /lowlevel: gmm
 dataset:
-  scene: conf/scenes/gc.yaml
+  scene: gc
   n_steps: 100
   time_base: normalized
   n_train: 5538

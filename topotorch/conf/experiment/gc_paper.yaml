@@ -11,7 +11,7 @@ defaults:
   - override /highlevel: vomp
   - override /lowlevel: gmm_paper   # 3 full components per class, no pooling
 dataset:
-  scene: conf/scenes/gc.yaml
+  scene: gc
   n_steps: 100
   time_base: normalized
   n_train: 5538

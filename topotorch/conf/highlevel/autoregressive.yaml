@@ -2,5 +2,5 @@
 defaults:
   - autoregressive_schema
   - _self_
-seed: ${seed}
+random_state: ${seed}
 accelerator: ${trainer.accelerator}

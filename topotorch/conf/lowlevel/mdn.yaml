@@ -14,6 +14,6 @@ objective: joint        # joint: NLL of whole tracks | conditional: of the futur
 monitor: ade            # ade | nll: what the validation split chooses the epoch by
 class_weighting: joint  # joint | paper | tempered (tau chosen on validation)
 obs_noise: ${obs_noise}
-seed: ${seed}
+random_state: ${seed}
 accelerator: ${trainer.accelerator}
 devices: ${trainer.devices}

@@ -1,0 +1,46 @@
+"""The one error handler of every command: a topotorch error becomes one line and exit 2.
+
+``TOPOTORCH_DEBUG=1`` (or Hydra's ``HYDRA_FULL_ERROR=1``) shows the full traceback instead.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from topotorch.errors import TopotorchError
+
+# what a user's input can cause: our own errors, and files that cannot be read or written
+EXPECTED = (TopotorchError, OSError)
+
+
+def _debugging() -> bool:
+    return os.environ.get("TOPOTORCH_DEBUG") == "1" or os.environ.get("HYDRA_FULL_ERROR") == "1"
+
+
+def guarded(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """Call ``fn(*args, **kwargs)``; an expected error prints ``error: <one line>`` and exits 2.
+
+    SIGTERM becomes ``SystemExit`` while ``fn`` runs, so a run that is stopped marks
+    itself failed and releases its folder.
+    """
+    def _terminate(signum, frame):
+        raise SystemExit(128 + signum)
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    try:
+        return fn(*args, **kwargs)
+    except EXPECTED as err:
+        if _debugging():
+            raise
+        message = " ".join(str(err).split()) or type(err).__name__  # one line, whatever its layout
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(2) from None
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)

@@ -1,0 +1,25 @@
+"""Train and evaluate a topology-informed predictor against the naive GMM baseline.
+
+    topotorch-train highlevel=vomp lowlevel=gmm          # or: python train.py ...
+    topotorch-train -m highlevel=vomp,ngram,autoregressive lowlevel=gmm,mdn seed=0,1,2
+
+``--help`` lists the config groups and their options; ``--cfg job`` prints the config.
+"""
+
+import hydra
+from omegaconf import DictConfig
+
+from topotorch.cli._guard import guarded
+from topotorch.pipeline import register, train
+from topotorch.resources import config_dir
+
+register()
+
+
+@hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")
+def main(cfg: DictConfig) -> float:
+    return guarded(train, cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,549 @@
+"""The all-horizon conditioning engine of the Gaussian mixture experts.
+
+A trajectory of T points is the time-major vector x = [x1, y1, x2, y2, ...]
+of D = 2T entries, so an observed prefix of t points is the leading 2t block.
+Each component k is N(M_k, Sigma_k); observations are Y_o = X_o + e with
+e ~ N(0, sigma^2 I). With L the Cholesky factor of Sigma + sigma^2 I and the
+whitened residual z = L^{-1}(y - M) (whose first 2t entries are the whitened
+residual of the t-point prefix), every horizon t follows from one triangular
+solve per component and query:
+
+- log N(Y_o | M_o, Sigma_oo + sigma^2 I): cumulative sums of z^2 and log diag L;
+- unobserved steps u: E[X_u | Y_o] = M_u + L_uo z_o and
+  Cov = Sigma_uu - L_uo L_uo^T (per-step 2x2 blocks, the same for every query);
+- observed steps o (the posterior of the noise-free X_o given Y_o):
+  E[X_o | Y_o] = Y_o - sigma^2 L_oo^{-T} z_o and Cov = sigma^2 I - sigma^4 (L_oo L_oo^T)^{-1}.
+
+The leading 2t block of L^{-1} is the inverse of the leading block of L, so
+the observed-step terms are partial sums too. L^{-1} (the whitening operator,
+one triangular solve against the identity per component) is formed once at
+fit time; the covariance itself is never inverted.
+
+Component weights are w_k P(h | p) N(Y_o | M_o, Sigma_oo + sigma^2 I),
+normalised in log space. A class with P(h | p) = 0 keeps its components with
+log weight -inf (weight exactly 0); nothing else is ever -inf, NaN or inf.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import weakref
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.linalg import cholesky, solve_triangular
+from sklearn.utils.validation import check_is_fitted
+from threadpoolctl import threadpool_limits
+
+from topotorch.errors import ConfigError, DataError
+from topotorch.lowlevel.base import LowLevelExpert
+from topotorch.lowlevel.covariance import (
+    robust_cholesky,
+)
+from topotorch.lowlevel.gaussian_stream import GaussianStream
+from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.weighting import combine_log_weights
+from topotorch.topology.words import Word, reduce
+
+__all__ = ["GridPosterior"]
+
+log = logging.getLogger("topotorch.lowlevel.gmm")
+
+_LOG_2PI = math.log(2.0 * math.pi)
+# future_scale_tril factors kept per fitted model (K * Du^2 floats each), outside the
+# model's __dict__ so that they never reach a model file
+_FACTOR_CACHE = 4
+_FACTORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+@dataclass
+class GridPosterior:
+    """Posteriors of B queries at H horizons (arrays broadcast over their leading axes).
+
+    Attributes:
+        horizons: (H,) observed steps of each horizon.
+        log_weights: (B, H, K) normalised log weights (-inf only as exact zero).
+        means: (B, H, K, T, 2) conditional mean trajectories (a strided view).
+        covs: (1, H, K, T, 2, 2) per-step covariance blocks (query-independent).
+        component_class: (K,) class index of each component, -1 for none.
+        classes: the words ``component_class`` indexes.
+        factors: ``t_obs -> (K, Du, Du)`` lower Cholesky factors of the
+            unobserved block's conditional covariance (the expert's
+            ``future_scale_tril``), or None.
+    """
+
+    horizons: np.ndarray
+    log_weights: np.ndarray
+    means: np.ndarray
+    covs: np.ndarray
+    component_class: np.ndarray
+    classes: list[Word]
+    factors: Callable[[int], np.ndarray] | None = None
+
+    def mixture(self, h: int) -> TrajectoryMixture:
+        """The TrajectoryMixture of horizon index ``h`` (a copy; the factor is a read-only view)."""
+        b = self.log_weights.shape[0]
+        t_obs = int(self.horizons[h])
+        fac = None
+        if self.factors is not None:
+            factors = self.factors
+            fac = lambda: factors(t_obs)[None]  # noqa: E731 - computed when first used
+        return TrajectoryMixture(
+            log_weights=self.log_weights[:, h].copy(),
+            means=np.ascontiguousarray(self.means[:, h]),
+            covs=np.broadcast_to(self.covs[:, h], (b, *self.covs.shape[2:])).copy(),
+            component_class=self.component_class.copy(),
+            classes=list(self.classes),
+            t_obs=t_obs,
+            future_scale_tril=fac,
+        )
+
+
+def _floor_blocks(c: np.ndarray, floor: float) -> np.ndarray:
+    """Keep 2x2 blocks symmetric positive definite against rounding."""
+    a = np.maximum(c[..., 0, 0], floor)
+    d = np.maximum(c[..., 1, 1], floor)
+    lim = np.sqrt(a * d) * (1.0 - 1e-9)
+    b = np.clip(0.5 * (c[..., 0, 1] + c[..., 1, 0]), -lim, lim)
+    return np.stack([np.stack([a, b], -1), np.stack([b, d], -1)], -2)
+
+
+class _ConditionedGaussianMixture(LowLevelExpert):
+    """Conditioning shared by ClassGMM and NaiveGMM; subclasses fill the component arrays."""
+
+    # -- set up after fit -----------------------------------------------------------
+
+    def _check_fitted(self) -> None:
+        check_is_fitted(self, "chol_", msg="%(name)s is not fitted: call fit(X, words) first")
+
+    @staticmethod
+    def _check_X(X: np.ndarray, what: str = "X") -> np.ndarray:
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < 2:
+            raise DataError(f"{what} must have shape (N, T >= 2, 2), got {X.shape}")
+        bad = np.flatnonzero(~np.isfinite(X).all(axis=(1, 2)))
+        if bad.size:
+            raise DataError(f"{what} has non-finite points in trajectories {bad[:10].tolist()}")
+        return X
+
+    def _set_components(self, means: np.ndarray, covs: np.ndarray) -> None:
+        """Cholesky factors of Sigma + sigma^2 I and the tables every horizon uses."""
+        noise = float(self.obs_noise)
+        if not noise > 0:
+            raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
+        k, dim = means.shape
+        t = dim // 2
+        eye = np.eye(dim)
+        chol = np.empty((k, dim, dim))
+        linv = np.empty((k, dim, dim))
+        for c in range(k):
+            try:
+                chol[c] = cholesky(covs[c] + noise * eye, lower=True)
+            except np.linalg.LinAlgError as err:
+                raise ConfigError(
+                    f"component {c}: Sigma + sigma^2 I is not positive definite"
+                ) from err
+            linv[c] = solve_triangular(chol[c], eye, lower=True)
+        self.means_ = means
+        self.covariances_ = covs
+        self.chol_ = chol
+        self.n_steps_ = t
+        # PT[k, j, i]: L[i, j] where j < i (unobserved mean), L^{-1}[j, i] where j >= i
+        # (observed posterior): one array, one cumulative sum serves both.
+        self._pt = (np.triu(np.swapaxes(chol, 1, 2), 1) + np.tril(linv)).reshape(k, t, 2, dim)
+        diag = np.diagonal(chol, axis1=1, axis2=2)
+        self._diag = diag
+        self._logdet_cum = np.concatenate(
+            [np.zeros((k, 1)), np.cumsum(np.log(diag).reshape(k, t, 2).sum(-1), axis=1)], axis=1
+        )
+        self._cov_table = self._step_cov_table(chol, linv, covs, noise)
+        _FACTORS[self] = OrderedDict()  # a new fit: forget the old factors
+
+    def future_scale_tril(self, t_obs: int) -> np.ndarray:
+        """(K, Du, Du) lower Cholesky factors of Cov(X_u | Y_o), Du = 2 (T - t_obs).
+
+        The conditional covariance of each component's whole unobserved block
+        given ``t_obs`` noisy observed points, Sigma_uu - L_uo L_uo^T with L
+        the stored factor of Sigma + sigma^2 I; the same for every query. It
+        is what :func:`~topotorch.lowlevel.mixture.sample_mixture` draws
+        coherent futures from. float64; a tiny relative jitter is added only
+        where rounding left it not positive definite. The last few horizons
+        asked for are cached (read-only arrays; the cache is cleared on fit).
+        """
+        self._check_fitted()
+        t = int(t_obs)
+        if not 0 <= t <= self.n_steps_:
+            raise DataError(f"t_obs must be in [0, T={self.n_steps_}], got {t_obs}")
+        cache = _FACTORS.get(self)
+        if cache is None:  # restored from a file, or copied
+            cache = _FACTORS[self] = OrderedDict()
+        hit = cache.get(t)
+        if hit is not None:
+            cache.move_to_end(t)
+            return hit
+        o = 2 * t
+        l_uo = self.chol_[:, o:, :o]
+        with threadpool_limits(1, user_api="blas"):
+            cond = self.covariances_[:, o:, o:] - l_uo @ np.swapaxes(l_uo, 1, 2)
+        fac = robust_cholesky(cond)
+        fac.flags.writeable = False
+        cache[t] = fac
+        while len(cache) > _FACTOR_CACHE:
+            cache.popitem(last=False)
+        return fac
+
+    @staticmethod
+    def _step_cov_table(chol, linv, covs, noise) -> np.ndarray:
+        """(K, T+1, T, 2, 2) per-step covariance blocks for every horizon t = 0..T."""
+        k, dim, _ = chol.shape
+        t = dim // 2
+        lr = chol.reshape(k, t, 2, t, 2)  # rows (s, a), columns (p, q)
+        unobs_cum = np.einsum("ksapq,ksbpq->kpsab", lr, lr)
+        li = linv.reshape(k, t, 2, t, 2)  # rows (p, q), columns (s, a)
+        obs_cum = np.einsum("kpqsa,kpqsb->kpsab", li, li)
+        zeros = np.zeros((k, 1, t, 2, 2))
+        unobs_cum = np.concatenate([zeros, np.cumsum(unobs_cum, axis=1)], axis=1)
+        obs_cum = np.concatenate([zeros, np.cumsum(obs_cum, axis=1)], axis=1)
+        prior = covs.reshape(k, t, 2, t, 2)[:, np.arange(t), :, np.arange(t), :]  # (T, K, 2, 2)
+        prior = np.moveaxis(prior, 0, 1)
+        unobs = prior[:, None] - unobs_cum
+        obs = noise * np.eye(2) - noise**2 * obs_cum
+        observed = np.arange(t)[None, :] < np.arange(t + 1)[:, None]  # (T+1, T): s < t
+        table = np.where(observed[None, :, :, None, None], obs, unobs)
+        scale = float(np.max(np.abs(prior))) if prior.size else 1.0
+        return _floor_blocks(table, max(1e-14 * scale, 1e-300))
+
+    # -- conditioning ---------------------------------------------------------------
+
+    def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:
+        """(*shape, K) log prior weight of each component."""
+        raise NotImplementedError
+
+    def _check_Y(self, Y: np.ndarray, t_max: int) -> np.ndarray:
+        Y = np.asarray(Y, dtype=np.float64)
+        if Y.ndim == 2:
+            Y = Y[None]
+        if Y.ndim != 3 or Y.shape[-1] != 2 or not t_max <= Y.shape[1] <= self.n_steps_:
+            raise DataError(
+                f"Y must have shape (B, t, 2) with {t_max} <= t <= T={self.n_steps_}, "
+                f"got {Y.shape}"
+            )
+        bad = np.flatnonzero(~np.isfinite(Y[:, :t_max]).all(axis=(1, 2)))
+        if bad.size:
+            raise DataError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
+        return Y
+
+    def _check_horizons(self, horizons) -> np.ndarray:
+        hs = np.atleast_1d(np.asarray(horizons))
+        if hs.ndim != 1 or hs.size == 0 or not np.issubdtype(hs.dtype, np.integer):
+            raise DataError(f"horizons must be a non-empty 1-D list of ints, got {horizons!r}")
+        if hs.min() < 0 or hs.max() > self.n_steps_:
+            raise DataError(f"horizons must lie in [0, T={self.n_steps_}], got {hs.tolist()}")
+        return hs.astype(np.int64)
+
+    def _whiten(self, Y, horizons, class_probs, candidates, full_class_probs=None, full=False,
+                return_loglik=False):
+        """Whitened residuals of every prefix and the normalised log weights (B, H, K).
+
+        With ``full``, also the log weights given all T points under
+        ``full_class_probs`` (B, C), from the same solves; with ``return_loglik``
+        also the components' log-likelihoods (B, H (+1 with ``full``), K).
+        """
+        self._check_fitted()
+        hs = self._check_horizons(horizons)
+        t_max = self.n_steps_ if full else int(hs.max())
+        Y = self._check_Y(Y, t_max)
+        b, h = Y.shape[0], len(hs)
+        log_prior = self._component_log_prior(class_probs, candidates, (b, h))
+        k, dy = self.means_.shape[0], 2 * t_max
+        y = Y[:, :t_max].reshape(b, dy)
+        # component-major so that each solve sees a Fortran-ordered right-hand side
+        rk = np.ascontiguousarray(y[None, :, :] - self.means_[:, None, :dy])  # (K, B, Dy)
+        zk = np.empty_like(rk)
+        if dy:
+            # small solves: BLAS threads only add overhead (and stall on a busy machine)
+            with threadpool_limits(1, user_api="blas"):
+                for c in range(k):
+                    zk[c] = solve_triangular(
+                        self.chol_[c, :dy, :dy], rk[c].T, lower=True, check_finite=False
+                    ).T
+        r, z = np.swapaxes(rk, 0, 1), np.swapaxes(zk, 0, 1)  # (B, K, Dy) views
+        # log marginal likelihood of every prefix: cumulative sums over steps
+        with np.errstate(over="ignore", invalid="ignore"):
+            zz = np.concatenate(
+                [np.zeros((b, k, 1)), np.cumsum((z**2).reshape(b, k, t_max, 2).sum(-1), axis=2)],
+                axis=2,
+            )
+        far = np.flatnonzero(~np.isfinite(zz[:, :, -1]).all(axis=1))
+        if far.size:
+            # finite but astronomically far points overflow the squared residual
+            raise DataError(
+                f"Y: observed points of queries {far[:10].tolist()} are too far from every "
+                f"component to condition on (largest |coordinate| {np.abs(y[far]).max():.3g} m)"
+            )
+        ht = np.r_[hs, self.n_steps_] if full else hs
+        loglik = -0.5 * zz[:, :, ht] - self._logdet_cum[None, :, ht] - ht * _LOG_2PI  # (B,K,H)
+        loglik = np.swapaxes(loglik, 1, 2)
+        log_w = self.combine_log_weights(log_prior, loglik[:, :h])
+        log_w_full = None
+        if full:
+            probs = None if full_class_probs is None else np.asarray(full_class_probs)[:, None]
+            prior_full = self._component_log_prior(probs, candidates, (b, 1))
+            log_w_full = self.combine_log_weights(prior_full, loglik[:, h:])[:, 0]
+        if return_loglik:
+            return hs, y, r, z, log_w, log_w_full, loglik
+        return hs, y, r, z, log_w, log_w_full
+
+    def combine_log_weights(self, log_prior: np.ndarray, loglik: np.ndarray) -> np.ndarray:
+        """Normalised log weights from the prior log weights and the observed points'
+        log-likelihoods (..., K), by the expert's ``class_weighting`` (see
+        :mod:`topotorch.lowlevel.weighting`); the online path uses it too."""
+        return combine_log_weights(
+            log_prior, loglik, self.component_class_,
+            getattr(self, "class_weighting", "joint"), float(getattr(self, "tau_", 1.0)),
+        )
+
+    def _set_pooling_state(self, kappa, scores, source, pool_basis, weights_k, n_tracks,
+                           pooled_covariance, basis_matrix, residual_variance) -> None:
+        """The learned pooling and fitting-space attributes, alike for both mixtures."""
+        self.pooling_kappa_ = kappa
+        self.pooling_scores_ = scores
+        self.pooling_source_ = source
+        self.pooling_basis_ = pool_basis
+        self.pooling_weights_ = np.asarray(weights_k, dtype=np.float64)
+        self.component_n_tracks_ = n_tracks
+        self.pooled_covariance_ = pooled_covariance
+        self.basis_matrix_ = basis_matrix
+        self.residual_variance_ = residual_variance
+
+    def future_log_likelihood(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+    ) -> np.ndarray:
+        """(B, H) log p(y_{t+1..T} | y_{1..t}) of each query's unobserved points under the
+        mixture conditioned on its first t points (noisy model), at every horizon t."""
+        hs, _, _, _, log_w, _, loglik = self._whiten(
+            Y, horizons, class_probs, candidates, None, full=True, return_loglik=True
+        )
+        h = len(hs)
+        future = loglik[:, h:] - loglik[:, :h]  # log N(y | k) - log N(y_o | k)
+        with np.errstate(invalid="ignore"):
+            a = log_w + future
+        top = np.max(a, axis=-1, keepdims=True)
+        safe = np.where(np.isfinite(top), top, 0.0)
+        with np.errstate(divide="ignore"):
+            return np.log(np.sum(np.exp(a - safe), axis=-1)) + safe[..., 0]
+
+    def stream_grid(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        full_class_probs: np.ndarray | None = None,
+    ):
+        """The all-horizon form, memory-bounded: ``(log_w, log_w_full, per_horizon)``.
+
+        ``log_w`` (B, H, K) are the weights at every horizon, ``log_w_full``
+        (B, K) those given all T points of Y under ``full_class_probs``
+        (B, C) (None: training frequencies), and ``per_horizon`` yields
+        ``(j, means (B, K, T, 2), covs (K, T, 2, 2))`` in increasing horizon
+        order (j indexes ``horizons``; the arrays are reused, copy to keep).
+        One triangular solve per component serves the whole chunk; each
+        horizon adds one step's columns to a running sum, so memory stays
+        O(B K T) whatever the number of horizons.
+        """
+        hs, y, r, z, log_w, log_w_full = self._whiten(
+            Y, horizons, class_probs, candidates, full_class_probs, full=True
+        )
+        return log_w, log_w_full, self._iter_means(hs, y, r, z)
+
+    def _iter_means(self, hs, y, r, z):
+        b, k, t = y.shape[0], self.means_.shape[0], self.n_steps_
+        dim = 2 * t
+        noise = float(self.obs_noise)
+        # sum_{j<i} L_ij z_j = r_i - L_ii z_i: the part of the running sum that
+        # is not the observed-step sum
+        offset = r - self._diag[None, :, : r.shape[2]] * z
+        # component-major (k, b, .) so each step's update is one batched matmul
+        # accumulated in place (torch's baddbmm: no temporaries, threaded)
+        zp = torch.from_numpy(np.ascontiguousarray(z.reshape(b, k, -1, 2).transpose(1, 2, 0, 3)))
+        pt = torch.from_numpy(self._pt)
+        running = torch.zeros((k, b, dim), dtype=torch.float64)
+        run_v = running.permute(1, 0, 2)  # (b, k, dim) view of the same memory
+        means = np.empty((b, k, dim))
+        means_t, prior_t = torch.from_numpy(means), torch.from_numpy(self.means_)[None]
+        offset_t, y_t = torch.from_numpy(offset), torch.from_numpy(y)[:, None]
+        done = 0
+        for j in np.argsort(hs, kind="stable"):
+            tt = int(hs[j])
+            # running[k, b, i] = sum_{j' < 2 tt} PT[k, j', i] z[b, k, j']
+            for p in range(done, tt):
+                running.baddbmm_(zp[:, p], pt[:, p])
+            done = max(done, tt)
+            o = 2 * tt
+            torch.add(run_v[..., o:], prior_t[..., o:], out=means_t[..., o:])
+            if o:
+                obs = means_t[..., :o]
+                torch.sub(run_v[..., :o], offset_t[..., :o], out=obs)
+                obs.mul_(-noise).add_(y_t[..., :o])
+            yield int(j), means.reshape(b, k, t, 2), self._cov_table[:, tt]
+
+    def condition_grid(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        weights_only: bool = False,
+    ) -> GridPosterior:
+        """Posteriors of every query in ``Y`` (B, >= max(horizons), 2) at every horizon.
+
+        ``class_probs`` is (B, H, C) over ``candidates`` (default ``classes_``)
+        or None for the training class frequencies. The means take
+        B * H * K * T * 16 bytes; :meth:`iter_grid` is the memory-bounded form.
+        ``weights_only`` skips the means and covariances (left as None).
+        """
+        hs, y, r, z, log_w, _ = self._whiten(Y, horizons, class_probs, candidates)
+        if weights_only:
+            return GridPosterior(
+                hs, log_w, None, None, self.component_class_.copy(), list(self.classes_), None
+            )
+        b, h, k, t = y.shape[0], len(hs), len(self.means_), self.n_steps_
+        means = np.empty((b, h, k, t, 2))
+        covs = np.empty((1, h, k, t, 2, 2))
+        for j, m, c in self._iter_means(hs, y, r, z):
+            means[:, j], covs[0, j] = m, c
+        return GridPosterior(
+            horizons=hs,
+            log_weights=log_w,
+            means=means,
+            covs=covs,
+            component_class=self.component_class_.copy(),
+            classes=list(self.classes_),
+            factors=self.future_scale_tril,
+        )
+
+    def stream(self) -> GaussianStream:
+        """Incremental conditioning on a growing prefix: O(K T) per point (see
+        :mod:`topotorch.lowlevel.gaussian_stream`)."""
+        self._check_fitted()
+        return GaussianStream(self)
+
+    def conditioning_tables(self) -> dict:
+        """Read-only views of the fit-time arrays conditioning uses (for incremental updates).
+
+        ``means`` (K, 2T); ``chol`` (K, 2T, 2T), the lower factors of Sigma + sigma^2 I;
+        ``pt`` (K, T, 2, 2T): ``pt[k, s, a, i]`` is L[i, 2s+a] below the diagonal and
+        L^{-1}[2s+a, i] on and above it, so the running sum over observed entries j of
+        ``pt[k, j] z_j`` gives both the unobserved means and the observed posterior;
+        ``logdet_cum`` (K, T+1), log det of each prefix block of L; ``cov_table``
+        (K, T+1, T, 2, 2), the per-step covariance blocks at every horizon;
+        ``obs_noise``, sigma^2.
+        """
+        self._check_fitted()
+        out = {
+            "means": self.means_,
+            "chol": self.chol_,
+            "pt": self._pt.reshape(self.means_.shape[0], self.n_steps_, 2, -1),
+            "logdet_cum": self._logdet_cum,
+            "cov_table": self._cov_table,
+        }
+        views = {}
+        for name, a in out.items():
+            v = a.view()
+            v.flags.writeable = False
+            views[name] = v
+        views["obs_noise"] = float(self.obs_noise)
+        return views
+
+    def component_log_prior(
+        self, class_probs: np.ndarray | None = None, candidates: Sequence[Word] | None = None
+    ) -> np.ndarray:
+        """(B, K) log prior weight of each component given P(h | p) (B, C) over ``candidates``.
+
+        The weights :meth:`posterior` starts from before the likelihood of the observed
+        points; ``None`` means the training class frequencies (B = 1).
+        """
+        self._check_fitted()
+        if class_probs is None:
+            return np.array(self._component_log_prior(None, None, (1,)))
+        probs = np.asarray(class_probs, dtype=np.float64)
+        if probs.ndim != 2:
+            raise DataError(f"class_probs must have shape (B, C), got {probs.shape}")
+        return self._component_log_prior(probs, candidates, (probs.shape[0],))
+
+    def posterior(
+        self,
+        Y: np.ndarray,
+        t_obs: int,
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+    ) -> TrajectoryMixture:
+        """Mixture over whole trajectories given the first ``t_obs`` points of ``Y``.
+
+        Observed steps report the posterior of the noise-free positions given
+        the noisy observations; ``t_obs = 0`` gives the prior mixture. The
+        mixture has ``t_obs`` and ``future_scale_tril`` (1, K, Du, Du) set
+        (:meth:`future_scale_tril`), so its samples are coherent futures.
+        """
+        probs = None if class_probs is None else np.asarray(class_probs, dtype=np.float64)
+        if probs is not None:
+            if probs.ndim != 2:
+                raise DataError(f"class_probs must have shape (B, C), got {probs.shape}")
+            probs = probs[:, None, :]
+        return self.condition_grid(Y, [int(t_obs)], probs, candidates).mixture(0)
+
+    def posterior_grid(
+        self,
+        Y: np.ndarray,
+        horizons: Sequence[int],
+        class_probs: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+    ) -> list[TrajectoryMixture]:
+        grid = self.condition_grid(Y, horizons, class_probs, candidates)
+        return [grid.mixture(i) for i in range(len(grid.horizons))]
+
+    def score_samples(self, X: np.ndarray, words: Sequence[Word] | None = None) -> np.ndarray:
+        """(N,) log density of whole trajectories under N(M, Sigma + sigma^2 I) mixtures.
+
+        With ``words``, each trajectory is scored under its own class only
+        (class-conditional, -inf where the class has no model); otherwise
+        under the whole mixture with the training class frequencies.
+        """
+        self._check_fitted()
+        X = self._check_X(X)
+        if X.shape[1] != self.n_steps_:
+            raise ValueError(f"X must have T={self.n_steps_} points, got {X.shape[1]}")
+        n, k = len(X), self.means_.shape[0]
+        z = np.empty((n, k, 2 * self.n_steps_))
+        flat = X.reshape(n, -1)
+        for c in range(k):
+            z[:, c] = solve_triangular(self.chol_[c], (flat - self.means_[c]).T, lower=True).T
+        ll = -0.5 * (z**2).sum(-1) - self._logdet_cum[None, :, -1] - self.n_steps_ * _LOG_2PI
+        lp = self._component_log_prior(None, None, (n,))
+        if words is not None:
+            if len(words) != n:
+                raise ValueError(f"{len(words)} words for {n} trajectories")
+            index = {w: i for i, w in enumerate(self.classes_)}
+            labels = np.array([index.get(reduce(w), -2) for w in words])
+            own = self.component_class_[None, :] == labels[:, None]
+            lp = np.where(own, self._within_log_weights()[None, :], -np.inf)
+        with np.errstate(invalid="ignore"):
+            a = lp + ll
+        top = np.max(a, axis=1)
+        safe = np.where(np.isfinite(top), top, 0.0)
+        with np.errstate(divide="ignore"):
+            return np.log(np.exp(a - safe[:, None]).sum(1)) + safe
+
+    def _within_log_weights(self) -> np.ndarray:
+        return self.component_log_weights_
+
+
