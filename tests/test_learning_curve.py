@@ -50,6 +50,10 @@ def test_aggregate_writes_the_curve_only_for_a_size_sweep(tmp_path):
     sweep = curve_sweep(tmp_path, {("paper", 30): [0.2], ("paper", 60): [0.1]})
     aggregate(sweep)
     assert (sweep / "learning_curve.md").exists() and (sweep / "learning_curve.png").exists()
+    md = (sweep / "learning_curve.md").read_text()
+    # only the size differs: one recipe, named so, its overrides listed once
+    assert "Fixed in every run: `experiment=curve +recipe=paper`." in md.split("\n## ", 1)[0]
+    assert "## (all runs): ADE" in md and "## experiment=curve" not in md
     with open(sweep / "learning_curve.csv") as f:
         rows = list(csv.DictReader(f))
     assert {r["n_train"] for r in rows} == {"30", "60"}

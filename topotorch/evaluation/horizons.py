@@ -49,10 +49,14 @@ __all__ = [
     "horizon_grid",
     "horizon_labels",
     "horizon_metrics",
+    "method_name",
     "mixture_metrics",
+    "progress_description",
 ]
 
 HEADLINE_METRICS = ("ade", "amd", "kld")  # the paper's three
+# readable names of the methods by their names in EvaluationResult.methods
+METHOD_NAMES = {"ours": "ours", "naive": "naive GMM", "constant_velocity": "constant velocity"}
 SUMMARY_FRACTIONS = (0.25, 0.5, 0.75)
 PROTOCOLS = ("paper", "future")
 # per-track values, lower is better: summarised by medians, compared paired
@@ -179,6 +183,17 @@ def mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol="paper", k=5, 
     return out
 
 
+def method_name(method: str) -> str:
+    """A method's readable name: ``naive`` -> ``naive GMM``, other underscores as spaces."""
+    return METHOD_NAMES.get(method, method.replace("_", " "))
+
+
+def progress_description(method: str) -> str:
+    """The progress bar's description while ``method`` is scored, e.g.
+    ``naive GMM: horizon metrics``."""
+    return f"{method_name(method)}: horizon metrics"
+
+
 def horizon_metrics(
     expert,
     Y: np.ndarray,
@@ -196,6 +211,7 @@ def horizon_metrics(
     seed: int = 0,
     words: Sequence[Word] | None = None,
     scene=None,
+    method: str = "ours",
 ) -> dict[str, np.ndarray]:
     """Every metric of every query at every horizon: a dict of (N, H) arrays.
 
@@ -209,7 +225,8 @@ def horizon_metrics(
     docstring); ``n_samples`` > 0 adds the best-of-N errors from coherent
     samples (seeded by ``seed``); ``scene`` and ``words`` add the topology
     metrics (``obstacle_cut`` and ``class_accuracy``, of the top component's
-    mean path and of the samples).
+    mean path and of the samples). ``method`` names what is scored in the
+    progress bar (``progress=True``).
     """
     Y = np.asarray(Y, dtype=np.float64)
     hs = np.asarray(horizons, dtype=np.int64)
@@ -258,7 +275,7 @@ def horizon_metrics(
     if progress:
         from tqdm.auto import tqdm
 
-        starts = tqdm(starts, desc="horizon metrics", unit="chunk")
+        starts = tqdm(starts, desc=progress_description(method), unit="chunk")
     for lo in starts:
         sl = slice(lo, min(lo + int(chunk_size), n))
         y = Y[sl]
@@ -516,10 +533,11 @@ def evaluate(
                   n_samples=n_samples, words=data.words,
                   scene=data.scene if topology else None)
     methods = {"ours": horizon_metrics(model.lowlevel, Y, horizons, class_probs,
-                                       model.candidates_, full, seed=seed, **common)}
+                                       model.candidates_, full, seed=seed, method="ours",
+                                       **common)}
     for i, (name, baseline) in enumerate((baselines or {}).items()):
         methods[name] = horizon_metrics(baseline.expert, Y, horizons, seed=seed + 1 + i,
-                                        **common)
+                                        method=name, **common)
     sig = signature_metrics(model.highlevel, data.words, partials)
     return EvaluationResult(
         horizons=horizons,

@@ -102,6 +102,9 @@ def curve_points(cells: Sequence[CellSummary], baseline: str = "naive",
                  for r in parts}
         for p in points:
             p.recipe = names[p.recipe]
+    if {p.recipe for p in points} == {"(defaults)"}:
+        for p in points:  # only the size differs between runs: one recipe, every run's
+            p.recipe = "(all runs)"
     points.sort(key=lambda p: (p.recipe, p.metric, p.n_train, p.fraction))
     return points
 
@@ -126,8 +129,10 @@ def _labels(points: Sequence[CurvePoint], keep_full: bool = False) -> list[str]:
     return [lb for f, lb in pairs if keep_full or f < 1.0]
 
 
-def render_learning_curve(points: Sequence[CurvePoint], baseline: str = "naive") -> str:
-    """learning_curve.md: per recipe and metric, sizes down and horizons across."""
+def render_learning_curve(points: Sequence[CurvePoint], baseline: str = "naive",
+                          fixed: Sequence[str] = ()) -> str:
+    """learning_curve.md: per recipe and metric, sizes down and horizons across; ``fixed``
+    (the overrides every run of the sweep has) is listed once under the title."""
     lines = [
         f"# Learning curve: ours against {baseline}",
         "",
@@ -137,6 +142,9 @@ def render_learning_curve(points: Sequence[CurvePoint], baseline: str = "naive")
         "above 0 (ours better) / below 0 (ours worse) / around 0 (a tie). Positive = ours "
         "better. Every run scores the same test tracks when the sweep fixes `test_seed`.",
     ]
+    if fixed:
+        lines.insert(2, f"Fixed in every run: `{' '.join(fixed)}`.")
+        lines.insert(3, "")
     labels = _labels(points)
     recipes = sorted({p.recipe for p in points})
     index = {(p.recipe, p.metric, p.n_train, p.label): p for p in points}
@@ -243,11 +251,13 @@ def plot_learning_curve(points: Sequence[CurvePoint], path, baseline: str = "nai
 
 
 def write_learning_curve(sweep_dir: str | Path, cells: Sequence[CellSummary],
-                         baseline: str = "naive", figure: bool = True) -> list[CurvePoint]:
-    """Write learning_curve.md, .csv (and .png unless ``figure=False``) into ``sweep_dir``."""
+                         baseline: str = "naive", figure: bool = True,
+                         fixed: Sequence[str] = ()) -> list[CurvePoint]:
+    """Write learning_curve.md, .csv (and .png unless ``figure=False``) into ``sweep_dir``;
+    ``fixed``: the overrides every run has (the combinations' labels leave them out)."""
     sweep_dir = Path(sweep_dir)
     points = curve_points(cells, baseline)
-    write_text(sweep_dir / "learning_curve.md", render_learning_curve(points, baseline))
+    write_text(sweep_dir / "learning_curve.md", render_learning_curve(points, baseline, fixed))
     write_csv(sweep_dir / "learning_curve.csv", _csv_rows(points, baseline))
     if figure:
         plot_learning_curve(points, sweep_dir / "learning_curve.png", baseline)

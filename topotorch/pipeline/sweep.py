@@ -2,21 +2,36 @@
 
 Every finished run (``status.json`` says ``completed``) with a ``metrics.json``
 is read; runs are grouped into *combinations* by their Hydra overrides
-(``.hydra/overrides.yaml``) minus ``seed`` and ``hydra.*``. For each
+(``.hydra/overrides.yaml``) minus ``seed`` and ``hydra.*``. A combination is
+labelled by the overrides whose values differ between runs of the sweep; those
+every run has alike (``evaluation.figures=false save_model=false``) are left out
+of the labels and listed once (``(all runs)`` when no override differs). For each
 combination, metric and summary horizon the seeds are summarised as mean ± sd
 of the per-run medians (ours and every baseline), mean ± sd of the paired
 improvement ``(baseline - ours) / baseline`` over each baseline, the mean of
 its 95% CI bounds, and how many seeds have a CI above 0 (ours better), below 0
 (ours worse) or containing 0 (a tie).
 
+Each baseline is also summarised once per distinct *baseline configuration*:
+its config node in the run's ``.hydra/config.yaml`` (for the naive GMM beside a
+per-class GMM, the low-level settings it copies instead), the n_components
+metrics.json records for it, and the overrides of the sweep that change what it
+is scored on (dataset, evaluation protocol, ...). A baseline that differs between
+runs (more components when the low level changes) gets one line per group.
+
 Writes, atomically, into the sweep folder:
 
-- ``results.md``: one table per headline metric at one horizon label (``--at``;
-  default the label whose observed steps are nearest 50% of ``n_steps``), with
-  ``≈`` on a combination whose mean improvement is within noise of the next one
-  in the ranking by that mean;
-- ``results.csv``: one row per combination x metric x horizon with the numbers;
-- ``runs.csv``: one row per finished run (folder, combination, seed);
+- ``results.md``: the overrides fixed in every run, then one table per headline
+  metric at one horizon label (``--at``; default the label whose observed steps
+  are nearest 50% of ``n_steps``): per combination the number of seeds, mean ± sd
+  of the medians and of the improvement, the mean 95% CI and the +/-/= counts,
+  with ``≈`` on a combination whose mean improvement is within noise of the next
+  one in the ranking by that mean; then one line per baseline configuration;
+- ``results.csv``: one row per combination x metric x horizon with the numbers
+  (``n_seeds``, ``*_mean`` / ``*_sd``, ``improvement_*_ci_low`` / ``_ci_high``, and
+  ``<baseline>_config``, the label of the baseline configuration(s) its runs used);
+- ``runs.csv``: one row per finished run (folder, combination, seed, baseline
+  configurations);
 - ``results.png``: per combination the improvement over each baseline with its
   band (mean CI bounds over seeds) and the seeds as points, one panel per
   headline metric, over the summary horizons every run shares
@@ -27,6 +42,9 @@ Writes, atomically, into the sweep folder:
 
 from __future__ import annotations
 
+import functools
+import importlib
+import inspect
 import json
 import logging
 import math
@@ -38,20 +56,25 @@ import numpy as np
 import yaml
 
 from topotorch.errors import DataError
-from topotorch.evaluation.horizons import HEADLINE_METRICS
+from topotorch.evaluation.horizons import HEADLINE_METRICS, method_name
 from topotorch.evaluation.stats import format_number, format_percent
 from topotorch.pipeline.learning_curve import is_learning_curve, write_learning_curve
 from topotorch.pipeline.outputs import is_completed, write_csv, write_text
 
 __all__ = [
+    "BaselineGroup",
     "CellSummary",
     "Run",
     "aggregate",
-    "combination_name",
+    "baseline_groups",
+    "baseline_settings",
+    "combination_labels",
+    "fixed_overrides",
     "load_runs",
     "nearest_half_label",
     "render_markdown",
     "summarise",
+    "varying_keys",
 ]
 
 log = logging.getLogger(__name__)
@@ -63,12 +86,19 @@ _REQUIRED = ("n_steps", "horizons", "methods")
 # ---------------------------------------------------------------------- reading runs
 @dataclass
 class Run:
-    """One finished run: its folder (relative to the sweep), grouping and metrics.json."""
+    """One finished run: its folder (relative to the sweep), grouping and metrics.json.
+
+    ``overrides``: its Hydra overrides without ``seed`` and ``hydra.*``;
+    ``baseline_settings``: per baseline, the settings that make it what it is (see
+    :func:`baseline_settings`).
+    """
 
     name: str
     combination: str
     seed: str
     metrics: dict
+    overrides: list[str] = field(default_factory=list)
+    baseline_settings: dict[str, dict] = field(default_factory=dict)
 
     @property
     def baselines(self) -> list[str]:
@@ -85,10 +115,45 @@ def _strip(override: str) -> str:
     return override.lstrip("+~")
 
 
-def combination_name(overrides: Sequence[str]) -> str:
-    """The run's overrides without ``seed`` and ``hydra.*``, sorted; ``(defaults)`` if none."""
-    kept = [o for o in overrides if not _strip(o).startswith(("seed=", "hydra.", "hydra/"))]
-    return " ".join(sorted(kept)) or "(defaults)"
+def _key(override: str) -> str:
+    """The config key an override sets (``+a.b=1`` and ``a.b=2`` set the same; ``~a`` its own)."""
+    return override.lstrip("+").split("=", 1)[0]
+
+
+def _is_grouping(override: str) -> bool:
+    return not _strip(override).startswith(("seed=", "hydra.", "hydra/"))
+
+
+def combination_labels(overrides: Sequence[Sequence[str]]) -> tuple[list[str], list[str]]:
+    """Each run's label from the overrides that differ between runs, and those every run has.
+
+    ``overrides`` holds each run's overrides; ``seed`` and ``hydra.*`` are left out. An
+    override is *fixed* when every run sets its key to the same value; a run's label is
+    its other overrides, sorted by key: ``(all runs)`` when nothing differs, ``(defaults)``
+    for a run that sets none of the keys that differ.
+    """
+    per_run = [{_key(o): o for o in ovs if _is_grouping(o)} for ovs in overrides]
+    keys = sorted({k for d in per_run for k in d})
+    fixed_keys = [k for k in keys if per_run and all(k in d for d in per_run)
+                  and len({_strip(d[k]) for d in per_run}) == 1]
+    fixed = [per_run[0][k] for k in fixed_keys]
+    varying = [k for k in keys if k not in fixed_keys]
+    if not varying:
+        return ["(all runs)"] * len(per_run), fixed
+    labels = [" ".join(d[k] for k in varying if k in d) or "(defaults)" for d in per_run]
+    return labels, fixed
+
+
+def varying_keys(runs: Sequence[Run]) -> list[str]:
+    """The override keys whose values differ between ``runs`` (absent counts as a value)."""
+    per_run = [{_key(o): _strip(o) for o in r.overrides} for r in runs]
+    keys = sorted({k for d in per_run for k in d})
+    return [k for k in keys if len({d.get(k) for d in per_run}) > 1]
+
+
+def fixed_overrides(runs: Sequence[Run]) -> list[str]:
+    """The overrides every run of ``runs`` has alike (``seed`` and ``hydra.*`` aside)."""
+    return combination_labels([r.overrides for r in runs])[1]
 
 
 def _seed(overrides: Sequence[str]) -> str:
@@ -113,12 +178,109 @@ def _read_metrics(path: Path) -> dict:
     return m
 
 
+# what NaiveGMM.matching copies from a per-class GMM (the baseline node's own settings
+# are then not used); the component count comes from metrics.json
+_NAIVE_COPIES = ("covariance", "time_stride", "basis", "n_basis", "basis_candidates",
+                 "auto_candidates", "auto_holdout", "reg_covar", "obs_noise", "max_iter",
+                 "n_init", "n_factors", "pooling", "pooling_kappa")
+# the seed of a fit is not part of a configuration: seeds are what the summary is over
+_SEED_SETTINGS = ("random_state", "seed")
+
+
+def _read_config(path: Path) -> dict | None:
+    """``.hydra/config.yaml`` as plain data, ``baseline`` and ``lowlevel`` resolved where
+    they can be (``${obs_noise}``); None when there is none or it cannot be read."""
+    if not path.exists():
+        return None
+    try:
+        from omegaconf import OmegaConf
+
+        cfg = OmegaConf.load(path)
+        out = OmegaConf.to_container(cfg, resolve=False)
+        for node in ("baseline", "lowlevel"):
+            if cfg.get(node) is not None:
+                try:
+                    out[node] = OmegaConf.to_container(cfg[node], resolve=True)
+                except Exception:  # a resolver only Hydra has: keep the node as written
+                    pass
+    except Exception as err:  # noqa: BLE001 - the summary still works without it
+        log.warning("aggregate: cannot read %s (%s); baselines grouped without it", path, err)
+        return None
+    return out if isinstance(out, dict) else None
+
+
+@functools.cache
+def _defaults(target: str) -> tuple[tuple[str, object], ...]:
+    """The keyword defaults of a config node's ``_target_`` class (none if it cannot be
+    imported): a setting a node leaves out is the class's default."""
+    try:
+        module, name = target.rsplit(".", 1)
+        params = inspect.signature(getattr(importlib.import_module(module), name)).parameters
+    except Exception:  # noqa: BLE001 - without them, the written settings alone
+        return ()
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    return tuple((k, p.default) for k, p in params.items()
+                 if p.kind in kinds and p.default is not inspect.Parameter.empty)
+
+
+def _effective(node: dict) -> dict:
+    """A config node as its target gets it: the class's defaults, then the node's keys."""
+    written = {k: v for k, v in node.items() if k == "_target_" or not str(k).startswith("_")}
+    return {**dict(_defaults(str(node.get("_target_", "")))), **written}
+
+
+def _flatten(d, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
+    return out
+
+
+def baseline_settings(config: dict | None, metrics: dict) -> dict[str, dict]:
+    """Per baseline of a run, the flat settings that decide it (its seed aside).
+
+    The baseline's node under ``baseline`` in ``config`` (the run's
+    ``.hydra/config.yaml``), or, for a naive GMM beside a per-class GMM, the
+    low-level settings it copies (:meth:`NaiveGMM.matching`), over the defaults of
+    the classes they name; and the ``n_components`` metrics.json records for it.
+    Without a config, the count alone.
+    """
+    names = metrics.get("baselines")
+    if names is None:
+        names = [k for k in metrics["methods"] if k != "ours"]
+    node = (config or {}).get("baseline") or {}
+    nodes = {"naive": node} if "_target_" in node else {
+        str(k): v for k, v in node.items() if isinstance(v, dict)}
+    low = (config or {}).get("lowlevel") or {}
+    recorded = metrics.get("n_components") or {}
+    out = {}
+    for name in names:
+        own = nodes.get(name) or {}
+        target = str(own.get("_target_", ""))
+        if target.endswith("NaiveGMM") and str(low.get("_target_", "")).endswith("ClassGMM"):
+            copied = _effective(low)
+            settings = {**_effective({"_target_": target}),
+                        **{k: copied[k] for k in _NAIVE_COPIES if k in copied}}
+        else:
+            settings = _effective(own)
+        settings = {k: v for k, v in _flatten(settings).items()
+                    if k.rsplit(".", 1)[-1] not in _SEED_SETTINGS}
+        if recorded.get(name) is not None:
+            settings["n_components"] = int(recorded[name])
+        out[name] = settings
+    return out
+
+
 def load_runs(sweep_dir: str | Path) -> list[Run]:
     """Every completed run with a metrics.json under ``sweep_dir``, in folder order.
 
     Runs whose status is not ``completed`` (still running, failed, interrupted) are
     left out and counted in the log; a completed run with a malformed metrics.json
-    is a DataError naming the file.
+    is a DataError naming the file. Each run's combination is labelled by the
+    overrides that differ between the completed runs (:func:`combination_labels`).
     """
     sweep_dir = Path(sweep_dir)
     runs, skipped = [], 0
@@ -130,11 +292,126 @@ def load_runs(sweep_dir: str | Path) -> list[Run]:
         overrides_file = run / ".hydra" / "overrides.yaml"
         overrides = yaml.safe_load(overrides_file.read_text()) if overrides_file.exists() else []
         overrides = [str(o) for o in overrides or []]
-        runs.append(Run(str(run.relative_to(sweep_dir)), combination_name(overrides),
-                        _seed(overrides), _read_metrics(path)))
+        metrics = _read_metrics(path)
+        runs.append(Run(str(run.relative_to(sweep_dir)), "", _seed(overrides), metrics,
+                        [o for o in overrides if _is_grouping(o)],
+                        baseline_settings(_read_config(run / ".hydra" / "config.yaml"),
+                                          metrics)))
+    runs = _one_split(runs, sweep_dir)
+    labels, _ = combination_labels([r.overrides for r in runs])
+    for r, label in zip(runs, labels, strict=True):
+        r.combination = label
     if skipped:
         log.info("aggregate: left out %d run(s) of %s that did not complete", skipped, sweep_dir)
     return runs
+
+
+def _one_split(runs: list[Run], sweep_dir: Path) -> list[Run]:
+    """The runs scored on the split most runs were scored on: a table never mixes a
+    search's validation-only trials with the rerun of its best trial on test."""
+    splits = [str(r.metrics.get("scored_on", "test")) for r in runs]
+    if len(set(splits)) < 2:
+        return runs
+    main = max(sorted(set(splits)), key=splits.count)
+    kept = [r for r, sp in zip(runs, splits, strict=True) if sp == main]
+    log.info("aggregate: %s: left out %s, scored on another split than the %d runs scored "
+             "on %s", sweep_dir, ", ".join(r.name for r, sp in zip(runs, splits, strict=True)
+                                           if sp != main), len(kept), main)
+    return kept
+
+
+# ---------------------------------------------------------------------- baseline groups
+# overrides that change neither a baseline nor what it is scored on
+_NOT_SCORING = ("highlevel", "lowlevel", "baseline", "trainer", "save_model", "skip_completed",
+                "name", "optimized_metric", "evaluation.figures", "evaluation.progress",
+                "evaluation.snapshot_index", "evaluation.snapshot_fractions")
+
+
+def _scores_baseline(key: str) -> bool:
+    key = key.lstrip("~")
+    return not any(key == k or key.startswith((f"{k}.", f"{k}/")) for k in _NOT_SCORING)
+
+
+@dataclass
+class BaselineGroup:
+    """The runs whose baseline ``baseline`` had one configuration and was scored alike."""
+
+    baseline: str
+    label: str
+    settings: dict
+    context: tuple[str, ...]  # the overrides of the sweep that change what it is scored on
+    runs: list[Run]
+
+
+def _setting_text(key: str, value) -> str:
+    if key.endswith("_target_"):
+        return f"target {str(value).rsplit('.', 1)[-1]}"
+    if isinstance(value, tuple):
+        value = ",".join(str(v) for v in value)
+    return f"{key} {value}"
+
+
+def _seed_order(seed: str) -> tuple:
+    return (0, int(seed), "") if seed.lstrip("-").isdigit() else (1, 0, seed)
+
+
+def _runs_text(group: Sequence[Run], runs: Sequence[Run]) -> str:
+    """Which runs a group holds: ``all``, the overrides (and seeds) that pick exactly
+    them, or else their combinations (with the seeds where it holds only some)."""
+    if len(group) == len(runs):
+        return "all"
+    names = {r.name for r in group}
+    common = set(group[0].overrides).intersection(*(r.overrides for r in group[1:]))
+    common -= set(fixed_overrides(runs))
+    seeds = sorted({r.seed for r in group}, key=_seed_order)
+    parts = sorted(common, key=_key)
+    if set(seeds) != {r.seed for r in runs}:
+        parts.append(f"seed {', '.join(seeds)}")
+    picked = {r.name for r in runs if common <= set(r.overrides) and r.seed in seeds}
+    if parts and picked == names:
+        return " ".join(parts)
+    out = []
+    for combo in sorted({r.combination for r in group}):
+        every = [r for r in runs if r.combination == combo]
+        mine = sorted((r.seed for r in every if r.name in names), key=_seed_order)
+        out.append(combo if len(mine) == len(every) else f"{combo} (seed {', '.join(mine)})")
+    return ", ".join(out)
+
+
+def baseline_groups(runs: Sequence[Run]) -> list[BaselineGroup]:
+    """One group per baseline and distinct configuration (and scoring context), labelled
+    by what sets it apart, e.g. ``naive GMM (n_components 9; runs: lowlevel=gmm)``."""
+    context_keys = [k for k in varying_keys(runs) if _scores_baseline(k)]
+    names: list[str] = []
+    for r in runs:
+        names += [b for b in r.baselines if b not in names]
+    groups: list[BaselineGroup] = []
+    for b in names:
+        mine: dict[str, BaselineGroup] = {}
+        for r in runs:
+            if b not in r.baselines:
+                continue
+            settings = r.baseline_settings.get(b, {})
+            context = tuple(o for o in r.overrides if _key(o) in context_keys)
+            key = json.dumps([sorted(settings.items(), key=lambda kv: kv[0]), context],
+                             default=str)
+            if key not in mine:
+                mine[key] = BaselineGroup(b, "", settings, context, [])
+            mine[key].runs.append(r)
+        found = list(mine.values())
+        keys = sorted({k for g in found for k in g.settings})
+        differ = [k for k in keys if len({json.dumps(g.settings.get(k), default=str)
+                                          for g in found}) > 1]
+        for g in found:
+            shown = [k for k in differ if k in g.settings]
+            if "n_components" not in shown and g.settings.get("n_components", 1) != 1:
+                shown.insert(0, "n_components")
+            shown.sort(key=lambda k: (k != "n_components", k))
+            parts = [_setting_text(k, g.settings[k]) for k in shown]
+            parts.append(f"runs: {_runs_text(g.runs, runs)}")
+            g.label = f"{method_name(b)} ({'; '.join(parts)})"
+        groups += sorted(found, key=lambda g: g.label)
+    return groups
 
 
 # ---------------------------------------------------------------------- horizon labels
@@ -325,18 +602,6 @@ def _chosen_labels(runs: Sequence[Run], at: str | None) -> dict[str, str]:
 
 
 # ---------------------------------------------------------------------- outputs
-def _short_names(combinations: Sequence[str]) -> tuple[dict[str, str], list[str]]:
-    """Display names without the overrides every combination shares, and those shared."""
-    combos = sorted(set(combinations))
-    if len(combos) < 2:
-        return {c: c for c in combos}, []
-    parts = [set(c.split(" ")) for c in combos]
-    shared = set.intersection(*parts) - {"(defaults)"}
-    names = {c: " ".join(o for o in c.split(" ") if o not in shared) or "(shared only)"
-             for c in combos}
-    return names, sorted(shared)
-
-
 def _num_pm(mean: float, sd: float | None) -> str:
     return format_number(mean) + ("" if sd is None else f" ± {format_number(sd)}")
 
@@ -345,9 +610,59 @@ def _pct_pm(mean: float, sd: float | None) -> str:
     return format_percent(mean) + ("" if sd is None else f" ± {format_percent(sd).lstrip('+')}")
 
 
+def _pct_ci(low: float, high: float) -> str:
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return "—"
+    return f"[{format_percent(low)}, {format_percent(high)}]"
+
+
+def _group_of(groups: Sequence[BaselineGroup]) -> dict[tuple[str, str], BaselineGroup]:
+    """(run folder, baseline) -> its baseline group."""
+    return {(r.name, g.baseline): g for g in groups for r in g.runs}
+
+
+def _group_labels(runs: Sequence[Run], baseline: str,
+                  of: dict[tuple[str, str], BaselineGroup]) -> str:
+    labels = dict.fromkeys(of[(r.name, baseline)].label for r in runs
+                           if (r.name, baseline) in of)
+    return "; ".join(labels)
+
+
+def _baseline_lines(groups: Sequence[BaselineGroup], chosen: dict[str, str]) -> list[str]:
+    """results.md's baselines table: one line per baseline configuration, the headline
+    medians at each run's table label, mean ± sd over seeds (runs of one seed averaged
+    first: they fit the same baseline on the same tracks)."""
+    if not groups:
+        return []
+    head = ["baseline", "runs", "n seeds", "horizon", *(m.upper() for m in HEADLINE_METRICS)]
+    lines = ["", "## Baselines", "",
+             "One line per distinct baseline configuration: its settings in the runs' "
+             "`.hydra/config.yaml` (for the naive GMM beside a per-class GMM, the low-level "
+             "settings it copies), the n_components metrics.json records, and the overrides "
+             "that change what it is scored on; labelled by what sets it apart. Each cell: "
+             "mean ± sd over seeds of the run's median over tracks.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for g in groups:
+        seeds = sorted({r.seed for r in g.runs}, key=_seed_order)
+        labels = sorted({chosen[r.combination] for r in g.runs})
+        row = [g.label, str(len(g.runs)), str(len(seeds)), ", ".join(labels)]
+        for metric in HEADLINE_METRICS:
+            per_seed = []
+            for s in seeds:
+                values = [_get(r.metrics, "methods", g.baseline, metric, chosen[r.combination])
+                          for r in g.runs if r.seed == s]
+                values = [float(v) for v in values if v is not None]
+                if values:
+                    per_seed.append(float(np.mean(values)))
+            row.append(_num_pm(*_mean_sd(per_seed)) if per_seed else "—")
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
 def render_markdown(runs: Sequence[Run], cells: Sequence[CellSummary], at: str | None = None
                     ) -> str:
-    """results.md: one table per headline metric at the chosen label of each combination."""
+    """results.md: the fixed overrides, one table per headline metric at the chosen label of
+    each combination, and one line per baseline configuration."""
     chosen = _chosen_labels(runs, at)
     baselines: list[str] = []
     for r in runs:
@@ -355,22 +670,25 @@ def render_markdown(runs: Sequence[Run], cells: Sequence[CellSummary], at: str |
     protocols = sorted({str(r.metrics.get("protocol", "?")) for r in runs})
     scored = sorted({str(r.metrics.get("scored_on", "?")) for r in runs})
     labels = sorted(set(chosen.values()))
+    fixed = fixed_overrides(runs)
     lines = [
         f"# Sweep summary: {len(runs)} runs, {len(chosen)} combinations",
         "",
         f"Protocol {', '.join(protocols)}, scored on {', '.join(scored)}; horizon "
         f"{', '.join(labels)} ({'as asked' if at else 'the label nearest 50% of T'}).",
-        "Each cell: mean ± sd over seeds of the run's median over tracks. Improvement = "
-        "(baseline - ours) / baseline of the medians, positive = ours better.",
-        "`+/-/=`: seeds whose paired 95% CI of the improvement is above 0 (ours better) / "
-        "below 0 (ours worse) / contains 0 (tie).",
+        "Rows are labelled by the overrides that differ between runs (seed aside); "
+        + (f"fixed in every run: `{' '.join(fixed)}`." if fixed
+           else "fixed in every run: no override."),
+        "Each cell: mean ± sd over seeds of the run's median over tracks; `n seeds`: the "
+        "runs (seeds) of the combination. Improvement = (baseline - ours) / baseline of the "
+        "medians, positive = ours better.",
+        "`95% CI`: the mean over seeds of each seed's paired 95% CI bounds of the improvement. "
+        "`+/-/=`: seeds whose paired 95% CI is above 0 (ours better) / below 0 (ours worse) / "
+        "contains 0 (tie).",
         f"`{NOISE_MARK}`: within noise of the next combination when ranked by that mean "
         "improvement (difference below sqrt(sd_a² + sd_b²) over seeds; with one seed, "
         "overlapping CIs).",
     ]
-    names, shared = _short_names(chosen)
-    if shared:
-        lines.append(f"Every combination also has: `{' '.join(shared)}`.")
     index = {(c.combination, c.metric, c.label): c for c in cells}
     for metric in HEADLINE_METRICS:
         rows = [index[(combo, metric, label)] for combo, label in sorted(chosen.items())
@@ -385,28 +703,34 @@ def render_markdown(runs: Sequence[Run], cells: Sequence[CellSummary], at: str |
             return (-m, c.combination)
 
         rows.sort(key=rank)
-        head = ["combination", "horizon", "seeds", "ours", *baselines]
+        head = ["combination", "horizon", "n seeds", "ours", *baselines]
         for b in baselines:
-            head += [f"vs {b}", f"+/-/= {b}"]
+            head += [f"vs {b}", f"95% CI vs {b}", f"+/-/= {b}"]
         lines += ["", f"## {metric.upper()}", "", "| " + " | ".join(head) + " |",
                   "|" + "---|" * len(head)]
         for c in rows:
-            cells_ = [names[c.combination], c.label, str(c.n_seeds)]
+            cells_ = [c.combination, c.label, str(c.n_seeds)]
             for method in ["ours", *baselines]:
                 cells_.append(_num_pm(*c.medians[method]) if method in c.medians else "—")
             for b in baselines:
                 comp = c.comparisons.get(b)
                 if comp is None:
-                    cells_ += ["—", "—"]
+                    cells_ += ["—", "—", "—"]
                     continue
                 mark = f" {NOISE_MARK}" if comp.within_noise else ""
-                cells_ += [_pct_pm(comp.mean, comp.sd) + mark,
+                cells_ += [_pct_pm(comp.mean, comp.sd) + mark, _pct_ci(comp.ci_low, comp.ci_high),
                            f"{comp.better}/{comp.worse}/{comp.tie}"]
             lines.append("| " + " | ".join(cells_) + " |")
+    lines += _baseline_lines(baseline_groups(runs), chosen)
     return "\n".join(lines) + "\n"
 
 
-def _csv_rows(cells: Sequence[CellSummary], chosen: dict[str, str]) -> list[dict]:
+def _csv_rows(runs: Sequence[Run], cells: Sequence[CellSummary], chosen: dict[str, str]
+              ) -> list[dict]:
+    of = _group_of(baseline_groups(runs))
+    by_combo: dict[str, list[Run]] = {}
+    for r in runs:
+        by_combo.setdefault(r.combination, []).append(r)
     rows = []
     for c in cells:
         row = {"combination": c.combination, "metric": c.metric, "horizon": c.label,
@@ -425,11 +749,15 @@ def _csv_rows(cells: Sequence[CellSummary], chosen: dict[str, str]) -> list[dict
                 f"{b}_ci_tie": comp.tie,
                 f"{b}_within_noise": comp.within_noise,
             })
+        for b in c.medians:
+            if b != "ours":
+                row[f"{b}_config"] = _group_labels(by_combo[c.combination], b, of)
         rows.append(row)
     return rows
 
 
 def _run_rows(runs: Sequence[Run], chosen: dict[str, str]) -> list[dict]:
+    of = _group_of(baseline_groups(runs))
     rows = []
     for r in runs:
         label = chosen[r.combination]
@@ -442,6 +770,8 @@ def _run_rows(runs: Sequence[Run], chosen: dict[str, str]) -> list[dict]:
                 row[f"improvement_{b}_{metric}"] = (
                     p.get("improvement") if isinstance(p, dict)
                     else _get(r.metrics, "improvement", b, metric, label))
+        for b in r.baselines:
+            row[f"{b}_config"] = _group_labels([r], b, of)
         rows.append(row)
     return rows
 
@@ -462,7 +792,6 @@ def _figure(runs: Sequence[Run], cells: Sequence[CellSummary], path: Path) -> bo
     baselines: list[str] = []
     for c in cells:
         baselines += [b for b in c.comparisons if b not in baselines]
-    names, _ = _short_names(combos)
     colors = plots.plt.get_cmap("tab10" if len(combos) <= 10 else "tab20")
     styles = ["-", "--", ":", "-."]
     x = np.arange(len(labels), dtype=float)
@@ -482,7 +811,7 @@ def _figure(runs: Sequence[Run], cells: Sequence[CellSummary], path: Path) -> bo
                 hi = np.array([c.ci_high if c else np.nan for c in comps]) * 100
                 shift = (j - (len(baselines) - 1) / 2) * 0.06  # keep the seed points apart
                 ax.plot(x + shift, mean, styles[j % len(styles)], color=color, marker="o", ms=3,
-                        label=f"{names[combo]} vs {b}")
+                        label=f"{combo} vs {b}")
                 shown += list(mean[np.isfinite(mean)])
                 ax.fill_between(x + shift, lo, hi, color=color, alpha=0.15, lw=0)
                 for k, c in enumerate(comps):
@@ -530,7 +859,7 @@ def aggregate(sweep_dir: str | Path, at: str | None = None, figure: bool = True)
     chosen = _chosen_labels(runs, at)
     cells = summarise(runs)
     run_rows = _run_rows(runs, chosen)
-    write_csv(sweep_dir / "results.csv", _csv_rows(cells, chosen))
+    write_csv(sweep_dir / "results.csv", _csv_rows(runs, cells, chosen))
     write_csv(sweep_dir / "runs.csv", run_rows)
     write_text(sweep_dir / "results.md", render_markdown(runs, cells, at))
     if figure:
@@ -538,5 +867,6 @@ def aggregate(sweep_dir: str | Path, at: str | None = None, figure: bool = True)
     if is_learning_curve([r.combination for r in runs]):
         baselines = _baselines_of(runs)
         if baselines:
-            write_learning_curve(sweep_dir, cells, baselines[0], figure=figure)
+            write_learning_curve(sweep_dir, cells, baselines[0], figure=figure,
+                                 fixed=fixed_overrides(runs))
     return run_rows
