@@ -25,7 +25,7 @@ LOWLEVEL = {
     "gmm": ("topotorch.lowlevel.gmm", "ClassGMM", {"n_components": 3}),
     "mdn": ("topotorch.lowlevel.mdn", "ClassConditionedMDN",
             {"n_components": 3, "max_epochs": 3, "hidden_sizes": [32], "patience": 1,
-             "accelerator": "cpu"}),
+             "trainer": {"accelerator": "cpu"}}),
 }
 
 

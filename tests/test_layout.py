@@ -152,7 +152,8 @@ ALLOWED = {
     "data": {"topotorch.errors", "topotorch.resources", "topotorch.topology*"},
     "evaluation": {"topotorch.errors", "topotorch.data.trajectories", "topotorch.topology*",
                    "topotorch.highlevel.base", "topotorch.lowlevel.mixture"},
-    "io": {"topotorch.errors", "topotorch._version"},
+    "io": {"topotorch.errors", "topotorch._version", "topotorch.provenance"},
+    "provenance": set(),
 }
 
 

@@ -35,7 +35,7 @@ TINY = dict(
     max_epochs=15,
     batch_size=128,
     patience=5,
-    accelerator="cpu",
+    trainer={"accelerator": "cpu"},
     random_state=0,
 )
 
@@ -505,7 +505,7 @@ def test_same_seed_same_parameters_and_no_files(toy, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     X, words = toy.train.trajectories[:80], toy.train.words[:80]
     tiny = dict(hidden_sizes=(8,), embedding_dim=4, rank=2, n_basis=4, max_epochs=3,
-                batch_size=16, accelerator="cpu")
+                batch_size=16, trainer={"accelerator": "cpu"})
     deterministic_before = torch.are_deterministic_algorithms_enabled()
     threads_before = torch.get_num_threads()
     a = ClassConditionedMDN(**tiny, random_state=5).fit(X, words)
@@ -526,7 +526,7 @@ def test_small_classes_are_skipped_with_a_warning(toy, caplog):
     words[0] = (2, 2, 2)  # a class of one trajectory
     with caplog.at_level(logging.WARNING):
         model = ClassConditionedMDN(hidden_sizes=(8,), rank=2, n_basis=4, max_epochs=1,
-                                    min_class_size=2, accelerator="cpu").fit(X, words)
+                                    min_class_size=2, trainer={"accelerator": "cpu"}).fit(X, words)
     assert (2, 2, 2) not in model.classes_
     assert "(2, 2, 2)" in caplog.text
     assert np.isinf(model.nll(X[:1], words[:1])[0])

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ConfigKeyError, ValidationError
@@ -85,12 +86,36 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     assert (bundle.time_base, bundle.dt) == ("normalized", None)
     # what the fits chose, and on which data, is recorded
     chosen = metrics["chosen"]
-    if highlevel == "autoregressive":
-        assert chosen["highlevel"]["validation_source"] == "validation"
-    if lowlevel == "mdn":
-        assert chosen["lowlevel"]["validation_source"] == "validation"
-    else:
+    curves = {"autoregressive": ("highlevel", "gru", "val_logloss"),
+              "mdn": ("lowlevel", "mdn", "val_ade")}
+    for name in (highlevel, lowlevel):
+        if name in curves:  # a neural model: its training curve and epochs are kept
+            part, folder, column = curves[name]
+            with open(tmp_path / "lightning" / folder / "version_0" / "metrics.csv") as fh:
+                header = fh.readline().strip().split(",")
+            assert column in header
+            assert chosen[part]["n_epochs"] >= 1 and "best_epoch" in chosen[part]
+            assert chosen[part]["validation_source"] == "validation"
+    if lowlevel != "mdn":
         assert set(chosen["lowlevel"]["n_components_per_class"]) == {"()", "(1)", "(1, 2)"}
+
+
+def test_a_run_records_what_produced_it(tmp_path):
+    cfg = compose_train(tiny("vomp", "gmm"))
+    train(cfg, output_dir=tmp_path)
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    for lib in ("topotorch", "torch", "numpy", "scipy", "scikit-learn", "lightning",
+                "hydra-core"):
+        assert prov["versions"][lib], lib
+    assert prov["python"].count(".") == 2 and prov["host"]["cpu_count"] >= 1
+    assert isinstance(prov["host"]["gpus"], list) and prov["host"]["cpu"]
+    if (ROOT / ".git").exists():  # run from a checkout: the commit and whether it is dirty
+        assert len(prov["git"]["commit"]) == 40 and isinstance(prov["git"]["dirty"], bool)
+    counts = prov["classes"]
+    assert sum(counts["train"].values()) == 108 and sum(counts["test"].values()) == 30
+    assert prov["data"]["dataset"] == "toy"
+    header = torch.load(tmp_path / "model.pt", weights_only=True)
+    assert header["provenance"]["versions"] == prov["versions"]
 
 
 def test_figures_are_written(tmp_path):

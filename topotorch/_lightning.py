@@ -1,48 +1,58 @@
-"""Lightning plumbing shared by the neural models (the GRU and the MDN), written once.
+"""The Lightning plumbing of the neural models (the GRU and the MDN), written once.
 
-- :func:`make_trainer`: ``lightning.pytorch.Trainer`` with a one-line error for an
-  accelerator the machine lacks;
-- :func:`fit_quietly`: one fit with the settings both models train with (no logger,
-  checkpoints or files, deterministic, no sanity check), quiet, leaving torch's
-  determinism flags as it found them;
-- :func:`quiet_lightning`, :func:`restored_torch_flags`, :func:`isolated_rng` and
-  :func:`torch_threads` (:mod:`topotorch.lowlevel.mixture`'s, re-exported): the
-  context managers it and the models are made of;
-- :class:`BestWeights` and the :class:`KeepBest` callback: an in-memory copy of the
-  weights of the best validation epoch.
+- :func:`fit_system`: the one Trainer factory and fit. Any ``lightning.pytorch.Trainer``
+  keyword passes through the ``trainer`` mapping (the ``trainer`` config node:
+  ``accelerator``, ``devices``, ``strategy``, ``precision``, ``max_epochs``,
+  ``gradient_clip_val``, ...); with a ``log_dir`` the epochs are logged by
+  ``CSVLogger`` (or ``TensorBoardLogger``, ``trainer.logger=tensorboard``) into
+  ``<log_dir>/<name>/version_<n>/``, and ``ModelCheckpoint(save_top_k=1)`` keeps the
+  weights of the best validation epoch there (in a temporary folder without one);
+- :func:`make_trainer`: ``Trainer(**kwargs)`` with a one-line error for an accelerator
+  the machine lacks;
+- :class:`LogScore`: a validation criterion that is not a loss (the MDN's ADE), computed
+  after every validation epoch and logged for the checkpoint and early stopping;
+- :func:`quiet_lightning`, :func:`restored_torch_flags` and :func:`torch_threads`
+  (:mod:`topotorch.lowlevel.mixture`'s, re-exported); the global random state is
+  isolated with Lightning's ``isolate_rng``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import logging
 import math
-import random
 import tempfile
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
-import numpy as np
 import torch
 from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.fabric.utilities.warnings import PossibleUserWarning
-from lightning.pytorch.callbacks import Callback
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+from lightning.pytorch.utilities.seed import isolate_rng
 
 from topotorch.errors import ConfigError
 from topotorch.lowlevel.mixture import torch_threads  # the sampling code's, re-exported
 
 __all__ = [
-    "BestWeights",
-    "KeepBest",
-    "fit_quietly",
-    "isolated_rng",
+    "LOGGERS",
+    "FitResult",
+    "LogScore",
+    "fit_system",
+    "isolate_rng",
     "make_trainer",
     "quiet_lightning",
     "restored_torch_flags",
     "torch_threads",
 ]
+
+LOGGERS = ("csv", "tensorboard", "none")
 
 # Lightning's loggers: their banner lines ("GPU available", tips) are noise inside a pipeline
 LIGHTNING_LOGGERS = ("lightning.pytorch", "lightning.fabric", "lightning")
@@ -104,140 +114,167 @@ def restored_torch_flags() -> Iterator[None]:
         torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = cudnn
 
 
-@contextlib.contextmanager
-def isolated_rng() -> Iterator[None]:
-    """Give back the global generators (Python, NumPy's legacy one, torch, CUDA) after the block.
+@dataclass
+class FitResult:
+    """What one :func:`fit_system` gives back.
 
-    What ``lightning.pytorch.utilities.seed.isolate_rng`` does, except that the
-    states come back also when the block raises (there they do not): a fit that
-    calls ``seed_everything`` inside leaves its caller's random streams alone.
+    Attributes
+    ----------
+    n_epochs : int
+        Epochs trained (the Trainer's ``current_epoch`` at the end).
+    best_epoch : int or None
+        The (0-based) epoch of the checkpoint kept; None without a monitored metric.
+    best_state : dict of str to Tensor or None
+        The network's ``state_dict`` at ``best_epoch`` (keys as in ``system.network``).
+    history : dict of int to float
+        The monitored value after each validation epoch, as ``LogScore`` or the
+        system recorded it (float64; empty without one).
+    log_dir : str or None
+        The logger's folder of this fit (``<log_dir>/<name>/version_<n>``), if any.
     """
-    py_state, torch_state = random.getstate(), torch.get_rng_state()
-    np_state = np.random.get_state()  # noqa: NPY002 (the legacy global is what seeding sets)
-    cuda_states = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None
-    try:
-        yield
-    finally:
-        random.setstate(py_state)
-        np.random.set_state(np_state)  # noqa: NPY002
-        torch.set_rng_state(torch_state)
-        if cuda_states is not None:
-            torch.cuda.set_rng_state_all(cuda_states)
+
+    n_epochs: int
+    best_epoch: int | None = None
+    best_state: dict | None = None
+    history: dict[int, float] = field(default_factory=dict)
+    log_dir: str | None = None
+
+    @property
+    def best_score(self) -> float:
+        """The monitored value of ``best_epoch`` (``inf`` when there is none)."""
+        return self.history.get(self.best_epoch, math.inf) if self.best_epoch is not None \
+            else math.inf
 
 
-def fit_quietly(
+# set by topotorch here, whatever the trainer mapping says: the caller's callbacks and
+# the logger and checkpoint built below
+_OWN_KEYS = ("callbacks", "logger", "enable_checkpointing", "default_root_dir")
+
+
+def _logger(kind: Any, log_dir: str | None, name: str):
+    kind = "none" if kind in (None, False) else str(kind)
+    if kind not in LOGGERS:
+        raise ConfigError(f"trainer.logger must be one of {', '.join(LOGGERS)}, got {kind!r}")
+    if log_dir is None or kind == "none":
+        return False
+    if kind == "tensorboard":
+        if importlib.util.find_spec("tensorboard") is None \
+                and importlib.util.find_spec("tensorboardX") is None:
+            raise ConfigError("trainer.logger=tensorboard needs the tensorboard package "
+                              "(pip install tensorboard); trainer.logger=csv needs nothing")
+        return TensorBoardLogger(save_dir=log_dir, name=name)
+    return CSVLogger(save_dir=log_dir, name=name)
+
+
+def fit_system(
     system: pl.LightningModule,
     datamodule: pl.LightningDataModule,
     *,
     max_epochs: int,
-    accelerator: str = "auto",
-    devices: int | str = 1,
+    monitor: str | None = None,
+    trainer: Mapping[str, Any] | None = None,
+    log_dir: str | None = None,
+    name: str = "model",
     callbacks: Sequence[Any] = (),
     enable_progress_bar: bool = False,
-) -> int:
-    """Train ``system`` on ``datamodule`` the way every neural model here trains.
+) -> FitResult:
+    """Train ``system`` on ``datamodule`` with one Lightning Trainer; keep the best epoch.
 
-    A Trainer without logger, checkpoints or model summary, deterministic, with no
-    sanity validation and its root in a temporary folder (nothing is written where
-    the caller runs), inside :func:`quiet_lightning` and
-    :func:`restored_torch_flags`. Seeding is the caller's (``seed_everything``
-    before building the network).
+    The Trainer is deterministic, without sanity validation or model summary; every
+    key of ``trainer`` overrides those defaults and is passed to ``Trainer`` as it
+    is (``max_epochs`` too), except ``logger`` (``csv``, ``tensorboard`` or ``none``,
+    used with ``log_dir``) and ``options`` (a mapping of further Trainer keywords).
+    With ``monitor``, ``ModelCheckpoint(monitor=monitor, mode="min", save_top_k=1)``
+    keeps the best weights; they are returned in :attr:`FitResult.best_state`.
+    Seeding is the caller's (``seed_everything`` before building the network, inside
+    ``isolate_rng``); torch's determinism flags are given back afterwards.
 
     Parameters
     ----------
     system : LightningModule
-        What trains.
+        What trains; its network is its ``network`` attribute. A system that logs
+        ``monitor`` itself records each epoch's float64 value in a ``history`` dict.
     datamodule : LightningDataModule
         Its training and validation batches.
     max_epochs : int
-        Upper bound on the epochs (early stopping, if any, is among ``callbacks``).
-    accelerator, devices
-        Lightning's (see :func:`make_trainer` for an accelerator the machine lacks).
+        The model's epoch budget (``trainer["max_epochs"]`` overrides it).
+    monitor : str, optional
+        The validation metric, lower is better, that the checkpoint keeps the best of.
+    trainer : mapping, optional
+        Trainer keywords (the run's ``trainer`` config node).
+    log_dir : str, optional
+        Where the training curves and the best checkpoint go; None writes nothing.
+    name : str
+        The logger's name: the folder under ``log_dir``.
     callbacks : sequence of Callback
-        Early stopping, :class:`KeepBest`, ...
+        Early stopping, :class:`LogScore`, ...
     enable_progress_bar : bool
-        Show Lightning's progress bar.
-
-    Returns
-    -------
-    int
-        The number of epochs trained (the Trainer's ``current_epoch`` at the end).
+        Show Lightning's progress bar (``trainer`` may override it).
     """
+    settings = dict(trainer or {})
+    options = dict(settings.pop("options", None) or {})
+    logger_kind = settings.pop("logger", "csv")
+    kwargs: dict[str, Any] = {
+        "max_epochs": int(max_epochs), "accelerator": "auto", "devices": 1,
+        "deterministic": True, "num_sanity_val_steps": 0, "enable_model_summary": False,
+        "enable_progress_bar": bool(enable_progress_bar),
+    }
+    kwargs.update({k: v for k, v in {**settings, **options}.items() if v is not None})
+    bad = [k for k in _OWN_KEYS if k in kwargs]
+    if bad:
+        raise ConfigError(f"trainer.{bad[0]} is set by topotorch (logger: trainer.logger="
+                          f"{'|'.join(LOGGERS)}; checkpoints: always the best epoch)")
     with tempfile.TemporaryDirectory() as tmp, quiet_lightning(), restored_torch_flags():
-        trainer = make_trainer(
-            max_epochs=int(max_epochs),
-            accelerator=accelerator,
-            devices=devices,
-            logger=False,
-            enable_checkpointing=False,
-            enable_progress_bar=bool(enable_progress_bar),
-            enable_model_summary=False,
-            deterministic=True,
-            num_sanity_val_steps=0,
-            default_root_dir=tmp,
-            callbacks=list(callbacks),
-        )
-        trainer.fit(system, datamodule=datamodule)
-    return int(trainer.current_epoch)
+        logger = _logger(logger_kind, log_dir, name)
+        checkpoint = None
+        own = list(callbacks)
+        if monitor is not None:
+            where = (Path(logger.log_dir) / "checkpoints") if logger else Path(tmp)
+            checkpoint = ModelCheckpoint(dirpath=str(where), filename="best", monitor=monitor,
+                                         mode="min", save_top_k=1, save_weights_only=True,
+                                         auto_insert_metric_name=False)
+            own.append(checkpoint)
+        fit = make_trainer(**kwargs, logger=logger, callbacks=own,
+                           enable_checkpointing=checkpoint is not None,
+                           default_root_dir=log_dir or tmp)
+        fit.fit(system, datamodule=datamodule)
+        result = FitResult(n_epochs=int(fit.current_epoch),
+                           log_dir=str(logger.log_dir) if logger else None)
+        for cb in own:
+            if isinstance(cb, LogScore):
+                result.history = dict(cb.history)
+        if not result.history:
+            result.history = dict(getattr(system, "history", {}) or {})
+        if checkpoint is not None and checkpoint.best_model_path:
+            ckpt = torch.load(checkpoint.best_model_path, map_location="cpu", weights_only=True)
+            prefix = "network."
+            result.best_state = {k[len(prefix):]: v for k, v in ckpt["state_dict"].items()
+                                 if k.startswith(prefix)}
+            result.best_epoch = int(ckpt["epoch"])
+    return result
+class LogScore(Callback):
+    """Record the validation criterion after every validation epoch, computing it if asked.
 
-
-class BestWeights:
-    """The lowest validation value seen so far and a CPU copy of the weights that gave it.
-
-    Attributes
-    ----------
-    best : float
-        The lowest value offered to :meth:`consider` (``inf`` before any).
-    state : dict of str to Tensor or None
-        A detached CPU copy of the network's ``state_dict`` at ``best`` (None before any).
-    epoch : int
-        The (0-based) epoch of ``state``; -1 before any, or for the weights before
-        training when those are offered as epoch -1.
-    """
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.best = math.inf
-        self.state: dict[str, torch.Tensor] | None = None
-        self.epoch = -1
-
-    def consider(self, value: float, network: torch.nn.Module, epoch: int) -> bool:
-        """Keep ``network``'s weights if ``value`` is lower than any so far; True if kept."""
-        if not value < self.best:
-            return False
-        self.best, self.epoch = value, int(epoch)
-        self.state = {k: v.detach().cpu().clone() for k, v in network.state_dict().items()}
-        return True
-
-
-class KeepBest(BestWeights, Callback):
-    """Callback keeping (in memory) the network weights of the epoch with the lowest ``monitor``.
-
-    Without ``score``, ``monitor`` is a logged validation metric; with it,
-    ``score(network)`` (lower is better: a validation criterion that is not a
-    loss) is computed after every validation epoch and logged as ``monitor``,
-    for early stopping to watch too. The LightningModule's network is its
-    ``network`` attribute.
+    With ``score`` (a criterion that is not the system's loss, e.g. the MDN's ADE in
+    metres), ``score(network)`` (lower is better; non-finite counts as ``inf``) is
+    computed and logged as ``monitor``, for the checkpoint and early stopping to watch.
+    Without it, the value the system logged as ``monitor`` is read. ``history``
+    keeps every epoch's value.
 
     Parameters
     ----------
     monitor : str
-        The metric watched (or logged, with ``score``).
+        The metric's name.
     score : callable, optional
-        ``score(network) -> float``, lower is better; a non-finite value counts as ``inf``.
-
-    Attributes
-    ----------
-    best, state, epoch
-        As :class:`BestWeights`; ``epoch`` -1 is the weights before training, offered
-        with :meth:`~BestWeights.consider`.
+        ``score(network) -> float``.
     """
 
-    def __init__(self, monitor: str = "val_nll",
+    def __init__(self, monitor: str,
                  score: Callable[[torch.nn.Module], float] | None = None) -> None:
         super().__init__()
         self.monitor = monitor
         self.score = score
+        self.history: dict[int, float] = {}
 
     def on_validation_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         if trainer.sanity_checking:
@@ -247,7 +284,8 @@ class KeepBest(BestWeights, Callback):
             value = value if math.isfinite(value) else math.inf
             pl_module.log(self.monitor, value)
         else:
-            value = trainer.callback_metrics.get(self.monitor)
-            if value is None:
+            logged = trainer.callback_metrics.get(self.monitor)
+            if logged is None:
                 return
-        self.consider(float(value), pl_module.network, trainer.current_epoch)
+            value = float(logged)
+        self.history[int(trainer.current_epoch)] = value

@@ -135,6 +135,7 @@ def decode(value: Any, where: str) -> Any:
 def save_file(path: str | os.PathLike, kind: str, payload: dict) -> None:
     """Write ``payload`` (plain data after :func:`encode`) atomically."""
     from topotorch._version import __version__
+    from topotorch.provenance import environment
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -144,6 +145,7 @@ def save_file(path: str | os.PathLike, kind: str, payload: dict) -> None:
         "topotorch_version": __version__,
         "torch_version": str(torch.__version__),
         "numpy_version": str(np.__version__),
+        "provenance": environment(),
         "kind": kind,
         "payload": encode(payload),
     }

@@ -181,6 +181,17 @@ class HighLevelPredictor(BaseEstimator, ABC):
     def _fitted_from_dict(self, d: dict, where: str) -> None:
         """Restore the model-specific learned state; raise ModelFileError on bad content."""
 
+    @classmethod
+    def _upgrade_params(cls, params: dict) -> dict:
+        """Parameters as a file written by an earlier version stores them, made current.
+
+        The default renames ``_renamed_params`` (old name -> new name).
+        """
+        for old, new in getattr(cls, "_renamed_params", {}).items():
+            if old in params and new not in params:
+                params[new] = params.pop(old)
+        return params
+
     # ------------------------------------------------------------------ fitting
     def fit(
         self,
@@ -492,10 +503,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         params = d["params"]
         if not isinstance(params, dict):
             raise ModelFileError(f"{where}: params must be a mapping")
-        # files written before a parameter was renamed store its old name (old -> new)
-        for old, new in getattr(target, "_renamed_params", {}).items():
-            if old in params and new not in params:
-                params = {new if k == old else k: v for k, v in params.items()}
+        params = target._upgrade_params(dict(params))
         try:
             model = target(**params)
             model._check_params()

@@ -1,20 +1,31 @@
-"""Hydra callback: summarise a multirun into results.csv, results.md and a figure."""
+"""Hydra callbacks: the sweep summary, and the best trial of a hyperparameter search."""
 
 from __future__ import annotations
 
+import json
 import logging
+import subprocess
+import sys
+from pathlib import Path
 from typing import Any
 
+import yaml
 from hydra.experimental.callback import Callback
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from topotorch.errors import DataError
+from topotorch.pipeline.outputs import write_text
 from topotorch.pipeline.sweep import aggregate
 
 log = logging.getLogger("topotorch")
 
+# groups whose choice the best trial's experiment file pins
+PINNED_GROUPS = ("dataset", "highlevel", "lowlevel", "trainer")
+
 
 class SweepSummary(Callback):
+    """results.csv, results.md and a figure after every multirun."""
+
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = config.hydra.sweep.dir
         try:
@@ -23,3 +34,115 @@ class SweepSummary(Callback):
             log.warning("no sweep summary: %s", err)
             return
         log.info("sweep summary (%d runs) written to %s/results.md", len(table), sweep_dir)
+
+
+def best_experiment(config: DictConfig, best_params: dict[str, Any]) -> dict:
+    """The experiment config that reruns the best trial without the search.
+
+    Every value of the search's config (``hydra`` aside, interpolations kept) with the
+    best parameters set, so the rerun fits what the trial fitted; the group choices are
+    pinned. The evaluation is the full one again (the defaults, plus the command line's
+    ``evaluation.*`` overrides), with the test split scored, and the model is saved.
+    """
+    choices = OmegaConf.to_container(config.hydra.runtime.choices, resolve=True)
+    defaults = [{f"override /{g}": choices[g]} for g in PINNED_GROUPS if choices.get(g)]
+    values = OmegaConf.to_container(config, resolve=False)
+    for key in ("hydra", "evaluation", "save_model"):
+        values.pop(key, None)
+    dotted: dict[str, Any] = {}
+    for item in config.hydra.overrides.task:
+        key, sep, value = str(item).lstrip("+~").partition("=")
+        if sep and key.startswith("evaluation."):
+            dotted[key] = yaml.safe_load(value) if value else value
+    dotted.update(best_params)
+    dotted["evaluation.score_test"] = True
+    for key, value in dotted.items():
+        node = values
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return {"defaults": defaults, **values}
+
+
+class BestTrial(Callback):
+    """After a search: write the best trial as ``<sweep>/experiment/best.yaml``, rerun it
+    once on the test split into ``<sweep>/best/`` and summarise both in ``best_trial.md``.
+
+    Parameters
+    ----------
+    rerun : bool
+        Run the best config once more (with the test split scored); False only writes
+        the experiment file.
+    """
+
+    def __init__(self, rerun: bool = True) -> None:
+        self.rerun = rerun
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep = Path(config.hydra.sweep.dir)
+        results = sweep / "optimization_results.yaml"
+        if not results.is_file():
+            log.warning("no best trial: %s was not written (is the sweeper optuna?)", results)
+            return
+        found = yaml.safe_load(results.read_text()) or {}
+        best_params, best_value = dict(found.get("best_params") or {}), found.get("best_value")
+        experiment = best_experiment(config, best_params)
+        text = ("# @package _global_\n"
+                f"# The best trial of the search in {sweep.name}: {config.optimized_metric} = "
+                f"{best_value} on the validation split.\n"
+                f"# Rerun: python train.py --config-dir {sweep} experiment=best\n"
+                + yaml.safe_dump(experiment, sort_keys=False))
+        write_text(sweep / "experiment" / "best.yaml", text)
+        log.info("best trial (%s = %s): %s; written as %s", config.optimized_metric,
+                 best_value, best_params, sweep / "experiment" / "best.yaml")
+        if not self.rerun:
+            return
+        command = [sys.executable, "-m", "topotorch.cli.train", "--config-dir", str(sweep),
+                   "experiment=best", f"hydra.run.dir={sweep / 'best'}"]
+        log.info("scoring the best trial once on the test split: %s", " ".join(command[1:]))
+        with open(sweep / "best.log", "w") as out:
+            done = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT, check=False)
+        if done.returncode != 0:
+            log.error("the rerun of the best trial failed (exit %d): see %s",
+                      done.returncode, sweep / "best.log")
+            return
+        metrics = json.loads((sweep / "best" / "metrics.json").read_text())
+        write_text(sweep / "best_trial.md", best_trial_report(config, best_params, best_value,
+                                                              metrics, sweep))
+        log.info("best trial written to %s", sweep / "best_trial.md")
+
+
+def _at(metrics: dict, dotted: str):
+    node: Any = metrics
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def best_trial_report(config: DictConfig, best_params: dict, best_value, metrics: dict,
+                      sweep: Path) -> str:
+    """best_trial.md: the parameters, the search's validation value, the rerun's test value."""
+    metric = str(config.optimized_metric)
+    test_path = metric.removeprefix("validation.")
+    sweeper = config.hydra.sweeper
+    lines = [
+        f"# Best trial of {sweep.name}",
+        "",
+        f"Optimised: `{metric}` ({sweeper.direction}), {sweeper.n_trials} trials, "
+        f"sampler seed {sweeper.sampler.seed}.",
+        "",
+        "| parameter | value |",
+        "|---|---|",
+        *[f"| `{k}` | {v} |" for k, v in best_params.items()],
+        "",
+        f"- validation (the search): {best_value}",
+        f"- validation (the rerun): {_at(metrics, metric)}",
+        f"- test (scored once, in the rerun): {_at(metrics, test_path)}",
+        "",
+        f"Rerun: `python train.py --config-dir {sweep} experiment=best`",
+        "",
+    ]
+    return "\n".join(lines)

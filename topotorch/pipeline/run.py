@@ -35,6 +35,7 @@ from topotorch.pipeline.outputs import (
     write_text,
 )
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor, load_bundle
+from topotorch.provenance import environment
 from topotorch.topology._signature import partial_signatures
 
 log = logging.getLogger("topotorch")
@@ -83,9 +84,13 @@ def build_data(node) -> DatasetSplits:
     return data
 
 
-def _build_component(node, progress: bool):
-    """Instantiate a component; neural ones show Lightning's progress bar unless quiet."""
+def _build_component(node, progress: bool, log_dir: Path | None = None):
+    """Instantiate a component; neural ones show Lightning's progress bar unless quiet and
+    log their training curves under ``log_dir`` (the run's ``lightning/``) unless told
+    otherwise."""
     extra = {"enable_progress_bar": progress} if "enable_progress_bar" in node else {}
+    if "log_dir" in node and node.get("log_dir") is None and log_dir is not None:
+        extra["log_dir"] = str(log_dir)
     return instantiate(node, _convert_="all", **extra)
 
 
@@ -160,10 +165,12 @@ def _log_summary(summary: dict, split: str) -> None:
                                                              c["median_diff_ci"])}), b))
 
 
-def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool):
-    """Ours and every baseline, fitted on ``train_set``, choosing on ``val_set``."""
-    model = TopologyInformedPredictor(_build_component(cfg.highlevel, progress),
-                                      _build_component(cfg.lowlevel, progress))
+def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool, out: Path | None = None):
+    """Ours and every baseline, fitted on ``train_set``, choosing on ``val_set``; the neural
+    models' training curves go to ``<out>/lightning/``."""
+    log_dir = None if out is None else out / "lightning"
+    model = TopologyInformedPredictor(_build_component(cfg.highlevel, progress, log_dir),
+                                      _build_component(cfg.lowlevel, progress, log_dir))
     model.fit(train_set, val_set)
     baselines = {name: b.fit(train_set, val_set)
                  for name, b in _build_baselines(cfg, model.lowlevel).items()}
@@ -187,7 +194,8 @@ _CHOICES = ("basis_", "n_basis_", "basis_source_", "basis_scores_",
             "covariance_", "auto_source_", "allocation_source_", "n_components_per_class_",
             "n_components_",
             "pooling_kappa_", "pooling_source_", "tau_", "tau_source_", "tau_scores_",
-            "validation_source_", "best_epoch_", "n_epochs_")
+            "validation_source_", "best_epoch_", "n_epochs_", "best_val_logloss_",
+            "best_val_score_", "best_val_nll_")
 
 
 def _plain(value):
@@ -215,6 +223,20 @@ def chosen_settings(fitted) -> dict:
     return out
 
 
+def write_provenance(out: Path, data: DatasetSplits) -> dict:
+    """provenance.json: versions, git revision and host, the data funnel (what each filter
+    removed, from where) and the class histogram of every split."""
+    record = {
+        **environment(),
+        "data": _plain(dict(data.info)),
+        "classes": {name: {plots.word_label(w): int(n) for w, n in split.class_counts().items()}
+                    for name, split in (("train", data.train), ("val", data.val),
+                                        ("test", data.test))},
+    }
+    write_json(out / "provenance.json", record)
+    return record
+
+
 def _model_meta(cfg: DictConfig, **extra) -> dict:
     return {"config": OmegaConf.to_container(cfg, resolve=True), **extra}
 
@@ -229,10 +251,14 @@ def _time_base(cfg: DictConfig) -> dict:
 def write_results(out: Path, fitted, data: DatasetSplits, result: EvaluationResult,
                   cfg_eval, validation: EvaluationResult | None = None, seed: int = 0,
                   extra: dict | None = None, figures_data=None) -> dict:
-    """metrics.json, metrics_by_horizon.csv and the figures; returns metrics.json's content."""
+    """metrics.json, metrics_by_horizon.csv and the figures; returns metrics.json's content.
+
+    ``result`` is the test split's, or the validation split's when the test split is
+    not scored (``evaluation.score_test=false``: ``scored_on`` says so).
+    """
     model, baselines = fitted
     n_boot = int(cfg_eval.n_resamples)
-    summary = {"scored_on": "test"}
+    summary = {"scored_on": "test" if result is not validation else "validation"}
     summary.update(result.summary(n_resamples=n_boot, seed=seed))
     summary["n_components"] = {"ours": int(model.lowlevel.n_components_),
                                **{b: int(getattr(p.expert, "n_components_", 1))
@@ -308,13 +334,20 @@ def _evaluate_and_report(out: Path, fitted, data: DatasetSplits, cfg: DictConfig
     validation = None
     if len(data.val):
         validation = _evaluate_split(cfg, fitted, data.val, progress)
-    result = _evaluate_split(cfg, fitted, data.test, progress)
+    score_test = bool(cfg.evaluation.get("score_test", True))
+    if not score_test and validation is None:
+        raise ConfigError("evaluation.score_test=false scores the validation split only, and "
+                          "this dataset has none (set dataset.val_fraction or dataset.n_val)")
+    # a search's trials choose on validation and leave the test split unscored
+    result = _evaluate_split(cfg, fitted, data.test, progress) if score_test else validation
     info = {"splits": data.sizes, "cv_folds": None, **(extra or {})}
     summary = write_results(out, fitted, data, result, cfg.evaluation, validation,
-                            seed=int(cfg.seed), extra=info)
+                            seed=int(cfg.seed), extra=info,
+                            figures_data=None if score_test else data.val)
     if "validation" in summary:
         _log_summary(summary["validation"], "validation")
-    _log_summary(summary, "test")
+    if score_test:
+        _log_summary(summary, "test")
     return _select(summary, cfg.optimized_metric)
 
 
@@ -334,7 +367,7 @@ def _cross_validate(out: Path, cfg: DictConfig, data: DatasetSplits, progress: b
     last = {}
 
     def fit(fold, i):
-        fitted = _fit_all(cfg, fold.train, fold.val, progress)
+        fitted = _fit_all(cfg, fold.train, fold.val, progress, out / "folds" / str(i))
         last["fitted"] = fitted
         return fitted
 
@@ -420,12 +453,13 @@ def _train_in(out: Path, cfg: DictConfig) -> float:
         log.info("dataset: %d train, %d validation, %d test, classes %s", len(data.train),
                  len(data.val), len(data.test),
                  {str(k): v for k, v in data.train.class_counts().items()})
+        write_provenance(out, data)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
         if cfg.evaluation.get("cv_folds"):
             value = _cross_validate(out, cfg, data, progress)
             fit_s = time.perf_counter() - t0
         else:
-            fitted = _fit_all(cfg, data.train, data.val, progress)
+            fitted = _fit_all(cfg, data.train, data.val, progress, out)
             model, baselines = fitted
             fit_s = time.perf_counter() - t0
             log.info("fitted in %.1f s: %d components (ours); baselines %s", fit_s,
@@ -490,6 +524,7 @@ def _evaluate_in(out: Path, cfg: DictConfig) -> float:
                          node.n_steps, model.n_steps_, model.n_steps_)
                 node = OmegaConf.merge(node, {"n_steps": int(model.n_steps_)})
         data = build_data(node)
+        write_provenance(out, data)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
         value = _evaluate_and_report(out, (model, bundle.baselines), data, cfg, progress,
                                      extra={"model_path": str(path.resolve())})

@@ -3,4 +3,4 @@ defaults:
   - autoregressive_schema
   - _self_
 random_state: ${seed}
-accelerator: ${trainer.accelerator}
+trainer: ${trainer}        # the run's Lightning Trainer settings (topotorch/conf/trainer/)

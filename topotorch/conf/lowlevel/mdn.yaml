@@ -15,5 +15,4 @@ monitor: ade            # ade | nll: what the validation split chooses the epoch
 class_weighting: joint  # joint | paper | tempered (tau chosen on validation)
 obs_noise: ${obs_noise}
 random_state: ${seed}
-accelerator: ${trainer.accelerator}
-devices: ${trainer.devices}
+trainer: ${trainer}        # the run's Lightning Trainer settings (topotorch/conf/trainer/)

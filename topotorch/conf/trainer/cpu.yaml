@@ -1,2 +1,5 @@
+# The CPU, whatever else the machine has.
+defaults:
+  - default
+  - _self_
 accelerator: cpu
-devices: 1

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from lightning.pytorch.callbacks import EarlyStopping
 
-from topotorch._lightning import fit_quietly, isolated_rng, torch_threads
+from topotorch._lightning import fit_system, isolate_rng, torch_threads
 from topotorch.errors import ConfigError, ModelFileError
 from topotorch.highlevel.autoregressive.data import IGNORE, WordDataModule, pad_batch
 from topotorch.highlevel.autoregressive.network import SignatureGRU
@@ -61,8 +61,14 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
     random_state : int
         Seeds the hold-out, the initialisation and the batches (model files from
         before store it as ``seed``; they load).
-    accelerator : str
-        Lightning's (``"auto"`` by default).
+    trainer : dict or None
+        Lightning ``Trainer`` keywords (the run's ``trainer`` config node:
+        ``accelerator``, ``devices``, ``precision``, ``max_epochs``, ``logger``, ...; see
+        :func:`topotorch._lightning.fit_system`); None: one device of the best
+        accelerator there is.
+    log_dir : str or None
+        Where the training curve (``CSVLogger``) and the best checkpoint go:
+        ``<log_dir>/gru/version_<n>/``; None writes nothing.
     enable_progress_bar : bool
         Show Lightning's progress bar while training.
     num_threads : int or None
@@ -101,6 +107,14 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
     _uses_validation_words = True
     _renamed_params: ClassVar[dict[str, str]] = {"seed": "random_state"}
 
+    @classmethod
+    def _upgrade_params(cls, params: dict) -> dict:
+        params = super()._upgrade_params(params)
+        if "accelerator" in params:  # before the trainer mapping
+            accelerator = params.pop("accelerator")
+            params.setdefault("trainer", {"accelerator": accelerator})
+        return params
+
     def __init__(
         self,
         embedding_dim: int = 16,
@@ -113,7 +127,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         patience: int = 3,
         val_fraction: float = 0.1,
         random_state: int = 0,
-        accelerator: str = "auto",
+        trainer: dict | None = None,
+        log_dir: str | None = None,
         enable_progress_bar: bool = False,
         num_threads: int | None = 1,
         candidates: str = "observed",
@@ -137,7 +152,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         self.patience = patience
         self.val_fraction = val_fraction
         self.random_state = random_state
-        self.accelerator = accelerator
+        self.trainer = trainer
+        self.log_dir = log_dir
         self.enable_progress_bar = enable_progress_bar
         self.num_threads = num_threads
 
@@ -183,7 +199,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
                 len(words),
             )
         # seed_everything reseeds the global generators: the caller gets its own back
-        with torch_threads(self.num_threads), isolated_rng():
+        with torch_threads(self.num_threads), isolate_rng():
             pl.seed_everything(int(self.random_state), workers=True, verbose=False)
             system = SignatureLMSystem(self._new_network(), float(self.learning_rate),
                                        float(self.weight_decay))
@@ -191,22 +207,25 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
                                   batch_size=int(self.batch_size),
                                   val_fraction=float(self.val_fraction),
                                   seed=int(self.random_state), val_pairs=val_pairs)
-            n_epochs = fit_quietly(
+            fitted = fit_system(
                 system, data,
                 max_epochs=int(self.max_epochs),
-                accelerator=self.accelerator,
-                devices=1,
+                monitor="val_logloss",
+                trainer=self.trainer,
+                log_dir=self.log_dir,
+                name="gru",
                 enable_progress_bar=bool(self.enable_progress_bar),
                 callbacks=[EarlyStopping(monitor="val_logloss", mode="min",
                                          patience=int(self.patience))],
             )
         net = system.network.cpu()
-        if system.best_state is not None:
-            net.load_state_dict(system.best_state)
+        if fitted.best_state is not None:
+            net.load_state_dict(fitted.best_state)
         self.network_ = net.double().eval()
-        self.best_val_logloss_ = float(system.best_val)
-        self.n_epochs_ = n_epochs
-        self.best_epoch_ = int(system.best_epoch)
+        self.best_val_logloss_ = float(fitted.best_score)
+        self.n_epochs_ = fitted.n_epochs
+        self.best_epoch_ = -1 if fitted.best_epoch is None else int(fitted.best_epoch)
+        self.training_log_ = fitted.log_dir
         self.validation_source_ = data.validation_source
 
     # ------------------------------------------------------------------ inference

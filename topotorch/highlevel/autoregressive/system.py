@@ -6,7 +6,6 @@ import lightning.pytorch as pl
 import torch
 from torch.nn import functional as F
 
-from topotorch._lightning import BestWeights
 from topotorch.highlevel.autoregressive.data import IGNORE
 from topotorch.highlevel.autoregressive.network import SignatureGRU
 
@@ -23,8 +22,8 @@ def _nll_sum(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
 class SignatureLMSystem(pl.LightningModule):
     """Training system: per-token cross-entropy; held-out log-loss per word as ``val_logloss``.
 
-    Keeps a copy of the weights with the best held-out log-loss (``best_state``) and
-    the (0-based) epoch they come from (``best_epoch``).
+    The checkpoint of :func:`topotorch._lightning.fit_system` keeps the best epoch;
+    ``history`` records each epoch's value in float64.
 
     Parameters
     ----------
@@ -37,10 +36,8 @@ class SignatureLMSystem(pl.LightningModule):
 
     Attributes
     ----------
-    kept : BestWeights
-        The best validation epoch so far; ``best_val`` (nats per word),
-        ``best_state`` (None before any validation) and ``best_epoch`` (-1 before
-        any) read it.
+    history : dict of int to float
+        ``val_logloss`` (nats per word) after each validation epoch, by epoch.
     """
 
     def __init__(self, network: SignatureGRU, learning_rate: float = 0.01,
@@ -49,21 +46,9 @@ class SignatureLMSystem(pl.LightningModule):
         self.network = network
         self.learning_rate = learning_rate
         self.weight_decay = weight_decay
-        self.kept = BestWeights()
+        self.history: dict[int, float] = {}
         self._val_sum = 0.0
         self._val_words = 0
-
-    @property
-    def best_val(self) -> float:
-        return self.kept.best
-
-    @property
-    def best_state(self) -> dict[str, torch.Tensor] | None:
-        return self.kept.state
-
-    @property
-    def best_epoch(self) -> int:
-        return self.kept.epoch
 
     def training_step(self, batch, batch_idx):
         inputs, targets = batch
@@ -82,8 +67,8 @@ class SignatureLMSystem(pl.LightningModule):
 
     def on_validation_epoch_end(self) -> None:
         value = self._val_sum / max(self._val_words, 1)
+        self.history[int(self.current_epoch)] = value
         self.log("val_logloss", value)
-        self.kept.consider(value, self.network, self.current_epoch)
 
     def configure_optimizers(self):
         return torch.optim.Adam(self.parameters(), lr=self.learning_rate,

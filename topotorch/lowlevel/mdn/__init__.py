@@ -21,14 +21,13 @@ from topotorch.lowlevel.mdn.network import (
     masked_lowrank_log_prob,
     mixture_log_prob,
 )
-from topotorch.lowlevel.mdn.system import OBJECTIVES, KeepBest, MDNSystem
+from topotorch.lowlevel.mdn.system import OBJECTIVES, MDNSystem
 
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "OBJECTIVES",
     "ClassConditionedMDN",
-    "KeepBest",
     "MDNDataModule",
     "MDNNetwork",
     "MDNSystem",

@@ -65,7 +65,7 @@ from lightning.pytorch.callbacks import Callback, EarlyStopping
 from sklearn.cluster import KMeans
 from sklearn.utils.validation import check_is_fitted
 
-from topotorch._lightning import KeepBest, fit_quietly, torch_threads
+from topotorch._lightning import FitResult, LogScore, fit_system, isolate_rng, torch_threads
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import load_component, save_component
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
@@ -163,11 +163,15 @@ class ClassConditionedMDN(LowLevelExpert):
     random_state : int
         Seeds the split, the k-means start, the initialisation and the batches
         (model files from before store it as ``seed``). The fit leaves the
-        global generators seeded with it.
-    accelerator : str
-        Lightning's accelerator (``"auto"``, ``"cpu"``, ``"gpu"``, ...).
-    devices : int or str
-        Lightning's devices.
+        global generators as it found them (Lightning's ``isolate_rng``).
+    trainer : dict or None
+        Lightning ``Trainer`` keywords (the run's ``trainer`` config node:
+        ``accelerator``, ``devices``, ``precision``, ``max_epochs``, ``logger``, ...; see
+        :func:`topotorch._lightning.fit_system`); None: one device of the best
+        accelerator there is.
+    log_dir : str or None
+        Where the training curve (``CSVLogger``) and the best checkpoint go:
+        ``<log_dir>/mdn/version_<n>/``; None writes nothing.
     enable_progress_bar : bool
         Show Lightning's progress bar while training.
     min_class_size : int
@@ -238,8 +242,8 @@ class ClassConditionedMDN(LowLevelExpert):
         lr_patience: int = 0,
         val_fraction: float = 0.2,
         random_state: int = 0,
-        accelerator: str = "auto",
-        devices: int | str = 1,
+        trainer: dict | None = None,
+        log_dir: str | None = None,
         enable_progress_bar: bool = False,
         min_class_size: int = 2,
         num_threads: int | None = 1,
@@ -266,8 +270,8 @@ class ClassConditionedMDN(LowLevelExpert):
         self.lr_patience = lr_patience
         self.val_fraction = val_fraction
         self.random_state = random_state
-        self.accelerator = accelerator
-        self.devices = devices
+        self.trainer = trainer
+        self.log_dir = log_dir
         self.enable_progress_bar = enable_progress_bar
         self.min_class_size = min_class_size
         self.num_threads = num_threads
@@ -415,8 +419,35 @@ class ClassConditionedMDN(LowLevelExpert):
                 log.info("ClassConditionedMDN: no usable validation tracks; holding out "
                          "val_fraction=%s of the training tracks instead", self.val_fraction)
 
-        # the global generators stay seeded after the fit, as they always have
-        L.seed_everything(int(self.random_state), workers=True, verbose=False)
+        # seeded for the fit and everything after it; the caller's generators come back after
+        with isolate_rng():
+            L.seed_everything(int(self.random_state), workers=True, verbose=False)
+            network, system, data, fitted, start = self._train(Xk, labels, x_val, labels_val)
+            self.validation_source_ = data.validation_source
+            # the data-driven start is a candidate too: training keeps it unless it does better
+            if fitted.best_state is not None and fitted.best_score < start[0]:
+                network.load_state_dict(fitted.best_state)
+                self.best_epoch_, self.best_val_score_ = int(fitted.best_epoch), fitted.best_score
+            elif start[1] is not None:
+                network.load_state_dict(start[1])
+                self.best_epoch_, self.best_val_score_ = -1, float(start[0])
+            else:
+                self.best_epoch_, self.best_val_score_ = -1, float("nan")
+            self.n_epochs_ = fitted.n_epochs
+            self.training_log_ = fitted.log_dir
+            self.best_val_nll_ = (system.validation_nll(data) if data.has_validation
+                                  else float("nan"))
+            self.network_ = network.cpu().eval()
+            self._build_engine(1.0 if self.tau == "auto" else float(self.tau))
+        return self
+
+    def _train(self, Xk, labels, x_val, labels_val):
+        """Build the network, its start and its system, and train; inside the seeded block.
+
+        Returns the network, the system, the data, the :class:`~topotorch._lightning.FitResult`
+        and the start as (its validation criterion, a copy of its weights) (``inf``, None
+        without validation).
+        """
         data = MDNDataModule(
             self._normalise(Xk).astype(np.float32), labels, batch_size=int(self.batch_size),
             val_fraction=float(self.val_fraction), seed=int(self.random_state),
@@ -428,7 +459,6 @@ class ClassConditionedMDN(LowLevelExpert):
         x_fit, y_fit = (t.numpy() for t in data.train_set.tensors)
         network.set_outputs(*self._initial_outputs(x_fit.astype(np.float64), y_fit,
                                                    network.basis.double()))
-        self.validation_source_ = data.validation_source
         system = MDNSystem(
             network, learning_rate=float(self.learning_rate),
             weight_decay=float(self.weight_decay),
@@ -442,30 +472,25 @@ class ClassConditionedMDN(LowLevelExpert):
             xv_m = data.val_tracks.double().numpy()
             xv_m = xv_m.reshape(len(xv_m), -1, 2) * self.scale_ + self.center_
             key, score = "val_ade", functools.partial(self._validation_ade, xv_m)
-        keep = KeepBest(monitor=key, score=score)
-        callbacks: list[Callback] = [keep]
+        callbacks: list[Callback] = []
+        start: tuple[float, dict | None] = (math.inf, None)
         if data.has_validation:
-            # the data-driven start is a candidate too: training keeps it unless it does better
-            start = score(network) if score is not None else system.validation_nll(data)
-            keep.consider(start, network, epoch=-1)
-            callbacks.append(EarlyStopping(monitor=key, patience=int(self.patience)))
-        self.n_epochs_ = 0
+            value = score(network) if score is not None else system.validation_nll(data)
+            if math.isfinite(value):
+                start = (value, {k: v.detach().cpu().clone()
+                                 for k, v in network.state_dict().items()})
+            callbacks += [LogScore(key, score),
+                          EarlyStopping(monitor=key, patience=int(self.patience))]
+        fitted = FitResult(n_epochs=0)
         if int(self.max_epochs) > 0:
             with torch_threads(self.num_threads):
-                self.n_epochs_ = fit_quietly(
+                fitted = fit_system(
                     system, data, max_epochs=int(self.max_epochs),
-                    accelerator=self.accelerator, devices=self.devices,
-                    callbacks=callbacks, enable_progress_bar=bool(self.enable_progress_bar),
+                    monitor=key if data.has_validation else None, trainer=self.trainer,
+                    log_dir=self.log_dir, name="mdn", callbacks=callbacks,
+                    enable_progress_bar=bool(self.enable_progress_bar),
                 )
-        if keep.state is not None:
-            network.load_state_dict(keep.state)
-        self.best_epoch_ = int(keep.epoch)
-        self.best_val_score_ = float(keep.best) if keep.state is not None else float("nan")
-        self.best_val_nll_ = (system.validation_nll(data) if data.has_validation
-                              else float("nan"))
-        self.network_ = network.cpu().eval()
-        self._build_engine(1.0 if self.tau == "auto" else float(self.tau))
-        return self
+        return network, system, data, fitted, start
 
     def _initial_outputs(self, flat: np.ndarray, labels: np.ndarray, basis: torch.Tensor):
         """Per-class starting components: k-means clusters and their residual PCA.
@@ -827,6 +852,9 @@ class ClassConditionedMDN(LowLevelExpert):
             for old, new in cls._renamed_params.items():  # files from before the rename
                 if old in params and new not in params:
                     params[new] = params.pop(old)
+            moved = {k: params.pop(k) for k in ("accelerator", "devices") if k in params}
+            if moved:  # before the trainer mapping
+                params.setdefault("trainer", moved)
             unknown = set(params) - set(cls._param_names())
             if unknown:
                 raise ModelFileError(f"{source}: unknown hyperparameters {sorted(unknown)}")

@@ -7,12 +7,10 @@ from typing import Any
 import lightning as L
 import torch
 
-# KeepBest lives with the rest of the Lightning plumbing; it is imported from here too
-from topotorch._lightning import KeepBest
 from topotorch.errors import ConfigError
 from topotorch.lowlevel.mdn.network import MDNNetwork, conditional_log_prob, mixture_log_prob
 
-__all__ = ["OBJECTIVES", "KeepBest", "MDNSystem"]
+__all__ = ["OBJECTIVES", "MDNSystem"]
 
 OBJECTIVES = ("joint", "conditional")
 

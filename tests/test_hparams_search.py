@@ -1,0 +1,77 @@
+"""The Optuna search: trials choose on validation, the best is written and tested once."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from topotorch.pipeline import register
+from topotorch.pipeline.callbacks import best_experiment
+from topotorch.resources import config_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+SEARCHES = ("toy_optuna", "gc_optuna")
+
+
+@pytest.mark.parametrize("name", SEARCHES)
+def test_searches_optimise_a_validation_figure_and_leave_test_alone(name):
+    pytest.importorskip("hydra_plugins.hydra_optuna_sweeper")
+    register()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=[f"hparams_search={name}"], return_hydra_config=True)
+    assert cfg.optimized_metric.startswith("validation.")
+    assert cfg.evaluation.score_test is False
+    sweeper = cfg.hydra.sweeper
+    assert sweeper.direction == "minimize" and sweeper.sampler.seed == cfg.seed
+    assert {"highlevel.epsilon", "lowlevel.n_components"} <= set(sweeper.params)
+    assert "BestTrial" in cfg.hydra.callbacks.best_trial._target_
+
+
+def test_the_best_experiment_pins_the_trial_and_scores_test():
+    register()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["lowlevel.basis=bspline", "evaluation.protocol=future",
+                                          "evaluation.score_test=false"],
+                      return_hydra_config=True)
+    OmegaConf.set_struct(cfg, False)
+    cfg.hydra.runtime.choices = {"dataset": "toy", "highlevel": "vomp", "lowlevel": "gmm",
+                                 "trainer": "default"}
+    exp = best_experiment(cfg, {"lowlevel.n_components": 4, "highlevel.epsilon": 0.01})
+    assert {"override /dataset": "toy"} in exp["defaults"]
+    assert exp["lowlevel"]["n_components"] == 4 and exp["highlevel"]["epsilon"] == 0.01
+    assert exp["lowlevel"]["basis"] == "bspline"  # what the trial fitted with
+    assert exp["evaluation"] == {"protocol": "future", "score_test": True}
+    assert exp["dataset"]["seed"] == "${seed}"  # interpolations stay
+    assert "hydra" not in exp
+
+
+def test_a_two_trial_search_writes_the_best_and_tests_it_once(tmp_path):
+    pytest.importorskip("hydra_plugins.hydra_optuna_sweeper")
+    sweep = tmp_path / "search"
+    proc = subprocess.run(
+        [sys.executable, "train.py", "-m", "hparams_search=toy_optuna", "dataset.n=200",
+         "hydra.sweeper.n_trials=2", f"hydra.sweep.dir={sweep}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    best = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
+    trials = [json.loads(p.read_text()) for p in sweep.glob("*/metrics.json")
+              if p.parent.name != "best"]
+    assert len(trials) == 2 and all(t["scored_on"] == "validation" for t in trials)
+    # a trial's figures are its validation split's: the test split is not scored
+    assert all(t["methods"] == t["validation"]["methods"] for t in trials)
+    rerun = json.loads((sweep / "best" / "metrics.json").read_text())
+    assert rerun["scored_on"] == "test"
+    assert rerun["validation"]["methods"]["ours"]["ade"]["50%"] == pytest.approx(
+        best["best_value"], rel=1e-9)
+    experiment = (sweep / "experiment" / "best.yaml").read_text()
+    assert experiment.startswith("# @package _global_")
+    report = (sweep / "best_trial.md").read_text()
+    assert "test (scored once, in the rerun)" in report
