@@ -6,6 +6,7 @@ import inspect
 import logging
 import os
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from sklearn.base import BaseEstimator
@@ -18,6 +19,10 @@ from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology._signature import partial_signatures
 from topotorch.topology.scene import Scene
 from topotorch.topology.words import Word
+
+if TYPE_CHECKING:  # annotations only: the levels are given, never imported here
+    from topotorch.highlevel.base import HighLevelPredictor
+    from topotorch.lowlevel.base import LowLevelExpert
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +80,7 @@ class TopologyInformedPredictor(BaseEstimator):
     ``lowlevel`` any :class:`~topotorch.lowlevel.base.LowLevelExpert`.
     """
 
-    def __init__(self, highlevel, lowlevel):
+    def __init__(self, highlevel: HighLevelPredictor, lowlevel: LowLevelExpert):
         self.highlevel = highlevel
         self.lowlevel = lowlevel
 
@@ -204,7 +209,7 @@ class NaivePredictor(BaseEstimator):
     """A baseline without topology around one expert: the paper's naive GMM, or constant
     velocity."""
 
-    def __init__(self, expert):
+    def __init__(self, expert: LowLevelExpert):
         self.expert = expert
 
     def fit(self, data: TrajectorySet, validation: TrajectorySet | None = None) -> NaivePredictor:
