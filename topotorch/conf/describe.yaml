@@ -10,6 +10,20 @@ seed: 0                 # the split's seed, as in train.py
 max_per_class: 200      # tracks drawn per class in describe.png
 
 hydra:
+  help:  # --help: the real config groups (no *_schema node, no scenes/ folder)
+    template: |
+      ${hydra.help.header}
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      ${topotorch.config_groups:dataset}
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   job:
     chdir: false
   run:

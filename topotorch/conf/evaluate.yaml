@@ -23,6 +23,20 @@ evaluation:
   snapshot_fractions: [0.1, 0.3, 0.5, 0.7, 0.9]
 
 hydra:
+  help:  # --help: the real config groups (no *_schema node, no scenes/ folder)
+    template: |
+      ${hydra.help.header}
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      ${topotorch.config_groups:dataset}
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   job:
     chdir: false
   run:

@@ -6,9 +6,10 @@ defaults:
   - lowlevel: gmm
   - baseline@baseline.naive: naive_gmm
   - baseline@baseline.constant_velocity: constant_velocity
-  - trainer: cpu
+  - trainer: default
   - _self_
   - experiment: null
+  - hparams_search: null   # toy_optuna | gc_optuna: an Optuna search (python train.py -m ...)
 
 name: ${hydra:runtime.choices.highlevel}-${hydra:runtime.choices.lowlevel}
 seed: 0
@@ -28,10 +29,25 @@ evaluation:
   topology_metrics: true  # obstacle_cut, class_accuracy
   progress: true        # progress bars (always off in multirun)
   figures: true
+  score_test: true      # false (hparams_search): trials are scored on validation only
   snapshot_index: 0
   snapshot_fractions: [0.1, 0.3, 0.5, 0.7, 0.9]
 
 hydra:
+  help:  # --help: the real config groups (no *_schema node, no scenes/ folder)
+    template: |
+      ${hydra.help.header}
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      ${topotorch.config_groups:}
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   job:
     chdir: false
   run:
