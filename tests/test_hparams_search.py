@@ -75,3 +75,4 @@ def test_a_two_trial_search_writes_the_best_and_tests_it_once(tmp_path):
     assert experiment.startswith("# @package _global_")
     report = (sweep / "best_trial.md").read_text()
     assert "test (scored once, in the rerun)" in report
+    assert "test, paired with naive:" in report  # with its CI and a verdict

@@ -122,6 +122,24 @@ def _at(metrics: dict, dotted: str):
     return node
 
 
+def _paired_lines(metrics: dict, path: str) -> list[str]:
+    """The test split's paired comparison with each baseline at the optimised figure."""
+    parts = path.split(".")
+    if len(parts) != 4 or parts[:2] != ["methods", "ours"]:
+        return []
+    name, label = parts[2], parts[3]
+    lines = []
+    for b, per_metric in (metrics.get("paired") or {}).items():
+        c = (per_metric.get(name) or {}).get(label)
+        if c and c.get("n"):
+            verdict = "a tie" if c["ci"][0] <= 0 <= c["ci"][1] else (
+                "ours better" if c["improvement"] > 0 else "ours worse")
+            lines.append(f"- test, paired with {b}: {100 * c['improvement']:+.1f}% "
+                         f"[{100 * c['ci'][0]:+.1f}, {100 * c['ci'][1]:+.1f}] over "
+                         f"{c['n']} tracks ({verdict})")
+    return lines
+
+
 def best_trial_report(config: DictConfig, best_params: dict, best_value, metrics: dict,
                       sweep: Path) -> str:
     """best_trial.md: the parameters, the search's validation value, the rerun's test value."""
@@ -141,6 +159,7 @@ def best_trial_report(config: DictConfig, best_params: dict, best_value, metrics
         f"- validation (the search): {best_value}",
         f"- validation (the rerun): {_at(metrics, metric)}",
         f"- test (scored once, in the rerun): {_at(metrics, test_path)}",
+        *_paired_lines(metrics, test_path),
         "",
         f"Rerun: `python train.py --config-dir {sweep} experiment=best`",
         "",
