@@ -190,3 +190,23 @@ def test_only_pipeline_and_cli_read_hydra_config():
                      else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
             offenders += [f"{rel}: {n}" for n in names if n.split(".")[0] in ("hydra", "omegaconf")]
     assert offenders == []
+
+
+def test_every_estimator_validates_its_parameters_in_one_place():
+    import pytest
+
+    from topotorch.errors import ConfigError
+    from topotorch.highlevel import VOMP, NGram
+    from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
+    from topotorch.lowlevel import ClassGMM, ConstantVelocity, NaiveGMM
+    from topotorch.lowlevel.mdn import ClassConditionedMDN
+
+    bad = [(VOMP(epsilon=-1.0), "epsilon"), (NGram(n=0), "n"),
+           (AutoregressiveSignatureModel(hidden_size=0), "hidden_size"),
+           (ClassGMM(class_weighting="bogus"), "class_weighting"),
+           (NaiveGMM(covariance="bogus"), "covariance"),
+           (ConstantVelocity(n_prefixes=0), "n_prefixes"),
+           (ClassConditionedMDN(objective="bogus"), "objective")]
+    for est, name in bad:
+        with pytest.raises(ConfigError, match=name):
+            est._validate_params()

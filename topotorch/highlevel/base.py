@@ -207,7 +207,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         reduce it and check its letters against the alphabet like the training words.
         None or an empty sequence means no validation words.
         """
-        self._check_params()
+        self._validate_params()
         if isinstance(words, (str, bytes)) or not hasattr(words, "__len__"):
             raise TypeError("words must be a sequence of words (tuples of int letters)")
         if len(words) == 0:
@@ -254,7 +254,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
             out.append(r)
         return out
 
-    def _check_params(self) -> None:
+    def _validate_params(self) -> None:
         if self.candidates not in ("observed", "all"):
             raise ConfigError(
                 f"highlevel.candidates must be 'observed' or 'all', got {self.candidates!r}"
@@ -506,7 +506,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         params = target._upgrade_params(dict(params))
         try:
             model = target(**params)
-            model._check_params()
+            model._validate_params()
         except (TypeError, ValueError) as err:
             raise ModelFileError(f"{where}: bad params for {name}: {err}") from None
         alphabet = d["alphabet"]

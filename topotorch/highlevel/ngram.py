@@ -58,8 +58,8 @@ class NGram(HighLevelPredictor):
         self.n = n
         self.k = k
 
-    def _check_params(self) -> None:
-        super()._check_params()
+    def _validate_params(self) -> None:
+        super()._validate_params()
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
             raise ConfigError(f"n must be an int >= 1, got {self.n!r}")
         k = self.k

@@ -174,8 +174,8 @@ class VOMP(HighLevelPredictor):
         self.epsilon = epsilon
         self.max_context = max_context
 
-    def _check_params(self) -> None:
-        super()._check_params()
+    def _validate_params(self) -> None:
+        super()._validate_params()
         eps = self.epsilon
         if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not np.isfinite(eps) \
                 or eps < 0:

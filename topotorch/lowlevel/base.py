@@ -35,6 +35,10 @@ class LowLevelExpert(BaseEstimator, ABC):
     - ``n_steps_``: T, the number of points per trajectory.
     """
 
+    def _validate_params(self) -> None:
+        """Check the hyperparameters (a ConfigError naming the bad one); ``fit`` calls it
+        first. The one validation entry of every expert; this default checks nothing."""
+
     @abstractmethod
     def fit(
         self,

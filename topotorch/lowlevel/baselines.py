@@ -103,7 +103,7 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
 
     # -- fitting --------------------------------------------------------------------
 
-    def _check_params(self) -> None:
+    def _validate_params(self) -> None:
         if not (math.isfinite(float(self.obs_noise)) and float(self.obs_noise) > 0):
             raise ConfigError(f"obs_noise must be a variance > 0 in m^2, got {self.obs_noise}")
         if int(self.n_prefixes) < 1:
@@ -149,7 +149,7 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
         -------
         self
         """
-        self._check_params()
+        self._validate_params()
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < 3 or X.shape[0] < 1:
             raise DataError(f"X must have shape (N >= 1, T >= 3, 2), got {X.shape}")

@@ -323,7 +323,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.tau = tau
         self.basis_candidates = basis_candidates
 
-    def _validate(self) -> None:
+    def _validate_params(self) -> None:
         if self.class_weighting not in CLASS_WEIGHTINGS:
             raise ConfigError(f"class_weighting must be one of {CLASS_WEIGHTINGS}, "
                               f"got {self.class_weighting!r}")
@@ -475,7 +475,7 @@ class ClassGMM(_ConditionedGaussianMixture):
             or time-stride interpolation, on the covariances' diagonal (None
             where there is none).
         """
-        self._validate()
+        self._validate_params()
         X = self._check_X(X)
         if len(words) != len(X):
             raise DataError(f"{len(words)} words for {len(X)} trajectories")
@@ -833,6 +833,20 @@ class NaiveGMM(_ConditionedGaussianMixture):
         params.update(overrides)
         return cls(**params)
 
+    def _validate_params(self) -> None:
+        if self.covariance not in (*STRUCTURES, "auto"):
+            raise ConfigError(f"covariance must be one of {(*STRUCTURES, 'auto')}, "
+                              f"got {self.covariance!r}")
+        bad = [s for s in self.auto_candidates if s not in STRUCTURES]
+        if bad or not self.auto_candidates:
+            raise ConfigError(f"auto_candidates must be non-empty, from {STRUCTURES}; got {bad}")
+        check_pooling(self.pooling, self.pooling_kappa, "NaiveGMM")
+        _check_em_settings(self, "NaiveGMM")
+        check_basis(self.basis, self.n_basis, self.time_stride, "NaiveGMM",
+                    self.basis_candidates)
+        if not float(self.obs_noise) > 0:
+            raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
+
     def fit(
         self,
         X: np.ndarray,
@@ -852,18 +866,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         ``pooling_weights_`` and ``basis_matrix_`` as :meth:`ClassGMM.fit`
         does, and ``residual_variance_`` (2T,) (or None) of all tracks.
         """
-        if self.covariance not in (*STRUCTURES, "auto"):
-            raise ConfigError(f"covariance must be one of {(*STRUCTURES, 'auto')}, "
-                              f"got {self.covariance!r}")
-        bad = [s for s in self.auto_candidates if s not in STRUCTURES]
-        if bad or not self.auto_candidates:
-            raise ConfigError(f"auto_candidates must be non-empty, from {STRUCTURES}; got {bad}")
-        check_pooling(self.pooling, self.pooling_kappa, "NaiveGMM")
-        _check_em_settings(self, "NaiveGMM")
-        check_basis(self.basis, self.n_basis, self.time_stride, "NaiveGMM",
-                    self.basis_candidates)
-        if not float(self.obs_noise) > 0:
-            raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
+        self._validate_params()
         X = self._check_X(X)
         xv, _, _ = check_fit_extras(X, X_val, words_val, valid, "NaiveGMM", need_words=False)
         has_val = xv is not None and len(xv) > 0

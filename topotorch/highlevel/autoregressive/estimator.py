@@ -157,8 +157,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         self.enable_progress_bar = enable_progress_bar
         self.num_threads = num_threads
 
-    def _check_params(self) -> None:
-        super()._check_params()
+    def _validate_params(self) -> None:
+        super()._validate_params()
         for name in ("embedding_dim", "hidden_size", "num_layers", "batch_size", "max_epochs"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:

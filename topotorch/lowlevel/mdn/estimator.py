@@ -296,7 +296,7 @@ class ClassConditionedMDN(LowLevelExpert):
             setattr(self, name, value)
         return self
 
-    def _check_params(self) -> None:
+    def _validate_params(self) -> None:
         def integer(name: str, low: int) -> None:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
@@ -378,7 +378,7 @@ class ClassConditionedMDN(LowLevelExpert):
         -------
         self
         """
-        self._check_params()
+        self._validate_params()
         if int(self.max_epochs) == 0:
             log.warning("ClassConditionedMDN: max_epochs=0 trains nothing: the network stays "
                         "at its k-means start (set lowlevel.max_epochs >= 1 to train it)")
@@ -860,7 +860,7 @@ class ClassConditionedMDN(LowLevelExpert):
                 raise ModelFileError(f"{source}: unknown hyperparameters {sorted(unknown)}")
             params["hidden_sizes"] = tuple(params["hidden_sizes"])
             model = cls(**params)
-            model._check_params()
+            model._validate_params()
             model.classes_ = [tuple(int(a) for a in w) for w in data["classes"]]
             counts = [int(c) for c in data["class_counts"]]
             if len(counts) != len(model.classes_):
