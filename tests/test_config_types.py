@@ -162,9 +162,9 @@ def test_gmm_choices_are_what_the_gmm_accepts():
     gmm = _structured("lowlevel", "gmm")
     for key in ("allocation", "covariance"):
         for value in gmm._get_node(key).rule.choices:
-            ClassGMM(**{key: value})._validate()
+            ClassGMM(**{key: value})._validate_params()
         with pytest.raises(ConfigError, match=key):
-            ClassGMM(**{key: "bogus"})._validate()
+            ClassGMM(**{key: "bogus"})._validate_params()
 
 
 def test_every_choices_entry_reads_and_names_a_real_parameter(caplog):
