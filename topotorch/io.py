@@ -168,6 +168,11 @@ def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:
         ) from None
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise ModelFileError(f"{path} is not a topotorch model file (no '{FORMAT}' header)")
+    return _decode_blob(blob, path, kind)
+
+
+def _decode_blob(blob: dict, path: Path, kind: str | None) -> Any:
+    """The payload of a loaded file with a ``FORMAT`` header, its version and kind checked."""
     if blob.get("format_version") != FORMAT_VERSION:
         raise ModelFileError(
             f"{path} has model format version {blob.get('format_version')!r}; this topotorch "
@@ -196,19 +201,6 @@ def save_component(path: str | os.PathLike, component: Any) -> None:
     save_file(path, COMPONENT, {"component": component})
 
 
-def _read_legacy(raw: bytes, where: str) -> Any:
-    """A file of an earlier version: a bare ``to_dict`` (torch zip or JSON), or None."""
-    if raw[:2] == b"PK":  # torch.save writes a zip archive
-        try:
-            return torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
-        except Exception as err:  # torch raises many types for a damaged archive
-            raise ModelFileError(f"{where}: unreadable torch file ({err})") from None
-    try:
-        return json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ModelFileError(f"{where}: neither a topotorch model file nor JSON ({err})") from None
-
-
 def load_component(path: str | os.PathLike, expected: type) -> Any:
     """Read a file written by :func:`save_component`, holding an ``expected`` instance.
 
@@ -222,21 +214,26 @@ def load_component(path: str | os.PathLike, expected: type) -> Any:
         raw = path.read_bytes()
     except OSError as err:
         raise ModelFileError(f"{where}: cannot read ({err.strerror})") from None
-    if raw[:2] == b"PK":
+    if raw[:2] == b"PK":  # torch.save writes a zip archive
         try:
-            blob = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+            data = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
         except Exception as err:  # torch raises many types for a damaged archive
             raise ModelFileError(f"{where}: unreadable torch file ({err})") from None
-        if isinstance(blob, dict) and blob.get("format") == FORMAT:
-            obj = load_file(path, kind=COMPONENT)
+        if isinstance(data, dict) and data.get("format") == FORMAT:
+            obj = _decode_blob(data, path, COMPONENT)
             obj = obj.get("component") if isinstance(obj, dict) else None
             if not isinstance(obj, expected):
                 found = type(obj).__name__ if obj is not None else "nothing"
                 raise ModelFileError(f"{where}: holds a {found}, not a {expected.__name__}")
             return obj
-    legacy = _read_legacy(raw, where)
+    else:  # the count-based high levels of earlier versions wrote JSON
+        try:
+            data = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise ModelFileError(f"{where}: neither a topotorch model file nor JSON "
+                                 f"({err})") from None
     try:
-        return expected.from_dict(legacy, where)
+        return expected.from_dict(data, where)
     except ModelFileError:
         raise
     except (KeyError, TypeError, ValueError, IndexError, RuntimeError) as err:
