@@ -56,13 +56,10 @@ def best_experiment(config: DictConfig, best_params: dict[str, Any]) -> dict:
             dotted[key] = yaml.safe_load(value) if value else value
     dotted.update(best_params)
     dotted["evaluation.score_test"] = True
+    merged = OmegaConf.create(values)
     for key, value in dotted.items():
-        node = values
-        *parents, leaf = key.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return {"defaults": defaults, **values}
+        OmegaConf.update(merged, key, value, force_add=True)
+    return {"defaults": defaults, **OmegaConf.to_container(merged, resolve=False)}
 
 
 class BestTrial(Callback):
