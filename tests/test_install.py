@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+import site
 import subprocess
 import sys
 import venv
@@ -11,6 +13,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = ("train", "evaluate", "predict", "describe", "discover", "aggregate", "toy")
+# the top-level modules of the dependencies in pyproject.toml
+DEPENDENCIES = ("torch", "numpy", "scipy", "sklearn", "lightning", "hydra", "omegaconf",
+                "matplotlib", "yaml", "tqdm", "threadpoolctl")
 
 CHECKS = """
 import sys
@@ -40,9 +45,44 @@ print("ok")
 """
 
 
+def running_site_dirs() -> list[str]:
+    """Where the running interpreter finds its packages: its site directories (a venv's
+    own, not its base interpreter's) and the folder holding each dependency, in order,
+    without the checkout (the wheel, not the source tree, is under test)."""
+    dirs = [*site.getsitepackages()]
+    if site.ENABLE_USER_SITE:
+        dirs.append(site.getusersitepackages())
+    for name in DEPENDENCIES:
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.origin is not None:
+            dirs.append(str(Path(spec.origin).resolve().parents[
+                0 if spec.submodule_search_locations is None else 1]))
+    found = []
+    for d in dict.fromkeys(dirs):
+        path = Path(d).resolve()
+        if path.is_dir() and path != ROOT:
+            found.append(str(path))
+    return found
+
+
+def link_site_dirs(env_dir: Path, dirs: list[str]) -> Path:
+    """A ``.pth`` file in the venv's site-packages that adds ``dirs`` as site directories,
+    so that the ``.pth`` files there are read too (a venv holding its packages through
+    one of its own, editable installs)."""
+    python = env_dir / "bin" / "python"
+    purelib = subprocess.run([str(python), "-c",
+                              "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+    pth = Path(purelib) / "_topotorch_test_running_site.pth"
+    pth.write_text("".join(f"import site; site.addsitedir({d!r})\n" for d in dirs))
+    return pth
+
+
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
-    """A venv holding only the wheel built from this checkout (dependencies: the system's)."""
+    """A venv holding only the wheel built from this checkout; its dependencies are the
+    running interpreter's (``system_site_packages`` would give the base interpreter's,
+    which inside a venv lacks them)."""
     pytest.importorskip("setuptools")
     tmp = tmp_path_factory.mktemp("install")
     build = subprocess.run(
@@ -53,8 +93,9 @@ def installed(tmp_path_factory):
     assert build.returncode == 0, build.stderr[-2000:]
     wheel = next((tmp / "wheel").glob("topotorch-*.whl"))
     env_dir = tmp / "venv"
-    venv.create(env_dir, system_site_packages=True, with_pip=True)
+    venv.create(env_dir, system_site_packages=False, with_pip=True)
     python = env_dir / "bin" / "python"
+    link_site_dirs(env_dir, running_site_dirs())
     install = subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", str(wheel)],
                              capture_output=True, text=True, timeout=300)
     assert install.returncode == 0, install.stderr[-2000:]
