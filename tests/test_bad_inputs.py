@@ -207,6 +207,7 @@ class Case:
     match: str = ""
     check: Callable[[object], bool] | None = None
     pending: str = ""  # why the library does not do this yet (an expected failure)
+    after: Callable[[Path], bool] | None = None  # on the folder afterwards, error or not
 
 
 def _case_csv_missing(tmp):
@@ -476,6 +477,11 @@ def _case_predict_into_input(tmp):
     return run(parse_args([f"model_path={model}", f"input={tracks}", f"output={tracks}"]))
 
 
+def _recording_unchanged_same_path(tmp: Path) -> bool:
+    _, tracks = _saved_toy_model(tmp / "again")
+    return (tmp / "tracks.csv").read_bytes() == tracks.read_bytes() and _no_temporary_left(tmp)
+
+
 def _case_predict_past_t(tmp):
     import contextlib
     import io
@@ -488,6 +494,152 @@ def _case_predict_past_t(tmp):
         run(parse_args([f"model_path={model}", f"input={tracks}",
                         f"output={tmp / 'p.jsonl'}", "dt=0.01"]))
     return err.getvalue()
+
+
+# --- issue 21: no input is ever written, every write is atomic, stale locks ---------------
+
+
+def _predict_onto(tmp, make_output):
+    """Predict the toy tracks onto the output ``make_output(tracks)`` makes; a copy of the
+    recording is kept in ``recording.orig`` to compare with afterwards."""
+    from topotorch.cli.predict import parse_args, run
+
+    model, tracks = _saved_toy_model(tmp)
+    (tmp / "recording.orig").write_bytes(tracks.read_bytes())
+    output = make_output(tracks)
+    return run(parse_args([f"model_path={model}", f"input={tracks}", f"output={output}"]))
+
+
+def _hard_link(tracks):
+    import os
+
+    os.link(tracks, tracks.with_name("p.jsonl"))
+    return tracks.with_name("p.jsonl")
+
+
+def _symlink(tracks):
+    tracks.with_name("p.jsonl").symlink_to(tracks)
+    return tracks.with_name("p.jsonl")
+
+
+def _no_temporary_left(tmp: Path) -> bool:
+    return not list(tmp.rglob(".*.tmp"))
+
+
+def _recording_unchanged(tmp: Path) -> bool:
+    return ((tmp / "tracks.csv").read_bytes() == (tmp / "recording.orig").read_bytes()
+            and _no_temporary_left(tmp))
+
+
+def _hard_link_kept(tmp: Path) -> bool:
+    import os
+
+    out = tmp / "p.jsonl"
+    return (_recording_unchanged(tmp) and out.read_bytes() == (tmp / "tracks.csv").read_bytes()
+            and os.path.samefile(out, tmp / "tracks.csv"))
+
+
+def _symlink_kept(tmp: Path) -> bool:
+    out = tmp / "p.jsonl"
+    return _recording_unchanged(tmp) and out.is_symlink() and out.resolve() == tmp / "tracks.csv"
+
+
+PREVIOUS = b'{"track": "the previous predictions"}\n'
+
+
+def _case_predict_fails_onto_output(tmp):
+    from unittest import mock
+
+    from topotorch.cli import predict
+
+    calls, record = [], predict._record
+
+    def stopped_on_the_third(*args, **kwargs):  # SIGTERM part way (the guard's SystemExit)
+        calls.append(1)
+        if len(calls) == 3:
+            raise SystemExit(143)
+        return record(*args, **kwargs)
+
+    def make_output(tracks):
+        tracks.with_name("p.jsonl").write_bytes(PREVIOUS)
+        return tracks.with_name("p.jsonl")
+
+    with mock.patch.object(predict, "_record", stopped_on_the_third):
+        return _predict_onto(tmp, make_output)
+
+
+def _previous_output_kept(tmp: Path) -> bool:
+    return (tmp / "p.jsonl").read_bytes() == PREVIOUS and _recording_unchanged(tmp)
+
+
+# the smallest training run (about a second): one component per class, nothing searched
+FAST_TRAIN = ["name=fast", "dataset.n=60", "dataset.n_steps=10", "lowlevel.allocation=fixed",
+              "lowlevel.n_components=1", "lowlevel.covariance=full", "lowlevel.basis=none",
+              "lowlevel.pooling=none", "evaluation.step_fraction=0.5", "evaluation.n_samples=0",
+              "evaluation.n_resamples=50", "evaluation.figures=false",
+              "evaluation.progress=false"]
+PREVIOUS_MODEL = b"the previous run's model.pt\n"
+
+
+def _disk_full_error():
+    from topotorch.errors import DiskFullError
+
+    return DiskFullError
+
+
+def _case_disk_full_model(tmp):
+    import resource
+
+    from topotorch.pipeline import train
+
+    (tmp / "run").mkdir()
+    (tmp / "run" / "model.pt").write_bytes(PREVIOUS_MODEL)
+    cfg = compose_train(FAST_TRAIN)
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    # ulimit -f 64: the run's small files fit, its model (~170 kB) does not
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, hard))
+    try:
+        return train(cfg, output_dir=tmp / "run")
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+
+
+def _model_kept_and_failed(tmp: Path) -> bool:
+    run = tmp / "run"
+    status = json.loads((run / "status.json").read_text())
+    return ((run / "model.pt").read_bytes() == PREVIOUS_MODEL and status["status"] == "failed"
+            and "DiskFullError: could not write" in status["error"] and _no_temporary_left(run))
+
+
+def _case_stale_lock(tmp):
+    import os
+    import signal
+
+    from topotorch.pipeline.outputs import LOCK_FILE, run_folder_lock
+
+    pid = os.fork()
+    if pid == 0:  # a run killed while it holds the folder
+        try:
+            with run_folder_lock(tmp / "run"):
+                os.kill(os.getpid(), signal.SIGKILL)
+        finally:
+            os._exit(1)
+    os.waitpid(pid, 0)
+    seen = []
+    handler = logging.Handler()
+    handler.emit = lambda record: seen.append(record.getMessage())
+    logging.getLogger("topotorch").addHandler(handler)
+    try:
+        with run_folder_lock(tmp / "run"):
+            holder = (tmp / "run" / LOCK_FILE).read_text().split()[0]
+    finally:
+        logging.getLogger("topotorch").removeHandler(handler)
+    return pid, seen, holder == str(os.getpid())
+
+
+def _stale_lock_taken_over(out) -> bool:
+    pid, seen, held = out
+    return held and any(f"stale lock left by pid {pid} (no longer running" in m for m in seen)
 
 
 def _case_online_ray_direction(tmp):
@@ -807,17 +959,43 @@ CASES: list[Case] = [
          "ConfigError naming the differing keys (the old results kept)",
          _case_rerun_other_config, _cfg_error,
          r"holds a completed run of another config \(lowlevel.n_components: 3 -> 2\)"),
+    Case("disk_full_model_write", "the disk fills while train writes model.pt (ulimit -f)",
+         "DiskFullError, one line naming the file and the free space; the previous model.pt "
+         "kept, status.json failed", _case_disk_full_model,
+         _disk_full_error,
+         r"^could not write .*run/model\.pt: the file size limit \(ulimit -f\) was reached "
+         r"\([\d.]+ [KMGT]?B free in .*run\); the previous model\.pt, if any, is kept "
+         r"unchanged: raise the limit and run again$", after=_model_kept_and_failed),
+    Case("stale_lock", "a run folder whose last run was killed (.lock names a dead pid)",
+         "taken over, with a warning naming the folder and the dead pid", _case_stale_lock,
+         match=r"run folder .*run: taking over the stale lock left by pid \d+ \(no longer "
+         r"running", check=_stale_lock_taken_over),
     Case("evaluate_into_training_folder", "evaluate.py hydra.run.dir=<a training run>",
          "written to <run>/evaluations/<time>/, the training metrics kept, logged",
          _case_evaluate_into_training_folder, match=r"holds a training run; writing this "
          r"evaluation to", check=lambda kept: kept is True),
     Case("predict_into_input", "python -m topotorch.cli.predict ... input=t.csv output=t.csv",
          "ConfigError: the predictions would replace the recording", _case_predict_into_input,
-         _cfg_error, r"is the input recording"),
+         _cfg_error, r"output=.*tracks\.csv is the input recording \(input=.*tracks\.csv; the "
+         r"same path\)", after=_recording_unchanged_same_path),
     Case("predict_past_t", "predict with dt=0.01 on tracks longer than T steps of dt",
          "every step up to T predicted; the rows after it counted and named",
          _case_predict_past_t,
          check=lambda err: "later rows were not predicted" in err and "T=20" in err),
+    Case("predict_onto_hard_link", "predict output=p.jsonl, a hard link of input=t.csv",
+         "ConfigError naming both and the link; both files unchanged, byte for byte",
+         lambda tmp: _predict_onto(tmp, _hard_link), _cfg_error,
+         r"output=.*p\.jsonl is the input recording \(input=.*tracks\.csv; a hard link to "
+         r"it\): give the predictions another file", after=_hard_link_kept),
+    Case("predict_onto_symlink", "predict output=p.jsonl, a symbolic link to input=t.csv",
+         "ConfigError naming both and the link; the recording unchanged, the link kept",
+         lambda tmp: _predict_onto(tmp, _symlink), _cfg_error,
+         r"output=.*p\.jsonl is the input recording \(input=.*tracks\.csv; a symbolic link "
+         r"to it\)", after=_symlink_kept),
+    Case("predict_fails_onto_output", "predict stopped (SIGTERM) part way, onto an existing "
+         "output", "the old output unchanged, byte for byte; no temporary file left",
+         _case_predict_fails_onto_output, lambda: SystemExit, r"143",
+         after=_previous_output_kept),
     Case("online_ray_direction", "online signature past an obstacle whose ray points right",
          "the offline word, (-2,): one crossing kernel serves both",
          _case_online_ray_direction, check=lambda words: words == ((-2,), (-2,))),
@@ -921,12 +1099,14 @@ def test_bad_input(case: Case, tmp_path, caplog):
         with pytest.raises(case.error()) as info:
             case.run(tmp_path)
         assert re.search(case.match, str(info.value)), str(info.value)
+        assert case.after is None or case.after(tmp_path)
         return
     result = case.run(tmp_path)
     if case.match:
         assert re.search(case.match, caplog.text), caplog.text[-2000:]
     if case.check is not None:
         assert case.check(result)
+    assert case.after is None or case.after(tmp_path)
 
 
 def test_table_covers_every_case_once():

@@ -152,7 +152,9 @@ ALLOWED = {
     "data": {"topotorch.errors", "topotorch.resources", "topotorch.topology*"},
     "evaluation": {"topotorch.errors", "topotorch.data.trajectories", "topotorch.topology*",
                    "topotorch.highlevel.base", "topotorch.lowlevel.mixture"},
-    "io": {"topotorch.errors", "topotorch._version", "topotorch.provenance"},
+    "io": {"topotorch.errors", "topotorch._version", "topotorch.provenance",
+           "topotorch._atomic"},
+    "_atomic": {"topotorch.errors"},  # the one atomic write, below every writer
     "provenance": set(),
 }
 

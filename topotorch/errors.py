@@ -11,7 +11,8 @@ partial signatures given to ``signature``/``predict_proba``/``posterior``);
 outside the region or overlapping, a reference point outside its obstacle, a model used
 with another scene); ``ModelFileError`` covers model files (missing, truncated, another
 format or version, not a model file, damaged content); ``ConfigError`` covers settings
-that contradict each other or name an unknown mode. Arguments of the wrong Python type
+that contradict each other or name an unknown mode; ``DiskFullError`` (also an
+``OSError``) an output that did not fit on the disk. Arguments of the wrong Python type
 (a string where words are expected) raise TypeError, as usual in Python.
 """
 
@@ -36,6 +37,14 @@ class ModelFileError(TopotorchError):
 
 class ConfigError(TopotorchError):
     """A configuration is inconsistent in a way the schema cannot catch."""
+
+
+class DiskFullError(TopotorchError, OSError):
+    """An output could not be written: the disk (or a quota, or ``ulimit -f``) is full.
+
+    Names the file and the free space; the previous version of the file is kept. It is
+    an ``OSError`` too, so ``except OSError`` still catches it.
+    """
 
 
 class CollisionWarning(UserWarning):

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from topotorch._atomic import atomic_write
 from topotorch.errors import ModelFileError
 
 FORMAT = "topotorch-model"
@@ -149,9 +150,8 @@ def save_file(path: str | os.PathLike, kind: str, payload: dict) -> None:
         "kind": kind,
         "payload": encode(payload),
     }
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
+    with atomic_write(path, "wb") as fh:  # a full disk: DiskFullError, the old file kept
+        torch.save(blob, fh)
 
 
 def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:

@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from topotorch._atomic import atomic_write  # noqa: E402
 from topotorch.topology.words import Word, format_word  # noqa: E402
 
 
@@ -42,11 +43,11 @@ def plot_scene(scene, ax=None, rays: bool = True):
 def save(fig, path) -> None:
     """Write a figure atomically (temporary name, then rename) and close it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, dpi=120, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with atomic_write(path, "wb") as fh:
+            fig.savefig(fh, dpi=120, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
+    finally:
+        plt.close(fig)
 
 
 def plot_dataset(data, path=None, title: str = "", max_per_class: int = 200):

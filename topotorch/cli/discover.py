@@ -14,9 +14,12 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
+import yaml
 
+from topotorch._atomic import atomic_write, same_file
 from topotorch.cli._guard import guarded
 from topotorch.errors import ConfigError
 from topotorch.topology import geometry as geo
@@ -79,6 +82,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    for key in ("out", "plot"):  # never write over the recording read
+        how = args.dataset not in ("gc", "toy") and getattr(args, key) and same_file(
+            getattr(args, key), args.dataset)
+        if how:
+            raise ConfigError(f"--{key} {getattr(args, key)} is the input recording "
+                              f"{args.dataset} ({how}): give the {key} another file")
     trajs = _load_trajectories(args)
     scene = discover_scene(
         trajs, cell=args.cell, min_area=args.min_area, min_count=args.min_count,
@@ -86,7 +95,6 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         region_min_count=args.region_min_count, closing=args.closing, shape=args.shape,
         preferred_ray=args.ray, name=args.name if args.name is not None else args.dataset,
     )
-    scene.to_yaml(args.out)
     # record how the file was made, without the machine's data path
     given = list(argv if argv is not None else sys.argv[1:])
     shown = []
@@ -96,10 +104,8 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
             continue
         shown.append("<root>" if a == args.root else a)
     header = "# made by: python -m topotorch.cli.discover " + " ".join(shown) + "\n"
-    with open(args.out) as fh:
-        body = fh.read()
-    with open(args.out, "w") as fh:
-        fh.write(header + body)
+    with atomic_write(args.out, "w") as fh:  # complete, or the old file kept
+        fh.write(header + yaml.safe_dump(scene.to_dict(), sort_keys=False))
     print(f"wrote {args.out}: region of {len(scene.boundary)} vertices, "
           f"{abs(geo.signed_area(scene.boundary)):.0f} m^2; {scene.n_obstacles} obstacles")
     for k, o in enumerate(scene.obstacles, 1):
@@ -124,8 +130,11 @@ def _plot(trajs, scene: Scene, path: str, cell: float) -> None:
     ax.imshow(np.log1p(grid.counts), origin="lower", extent=ext, cmap="Greys", alpha=0.8)
     plot_scene(scene, ax=ax)
     ax.set_title(f"{scene.name}: {scene.n_obstacles} obstacles (occupancy, log scale)")
-    fig.savefig(path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
+    try:
+        with atomic_write(path, "wb") as fh:
+            fig.savefig(fh, dpi=100, bbox_inches="tight", format=Path(path).suffix[1:] or "png")
+    finally:
+        plt.close(fig)
 
 
 if __name__ == "__main__":

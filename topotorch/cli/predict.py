@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from topotorch._atomic import atomic_write, same_file
 from topotorch.cli._guard import guarded
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology.words import format_word
@@ -148,6 +149,19 @@ def _stream(online, track, replay: bool, n_steps: int):
             yield pred, pred.time
 
 
+def refuse_writing_inputs(args: dict) -> None:
+    """A ConfigError when ``output`` or ``plot`` is the input recording or the model file."""
+    inputs = {"input": "the input recording", "model_path": "the model file"}
+    for out_key, what in (("output", "the predictions"), ("plot", "the figure")):
+        if not args.get(out_key):
+            continue
+        for in_key, name in inputs.items():
+            how = same_file(args[out_key], args[in_key])
+            if how is not None:
+                raise ConfigError(f"{out_key}={args[out_key]} is {name} ({in_key}="
+                                  f"{args[in_key]}; {how}): give {what} another file")
+
+
 def run(args: dict) -> int:
     """Predict every track; returns the number of lines written."""
     import topotorch
@@ -155,6 +169,7 @@ def run(args: dict) -> int:
     from topotorch.errors import OffSceneWarning
     from topotorch.online import OnlinePredictor
 
+    refuse_writing_inputs(args)
     bundle = topotorch.load(args["model_path"])
     online = OnlinePredictor(bundle, dt=args["dt"])
     replay = online.dt is None
@@ -165,17 +180,14 @@ def run(args: dict) -> int:
             "dt=<s> or train with dataset.time_base=fixed_rate for online prediction",
             file=sys.stderr,
         )
-    if Path(args["output"]).resolve() == Path(args["input"]).resolve():
-        raise ConfigError(f"output={args['output']} is the input recording: give the "
-                          "predictions another file (they would replace the recording)")
     tracks = read_csv_tracks(args["input"], scale=args["scale"])
     plot_id = args["plot_track"] or tracks[0].id
     if args["plot"] and plot_id not in {t.id for t in tracks}:
         raise DataError(f"plot_track={plot_id!r}: no such track in {args['input']}")
     out_path = Path(args["output"])
-    out_path.parent.mkdir(parents=True, exist_ok=True)
     n_lines, skipped, flagged, shown, truncated = 0, [], [], None, []
-    with open(out_path, "w", encoding="utf-8") as out, warnings.catch_warnings():
+    # written beside, renamed at the end: a predict that fails leaves an old output as it was
+    with atomic_write(out_path, "w") as out, warnings.catch_warnings():
         warnings.simplefilter("ignore", OffSceneWarning)  # flagged per line and summarised
         for track in tracks:
             if replay and len(track) < 2:

@@ -5,12 +5,15 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import os
+import socket
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from topotorch._atomic import TEMPORARY_GLOB, atomic_write
 from topotorch.errors import ConfigError
 
 try:  # POSIX; elsewhere runs go unlocked
@@ -21,16 +24,13 @@ except ImportError:  # pragma: no cover
 STATUS_FILE = "status.json"
 LOCK_FILE = ".lock"
 
+log = logging.getLogger("topotorch")
+
 
 def write_text(path: str | os.PathLike, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as fh:
+    """Write ``text`` atomically (:func:`topotorch._atomic.atomic_write`)."""
+    with atomic_write(path, "w") as fh:
         fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def write_json(path, data) -> None:
@@ -75,7 +75,10 @@ class RunStatus:
         self._write("completed", wall_s=round(time.time() - self.started, 2), **extra)
 
     def fail(self, error: str) -> None:
-        self._write("failed", error=error)
+        try:
+            self._write("failed", error=error)
+        except OSError as err:  # the full disk that failed the run may refuse this too
+            log.error("could not mark %s failed (%s): it still says running", self.path, err)
 
 
 def read_status(run_dir: str | os.PathLike) -> dict:
@@ -91,8 +94,31 @@ def is_completed(run_dir: str | os.PathLike) -> bool:
 
 def remove_partial_files(run_dir: str | os.PathLike) -> None:
     """Delete temporary files an interrupted write left behind."""
-    for tmp in Path(run_dir).glob(".*.tmp"):
+    for tmp in Path(run_dir).glob(TEMPORARY_GLOB):
         tmp.unlink(missing_ok=True)
+
+
+def _holder(text: str) -> tuple[int | None, str | None]:
+    """(pid, host) from a lock file's ``<pid> <host>`` (older files hold the pid alone)."""
+    parts = text.split()
+    pid = int(parts[0]) if parts and parts[0].isdigit() else None
+    return pid, (parts[1] if len(parts) > 1 else None)
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists on this host."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def _describe_holder(pid: int | None, host: str | None) -> str:
+    here = host in (None, socket.gethostname())
+    return f"pid {pid}" + ("" if here else f" on host {host}")
 
 
 @contextmanager
@@ -101,7 +127,10 @@ def run_folder_lock(run_dir: str | os.PathLike) -> Iterator[None]:
 
     A second run into the same folder is refused with a ConfigError naming the
     folder and the process holding it, instead of both writing and the last one
-    silently winning. The lock is the operating system's (released if the holder dies).
+    silently winning. The lock is the operating system's (released if the holder dies);
+    ``.lock`` records the holder as ``<pid> <host>`` and is emptied on release, so a
+    pid found there by the next run was left by a run that was killed or crashed: that
+    run takes the lock over and logs a warning naming the folder and the dead pid.
     """
     folder = Path(run_dir)
     folder.mkdir(parents=True, exist_ok=True)
@@ -114,16 +143,42 @@ def run_folder_lock(run_dir: str | os.PathLike) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             fh.seek(0)
-            holder = fh.read().strip() or "unknown"
+            pid, host = _holder(fh.read())
+            if pid is not None and host == socket.gethostname() and not _running(pid):
+                # a process the dead run started (and that inherited its lock) still runs
+                raise ConfigError(
+                    f"run folder {folder} is locked, and its holder pid {pid} is no longer "
+                    f"running: a process it started still holds {folder / LOCK_FILE}; end that "
+                    "process, or give this run another hydra.run.dir"
+                ) from None
             raise ConfigError(
-                f"run folder {folder} is in use by another run (pid {holder}); give this "
-                "run another hydra.run.dir"
+                f"run folder {folder} is in use by another run "
+                f"({_describe_holder(pid, host) if pid is not None else 'pid unknown'}); "
+                "give this run another hydra.run.dir"
             ) from None
         fh.seek(0)
+        pid, host = _holder(fh.read())
+        if pid is not None and pid != os.getpid():
+            if host not in (None, socket.gethostname()):
+                state = "it did not release it"
+            else:
+                state = ("no longer running" if not _running(pid)
+                         else "a process of that number runs, but does not hold the lock")
+            log.warning("run folder %s: taking over the stale lock left by %s (%s: that run "
+                        "was killed or crashed)", folder, _describe_holder(pid, host), state)
+        fh.seek(0)
         fh.truncate()
-        fh.write(str(os.getpid()))
+        fh.write(f"{os.getpid()} {socket.gethostname()}\n")
         fh.flush()
-        yield
+        try:
+            yield
+        finally:
+            try:  # released cleanly: no pid left for the next run to find
+                fh.seek(0)
+                fh.truncate()
+                fh.flush()
+            except OSError:  # pragma: no cover - the next run then warns, nothing worse
+                pass
     finally:
         fh.close()  # closing releases the lock
 

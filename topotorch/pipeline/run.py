@@ -34,6 +34,7 @@ from topotorch.pipeline.outputs import (
     write_json,
     write_text,
 )
+from topotorch.pipeline.verdict import announce, read_metrics, verdict_line
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor, load_bundle
 from topotorch.provenance import environment
 from topotorch.topology._signature import partial_signatures
@@ -475,7 +476,7 @@ def _train_in(out: Path, cfg: DictConfig) -> float:
         status.fail(f"{type(err).__name__}: {err}")
         raise
     status.finish(optimized_metric=value, fit_s=round(fit_s, 2))
-    log.info("run folder: %s", out)
+    announce(verdict_line(read_metrics(out), out))
     return value
 
 
@@ -533,4 +534,5 @@ def _evaluate_in(out: Path, cfg: DictConfig) -> float:
         status.fail(f"{type(err).__name__}: {err}")
         raise
     status.finish(optimized_metric=value)
+    announce(verdict_line(read_metrics(out), out, where="written to"))
     return value
