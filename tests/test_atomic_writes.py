@@ -137,3 +137,34 @@ def test_a_stale_lock_of_another_host_is_named_with_its_host(tmp_path, caplog):
             pass
     assert (f"run folder {tmp_path}: taking over the stale lock left by pid 12345 on host "
             "some-other-host") in caplog.text
+
+
+def test_a_disk_full_before_the_run_starts_is_one_line_not_hydras_traceback(
+        tmp_path, capsys, monkeypatch):
+    # Hydra writes .hydra/config.yaml itself, before the command's own error handler runs
+    resource = pytest.importorskip("resource")
+    import hydra.core.utils as hydra_utils
+    from omegaconf import OmegaConf
+
+    from topotorch.cli._guard import guard_hydra_writes
+
+    monkeypatch.delenv("TOPOTORCH_DEBUG", raising=False)
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    guard_hydra_writes()
+    wrapped = hydra_utils._save_config
+    guard_hydra_writes()  # once is enough: not wrapped twice
+    assert hydra_utils._save_config is wrapped
+    cfg = OmegaConf.create({"note": "x" * 8000})
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (1024, hard))
+    try:
+        with pytest.raises(SystemExit) as info:
+            hydra_utils._save_config(cfg, "config.yaml", tmp_path / ".hydra")
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert err.startswith(f"error: could not write {tmp_path / '.hydra' / 'config.yaml'}: the "
+                          "file size limit (ulimit -f) was reached (")
+    assert err.rstrip().endswith("the run did not start: raise the limit and run again")

@@ -20,7 +20,8 @@ from typing import IO, Any
 
 from topotorch.errors import DiskFullError
 
-__all__ = ["TEMPORARY_GLOB", "atomic_write", "disk_full_message", "same_file"]
+__all__ = ["TEMPORARY_GLOB", "atomic_write", "disk_full_error", "disk_full_message",
+           "same_file"]
 
 TEMPORARY_GLOB = ".*.tmp"  # what an interrupted write can leave in a folder
 _FULL = {errno.ENOSPC, errno.EFBIG, getattr(errno, "EDQUOT", errno.ENOSPC)}
@@ -56,8 +57,9 @@ def _size(n: float) -> str:
     raise AssertionError  # pragma: no cover
 
 
-def disk_full_message(path: str | os.PathLike, err: OSError) -> str:
-    """``could not write <path>: <why> (<free> free in <folder>); ...`` on one line."""
+def disk_full_message(path: str | os.PathLike, err: OSError, kept: bool = True) -> str:
+    """``could not write <path>: <why> (<free> free in <folder>); ...`` on one line;
+    ``kept``: the write was atomic, so the previous file is as it was."""
     path = Path(path)
     try:
         free = f"{_size(shutil.disk_usage(path.parent).free)} free in {path.parent}"
@@ -69,8 +71,9 @@ def disk_full_message(path: str | os.PathLike, err: OSError) -> str:
         why, fix = "the disk quota is used up", "free some space"
     else:
         why, fix = "no space left on the device", "free some space"
-    return (f"could not write {path}: {why} ({free}); the previous {path.name}, if any, "
-            f"is kept unchanged: {fix} and run again")
+    previous = (f"the previous {path.name}, if any, is kept unchanged" if kept
+                else "the run did not start")
+    return f"could not write {path}: {why} ({free}); {previous}: {fix} and run again"
 
 
 @contextmanager
@@ -94,10 +97,18 @@ def atomic_write(path: str | os.PathLike, mode: str = "w",
         os.replace(tmp, path)
     except BaseException as err:
         tmp.unlink(missing_ok=True)
-        full = _disk_full_cause(err)
+        full = disk_full_error(err, path)
         if full is not None:
-            raise DiskFullError(disk_full_message(path, full)) from err
+            raise full from err
         raise
+
+
+def disk_full_error(err: BaseException, path: str | os.PathLike,
+                    kept: bool = True) -> DiskFullError | None:
+    """The one-line :class:`DiskFullError` for ``err`` while writing ``path``, or None when
+    ``err`` does not come from a full disk (or file size limit)."""
+    full = _disk_full_cause(err)
+    return None if full is None else DiskFullError(disk_full_message(path, full, kept))
 
 
 def same_file(output: str | os.PathLike, source: str | os.PathLike) -> str | None:

@@ -12,6 +12,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+from topotorch._atomic import disk_full_error
 from topotorch.errors import TopotorchError
 
 # what a user's input can cause: our own errors, and files that cannot be read or written
@@ -44,3 +45,29 @@ def guarded(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     finally:
         if main_thread:
             signal.signal(signal.SIGTERM, previous)
+
+
+def guard_hydra_writes() -> None:
+    """Hydra writes ``.hydra/*.yaml`` before the command runs, outside :func:`guarded`: a disk
+    that is full already then gives the same one line (naming the file and the free
+    space) and exit 2, not Hydra's traceback. Wraps Hydra's private ``_save_config`` once;
+    a Hydra without it is left alone."""
+    import hydra.core.utils as hydra_utils
+
+    save = getattr(hydra_utils, "_save_config", None)
+    if save is None or getattr(save, "_topotorch_guarded", False):
+        return
+
+    def _save_config(cfg, filename, output_dir):
+        try:
+            return save(cfg, filename, output_dir)
+        except OSError as err:
+            full = disk_full_error(err, os.path.join(str(output_dir), filename), kept=False)
+            if full is None or _debugging():
+                raise
+            # SystemExit passes Hydra's report of exceptions, as a SIGTERM does
+            print(f"error: {full}", file=sys.stderr)
+            raise SystemExit(2) from None
+
+    _save_config._topotorch_guarded = True
+    hydra_utils._save_config = _save_config

@@ -10,12 +10,13 @@ figure of the scene and the tracks (coloured by class) to the run folder.
 import hydra
 from omegaconf import DictConfig
 
-from topotorch.cli._guard import guarded
+from topotorch.cli._guard import guard_hydra_writes, guarded
 from topotorch.pipeline import register
 from topotorch.pipeline.describe import describe
 from topotorch.resources import config_dir
 
 register()
+guard_hydra_writes()
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="describe")
