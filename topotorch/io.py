@@ -5,8 +5,10 @@ wrote it, ``kind``) and a payload. Components are stored as data, never as pickl
 code: each topotorch component implements ``to_dict``/``from_dict`` and stores what
 those return; a plain scikit-learn estimator inside one (a ``GaussianMixture``) stores
 its class name and attribute dictionary, with numpy arrays as tensors. Only classes
-from ``topotorch`` and ``sklearn`` (or modules already imported by the caller) are
-restored.
+defined in ``topotorch`` and scikit-learn estimators, named by their exact module and
+class name (or a subclass of the expected topotorch base from a module the caller has
+already imported), are restored (:func:`resolve_class`); a file holding pickled code is
+refused, not loaded.
 
 - :func:`save_file` / :func:`load_file`: any payload under a ``kind``;
 - :func:`save_component` / :func:`load_component`: one component per file (what
@@ -22,6 +24,8 @@ import importlib
 import io
 import json
 import os
+import pickle
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,30 +47,68 @@ def _qualname(obj: Any) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"
 
 
-def resolve_class(module: str, qualname: str, where: str, base: type | None = None) -> type:
-    """The class ``module:qualname`` names in a file, imported only from trusted modules.
+# classes that moved: the (module, name) earlier files record -> the module defining it now
+_MOVED = {
+    ("topotorch.highlevel.autoregressive", "AutoregressiveSignatureModel"):
+        "topotorch.highlevel.autoregressive.estimator",
+    ("topotorch.lowlevel.mdn", "ClassConditionedMDN"): "topotorch.lowlevel.mdn.estimator",
+}
+_MODULE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+_CLASS_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
-    Trusted: ``topotorch`` and ``sklearn``. With ``base`` (the class the caller expects),
-    a subclass of it from a module the caller has already imported is trusted too (a
-    user's own component, defined before its file is loaded).
+
+def resolve_class(module: str, qualname: str, where: str, base: type | None = None) -> type:
+    """The class ``module:qualname`` names in a file: a class *defined* in that module.
+
+    The module is imported only when it is part of ``topotorch`` or ``sklearn``; the
+    class is looked up by name in the module's own namespace (a nested class only
+    through classes), and must have that ``__module__`` and ``__qualname__``: nothing a
+    module merely imported (``subprocess``, ``subprocess.Popen``) is reached. A
+    scikit-learn class must be an estimator. With ``base`` (the class the caller
+    expects) the class must subclass it; a subclass defined in a module the caller has
+    already imported (a user's own component, defined before its file is loaded) is
+    trusted too, and its module is not imported.
     """
     name = f"{module}:{qualname}"
-    trusted = isinstance(module, str) and (
-        module.startswith(_ALLOWED_MODULES) or (base is not None and module in sys.modules))
-    if not trusted:
+    if not (isinstance(module, str) and isinstance(qualname, str)
+            and _MODULE_NAME.fullmatch(module)
+            and all(_CLASS_NAME.fullmatch(part) for part in qualname.split("."))):
+        raise ModelFileError(f"{where}: refusing to restore class {name!r} (not a module "
+                             "and class name)")
+    module = _MOVED.get((module, qualname), module)
+    library = module.startswith(_ALLOWED_MODULES)
+    if library:
+        try:
+            namespace = importlib.import_module(module)
+        except ImportError:
+            raise ModelFileError(f"{where}: class {name!r} does not exist in this "
+                                 "version") from None
+    elif base is not None and module in sys.modules:
+        namespace = sys.modules[module]
+    else:
         raise ModelFileError(
             f"{where}: refusing to restore class {name!r} (not from topotorch or sklearn"
             + ("; import its module first to trust it)" if base is not None else ")")
         )
-    try:
-        obj = importlib.import_module(module)
-        for part in qualname.split("."):
-            obj = getattr(obj, part)
-    except (ImportError, AttributeError):
-        raise ModelFileError(f"{where}: class {name!r} does not exist in this version") from None
-    if not isinstance(obj, type) or (base is not None and not issubclass(obj, base)):
-        raise ModelFileError(f"{where}: {name!r} is not a "
-                             + (base.__name__ if base is not None else "class"))
+    obj: Any = namespace
+    for part in qualname.split("."):
+        obj = vars(obj).get(part)
+        if not isinstance(obj, type) or obj.__module__ != module:
+            if obj is None and library:
+                raise ModelFileError(f"{where}: class {name!r} does not exist in this "
+                                     "version")
+            raise ModelFileError(f"{where}: refusing to restore {name!r}: not a class "
+                                 f"defined in {module}")
+    if obj.__qualname__ != qualname:
+        raise ModelFileError(f"{where}: refusing to restore {name!r}: not a class "
+                             f"defined in {module}")
+    if module.startswith("sklearn."):
+        from sklearn.base import BaseEstimator
+
+        if not issubclass(obj, BaseEstimator):
+            raise ModelFileError(f"{where}: {name!r} is not a scikit-learn estimator")
+    if base is not None and not issubclass(obj, base):
+        raise ModelFileError(f"{where}: {name!r} is not a {base.__name__}")
     return obj
 
 
@@ -154,6 +196,25 @@ def save_file(path: str | os.PathLike, kind: str, payload: dict) -> None:
         torch.save(blob, fh)
 
 
+def _load_error(err: Exception, where: str) -> ModelFileError:
+    """The one-line error for a file ``torch.load(weights_only=True)`` refused. Torch's own
+    text is not relayed when it is about unpickling: it suggests ``weights_only=False``,
+    which would run the code a file holds."""
+    text = str(err)
+    if isinstance(err, pickle.UnpicklingError) or "weights_only" in text:
+        found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", text)
+        if found:
+            return ModelFileError(f"{where} holds pickled code ({found.group(1)}), not plain "
+                                  "data: it is not loaded (topotorch model files never "
+                                  "hold code)")
+        return ModelFileError(f"{where} is not a readable topotorch model file (another "
+                              "format, or pickled objects that are not plain data): it is "
+                              "not loaded")
+    first = text.splitlines()[0] if text else ""
+    return ModelFileError(f"{where} is not a readable topotorch model file (truncated or "
+                          f"another format): {type(err).__name__}: {first}")
+
+
 def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:
     """Read a file written by :func:`save_file`; clear errors for anything else."""
     path = Path(path)
@@ -162,10 +223,7 @@ def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for foreign or truncated files
-        raise ModelFileError(
-            f"{path} is not a readable topotorch model file (truncated or another format): "
-            f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
-        ) from None
+        raise _load_error(err, str(path)) from None
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise ModelFileError(f"{path} is not a topotorch model file (no '{FORMAT}' header)")
     return _decode_blob(blob, path, kind)
@@ -218,7 +276,7 @@ def load_component(path: str | os.PathLike, expected: type) -> Any:
         try:
             data = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
         except Exception as err:  # torch raises many types for a damaged archive
-            raise ModelFileError(f"{where}: unreadable torch file ({err})") from None
+            raise _load_error(err, where) from None
         if isinstance(data, dict) and data.get("format") == FORMAT:
             obj = _decode_blob(data, path, COMPONENT)
             obj = obj.get("component") if isinstance(obj, dict) else None

@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from topotorch import plots
 from topotorch.data.trajectories import DatasetSplits
-from topotorch.errors import ConfigError, TopotorchError
+from topotorch.errors import ConfigError, ModelFileError, TopotorchError
 from topotorch.evaluation.horizons import (
     HEADLINE_METRICS,
     PROTOCOLS,
@@ -34,6 +34,7 @@ from topotorch.pipeline.outputs import (
     write_json,
     write_text,
 )
+from topotorch.pipeline.schema import recorded_dataset
 from topotorch.pipeline.verdict import announce, read_metrics, verdict_line
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor, load_bundle
 from topotorch.provenance import environment
@@ -79,8 +80,12 @@ def build_data(node) -> DatasetSplits:
         if isinstance(err.__cause__, TopotorchError):
             raise err.__cause__ from None
         raise
+    return _splits(data, node.get("_target_"))
+
+
+def _splits(data, target) -> DatasetSplits:
     if not isinstance(data, DatasetSplits):
-        raise ConfigError(f"dataset target {node.get('_target_')} returned "
+        raise ConfigError(f"dataset target {getattr(target, '__name__', target)} returned "
                           f"{type(data).__name__}, expected DatasetSplits")
     return data
 
@@ -512,11 +517,17 @@ def _evaluate_in(out: Path, cfg: DictConfig) -> float:
     try:
         node = cfg.dataset
         if node is None:
-            trained = bundle.meta.get("config", {})
-            if "dataset" not in trained:
+            # the file's record is data: its factory is looked up in an allowlist and
+            # called with checked arguments, never instantiated by name
+            trained = bundle.meta.get("config", {}) if isinstance(bundle.meta, dict) else None
+            if not isinstance(trained, dict) or "dataset" not in trained:
                 raise ConfigError(f"{path} does not record its dataset: pass dataset=<name>")
-            node = OmegaConf.create(trained["dataset"])
-            _seed_everything(int(trained.get("seed", cfg.seed)))
+            factory, kwargs = recorded_dataset(trained["dataset"], str(path))
+            seed = trained.get("seed", cfg.seed)
+            if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+                raise ModelFileError(f"{path}: meta.config.seed must be an integer in "
+                                     f"[0, 2**32 - 1], got {seed!r}")
+            _seed_everything(seed)
         else:
             _seed_everything(cfg.seed)
             if "n_steps" in node and int(node.n_steps) != int(model.n_steps_):
@@ -524,7 +535,7 @@ def _evaluate_in(out: Path, cfg: DictConfig) -> float:
                 log.info("dataset.n_steps=%s differs from the model's T=%d: using T=%d",
                          node.n_steps, model.n_steps_, model.n_steps_)
                 node = OmegaConf.merge(node, {"n_steps": int(model.n_steps_)})
-        data = build_data(node)
+        data = build_data(node) if node is not None else _splits(factory(**kwargs), factory)
         write_provenance(out, data)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
         value = _evaluate_and_report(out, (model, bundle.baselines), data, cfg, progress,

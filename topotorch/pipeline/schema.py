@@ -475,6 +475,86 @@ def schema_for(target_path: str, name: str) -> type:
     return dataclasses.make_dataclass(name, fields)
 
 
+# ---------------------------------------------------------------- recorded datasets
+
+# the dataset factories a model file's recorded config may name, by the exact
+# ``_target_`` the packaged dataset configs give them: "module.callable" -> "module:callable"
+DATASET_TARGETS = {path.replace(":", "."): path for path in COMPONENTS["dataset"].values()}
+
+
+def _plain_values(value: Any, key: str) -> None:
+    """Refuse what a recorded dataset node may not hold: a nested ``_target_`` (no
+    nested target is allowlisted: no packaged dataset config has one), another Hydra
+    key, an interpolation, or anything but plain YAML data."""
+    from topotorch.errors import ModelFileError
+
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise ModelFileError(f"{key}: key {k!r} is not a string")
+            if k.startswith("_") and k.endswith("_"):
+                raise ModelFileError(f"{key}.{k}: a nested {k} is not rebuilt from a model "
+                                     "file")
+            _plain_values(v, f"{key}.{k}")
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _plain_values(v, f"{key}[{i}]")
+    elif isinstance(value, str):
+        if "${" in value:
+            raise ModelFileError(f"{key}: {value!r} is an interpolation; a model file "
+                                 "records resolved values only")
+    elif not (value is None or isinstance(value, (bool, int, float))):
+        raise ModelFileError(f"{key}: a {type(value).__name__} is not plain config data")
+
+
+def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
+    """The dataset factory and its keyword arguments that a model file's recorded config
+    (``meta.config.dataset``) names, checked as data: nothing read from the file is
+    imported or instantiated by name.
+
+    The ``_target_`` must be one of :data:`DATASET_TARGETS`, exactly; the other keys
+    must be parameters of that factory, with values its schema (:func:`schema_for`)
+    accepts. Anything else is a one-line ModelFileError naming ``where`` and the key.
+    """
+    from omegaconf.errors import OmegaConfBaseException
+
+    from topotorch.errors import ModelFileError
+
+    key = "meta.config.dataset"
+    if not isinstance(node, dict):
+        raise ModelFileError(f"{where}: {key} must be a mapping, got "
+                             f"{type(node).__name__}")
+    target = node.get("_target_")
+    if not isinstance(target, str) or target not in DATASET_TARGETS:
+        raise ModelFileError(
+            f"{where}: {key}._target_ {target!r} is not one of topotorch's dataset "
+            f"factories ({', '.join(DATASET_TARGETS)}); pass dataset=<name> to choose one")
+    path = DATASET_TARGETS[target]
+    factory = _resolve(path)
+    params = {p.name for p in inspect.signature(factory).parameters.values()
+              if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+    kwargs = {k: v for k, v in node.items() if k != "_target_"}
+    for k, v in kwargs.items():
+        if k not in params:
+            raise ModelFileError(f"{where}: {key}.{k} is not a parameter of {target}")
+        _plain_values(v, f"{where}: {key}.{k}")
+    try:
+        checked = OmegaConf.merge(OmegaConf.structured(schema_for(path, "recorded_dataset")),
+                                  OmegaConf.create(kwargs, flags={"allow_objects": False}))
+        missing = sorted(OmegaConf.missing_keys(checked))
+        if missing:
+            raise ModelFileError(f"{where}: {key}.{missing[0]} is not recorded (required "
+                                 f"by {target})")
+        values = OmegaConf.to_container(checked, resolve=False)
+    except OmegaConfBaseException as err:
+        bad = getattr(err, "full_key", None) or "?"
+        text = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ModelFileError(f"{where}: {key}.{bad}: {text}") from None
+    values.pop("_target_", None)
+    return factory, values
+
+
+
 @dataclasses.dataclass
 class TrainerConfig:
     """The Lightning Trainer of the neural models: Trainer keywords (null: the model's),

@@ -43,7 +43,6 @@ Writes, atomically, into the sweep folder:
 from __future__ import annotations
 
 import functools
-import importlib
 import inspect
 import json
 import logging
@@ -209,24 +208,49 @@ def _read_config(path: Path) -> dict | None:
     return out if isinstance(out, dict) else None
 
 
+def _component_targets() -> dict[str, str]:
+    """The ``_target_`` of every component a packaged config can select, exactly as the
+    schemas write it, -> its "module:class" (:data:`topotorch.pipeline.schema.COMPONENTS`)."""
+    from topotorch.pipeline.schema import COMPONENTS
+
+    return {path.replace(":", "."): path for group in ("highlevel", "lowlevel", "baseline")
+            for path in COMPONENTS[group].values()}
+
+
 @functools.cache
-def _defaults(target: str) -> tuple[tuple[str, object], ...]:
-    """The keyword defaults of a config node's ``_target_`` class (none if it cannot be
-    imported): a setting a node leaves out is the class's default."""
+def _library_defaults(path: str) -> tuple[tuple[str, object], ...]:
+    """The keyword defaults of one of topotorch's own components ("module:class")."""
+    from topotorch.pipeline.schema import _resolve
+
     try:
-        module, name = target.rsplit(".", 1)
-        params = inspect.signature(getattr(importlib.import_module(module), name)).parameters
-    except Exception:  # noqa: BLE001 - without them, the written settings alone
+        params = inspect.signature(_resolve(path)).parameters
+    except (ImportError, AttributeError):  # an optional component that is not installed
         return ()
     kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
     return tuple((k, p.default) for k, p in params.items()
                  if p.kind in kinds and p.default is not inspect.Parameter.empty)
 
 
-def _effective(node: dict) -> dict:
+def _defaults(target: str, where: str) -> tuple[tuple[str, object], ...]:
+    """The keyword defaults of a config node's ``_target_`` (none for a node without one):
+    a setting a node leaves out is the class's default. A sweep folder is data: only
+    topotorch's own components, matched exactly, are looked up; any other target is a
+    DataError naming ``where`` (nothing the folder names is imported)."""
+    if not target:
+        return ()
+    known = _component_targets()
+    if target not in known:
+        raise DataError(f"{where}: {target!r} is not one of topotorch's components "
+                        f"({', '.join(sorted(known))}); aggregation imports nothing a sweep "
+                        "folder names")
+    return _library_defaults(known[target])
+
+
+def _effective(node: dict, where: str = "config") -> dict:
     """A config node as its target gets it: the class's defaults, then the node's keys."""
     written = {k: v for k, v in node.items() if k == "_target_" or not str(k).startswith("_")}
-    return {**dict(_defaults(str(node.get("_target_", "")))), **written}
+    return {**dict(_defaults(str(node.get("_target_") or ""), f"{where}._target_")),
+            **written}
 
 
 def _flatten(d, prefix: str = "") -> dict:
@@ -239,7 +263,8 @@ def _flatten(d, prefix: str = "") -> dict:
     return out
 
 
-def baseline_settings(config: dict | None, metrics: dict) -> dict[str, dict]:
+def baseline_settings(config: dict | None, metrics: dict,
+                      where: str = ".hydra/config.yaml") -> dict[str, dict]:
     """Per baseline of a run, the flat settings that decide it (its seed aside).
 
     The baseline's node under ``baseline`` in ``config`` (the run's
@@ -252,20 +277,22 @@ def baseline_settings(config: dict | None, metrics: dict) -> dict[str, dict]:
     if names is None:
         names = [k for k in metrics["methods"] if k != "ours"]
     node = (config or {}).get("baseline") or {}
-    nodes = {"naive": node} if "_target_" in node else {
+    single = "_target_" in node  # one baseline node (configs written before the list)
+    nodes = {"naive": node} if single else {
         str(k): v for k, v in node.items() if isinstance(v, dict)}
     low = (config or {}).get("lowlevel") or {}
     recorded = metrics.get("n_components") or {}
     out = {}
     for name in names:
         own = nodes.get(name) or {}
+        key = "baseline" if single else f"baseline.{name}"
         target = str(own.get("_target_", ""))
         if target.endswith("NaiveGMM") and str(low.get("_target_", "")).endswith("ClassGMM"):
-            copied = _effective(low)
-            settings = {**_effective({"_target_": target}),
+            copied = _effective(low, f"{where}: lowlevel")
+            settings = {**_effective({"_target_": target}, f"{where}: {key}"),
                         **{k: copied[k] for k in _NAIVE_COPIES if k in copied}}
         else:
-            settings = _effective(own)
+            settings = _effective(own, f"{where}: {key}")
         settings = {k: v for k, v in _flatten(settings).items()
                     if k.rsplit(".", 1)[-1] not in _SEED_SETTINGS}
         if recorded.get(name) is not None:
@@ -296,7 +323,7 @@ def load_runs(sweep_dir: str | Path) -> list[Run]:
         runs.append(Run(str(run.relative_to(sweep_dir)), "", _seed(overrides), metrics,
                         [o for o in overrides if _is_grouping(o)],
                         baseline_settings(_read_config(run / ".hydra" / "config.yaml"),
-                                          metrics)))
+                                          metrics, str(run / ".hydra" / "config.yaml"))))
     runs = _one_split(runs, sweep_dir)
     labels, _ = combination_labels([r.overrides for r in runs])
     for r, label in zip(runs, labels, strict=True):
