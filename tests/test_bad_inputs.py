@@ -688,6 +688,30 @@ def _case_model_pickle(tmp):
 
 
 def _case_model_renamed(tmp):
+def _case_model_dataset_code(tmp):
+    from tests.test_security import numpy_load_node
+    from topotorch.pipeline import evaluate
+
+    _, model, baseline = toy()
+    model.save(tmp / "model.pt", baselines={"naive": baseline},
+               meta={"config": {"dataset": numpy_load_node(tmp / "marker"), "seed": 0}})
+    return evaluate(compose_evaluate([f"model_path={tmp / 'model.pt'}",
+                                      "evaluation.progress=false"]), output_dir=tmp / "eval")
+
+
+def _case_model_popen(tmp):
+    from tests.test_security import popen_model_file
+
+    return load_model(popen_model_file(tmp, tmp / "marker"))
+
+
+def _case_sweep_shipped_module(tmp):
+    from tests.test_security import sweep_folder
+    from topotorch.pipeline.sweep import aggregate
+
+    return aggregate(sweep_folder(tmp, tmp / "marker", "shipped_case"), figure=False)
+
+
     path = tmp / "model.pt"
     path.write_bytes(write_scene(tmp).read_bytes())
     return load_model(path)
@@ -1013,8 +1037,19 @@ CASES: list[Case] = [
          "ModelFileError: no topotorch header", _case_model_other_format, M,
          r"model\.pt is not a topotorch model file"),
     Case("model_pickled_code", "a torch file holding a pickled class",
-         "ModelFileError (never unpickles code)", _case_model_pickle, M,
-         r"model\.pt is not a readable topotorch model file"),
+         "ModelFileError: the file holds code and is not loaded (never unpickled)",
+         _case_model_pickle, M, r"model\.pt holds pickled code \(.*\), not plain data: it "
+         r"is not loaded"),
+    Case("model_dataset_code", "evaluate.py model_path=<a file whose meta.config.dataset."
+         "_target_ is numpy.load of a pickle>",
+         "ModelFileError naming the key: only topotorch's dataset factories are rebuilt, "
+         "with checked arguments; nothing is instantiated", _case_model_dataset_code, M,
+         r"model\.pt: meta\.config\.dataset\._target_ 'numpy\.load' is not one of "
+         r"topotorch's dataset factories"),
+    Case("model_popen_class", "a model file naming class topotorch.provenance:subprocess.Popen",
+         "ModelFileError: only classes defined in topotorch or scikit-learn estimators",
+         _case_model_popen, M, r"refusing to restore 'topotorch\.provenance:subprocess\.Popen'"
+         r": not a class defined in topotorch\.provenance"),
     Case("model_renamed_yaml", "a scene YAML renamed to model.pt",
          "ModelFileError naming the file", _case_model_renamed, M,
          r"model\.pt is not a readable topotorch model file"),
