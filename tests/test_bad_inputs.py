@@ -1056,6 +1056,11 @@ CASES: list[Case] = [
     Case("model_bad_payload", "a model file missing its low-level part",
          "ModelFileError naming the missing part", _case_model_bad_payload, M,
          r"model\.pt: missing 'lowlevel'"),
+    # sweep folders
+    Case("sweep_shipped_module", "aggregate a sweep whose .hydra/config.yaml names a _target_ "
+         "in a module the folder ships", "DataError naming the file and key; nothing imported",
+         _case_sweep_shipped_module, D, r"config\.yaml: baseline\.naive\._target_: "
+         r"'shipped_case\.Expert' is not one of topotorch's components"),
     # configuration
     Case("config_wrong_key", "override highlevel.epsilonn=0.1",
          "Hydra composition error naming the key", _compose("highlevel.epsilonn=0.1"),
