@@ -160,7 +160,9 @@ def main() -> None:
     X, labels, Y = synthetic(args.classes, args.per_class, args.test, args.steps, args.seed)
     words = [(int(c) + 1,) for c in labels]
     t0 = time.perf_counter()
-    model = ClassGMM(n_components=3, random_state=args.seed).fit(X, words)
+    # the paper's structure (fixed counts, full covariances, no basis): what is timed
+    model = ClassGMM(n_components=3, allocation="fixed", covariance="full", basis="none",
+                     random_state=args.seed).fit(X, words)
     fit_s = time.perf_counter() - t0
     horizons = np.arange(1, args.steps + 1)
 

@@ -28,7 +28,9 @@ def main() -> None:
     train, test = data.train, data.test
     n_steps = train.n_steps
     horizons = [int(f * n_steps) for f in (0.25, 0.5, 0.75)]
-    model = ClassGMM(random_state=args.seed).fit(train.trajectories, train.words)
+    # the paper's structure (fixed counts, full covariances, no basis)
+    model = ClassGMM(allocation="fixed", covariance="full", basis="none",
+                     random_state=args.seed).fit(train.trajectories, train.words)
     naive = NaiveGMM.matching(model).fit(train.trajectories)
     keep = [i for i, w in enumerate(test.words) if w in model.classes_]
     Y = test.trajectories[keep]

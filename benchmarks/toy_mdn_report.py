@@ -77,7 +77,8 @@ def main() -> None:
     n_steps = train.n_steps
     fit_s, models = {}, {}
     for name, model in (("mdn", ClassConditionedMDN(random_state=args.seed)),
-                        ("gmm", ClassGMM(random_state=args.seed))):
+                        ("gmm", ClassGMM(allocation="fixed", covariance="full", basis="none",
+                                         random_state=args.seed))):  # the paper's structure
         t0 = time.perf_counter()
         models[name] = model.fit(train.trajectories, train.words, X_val=val.trajectories,
                                  words_val=val.words)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from tests.experts import paper
 from topotorch.data.toy import make_toy_dataset
 from topotorch.errors import ConfigError
 from topotorch.highlevel.vomp import VOMP
@@ -61,7 +62,7 @@ def test_class_gmm_paper_weighting_keeps_p_h_given_p(toy):
     Y = toy.test.trajectories[:5]
     probs = np.tile([0.5, 0.3, 0.2], (5, 1))
     for mode in ("joint", "paper"):
-        model = ClassGMM(n_components=2, class_weighting=mode).fit(toy.train.trajectories,
+        model = ClassGMM(**paper(n_components=2, class_weighting=mode)).fit(toy.train.trajectories,
                                                                     toy.train.words)
         mix = model.posterior(Y, 12, probs, model.classes_)
         cls = np.exp(mix.class_log_probs())
@@ -91,7 +92,7 @@ def test_future_log_likelihood_is_the_conditional_density():
 
 
 def test_tau_is_chosen_on_the_validation_split(toy):
-    low = ClassGMM(n_components=2, class_weighting="tempered", tau="auto")
+    low = ClassGMM(**paper(n_components=2, class_weighting="tempered", tau="auto"))
     model = TopologyInformedPredictor(VOMP(), low).fit(toy.train, toy.val)
     assert low.tau_source_ == "validation" and set(low.tau_scores_) == set(TAU_GRID)
     assert low.tau_scores_[low.tau_] == max(low.tau_scores_.values())
@@ -99,7 +100,7 @@ def test_tau_is_chosen_on_the_validation_split(toy):
     again = low.future_log_likelihood(toy.val.trajectories, [5, 10, 15], None, None)
     assert np.isfinite(again).all()
     # without validation: tau = 1, the joint rule, and said so
-    other = ClassGMM(n_components=2, class_weighting="tempered", tau="auto")
+    other = ClassGMM(**paper(n_components=2, class_weighting="tempered", tau="auto"))
     TopologyInformedPredictor(VOMP(), other).fit(toy.train)
     assert (other.tau_, other.tau_source_) == (1.0, "default")
     assert model.lowlevel is low
@@ -107,7 +108,7 @@ def test_tau_is_chosen_on_the_validation_split(toy):
 
 def test_online_follows_the_weighting(toy):
     model = TopologyInformedPredictor(
-        VOMP(), ClassGMM(n_components=2, class_weighting="tempered", tau=0.1)
+        VOMP(), ClassGMM(**paper(n_components=2, class_weighting="tempered", tau=0.1))
     ).fit(toy.train)
     online = OnlinePredictor(model)
     Y = toy.test.trajectories[0]

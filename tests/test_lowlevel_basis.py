@@ -25,6 +25,9 @@ from topotorch.lowlevel.basis import (
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 from topotorch.pipeline import train
 
+# Fixed counts and full covariances where a test is about the basis (the defaults choose
+# both on validation, and the basis too)
+PINNED = {"allocation": "fixed", "covariance": "full"}
 
 @pytest.fixture(scope="module")
 def toy():
@@ -123,7 +126,8 @@ def test_tracks_in_the_span_are_modelled_without_residual():
     W = np.concatenate([rng.normal(size=(30, 12)), 5 + rng.normal(size=(30, 12))])
     X = reconstruct(W, phi)
     words = [(1,)] * 30 + [(2,)] * 30
-    model = ClassGMM(basis="bspline", n_basis=6, n_components=1, obs_noise=0.01).fit(X, words)
+    model = ClassGMM(**PINNED, basis="bspline", n_basis=6, n_components=1,
+                     obs_noise=0.01).fit(X, words)
     for w in model.classes_:
         assert model.residual_variance_[w].max() < 1e-18
     # every component mean is a curve of the basis, and the covariance has the basis' rank
@@ -139,7 +143,7 @@ def test_observed_steps_approach_the_observations_as_the_noise_vanishes(toy, bas
     Y, t = toy.test.trajectories[:6], 20
     errors = []
     for noise in (1e-4, 1e-6, 1e-8):
-        model = ClassGMM(basis=basis, n_basis=10, obs_noise=noise).fit(X, w)
+        model = ClassGMM(**PINNED, basis=basis, n_basis=10, obs_noise=noise).fit(X, w)
         mix = model.posterior(Y, t)
         top = mix.means[np.arange(len(Y)), mix.top_component()]
         errors.append(np.abs(top[:, :t] - Y[:, :t]).max())
@@ -173,7 +177,7 @@ def test_conditioning_in_2t_space_equals_conditioning_the_weights(toy, basis):
     X, words = toy.train.trajectories, toy.train.words
     noise, n_basis = 0.05, 8
     # the per-class EM fits as they are (no pooling), so the weight Gaussians are gmms_'s
-    model = ClassGMM(basis=basis, n_basis=n_basis, n_components=2, obs_noise=noise,
+    model = ClassGMM(**PINNED, basis=basis, n_basis=n_basis, n_components=2, obs_noise=noise,
                      pooling="none", min_class_size=5).fit(X, words)
     phi = basis_matrix(basis, X.shape[1], n_basis)
     np.testing.assert_allclose(model.basis_matrix_, phi)
@@ -221,8 +225,8 @@ def test_a_one_track_class_with_a_basis_gets_its_reconstruction_and_the_pooled_c
     lone = next(i for i, w in enumerate(words) if words.count(w) >= 5)
     words[lone] = (9, 9)  # a class of one track
     with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
-        model = ClassGMM(basis="bspline", n_basis=8, min_class_size=1, pooling=pooling,
-                         obs_noise=0.01).fit(X, words)
+        model = ClassGMM(**PINNED, basis="bspline", n_basis=8, min_class_size=1,
+                         pooling=pooling, obs_noise=0.01).fit(X, words)
     assert "1 classes of one track" in caplog.text
     ci = model.classes_.index((9, 9))
     (k,) = np.flatnonzero(model.component_class_ == ci)
@@ -256,7 +260,7 @@ def test_pooling_and_auto_choices_work_in_weight_space(toy):
 
 def test_naive_matching_copies_the_basis_and_is_fitted_in_weight_space(toy):
     X, w = toy.train.trajectories, toy.train.words
-    ours = ClassGMM(basis="dct", n_basis=7).fit(X, w)
+    ours = ClassGMM(**PINNED, basis="dct", n_basis=7).fit(X, w)
     naive = NaiveGMM.matching(ours)
     assert (naive.basis, naive.n_basis) == ("dct", 7)
     naive.fit(X)
@@ -266,12 +270,12 @@ def test_naive_matching_copies_the_basis_and_is_fitted_in_weight_space(toy):
     np.testing.assert_allclose(naive.residual_variance_, (resid**2).reshape(len(X), -1).mean(0),
                                rtol=1e-9, atol=1e-15)
     assert np.isfinite(naive.score_samples(toy.test.trajectories)).all()
-    assert NaiveGMM.matching(ClassGMM().fit(X, w)).basis == "none"
+    assert NaiveGMM.matching(ClassGMM(**PINNED, basis="none").fit(X, w)).basis == "none"
 
 
 def test_basis_models_round_trip_through_a_model_file(toy, tmp_path):
     X, w = toy.train.trajectories, toy.train.words
-    ours = ClassGMM(basis="bspline", n_basis=9).fit(X, w)
+    ours = ClassGMM(**PINNED, basis="bspline", n_basis=9).fit(X, w)
     naive = NaiveGMM.matching(ours).fit(X)
     save_file(tmp_path / "m.pt", "test", {"ours": ours, "naive": naive})
     back = load_file(tmp_path / "m.pt", kind="test")

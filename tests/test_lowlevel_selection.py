@@ -19,6 +19,10 @@ from topotorch.lowlevel.selection import (
 )
 from topotorch.pipeline import train
 
+# Counts and covariance structure pinned (fixed, full) where a test is about the basis or
+# the naive GMM's structure: the defaults choose them on validation as well.
+PINNED = {ClassGMM: {"allocation": "fixed", "covariance": "full"},
+          NaiveGMM: {"covariance": "full"}}
 
 @pytest.fixture(scope="module")
 def toy():
@@ -64,7 +68,7 @@ def test_choose_setting_keeps_the_best_and_breaks_ties_to_the_first():
 def test_auto_basis_keeps_the_validation_best_and_equals_that_fit(toy, cls):
     X, w = toy.train.trajectories, toy.train.words
     Xv, wv = toy.val.trajectories, toy.val.words
-    model = cls(basis="auto", n_basis="auto").fit(X, w, X_val=Xv, words_val=wv)
+    model = cls(**PINNED[cls], basis="auto", n_basis="auto").fit(X, w, X_val=Xv, words_val=wv)
     labels = ["none", *(f"bspline-{n}" for n in N_BASIS_GRID)]
     assert list(model.basis_scores_) == labels and model.basis_source_ == "validation"
     best = max(labels, key=lambda k: model.basis_scores_[k])
@@ -73,7 +77,7 @@ def test_auto_basis_keeps_the_validation_best_and_equals_that_fit(toy, cls):
     assert (model.basis, model.n_basis) == ("auto", "auto")
     fixed = {"basis": "none"} if best == "none" else {"basis": "bspline",
                                                        "n_basis": int(best.split("-")[1])}
-    direct = cls(**fixed).fit(X, w, X_val=Xv, words_val=wv)
+    direct = cls(**PINNED[cls], **fixed).fit(X, w, X_val=Xv, words_val=wv)
     np.testing.assert_array_equal(model.means_, direct.means_)
     np.testing.assert_array_equal(model.covariances_, direct.covariances_)
     # the score it was chosen by is the validation log-likelihood of the kept model
@@ -90,24 +94,25 @@ def test_auto_basis_keeps_the_validation_best_and_equals_that_fit(toy, cls):
 def test_auto_basis_without_validation_uses_the_first_candidate(toy, caplog):
     X, w = toy.train.trajectories, toy.train.words
     with caplog.at_level("INFO"):
-        model = ClassGMM(basis="auto", n_basis="auto").fit(X, w)
+        model = ClassGMM(**PINNED[ClassGMM], basis="auto", n_basis="auto").fit(X, w)
     assert (model.basis_, model.n_basis_, model.basis_source_) == ("none", None, "default")
     assert "no validation tracks to choose the trajectory basis on" in caplog.text
-    fixed = ClassGMM(basis="bspline", n_basis=6).fit(X, w)
+    fixed = ClassGMM(**PINNED[ClassGMM], basis="bspline", n_basis=6).fit(X, w)
     assert (fixed.basis_, fixed.n_basis_, fixed.basis_source_) == ("bspline", 6, "given")
 
 
 def test_naive_auto_covariance_is_its_own_validation_choice(toy):
     X = toy.train.trajectories
     Xv = toy.val.trajectories
-    naive = NaiveGMM(n_components=4, covariance="auto").fit(X, X_val=Xv)
+    naive = NaiveGMM(n_components=4, covariance="auto", basis="none").fit(X, X_val=Xv)
     assert naive.auto_source_ == "validation"
     assert set(naive.auto_scores_) == {"full", "diag", "tied", "shrunk", "lowrank"}
     assert naive.covariance_ == max(naive.auto_scores_, key=naive.auto_scores_.get)
-    direct = NaiveGMM(n_components=4, covariance=naive.covariance_).fit(X, X_val=Xv)
+    direct = NaiveGMM(n_components=4, covariance=naive.covariance_, basis="none").fit(
+        X, X_val=Xv)
     np.testing.assert_array_equal(naive.covariances_, direct.covariances_)
     # without validation: a seeded holdout of the training tracks
-    held = NaiveGMM(n_components=4, covariance="auto").fit(X)
+    held = NaiveGMM(n_components=4, covariance="auto", basis="none").fit(X)
     assert held.auto_source_ == "holdout" and held.covariance_ in held.auto_scores_
     with pytest.raises(ConfigError, match="auto_candidates must be non-empty"):
         NaiveGMM(covariance="auto", auto_candidates=("full", "bogus")).fit(X)
@@ -115,7 +120,7 @@ def test_naive_auto_covariance_is_its_own_validation_choice(toy):
 
 def test_matching_passes_the_auto_settings_on(toy):
     X, w = toy.train.trajectories, toy.train.words
-    ours = ClassGMM(covariance="auto", basis="auto", n_basis="auto").fit(
+    ours = ClassGMM(allocation="fixed", covariance="auto", basis="auto", n_basis="auto").fit(
         X, w, X_val=toy.val.trajectories, words_val=toy.val.words)
     naive = NaiveGMM.matching(ours)
     assert (naive.covariance, naive.basis, naive.n_basis) == ("auto", "auto", "auto")
@@ -136,8 +141,8 @@ def test_bad_auto_basis_settings_are_config_errors(toy, params, key):
 
 def test_auto_models_round_trip_through_a_model_file(toy, tmp_path):
     X, w = toy.train.trajectories, toy.train.words
-    ours = ClassGMM(basis="auto", n_basis="auto").fit(X, w, X_val=toy.val.trajectories,
-                                                      words_val=toy.val.words)
+    ours = ClassGMM(**PINNED[ClassGMM], basis="auto", n_basis="auto").fit(
+        X, w, X_val=toy.val.trajectories, words_val=toy.val.words)
     save_file(tmp_path / "m.pt", "test", {"ours": ours})
     back = load_file(tmp_path / "m.pt", kind="test")["ours"]
     assert (back.basis_, back.n_basis_, back.basis_scores_) == (

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 import topotorch
+from tests.experts import paper, paper_naive
 from topotorch.data import make_toy_dataset
 from topotorch.errors import ModelFileError
 from topotorch.highlevel import VOMP, HighLevelPredictor, NGram
@@ -31,7 +32,8 @@ def toy():
     return make_toy_dataset(150, seed=4, n_steps=20)
 
 
-@pytest.mark.parametrize("make", [lambda: ClassGMM(n_components=2), lambda: NaiveGMM(),
+@pytest.mark.parametrize("make", [lambda: ClassGMM(**paper(n_components=2)),
+                                  lambda: NaiveGMM(**paper_naive()),
                                   ConstantVelocity])
 def test_every_expert_round_trips_through_to_dict(make, toy, tmp_path):
     expert = make().fit(toy.train.trajectories, toy.train.words)
@@ -50,7 +52,7 @@ def test_every_expert_round_trips_through_to_dict(make, toy, tmp_path):
 def test_files_of_the_attribute_dict_format_still_load(toy, tmp_path):
     """Before every expert had to_dict, a ClassGMM was stored as its class name and
     attributes: such a file must still load."""
-    expert = ClassGMM(n_components=2).fit(toy.train.trajectories, toy.train.words)
+    expert = ClassGMM(**paper(n_components=2)).fit(toy.train.trajectories, toy.train.words)
     old = {"__estimator__": "topotorch.lowlevel.gmm:ClassGMM",
            "state": encode(dict(vars(expert)))}
     blob = {"format": FORMAT, "format_version": 1, "topotorch_version": "0.1.0",
@@ -89,8 +91,8 @@ def test_only_trusted_modules_are_imported():
 
 
 def test_a_model_file_is_a_bundle(toy, tmp_path):
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(n_components=2)).fit(toy.train)
-    naive = NaivePredictor(NaiveGMM()).fit(toy.train)
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(toy.train)
+    naive = NaivePredictor(NaiveGMM(**paper_naive())).fit(toy.train)
     model.save(tmp_path / "m.pt", baselines={"naive": naive}, meta={"note": "x"},
                time_base="fixed_rate", dt=0.4)
     bundle = topotorch.load(tmp_path / "m.pt")

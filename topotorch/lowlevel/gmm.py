@@ -196,6 +196,13 @@ def _coarse_space(n_steps: int, time_stride, basis: str, n_basis) -> _CoarseSpac
 class ClassGMM(_ConditionedGaussianMixture):
     """One Gaussian mixture per homotopy class over the flattened (2T,) trajectory.
 
+    The defaults are the library's recipe, those of ``lowlevel=gmm``
+    (``topotorch/conf/lowlevel/gmm.yaml``): counts, covariance structures,
+    basis and pooling strength chosen on the validation tracks given to
+    :meth:`fit` (each falls back as described below without them). The
+    paper's low level is ``allocation="fixed", covariance="full",
+    basis="none", pooling="none"`` (``lowlevel=gmm_paper``, ``recipe=paper``).
+
     Args:
         n_components: components per class (``fixed``), or the default
             per-class count from which the total budget is derived.
@@ -203,20 +210,25 @@ class ClassGMM(_ConditionedGaussianMixture):
             ``proportional`` (``total_components`` shared in proportion to
             class sizes, at least 1 each), ``bic`` (per class by BIC on the
             training tracks, greedily under the total budget) or
-            ``validation`` (the same greedy search, each class's count chosen
-            by the log-likelihood of its validation tracks, ``X_val``; classes
-            without validation tracks fall back to BIC, recorded in
-            ``allocation_source_``).
+            ``validation`` (the default: the same greedy search, each class's
+            count chosen by the log-likelihood of its validation tracks,
+            ``X_val``; classes without validation tracks fall back to BIC,
+            recorded in ``allocation_source_``).
         total_components: the budget of ``proportional``, ``bic`` and ``validation``;
             default n_components * number of classes.
         covariance: one of ``full``, ``diag``, ``tied``, ``spherical``,
-            ``shrunk``, ``lowrank`` or ``auto`` (per class, by the mean
-            log-likelihood of the class's validation tracks given to ``fit``;
-            without them, of a seeded holdout of its training tracks).
+            ``shrunk``, ``lowrank`` or ``auto`` (the default: per class, one of
+            ``auto_candidates`` by the mean log-likelihood of the class's
+            validation tracks given to ``fit``; without them, of a seeded
+            holdout of its training tracks).
         time_stride: fit on every ``time_stride``-th step (plus the last) and
             expand to all T steps by linear interpolation, adding the
             interpolation residual's per-coordinate second moment to the diagonal.
-        basis: ``"none"`` (default: the mixture is over the 2T coordinates,
+            Needs ``basis="none"``.
+        basis: ``"auto"`` (the default: the best of ``basis_candidates``, each
+            with the sizes of ``n_basis``, by the mean log-likelihood of the
+            validation tracks; without them the first candidate, ``"none"``),
+            ``"none"`` (the mixture is over the 2T coordinates,
             or the ``time_stride`` steps), ``"bspline"`` or ``"dct"`` (a
             ProMP-style trajectory basis, :mod:`topotorch.lowlevel.basis`):
             each track is projected per axis onto ``n_basis`` functions of
@@ -232,14 +244,15 @@ class ClassGMM(_ConditionedGaussianMixture):
             space (validation tracks scored with their projected noise).
             Cannot be combined with ``time_stride > 1``.
         n_basis: basis functions per axis (``bspline``: >= 4, ``dct``: >= 2;
-            at most T); ignored with ``basis="none"``.
+            at most T), or ``"auto"`` (the default: 6, 10 or 16, below T,
+            chosen with the basis); ignored with ``basis="none"``.
         reg_covar: added to the diagonal of every covariance.
         obs_noise: sigma^2 (m^2) of the observation noise, in the likelihood
             and in the conditioning alike.
         min_class_size: smaller classes are skipped with a warning (default
             1: every class is modelled, a class of one track gets that track
             as its mean and the pooled covariance, without EM).
-        pooling: ``"shrink"`` (default), which pools strength across classes
+        pooling: ``"shrink"`` (the default), which pools strength across classes
             with a strength chosen on validation (kappa = 0, no shrinkage of
             components with two tracks' worth of weight or more, is on the
             grid, and is what large classes choose): each
@@ -265,6 +278,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         n_factors: rank of ``lowrank``.
         max_components: per-class cap of ``bic`` and ``validation`` (default
             2 * n_components).
+        basis_candidates: the bases ``basis="auto"`` chooses from (``"none"``
+            among them: no basis).
         class_weighting: how P(h | p) and the observed points combine into the
             class weights (:mod:`topotorch.lowlevel.weighting`): ``joint``
             (P(h | p) P(Y | h), the default), ``paper`` (P(h | p) alone, the
@@ -278,12 +293,12 @@ class ClassGMM(_ConditionedGaussianMixture):
     def __init__(
         self,
         n_components: int = 3,
-        allocation: str = "fixed",
+        allocation: str = "validation",
         total_components: int | None = None,
-        covariance: str = "full",
+        covariance: str = "auto",
         time_stride: int = 1,
-        basis: str = "none",
-        n_basis: int | str = 10,
+        basis: str = "auto",
+        n_basis: int | str = "auto",
         reg_covar: float = 1e-6,
         obs_noise: float = 0.1,
         min_class_size: int = 1,
@@ -759,15 +774,21 @@ class NaiveGMM(_ConditionedGaussianMixture):
     ``time_stride``, ``basis`` and ``n_basis`` as in :class:`ClassGMM` (the
     residual off the basis reconstruction of all tracks on the diagonal);
     :meth:`matching` copies them, so the baseline is fitted in the same space.
+
+    The defaults are those of ``baseline=naive_gmm``
+    (``topotorch/conf/baseline/naive_gmm.yaml``): ``covariance``, ``basis`` and
+    ``n_basis`` ``"auto"``, chosen by the baseline's own likelihood of the
+    validation tracks given to :meth:`fit` (without them: the structure on a
+    seeded holdout of the training tracks, and no basis).
     """
 
     def __init__(
         self,
         n_components: int = 3,
-        covariance: str = "full",
+        covariance: str = "auto",
         time_stride: int = 1,
-        basis: str = "none",
-        n_basis: int | str = 10,
+        basis: str = "auto",
+        n_basis: int | str = "auto",
         reg_covar: float = 1e-6,
         obs_noise: float = 0.1,
         max_iter: int = 100,

@@ -1,0 +1,186 @@
+"""One set of defaults: every config option that builds a topotorch component gives each
+key the value the component's own signature defaults to, so that ``ClassGMM()`` in Python
+is ``lowlevel=gmm`` on the command line (and likewise for every estimator and dataset).
+
+Each option of a component group (``topotorch/conf/<group>/<option>.yaml``) is composed
+with Hydra inside ``train.yaml``, so interpolations (``${seed}``, ``${obs_noise}``) are
+resolved against the primary config; every ``_target_`` node written out in any other
+YAML under ``topotorch/conf/`` (Hydra callbacks) is read as written. The exceptions are
+listed below, each with its reason; an option that pins another recipe on purpose says
+which keys it pins, and each of them must really differ.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from topotorch.data.atc import default_atc_scene_path
+from topotorch.data.building import scene_path
+from topotorch.data.gc import default_gc_scene_path
+from topotorch.pipeline import register
+from topotorch.pipeline.schema import COMPONENTS
+from topotorch.resources import config_dir
+
+CONF = config_dir()
+
+# Keys the pipeline fills in on every run: the component's default has nothing to match.
+PIPELINE_SET = {
+    "trainer": "the run's Lightning Trainer settings (the primary config's trainer node, "
+               "conf/trainer/); the estimator's None means a Trainer of its own settings",
+}
+
+# A default of None that stands for the config's value: (target, key) -> (what the
+# factory uses for None, why). The config's value must lead to the same thing.
+SAME_AS_NONE = {
+    ("topotorch.data.gc.make_gc_dataset", "scene"):
+        (default_gc_scene_path, "None is the packaged gc scene, which the config names"),
+    ("topotorch.data.atc.make_atc_dataset", "scene"):
+        (default_atc_scene_path, "None is the packaged atc scene, which the config names"),
+}
+
+# Options that pin another recipe than the group's default on purpose (an override, not a
+# default): "group/option" -> (the keys pinned to other values, why).
+VARIANTS = {
+    "lowlevel/gmm_paper": ({"allocation", "covariance", "basis", "pooling"},
+                           "the paper's low level, pinned whatever the library's defaults are"),
+}
+
+# How each component group is selected on the command line, and where its node lands.
+SLOTS = {"dataset": ("dataset", "dataset"), "highlevel": ("highlevel", "highlevel"),
+         "lowlevel": ("lowlevel", "lowlevel"), "baseline": ("baseline@baseline.naive",
+                                                             "baseline.naive")}
+
+
+def _options() -> list[str]:
+    found = sorted(f"{group}/{p.stem}" for group in COMPONENTS
+                   for p in (CONF / group).glob("*.yaml"))
+    return found
+
+
+def _target(path: str):
+    module, _, name = path.rpartition(".")
+    return getattr(importlib.import_module(module), name)
+
+
+def _parameters(target) -> dict[str, inspect.Parameter]:
+    fn = target.__init__ if inspect.isclass(target) else target
+    return {p.name: p for p in inspect.signature(fn).parameters.values()
+            if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+
+
+def _same(value, default) -> bool:
+    if isinstance(default, tuple):
+        default = list(default)
+    if isinstance(value, bool) or isinstance(default, bool):
+        return type(value) is type(default) and value == default
+    return value == default
+
+
+def mismatches(where: str, node: dict, target_path: str, pinned: set[str] = frozenset()
+               ) -> list[str]:
+    """One line per key of ``node`` that is not its target's signature default (or that
+    the target has no parameter for), and per pinned key that is the default after all."""
+    target = _target(target_path)
+    params = _parameters(target)
+    bad = []
+    for key, value in node.items():
+        if key == "_target_" or key in PIPELINE_SET:
+            continue
+        if key not in params:
+            bad.append(f"{where}: {key}: {target_path} has no parameter of that name")
+            continue
+        default = params[key].default
+        if default is inspect.Parameter.empty:
+            continue  # required: the config gives the user's value or ??? (nothing to match)
+        if (target_path, key) in SAME_AS_NONE and default is None:
+            used, _ = SAME_AS_NONE[(target_path, key)]
+            if scene_path(value).resolve() != Path(used()).resolve():
+                bad.append(f"{where}: {key}: {value!r} is not what {target_path} uses for None")
+            continue
+        if key in pinned:
+            if _same(value, default):
+                bad.append(f"{where}: {key} is listed as pinned but equals the default "
+                           f"{default!r}")
+            continue
+        if not _same(value, default):
+            bad.append(f"{where}: {key}: config {value!r}, {target_path} default {default!r}")
+    for key, param in params.items():
+        if param.default is inspect.Parameter.empty and key not in node:
+            bad.append(f"{where}: {key}: required by {target_path}, missing from the config")
+    for key in pinned - set(node):
+        bad.append(f"{where}: {key} is listed as pinned but not set")
+    return bad
+
+
+@pytest.fixture(scope="module")
+def composed():
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="defaults"):
+        yield lambda *overrides: compose("train", overrides=list(overrides))
+
+
+def test_every_component_option_is_checked():
+    options = _options()
+    for group, names in COMPONENTS.items():
+        for name in names:
+            assert f"{group}/{name}" in options, f"no {group}/{name}.yaml under {CONF}"
+    assert set(VARIANTS) <= set(options), set(VARIANTS) - set(options)
+
+
+@pytest.mark.parametrize("option", _options())
+def test_option_keys_are_the_signature_defaults(composed, option):
+    group, name = option.split("/")
+    choice, where = SLOTS[group]
+    cfg = composed(f"{choice}={name}")
+    node = OmegaConf.to_container(OmegaConf.select(cfg, where), resolve=True,
+                                  throw_on_missing=False)
+    target = str(node.get("_target_", ""))
+    assert target.startswith("topotorch."), f"{option}: _target_ {target!r}"
+    pinned = VARIANTS.get(option, (set(), ""))[0]
+    bad = mismatches(option, node, target, pinned)
+    assert not bad, "\n".join(bad)
+
+
+def _target_nodes(data, where: str):
+    if isinstance(data, dict):
+        if str(data.get("_target_", "")).startswith("topotorch."):
+            yield where, data
+        for key, value in data.items():
+            yield from _target_nodes(value, f"{where}.{key}")
+    elif isinstance(data, list):
+        for i, value in enumerate(data):
+            yield from _target_nodes(value, f"{where}[{i}]")
+
+
+def test_written_target_nodes_are_the_signature_defaults():
+    """Nodes that name a topotorch class in the YAML itself (the sweep callbacks)."""
+    nodes = [found for path in sorted(CONF.rglob("*.yaml"))
+             for found in _target_nodes(yaml.safe_load(path.read_text()) or {},
+                                        str(path.relative_to(CONF)))]
+    assert nodes, "no _target_ node found: the scan reads nothing"
+    bad = []
+    for where, node in nodes:
+        interpolated = [k for k, v in node.items() if isinstance(v, str) and "${" in v
+                        and k not in PIPELINE_SET]
+        bad += [f"{where}: {k}: an interpolation, not a default" for k in interpolated]
+        bad += mismatches(where, {k: v for k, v in node.items() if k not in interpolated},
+                          node["_target_"])
+    assert not bad, "\n".join(bad)
+
+
+def test_a_changed_default_is_caught():
+    """The comparison itself: a config value off the default, an unknown key and a pinned
+    key that is the default after all are each reported."""
+    node = {"_target_": "topotorch.lowlevel.gmm.ClassGMM", "allocation": "fixed",
+            "n_components": 3, "bogus": 1, "pooling": "shrink"}
+    bad = mismatches("x", node, node["_target_"], {"pooling"})
+    assert len(bad) == 3, bad
+    assert any("allocation" in b for b in bad) and any("bogus" in b for b in bad)
+    assert any("pooling" in b for b in bad)
