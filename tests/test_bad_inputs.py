@@ -688,7 +688,6 @@ def _case_model_pickle(tmp):
     return load_model(path)
 
 
-def _case_model_renamed(tmp):
 def _case_model_dataset_code(tmp):
     from tests.test_security import numpy_load_node
     from topotorch.pipeline import evaluate
@@ -713,6 +712,7 @@ def _case_sweep_shipped_module(tmp):
     return aggregate(sweep_folder(tmp, tmp / "marker", "shipped_case"), figure=False)
 
 
+def _case_model_renamed(tmp):
     path = tmp / "model.pt"
     path.write_bytes(write_scene(tmp).read_bytes())
     return load_model(path)
