@@ -803,6 +803,97 @@ def _gpu_pending() -> str:
     return "this machine has a GPU" if torch.cuda.is_available() else ""
 
 
+# --- issue 21: settings checked before any work, silent wrong results, messages ---------
+
+
+def _both_paths(path: Path, **kwargs):
+    """The tracks of ``path`` read vectorised and line by line (they must agree)."""
+    from topotorch.data.csv import read_csv_tracks
+
+    return [read_csv_tracks(path, fast=fast, **kwargs) for fast in (True, False)]
+
+
+def _case_csv_bom(tmp):
+    path = tmp / "tracks.csv"
+    lines = [",".join(str(v) for v in r) for r in good_rows()]
+    path.write_bytes(b"\xef\xbb\xbf" + ("\n".join(lines) + "\n").encode())
+    return _both_paths(path)
+
+
+def _all_rows_read(reads, n_tracks: int = 10, n: int = 20) -> bool:
+    return all(len(tracks) == n_tracks and all(len(t.times) == n for t in tracks)
+               and tracks[0].times[0] == 0.0 for tracks in reads)
+
+
+def _case_csv_id_line_separator(tmp):
+    rows = good_rows() + [(0.5 * i, "a\u2028b", 1.0 + 0.5 * i, 5.0) for i in range(20)]
+    return _both_paths(write_csv(tmp / "tracks.csv", rows))
+
+
+def _ids_kept(reads) -> bool:
+    return all(sum(t.id == "a\u2028b" for t in tracks) == 1 and len(tracks) == 11
+               for tracks in reads)
+
+
+def _case_gc_limit(limit):
+    def run(tmp):
+        from topotorch.data.gc import make_gc_dataset
+
+        return make_gc_dataset(gc_root(tmp, gc_files()), write_scene(tmp), n_steps=20,
+                               n_train=None, n_test=2, limit=limit)
+
+    return run
+
+
+def _case_model_folder(tmp):
+    (tmp / "run").mkdir()
+    toy_model_file(tmp / "run")  # a run folder, given where its model file belongs
+    return load_model(tmp / "run")
+
+
+def _case_model_non_finite(tmp):
+    path = toy_model_file(tmp)
+    blob = torch.load(path, weights_only=True)
+    means = blob["payload"]["__dict__"]["lowlevel"]["data"]["__dict__"]["state"]["__dict__"]
+    means["means_"]["__ndarray__"][0, 3] = float("nan")
+    torch.save(blob, path)
+    return load_model(path)
+
+
+def _before_any_fit(*overrides):
+    """A tiny toy training run that must stop before anything is fitted (a fit fails it)."""
+    def run(tmp):
+        from unittest import mock
+
+        from topotorch.predictor import TopologyInformedPredictor
+
+        def no_fit(*args, **kwargs):
+            raise AssertionError("a model was fitted before the settings were checked")
+
+        with mock.patch.object(TopologyInformedPredictor, "fit", no_fit):
+            return _train_with(*overrides)(tmp)
+
+    return run
+
+
+def _case_run_dir_file(tmp):
+    import os
+    from unittest import mock
+
+    from hydra import compose, initialize_config_dir
+
+    from topotorch.pipeline import register
+    from topotorch.pipeline.callbacks import OutputFolderCheck
+
+    (tmp / "results.txt").write_text("not a folder\n")
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="bad"):
+        cfg = compose("train", overrides=[f"hydra.run.dir={tmp / 'results.txt'}"],
+                      return_hydra_config=True)
+    with mock.patch.dict(os.environ, {"TOPOTORCH_DEBUG": "1"}):  # the error, not its exit
+        return OutputFolderCheck().on_run_start(cfg)
+
+
 D, S, M = _data_error, _scene_error, _model_error
 # the Grand Central reader still raises ValueError/FileNotFoundError (being edited elsewhere)
 
@@ -868,6 +959,28 @@ CASES: list[Case] = [
     Case("csv_duplicate_ids", "two files with the same stem (same track ids)",
          "DataError naming the id and both sources", _case_csv_duplicate_ids, D,
          r"track id 'tracks/1' occurs more than once.*day1.*day2"),
+    Case("csv_bom_no_header", "CSV starting with a UTF-8 byte-order mark, no header",
+         "every row read (the mark is not a header), vectorised and line by line",
+         _case_csv_bom, check=_all_rows_read),
+    Case("csv_time_overflow", "an agent at time -1e308 s, then 1e308 s",
+         "DataError naming file:line and the agent (not NaN points after resampling)",
+         _case_csv(["0.0,99,1.0,5.0", "-1e308,99,2.0,5.0", "1e308,99,3.0,5.0"]), D,
+         r"tracks\.csv:204: agent '99' runs from time -1e\+308 \(line 203\) to 1e\+308, "
+         r"a time span too large to compute"),
+    Case("csv_id_line_separator", "an agent id containing U+2028 (line separator)",
+         "kept as text: lines end only at LF, CRLF or CR (not a wrong field count)",
+         _case_csv_id_line_separator, check=_ids_kept),
+    Case("csv_single_track", "a CSV recording of one track",
+         "DataError: too few tracks to split (how many, how many needed)",
+         lambda tmp: csv_dataset(tmp, walk(1), n_test=None), D,
+         r"random split: 1 trajectory passed the filters, too few to split: train and test "
+         r"need at least 2"),
+    Case("csv_scale_zero", "override dataset.scale=0", "ConfigError naming the key",
+         lambda tmp: csv_dataset(tmp, good_rows(), scale=0), _cfg_error,
+         r"dataset\.scale \(metres per unit of x and y\) must be a finite number > 0, got 0"),
+    Case("csv_scale_negative", "override dataset.scale=-1", "ConfigError naming the key",
+         lambda tmp: csv_dataset(tmp, good_rows(), scale=-1), _cfg_error,
+         r"dataset\.scale .* must be a finite number > 0, got -1"),
     # trajectory files: Grand Central annotations
     Case("gc_missing_root", "GC root without an Annotation folder",
          "DataError naming the folder", _case_gc_missing, D, r"no_such_root.*Annotation"),
@@ -908,6 +1021,15 @@ CASES: list[Case] = [
     Case("gc_frames_repeated", "GC frames 0, 10, 10",
          "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 0\n3 4 10\n5 6 10\n"), D,
          r"000077\.txt:3: frame 10 does not increase"),
+    Case("gc_frame_overflow", "GC frames -1e308, then 1e308",
+         "DataError naming file:line", lambda tmp: read_gc(tmp, "1 2 -1e308\n3 4 1e308\n"), D,
+         r"000077\.txt:2: frames run from -1e\+308 to 1e\+308, a span too large"),
+    Case("gc_limit_negative", "dataset=gc dataset.limit=-5",
+         "ConfigError naming the key (not all files but the last 5)", _case_gc_limit(-5),
+         _cfg_error, r"dataset\.limit .* must be null \(all\) or an integer >= 1, got -5"),
+    Case("gc_limit_zero", "dataset=gc dataset.limit=0",
+         "ConfigError naming the key (not \"no .txt annotation files\")", _case_gc_limit(0),
+         _cfg_error, r"dataset\.limit .* must be null \(all\) or an integer >= 1, got 0"),
     # scene files
     Case("scene_missing_file", "scene path that does not exist",
          "SceneError naming the path", _case_scene_missing, S, r"nope\.yaml.*scene"),
@@ -930,6 +1052,19 @@ CASES: list[Case] = [
          _load_scene(obstacles=[{"polygon": BOX},
                                 {"polygon": [[11, 11], [14, 11], [14, 14], [11, 14]]}]), S,
          r"obstacles 1 and 2 overlap \(.*scene\.yaml\)"),
+    Case("scene_touching_obstacles", "two obstacles sharing an edge",
+         "accepted: touching (no common area) is no overlap, logged",
+         _load_scene(obstacles=[{"polygon": BOX},
+                                {"polygon": [[12, 8], [14, 8], [14, 12], [12, 12]]}]),
+         match=r"obstacles 1 and 2 touch .*scene\.yaml.*: no path passes between them",
+         check=lambda scene: scene.n_obstacles == 2),
+    Case("scene_duplicate_names", "two obstacles named 'pillar'",
+         "SceneError naming the name and the file",
+         _load_scene(obstacles=[{"name": "pillar", "polygon": BOX},
+                                {"name": "pillar",
+                                 "polygon": [[2, 2], [4, 2], [4, 4], [2, 4]]}]), S,
+         r"obstacles 1 and 2 are both named 'pillar' \(.*scene\.yaml\): obstacle names must "
+         r"be unique"),
     Case("scene_reference_outside", "reference point outside its obstacle",
          "SceneError naming the obstacle and file",
          _load_scene(obstacles=[{"polygon": BOX, "reference_point": [2, 2]}]), S,
@@ -1057,6 +1192,15 @@ CASES: list[Case] = [
     Case("model_bad_payload", "a model file missing its low-level part",
          "ModelFileError naming the missing part", _case_model_bad_payload, M,
          r"model\.pt: missing 'lowlevel'"),
+    Case("model_path_folder", "model path that is a folder",
+         "ModelFileError: a folder, and what to give instead", _case_model_folder, M,
+         r"model path .*run is a folder, not a model file: give the model file "
+         r".*run.model\.pt \(evaluate\.py takes a run folder as run_dir=.*run\)"),
+    Case("model_non_finite", "a model file whose low-level means hold a NaN",
+         "ModelFileError at load: corrupt, naming the file and the parameter",
+         _case_model_non_finite, M,
+         r"model\.pt: the model is corrupt: parameter lowlevel\.means_ holds non-finite "
+         r"values"),
     # sweep folders
     Case("sweep_shipped_module", "aggregate a sweep whose .hydra/config.yaml names a _target_ "
          "in a module the folder ships", "DataError naming the file and key; nothing imported",
@@ -1124,6 +1268,30 @@ CASES: list[Case] = [
          "ConfigError naming the key (not a 50/50 split)",
          lambda tmp: csv_dataset(tmp, good_rows(), n_test=None, test_fraction=-0.5), _cfg_error,
          r"dataset.test_fraction must be in \(0, 1\), got -0.5"),
+    Case("config_step_fraction_zero", "override evaluation.step_fraction=0",
+         "ConfigError naming the key, before any fit",
+         _before_any_fit("evaluation.step_fraction=0"), _cfg_error,
+         r"evaluation\.step_fraction .* must be in \(0, 1\], got 0"),
+    Case("config_step_fraction_two", "override evaluation.step_fraction=2",
+         "ConfigError naming the key, before any fit",
+         _before_any_fit("evaluation.step_fraction=2"), _cfg_error,
+         r"evaluation\.step_fraction .* must be in \(0, 1\], got 2"),
+    Case("config_t_obs_zero", "override evaluation.t_obs=[0]",
+         "ConfigError naming the key, before any fit", _before_any_fit("evaluation.t_obs=[0]"),
+         _cfg_error, r"evaluation\.t_obs must be null or a non-empty list of observed point "
+         r"counts >= 1, got \[0\]"),
+    Case("config_t_obs_beyond_t", "override evaluation.t_obs=[1000] (T=50)",
+         "ConfigError naming the range, once T is known and before any fit",
+         _before_any_fit("evaluation.t_obs=[1000]"), _cfg_error,
+         r"evaluation\.t_obs must lie in \[1, T=50\], got \[1000\]"),
+    Case("config_n_resamples", "override evaluation.n_resamples=0",
+         "ConfigError naming the key, before any fit (not a raw ValueError)",
+         _before_any_fit("evaluation.n_resamples=0"), _cfg_error,
+         r"evaluation\.n_resamples must be an integer >= 1, got 0"),
+    Case("run_dir_is_file", "train.py hydra.run.dir=<an existing file>",
+         "one line naming the path (error: ..., exit 2), before Hydra's FileExistsError",
+         _case_run_dir_file, _cfg_error,
+         r"hydra\.run\.dir=.*results\.txt is a file, not a folder"),
 ]
 
 
@@ -1155,6 +1323,33 @@ def test_table_covers_every_case_once():
     assert len(set(names)) == len(names)
     assert all(c.input and c.outcome and (c.error or c.match or c.check) for c in CASES)
     assert table().count("\n") == len(CASES) + 2
+
+
+@pytest.mark.parametrize("command", ["train", "evaluate", "describe"])
+def test_run_dir_that_is_a_file_is_one_line(command, tmp_path, capsys, monkeypatch):
+    """Every command's config checks its output folder before Hydra creates it: one line
+    on stderr and exit status 2, as the commands' own errors (not a FileExistsError)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.utils import instantiate
+
+    from topotorch.pipeline import register
+
+    monkeypatch.delenv("TOPOTORCH_DEBUG", raising=False)
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    (tmp_path / "out").write_text("a file\n")
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="bad"):
+        cfg = compose(command, overrides=[f"hydra.run.dir={tmp_path / 'out' / 'run'}"],
+                      return_hydra_config=True)
+    checks = [instantiate(node) for node in cfg.hydra.callbacks.values()
+              if node._target_.endswith("OutputFolderCheck")]
+    assert len(checks) == 1
+    with pytest.raises(SystemExit) as info:
+        checks[0].on_run_start(cfg)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: hydra.run.dir="), err
+    assert f"{tmp_path / 'out'} is a file" in err
 
 
 def _cell(text: str) -> str:

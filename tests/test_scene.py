@@ -107,3 +107,45 @@ def test_a_concave_obstacle_gets_a_reference_point_inside_it():
     # well inside: at least 0.4 m from the outline of arms 2 m wide
     assert geo.distance_to_polyline(o.reference_point[None], poly)[0] >= 0.4
     np.testing.assert_array_equal(Obstacle(u_shape).reference_point, o.reference_point)
+
+
+U_SHAPE = [[0, 0], [6, 0], [6, 5], [4, 5], [4, 1], [2, 1], [2, 5], [0, 5]]
+
+
+@pytest.mark.parametrize(
+    "a, b, overlap",
+    [
+        (square(5, 5, 1), square(7, 5, 1), False),  # a shared edge
+        (square(5, 5, 1), square(7, 5.5, 1), False),  # part of an edge
+        (square(5, 5, 1), square(7, 7, 1), False),  # a common corner
+        (square(5, 5, 1), square(7.5, 5, 1), False),  # apart
+        (square(5, 5, 1), square(6.5, 5, 1), True),  # half a metre deep
+        (square(5, 5, 1), square(5, 5, 0.5), True),  # one inside the other
+        (square(5, 5, 1), square(5, 5, 1), True),  # the same square
+        (square(5, 5, 1), square(5, 5, 1)[::-1], True),  # the same, turned the other way
+        (square(5, 5, 1), np.array([[5, 6], [5.5, 7], [4.5, 7]]), False),  # a vertex on an edge
+        (square(5, 5, 1), np.array([[5, 5.5], [5.5, 7], [4.5, 7]]), True),  # a spike into it
+        (U_SHAPE, [[2, 1], [4, 1], [4, 5], [2, 5]], False),  # filling the U's notch exactly
+        (U_SHAPE, [[1.5, 1], [4, 1], [4, 5], [1.5, 5]], True),  # into the U's arm
+    ],
+)
+def test_obstacles_overlap_only_with_a_common_area(a, b, overlap):
+    from topotorch.topology import geometry as geo
+
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    assert geo.polygons_overlap(a, b) is overlap
+    assert geo.polygons_overlap(b, a) is overlap
+
+
+def test_touching_obstacles_are_accepted_and_logged(caplog):
+    caplog.set_level("INFO")
+    scene = Scene(boundary=BOX, obstacles=[Obstacle(square(5, 5, 1)), Obstacle(square(7, 5, 1))])
+    assert scene.n_obstacles == 2
+    assert "obstacles 1 and 2 touch" in caplog.text
+
+
+def test_obstacle_names_are_unique():
+    with pytest.raises(SceneError, match=r"obstacles 1 and 3 are both named 'a'"):
+        Scene(boundary=BOX, obstacles=[Obstacle(square(2, 2), name="a"),
+                                       Obstacle(square(5, 5), name="b"),
+                                       Obstacle(square(8, 8), name="a")])

@@ -218,6 +218,13 @@ def _load_error(err: Exception, where: str) -> ModelFileError:
 def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:
     """Read a file written by :func:`save_file`; clear errors for anything else."""
     path = Path(path)
+    if path.is_dir():
+        inside = path / "model.pt"
+        raise ModelFileError(
+            f"model path {path} is a folder, not a model file: give the model file {inside} "
+            f"(evaluate.py takes a run folder as run_dir={path})" if inside.is_file() else
+            f"model path {path} is a folder, not a model file, and holds no model.pt: give a "
+            "model file (a training run's <run folder>/model.pt)")
     if not path.is_file():
         raise ModelFileError(f"model file {path} does not exist")
     try:
@@ -240,6 +247,10 @@ def _decode_blob(blob: dict, path: Path, kind: str | None) -> Any:
         raise ModelFileError(f"{path} holds a {blob.get('kind')!r}, expected a {kind!r}")
     if "payload" not in blob:
         raise ModelFileError(f"{path}: no payload")
+    bad = _non_finite(blob["payload"])
+    if bad is not None:
+        raise ModelFileError(f"{path}: the model is corrupt: parameter {bad} holds non-finite "
+                             "values (NaN or inf); retrain it or restore the file")
     try:
         return decode(blob["payload"], str(path))
     except ModelFileError:
@@ -248,6 +259,44 @@ def _decode_blob(blob: dict, path: Path, kind: str | None) -> Any:
         raise ModelFileError(
             f"{path}: damaged model data ({type(err).__name__}: {err})"
         ) from None
+
+
+def _non_finite(value: Any, name: str = "") -> str | None:
+    """The dotted name of the first stored float array (or learned float, ``..._``) of an
+    encoded payload holding NaN or +-inf, or None. -inf is a zero probability where the
+    name says ``log``; scores and bounds recorded beside the parameters are not checked."""
+    if isinstance(value, torch.Tensor):
+        if not value.is_floating_point() or bool(torch.isfinite(value).all()):
+            return None
+        zero_probability = value == -float("inf")
+        if "log" in name.rsplit(".", 1)[-1] and bool((torch.isfinite(value)
+                                                       | zero_probability).all()):
+            return None
+        return name or "payload"
+    if isinstance(value, float):
+        leaf = name.rsplit(".", 1)[-1]
+        skip = leaf.startswith("_") or not leaf.endswith("_") or any(
+            w in leaf for w in ("score", "bound", "loss", "nll"))
+        return None if skip or np.isfinite(value) else name
+    if isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            if (bad := _non_finite(v, f"{name}[{i}]")) is not None:
+                return bad
+        return None
+    if not isinstance(value, dict):
+        return None
+    if "__items__" in value:  # a mapping with keys that are not str (words)
+        for k, v in value["__items__"]:
+            if (bad := _non_finite(v, f"{name}[{k!r}]")) is not None:
+                return bad
+        return None
+    for key, v in value.items():
+        wrapper = key.startswith("__") or key in ("data", "state", "params")
+        if any(w in str(key) for w in ("score", "bound", "provenance")):
+            continue
+        if (bad := _non_finite(v, name if wrapper else f"{name}.{key}".lstrip("."))) is not None:
+            return bad
+    return None
 
 
 # ----------------------------------------------------------------------------- components

@@ -26,5 +26,8 @@ hydra:
       ${hydra.help.footer}
   job:
     chdir: false
+  callbacks:
+    output_folder:  # a hydra.run.dir that is a file: one line, before Hydra's FileExistsError
+      _target_: topotorch.pipeline.callbacks.OutputFolderCheck
   run:
     dir: outputs/describe/${hydra:runtime.choices.dataset}/${now:%Y-%m-%d_%H-%M-%S}

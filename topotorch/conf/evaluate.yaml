@@ -39,5 +39,8 @@ hydra:
       ${hydra.help.footer}
   job:
     chdir: false
+  callbacks:
+    output_folder:  # a hydra.run.dir that is a file: one line, before Hydra's FileExistsError
+      _target_: topotorch.pipeline.callbacks.OutputFolderCheck
   run:
     dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}

@@ -56,5 +56,7 @@ hydra:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   callbacks:
+    output_folder:  # a hydra.run.dir that is a file: one line, before Hydra's FileExistsError
+      _target_: topotorch.pipeline.callbacks.OutputFolderCheck
     sweep_summary:
       _target_: topotorch.pipeline.callbacks.SweepSummary

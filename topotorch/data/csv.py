@@ -22,7 +22,7 @@ from topotorch.data.building import build_dataset, load_scene
 from topotorch.data.filters import default_steps, filter_settings
 from topotorch.data.splits import check_validation_settings
 from topotorch.data.trajectories import DatasetSplits, Track
-from topotorch.errors import DataError
+from topotorch.errors import ConfigError, DataError
 from topotorch.topology.scene import Scene
 
 __all__ = ["make_csv_dataset", "read_csv_tracks"]
@@ -31,11 +31,25 @@ log = logging.getLogger(__name__)
 
 Column = int | str
 
+# lines end at \n, \r\n or \r only: str.splitlines would also split at U+2028, U+0085,
+# form feeds and more, which may be part of an id
+_LINE_END = re.compile(r"\r\n|\r|\n")
+# fields of a whitespace-separated file: ASCII blanks (as numpy's parser), not U+2028
+_BLANKS = re.compile(r"[ \t\f\v]+")
+
+
+def _lines(text: str) -> list[str]:
+    """The lines of ``text``, split at \n, \r\n and \r alone (no final empty line)."""
+    lines = _LINE_END.split(text)
+    if lines and lines[-1] == "":
+        lines.pop()
+    return lines
+
 
 def _sniff(sample: str) -> str | None:
     """The delimiter of ``sample``: the first of , ; tab | that the first line contains
     and most lines share the count of, or None for runs of whitespace."""
-    lines = [ln for ln in sample.splitlines() if ln.strip()][:20]
+    lines = [ln for ln in _lines(sample) if ln.strip()][:20]
     for d in (",", ";", "\t", "|"):
         n = lines[0].count(d)
         if n > 0 and sum(ln.count(d) == n for ln in lines) * 2 >= len(lines):
@@ -45,8 +59,17 @@ def _sniff(sample: str) -> str | None:
 
 def _split(line: str, delimiter: str | None) -> list[str]:
     if delimiter is None:
-        return line.split()
+        return [f for f in _BLANKS.split(line) if f]
     return [f.strip() for f in next(_csv.reader([line], delimiter=delimiter))]
+
+
+def check_scale(scale, key: str = "scale") -> None:
+    """ConfigError naming ``key`` unless ``scale`` (metres per unit of x and y) is a finite
+    number > 0: zero or a negative scale would collapse or mirror the recording."""
+    ok = isinstance(scale, (int, float, np.integer, np.floating)) and not isinstance(scale, bool)
+    if not ok or not (np.isfinite(scale) and scale > 0):
+        raise ConfigError(f"{key} (metres per unit of x and y) must be a finite number > 0, "
+                          f"got {scale!r}")
 
 
 def _is_number(text: str) -> bool:
@@ -81,14 +104,16 @@ def read_csv_tracks(
     first line has a non-numeric time, x or y). An agent's rows must have distinct times.
     Tracks come sorted by first time; ids are ``id_prefix + agent``.
     """
+    check_scale(scale)
     path = Path(path)
     try:
-        text = path.read_text()
+        # utf-8-sig: a byte-order mark is not part of the first field (nor a header)
+        text = path.read_text(encoding="utf-8-sig")
     except OSError as err:
         raise DataError(f"{path}: cannot read ({err.strerror})") from None
     except UnicodeDecodeError as err:
         raise DataError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
-    lines = text.splitlines()
+    lines = _lines(text)
     first = next((i for i, ln in enumerate(lines) if ln.strip()), None)
     if first is None:
         raise DataError(f"{path}: empty file (expected time, agent, x, y rows)")
@@ -277,6 +302,8 @@ def _group(times, points, agents, rows, path, id_prefix) -> list[Track]:
             f"(the other on line {rows[a]})"
         )
     bounds = np.flatnonzero(np.diff(inv_s)) + 1
+    _check_time_spans(t_s, order, np.r_[0, bounds], np.r_[bounds, len(order)] - 1, times,
+                      rows, inv, labels, path)
     # rows of one agent not already in time order are sorted: say so, it may hide a mix-up
     by_agent = np.argsort(inv, kind="stable")  # each agent's rows in file order
     inv_f, t_f = inv[by_agent], times[by_agent]
@@ -299,6 +326,21 @@ def _group(times, points, agents, rows, path, id_prefix) -> list[Track]:
     tracks.sort(key=lambda t: (t.times[0], t.id))
     log.info("read %d tracks (%d rows) from %s", len(tracks), len(times), path)
     return tracks
+
+
+def _check_time_spans(t_s, order, firsts, lasts, times, rows, inv, labels, path) -> None:
+    """DataError naming the file, line and agent of the first track whose time span
+    overflows (from -1e308 s to 1e308 s: finite times, an infinite difference), which
+    resampling would turn into NaN points."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        spans = t_s[lasts] - t_s[firsts]
+    bad = np.flatnonzero(~np.isfinite(spans))
+    if len(bad):
+        a, b = order[firsts[bad[0]]], order[lasts[bad[0]]]
+        raise DataError(
+            f"{path}:{rows[b]}: agent {labels[inv[b]]!r} runs from time {times[a]:g} (line "
+            f"{rows[a]}) to {times[b]:g}, a time span too large to compute (not finite)"
+        )
 
 
 def make_csv_dataset(
@@ -347,6 +389,7 @@ def make_csv_dataset(
     training part after the split, so the test split does not depend on it; ``test_seed``
     fixes the test set whatever ``seed`` and ``n_train`` are (a learning curve)."""
     check_validation_settings(val_fraction, n_val)
+    check_scale(scale, "dataset.scale")
     paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
     scene_obj = load_scene(scene)
     tracks: list[Track] = []

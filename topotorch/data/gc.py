@@ -89,7 +89,14 @@ def _parse_annotation(raw: bytes, source: str) -> np.ndarray:
             f"{tokens[bad[0]].decode(errors='replace')!r}"
         )
     rows = values.reshape(-1, 3)
-    steps = np.diff(rows[:, 2])
+    with np.errstate(over="ignore", invalid="ignore"):
+        steps = np.diff(rows[:, 2])
+        span = rows[-1, 2] - rows[0, 2]
+    if not np.isfinite(span):
+        raise DataError(
+            f"{source}:{_line_of_token(raw, len(values) - 1)}: frames run from "
+            f"{rows[0, 2]:g} to {rows[-1, 2]:g}, a span too large to compute (not finite)"
+        )
     back = np.flatnonzero(steps <= 0)
     if len(back):
         j = int(back[0]) + 1
@@ -157,6 +164,16 @@ def check_homography(H: np.ndarray, image_size: Sequence[int], where: str = "hom
         raise DataError(f"{where}: the image maps to a non-convex quadrilateral")
 
 
+def check_limit(limit, key: str = "limit") -> None:
+    """ConfigError naming ``key`` unless ``limit`` (how many annotation files to read) is
+    null or an integer >= 1 (a slice would read all but the last files for a negative one)."""
+    if limit is None:
+        return
+    if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
+        raise ConfigError(f"{key} (how many annotation files to read) must be null (all) or an "
+                          f"integer >= 1, got {limit!r}")
+
+
 def read_gc_annotations(
     root: str | os.PathLike,
     *,
@@ -172,6 +189,7 @@ def read_gc_annotations(
     """
     if homography_input not in ("yx", "xy"):
         raise ConfigError(f"homography_input must be 'yx' or 'xy', got {homography_input!r}")
+    check_limit(limit)
     cols = [1, 0] if homography_input == "yx" else [0, 1]
     root = Path(root)
     folder = root / "Annotation"
@@ -253,6 +271,7 @@ def make_gc_dataset(
     ``info`` records the count removed by every step.
     """
     check_validation_settings(val_fraction, n_val)
+    check_limit(limit, "dataset.limit")
     scene_obj = load_scene(scene if scene is not None else default_gc_scene_path())
     tracks = read_gc_annotations(root, limit=limit)
     steps = default_steps(

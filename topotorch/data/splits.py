@@ -90,6 +90,12 @@ def split_random(
         if not 0.0 < float(test_fraction) < 1.0:
             raise ConfigError(f"dataset.test_fraction must be in (0, 1), got {test_fraction}")
         n_test = max(1, int(round(test_fraction * n)))
+    if n < 2:
+        raise DataError(
+            f"random split: {n} {'trajectory' if n == 1 else 'trajectories'} passed the "
+            "filters, too few to split: train and test need at least 2 (one each; add "
+            "tracks or relax the filters)"
+        )
     if n_train is None:
         n_train = n - n_test
     if n_train < 1 or n_test < 1 or n_train + n_test > n:

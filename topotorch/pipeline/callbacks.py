@@ -1,9 +1,11 @@
-"""Hydra callbacks: the sweep summary, and the best trial of a hyperparameter search."""
+"""Hydra callbacks: the output folder's check, the sweep summary, and the best trial of a
+hyperparameter search."""
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +15,7 @@ import yaml
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from topotorch.errors import DataError
+from topotorch.errors import ConfigError, DataError, TopotorchError
 from topotorch.pipeline.outputs import write_text
 from topotorch.pipeline.sweep import aggregate
 
@@ -21,6 +23,47 @@ log = logging.getLogger("topotorch")
 
 # groups whose choice the best trial's experiment file pins
 PINNED_GROUPS = ("dataset", "highlevel", "lowlevel", "trainer")
+
+
+def check_output_folder(folder: str | os.PathLike, key: str = "hydra.run.dir") -> None:
+    """ConfigError naming ``key`` when ``folder`` (or a folder above it) is an existing file:
+    Hydra would fail to create it with a raw FileExistsError."""
+    path = Path(folder)
+    for place in (path, *path.parents):
+        if place.exists():
+            if not place.is_dir():
+                what = ("is a file, not a folder" if place == path
+                        else f"cannot be a folder: {place} is a file")
+                raise ConfigError(f"{key}={folder} {what}; give {key} a new or existing folder "
+                                  "for the run's outputs")
+            return
+
+
+class OutputFolderCheck(Callback):
+    """Before Hydra creates the run (or sweep) folder: a path that is a file is one line,
+    ``error: ...``, and exit status 2, as the commands report every bad input."""
+
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        self._check(config, "hydra.run.dir")
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        self._check(config, "hydra.sweep.dir")
+
+    @staticmethod
+    def _check(config: DictConfig, key: str) -> None:
+        from hydra.core.hydra_config import HydraConfig
+
+        HydraConfig.instance().set_config(config)  # for ${hydra:...} in the folder's name
+        folder = OmegaConf.select(config, key, throw_on_resolution_failure=False)
+        if folder is None:
+            return
+        try:
+            check_output_folder(str(folder), key)
+        except TopotorchError as err:
+            if "1" in (os.environ.get("TOPOTORCH_DEBUG"), os.environ.get("HYDRA_FULL_ERROR")):
+                raise  # the traceback, as the commands give it
+            print(f"error: {err}", file=sys.stderr)
+            raise SystemExit(2) from None
 
 
 class SweepSummary(Callback):

@@ -411,11 +411,46 @@ def check_run_settings(cfg: DictConfig) -> None:
     if int(ev.k) < 1:
         raise ConfigError(f"evaluation.k (minADE_k over the top k components) must be >= 1, "
                           f"got {ev.k}")
+    _check_evaluation_numbers(ev)
     fractions = list(ev.get("snapshot_fractions") or [])
     if ev.get("figures", True) and (not fractions or not all(0 < float(f) <= 1
                                                              for f in fractions)):
         raise ConfigError("evaluation.snapshot_fractions must be a non-empty list of fractions "
                           f"of T in (0, 1] (or evaluation.figures=false), got {fractions}")
+
+
+def _is_integer(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+def _check_evaluation_numbers(ev) -> None:
+    """The horizons, samples, resamples and folds of ``evaluation``: ConfigError naming the
+    key (``t_obs`` against T waits for the data: :func:`check_horizons`)."""
+    step = ev.get("step_fraction", 0.05)
+    if isinstance(step, bool) or not isinstance(step, (int, float)) or not 0 < step <= 1:
+        raise ConfigError(f"evaluation.step_fraction (horizons at every step_fraction of T) "
+                          f"must be in (0, 1], got {step!r}")
+    t_obs = ev.get("t_obs")
+    if t_obs is not None:
+        counts = list(t_obs) if OmegaConf.is_list(t_obs) or isinstance(t_obs, (list, tuple)) \
+            else [t_obs]
+        if not counts or not all(_is_integer(t) and t >= 1 for t in counts):
+            raise ConfigError("evaluation.t_obs must be null or a non-empty list of observed "
+                              f"point counts >= 1, got {counts}")
+    for key, low in (("n_samples", 0), ("n_resamples", 1)):
+        value = ev.get(key)
+        if not _is_integer(value) or value < low:
+            raise ConfigError(f"evaluation.{key} must be an integer >= {low}, got {value!r}")
+    folds = ev.get("cv_folds")
+    if folds is not None and (not _is_integer(folds) or folds < 2):
+        raise ConfigError(f"evaluation.cv_folds must be null or an integer >= 2, got {folds!r}")
+
+
+def check_horizons(cfg: DictConfig, n_steps: int) -> None:
+    """The evaluation horizons against the data's T, before any fit (a ConfigError)."""
+    t_obs = cfg.evaluation.get("t_obs")
+    horizon_grid(int(n_steps), cfg.evaluation.step_fraction,
+                 None if t_obs is None else list(t_obs))
 
 
 def train(cfg: DictConfig, output_dir=None) -> float:
@@ -459,6 +494,7 @@ def _train_in(out: Path, cfg: DictConfig) -> float:
         log.info("dataset: %d train, %d validation, %d test, classes %s", len(data.train),
                  len(data.val), len(data.test),
                  {str(k): v for k, v in data.train.class_counts().items()})
+        check_horizons(cfg, data.train.n_steps)
         write_provenance(out, data)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
         if cfg.evaluation.get("cv_folds"):
@@ -510,6 +546,7 @@ def _evaluate_in(out: Path, cfg: DictConfig) -> float:
     path = Path(cfg.model_path) if cfg.model_path else Path(cfg.run_dir) / MODEL_FILE
     bundle = load_bundle(path)
     model = bundle.model
+    check_horizons(cfg, model.n_steps_)
     if not bundle.baselines:
         raise ConfigError(f"{path} holds no baseline to compare against")
     status = RunStatus(out)

@@ -94,11 +94,67 @@ def contains(poly: np.ndarray, points: np.ndarray) -> np.ndarray:
     return Path(poly).contains_points(points)
 
 
+def _ccw(poly: np.ndarray) -> np.ndarray:
+    return poly if signed_area(poly) > 0 else poly[::-1]
+
+
+def _boundary_inside(p: np.ndarray, q: np.ndarray, eps: float) -> bool:
+    """Whether a piece of ``p``'s outline lies in ``q``'s interior, or runs along an edge
+    of ``q`` in the same direction (both counter-clockwise: the interiors lie on the same
+    side of it). Each edge of ``p`` is cut where ``q``'s outline crosses it or ``q``'s
+    vertices lie on it, so that every piece is inside, outside or on ``q``'s outline."""
+    a, b = edges(p)
+    c, d = edges(q)
+    for p1, p2 in zip(a, b, strict=True):
+        e = p2 - p1
+        length2 = float(e @ e)
+        # q's vertices on this edge (within eps)
+        t = ((c - p1) @ e) / length2
+        foot = p1 + np.clip(t, 0.0, 1.0)[:, None] * e
+        cuts = [t[np.linalg.norm(c - foot, axis=1) <= eps]]
+        # q's edges crossing it
+        f = d - c
+        denom = e[0] * f[:, 1] - e[1] * f[:, 0]
+        w = c - p1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (w[:, 0] * f[:, 1] - w[:, 1] * f[:, 0]) / denom  # along p's edge
+            u = (w[:, 0] * e[1] - w[:, 1] * e[0]) / denom  # along q's edge
+        cuts.append(s[(np.abs(denom) > 0) & (u >= 0) & (u <= 1)])
+        ts = np.unique(np.clip(np.concatenate([[0.0, 1.0], *cuts]), 0.0, 1.0))
+        for t0, t1 in zip(ts[:-1], ts[1:], strict=True):
+            if (t1 - t0) * np.sqrt(length2) <= eps:
+                continue
+            m = p1 + 0.5 * (t0 + t1) * e
+            # distance from m to each edge of q
+            g = np.clip(((m - c) * f).sum(1) / np.maximum((f * f).sum(1), 1e-300), 0.0, 1.0)
+            dist = np.linalg.norm(m - (c + g[:, None] * f), axis=1)
+            j = int(np.argmin(dist))
+            if dist[j] > eps:
+                if contains(q, m[None])[0]:
+                    return True
+            elif float(e @ f[j]) > 0:  # along q's edge, the same way round
+                return True
+    return False
+
+
 def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two simple polygons share an area (a positive-area intersection).
+
+    Polygons that only touch (a shared edge or part of one, a common vertex: an
+    intersection of zero area) do not overlap: see :func:`polygons_touch`.
+    """
+    a, b = _ccw(np.asarray(a, dtype=np.float64)), _ccw(np.asarray(b, dtype=np.float64))
+    lo, hi = np.maximum(a.min(0), b.min(0)), np.minimum(a.max(0), b.max(0))
+    if (lo >= hi).any():  # bounding boxes disjoint or meeting at a line: no common area
+        return False
+    eps = 1e-9 * max(float(np.abs(np.concatenate([a, b])).max()), 1.0)
+    return _boundary_inside(a, b, eps) or _boundary_inside(b, a, eps)
+
+
+def polygons_touch(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the outlines of two polygons meet (true of overlapping ones too)."""
     ea, eb = edges(a), edges(b)
-    if segments_intersect(ea[0], ea[1], eb[0], eb[1]).any():
-        return True
-    return bool(contains(a, b[:1]).any() or contains(b, a[:1]).any())
+    return bool(segments_intersect(ea[0], ea[1], eb[0], eb[1]).any())
 
 
 def polygon_inside(inner: np.ndarray, outer: np.ndarray) -> bool:

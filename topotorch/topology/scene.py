@@ -90,6 +90,11 @@ class Scene:
         self.obstacles = [
             o if isinstance(o, Obstacle) else Obstacle(**o) for o in self.obstacles
         ]
+        named: dict[str, int] = {}
+        for k, obs in enumerate(self.obstacles, start=1):
+            if obs.name is not None and named.setdefault(str(obs.name), k) != k:
+                raise SceneError(f"obstacles {named[str(obs.name)]} and {k} are both named "
+                                 f"{obs.name!r}{where}: obstacle names must be unique")
         self.ray_direction = _unit(self.ray_direction, f"ray_direction{where}")
         dirs = [
             self.ray_direction if o.ray_direction is None else o.ray_direction
@@ -103,8 +108,13 @@ class Scene:
                 )
         for i in range(len(self.obstacles)):
             for j in range(i + 1, len(self.obstacles)):
-                if geo.polygons_overlap(self.obstacles[i].polygon, self.obstacles[j].polygon):
-                    raise SceneError(f"obstacles {i + 1} and {j + 1} overlap{where}")
+                a, b = self.obstacles[i].polygon, self.obstacles[j].polygon
+                if geo.polygons_overlap(a, b):
+                    raise SceneError(f"obstacles {i + 1} and {j + 1} overlap{where}: they "
+                                     "share an area (touching, a shared edge, is allowed)")
+                if geo.polygons_touch(a, b):
+                    log.info("obstacles %d and %d touch%s: no path passes between them",
+                             i + 1, j + 1, where)
         self.ray_lengths = np.array(
             [
                 geo.ray_exit_length(o.reference_point, d, self.boundary)
