@@ -455,8 +455,8 @@ def test_progress_bars_name_the_method(monkeypatch):
     baselines = {"naive": NaivePredictor(NaiveGMM.matching(model.lowlevel)).fit(data.train),
                  "constant_velocity": NaivePredictor(ConstantVelocity()).fit(data.train)}
     evaluate(model, baselines, data.test, [5, 10], progress=True, n_samples=0)
-    assert descs == ["ours: horizon metrics", "naive GMM: horizon metrics",
-                     "constant velocity: horizon metrics"]
+    assert descs == ["ours: horizon metrics", "ours with the true class: horizon metrics",
+                     "naive GMM: horizon metrics", "constant velocity: horizon metrics"]
 
 
 def test_a_component_count_that_changes_with_the_seed_is_named_by_its_seeds(tmp_path):

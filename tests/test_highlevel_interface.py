@@ -8,7 +8,13 @@ from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 
 from topotorch.errors import ModelFileError
-from topotorch.highlevel import VOMP, AutoregressiveSignatureModel, HighLevelPredictor, NGram
+from topotorch.highlevel import (
+    VOMP,
+    AutoregressiveSignatureModel,
+    FrequencyPrior,
+    HighLevelPredictor,
+    NGram,
+)
 from topotorch.topology.words import alphabet, is_prefix
 
 WORDS = [(1,), (1, 2), (), (1, 2), (2,), (1,), (-1,), (1, 2, 1), (1, 2), (2, -1), (), (1,)]
@@ -25,6 +31,7 @@ def tiny_ar(**kw):
 FACTORIES = {
     "vomp": lambda **kw: VOMP(**kw),
     "ngram": lambda **kw: NGram(**kw),
+    "prior": lambda **kw: FrequencyPrior(**{"length_prior": True, **kw}),
     "ar": tiny_ar,
 }
 
@@ -194,7 +201,11 @@ def test_get_params_and_clone(fitted):
 def test_next_letter_proba(fitted):
     P = fitted.next_letter_proba([(), (1,), (1, 2, -2)])
     assert P.shape == (3, 4)
-    assert (P > 0).all() and (P.sum(1) <= 1 + 1e-12).all()
+    assert (P.sum(1) <= 1 + 1e-12).all()
+    if isinstance(fitted, FrequencyPrior):  # no smoothing: a continuation never seen is 0
+        assert (P >= 0).all() and (P > 0).any(axis=1).all()
+    else:
+        assert (P > 0).all()
     np.testing.assert_allclose(P[1], P[2])
 
 

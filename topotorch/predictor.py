@@ -16,6 +16,7 @@ from topotorch.data.trajectories import TrajectorySet
 from topotorch.errors import ConfigError, DataError, ModelFileError, SceneError
 from topotorch.io import TIME_BASES, ModelBundle, load_file, save_file
 from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.selection import prediction_horizons
 from topotorch.topology._signature import partial_signatures
 from topotorch.topology.scene import Scene
 from topotorch.topology.words import Word
@@ -57,14 +58,25 @@ def _supported(fn, **kwargs) -> dict:
     return {k: v for k, v in kwargs.items() if k in params}
 
 
-def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = None):
-    """Fit a low-level expert on ``data``; choices it makes use ``validation``."""
+def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = None,
+               class_probs_val: np.ndarray | None = None,
+               candidates: Sequence[Word] | None = None,
+               horizons_val: Sequence[int] | None = None):
+    """Fit a low-level expert on ``data``; choices it makes use ``validation``.
+
+    Experts that choose by how well they predict get the validation tracks'
+    P(h | p) at ``horizons_val`` too (``class_probs_val`` (M, H, C) over
+    ``candidates``), when the caller has a high level to give them.
+    """
     has_val = validation is not None and len(validation) > 0
     extra = _supported(
         expert.fit,
         X_val=validation.trajectories if has_val else None,
         words_val=list(validation.words) if has_val else None,
         valid=data.valid,
+        class_probs_val=class_probs_val if has_val else None,
+        candidates=candidates if has_val and class_probs_val is not None else None,
+        horizons_val=horizons_val if has_val else None,
     )
     return expert.fit(data.trajectories, data.words, **extra)
 
@@ -80,20 +92,32 @@ class TopologyInformedPredictor(BaseEstimator):
     ``lowlevel`` any :class:`~topotorch.lowlevel.base.LowLevelExpert`.
     """
 
-    def __init__(self, highlevel: HighLevelPredictor, lowlevel: LowLevelExpert):
+    def __init__(self, highlevel: HighLevelPredictor, lowlevel: LowLevelExpert,
+                 validation_horizons: Sequence[int] | None = None):
         self.highlevel = highlevel
         self.lowlevel = lowlevel
+        self.validation_horizons = validation_horizons
 
     def fit(self, data: TrajectorySet,
             validation: TrajectorySet | None = None) -> TopologyInformedPredictor:
         """Fit both levels on ``data``; whatever they choose (structures, early stopping)
-        is chosen on ``validation`` when it is given and not empty."""
+        is chosen on ``validation`` when it is given and not empty.
+
+        The high level is fitted first; an expert that chooses by how well it predicts
+        the validation tracks is given their P(h | p) at ``validation_horizons``
+        (default 25, 50 and 75% of T), so its choices are scored as the whole model
+        will predict.
+        """
         self.scene_ = data.scene
         has_val = validation is not None and len(validation) > 0
         extra = _supported(self.highlevel.fit,
                            validation_words=list(validation.words) if has_val else None)
         self.highlevel.fit(data.words, alphabet=data.scene.alphabet, **extra)
-        fit_expert(self.lowlevel, data, validation)
+        hs = probs = None
+        if has_val:
+            hs = self._validation_horizons(data.n_steps)
+            probs = self._horizon_class_probs(validation, hs)
+        fit_expert(self.lowlevel, data, validation, probs, self.candidates_, hs)
         self.n_steps_ = data.n_steps
         if (getattr(self.lowlevel, "class_weighting", None) == "tempered"
                 and getattr(self.lowlevel, "tau", None) == "auto"):
@@ -110,10 +134,8 @@ class TopologyInformedPredictor(BaseEstimator):
             low.tau_, low.tau_source_ = 1.0, "default"
             log.info("tempered class weighting: no validation split; tau = 1 (joint)")
             return
-        T = validation.n_steps
-        hs = sorted({max(1, min(T - 1, int(round(f * T)))) for f in (0.25, 0.5, 0.75)})
-        partials = partial_signatures(validation.trajectories, self.scene_)
-        probs = np.stack([self.class_probs([p[t - 1] for p in partials]) for t in hs], axis=1)
+        hs = self._validation_horizons(validation.n_steps)
+        probs = self._horizon_class_probs(validation, hs)
         for tau in TAU_GRID:
             low.tau_ = float(tau)
             ll = low.future_log_likelihood(validation.trajectories, hs, probs, self.candidates_)
@@ -124,6 +146,21 @@ class TopologyInformedPredictor(BaseEstimator):
         log.info("tempered class weighting: tau = %g chosen on %d validation tracks (%s)", best,
                  len(validation), ", ".join(f"{t:g}: {v:.3f}"
                                             for t, v in low.tau_scores_.items()))
+
+    def _validation_horizons(self, n_steps: int) -> list[int]:
+        if self.validation_horizons is None:
+            return prediction_horizons(n_steps)
+        hs = sorted({int(t) for t in self.validation_horizons})
+        if not hs or hs[0] < 1 or hs[-1] >= n_steps:
+            raise ConfigError(f"validation_horizons must lie in [1, T-1={n_steps - 1}], "
+                              f"got {list(self.validation_horizons)}")
+        return hs
+
+    def _horizon_class_probs(self, data: TrajectorySet, horizons: Sequence[int]) -> np.ndarray:
+        """(N, H, C) P(h | p) of each track's partial signature after each horizon."""
+        partials = partial_signatures(data.trajectories, self.scene_)
+        return np.stack([self.class_probs([p[t - 1] for p in partials]) for t in horizons],
+                        axis=1)
 
     @property
     def candidates_(self) -> list[Word]:

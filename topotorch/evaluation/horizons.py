@@ -36,7 +36,7 @@ from topotorch.evaluation.stats import (
 )
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology._signature import partial_signatures
-from topotorch.topology.words import Word
+from topotorch.topology.words import Word, reduce
 
 __all__ = [
     "BASE_METRICS",
@@ -51,12 +51,18 @@ __all__ = [
     "horizon_metrics",
     "method_name",
     "mixture_metrics",
+    "oracle_class_probs",
     "progress_description",
 ]
 
 HEADLINE_METRICS = ("ade", "amd", "kld")  # the paper's three
 # readable names of the methods by their names in EvaluationResult.methods
-METHOD_NAMES = {"ours": "ours", "naive": "naive GMM", "constant_velocity": "constant velocity"}
+METHOD_NAMES = {"ours": "ours", "naive": "naive GMM", "constant_velocity": "constant velocity",
+                "oracle": "ours with the true class"}
+# ours with P(h | p) = 1 on each track's true class: a bound, not a baseline
+ORACLE = "oracle"
+# the oracle bound's metrics (summary and log)
+ORACLE_METRICS = ("ade", "fde", "amd", "nll", "min_ade_k")
 SUMMARY_FRACTIONS = (0.25, 0.5, 0.75)
 PROTOCOLS = ("paper", "future")
 # per-track values, lower is better: summarised by medians, compared paired
@@ -70,6 +76,8 @@ SHARE_METRICS = ("obstacle_cut", "obstacle_cut_samples", "class_accuracy",
 # what every mixture gets, without samples or a scene
 BASE_METRICS = ("ade", "fde", "amd", "amd_sqrt", "kld", "nll", "min_ade_k", "min_fde_k")
 SIGNATURE_SUMMARY = ("log_loss", "top1_accuracy", "brier", "fallback_rate")
+# where the high level's log-loss of the true class is reported, whatever the grid
+CLASS_LOSS_FRACTIONS = (0.1, 0.25, 0.5)
 
 log = logging.getLogger(__name__)
 
@@ -314,6 +322,8 @@ class EvaluationResult:
     ids: list[str] = field(default_factory=list)
     words: list[Word] = field(default_factory=list)
     absolute: bool = False
+    # (N, 3) -log P(true class | p) at CLASS_LOSS_FRACTIONS of T, per track
+    class_log_loss: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not self.labels:
@@ -325,7 +335,7 @@ class EvaluationResult:
 
     @property
     def baselines(self) -> list[str]:
-        return [m for m in self.methods if m != "ours"]
+        return [m for m in self.methods if m not in ("ours", ORACLE)]
 
     @property
     def n_tracks(self) -> int:
@@ -343,11 +353,13 @@ class EvaluationResult:
         return sorted({self.column(f) for f in fractions})
 
     def paired(self, baseline: str, metric: str, columns: Sequence[int] | None = None,
-               n_resamples: int = 2000, seed: int = 0) -> list[PairedComparison]:
-        """Paired comparisons of ours against ``baseline`` at each of ``columns`` (default all)."""
+               n_resamples: int = 2000, seed: int = 0,
+               method: str = "ours") -> list[PairedComparison]:
+        """Paired comparisons of ``method`` (default ours) against ``baseline`` at each of
+        ``columns`` (default all)."""
         cols = range(len(self.horizons)) if columns is None else columns
         base = self.methods[baseline][metric]
-        ours = self.methods["ours"][metric]
+        ours = self.methods[method][metric]
         relative = metric not in ABSOLUTE_METRICS
         return [paired_bootstrap(base[:, j], ours[:, j], n_resamples, seed + j,
                                  relative=relative) for j in cols]
@@ -399,11 +411,36 @@ class EvaluationResult:
                 out.setdefault("share_difference", {}).setdefault(b, {})[name] = {
                     self.labels[j]: d.to_dict() for j, d in zip(cols, diffs, strict=True)
                 }
+        if ORACLE in self.methods:
+            out["oracle"] = self._oracle_summary(cols, n_resamples, seed)
+        if self.class_log_loss is not None:
+            out["class_log_loss"] = {
+                f"{round(100 * f)}%": float(np.mean(self.class_log_loss[:, j]))
+                for j, f in enumerate(CLASS_LOSS_FRACTIONS)}
         if self.signature:
             sig = out.setdefault("signature", {})
             for name in SIGNATURE_SUMMARY:
                 for j in cols:
                     sig.setdefault(name, {})[self.labels[j]] = float(self.signature[name][j])
+        return out
+
+    def _oracle_summary(self, cols, n_resamples: int, seed: int) -> dict:
+        """The gap to each baseline split in two: ``bound`` (the oracle against the baseline:
+        what the class split could add with this expert) and ``ours_vs_oracle`` (ours
+        against the oracle: what the high level gives away, <= 0 when it gives some)."""
+        out: dict = {"bound": {}, "ours_vs_oracle": {}}
+        for name in ORACLE_METRICS:
+            if name not in self.methods[ORACLE] or name not in self.methods["ours"]:
+                continue
+            for b in self.baselines:
+                if name not in self.methods[b]:
+                    continue
+                comps = self.paired(b, name, cols, n_resamples, seed, method=ORACLE)
+                out["bound"].setdefault(b, {})[name] = {
+                    self.labels[j]: c.to_dict() for j, c in zip(cols, comps, strict=True)}
+            comps = self.paired(ORACLE, name, cols, n_resamples, seed)
+            out["ours_vs_oracle"][name] = {
+                self.labels[j]: c.to_dict() for j, c in zip(cols, comps, strict=True)}
         return out
 
     def curves(self, metrics: Sequence[str] = HEADLINE_METRICS, n_resamples: int = 2000,
@@ -478,14 +515,33 @@ class EvaluationResult:
                 sig[name] = (stack * sizes[:, None]).sum(0) / sizes.sum()
             sig["log_loss_per_query"] = np.concatenate(
                 [r.signature["log_loss_per_query"] for r in results])
+        losses = [r.class_log_loss for r in results]
+        class_loss = None if any(c is None for c in losses) else np.concatenate(losses)
         return cls(
             horizons=first.horizons, n_steps=first.n_steps, methods=methods,
             labels=list(first.labels), protocol=first.protocol, signature=sig,
             class_probs=None, candidates=list(results[-1].candidates),
             partials=[p for r in results for p in r.partials],
             ids=[i for r in results for i in r.ids], words=[w for r in results for w in r.words],
-            absolute=first.absolute,
+            absolute=first.absolute, class_log_loss=class_loss,
         )
+
+
+def oracle_class_probs(words: Sequence[Word], candidates: Sequence[Word],
+                       fallback: np.ndarray) -> np.ndarray:
+    """(N, C) P(h | p) = 1 on each track's true (reduced) class among ``candidates``.
+
+    A track whose class is no candidate (never seen in training) keeps its row of
+    ``fallback`` (N, C): no model of it exists to be told about.
+    """
+    index = {reduce(w): j for j, w in enumerate(candidates)}
+    out = np.array(fallback, dtype=np.float64, copy=True)
+    for i, w in enumerate(words):
+        j = index.get(reduce(w))
+        if j is not None:
+            out[i] = 0.0
+            out[i, j] = 1.0
+    return out
 
 
 def evaluate(
@@ -501,10 +557,13 @@ def evaluate(
     seed: int = 0,
     absolute: bool = False,
     topology: bool = True,
+    oracle: bool = True,
 ) -> EvaluationResult:
     """Every metric, every track of ``data``, every horizon, for ours and each baseline.
 
     ``baselines`` maps a name to a predictor with an ``expert`` (NaivePredictor).
+    With ``oracle``, ours is also scored told each track's true class
+    (:func:`oracle_class_probs`), as ``methods["oracle"]``.
     """
     from topotorch.evaluation.signature_metrics import signature_metrics
 
@@ -535,10 +594,19 @@ def evaluate(
     methods = {"ours": horizon_metrics(model.lowlevel, Y, horizons, class_probs,
                                        model.candidates_, full, seed=seed, method="ours",
                                        **common)}
+    if oracle:
+        truth = oracle_class_probs(data.words, model.candidates_, full)
+        methods[ORACLE] = horizon_metrics(
+            model.lowlevel, Y, horizons, np.repeat(truth[:, None], len(horizons), axis=1),
+            model.candidates_, truth, seed=seed, method=ORACLE, **common)
     for i, (name, baseline) in enumerate((baselines or {}).items()):
         methods[name] = horizon_metrics(baseline.expert, Y, horizons, seed=seed + 1 + i,
                                         method=name, **common)
     sig = signature_metrics(model.highlevel, data.words, partials)
+    loss_ts = [max(1, min(data.n_steps, int(round(f * data.n_steps))))
+               for f in CLASS_LOSS_FRACTIONS]
+    class_loss = signature_metrics(model.highlevel, data.words,
+                                   [[p[t - 1] for t in loss_ts] for p in partials_all])
     return EvaluationResult(
         horizons=horizons,
         n_steps=data.n_steps,
@@ -551,4 +619,5 @@ def evaluate(
         ids=list(data.ids),
         words=list(data.words),
         absolute=absolute,
+        class_log_loss=class_loss["log_loss_per_query"],
     )

@@ -2,11 +2,13 @@
 
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.highlevel.ngram import NGram
+from topotorch.highlevel.prior import FrequencyPrior
 from topotorch.highlevel.vomp import VOMP, PredictionSuffixTree, SuffixAutomaton
 
 __all__ = [
     "VOMP",
     "AutoregressiveSignatureModel",
+    "FrequencyPrior",
     "HighLevelPredictor",
     "NGram",
     "PredictionSuffixTree",

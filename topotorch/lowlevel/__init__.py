@@ -1,11 +1,13 @@
 """Low-level experts: whole-trajectory mixtures per homotopy class, and baselines."""
 
+from topotorch.lowlevel.adapted import AdaptedGMM
 from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.baselines import ConstantVelocity
 from topotorch.lowlevel.gmm import ClassGMM, GridPosterior, NaiveGMM
 from topotorch.lowlevel.mixture import TrajectoryMixture, sample_mixture
 
 __all__ = [
+    "AdaptedGMM",
     "ClassConditionedMDN",
     "ClassGMM",
     "ConstantVelocity",

@@ -130,24 +130,40 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             raise DataError(f"{what} has non-finite points in trajectories {bad[:10].tolist()}")
         return X
 
-    def _set_components(self, means: np.ndarray, covs: np.ndarray) -> None:
-        """Cholesky factors of Sigma + sigma^2 I and the tables every horizon uses."""
+    @staticmethod
+    def _factors(covs: np.ndarray, noise: float) -> tuple[np.ndarray, np.ndarray]:
+        """(L, L^{-1}) of every Sigma_k + sigma^2 I, (K, D, D) each, batched."""
+        k, dim, _ = covs.shape
+        eye = np.eye(dim)
+        try:
+            chol = np.linalg.cholesky(covs + noise * eye)
+        except np.linalg.LinAlgError:
+            for c in range(k):  # name the first component that fails
+                try:
+                    cholesky(covs[c] + noise * eye, lower=True)
+                except np.linalg.LinAlgError as err:
+                    raise ConfigError(
+                        f"component {c}: Sigma + sigma^2 I is not positive definite"
+                    ) from err
+            raise
+        linv = torch.linalg.solve_triangular(
+            torch.from_numpy(chol), torch.from_numpy(eye).expand(k, dim, dim), upper=False
+        ).numpy()
+        return chol, linv
+
+    def _set_components(self, means: np.ndarray, covs: np.ndarray,
+                        factors: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Cholesky factors of Sigma + sigma^2 I and the tables every horizon uses.
+
+        ``factors``: (L, L^{-1}) of ``covs`` already at hand (components that share
+        a covariance share its factors), instead of factorising again.
+        """
         noise = float(self.obs_noise)
         if not noise > 0:
             raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
         k, dim = means.shape
         t = dim // 2
-        eye = np.eye(dim)
-        chol = np.empty((k, dim, dim))
-        linv = np.empty((k, dim, dim))
-        for c in range(k):
-            try:
-                chol[c] = cholesky(covs[c] + noise * eye, lower=True)
-            except np.linalg.LinAlgError as err:
-                raise ConfigError(
-                    f"component {c}: Sigma + sigma^2 I is not positive definite"
-                ) from err
-            linv[c] = solve_triangular(chol[c], eye, lower=True)
+        chol, linv = self._factors(covs, noise) if factors is None else factors
         self.means_ = means
         self.covariances_ = covs
         self.chol_ = chol

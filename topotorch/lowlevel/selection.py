@@ -1,7 +1,12 @@
-"""Model selection on the validation split, shared by the per-class GMM and the naive GMM.
+"""Model selection on the validation split, shared by the Gaussian mixture experts.
 
-Two choices live here, each made by the mean log-likelihood of held-out
-tracks under the noisy model (the same criterion everywhere):
+The criterion of the task is :func:`prediction_score`: the mean log-likelihood
+of each validation track's unobserved points given its observed ones, at 25,
+50 and 75% of T (or the protocol's observed counts), per coordinate predicted.
+:func:`choose_by_prediction` makes a choice by it.
+
+The older choices of the per-class and naive GMMs score the likelihood of
+whole held-out tracks under the noisy model:
 
 - :func:`structure_scores` / :func:`best_structure`: a mixture's covariance
   structure, fitted on some tracks and scored on others (a class's own
@@ -27,11 +32,19 @@ import numpy as np
 from topotorch.lowlevel.covariance import ComponentParams, mixture_log_likelihood
 
 __all__ = [
+    "PREDICTION_FRACTIONS",
     "best_structure",
+    "choose_by_prediction",
     "choose_setting",
     "holdout_split",
+    "prediction_horizons",
+    "prediction_score",
+    "prediction_scores",
     "structure_scores",
 ]
+
+# the shares of T a validation track is observed for when a choice is scored
+PREDICTION_FRACTIONS = (0.25, 0.5, 0.75)
 
 log = logging.getLogger(__name__)
 
@@ -111,3 +124,77 @@ def choose_setting(
     log.info("%s: %s %s chosen on %d validation tracks (mean log-likelihood %s)", owner, what,
              label, n_val, ", ".join(f"{k}: {v:.4g}" for k, v in scores.items()))
     return model, label, scores, "validation"
+
+
+def prediction_horizons(n_steps: int, fractions: Sequence[float] = PREDICTION_FRACTIONS
+                        ) -> list[int]:
+    """The observed counts of :func:`prediction_score`: ``fractions`` of T, each in [1, T-1]."""
+    return sorted({max(1, min(int(n_steps) - 1, int(round(f * n_steps)))) for f in fractions})
+
+
+def prediction_scores(expert, X: np.ndarray, horizons: Sequence[int],
+                      class_probs: np.ndarray | None = None,
+                      candidates: Sequence | None = None) -> np.ndarray:
+    """(M,) how well a fitted mixture expert predicts each track of ``X`` (M, T, 2).
+
+    Per track, the mean over ``horizons`` of log p(x_{t+1..T} | y_{1..t}) divided by
+    the 2 (T - t) coordinates predicted, so every horizon weighs alike
+    (``expert.future_log_likelihood``; ``class_probs`` (M, H, C) over
+    ``candidates``, None for the training class frequencies). Higher is better.
+    """
+    hs = np.asarray(horizons, dtype=np.int64)
+    ll = expert.future_log_likelihood(X, hs, class_probs, candidates)  # (M, H)
+    return np.mean(ll / (2.0 * (X.shape[1] - hs))[None, :], axis=1)
+
+
+def prediction_score(expert, X: np.ndarray, horizons: Sequence[int],
+                     class_probs: np.ndarray | None = None,
+                     candidates: Sequence | None = None) -> float:
+    """The mean of :func:`prediction_scores` (nats per predicted coordinate); -inf when
+    any value is not finite."""
+    value = float(np.mean(prediction_scores(expert, X, horizons, class_probs, candidates)))
+    return value if math.isfinite(value) else -math.inf
+
+
+def choose_by_prediction(owner: str, what: str, values: Sequence, apply: Callable[[object], None],
+                         expert, X_val: np.ndarray, horizons: Sequence[int],
+                         class_probs: np.ndarray | None = None,
+                         candidates: Sequence | None = None,
+                         prefer: Callable[[object], object] | None = None):
+    """The value of ``values`` under which ``expert`` predicts ``X_val`` best, by the
+    one-standard-error rule.
+
+    ``apply(value)`` puts the expert in that state; each is scored per track by
+    :func:`prediction_scores`. The best mean wins unless a more preferred value
+    (larger ``prefer(value)``; default: the earlier value) is within one standard
+    error of the paired per-track difference of it: a few validation tracks
+    cannot then pull the choice away from the simpler model by noise. Returns
+    ``(chosen, {value: mean score})``, logged with every score and the margin.
+    """
+    per_track: dict = {}
+    for v in values:
+        apply(v)
+        sc = prediction_scores(expert, X_val, horizons, class_probs, candidates)
+        per_track[v] = np.where(np.isfinite(sc), sc, -np.inf)
+    scores = {v: float(np.mean(sc)) for v, sc in per_track.items()}
+    order = {v: i for i, v in enumerate(values)}
+    rank = prefer if prefer is not None else (lambda v: -order[v])
+    best = max(scores, key=lambda v: (scores[v], rank(v)))
+    chosen = best
+    m = len(X_val)
+    for v in sorted(values, key=rank, reverse=True):
+        if v == best:
+            break
+        diff = per_track[best] - per_track[v]
+        if not np.isfinite(diff).all():
+            continue
+        se = float(np.std(diff, ddof=1) / math.sqrt(m)) if m > 1 else math.inf
+        if scores[best] - scores[v] <= se:
+            chosen = v
+            break
+    log.info("%s: %s = %s chosen by prediction on %d validation tracks at t = %s "
+             "(nats per coordinate: %s; best %s, %+.4g over the choice; one-SE rule)", owner,
+             what, chosen, m, list(map(int, horizons)),
+             ", ".join(f"{v}: {s:.4f}" for v, s in scores.items()), best,
+             scores[best] - scores[chosen])
+    return chosen, scores

@@ -118,7 +118,10 @@ def _build_baselines(cfg: DictConfig, lowlevel) -> dict[str, NaivePredictor]:
     for name, node in _baseline_nodes(cfg).items():
         target = str(node.get("_target_", ""))
         if target.endswith("NaiveGMM"):
-            if isinstance(lowlevel, ClassGMM):
+            if hasattr(lowlevel, "shared_model"):
+                # an adapted expert: its own shared fit, which relevance=inf reproduces
+                expert = lowlevel.shared_model(random_state=cfg.seed)
+            elif isinstance(lowlevel, ClassGMM):
                 expert = NaiveGMM.matching(lowlevel, random_state=cfg.seed)
             else:
                 expert = instantiate(node, _convert_="all",
@@ -165,18 +168,35 @@ def _log_summary(summary: dict, split: str) -> None:
             for b, per_metric in summary.get("paired", {}).items():
                 c = per_metric.get(name, {}).get(label)
                 if c is not None and c["n"] > 0:  # KLD of a one-component baseline: none
-                    log.info("[%s] %s", split, format_comparison(
-                        name, label, PairedComparison(**{**c, "ci": tuple(c["ci"]),
-                                                         "median_diff_ci": tuple(
-                                                             c["median_diff_ci"])}), b))
+                    log.info("[%s] %s", split, format_comparison(name, label, _comparison(c), b))
+            oracle = summary.get("oracle") or {}
+            for b, per_metric in oracle.get("bound", {}).items():
+                c = per_metric.get(name, {}).get(label)
+                if c is not None and c["n"] > 0:
+                    log.info("[%s] oracle bound (true class, same expert): %s", split,
+                             format_comparison(name, label, _comparison(c), b))
+            c = oracle.get("ours_vs_oracle", {}).get(name, {}).get(label)
+            if c is not None and c["n"] > 0:
+                log.info("[%s] given away by the high level: %s", split,
+                         format_comparison(name, label, _comparison(c), "the oracle"))
+
+
+def _comparison(c: dict) -> PairedComparison:
+    """A PairedComparison back from its metrics.json form."""
+    return PairedComparison(**{**c, "ci": tuple(c["ci"]),
+                               "median_diff_ci": tuple(c["median_diff_ci"])})
 
 
 def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool, out: Path | None = None):
     """Ours and every baseline, fitted on ``train_set``, choosing on ``val_set``; the neural
     models' training curves go to ``<out>/lightning/``."""
     log_dir = None if out is None else out / "lightning"
+    t_obs = cfg.evaluation.get("t_obs")
+    future = cfg.evaluation.get("protocol") == "future" and t_obs is not None
     model = TopologyInformedPredictor(_build_component(cfg.highlevel, progress, log_dir),
-                                      _build_component(cfg.lowlevel, progress, log_dir))
+                                      _build_component(cfg.lowlevel, progress, log_dir),
+                                      # choices by prediction: at the protocol's horizons
+                                      validation_horizons=list(t_obs) if future else None)
     model.fit(train_set, val_set)
     baselines = {name: b.fit(train_set, val_set)
                  for name, b in _build_baselines(cfg, model.lowlevel).items()}
@@ -200,6 +220,9 @@ _CHOICES = ("basis_", "n_basis_", "basis_source_", "basis_scores_",
             "covariance_", "auto_source_", "allocation_source_", "n_components_per_class_",
             "n_components_",
             "pooling_kappa_", "pooling_source_", "tau_", "tau_source_", "tau_scores_",
+            "relevance_", "relevance_source_", "relevance_scores_", "covariance_relevance_",
+            "covariance_relevance_source_", "covariance_relevance_scores_",
+            "shared_components_",
             "validation_source_", "best_epoch_", "n_epochs_", "best_val_logloss_",
             "best_val_score_", "best_val_nll_")
 

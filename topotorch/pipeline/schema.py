@@ -64,10 +64,12 @@ COMPONENTS: dict[str, dict[str, str]] = {
     "highlevel": {
         "vomp": "topotorch.highlevel.vomp:VOMP",
         "ngram": "topotorch.highlevel.ngram:NGram",
+        "prior": "topotorch.highlevel.prior:FrequencyPrior",
         "autoregressive": "topotorch.highlevel.autoregressive:AutoregressiveSignatureModel",
     },
     "lowlevel": {
         "gmm": "topotorch.lowlevel.gmm:ClassGMM",
+        "adapted": "topotorch.lowlevel.adapted:AdaptedGMM",
         "mdn": "topotorch.lowlevel.mdn:ClassConditionedMDN",
     },
     "baseline": {
@@ -124,6 +126,9 @@ CHOICES: dict[str, dict[str, tuple]] = {
         "allocation": ("topotorch.lowlevel.gmm:ALLOCATIONS",), **_GMMS, **_WEIGHTING,
     },
     "topotorch.lowlevel.gmm:NaiveGMM": _GMMS,
+    "topotorch.lowlevel.adapted:AdaptedGMM": {
+        "relevance": ("auto",), "covariance_relevance": ("auto",), **_GMMS, **_WEIGHTING,
+    },
     "topotorch.lowlevel.mdn:ClassConditionedMDN": {
         "basis": ("topotorch.lowlevel.basis:MIN_BASIS",),
         "objective": ("topotorch.lowlevel.mdn.system:OBJECTIVES",),
@@ -552,7 +557,6 @@ def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
         raise ModelFileError(f"{where}: {key}.{bad}: {text}") from None
     values.pop("_target_", None)
     return factory, values
-
 
 
 @dataclasses.dataclass

@@ -1,0 +1,15 @@
+# Per-class mixtures MAP-adapted from one shared GMM (topotorch.lowlevel.adapted):
+# every track shapes the shared fit; each class moves its means, weights and
+# covariances away from it as far as its tracks allow (relevance factors in
+# tracks, chosen on validation by how well the model predicts the unobserved
+# points; inf is the naive GMM itself, 0 the class's own fit).
+defaults:
+  - adapted_schema
+  - _self_
+n_components: 3            # per class: the shared fit has 3 x the number of classes (the paper's naive budget)
+relevance: auto            # means and weights: auto | a number of tracks (.inf: the shared fit)
+covariance_relevance: auto # covariances: auto | a number of tracks (.inf: the shared ones)
+covariance: full           # the shared fit's structure (as the naive GMM's)
+basis: none
+obs_noise: ${obs_noise}
+random_state: ${seed}

@@ -1,0 +1,427 @@
+"""Per-class mixtures MAP-adapted from one shared fit (a GMM-UBM, Reynolds et al. 2000).
+
+One Gaussian mixture of K components is fitted to every training track, whatever
+its class (the *shared* fit: a :class:`~topotorch.lowlevel.gmm.NaiveGMM`). Each
+class h then gets its own K components, adapted from the shared ones by one or
+more MAP steps with a relevance factor r (in tracks):
+
+- the responsibilities gamma_ik of the class's tracks under the (current) class
+  mixture give n_k = sum_i gamma_ik and E_k = sum_i gamma_ik x_i / n_k;
+- with alpha_k = n_k / (n_k + r), the class's mean is alpha_k E_k + (1 - alpha_k) mu_k
+  (a normal prior of r tracks around the shared mean), and its weights are
+  (n_k + r w_k) / (N_h + r) (a Dirichlet prior of r tracks around the shared weights);
+- covariances stay the shared fit's, which every track helped estimate.
+
+The limits are exact: r = inf gives every class the shared components and
+weights, so the mixture over classes is the shared fit itself (the naive GMM,
+whatever P(h | p)); r = 0 with enough steps is EM of each class's means and
+weights (the shared covariances held) started from the shared fit. In between,
+a class moves the components toward its own tracks as far as it has tracks to
+move them with: the class changes the components themselves, not only their
+weights, without splitting the data that the covariances are estimated from.
+
+r is chosen on validation by how well the expert predicts: the mean
+log-likelihood of the unobserved points given the observed ones
+(:func:`~topotorch.lowlevel.selection.prediction_score`), with the class
+probabilities the caller gives (the predictor passes its high level's
+P(h | p) at each horizon).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.linalg import solve_triangular
+from scipy.special import logsumexp
+
+from topotorch.errors import ConfigError, DataError
+from topotorch.lowlevel._conditioning import _ConditionedGaussianMixture
+from topotorch.lowlevel.base import check_fit_extras, group_by_class
+from topotorch.lowlevel.basis import AUTO_BASES
+from topotorch.lowlevel.gmm import NaiveGMM
+from topotorch.lowlevel.selection import (
+    choose_by_prediction,
+    prediction_horizons,
+)
+from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS
+from topotorch.topology.words import Word
+
+__all__ = ["RELEVANCE_GRID", "AdaptedGMM"]
+
+log = logging.getLogger(__name__)
+
+# relevance factors (tracks) ``relevance="auto"`` chooses from: inf is the shared fit
+RELEVANCE_GRID = (0.0, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, math.inf)
+# adapted weights are floored here so that no log weight is -inf
+_WEIGHT_FLOOR = 1e-12
+# a component with less of a class's tracks than this has no data of it: it stays shared
+_MIN_MASS = 1e-8
+
+# the parameters passed on to the shared NaiveGMM, by the same names
+_SHARED_PARAMS = ("covariance", "time_stride", "basis", "n_basis", "reg_covar", "obs_noise",
+                  "max_iter", "n_init", "random_state", "n_factors", "pooling", "pooling_kappa",
+                  "auto_candidates", "auto_holdout", "basis_candidates")
+
+
+def _check_relevance(value, owner: str, key: str = "relevance") -> float | None:
+    """A relevance factor as a float (inf allowed), None for ``"auto"``."""
+    if value == "auto":
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{owner}: {key} must be 'auto' or a number >= 0 (inf allowed), "
+                          f"got {value!r}")
+    r = float(value)
+    if math.isnan(r) or r < 0:
+        raise ConfigError(f"{owner}: {key} must be >= 0 (inf allowed), got {value!r}")
+    return r
+
+
+class AdaptedGMM(_ConditionedGaussianMixture):
+    """Per-class mixtures MAP-adapted from one shared Gaussian mixture.
+
+    Parameters
+    ----------
+    n_components : int, default 3
+        Components per class of the paper's budget: the shared fit has
+        ``n_components`` times the number of classes (the paper's naive GMM),
+        unless ``shared_components`` is given.
+    shared_components : int or None, default None
+        K, the shared fit's components (every class has K adapted ones).
+    relevance : float or "auto", default "auto"
+        r in tracks (``inf``: the shared fit; 0: the class's own EM).
+        ``"auto"``: chosen from ``relevance_grid`` by the validation tracks'
+        prediction score; without validation tracks, 10.
+    covariance_relevance : float or "auto", default "auto"
+        r for the covariances: each class's scatter around its adapted means,
+        shrunk toward the shared covariance by n_k / (n_k + r) (``inf``: the
+        shared covariances). ``"auto"``: chosen after ``relevance``, by the
+        same score; without validation tracks, inf.
+    relevance_grid : sequence of float
+        The candidates of both ``"auto"`` relevances.
+    n_adapt_iter : int, default 1
+        MAP steps (the classic GMM-UBM takes one).
+    covariance, time_stride, basis, n_basis, reg_covar, obs_noise, max_iter, n_init,
+    random_state, n_factors, pooling, pooling_kappa, auto_candidates, auto_holdout,
+    basis_candidates
+        The shared fit's, as :class:`~topotorch.lowlevel.gmm.NaiveGMM`'s.
+    min_class_size : int, default 1
+        Smaller classes are skipped (their tracks still shape the shared fit).
+    class_weighting, tau
+        How P(h | p) and the observed points combine
+        (:mod:`topotorch.lowlevel.weighting`), as in
+        :class:`~topotorch.lowlevel.gmm.ClassGMM`.
+
+    Attributes
+    ----------
+    shared_ : NaiveGMM
+        The shared fit.
+    relevance_ : float
+        r in use. ``relevance_scores_`` maps each candidate to its validation
+        score and ``relevance_source_`` says what chose it.
+    class_n_tracks_ : ndarray of shape (C, K)
+        n_k of each class's last MAP step.
+    """
+
+    def __init__(
+        self,
+        n_components: int = 3,
+        shared_components: int | None = None,
+        relevance: float | str = "auto",
+        covariance_relevance: float | str = "auto",
+        relevance_grid: Sequence[float] = RELEVANCE_GRID,
+        n_adapt_iter: int = 1,
+        covariance: str = "full",
+        time_stride: int = 1,
+        basis: str = "none",
+        n_basis: int | str = 10,
+        reg_covar: float = 1e-6,
+        obs_noise: float = 0.1,
+        min_class_size: int = 1,
+        max_iter: int = 100,
+        n_init: int = 1,
+        random_state: int = 0,
+        n_factors: int = 5,
+        pooling: str = "none",
+        pooling_kappa: float | str | None = "auto",
+        auto_candidates: Sequence[str] = ("full", "diag", "tied", "shrunk", "lowrank"),
+        auto_holdout: float = 0.25,
+        basis_candidates: Sequence[str] = AUTO_BASES,
+        class_weighting: str = "joint",
+        tau: float | str = "auto",
+    ) -> None:
+        self.n_components = n_components
+        self.shared_components = shared_components
+        self.relevance = relevance
+        self.covariance_relevance = covariance_relevance
+        self.relevance_grid = relevance_grid
+        self.n_adapt_iter = n_adapt_iter
+        self.covariance = covariance
+        self.time_stride = time_stride
+        self.basis = basis
+        self.n_basis = n_basis
+        self.reg_covar = reg_covar
+        self.obs_noise = obs_noise
+        self.min_class_size = min_class_size
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.random_state = random_state
+        self.n_factors = n_factors
+        self.pooling = pooling
+        self.pooling_kappa = pooling_kappa
+        self.auto_candidates = auto_candidates
+        self.auto_holdout = auto_holdout
+        self.basis_candidates = basis_candidates
+        self.class_weighting = class_weighting
+        self.tau = tau
+
+    # ------------------------------------------------------------------ settings
+    def _validate_params(self) -> None:
+        for key in ("n_components", "n_adapt_iter"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ConfigError(f"AdaptedGMM: {key} must be an integer >= 1, got {v!r}")
+        k = self.shared_components
+        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer))
+                              or k < 1):
+            raise ConfigError(f"AdaptedGMM: shared_components must be null or an integer >= 1, "
+                              f"got {k!r}")
+        _check_relevance(self.relevance, "AdaptedGMM")
+        _check_relevance(self.covariance_relevance, "AdaptedGMM", "covariance_relevance")
+        grid = list(self.relevance_grid)
+        if not grid:
+            raise ConfigError("AdaptedGMM: relevance_grid must not be empty")
+        for r in grid:
+            if _check_relevance(r, "AdaptedGMM", "relevance_grid") is None:
+                raise ConfigError("AdaptedGMM: relevance_grid holds numbers, not 'auto'")
+        if self.class_weighting not in CLASS_WEIGHTINGS:
+            raise ConfigError(f"AdaptedGMM: class_weighting must be one of {CLASS_WEIGHTINGS}, "
+                              f"got {self.class_weighting!r}")
+        if self.tau != "auto" and not (isinstance(self.tau, (int, float))
+                                       and 0.0 <= float(self.tau) <= 10.0):
+            raise ConfigError(f"AdaptedGMM: tau must be 'auto' or a number in [0, 10], "
+                              f"got {self.tau!r}")
+        self.shared_model(1)._validate_params()
+
+    def shared_model(self, n_components: int | None = None, **overrides) -> NaiveGMM:
+        """The shared fit's NaiveGMM (unfitted), with this expert's settings.
+
+        Also the naive baseline beside this expert: the same fit with no classes,
+        which is what ``relevance=inf`` reproduces.
+        """
+        k = n_components if n_components is not None else getattr(self, "shared_components_",
+                                                                   None)
+        if k is None:
+            raise ConfigError("AdaptedGMM.shared_model: give n_components or fit first")
+        params = {p: getattr(self, p) for p in _SHARED_PARAMS}
+        params.update(overrides)
+        return NaiveGMM(n_components=int(k), **params)
+
+    # ------------------------------------------------------------------ fitting
+    def fit(
+        self,
+        X: np.ndarray,
+        words: Sequence[Word],
+        *,
+        X_val: np.ndarray | None = None,
+        words_val: Sequence[Word] | None = None,
+        valid: np.ndarray | None = None,
+        class_probs_val: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        horizons_val: Sequence[int] | None = None,
+    ) -> AdaptedGMM:
+        """Fit the shared mixture on all of ``X`` (N, T, 2), adapt it to each class.
+
+        Parameters
+        ----------
+        X, words
+            Training tracks and their full words.
+        X_val, words_val
+            Validation tracks: the shared fit's own choices use them, and
+            ``relevance="auto"`` is chosen by their prediction score.
+        valid
+            Accepted for the common interface and ignored.
+        class_probs_val : ndarray of shape (M, H, C), optional
+            P(h | p) of each validation track at each of ``horizons_val``
+            over ``candidates`` (the predictor passes its high level's);
+            None: the training class frequencies.
+        candidates : sequence of Word, optional
+            The words ``class_probs_val`` is over.
+        horizons_val : sequence of int, optional
+            The observed counts the prediction score conditions on (default
+            25, 50 and 75% of T).
+
+        Returns
+        -------
+        self
+        """
+        self._validate_params()
+        X = self._check_X(X)
+        if len(words) != len(X):
+            raise DataError(f"AdaptedGMM: {len(words)} words for {len(X)} trajectories")
+        xv, _, _ = check_fit_extras(X, X_val, words_val, valid, "AdaptedGMM", need_words=False)
+        n, t, _ = X.shape
+        kept, groups = group_by_class(words, int(self.min_class_size), "AdaptedGMM")
+        k = int(self.shared_components or int(self.n_components) * len(kept))
+        k = max(1, min(k, n))
+        shared = self.shared_model(k).fit(X, X_val=X_val)
+        self.shared_, self.shared_components_ = shared, int(shared.n_components_)
+        self._shared_factors = None
+        flat = X.reshape(n, 2 * t)
+        rows = [np.asarray(groups[w]) for w in kept]
+        self.classes_ = list(kept)
+        self.class_counts_ = {w: len(groups[w]) for w in kept}
+        sizes = np.array([len(r) for r in rows], dtype=np.float64)
+        self.class_log_prior_ = np.log(sizes / sizes.sum())
+        self.n_fallbacks_ = 0
+        self.tau_ = 1.0 if self.tau == "auto" else float(self.tau)
+        # the responsibilities of the first step are the shared fit's, whatever r is
+        first = self._class_statistics(flat, rows, shared.means_[None].repeat(len(rows), 0),
+                                       np.broadcast_to(shared.component_log_weights_,
+                                                       (len(rows), k)))
+
+        state = {}
+
+        def apply(r: float) -> None:
+            means, log_w, nk, resps = self._adapt(float(r), flat, rows, first)
+            state.update(means=means, log_w=log_w, nk=nk, resps=resps)
+            self._set_adapted(means, log_w, None)
+            self.relevance_, self.class_n_tracks_ = float(r), nk
+
+        def apply_cov(r_cov: float) -> None:
+            if "scatters" not in state:  # the means are fixed by now: one scatter per class
+                state["scatters"] = self._class_scatters(flat, rows, state["means"],
+                                                         state["nk"], state["resps"])
+            covs = self._adapted_covariances(float(r_cov), state["scatters"], state["nk"])
+            self._set_adapted(state["means"], state["log_w"], covs)
+            self.covariance_relevance_ = float(r_cov)
+
+        has_val = xv is not None and len(xv) > 0
+        hs = prediction_horizons(t) if horizons_val is None else list(horizons_val)
+        # means and weights first (shared covariances), then the covariances given them
+        for key, setter, default in (("relevance", apply, 10.0),
+                                     ("covariance_relevance", apply_cov, math.inf)):
+            given = _check_relevance(getattr(self, key), "AdaptedGMM", key)
+            if given is not None:
+                best, scores, source = given, {}, "given"
+            elif not has_val:
+                log.info("AdaptedGMM: no validation tracks to choose %s on; %s = %g tracks",
+                         key, key, default)
+                best, scores, source = default, {}, "default"
+            else:
+                best, scores = choose_by_prediction(
+                    "AdaptedGMM", key, [float(r) for r in self.relevance_grid], setter,
+                    self, xv, hs, class_probs_val, candidates,
+                    # ties go to the larger r: the nearer to the shared fit
+                    prefer=lambda r: r,
+                )
+                source = "validation"
+            setter(best)
+            setattr(self, f"{key}_scores_", scores)
+            setattr(self, f"{key}_source_", source)
+        del self._shared_factors  # fit-time only: never written to a model file
+        return self
+
+    def _class_statistics(self, flat, rows, means, log_w):
+        """Per class (C, K) n_k, (C, K, D) sums of responsibility-weighted tracks and the
+        responsibilities themselves (a list of (N_c, K)), under each class's mixture
+        (``means`` (C, K, D), ``log_w`` (C, K)) with the shared covariances."""
+        chol = self.shared_.chol_
+        c, k, d = means.shape
+        nk = np.zeros((c, k))
+        sx = np.zeros((c, k, d))
+        resps = []
+        for ci, idx in enumerate(rows):
+            x = flat[idx]
+            ll = np.empty((len(idx), k))
+            for j in range(k):
+                z = solve_triangular(chol[j], (x - means[ci, j]).T, lower=True,
+                                     check_finite=False)
+                ll[:, j] = -0.5 * (z**2).sum(0) - self.shared_._logdet_cum[j, -1]
+            a = ll + log_w[ci][None]
+            resp = np.exp(a - logsumexp(a, axis=1, keepdims=True))
+            nk[ci] = resp.sum(0)
+            sx[ci] = resp.T @ x
+            resps.append(resp)
+        return nk, sx, resps
+
+    def _adapt(self, r: float, flat, rows, first):
+        """(means (C, K, D), log weights (C, K), n_k (C, K), responsibilities) after
+        ``n_adapt_iter`` MAP steps with relevance ``r``, the first from the shared
+        responsibilities ``first``."""
+        mu0 = self.shared_.means_
+        w0 = np.exp(self.shared_.component_log_weights_)
+        nk, sx, resps = first
+        means = log_w = None  # set by the first step, read by the next ones
+        for step in range(int(self.n_adapt_iter)):
+            if step:
+                nk, sx, resps = self._class_statistics(flat, rows, means, log_w)
+            has = nk > _MIN_MASS
+            with np.errstate(invalid="ignore", divide="ignore"):
+                alpha = np.where(has, nk / (nk + r), 0.0) if math.isfinite(r) else \
+                    np.zeros_like(nk)
+                mean_k = np.where(has[..., None], sx / np.maximum(nk, _MIN_MASS)[..., None],
+                                  mu0[None])
+            means = alpha[..., None] * mean_k + (1.0 - alpha[..., None]) * mu0[None]
+            # the weights' MAP under a Dirichlet prior of strength r w_k: (n_k + r w_k) / (N + r)
+            size = nk.sum(1, keepdims=True)
+            a_w = size / (size + r) if math.isfinite(r) else np.zeros_like(size)
+            w = a_w * nk / size + (1.0 - a_w) * w0[None]
+            w = np.maximum(w / w.sum(1, keepdims=True), _WEIGHT_FLOOR)
+            log_w = np.log(w / w.sum(1, keepdims=True))
+        return means, log_w, nk, resps
+
+    def _class_scatters(self, flat, rows, means, nk, resps) -> np.ndarray:
+        """(C, K, D, D) each class's responsibility-weighted scatter around its adapted
+        means (reg_covar on the diagonal; the shared covariance where n_k = 0)."""
+        shared = self.shared_.covariances_
+        c, k, d = means.shape
+        out = np.empty((c, k, d, d))
+        reg = float(self.reg_covar) * np.eye(d)
+        for ci, idx in enumerate(rows):
+            x = flat[idx]
+            for j in range(k):
+                n = nk[ci, j]
+                if not n > _MIN_MASS:
+                    out[ci, j] = shared[j]
+                    continue
+                diff = x - means[ci, j]
+                out[ci, j] = (resps[ci][:, j, None] * diff).T @ diff / n + reg
+        return out
+
+    def _adapted_covariances(self, r_cov: float, scatters: np.ndarray, nk: np.ndarray
+                             ) -> np.ndarray | None:
+        """(C, K, D, D): each class's ``scatters`` shrunk toward the shared covariance by
+        n_k / (n_k + r_cov); None for ``r_cov = inf`` (the shared covariances)."""
+        if math.isinf(r_cov):
+            return None
+        has = nk > _MIN_MASS
+        a = np.where(has, nk / (nk + r_cov), 0.0) if r_cov > 0 else has.astype(float)
+        a = a[..., None, None]
+        return a * scatters + (1.0 - a) * self.shared_.covariances_[None]
+
+    def _set_adapted(self, means: np.ndarray, log_w: np.ndarray,
+                     covs: np.ndarray | None) -> None:
+        """The engine's arrays: class c's K components in class order; ``covs`` (C, K, D, D)
+        or None for the shared covariances."""
+        c, k, d = means.shape
+        factors = None
+        if covs is None:  # every class shares the shared fit's factors
+            covs = np.broadcast_to(self.shared_.covariances_, (c, k, d, d))
+            if getattr(self, "_shared_factors", None) is None:
+                self._shared_factors = self._factors(self.shared_.covariances_,
+                                                     float(self.obs_noise))
+            factors = tuple(np.tile(f, (c, 1, 1)) for f in self._shared_factors)
+        covs = np.ascontiguousarray(covs).reshape(c * k, d, d)
+        self.component_class_ = np.repeat(np.arange(c), k)
+        self.component_log_weights_ = log_w.reshape(-1)
+        self.n_components_ = int(c * k)
+        self.n_components_per_class_ = {w: k for w in self.classes_}
+        self._set_components(means.reshape(c * k, d), covs, factors)
+
+    # ------------------------------------------------------------------ classes
+    def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:
+        cls = self.modelled_class_log_probs(class_probs, candidates, shape)
+        return cls[..., self.component_class_] + self.component_log_weights_
