@@ -38,6 +38,7 @@ def fitted(**kw):
 
 def test_infinite_relevance_is_the_naive_gmm():
     model, X, _ = fitted(relevance=math.inf, covariance_relevance=math.inf)
+    assert (model.component_class_ == -1).all()  # nothing copied: the pool is the shared fit
     # the naive baseline beside it: a NaiveGMM of the same settings, fitted on its own
     naive = model.shared_model()
     assert isinstance(naive, NaiveGMM) and naive.n_components == 3
@@ -64,20 +65,24 @@ def test_zero_relevance_takes_each_class_from_its_own_tracks():
     model, X, words = fitted(relevance=0.0, covariance_relevance=math.inf)
     resp = _responsibilities(model.shared_, X)
     flat = X.reshape(len(X), -1)
-    k = model.shared_components_
     for ci, w in enumerate(model.classes_):
         rows = [i for i, v in enumerate(words) if v == w]
         g = resp[rows]
         n_k = g.sum(0)
-        means = model.means_[model.component_class_ == ci]
-        for j in range(k):
-            if n_k[j] > 1e-8:
-                np.testing.assert_allclose(means[j], g[:, j] @ flat[rows] / n_k[j], atol=1e-8)
-            else:  # no tracks of this class: the shared component stays
-                np.testing.assert_allclose(means[j], model.shared_.means_[j], atol=1e-8)
-        weights = np.exp(model.component_log_weights_[model.component_class_ == ci])
-        np.testing.assert_allclose(weights, np.maximum(n_k / len(rows), 1e-12)
-                                   / np.maximum(n_k / len(rows), 1e-12).sum(), atol=1e-9)
+        own = np.flatnonzero(model.component_class_ == ci)
+        copied = np.flatnonzero(n_k >= model.min_tracks)
+        assert len(own) == len(copied) >= 1  # a copy exactly where the class has tracks
+        for c, j in zip(own, copied, strict=True):
+            np.testing.assert_allclose(model.means_[c], g[:, j] @ flat[rows] / n_k[j], atol=1e-8)
+        # weights (n_k + r w_k) / (N + r) with r = 0: the class's shares, floored
+        w_own = np.exp(model.component_log_weights_[own])
+        expected = np.maximum(n_k / len(rows), 1e-12)
+        expected = expected / expected.sum()
+        np.testing.assert_allclose(w_own, expected[copied], atol=1e-9)
+        pooled = model.pool_components_
+        in_pool = np.isfinite(model.pool_log_weights_[ci])
+        np.testing.assert_allclose(np.exp(model.pool_log_weights_[ci][in_pool]),
+                                   expected[pooled[in_pool]], atol=1e-9)
 
 
 def test_zero_relevance_iterated_is_em_of_each_class():
@@ -86,26 +91,39 @@ def test_zero_relevance_iterated_is_em_of_each_class():
     for ci, w in enumerate(model.classes_):
         rows = [i for i, v in enumerate(words) if v == w]
         own = model.component_class_ == ci
-        # the class's own mixture, noisy model: its responsibilities reproduce its means
+        assert own.any()
+        # the pooled components hold no mass of this class at r = 0 (weight floored)
+        assert (model.pool_log_weights_[ci] < np.log(1e-6)).all()
+
         def loglik(c, rows=rows):
             z = np.linalg.solve(model.chol_[c], (flat[rows] - model.means_[c]).T)
             return -0.5 * np.sum(z**2, 0) - np.log(np.diag(model.chol_[c])).sum()
 
+        # the class's copies, noisy model: their responsibilities reproduce their means
         ll = np.stack([loglik(c) for c in np.flatnonzero(own)], 1)
         a = ll + model.component_log_weights_[own]
         g = np.exp(a - logsumexp(a, 1, keepdims=True))
         for j, c in enumerate(np.flatnonzero(own)):
-            if g[:, j].sum() > 1e-3:
-                np.testing.assert_allclose(model.means_[c], g[:, j] @ flat[rows] / g[:, j].sum(),
-                                           atol=1e-6)
+            np.testing.assert_allclose(model.means_[c], g[:, j] @ flat[rows] / g[:, j].sum(),
+                                       atol=1e-6)
+
+
+def _shift(model):
+    """Per class and shared component: how far the class moved it (0 if pooled)."""
+    out = np.zeros((len(model.classes_), model.shared_components_))
+    nk = model.class_n_tracks_
+    for ci in range(len(model.classes_)):
+        copied = np.flatnonzero(nk[ci] >= model.min_tracks)
+        own = np.flatnonzero(model.component_class_ == ci)
+        for c, j in zip(own, copied, strict=True):
+            out[ci, j] = np.linalg.norm(model.means_[c] - model.shared_.means_[j])
+    return out
 
 
 def test_relevance_between_the_limits_moves_means_part_way():
     lo, _, _ = fitted(relevance=0.0, covariance_relevance=math.inf)
     mid, _, _ = fitted(relevance=10.0, covariance_relevance=math.inf)
-    shared = np.tile(mid.shared_.means_, (len(mid.classes_), 1))
-    d_lo = np.linalg.norm(lo.means_ - shared, axis=1)
-    d_mid = np.linalg.norm(mid.means_ - shared, axis=1)
+    d_lo, d_mid = _shift(lo), _shift(mid)
     moved = d_lo > 1e-6
     assert moved.any() and (d_mid[moved] < d_lo[moved]).all() and (d_mid[moved] > 0).all()
 
@@ -113,9 +131,13 @@ def test_relevance_between_the_limits_moves_means_part_way():
 def test_covariance_relevance_limits():
     shared_cov, _, _ = fitted(relevance=0.0, covariance_relevance=math.inf)
     own, _, _ = fitted(relevance=0.0, covariance_relevance=0.0)
-    np.testing.assert_allclose(shared_cov.covariances_,
-                               np.tile(shared_cov.shared_.covariances_, (2, 1, 1)))
-    assert not np.allclose(own.covariances_, shared_cov.covariances_)
+    origin = np.concatenate([np.flatnonzero(r >= shared_cov.min_tracks)
+                             for r in shared_cov.class_n_tracks_]
+                            + [shared_cov.pool_components_])
+    np.testing.assert_allclose(shared_cov.covariances_, shared_cov.shared_.covariances_[origin])
+    copies = own.component_class_ >= 0
+    assert not np.allclose(own.covariances_[copies], shared_cov.covariances_[copies])
+    np.testing.assert_allclose(own.covariances_[~copies], shared_cov.covariances_[~copies])
 
 
 def test_relevance_chosen_by_prediction_on_validation():
@@ -133,6 +155,14 @@ def test_without_validation_the_defaults_are_used():
     model, _, _ = fitted()
     assert model.relevance_ == 10.0 and model.relevance_source_ == "default"
     assert math.isinf(model.covariance_relevance_)
+
+
+def test_class_conditional_scores_use_the_class_weights():
+    model, X, words = fitted(relevance=3.0, covariance_relevance=30.0)
+    own = model.score_samples(X, words)
+    other = model.score_samples(X, [() if w else (1,) for w in words])
+    assert np.isfinite(own).all() and (own > other).mean() > 0.9
+    assert (model.score_samples(X[:2], [(9,), ()])[0]) == -np.inf
 
 
 def test_roundtrip_and_clone(tmp_path):

@@ -20,6 +20,14 @@ a class moves the components toward its own tracks as far as it has tracks to
 move them with: the class changes the components themselves, not only their
 weights, without splitting the data that the covariances are estimated from.
 
+Components are only copied where a class has tracks: class h gets its own copy
+of component k when it holds at least ``min_tracks`` of h's tracks; every other
+component stays in one *pool* shared by all classes, whose prior weight given
+P(h | p) is sum_h P(h | p) w_hk. The mixture is the same as with every class
+holding all K components (its pooled ones are unmoved by the data, up to
+``min_tracks``), at a cost that grows with the data, not with classes times K.
+With r = inf nothing is copied: the pool is the shared fit, exactly.
+
 r is chosen on validation by how well the expert predicts: the mean
 log-likelihood of the unobserved points given the observed ones
 (:func:`~topotorch.lowlevel.selection.prediction_score`), with the class
@@ -46,8 +54,7 @@ from topotorch.lowlevel.selection import (
     choose_by_prediction,
     prediction_horizons,
 )
-from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS
-from topotorch.topology.words import Word
+from topotorch.topology.words import Word, reduce
 
 __all__ = ["RELEVANCE_GRID", "AdaptedGMM"]
 
@@ -87,7 +94,8 @@ class AdaptedGMM(_ConditionedGaussianMixture):
     n_components : int, default 3
         Components per class of the paper's budget: the shared fit has
         ``n_components`` times the number of classes (the paper's naive GMM),
-        unless ``shared_components`` is given.
+        at most one per ``tracks_per_component`` tracks, unless
+        ``shared_components`` is given.
     shared_components : int or None, default None
         K, the shared fit's components (every class has K adapted ones).
     relevance : float or "auto", default "auto"
@@ -109,10 +117,16 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         The shared fit's, as :class:`~topotorch.lowlevel.gmm.NaiveGMM`'s.
     min_class_size : int, default 1
         Smaller classes are skipped (their tracks still shape the shared fit).
-    class_weighting, tau
-        How P(h | p) and the observed points combine
-        (:mod:`topotorch.lowlevel.weighting`), as in
-        :class:`~topotorch.lowlevel.gmm.ClassGMM`.
+    tracks_per_component : int, default 10
+        The shared fit has at most one component per this many training tracks
+        (the paper's budget of 3 per class is more than the data can hold in
+        a scene of many classes and few tracks).
+    min_tracks : float, default 0.5
+        A class gets its own copy of a component holding at least this many
+        of its tracks; the rest stay in the pool.
+
+    The class weights are ``joint`` (P(h | p) P(Y | h), :mod:`topotorch.lowlevel.weighting`):
+    the pooled components belong to no one class.
 
     Attributes
     ----------
@@ -149,8 +163,8 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         auto_candidates: Sequence[str] = ("full", "diag", "tied", "shrunk", "lowrank"),
         auto_holdout: float = 0.25,
         basis_candidates: Sequence[str] = AUTO_BASES,
-        class_weighting: str = "joint",
-        tau: float | str = "auto",
+        tracks_per_component: int = 10,
+        min_tracks: float = 0.5,
     ) -> None:
         self.n_components = n_components
         self.shared_components = shared_components
@@ -174,8 +188,8 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.auto_candidates = auto_candidates
         self.auto_holdout = auto_holdout
         self.basis_candidates = basis_candidates
-        self.class_weighting = class_weighting
-        self.tau = tau
+        self.tracks_per_component = tracks_per_component
+        self.min_tracks = min_tracks
 
     # ------------------------------------------------------------------ settings
     def _validate_params(self) -> None:
@@ -196,13 +210,13 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         for r in grid:
             if _check_relevance(r, "AdaptedGMM", "relevance_grid") is None:
                 raise ConfigError("AdaptedGMM: relevance_grid holds numbers, not 'auto'")
-        if self.class_weighting not in CLASS_WEIGHTINGS:
-            raise ConfigError(f"AdaptedGMM: class_weighting must be one of {CLASS_WEIGHTINGS}, "
-                              f"got {self.class_weighting!r}")
-        if self.tau != "auto" and not (isinstance(self.tau, (int, float))
-                                       and 0.0 <= float(self.tau) <= 10.0):
-            raise ConfigError(f"AdaptedGMM: tau must be 'auto' or a number in [0, 10], "
-                              f"got {self.tau!r}")
+        v = self.tracks_per_component
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ConfigError(f"AdaptedGMM: tracks_per_component must be an integer >= 1, "
+                              f"got {v!r}")
+        v = self.min_tracks
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            raise ConfigError(f"AdaptedGMM: min_tracks must be a number > 0, got {v!r}")
         self.shared_model(1)._validate_params()
 
     def shared_model(self, n_components: int | None = None, **overrides) -> NaiveGMM:
@@ -264,7 +278,10 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         xv, _, _ = check_fit_extras(X, X_val, words_val, valid, "AdaptedGMM", need_words=False)
         n, t, _ = X.shape
         kept, groups = group_by_class(words, int(self.min_class_size), "AdaptedGMM")
-        k = int(self.shared_components or int(self.n_components) * len(kept))
+        if self.shared_components:
+            k = int(self.shared_components)
+        else:
+            k = min(int(self.n_components) * len(kept), n // int(self.tracks_per_component))
         k = max(1, min(k, n))
         shared = self.shared_model(k).fit(X, X_val=X_val)
         self.shared_, self.shared_components_ = shared, int(shared.n_components_)
@@ -276,7 +293,6 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         sizes = np.array([len(r) for r in rows], dtype=np.float64)
         self.class_log_prior_ = np.log(sizes / sizes.sum())
         self.n_fallbacks_ = 0
-        self.tau_ = 1.0 if self.tau == "auto" else float(self.tau)
         # the responsibilities of the first step are the shared fit's, whatever r is
         first = self._class_statistics(flat, rows, shared.means_[None].repeat(len(rows), 0),
                                        np.broadcast_to(shared.component_log_weights_,
@@ -287,15 +303,15 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         def apply(r: float) -> None:
             means, log_w, nk, resps = self._adapt(float(r), flat, rows, first)
             state.update(means=means, log_w=log_w, nk=nk, resps=resps)
-            self._set_adapted(means, log_w, None)
             self.relevance_, self.class_n_tracks_ = float(r), nk
+            self._set_adapted(means, log_w, None, nk)
 
         def apply_cov(r_cov: float) -> None:
             if "scatters" not in state:  # the means are fixed by now: one scatter per class
                 state["scatters"] = self._class_scatters(flat, rows, state["means"],
                                                          state["nk"], state["resps"])
             covs = self._adapted_covariances(float(r_cov), state["scatters"], state["nk"])
-            self._set_adapted(state["means"], state["log_w"], covs)
+            self._set_adapted(state["means"], state["log_w"], covs, state["nk"])
             self.covariance_relevance_ = float(r_cov)
 
         has_val = xv is not None and len(xv) > 0
@@ -402,26 +418,73 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         a = a[..., None, None]
         return a * scatters + (1.0 - a) * self.shared_.covariances_[None]
 
-    def _set_adapted(self, means: np.ndarray, log_w: np.ndarray,
-                     covs: np.ndarray | None) -> None:
-        """The engine's arrays: class c's K components in class order; ``covs`` (C, K, D, D)
-        or None for the shared covariances."""
+    def _set_adapted(self, means: np.ndarray, log_w: np.ndarray, covs: np.ndarray | None,
+                     nk: np.ndarray) -> None:
+        """The engine's arrays: the classes' own copies (where ``nk`` (C, K) holds at least
+        ``min_tracks``, in class order), then the pool of the shared components the
+        classes did not copy. ``covs`` (C, K, D, D), or None for the shared ones."""
         c, k, d = means.shape
-        factors = None
-        if covs is None:  # every class shares the shared fit's factors
-            covs = np.broadcast_to(self.shared_.covariances_, (c, k, d, d))
-            if getattr(self, "_shared_factors", None) is None:
-                self._shared_factors = self._factors(self.shared_.covariances_,
-                                                     float(self.obs_noise))
-            factors = tuple(np.tile(f, (c, 1, 1)) for f in self._shared_factors)
-        covs = np.ascontiguousarray(covs).reshape(c * k, d, d)
-        self.component_class_ = np.repeat(np.arange(c), k)
-        self.component_log_weights_ = log_w.reshape(-1)
-        self.n_components_ = int(c * k)
-        self.n_components_per_class_ = {w: k for w in self.classes_}
-        self._set_components(means.reshape(c * k, d), covs, factors)
+        own = nk >= float(self.min_tracks)
+        if math.isinf(self.relevance_) and (covs is None):
+            own[:] = False  # nothing moves: the pool is the shared fit
+        cls, comp = np.nonzero(own)  # class-major order
+        pool = np.flatnonzero(~own.all(0))
+        shared = self.shared_
+        if getattr(self, "_shared_factors", None) is None:
+            self._shared_factors = self._factors(shared.covariances_, float(self.obs_noise))
+        chol_s, linv_s = self._shared_factors
+        all_means = np.concatenate([means[cls, comp], shared.means_[pool]])
+        if covs is None:
+            all_covs = np.concatenate([shared.covariances_[comp], shared.covariances_[pool]])
+            factors = (np.concatenate([chol_s[comp], chol_s[pool]]),
+                       np.concatenate([linv_s[comp], linv_s[pool]]))
+        else:
+            own_covs = covs[cls, comp]
+            chol_o, linv_o = (self._factors(own_covs, float(self.obs_noise)) if len(cls)
+                              else (own_covs, own_covs))
+            all_covs = np.concatenate([own_covs, shared.covariances_[pool]])
+            factors = (np.concatenate([chol_o, chol_s[pool]]),
+                       np.concatenate([linv_o, linv_s[pool]]))
+        self.component_class_ = np.concatenate([cls, np.full(len(pool), -1)]).astype(np.int64)
+        self.component_log_weights_ = np.concatenate([log_w[cls, comp], np.zeros(len(pool))])
+        # log w_hk of each pooled component in each class (-inf where the class has its copy)
+        self.pool_log_weights_ = np.where(own[:, pool], -np.inf, log_w[:, pool])
+        self.pool_components_ = pool
+        self.n_components_ = int(len(all_means))
+        self.n_components_per_class_ = {w: int(own[i].sum() + (~own[i, pool]).sum())
+                                        for i, w in enumerate(self.classes_)}
+        self._set_components(all_means, np.ascontiguousarray(all_covs), factors)
+
+    def n_own_components(self) -> dict:
+        """Class -> how many components it holds a copy of (the others it shares)."""
+        self._check_fitted()
+        counts = np.bincount(self.component_class_[self.component_class_ >= 0],
+                             minlength=len(self.classes_))
+        return {w: int(counts[i]) for i, w in enumerate(self.classes_)}
 
     # ------------------------------------------------------------------ classes
     def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:
-        cls = self.modelled_class_log_probs(class_probs, candidates, shape)
-        return cls[..., self.component_class_] + self.component_log_weights_
+        cls = self.modelled_class_log_probs(class_probs, candidates, shape)  # (..., C)
+        own = self.component_class_ >= 0
+        out = np.empty((*cls.shape[:-1], len(self.component_class_)))
+        out[..., own] = cls[..., self.component_class_[own]] + self.component_log_weights_[own]
+        if (~own).any():  # a pooled component: sum_h P(h | p) w_hk
+            out[..., ~own] = logsumexp(cls[..., :, None] + self.pool_log_weights_, axis=-2)
+        return out
+
+    def score_samples(self, X: np.ndarray, words: Sequence[Word] | None = None) -> np.ndarray:
+        """(N,) log density of whole trajectories; with ``words``, each under its own class's
+        mixture (its copies and the pool, with its weights)."""
+        if words is None:
+            return super().score_samples(X)
+        index = {w: i for i, w in enumerate(self.classes_)}
+        rows = np.array([index.get(reduce(w), -1) for w in words])
+        probs = np.zeros((len(rows), len(self.classes_)))
+        probs[np.flatnonzero(rows >= 0), rows[rows >= 0]] = 1.0
+        X = self._check_X(X)
+        hs, _, _, _, _, _, loglik = self._whiten(X, [self.n_steps_], probs[:, None], None,
+                                                 full=False, return_loglik=True)
+        with np.errstate(divide="ignore"):
+            a = self._component_log_prior(probs[:, None], None, (len(rows), 1)) + loglik
+        out = logsumexp(a[:, 0], axis=-1)
+        return np.where(rows >= 0, out, -np.inf)
