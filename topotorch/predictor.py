@@ -16,7 +16,7 @@ from topotorch.data.trajectories import TrajectorySet
 from topotorch.errors import ConfigError, DataError, ModelFileError, SceneError
 from topotorch.io import TIME_BASES, ModelBundle, load_file, save_file
 from topotorch.lowlevel.mixture import TrajectoryMixture
-from topotorch.lowlevel.selection import prediction_horizons
+from topotorch.lowlevel.selection import prediction_horizons, prediction_scores
 from topotorch.topology._signature import partial_signatures
 from topotorch.topology.scene import Scene
 from topotorch.topology.words import Word
@@ -116,7 +116,7 @@ class TopologyInformedPredictor(BaseEstimator):
         hs = probs = None
         if has_val:
             hs = self._validation_horizons(data.n_steps)
-            probs = self._horizon_class_probs(validation, hs)
+            probs = self.horizon_class_probs(validation, hs)
         fit_expert(self.lowlevel, data, validation, probs, self.candidates_, hs)
         self.n_steps_ = data.n_steps
         if (getattr(self.lowlevel, "class_weighting", None) == "tempered"
@@ -135,7 +135,7 @@ class TopologyInformedPredictor(BaseEstimator):
             log.info("tempered class weighting: no validation split; tau = 1 (joint)")
             return
         hs = self._validation_horizons(validation.n_steps)
-        probs = self._horizon_class_probs(validation, hs)
+        probs = self.horizon_class_probs(validation, hs)
         for tau in TAU_GRID:
             low.tau_ = float(tau)
             ll = low.future_log_likelihood(validation.trajectories, hs, probs, self.candidates_)
@@ -156,7 +156,16 @@ class TopologyInformedPredictor(BaseEstimator):
                               f"got {list(self.validation_horizons)}")
         return hs
 
-    def _horizon_class_probs(self, data: TrajectorySet, horizons: Sequence[int]) -> np.ndarray:
+    def prediction_scores(self, data: TrajectorySet) -> np.ndarray:
+        """(N,) how well the fitted model predicts each track of ``data`` from its start
+        (:func:`~topotorch.lowlevel.selection.prediction_scores` at the validation horizons,
+        with this model's P(h | p)): the criterion every choice on validation uses."""
+        self._check_fitted()
+        hs = self._validation_horizons(data.n_steps)
+        return prediction_scores(self.lowlevel, data.trajectories, hs,
+                                 self.horizon_class_probs(data, hs), self.candidates_)
+
+    def horizon_class_probs(self, data: TrajectorySet, horizons: Sequence[int]) -> np.ndarray:
         """(N, H, C) P(h | p) of each track's partial signature after each horizon."""
         partials = partial_signatures(data.trajectories, self.scene_)
         return np.stack([self.class_probs([p[t - 1] for p in partials]) for t in horizons],

@@ -33,10 +33,12 @@ from topotorch.lowlevel.covariance import ComponentParams, mixture_log_likelihoo
 
 __all__ = [
     "PREDICTION_FRACTIONS",
+    "ExpertChoice",
     "best_structure",
     "choose_by_prediction",
     "choose_setting",
     "holdout_split",
+    "one_standard_error_choice",
     "prediction_horizons",
     "prediction_score",
     "prediction_scores",
@@ -156,45 +158,69 @@ def prediction_score(expert, X: np.ndarray, horizons: Sequence[int],
     return value if math.isfinite(value) else -math.inf
 
 
+def one_standard_error_choice(per_track: Mapping, prefer: Callable[[object], object]):
+    """(chosen, {value: mean score}) from per-track scores (higher is better).
+
+    The best mean wins unless a more preferred value (larger ``prefer(value)``) is
+    within one standard error of the paired per-track difference of it: a few
+    validation tracks cannot then pull the choice away from the simpler model by
+    noise. Non-finite per-track scores count as -inf.
+    """
+    per_track = {v: np.where(np.isfinite(sc), sc, -np.inf) for v, sc in per_track.items()}
+    scores = {v: float(np.mean(sc)) for v, sc in per_track.items()}
+    best = max(scores, key=lambda v: (scores[v], prefer(v)))
+    for v in sorted(scores, key=prefer, reverse=True):
+        if v == best:
+            break
+        diff = per_track[best] - per_track[v]
+        m = len(diff)
+        if m < 2 or not np.isfinite(diff).all():
+            continue
+        if scores[best] - scores[v] <= float(np.std(diff, ddof=1) / math.sqrt(m)):
+            return v, scores
+    return best, scores
+
+
 def choose_by_prediction(owner: str, what: str, values: Sequence, apply: Callable[[object], None],
                          expert, X_val: np.ndarray, horizons: Sequence[int],
                          class_probs: np.ndarray | None = None,
                          candidates: Sequence | None = None,
                          prefer: Callable[[object], object] | None = None):
-    """The value of ``values`` under which ``expert`` predicts ``X_val`` best, by the
-    one-standard-error rule.
+    """The value of ``values`` under which ``expert`` predicts ``X_val`` best, by
+    :func:`one_standard_error_choice`.
 
     ``apply(value)`` puts the expert in that state; each is scored per track by
-    :func:`prediction_scores`. The best mean wins unless a more preferred value
-    (larger ``prefer(value)``; default: the earlier value) is within one standard
-    error of the paired per-track difference of it: a few validation tracks
-    cannot then pull the choice away from the simpler model by noise. Returns
-    ``(chosen, {value: mean score})``, logged with every score and the margin.
+    :func:`prediction_scores`. ``prefer`` ranks the values by simplicity (default:
+    the earlier value). Returns ``(chosen, {value: mean score})``, logged with every
+    score and the margin.
     """
     per_track: dict = {}
     for v in values:
         apply(v)
-        sc = prediction_scores(expert, X_val, horizons, class_probs, candidates)
-        per_track[v] = np.where(np.isfinite(sc), sc, -np.inf)
-    scores = {v: float(np.mean(sc)) for v, sc in per_track.items()}
+        per_track[v] = prediction_scores(expert, X_val, horizons, class_probs, candidates)
     order = {v: i for i, v in enumerate(values)}
-    rank = prefer if prefer is not None else (lambda v: -order[v])
-    best = max(scores, key=lambda v: (scores[v], rank(v)))
-    chosen = best
-    m = len(X_val)
-    for v in sorted(values, key=rank, reverse=True):
-        if v == best:
-            break
-        diff = per_track[best] - per_track[v]
-        if not np.isfinite(diff).all():
-            continue
-        se = float(np.std(diff, ddof=1) / math.sqrt(m)) if m > 1 else math.inf
-        if scores[best] - scores[v] <= se:
-            chosen = v
-            break
+    chosen, scores = one_standard_error_choice(
+        per_track, prefer if prefer is not None else (lambda v: -order[v]))
+    best = max(scores, key=scores.get)
     log.info("%s: %s = %s chosen by prediction on %d validation tracks at t = %s "
              "(nats per coordinate: %s; best %s, %+.4g over the choice; one-SE rule)", owner,
-             what, chosen, m, list(map(int, horizons)),
+             what, chosen, len(X_val), list(map(int, horizons)),
              ", ".join(f"{v}: {s:.4f}" for v, s in scores.items()), best,
              scores[best] - scores[chosen])
     return chosen, scores
+
+
+class ExpertChoice:
+    """``lowlevel=auto``: candidate experts, of which the run keeps the one whose whole
+    model predicts the validation tracks best (:func:`prediction_scores`, with the
+    fitted high level's P(h | p); :func:`one_standard_error_choice`, ties to the
+    earlier candidate).
+
+    Parameters
+    ----------
+    candidates : mapping of str to LowLevelExpert
+        Unfitted experts by name, simplest first.
+    """
+
+    def __init__(self, candidates: Mapping) -> None:
+        self.candidates = candidates

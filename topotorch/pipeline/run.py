@@ -23,6 +23,7 @@ from topotorch.evaluation.horizons import (
 )
 from topotorch.evaluation.horizons import evaluate as evaluate_models
 from topotorch.evaluation.stats import PairedComparison, format_comparison, format_number
+from topotorch.lowlevel.selection import ExpertChoice, one_standard_error_choice
 from topotorch.pipeline.outputs import (
     RunStatus,
     config_differences,
@@ -193,14 +194,43 @@ def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool, out: Path | No
     log_dir = None if out is None else out / "lightning"
     t_obs = cfg.evaluation.get("t_obs")
     future = cfg.evaluation.get("protocol") == "future" and t_obs is not None
-    model = TopologyInformedPredictor(_build_component(cfg.highlevel, progress, log_dir),
-                                      _build_component(cfg.lowlevel, progress, log_dir),
-                                      # choices by prediction: at the protocol's horizons
-                                      validation_horizons=list(t_obs) if future else None)
-    model.fit(train_set, val_set)
+    low = _build_component(cfg.lowlevel, progress, log_dir)
+    experts = dict(low.candidates) if isinstance(low, ExpertChoice) else {None: low}
+    fitted = {}
+    for name, expert in experts.items():
+        fitted[name] = TopologyInformedPredictor(
+            _build_component(cfg.highlevel, progress, log_dir), expert,
+            # choices by prediction: at the protocol's horizons
+            validation_horizons=list(t_obs) if future else None).fit(train_set, val_set)
+    model = _choose_expert(fitted, val_set)
     baselines = {name: b.fit(train_set, val_set)
                  for name, b in _build_baselines(cfg, model.lowlevel).items()}
     return model, baselines
+
+
+def _choose_expert(fitted: dict, val_set) -> TopologyInformedPredictor:
+    """``lowlevel=auto``: the fitted model that predicts the validation tracks best (one-SE
+    rule, ties to the earlier candidate); its expert records the choice in ``candidate_``
+    and ``candidate_scores_``. A single expert is returned as it is."""
+    if list(fitted) == [None]:
+        return fitted[None]
+    names = list(fitted)
+    if val_set is None or len(val_set) == 0:
+        log.info("lowlevel=auto: no validation tracks to choose the expert on; keeping %s",
+                 names[0])
+        chosen, scores = names[0], {}
+    else:
+        per_track = {n: m.prediction_scores(val_set) for n, m in fitted.items()}
+        chosen, scores = one_standard_error_choice(per_track, lambda n: -names.index(n))
+        best = max(scores, key=scores.get)
+        log.info("lowlevel=auto: expert %s chosen by prediction on %d validation tracks "
+                 "(nats per coordinate: %s; best %s, %+.4g over the choice; one-SE rule)",
+                 chosen, len(val_set), ", ".join(f"{n}: {v:.4f}" for n, v in scores.items()),
+                 best, scores[best] - scores[chosen])
+    model = fitted[chosen]
+    model.lowlevel.candidate_ = chosen
+    model.lowlevel.candidate_scores_ = scores
+    return model
 
 
 def _evaluate_split(cfg: DictConfig, fitted, tracks, progress: bool) -> EvaluationResult:
@@ -222,7 +252,7 @@ _CHOICES = ("basis_", "n_basis_", "basis_source_", "basis_scores_",
             "pooling_kappa_", "pooling_source_", "tau_", "tau_source_", "tau_scores_",
             "relevance_", "relevance_source_", "relevance_scores_", "covariance_relevance_",
             "covariance_relevance_source_", "covariance_relevance_scores_",
-            "shared_components_",
+            "shared_components_", "candidate_", "candidate_scores_",
             "validation_source_", "best_epoch_", "n_epochs_", "best_val_logloss_",
             "best_val_score_", "best_val_nll_")
 
@@ -235,7 +265,9 @@ def _plain(value):
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
     if isinstance(value, np.generic):
-        return value.item()
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return str(value)  # "inf" (a relevance factor), not JSON's non-standard Infinity
     return value
 
 

@@ -3,10 +3,5 @@
 # components per class (fixed), no pooling across classes, no basis; every class with a
 # training track is modelled (a one-track class has no covariance of its own and takes
 # the pooled one). The naive GMM copies these settings (same count, same structure).
-lowlevel:
-  n_components: 3
-  allocation: fixed
-  covariance: full
-  basis: none
-  pooling: none
-  min_class_size: 1
+defaults:
+  - override /lowlevel: gmm_paper

@@ -1,0 +1,90 @@
+"""Fit time on all of Grand Central: the library's default expert against the paper's recipe.
+
+    python -m benchmarks.bench_fit [--root PATH] [--repeats 2]
+
+One run, one machine, the same tracks (every training track of ``dataset=gc``: 4,984
+to train, 554 to validate), three fits timed (best of ``--repeats``):
+
+- ``default``: the predictor as ``python train.py dataset=gc`` builds it (VOMP and
+  ``lowlevel=adapted``, its relevance factors chosen on the validation tracks by
+  prediction);
+- ``paper``: the same predictor with the paper's low level (``lowlevel=gmm_paper``: 3
+  full-covariance components per class, fixed, no pooling, no basis), fitted with the
+  same validation tracks;
+- ``authors``: the reference for the per-class GMM at the authors' settings: one
+  scikit-learn ``GaussianMixture(3, covariance_type="full")`` per class on the same
+  flattened 200-dimensional tracks and nothing else, as their code fits it.
+
+Targets: default <= 1.5 x paper; paper <= 1 x authors (``ClassGMM`` adds the
+conditioning tables to the same EM). Prints one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+from sklearn.mixture import GaussianMixture
+
+from topotorch.data.gc import make_gc_dataset
+from topotorch.highlevel import VOMP
+from topotorch.lowlevel import AdaptedGMM, ClassGMM
+from topotorch.predictor import TopologyInformedPredictor
+
+
+def _best(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--root", default=os.environ.get("TOPOTORCH_GC_ROOT", "../shared/data/gc"))
+    ap.add_argument("--repeats", type=int, default=2)
+    args = ap.parse_args(argv)
+    data = make_gc_dataset(root=args.root, scene="gc", n_steps=100, time_base="normalized",
+                           n_train=5538, n_test=1000, seed=0)
+    train, val = data.train, data.val
+
+    def fit(lowlevel):
+        return TopologyInformedPredictor(VOMP(), lowlevel).fit(train, val)
+
+    default = AdaptedGMM(random_state=0)
+    paper = ClassGMM(n_components=3, allocation="fixed", covariance="full", basis="none",
+                     pooling="none", random_state=0)
+    flat = train.trajectories.reshape(len(train), -1)
+    words = list(train.words)
+
+    def authors():
+        for w in sorted(set(words)):
+            rows = [i for i, v in enumerate(words) if v == w]
+            GaussianMixture(3, covariance_type="full", random_state=0).fit(flat[rows])
+
+    t_default = _best(lambda: fit(default), args.repeats)
+    t_paper = _best(lambda: fit(paper), args.repeats)
+    t_authors = _best(authors, args.repeats)
+    print(json.dumps({
+        "benchmark": "fit_gc", "n_train": len(train), "n_val": len(val), "T": train.n_steps,
+        "n_classes": len(set(words)),
+        "default_s": round(t_default, 3), "paper_s": round(t_paper, 3),
+        "authors_s": round(t_authors, 3),
+        "default_over_paper": round(t_default / t_paper, 2),
+        "paper_over_authors": round(t_paper / t_authors, 2),
+        "default_components": int(default.n_components_),
+        "default_shared_components": int(default.shared_components_),
+        "default_relevance": [default.relevance_, default.covariance_relevance_],
+        "paper_components": int(paper.n_components_),
+        "targets_met": bool(t_default <= 1.5 * t_paper and t_paper <= t_authors),
+        "cpu_count": os.cpu_count(),
+    }))
+
+
+if __name__ == "__main__":
+    main()
