@@ -26,7 +26,6 @@ import json
 import os
 import time
 
-import numpy as np
 from sklearn.mixture import GaussianMixture
 
 from topotorch.data.gc import make_gc_dataset
