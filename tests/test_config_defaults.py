@@ -83,8 +83,8 @@ def _same(value, default) -> bool:
     return value == default
 
 
-def mismatches(where: str, node: dict, target_path: str, pinned: set[str] = frozenset()
-               ) -> list[str]:
+def mismatches(where: str, node: dict, target_path: str, pinned: set[str] = frozenset(),
+               required_given: set[str] = frozenset()) -> list[str]:
     """One line per key of ``node`` that is not its target's signature default (or that
     the target has no parameter for), and per pinned key that is the default after all."""
     target = _target(target_path)
@@ -112,7 +112,8 @@ def mismatches(where: str, node: dict, target_path: str, pinned: set[str] = froz
         if not _same(value, default):
             bad.append(f"{where}: {key}: config {value!r}, {target_path} default {default!r}")
     for key, param in params.items():
-        if param.default is inspect.Parameter.empty and key not in node:
+        if param.default is inspect.Parameter.empty and key not in node \
+                and key not in required_given:
             bad.append(f"{where}: {key}: required by {target_path}, missing from the config")
     for key in pinned - set(node):
         bad.append(f"{where}: {key} is listed as pinned but not set")
@@ -167,11 +168,19 @@ def test_written_target_nodes_are_the_signature_defaults():
     assert nodes, "no _target_ node found: the scan reads nothing"
     bad = []
     for where, node in nodes:
+        # a defaults list is Hydra's, not a parameter; an entry placed at "@<param>.<name>"
+        # (lowlevel=auto's candidates) fills that parameter from another option, which
+        # the composed test above checks with the option's own target
+        filled = {str(e).split("@", 1)[1].split(".", 1)[0]
+                  for e in node.get("defaults", []) if isinstance(e, str) and "@" in e}
+        node = {k: v for k, v in node.items() if k != "defaults"}
+        node.update({k: "(from the defaults list)" for k in filled})
         interpolated = [k for k, v in node.items() if isinstance(v, str) and "${" in v
                         and k not in PIPELINE_SET]
         bad += [f"{where}: {k}: an interpolation, not a default" for k in interpolated]
-        bad += mismatches(where, {k: v for k, v in node.items() if k not in interpolated},
-                          node["_target_"])
+        bad += mismatches(where, {k: v for k, v in node.items()
+                                  if k not in interpolated and k not in filled},
+                          node["_target_"], required_given=filled)
     assert not bad, "\n".join(bad)
 
 

@@ -267,12 +267,14 @@ def test_a_wrong_type_fails_at_composition_naming_the_key(train_cfg, overrides, 
 
 
 CHOICE_KEYS = [
-    ([], "lowlevel.allocation", ("fixed", "proportional", "bic", "validation")),
-    ([], "lowlevel.covariance", (*STRUCTURES, "auto")),
+    (["lowlevel=gmm"], "lowlevel.allocation", ("fixed", "proportional", "bic", "validation")),
+    (["lowlevel=gmm"], "lowlevel.covariance", (*STRUCTURES, "auto")),
     ([], "baseline.naive.covariance", (*STRUCTURES, "auto")),
-    ([], "lowlevel.basis", ("none", "bspline", "dct", "auto")),
-    ([], "lowlevel.pooling", ("none", "shrink")),
-    ([], "lowlevel.class_weighting", ("joint", "paper", "tempered")),
+    (["lowlevel=adapted"], "lowlevel.covariance", (*STRUCTURES, "auto")),
+    ([], "lowlevel.candidates.gmm.allocation", ("fixed", "proportional", "bic", "validation")),
+    (["lowlevel=gmm"], "lowlevel.basis", ("none", "bspline", "dct", "auto")),
+    (["lowlevel=gmm"], "lowlevel.pooling", ("none", "shrink")),
+    (["lowlevel=gmm"], "lowlevel.class_weighting", ("joint", "paper", "tempered")),
     ([], "dataset.time_base", ("normalized", "fixed_rate")),
     (["dataset=gc"], "dataset.time_base", ("normalized", "index", "fixed_rate")),
     (["dataset=pillars"], "dataset.time_base", ("normalized",)),
@@ -313,13 +315,15 @@ def test_every_allowed_choice_composes(train_cfg, base, key, allowed):
 
 
 VALID = [
-    (["lowlevel.n_basis=16"], "lowlevel.n_basis", 16),
-    (["lowlevel.n_basis=auto"], "lowlevel.n_basis", "auto"),
-    (["lowlevel.tau=0.5"], "lowlevel.tau", 0.5),
-    (["lowlevel.pooling_kappa=null"], "lowlevel.pooling_kappa", None),
-    (["lowlevel.auto_candidates=[full,diag]"], "lowlevel.auto_candidates", ["full", "diag"]),
+    (["lowlevel=gmm", "lowlevel.n_basis=16"], "lowlevel.n_basis", 16),
+    (["lowlevel=gmm", "lowlevel.n_basis=auto"], "lowlevel.n_basis", "auto"),
+    (["lowlevel=gmm", "lowlevel.tau=0.5"], "lowlevel.tau", 0.5),
+    (["lowlevel=gmm", "lowlevel.pooling_kappa=null"], "lowlevel.pooling_kappa", None),
+    (["lowlevel=gmm", "lowlevel.auto_candidates=[full,diag]"], "lowlevel.auto_candidates", ["full", "diag"]),
     (["lowlevel=mdn", "lowlevel.hidden_sizes=[64,32]"], "lowlevel.hidden_sizes", [64, 32]),
     (["lowlevel=mdn", "lowlevel.rank=4"], "lowlevel.rank", 4),
+    (["lowlevel=adapted", "lowlevel.relevance=inf"], "lowlevel.relevance", float("inf")),
+    (["lowlevel.candidates.adapted.relevance=3"], "lowlevel.candidates.adapted.relevance", 3.0),
     (["trainer.devices=auto"], "trainer.devices", "auto"),
     (["trainer.devices=-1"], "trainer.devices", -1),
     (["trainer.devices=2"], "trainer.devices", 2),
@@ -381,7 +385,7 @@ def test_every_experiment_and_recipe_composes(train_cfg):
 def test_the_defaults_instantiate_with_plain_values(train_cfg):
     from hydra.utils import instantiate
 
-    cfg = train_cfg("lowlevel.n_basis=16")
+    cfg = train_cfg("lowlevel=gmm", "lowlevel.n_basis=16")
     gmm = instantiate(cfg.lowlevel, _convert_="all")
     assert gmm.n_basis == 16 and type(gmm.covariance) is str
     assert type(gmm.auto_candidates) is list

@@ -127,7 +127,7 @@ CHOICES: dict[str, dict[str, tuple]] = {
     },
     "topotorch.lowlevel.gmm:NaiveGMM": _GMMS,
     "topotorch.lowlevel.adapted:AdaptedGMM": {
-        "relevance": ("auto",), "covariance_relevance": ("auto",), **_GMMS, **_WEIGHTING,
+        "relevance": ("auto",), "covariance_relevance": ("auto",), **_GMMS,
     },
     "topotorch.lowlevel.mdn:ClassConditionedMDN": {
         "basis": ("topotorch.lowlevel.basis:MIN_BASIS",),
