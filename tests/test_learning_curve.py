@@ -64,3 +64,31 @@ def test_aggregate_writes_the_curve_only_for_a_size_sweep(tmp_path):
     aggregate(other)
     assert not (other / "learning_curve.md").exists()
     assert not is_learning_curve(["dataset.n_train=30 x=1", "x=2"])  # one without a size
+
+
+def test_the_oracle_bound_gets_its_own_row(tmp_path):
+    sweep = tmp_path / "sweep"
+    for seed, (ours, bound) in enumerate([(0.05, 0.20), (0.07, 0.30)]):
+        m = run_metrics(1.0, imp={"naive": ours, "constant_velocity": 0.0},
+                        ci={"naive": (ours - 0.1, ours + 0.1), "constant_velocity": (-0.1, 0.1)})
+        # the oracle's record against the naive GMM, as metrics.json writes it
+        m["oracle"] = {"bound": {"naive": {
+            metric: {lb: {**rec, "improvement": bound, "ci": [bound - 0.05, bound + 0.05]}
+                     for lb, rec in per.items()}
+            for metric, per in m["paired"]["naive"].items()}}}
+        m["methods"]["oracle"] = {metric: {lb: 0.8 for lb in per}
+                                  for metric, per in m["methods"]["ours"].items()}
+        write_run(sweep, str(seed), ["experiment=curve", "dataset.n_train=30",
+                                     f"seed={seed}"], m)
+        write_run(sweep, f"b{seed}", ["experiment=curve", "dataset.n_train=60",
+                                      f"seed={seed}"], run_metrics(1.0))
+    points = curve_points(summarise(load_runs(sweep)), "naive")
+    p = next(p for p in points if p.metric == "ade" and p.n_train == 30)
+    assert p.bound.mean == pytest.approx(0.25) and p.bound.better == 2
+    assert p.comparison.mean == pytest.approx(0.06) and p.comparison.tie == 2
+    assert next(p for p in points if p.n_train == 60).bound is None  # runs without one
+    md = render_learning_curve(points)
+    rows = [r for r in md.split("## (all runs): ADE\n", 1)[1].split("\n## ", 1)[0].splitlines()
+            if r.startswith("| 30")]
+    assert len(rows) == 2 and rows[1].startswith("| 30 oracle | 2 | 0.8 (oracle) |")
+    assert "+25.0% ± 7.1% [+20, +30] (2/0/0)" in rows[1]

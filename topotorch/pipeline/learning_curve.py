@@ -62,6 +62,7 @@ class CurvePoint:
     n_seeds: int
     medians: dict[str, tuple[float, float | None]]
     comparison: Comparison | None  # against the baseline, None where it has none
+    bound: Comparison | None = None  # the oracle (ours told the true class) against it
 
 
 def _split_size(combination: str) -> tuple[str, int | None]:
@@ -93,7 +94,8 @@ def curve_points(cells: Sequence[CellSummary], baseline: str = "naive",
         if size is None:
             continue
         points.append(CurvePoint(recipe, size, c.metric, c.label, c.fraction, c.n_seeds,
-                                 c.medians, c.comparisons.get(baseline)))
+                                 c.medians, c.comparisons.get(baseline),
+                                 getattr(c, "bounds", {}).get(baseline)))
     # name a recipe by what sets it apart (the sweep's shared overrides left out)
     parts = {p.recipe: set(p.recipe.split(" ")) for p in points}
     if len(parts) > 1:
@@ -109,8 +111,8 @@ def curve_points(cells: Sequence[CellSummary], baseline: str = "naive",
     return points
 
 
-def _cell(p: CurvePoint) -> str:
-    comp = p.comparison
+def _cell(p: CurvePoint, bound: bool = False) -> str:
+    comp = p.bound if bound else p.comparison
     if comp is None or not math.isfinite(comp.mean):
         return "—"
     if p.metric in ABSOLUTE_METRICS:
@@ -140,7 +142,10 @@ def render_learning_curve(points: Sequence[CurvePoint], baseline: str = "naive",
         "over the test tracks (NLL: the difference in nats), mean ± sd over seeds; in "
         "brackets the mean over seeds of its 95% CI bounds; then how many seeds have a CI "
         "above 0 (ours better) / below 0 (ours worse) / around 0 (a tie). Positive = ours "
-        "better. Every run scores the same test tracks when the sweep fixes `test_seed`.",
+        "better. Every run scores the same test tracks when the sweep fixes `test_seed`. "
+        "A row `oracle` is the same expert told each test track's true class against the "
+        "same baseline: what the class split could add; ours minus it is what the high "
+        "level gives away.",
     ]
     if fixed:
         lines.insert(2, f"Fixed in every run: `{' '.join(fixed)}`.")
@@ -171,6 +176,12 @@ def render_learning_curve(points: Sequence[CurvePoint], baseline: str = "naive",
                            f"{format_number(first.medians[baseline][0])}")
                 lines.append(f"| {n} | {seeds} | {med} | "
                              + " | ".join(_cell(p) if p else "—" for p in row) + " |")
+                if any(p is not None and p.bound is not None for p in row):
+                    med = "—"
+                    if first is not None and "oracle" in first.medians:
+                        med = f"{format_number(first.medians['oracle'][0])} (oracle)"
+                    lines.append(f"| {n} oracle | {seeds} | {med} | " + " | ".join(
+                        _cell(p, bound=True) if p else "—" for p in row) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -187,6 +198,10 @@ def _csv_rows(points: Sequence[CurvePoint], baseline: str) -> list[dict]:
             row.update({"improvement_mean": comp.mean, "improvement_sd": comp.sd,
                         "ci_low": comp.ci_low, "ci_high": comp.ci_high,
                         "better": comp.better, "worse": comp.worse, "tie": comp.tie})
+        if p.bound is not None:
+            row.update({"oracle_improvement_mean": p.bound.mean,
+                        "oracle_improvement_sd": p.bound.sd,
+                        "oracle_ci_low": p.bound.ci_low, "oracle_ci_high": p.bound.ci_high})
         rows.append(row)
     return rows
 

@@ -507,20 +507,28 @@ class CellSummary:
     n_seeds: int
     medians: dict[str, tuple[float, float | None]]  # method -> (mean, sd) of the medians
     comparisons: dict[str, Comparison] = field(default_factory=dict)  # baseline -> ...
+    # baseline -> the oracle bound (ours told each test track's true class) against it
+    bounds: dict[str, Comparison] = field(default_factory=dict)
 
 
-def _comparison(runs: Sequence[Run], baseline: str, metric: str, label: str
-                ) -> Comparison | None:
-    """None when no run compares ours with ``baseline`` on this metric and label."""
-    if all(_get(r.metrics, "paired", baseline, metric, label) is None
+def _comparison(runs: Sequence[Run], baseline: str, metric: str, label: str,
+                section: tuple[str, ...] = ("paired",)) -> Comparison | None:
+    """None when no run compares ours with ``baseline`` on this metric and label.
+
+    ``section`` is where metrics.json keeps the comparisons: ``("paired",)`` for ours,
+    ``("oracle", "bound")`` for the oracle bound (ours told the true class).
+    """
+    if all(_get(r.metrics, *section, baseline, metric, label) is None
            and _get(r.metrics, "improvement", baseline, metric, label) is None for r in runs):
         return None
-    records = [_get(r.metrics, "paired", baseline, metric, label) for r in runs]
+    records = [_get(r.metrics, *section, baseline, metric, label) for r in runs]
     if all(isinstance(p, dict) and p.get("n") == 0 for p in records):
         return None  # nothing to compare (KLD of a one-component baseline)
+    if section != ("paired",) and not any(isinstance(p, dict) for p in records):
+        return None
     imps, cis = [], []
     for r in runs:
-        p = _get(r.metrics, "paired", baseline, metric, label)
+        p = _get(r.metrics, *section, baseline, metric, label)
         if isinstance(p, dict):
             imps.append(_as_float(p.get("improvement")))
             ci = p.get("ci") or (None, None)
@@ -587,7 +595,7 @@ def summarise(runs: Sequence[Run]) -> list[CellSummary]:
         for metric in _metrics_of(rs):
             for label in _shared_labels(rs):
                 medians = {}
-                for method in ["ours", *baselines]:
+                for method in ["ours", "oracle", *baselines]:
                     values = [_get(r.metrics, "methods", method, metric, label) for r in rs]
                     if method == "ours" or any(v is not None for v in values):
                         medians[method] = _mean_sd([_as_float(v) for v in values])
@@ -597,6 +605,9 @@ def summarise(runs: Sequence[Run]) -> list[CellSummary]:
                     comp = _comparison(rs, b, metric, label)
                     if comp is not None:
                         cell.comparisons[b] = comp
+                    bound = _comparison(rs, b, metric, label, section=("oracle", "bound"))
+                    if bound is not None:
+                        cell.bounds[b] = bound
                 cells.append(cell)
     by_key: dict[tuple[str, str], list[CellSummary]] = {}
     for c in cells:
