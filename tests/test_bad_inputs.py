@@ -275,7 +275,7 @@ def _case_no_obstacles(tmp):
     scene = write_scene(tmp, obstacles=[])
     overrides = ["name=no_obstacles", "dataset=csv", f"dataset.path={csv}",
                  f"dataset.scene={scene}", "dataset.n_steps=20", "dataset.n_test=3",
-                 "lowlevel.n_components=2",
+                 "lowlevel=gmm", "lowlevel.n_components=2",
                  "evaluation.step_fraction=0.25", "evaluation.progress=false",
                  "evaluation.figures=false"]
     train(compose_train(overrides), output_dir=tmp / "run")
@@ -432,7 +432,7 @@ def _case_concave_obstacle(tmp):
 
 
 def _tiny_train(extra=()):
-    return compose_train(["name=folder", "dataset.n=120", "evaluation.n_samples=0",
+    return compose_train(["name=folder", "lowlevel=gmm", "dataset.n=120", "evaluation.n_samples=0",
                           "evaluation.n_resamples=50", "evaluation.progress=false",
                           "evaluation.figures=false", *extra])
 
@@ -574,7 +574,8 @@ def _previous_output_kept(tmp: Path) -> bool:
 
 
 # the smallest training run (about a second): one component per class, nothing searched
-FAST_TRAIN = ["name=fast", "dataset.n=60", "dataset.n_steps=10", "lowlevel.allocation=fixed",
+FAST_TRAIN = ["name=fast", "dataset.n=60", "dataset.n_steps=10", "lowlevel=gmm",
+              "lowlevel.allocation=fixed",
               "lowlevel.n_components=1", "lowlevel.covariance=full", "lowlevel.basis=none",
               "lowlevel.pooling=none", "evaluation.step_fraction=0.5", "evaluation.n_samples=0",
               "evaluation.n_resamples=50", "evaluation.figures=false",
@@ -738,7 +739,7 @@ def _train_with(*overrides):
     def run(tmp):
         from topotorch.pipeline import train
 
-        base = ["name=bad", "dataset.n=120", "evaluation.n_samples=0",
+        base = ["name=bad", "lowlevel=gmm", "dataset.n=120", "evaluation.n_samples=0",
                 "evaluation.n_resamples=50", "evaluation.progress=false"]
         return train(compose_train([*base, *overrides]), output_dir=tmp / "run")
 
@@ -1212,7 +1213,8 @@ CASES: list[Case] = [
          _config_error, r"epsilonn"),
     Case("config_wrong_type", "override lowlevel.n_components=three",
          "Hydra composition error naming the key and value",
-         _compose("lowlevel.n_components=three"), _config_error, r"n_components.*three"),
+         _compose("lowlevel=gmm", "lowlevel.n_components=three"), _config_error,
+         r"n_components.*three"),
     Case("config_unknown_option", "override highlevel=lstm",
          "Hydra composition error listing the options", _compose("highlevel=lstm"),
          _config_error, r"(?s)highlevel/lstm.*autoregressive.*ngram.*vomp"),

@@ -37,7 +37,8 @@ def test_searches_optimise_a_validation_figure_and_leave_test_alone(name):
 def test_the_best_experiment_pins_the_trial_and_scores_test():
     register()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["lowlevel.basis=bspline", "evaluation.protocol=future",
+        cfg = compose("train", overrides=["lowlevel=gmm", "lowlevel.basis=bspline",
+                                          "evaluation.protocol=future",
                                           "evaluation.score_test=false"],
                       return_hydra_config=True)
     OmegaConf.set_struct(cfg, False)

@@ -76,7 +76,8 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     assert json.loads((tmp_path / "status.json").read_text())["status"] == "completed"
     rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
     assert rows[0].startswith("t,label,fraction,method,protocol,ade_median")
-    assert len(rows) == 1 + 3 * 4  # header + (ours, naive, constant velocity) x 4 horizons
+    # header + (ours, the oracle, naive, constant velocity) x 4 horizons
+    assert len(rows) == 1 + 4 * 4
     bundle = topotorch.load(tmp_path / "model.pt")
     model = bundle.model
     assert type(model.highlevel).__name__ == cfg.highlevel._target_.rsplit(".", 1)[1]
@@ -197,7 +198,7 @@ def test_cross_validation_tests_every_track_once(tmp_path):
     assert all(n == 60 for n in metrics["n_scored"]["ours"].values())
     assert metrics["paired"]["naive"]["ade"]["50%"]["n"] == 60
     rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
-    assert len(rows) == 1 + 3 * 4
+    assert len(rows) == 1 + 4 * 4
     for i in range(3):  # every fold's model is kept
         bundle = topotorch.load(tmp_path / "folds" / str(i) / "model.pt")
         assert bundle.meta["fold"] == i

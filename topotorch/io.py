@@ -264,7 +264,8 @@ def _decode_blob(blob: dict, path: Path, kind: str | None) -> Any:
 def _non_finite(value: Any, name: str = "") -> str | None:
     """The dotted name of the first stored float array (or learned float, ``..._``) of an
     encoded payload holding NaN or +-inf, or None. -inf is a zero probability where the
-    name says ``log``; scores and bounds recorded beside the parameters are not checked."""
+    name says ``log``, +inf a relevance factor (the adapted expert's shared end); scores
+    and bounds recorded beside the parameters are not checked."""
     if isinstance(value, torch.Tensor):
         if not value.is_floating_point() or bool(torch.isfinite(value).all()):
             return None
@@ -277,7 +278,9 @@ def _non_finite(value: Any, name: str = "") -> str | None:
         leaf = name.rsplit(".", 1)[-1]
         skip = leaf.startswith("_") or not leaf.endswith("_") or any(
             w in leaf for w in ("score", "bound", "loss", "nll"))
-        return None if skip or np.isfinite(value) else name
+        # an infinite relevance factor is a legitimate one: the shared fit, unadapted
+        legit_inf = "relevance" in leaf and value == float("inf")
+        return None if skip or legit_inf or np.isfinite(value) else name
     if isinstance(value, (list, tuple)):
         for i, v in enumerate(value):
             if (bad := _non_finite(v, f"{name}[{i}]")) is not None:
