@@ -5,9 +5,9 @@
 One run, one machine, the same tracks (every training track of ``dataset=gc``: 4,984
 to train, 554 to validate), three fits timed (best of ``--repeats``):
 
-- ``default``: the predictor as ``python train.py dataset=gc`` builds it (VOMP and
-  ``lowlevel=adapted``, its relevance factors chosen on the validation tracks by
-  prediction);
+- ``default``: what ``python train.py dataset=gc`` fits (``lowlevel=auto``): VOMP with
+  ``lowlevel=adapted`` (``adapted_s``) and VOMP with ``lowlevel=gmm`` (``gmm_s``), each
+  choosing on the validation tracks, and the choice between them by prediction;
 - ``paper``: the same predictor with the paper's low level (``lowlevel=gmm_paper``: 3
   full-covariance components per class, fixed, no pooling, no basis), fitted with the
   same validation tracks;
@@ -31,6 +31,7 @@ from sklearn.mixture import GaussianMixture
 from topotorch.data.gc import make_gc_dataset
 from topotorch.highlevel import VOMP
 from topotorch.lowlevel import AdaptedGMM, ClassGMM
+from topotorch.lowlevel.selection import one_standard_error_choice
 from topotorch.predictor import TopologyInformedPredictor
 
 
@@ -55,7 +56,14 @@ def main(argv=None) -> None:
     def fit(lowlevel):
         return TopologyInformedPredictor(VOMP(), lowlevel).fit(train, val)
 
-    default = AdaptedGMM(random_state=0)
+    fitted = {}
+
+    def default():
+        fitted["adapted"] = fit(AdaptedGMM(random_state=0))
+        fitted["gmm"] = fit(ClassGMM(random_state=0))
+        scores = {n: m.prediction_scores(val) for n, m in fitted.items()}
+        fitted["chosen"] = one_standard_error_choice(scores, lambda n: n == "adapted")[0]
+
     paper = ClassGMM(n_components=3, allocation="fixed", covariance="full", basis="none",
                      pooling="none", random_state=0)
     flat = train.trajectories.reshape(len(train), -1)
@@ -66,19 +74,22 @@ def main(argv=None) -> None:
             rows = [i for i, v in enumerate(words) if v == w]
             GaussianMixture(3, covariance_type="full", random_state=0).fit(flat[rows])
 
-    t_default = _best(lambda: fit(default), args.repeats)
+    t_default = _best(default, args.repeats)
+    t_adapted = _best(lambda: fit(AdaptedGMM(random_state=0)), 1)
     t_paper = _best(lambda: fit(paper), args.repeats)
     t_authors = _best(authors, args.repeats)
     print(json.dumps({
         "benchmark": "fit_gc", "n_train": len(train), "n_val": len(val), "T": train.n_steps,
         "n_classes": len(set(words)),
-        "default_s": round(t_default, 3), "paper_s": round(t_paper, 3),
+        "default_s": round(t_default, 3), "adapted_s": round(t_adapted, 3),
+        "paper_s": round(t_paper, 3),
         "authors_s": round(t_authors, 3),
         "default_over_paper": round(t_default / t_paper, 2),
         "paper_over_authors": round(t_paper / t_authors, 2),
-        "default_components": int(default.n_components_),
-        "default_shared_components": int(default.shared_components_),
-        "default_relevance": [default.relevance_, default.covariance_relevance_],
+        "default_chosen": fitted["chosen"],
+        "adapted_components": int(fitted["adapted"].lowlevel.n_components_),
+        "adapted_relevance": [fitted["adapted"].lowlevel.relevance_,
+                              fitted["adapted"].lowlevel.covariance_relevance_],
         "paper_components": int(paper.n_components_),
         "targets_met": bool(t_default <= 1.5 * t_paper and t_paper <= t_authors),
         "cpu_count": os.cpu_count(),

@@ -31,7 +31,9 @@ def tracks(seed: int = 0, n: int = 60):
 
 def fitted(**kw):
     X, words = tracks()
-    params = dict(shared_components=3, obs_noise=0.05, random_state=0)
+    # the adaptation itself: a shared fit of one plain structure, nothing chosen
+    params = dict(shared_components=3, obs_noise=0.05, random_state=0, covariance="full",
+                  basis="none", pooling="none")
     params.update(kw)
     return AdaptedGMM(**params).fit(X, words), X, words
 
@@ -143,8 +145,9 @@ def test_covariance_relevance_limits():
 def test_relevance_chosen_by_prediction_on_validation():
     X, words = tracks()
     Xv, wv = tracks(seed=5, n=20)
-    model = AdaptedGMM(shared_components=3, obs_noise=0.05,
-                       relevance_grid=[0.0, 10.0, math.inf]).fit(X, words, X_val=Xv, words_val=wv)
+    model = AdaptedGMM(shared_components=3, obs_noise=0.05, covariance="full", basis="none",
+                       pooling="none", relevance_grid=[0.0, 10.0, math.inf]
+                       ).fit(X, words, X_val=Xv, words_val=wv)
     assert model.relevance_source_ == "validation"
     assert set(model.relevance_scores_) == {0.0, 10.0, math.inf}
     assert model.relevance_ in model.relevance_scores_

@@ -114,7 +114,10 @@ class AdaptedGMM(_ConditionedGaussianMixture):
     covariance, time_stride, basis, n_basis, reg_covar, obs_noise, max_iter, n_init,
     random_state, n_factors, pooling, pooling_kappa, auto_candidates, auto_holdout,
     basis_candidates
-        The shared fit's, as :class:`~topotorch.lowlevel.gmm.NaiveGMM`'s.
+        The shared fit's, with :class:`~topotorch.lowlevel.gmm.NaiveGMM`'s defaults:
+        its structure, trajectory basis and pooling are chosen on the validation
+        tracks as the naive GMM's are, so the shared fit is the naive GMM of the
+        library, and ours differs from it only by what the classes adapt.
     min_class_size : int, default 1
         Smaller classes are skipped (their tracks still shape the shared fit).
     tracks_per_component : int, default 10
@@ -147,10 +150,10 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         covariance_relevance: float | str = "auto",
         relevance_grid: Sequence[float] = RELEVANCE_GRID,
         n_adapt_iter: int = 1,
-        covariance: str = "full",
+        covariance: str = "auto",
         time_stride: int = 1,
-        basis: str = "none",
-        n_basis: int | str = 10,
+        basis: str = "auto",
+        n_basis: int | str = "auto",
         reg_covar: float = 1e-6,
         obs_noise: float = 0.1,
         min_class_size: int = 1,
@@ -158,7 +161,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         n_init: int = 1,
         random_state: int = 0,
         n_factors: int = 5,
-        pooling: str = "none",
+        pooling: str = "shrink",
         pooling_kappa: float | str | None = "auto",
         auto_candidates: Sequence[str] = ("full", "diag", "tied", "shrunk", "lowrank"),
         auto_holdout: float = 0.25,

@@ -9,7 +9,9 @@ defaults:
 n_components: 3            # per class: the shared fit has 3 x the number of classes (the paper's naive budget)
 relevance: auto            # means and weights: auto | a number of tracks (.inf: the shared fit)
 covariance_relevance: auto # covariances: auto | a number of tracks (.inf: the shared ones)
-covariance: full           # the shared fit's structure (as the naive GMM's)
-basis: none
+covariance: auto           # the shared fit's settings are the naive GMM's (baseline/naive_gmm):
+basis: auto                # structure, trajectory basis and pooling chosen on validation
+n_basis: auto
+pooling: shrink
 obs_noise: ${obs_noise}
 random_state: ${seed}
