@@ -92,3 +92,13 @@ def test_the_oracle_bound_gets_its_own_row(tmp_path):
             if r.startswith("| 30")]
     assert len(rows) == 2 and rows[1].startswith("| 30 oracle | 2 | 0.8 (oracle) |")
     assert "+25.0% ± 7.1% [+20, +30] (2/0/0)" in rows[1]
+
+
+def test_the_summary_tables_lead_with_ours_and_the_oracle(tmp_path):
+    sweep = curve_sweep(tmp_path, {("paper", 30): [0.2, 0.4], ("paper", 300): [0.0, 0.02]})
+    md = render_learning_curve(curve_points(summarise(load_runs(sweep)), "naive"))
+    summary = md.split("### Summary, (all runs): ADE\n", 1)[1].split("\n## ", 1)[0]
+    rows = [r for r in summary.splitlines() if r.startswith("| 30") or r.startswith("| 300")]
+    assert rows[0].startswith("| 30 | 2 | +30.0% (2/0/0)")
+    assert rows[1].startswith("| 300 | 2 | +1.0% (0/0/2)")
+    assert md.index("### Summary") < md.index("## (all runs): ADE")

@@ -35,6 +35,7 @@ __all__ = [
     "SIZE_KEY",
     "curve_points",
     "is_learning_curve",
+    "render_compact",
     "render_learning_curve",
     "write_learning_curve",
 ]
@@ -152,6 +153,11 @@ def render_learning_curve(points: Sequence[CurvePoint], baseline: str = "naive",
         lines.insert(3, "")
     labels = _labels(points)
     recipes = sorted({p.recipe for p in points})
+    for recipe in recipes:  # the short form first: what the README quotes
+        for metric in ("ade", "amd"):
+            if any(p.recipe == recipe and p.metric == metric for p in points):
+                lines += ["", f"### Summary, {recipe}: {metric.upper()}", "",
+                          render_compact(points, recipe, metric, baseline).rstrip("\n")]
     index = {(p.recipe, p.metric, p.n_train, p.label): p for p in points}
     metrics = [m for m in CURVE_METRICS if any(p.metric == m for p in points)]
     metrics += sorted({p.metric for p in points} - set(metrics))
@@ -182,6 +188,40 @@ def render_learning_curve(points: Sequence[CurvePoint], baseline: str = "naive",
                         med = f"{format_number(first.medians['oracle'][0])} (oracle)"
                     lines.append(f"| {n} oracle | {seeds} | {med} | " + " | ".join(
                         _cell(p, bound=True) if p else "—" for p in row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def render_compact(points: Sequence[CurvePoint], recipe: str, metric: str = "ade",
+                   baseline: str = "naive") -> str:
+    """One recipe and metric as a short table: per size, ours' improvement at each horizon
+    as the mean over seeds with (better / worse / tie), the oracle's row under it, and the
+    medians at half way (ours / oracle / baseline)."""
+    pts = [p for p in points if p.recipe == recipe and p.metric == metric]
+    labels = _labels(pts)
+    index = {(p.n_train, p.label): p for p in pts}
+    half = min(labels, key=lambda lb: abs(next(p.fraction for p in pts if p.label == lb) - 0.5))
+
+    def cell(comp) -> str:
+        if comp is None or not math.isfinite(comp.mean):
+            return "—"
+        value = (f"{comp.mean:+.3g}" if metric in ABSOLUTE_METRICS
+                 else format_percent(comp.mean))
+        return f"{value} ({comp.better}/{comp.worse}/{comp.tie})"
+
+    head = (f"| n_train | seeds | {metric.upper()} " + " | ".join(labels)
+            + f" | median at {half}: ours / oracle / {baseline} |")
+    lines = [head, "|---|---|" + "---|" * (len(labels) + 1)]
+    for n in sorted({p.n_train for p in pts}):
+        row = [index.get((n, lb)) for lb in labels]
+        first = next(p for p in row if p is not None)
+        h = index.get((n, half))
+        meds = " / ".join(format_number(h.medians[m][0]) if h and m in h.medians else "—"
+                          for m in ("ours", "oracle", baseline))
+        lines.append(f"| {n} | {first.n_seeds} | " + " | ".join(
+            cell(p.comparison if p else None) for p in row) + f" | {meds} |")
+        if any(p is not None and p.bound is not None for p in row):
+            lines.append(f"| {n} oracle | {first.n_seeds} | " + " | ".join(
+                cell(p.bound if p else None) for p in row) + " | |")
     return "\n".join(lines) + "\n"
 
 
