@@ -97,7 +97,8 @@ def test_gc_scene_variants_are_valid():
 
 @needs_data
 def test_gc_trains_evaluates_and_reloads(tmp_path):
-    cfg = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *SMALL])
+    # the per-class GMM (lowlevel=auto's other candidate): its budget is what is checked
+    cfg = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), "lowlevel=gmm", *SMALL])
     value = train(cfg, output_dir=tmp_path / "run")
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["splits"] == {"train": 225, "val": 25, "test": 80}  # 10% of 250 validates
