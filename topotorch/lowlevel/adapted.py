@@ -30,7 +30,7 @@ With r = inf nothing is copied: the pool is the shared fit, exactly.
 
 r is chosen on validation by how well the expert predicts: the mean
 log-likelihood of the unobserved points given the observed ones
-(:func:`~topotorch.lowlevel.selection.prediction_score`), with the class
+(:func:`~topotorch.lowlevel.selection.prediction_scores`), with the class
 probabilities the caller gives (the predictor passes its high level's
 P(h | p) at each horizon).
 """
@@ -457,13 +457,6 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.n_components_per_class_ = {w: int(own[i].sum() + (~own[i, pool]).sum())
                                         for i, w in enumerate(self.classes_)}
         self._set_components(all_means, np.ascontiguousarray(all_covs), factors)
-
-    def n_own_components(self) -> dict:
-        """Class -> how many components it holds a copy of (the others it shares)."""
-        self._check_fitted()
-        counts = np.bincount(self.component_class_[self.component_class_ >= 0],
-                             minlength=len(self.classes_))
-        return {w: int(counts[i]) for i, w in enumerate(self.classes_)}
 
     # ------------------------------------------------------------------ classes
     def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:

@@ -1,6 +1,6 @@
 """Model selection on the validation split, shared by the Gaussian mixture experts.
 
-The criterion of the task is :func:`prediction_score`: the mean log-likelihood
+The criterion of the task is :func:`prediction_scores`: the mean log-likelihood
 of each validation track's unobserved points given its observed ones, at 25,
 50 and 75% of T (or the protocol's observed counts), per coordinate predicted.
 :func:`choose_by_prediction` makes a choice by it.
@@ -40,7 +40,6 @@ __all__ = [
     "holdout_split",
     "one_standard_error_choice",
     "prediction_horizons",
-    "prediction_score",
     "prediction_scores",
     "structure_scores",
 ]
@@ -130,7 +129,7 @@ def choose_setting(
 
 def prediction_horizons(n_steps: int, fractions: Sequence[float] = PREDICTION_FRACTIONS
                         ) -> list[int]:
-    """The observed counts of :func:`prediction_score`: ``fractions`` of T, each in [1, T-1]."""
+    """The observed counts of :func:`prediction_scores`: ``fractions`` of T, each in [1, T-1]."""
     return sorted({max(1, min(int(n_steps) - 1, int(round(f * n_steps)))) for f in fractions})
 
 
@@ -147,15 +146,6 @@ def prediction_scores(expert, X: np.ndarray, horizons: Sequence[int],
     hs = np.asarray(horizons, dtype=np.int64)
     ll = expert.future_log_likelihood(X, hs, class_probs, candidates)  # (M, H)
     return np.mean(ll / (2.0 * (X.shape[1] - hs))[None, :], axis=1)
-
-
-def prediction_score(expert, X: np.ndarray, horizons: Sequence[int],
-                     class_probs: np.ndarray | None = None,
-                     candidates: Sequence | None = None) -> float:
-    """The mean of :func:`prediction_scores` (nats per predicted coordinate); -inf when
-    any value is not finite."""
-    value = float(np.mean(prediction_scores(expert, X, horizons, class_probs, candidates)))
-    return value if math.isfinite(value) else -math.inf
 
 
 def one_standard_error_choice(per_track: Mapping, prefer: Callable[[object], object]):
