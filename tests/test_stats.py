@@ -7,10 +7,15 @@ import pytest
 
 from topotorch.evaluation.stats import (
     format_comparison,
+    format_mean_difference,
     format_number,
     format_percent,
+    group_codes,
     paired_bootstrap,
     paired_bootstrap_columns,
+    paired_mean_difference,
+    paired_share_difference,
+    weighted_medians,
 )
 
 
@@ -72,3 +77,63 @@ def test_small_numbers_keep_significant_digits():
     line = format_comparison("kld", "50%", c)
     assert line.startswith("KLD 50%: +75.0% [+75.0, +75.0], ours better on 100%")
     assert "1e-07 vs 4e-07" in line
+
+
+# --- the grouped bootstrap: whole groups resampled (the windows of one pedestrian) -----
+
+
+def test_one_item_per_group_is_the_plain_bootstrap_draw_for_draw():
+    rng = np.random.default_rng(4)
+    a, b = rng.gamma(2.0, 1.0, 61), rng.gamma(2.0, 1.0, 61)
+    groups = [f"ped{i}" for i in range(61)]
+    assert paired_bootstrap(a, b, 300, seed=2, groups=groups) == paired_bootstrap(a, b, 300,
+                                                                                 seed=2)
+    # the means, up to the order of summation
+    assert paired_mean_difference(a, b, 300, 2, groups=groups).ci == \
+        pytest.approx(paired_mean_difference(a, b, 300, 2).ci, rel=1e-12)
+    assert paired_share_difference(a > 2, b > 2, 300, 2, groups=groups).ci == \
+        pytest.approx(paired_share_difference(a > 2, b > 2, 300, 2).ci, rel=1e-12)
+
+
+def test_copies_within_a_group_count_once():
+    # 15 pedestrians, each seen in 8 identical windows: resampling pedestrians gives the
+    # intervals of the 15 values themselves, exactly; resampling windows would pretend
+    # there were 120 independent values and give narrower ones
+    rng = np.random.default_rng(7)
+    base, ours = rng.gamma(2.0, 1.0, 15), rng.gamma(2.0, 1.0, 15)
+    rep = np.repeat(np.arange(15), 8)
+    groups = [f"p{g}" for g in rep]
+    grouped = paired_bootstrap(base[rep], ours[rep], 500, seed=3, groups=groups)
+    assert grouped.ci == paired_bootstrap(base, ours, 500, seed=3).ci
+    assert grouped.median_diff_ci == paired_bootstrap(base, ours, 500, seed=3).median_diff_ci
+    means = paired_mean_difference(base[rep], ours[rep], 500, 3, groups=groups)
+    assert means.ci == pytest.approx(paired_mean_difference(base, ours, 500, 3).ci)
+    naive = paired_mean_difference(base[rep], ours[rep], 500, 3)
+    assert naive.ci[1] - naive.ci[0] < 0.6 * (means.ci[1] - means.ci[0])
+
+
+def test_weighted_medians_are_the_medians_of_the_expanded_samples():
+    rng = np.random.default_rng(0)
+    values = rng.normal(size=9)
+    counts = rng.integers(0, 4, size=(200, 9))
+    counts[:, 0] += 1  # every row holds something
+    got = weighted_medians(values, counts)
+    want = [np.median(np.repeat(values, c)) for c in counts]
+    np.testing.assert_array_equal(got, want)
+    codes, n = group_codes(["b", "a", "b", "c", "a"])
+    assert codes.tolist() == [0, 1, 0, 2, 1] and n == 3  # numbered by first appearance
+
+
+def test_groups_of_unequal_size_left_out_with_their_nan_pairs():
+    rng = np.random.default_rng(1)
+    a, b = rng.random(40), rng.random(40)
+    groups = [f"g{i % 7}" for i in range(40)]
+    a[:5] = np.nan
+    c = paired_bootstrap(a, b, 200, seed=1, groups=groups)
+    assert c.n == 35 and np.isfinite(c.ci).all()
+    with pytest.raises(ValueError, match="one label per item"):
+        paired_bootstrap(a, b, groups=groups[:-1])
+    d = paired_mean_difference(a, b, 200, 1, groups=groups)
+    assert d.n == 35 and d.difference == pytest.approx(np.nanmean(a) - np.mean(b[5:]))
+    line = format_mean_difference("ade", "t=8", d, "linear")
+    assert line.startswith("mean ADE t=8 vs linear: ours ")
