@@ -34,6 +34,12 @@ class TrajectorySet:
     steps held at the exit point after a track ended (``time_base="fixed_rate"``); None
     means every step is real (read :attr:`valid_mask` for the array either way). N may
     be 0 (an empty validation set).
+
+    ``groups`` is an optional list of N labels of what the trajectories are not
+    independent within: the pedestrian of each ETH/UCY window, whose overlapping
+    windows share most of their points. Paired bootstraps resample whole groups where
+    it is given (:attr:`group_labels` reads it, each trajectory its own group when
+    None).
     """
 
     trajectories: np.ndarray  # (N, T, 2) float64, metres
@@ -42,6 +48,7 @@ class TrajectorySet:
     ids: list[str] = field(default_factory=list)
     durations: np.ndarray | None = None  # (N,) seconds, where known
     valid: np.ndarray | None = None  # (N, T) bool, None: all steps valid
+    groups: list[str] | None = None  # (N,) labels: trajectories of one group are dependent
 
     def __post_init__(self) -> None:
         self.trajectories = np.asarray(self.trajectories, dtype=np.float64)
@@ -75,6 +82,10 @@ class TrajectorySet:
             if valid.dtype != np.bool_:
                 raise DataError(f"valid must be a bool mask, got dtype {valid.dtype}")
             self.valid = valid
+        if self.groups is not None:
+            self.groups = [str(g) for g in self.groups]
+            if len(self.groups) != n:
+                raise DataError(f"{len(self.groups)} groups for {n} trajectories")
 
     def __len__(self) -> int:
         return len(self.trajectories)
@@ -90,6 +101,11 @@ class TrajectorySet:
             return np.ones(self.trajectories.shape[:2], dtype=bool)
         return self.valid
 
+    @property
+    def group_labels(self) -> list[str]:
+        """The group of each trajectory: :attr:`groups`, or its id where there are none."""
+        return list(self.ids) if self.groups is None else list(self.groups)
+
     def subset(self, index: Sequence[int] | np.ndarray) -> TrajectorySet:
         """The trajectories at ``index`` (in that order), with their ids, durations, mask."""
         index = np.asarray(index, dtype=int).reshape(-1)
@@ -100,13 +116,15 @@ class TrajectorySet:
             ids=[self.ids[i] for i in index],
             durations=None if self.durations is None else self.durations[index],
             valid=None if self.valid is None else self.valid[index],
+            groups=None if self.groups is None else [self.groups[i] for i in index],
         )
 
     @classmethod
     def concat(cls, sets: Sequence[TrajectorySet]) -> TrajectorySet:
         """One set of every trajectory of ``sets``, in order. They must share the scene
         (SceneError) and the number of steps (DataError); durations are kept where every
-        set has them, and the validity mask where any set has one."""
+        set has them, the validity mask and the groups where any set has them (a set
+        without groups gives each of its trajectories its id as its group)."""
         sets = list(sets)
         if not sets:
             raise DataError("concat needs at least one TrajectorySet, got none")
@@ -128,6 +146,9 @@ class TrajectorySet:
         valid = None
         if any(s.valid is not None for s in sets):
             valid = np.concatenate([s.valid_mask for s in sets])
+        groups = None
+        if any(s.groups is not None for s in sets):
+            groups = [g for s in sets for g in s.group_labels]
         return cls(
             trajectories=np.concatenate([s.trajectories for s in sets]),
             words=[w for s in sets for w in s.words],
@@ -135,6 +156,7 @@ class TrajectorySet:
             ids=[i for s in sets for i in s.ids],
             durations=durations,
             valid=valid,
+            groups=groups,
         )
 
     def class_counts(self) -> dict[Word, int]:

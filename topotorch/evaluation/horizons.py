@@ -13,6 +13,14 @@ Two protocols decide which steps the trajectory errors score:
 
 Steps a track did not really take (held at its exit point after it ended,
 under ``time_base=fixed_rate``) are never scored.
+
+The summary gives each continuous metric's median per method and the paired
+comparisons of medians; the field's tables report means, so ADE, FDE and the
+best-of-N errors also get their means (``summary["means"]``) with paired
+differences of means. Best-of-N is taken per agent: each scored track (an
+ETH/UCY pedestrian-window) has its own best of its N samples. Where the tracks
+carry groups (the pedestrian of each ETH/UCY window) every bootstrap resamples
+whole groups, so that overlapping windows are not counted as independent.
 """
 
 from __future__ import annotations
@@ -31,7 +39,9 @@ from topotorch.evaluation.stats import (
     ABSOLUTE_METRICS,
     PairedComparison,
     ShareDifference,
+    group_codes,
     paired_bootstrap,
+    paired_mean_difference,
     paired_share_difference,
 )
 from topotorch.lowlevel.mixture import TrajectoryMixture
@@ -42,6 +52,7 @@ __all__ = [
     "BASE_METRICS",
     "CONTINUOUS_METRICS",
     "HEADLINE_METRICS",
+    "MEAN_METRICS",
     "PROTOCOLS",
     "SHARE_METRICS",
     "EvaluationResult",
@@ -73,6 +84,8 @@ CONTINUOUS_METRICS = (
 # per-track shares in [0, 1]: summarised by their means
 SHARE_METRICS = ("obstacle_cut", "obstacle_cut_samples", "class_accuracy",
                  "class_accuracy_samples")
+# per-track errors whose means the summary reports beside the medians (the field's tables)
+MEAN_METRICS = ("ade", "fde", "min_ade_n", "min_fde_n")
 # what every mixture gets, without samples or a scene
 BASE_METRICS = ("ade", "fde", "amd", "amd_sqrt", "kld", "nll", "min_ade_k", "min_fde_k")
 SIGNATURE_SUMMARY = ("log_loss", "top1_accuracy", "brier", "fallback_rate")
@@ -324,10 +337,16 @@ class EvaluationResult:
     absolute: bool = False
     # (N, 3) -log P(true class | p) at CLASS_LOSS_FRACTIONS of T, per track
     class_log_loss: np.ndarray | None = None
+    # (N,) what each track is not independent of (an ETH/UCY window's pedestrian): the
+    # bootstraps resample whole groups; None: every track its own
+    groups: list[str] | None = None
+    n_samples: int = 0  # N of the best-of-N errors (0: none)
 
     def __post_init__(self) -> None:
         if not self.labels:
             self.labels = horizon_labels(self.horizons, self.n_steps, self.absolute)
+        if self.groups is not None:
+            self.groups = [str(g) for g in self.groups]
 
     @property
     def fractions(self) -> np.ndarray:
@@ -362,7 +381,18 @@ class EvaluationResult:
         ours = self.methods[method][metric]
         relative = metric not in ABSOLUTE_METRICS
         return [paired_bootstrap(base[:, j], ours[:, j], n_resamples, seed + j,
-                                 relative=relative) for j in cols]
+                                 relative=relative, groups=self.groups) for j in cols]
+
+    def mean_differences(self, baseline: str, metric: str,
+                         columns: Sequence[int] | None = None, n_resamples: int = 2000,
+                         seed: int = 0, method: str = "ours") -> list:
+        """Paired differences of the means (``baseline - method``) at each of ``columns``
+        (default all), each a :class:`~topotorch.evaluation.stats.MeanDifference`."""
+        cols = range(len(self.horizons)) if columns is None else columns
+        base = self.methods[baseline][metric]
+        ours = self.methods[method][metric]
+        return [paired_mean_difference(base[:, j], ours[:, j], n_resamples, seed + j,
+                                       groups=self.groups) for j in cols]
 
     def share_differences(self, baseline: str, metric: str, columns: Sequence[int] | None = None,
                           n_resamples: int = 2000, seed: int = 0) -> list[ShareDifference]:
@@ -370,8 +400,36 @@ class EvaluationResult:
         cols = range(len(self.horizons)) if columns is None else columns
         base = self.methods[baseline][metric]
         ours = self.methods["ours"][metric]
-        return [paired_share_difference(base[:, j], ours[:, j], n_resamples, seed + j)
-                for j in cols]
+        return [paired_share_difference(base[:, j], ours[:, j], n_resamples, seed + j,
+                                        groups=self.groups) for j in cols]
+
+    def _means(self, cols: Sequence[int], n_resamples: int, seed: int) -> dict:
+        """The means of :data:`MEAN_METRICS` per method, and ours against each baseline."""
+        out: dict = {"methods": {}, "paired": {}}
+        for method, metrics in self.methods.items():
+            for name in MEAN_METRICS:
+                if name not in metrics:
+                    continue
+                row = out["methods"].setdefault(method, {}).setdefault(name, {})
+                for j in cols:
+                    v = metrics[name][:, j]
+                    ok = np.isfinite(v)
+                    row[self.labels[j]] = float(np.mean(v[ok])) if ok.any() else None
+        for b in self.baselines:
+            for name in MEAN_METRICS:
+                if name not in self.methods[b] or name not in self.methods["ours"]:
+                    continue
+                diffs = self.mean_differences(b, name, cols, n_resamples, seed)
+                out["paired"].setdefault(b, {})[name] = {
+                    self.labels[j]: d.to_dict() for j, d in zip(cols, diffs, strict=True)}
+        return out
+
+    def bootstrap_unit(self) -> dict:
+        """What the bootstraps resample: ``groups`` (the tracks' groups, e.g. pedestrians)
+        or ``tracks``, and how many of them there are."""
+        if self.groups is None:
+            return {"resamples": "tracks", "n_groups": self.n_tracks}
+        return {"resamples": "groups", "n_groups": group_codes(self.groups)[1]}
 
     def summary(self, fractions: Sequence[float] = SUMMARY_FRACTIONS,
                 n_resamples: int = 2000, seed: int = 0) -> dict:
@@ -411,6 +469,11 @@ class EvaluationResult:
                 out.setdefault("share_difference", {}).setdefault(b, {})[name] = {
                     self.labels[j]: d.to_dict() for j, d in zip(cols, diffs, strict=True)
                 }
+        out["means"] = self._means(cols, n_resamples, seed)
+        out["bootstrap"] = {**self.bootstrap_unit(), "n_tracks": self.n_tracks}
+        if self.n_samples:
+            # each scored track's own best of its N samples, not a scene-joint minimum
+            out["best_of_n"] = {"n": int(self.n_samples), "minimum": "per agent"}
         if ORACLE in self.methods:
             out["oracle"] = self._oracle_summary(cols, n_resamples, seed)
         if self.class_log_loss is not None:
@@ -475,6 +538,7 @@ class EvaluationResult:
                                          else (np.nan,) * 3)
                         row[f"{name}_median"], row[f"{name}_q25"], row[f"{name}_q75"] = (
                             float(q50), float(q25), float(q75))
+                        row[f"{name}_mean"] = float(v.mean()) if v.size else np.nan
                     else:
                         row[name] = float(v.mean()) if v.size else np.nan
                 row["n_scored"] = int(np.isfinite(metrics["ade"][:, j]).sum())
@@ -517,13 +581,18 @@ class EvaluationResult:
                 [r.signature["log_loss_per_query"] for r in results])
         losses = [r.class_log_loss for r in results]
         class_loss = None if any(c is None for c in losses) else np.concatenate(losses)
+        groups = None
+        if any(r.groups is not None for r in results):
+            groups = [g for r in results
+                      for g in (r.groups if r.groups is not None else r.ids)]
         return cls(
             horizons=first.horizons, n_steps=first.n_steps, methods=methods,
             labels=list(first.labels), protocol=first.protocol, signature=sig,
             class_probs=None, candidates=list(results[-1].candidates),
             partials=[p for r in results for p in r.partials],
             ids=[i for r in results for i in r.ids], words=[w for r in results for w in r.words],
-            absolute=first.absolute, class_log_loss=class_loss,
+            absolute=first.absolute, class_log_loss=class_loss, groups=groups,
+            n_samples=first.n_samples,
         )
 
 
@@ -563,7 +632,9 @@ def evaluate(
 
     ``baselines`` maps a name to a predictor with an ``expert`` (NaivePredictor).
     With ``oracle``, ours is also scored told each track's true class
-    (:func:`oracle_class_probs`), as ``methods["oracle"]``.
+    (:func:`oracle_class_probs`), as ``methods["oracle"]``. The tracks' groups
+    (``data.groups``, e.g. the pedestrian of each window) go to the result, whose
+    bootstraps then resample whole groups.
     """
     from topotorch.evaluation.signature_metrics import signature_metrics
 
@@ -620,4 +691,6 @@ def evaluate(
         words=list(data.words),
         absolute=absolute,
         class_log_loss=class_loss["log_loss_per_query"],
+        groups=None if data.groups is None else list(data.groups),
+        n_samples=int(n_samples),
     )

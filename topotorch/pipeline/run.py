@@ -20,9 +20,16 @@ from topotorch.evaluation.horizons import (
     PROTOCOLS,
     EvaluationResult,
     horizon_grid,
+    method_name,
 )
 from topotorch.evaluation.horizons import evaluate as evaluate_models
-from topotorch.evaluation.stats import PairedComparison, format_comparison, format_number
+from topotorch.evaluation.stats import (
+    MeanDifference,
+    PairedComparison,
+    format_comparison,
+    format_mean_difference,
+    format_number,
+)
 from topotorch.lowlevel.selection import ExpertChoice, one_standard_error_choice
 from topotorch.pipeline.outputs import (
     RunStatus,
@@ -180,6 +187,41 @@ def _log_summary(summary: dict, split: str) -> None:
             if c is not None and c["n"] > 0:
                 log.info("[%s] given away by the high level: %s", split,
                          format_comparison(name, label, _comparison(c), "the oracle"))
+    if summary.get("protocol") == "future":
+        _log_means(summary, split)
+
+
+# the means the log gives beside the medians, with their names in the field's tables
+_MEAN_NAMES = {"ade": "ADE", "fde": "FDE", "min_ade_n": "minADE_{n} (per agent)",
+               "min_fde_n": "minFDE_{n} (per agent)"}
+
+
+def _log_means(summary: dict, split: str) -> None:
+    """The field's table in the log: per metric, every method's mean over the scored
+    tracks (pedestrian-windows), then ours against each baseline, paired (a difference
+    of the means, its CI resampling the bootstrap's groups)."""
+    means = summary.get("means") or {}
+    n = (summary.get("best_of_n") or {}).get("n", "N")
+    boot = summary.get("bootstrap") or {}
+    unit = (f"{boot.get('n_groups')} groups of {boot.get('n_tracks')} tracks"
+            if boot.get("resamples") == "groups" else "tracks")
+    for name, title in _MEAN_NAMES.items():
+        title = title.format(n=n)
+        for label in summary["horizons"]:
+            row = {m: v[name][label] for m, v in means.get("methods", {}).items()
+                   if v.get(name, {}).get(label) is not None}
+            if not row:
+                continue
+            log.info("[%s] mean %s %s: %s", split, title, label,
+                     ", ".join(f"{method_name(m)} {format_number(v)}" for m, v in row.items()))
+            if name not in ("ade", "fde"):
+                continue
+            for b, per_metric in means.get("paired", {}).items():
+                c = per_metric.get(name, {}).get(label)
+                if c is not None and c["n"] > 0:
+                    log.info("[%s] %s (CI resampling %s)", split, format_mean_difference(
+                        name, label, MeanDifference(**{**c, "ci": tuple(c["ci"])}),
+                        method_name(b)), unit)
 
 
 def _comparison(c: dict) -> PairedComparison:
@@ -302,11 +344,37 @@ def _model_meta(cfg: DictConfig, **extra) -> dict:
     return {"config": OmegaConf.to_container(cfg, resolve=True), **extra}
 
 
-def _time_base(cfg: DictConfig) -> dict:
-    """The model file's own record of how tracks were put on T steps."""
-    base = str(cfg.dataset.get("time_base", "normalized"))
-    dt = cfg.dataset.get("dt") if base == "fixed_rate" else None
+def _time_base(cfg: DictConfig, data: DatasetSplits | None = None) -> dict:
+    """The model file's own record of how tracks were put on T steps: the dataset's own
+    (``info["time_base"]``, ``info["dt"]``: ETH/UCY windows are every 1 / fps s), else
+    the config's."""
+    info = data.info if data is not None else {}
+    base = str(info.get("time_base") or cfg.dataset.get("time_base", "normalized"))
+    dt = (info.get("dt") or cfg.dataset.get("dt")) if base == "fixed_rate" else None
     return {"time_base": base, "dt": None if dt is None else float(dt)}
+
+
+def note_data(cfg: DictConfig, data: DatasetSplits) -> None:
+    """What a run on ``data`` should know before fitting, logged: a scene without
+    obstacles (topology inert), a dataset whose observed length the evaluation's
+    ``t_obs`` does not score at, windows that cross-validation folds would split."""
+    if data.scene.n_obstacles == 0:
+        log.warning("the scene %r has no obstacles: every track has the empty signature (), "
+                    "one class, so topology is inert here (ours is one GMM of the naive GMM's "
+                    "kind; give dataset.scene a scene YAML with obstacles to use it)",
+                    data.scene.name)
+    t_data = data.info.get("t_obs")
+    t_obs = cfg.evaluation.get("t_obs")
+    if t_data is not None and (t_obs is None or int(t_data) not in [int(t) for t in t_obs]):
+        log.warning("the dataset's windows observe %d points (dataset.obs_len) but the "
+                    "evaluation scores at %s: set evaluation.t_obs=[%d] (experiment="
+                    "eth_ucy_8_12 does)", int(t_data),
+                    "the paper's fractions of T" if t_obs is None else f"t_obs={list(t_obs)}",
+                    int(t_data))
+    if cfg.evaluation.get("cv_folds") and data.train.groups is not None:
+        log.warning("evaluation.cv_folds deals tracks into folds by class, not by group: the "
+                    "overlapping windows of one pedestrian land in several folds (train on "
+                    "one, test on another); use the dataset's own split instead")
 
 
 def write_results(out: Path, fitted, data: DatasetSplits, result: EvaluationResult,
@@ -436,7 +504,7 @@ def _cross_validate(out: Path, cfg: DictConfig, data: DatasetSplits, progress: b
         if cfg.save_model:
             model, baselines = fitted
             model.save(out / "folds" / str(i) / MODEL_FILE, baselines=baselines,
-                       meta=_model_meta(cfg, fold=i, n_folds=k), **_time_base(cfg))
+                       meta=_model_meta(cfg, fold=i, n_folds=k), **_time_base(cfg, data))
 
     cv = cross_validate(folds, fit, lambda fitted, tracks: _evaluate_split(
         cfg, fitted, tracks, progress), keep)
@@ -550,6 +618,7 @@ def _train_in(out: Path, cfg: DictConfig) -> float:
                  len(data.val), len(data.test),
                  {str(k): v for k, v in data.train.class_counts().items()})
         check_horizons(cfg, data.train.n_steps)
+        note_data(cfg, data)
         write_provenance(out, data)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
         if cfg.evaluation.get("cv_folds"):
@@ -565,7 +634,7 @@ def _train_in(out: Path, cfg: DictConfig) -> float:
                 log.info("chosen by %s: %s", part, choices)
             if cfg.save_model:
                 model.save(out / MODEL_FILE, baselines=baselines, meta=_model_meta(cfg),
-                           **_time_base(cfg))
+                           **_time_base(cfg, data))
             value = _evaluate_and_report(out, fitted, data, cfg, progress)
     except BaseException as err:
         remove_partial_files(out)
