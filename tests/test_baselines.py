@@ -1,4 +1,5 @@
-"""ConstantVelocity: exact extrapolation, random-walk scale by maximum likelihood, masks."""
+"""ConstantVelocity and LinearExtrapolation: exact extrapolation, random-walk scale by
+maximum likelihood, masks."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from sklearn.exceptions import NotFittedError
 
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.baselines import ConstantVelocity, random_walk_scale_tril
+from topotorch.lowlevel.linear import LinearExtrapolation
 
 T = 30
 
@@ -162,3 +164,57 @@ def test_bad_input_is_explained():
         model.posterior(np.where(np.arange(len(X))[:, None, None] == 1, np.inf, X), 5)
     with pytest.raises(DataError, match="too large"):
         model.posterior(np.array([[[-1e308, 0.0], [1e308, 0.0]]]), 2)
+
+
+# --- the Linear baseline: a least-squares line through the observed points -----------
+
+
+def test_linear_is_exact_on_lines_and_is_the_least_squares_line():
+    X = straight()
+    model = LinearExtrapolation().fit(X)
+    for t in (2, 5, 12):
+        np.testing.assert_allclose(model.posterior(X, t).means[:, 0], X, atol=1e-9)
+    assert model.scale_ == 1e-6  # exact lines: the floor
+    walk = drifting_walk(5, T, 0.05, 8)
+    got = LinearExtrapolation(n_fit=6).fit(walk).posterior(walk, 10).means[:, 0, 10:]
+    s = np.arange(4, 10)
+    for i in range(5):
+        for k in range(2):
+            line = np.polyfit(s, walk[i, 4:10, k], 1)
+            np.testing.assert_allclose(got[i, :, k], np.polyval(line, np.arange(10, T)))
+    one = model.posterior(walk, 1).means[:, 0]  # one point: no slope, the point held
+    np.testing.assert_allclose(one[:, 1:], np.broadcast_to(walk[:, :1], (5, T - 1, 2)))
+
+
+def test_linear_scale_maximises_the_likelihood_of_the_prefixes():
+    X = drifting_walk(40, 20, 0.03, 5)
+    model = LinearExtrapolation(n_prefixes=4, random_state=1).fit(X)
+    grid = model._prefix_grid(len(X), 20)
+
+    def loglik(scale):
+        m = LinearExtrapolation(n_prefixes=4, random_state=1).fit(X)
+        m.scale_ = scale
+        total = 0.0
+        for i in range(len(X)):
+            for t in grid[i]:
+                mix = m.posterior(X[i : i + 1], int(t))
+                total += float(mix.to_distribution().log_prob(mix.flatten_future(X[i : i + 1])))
+        return total
+
+    best = loglik(model.scale_)
+    assert best > loglik(model.scale_ * 0.95) and best > loglik(model.scale_ * 1.05)
+
+
+def test_linear_ignores_what_sits_at_steps_that_are_not_real():
+    walk = drifting_walk(30, T, 0.02, 6)
+    junk = walk.copy()
+    vmask = np.arange(T)[None, :] < np.random.default_rng(1).integers(5, T, size=30)[:, None]
+    vmask[:5, 2] = False  # holes inside the observed part too
+    junk[~vmask] = 1e6
+    a = LinearExtrapolation().fit(walk, valid=vmask).scale_
+    assert a == pytest.approx(LinearExtrapolation().fit(junk, valid=vmask).scale_, rel=1e-12)
+    assert a != LinearExtrapolation().fit(walk).scale_
+    with pytest.raises(ConfigError, match="n_fit"):
+        LinearExtrapolation(n_fit=1).fit(walk)
+    with pytest.raises(DataError, match="no training prefix"):
+        LinearExtrapolation().fit(walk, valid=np.zeros((30, T), dtype=bool))

@@ -113,11 +113,12 @@ def test_every_estimator_clones_with_scikit_learn():
     from topotorch.highlevel import VOMP, NGram
     from topotorch.lowlevel.baselines import ConstantVelocity
     from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
+    from topotorch.lowlevel.linear import LinearExtrapolation
     from topotorch.lowlevel.mdn import ClassConditionedMDN
 
     for est in (ClassGMM(n_components=2, basis="auto"), NaiveGMM(covariance="auto"),
-                ConstantVelocity(), ClassConditionedMDN(max_epochs=3), VOMP(epsilon=0.01),
-                NGram()):
+                ConstantVelocity(), LinearExtrapolation(n_fit=4),
+                ClassConditionedMDN(max_epochs=3), VOMP(epsilon=0.01), NGram()):
         twin = clone(est)
         assert type(twin) is type(est) and twin.get_params() == est.get_params()
     data = make_toy_dataset(120, seed=0, n_steps=20)
@@ -200,7 +201,7 @@ def test_every_estimator_validates_its_parameters_in_one_place():
     from topotorch.errors import ConfigError
     from topotorch.highlevel import VOMP, NGram
     from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
-    from topotorch.lowlevel import ClassGMM, ConstantVelocity, NaiveGMM
+    from topotorch.lowlevel import ClassGMM, ConstantVelocity, LinearExtrapolation, NaiveGMM
     from topotorch.lowlevel.mdn import ClassConditionedMDN
 
     bad = [(VOMP(epsilon=-1.0), "epsilon"), (NGram(n=0), "n"),
@@ -208,6 +209,7 @@ def test_every_estimator_validates_its_parameters_in_one_place():
            (ClassGMM(class_weighting="bogus"), "class_weighting"),
            (NaiveGMM(covariance="bogus"), "covariance"),
            (ConstantVelocity(n_prefixes=0), "n_prefixes"),
+           (LinearExtrapolation(n_fit=1), "n_fit"),
            (ClassConditionedMDN(objective="bogus"), "objective")]
     for est, name in bad:
         with pytest.raises(ConfigError, match=name):
