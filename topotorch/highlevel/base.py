@@ -302,7 +302,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         logp = np.asarray(self._log_prob_reduced(list(self.candidates_)), dtype=np.float64)
         self._cand_log_prob = logp
         logw = logp.copy()
-        if self.length_prior:
+        if self._applies_length_prior():
             lengths = np.array([len(h) for h in self.candidates_], dtype=np.int64)
             counts = self.length_counts_[np.minimum(lengths, len(self.length_counts_) - 1)]
             counts = np.where(lengths < len(self.length_counts_), counts, 0)
@@ -330,6 +330,11 @@ class HighLevelPredictor(BaseEstimator, ABC):
         self._cache_logrows = np.zeros((16, k))
         self._cache_fallback = np.zeros(16, dtype=bool)
         self._cache_n = 0
+
+    def _applies_length_prior(self) -> bool:
+        """Whether P(h | p) weighs P(h) by P(|h|); a model whose P(h) already holds
+        the lengths says no."""
+        return bool(self.length_prior)
 
     # ------------------------------------------------------------------ helpers
     def _check_fitted(self) -> None:

@@ -19,24 +19,45 @@ Semantics (the paper's Algorithm 1 after Ron, Singer & Tishby):
   the distribution of its longest suffix in the grown tree, so P(h) is the same
   through the tree and through the automaton.
 
+Word-level back-off (``word_concentration`` beta, finite): P(h) is a Dirichlet-process
+estimate over whole words with the VOMP as its base measure,
+
+    P(h) = (c(h) + beta * B(h)) / (N + beta),   B(h) = P_VOMP(h) * P(|h|),
+
+c(h) being the training tracks of word h out of N and P(|h|) the training length
+histogram. A frequent word keeps its own frequency (which no Markov model of bounded
+order reproduces), and beta / (N + beta) of the mass goes to words by the sequence
+model, seen or not. beta = inf is the paper's VOMP (P(h) = P_VOMP(h), the length prior
+applied by the common ``length_prior``); beta = 0 is the frequency prior. ``"auto"``
+chooses beta from :data:`WORD_CONCENTRATION_GRID` by the log-loss of the validation
+words given their own prefixes, -log P(h | h[:k]), the high level's prediction task.
+
 Contexts are tuples in time order (oldest first); ``START`` (0) stands for ``^``.
 """
 
 from __future__ import annotations
 
+import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import logsumexp
 
 from topotorch.errors import ConfigError, ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
-from topotorch.highlevel.tracking import AutomatonTracker
+from topotorch.highlevel.tracking import AutomatonTracker, WordTracker
 from topotorch.topology.words import Word
 
-__all__ = ["START", "VOMP", "PredictionSuffixTree", "SuffixAutomaton"]
+__all__ = ["START", "VOMP", "WORD_CONCENTRATION_GRID", "PredictionSuffixTree",
+           "SuffixAutomaton"]
+
+log = logging.getLogger(__name__)
 
 START = 0  # the start marker ^ inside contexts; 0 is never a letter
+# word_concentration="auto" chooses from these (0: the frequency prior, inf: the paper's)
+WORD_CONCENTRATION_GRID = (0.0, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, math.inf)
 
 
 @dataclass
@@ -146,20 +167,28 @@ class VOMP(HighLevelPredictor):
     """Variable-order Markov process (prediction suffix tree + suffix automaton).
 
     Parameters: ``epsilon`` (growth threshold on P(s) * KL), ``max_context`` (the
-    maximum context length L, the start marker counting as one symbol), plus the
-    common ones of :class:`HighLevelPredictor`.
+    maximum context length L, the start marker counting as one symbol),
+    ``word_concentration`` (beta of the word-level back-off, a float >= 0, ``inf`` for
+    the paper's VOMP, or ``"auto"``; see the module notes), plus the common ones of
+    :class:`HighLevelPredictor`.
 
-    ``fit(words, alphabet=None, validation_words=None)``: ``validation_words`` is
-    accepted and ignored: nothing of this model is chosen while fitting.
+    ``fit(words, alphabet=None, validation_words=None)``: ``validation_words`` choose
+    beta when ``word_concentration="auto"``; without them beta is inf (the paper's).
 
     Learned: ``tree_`` (:class:`PredictionSuffixTree`, the grown tree),
-    ``automaton_`` (:class:`SuffixAutomaton`, the completed one), ``n_positions_``.
+    ``automaton_`` (:class:`SuffixAutomaton`, the completed one), ``n_positions_``,
+    ``word_counts_`` (training tracks per word), ``word_concentration_`` (beta in use),
+    ``word_concentration_scores_`` (each candidate beta's validation log-loss, nats) and
+    ``word_concentration_source_`` (what chose it).
     """
+
+    _uses_validation_words = True
 
     def __init__(
         self,
         epsilon: float = 0.001,
         max_context: int = 2,
+        word_concentration: float | str = "auto",
         candidates: str = "observed",
         length_prior: bool = True,
         uniform_at_start: bool = False,
@@ -173,6 +202,7 @@ class VOMP(HighLevelPredictor):
         )
         self.epsilon = epsilon
         self.max_context = max_context
+        self.word_concentration = word_concentration
 
     def _validate_params(self) -> None:
         super()._validate_params()
@@ -183,9 +213,22 @@ class VOMP(HighLevelPredictor):
         L = self.max_context
         if isinstance(L, bool) or not isinstance(L, (int, np.integer)) or L < 0:
             raise ConfigError(f"max_context must be an int >= 0, got {L!r}")
+        beta = self.word_concentration
+        if beta != "auto" and (isinstance(beta, (bool, str)) or not isinstance(
+                beta, (int, float, np.integer, np.floating)) or math.isnan(beta) or beta < 0):
+            raise ConfigError(f"highlevel.word_concentration must be 'auto', a number >= 0 or "
+                              f"inf, got {beta!r}")
 
     # ------------------------------------------------------------------ fitting
-    def _fit(self, words: list[Word]) -> None:
+    def _fit(self, words: list[Word], validation_words: list[Word] | None = None) -> None:
+        self._fit_sequence_model(words)
+        counts: dict[Word, int] = {}
+        for w in words:
+            counts[w] = counts.get(w, 0) + 1
+        self.word_counts_ = counts
+        self._choose_word_concentration(validation_words)
+
+    def _fit_sequence_model(self, words: list[Word]) -> None:
         L = int(self.max_context)
         codes = _Codes(self.alphabet_, L)
         B, nA = codes.base, codes.n
@@ -309,6 +352,73 @@ class VOMP(HighLevelPredictor):
         )
         self._codes = codes
 
+    # ------------------------------------------------------------------ word back-off
+    def _choose_word_concentration(self, validation_words: list[Word] | None) -> None:
+        beta = self.word_concentration
+        self.word_concentration_scores_ = {}
+        if beta != "auto":
+            self.word_concentration_, self.word_concentration_source_ = float(beta), "fixed"
+            return
+        queries = [(w, w[:k]) for w in (validation_words or ()) for k in range(len(w) + 1)]
+        index = {h: i for i, h in enumerate(self.candidates_)}
+        queries = [(index[w], p) for w, p in queries if w in index]
+        if not queries:
+            self.word_concentration_ = math.inf
+            self.word_concentration_source_ = "default (no validation word among the candidates)"
+            return
+        prefixes = sorted({p for _, p in queries}, key=lambda p: (len(p), p))
+        wanted = set(prefixes)
+        groups: dict[Word, list[int]] = {p: [] for p in prefixes}
+        for i, h in enumerate(self.candidates_):
+            for k in range(len(h) + 1):
+                if h[:k] in wanted:
+                    groups[h[:k]].append(i)
+        scores = {}
+        for b in WORD_CONCENTRATION_GRID:
+            # the weights P(h | p) renormalises: the paper's P(h) takes the length prior
+            logw = (self._base_log_prob(list(self.candidates_))
+                    if math.isinf(b) and self.length_prior
+                    else self._word_log_prob(list(self.candidates_), b))
+            with np.errstate(invalid="ignore"):
+                norm = {p: logsumexp(logw[ix]) for p, ix in groups.items()}
+                loss = np.array([norm[p] - logw[i] for i, p in queries])
+            # a validation word the candidate beta gives no mass: that beta cannot be chosen
+            scores[b] = float(loss.mean()) if np.all(np.isfinite(loss)) else math.inf
+        best = min(scores.values())
+        # ties (within 1e-9 nats) go to the larger beta, the closer to the paper's model
+        self.word_concentration_ = max(b for b, v in scores.items() if v <= best + 1e-9)
+        self.word_concentration_scores_ = scores
+        self.word_concentration_source_ = (
+            f"validation: log-loss of {len(queries)} prefixes of "
+            f"{len({i for i, _ in queries})} distinct validation words")
+        log.info("highlevel: word_concentration %s chosen on validation (%s)",
+                 self.word_concentration_, ", ".join(f"{b}: {v:.4f}" for b, v in scores.items()))
+
+    def _base_log_prob(self, words: list[Word]) -> np.ndarray:
+        """log B(h) = log P_VOMP(h) + log P(|h|), the back-off's base measure."""
+        lengths = np.array([len(w) for w in words], dtype=np.int64)
+        lc = self.length_counts_
+        share = np.where(lengths < len(lc), lc[np.minimum(lengths, len(lc) - 1)], 0) / lc.sum()
+        with np.errstate(divide="ignore"):
+            return self._walk(words)[1] + np.log(share)
+
+    def _word_log_prob(self, words: list[Word], beta: float) -> np.ndarray:
+        """log P(h) under word-level back-off with concentration beta (inf: P_VOMP(h))."""
+        if math.isinf(beta):
+            return self._walk(words)[1]
+        counts = np.array([self.word_counts_.get(w, 0) for w in words], dtype=np.float64)
+        n = float(sum(self.word_counts_.values()))
+        with np.errstate(divide="ignore"):
+            own = np.log(counts)
+            if beta == 0:
+                return own - math.log(n)
+            return np.logaddexp(own, math.log(beta) + self._base_log_prob(words)) \
+                - math.log(n + beta)
+
+    def _applies_length_prior(self) -> bool:
+        # with a finite beta, P(h) already holds the lengths (counts and base measure)
+        return bool(self.length_prior) and math.isinf(self.word_concentration_)
+
     # ------------------------------------------------------------------ inference
     def _letter_matrix(self, words: list[Word]) -> tuple[np.ndarray, np.ndarray]:
         m = max((len(w) for w in words), default=0)
@@ -333,15 +443,47 @@ class VOMP(HighLevelPredictor):
         return state, total
 
     def _log_prob_reduced(self, words: list[Word]) -> np.ndarray:
-        return self._walk(words)[1]
+        return self._word_log_prob(words, self.word_concentration_)
 
     def _next_letter_log_proba(self, prefixes: list[Word]) -> np.ndarray:
-        return self.automaton_.log_probs[self._walk(prefixes)[0]]
+        state, walked = self._walk(prefixes)
+        rows = self.automaton_.log_probs[state]
+        beta = self.word_concentration_
+        if math.isinf(beta):
+            return rows
+        # mass of the words extending p: the tracks' counts plus beta times the base
+        # measure's, P_VOMP(p) P(|h| >= |p|) (the VOMP's continuations sum to one)
+        lc = self.length_counts_
+        tail = np.concatenate([np.cumsum(lc[::-1])[::-1], [0]]) / lc.sum()  # P(|h| >= n)
+        n_letters = len(self.alphabet_)
+        out = np.empty((len(prefixes), n_letters))
+        with np.errstate(divide="ignore"):
+            for i, p in enumerate(prefixes):
+                n = len(p)
+                ext, total = np.zeros(n_letters), 0.0
+                for h, c in self.word_counts_.items():
+                    if len(h) >= n and h[:n] == p:
+                        total += c
+                        if len(h) > n:
+                            ext[self._letter_index[h[n]]] += c
+                log_next, log_total = np.log(ext), math.log(total) if total else -math.inf
+                if beta > 0:
+                    here = math.log(beta) + walked[i]
+                    log_next = np.logaddexp(log_next, here + rows[i] + np.log(tail[min(
+                        n + 1, len(tail) - 1)]))
+                    log_total = np.logaddexp(log_total, here + np.log(tail[min(
+                        n, len(tail) - 1)]))
+                out[i] = log_next - log_total if np.isfinite(log_total) \
+                    else -math.log(n_letters)
+        return out
 
     # ------------------------------------------------------------------ online use
-    def tracker(self) -> AutomatonTracker:
-        """The automaton's incremental state: one table lookup per letter."""
+    def tracker(self) -> WordTracker:
+        """The automaton's incremental state: one table lookup per letter (with word
+        back-off, the generic tracker: next letters then depend on the word counts)."""
         self._check_fitted()
+        if not math.isinf(self.word_concentration_):
+            return WordTracker(self)
         return AutomatonTracker(self)
 
     def initial_state(self) -> int:
@@ -374,10 +516,14 @@ class VOMP(HighLevelPredictor):
 
     # ------------------------------------------------------------------ persistence
     def _fitted_to_dict(self) -> dict:
+        words = sorted(self.word_counts_, key=lambda w: (len(w), w))
         return {
             "tree_contexts": [list(c) for c in self.tree_.contexts],
             "tree_counts": self.tree_.counts.tolist(),
             "n_positions": self.n_positions_,
+            "word_concentration": self.word_concentration_,
+            "words": [list(w) for w in words],
+            "word_counts": [int(self.word_counts_[w]) for w in words],
         }
 
     def _fitted_from_dict(self, d: dict, where: str) -> None:
@@ -406,3 +552,23 @@ class VOMP(HighLevelPredictor):
         ):
             raise ModelFileError(f"{where}: the tree has no root or is not suffix-closed")
         self._build(grown, codes)
+        # files written before word back-off existed hold the paper's VOMP (beta = inf)
+        beta = d.get("word_concentration", math.inf)
+        words, wc = d.get("words", []), d.get("word_counts", [])
+        if isinstance(beta, bool) or not isinstance(beta, (int, float)) or math.isnan(beta) \
+                or beta < 0 or not isinstance(words, list) or not isinstance(wc, list) \
+                or len(words) != len(wc):
+            raise ModelFileError(f"{where}: bad word back-off state ({beta!r}, "
+                                 f"{len(words) if isinstance(words, list) else words!r} words)")
+        counts = {}
+        for w, c in zip(words, wc, strict=True):
+            if not isinstance(w, list) or not all(a in self._letter_index for a in w) \
+                    or isinstance(c, bool) or not isinstance(c, int) or c < 1:
+                raise ModelFileError(f"{where}: bad word count {w!r}: {c!r}")
+            counts[tuple(w)] = c
+        if not math.isinf(beta) and not counts:
+            raise ModelFileError(f"{where}: word back-off with beta={beta} but no word counts")
+        self.word_counts_ = counts
+        self.word_concentration_ = float(beta)
+        self.word_concentration_scores_ = {}
+        self.word_concentration_source_ = "model file"
