@@ -1,6 +1,6 @@
 """A goal-to-goal lab recording, tried as a new user would: describe, then train, no overrides.
 
-    python -m benchmarks.lab_recording [--n-tracks 70] [--seed 0] [--out FOLDER]
+    python -m benchmarks.lab_recording [--n-tracks 70] [--seed 0] [--folds 0] [--out FOLDER]
 
 A 12 m x 9 m lab with three boxes (a table, a shelf, a crate) and five goals inside
 the room (not on its walls): each walker goes from one goal to another, around the
@@ -11,7 +11,8 @@ centimetre noise. The recording (``tracks.csv``: time, id, x, y) and its scene
     python -m topotorch.describe dataset=csv dataset.path=... dataset.scene=...
     python train.py dataset=csv dataset.path=... dataset.scene=...
 
-run with nothing else. Prints describe's report and one JSON line: tracks written and
+run with nothing else (``--folds 5`` adds ``evaluation.cv_folds=5``: every track
+tested once, by stratified folds). Prints describe's report and one JSON line: tracks written and
 kept, classes, wall times, and ours' paired ADE / AMD improvement over the naive GMM at
 25 / 50 / 75% of T.
 """
@@ -126,6 +127,8 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-tracks", type=int, default=70)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--folds", type=int, default=0,
+                        help="evaluation.cv_folds for the training run (0: the default split)")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
@@ -135,12 +138,14 @@ def main(argv=None) -> None:
                                       f"hydra.run.dir={folder / 'describe'}"])
         print(described.stdout)
         run = folder / "run"
-        _, train_s = _run([sys.executable, "train.py", *dataset, f"hydra.run.dir={run}"])
+        folds = [f"evaluation.cv_folds={args.folds}"] if args.folds else []
+        _, train_s = _run([sys.executable, "train.py", *dataset, *folds,
+                           f"hydra.run.dir={run}"])
         report = json.loads((folder / "describe" / "describe.json").read_text())
         metrics = json.loads((run / "metrics.json").read_text())
         imp = paired_vs_naive(metrics)
         print(json.dumps({
-            "benchmark": "lab_recording", "n_tracks": args.n_tracks,
+            "benchmark": "lab_recording", "n_tracks": args.n_tracks, "folds": args.folds,
             "kept": report["n_tracks"], "n_classes": report["n_classes"],
             "splits": metrics["splits"], "describe_s": round(describe_s, 1),
             "train_s": round(train_s, 1), "vs_naive": imp,
