@@ -16,6 +16,8 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import ListConfig, OmegaConf
 from omegaconf.nodes import IntegerNode
 
+from topotorch.data.eth_ucy import LAYOUTS as ETH_LAYOUTS
+from topotorch.data.eth_ucy import SPLITS as ETH_SPLITS
 from topotorch.pipeline import register
 from topotorch.pipeline.schema import (
     CHOICES,
@@ -113,10 +115,13 @@ def test_choice_fields_hold_the_library_constants():
     assert gmm._get_node("allocation").rule.choices == ALLOCATIONS
     for cfg in (gmm, naive):
         assert cfg._get_node("covariance").rule.choices == (*LIBRARY_STRUCTURES, "auto")
-    for option in ("gc", "csv", "atc", "eth_ucy"):
+    for option in ("gc", "csv", "atc"):
         cfg = _structured("dataset", option)
         assert cfg._get_node("time_base").rule.choices == TIME_BASES
         assert cfg._get_node("split").rule.choices == SPLITS
+    eth = _structured("dataset", "eth_ucy")  # windows at the annotation rate: no time base
+    assert eth._get_node("split").rule.choices == ETH_SPLITS
+    assert eth._get_node("layout").rule.choices == ETH_LAYOUTS
     assert _structured("dataset", "toy")._get_node("time_base").rule.choices == TOY_TIME_BASES
     pillars = _structured("dataset", "pillars")
     assert pillars._get_node("time_base").rule.choices == PILLARS_TIME_BASES
@@ -280,7 +285,8 @@ CHOICE_KEYS = [
     (["dataset=pillars"], "dataset.time_base", ("normalized",)),
     (["dataset=gc"], "dataset.split", SPLITS),
     (["dataset=atc"], "dataset.split", SPLITS),
-    (["dataset=eth_ucy"], "dataset.split", SPLITS),
+    (["dataset=eth_ucy"], "dataset.split", ETH_SPLITS),
+    (["dataset=eth_ucy"], "dataset.layout", ETH_LAYOUTS),
     (["dataset=csv", "dataset.path=x", "dataset.scene=y"], "dataset.split", SPLITS),
     (["dataset=csv", "dataset.path=x", "dataset.scene=y"], "dataset.filters",
      ("scene", "paper", "none")),

@@ -8,6 +8,7 @@ defaults:
 
 seed: 0                 # the split's seed, as in train.py
 max_per_class: 200      # tracks drawn per class in describe.png
+t_obs: null             # observed points of the constant-velocity line; null: the dataset's (ETH/UCY: obs_len), else T / 2
 
 hydra:
   help:  # --help: the real config groups (no *_schema node, no scenes/ folder)

@@ -3,7 +3,7 @@
 from topotorch.data.atc import make_atc_dataset
 from topotorch.data.building import build_dataset, load_scene
 from topotorch.data.csv import make_csv_dataset, read_csv_tracks
-from topotorch.data.eth_ucy import make_eth_ucy_dataset, read_obsmat
+from topotorch.data.eth_ucy import cut_windows, make_eth_ucy_dataset, read_frames, read_obsmat
 from topotorch.data.filters import FilterChain, apply_filters, default_steps
 from topotorch.data.gc import make_gc_dataset
 from topotorch.data.pillars import make_pillars_dataset
@@ -28,6 +28,7 @@ __all__ = [
     "default_steps",
     "load_scene",
     "carve_validation",
+    "cut_windows",
     "fold_splits",
     "make_atc_dataset",
     "make_csv_dataset",
@@ -37,6 +38,7 @@ __all__ = [
     "make_toy_dataset",
     "make_toy_trajectories",
     "read_csv_tracks",
+    "read_frames",
     "read_obsmat",
     "resample_fixed_rate",
     "resample_normalized",

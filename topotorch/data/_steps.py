@@ -20,6 +20,7 @@ RELAX = {
     "monotone": "dataset.monotone=false",
     "avoid_obstacles": "dataset.avoid_obstacles=false",
     "drop_empty": "dataset.drop_empty=false",
+    "min_peds": "dataset.min_peds=1",
 }
 
 

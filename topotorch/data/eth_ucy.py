@@ -1,103 +1,553 @@
-"""ETH / UCY pedestrians in the BIWI ``obsmat.txt`` layout (also OpenTraj's copies of it).
+"""ETH / UCY pedestrians, cut into the field's 20-frame windows.
 
-Each row is ``frame, id, x, z, y, vx, vz, vy`` (whitespace separated, metres; the
-positions are columns 2 and 4, from 0), one row per pedestrian and annotated frame, at
-2.5 annotations a second (every 0.4 s). Frame numbers count video frames, so an
-annotation step is several of them (10 on ETH, 6 on Hotel): ``frame_step="auto"`` takes
-the most common step between a pedestrian's consecutive rows, and times are
-``frame / frame_step / fps`` seconds. The scene (region, obstacles, rays) is a YAML as for
-``dataset=csv``.
+Two file layouts are read (``layout="auto"`` tells them by the number of fields):
 
-The field's protocol, 8 observed steps (3.2 s) and 12 predicted (4.8 s), is
-``experiment=eth_ucy_8_12``: a fixed-rate time base of dt = 0.4 s, T = 20 steps (each
-track's first 8 s; shorter tracks are scored on the steps they have), scored under the
-future protocol at t_obs = 8.
+- ``obsmat``: the BIWI ``obsmat.txt`` of ETH and Hotel, eight fields a row,
+  ``frame, ped, pos_x, pos_z, pos_y, v_x, v_z, v_y`` in metres; the ground plane is
+  pos_x and pos_y (the 3rd and 5th fields);
+- ``xy``: the common four-field ``frame ped x y`` text files (the UCY scenes, and the
+  copies of all five scenes that most loaders ship).
+
+A frame number counts video frames, so one annotation step is several of them (Hotel
+10 at 25 fps, ETH's obsmat 6 at 15 fps; the common four-field ETH copy is resampled to
+a 10-frame grid): ``frame_step="auto"`` takes, per file, the most common step between a
+pedestrian's consecutive rows. Annotations are ``fps`` a second (2.5: dt = 0.4 s).
+
+**Windows**, by the rules of Social-GAN's loader: a window is ``obs_len + pred_len``
+(8 + 12) consecutive frames of one file, ``f, f + s, ..., f + 19 s`` for the file's
+frame step s, one starting at every annotated frame (sliding by one frame step); a
+pedestrian is in a window only if annotated in every one of its frames; a window is
+kept only if at least ``min_peds`` (2, the reference) pedestrians are. Each kept
+pedestrian-window is one trajectory of ``obs_len + pred_len`` points. On a file whose
+annotated frames form one gap-free grid these are the reference loader's windows;
+where the grid has a frame nobody is annotated in, the reference loader's list of
+frames joins the two sides of the gap into one window, and here no window spans it.
+
+**Splits.** With ``test_scene`` (leave one scene out, for scene-agnostic methods such
+as constant velocity and Linear) the windows of the test scene's files are the test
+split and every other file trains, its last ``val_fraction`` of frames validating.
+Without it (``split="time"``) each file is split in time: the last ``test_fraction``
+of its frames tests, the ``val_fraction`` before it validates, the earlier frames
+train; a window that straddles a boundary belongs to no split (counted in the log).
+Each trajectory's group is its pedestrian (``scene/ped``): the paired bootstraps
+resample pedestrians, all windows of one together.
+
+Topology needs a scene YAML of the user's (obstacles, rays), as for ``dataset=csv``;
+with ``scene=None`` the scene is the data's bounding box without obstacles, every
+window has the empty word (), and topology is inert.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import re
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from topotorch.data._steps import class_table, record
 from topotorch.data.building import load_scene
-from topotorch.data.csv import dataset_from_tracks, read_csv_tracks
+from topotorch.data.csv import read_csv_tracks
+from topotorch.data.report import constant_velocity_errors, error_summary
 from topotorch.data.splits import check_validation_settings
-from topotorch.data.trajectories import DatasetSplits, Track
+from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError, DataError
+from topotorch.topology._signature import signatures
 from topotorch.topology.scene import Scene
 
-__all__ = ["make_eth_ucy_dataset", "read_obsmat"]
+__all__ = [
+    "LAYOUTS",
+    "SPLITS",
+    "FrameFile",
+    "Windows",
+    "cut_windows",
+    "detect_frame_step",
+    "make_eth_ucy_dataset",
+    "read_frames",
+    "read_obsmat",
+    "scene_name",
+]
 
 log = logging.getLogger(__name__)
 
+LAYOUTS = ("auto", "obsmat", "xy")
+SPLITS = ("auto", "time", "scene")
+# fields a row, and the columns (from 0) of frame, pedestrian, x and y, per layout
+_FIELDS = {"obsmat": 8, "xy": 4}
+_COLUMNS = {"obsmat": (0, 1, 2, 4), "xy": (0, 1, 2, 3)}
+_LAYOUT_TEXT = {"obsmat": "frame, ped, pos_x, pos_z, pos_y, v_x, v_z, v_y",
+                "xy": "frame ped x y"}
+_SEPARATORS = re.compile(r"[\s,;]+")
+_LINE_END = re.compile(r"\r\n|\r|\n")
+# a frame matches another within this share of a frame step
+_FRAME_TOLERANCE = 1e-6
 
-def read_obsmat(path: str | os.PathLike, fps: float = 2.5, frame_step: float | str = "auto",
-                id_prefix: str = "") -> list[Track]:
-    """Per-pedestrian tracks (times in seconds, points in metres) of one ``obsmat.txt``."""
-    if not float(fps) > 0:
-        raise ConfigError(f"dataset.fps (annotations a second) must be > 0, got {fps}")
-    tracks = read_csv_tracks(path, time=0, agent=1, x=2, y=4, delimiter=None, header=False)
-    if frame_step == "auto":
-        steps = np.concatenate([np.diff(t.times) for t in tracks if len(t) > 1] or [[1.0]])
-        values, counts = np.unique(np.round(steps, 6), return_counts=True)
-        step = float(values[np.argmax(counts)])
-        log.info("%s: one annotation every %g frames (the most common step)", path, step)
-    else:
-        step = float(frame_step)
-    if not step > 0:
-        raise DataError(f"{path}: frame step {step} must be > 0 (pass dataset.frame_step)")
+
+@dataclass
+class FrameFile:
+    """The pedestrians of one file: tracks whose ``times`` are frame numbers."""
+
+    path: str
+    layout: str
+    tracks: list[Track]
+    n_rows: int
+
+    @property
+    def first_frame(self) -> float:
+        return float(min(t.times[0] for t in self.tracks))
+
+    @property
+    def last_frame(self) -> float:
+        return float(max(t.times[-1] for t in self.tracks))
+
+    @property
+    def n_frames(self) -> int:
+        """Distinct annotated frames."""
+        return int(np.unique(np.concatenate([t.times for t in self.tracks])).size)
+
+
+@dataclass
+class Windows:
+    """Every fully annotated pedestrian-window of one file (before the ``min_peds`` rule).
+
+    ``points`` (W, L, 2) metres; ``peds`` (W,) pedestrian labels; ``starts`` (W,) the
+    first frame of each; ``sizes`` (W,) how many pedestrians are fully annotated in
+    that window (the ``min_peds`` rule keeps ``sizes >= min_peds``). Sorted by start
+    frame, then pedestrian.
+    """
+
+    points: np.ndarray
+    peds: list[str]
+    starts: np.ndarray
+    sizes: np.ndarray
+    frame_step: float
+    length: int
+    ends: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.ends = self.starts + (self.length - 1) * self.frame_step
+
+    def __len__(self) -> int:
+        return len(self.peds)
+
+    def counts(self, min_peds: int = 1) -> dict[str, int]:
+        """``{"windows", "pedestrian_windows"}`` kept by the rule ``sizes >= min_peds``."""
+        keep = self.sizes >= int(min_peds)
+        return {"windows": int(np.unique(self.starts[keep]).size),
+                "pedestrian_windows": int(keep.sum())}
+
+
+def _lines(path: Path) -> list[str]:
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as err:
+        raise DataError(f"{path}: cannot read ({err.strerror})") from None
+    except UnicodeDecodeError as err:
+        raise DataError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
+    return _LINE_END.split(text)
+
+
+def _fields(line: str) -> list[str]:
+    return [f for f in _SEPARATORS.split(line.strip()) if f]
+
+
+def _check_layout(path: Path, layout: str) -> str:
+    """The layout of ``path`` (``auto``: by the first row's number of fields); a
+    DataError naming the file and line of the first row with another number of fields."""
+    if layout not in LAYOUTS:
+        raise ConfigError(f"dataset.layout must be one of {LAYOUTS}, got {layout!r}")
+    rows = [(i + 1, ln) for i, ln in enumerate(_lines(path))
+            if ln.strip() and not ln.lstrip().startswith("#")]
+    if not rows:
+        raise DataError(f"{path}: empty file (expected rows of {_LAYOUT_TEXT['obsmat']} or "
+                        f"{_LAYOUT_TEXT['xy']})")
+    if layout == "auto":
+        lineno, line = rows[0]
+        n = len(_fields(line))
+        found = next((name for name, k in _FIELDS.items() if k == n), None)
+        if found is None:
+            raise DataError(
+                f"{path}:{lineno}: {n} fields; expected 8 (BIWI obsmat: "
+                f"{_LAYOUT_TEXT['obsmat']}) or 4 ({_LAYOUT_TEXT['xy']})")
+        layout = found
+    want = _FIELDS[layout]
+    for lineno, line in rows:
+        n = len(_fields(line))
+        if n != want:
+            raise DataError(f"{path}:{lineno}: {n} fields, expected {want} of the {layout} "
+                            f"layout ({_LAYOUT_TEXT[layout]})")
+    return layout
+
+
+def _label(raw: str) -> str:
+    """A pedestrian id as text: ``1.0000000e+00`` (the obsmat's floats) reads ``1``."""
+    try:
+        value = float(raw)
+    except ValueError:
+        return raw
+    return str(int(value)) if value.is_integer() else raw
+
+
+def read_frames(path: str | os.PathLike, layout: str = "auto") -> FrameFile:
+    """The pedestrians of one ETH/UCY file, each a track of (frame, x, y) rows.
+
+    Parameters
+    ----------
+    path : path-like
+        A BIWI ``obsmat.txt`` or a four-field ``frame ped x y`` file (whitespace,
+        comma or semicolon separated; blank and ``#`` lines are skipped).
+    layout : {"auto", "obsmat", "xy"}, default="auto"
+        The layout (see the module docstring); ``auto`` reads it from the first row.
+
+    Returns
+    -------
+    FrameFile
+        Tracks whose ``times`` are frame numbers and ``points`` the ground plane in
+        metres, ids as text (``1.0000000e+00`` reads ``1``).
+
+    Raises
+    ------
+    DataError
+        One line naming the file and line: a row with the wrong number of fields, a
+        field that is not a number, one pedestrian twice in a frame, two spellings of
+        one id.
+    """
+    path = Path(path)
+    layout = _check_layout(path, layout)
+    time, agent, x, y = _COLUMNS[layout]
+    tracks = read_csv_tracks(path, time=time, agent=agent, x=x, y=y, delimiter="auto",
+                             header=None)
+    seen: dict[str, str] = {}
     out = []
     for t in tracks:
-        # the layout writes ids as floats ("1.0000000e+00"): one number, one pedestrian
-        raw = t.id
-        try:
-            value = float(raw)
-            label = str(int(value)) if value.is_integer() else raw
-        except ValueError:
-            label = raw
-        out.append(Track(f"{id_prefix}{label}", t.times / step / float(fps), t.points,
-                         source=t.source))
-    return out
+        label = _label(t.id)
+        if label in seen:
+            raise DataError(f"{t.source}: pedestrian {t.id!r} is also written {seen[label]!r} "
+                            f"(both read as {label})")
+        seen[label] = t.id
+        out.append(Track(label, t.times, t.points, source=t.source))
+    return FrameFile(str(path), layout, out, sum(len(t) for t in out))
+
+
+def detect_frame_step(frames: FrameFile) -> float:
+    """The most common step between a pedestrian's consecutive frames in ``frames``."""
+    steps = [np.diff(t.times) for t in frames.tracks if len(t) > 1]
+    if not steps:
+        raise DataError(f"{frames.path}: no pedestrian has two rows, so the frame step "
+                        "cannot be told (pass dataset.frame_step)")
+    values, counts = np.unique(np.round(np.concatenate(steps), 6), return_counts=True)
+    return float(values[np.argmax(counts)])
+
+
+def _frame_step(frames: FrameFile, frame_step) -> float:
+    if isinstance(frame_step, str):
+        if frame_step != "auto":
+            raise ConfigError(f"dataset.frame_step must be 'auto' or a number of frames > 0, "
+                              f"got {frame_step!r}")
+        step = detect_frame_step(frames)
+        log.info("%s: one annotation every %g frames (the most common step)", frames.path,
+                 step)
+    else:
+        step = float(frame_step)
+    if not (np.isfinite(step) and step > 0):
+        raise DataError(f"{frames.path}: frame step {step:g} must be > 0 (pass "
+                        "dataset.frame_step)")
+    return step
+
+
+def cut_windows(frames: FrameFile, length: int = 20, frame_step: float | str = "auto") -> Windows:
+    """Every pedestrian-window of ``length`` consecutive frames in which the pedestrian is
+    annotated in every frame (see the module docstring), with each window's count of
+    such pedestrians."""
+    length = int(length)
+    if length < 2:
+        raise ConfigError(f"a window needs at least 2 frames (obs_len + pred_len), got {length}")
+    step = _frame_step(frames, frame_step)
+    tol = _FRAME_TOLERANCE * step
+    offsets = step * np.arange(length)
+    points, peds, starts, rank = [], [], [], []
+    for k, t in enumerate(frames.tracks):
+        f = t.times
+        if len(f) < length:
+            continue
+        target = f[:, None] + offsets[None, :]  # (n, L): the frames a window from f needs
+        idx = np.clip(np.searchsorted(f, target - tol), 0, len(f) - 1)
+        full = (np.abs(f[idx] - target) <= tol).all(axis=1)
+        if full.any():
+            points.append(t.points[idx[full]])
+            starts.append(f[full])
+            peds += [t.id] * int(full.sum())
+            rank.append(np.full(int(full.sum()), k))
+    if not peds:
+        return Windows(np.zeros((0, length, 2)), [], np.zeros(0), np.zeros(0, dtype=int),
+                       step, length)
+    pts, st = np.concatenate(points), np.concatenate(starts)
+    key = np.round((st - frames.first_frame) / step, 6)
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    order = np.lexsort((np.concatenate(rank), st))  # by start frame, then file order
+    return Windows(pts[order], [peds[i] for i in order], st[order],
+                   counts[inverse.reshape(-1)][order], step, length)
+
+
+def read_obsmat(path: str | os.PathLike, fps: float = 2.5, frame_step: float | str = "auto",
+                id_prefix: str = "", layout: str = "obsmat") -> list[Track]:
+    """Per-pedestrian tracks (times in seconds, points in metres) of one file: the raw
+    recording, not cut into windows. Times are ``frame / frame_step / fps``."""
+    if not float(fps) > 0:
+        raise ConfigError(f"dataset.fps (annotations a second) must be > 0, got {fps}")
+    frames = read_frames(path, layout)
+    step = _frame_step(frames, frame_step)
+    return [Track(f"{id_prefix}{t.id}", t.times / step / float(fps), t.points, source=t.source)
+            for t in frames.tracks]
+
+
+def scene_name(path: str | os.PathLike) -> str:
+    """A file's scene name: its folder for a file named ``obsmat.txt`` (``seq_hotel``),
+    its stem otherwise (``biwi_hotel``, ``crowds_zara01``)."""
+    p = Path(path)
+    return (p.parent.name or p.stem) if p.stem == "obsmat" else p.stem
+
+
+def _matches(test_scene: str, path: str, name: str) -> bool:
+    tokens = [tok for tok in re.split(r"[^0-9A-Za-z]+", name) if tok]
+    return test_scene in (str(path), name) or test_scene in tokens
+
+
+def _frame_text(frame: float) -> str:
+    return str(int(frame)) if float(frame).is_integer() else f"{frame:g}"
+
+
+def _bounds(first: float, last: float, fractions: tuple[float, float]) -> tuple[float, float]:
+    """The first frames of the validation and test parts of a file: its last
+    ``fractions[1]`` of frames test, the ``fractions[0]`` before validate (inf: none)."""
+    val, test = fractions
+    span = last - first
+    test_start = first + (1.0 - test) * span if test > 0 else np.inf
+    val_start = first + (1.0 - test - val) * span if val > 0 else test_start
+    return val_start, test_start
+
+
+def _no_obstacles(points: np.ndarray, name: str) -> Scene:
+    """A scene without obstacles around ``points``: their bounding box, 1 m wider."""
+    flat = points.reshape(-1, 2)
+    lo, hi = flat.min(axis=0) - 1.0, flat.max(axis=0) + 1.0
+    box = [[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]]
+    return Scene(boundary=box, obstacles=[], name=f"{name} (no obstacles)")
+
+
+def _check_settings(obs_len, pred_len, min_peds, fps, test_fraction, val_fraction) -> None:
+    for key, value, low in (("obs_len", obs_len, 2), ("pred_len", pred_len, 1),
+                            ("min_peds", min_peds, 1)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ConfigError(f"dataset.{key} must be an integer >= {low}, got {value!r}")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (
+            np.isfinite(fps) and fps > 0):
+        raise ConfigError(f"dataset.fps (annotations a second) must be > 0, got {fps!r}")
+    check_validation_settings(val_fraction, None)
+    if isinstance(test_fraction, bool) or not isinstance(test_fraction, (int, float)) \
+            or not 0 < test_fraction < 1:
+        raise ConfigError(f"dataset.test_fraction must be in (0, 1), got {test_fraction!r}")
 
 
 def make_eth_ucy_dataset(
     path: str | os.PathLike | Sequence[str | os.PathLike],
-    scene: Scene | str | os.PathLike,
+    scene: Scene | str | os.PathLike | None = None,
     *,
+    layout: str = "auto",
     fps: float = 2.5,
     frame_step: float | str = "auto",
-    filters: str = "none",
-    n_steps: int = 20,
-    time_base: str = "fixed_rate",
-    dt: float = 0.4,
-    split: str = "random",
-    n_train: int | None = None,
-    n_test: int | None = None,
+    obs_len: int = 8,
+    pred_len: int = 12,
+    min_peds: int = 2,
+    split: str = "auto",
+    test_scene: str | Sequence[str] | None = None,
     test_fraction: float = 0.2,
     val_fraction: float = 0.1,
-    n_val: int | None = None,
-    seed: int = 0,
-    test_seed: int | None = None,
-    drop_empty: bool = False,
 ) -> DatasetSplits:
-    """One or more ``obsmat.txt`` files (ids prefixed by their folder when several) and a
-    scene, through the ``filters`` preset (default ``"none"``: the field keeps every
-    pedestrian with two annotations or more), resampled every ``dt`` s to
-    ``n_steps`` steps, labelled and split as :func:`topotorch.data.csv.make_csv_dataset`."""
-    check_validation_settings(val_fraction, n_val)
+    """ETH/UCY files cut into the field's windows and split (see the module docstring).
+
+    Parameters
+    ----------
+    path : path-like or sequence of path-like
+        One file, or the scene files of a leave-one-scene-out run (each file's scene
+        is :func:`scene_name`).
+    scene : Scene, path-like or None, default=None
+        The scene YAML (obstacles, rays) the windows are labelled in, or a packaged
+        scene's name; None: the data's bounding box without obstacles (one class).
+    layout : {"auto", "obsmat", "xy"}, default="auto"
+        File layout, for every file (``auto``: per file, by its number of fields).
+    fps : float, default=2.5
+        Annotations a second (dt = 1 / fps between a window's points).
+    frame_step : float or "auto", default="auto"
+        Video frames per annotation; ``auto``: per file, its most common step.
+    obs_len, pred_len : int, default=8, 12
+        Observed and predicted points of a window (T = obs_len + pred_len).
+    min_peds : int, default=2
+        A window is kept only if at least this many pedestrians are annotated in all
+        of its frames (the reference loader's rule; 1 keeps every pedestrian-window).
+    split : {"auto", "time", "scene"}, default="auto"
+        ``scene``: leave ``test_scene`` out; ``time``: earlier frames train, the last
+        ``test_fraction`` tests; ``auto``: ``scene`` when ``test_scene`` is given.
+    test_scene : str or sequence of str, optional
+        The scene(s) tested under ``split="scene"``: a file's path, its scene name or
+        a word of it (``hotel`` matches ``seq_hotel`` and ``biwi_hotel``).
+    test_fraction : float, default=0.2
+        Share of each file's frames (the last ones) tested under ``split="time"``.
+    val_fraction : float, default=0.1
+        Share of each training file's frames (the last before the test part) that
+        validates; 0: no validation set.
+
+    Returns
+    -------
+    DatasetSplits
+        T = obs_len + pred_len points a trajectory, every one real; ids
+        ``scene/ped@frame``, groups ``scene/ped``. ``info`` holds each file's frame
+        step and window counts with and without the ``min_peds`` rule (``files``),
+        the totals (``windows``), the constant-velocity errors over the kept windows
+        (``constant_velocity``), ``t_obs`` (= obs_len), ``time_base`` and ``dt``.
+    """
+    _check_settings(obs_len, pred_len, min_peds, fps, test_fraction, val_fraction)
     paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
-    scene_obj = load_scene(scene)
-    tracks: list[Track] = []
-    for p in paths:
-        prefix = f"{Path(p).parent.name}/" if len(paths) > 1 else ""
-        tracks += read_obsmat(p, fps, frame_step, id_prefix=prefix)
-    return dataset_from_tracks(
-        tracks, scene_obj, [str(p) for p in paths], filters=filters, n_steps=n_steps,
-        time_base=time_base, dt=dt, drop_empty=drop_empty, split=split, n_train=n_train,
-        n_test=n_test, test_fraction=test_fraction, val_fraction=val_fraction, n_val=n_val,
-        seed=seed, test_seed=test_seed,
-    )
+    if not paths:
+        raise ConfigError("dataset.path names no file")
+    if split not in SPLITS:
+        raise ConfigError(f"dataset.split must be one of {SPLITS}, got {split!r}")
+    tests = [test_scene] if isinstance(test_scene, str) else list(test_scene or [])
+    if split == "auto":
+        split = "scene" if tests else "time"
+    if split == "scene" and not tests:
+        raise ConfigError("dataset.split=scene leaves a scene out: name it with "
+                          "dataset.test_scene (e.g. hotel)")
+    if split == "time" and tests:
+        raise ConfigError(f"dataset.test_scene={test_scene!r} leaves a scene out, which "
+                          "dataset.split=time does not (use split=auto or split=scene)")
+    length = int(obs_len) + int(pred_len)
+    names = [scene_name(p) for p in paths]
+    if len(set(names)) != len(names):
+        names = [str(Path(p).with_suffix("")) for p in paths]  # two hotels: their paths
+    role = ["time"] * len(paths)
+    if split == "scene":
+        for t in tests:
+            if not any(_matches(str(t), str(p), n) for p, n in zip(paths, names, strict=True)):
+                raise ConfigError(f"dataset.test_scene={t!r} matches none of the scenes of "
+                                  f"dataset.path ({', '.join(names)})")
+        role = ["test" if any(_matches(str(t), str(p), n) for t in tests) else "train"
+                for p, n in zip(paths, names, strict=True)]
+        if "train" not in role:
+            raise ConfigError(f"dataset.test_scene={test_scene!r} matches every file of "
+                              "dataset.path: none is left to train on")
+    info: dict = {"source": [str(p) for p in paths], "n_steps": length, "t_obs": int(obs_len),
+                  "obs_len": int(obs_len), "pred_len": int(pred_len),
+                  "min_peds": int(min_peds), "time_base": "fixed_rate", "dt": 1.0 / fps,
+                  "split": split, "test_scene": [n for n, r in zip(names, role, strict=True)
+                                                 if r == "test"] or None,
+                  "test_fraction": test_fraction if split == "time" else None,
+                  "val_fraction": val_fraction, "files": [], "steps": []}
+    parts: dict[str, list] = {"train": [], "val": [], "test": []}
+    n_read = n_any = n_rule = n_straddle = 0
+    kept_points = []
+    for p, name, r in zip(paths, names, role, strict=True):
+        frames = read_frames(p, layout)
+        win = cut_windows(frames, length, frame_step)
+        n_read += len(frames.tracks)
+        keep = win.sizes >= int(min_peds)
+        n_any += len(win)
+        n_rule += int(keep.sum())
+        ade, fde = constant_velocity_errors(win.points[keep], int(obs_len)) if keep.any() \
+            else (np.zeros(0), np.zeros(0))
+        entry = {"name": name, "path": str(p), "layout": frames.layout,
+                 "frame_step": win.frame_step, "frames": [frames.first_frame,
+                                                          frames.last_frame],
+                 "n_frames": frames.n_frames, "n_pedestrians": len(frames.tracks),
+                 "n_rows": frames.n_rows, "role": r,
+                 "windows": {"every": win.counts(1), "min_peds": win.counts(int(min_peds))},
+                 "constant_velocity": error_summary(ade, fde)}
+        info["files"].append(entry)
+        _log_file(entry, int(min_peds), length)
+        val_start, test_start = _bounds(frames.first_frame, frames.last_frame,
+                                        (val_fraction, test_fraction if r == "time" else 0.0))
+        for i in np.flatnonzero(keep):
+            if r == "test":
+                part = "test"
+            elif win.ends[i] < val_start:
+                part = "train"
+            elif win.starts[i] >= test_start:
+                part = "test"
+            elif win.starts[i] >= val_start and win.ends[i] < test_start:
+                part = "val"
+            else:
+                n_straddle += 1
+                continue
+            ped = f"{name}/{win.peds[i]}"
+            parts[part].append((win.points[i], f"{ped}@{_frame_text(win.starts[i])}", ped))
+        kept_points.append(win.points[keep])
+    if n_rule == 0:
+        raise DataError(
+            f"no window of {length} frames holds {min_peds} pedestrian(s) annotated in every "
+            f"frame ({n_any} pedestrian-windows without the rule) in "
+            f"{', '.join(map(str, paths))}: lower dataset.min_peds, obs_len or pred_len, "
+            "or check dataset.frame_step")
+    info["n_read"] = n_read
+    info["windows"] = {"every": n_any, "min_peds": n_rule}
+    every = np.concatenate(kept_points)
+    info["constant_velocity"] = error_summary(*constant_velocity_errors(every, int(obs_len)))
+    info["steps"].append(record(
+        "min_peds", n_any - n_rule, n_any,
+        f"pedestrian-windows in windows of fewer than {min_peds} fully annotated pedestrians"))
+    info["steps"].append(record(
+        f"split_{split}", n_straddle, n_rule,
+        "pedestrian-windows straddling a train / validation / test boundary in time"))
+    for part in ("train", "test"):
+        if not parts[part]:
+            raise DataError(
+                f"the {part} split holds no window ({n_rule} pedestrian-windows in all, "
+                f"split={split}): " + ("give dataset.test_scene a scene with windows" if
+                                       split == "scene" and part == "test" else
+                                       "lower dataset.test_fraction / val_fraction or add "
+                                       "recordings"))
+    if scene is None:
+        scene_obj = _no_obstacles(every, "+".join(names))
+    else:
+        scene_obj = load_scene(scene)
+        if split == "scene":
+            log.warning("dataset.scene=%s labels the windows of every file, the training "
+                        "scenes' too: under leave-one-scene-out its obstacles are the test "
+                        "scene's alone", scene)
+    sets = {name: _window_set(rows, scene_obj, length, fps) for name, rows in parts.items()}
+    train, val = sets["train"], sets["val"]
+    if not len(val):
+        log.warning("validation set is empty (val_fraction=%s): choices that need "
+                    "validation data fall back to internal holdouts of the training set",
+                    val_fraction)
+    info["n_val"] = len(val)
+    info["classes"] = class_table([w for s in sets.values() for w in s.words])
+    info["train_classes"] = class_table(train.words)
+    info["val_classes"] = class_table(val.words)
+    info["test_classes"] = class_table(sets["test"].words)
+    return DatasetSplits(train=train, val=val, test=sets["test"], info=info)
+
+
+def _window_set(rows: list, scene: Scene, length: int, fps: float) -> TrajectorySet:
+    if not rows:
+        return TrajectorySet(np.zeros((0, length, 2)), [], scene, groups=[])
+    X = np.stack([r[0] for r in rows])
+    words = signatures(X, scene, on_collision="ignore")
+    return TrajectorySet(X, words, scene, ids=[r[1] for r in rows],
+                         durations=np.full(len(rows), (length - 1) / fps),
+                         groups=[r[2] for r in rows])
+
+
+def _log_file(entry: dict, min_peds: int, length: int) -> None:
+    every, rule, cv = entry["windows"]["every"], entry["windows"]["min_peds"], \
+        entry["constant_velocity"]
+    text = "no window" if cv["n"] == 0 else (
+        f"constant velocity ADE mean {cv['ade_mean']:.3f} / median {cv['ade_median']:.3f} m, "
+        f"FDE mean {cv['fde_mean']:.3f} / median {cv['fde_median']:.3f} m")
+    log.info("%s (%s layout, frame step %g, %d pedestrians): %d pedestrian-windows of %d "
+             "frames in %d windows with >= %d pedestrians (%d in %d without the rule); %s",
+             entry["name"], entry["layout"], entry["frame_step"], entry["n_pedestrians"],
+             rule["pedestrian_windows"], length, rule["windows"], min_peds,
+             every["pedestrian_windows"], every["windows"], text)

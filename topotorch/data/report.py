@@ -16,7 +16,12 @@ from topotorch.data.trajectories import DatasetSplits
 from topotorch.topology._signature import signatures
 from topotorch.topology.words import Word, format_word
 
-__all__ = ["describe_dataset", "format_report"]
+__all__ = [
+    "constant_velocity_errors",
+    "describe_dataset",
+    "error_summary",
+    "format_report",
+]
 
 
 def _label(word: Word) -> str:
@@ -32,8 +37,96 @@ def _quantiles(values) -> dict | None:
                                                   strict=True)}
 
 
-def describe_dataset(data: DatasetSplits) -> dict:
-    """The report of ``data`` (see the module docstring); every count is of tracks."""
+def constant_velocity_errors(X, t_obs: int, valid=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-track ADE and FDE (m) of constant velocity over the unobserved steps.
+
+    The prediction is the last observed displacement repeated: step h after the
+    ``t_obs`` observed points is ``x[t_obs-1] + h (x[t_obs-1] - x[t_obs-2])``, the
+    mean of :class:`topotorch.lowlevel.baselines.ConstantVelocity` (with ``t_obs = 1``
+    the velocity is zero). ADE is the mean error over the real unobserved steps,
+    FDE the error at the last of them; a track with none (or whose last two observed
+    steps are not real) is NaN.
+
+    Parameters
+    ----------
+    X : array of shape (N, T, 2)
+        Trajectories in metres.
+    t_obs : int
+        Observed points, 1 <= t_obs < T.
+    valid : bool array of shape (N, T), optional
+        Real steps (None: all).
+
+    Returns
+    -------
+    ade, fde : ndarray of shape (N,)
+    """
+    X = np.asarray(X, dtype=np.float64)
+    n, t_all = X.shape[0], X.shape[1]
+    t = int(t_obs)
+    if not 1 <= t < t_all:
+        raise ValueError(f"t_obs must be in [1, T - 1 = {t_all - 1}], got {t_obs}")
+    mask = np.ones((n, t_all), bool) if valid is None else np.asarray(valid, dtype=bool)
+    last = X[:, t - 1]
+    v = last - X[:, t - 2] if t >= 2 else np.zeros_like(last)
+    h = np.arange(1, t_all - t + 1, dtype=np.float64)
+    pred = last[:, None] + h[None, :, None] * v[:, None]
+    err = np.linalg.norm(X[:, t:] - pred, axis=-1)  # (N, T - t)
+    future = mask[:, t:] & mask[:, [t - 1]] & (mask[:, [t - 2]] if t >= 2 else True)
+    count = future.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ade = np.where(count > 0, np.where(future, err, 0.0).sum(axis=1) / count, np.nan)
+    last_step = err.shape[1] - 1 - np.argmax(future[:, ::-1], axis=1)
+    fde = np.where(count > 0, err[np.arange(n), last_step], np.nan)
+    return ade, fde
+
+
+def error_summary(ade, fde) -> dict:
+    """``{"n", "ade_mean", "ade_median", "fde_mean", "fde_median"}`` over the finite
+    values (metres, rounded to the millimetre); None where there are none."""
+    ade, fde = np.asarray(ade, dtype=np.float64), np.asarray(fde, dtype=np.float64)
+    ok = np.isfinite(ade) & np.isfinite(fde)
+    out: dict = {"n": int(ok.sum())}
+    for name, v in (("ade", ade[ok]), ("fde", fde[ok])):
+        out[f"{name}_mean"] = round(float(v.mean()), 4) if v.size else None
+        out[f"{name}_median"] = round(float(np.median(v)), 4) if v.size else None
+    return out
+
+
+def _protocol(data: DatasetSplits, pooled, t_obs: int | None) -> dict:
+    """What the configured protocol scores, and how hard it is: the tracks (or windows)
+    per split and constant velocity's errors over all of them at ``t_obs`` observed
+    points (the dataset's own ``info["t_obs"]`` by default, else half of T)."""
+    info = data.info
+    n_steps = pooled.n_steps
+    windows = "windows" in info and "files" in info
+    if t_obs is None:
+        t_obs = info.get("t_obs") or max(2, n_steps // 2)
+    t_obs = int(t_obs)
+    if not 1 <= t_obs < n_steps:
+        from topotorch.errors import ConfigError
+
+        raise ConfigError(f"t_obs must be in [1, T - 1 = {n_steps - 1}], got {t_obs}")
+    ade, fde = constant_velocity_errors(pooled.trajectories, t_obs, pooled.valid)
+    out = {"unit": "pedestrian-windows" if windows else "tracks", "n": len(pooled),
+           "splits": data.sizes, "n_steps": n_steps, "t_obs": t_obs,
+           "constant_velocity": error_summary(ade, fde)}
+    if windows:
+        out["min_peds"] = info.get("min_peds")
+        out["windows"] = [{"name": f["name"], "role": f["role"], "layout": f["layout"],
+                           "frame_step": f["frame_step"], "pedestrians": f["n_pedestrians"],
+                           **{rule: f["windows"][rule] for rule in ("every", "min_peds")},
+                           "constant_velocity": f["constant_velocity"]}
+                          for f in info["files"]]
+        out["constant_velocity_every_window"] = info.get("constant_velocity")
+    return out
+
+
+def describe_dataset(data: DatasetSplits, t_obs: int | None = None) -> dict:
+    """The report of ``data`` (see the module docstring); every count is of tracks (of
+    pedestrian-windows for ETH/UCY). ``protocol`` gives the tracks or windows the
+    configured protocol scores and constant velocity's ADE / FDE over them at ``t_obs``
+    observed points (default: the dataset's, e.g. ETH/UCY's ``obs_len``, else T / 2);
+    for ETH/UCY, each file's window counts with and without the ``min_peds`` rule."""
     info, scene = data.info, data.scene
     pooled = data.pooled()
     splits = {"train": data.train, "val": data.val, "test": data.test}
@@ -73,6 +166,9 @@ def describe_dataset(data: DatasetSplits) -> dict:
         warnings.append(f"{int(np.sum(inside))} tracks have a point inside an obstacle "
                         f"(e.g. {', '.join(ids)}): check the scene's polygons, or drop them "
                         "with dataset.avoid_obstacles=true")
+    if scene.n_obstacles == 0:
+        warnings.append("the scene has no obstacles: every track has the empty signature (), "
+                        "one class, and topology is inert (give a scene YAML with obstacles)")
     for ray in rays:
         if ray["tracks_crossing"] == 0:
             warnings.append(f"no track crosses the ray of obstacle {ray['obstacle']}: it adds "
@@ -89,8 +185,39 @@ def describe_dataset(data: DatasetSplits) -> dict:
         "path_length_m": _quantiles(lengths),
         "duration_s": _quantiles(durations),
         "rays": rays,
+        "protocol": _protocol(data, pooled, t_obs),
         "warnings": warnings,
     }
+
+
+def _errors(cv: dict | None) -> str:
+    if not cv or not cv.get("n"):
+        return "no track to score"
+    return (f"ADE mean {cv['ade_mean']:.3f} / median {cv['ade_median']:.3f} m, FDE mean "
+            f"{cv['fde_mean']:.3f} / median {cv['fde_median']:.3f} m (n={cv['n']})")
+
+
+def _format_protocol(p: dict | None) -> list[str]:
+    if not p:
+        return []
+    s = p["splits"]
+    lines = [f"protocol: {p['n']} {p['unit']} of {p['n_steps']} points (train {s['train']}, "
+             f"validation {s['val']}, test {s['test']}), {p['t_obs']} observed",
+             f"  constant velocity over them: {_errors(p['constant_velocity'])}"]
+    if "windows" in p:
+        lines.append(f"windows per file (pedestrian-windows in windows; every window | with "
+                     f">= {p['min_peds']} pedestrians):")
+        for f in p["windows"]:
+            every, rule = f["every"], f["min_peds"]
+            lines.append(f"  {f['name']} ({f['role']}, {f['layout']}, frame step "
+                         f"{f['frame_step']:g}, {f['pedestrians']} pedestrians): "
+                         f"{every['pedestrian_windows']} in {every['windows']} | "
+                         f"{rule['pedestrian_windows']} in {rule['windows']}")
+            lines.append(f"    constant velocity: {_errors(f['constant_velocity'])}")
+        if len(p["windows"]) > 1:
+            lines.append("  constant velocity over every file's windows: "
+                         f"{_errors(p.get('constant_velocity_every_window'))}")
+    return lines
 
 
 def format_report(report: dict) -> str:
@@ -119,6 +246,7 @@ def format_report(report: dict) -> str:
         name = f" {r['name']}" if r["name"] else ""
         lines.append(f"  obstacle {r['obstacle']}{name}: {r['tracks_crossing']} / "
                      f"{r['in_reduced_signature']}")
+    lines += _format_protocol(report.get("protocol"))
     lines.append(f"warnings: {len(report['warnings'])}")
     lines += [f"  - {w}" for w in report["warnings"]]
     return "\n".join(lines)

@@ -18,10 +18,11 @@ log = logging.getLogger("topotorch")
 
 def describe(cfg: DictConfig, output_dir=None) -> dict:
     """Build ``cfg.dataset`` as ``train`` would, print its report and write ``describe.txt``,
-    ``describe.json`` and ``describe.png`` (the scene, its rays, the tracks by class)."""
+    ``describe.json`` and ``describe.png`` (the scene, its rays, the tracks by class).
+    ``cfg.t_obs`` sets the observed points of the report's constant-velocity line."""
     out = _output_dir(output_dir)
     data = build_data(cfg.dataset)
-    report = describe_dataset(data)
+    report = describe_dataset(data, t_obs=cfg.get("t_obs"))
     text = format_report(report)
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "describe.txt", text + "\n")

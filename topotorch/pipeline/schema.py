@@ -75,6 +75,7 @@ COMPONENTS: dict[str, dict[str, str]] = {
     "baseline": {
         "naive_gmm": "topotorch.lowlevel.gmm:NaiveGMM",
         "constant_velocity": "topotorch.lowlevel.baselines:ConstantVelocity",
+        "linear": "topotorch.lowlevel.linear:LinearExtrapolation",
     },
 }
 
@@ -115,7 +116,8 @@ CHOICES: dict[str, dict[str, tuple]] = {
     },
     "topotorch.data.atc:make_atc_dataset": _BUILT,
     "topotorch.data.eth_ucy:make_eth_ucy_dataset": {
-        **_BUILT, "filters": _FILTERS, "frame_step": ("auto",),
+        "layout": ("topotorch.data.eth_ucy:LAYOUTS",),
+        "split": ("topotorch.data.eth_ucy:SPLITS",), "frame_step": ("auto",),
     },
     "topotorch.data.pillars:make_pillars_dataset": {
         "time_base": ("topotorch.data.pillars:TIME_BASES",),
@@ -625,6 +627,9 @@ class DescribeConfig:
     dataset: Any = dataclasses.MISSING
     seed: int = 0
     max_per_class: int = 200  # tracks drawn per class in describe.png
+    # observed points of the constant-velocity line: null, the dataset's own (ETH/UCY's
+    # obs_len), else half of T
+    t_obs: Optional[int] = None  # noqa: UP045
 
 
 # folders of the config directory that hold no config group (scene YAMLs), and the
