@@ -128,9 +128,6 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         A class gets its own copy of a component holding at least this many
         of its tracks; the rest stay in the pool.
 
-    The class weights are ``joint`` (P(h | p) P(Y | h), :mod:`topotorch.lowlevel.weighting`):
-    the pooled components belong to no one class.
-
     Attributes
     ----------
     shared_ : NaiveGMM
@@ -140,6 +137,11 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         score and ``relevance_source_`` says what chose it.
     class_n_tracks_ : ndarray of shape (C, K)
         n_k of each class's last MAP step.
+
+    Notes
+    -----
+    The class weights are ``joint`` (P(h | p) P(Y | h), :mod:`topotorch.lowlevel.weighting`):
+    the pooled components belong to no one class.
     """
 
     def __init__(
