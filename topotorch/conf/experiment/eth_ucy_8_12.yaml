@@ -19,4 +19,4 @@ evaluation:
   protocol: future
   t_obs: ['${dataset.obs_len}']
   n_samples: 20
-optimized_metric: validation.methods.ours.ade.t=8
+optimized_metric: validation.methods.ours.ade.t=${dataset.obs_len}
