@@ -116,7 +116,7 @@ class Windows:
     ``points`` (W, L, 2) metres; ``peds`` (W,) pedestrian labels; ``starts`` (W,) the
     first frame of each; ``sizes`` (W,) how many pedestrians are fully annotated in
     that window (the ``min_peds`` rule keeps ``sizes >= min_peds``). Sorted by start
-    frame, then pedestrian.
+    frame, then by the file's order of pedestrians (first appearance, then id).
     """
 
     points: np.ndarray
