@@ -18,6 +18,6 @@ if ! "$PY" -c "import torch" >/dev/null 2>&1; then
         "$PY" -m pip install --quiet "$TORCH_SPEC"
     fi
 fi
-echo "[setup] installing topotorch with extras dev,sweep,slurm"
-"$PY" -m pip install --quiet -e ".[dev,sweep,slurm]"
+echo "[setup] installing topotorch with extras dev,sweep,slurm,docs"
+"$PY" -m pip install --quiet -e ".[dev,sweep,slurm,docs]"
 echo "[setup] done: $("$PY" -c 'import torch, topotorch; print("torch", torch.__version__, "| topotorch", topotorch.__version__)')"
