@@ -69,6 +69,27 @@ def test_class_log_loss_at_fixed_shares_of_t(result):
     assert s["class_log_loss"]["50%"] == pytest.approx(by_hand)
 
 
+def test_class_log_loss_over_the_named_classes_leaves_out_the_floored_ones():
+    data = make_toy_dataset(240, seed=0, n_steps=20)
+    # train without one class that the test split holds: its test tracks cannot be named
+    dropped = next(w for w in data.train.class_counts() if w in set(data.test.words)
+                   and w != ())
+    train = data.train.subset(np.flatnonzero([w != dropped for w in data.train.words]))
+    model = TopologyInformedPredictor(FrequencyPrior(), NaiveGMM(n_components=2, obs_noise=0.05))
+    model.fit(train, data.val)
+    res = evaluate(model, {}, data.test, [10], n_samples=0, oracle=False)
+    s = res.summary(n_resamples=10)
+    named = np.array([w != dropped for w in data.test.words])
+    assert (~named).any()
+    named_summary = s["class_log_loss_named"]
+    assert named_summary["n_tracks"] == named.sum()
+    assert named_summary["n_unnamed"] == (~named).sum()
+    for j, label in enumerate(["10%", "25%", "50%"]):
+        assert named_summary[label] == pytest.approx(res.class_log_loss[named, j].mean())
+        assert s["class_log_loss"][label] == pytest.approx(res.class_log_loss[:, j].mean())
+        assert s["class_log_loss"][label] > named_summary[label] + 1  # the floor weighs in
+
+
 def test_a_sequence_model_and_the_prior_are_both_scored():
     data = make_toy_dataset(200, seed=1, n_steps=20)
     out = {}

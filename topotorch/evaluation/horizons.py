@@ -480,6 +480,15 @@ class EvaluationResult:
             out["class_log_loss"] = {
                 f"{round(100 * f)}%": float(np.mean(self.class_log_loss[:, j]))
                 for j, f in enumerate(CLASS_LOSS_FRACTIONS)}
+            # a true class outside the candidates is floored alike for every high level
+            # (about 708 nats) and dominates the mean: the same over the named ones
+            known = set(self.candidates)
+            named = np.array([w in known for w in self.words], dtype=bool)
+            out["class_log_loss_named"] = {
+                "n_tracks": int(named.sum()), "n_unnamed": int((~named).sum()),
+                **{f"{round(100 * f)}%": (float(np.mean(self.class_log_loss[named, j]))
+                                          if named.any() else None)
+                   for j, f in enumerate(CLASS_LOSS_FRACTIONS)}}
         if self.signature:
             sig = out.setdefault("signature", {})
             for name in SIGNATURE_SUMMARY:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from topotorch.evaluation.horizons import (
     method_name,
 )
 from topotorch.evaluation.horizons import evaluate as evaluate_models
+from topotorch.evaluation.signature_metrics import FLOOR_PROBABILITY
 from topotorch.evaluation.stats import (
     MeanDifference,
     PairedComparison,
@@ -187,8 +189,27 @@ def _log_summary(summary: dict, split: str) -> None:
             if c is not None and c["n"] > 0:
                 log.info("[%s] given away by the high level: %s", split,
                          format_comparison(name, label, _comparison(c), "the oracle"))
+    _log_class_loss(summary, split)
     if summary.get("protocol") == "future":
         _log_means(summary, split)
+
+
+def _log_class_loss(summary: dict, split: str) -> None:
+    """The high level's own score: -log P(true class | p) at fractions of T, over every
+    track and over the tracks whose class the high level can name."""
+    loss, named = summary.get("class_log_loss"), summary.get("class_log_loss_named") or {}
+    if not loss:
+        return
+    labels = list(loss)
+    line = " / ".join(format_number(loss[k]) for k in labels)
+    if named.get("n_unnamed"):
+        kept = " / ".join("-" if named.get(k) is None else format_number(named[k])
+                          for k in labels)
+        line += (f"; {kept} over the {named['n_tracks']} tracks whose class it can name "
+                 f"({named['n_unnamed']} of another class are floored at "
+                 f"{-math.log(FLOOR_PROBABILITY):.0f} nats)")
+    log.info("[%s] high level, log-loss of the true class (nats) at %s of T: %s", split,
+             " / ".join(labels), line)
 
 
 # the means the log gives beside the medians, with their names in the field's tables
