@@ -1,6 +1,6 @@
 """The high levels' log-loss of the true class on the pillars hall, paired per test track.
 
-    python -m benchmarks.highlevel_logloss [--seeds 0 1 2 3 4] [--n-train 200]
+    python -m benchmarks.highlevel_logloss [--seeds 0 1 2 3 4] [--n-train 200] [--out FILE]
 
 The hall and the split of ``experiment=pillars_learning_curve`` (3,500 walkers, one
 test set of 1,000, ``seed`` drawing the training tracks and their 10% validation).
@@ -19,7 +19,8 @@ Two candidate sets:
 
 Each row against the frequency prior of the same candidate set: the mean paired
 difference (prior - model, nats; positive = the model better) with its 95% bootstrap
-interval. Prints a markdown table, then one JSON line.
+interval. Prints a markdown table, then one JSON line; ``--out`` also writes the table
+(with the command that made it) to a markdown file.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import math
 
 import numpy as np
 
+from topotorch._atomic import atomic_write
 from topotorch.data.pillars import make_pillars_dataset
 from topotorch.evaluation.horizons import CLASS_LOSS_FRACTIONS
 from topotorch.evaluation.signature_metrics import signature_metrics
@@ -114,9 +116,16 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--n-train", type=int, default=200)
+    parser.add_argument("--out", default=None, help="also write the table to this file")
     args = parser.parse_args(argv)
     rows = run(args.seeds, args.n_train)
-    print(markdown(rows))
+    table = markdown(rows)
+    print(table)
+    if args.out:
+        seeds = " ".join(str(s) for s in args.seeds)
+        with atomic_write(args.out) as f:
+            f.write(f"Made by `python -m benchmarks.highlevel_logloss --seeds {seeds} "
+                    f"--n-train {args.n_train}`.\n\n{table}\n")
     print(json.dumps({"n_train": args.n_train, "rows": rows}))
 
 
