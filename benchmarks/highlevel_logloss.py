@@ -96,8 +96,8 @@ def run(seeds, n_train: int) -> list[dict]:
 
 
 def markdown(rows) -> str:
-    pct = " | ".join(f"{round(100 * f)}%" for f in CLASS_LOSS_FRACTIONS)
-    lines = [f"| seed | candidates | high level | chosen | log-loss {pct} | "
+    pct = " / ".join(f"{round(100 * f)}" for f in CLASS_LOSS_FRACTIONS)
+    lines = [f"| seed | candidates | high level | chosen | log-loss at {pct}% of T | "
              f"prior - it at 25% [95% CI] | unnamed test tracks |",
              "|---|---|---|---|---|---|---|"]
     j = CLASS_LOSS_FRACTIONS.index(0.25)
