@@ -11,6 +11,7 @@ from topotorch.data.toy import make_toy_dataset
 from topotorch.errors import ConfigError
 from topotorch.highlevel.vomp import VOMP
 from topotorch.lowlevel.gmm import ClassGMM
+from topotorch.lowlevel.selection import one_standard_error_choice
 from topotorch.lowlevel.weighting import combine_log_weights, log_normalise
 from topotorch.online import OnlinePredictor
 from topotorch.predictor import TAU_GRID, TopologyInformedPredictor
@@ -95,10 +96,16 @@ def test_tau_is_chosen_on_the_validation_split(toy):
     low = ClassGMM(**paper(n_components=2, class_weighting="tempered", tau="auto"))
     model = TopologyInformedPredictor(VOMP(), low).fit(toy.train, toy.val)
     assert low.tau_source_ == "validation" and set(low.tau_scores_) == set(TAU_GRID)
-    assert low.tau_scores_[low.tau_] == max(low.tau_scores_.values())
-    # the scores are the validation log-likelihood the method names
-    again = low.future_log_likelihood(toy.val.trajectories, [5, 10, 15], None, None)
-    assert np.isfinite(again).all()
+    # the scores are the whole model's prediction scores on validation, and the choice
+    # is the one-SE rule's, within noise the larger tau
+    picked, per_track = low.tau_, {}
+    for tau in TAU_GRID:
+        low.tau_ = float(tau)
+        per_track[float(tau)] = model.prediction_scores(toy.val)
+        assert low.tau_scores_[float(tau)] == pytest.approx(per_track[float(tau)].mean())
+    low.tau_ = picked
+    assert one_standard_error_choice(per_track, lambda t: t)[0] == picked
+    assert picked >= max(low.tau_scores_, key=low.tau_scores_.get)
     # without validation: tau = 1, the joint rule, and said so
     other = ClassGMM(**paper(n_components=2, class_weighting="tempered", tau="auto"))
     TopologyInformedPredictor(VOMP(), other).fit(toy.train)

@@ -16,7 +16,11 @@ from topotorch.data.trajectories import TrajectorySet
 from topotorch.errors import ConfigError, DataError, ModelFileError, SceneError
 from topotorch.io import TIME_BASES, ModelBundle, load_file, save_file
 from topotorch.lowlevel.mixture import TrajectoryMixture
-from topotorch.lowlevel.selection import prediction_horizons, prediction_scores
+from topotorch.lowlevel.selection import (
+    choose_by_prediction,
+    prediction_horizons,
+    prediction_scores,
+)
 from topotorch.topology._signature import partial_signatures
 from topotorch.topology.scene import Scene
 from topotorch.topology.words import Word
@@ -125,9 +129,11 @@ class TopologyInformedPredictor(BaseEstimator):
         return self
 
     def _choose_tau(self, validation: TrajectorySet | None) -> None:
-        """``tempered`` weighting: the exponent of P(Y | h) with the highest mean log-likelihood
-        of the validation tracks' unobserved points given their observed ones, at 25, 50
-        and 75% of T (P(h | p) from the fitted high level); 1 without validation."""
+        """``tempered`` weighting: the exponent of P(Y | h) under which the model predicts
+        the validation tracks' unobserved points from their observed ones best (P(h | p)
+        from the fitted high level), by the one criterion and the one-SE rule of every
+        choice (:func:`~topotorch.lowlevel.selection.choose_by_prediction`; within noise
+        the larger tau, the nearer to the joint rule); 1 without validation."""
         low = self.lowlevel
         low.tau_scores_ = {}
         if validation is None:
@@ -136,16 +142,15 @@ class TopologyInformedPredictor(BaseEstimator):
             return
         hs = self._validation_horizons(validation.n_steps)
         probs = self.horizon_class_probs(validation, hs)
-        for tau in TAU_GRID:
+
+        def apply(tau):
             low.tau_ = float(tau)
-            ll = low.future_log_likelihood(validation.trajectories, hs, probs, self.candidates_)
-            low.tau_scores_[float(tau)] = float(np.mean(ll))
-        # ties (within rounding) go to the larger tau, the nearest to the joint rule
-        best = max(low.tau_scores_, key=lambda t: (round(low.tau_scores_[t], 9), t))
-        low.tau_, low.tau_source_ = best, "validation"
-        log.info("tempered class weighting: tau = %g chosen on %d validation tracks (%s)", best,
-                 len(validation), ", ".join(f"{t:g}: {v:.3f}"
-                                            for t, v in low.tau_scores_.items()))
+
+        chosen, scores = choose_by_prediction(
+            "tempered class weighting", "tau", [float(t) for t in TAU_GRID], apply, low,
+            validation.trajectories, hs, probs, self.candidates_, prefer=lambda t: t)
+        low.tau_, low.tau_source_ = float(chosen), "validation"
+        low.tau_scores_ = {float(t): float(v) for t, v in scores.items()}
 
     def _validation_horizons(self, n_steps: int) -> list[int]:
         if self.validation_horizons is None:
