@@ -1,4 +1,6 @@
+import dataclasses
 import logging
+import re
 from collections import Counter
 from pathlib import Path
 
@@ -10,6 +12,7 @@ from topotorch.data.building import build_dataset
 from topotorch.data.csv import make_csv_dataset
 from topotorch.data.gc import make_gc_dataset
 from topotorch.data.splits import (
+    SplitSpec,
     carve_validation,
     fold_splits,
     split_random,
@@ -374,3 +377,85 @@ def test_build_dataset_test_seed_only_with_the_random_split(scene):
     with pytest.raises(ConfigError, match="test_seed"):
         build_dataset(tracks, scene, [], n_steps=10, split="per_class", min_class_train=5,
                       test_seed=3)
+
+
+# ------------------------------------------------------------------ SplitSpec
+
+BAD_SPECS = [
+    ({"method": "bogus"}, "dataset.split"),
+    ({"n_train": 0}, "dataset.n_train"),
+    ({"n_train": True}, "dataset.n_train"),
+    ({"n_test": -1}, "dataset.n_test"),
+    ({"n_test": 2.5}, "dataset.n_test"),
+    ({"test_fraction": 0}, "dataset.test_fraction"),
+    ({"test_fraction": 1.0}, "dataset.test_fraction"),
+    ({"test_fraction": "0.2"}, "dataset.test_fraction"),
+    ({"test_seed": -1}, "dataset.test_seed"),
+    ({"test_seed": 1.5}, "dataset.test_seed"),
+    ({"val_fraction": 1.0}, "dataset.val_fraction"),
+    ({"val_fraction": float("nan")}, "dataset.val_fraction"),
+    ({"n_val": -1}, "dataset.n_val"),
+    ({"per_class_caps": (100,)}, "dataset.per_class_caps"),
+    ({"per_class_caps": (0, 20)}, "dataset.per_class_caps"),
+    ({"per_class_caps": "100,20"}, "dataset.per_class_caps"),
+    ({"min_class_train": 0}, "dataset.min_class_train"),
+    ({"min_class_train": None}, "dataset.min_class_train"),
+    ({"train_fraction": 1.0}, "dataset.train_fraction"),
+    ({"test_scene": 3}, "dataset.test_scene"),
+    # fields that the method does not read, set anyway
+    ({"method": "per_class", "test_seed": 0}, "dataset.test_seed"),
+    ({"test_scene": "hotel"}, "dataset.test_scene"),
+    ({"method": "time", "test_scene": "hotel"}, "dataset.test_scene"),
+    ({"method": "scene"}, "dataset.test_scene"),
+]
+
+
+@pytest.mark.parametrize(("fields", "key"), BAD_SPECS,
+                         ids=[",".join(f"{k}={v!r}" for k, v in f.items()) for f, _ in BAD_SPECS])
+def test_a_bad_split_spec_is_a_config_error_naming_the_key(fields, key):
+    with pytest.raises(ConfigError, match=re.escape(key)) as info:
+        SplitSpec(**fields)
+    assert "\n" not in str(info.value)
+
+
+def test_a_split_spec_holds_plain_values_and_compares_by_them():
+    spec = SplitSpec(per_class_caps=[50, None], test_seed=np.int64(3), val_fraction=0)
+    assert spec.per_class_caps == (50, None) and type(spec.test_seed) is int
+    assert spec == SplitSpec(per_class_caps=(50, None), test_seed=3, val_fraction=0.0)
+    assert SplitSpec("scene", test_scene=["hotel", "zara1"]).test_scenes == ["hotel", "zara1"]
+    assert SplitSpec("auto", test_scene=[]).test_scene is None
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        spec.n_train = 3
+
+
+def test_a_factory_takes_a_spec_a_method_name_or_a_mapping_of_fields():
+    from topotorch.data.splits import PAPER_SPLIT, as_split
+
+    assert as_split(None, PAPER_SPLIT) is PAPER_SPLIT
+    assert as_split("per_class", PAPER_SPLIT) == dataclasses.replace(PAPER_SPLIT,
+                                                                     method="per_class")
+    assert as_split({"n_val": 5}, PAPER_SPLIT) == SplitSpec(n_train=5538, n_test=1000, n_val=5)
+    assert as_split(SplitSpec(), PAPER_SPLIT) == SplitSpec()  # a whole spec: taken as it is
+    with pytest.raises(ConfigError, match=r"dataset\.split must be one of \('random', "
+                                          r"'per_class'\), got 'time'"):
+        as_split("time", PAPER_SPLIT)
+    with pytest.raises(ConfigError, match="'n_tran' is not a field of SplitSpec"):
+        as_split({"n_tran": 5}, PAPER_SPLIT)
+    with pytest.raises(ConfigError, match=r"dataset\.n_val=5: the auto/time/scene splits do "
+                                          "not read it"):
+        as_split({"n_val": 5}, SplitSpec("auto"))
+    with pytest.raises(ConfigError, match="split must be a SplitSpec"):
+        as_split(0.2, PAPER_SPLIT)
+
+
+def test_time_parts_split_a_recording_in_time():
+    from topotorch.data.splits import time_parts
+
+    # a recording from frame 0 to 100: test from 80, validation from 70
+    starts = np.array([0, 50, 65, 70, 75, 80, 90])
+    ends = starts + 9
+    assert time_parts(starts, ends, 0, 100, 0.1, 0.2).tolist() == [
+        "train", "train", "", "val", "", "test", "test"]
+    assert time_parts(starts, ends, 0, 100, 0.0, 0.2).tolist() == [
+        "train", "train", "train", "train", "", "test", "test"]
+    assert set(time_parts(starts, ends, 0, 100, 0.0, 0.0)) == {"train"}

@@ -2,8 +2,15 @@
 
 Every split is seeded and disjoint, and counts what it leaves out in ``info["steps"]``.
 
+- :class:`SplitSpec` is the one specification of a dataset's split, checked when it is
+  made: every dataset factory takes one (``split=``), and :meth:`SplitSpec.apply` splits
+  any :class:`~topotorch.data.trajectories.TrajectorySet` by it, so the same
+  specification gives the same split whichever factory built the set. A dataset config
+  spells it out as flat keys (``dataset.n_train=200``, ``dataset.split=per_class``):
+  :func:`config_parameters` and :func:`config_arguments` translate, in one place.
 - :func:`split_random` and :func:`split_per_class` split a filtered set into train and
-  test (the paper's random split and the authors' per-class recipe).
+  test (the paper's random split and the authors' per-class recipe); :func:`time_parts`
+  splits the windows of one recording in time (ETH/UCY).
 - :func:`carve_validation` takes the validation set out of the training part, after the
   train/test split, so the test split does not depend on it.
 - :func:`stratified_folds` and :func:`fold_splits` give the k folds of stratified
@@ -12,9 +19,13 @@ Every split is seeded and disjoint, and counts what it leaves out in ``info["ste
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import logging
 import numbers
-from collections.abc import Sequence
+import typing
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Literal
 
 import numpy as np
 
@@ -24,12 +35,23 @@ from topotorch.errors import ConfigError, DataError
 from topotorch.topology.words import Word, format_word
 
 __all__ = [
+    "FILE_SPLITS",
+    "PAPER_SPLIT",
+    "SET_SPLITS",
+    "SPLIT_FIELDS",
+    "SplitSpec",
+    "as_split",
     "carve_validation",
     "check_validation_settings",
+    "config_arguments",
+    "config_keys",
+    "config_parameters",
     "fold_splits",
+    "split_parameter",
     "split_per_class",
     "split_random",
     "stratified_folds",
+    "time_parts",
 ]
 
 log = logging.getLogger(__name__)
@@ -60,6 +82,330 @@ def check_validation_settings(val_fraction: float, n_val: int | None) -> None:
         raise ConfigError(f"val_fraction must be in [0, 1), got {val_fraction!r}")
     if n_val is not None and (not _is_int(n_val) or n_val < 0):
         raise ConfigError(f"n_val must be null or an integer >= 0, got {n_val!r}")
+
+
+# --- the specification ----------------------------------------------------------------
+
+SET_SPLITS = ("random", "per_class")
+"""The splits of a TrajectorySet (:meth:`SplitSpec.apply`): those of every factory but
+ETH/UCY's."""
+FILE_SPLITS = ("auto", "time", "scene")
+"""The splits of ETH/UCY recordings, file by file
+(:func:`~topotorch.data.eth_ucy.make_eth_ucy_dataset`)."""
+SPLIT_FIELDS: dict[str, tuple[str, ...]] = {
+    "random": ("n_train", "n_test", "test_fraction", "test_seed", "val_fraction", "n_val"),
+    "per_class": ("per_class_caps", "min_class_train", "train_fraction", "val_fraction",
+                  "n_val"),
+    "auto": ("test_fraction", "val_fraction", "test_scene"),
+    "time": ("test_fraction", "val_fraction"),
+    "scene": ("val_fraction", "test_scene"),
+}
+"""The :class:`SplitSpec` fields each split method reads."""
+_METHOD_KEY = "split"  # the method's key in a dataset config
+
+
+def _family(method: str) -> tuple[str, ...]:
+    return SET_SPLITS if method in SET_SPLITS else FILE_SPLITS
+
+
+def _bad(key: str, what: str, value: Any) -> ConfigError:
+    return ConfigError(f"dataset.{key} must be {what}, got {value!r}")
+
+
+def _count(key: str, value: Any, low: int, optional: bool = True) -> int | None:
+    if value is None and optional:
+        return None
+    if not _is_int(value) or value < low:
+        raise _bad(key, f"{'null or ' if optional else ''}an integer >= {low}", value)
+    return int(value)
+
+
+def _fraction(key: str, value: Any, closed: bool) -> float:
+    interval = "[0, 1)" if closed else "(0, 1)"
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise _bad(key, f"a number in {interval}", value)
+    if not ((0 <= value < 1) if closed else (0 < value < 1)):
+        raise _bad(key, f"in {interval}", value)
+    return float(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class SplitSpec:
+    """How a dataset is split into train, validation and test: one specification,
+    checked when it is made (a bad value is a ConfigError naming its key), that every
+    dataset factory takes as ``split=`` and applies the same way.
+
+    A dataset config spells it out as flat keys of the ``dataset`` node, ``split`` for
+    :attr:`method` and the field names for the rest (``dataset.n_train=200``); see
+    :func:`config_arguments`.
+
+    Parameters
+    ----------
+    method : {"random", "per_class", "auto", "time", "scene"}, default="random"
+        ``random``: a seeded random split (:func:`split_random`); ``per_class``: the
+        authors' per-class recipe (:func:`split_per_class`). These two split any
+        TrajectorySet (:meth:`apply`). ``time``, ``scene`` and ``auto`` split ETH/UCY
+        recordings file by file: the last ``test_fraction`` of each file's frames
+        test (``time``), or the files of ``test_scene`` do (``scene``); ``auto``:
+        ``scene`` when ``test_scene`` is given, else ``time``.
+    n_train : int, optional
+        Training tracks of the random split; None: every track not in test.
+    n_test : int, optional
+        Test tracks of the random split; None: ``test_fraction`` of the tracks.
+    test_fraction : float, default=0.2
+        The share of tracks (``random``) or of each file's frames (``time``) tested.
+    test_seed : int, optional
+        Draw the random split's test set first, by this seed alone, so that runs
+        differing in their seed or ``n_train`` (a learning curve) share one test set.
+    val_fraction : float, default=0.1
+        The share of the training part carved out for validation, after the train /
+        test split (so the test split does not depend on it); 0: none.
+    n_val : int, optional
+        Validation tracks instead of ``val_fraction`` (not for ETH/UCY).
+    per_class_caps : (int or None, int or None), default=(100, 20)
+        ``per_class``: at most this many train and test tracks a class (None: no cap).
+    min_class_train : int, default=100
+        ``per_class``: classes with fewer training tracks are dropped.
+    train_fraction : float, default=0.8
+        ``per_class``: the share of each class that trains.
+    test_scene : str or tuple of str, optional
+        ``scene``: the scene(s) left out for test (a file's path, its scene name or a
+        word of it, ``hotel``).
+
+    Examples
+    --------
+    >>> from topotorch.data import SplitSpec, make_toy_dataset
+    >>> data = make_toy_dataset(200, split=SplitSpec(n_test=40, n_val=20))
+    >>> data.sizes
+    {'train': 140, 'val': 20, 'test': 40}
+    """
+
+    method: str = "random"
+    n_train: int | None = None
+    n_test: int | None = None
+    test_fraction: float = 0.2
+    test_seed: int | None = None
+    val_fraction: float = 0.1
+    n_val: int | None = None
+    per_class_caps: tuple[int | None, int | None] = (100, 20)
+    min_class_train: int = 100
+    train_fraction: float = 0.8
+    test_scene: str | tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        methods = (*SET_SPLITS, *FILE_SPLITS)
+        if not isinstance(self.method, str) or self.method not in methods:
+            raise _bad(_METHOD_KEY, f"one of {methods}", self.method)
+        caps = self.per_class_caps
+        if isinstance(caps, (str, bytes)) or not isinstance(caps, Sequence) or len(caps) != 2:
+            raise _bad("per_class_caps", "a pair [train cap, test cap], each null or an "
+                       "integer >= 1", caps)
+        checked = {
+            "n_train": _count("n_train", self.n_train, 1),
+            "n_test": _count("n_test", self.n_test, 1),
+            "test_fraction": _fraction("test_fraction", self.test_fraction, closed=False),
+            "test_seed": _count("test_seed", self.test_seed, 0),
+            "val_fraction": _fraction("val_fraction", self.val_fraction, closed=True),
+            "n_val": _count("n_val", self.n_val, 0),
+            "per_class_caps": tuple(_count("per_class_caps", c, 1) for c in caps),
+            "min_class_train": _count("min_class_train", self.min_class_train, 1,
+                                      optional=False),
+            "train_fraction": _fraction("train_fraction", self.train_fraction, closed=False),
+            "test_scene": self._scenes(self.test_scene),
+        }
+        for key, value in checked.items():
+            object.__setattr__(self, key, value)
+        if self.test_seed is not None and self.method != "random":
+            raise ConfigError(f"dataset.test_seed={self.test_seed} fixes the random split's "
+                              f"test set; dataset.split={self.method} has none (use "
+                              "split=random or test_seed=null)")
+        if self.test_scene is not None and self.method not in ("auto", "scene"):
+            raise ConfigError(f"dataset.test_scene={self.test_scene!r} leaves a scene out, "
+                              f"which dataset.split={self.method} does not (use split=auto "
+                              "or split=scene)")
+        if self.method == "scene" and self.test_scene is None:
+            raise ConfigError("dataset.split=scene leaves a scene out: name it with "
+                              "dataset.test_scene (e.g. hotel)")
+
+    @staticmethod
+    def _scenes(value: Any) -> str | tuple[str, ...] | None:
+        if value is None or isinstance(value, str):
+            return value or None
+        if isinstance(value, Sequence) and all(isinstance(v, str) and v for v in value):
+            return tuple(value) or None
+        raise _bad("test_scene", "null, a scene or a list of scenes", value)
+
+    @property
+    def test_scenes(self) -> list[str]:
+        """:attr:`test_scene` as a list (empty: none)."""
+        if self.test_scene is None:
+            return []
+        return [self.test_scene] if isinstance(self.test_scene, str) else list(self.test_scene)
+
+    def check_method(self, methods: Sequence[str]) -> None:
+        """ConfigError unless :attr:`method` is one of ``methods`` (those a factory
+        takes) and every field none of them reads is at its default."""
+        if self.method not in methods:
+            raise _bad(_METHOD_KEY, f"one of {tuple(methods)}", self.method)
+        read = {key for m in methods for key in SPLIT_FIELDS[m]}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name != "method" and f.name not in read and value != f.default:
+                raise ConfigError(f"dataset.{f.name}={value!r}: the {'/'.join(methods)} "
+                                  f"splits do not read it (leave it at {f.default!r})")
+
+    def apply(self, data: TrajectorySet, seed: int = 0,
+              info: dict | None = None) -> DatasetSplits:
+        """Split ``data`` into train, validation and test.
+
+        Train and test by :attr:`method` (seeded by ``seed``; see :func:`split_random`
+        and :func:`split_per_class`), then the validation set carved out of the
+        training part (per class for ``per_class``; :func:`carve_validation`), so the
+        test split does not depend on it.
+
+        Parameters
+        ----------
+        data : TrajectorySet
+            The tracks to split (filtered and labelled).
+        seed : int, default=0
+            Seeds the draws (the test draw too, unless :attr:`test_seed` is set).
+        info : dict, optional
+            Updated in place and returned as the splits' ``info``: ``split``, ``seed``,
+            ``val_fraction``, the steps' counts (``steps``), ``n_val`` and the class
+            tables ``train_classes``, ``val_classes``, ``test_classes``.
+
+        Returns
+        -------
+        DatasetSplits
+            Disjoint train, validation and test sets, each in ``data``'s order.
+        """
+        self.check_method(SET_SPLITS)
+        info = {} if info is None else info
+        info.update({"split": self.method, "seed": seed, "val_fraction": self.val_fraction})
+        if self.method == "random":
+            train, test = split_random(data, self.n_train, self.n_test, seed, info,
+                                       self.test_fraction, test_seed=self.test_seed)
+        else:
+            max_train, max_test = self.per_class_caps
+            train, test = split_per_class(data, self.train_fraction, max_train, max_test,
+                                          self.min_class_train, seed, info)
+        train, val = carve_validation(train, self.val_fraction, self.n_val, seed,
+                                      stratify=self.method == "per_class")
+        info["n_val"] = len(val)
+        info["train_classes"] = class_table(train.words)
+        info["val_classes"] = class_table(val.words)
+        info["test_classes"] = class_table(test.words)
+        return DatasetSplits(train=train, val=val, test=test, info=info)
+
+
+PAPER_SPLIT = SplitSpec(n_train=5538, n_test=1000)
+"""The paper's split: 5,538 train and 1,000 test tracks at random (ATC, Grand Central)."""
+
+
+def as_split(value: SplitSpec | str | Mapping[str, Any] | None,
+             default: SplitSpec) -> SplitSpec:
+    """The SplitSpec a factory whose default is ``default`` was given as ``split``.
+
+    A SplitSpec is taken as it is; None is ``default``; a method's name is ``default``
+    with that method; a mapping of field names is ``default`` with those fields changed.
+    The method must be one of ``default``'s family (:data:`SET_SPLITS` or
+    :data:`FILE_SPLITS`), and a field none of them reads must be at its default.
+    """
+    family = _family(default.method)
+    if value is None:
+        spec = default
+    elif isinstance(value, SplitSpec):
+        spec = value
+    elif isinstance(value, str):
+        if value not in family:
+            raise _bad(_METHOD_KEY, f"one of {family}", value)
+        spec = dataclasses.replace(default, method=value)
+    elif isinstance(value, Mapping):
+        names = [f.name for f in dataclasses.fields(SplitSpec)]
+        unknown = [k for k in value if k not in names]
+        if unknown:
+            raise ConfigError(f"split: {unknown[0]!r} is not a field of SplitSpec (one of "
+                              f"{', '.join(names)})")
+        spec = dataclasses.replace(default, **value)
+    else:
+        raise ConfigError("split must be a SplitSpec, the name of a split method or a "
+                          f"mapping of SplitSpec fields, got {type(value).__name__}")
+    spec.check_method(family)
+    return spec
+
+
+def split_parameter(fn: Callable) -> inspect.Parameter | None:
+    """The parameter of ``fn`` that takes its :class:`SplitSpec` (the one a SplitSpec
+    defaults), or None."""
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):
+        return None
+    return next((p for p in params if isinstance(p.default, SplitSpec)), None)
+
+
+def config_keys(default: SplitSpec) -> tuple[str, ...]:
+    """The keys of a dataset config that make the SplitSpec of a factory defaulting to
+    ``default``: ``split`` (the method) and every field the methods of its family read,
+    in the order of SplitSpec's fields."""
+    read = {key for m in _family(default.method) for key in SPLIT_FIELDS[m]}
+    return (_METHOD_KEY, *(f.name for f in dataclasses.fields(SplitSpec) if f.name in read))
+
+
+def config_parameters(fn: Callable) -> list[inspect.Parameter]:
+    """The parameters of ``fn`` as a config node of it names them.
+
+    A dataset factory's SplitSpec parameter is spelled out as one keyword-only
+    parameter per :func:`config_keys` key, annotated as the SplitSpec field (``split``:
+    a ``Literal`` of the methods the factory takes) and defaulted as the factory's
+    default split; every other parameter is as ``inspect.signature`` gives it.
+    """
+    params = list(inspect.signature(fn).parameters.values())
+    split = split_parameter(fn)
+    if split is None:
+        return params
+    default = split.default
+    hints = typing.get_type_hints(SplitSpec)
+    hints["method"] = Literal[_family(default.method)]
+    flat = []
+    for key in config_keys(default):
+        name = "method" if key == _METHOD_KEY else key
+        flat.append(inspect.Parameter(key, inspect.Parameter.KEYWORD_ONLY,
+                                      default=getattr(default, name), annotation=hints[name]))
+    at = params.index(split)
+    return [*params[:at], *flat, *params[at + 1:]]
+
+
+def config_arguments(fn: Callable, kwargs: Mapping[str, Any]) -> dict:
+    """The keyword arguments of ``fn`` for the keys of a config node of it (less its
+    ``_target_``): the :func:`config_keys` keys gathered into the one SplitSpec that
+    ``fn`` takes (checked here), the others as given. Where ``fn`` takes no SplitSpec,
+    ``kwargs`` as given."""
+    split = split_parameter(fn)
+    if split is None:
+        return dict(kwargs)
+    keys = config_keys(split.default)
+    out = {k: v for k, v in kwargs.items() if k not in keys}
+    fields = {("method" if k == _METHOD_KEY else k): kwargs[k] for k in keys if k in kwargs}
+    out[split.name] = as_split(fields, split.default)
+    return out
+
+
+def time_parts(starts: np.ndarray, ends: np.ndarray, first: float, last: float,
+               val_fraction: float, test_fraction: float) -> np.ndarray:
+    """The part of each window ``[starts[i], ends[i]]`` of a recording that runs from
+    ``first`` to ``last`` (frames or seconds), split in time: the last ``test_fraction``
+    of the span tests, the ``val_fraction`` before it validates, the earlier frames
+    train. Returns "train", "val", "test", or "" for a window that straddles a boundary
+    (a fraction of 0: no such part)."""
+    span = last - first
+    test_start = first + (1.0 - test_fraction) * span if test_fraction > 0 else np.inf
+    val_start = (first + (1.0 - test_fraction - val_fraction) * span if val_fraction > 0
+                 else test_start)
+    starts, ends = np.asarray(starts, dtype=float), np.asarray(ends, dtype=float)
+    return np.select([ends < val_start, starts >= test_start,
+                      (starts >= val_start) & (ends < test_start)],
+                     ["train", "test", "val"], default="")
 
 
 # --- train / test ---------------------------------------------------------------------
