@@ -147,9 +147,10 @@ def test_library_modules_carry_no_command_line():
 ALLOWED = {
     "topology": {"topotorch.errors"},
     "highlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
-                  "topotorch.topology.words"},
+                  "topotorch._params", "topotorch.topology.words"},
     "lowlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
-                 "topotorch.topology.words"},
+                 "topotorch._params", "topotorch.topology.words"},
+    "_params": {"topotorch.errors"},  # the estimators' parameter rules, below them all
     "data": {"topotorch.errors", "topotorch.resources", "topotorch.topology*"},
     "evaluation": {"topotorch.errors", "topotorch.data.trajectories", "topotorch.topology*",
                    "topotorch.highlevel.base", "topotorch.lowlevel.mixture"},
