@@ -18,18 +18,22 @@ import math
 import os
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from numbers import Integral
 from typing import Any, ClassVar
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from topotorch.errors import ConfigError, DataError, ModelFileError
+from topotorch._params import is_integer, is_whole, ordered, validate_params
+from topotorch.errors import DataError, ModelFileError
 from topotorch.highlevel.tracking import WordTracker
 from topotorch.io import load_component, resolve_class, save_component
 from topotorch.topology.words import Word, reduce
 
 __all__ = [
+    "CANDIDATE_SETS",
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "HighLevelPredictor",
@@ -38,6 +42,9 @@ __all__ = [
 
 FORMAT_NAME = "topotorch.highlevel"
 FORMAT_VERSION = 1
+
+# what ``candidates`` may be: the distinct training words, or every reduced word
+CANDIDATE_SETS = ("observed", "all")
 
 # A row cache larger than this many floats is dropped after the batch that grew it.
 _CACHE_FLOATS = 8_000_000
@@ -52,9 +59,7 @@ def _as_word(obj: Any, what: str) -> Word:
     except TypeError:
         raise TypeError(f"{what} must be a sequence of int letters, got {obj!r}") from None
     for a in letters:
-        if isinstance(a, (bool, np.bool_)) or not isinstance(a, (int, np.integer, float)):
-            raise TypeError(f"{what} = {obj!r}: letter {a!r} is not an int")
-        if isinstance(a, float) and not a.is_integer():
+        if not is_whole(a):
             raise TypeError(f"{what} = {obj!r}: letter {a!r} is not an int")
     try:
         return reduce(letters)
@@ -107,7 +112,7 @@ def _word_list(obj: Any, where: str) -> list[Word]:
     out = []
     for w in obj:
         if not isinstance(w, (list, tuple)) or not all(
-            isinstance(a, int) and not isinstance(a, bool) and a != 0 for a in w
+            is_integer(a) and a != 0 for a in w
         ):
             raise ModelFileError(f"{where}: {w!r} is not a word of nonzero int letters")
         out.append(tuple(w))
@@ -143,6 +148,15 @@ class HighLevelPredictor(BaseEstimator, ABC):
     # True for models that choose something (e.g. an early-stopping epoch) on validation
     # words: their ``_fit`` takes ``validation_words=`` (reduced, validated, or None).
     _uses_validation_words: ClassVar[bool] = False
+
+    # what each parameter may be (scikit-learn's constraints; topotorch._params): a
+    # subclass adds its own to these
+    _parameter_constraints: ClassVar[dict] = {
+        "candidates": [StrOptions(ordered(CANDIDATE_SETS))],
+        "length_prior": ["boolean"],
+        "uniform_at_start": ["boolean"],
+        "max_candidates": [Interval(Integral, 1, None, closed="left")],
+    }
 
     def __init__(
         self,
@@ -255,12 +269,10 @@ class HighLevelPredictor(BaseEstimator, ABC):
         return out
 
     def _validate_params(self) -> None:
-        if self.candidates not in ("observed", "all"):
-            raise ConfigError(
-                f"highlevel.candidates must be 'observed' or 'all', got {self.candidates!r}"
-            )
-        if not isinstance(self.max_candidates, (int, np.integer)) or self.max_candidates < 1:
-            raise ConfigError(f"max_candidates must be a positive int, got {self.max_candidates!r}")
+        """Check the parameters against ``_parameter_constraints``: a ConfigError naming
+        the key (``highlevel.<key> must be ...``). A subclass with rules that tie its
+        parameters together checks them after calling this."""
+        validate_params(self, "highlevel.")
 
     def _resolve_alphabet(self, words: list[Word], alphabet) -> tuple[int, ...]:
         if alphabet is None:
@@ -276,7 +288,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         # an empty alphabet is a scene without obstacles: every word is ()
         clean = []
         for a in letters:
-            if isinstance(a, bool) or not isinstance(a, (int, np.integer)) or a == 0:
+            if not is_integer(a) or a == 0:
                 raise ValueError(f"alphabet {letters!r}: {a!r} is not a nonzero int letter")
             clean.append(int(a))
         if len(set(clean)) != len(clean):
@@ -517,7 +529,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         alphabet = d["alphabet"]
         if (
             not isinstance(alphabet, (list, tuple))
-            or not all(isinstance(a, int) and not isinstance(a, bool) and a for a in alphabet)
+            or not all(is_integer(a) and a for a in alphabet)
             or len(set(alphabet)) != len(alphabet)
         ):
             raise ModelFileError(f"{where}: bad alphabet {alphabet!r}")
@@ -532,7 +544,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         if (
             not isinstance(lc, (list, tuple))
             or not lc
-            or not all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in lc)
+            or not all(is_integer(c, 0) for c in lc)
             or sum(lc) == 0
         ):
             raise ModelFileError(f"{where}: bad length_counts {lc!r}")

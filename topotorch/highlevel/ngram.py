@@ -16,9 +16,13 @@ An unseen context (F(c) = 0) predicts exactly like its shorter context.
 
 from __future__ import annotations
 
-import numpy as np
+from numbers import Integral, Real
+from typing import ClassVar
 
-from topotorch.errors import ConfigError, ModelFileError
+import numpy as np
+from sklearn.utils._param_validation import Interval
+
+from topotorch.errors import ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.topology.words import Word
 
@@ -58,13 +62,11 @@ class NGram(HighLevelPredictor):
         self.n = n
         self.k = k
 
-    def _validate_params(self) -> None:
-        super()._validate_params()
-        if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
-            raise ConfigError(f"n must be an int >= 1, got {self.n!r}")
-        k = self.k
-        if isinstance(k, bool) or not isinstance(k, (int, float)) or not np.isfinite(k) or k <= 0:
-            raise ConfigError(f"k must be a finite number > 0, got {k!r}")
+    _parameter_constraints: ClassVar[dict] = {
+        **HighLevelPredictor._parameter_constraints,
+        "n": [Interval(Integral, 1, None, closed="left")],
+        "k": [Interval(Real, 0, None, closed="neither")],
+    }
 
     def _fit(self, words: list[Word]) -> None:
         n, V = int(self.n), len(self.alphabet_) + 1

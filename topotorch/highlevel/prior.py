@@ -10,10 +10,14 @@ its place by beating it in the log-loss of the true class.
 from __future__ import annotations
 
 import math
+from numbers import Real
+from typing import ClassVar
 
 import numpy as np
+from sklearn.utils._param_validation import Interval
 
-from topotorch.errors import ConfigError, ModelFileError
+from topotorch._params import is_integer
+from topotorch.errors import ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.topology.words import Word
 
@@ -55,13 +59,10 @@ class FrequencyPrior(HighLevelPredictor):
         )
         self.k = k
 
-    def _validate_params(self) -> None:
-        super()._validate_params()
-        k = self.k
-        if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) \
-                or k < 0:
-            raise ConfigError(f"highlevel.k (the add-k pseudo-count) must be a finite number "
-                              f">= 0, got {k!r}")
+    _parameter_constraints: ClassVar[dict] = {
+        **HighLevelPredictor._parameter_constraints,
+        "k": [Interval(Real, 0, None, closed="left")],  # the add-k pseudo-count
+    }
 
     def _fit(self, words: list[Word]) -> None:
         counts: dict[Word, int] = {}
@@ -108,7 +109,7 @@ class FrequencyPrior(HighLevelPredictor):
         out = {}
         for w, c in zip(words, counts, strict=True):
             if not isinstance(w, list) or not all(a in self._letter_index for a in w) \
-                    or isinstance(c, bool) or not isinstance(c, int) or c < 0:
+                    or not is_integer(c, 0):
                 raise ModelFileError(f"{where}: bad frequency prior entry {w!r}: {c!r}")
             out[tuple(w)] = c
         self.counts_ = out

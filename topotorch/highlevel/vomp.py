@@ -41,11 +41,15 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from numbers import Integral, Real
+from typing import ClassVar
 
 import numpy as np
 from scipy.special import logsumexp
+from sklearn.utils._param_validation import Interval, StrOptions
 
-from topotorch.errors import ConfigError, ModelFileError
+from topotorch._params import is_integer, satisfies
+from topotorch.errors import ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.highlevel.tracking import AutomatonTracker, WordTracker
 from topotorch.topology.words import Word
@@ -58,6 +62,8 @@ log = logging.getLogger(__name__)
 START = 0  # the start marker ^ inside contexts; 0 is never a letter
 # word_concentration="auto" chooses from these (0: the frequency prior, inf: the paper's)
 WORD_CONCENTRATION_GRID = (0.0, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, math.inf)
+# what a given word_concentration may be: a number >= 0, inf included
+_BETA = Interval(Real, 0, None, closed="both")
 
 
 @dataclass
@@ -204,20 +210,12 @@ class VOMP(HighLevelPredictor):
         self.max_context = max_context
         self.word_concentration = word_concentration
 
-    def _validate_params(self) -> None:
-        super()._validate_params()
-        eps = self.epsilon
-        if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not np.isfinite(eps) \
-                or eps < 0:
-            raise ConfigError(f"epsilon must be a finite number >= 0, got {eps!r}")
-        L = self.max_context
-        if isinstance(L, bool) or not isinstance(L, (int, np.integer)) or L < 0:
-            raise ConfigError(f"max_context must be an int >= 0, got {L!r}")
-        beta = self.word_concentration
-        if beta != "auto" and (isinstance(beta, (bool, str)) or not isinstance(
-                beta, (int, float, np.integer, np.floating)) or math.isnan(beta) or beta < 0):
-            raise ConfigError(f"highlevel.word_concentration must be 'auto', a number >= 0 or "
-                              f"inf, got {beta!r}")
+    _parameter_constraints: ClassVar[dict] = {
+        **HighLevelPredictor._parameter_constraints,
+        "epsilon": [Interval(Real, 0, None, closed="left")],
+        "max_context": [Interval(Integral, 0, None, closed="left")],
+        "word_concentration": [StrOptions({"auto"}), _BETA],
+    }
 
     # ------------------------------------------------------------------ fitting
     def _fit(self, words: list[Word], validation_words: list[Word] | None = None) -> None:
@@ -555,15 +553,14 @@ class VOMP(HighLevelPredictor):
         # files written before word back-off existed hold the paper's VOMP (beta = inf)
         beta = d.get("word_concentration", math.inf)
         words, wc = d.get("words", []), d.get("word_counts", [])
-        if isinstance(beta, bool) or not isinstance(beta, (int, float)) or math.isnan(beta) \
-                or beta < 0 or not isinstance(words, list) or not isinstance(wc, list) \
-                or len(words) != len(wc):
+        if not satisfies(beta, _BETA) or not isinstance(words, list) \
+                or not isinstance(wc, list) or len(words) != len(wc):
             raise ModelFileError(f"{where}: bad word back-off state ({beta!r}, "
                                  f"{len(words) if isinstance(words, list) else words!r} words)")
         counts = {}
         for w, c in zip(words, wc, strict=True):
             if not isinstance(w, list) or not all(a in self._letter_index for a in w) \
-                    or isinstance(c, bool) or not isinstance(c, int) or c < 1:
+                    or not is_integer(c, 1):
                 raise ModelFileError(f"{where}: bad word count {w!r}: {c!r}")
             counts[tuple(w)] = c
         if not math.isinf(beta) and not counts:

@@ -11,15 +11,20 @@ conditions on p.
 from __future__ import annotations
 
 import logging
+import os
+from collections.abc import Mapping
+from numbers import Integral, Real
 from typing import ClassVar
 
 import lightning.pytorch as pl
 import numpy as np
 import torch
 from lightning.pytorch.callbacks import EarlyStopping
+from sklearn.utils._param_validation import Interval
 
 from topotorch._lightning import fit_system, isolate_rng, torch_threads
-from topotorch.errors import ConfigError, ModelFileError
+from topotorch._params import SEED
+from topotorch.errors import ModelFileError
 from topotorch.highlevel.autoregressive.data import IGNORE, WordDataModule, pad_batch
 from topotorch.highlevel.autoregressive.network import SignatureGRU
 from topotorch.highlevel.autoregressive.system import SignatureLMSystem
@@ -157,26 +162,20 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         self.enable_progress_bar = enable_progress_bar
         self.num_threads = num_threads
 
-    def _validate_params(self) -> None:
-        super()._validate_params()
-        for name in ("embedding_dim", "hidden_size", "num_layers", "batch_size", "max_epochs"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ConfigError(f"{name} must be an int >= 1, got {v!r}")
-        nt = self.num_threads
-        if nt is not None and (isinstance(nt, bool) or not isinstance(nt, (int, np.integer))
-                               or nt < 1):
-            raise ConfigError(f"num_threads must be None or an int >= 1, got {nt!r}")
-        for name in ("patience", "random_state"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ConfigError(f"{name} must be an int >= 0, got {v!r}")
-        if not (isinstance(self.learning_rate, (int, float)) and self.learning_rate > 0):
-            raise ConfigError(f"learning_rate must be > 0, got {self.learning_rate!r}")
-        if not (isinstance(self.weight_decay, (int, float)) and self.weight_decay >= 0):
-            raise ConfigError(f"weight_decay must be >= 0, got {self.weight_decay!r}")
-        if not (isinstance(self.val_fraction, (int, float)) and 0 < self.val_fraction < 1):
-            raise ConfigError(f"val_fraction must be in (0, 1), got {self.val_fraction!r}")
+    _parameter_constraints: ClassVar[dict] = {
+        **HighLevelPredictor._parameter_constraints,
+        **{key: [Interval(Integral, 1, None, closed="left")]
+           for key in ("embedding_dim", "hidden_size", "num_layers", "batch_size", "max_epochs")},
+        "learning_rate": [Interval(Real, 0, None, closed="neither")],
+        "weight_decay": [Interval(Real, 0, None, closed="left")],
+        "patience": [Interval(Integral, 0, None, closed="left")],
+        "val_fraction": [Interval(Real, 0, 1, closed="neither")],
+        "random_state": [SEED],
+        "trainer": [Mapping, None],
+        "log_dir": [str, os.PathLike, None],
+        "enable_progress_bar": ["boolean"],
+        "num_threads": [Interval(Integral, 1, None, closed="left"), None],
+    }
 
     # ------------------------------------------------------------------ tokens
     def _tokens(self, w: Word) -> tuple[list[int], list[int]]:
