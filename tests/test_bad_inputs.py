@@ -1223,7 +1223,7 @@ CASES: list[Case] = [
          _config_error, r"n_stepz"),
     Case("config_reg_covar", "override lowlevel.reg_covar=-1",
          "ConfigError naming the key", _train_with("lowlevel.reg_covar=-1"), _cfg_error,
-         r"ClassGMM: reg_covar .* must be >= 0, got -1"),
+         r"ClassGMM: reg_covar must be a finite number >= 0, got -1"),
     Case("config_n_init", "override lowlevel.n_init=0",
          "ConfigError naming the key", _train_with("lowlevel.n_init=0"), _cfg_error,
          r"ClassGMM: n_init must be an integer >= 1, got 0"),

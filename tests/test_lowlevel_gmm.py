@@ -593,13 +593,13 @@ def test_naive_gmm_pools_toward_its_own_within_component_covariance():
 
 
 @pytest.mark.parametrize("params, key", [
-    ({"pooling": "banana"}, "pooling must be one of"),
-    ({"pooling": None}, "pooling must be one of"),
-    ({"pooling_kappa": -1.0}, "pooling_kappa must be finite and >= 0"),
-    ({"pooling_kappa": float("nan")}, "pooling_kappa must be finite and >= 0"),
-    ({"pooling_kappa": float("inf")}, "pooling_kappa must be finite and >= 0"),
-    ({"pooling_kappa": "big"}, "pooling_kappa must be a number"),
-    ({"pooling_kappa": True}, "pooling_kappa must be a number"),
+    ({"pooling": "banana"}, "pooling must be 'none' or 'shrink', got 'banana'"),
+    ({"pooling": None}, "pooling must be 'none' or 'shrink', got None"),
+    ({"pooling_kappa": -1.0}, "pooling_kappa must be a finite number >= 0, 'auto' or None"),
+    ({"pooling_kappa": float("nan")}, "pooling_kappa must be a finite number >= 0"),
+    ({"pooling_kappa": float("inf")}, "pooling_kappa must be a finite number >= 0"),
+    ({"pooling_kappa": "big"}, "pooling_kappa must be a finite number >= 0"),
+    ({"pooling_kappa": True}, "pooling_kappa must be a finite number >= 0"),
     ({"min_class_size": 0}, "min_class_size must be an integer >= 1"),
 ])
 def test_bad_pooling_settings_name_the_key(params, key):

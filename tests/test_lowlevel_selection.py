@@ -114,7 +114,7 @@ def test_naive_auto_covariance_is_its_own_validation_choice(toy):
     # without validation: a seeded holdout of the training tracks
     held = NaiveGMM(n_components=4, covariance="auto", basis="none").fit(X)
     assert held.auto_source_ == "holdout" and held.covariance_ in held.auto_scores_
-    with pytest.raises(ConfigError, match="auto_candidates must be non-empty"):
+    with pytest.raises(ConfigError, match="auto_candidates must be a non-empty list"):
         NaiveGMM(covariance="auto", auto_candidates=("full", "bogus")).fit(X)
 
 
@@ -132,7 +132,7 @@ def test_matching_passes_the_auto_settings_on(toy):
     ({"basis": "auto", "basis_candidates": ("none", "spline")}, "basis_candidates must be"),
     ({"basis": "auto", "basis_candidates": ()}, "basis_candidates must be"),
     ({"basis": "auto", "n_basis": 3}, "n_basis must be >= 4 for basis='bspline'"),
-    ({"basis": "bspline", "n_basis": "many"}, "n_basis must be an integer or 'auto'"),
+    ({"basis": "bspline", "n_basis": "many"}, "n_basis must be an integer >= 2 or 'auto'"),
 ])
 def test_bad_auto_basis_settings_are_config_errors(toy, params, key):
     with pytest.raises(ConfigError, match=key):

@@ -40,16 +40,20 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
+from numbers import Integral, Real
+from typing import ClassVar
 
 import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
+from sklearn.utils._param_validation import Interval, StrOptions
 
+from topotorch._params import ListOf
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel._conditioning import _ConditionedGaussianMixture
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
-from topotorch.lowlevel.basis import AUTO_BASES
-from topotorch.lowlevel.gmm import NaiveGMM
+from topotorch.lowlevel.basis import AUTO_BASES, check_basis
+from topotorch.lowlevel.gmm import MIXTURE_CONSTRAINTS, NaiveGMM
 from topotorch.lowlevel.selection import (
     choose_by_prediction,
     prediction_horizons,
@@ -73,17 +77,8 @@ _SHARED_PARAMS = ("covariance", "time_stride", "basis", "n_basis", "reg_covar", 
                   "auto_candidates", "auto_holdout", "basis_candidates")
 
 
-def _check_relevance(value, owner: str, key: str = "relevance") -> float | None:
-    """A relevance factor as a float (inf allowed), None for ``"auto"``."""
-    if value == "auto":
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(f"{owner}: {key} must be 'auto' or a number >= 0 (inf allowed), "
-                          f"got {value!r}")
-    r = float(value)
-    if math.isnan(r) or r < 0:
-        raise ConfigError(f"{owner}: {key} must be >= 0 (inf allowed), got {value!r}")
-    return r
+# a relevance factor: a number of tracks >= 0, inf (the shared fit) included
+_RELEVANCE = Interval(Real, 0, None, closed="both")
 
 
 class AdaptedGMM(_ConditionedGaussianMixture):
@@ -197,32 +192,22 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.min_tracks = min_tracks
 
     # ------------------------------------------------------------------ settings
+    _parameter_constraints: ClassVar[dict] = {
+        **MIXTURE_CONSTRAINTS,  # the shared fit's, as NaiveGMM's
+        "shared_components": [Interval(Integral, 1, None, closed="left"), None],
+        "relevance": [StrOptions({"auto"}), _RELEVANCE],
+        "covariance_relevance": [StrOptions({"auto"}), _RELEVANCE],
+        "relevance_grid": [ListOf(_RELEVANCE)],
+        "n_adapt_iter": [Interval(Integral, 1, None, closed="left")],
+        "min_class_size": [Interval(Integral, 1, None, closed="left")],
+        "tracks_per_component": [Interval(Integral, 1, None, closed="left")],
+        "min_tracks": [Interval(Real, 0, None, closed="neither")],
+    }
+
     def _validate_params(self) -> None:
-        for key in ("n_components", "n_adapt_iter"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ConfigError(f"AdaptedGMM: {key} must be an integer >= 1, got {v!r}")
-        k = self.shared_components
-        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer))
-                              or k < 1):
-            raise ConfigError(f"AdaptedGMM: shared_components must be null or an integer >= 1, "
-                              f"got {k!r}")
-        _check_relevance(self.relevance, "AdaptedGMM")
-        _check_relevance(self.covariance_relevance, "AdaptedGMM", "covariance_relevance")
-        grid = list(self.relevance_grid)
-        if not grid:
-            raise ConfigError("AdaptedGMM: relevance_grid must not be empty")
-        for r in grid:
-            if _check_relevance(r, "AdaptedGMM", "relevance_grid") is None:
-                raise ConfigError("AdaptedGMM: relevance_grid holds numbers, not 'auto'")
-        v = self.tracks_per_component
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ConfigError(f"AdaptedGMM: tracks_per_component must be an integer >= 1, "
-                              f"got {v!r}")
-        v = self.min_tracks
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-            raise ConfigError(f"AdaptedGMM: min_tracks must be a number > 0, got {v!r}")
-        self.shared_model(1)._validate_params()
+        super()._validate_params()
+        check_basis(self.basis, self.n_basis, self.time_stride, "AdaptedGMM",
+                    self.basis_candidates)
 
     def shared_model(self, n_components: int | None = None, **overrides) -> NaiveGMM:
         """The shared fit's NaiveGMM (unfitted), with this expert's settings.
@@ -324,7 +309,8 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         # means and weights first (shared covariances), then the covariances given them
         for key, setter, default in (("relevance", apply, 10.0),
                                      ("covariance_relevance", apply_cov, math.inf)):
-            given = _check_relevance(getattr(self, key), "AdaptedGMM", key)
+            setting = getattr(self, key)
+            given = None if setting == "auto" else float(setting)
             if given is not None:
                 best, scores, source = given, {}, "given"
             elif not has_val:

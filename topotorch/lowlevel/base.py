@@ -12,11 +12,13 @@ from __future__ import annotations
 import logging
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from typing import ClassVar
 
 import numpy as np
 from sklearn.base import BaseEstimator
 
-from topotorch.errors import ConfigError, DataError, ModelFileError
+from topotorch._params import validate_params
+from topotorch.errors import DataError, ModelFileError
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word, reduce
 
@@ -35,9 +37,15 @@ class LowLevelExpert(BaseEstimator, ABC):
     - ``n_steps_``: T, the number of points per trajectory.
     """
 
+    # what each hyperparameter may be (scikit-learn's constraints; topotorch._params)
+    _parameter_constraints: ClassVar[dict] = {}
+
     def _validate_params(self) -> None:
-        """Check the hyperparameters (a ConfigError naming the bad one); ``fit`` calls it
-        first. The one validation entry of every expert; this default checks nothing."""
+        """Check the hyperparameters against ``_parameter_constraints`` (a ConfigError
+        naming the bad one: ``<Class>: <key> must be ...``); ``fit`` calls it first. The
+        one validation entry of every expert: one with rules that tie its parameters
+        together checks them after calling this."""
+        validate_params(self, f"{type(self).__name__}: ")
 
     @abstractmethod
     def fit(
@@ -256,12 +264,9 @@ def group_by_class(
     Kept classes are those with at least ``min_class_size`` members, largest
     first (ties by length, then letters); the others are skipped with a logged
     warning. ``min_class_size=1`` keeps every class. No class large enough is a
-    DataError; a ``min_class_size`` that is not an integer >= 1 is a ConfigError.
+    DataError. ``min_class_size`` is an integer >= 1, as the experts' constraints
+    declare it.
     """
-    if (isinstance(min_class_size, bool) or not isinstance(min_class_size, (int, np.integer))
-            or min_class_size < 1):
-        raise ConfigError(f"{owner}: min_class_size must be an integer >= 1, "
-                          f"got {min_class_size!r}")
     groups: dict[Word, list[int]] = {}
     for i, w in enumerate(words):
         groups.setdefault(reduce(w), []).append(i)

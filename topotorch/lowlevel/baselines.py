@@ -13,18 +13,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from numbers import Integral, Real
+from typing import ClassVar
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
-from topotorch.errors import ConfigError, DataError
+from topotorch._params import SEED, is_whole
+from topotorch.errors import DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras
 from topotorch.lowlevel.covariance import robust_cholesky
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word
 
-__all__ = ["ConstantVelocity", "random_walk_scale_tril"]
+__all__ = ["RANDOM_WALK_CONSTRAINTS", "ConstantVelocity", "random_walk_scale_tril"]
+
+# the settings of the random-walk baselines (ConstantVelocity, LinearExtrapolation)
+RANDOM_WALK_CONSTRAINTS: dict[str, list] = {
+    "obs_noise": [Interval(Real, 0, None, closed="neither")],  # a variance, m^2
+    "n_prefixes": [Interval(Integral, 1, None, closed="left")],
+    "min_scale": [Interval(Real, 0, None, closed="neither")],  # m^2 per step
+    "random_state": [SEED],
+}
 
 # tracks per chunk of the residual computation (bounds memory at N x prefixes x T)
 _CHUNK = 256
@@ -103,13 +115,7 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
 
     # -- fitting --------------------------------------------------------------------
 
-    def _validate_params(self) -> None:
-        if not (math.isfinite(float(self.obs_noise)) and float(self.obs_noise) > 0):
-            raise ConfigError(f"obs_noise must be a variance > 0 in m^2, got {self.obs_noise}")
-        if int(self.n_prefixes) < 1:
-            raise ConfigError(f"n_prefixes must be >= 1, got {self.n_prefixes}")
-        if not (math.isfinite(float(self.min_scale)) and float(self.min_scale) > 0):
-            raise ConfigError(f"min_scale must be > 0 (m^2), got {self.min_scale}")
+    _parameter_constraints: ClassVar[dict] = RANDOM_WALK_CONSTRAINTS
 
     def _prefix_grid(self, n: int, t: int) -> np.ndarray:
         """(N, P) observed counts in [2, T-1], one seeded draw per stratum per track."""
@@ -236,7 +242,7 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
         """
         self._check_fitted()
         t_all = self.n_steps_
-        if isinstance(t_obs, bool) or not float(t_obs).is_integer():
+        if not is_whole(t_obs):
             raise DataError(f"t_obs must be an int, got {t_obs!r}")
         t = int(t_obs)
         if not 0 <= t <= t_all:

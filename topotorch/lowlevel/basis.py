@@ -31,6 +31,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
+from topotorch._params import is_integer
 from topotorch.errors import ConfigError
 
 __all__ = [
@@ -60,28 +61,21 @@ _DEGREE = 3
 
 def check_basis(basis, n_basis, time_stride=1, owner: str = "ClassGMM",
                 candidates=AUTO_BASES) -> None:
-    """Check ``basis`` / ``n_basis`` / ``time_stride`` together; ConfigError naming the key.
+    """The rules that tie ``basis``, ``n_basis``, ``time_stride`` and ``candidates``
+    together; a ConfigError naming the key.
 
-    ``basis`` may be ``"auto"`` (chosen from ``candidates``) and ``n_basis``
-    ``"auto"`` (chosen from :data:`N_BASIS_GRID`). ``n_basis`` is only checked
-    when a basis is used; its upper bound (the number of steps T) is checked
-    by :func:`basis_matrix` at fit time.
+    Each value on its own is checked by the estimator's constraints first (``basis`` one
+    of :data:`BASES` or ``"auto"``, chosen from ``candidates``; ``n_basis`` an integer or
+    ``"auto"``, chosen from :data:`N_BASIS_GRID`). Here: ``n_basis`` is at least the
+    minimum of every basis it is used with (not checked when no basis is used), and a
+    basis is not combined with ``time_stride > 1``. Its upper bound (the number of steps
+    T) is checked by :func:`basis_matrix` at fit time.
     """
-    if not isinstance(basis, str) or basis not in (*BASES, "auto"):
-        raise ConfigError(f"{owner}: basis must be one of {(*BASES, 'auto')}, got {basis!r}")
-    if basis == "auto":
-        bad = [b for b in candidates if b not in BASES] if not isinstance(candidates, str) else [0]
-        if bad or not len(candidates):
-            raise ConfigError(f"{owner}: basis_candidates must be a non-empty list from {BASES}, "
-                              f"got {candidates!r}")
-        used = [b for b in candidates if b != "none"]
-    else:
-        used = [] if basis == "none" else [basis]
+    used = [b for b in candidates if b != "none"] if basis == "auto" else (
+        [] if basis == "none" else [basis])
     if not used:
         return
     if n_basis != "auto":
-        if isinstance(n_basis, (bool, np.bool_)) or not isinstance(n_basis, (int, np.integer)):
-            raise ConfigError(f"{owner}: n_basis must be an integer or 'auto', got {n_basis!r}")
         for b in used:
             if int(n_basis) < MIN_BASIS[b]:
                 raise ConfigError(
@@ -174,10 +168,9 @@ def basis_matrix(kind: str, n_steps: int, n_basis: int) -> np.ndarray:
     """
     if kind not in BASES[1:]:
         raise ConfigError(f"basis must be one of {BASES[1:]} to build a matrix, got {kind!r}")
-    if isinstance(n_steps, (bool, np.bool_)) or not isinstance(n_steps, (int, np.integer)) \
-            or n_steps < 2:
+    if not is_integer(n_steps, 2):
         raise ConfigError(f"n_steps must be an integer >= 2, got {n_steps!r}")
-    if isinstance(n_basis, (bool, np.bool_)) or not isinstance(n_basis, (int, np.integer)):
+    if not is_integer(n_basis):
         raise ConfigError(f"n_basis must be an integer, got {n_basis!r}")
     n_steps, n_basis = int(n_steps), int(n_basis)
     if n_basis < MIN_BASIS[kind]:

@@ -48,7 +48,6 @@ __all__ = [
     "DEFAULT_KAPPA",
     "POOLINGS",
     "POOLING_GRID",
-    "check_pooling",
     "component_log_densities",
     "fit_structure",
     "interpolation_matrix",
@@ -243,26 +242,6 @@ def component_log_densities(
             - 0.5 * dim * math.log(2.0 * math.pi)
         )
     return out
-
-
-def check_pooling(pooling, kappa, owner: str) -> float | None:
-    """Check ``pooling`` / ``pooling_kappa``: the given kappa, or None (chosen on validation).
-
-    Bad values are a ConfigError naming the key.
-    """
-    if not isinstance(pooling, str) or pooling not in POOLINGS:
-        raise ConfigError(f"{owner}: pooling must be one of {POOLINGS}, got {pooling!r}")
-    if kappa is None or (isinstance(kappa, str) and kappa == "auto"):
-        return None
-    if isinstance(kappa, (bool, np.bool_)) or not isinstance(kappa, (int, float, np.number)):
-        raise ConfigError(
-            f"{owner}: pooling_kappa must be a number of tracks >= 0, None or 'auto', "
-            f"got {kappa!r}"
-        )
-    value = float(kappa)
-    if not (math.isfinite(value) and value >= 0.0):
-        raise ConfigError(f"{owner}: pooling_kappa must be finite and >= 0, got {kappa!r}")
-    return value
 
 
 def pooled_within_covariance(

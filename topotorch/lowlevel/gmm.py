@@ -14,11 +14,15 @@ import math
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from numbers import Integral, Real
+from typing import ClassVar
 
 import numpy as np
 from sklearn.base import clone
 from sklearn.mixture import GaussianMixture
+from sklearn.utils._param_validation import Interval, StrOptions
 
+from topotorch._params import SEED, ListOf, ordered
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel._conditioning import (
     _FACTORS,
@@ -28,6 +32,8 @@ from topotorch.lowlevel._conditioning import (
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import (
     AUTO_BASES,
+    BASES,
+    MIN_BASIS,
     basis_candidates,
     basis_matrix,
     check_basis,
@@ -37,9 +43,9 @@ from topotorch.lowlevel.basis import (
 from topotorch.lowlevel.covariance import (
     DEFAULT_KAPPA,
     POOLING_GRID,
+    POOLINGS,
     STRUCTURES,
     ComponentParams,
-    check_pooling,
     fit_structure,
     interpolation_matrix,
     mixture_log_likelihood,
@@ -63,6 +69,36 @@ log = logging.getLogger(__name__)
 
 ALLOCATIONS = ("fixed", "proportional", "bic", "validation")
 
+_AT_LEAST_ONE = Interval(Integral, 1, None, closed="left")
+
+# what the mixture settings may be: those of NaiveGMM, which ClassGMM and AdaptedGMM (its
+# shared fit) have too. Rules that tie them together (n_basis at least the basis' minimum,
+# no basis with a time stride) are checked by topotorch.lowlevel.basis.check_basis.
+MIXTURE_CONSTRAINTS: dict[str, list] = {
+    "n_components": [_AT_LEAST_ONE],
+    "covariance": [StrOptions(ordered((*STRUCTURES, "auto")))],
+    "time_stride": [_AT_LEAST_ONE],
+    "basis": [StrOptions(ordered((*BASES, "auto")))],
+    "n_basis": [Interval(Integral, min(MIN_BASIS.values()), None, closed="left"),
+                StrOptions({"auto"})],
+    "reg_covar": [Interval(Real, 0, None, closed="left")],  # added to every diagonal
+    "obs_noise": [Interval(Real, 0, None, closed="neither")],  # sigma^2, m^2
+    "max_iter": [_AT_LEAST_ONE],
+    "n_init": [_AT_LEAST_ONE],
+    "random_state": [SEED],
+    "n_factors": [_AT_LEAST_ONE],
+    "pooling": [StrOptions(ordered(POOLINGS))],
+    "pooling_kappa": [Interval(Real, 0, None, closed="left"), StrOptions({"auto"}), None],
+    "auto_candidates": [ListOf(StrOptions(ordered(STRUCTURES)))],
+    "auto_holdout": [Interval(Real, 0, 1, closed="neither")],
+    "basis_candidates": [ListOf(StrOptions(ordered(BASES)))],
+}
+# the class weighting of the experts with classes (ClassGMM, ClassConditionedMDN)
+WEIGHTING_CONSTRAINTS: dict[str, list] = {
+    "class_weighting": [StrOptions(ordered(CLASS_WEIGHTINGS))],
+    "tau": [StrOptions({"auto"}), Interval(Real, 0, 10, closed="both")],
+}
+
 
 def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
                   score: Callable[[np.ndarray], float] | None, n_val: int):
@@ -73,9 +109,8 @@ def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
     smaller kappa (``"validation"``); without validation tracks
     (``score`` None), ``DEFAULT_KAPPA`` (``"default"``).
     """
-    given = check_pooling("shrink", setting, owner)
-    if given is not None:
-        return given, {}, "given"
+    if setting is not None and setting != "auto":
+        return float(setting), {}, "given"
     if score is None:
         log.info("%s: no validation tracks to choose pooling_kappa on; using kappa=%g tracks",
                  owner, DEFAULT_KAPPA)
@@ -88,17 +123,6 @@ def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
     log.info("%s: pooling_kappa=%g tracks chosen on %d validation tracks (mean log-likelihood "
              "%.4g; kappa=0: %.4g)", owner, best, n_val, scores[best], scores[0.0])
     return best, scores, "validation"
-
-
-def _check_em_settings(est, owner: str) -> None:
-    """EM settings scikit-learn would reject with its own message: ours names the key."""
-    if not float(est.reg_covar) >= 0:
-        raise ConfigError(f"{owner}: reg_covar (added to every covariance's diagonal) must be "
-                          f">= 0, got {est.reg_covar}")
-    for key in ("n_init", "max_iter"):
-        value = getattr(est, key)
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ConfigError(f"{owner}: {key} must be an integer >= 1, got {value!r}")
 
 
 def _basis_label(basis: str, n_basis) -> str:
@@ -338,36 +362,23 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.tau = tau
         self.basis_candidates = basis_candidates
 
+    _parameter_constraints: ClassVar[dict] = {
+        **MIXTURE_CONSTRAINTS,
+        **WEIGHTING_CONSTRAINTS,
+        "allocation": [StrOptions(ordered(ALLOCATIONS))],
+        "total_components": [_AT_LEAST_ONE, None],
+        "min_class_size": [_AT_LEAST_ONE],
+        "max_components": [_AT_LEAST_ONE, None],
+    }
+
     def _validate_params(self) -> None:
-        if self.class_weighting not in CLASS_WEIGHTINGS:
-            raise ConfigError(f"class_weighting must be one of {CLASS_WEIGHTINGS}, "
-                              f"got {self.class_weighting!r}")
-        if self.tau != "auto" and not (isinstance(self.tau, (int, float))
-                                       and 0.0 <= float(self.tau) <= 10.0):
-            raise ConfigError(f"tau must be 'auto' or a number in [0, 10], got {self.tau!r}")
-        if self.allocation not in ALLOCATIONS:
-            raise ConfigError(f"allocation must be one of {ALLOCATIONS}, got {self.allocation!r}")
-        if self.covariance not in (*STRUCTURES, "auto"):
-            raise ConfigError(
-                f"covariance must be one of {(*STRUCTURES, 'auto')}, got {self.covariance!r}"
-            )
-        bad = [s for s in self.auto_candidates if s not in STRUCTURES]
-        if bad or not self.auto_candidates:
-            raise ConfigError(f"auto_candidates must be non-empty, from {STRUCTURES}; got {bad}")
-        if int(self.n_components) < 1:
-            raise ConfigError(f"n_components must be >= 1, got {self.n_components}")
-        if not 0.0 < float(self.auto_holdout) < 1.0:
-            raise ConfigError(f"auto_holdout must be in (0, 1), got {self.auto_holdout}")
-        check_pooling(self.pooling, self.pooling_kappa, "ClassGMM")
-        _check_em_settings(self, "ClassGMM")
+        super()._validate_params()
+        check_basis(self.basis, self.n_basis, self.time_stride, "ClassGMM",
+                    self.basis_candidates)
         if self.allocation == "fixed" and self.total_components is not None:
             log.warning("ClassGMM: total_components=%s is not used with allocation='fixed' "
                         "(n_components=%s per class); set allocation=proportional, bic or "
                         "validation to use it", self.total_components, self.n_components)
-        check_basis(self.basis, self.n_basis, self.time_stride, "ClassGMM",
-                    self.basis_candidates)
-        if not float(self.obs_noise) > 0:
-            raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
 
     # -- fitting --------------------------------------------------------------------
 
@@ -854,19 +865,12 @@ class NaiveGMM(_ConditionedGaussianMixture):
         params.update(overrides)
         return cls(**params)
 
+    _parameter_constraints: ClassVar[dict] = MIXTURE_CONSTRAINTS
+
     def _validate_params(self) -> None:
-        if self.covariance not in (*STRUCTURES, "auto"):
-            raise ConfigError(f"covariance must be one of {(*STRUCTURES, 'auto')}, "
-                              f"got {self.covariance!r}")
-        bad = [s for s in self.auto_candidates if s not in STRUCTURES]
-        if bad or not self.auto_candidates:
-            raise ConfigError(f"auto_candidates must be non-empty, from {STRUCTURES}; got {bad}")
-        check_pooling(self.pooling, self.pooling_kappa, "NaiveGMM")
-        _check_em_settings(self, "NaiveGMM")
+        super()._validate_params()
         check_basis(self.basis, self.n_basis, self.time_stride, "NaiveGMM",
                     self.basis_candidates)
-        if not float(self.obs_noise) > 0:
-            raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
 
     def fit(
         self,

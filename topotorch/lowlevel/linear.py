@@ -12,16 +12,19 @@ defined; it sees no classes and chooses nothing on validation data.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
+from numbers import Integral
+from typing import ClassVar
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
-from topotorch.errors import ConfigError, DataError
+from topotorch._params import is_whole
+from topotorch.errors import DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras
-from topotorch.lowlevel.baselines import random_walk_scale_tril
+from topotorch.lowlevel.baselines import RANDOM_WALK_CONSTRAINTS, random_walk_scale_tril
 from topotorch.lowlevel.covariance import robust_cholesky
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word
@@ -133,17 +136,11 @@ class LinearExtrapolation(LowLevelExpert, BaseEstimator):
 
     # -- fitting --------------------------------------------------------------------
 
-    def _validate_params(self) -> None:
-        if self.n_fit is not None and (isinstance(self.n_fit, bool) or int(self.n_fit) < 2
-                                       or int(self.n_fit) != self.n_fit):
-            raise ConfigError(f"n_fit must be None (every observed point) or an integer >= 2, "
-                              f"got {self.n_fit!r}")
-        if not (math.isfinite(float(self.obs_noise)) and float(self.obs_noise) > 0):
-            raise ConfigError(f"obs_noise must be a variance > 0 in m^2, got {self.obs_noise}")
-        if int(self.n_prefixes) < 1:
-            raise ConfigError(f"n_prefixes must be >= 1, got {self.n_prefixes}")
-        if not (math.isfinite(float(self.min_scale)) and float(self.min_scale) > 0):
-            raise ConfigError(f"min_scale must be > 0 (m^2), got {self.min_scale}")
+    _parameter_constraints: ClassVar[dict] = {
+        **RANDOM_WALK_CONSTRAINTS,
+        # the last n_fit observed points (None: every one)
+        "n_fit": [Interval(Integral, 2, None, closed="left"), None],
+    }
 
     def _fitted_steps(self, t: np.ndarray, n_steps: int) -> np.ndarray:
         """(..., T) bool: the observed steps the line is fitted to, for observed counts t."""
@@ -284,7 +281,7 @@ class LinearExtrapolation(LowLevelExpert, BaseEstimator):
         """
         self._check_fitted()
         t_all = self.n_steps_
-        if isinstance(t_obs, bool) or not float(t_obs).is_integer():
+        if not is_whole(t_obs):
             raise DataError(f"t_obs must be an int, got {t_obs!r}")
         t = int(t_obs)
         if not 0 <= t <= t_all:

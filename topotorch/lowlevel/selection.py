@@ -26,9 +26,14 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
+from typing import ClassVar
 
 import numpy as np
+from sklearn.base import BaseEstimator
+from sklearn.utils._param_validation import HasMethods
 
+from topotorch._params import validate_params
+from topotorch.errors import ConfigError
 from topotorch.lowlevel.covariance import ComponentParams, mixture_log_likelihood
 
 __all__ = [
@@ -200,7 +205,7 @@ def choose_by_prediction(owner: str, what: str, values: Sequence, apply: Callabl
     return chosen, scores
 
 
-class ExpertChoice:
+class ExpertChoice(BaseEstimator):
     """``lowlevel=auto``: candidate experts, of which the run keeps the one whose whole
     model predicts the validation tracks best (:func:`prediction_scores`, with the
     fitted high level's P(h | p); :func:`one_standard_error_choice`, ties to the
@@ -212,5 +217,19 @@ class ExpertChoice:
         Unfitted experts by name, simplest first.
     """
 
+    _parameter_constraints: ClassVar[dict] = {"candidates": [Mapping]}
+    # what each candidate must be: an expert (LowLevelExpert's fit and posterior)
+    _EXPERT = HasMethods(["fit", "posterior"])
+
     def __init__(self, candidates: Mapping) -> None:
         self.candidates = candidates
+
+    def _validate_params(self) -> None:
+        """``candidates``: a non-empty mapping of experts; a ConfigError naming the key."""
+        validate_params(self, "ExpertChoice: ")
+        if not self.candidates:
+            raise ConfigError("ExpertChoice: candidates must name at least one expert")
+        for name, expert in self.candidates.items():
+            if not self._EXPERT.is_satisfied_by(expert):
+                raise ConfigError(f"ExpertChoice: candidates.{name} must be {self._EXPERT}, "
+                                  f"got {expert!r}")

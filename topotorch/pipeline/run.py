@@ -258,6 +258,8 @@ def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool, out: Path | No
     t_obs = cfg.evaluation.get("t_obs")
     future = cfg.evaluation.get("protocol") == "future" and t_obs is not None
     low = _build_component(cfg.lowlevel, progress, log_dir)
+    if isinstance(low, ExpertChoice):
+        low._validate_params()
     experts = dict(low.candidates) if isinstance(low, ExpertChoice) else {None: low}
     fitted = {}
     for name, expert in experts.items():

@@ -55,7 +55,8 @@ import inspect
 import logging
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from numbers import Integral, Real
 from typing import Any, ClassVar
 
 import lightning as L
@@ -63,19 +64,20 @@ import numpy as np
 import torch
 from lightning.pytorch.callbacks import Callback, EarlyStopping
 from sklearn.cluster import KMeans
+from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
 from topotorch._lightning import FitResult, LogScore, fit_system, isolate_rng, torch_threads
+from topotorch._params import SEED, ListOf, ordered
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import load_component, save_component
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import MIN_BASIS, basis_matrix
-from topotorch.lowlevel.gmm import ClassGMM, GridPosterior
+from topotorch.lowlevel.gmm import WEIGHTING_CONSTRAINTS, ClassGMM, GridPosterior
 from topotorch.lowlevel.mdn.data import MDNDataModule
 from topotorch.lowlevel.mdn.network import MDNNetwork, lowrank_log_prob
 from topotorch.lowlevel.mdn.system import OBJECTIVES, MDNSystem
 from topotorch.lowlevel.mixture import TrajectoryMixture
-from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS
 from topotorch.topology.words import Word, reduce
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "ClassConditionedMDN"]
@@ -90,6 +92,9 @@ VAL_HORIZONS = 4
 # fractions of T at which monitor="ade" scores the validation tracks
 VAL_FRACTIONS = (0.1, 0.25, 0.5, 0.75, 0.9)
 MONITORS = ("ade", "nll")
+
+_AT_LEAST_ONE = Interval(Integral, 1, None, closed="left")
+_POSITIVE = Interval(Real, 0, None, closed="neither")
 
 
 class ClassConditionedMDN(LowLevelExpert):
@@ -218,6 +223,35 @@ class ClassConditionedMDN(LowLevelExpert):
     # parameters that model files written before store under their old names
     _renamed_params: ClassVar[dict[str, str]] = {"lr": "learning_rate", "seed": "random_state"}
 
+    _parameter_constraints: ClassVar[dict] = {
+        **WEIGHTING_CONSTRAINTS,
+        "n_components": [_AT_LEAST_ONE],
+        "rank": [Interval(Integral, 0, None, closed="left"), None],
+        "basis": [StrOptions(ordered(MIN_BASIS))],
+        "n_basis": [Interval(Integral, min(MIN_BASIS.values()), None, closed="left")],
+        "hidden_sizes": [ListOf(_AT_LEAST_ONE, min_length=0)],
+        "embedding_dim": [_AT_LEAST_ONE],
+        "min_scale": [_POSITIVE],  # metres
+        "obs_noise": [_POSITIVE],  # sigma^2, m^2
+        "noise_in_fit": ["boolean"],
+        "objective": [StrOptions(ordered(OBJECTIVES))],
+        "learn_location": ["boolean"],
+        "monitor": [StrOptions(ordered(MONITORS))],
+        "max_epochs": [Interval(Integral, 0, None, closed="left")],
+        "batch_size": [_AT_LEAST_ONE],
+        "learning_rate": [_POSITIVE],
+        "weight_decay": [Interval(Real, 0, None, closed="left")],
+        "patience": [_AT_LEAST_ONE],
+        "lr_patience": [Interval(Integral, 0, None, closed="left")],
+        "val_fraction": [Interval(Real, 0, 1, closed="left")],
+        "random_state": [SEED],
+        "trainer": [Mapping, None],
+        "log_dir": [str, os.PathLike, None],
+        "enable_progress_bar": ["boolean"],
+        "min_class_size": [_AT_LEAST_ONE],
+        "num_threads": [_AT_LEAST_ONE, None],
+    }
+
     def __init__(
         self,
         n_components: int = 3,
@@ -297,52 +331,10 @@ class ClassConditionedMDN(LowLevelExpert):
         return self
 
     def _validate_params(self) -> None:
-        def integer(name: str, low: int) -> None:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise ConfigError(f"{name} must be an integer >= {low}, got {v!r}")
-
-        def number(name: str, low: float, strict: bool) -> None:
-            v = getattr(self, name)
-            ok = isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
-            ok = ok and math.isfinite(float(v)) and (v > low if strict else v >= low)
-            if not ok:
-                raise ConfigError(f"{name} must be a number {'>' if strict else '>='} {low}, "
-                                  f"got {v!r}")
-
-        if self.rank is not None:
-            integer("rank", 0)
-        for name, low in (("n_components", 1),
-                          ("embedding_dim", 1), ("max_epochs", 0), ("batch_size", 1),
-                          ("patience", 1), ("lr_patience", 0)):
-            integer(name, low)
-        for name, low, strict in (("min_scale", 0.0, True), ("obs_noise", 0.0, True),
-                                  ("learning_rate", 0.0, True), ("weight_decay", 0.0, False)):
-            number(name, low, strict)
-        if self.basis not in MIN_BASIS:
-            raise ConfigError(f"basis must be one of {tuple(MIN_BASIS)}, got {self.basis!r}")
-        integer("n_basis", MIN_BASIS[self.basis])
-        if self.class_weighting not in CLASS_WEIGHTINGS:
-            raise ConfigError(f"class_weighting must be one of {CLASS_WEIGHTINGS}, "
-                              f"got {self.class_weighting!r}")
-        if self.tau != "auto" and not (
-            isinstance(self.tau, (int, float)) and not isinstance(self.tau, bool)
-            and 0.0 <= float(self.tau) <= 10.0
-        ):
-            raise ConfigError(f"tau must be 'auto' or a number in [0, 10], got {self.tau!r}")
-        if not 0.0 <= float(self.val_fraction) < 1.0:
-            raise ConfigError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
-        sizes = list(self.hidden_sizes)
-        if any(isinstance(h, bool) or not isinstance(h, (int, np.integer)) or h < 1
-               for h in sizes):
-            raise ConfigError(f"hidden_sizes must be positive integers, got {self.hidden_sizes}")
-        if self.monitor not in MONITORS:
-            raise ConfigError(f"monitor must be one of {MONITORS}, got {self.monitor!r}")
-        if self.objective not in OBJECTIVES:
-            raise ConfigError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
-        for name in ("noise_in_fit", "learn_location"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        super()._validate_params()
+        if int(self.n_basis) < MIN_BASIS[self.basis]:
+            raise ConfigError(f"ClassConditionedMDN: n_basis must be >= {MIN_BASIS[self.basis]} "
+                              f"for basis={self.basis!r}, got {self.n_basis}")
 
     # -- fitting ----------------------------------------------------------------------
 
