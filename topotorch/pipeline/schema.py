@@ -11,12 +11,15 @@ not evaluate is read leniently, an unknown name meaning "untyped"):
   typed fields, optional where None is allowed (by the annotation or the default);
 - a list, sequence or tuple of those: ``list[T]`` (a tuple default becomes a list); a
   mapping with str keys: ``dict[str, T]``;
-- ``Literal[...]``, and a ``str`` the library checks against a tuple (:data:`CHOICES`):
-  a :class:`RuleNode` that holds those strings only;
+- ``Literal[...]``, and a ``str`` the code checks against a set of strings: a
+  :class:`RuleNode` that holds those strings only. An estimator declares them in its
+  ``_parameter_constraints`` (scikit-learn's ``StrOptions``, :mod:`topotorch._params`),
+  which the schema reads (:func:`estimator_choices`); a dataset factory's are in
+  :data:`CHOICES`;
 - a union of simple types (``int | str``, ``float | str | None``, ``bool | float |
   str``): a :class:`RuleNode` that holds a value of the other types or one of the
-  strings the code takes (``"auto"``, from :data:`CHOICES`); OmegaConf's own unions
-  take any string;
+  strings the code takes (``"auto"``: an estimator's ``StrOptions``, a dataset
+  factory's :data:`CHOICES`); OmegaConf's own unions take any string;
 - anything else (a ``Scene`` object, a path or a list of paths): untyped (``Any``),
   left to the component's own checks.
 
@@ -81,8 +84,10 @@ COMPONENTS: dict[str, dict[str, str]] = {
 
 # ---------------------------------------------------------------- choices
 
-# The strings a parameter takes where its annotation does not say (a plain ``str``, or
-# the ``str`` of a union such as ``int | str``): "module:callable" -> parameter -> entries.
+# The strings a dataset factory's parameter takes where its annotation does not say (a
+# plain ``str``, or the ``str`` of a union such as ``int | str``): "module:callable" ->
+# parameter -> entries. (The estimators declare theirs once, in their
+# ``_parameter_constraints``: :func:`estimator_choices` reads them.)
 # An entry is a literal string, None (null is accepted too) or "module:CONSTANT", the
 # tuple (or a mapping's keys) that the library module checks the value against, read
 # when the schema is built, so the two cannot drift. Where the library checks a literal
@@ -95,18 +100,6 @@ _BUILT = {  # the datasets built by topotorch.data.building.build_dataset
     "split": SPLITS,
 }
 _FILTERS = ("topotorch.data.filters:FILTER_PRESETS",)
-_GMMS = {  # ClassGMM and NaiveGMM
-    "covariance": ("topotorch.lowlevel.covariance:STRUCTURES", "auto"),
-    "basis": ("topotorch.lowlevel.basis:BASES", "auto"),
-    "n_basis": ("auto",),
-    "pooling": ("topotorch.lowlevel.covariance:POOLINGS",),
-    "pooling_kappa": ("auto",),
-}
-_WEIGHTING = {
-    "class_weighting": ("topotorch.lowlevel.weighting:CLASS_WEIGHTINGS",),
-    "tau": ("auto",),
-}
-
 CHOICES: dict[str, dict[str, tuple]] = {
     "topotorch.data.toy:make_toy_dataset": {"time_base": ("topotorch.data.toy:TIME_BASES",)},
     "topotorch.data.gc:make_gc_dataset": {**_BUILT, "crop": (*CROPS, None)},
@@ -121,21 +114,6 @@ CHOICES: dict[str, dict[str, tuple]] = {
     },
     "topotorch.data.pillars:make_pillars_dataset": {
         "time_base": ("topotorch.data.pillars:TIME_BASES",),
-    },
-    # the high levels' candidates ("observed" | "all") stays a plain str for now: the
-    # model's own ConfigError for it is what tests/test_bad_inputs.py expects
-    "topotorch.lowlevel.gmm:ClassGMM": {
-        "allocation": ("topotorch.lowlevel.gmm:ALLOCATIONS",), **_GMMS, **_WEIGHTING,
-    },
-    "topotorch.lowlevel.gmm:NaiveGMM": _GMMS,
-    "topotorch.lowlevel.adapted:AdaptedGMM": {
-        "relevance": ("auto",), "covariance_relevance": ("auto",), **_GMMS,
-    },
-    "topotorch.lowlevel.mdn:ClassConditionedMDN": {
-        "basis": ("topotorch.lowlevel.basis:MIN_BASIS",),
-        "objective": ("topotorch.lowlevel.mdn.system:OBJECTIVES",),
-        "monitor": ("topotorch.lowlevel.mdn.estimator:MONITORS",),
-        **_WEIGHTING,
     },
 }
 
@@ -159,6 +137,21 @@ def choice_values(entries: tuple) -> tuple:
         else:
             out.append(entry)
     return tuple(dict.fromkeys(out))
+
+
+def estimator_choices(target: Any) -> dict[str, tuple] | None:
+    """parameter -> the strings that an estimator class declares in its
+    ``_parameter_constraints`` with ``StrOptions``, in their order, then None where None is
+    allowed (:func:`topotorch._params.string_options`); None for a target that declares
+    no constraints (a dataset factory: :data:`CHOICES`)."""
+    from topotorch._params import string_options
+
+    declared = getattr(target, "_parameter_constraints", None) if inspect.isclass(
+        target) else None
+    if declared is None:
+        return None
+    return {key: values for key, rules in declared.items()
+            if rules != "no_validation" and (values := string_options(rules))}
 
 
 # ---------------------------------------------------------------- rule nodes
@@ -470,8 +463,10 @@ def schema_for(target_path: str, name: str) -> type:
     target = _resolve(target_path)
     fn = target.__init__ if inspect.isclass(target) else target
     hints = type_hints(fn)
-    chosen = {key: choice_values(entries) for key, entries in CHOICES.get(target_path,
-                                                                          {}).items()}
+    chosen = estimator_choices(target)
+    if chosen is None:
+        chosen = {key: choice_values(entries)
+                  for key, entries in CHOICES.get(target_path, {}).items()}
     fields: list = [("_target_", str, field(default=target_path.replace(":", ".")))]
     for p in inspect.signature(fn).parameters.values():
         if p.name == "self" or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):

@@ -1,0 +1,264 @@
+"""Parameter rules declared once: each estimator's ``_parameter_constraints`` (scikit-learn's
+constraint vocabulary, :mod:`topotorch._params`) is what its ``_validate_params`` checks and
+what the config schema reads."""
+
+from __future__ import annotations
+
+import inspect
+from numbers import Integral, Real
+from typing import ClassVar
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+from sklearn.base import clone
+from sklearn.utils._param_validation import (
+    Interval,
+    StrOptions,
+    generate_invalid_param_val,
+    make_constraint,
+)
+
+from topotorch._params import ListOf, describe, ordered, string_options, validate_params
+from topotorch.errors import ConfigError
+from topotorch.highlevel import VOMP, NGram
+from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
+from topotorch.highlevel.prior import FrequencyPrior
+from topotorch.lowlevel import ClassGMM, ConstantVelocity, LinearExtrapolation, NaiveGMM
+from topotorch.lowlevel.adapted import AdaptedGMM
+from topotorch.lowlevel.mdn import ClassConditionedMDN
+from topotorch.lowlevel.selection import ExpertChoice
+from topotorch.pipeline.schema import COMPONENTS, RuleNode, schema_for
+
+HIGH = [VOMP, NGram, FrequencyPrior, AutoregressiveSignatureModel]
+LOW = [ClassGMM, NaiveGMM, AdaptedGMM, ClassConditionedMDN, ConstantVelocity,
+       LinearExtrapolation]
+ESTIMATORS = HIGH + LOW
+
+
+def _new(cls):
+    return ExpertChoice({"gmm": ClassGMM()}) if cls is ExpertChoice else cls()
+
+
+def _prefix(cls) -> str:
+    """How a message names a key: the high level's config key, an expert's class."""
+    return "highlevel." if cls in HIGH else f"{cls.__name__}: "
+
+
+def _bad_values(constraints: list) -> list:
+    """Values that satisfy none of ``constraints``: scikit-learn's invalid value of each
+    constraint where it has one (and no other constraint takes it), an object nothing
+    takes, and a boolean wherever no constraint is a boolean one."""
+    made = [make_constraint(c) for c in constraints]
+    out = [object()]
+    for c in made:
+        try:
+            value = generate_invalid_param_val(c)
+        except NotImplementedError:
+            continue
+        if not any(other.is_satisfied_by(value) for other in made):
+            out.append(value)
+    if not any(c.is_satisfied_by(True) and not isinstance(c, Interval) for c in made):
+        out.append(True)
+    return out
+
+
+def _cases():
+    for cls in [*ESTIMATORS, ExpertChoice]:
+        for key, constraints in cls._parameter_constraints.items():
+            for i, value in enumerate(_bad_values(constraints)):
+                yield pytest.param(cls, key, value, id=f"{cls.__name__}-{key}-{i}")
+
+
+@pytest.mark.parametrize(("cls", "key", "value"), list(_cases()))
+def test_a_value_off_the_constraints_is_a_config_error_naming_the_key(cls, key, value):
+    est = _new(cls)
+    setattr(est, key, value)
+    with pytest.raises(ConfigError) as info:
+        est._validate_params()
+    text = str(info.value)
+    where = "ExpertChoice: " if cls is ExpertChoice else _prefix(cls)
+    assert text.startswith(f"{where}{key} must be "), text
+    assert "\n" not in text
+    assert text.endswith(f"got {' '.join(repr(value).split())}"), text
+
+
+@pytest.mark.parametrize("cls", ESTIMATORS, ids=lambda c: c.__name__)
+def test_every_parameter_is_declared_once_and_the_defaults_satisfy_it(cls):
+    names = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+    assert sorted(cls._parameter_constraints) == sorted(names)
+    est = cls()
+    est._validate_params()
+    twin = clone(est)
+    assert type(twin) is cls and twin.get_params() == est.get_params()
+
+
+def test_expert_choice_declares_its_candidates():
+    choice = ExpertChoice({"gmm": ClassGMM(n_components=2), "naive": NaiveGMM()})
+    choice._validate_params()
+    twin = clone(choice)
+    assert list(twin.candidates) == ["gmm", "naive"]
+    assert twin.candidates["gmm"].n_components == 2 and twin.candidates["gmm"] is not \
+        choice.candidates["gmm"]
+    with pytest.raises(ConfigError, match="ExpertChoice: candidates must name at least one"):
+        ExpertChoice({})._validate_params()
+    with pytest.raises(ConfigError, match=r"ExpertChoice: candidates\.x must be an object "
+                                          r"implementing 'fit' and 'posterior', got 3"):
+        ExpertChoice({"x": 3})._validate_params()
+
+
+@pytest.mark.parametrize(("est", "message"), [
+    (VOMP(epsilon=-1.0), "highlevel.epsilon must be a finite number >= 0, got -1.0"),
+    (VOMP(word_concentration="big"),
+     "highlevel.word_concentration must be 'auto' or a number in [0, inf], got 'big'"),
+    (VOMP(candidates="bogus"), "highlevel.candidates must be 'observed' or 'all', got 'bogus'"),
+    (NGram(n=True), "highlevel.n must be an integer >= 1, got True"),
+    (AutoregressiveSignatureModel(num_threads=0),
+     "highlevel.num_threads must be an integer >= 1 or None, got 0"),
+    (ClassGMM(allocation="bogus"), "ClassGMM: allocation must be one of 'fixed', "
+     "'proportional', 'bic' or 'validation', got 'bogus'"),
+    (ClassGMM(auto_candidates=("full", "bogus")), "ClassGMM: auto_candidates must be a "
+     "non-empty list, each one of 'full', 'diag', 'tied', 'spherical', 'shrunk' or "
+     "'lowrank', got ('full', 'bogus')"),
+    (NaiveGMM(n_init=0), "NaiveGMM: n_init must be an integer >= 1, got 0"),
+    (AdaptedGMM(relevance=-1), "AdaptedGMM: relevance must be 'auto' or a number in "
+     "[0, inf], got -1"),
+    (ClassConditionedMDN(noise_in_fit="yes"),
+     "ClassConditionedMDN: noise_in_fit must be True or False, got 'yes'"),
+    (ClassConditionedMDN(hidden_sizes=(64, 0)), "ClassConditionedMDN: hidden_sizes must be a "
+     "list, each an integer >= 1, got (64, 0)"),
+    (LinearExtrapolation(n_fit=1), "LinearExtrapolation: n_fit must be an integer >= 2 or "
+     "None, got 1"),
+    (ConstantVelocity(random_state=-1),
+     "ConstantVelocity: random_state must be an integer in [0, 4294967295], got -1"),
+])
+def test_the_messages_say_what_the_key_may_be(est, message):
+    with pytest.raises(ConfigError) as info:
+        est._validate_params()
+    assert str(info.value) == message
+
+
+def test_rules_that_tie_parameters_together_are_checked_after_the_constraints():
+    with pytest.raises(ConfigError, match="ClassGMM: n_basis must be >= 4 for basis='bspline'"):
+        ClassGMM(basis="bspline", n_basis=2)._validate_params()
+    with pytest.raises(ConfigError, match="AdaptedGMM: basis='dct' cannot be combined with "
+                                          "time_stride=2"):
+        AdaptedGMM(basis="dct", time_stride=2)._validate_params()
+    with pytest.raises(ConfigError, match="ClassConditionedMDN: n_basis must be >= 4"):
+        ClassConditionedMDN(basis="bspline", n_basis=3)._validate_params()
+    ClassConditionedMDN(basis="dct", n_basis=3)._validate_params()
+
+
+def test_numpy_scalars_pass_and_booleans_are_no_numbers():
+    ClassGMM(n_components=np.int64(2), reg_covar=np.float64(1e-5))._validate_params()
+    VOMP(word_concentration=np.inf, epsilon=0)._validate_params()
+    for est in (ClassGMM(reg_covar=True), VOMP(max_context=False), NGram(k=np.True_)):
+        with pytest.raises(ConfigError, match="must be"):
+            est._validate_params()
+    VOMP(length_prior=np.False_)._validate_params()  # a boolean where one is declared
+
+
+# ------------------------------------------------------------------ the constraints read
+
+
+def test_describe_and_string_options_keep_the_declared_order():
+    rules = [StrOptions(ordered(("fixed", "proportional", "bic")))]
+    assert describe(rules) == "one of 'fixed', 'proportional' or 'bic'"
+    assert string_options(rules) == ("fixed", "proportional", "bic")
+    rules = [Interval(Real, 0, None, closed="left"), StrOptions({"auto"}), None]
+    assert describe(rules) == "a finite number >= 0, 'auto' or None"
+    assert string_options(rules) == ("auto", None)
+    assert string_options([Interval(Integral, 1, None, closed="left"), None]) == (None,)
+    assert string_options([Interval(Integral, 1, None, closed="left")]) == ()
+    assert string_options([StrOptions({"b", "a"})]) == ("a", "b")  # a set: sorted
+    assert describe([ListOf(Interval(Integral, 1, None, closed="left"), min_length=0)]) == \
+        "a list, each an integer >= 1"
+
+
+class _Estimator:
+    """A component whose string options come from its constraints alone."""
+
+    _parameter_constraints: ClassVar[dict] = {
+        "mode": [StrOptions(ordered(("fast", "exact")))],
+        "rate": [Interval(Real, 0, None, closed="left"), StrOptions({"auto"})],
+        "count": [Interval(Integral, 1, None, closed="left"), None],
+    }
+
+    def __init__(self, mode: str = "fast", rate: float | str = "auto", count: int = 1):
+        self.mode, self.rate, self.count = mode, rate, count
+
+
+def test_the_schema_reads_the_string_options_from_the_estimator(monkeypatch):
+    cfg = OmegaConf.structured(schema_for("tests.test_params:_Estimator", "e"))
+    assert cfg._get_node("mode").rule.choices == ("fast", "exact")
+    cfg.mode = "exact"
+    with pytest.raises(Exception, match=r"mode.*'fast', 'exact'"):
+        cfg.mode = "slow"
+    cfg.rate = 0.5
+    cfg.rate = "auto"
+    with pytest.raises(Exception, match="rate"):
+        cfg.rate = "fast"
+    assert cfg._get_node("count")._is_optional()  # None is declared
+    # a changed declaration is what the schema then holds: no table of its own
+    monkeypatch.setitem(VOMP._parameter_constraints, "candidates",
+                        [StrOptions(ordered(("observed", "all", "some")))])
+    vomp = OmegaConf.structured(schema_for(COMPONENTS["highlevel"]["vomp"], "v"))
+    assert vomp._get_node("candidates").rule.choices == ("observed", "all", "some")
+
+
+def _estimator_paths():
+    for group in ("highlevel", "lowlevel", "baseline"):
+        for option, path in COMPONENTS[group].items():
+            yield pytest.param(path, id=f"{group}/{option}")
+
+
+@pytest.mark.parametrize("path", list(_estimator_paths()))
+def test_every_string_option_of_an_estimator_is_its_schema_choice(path):
+    module, _, name = path.partition(":")
+    cls = getattr(__import__(module, fromlist=[name]), name)
+    cfg = OmegaConf.structured(schema_for(path, "s"))
+    declared = {k: string_options(v) for k, v in cls._parameter_constraints.items()}
+    for key, values in declared.items():
+        node = cfg._get_node(key)
+        strings = tuple(v for v in values if v is not None)
+        if strings:
+            assert isinstance(node, RuleNode) and node.rule.choices == strings, key
+        else:
+            assert not isinstance(node, RuleNode) or not node.rule.choices, key
+        if None in values and not OmegaConf.is_config(node):
+            assert node._is_optional(), key
+
+
+def test_a_bad_string_option_fails_at_composition_listing_the_declared_ones():
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import ConfigCompositionException
+
+    from topotorch.pipeline import register
+    from topotorch.resources import config_dir
+
+    register()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3",
+                               job_name="params"):
+        for key, allowed in (("highlevel.candidates", ("observed", "all")),
+                             ("highlevel.word_concentration", ("auto",))):
+            with pytest.raises(ConfigCompositionException) as info:
+                compose("train", overrides=[f"{key}=bogus"])
+            err, text = info.value, []
+            while err is not None:
+                text.append(str(err))
+                err = err.__cause__ or err.__context__
+            text = "\n".join(text)
+            assert key in text and all(repr(v) in text for v in allowed), text
+        cfg = compose("train", overrides=["highlevel.word_concentration=inf"])
+        assert cfg.highlevel.word_concentration == float("inf")
+
+
+def test_validate_params_checks_given_params_against_the_declared_ones():
+    class Thing:
+        _parameter_constraints: ClassVar[dict] = {"n": [Interval(Integral, 1, None,
+                                                                 closed="left")],
+                                                  "free": "no_validation"}
+
+    validate_params(Thing(), "x.", {"n": 3, "free": object(), "undeclared": -1})
+    with pytest.raises(ConfigError, match=r"^x\.n must be an integer >= 1, got 0$"):
+        validate_params(Thing(), "x.", {"n": 0})
