@@ -160,11 +160,34 @@ def _target_nodes(data, where: str):
             yield from _target_nodes(value, f"{where}[{i}]")
 
 
+def test_every_component_option_names_its_target():
+    """A reader sees which class a YAML builds: each option of the estimator groups (and
+    every dataset option that names one) gives its ``_target_`` in the file, the one its
+    schema (``<option>_schema``, :data:`COMPONENTS`) is derived from."""
+    for option in _options():
+        group, name = option.split("/")
+        data = yaml.safe_load((CONF / f"{option}.yaml").read_text()) or {}
+        target = data.get("_target_")
+        if group == "dataset" and target is None:
+            continue
+        assert isinstance(target, str), f"{option}.yaml names no _target_"
+        _target(target)  # it imports
+        # its own schema, or (a variant of another option) the one it starts from
+        names = [name, *(str(d).removesuffix("_schema") for d in data.get("defaults", []))]
+        schema = next((COMPONENTS[group][n] for n in names if n in COMPONENTS[group]), None)
+        if schema is not None:
+            assert target == schema.replace(":", "."), (option, target, schema)
+
+
 def test_written_target_nodes_are_the_signature_defaults():
-    """Nodes that name a topotorch class in the YAML itself (the sweep callbacks)."""
+    """Nodes that name a topotorch class in the YAML itself (the sweep callbacks; an
+    option's own node, whose interpolations resolve in the primary config, is checked
+    composed by test_option_keys_are_the_signature_defaults)."""
+    options = {f"{option}.yaml" for option in _options()}
     nodes = [found for path in sorted(CONF.rglob("*.yaml"))
              for found in _target_nodes(yaml.safe_load(path.read_text()) or {},
-                                        str(path.relative_to(CONF)))]
+                                        str(path.relative_to(CONF)))
+             if found[0] not in options]
     assert nodes, "no _target_ node found: the scan reads nothing"
     bad = []
     for where, node in nodes:

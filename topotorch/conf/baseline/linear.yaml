@@ -3,6 +3,7 @@
 # all), extrapolated, with a random walk around it whose scale is fitted on the training
 # split (AMD, NLL and sampling are defined). experiment=eth_ucy_8_12 scores it; elsewhere
 #   python train.py +baseline@baseline.linear=linear
+_target_: topotorch.lowlevel.linear.LinearExtrapolation
 defaults:
   - linear_schema
   - _self_

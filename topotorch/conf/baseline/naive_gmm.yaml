@@ -2,6 +2,7 @@
 # n_components is always set to the fitted expert's total (with a ClassGMM it
 # also copies the expert's covariance, basis and pooling settings; with another expert,
 # these below: each chosen on the validation split by the baseline's own likelihood).
+_target_: topotorch.lowlevel.gmm.NaiveGMM
 defaults:
   - naive_gmm_schema
   - _self_

@@ -1,4 +1,5 @@
 # A tiny GRU language model over the signature alphabet, trained with Lightning.
+_target_: topotorch.highlevel.autoregressive.AutoregressiveSignatureModel
 defaults:
   - autoregressive_schema
   - _self_

@@ -1,5 +1,6 @@
 # The ablation floor: P(h | p) proportional to the training frequency of each full
 # signature compatible with p; no sequence model (topotorch.highlevel.prior).
+_target_: topotorch.highlevel.prior.FrequencyPrior
 defaults:
   - prior_schema
   - _self_

@@ -1,4 +1,5 @@
 # Variable-order Markov process (prediction suffix tree -> suffix automaton), the paper's model.
+_target_: topotorch.highlevel.vomp.VOMP
 defaults:
   - vomp_schema
   - _self_

@@ -3,6 +3,7 @@
 # covariances away from it as far as its tracks allow (relevance factors in
 # tracks, chosen on validation by how well the model predicts the unobserved
 # points; inf is the naive GMM itself, 0 the class's own fit).
+_target_: topotorch.lowlevel.adapted.AdaptedGMM
 defaults:
   - adapted_schema
   - _self_

@@ -1,4 +1,5 @@
 # One scikit-learn GaussianMixture per homotopy class, conditioned on the observed points.
+_target_: topotorch.lowlevel.gmm.ClassGMM
 defaults:
   - gmm_schema
   - _self_

@@ -1,5 +1,6 @@
 # The paper's low level, pinned whatever the library's defaults are: one GaussianMixture
 # per class, 3 full-covariance components each, and no strength pooled across classes.
+_target_: topotorch.lowlevel.gmm.ClassGMM
 defaults:
   - gmm
   - _self_

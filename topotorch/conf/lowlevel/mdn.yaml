@@ -3,6 +3,7 @@
 # plus a per-step residual (diagonal), conditioned exactly on the observed points as the
 # GMM is. Started from each class's k-means clusters; training keeps the epoch with the
 # best validation ADE (monitor: ade) or NLL (monitor: nll).
+_target_: topotorch.lowlevel.mdn.ClassConditionedMDN
 defaults:
   - mdn_schema
   - _self_
