@@ -29,6 +29,7 @@ import time
 from sklearn.mixture import GaussianMixture
 
 from topotorch.data.gc import make_gc_dataset
+from topotorch.data.splits import PAPER_SPLIT
 from topotorch.highlevel import VOMP
 from topotorch.lowlevel import AdaptedGMM, ClassGMM
 from topotorch.lowlevel.selection import one_standard_error_choice
@@ -50,7 +51,7 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args(argv)
     data = make_gc_dataset(root=args.root, scene="gc", n_steps=100, time_base="normalized",
-                           n_train=5538, n_test=1000, seed=0)
+                           split=PAPER_SPLIT, seed=0)
     train, val = data.train, data.val
 
     def fit(lowlevel):

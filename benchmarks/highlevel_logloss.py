@@ -33,6 +33,7 @@ import numpy as np
 
 from topotorch._atomic import atomic_write
 from topotorch.data.pillars import make_pillars_dataset
+from topotorch.data.splits import SplitSpec
 from topotorch.evaluation.horizons import CLASS_LOSS_FRACTIONS
 from topotorch.evaluation.signature_metrics import signature_metrics
 from topotorch.evaluation.stats import paired_mean_difference
@@ -71,8 +72,8 @@ def _models(candidates: str, train, val, val_queries) -> dict:
 def run(seeds, n_train: int) -> list[dict]:
     rows = []
     for seed in seeds:
-        data = make_pillars_dataset(n=3500, n_test=1000, n_train=n_train, data_seed=0,
-                                    test_seed=0, seed=seed)
+        data = make_pillars_dataset(n=3500, data_seed=0, seed=seed, split=SplitSpec(
+            n_train=n_train, n_test=1000, test_seed=0))
         test_q, val_q = _queries(data.test), _queries(data.val)
         for candidates in ("observed", "all"):
             models = _models(candidates, data.train, data.val, val_q)

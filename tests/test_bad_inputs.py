@@ -75,8 +75,10 @@ def csv_dataset(tmp: Path, rows: list[tuple], **kwargs):
     from topotorch.data.csv import make_csv_dataset
 
     path = write_csv(tmp / "tracks.csv", rows)
+    split = {"n_test": 2, **{k: kwargs.pop(k) for k in ("n_test", "test_fraction")
+                             if k in kwargs}}  # SplitSpec fields
     return make_csv_dataset(path, write_scene(tmp), n_steps=kwargs.pop("n_steps", 20),
-                            n_test=kwargs.pop("n_test", 2), **kwargs)
+                            split=split, **kwargs)
 
 
 def gc_root(tmp: Path, files: dict[str, str]) -> Path:
@@ -111,7 +113,7 @@ def gc_dataset(tmp: Path, **bad: str):
     from topotorch.data.gc import make_gc_dataset
 
     return make_gc_dataset(gc_root(tmp, gc_files(**bad)), write_scene(tmp), n_steps=20,
-                           n_train=None, n_test=2)
+                           split={"n_train": None, "n_test": 2})
 
 
 @functools.cache
@@ -244,7 +246,7 @@ def _case_csv_duplicate_ids(tmp):
 
     a = write_csv(tmp / "day1" / "tracks.csv", good_rows())
     b = write_csv(tmp / "day2" / "tracks.csv", good_rows())
-    return make_csv_dataset([a, b], write_scene(tmp), n_steps=20, n_test=2)
+    return make_csv_dataset([a, b], write_scene(tmp), n_steps=20, split={"n_test": 2})
 
 
 def _case_gc_missing(tmp):
@@ -841,7 +843,7 @@ def _case_gc_limit(limit):
         from topotorch.data.gc import make_gc_dataset
 
         return make_gc_dataset(gc_root(tmp, gc_files()), write_scene(tmp), n_steps=20,
-                               n_train=None, n_test=2, limit=limit)
+                               split={"n_train": None, "n_test": 2}, limit=limit)
 
     return run
 

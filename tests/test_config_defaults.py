@@ -1,6 +1,8 @@
 """One set of defaults: every config option that builds a topotorch component gives each
 key the value the component's own signature defaults to, so that ``ClassGMM()`` in Python
-is ``lowlevel=gmm`` on the command line (and likewise for every estimator and dataset).
+is ``lowlevel=gmm`` on the command line (and likewise for every estimator and dataset: a
+dataset factory's SplitSpec is its config's flat split keys, each defaulting to the field of
+the factory's default split, ``topotorch.data.splits.config_parameters``).
 
 Each option of a component group (``topotorch/conf/<group>/<option>.yaml``) is composed
 with Hydra inside ``train.yaml``, so interpolations (``${seed}``, ``${obs_noise}``) are
@@ -24,6 +26,7 @@ from omegaconf import OmegaConf
 from topotorch.data.atc import default_atc_scene_path
 from topotorch.data.building import scene_path
 from topotorch.data.gc import default_gc_scene_path
+from topotorch.data.splits import config_parameters
 from topotorch.pipeline import register
 from topotorch.pipeline.schema import COMPONENTS
 from topotorch.resources import config_dir
@@ -71,7 +74,7 @@ def _target(path: str):
 
 def _parameters(target) -> dict[str, inspect.Parameter]:
     fn = target.__init__ if inspect.isclass(target) else target
-    return {p.name: p for p in inspect.signature(fn).parameters.values()
+    return {p.name: p for p in config_parameters(fn)
             if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
 
 

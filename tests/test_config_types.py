@@ -18,11 +18,11 @@ from omegaconf.nodes import IntegerNode
 
 from topotorch.data.eth_ucy import LAYOUTS as ETH_LAYOUTS
 from topotorch.data.eth_ucy import SPLITS as ETH_SPLITS
+from topotorch.data.splits import SET_SPLITS as SPLITS
 from topotorch.pipeline import register
 from topotorch.pipeline.schema import (
     CHOICES,
     COMPONENTS,
-    SPLITS,
     EvaluationConfig,
     RuleNode,
     TrainConfig,
@@ -76,10 +76,9 @@ def test_list_fields_are_typed_lists_of_their_element_type():
     gmm = _structured("lowlevel", "gmm")
     assert gmm.auto_candidates._metadata.element_type is str
     assert gmm.basis_candidates._metadata.element_type is str
-    gc = _structured("dataset", "gc")
-    assert gc.per_class_caps._metadata.element_type is int
-    csv = _structured("dataset", "csv")  # tuple[int | None, int | None]
-    assert csv.per_class_caps._metadata.element_type == typing.Optional[int]  # noqa: UP045
+    for option in ("gc", "csv", "toy"):  # SplitSpec.per_class_caps: tuple[int | None, ...]
+        caps = _structured("dataset", option).per_class_caps
+        assert caps._metadata.element_type == typing.Optional[int]  # noqa: UP045
     evaluation = OmegaConf.structured(EvaluationConfig)
     assert evaluation.snapshot_fractions._metadata.element_type is float
     evaluation.t_obs = [8, "12"]
@@ -118,7 +117,8 @@ def test_choice_fields_hold_the_library_constants():
     for option in ("gc", "csv", "atc"):
         cfg = _structured("dataset", option)
         assert cfg._get_node("time_base").rule.choices == TIME_BASES
-        assert cfg._get_node("split").rule.choices == SPLITS
+    for option in ("gc", "csv", "atc", "toy", "pillars"):  # every TrajectorySet split
+        assert _structured("dataset", option)._get_node("split").rule.choices == SPLITS
     eth = _structured("dataset", "eth_ucy")  # windows at the annotation rate: no time base
     assert eth._get_node("split").rule.choices == ETH_SPLITS
     assert eth._get_node("layout").rule.choices == ETH_LAYOUTS

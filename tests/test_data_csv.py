@@ -3,6 +3,7 @@ import pytest
 
 from topotorch.data.atc import make_atc_dataset, read_atc_csv
 from topotorch.data.csv import make_csv_dataset, read_csv_tracks
+from topotorch.data.splits import SplitSpec
 from topotorch.errors import DataError
 from topotorch.topology.scene import Obstacle, Scene
 
@@ -122,7 +123,7 @@ def test_make_atc_dataset_pillars(tmp_path):
         pid += 1
     path = tmp_path / "atc.csv"
     path.write_text("\n".join(lines) + "\n")
-    out = make_atc_dataset(path, n_train=30, n_test=10)
+    out = make_atc_dataset(path, split=SplitSpec(n_train=30, n_test=10))
     # above every pillar except pillar 3 (reference y 9.5): crosses rays 1, 2, 4, 5
     assert out.info["classes"] == {"": 20, "1 2 4 5": 20}
     assert out.scene.n_obstacles == 5

@@ -18,7 +18,7 @@ from topotorch.data.filters import (
     default_steps,
 )
 from topotorch.data.resampling import resample_fixed_rate, resample_normalized, resample_tracks
-from topotorch.data.splits import split_per_class, split_random
+from topotorch.data.splits import SplitSpec, split_per_class, split_random
 from topotorch.data.trajectories import Track, TrajectorySet
 from topotorch.errors import DataError
 from topotorch.topology.scene import Obstacle, Scene
@@ -193,7 +193,7 @@ def test_build_dataset_labels_and_info(scene):
         pts = np.linspace([0.5, y0], [19.5, y1], 30)
         tracks.append(Track(f"p{k}", np.arange(30) * 0.5, pts, "test"))
     out = build_dataset(tracks, scene, default_steps(scene, boundary_eps=1.0), n_steps=20,
-                        n_train=30, n_test=10, seed=0)
+                        split=SplitSpec(n_train=30, n_test=10), seed=0)
     assert out.train.trajectories.shape == (27, 20, 2)  # 3 of the 30 carved out for val
     assert out.sizes == {"train": 27, "val": 3, "test": 10} and out.info["n_val"] == 3
     # left-to-right above the pillar crosses its upward ray: (1,); below: ()
@@ -204,7 +204,7 @@ def test_build_dataset_labels_and_info(scene):
     assert out.info["n_read"] == 40
     assert out.info["steps"][-1]["step"] == "split_random"
     fixed = build_dataset(tracks, scene, [], n_steps=40, time_base="fixed_rate", dt=0.5,
-                          n_train=30, n_test=10)
+                          split=SplitSpec(n_train=30, n_test=10))
     for part in (fixed.train, fixed.val, fixed.test):
         # 30 observations 0.5 s apart span 14.5 s: grid points 0..29 of 40 are observed
         assert (part.valid_mask.sum(axis=1) == 30).all()

@@ -20,6 +20,7 @@ from topotorch.data.eth_ucy import (
     scene_name,
 )
 from topotorch.data.report import constant_velocity_errors
+from topotorch.data.splits import SplitSpec
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.baselines import ConstantVelocity
 from topotorch.lowlevel.linear import LinearExtrapolation
@@ -165,7 +166,7 @@ def test_the_windows_are_the_reference_loaders_on_a_gap_free_file(tmp_path):
 def test_the_dataset_keeps_the_reference_rule_and_reports_both_counts(tmp_path):
     hand = write_xy(tmp_path / "hand.txt", hand_rows(10))
     crowd = write_xy(tmp_path / "crowd.txt", crowd_rows())
-    data = make_eth_ucy_dataset([crowd, hand], test_scene="hand")
+    data = make_eth_ucy_dataset([crowd, hand], split=SplitSpec("scene", test_scene="hand"))
     entry = data.info["files"][1]
     assert entry["name"] == "hand" and entry["role"] == "test" and entry["frame_step"] == 10
     assert entry["windows"] == {"every": {"windows": 18, "pedestrian_windows": 20},
@@ -178,10 +179,10 @@ def test_the_dataset_keeps_the_reference_rule_and_reports_both_counts(tmp_path):
     assert data.info["steps"][0]["step"] == "min_peds"
     assert data.info["steps"][0]["removed"] == data.info["windows"]["every"] - \
         data.info["windows"]["min_peds"]
-    every = make_eth_ucy_dataset([crowd, hand], test_scene="hand", min_peds=1)
+    every = make_eth_ucy_dataset([crowd, hand], split={"test_scene": "hand"}, min_peds=1)
     assert len(every.test) == 20
     with pytest.raises(DataError, match="the test split holds no window"):
-        make_eth_ucy_dataset([crowd, hand], test_scene="hand", min_peds=3)
+        make_eth_ucy_dataset([crowd, hand], split={"test_scene": "hand"}, min_peds=3)
     with pytest.raises(DataError, match="no window of 20 frames holds 3 pedestrian"):
         make_eth_ucy_dataset(hand, min_peds=3)
 
@@ -219,7 +220,7 @@ def test_leave_one_scene_out_tests_the_named_scene_and_trains_on_the_others(tmp_
         (tmp_path / name).mkdir()
         paths.append(write_xy(tmp_path / name / f"biwi_{name}.txt",
                               crowd_rows(n_peds=50, n_frames=250, seed=k)))
-    data = make_eth_ucy_dataset(paths, test_scene="hotel")
+    data = make_eth_ucy_dataset(paths, split={"test_scene": "hotel"})
     assert data.info["split"] == "scene" and data.info["test_scene"] == ["biwi_hotel"]
     assert {i.split("/")[0] for i in data.test.ids} == {"biwi_hotel"}
     assert {i.split("/")[0] for i in data.train.ids} == {"biwi_eth", "biwi_zara1"}
@@ -228,9 +229,9 @@ def test_leave_one_scene_out_tests_the_named_scene_and_trains_on_the_others(tmp_
     assert len(data.test) == hotel["windows"]["min_peds"]["pedestrian_windows"]
     assert data.scene.n_obstacles == 0 and set(data.pooled().words) == {()}
     with pytest.raises(ConfigError, match="matches none of the scenes.*biwi_eth"):
-        make_eth_ucy_dataset(paths, test_scene="univ")
+        make_eth_ucy_dataset(paths, split={"test_scene": "univ"})
     with pytest.raises(ConfigError, match="split=time does not"):
-        make_eth_ucy_dataset(paths, split="time", test_scene="hotel")
+        make_eth_ucy_dataset(paths, split={"method": "time", "test_scene": "hotel"})
     with pytest.raises(ConfigError, match="name it with dataset.test_scene"):
         make_eth_ucy_dataset(paths, split="scene")
 
@@ -326,7 +327,7 @@ def test_a_scene_yaml_labels_the_windows_by_its_obstacles(tmp_path):
                                                           [0.5, 0.5], [-0.5, 0.5]]}]}
     (tmp_path / "kiosk.yaml").write_text(yaml.safe_dump(scene))
     data = make_eth_ucy_dataset(path, tmp_path / "kiosk.yaml", min_peds=3,
-                                test_fraction=0.4, val_fraction=0.0)
+                                split=SplitSpec("time", test_fraction=0.4, val_fraction=0.0))
     assert data.scene.name == "kiosk" and data.scene.n_obstacles == 1
     # the ray points up (+y) from the kiosk: the walker above it crosses it, left to right
     words = dict(zip(data.train.ids, data.train.words, strict=True))

@@ -47,7 +47,8 @@ def dataset(name: str):
     from topotorch.data.gc import make_gc_dataset
 
     # the first 3,000 annotation files: 1,678 tracks pass the filters (300 for testing)
-    return make_gc_dataset(GC_ROOT, limit=3000, n_train=None, n_test=300, n_steps=100)
+    return make_gc_dataset(GC_ROOT, limit=3000, split={"n_train": None, "n_test": 300},
+                           n_steps=100)
 
 
 @functools.cache

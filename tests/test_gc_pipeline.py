@@ -120,13 +120,13 @@ def test_gc_trains_evaluates_and_reloads(tmp_path):
 
 @needs_data
 def test_gc_virtual_obstacle_splits_classes_of_the_same_tracks():
-    from hydra.utils import instantiate
+    from topotorch.pipeline.run import build_data
 
     small = [*SMALL, "dataset.limit=400", "dataset.n_train=120", "dataset.n_test=40"]
     plain = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *small])
     virtual = compose_cfg("train", ["dataset=gc", with_scene("gc_virtual.yaml"), *small])
-    a = instantiate(plain.dataset, _convert_="all")
-    b = instantiate(virtual.dataset, _convert_="all")
+    a = build_data(plain.dataset)
+    b = build_data(virtual.dataset)
     # the same tracks in the same split, labelled with one more obstacle
     assert a.train.ids == b.train.ids and a.test.ids == b.test.ids
     assert b.train.scene.n_obstacles == 2 and b.train.scene.obstacles[1].name == "virtual_west"

@@ -81,9 +81,8 @@ def test_grand_central_samples_are_coherent_futures():
         pytest.skip(f"Grand Central data not found under {root}")
     from topotorch.data.gc import make_gc_dataset
 
-    data = make_gc_dataset(
-        root, limit=1500, n_train=None, n_test=100, min_class_train=20, per_class_caps=(20, 5)
-    )
+    data = make_gc_dataset(root, limit=1500, split={
+        "n_train": None, "n_test": 100, "min_class_train": 20, "per_class_caps": (20, 5)})
     t_obs = 10
     model = ClassGMM(**paper(n_components=3, obs_noise=0.1)).fit(data.train.trajectories,
                                                                  data.train.words)

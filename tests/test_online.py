@@ -357,7 +357,7 @@ def test_grand_central_fixed_rate_model_streams_like_the_batch_posterior():
 
     dt = 2.0
     data = make_gc_dataset(GC_ROOT, limit=600, n_steps=20, time_base="fixed_rate", dt=dt,
-                           n_train=150, n_test=30)
+                           split={"n_train": 150, "n_test": 30})
     valid = data.test.valid_mask.sum(axis=1)
     assert valid.min() >= 1 and valid.max() <= 20
     model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(data.train)

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
-from hydra.utils import instantiate
 
 from topotorch.data.pillars import NEAR, make_pillars_dataset, make_pillars_trajectories
+from topotorch.data.splits import SplitSpec
 from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError
 from topotorch.pipeline import register
+from topotorch.pipeline.run import build_data
 from topotorch.resources import config_dir
 from topotorch.topology.words import format_word
 
@@ -161,7 +162,8 @@ def test_splits_disjoint_and_sized(default_200):
     ids = [set(getattr(d, p).ids) for p in ("train", "val", "test")]
     assert not (ids[0] & ids[1]) and not (ids[0] & ids[2]) and not (ids[1] & ids[2])
     assert set().union(*ids) == {f"pillars-0-{i}" for i in range(200)}
-    other = make_pillars_dataset(n=200, seed=0, n_steps=20, test_fraction=0.3, n_val=25)
+    other = make_pillars_dataset(n=200, seed=0, n_steps=20,
+                                 split=SplitSpec(test_fraction=0.3, n_val=25))
     assert (len(other.train), len(other.val), len(other.test)) == (115, 25, 60)
     assert other.info["n_val"] == 25
 
@@ -191,8 +193,10 @@ def test_n_30_works():
     ],
 )
 def test_bad_settings_name_the_key(key, value):
+    split = key in ("test_fraction", "val_fraction", "n_val")
     with pytest.raises(ConfigError, match=key):
-        make_pillars_dataset(**{"n": 30, key: value})
+        make_pillars_dataset(**({"n": 30, "split": {key: value}} if split else
+                                {"n": 30, key: value}))
 
 
 def test_hydra_compose_builds_it():
@@ -201,16 +205,16 @@ def test_hydra_compose_builds_it():
         cfg = compose("train", overrides=["dataset=pillars", "dataset.n=40",
                                           "dataset.n_steps=20", "seed=7"])
     assert cfg.dataset.persistence == 0.8 and cfg.dataset.seed == 7
-    data = instantiate(cfg.dataset)
+    data = build_data(cfg.dataset)
     assert isinstance(data, DatasetSplits)
     assert len(data.train) + len(data.val) + len(data.test) == 40
     assert data.info["seed"] == 7 and data.train.trajectories.shape[1] == 20
 
 
 def test_learning_curve_settings_share_the_hall_and_the_test_set():
-    kw = dict(n=120, n_steps=20, n_test=40, data_seed=3, test_seed=0)
-    a = make_pillars_dataset(seed=0, n_train=30, **kw)
-    b = make_pillars_dataset(seed=1, n_train=60, **kw)
+    kw = dict(n=120, n_steps=20, data_seed=3)
+    a = make_pillars_dataset(seed=0, split=SplitSpec(n_train=30, n_test=40, test_seed=0), **kw)
+    b = make_pillars_dataset(seed=1, split=SplitSpec(n_train=60, n_test=40, test_seed=0), **kw)
     assert a.test.ids == b.test.ids
     np.testing.assert_array_equal(a.test.trajectories, b.test.trajectories)
     assert len(a.train) + len(a.val) == 30 and len(b.train) + len(b.val) == 60

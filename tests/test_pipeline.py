@@ -297,9 +297,9 @@ def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
         candidates_ = [(), (1,), (1, 2)]
 
     data = compose_train(tiny("vomp", "gmm"))  # only for the toy settings below
-    from hydra.utils import instantiate
+    from topotorch.pipeline.run import build_data
 
-    splits = instantiate(data.dataset, _convert_="all")
+    splits = build_data(data.dataset)
     test = splits.test
     i = _class_figure_track(test, Model())
     assert len(test.words[i]) > 0 and test.words[i] in Model.candidates_

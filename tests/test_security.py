@@ -210,7 +210,7 @@ def test_a_recorded_allowlisted_dataset_is_rebuilt():
     factory, kwargs = recorded_dataset(
         {"_target_": "topotorch.data.toy.make_toy_dataset", "n": "40", "n_steps": 10}, "m.pt")
     assert factory is make_toy_dataset
-    assert kwargs["n"] == 40 and kwargs["n_steps"] == 10 and kwargs["test_fraction"] == 0.2
+    assert kwargs["n"] == 40 and kwargs["n_steps"] == 10 and kwargs["split"].test_fraction == 0.2
     assert len(factory(**kwargs).test) == 8
 
 
@@ -354,10 +354,16 @@ def test_every_packaged_dataset_config_as_a_model_file_records_it_is_rebuilt(opt
     from omegaconf import OmegaConf
 
     from tests.test_bad_inputs import compose_train
+    from topotorch.data.splits import SplitSpec, config_keys
     from topotorch.pipeline.schema import COMPONENTS, _resolve, recorded_dataset
 
     recorded = OmegaConf.to_container(compose_train([f"dataset={option}", *extra]).dataset,
                                       resolve=True)  # what train.py writes into meta.config
     factory, kwargs = recorded_dataset(recorded, "m.pt")
     assert factory is _resolve(COMPONENTS["dataset"][option])
-    assert kwargs == {k: v for k, v in recorded.items() if k != "_target_"}
+    spec = kwargs.pop("split")  # the flat split keys, as one SplitSpec
+    assert isinstance(spec, SplitSpec) and spec.method == recorded["split"]
+    keys = config_keys(spec)
+    assert all(getattr(spec, k) == (tuple(recorded[k]) if isinstance(recorded[k], list)
+                                    else recorded[k]) for k in keys if k != "split")
+    assert kwargs == {k: v for k, v in recorded.items() if k != "_target_" and k not in keys}

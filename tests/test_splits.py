@@ -187,11 +187,11 @@ def test_toy_test_split_does_not_depend_on_validation():
     assert ref.info["n_val"] == 8 and sum(ref.info["val_classes"].values()) == 8
     pool = id_set(ref.train) | id_set(ref.val)
     for kw in ({"val_fraction": 0.0}, {"val_fraction": 0.3}, {"n_val": 5}):
-        out = make_toy_dataset(100, seed=2, n_steps=10, **kw)
+        out = make_toy_dataset(100, seed=2, n_steps=10, split=SplitSpec(**kw))
         assert out.test.ids == ref.test.ids
         assert id_set(out.train) | id_set(out.val) == pool
         assert not id_set(out.train) & id_set(out.val)
-    assert len(make_toy_dataset(100, seed=2, n_steps=10, n_val=5).val) == 5
+    assert len(make_toy_dataset(100, seed=2, n_steps=10, split={"n_val": 5}).val) == 5
     assert make_toy_dataset(100, seed=3, n_steps=10).val.ids != ref.val.ids
 
 
@@ -226,10 +226,11 @@ def _tracks(n, seed=0):
 
 def test_build_dataset_random_split_test_unchanged_by_validation(scene):
     tracks = _tracks(60)
-    kw = dict(n_steps=10, n_train=None, n_test=12, seed=4)
-    ref = build_dataset(tracks, scene, [], **kw)
+    kw = dict(n_steps=10, seed=4)
+    ref = build_dataset(tracks, scene, [], split=SplitSpec(n_test=12), **kw)
     assert ref.sizes == {"train": 43, "val": 5, "test": 12}
-    no_val = build_dataset(tracks, scene, [], val_fraction=0.0, **kw)
+    no_val = build_dataset(tracks, scene, [], split=SplitSpec(n_test=12, val_fraction=0.0),
+                           **kw)
     assert no_val.test.ids == ref.test.ids and len(no_val.val) == 0
     assert id_set(no_val.train) == id_set(ref.train) | id_set(ref.val)
     # the train/test split is the plain split_random one
@@ -239,8 +240,8 @@ def test_build_dataset_random_split_test_unchanged_by_validation(scene):
 
 def test_build_dataset_per_class_split_has_a_per_class_validation_share(scene):
     tracks = _tracks(90)  # 30 of class (1,), 60 of ()
-    out = build_dataset(tracks, scene, [], n_steps=10, split="per_class",
-                        per_class_caps=(None, None), min_class_train=5, val_fraction=0.25)
+    out = build_dataset(tracks, scene, [], n_steps=10, split=SplitSpec(
+        "per_class", per_class_caps=(None, None), min_class_train=5, val_fraction=0.25))
     train_plus_val = Counter(out.train.words) + Counter(out.val.words)
     assert train_plus_val == {(): 48, (1,): 24}
     assert Counter(out.val.words) == {(): 12, (1,): 6}
@@ -251,16 +252,16 @@ def test_build_dataset_per_class_split_has_a_per_class_validation_share(scene):
 def test_factories_check_validation_settings_first(tmp_path):
     missing = tmp_path / "nowhere"
     with pytest.raises(ConfigError, match="val_fraction"):
-        make_toy_dataset(20, val_fraction=1.5)
+        make_toy_dataset(20, split={"val_fraction": 1.5})
     with pytest.raises(ConfigError, match="n_val"):
-        make_toy_dataset(20, n_val=-2)
+        make_toy_dataset(20, split={"n_val": -2})
     with pytest.raises(ConfigError, match="n_val"):
-        make_toy_dataset(20, n_val=16)  # 16 training paths: none left
+        make_toy_dataset(20, split={"n_val": 16})  # 16 training paths: none left
     # before any file is read
     with pytest.raises(ConfigError, match="val_fraction"):
-        make_gc_dataset(missing, val_fraction=-0.5)
+        make_gc_dataset(missing, split={"val_fraction": -0.5})
     with pytest.raises(ConfigError, match="n_val"):
-        make_csv_dataset(missing / "x.csv", missing / "s.yaml", n_val=1.5)
+        make_csv_dataset(missing / "x.csv", missing / "s.yaml", split={"n_val": 1.5})
 
 
 @pytest.mark.parametrize("name", ["toy", "gc", "csv", "atc"])
@@ -369,14 +370,14 @@ def test_test_seed_fixes_the_test_set_across_seeds_and_train_sizes(scene):
 
 def test_build_dataset_test_seed_only_with_the_random_split(scene):
     tracks = _tracks(60)
-    a = build_dataset(tracks, scene, [], n_steps=10, n_train=20, n_test=12, seed=0,
-                      test_seed=3)
-    b = build_dataset(tracks, scene, [], n_steps=10, n_train=40, n_test=12, seed=5,
-                      test_seed=3)
+    a = build_dataset(tracks, scene, [], n_steps=10, seed=0,
+                      split=SplitSpec(n_train=20, n_test=12, test_seed=3))
+    b = build_dataset(tracks, scene, [], n_steps=10, seed=5,
+                      split=SplitSpec(n_train=40, n_test=12, test_seed=3))
     assert a.test.ids == b.test.ids and a.train.ids != b.train.ids
     with pytest.raises(ConfigError, match="test_seed"):
-        build_dataset(tracks, scene, [], n_steps=10, split="per_class", min_class_train=5,
-                      test_seed=3)
+        build_dataset(tracks, scene, [], n_steps=10,
+                      split=SplitSpec("per_class", min_class_train=5, test_seed=3))
 
 
 # ------------------------------------------------------------------ SplitSpec
@@ -448,6 +449,70 @@ def test_a_factory_takes_a_spec_a_method_name_or_a_mapping_of_fields():
         as_split(0.2, PAPER_SPLIT)
 
 
+def _original_order(splits: DatasetSplits, ids: list[str]) -> TrajectorySet:
+    """The pooled tracks of ``splits`` (a split that uses every track) in the order of
+    ``ids``: the factory's unsplit set."""
+    pool = splits.pooled()
+    at = {i: k for k, i in enumerate(pool.ids)}
+    return pool.subset([at[i] for i in ids])
+
+
+SPECS = [SplitSpec(n_test=20, test_seed=4), SplitSpec(n_train=40, n_test=15, n_val=6),
+         SplitSpec(test_fraction=0.3, val_fraction=0.2),
+         SplitSpec("per_class", per_class_caps=(30, None), min_class_train=5)]
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=["test_seed", "counts", "fractions", "per_class"])
+def test_one_spec_gives_the_same_split_in_every_factory(tmp_path, scene, spec):
+    """Each factory's split is ``spec.apply`` of its unsplit tracks: the same spec, the same
+    split, whichever factory built the tracks. (The toy data's random split draws its test
+    set by ``seed + 1`` where the spec has no ``test_seed``: the next test.)"""
+    from topotorch.data.pillars import make_pillars_dataset, make_pillars_trajectories
+
+    seed = 3
+    built = {
+        "toy": (make_toy_dataset(120, seed=seed, n_steps=10, split=spec),
+                make_toy_trajectories(120, seed=seed, n_steps=10)),
+        "pillars": (make_pillars_dataset(100, seed=seed, n_steps=10, split=spec),
+                    make_pillars_trajectories(100, seed=seed, n_steps=10)),
+    }
+    every = SplitSpec(val_fraction=0.0)  # a split that keeps every track
+    tracks = _tracks(90)
+    built["build_dataset"] = (
+        build_dataset(tracks, scene, [], n_steps=10, split=spec, seed=seed),
+        _original_order(build_dataset(tracks, scene, [], n_steps=10, split=every),
+                        [t.id for t in tracks]))
+    rows = [(t, k, float(x), float(y)) for k, track in enumerate(tracks)
+            for t, (x, y) in zip(track.times, track.points, strict=True)]
+    (tmp_path / "tracks.csv").write_text("".join(f"{t},a{k:03d},{x},{y}\n"
+                                                 for t, k, x, y in rows))
+    (tmp_path / "scene.yaml").write_text(yaml.safe_dump({
+        "boundary": box(0, 20, 0, 20).tolist(),
+        "obstacles": [{"polygon": box(9, 11, 9, 11).tolist()}]}))
+    def csv(split):
+        return make_csv_dataset(tmp_path / "tracks.csv", tmp_path / "scene.yaml", n_steps=10,
+                                filters="none", crop=None, split=split, seed=seed)
+
+    built["csv"] = (csv(spec), _original_order(csv(every), [f"a{k:03d}" for k in range(90)]))
+    for name, (made, unsplit) in built.items():
+        toy_draw = name == "toy" and spec.method == "random" and spec.test_seed is None
+        again = (dataclasses.replace(spec, test_seed=seed + 1) if toy_draw else spec).apply(
+            unsplit, seed)
+        for part in ("train", "val", "test"):
+            assert getattr(made, part).ids == getattr(again, part).ids, (name, part)
+        assert made.info["split"] == spec.method and made.info["n_val"] == len(again.val)
+
+
+def test_the_toy_data_draws_its_test_set_by_seed_plus_one_unless_told():
+    spec = SplitSpec(n_test=20)
+    ref = make_toy_dataset(100, seed=2, n_steps=10, split=spec)
+    data = make_toy_trajectories(100, seed=2, n_steps=10)
+    assert ref.test.ids == dataclasses.replace(spec, test_seed=3).apply(data, 2).test.ids
+    assert ref.info["test_seed"] == 3
+    told = make_toy_dataset(100, seed=2, n_steps=10, split={"n_test": 20, "test_seed": 7})
+    assert told.test.ids == dataclasses.replace(spec, test_seed=7).apply(data, 2).test.ids
+
+
 def test_time_parts_split_a_recording_in_time():
     from topotorch.data.splits import time_parts
 
@@ -459,3 +524,60 @@ def test_time_parts_split_a_recording_in_time():
     assert time_parts(starts, ends, 0, 100, 0.0, 0.2).tolist() == [
         "train", "train", "train", "train", "", "test", "test"]
     assert set(time_parts(starts, ends, 0, 100, 0.0, 0.0)) == {"train"}
+
+
+def test_a_dataset_config_spells_its_split_out_as_flat_keys():
+    from topotorch.data.eth_ucy import make_eth_ucy_dataset
+    from topotorch.data.gc import make_gc_dataset
+    from topotorch.data.splits import config_arguments, config_keys, config_parameters
+
+    params = {p.name: p for p in config_parameters(make_gc_dataset)}
+    assert params["n_train"].default == 5538 and params["split"].default == "random"
+    assert "test_scene" not in params and "root" in params and "seed" in params
+    eth = [p.name for p in config_parameters(make_eth_ucy_dataset)]
+    assert eth[-4:] == ["split", "test_fraction", "val_fraction", "test_scene"]
+    assert config_keys(SplitSpec("time")) == ("split", "test_fraction", "val_fraction",
+                                              "test_scene")
+    kwargs = config_arguments(make_gc_dataset, {"root": "r", "split": "random", "n_train": 30,
+                                                "test_seed": 0, "limit": 5})
+    assert kwargs == {"root": "r", "limit": 5,
+                      "split": SplitSpec(n_train=30, n_test=1000, test_seed=0)}
+    with pytest.raises(ConfigError, match=r"dataset\.n_train must be"):
+        config_arguments(make_gc_dataset, {"n_train": -3})
+
+
+def test_flat_overrides_compose_into_the_one_spec():
+    from hydra import compose, initialize_config_dir
+
+    from topotorch.pipeline import register
+    from topotorch.pipeline.run import build_data
+
+    register()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3",
+                               job_name="splits"):
+        cfg = compose("train", overrides=["dataset.n=120", "dataset.n_steps=10",
+                                          "dataset.n_train=50", "dataset.n_test=20",
+                                          "dataset.n_val=5", "seed=1"])
+    data = build_data(cfg.dataset)
+    assert data.sizes == {"train": 45, "val": 5, "test": 20}
+    expect = make_toy_dataset(120, seed=1, n_steps=10,
+                              split=SplitSpec(n_train=50, n_test=20, n_val=5))
+    assert data.test.ids == expect.test.ids and data.train.ids == expect.train.ids
+
+
+def test_a_recorded_split_from_a_model_file_is_rebuilt_or_refused():
+    from topotorch.errors import ModelFileError
+    from topotorch.pipeline.schema import recorded_dataset
+
+    # flat keys, as every model file records its dataset config
+    node = {"_target_": "topotorch.data.gc.make_gc_dataset", "root": "gc", "n_train": 250,
+            "n_test": 80, "test_seed": 0, "split": "random", "seed": 2}
+    factory, kwargs = recorded_dataset(node, "m.pt")
+    assert kwargs["split"] == SplitSpec(n_train=250, n_test=80, test_seed=0)
+    assert kwargs["seed"] == 2 and "n_train" not in kwargs
+    with pytest.raises(ModelFileError, match=r"^m\.pt: meta\.config\.dataset: dataset\."
+                                             r"test_seed=0 fixes the random split"):
+        recorded_dataset({**node, "split": "per_class"}, "m.pt")
+    with pytest.raises(ModelFileError, match=r"^m\.pt: meta\.config\.dataset: dataset\."
+                                             r"val_fraction must be in \[0, 1\)"):
+        recorded_dataset({**node, "val_fraction": 1.5}, "m.pt")

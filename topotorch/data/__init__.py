@@ -9,6 +9,7 @@ from topotorch.data.gc import make_gc_dataset
 from topotorch.data.pillars import make_pillars_dataset
 from topotorch.data.resampling import resample_fixed_rate, resample_normalized, resample_tracks
 from topotorch.data.splits import (
+    SplitSpec,
     carve_validation,
     fold_splits,
     split_per_class,
@@ -21,6 +22,7 @@ from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 __all__ = [
     "DatasetSplits",
     "FilterChain",
+    "SplitSpec",
     "Track",
     "TrajectorySet",
     "apply_filters",

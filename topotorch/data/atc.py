@@ -7,10 +7,11 @@ motion (rad), facing angle (rad). Only time, id, x and y are used; positions bec
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from topotorch.data.csv import make_csv_dataset, read_csv_tracks
+from topotorch.data.splits import PAPER_SPLIT, SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.resources import config_dir
 from topotorch.topology.scene import Scene
@@ -45,25 +46,22 @@ def make_atc_dataset(
     min_path_length: float | None = 10.0,
     monotone: bool | float = True,
     drop_empty: bool = False,
-    split: str = "random",
-    n_train: int | None = 5538,
-    n_test: int | None = 1000,
-    val_fraction: float = 0.1,
-    n_val: int | None = None,
+    split: SplitSpec | str | Mapping = PAPER_SPLIT,
     seed: int = 0,
     **kwargs,
 ) -> DatasetSplits:
     """The paper's ATC data: days of raw CSV (the paper used 2012-10-24 and 2012-10-28)
     cropped to its region, start and end within 2 m of the boundary, displacement and
-    path length over 10 m, no step against the start-to-end direction; random 5,538 /
-    1,000 split (``split="per_class"`` with ``drop_empty=True`` is the authors' code),
-    then ``n_val`` tracks (or ``val_fraction``) of the training part for validation.
-    Other keyword arguments go to :func:`topotorch.data.csv.make_csv_dataset`."""
+    path length over 10 m, no step against the start-to-end direction; split by
+    ``split`` (:data:`~topotorch.data.splits.PAPER_SPLIT`, random 5,538 / 1,000, then
+    the validation set out of the training part; ``split="per_class"`` with
+    ``drop_empty=True`` is the authors' code). Other keyword arguments go to
+    :func:`topotorch.data.csv.make_csv_dataset`."""
     return make_csv_dataset(
         paths, scene if scene is not None else default_atc_scene_path(),
         time=0, agent=1, x=2, y=3, delimiter=",", header=False, scale=1e-3,
         n_steps=n_steps, time_base=time_base, boundary_eps=boundary_eps,
         min_displacement=min_displacement, min_path_length=min_path_length,
-        monotone=monotone, drop_empty=drop_empty, split=split, n_train=n_train,
-        n_test=n_test, val_fraction=val_fraction, n_val=n_val, seed=seed, **kwargs,
+        monotone=monotone, drop_empty=drop_empty, split=as_split(split, PAPER_SPLIT),
+        seed=seed, **kwargs,
     )

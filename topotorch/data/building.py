@@ -3,9 +3,9 @@
 :func:`build_dataset` filters raw tracks (:mod:`topotorch.data.filters`), resamples
 them (:mod:`topotorch.data.resampling`), labels them with the reduced h-signatures of
 the resampled paths, optionally drops the empty word (:func:`drop_empty`, a step over
-a :class:`~topotorch.data.trajectories.TrajectorySet`) and splits them
-(:mod:`topotorch.data.splits`); :func:`load_scene` reads the scene the dataset
-factories take.
+a :class:`~topotorch.data.trajectories.TrajectorySet`) and splits them by a
+:class:`~topotorch.data.splits.SplitSpec`; :func:`load_scene` reads the scene the
+dataset factories take.
 """
 
 from __future__ import annotations
@@ -13,21 +13,16 @@ from __future__ import annotations
 import logging
 import os
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from topotorch.data._steps import class_table, record, relax_hint
 from topotorch.data.filters import TrackStep, apply_filters
 from topotorch.data.resampling import resample_tracks
-from topotorch.data.splits import (
-    carve_validation,
-    check_validation_settings,
-    split_per_class,
-    split_random,
-)
+from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
-from topotorch.errors import ConfigError, DataError, SceneError
+from topotorch.errors import DataError, SceneError
 from topotorch.resources import packaged_scenes, scene_path
 from topotorch.topology._signature import signatures
 from topotorch.topology.scene import Scene
@@ -69,46 +64,30 @@ def build_dataset(
     time_base: str = "normalized",
     dt: float = 0.8,
     drop_empty: bool = False,
-    split: str = "random",
-    n_train: int | None = 5538,
-    n_test: int | None = 1000,
-    test_fraction: float = 0.2,
-    per_class_caps: tuple[int | None, int | None] = (100, 20),
-    min_class_train: int = 100,
-    train_fraction: float = 0.8,
-    val_fraction: float = 0.1,
-    n_val: int | None = None,
+    split: SplitSpec | str | Mapping = SplitSpec(),
     seed: int = 0,
-    test_seed: int | None = None,
 ) -> DatasetSplits:
     """Filter raw tracks, resample them to ``n_steps`` points, label them with their
     reduced h-signatures (of the resampled path, the one models see), optionally drop
-    the empty word, split ("random": ``n_train``/``n_test``; "per_class": the authors'
-    recipe with ``per_class_caps`` = (train, test) caps and ``min_class_train``; with
-    ``test_seed`` the random split draws a test set fixed by that seed alone first, see
-    :func:`topotorch.data.splits.split_random`), and
-    carve the validation set out of the training part (``n_val`` tracks, or
-    ``val_fraction`` of it; per class for "per_class"): the test split does not depend
-    on it (see :func:`topotorch.data.splits.carve_validation`).
+    the empty word, and split them by ``split`` seeded by ``seed``
+    (:meth:`topotorch.data.splits.SplitSpec.apply`: train and test by its method, then
+    the validation set carved out of the training part, so the test split does not
+    depend on it). ``split`` may also be a method's name or a mapping of SplitSpec
+    fields (:func:`~topotorch.data.splits.as_split`).
 
     ``info`` holds ``steps`` (each step's removed/kept counts), ``n_read``, ``classes``
     (after filtering), ``train_classes``, ``val_classes``, ``test_classes``, ``n_val``,
     ``n_collisions`` (resampled trajectories with a point inside an obstacle). With
     ``time_base="fixed_rate"`` each set's ``valid`` mask marks the observed steps.
     """
-    check_validation_settings(val_fraction, n_val)
-    if split not in ("random", "per_class"):
-        raise ConfigError(f"split must be 'random' or 'per_class', got {split!r}")
-    if test_seed is not None and split != "random":
-        raise ConfigError(f"test_seed fixes the random split's test set; split={split!r} "
-                          "has none (use split=random or test_seed=null)")
+    spec = as_split(split, SplitSpec())
     info: dict = {
         "n_read": len(tracks),
         "n_steps": n_steps,
         "time_base": time_base,
-        "split": split,
+        "split": spec.method,
         "seed": seed,
-        "val_fraction": val_fraction,
+        "val_fraction": spec.val_fraction,
     }
     kept = apply_filters(tracks, steps, info)
     if not kept:
@@ -144,19 +123,4 @@ def build_dataset(
     info["classes"] = class_table(data.words)
     if drop_empty:
         data = _drop_empty_step(data, info)
-    if split == "random":
-        train, test = split_random(data, n_train, n_test, seed, info, test_fraction,
-                                   test_seed=test_seed)
-    elif split == "per_class":
-        max_train, max_test = per_class_caps
-        train, test = split_per_class(
-            data, train_fraction, max_train, max_test, min_class_train, seed, info
-        )
-    else:
-        raise ConfigError(f"split must be 'random' or 'per_class', got {split!r}")
-    train, val = carve_validation(train, val_fraction, n_val, seed, stratify=split == "per_class")
-    info["n_val"] = len(val)
-    info["train_classes"] = class_table(train.words)
-    info["val_classes"] = class_table(val.words)
-    info["test_classes"] = class_table(test.words)
-    return DatasetSplits(train=train, val=val, test=test, info=info)
+    return spec.apply(data, seed, info)

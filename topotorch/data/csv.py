@@ -13,14 +13,14 @@ import logging
 import os
 import re
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from topotorch.data.building import build_dataset, load_scene
 from topotorch.data.filters import default_steps, filter_settings
-from topotorch.data.splits import check_validation_settings
+from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology.scene import Scene
@@ -366,29 +366,19 @@ def make_csv_dataset(
     monotone: bool | float | str = "auto",
     avoid_obstacles: bool = False,
     drop_empty: bool = False,
-    split: str = "random",
-    n_train: int | None = None,
-    n_test: int | None = None,
-    test_fraction: float = 0.2,
-    per_class_caps: tuple[int | None, int | None] = (100, 20),
-    min_class_train: int = 100,
-    train_fraction: float = 0.8,
-    val_fraction: float = 0.1,
-    n_val: int | None = None,
+    split: SplitSpec | str | Mapping = SplitSpec(),
     seed: int = 0,
-    test_seed: int | None = None,
 ) -> DatasetSplits:
     """A CSV file (or several: ids get the file stem as prefix) and a scene, through the
     filters of the ``filters`` preset (:func:`~topotorch.data.filters.filter_settings`:
     ``"scene"``, the default, assumes nothing about where tracks start and end and
     scales the minimum lengths to the region; ``"paper"`` is the paper's ATC filters;
     a threshold given instead of ``"auto"`` wins, None switches a filter off),
-    resampled, labelled and split. With ``n_test=None`` the random split holds out
-    ``test_fraction``; with ``n_train=None`` the rest trains. The validation set
-    (``n_val`` tracks, or ``val_fraction`` of the training part) is carved out of the
-    training part after the split, so the test split does not depend on it; ``test_seed``
-    fixes the test set whatever ``seed`` and ``n_train`` are (a learning curve)."""
-    check_validation_settings(val_fraction, n_val)
+    resampled, labelled and split by
+    ``split`` (:class:`~topotorch.data.splits.SplitSpec`; by default the random split
+    holds out ``test_fraction`` = 0.2 of the tracks and the rest trains, less the
+    validation set carved out of it)."""
+    spec = as_split(split, SplitSpec())
     check_scale(scale, "dataset.scale")
     paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
     scene_obj = load_scene(scene)
@@ -403,11 +393,8 @@ def make_csv_dataset(
         tracks, scene_obj, [str(p) for p in paths], filters=filters, crop=crop,
         max_gap=max_gap, boundary_eps=boundary_eps, min_displacement=min_displacement,
         min_path_length=min_path_length, monotone=monotone, avoid_obstacles=avoid_obstacles,
-        n_steps=n_steps, time_base=time_base, dt=dt, drop_empty=drop_empty, split=split,
-        n_train=n_train, n_test=n_test, test_fraction=test_fraction,
-        per_class_caps=per_class_caps, min_class_train=min_class_train,
-        train_fraction=train_fraction, val_fraction=val_fraction, n_val=n_val, seed=seed,
-        test_seed=test_seed,
+        n_steps=n_steps, time_base=time_base, dt=dt, drop_empty=drop_empty, split=spec,
+        seed=seed,
     )
 
 

@@ -42,7 +42,7 @@ from __future__ import annotations
 import logging
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,7 +52,7 @@ from topotorch.data._steps import class_table, record
 from topotorch.data.building import load_scene
 from topotorch.data.csv import read_csv_tracks
 from topotorch.data.report import constant_velocity_errors, error_summary
-from topotorch.data.splits import check_validation_settings
+from topotorch.data.splits import FILE_SPLITS, SplitSpec, as_split, time_parts
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology._signature import signatures
@@ -74,7 +74,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 LAYOUTS = ("auto", "obsmat", "xy")
-SPLITS = ("auto", "time", "scene")
+SPLITS = FILE_SPLITS  # the split methods of ETH/UCY recordings (SplitSpec.method)
 # fields a row, and the columns (from 0) of frame, pedestrian, x and y, per layout
 _FIELDS = {"obsmat": 8, "xy": 4}
 _COLUMNS = {"obsmat": (0, 1, 2, 4), "xy": (0, 1, 2, 3)}
@@ -320,16 +320,6 @@ def _frame_text(frame: float) -> str:
     return str(int(frame)) if float(frame).is_integer() else f"{frame:g}"
 
 
-def _bounds(first: float, last: float, fractions: tuple[float, float]) -> tuple[float, float]:
-    """The first frames of the validation and test parts of a file: its last
-    ``fractions[1]`` of frames test, the ``fractions[0]`` before validate (inf: none)."""
-    val, test = fractions
-    span = last - first
-    test_start = first + (1.0 - test) * span if test > 0 else np.inf
-    val_start = first + (1.0 - test - val) * span if val > 0 else test_start
-    return val_start, test_start
-
-
 def _no_obstacles(points: np.ndarray, name: str) -> Scene:
     """A scene without obstacles around ``points``: their bounding box, 1 m wider."""
     flat = points.reshape(-1, 2)
@@ -338,7 +328,7 @@ def _no_obstacles(points: np.ndarray, name: str) -> Scene:
     return Scene(boundary=box, obstacles=[], name=f"{name} (no obstacles)")
 
 
-def _check_settings(obs_len, pred_len, min_peds, fps, test_fraction, val_fraction) -> None:
+def _check_settings(obs_len, pred_len, min_peds, fps) -> None:
     for key, value, low in (("obs_len", obs_len, 2), ("pred_len", pred_len, 1),
                             ("min_peds", min_peds, 1)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
@@ -346,10 +336,6 @@ def _check_settings(obs_len, pred_len, min_peds, fps, test_fraction, val_fractio
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (
             np.isfinite(fps) and fps > 0):
         raise ConfigError(f"dataset.fps (annotations a second) must be > 0, got {fps!r}")
-    check_validation_settings(val_fraction, None)
-    if isinstance(test_fraction, bool) or not isinstance(test_fraction, (int, float)) \
-            or not 0 < test_fraction < 1:
-        raise ConfigError(f"dataset.test_fraction must be in (0, 1), got {test_fraction!r}")
 
 
 def make_eth_ucy_dataset(
@@ -362,10 +348,7 @@ def make_eth_ucy_dataset(
     obs_len: int = 8,
     pred_len: int = 12,
     min_peds: int = 2,
-    split: str = "auto",
-    test_scene: str | Sequence[str] | None = None,
-    test_fraction: float = 0.2,
-    val_fraction: float = 0.1,
+    split: SplitSpec | str | Mapping = SplitSpec("auto"),
 ) -> DatasetSplits:
     """ETH/UCY files cut into the field's windows and split (see the module docstring).
 
@@ -388,17 +371,15 @@ def make_eth_ucy_dataset(
     min_peds : int, default=2
         A window is kept only if at least this many pedestrians are annotated in all
         of its frames (the reference loader's rule; 1 keeps every pedestrian-window).
-    split : {"auto", "time", "scene"}, default="auto"
-        ``scene``: leave ``test_scene`` out; ``time``: earlier frames train, the last
-        ``test_fraction`` tests; ``auto``: ``scene`` when ``test_scene`` is given.
-    test_scene : str or sequence of str, optional
-        The scene(s) tested under ``split="scene"``: a file's path, its scene name or
-        a word of it (``hotel`` matches ``seq_hotel`` and ``biwi_hotel``).
-    test_fraction : float, default=0.2
-        Share of each file's frames (the last ones) tested under ``split="time"``.
-    val_fraction : float, default=0.1
-        Share of each training file's frames (the last before the test part) that
-        validates; 0: no validation set.
+    split : SplitSpec, {"auto", "time", "scene"} or mapping, default=SplitSpec("auto")
+        The split (:class:`~topotorch.data.splits.SplitSpec`), by its method:
+        ``scene`` leaves its ``test_scene`` out (a file's path, its scene name or a
+        word of it: ``hotel`` matches ``seq_hotel`` and ``biwi_hotel``); ``time``: the
+        last ``test_fraction`` of each file's frames test, earlier frames train;
+        ``auto``: ``scene`` when ``test_scene`` is given. Under both the last
+        ``val_fraction`` of each training file's frames (before its test part)
+        validates; 0: no validation set. A method's name or a mapping of fields
+        changes the default in those alone.
 
     Returns
     -------
@@ -409,27 +390,19 @@ def make_eth_ucy_dataset(
         the totals (``windows``), the constant-velocity errors over the kept windows
         (``constant_velocity``), ``t_obs`` (= obs_len), ``time_base`` and ``dt``.
     """
-    _check_settings(obs_len, pred_len, min_peds, fps, test_fraction, val_fraction)
+    _check_settings(obs_len, pred_len, min_peds, fps)
+    spec = as_split(split, SplitSpec("auto"))
+    tests = spec.test_scenes
+    method = spec.method if spec.method != "auto" else "scene" if tests else "time"
     paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
     if not paths:
         raise ConfigError("dataset.path names no file")
-    if split not in SPLITS:
-        raise ConfigError(f"dataset.split must be one of {SPLITS}, got {split!r}")
-    tests = [test_scene] if isinstance(test_scene, str) else list(test_scene or [])
-    if split == "auto":
-        split = "scene" if tests else "time"
-    if split == "scene" and not tests:
-        raise ConfigError("dataset.split=scene leaves a scene out: name it with "
-                          "dataset.test_scene (e.g. hotel)")
-    if split == "time" and tests:
-        raise ConfigError(f"dataset.test_scene={test_scene!r} leaves a scene out, which "
-                          "dataset.split=time does not (use split=auto or split=scene)")
     length = int(obs_len) + int(pred_len)
     names = [scene_name(p) for p in paths]
     if len(set(names)) != len(names):
         names = [str(Path(p).with_suffix("")) for p in paths]  # two hotels: their paths
     role = ["time"] * len(paths)
-    if split == "scene":
+    if method == "scene":
         for t in tests:
             if not any(_matches(str(t), str(p), n) for p, n in zip(paths, names, strict=True)):
                 raise ConfigError(f"dataset.test_scene={t!r} matches none of the scenes of "
@@ -437,15 +410,15 @@ def make_eth_ucy_dataset(
         role = ["test" if any(_matches(str(t), str(p), n) for t in tests) else "train"
                 for p, n in zip(paths, names, strict=True)]
         if "train" not in role:
-            raise ConfigError(f"dataset.test_scene={test_scene!r} matches every file of "
+            raise ConfigError(f"dataset.test_scene={spec.test_scene!r} matches every file of "
                               "dataset.path: none is left to train on")
     info: dict = {"source": [str(p) for p in paths], "n_steps": length, "t_obs": int(obs_len),
                   "obs_len": int(obs_len), "pred_len": int(pred_len),
                   "min_peds": int(min_peds), "time_base": "fixed_rate", "dt": 1.0 / fps,
-                  "split": split, "test_scene": [n for n, r in zip(names, role, strict=True)
-                                                 if r == "test"] or None,
-                  "test_fraction": test_fraction if split == "time" else None,
-                  "val_fraction": val_fraction, "files": [], "steps": []}
+                  "split": method, "test_scene": [n for n, r in zip(names, role, strict=True)
+                                                  if r == "test"] or None,
+                  "test_fraction": spec.test_fraction if method == "time" else None,
+                  "val_fraction": spec.val_fraction, "files": [], "steps": []}
     parts: dict[str, list] = {"train": [], "val": [], "test": []}
     n_read = n_any = n_rule = n_straddle = 0
     kept_points = []
@@ -467,18 +440,12 @@ def make_eth_ucy_dataset(
                  "constant_velocity": error_summary(ade, fde)}
         info["files"].append(entry)
         _log_file(entry, int(min_peds), length)
-        val_start, test_start = _bounds(frames.first_frame, frames.last_frame,
-                                        (val_fraction, test_fraction if r == "time" else 0.0))
+        where = np.full(len(win), "test") if r == "test" else time_parts(
+            win.starts, win.ends, frames.first_frame, frames.last_frame, spec.val_fraction,
+            spec.test_fraction if r == "time" else 0.0)
         for i in np.flatnonzero(keep):
-            if r == "test":
-                part = "test"
-            elif win.ends[i] < val_start:
-                part = "train"
-            elif win.starts[i] >= test_start:
-                part = "test"
-            elif win.starts[i] >= val_start and win.ends[i] < test_start:
-                part = "val"
-            else:
+            part = str(where[i])
+            if not part:
                 n_straddle += 1
                 continue
             ped = f"{name}/{win.peds[i]}"
@@ -498,21 +465,21 @@ def make_eth_ucy_dataset(
         "min_peds", n_any - n_rule, n_any,
         f"pedestrian-windows in windows of fewer than {min_peds} fully annotated pedestrians"))
     info["steps"].append(record(
-        f"split_{split}", n_straddle, n_rule,
+        f"split_{method}", n_straddle, n_rule,
         "pedestrian-windows straddling a train / validation / test boundary in time"))
     for part in ("train", "test"):
         if not parts[part]:
             raise DataError(
                 f"the {part} split holds no window ({n_rule} pedestrian-windows in all, "
-                f"split={split}): " + ("give dataset.test_scene a scene with windows" if
-                                       split == "scene" and part == "test" else
-                                       "lower dataset.test_fraction / val_fraction or add "
-                                       "recordings"))
+                f"split={method}): " + ("give dataset.test_scene a scene with windows" if
+                                        method == "scene" and part == "test" else
+                                        "lower dataset.test_fraction / val_fraction or add "
+                                        "recordings"))
     if scene is None:
         scene_obj = _no_obstacles(every, "+".join(names))
     else:
         scene_obj = load_scene(scene)
-        if split == "scene":
+        if method == "scene":
             log.warning("dataset.scene=%s labels the windows of every file, the training "
                         "scenes' too: under leave-one-scene-out its obstacles are the test "
                         "scene's alone", scene)
@@ -521,7 +488,7 @@ def make_eth_ucy_dataset(
     if not len(val):
         log.warning("validation set is empty (val_fraction=%s): choices that need "
                     "validation data fall back to internal holdouts of the training set",
-                    val_fraction)
+                    spec.val_fraction)
     info["n_val"] = len(val)
     info["classes"] = class_table([w for s in sets.values() for w in s.words])
     info["train_classes"] = class_table(train.words)

@@ -15,14 +15,14 @@ from __future__ import annotations
 import json
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from topotorch.data.building import build_dataset, load_scene
 from topotorch.data.filters import default_steps
-from topotorch.data.splits import check_validation_settings
+from topotorch.data.splits import PAPER_SPLIT, SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import ConfigError, DataError
 from topotorch.resources import config_dir
@@ -242,17 +242,9 @@ def make_gc_dataset(
     min_path_length: float = 10.0,
     monotone: bool = False,
     drop_empty: bool = False,
-    split: str = "random",
-    n_train: int | None = 5538,
-    n_test: int = 1000,
-    per_class_caps: tuple[int, int] = (100, 20),
-    min_class_train: int = 100,
-    train_fraction: float = 0.8,
-    val_fraction: float = 0.1,
-    n_val: int | None = None,
+    split: SplitSpec | str | Mapping = PAPER_SPLIT,
     limit: int | None = None,
     seed: int = 0,
-    test_seed: int | None = None,
 ) -> DatasetSplits:
     """Grand Central tracks, filtered as in the paper, resampled, labelled, and split.
 
@@ -262,15 +254,15 @@ def make_gc_dataset(
     start and end within ``boundary_eps`` = 2.5 m of the region boundary (annotations
     begin and end a median 1.5 m inside the outline, itself drawn on a 0.5 m grid);
     displacement and path length over 10 m (the paper's ATC values; the booth is about
-    4.5 m across). With these, 7,023 of 12,684 tracks pass, enough for the paper's split.
-    The validation set (``n_val`` tracks, or ``val_fraction`` of the training part) is
-    carved out of the training part after the split, so the test split does not depend
-    on it. ``test_seed`` fixes the test set whatever ``seed`` and ``n_train`` are (a
-    learning curve). See :func:`topotorch.data.building.build_dataset` for the other
-    arguments.
+    4.5 m across). With these, 7,023 of 12,684 tracks pass, enough for the paper's split
+    (:data:`~topotorch.data.splits.PAPER_SPLIT`, the default ``split``; a
+    :class:`~topotorch.data.splits.SplitSpec`, applied as for every dataset: the
+    validation set is carved out of the training part after the split, so the test split
+    does not depend on it). See :func:`topotorch.data.building.build_dataset` for the
+    other arguments.
     ``info`` records the count removed by every step.
     """
-    check_validation_settings(val_fraction, n_val)
+    spec = as_split(split, PAPER_SPLIT)
     check_limit(limit, "dataset.limit")
     scene_obj = load_scene(scene if scene is not None else default_gc_scene_path())
     tracks = read_gc_annotations(root, limit=limit)
@@ -291,16 +283,8 @@ def make_gc_dataset(
         time_base=time_base,
         dt=dt,
         drop_empty=drop_empty,
-        split=split,
-        n_train=n_train,
-        n_test=n_test,
-        per_class_caps=per_class_caps,
-        min_class_train=min_class_train,
-        train_fraction=train_fraction,
-        val_fraction=val_fraction,
-        n_val=n_val,
+        split=spec,
         seed=seed,
-        test_seed=test_seed,
     )
     splits.info["source"] = str(Path(root))
     return splits

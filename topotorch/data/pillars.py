@@ -31,13 +31,14 @@ from __future__ import annotations
 import logging
 import math
 import numbers
+from collections.abc import Mapping
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from topotorch.data._steps import class_table
 from topotorch.data.atc import default_atc_scene_path
-from topotorch.data.splits import carve_validation, check_validation_settings, split_random
+from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, TrajectorySet
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology._signature import signatures
@@ -271,39 +272,32 @@ def make_pillars_dataset(
     persistence: float = 0.8,
     clearance: float = 1.2,
     lateral_noise: float = 0.3,
-    test_fraction: float = 0.2,
-    val_fraction: float = 0.1,
-    n_val: int | None = None,
     time_base: str = "normalized",
-    n_train: int | None = None,
-    n_test: int | None = None,
     data_seed: int | None = None,
-    test_seed: int | None = None,
+    split: SplitSpec | str | Mapping = SplitSpec(),
 ) -> DatasetSplits:
     """A seeded train/validation/test split of :func:`make_pillars_trajectories`.
 
     ``persistence`` is the probability that a walker passes a pillar on the same side
     (left/right of its walking direction) as the previous one; ``clearance`` (m) is the
     gap it keeps from a pillar it passes (jittered by a factor in [0.8, 1.2]);
-    ``lateral_noise`` (m) the s.d. of its smooth sideways wander. ``test_fraction`` of the
-    tracks are held out for test (a random split); the validation set (``n_val`` tracks,
-    or ``val_fraction`` of the training part) is then carved out of the rest. Only
-    ``time_base="normalized"`` exists (``n_steps`` points uniform in time over each track).
-    ``n_test`` / ``n_train`` give the split in tracks instead (``n_train=None``: every
-    track not in test). ``data_seed`` (default ``seed``) seeds the walkers alone and
-    ``test_seed`` the test draw alone (:func:`topotorch.data.splits.split_random`), so
-    that runs of a learning curve share one hall and one test set while ``seed`` draws
-    their training tracks and fits.
+    ``lateral_noise`` (m) the s.d. of its smooth sideways wander. Only
+    ``time_base="normalized"`` exists (``n_steps`` points uniform in time over each
+    track). ``split`` (a :class:`~topotorch.data.splits.SplitSpec`) splits the walkers as
+    every dataset is split (by default ``test_fraction`` = 0.2 of them test and the rest
+    train, less the validation set carved out of it). ``data_seed`` (default ``seed``)
+    seeds the walkers alone and the split's ``test_seed`` the test draw alone, so that
+    runs of a learning curve share one hall and one test set while ``seed`` draws their
+    training tracks and fits.
     ``info`` holds the class tables, the settings, the seed, the redraw counts and how
     often consecutive sides were kept or changed.
     """
-    check_validation_settings(val_fraction, n_val)
-    if not _is_real(test_fraction) or not 0 < test_fraction < 1:
-        raise ConfigError(f"test_fraction must be in (0, 1), got {test_fraction!r}")
-    if _is_int(n) and n >= 10 and not 1 <= round(test_fraction * n) <= n - 2:
+    spec = as_split(split, SplitSpec())
+    if (spec.method == "random" and spec.n_test is None and _is_int(n) and n >= 10
+            and not 1 <= round(spec.test_fraction * n) <= n - 2):
         raise ConfigError(
-            f"test_fraction={test_fraction} of n={n} tracks leaves no test track or too few "
-            "to train on"
+            f"dataset.test_fraction={spec.test_fraction} of n={n} tracks leaves no test "
+            "track or too few to train on"
         )
     if data_seed is not None and not _is_int(data_seed):
         raise ConfigError(f"data_seed must be an integer or None, got {data_seed!r}")
@@ -313,13 +307,6 @@ def make_pillars_dataset(
     info: dict = {"dataset": "pillars", "n": n, "seed": seed, "data_seed": walker_seed,
                   "n_steps": n_steps,
                   "time_base": time_base, "persistence": persistence, "clearance": clearance,
-                  "lateral_noise": lateral_noise, "test_fraction": test_fraction,
+                  "lateral_noise": lateral_noise, "test_fraction": spec.test_fraction,
                   **stats, "classes": class_table(data.words)}
-    train, test = split_random(data, n_train=n_train, n_test=n_test, seed=seed, info=info,
-                               test_fraction=test_fraction, test_seed=test_seed)
-    train, val = carve_validation(train, val_fraction, n_val, seed)
-    info.update({"val_fraction": val_fraction, "n_val": len(val),
-                 "train_classes": class_table(train.words),
-                 "val_classes": class_table(val.words),
-                 "test_classes": class_table(test.words)})
-    return DatasetSplits(train=train, val=val, test=test, info=info)
+    return spec.apply(data, seed, info)

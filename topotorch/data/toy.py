@@ -18,7 +18,9 @@ would be cut at the horizon, and its word is that of the part kept.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+from collections.abc import Mapping
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -26,7 +28,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from topotorch.data._steps import class_table
 from topotorch.data.resampling import resample_by_arclength, resample_fixed_rate
-from topotorch.data.splits import carve_validation, check_validation_settings
+from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError
 from topotorch.topology._signature import signatures
@@ -163,34 +165,28 @@ def make_toy_dataset(
     n: int = 1000,
     seed: int = 0,
     n_steps: int = 50,
-    test_fraction: float = 0.2,
     time_base: str = "normalized",
     dt: float = 0.25,
     speed: float = 1.3,
-    val_fraction: float = 0.1,
-    n_val: int | None = None,
+    split: SplitSpec | str | Mapping = SplitSpec(),
 ) -> DatasetSplits:
     """A seeded train/validation/test split of :func:`make_toy_trajectories`.
 
-    ``test_fraction`` of the paths are held out for test; the validation set (``n_val``
-    paths, or ``val_fraction`` of the training part) is then carved out of the rest, so
-    the test split does not depend on it. ``time_base`` is "normalized" (the paper) or
-    "fixed_rate" (every ``dt`` s at ``speed`` m/s; each set's ``valid`` mask then marks
-    the steps walked before the exit).
+    ``split`` (a :class:`~topotorch.data.splits.SplitSpec`) splits the paths as every
+    dataset is split: by default ``test_fraction`` = 0.2 of them test, then the
+    validation set is carved out of the rest, so the test split does not depend on it.
+    The toy data draws its random split's test set first, by ``seed + 1``, where the
+    split's ``test_seed`` is null (as it always has: its published numbers reproduce).
+    ``time_base`` is "normalized" (the paper) or "fixed_rate" (every ``dt`` s at
+    ``speed`` m/s; each set's ``valid`` mask then marks the steps walked before the
+    exit).
     """
-    check_validation_settings(val_fraction, n_val)
-    if not 0.0 < float(test_fraction) < 1.0:
-        raise ConfigError(f"dataset.test_fraction must be in (0, 1), got {test_fraction}")
+    spec = as_split(split, SplitSpec())
+    if spec.method == "random" and spec.test_seed is None:
+        spec = dataclasses.replace(spec, test_seed=seed + 1)
     data = _toy_paths(n, seed, n_steps, 0.2, 0.2, time_base, dt, speed)
-    perm = np.random.default_rng(seed + 1).permutation(n)
-    n_test = int(round(test_fraction * n))
-    test_idx, train_idx = np.sort(perm[:n_test]), np.sort(perm[n_test:])
-    test, train = data.subset(test_idx), data.subset(train_idx)
-    train, val = carve_validation(train, val_fraction, n_val, seed)
     info = {"dataset": "toy", "n": n, "seed": seed, "classes": class_table(data.words),
-            "time_base": time_base, "val_fraction": val_fraction, "n_val": len(val),
-            "train_classes": class_table(train.words), "val_classes": class_table(val.words),
-            "test_classes": class_table(test.words)}
+            "time_base": time_base}
     if time_base == "fixed_rate":
         info["dt"], info["speed"] = dt, speed
-    return DatasetSplits(train=train, val=val, test=test, info=info)
+    return spec.apply(data, seed, info)

@@ -14,6 +14,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from topotorch import plots
+from topotorch.data.splits import config_arguments
 from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError, ModelFileError, TopotorchError
 from topotorch.evaluation.horizons import (
@@ -83,13 +84,16 @@ def _seed_everything(seed: int) -> None:
 
 def build_data(node) -> DatasetSplits:
     """The dataset of a ``dataset`` config node; a topotorch error raised while building
-    it arrives as itself (one line), not wrapped in Hydra's "Error in call to target"."""
+    it arrives as itself (one line), not wrapped in Hydra's "Error in call to target".
+    The node's flat split keys (``split``, ``n_train``, ...) reach the factory as its one
+    SplitSpec (:func:`topotorch.data.splits.config_arguments`)."""
     try:
-        data = instantiate(node, _convert_="all")
+        make = instantiate(node, _convert_="all", _partial_=True)
     except InstantiationException as err:
         if isinstance(err.__cause__, TopotorchError):
             raise err.__cause__ from None
         raise
+    data = make.func(*make.args, **config_arguments(make.func, make.keywords))
     return _splits(data, node.get("_target_"))
 
 

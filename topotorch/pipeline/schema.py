@@ -92,12 +92,12 @@ COMPONENTS: dict[str, dict[str, str]] = {
 # tuple (or a mapping's keys) that the library module checks the value against, read
 # when the schema is built, so the two cannot drift. Where the library checks a literal
 # tuple of its own, the tuple is copied below with the place it comes from.
-SPLITS = ("random", "per_class")  # topotorch.data.building.build_dataset
+# (A dataset factory's ``split`` takes the methods of its SplitSpec's family: the
+# schema reads them from topotorch.data.splits.config_parameters, not from here.)
 CROPS = ("longest_run", "drop")  # topotorch.data.filters.CropToRegion (None: no crop)
 
 _BUILT = {  # the datasets built by topotorch.data.building.build_dataset
     "time_base": ("topotorch.io:TIME_BASES",),
-    "split": SPLITS,
 }
 _FILTERS = ("topotorch.data.filters:FILTER_PRESETS",)
 CHOICES: dict[str, dict[str, tuple]] = {
@@ -109,8 +109,7 @@ CHOICES: dict[str, dict[str, tuple]] = {
     },
     "topotorch.data.atc:make_atc_dataset": _BUILT,
     "topotorch.data.eth_ucy:make_eth_ucy_dataset": {
-        "layout": ("topotorch.data.eth_ucy:LAYOUTS",),
-        "split": ("topotorch.data.eth_ucy:SPLITS",), "frame_step": ("auto",),
+        "layout": ("topotorch.data.eth_ucy:LAYOUTS",), "frame_step": ("auto",),
     },
     "topotorch.data.pillars:make_pillars_dataset": {
         "time_base": ("topotorch.data.pillars:TIME_BASES",),
@@ -459,21 +458,27 @@ def field_spec(hint: Any, default: Any, choices: tuple | Rule | None = None) -> 
 
 
 def schema_for(target_path: str, name: str) -> type:
-    """A dataclass with ``_target_`` and one typed field per parameter of the target."""
+    """A dataclass with ``_target_`` and one typed field per parameter of the target (a
+    dataset factory's SplitSpec: one per flat key of it,
+    :func:`topotorch.data.splits.config_parameters`)."""
+    from topotorch.data.splits import config_keys, config_parameters, split_parameter
+
     target = _resolve(target_path)
     fn = target.__init__ if inspect.isclass(target) else target
     hints = type_hints(fn)
+    split = split_parameter(fn)
+    flat = set(config_keys(split.default)) if split is not None else set()
     chosen = estimator_choices(target)
     if chosen is None:
         chosen = {key: choice_values(entries)
                   for key, entries in CHOICES.get(target_path, {}).items()}
     fields: list = [("_target_", str, field(default=target_path.replace(":", ".")))]
-    for p in inspect.signature(fn).parameters.values():
+    for p in config_parameters(fn):
         if p.name == "self" or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             continue
         default = MISSING if p.default is inspect.Parameter.empty else p.default
-        fields.append((p.name, *field_spec(hints.get(p.name, Any), default,
-                                           chosen.get(p.name))))
+        hint = p.annotation if p.name in flat else hints.get(p.name, Any)
+        fields.append((p.name, *field_spec(hint, default, chosen.get(p.name))))
     return dataclasses.make_dataclass(name, fields)
 
 
@@ -515,12 +520,15 @@ def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
     imported or instantiated by name.
 
     The ``_target_`` must be one of :data:`DATASET_TARGETS`, exactly; the other keys
-    must be parameters of that factory, with values its schema (:func:`schema_for`)
-    accepts. Anything else is a one-line ModelFileError naming ``where`` and the key.
+    must be keys of that factory's config (its parameters, its SplitSpec as flat keys),
+    with values its schema (:func:`schema_for`) accepts; the split keys become the one
+    SplitSpec the factory takes (:func:`topotorch.data.splits.config_arguments`).
+    Anything else is a one-line ModelFileError naming ``where`` and the key.
     """
     from omegaconf.errors import OmegaConfBaseException
 
-    from topotorch.errors import ModelFileError
+    from topotorch.data.splits import config_arguments, config_parameters
+    from topotorch.errors import ConfigError, ModelFileError
 
     key = "meta.config.dataset"
     if not isinstance(node, dict):
@@ -533,7 +541,7 @@ def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
             f"factories ({', '.join(DATASET_TARGETS)}); pass dataset=<name> to choose one")
     path = DATASET_TARGETS[target]
     factory = _resolve(path)
-    params = {p.name for p in inspect.signature(factory).parameters.values()
+    params = {p.name for p in config_parameters(factory)
               if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
     kwargs = {k: v for k, v in node.items() if k != "_target_"}
     for k, v in kwargs.items():
@@ -553,7 +561,10 @@ def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
         text = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise ModelFileError(f"{where}: {key}.{bad}: {text}") from None
     values.pop("_target_", None)
-    return factory, values
+    try:
+        return factory, config_arguments(factory, values)
+    except ConfigError as err:
+        raise ModelFileError(f"{where}: {key}: {err}") from None
 
 
 @dataclasses.dataclass

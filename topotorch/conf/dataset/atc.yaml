@@ -14,6 +14,7 @@ min_displacement: 10.0
 min_path_length: 10.0
 monotone: true
 drop_empty: false
+# the split: these keys make one topotorch.data.splits.SplitSpec (split: its method)
 split: random                   # per_class (with drop_empty=true) is the authors' code
 n_train: 5538
 n_test: 1000

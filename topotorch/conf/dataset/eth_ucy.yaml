@@ -17,6 +17,7 @@ frame_step: auto                # video frames per annotation (Hotel 10, ETH's o
 obs_len: 8                      # observed points of a window
 pred_len: 12                    # predicted points of a window
 min_peds: 2                     # a window is kept if this many pedestrians are in all its frames (the reference; 1: every one)
+# the split: these keys make one topotorch.data.splits.SplitSpec (split: its method)
 split: auto                     # scene: leave test_scene out | time: the last test_fraction of frames tests | auto: scene if test_scene is set
 test_scene: null                # the left-out scene: a file's path, its scene name or a word of it (hotel)
 test_fraction: 0.2              # split=time: the last 20% of each file's frames test
