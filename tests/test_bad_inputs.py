@@ -245,8 +245,7 @@ def _case_csv_duplicate_ids(tmp):
     from topotorch.data.csv import make_csv_dataset
 
     a = write_csv(tmp / "day1" / "tracks.csv", good_rows())
-    b = write_csv(tmp / "day2" / "tracks.csv", good_rows())
-    return make_csv_dataset([a, b], write_scene(tmp), n_steps=20, split={"n_test": 2})
+    return make_csv_dataset([a, a], write_scene(tmp), n_steps=20, split={"n_test": 2})
 
 
 def _case_gc_missing(tmp):
@@ -959,9 +958,9 @@ CASES: list[Case] = [
     Case("csv_time_repeated", "an agent with two rows at one time",
          "DataError naming both lines", _case_csv(["9.5,1,19.5,3.3"]), D,
          r"tracks\.csv:202: agent '1' has two rows at time 9\.5 \(the other on line 21\)"),
-    Case("csv_duplicate_ids", "two files with the same stem (same track ids)",
+    Case("csv_duplicate_ids", "one file given twice (the same track ids)",
          "DataError naming the id and both sources", _case_csv_duplicate_ids, D,
-         r"track id 'tracks/1' occurs more than once.*day1.*day2"),
+         r"track id 'tracks/1' occurs more than once \(from .*day1.*, .*day1"),
     Case("csv_bom_no_header", "CSV starting with a UTF-8 byte-order mark, no header",
          "every row read (the mark is not a header), vectorised and line by line",
          _case_csv_bom, check=_all_rows_read),

@@ -94,6 +94,25 @@ def test_make_csv_dataset_with_scene_yaml(tmp_path):
     assert removed["boundary_to_boundary"] == 1
 
 
+def test_several_files_prefix_their_ids_with_a_name_of_their_own(tmp_path):
+    rows = "".join(f"{t},{a},{x},{y}\n" for t, a, x, y in
+                   rows_for("p1", (0.5, 3), (19.5, 4)) + rows_for("p2", (0.5, 15), (19.5, 16)))
+    paths = []
+    for day in ("day1", "day2"):  # one stem: named by their folders instead
+        (tmp_path / day).mkdir()
+        paths.append(tmp_path / day / "tracks.csv")
+        paths[-1].write_text(rows)
+    (tmp_path / "extra.csv").write_text(rows)
+    out = make_csv_dataset([*paths, tmp_path / "extra.csv"], _room_scene(tmp_path),
+                           n_steps=10, split={"n_test": 2, "val_fraction": 0.0})
+    assert sorted(out.pooled().ids) == ["day1/tracks/p1", "day1/tracks/p2", "day2/tracks/p1",
+                                        "day2/tracks/p2", "extra/p1", "extra/p2"]
+    assert out.info["source"] == [str(p) for p in (*paths, tmp_path / "extra.csv")]
+    single = make_csv_dataset(paths[0], _room_scene(tmp_path), n_steps=10,
+                              split={"n_test": 1, "val_fraction": 0.0})
+    assert sorted(single.pooled().ids) == ["p1", "p2"]  # one file: no prefix
+
+
 def test_atc_mm_to_metres_per_person(tmp_path):
     # time, person id, x mm, y mm, z mm, velocity, motion angle, facing angle; interleaved
     lines = [

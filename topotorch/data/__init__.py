@@ -2,7 +2,7 @@
 
 from topotorch.data.atc import make_atc_dataset
 from topotorch.data.building import build_dataset, load_scene
-from topotorch.data.csv import make_csv_dataset, read_csv_tracks
+from topotorch.data.csv import make_csv_dataset, read_csv_tracks, read_recordings
 from topotorch.data.eth_ucy import cut_windows, make_eth_ucy_dataset, read_frames, read_obsmat
 from topotorch.data.filters import FilterChain, apply_filters, default_steps
 from topotorch.data.gc import make_gc_dataset
@@ -42,6 +42,7 @@ __all__ = [
     "read_csv_tracks",
     "read_frames",
     "read_obsmat",
+    "read_recordings",
     "resample_fixed_rate",
     "resample_normalized",
     "resample_tracks",

@@ -13,8 +13,9 @@ import logging
 import os
 import re
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -25,11 +26,13 @@ from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology.scene import Scene
 
-__all__ = ["make_csv_dataset", "read_csv_tracks"]
+__all__ = ["make_csv_dataset", "read_csv_tracks", "read_recordings"]
 
 log = logging.getLogger(__name__)
 
 Column = int | str
+PathLike = str | os.PathLike
+T = TypeVar("T")
 
 # lines end at \n, \r\n or \r only: str.splitlines would also split at U+2028, U+0085,
 # form feeds and more, which may be part of an id
@@ -343,6 +346,49 @@ def _check_time_spans(t_s, order, firsts, lasts, times, rows, inv, labels, path)
         )
 
 
+def _stem(path: PathLike) -> str:
+    return Path(path).stem
+
+
+def read_recordings(path: PathLike | Sequence[PathLike], read: Callable[[PathLike], T],
+                    name: Callable[[PathLike], str] = _stem) -> list[tuple[PathLike, str, T]]:
+    """Read each file of a recording given as one path or a sequence of them.
+
+    Parameters
+    ----------
+    path : path-like or sequence of path-like
+        One file, or several (read in order).
+    read : callable
+        ``read(file)``: what one file holds (its tracks, its frames).
+    name : callable, default=the file's stem
+        ``name(file)``: the file's name in ids and reports; where two files share one,
+        each is named by its path without the suffix instead, from the folder the files
+        share (``day1/tracks`` and ``day2/tracks``).
+
+    Returns
+    -------
+    list of (file, name, read(file))
+        One entry per file, in order.
+
+    Raises
+    ------
+    ConfigError
+        ``path`` names no file.
+    """
+    paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
+    if not paths:
+        raise ConfigError("dataset.path names no file")
+    names = [name(p) for p in paths]
+    if len(set(names)) != len(names):
+        bare = [str(Path(p).with_suffix("")) for p in paths]
+        try:
+            shared = os.path.commonpath([os.path.dirname(b) or "." for b in bare])
+        except ValueError:  # absolute and relative paths mixed
+            shared = None
+        names = bare if shared is None else [os.path.relpath(b, shared or ".") for b in bare]
+    return [(p, n, read(p)) for p, n in zip(paths, names, strict=True)]
+
+
 def make_csv_dataset(
     path: str | os.PathLike | Sequence[str | os.PathLike],
     scene: Scene | str | os.PathLike,
@@ -369,28 +415,26 @@ def make_csv_dataset(
     split: SplitSpec | str | Mapping = SplitSpec(),
     seed: int = 0,
 ) -> DatasetSplits:
-    """A CSV file (or several: ids get the file stem as prefix) and a scene, through the
-    filters of the ``filters`` preset (:func:`~topotorch.data.filters.filter_settings`:
-    ``"scene"``, the default, assumes nothing about where tracks start and end and
-    scales the minimum lengths to the region; ``"paper"`` is the paper's ATC filters;
-    a threshold given instead of ``"auto"`` wins, None switches a filter off),
-    resampled, labelled and split by
+    """A CSV file (or several: ids get the file's name as prefix, see
+    :func:`read_recordings`) and a scene, through the filters of the ``filters`` preset
+    (:func:`~topotorch.data.filters.filter_settings`: ``"scene"``, the default, assumes
+    nothing about where tracks start and end and scales the minimum lengths to the
+    region; ``"paper"`` is the paper's ATC filters; a threshold given instead of
+    ``"auto"`` wins, None switches a filter off), resampled, labelled and split by
     ``split`` (:class:`~topotorch.data.splits.SplitSpec`; by default the random split
     holds out ``test_fraction`` = 0.2 of the tracks and the rest trains, less the
     validation set carved out of it)."""
     spec = as_split(split, SplitSpec())
     check_scale(scale, "dataset.scale")
-    paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
     scene_obj = load_scene(scene)
-    tracks: list[Track] = []
-    for p in paths:
-        prefix = f"{Path(p).stem}/" if len(paths) > 1 else ""
-        tracks += read_csv_tracks(
-            p, time=time, agent=agent, x=x, y=y, delimiter=delimiter, header=header,
-            scale=scale, id_prefix=prefix,
-        )
+    files = read_recordings(path, lambda p: read_csv_tracks(
+        p, time=time, agent=agent, x=x, y=y, delimiter=delimiter, header=header,
+        scale=scale))
+    many = len(files) > 1
+    tracks = [Track(f"{name}/{t.id}", t.times, t.points, t.source) if many else t
+              for _, name, read in files for t in read]
     return dataset_from_tracks(
-        tracks, scene_obj, [str(p) for p in paths], filters=filters, crop=crop,
+        tracks, scene_obj, [str(p) for p, _, _ in files], filters=filters, crop=crop,
         max_gap=max_gap, boundary_eps=boundary_eps, min_displacement=min_displacement,
         min_path_length=min_path_length, monotone=monotone, avoid_obstacles=avoid_obstacles,
         n_steps=n_steps, time_base=time_base, dt=dt, drop_empty=drop_empty, split=spec,

@@ -50,7 +50,7 @@ import numpy as np
 
 from topotorch.data._steps import class_table, record
 from topotorch.data.building import load_scene
-from topotorch.data.csv import read_csv_tracks
+from topotorch.data.csv import read_csv_tracks, read_recordings
 from topotorch.data.report import constant_velocity_errors, error_summary
 from topotorch.data.splits import FILE_SPLITS, SplitSpec, as_split, time_parts
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
@@ -394,13 +394,11 @@ def make_eth_ucy_dataset(
     spec = as_split(split, SplitSpec("auto"))
     tests = spec.test_scenes
     method = spec.method if spec.method != "auto" else "scene" if tests else "time"
-    paths = [path] if isinstance(path, (str, os.PathLike)) else list(path)
-    if not paths:
-        raise ConfigError("dataset.path names no file")
+    # named by their scenes (two hotels: by their paths)
+    files = read_recordings(path, lambda p: read_frames(p, layout), name=scene_name)
+    paths = [p for p, _, _ in files]
+    names = [n for _, n, _ in files]
     length = int(obs_len) + int(pred_len)
-    names = [scene_name(p) for p in paths]
-    if len(set(names)) != len(names):
-        names = [str(Path(p).with_suffix("")) for p in paths]  # two hotels: their paths
     role = ["time"] * len(paths)
     if method == "scene":
         for t in tests:
@@ -422,8 +420,7 @@ def make_eth_ucy_dataset(
     parts: dict[str, list] = {"train": [], "val": [], "test": []}
     n_read = n_any = n_rule = n_straddle = 0
     kept_points = []
-    for p, name, r in zip(paths, names, role, strict=True):
-        frames = read_frames(p, layout)
+    for (p, name, frames), r in zip(files, role, strict=True):
         win = cut_windows(frames, length, frame_step)
         n_read += len(frames.tracks)
         keep = win.sizes >= int(min_peds)
