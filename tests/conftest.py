@@ -1,7 +1,15 @@
-import numpy as np
-import pytest
+import os
 
-from topotorch.topology.scene import Obstacle, Scene
+# One BLAS / OpenMP thread per process (subprocesses inherit it): the suite's matrices are
+# small, and on a machine of few cores, busy already, threads waiting for work cost far more
+# than they save. A value set in the environment wins.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from topotorch.topology.scene import Obstacle, Scene  # noqa: E402
 
 
 def square(cx: float, cy: float, half: float = 0.2) -> np.ndarray:
