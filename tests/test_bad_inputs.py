@@ -158,9 +158,9 @@ def finite_result(result) -> bool:
 def compose_train(overrides: list[str]):
     from hydra import compose, initialize_config_dir
 
-    from topotorch.pipeline import register
+    from tests.test_pipeline import registered
 
-    register()
+    registered()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="bad"):
         return compose("train", overrides=overrides)
 
@@ -168,9 +168,9 @@ def compose_train(overrides: list[str]):
 def compose_evaluate(overrides: list[str]):
     from hydra import compose, initialize_config_dir
 
-    from topotorch.pipeline import register
+    from tests.test_pipeline import registered
 
-    register()
+    registered()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="bad"):
         return compose("evaluate", overrides=overrides)
 
@@ -433,7 +433,9 @@ def _case_concave_obstacle(tmp):
 
 
 def _tiny_train(extra=()):
-    return compose_train(["name=folder", "lowlevel=gmm", "dataset.n=120", "evaluation.n_samples=0",
+    # the GMM's covariance and basis pinned: a run folder's checks do not need them chosen
+    return compose_train(["name=folder", "lowlevel=gmm", "lowlevel.covariance=full",
+                          "lowlevel.basis=none", "dataset.n=120", "evaluation.n_samples=0",
                           "evaluation.n_resamples=50", "evaluation.progress=false",
                           "evaluation.figures=false", *extra])
 
@@ -735,6 +737,10 @@ def _compose(*overrides):
     return run
 
 
+# for a case that trains to the end to check a warning: fewer steps and horizons, no figures
+QUICK_RUN = ("dataset.n_steps=20", "evaluation.step_fraction=0.25", "evaluation.figures=false")
+
+
 def _train_with(*overrides):
     """A tiny toy training run with these overrides (a setting checked before any work)."""
     def run(tmp):
@@ -782,7 +788,7 @@ def _case_evaluate_other_t(tmp):
     from topotorch.pipeline import evaluate, train
 
     run = tmp / "run"
-    train(compose_train(["name=t20", "dataset.n=120", "dataset.n_steps=20",
+    train(compose_train(["name=t20", "lowlevel=gmm_paper", "dataset.n=120", "dataset.n_steps=20",
                          "evaluation.n_samples=0", "evaluation.n_resamples=50",
                          "evaluation.progress=false", "evaluation.figures=false"]),
           output_dir=run)
@@ -1249,7 +1255,8 @@ CASES: list[Case] = [
          r"accelerator='gpu'.* on this machine; use trainer=cpu", pending=_gpu_pending()),
     Case("mdn_no_epochs", "override lowlevel=mdn lowlevel.max_epochs=0",
          "the k-means start is scored, with a warning saying nothing was trained",
-         _train_with("lowlevel=mdn", "lowlevel.max_epochs=0"),
+         _train_with("lowlevel=mdn", "lowlevel.max_epochs=0", "baseline.naive.covariance=full",
+                     "baseline.naive.basis=none", *QUICK_RUN),
          match=r"max_epochs=0 trains nothing: the network stays at its k-means start"),
     Case("predictor_unfitted_posterior", "TopologyInformedPredictor.posterior() before fit",
          "NotFittedError", _case_unfitted("posterior"), _not_fitted, r"not fitted: call fit"),
@@ -1263,7 +1270,8 @@ CASES: list[Case] = [
     Case("config_total_components_fixed",
          "lowlevel.total_components=1 with lowlevel.allocation=fixed",
          "a warning that it is not used with allocation=fixed",
-         _train_with("lowlevel.allocation=fixed", "lowlevel.total_components=1"),
+         _train_with("lowlevel.allocation=fixed", "lowlevel.total_components=1",
+                     "lowlevel.covariance=full", "lowlevel.basis=none", *QUICK_RUN),
          match=r"total_components=1 is not used with allocation='fixed'"),
     Case("config_test_fraction_toy", "override dataset.test_fraction=0 (the toy data)",
          "ConfigError naming the key", _train_with("dataset.test_fraction=0"), _cfg_error,

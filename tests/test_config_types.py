@@ -4,8 +4,6 @@ composes (before any work) with a message naming the key."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import typing
 from pathlib import Path
 from typing import Literal
@@ -403,15 +401,21 @@ def test_the_defaults_instantiate_with_plain_values(train_cfg):
 # ------------------------------------------------------------------ --help
 
 
-def _help(script: str) -> str:
-    done = subprocess.run([sys.executable, script, "--help"], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    return done.stdout.split("== Config ==")[0]
+def _help(command: str, capsys) -> str:
+    """``<command> --help``, run by the command's entry point in this process (test_install
+    runs the installed commands' --help each in its own)."""
+    from tests.test_pipeline import main_in_process
+
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as done:
+        main_in_process(command, "--help")
+    out, err = capsys.readouterr()
+    assert done.value.code in (0, None), err
+    return out.split("== Config ==")[0]
 
 
-def test_train_help_lists_the_real_groups_and_options_only():
-    text = _help("train.py")
+def test_train_help_lists_the_real_groups_and_options_only(capsys):
+    text = _help("train", capsys)
     assert "_schema" not in text
     assert "scenes" not in text
     lines = {line.split(":")[0]: line for line in text.splitlines() if ": " in line}
@@ -423,7 +427,7 @@ def test_train_help_lists_the_real_groups_and_options_only():
     assert "basic" in launchers and set(_options("hydra/launcher")) <= set(launchers)
 
 
-def test_evaluate_help_lists_the_dataset_group_only():
-    text = _help("evaluate.py")
+def test_evaluate_help_lists_the_dataset_group_only(capsys):
+    text = _help("evaluate", capsys)
     assert "_schema" not in text and "scenes" not in text
     assert "dataset: " in text and "lowlevel:" not in text

@@ -13,8 +13,9 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 from omegaconf.errors import ConfigKeyError
 
+from tests.test_pipeline import registered
 from topotorch.data import load_scene
-from topotorch.pipeline import evaluate, register, train
+from topotorch.pipeline import evaluate, train
 from topotorch.resources import config_dir
 from topotorch.topology import Scene
 
@@ -41,7 +42,7 @@ SMALL = [
 
 
 def compose_cfg(config: str, overrides: list[str]):
-    register()
+    registered()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="test_gc"):
         return compose(config, overrides=overrides)
 
@@ -97,8 +98,11 @@ def test_gc_scene_variants_are_valid():
 
 @needs_data
 def test_gc_trains_evaluates_and_reloads(tmp_path):
-    # the per-class GMM (lowlevel=auto's other candidate): its budget is what is checked
-    cfg = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), "lowlevel=gmm", *SMALL])
+    # the per-class GMM (lowlevel=auto's other candidate): its budget is what is checked,
+    # spent on validation; its covariance and basis are pinned (chosen on validation as
+    # well by default, which test_lowlevel_selection checks)
+    cfg = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), "lowlevel=gmm",
+                                "lowlevel.covariance=full", "lowlevel.basis=none", *SMALL])
     value = train(cfg, output_dir=tmp_path / "run")
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["splits"] == {"train": 225, "val": 25, "test": 80}  # 10% of 250 validates

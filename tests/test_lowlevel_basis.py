@@ -291,10 +291,11 @@ def test_basis_models_round_trip_through_a_model_file(toy, tmp_path):
 
 
 def test_hydra_run_with_a_bspline_basis(tmp_path):
-    from tests.test_pipeline import compose_train, tiny
+    from tests.test_pipeline import compose_train, quick
 
-    cfg = compose_train(tiny("vomp", "gmm", "lowlevel.basis=bspline", "lowlevel.n_basis=6",
-                             "evaluation.n_samples=0", "evaluation.n_resamples=200"))
+    # the counts and covariances pinned (quick): the basis is what is checked
+    cfg = compose_train(quick("vomp", "gmm", "lowlevel.basis=bspline", "lowlevel.n_basis=6",
+                              "evaluation.n_samples=0", "evaluation.n_resamples=200"))
     assert cfg.lowlevel.basis == "bspline" and cfg.lowlevel.n_basis == 6
     train(cfg, output_dir=tmp_path)
     metrics = json.loads((tmp_path / "metrics.json").read_text())

@@ -155,7 +155,7 @@ def test_auto_models_round_trip_through_a_model_file(toy, tmp_path):
 def test_the_default_run_chooses_on_validation_and_records_it(tmp_path):
     from tests.test_pipeline import compose_train, tiny
 
-    cfg = compose_train(tiny("vomp", "gmm", "evaluation.n_samples=0",
+    cfg = compose_train(tiny("vomp", "gmm", "dataset.n=100", "evaluation.n_samples=0",
                              "evaluation.n_resamples=200"))
     assert (cfg.lowlevel.basis, cfg.lowlevel.n_basis, cfg.lowlevel.covariance,
             cfg.lowlevel.allocation) == ("auto", "auto", "auto", "validation")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import subprocess
@@ -43,14 +44,35 @@ def tiny(highlevel: str, lowlevel: str, *extra: str) -> list[str]:
             *NEURAL.get(highlevel, []), *NEURAL.get(lowlevel, []), *extra]
 
 
-def compose_train(overrides: list[str]):
+# The GMMs' structure pinned to the paper's (fixed counts, full covariances, no basis) and
+# fewer bootstrap resamples: for tests of the application rather than of what the GMMs
+# choose on validation, which takes many fits (test_lowlevel_selection runs those defaults
+# end to end). The naive GMM copies a per-class GMM's settings; beside another expert it
+# uses its own.
+PINNED_GMM = ["lowlevel.allocation=fixed", "lowlevel.covariance=full", "lowlevel.basis=none"]
+PINNED_NAIVE = ["baseline.naive.covariance=full", "baseline.naive.basis=none"]
+
+
+def quick(highlevel: str, lowlevel: str, *extra: str) -> list[str]:
+    pinned = PINNED_GMM if lowlevel == "gmm" else PINNED_NAIVE
+    return tiny(highlevel, lowlevel, *pinned, "evaluation.n_resamples=200", *extra)
+
+
+@functools.cache
+def registered() -> None:
+    """register() (the schemas into Hydra's ConfigStore) once per process: it is
+    idempotent, and takes a tenth of a second or more each time."""
     register()
+
+
+def compose_train(overrides: list[str]):
+    registered()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="test"):
         return compose("train", overrides=overrides)
 
 
 def compose_evaluate(overrides: list[str]):
-    register()
+    registered()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="test"):
         return compose("evaluate", overrides=overrides)
 
@@ -58,7 +80,7 @@ def compose_evaluate(overrides: list[str]):
 @pytest.mark.parametrize("lowlevel", ["gmm", "mdn"])
 @pytest.mark.parametrize("highlevel", ["vomp", "ngram", "autoregressive"])
 def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
-    cfg = compose_train(tiny(highlevel, lowlevel))
+    cfg = compose_train(quick(highlevel, lowlevel))
     value = train(cfg, output_dir=tmp_path)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     # sweepers receive the validation figure; the test split is scored once, beside it
@@ -102,7 +124,7 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
 
 
 def test_a_run_records_what_produced_it(tmp_path):
-    cfg = compose_train(tiny("vomp", "gmm"))
+    cfg = compose_train(quick("vomp", "gmm"))
     train(cfg, output_dir=tmp_path)
     prov = json.loads((tmp_path / "provenance.json").read_text())
     for lib in ("topotorch", "torch", "numpy", "scipy", "scikit-learn", "lightning",
@@ -120,7 +142,7 @@ def test_a_run_records_what_produced_it(tmp_path):
 
 
 def test_figures_are_written(tmp_path):
-    cfg = compose_train(tiny("vomp", "gmm", "evaluation.figures=true"))
+    cfg = compose_train(quick("vomp", "gmm", "evaluation.figures=true"))
     train(cfg, output_dir=tmp_path)
     for name in ("horizon_metrics.png", "snapshots.png", "class_probabilities.png"):
         assert (tmp_path / name).stat().st_size > 5_000, name
@@ -128,8 +150,8 @@ def test_figures_are_written(tmp_path):
 
 def test_same_config_twice_gives_identical_metrics(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    train(compose_train(tiny("vomp", "gmm")), output_dir=a)
-    train(compose_train(tiny("vomp", "gmm")), output_dir=b)
+    train(compose_train(quick("vomp", "gmm")), output_dir=a)
+    train(compose_train(quick("vomp", "gmm")), output_dir=b)
     assert (a / "metrics.json").read_text().replace(str(a), "") == (
         b / "metrics.json"
     ).read_text().replace(str(b), "")
@@ -137,7 +159,7 @@ def test_same_config_twice_gives_identical_metrics(tmp_path):
 
 def test_evaluate_reproduces_train_metrics(tmp_path):
     run, ev = tmp_path / "run", tmp_path / "eval"
-    train(compose_train(tiny("ngram", "gmm")), output_dir=run)
+    train(compose_train(quick("ngram", "gmm")), output_dir=run)
     evaluate(compose_evaluate([f"run_dir={run}", "evaluation.step_fraction=0.25",
                                "evaluation.progress=false", "evaluation.figures=false"]),
              output_dir=ev)
@@ -151,7 +173,7 @@ def test_evaluate_reproduces_train_metrics(tmp_path):
 
 def test_evaluate_on_another_dataset(tmp_path):
     run, ev = tmp_path / "run", tmp_path / "eval"
-    train(compose_train(tiny("vomp", "gmm")), output_dir=run)
+    train(compose_train(quick("vomp", "gmm")), output_dir=run)
     cfg = compose_evaluate([f"model_path={run / 'model.pt'}", "dataset=toy", "dataset.seed=7",
                             "dataset.n=60", "dataset.n_steps=20", "evaluation.progress=false",
                             "evaluation.figures=false", "evaluation.step_fraction=0.5"])
@@ -165,7 +187,7 @@ def test_nothing_is_chosen_on_test(tmp_path, monkeypatch):
     from topotorch.data.trajectories import TrajectorySet
     from topotorch.pipeline import run
 
-    overrides = tiny("autoregressive", "gmm", "lowlevel.covariance=auto")
+    overrides = quick("autoregressive", "gmm", "lowlevel.covariance=auto")
     clean = tmp_path / "clean"
     value = train(compose_train(overrides), output_dir=clean)
     original = run.build_data
@@ -190,7 +212,7 @@ def test_nothing_is_chosen_on_test(tmp_path, monkeypatch):
 
 
 def test_cross_validation_tests_every_track_once(tmp_path):
-    cfg = compose_train(tiny("vomp", "gmm", "dataset.n=60", "evaluation.cv_folds=3"))
+    cfg = compose_train(quick("vomp", "gmm", "dataset.n=60", "evaluation.cv_folds=3"))
     train(cfg, output_dir=tmp_path)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["cv_folds"] == 3 and metrics["splits"]["test"] == 60
@@ -207,8 +229,8 @@ def test_cross_validation_tests_every_track_once(tmp_path):
 def test_future_protocol_at_absolute_horizons(tmp_path):
     paper, future = tmp_path / "paper", tmp_path / "future"
     common = ["evaluation.t_obs=[8,12]"]
-    train(compose_train(tiny("vomp", "gmm", *common)), output_dir=paper)
-    train(compose_train(tiny("vomp", "gmm", *common, "evaluation.protocol=future")),
+    train(compose_train(quick("vomp", "gmm", *common)), output_dir=paper)
+    train(compose_train(quick("vomp", "gmm", *common, "evaluation.protocol=future")),
           output_dir=future)
     p, f = (json.loads((d / "metrics.json").read_text()) for d in (paper, future))
     assert list(f["horizons"]) == ["t=8", "t=12"] and f["protocol"] == "future"
@@ -245,17 +267,56 @@ def _run(args, tmp_path, timeout=240):
                           text=True, timeout=timeout)
 
 
-SWEEP_TINY = [o for o in tiny("vomp", "gmm") if not o.startswith(("highlevel=", "name="))]
+def main_in_process(command: str, *args: str):
+    """``<command> args...`` through the command's own entry point (its ``hydra.main``) in
+    this process: what a fresh interpreter would run, without its seconds of imports.
+    Hydra's global state and the logging it configures are put back afterwards."""
+    import importlib
+    import logging
+
+    from hydra.core.global_hydra import GlobalHydra
+
+    main = importlib.import_module(f"topotorch.cli.{command}").main
+    root = logging.getLogger()
+    level, handlers = root.level, root.handlers[:]
+    hydra = GlobalHydra.instance()
+    held = hydra.hydra if hydra.is_initialized() else None
+    hydra.clear()
+    argv, sys.argv = sys.argv, [f"{command}.py", *args]
+    try:
+        return main()
+    finally:
+        sys.argv = argv
+        hydra.clear()
+        if held is not None:
+            hydra.initialize(held)
+        for handler in root.handlers:
+            if handler not in handlers:
+                handler.close()
+        root.handlers[:] = handlers
+        root.setLevel(level)
 
 
-@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+SWEEP_TINY = [o for o in quick("vomp", "gmm") if not o.startswith(("highlevel=", "name="))]
+
+
+# the basic launcher runs the jobs in the command's process: the command runs in this one;
+# the plugin launchers start a process per worker or job, each importing the library anew
+@pytest.mark.parametrize("launcher", ["basic", pytest.param("joblib", marks=pytest.mark.slow),
+                                      pytest.param("submitit_local", marks=pytest.mark.slow)])
 def test_multirun_writes_results(tmp_path, launcher):
-    pytest.importorskip({"joblib": "hydra_plugins.hydra_joblib_launcher",
-                         "submitit_local": "hydra_plugins.hydra_submitit_launcher"}[launcher])
+    plugin = {"joblib": "hydra_plugins.hydra_joblib_launcher",
+              "submitit_local": "hydra_plugins.hydra_submitit_launcher"}.get(launcher)
+    if plugin is not None:
+        pytest.importorskip(plugin)
     sweep = tmp_path / "sweep"
-    proc = _run(["train.py", "-m", "highlevel=vomp,ngram", *SWEEP_TINY,
-                 f"hydra/launcher={launcher}", f"hydra.sweep.dir={sweep}"], tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    args = ["-m", "highlevel=vomp,ngram", *SWEEP_TINY, f"hydra/launcher={launcher}",
+            f"hydra.sweep.dir={sweep}"]
+    if plugin is None:
+        main_in_process("train", *args)
+    else:
+        proc = _run(["train.py", *args], tmp_path)
+        assert proc.returncode == 0, proc.stderr[-3000:]
     runs = (sweep / "runs.csv").read_text().splitlines()
     assert len(runs) == 3, runs  # header + one row per run
     md = (sweep / "results.md").read_text()
@@ -263,11 +324,15 @@ def test_multirun_writes_results(tmp_path, launcher):
     assert (sweep / "results.png").stat().st_size > 5_000
 
 
-def test_cli_error_is_one_line_and_nonzero(tmp_path):
-    proc = _run(["evaluate.py", f"model_path={tmp_path / 'missing.pt'}",
-                 f"hydra.run.dir={tmp_path / 'out'}"], tmp_path, timeout=120)
-    assert proc.returncode == 2
-    assert "error: model file" in proc.stderr and "Traceback" not in proc.stderr
+def test_cli_error_is_one_line_and_nonzero(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("TOPOTORCH_DEBUG", raising=False)  # it would raise the error instead
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    with pytest.raises(SystemExit) as done:
+        main_in_process("evaluate", f"model_path={tmp_path / 'missing.pt'}",
+                        f"hydra.run.dir={tmp_path / 'out'}")
+    assert done.value.code == 2
+    err = capsys.readouterr().err
+    assert "error: model file" in err and "Traceback" not in err
 
 
 def test_own_recordings_as_csv_and_scene_run_end_to_end(tmp_path):
@@ -281,7 +346,7 @@ def test_own_recordings_as_csv_and_scene_run_end_to_end(tmp_path):
         for i, traj in enumerate(data.trajectories) for k, (x, y) in enumerate(traj)
     ]
     (tmp_path / "tracks.csv").write_text("\n".join(lines) + "\n")
-    overrides = [o for o in tiny("vomp", "gmm") if not o.startswith("dataset.")]
+    overrides = [o for o in quick("vomp", "gmm") if not o.startswith("dataset.")]
     cfg = compose_train([*overrides, "dataset=csv", f"dataset.path={tmp_path / 'tracks.csv'}",
                          f"dataset.scene={tmp_path / 'scene.yaml'}", "dataset.n_steps=20"])
     train(cfg, output_dir=tmp_path / "run")
@@ -307,8 +372,8 @@ def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
 
 
 def test_fixed_rate_held_steps_are_never_scored(tmp_path):
-    cfg = compose_train(tiny("vomp", "gmm", "dataset.time_base=fixed_rate",
-                             "evaluation.protocol=future"))
+    cfg = compose_train(quick("vomp", "gmm", "dataset.time_base=fixed_rate",
+                              "evaluation.protocol=future"))
     train(cfg, output_dir=tmp_path)
     m = json.loads((tmp_path / "metrics.json").read_text())
     scored = m["n_scored"]["ours"]

@@ -34,13 +34,14 @@ N_STEPS = 20
 
 @pytest.fixture(scope="module")
 def fixed_rate_run(tmp_path_factory):
-    """A toy model trained through the application with ``dataset.time_base=fixed_rate``."""
+    """A toy model trained through the application with ``dataset.time_base=fixed_rate``
+    (the paper's low level: what is checked is the time base, not the expert's choice)."""
     out = tmp_path_factory.mktemp("run")
     register()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3",
                                job_name="test"):
         cfg = compose("train", overrides=[
-            "name=test", "dataset.n=150", f"dataset.n_steps={N_STEPS}",
+            "name=test", "lowlevel=gmm_paper", "dataset.n=150", f"dataset.n_steps={N_STEPS}",
             "dataset.time_base=fixed_rate", "dataset.dt=0.6",
             "evaluation.step_fraction=0.25", "evaluation.progress=false",
             "evaluation.figures=false",

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from tests.test_pipeline import compose_evaluate, compose_train, tiny
+from tests.test_pipeline import compose_evaluate, compose_train, quick
 from topotorch.errors import ConfigError
 from topotorch.pipeline import evaluate, train
 from topotorch.pipeline.outputs import LOCK_FILE, config_differences, run_folder_lock
@@ -23,7 +23,8 @@ def _hold(folder, ready, release):
 
 
 def test_a_held_run_folder_is_refused_with_the_holder_named(tmp_path):
-    ctx = mp.get_context("spawn")
+    # a fork holds the lock: a spawned process would spend seconds importing the library
+    ctx = mp.get_context("fork")
     ready, release = ctx.Event(), ctx.Event()
     holder = ctx.Process(target=_hold, args=(tmp_path, ready, release))
     holder.start()
@@ -50,13 +51,13 @@ def test_config_differences_name_every_differing_key():
 
 def test_a_rerun_is_skipped_only_with_the_same_config(tmp_path, caplog):
     out = tmp_path / "run"
-    cfg = compose_train(tiny("vomp", "gmm", *QUICK))
+    cfg = compose_train(quick("vomp", "gmm", *QUICK))
     first = train(cfg, output_dir=out)
     stamp = (out / "metrics.json").stat().st_mtime_ns
     with caplog.at_level("INFO"):
         assert train(cfg, output_dir=out) == first
     assert "skipping" in caplog.text and (out / "metrics.json").stat().st_mtime_ns == stamp
-    other = compose_train(tiny("vomp", "gmm", *QUICK, "lowlevel.n_components=2"))
+    other = compose_train(quick("vomp", "gmm", *QUICK, "lowlevel.n_components=2"))
     with pytest.raises(ConfigError, match=r"holds a completed run of another config "
                                           r"\(lowlevel.n_components: 3 -> 2\)"):
         train(other, output_dir=out)
@@ -65,7 +66,7 @@ def test_a_rerun_is_skipped_only_with_the_same_config(tmp_path, caplog):
 
 def test_evaluating_into_a_training_folder_writes_its_own_subfolder(tmp_path):
     out = tmp_path / "run"
-    train(compose_train(tiny("vomp", "gmm", *QUICK, "evaluation.figures=false")),
+    train(compose_train(quick("vomp", "gmm", *QUICK, "evaluation.figures=false")),
           output_dir=out)
     before = (out / "metrics.json").read_text()
     time.sleep(1.1)  # the subfolder is named by the second
