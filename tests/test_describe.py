@@ -117,6 +117,8 @@ def test_a_missing_csv_is_one_line_not_a_hydra_wrapper(tmp_path):
     assert "nope.csv" in str(err.value) and "Error in call to target" not in str(err.value)
 
 
+@pytest.mark.slow  # the defaults: both experts, everything chosen on validation
+@pytest.mark.ci_slow
 def test_a_lab_recording_trains_to_the_end_with_no_override(lab, tmp_path):
     from tests.test_pipeline import compose_train
 

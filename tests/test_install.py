@@ -93,10 +93,13 @@ def installed(tmp_path_factory):
     assert build.returncode == 0, build.stderr[-2000:]
     wheel = next((tmp / "wheel").glob("topotorch-*.whl"))
     env_dir = tmp / "venv"
-    venv.create(env_dir, system_site_packages=False, with_pip=True)
+    venv.create(env_dir, system_site_packages=False, with_pip=False)
     python = env_dir / "bin" / "python"
     link_site_dirs(env_dir, running_site_dirs())
-    install = subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", str(wheel)],
+    # this interpreter's pip installs into the venv (--python): seconds less than a pip of
+    # the venv's own
+    install = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install",
+                              "-q", "--no-deps", str(wheel)],
                              capture_output=True, text=True, timeout=300)
     assert install.returncode == 0, install.stderr[-2000:]
     work = tmp / "elsewhere"
@@ -104,6 +107,8 @@ def installed(tmp_path_factory):
     return env_dir / "bin", work
 
 
+@pytest.mark.slow  # imports torch, Lightning and scikit-learn afresh
+@pytest.mark.ci_slow
 def test_the_wheel_ships_its_configs_and_every_estimator_clones(installed):
     bin_dir, work = installed
     out = subprocess.run([str(bin_dir / "python"), "-c", CHECKS, str(ROOT)], cwd=work,
@@ -111,6 +116,39 @@ def test_the_wheel_ships_its_configs_and_every_estimator_clones(installed):
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
 
 
+# where the installed package is and what its commands call, without importing it
+ENTRY_POINTS = """
+import importlib.util
+from importlib.metadata import entry_points
+print("package", importlib.util.find_spec("topotorch").origin)
+for e in sorted(entry_points(group="console_scripts"), key=lambda e: e.name):
+    if e.name.startswith("topotorch-"):
+        print(e.name, e.attr, importlib.util.find_spec(e.module).origin)
+"""
+
+
+def test_the_wheel_ships_its_data_and_every_command(installed):
+    """The package data, each command's script and the module it calls, from the wheel
+    (the slow tests below import every estimator from it and run each command's --help)."""
+    bin_dir, work = installed
+    out = subprocess.run([str(bin_dir / "python"), "-c", ENTRY_POINTS], cwd=work,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = [line.split() for line in out.stdout.splitlines()]
+    package = Path(lines[0][1]).parent
+    assert lines[0][0] == "package" and not package.resolve().is_relative_to(ROOT), package
+    for data in ("conf/train.yaml", "conf/dataset/gc.yaml", "conf/scenes/gc.yaml", "py.typed"):
+        assert (package / data).is_file(), data
+    found = {name: (attr, Path(origin)) for name, attr, origin in lines[1:]}
+    assert sorted(found) == sorted(f"topotorch-{c}" for c in COMMANDS)
+    for c in COMMANDS:
+        assert (bin_dir / f"topotorch-{c}").is_file(), c
+        attr, origin = found[f"topotorch-{c}"]
+        assert attr == "main" and origin.name == f"{c}.py", (c, attr, origin)
+        assert not origin.resolve().is_relative_to(ROOT), origin  # the wheel's, not the checkout's
+
+
+@pytest.mark.slow  # a fresh interpreter per command, each importing the library
 def test_every_command_has_help(installed):
     bin_dir, work = installed
     procs = {c: subprocess.Popen([str(bin_dir / f"topotorch-{c}"), "--help"], cwd=work,

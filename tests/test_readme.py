@@ -10,6 +10,8 @@ checked by ``mkdocs build --strict``.)
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 DOCS = ROOT / "docs"
@@ -30,12 +32,34 @@ def readme_snippet() -> str:
     return python_blocks(text[text.index("## In Python"):])[0]
 
 
-def test_readme_library_snippet_runs(tmp_path, monkeypatch):
+def run_snippet(code: str, tmp_path, monkeypatch) -> dict:
     monkeypatch.chdir(tmp_path)  # it writes model.pt
     namespace: dict = {}
-    exec(compile(readme_snippet(), "README.md", "exec"), namespace)
+    exec(compile(code, "README.md", "exec"), namespace)
     assert namespace["mix"].weights.shape == (4, 9)
     assert (tmp_path / "model.pt").exists()
+    return namespace
+
+
+@pytest.mark.slow  # the defaults choose the GMM's structure on validation: many fits
+@pytest.mark.ci_slow
+def test_readme_library_snippet_runs(tmp_path, monkeypatch):
+    run_snippet(readme_snippet(), tmp_path, monkeypatch)
+
+
+# the snippet with fewer tracks and the paper's GMM structure pinned: every call it makes
+SMALLER = {"make_toy_dataset(1000, seed=0)": "make_toy_dataset(200, seed=0)",
+           "ClassGMM(n_components=3, obs_noise=0.1)":
+               "ClassGMM(n_components=3, obs_noise=0.1, allocation='fixed', covariance='full', "
+               "basis='none')"}
+
+
+def test_readme_library_snippet_runs_on_a_small_fit(tmp_path, monkeypatch):
+    code = readme_snippet()
+    for old, new in SMALLER.items():
+        assert old in code, f"the README snippet no longer holds {old!r}: update SMALLER"
+        code = code.replace(old, new)
+    run_snippet(code, tmp_path, monkeypatch)
 
 
 def test_library_tour_page_holds_the_readme_snippet():

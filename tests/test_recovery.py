@@ -52,8 +52,11 @@ def _assert_outputs_whole(run: Path):
         assert png.read_bytes()[-8:] == b"IEND\xaeB`\x82", f"{png.name} is truncated"
 
 
-@pytest.mark.parametrize("sig, expected", [(signal.SIGTERM, "failed"),
-                                            (signal.SIGKILL, "running")])
+# each starts the command afresh (seconds of imports): SIGKILL's case in the slow set
+@pytest.mark.parametrize("sig, expected", [
+    (signal.SIGTERM, "failed"),
+    pytest.param(signal.SIGKILL, "running", marks=[pytest.mark.slow, pytest.mark.ci_slow]),
+])
 def test_killed_run_leaves_whole_files_and_says_it_did_not_finish(tmp_path, sig, expected):
     run = tmp_path / "run"
     proc = _spawn(["train.py", f"hydra.run.dir={run}", "dataset.n=3000", *QUIET])
@@ -70,9 +73,13 @@ def test_killed_run_leaves_whole_files_and_says_it_did_not_finish(tmp_path, sig,
     _assert_outputs_whole(run)
 
 
+@pytest.mark.slow  # two commands, four runs
+@pytest.mark.ci_slow
 def test_interrupted_sweep_resumes_and_skips_finished_runs(tmp_path):
     sweep = tmp_path / "sweep"
+    # the paper's low level (one structure, no choice on validation): four quick runs
     args = ["train.py", "-m", "highlevel=vomp,ngram", "seed=0,1", "dataset.n=200",
+            "lowlevel=gmm_paper", "evaluation.n_samples=0", "evaluation.n_resamples=200",
             "evaluation.figures=false", f"hydra.sweep.dir={sweep}", *QUIET]
     proc = _spawn(args)
 
