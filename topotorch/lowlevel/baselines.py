@@ -241,54 +241,68 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
             ``t_obs`` and ``future_scale_tril`` (1, 1, Du, Du) set.
         """
         self._check_fitted()
-        t_all = self.n_steps_
-        if not is_whole(t_obs):
-            raise DataError(f"t_obs must be an int, got {t_obs!r}")
-        t = int(t_obs)
-        if not 0 <= t <= t_all:
-            raise DataError(f"t_obs must be in [0, T={t_all}], got {t_obs}")
-        Y = np.asarray(Y, dtype=np.float64)
-        if Y.ndim == 2:
-            Y = Y[None]
-        if Y.ndim != 3 or Y.shape[-1] != 2 or Y.shape[1] < t or Y.shape[0] < 1:
-            raise DataError(f"Y must have shape (B, >= t_obs={t}, 2), got {Y.shape}")
-        b = Y.shape[0]
-        bad = np.flatnonzero(~np.isfinite(Y[:, :t]).all(axis=(1, 2)))
-        if bad.size:
-            raise DataError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
-        if class_probs is not None:
-            probs = np.asarray(class_probs, dtype=np.float64)
-            if not (np.isfinite(probs).all() and (probs >= 0).all()):
-                raise DataError("class_probs must be finite and >= 0")
-        eye = np.eye(2)
-        if t == 0:
-            means = np.broadcast_to(self.mean_, (b, 1, t_all, 2)).copy()
-            idx = np.arange(t_all)
-            blocks = self.prior_covariance_.reshape(t_all, 2, t_all, 2)[idx, :, idx, :]
-            covs = np.broadcast_to(blocks, (b, 1, t_all, 2, 2)).copy()
-            factor = self._prior_tril[None, None]
-        else:
+
+        def extrapolate(Y, t):
             last = Y[:, t - 1]
-            h = np.arange(1, t_all - t + 1, dtype=np.float64)
+            h = np.arange(1, self.n_steps_ - t + 1, dtype=np.float64)
             with np.errstate(over="ignore", invalid="ignore"):
                 v = last - Y[:, t - 2] if t >= 2 else np.zeros_like(last)
-                future = last[:, None] + h[None, :, None] * v[:, None]
-            far = np.flatnonzero(~np.isfinite(future).all(axis=(1, 2)))
-            if far.size:
-                raise DataError(
-                    f"Y: observed points of queries {far[:10].tolist()} are too large to "
-                    "extrapolate (the extrapolation overflows)"
-                )
-            means = np.concatenate([Y[:, :t], future], axis=1)[:, None]
-            step_var = np.concatenate([np.full(t, float(self.obs_noise)), self.scale_ * h])
-            covs = np.broadcast_to(step_var[:, None, None] * eye, (b, 1, t_all, 2, 2)).copy()
-            factor = random_walk_scale_tril(t_all - t, self.scale_)[None, None]
-        return TrajectoryMixture(
-            log_weights=np.zeros((b, 1)),
-            means=means,
-            covs=covs,
-            component_class=np.array([-1]),
-            classes=[],
-            t_obs=t,
-            future_scale_tril=factor,
-        )
+                return last[:, None] + h[None, :, None] * v[:, None]
+
+        return random_walk_posterior(self, Y, t_obs, class_probs, extrapolate)
+
+
+def random_walk_posterior(expert, Y: np.ndarray, t_obs, class_probs,
+                          extrapolate) -> TrajectoryMixture:
+    """The one-component mixture of a fitted random-walk baseline (``n_steps_``,
+    ``obs_noise``, ``scale_``, ``mean_``, ``prior_covariance_``, ``_prior_tril``): the
+    observed points, then ``extrapolate(Y, t)`` ((B, T - t, 2), the mean future) with a
+    random walk of step variance ``scale_`` around it; checks the query first."""
+    t_all = expert.n_steps_
+    if not is_whole(t_obs):
+        raise DataError(f"t_obs must be an int, got {t_obs!r}")
+    t = int(t_obs)
+    if not 0 <= t <= t_all:
+        raise DataError(f"t_obs must be in [0, T={t_all}], got {t_obs}")
+    Y = np.asarray(Y, dtype=np.float64)
+    if Y.ndim == 2:
+        Y = Y[None]
+    if Y.ndim != 3 or Y.shape[-1] != 2 or Y.shape[1] < t or Y.shape[0] < 1:
+        raise DataError(f"Y must have shape (B, >= t_obs={t}, 2), got {Y.shape}")
+    b = Y.shape[0]
+    bad = np.flatnonzero(~np.isfinite(Y[:, :t]).all(axis=(1, 2)))
+    if bad.size:
+        raise DataError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
+    if class_probs is not None:
+        probs = np.asarray(class_probs, dtype=np.float64)
+        if not (np.isfinite(probs).all() and (probs >= 0).all()):
+            raise DataError("class_probs must be finite and >= 0")
+    eye = np.eye(2)
+    if t == 0:
+        means = np.broadcast_to(expert.mean_, (b, 1, t_all, 2)).copy()
+        idx = np.arange(t_all)
+        blocks = expert.prior_covariance_.reshape(t_all, 2, t_all, 2)[idx, :, idx, :]
+        covs = np.broadcast_to(blocks, (b, 1, t_all, 2, 2)).copy()
+        factor = expert._prior_tril[None, None]
+    else:
+        h = np.arange(1, t_all - t + 1, dtype=np.float64)
+        future = extrapolate(Y, t)
+        far = np.flatnonzero(~np.isfinite(future).all(axis=(1, 2)))
+        if far.size:
+            raise DataError(
+                f"Y: observed points of queries {far[:10].tolist()} are too large to "
+                "extrapolate (the extrapolation overflows)"
+            )
+        means = np.concatenate([Y[:, :t], future], axis=1)[:, None]
+        step_var = np.concatenate([np.full(t, float(expert.obs_noise)), expert.scale_ * h])
+        covs = np.broadcast_to(step_var[:, None, None] * eye, (b, 1, t_all, 2, 2)).copy()
+        factor = random_walk_scale_tril(t_all - t, expert.scale_)[None, None]
+    return TrajectoryMixture(
+        log_weights=np.zeros((b, 1)),
+        means=means,
+        covs=covs,
+        component_class=np.array([-1]),
+        classes=[],
+        t_obs=t,
+        future_scale_tril=factor,
+    )
