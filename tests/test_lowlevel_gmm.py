@@ -14,6 +14,12 @@ from topotorch.errors import ConfigError, DataError
 from topotorch.evaluation.horizons import horizon_metrics
 from topotorch.lowlevel.covariance import fit_structure, mixture_log_likelihood
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
+from topotorch.lowlevel.selection import (
+    holdout_split,
+    mixture_prediction_scores,
+    prediction_horizons,
+    prediction_scores,
+)
 
 T = 6
 D = 2 * T
@@ -303,13 +309,12 @@ def test_auto_structure_follows_the_validation_tracks(caplog):
     for w in a.classes_:
         assert a.auto_scores_[w]["full"] > a.auto_scores_[w]["diag"]
         assert b.auto_scores_[w]["diag"] > b.auto_scores_[w]["full"]
-    # the scores are the mean log-likelihood of the class's validation tracks under the
-    # candidate fitted on all of the class's training tracks (which is what was kept)
-    coarse = val_b[20:].reshape(20, -1)
+    # the scores are how well the candidate fitted on all of the class's training tracks
+    # (which is what was kept) predicts the class's validation tracks from their starts
     p = b.gmms_[(2,)]
-    want = mixture_log_likelihood(coarse, p.weights_, p.means_,
-                                  np.einsum("kd,de->kde", p.covariances_, np.eye(coarse.shape[1])),
-                                  noise=0.01).mean()
+    covs = np.einsum("kd,de->kde", p.covariances_, np.eye(2 * X.shape[1]))
+    want = mixture_prediction_scores(val_b[20:], p.weights_, p.means_, covs, 0.01,
+                                     prediction_horizons(X.shape[1])).mean()
     assert b.auto_scores_[(2,)]["diag"] == pytest.approx(want, rel=1e-10)
 
 
@@ -323,12 +328,21 @@ def test_auto_without_validation_uses_the_seeded_holdout(caplog):
     notes = [r.message for r in caplog.records if "holdout" in r.message]
     assert len(notes) == 1 and "no validation tracks given" in notes[0]
     assert plain.auto_source_ == {(1,): "holdout", (2,): "holdout"}
-    # the holdout scores are those of the internal seeded split, as before validation
+    # the holdout scores: each candidate fitted on the class's seeded split, predicting
+    # the held-out tracks from their starts
     seeds = np.random.SeedSequence(0).generate_state(2)
     for ci, w in enumerate(plain.classes_):
-        rows = [i for i, word in enumerate(words) if word == w]
-        s, scores = plain._choose_structure(X[rows].reshape(len(rows), -1), 1, int(seeds[ci]))
-        assert plain.auto_scores_[w] == scores and plain.covariance_[w] == s
+        Xc = X[[i for i, word in enumerate(words) if word == w]]
+        fit_idx, held = holdout_split(len(Xc), plain.auto_holdout, int(seeds[ci]))
+        for structure in ("full", "diag"):
+            p = fit_structure(Xc[fit_idx].reshape(len(fit_idx), -1), 1, structure,
+                              reg_covar=plain.reg_covar, max_iter=plain.max_iter,
+                              n_init=plain.n_init, random_state=int(seeds[ci]),
+                              n_factors=plain.n_factors)
+            want = mixture_prediction_scores(Xc[held], p.weights, p.means, p.covs, 0.01,
+                                             prediction_horizons(X.shape[1])).mean()
+            assert plain.auto_scores_[w][structure] == pytest.approx(want, rel=1e-10)
+        assert plain.covariance_[w] == max(plain.auto_scores_[w], key=plain.auto_scores_[w].get)
     # validation tracks of class (2,) only: class (1,) falls back, (2,) follows them
     rng = np.random.default_rng(2)
     val_b = X.mean(0) + X.std(0) * rng.normal(size=(20, *X.shape[1:]))
@@ -490,8 +504,17 @@ def test_pooling_kappa_is_chosen_on_the_validation_split():
     for m, v in ((a, va), (b, vb)):
         assert list(m.pooling_scores_) == [0.0, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0]
         assert m.pooling_kappa_ == max(m.pooling_scores_, key=m.pooling_scores_.get)
-        # the score is the kept model's mean validation log-likelihood, modelled classes only
-        want = m.score_samples(v[:40], wv[:40]).mean()
+        # the score: how well each modelled class's kept mixture predicts its own
+        # validation tracks from their starts (class (9,) is left out)
+        hs = prediction_horizons(X.shape[1])
+        per_class = []
+        for ci, c in enumerate(m.classes_):
+            sel = m.component_class_ == ci
+            rows = [i for i, word in enumerate(wv[:40]) if word == c]
+            per_class.append(mixture_prediction_scores(
+                v[rows], np.exp(m.component_log_weights_[sel]), m.means_[sel],
+                m.covariances_[sel], m.obs_noise, hs))
+        want = np.concatenate(per_class).mean()
         assert m.pooling_scores_[m.pooling_kappa_] == pytest.approx(want, rel=1e-10)
         n_k = m.component_n_tracks_
         np.testing.assert_allclose(n_k, [40.0, 40.0], rtol=1e-12)
@@ -567,7 +590,7 @@ def test_naive_gmm_pools_toward_its_own_within_component_covariance():
     np.testing.assert_allclose(shrunk.covariances_, w * raw.covariances_
                                + (1 - w) * pooled[None], rtol=1e-9, atol=1e-12)
     # matching() copies the pooling setting; "auto" lets the baseline choose its own kappa
-    # on the same validation tracks by its own (whole-mixture) likelihood
+    # on the same validation tracks by how well its whole mixture predicts them
     words = [(1,)] * 40 + [(2,)] * 40
     vb = np.concatenate([independent_class(20, 5, centre=0.0), correlated_class(20, 6) + 5.0])
     wv = [(1,)] * 20 + [(2,)] * 20
@@ -579,7 +602,7 @@ def test_naive_gmm_pools_toward_its_own_within_component_covariance():
     assert naive.pooling_source_ == "validation"
     assert naive.pooling_kappa_ == max(naive.pooling_scores_, key=naive.pooling_scores_.get)
     assert naive.pooling_scores_[naive.pooling_kappa_] == pytest.approx(
-        naive.score_samples(vb).mean(), rel=1e-10)
+        prediction_scores(naive, vb, prediction_horizons(vb.shape[1])).mean(), rel=1e-10)
     fixed = NaiveGMM.matching(ClassGMM(**paper(pooling="shrink", min_class_size=1,
                                                n_components=1, pooling_kappa=3)).fit(X, words))
     assert fixed.fit(X, X_val=vb).pooling_kappa_ == 3.0 and fixed.pooling_source_ == "given"

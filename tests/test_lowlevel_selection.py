@@ -16,6 +16,9 @@ from topotorch.lowlevel.selection import (
     best_structure,
     choose_setting,
     holdout_split,
+    mixture_prediction_scores,
+    prediction_horizons,
+    prediction_scores,
 )
 from topotorch.pipeline import train
 
@@ -80,11 +83,8 @@ def test_auto_basis_keeps_the_validation_best_and_equals_that_fit(toy, cls):
     direct = cls(**PINNED[cls], **fixed).fit(X, w, X_val=Xv, words_val=wv)
     np.testing.assert_array_equal(model.means_, direct.means_)
     np.testing.assert_array_equal(model.covariances_, direct.covariances_)
-    # the score it was chosen by is the validation log-likelihood of the kept model
-    if cls is ClassGMM:
-        got = model.score_samples(Xv, words=wv).mean()
-    else:
-        got = model.score_samples(Xv).mean()
+    # the score it was chosen by is how well the kept model predicts the validation tracks
+    got = prediction_scores(model, Xv, prediction_horizons(Xv.shape[1])).mean()
     assert got == pytest.approx(model.basis_scores_[best], rel=1e-12)
     Y = toy.test.trajectories[:5]
     np.testing.assert_array_equal(model.condition_grid(Y, [3, 20]).means,
@@ -101,6 +101,32 @@ def test_auto_basis_without_validation_uses_the_first_candidate(toy, caplog):
     assert (fixed.basis_, fixed.n_basis_, fixed.basis_source_) == ("bspline", 6, "given")
 
 
+def test_mixture_prediction_scores_are_the_conditional_density_of_the_future(toy):
+    from scipy.stats import multivariate_normal
+
+    X, Xv = toy.train.trajectories, toy.val.trajectories[:6]
+    naive = NaiveGMM(n_components=3, covariance="full", basis="none", pooling="none").fit(X)
+    hs = [5, 17, 30]
+    w = np.exp(naive.component_log_weights_)
+    got = mixture_prediction_scores(Xv, w, naive.means_, naive.covariances_,
+                                    naive.obs_noise, hs)
+    # the fitted expert's own criterion gives the same numbers
+    np.testing.assert_allclose(got, prediction_scores(naive, Xv, hs), rtol=1e-9)
+    # ... and so do plain densities: log p(x) - log p(x_{1..t}), per coordinate predicted
+    t_all, flat = Xv.shape[1], Xv.reshape(len(Xv), -1)
+    cov = naive.covariances_ + naive.obs_noise * np.eye(2 * t_all)
+
+    def log_mix(x, d):
+        dens = [np.log(w[k]) + multivariate_normal(naive.means_[k, :d], cov[k, :d, :d])
+                .logpdf(x[:d]) for k in range(len(w))]
+        return np.logaddexp.reduce(dens)
+
+    for i in range(len(Xv)):
+        want = np.mean([(log_mix(flat[i], 2 * t_all) - log_mix(flat[i], 2 * h))
+                        / (2 * (t_all - h)) for h in hs])
+        assert got[i] == pytest.approx(want, rel=1e-8)
+
+
 def test_naive_auto_covariance_is_its_own_validation_choice(toy):
     X = toy.train.trajectories
     Xv = toy.val.trajectories
@@ -111,6 +137,14 @@ def test_naive_auto_covariance_is_its_own_validation_choice(toy):
     direct = NaiveGMM(n_components=4, covariance=naive.covariance_, basis="none").fit(
         X, X_val=Xv)
     np.testing.assert_array_equal(naive.covariances_, direct.covariances_)
+    # each structure's score is how well that fit predicts the validation tracks
+    hs = prediction_horizons(X.shape[1])
+    for structure, score in naive.auto_scores_.items():
+        own = NaiveGMM(n_components=4, covariance=structure, basis="none",
+                       pooling="none").fit(X)
+        want = mixture_prediction_scores(Xv, np.exp(own.component_log_weights_), own.means_,
+                                         own.covariances_, own.obs_noise, hs).mean()
+        assert score == pytest.approx(want, rel=1e-9)
     # without validation: a seeded holdout of the training tracks
     held = NaiveGMM(n_components=4, covariance="auto", basis="none").fit(X)
     assert held.auto_source_ == "holdout" and held.covariance_ in held.auto_scores_
@@ -169,3 +203,22 @@ def test_the_default_run_chooses_on_validation_and_records_it(tmp_path):
     assert chosen["baseline.naive"]["covariance"] in ("full", "diag", "tied", "shrunk",
                                                       "lowrank")
     assert chosen["lowlevel"]["n_components"] == chosen["baseline.naive"]["n_components"]
+
+
+def test_the_baseline_chooses_at_the_protocol_horizons(toy):
+    """NaivePredictor passes its validation horizons to the expert, as the topology-informed
+    predictor does, so ours and the baseline choose by one criterion."""
+    from topotorch.predictor import NaivePredictor
+
+    def naive():
+        return NaiveGMM(n_components=3, covariance="full", basis="none")
+
+    at_8 = NaivePredictor(naive(), validation_horizons=[8]).fit(toy.train, toy.val).expert
+    assert at_8.pooling_source_ == "validation"
+    want = prediction_scores(at_8, toy.val.trajectories, [8]).mean()
+    assert at_8.pooling_scores_[at_8.pooling_kappa_] == pytest.approx(want, rel=1e-10)
+    default = NaivePredictor(naive()).fit(toy.train, toy.val).expert
+    hs = prediction_horizons(toy.val.n_steps)
+    want = prediction_scores(default, toy.val.trajectories, hs).mean()
+    assert default.pooling_scores_[default.pooling_kappa_] == pytest.approx(want, rel=1e-10)
+    assert at_8.pooling_scores_ != default.pooling_scores_

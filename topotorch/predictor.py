@@ -260,13 +260,18 @@ class NaivePredictor(BaseEstimator):
     """A baseline without topology around one expert: the paper's naive GMM, or constant
     velocity."""
 
-    def __init__(self, expert: LowLevelExpert):
+    def __init__(self, expert: LowLevelExpert, validation_horizons: Sequence[int] | None = None):
         self.expert = expert
+        self.validation_horizons = validation_horizons
 
     def fit(self, data: TrajectorySet, validation: TrajectorySet | None = None) -> NaivePredictor:
+        """Fit the expert on ``data``; what it chooses, it chooses by how well it predicts
+        ``validation`` from the first t points, t in ``validation_horizons`` (default 25,
+        50 and 75% of T), as :class:`TopologyInformedPredictor` does."""
         self.scene_ = data.scene
         self.n_steps_ = data.n_steps
-        fit_expert(self.expert, data, validation)
+        hs = None if self.validation_horizons is None else list(self.validation_horizons)
+        fit_expert(self.expert, data, validation, horizons_val=hs)
         return self
 
     def posterior(self, Y: np.ndarray, t_obs: int) -> TrajectoryMixture:

@@ -273,7 +273,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         else:
             k = min(int(self.n_components) * len(kept), n // int(self.tracks_per_component))
         k = max(1, min(k, n))
-        shared = self.shared_model(k).fit(X, X_val=X_val)
+        shared = self.shared_model(k).fit(X, X_val=X_val, horizons_val=horizons_val)
         self.shared_, self.shared_components_ = shared, int(shared.n_components_)
         self._shared_factors = None
         flat = X.reshape(n, 2 * t)

@@ -53,6 +53,7 @@ __all__ = [
     "interpolation_matrix",
     "mixture_log_likelihood",
     "n_parameters",
+    "prefix_log_densities",
     "pooled_within_covariance",
     "robust_cholesky",
     "shrink_covariances",
@@ -241,6 +242,36 @@ def component_log_densities(
             - np.log(np.diag(L)).sum()
             - 0.5 * dim * math.log(2.0 * math.pi)
         )
+    return out
+
+
+def prefix_log_densities(
+    X: np.ndarray, log_weights: np.ndarray, means: np.ndarray, covs: np.ndarray,
+    noise: float, steps: np.ndarray,
+) -> np.ndarray:
+    """(n, S, K) log w_k + log N(x_{1..t} | m_k, C_k + noise I) at every t of ``steps``.
+
+    ``X`` (n, 2T) and ``means`` (K, 2T) are time-major flattened trajectories,
+    ``covs`` (K, 2T, 2T). The first t points' density comes from the leading
+    2t block, whose Cholesky factor is the leading block of the whole one: one
+    factorisation and one triangular solve per component serve every t.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    n, dim = X.shape
+    t_all = dim // 2
+    steps = np.asarray(steps, dtype=np.int64)
+    out = np.empty((n, len(steps), len(log_weights)))
+    eye = np.eye(dim)
+    with threadpool_limits(1, user_api="blas"):
+        for c in range(len(log_weights)):
+            L = cholesky(covs[c] + float(noise) * eye, lower=True)
+            z = solve_triangular(L, (X - means[c]).T, lower=True, check_finite=False)
+            zz = np.concatenate([np.zeros((1, n)),
+                                 np.cumsum((z**2).reshape(t_all, 2, n).sum(1), axis=0)])
+            logdet = np.concatenate([[0.0], np.cumsum(np.log(np.diag(L)).reshape(t_all, 2)
+                                                      .sum(1))])
+            out[:, :, c] = (log_weights[c] - 0.5 * zz[steps].T - logdet[steps][None]
+                            - steps[None] * math.log(2.0 * math.pi))
     return out
 
 

@@ -58,10 +58,13 @@ from topotorch.lowlevel.selection import (
     best_structure,
     choose_setting,
     holdout_split,
+    mixture_prediction_scores,
+    prediction_horizons,
+    prediction_scores,
     structure_scores,
 )
 from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS
-from topotorch.topology.words import Word, reduce
+from topotorch.topology.words import Word
 
 __all__ = ["ClassGMM", "GridPosterior", "NaiveGMM"]
 
@@ -105,9 +108,9 @@ def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
     """(kappa, {kappa: validation score}, source) of ``pooling="shrink"``.
 
     A given kappa is kept (``"given"``); otherwise each of ``POOLING_GRID`` is
-    scored by ``score(shrinkage weights)`` and the best kept, ties to the
-    smaller kappa (``"validation"``); without validation tracks
-    (``score`` None), ``DEFAULT_KAPPA`` (``"default"``).
+    scored by ``score(shrinkage weights)`` (the validation tracks' mean prediction
+    score) and the best kept, ties to the smaller kappa (``"validation"``);
+    without validation tracks (``score`` None), ``DEFAULT_KAPPA`` (``"default"``).
     """
     if setting is not None and setting != "auto":
         return float(setting), {}, "given"
@@ -120,8 +123,9 @@ def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
         s = score(shrinkage_weights(n_tracks, kappa))
         scores[float(kappa)] = s if math.isfinite(s) else -math.inf
     best = max(scores, key=lambda k: (scores[k], -k))
-    log.info("%s: pooling_kappa=%g tracks chosen on %d validation tracks (mean log-likelihood "
-             "%.4g; kappa=0: %.4g)", owner, best, n_val, scores[best], scores[0.0])
+    log.info("%s: pooling_kappa=%g tracks chosen by prediction on %d validation tracks "
+             "(nats per coordinate %.4f; kappa=0: %.4f)", owner, best, n_val, scores[best],
+             scores[0.0])
     return best, scores, "validation"
 
 
@@ -192,17 +196,17 @@ class _CoarseSpace:
         resid = flat - coarse @ self.expand.T
         return (resid**2).mean(axis=0)
 
-    def noise(self, obs_noise: float, resid_var: np.ndarray | None):
-        """The observation noise of the features: ``obs_noise`` (a variance) for subsampled
-        steps, where the residual is zero; with a basis the (D', D') covariance
-        P (diag(resid_var) + obs_noise I) P^T of the projected noise and residual."""
-        if self.project is None:
-            return float(obs_noise)
-        P = self.project
-        extra = float(obs_noise) * (P @ P.T)
-        if resid_var is not None:
-            extra = extra + (P * resid_var[None, :]) @ P.T
-        return 0.5 * (extra + extra.T)
+
+def _expanded_prediction_scores(p: ComponentParams, X: np.ndarray, expand: np.ndarray,
+                                resid_var: np.ndarray | None, noise: float, horizons
+                                ) -> np.ndarray:
+    """(M,) prediction scores of tracks ``X`` (M, T, 2) under a mixture fitted in the
+    coarse space, expanded to all T steps (its residual variance on the diagonal) as
+    the fitted expert will hold it."""
+    covs = expand[None] @ p.covs @ expand.T[None]
+    if resid_var is not None:
+        covs = covs + np.diag(resid_var)[None]
+    return mixture_prediction_scores(X, p.weights, p.means @ expand.T, covs, noise, horizons)
 
 
 def _coarse_space(n_steps: int, time_stride, basis: str, n_basis) -> _CoarseSpace:
@@ -399,32 +403,32 @@ class ClassGMM(_ConditionedGaussianMixture):
         )
 
     def _choose_on_validation(
-        self, Xc: np.ndarray, Xv: np.ndarray, k: int, seed: int, fitted: dict, ci: int,
-        noise=None,
+        self, Xc: np.ndarray, k: int, seed: int, fitted: dict, ci: int,
+        predict: Callable[[ComponentParams], np.ndarray],
     ) -> tuple[str, dict]:
-        """Best of ``auto_candidates`` fitted on the class's training tracks ``Xc``,
-        by mean log-likelihood (noisy model) of its validation tracks ``Xv``.
+        """Best of ``auto_candidates`` fitted on the class's training features ``Xc``,
+        by the mean prediction score ``predict(params)`` of its validation tracks.
 
-        The fits land in ``fitted[(ci, structure, k)]`` for reuse. ``noise``:
-        the features' noise (default ``obs_noise``; a matrix in basis weight space).
+        The fits land in ``fitted[(ci, structure, k)]`` for reuse.
         """
-        noise = float(self.obs_noise) if noise is None else noise
         cache = {s: fitted[(ci, s, k)] for s in self.auto_candidates if (ci, s, k) in fitted}
-        scores = structure_scores(lambda s: self._fit_one(Xc, k, s, seed), Xv,
-                                  self.auto_candidates, noise, cache)
+        scores = structure_scores(lambda s: self._fit_one(Xc, k, s, seed), predict,
+                                  self.auto_candidates, cache)
         fitted.update({(ci, s, k): p for s, p in cache.items()})
         return best_structure(scores, self.auto_candidates), scores
 
-    def _choose_structure(self, Xc: np.ndarray, k: int, seed: int,
-                          noise=None) -> tuple[str, dict]:
-        """Best of ``auto_candidates`` by mean held-out log-likelihood (noisy model)."""
-        noise = float(self.obs_noise) if noise is None else noise
+    def _choose_structure(self, Xc: np.ndarray, tracks: np.ndarray, k: int, seed: int,
+                          predict: Callable[[ComponentParams, np.ndarray], np.ndarray]
+                          ) -> tuple[str, dict]:
+        """Best of ``auto_candidates`` on a seeded holdout of the class's training tracks:
+        fitted on the features ``Xc`` of the rest, scored by ``predict(params, held-out
+        tracks)`` (``tracks`` (n, T, 2) are the same tracks as ``Xc``)."""
         split = holdout_split(len(Xc), float(self.auto_holdout), seed)
         if split is None:
             return "diag", {}  # too small to split: the most robust structure
-        train, test = Xc[split[0]], Xc[split[1]]
-        scores = structure_scores(lambda s: self._fit_one(train, k, s, seed), test,
-                                  self.auto_candidates, noise)
+        train, held = Xc[split[0]], tracks[split[1]]
+        scores = structure_scores(lambda s: self._fit_one(train, k, s, seed),
+                                  lambda p: predict(p, held), self.auto_candidates)
         return best_structure(scores, self.auto_candidates), scores
 
     def _allocate(self, sizes: np.ndarray) -> np.ndarray:
@@ -461,6 +465,9 @@ class ClassGMM(_ConditionedGaussianMixture):
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
         valid: np.ndarray | None = None,
+        class_probs_val: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        horizons_val: Sequence[int] | None = None,
     ) -> ClassGMM:
         """Fit one mixture per class of ``words`` on ``X`` (N, T, 2) metres.
 
@@ -471,25 +478,40 @@ class ClassGMM(_ConditionedGaussianMixture):
         words : sequence of Word, length N
             Their full words; classes are the reduced words.
         X_val, words_val : ndarray of shape (M, T, 2) and M words, optional
-            Validation tracks. With ``covariance="auto"``, each class's
-            structure is the candidate (fitted on that class's training
-            tracks) with the highest mean log-likelihood of that class's
-            validation tracks; classes without validation tracks (or every
-            class, without ``X_val``) fall back to a seeded holdout of their
-            training tracks (logged once). Ignored for a fixed structure.
+            Validation tracks. Every choice is made by how well the candidate
+            predicts them: the mean log-likelihood of their unobserved points
+            given their first t at each of ``horizons_val``
+            (:mod:`topotorch.lowlevel.selection`). With ``covariance="auto"``,
+            each class's structure is the candidate (fitted on that class's
+            training tracks) whose mixture predicts that class's validation
+            tracks best; classes without validation tracks (or every class,
+            without ``X_val``) fall back to a seeded holdout of their training
+            tracks (logged once). ``allocation="validation"`` and
+            ``pooling_kappa="auto"`` score each class's validation tracks under
+            its own mixture too; the basis is scored under the whole model.
         valid : bool ndarray of shape (N, T), optional
             Accepted for the common interface and ignored: the mixture models
             the whole resampled trajectory, held-at-exit steps included.
+        class_probs_val : ndarray of shape (M, H, C), optional
+            P(h | p) of each validation track at each of ``horizons_val`` over
+            ``candidates``, for the choices scored under the whole model (the
+            basis); None: the training class frequencies.
+        candidates : sequence of Word, optional
+            The words ``class_probs_val`` is over.
+        horizons_val : sequence of int, optional
+            The observed counts the prediction score conditions on (default
+            25, 50 and 75% of T).
 
         Returns
         -------
         self
             With ``covariance_`` (class -> structure), ``auto_scores_`` (class
-            -> {structure: mean log-likelihood}) and ``auto_source_`` (class ->
+            -> {structure: mean prediction score of the class's validation
+            tracks, nats per coordinate}) and ``auto_source_`` (class ->
             ``"validation"``, ``"holdout"`` or ``"too_small"``, the data that
             chose it) when ``covariance="auto"``. Pooling: ``pooling_kappa_``
             (None for ``"none"``), ``pooling_scores_`` (kappa -> mean
-            validation log-likelihood; empty unless chosen on validation),
+            validation prediction score; empty unless chosen on validation),
             ``pooling_source_`` (``"validation"``, ``"given"``, ``"default"`` or
             ``"none"``), ``pooled_covariance_`` (2T, 2T) (S_pooled expanded to
             all steps, reg_covar included), ``pooling_basis_`` (what it is
@@ -506,10 +528,16 @@ class ClassGMM(_ConditionedGaussianMixture):
         if len(words) != len(X):
             raise DataError(f"{len(words)} words for {len(X)} trajectories")
         xv, wv, _ = check_fit_extras(X, X_val, words_val, valid, "ClassGMM")
-        if self.basis == "auto" or (self.basis != "none" and self.n_basis == "auto"):
-            self._fit_basis_on_validation(X, words, xv, wv, X_val, words_val, valid)
-            return self
         n, t, _ = X.shape
+        hs = prediction_horizons(t) if horizons_val is None else sorted(horizons_val)
+        if self.basis == "auto" or (self.basis != "none" and self.n_basis == "auto"):
+            self._fit_basis_on_validation(
+                X, words, xv,
+                dict(words=words, X_val=X_val, words_val=words_val, valid=valid,
+                     class_probs_val=class_probs_val, candidates=candidates,
+                     horizons_val=horizons_val),
+                hs, class_probs_val, candidates)
+            return self
         kept, groups = group_by_class(words, int(self.min_class_size), "ClassGMM")
         space = self._coarse(t)
         A2 = space.expand  # time-major (2T, D')
@@ -518,8 +546,12 @@ class ClassGMM(_ConditionedGaussianMixture):
         # each class's residual off the expansion (None: exactly zero, nothing to add)
         resid_var = {w: space.residual_variance(flat[groups[w]], coarse[groups[w]])
                      if space.residual else None for w in kept}
-        # the features' observation noise per class, for scoring validation tracks there
-        noise_c = {w: space.noise(float(self.obs_noise), resid_var[w]) for w in kept}
+
+        def predict(p: ComponentParams, w: Word, tracks: np.ndarray) -> np.ndarray:
+            """Per-track prediction scores of ``tracks`` under class w's mixture ``p``."""
+            return _expanded_prediction_scores(p, tracks, A2, resid_var[w],
+                                               float(self.obs_noise), hs)
+
         sizes = np.array([len(groups[w]) for w in kept])
         seeds = np.random.SeedSequence(int(self.random_state)).generate_state(len(kept))
         structures, self.auto_scores_, self.auto_source_ = {}, {}, {}
@@ -528,7 +560,6 @@ class ClassGMM(_ConditionedGaussianMixture):
         val_groups: dict[Word, list[int]] = {}
         for i, w in enumerate(wv or []):
             val_groups.setdefault(w, []).append(i)
-        coarse_val = None if xv is None else space.encode(xv)
         on_holdout = []
         for ci, w in enumerate(kept):
             if self.covariance == "auto":
@@ -537,13 +568,14 @@ class ClassGMM(_ConditionedGaussianMixture):
                     s, scores, source = "diag", {}, "too_small"
                 elif w in val_groups:
                     s, scores = self._choose_on_validation(
-                        coarse[groups[w]], coarse_val[val_groups[w]], k_c, seed_c, fitted, ci,
-                        noise_c[w],
+                        coarse[groups[w]], k_c, seed_c, fitted, ci,
+                        lambda p, w=w: predict(p, w, xv[val_groups[w]]),
                     )
                     source = "validation"
                 else:
-                    s, scores = self._choose_structure(coarse[groups[w]], k_c, seed_c,
-                                                       noise_c[w])
+                    s, scores = self._choose_structure(
+                        coarse[groups[w]], X[groups[w]], k_c, seed_c,
+                        lambda p, held, w=w: predict(p, w, held))
                     source = "holdout" if scores else "too_small"
                     on_holdout.append(w)
                 structures[w], self.auto_scores_[w] = s, scores
@@ -560,14 +592,14 @@ class ClassGMM(_ConditionedGaussianMixture):
                 ", ".join(str(w) for w in on_holdout[:10]),
             )
         if self.allocation == "validation":
-            val = {w: coarse_val[val_groups[w]] for w in kept if w in val_groups}
+            val = {w: xv[val_groups[w]] for w in kept if w in val_groups}
             missing = [w for w in kept if w not in val]
             if missing:
                 log.info("ClassGMM: allocation='validation': %d classes have no validation "
                          "tracks and are sized by BIC on their training tracks: %s",
                          len(missing), ", ".join(str(w) for w in missing[:10]))
-            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, val, noise_c,
-                                 fitted)
+            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, val, predict,
+                                 fitted, float(np.mean([2 * (t - h) for h in hs])))
         elif self.allocation == "bic":
             fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, fitted=fitted)
         else:
@@ -606,14 +638,14 @@ class ClassGMM(_ConditionedGaussianMixture):
             return means, covs
 
         val_rows = {ci: val_groups[w] for ci, w in enumerate(kept) if w in val_groups}
-        flat_val = None if xv is None else xv.reshape(len(xv), 2 * t)
 
         def score(weights_k) -> float:
+            """Each class's validation tracks predicted by its own shrunk mixture."""
             means, covs = expand(weights_k)
-            ll = [mixture_log_likelihood(flat_val[rows], fits[ci].weights, means[ci], covs[ci],
-                                         noise=float(self.obs_noise))
+            sc = [mixture_prediction_scores(xv[rows], fits[ci].weights, means[ci], covs[ci],
+                                            float(self.obs_noise), hs)
                   for ci, rows in val_rows.items()]
-            return float(np.mean(np.concatenate(ll)))
+            return float(np.mean(np.concatenate(sc)))
 
         if self.pooling == "none":
             kappa, scores, source = None, {}, "none"
@@ -646,19 +678,18 @@ class ClassGMM(_ConditionedGaussianMixture):
         self._set_components(np.concatenate(means), np.concatenate(covs))
         return self
 
-    def _fit_basis_on_validation(self, X, words, xv, wv, X_val, words_val, valid) -> None:
-        """The basis (and size) with the best mean log-likelihood of the validation tracks,
-        each under its own class's mixture (tracks of classes not modelled left out)."""
-        sizes: dict[Word, int] = {}
-        for w in words:
-            sizes[reduce(w)] = sizes.get(reduce(w), 0) + 1
-        rows = [i for i, w in enumerate(wv or []) if sizes.get(w, 0) >= int(self.min_class_size)]
-
+    def _fit_basis_on_validation(self, X, words, xv, fit_kwargs: dict, horizons,
+                                 class_probs_val, candidates) -> None:
+        """The basis (and size) under which the whole fitted model predicts the validation
+        tracks best (P(h | p) from ``class_probs_val`` over ``candidates``, or the
+        training class frequencies)."""
         def score(model) -> float:
-            return float(np.mean(model.score_samples(xv[rows], words=[wv[i] for i in rows])))
+            return float(np.mean(prediction_scores(model, xv, horizons, class_probs_val,
+                                                   candidates)))
 
-        _fit_over_bases(self, X, dict(words=words, X_val=X_val, words_val=words_val, valid=valid),
-                        score if rows else None, len(rows))
+        has_val = xv is not None and len(xv) > 0
+        _fit_over_bases(self, X, fit_kwargs, score if has_val else None,
+                        len(xv) if has_val else 0)
 
     @classmethod
     def from_components(
@@ -704,13 +735,15 @@ class ClassGMM(_ConditionedGaussianMixture):
         return self
 
     def _fit_bic(self, kept, groups, coarse, sizes, structures, seeds,
-                 val: dict | None = None, noise: dict | None = None,
-                 fitted: dict | None = None) -> list[ComponentParams]:
+                 val: dict | None = None, predict: Callable | None = None,
+                 fitted: dict | None = None, n_future: float = 1.0) -> list[ComponentParams]:
         """Component counts per class, greedily under the budget, by each class's criterion:
-        BIC on its training tracks, or (``val``: class -> validation tracks) -2 times the
-        log-likelihood of its validation tracks under the noisy model (``noise``: class ->
-        the features' noise; default ``obs_noise``). Fits already in ``fitted``
-        ((class index, structure, k) -> params, same seed) are reused."""
+        BIC on its training tracks, or (``val``: class -> validation tracks (M, T, 2))
+        -2 times how well its mixture predicts them: ``predict(params, class, tracks)``,
+        the per-track prediction score in nats per coordinate, summed over the tracks and
+        scaled by ``n_future``, the mean number of coordinates predicted (nats of the
+        future points, the units of BIC's log-likelihood). Fits already in ``fitted`` ((class index,
+        structure, k) -> params, same seed) are reused."""
         fitted = {} if fitted is None else fitted
         n_classes = len(kept)
         self.allocation_source_ = {}
@@ -739,10 +772,8 @@ class ClassGMM(_ConditionedGaussianMixture):
                     ll = mixture_log_likelihood(Xc, p.weights, p.means, p.covs).sum()
                     curve.append((-2.0 * ll + n_parameters(p) * math.log(len(Xc)), p))
                 else:
-                    nz = float(self.obs_noise) if noise is None else noise[w]
-                    ll = mixture_log_likelihood(Xv, p.weights, p.means, p.covs,
-                                                noise=nz).sum()
-                    curve.append((-2.0 * ll, p))
+                    per_coord = float(np.sum(predict(p, w, Xv)))
+                    curve.append((-2.0 * per_coord * n_future, p))
             curves.append(curve)
         chosen = [0] * n_classes
         budget = total - n_classes
@@ -788,7 +819,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
 
     The defaults are those of ``baseline=naive_gmm``
     (``topotorch/conf/baseline/naive_gmm.yaml``): ``covariance``, ``basis`` and
-    ``n_basis`` ``"auto"``, chosen by the baseline's own likelihood of the
+    ``n_basis`` ``"auto"``, chosen by how well the baseline predicts the
     validation tracks given to :meth:`fit` (without them: the structure on a
     seeded holdout of the training tracks, and no basis).
     """
@@ -844,7 +875,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         params = dict(
             n_components=class_gmm.n_components_,
             # "auto" stays a setting: the baseline chooses its own structure and basis on
-            # the same validation tracks by its own likelihood
+            # the same validation tracks by how well it predicts them
             covariance=class_gmm.covariance,
             time_stride=class_gmm.time_stride,
             # models saved before the basis existed have none
@@ -880,12 +911,16 @@ class NaiveGMM(_ConditionedGaussianMixture):
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
         valid: np.ndarray | None = None,
+        horizons_val: Sequence[int] | None = None,
     ) -> NaiveGMM:
         """Fit one mixture to all of ``X`` (N, T, 2).
 
         ``words``, ``words_val`` and ``valid`` are accepted for the common
-        interface and ignored; ``X_val`` chooses only ``pooling_kappa`` (when
-        ``"auto"``; its structure is given). They are still checked for shape.
+        interface and ignored; they are still checked for shape. ``X_val``
+        chooses what is ``"auto"`` (structure, basis, ``pooling_kappa``) by the
+        procedure of :meth:`ClassGMM.fit`: how well the mixture predicts the
+        validation tracks' unobserved points from their first t, at each t of
+        ``horizons_val`` (default 25, 50 and 75% of T).
         Records ``pooling_kappa_``, ``pooling_scores_``, ``pooling_source_``,
         ``pooled_covariance_``, ``pooling_basis_``, ``component_n_tracks_``,
         ``pooling_weights_`` and ``basis_matrix_`` as :meth:`ClassGMM.fit`
@@ -895,15 +930,16 @@ class NaiveGMM(_ConditionedGaussianMixture):
         X = self._check_X(X)
         xv, _, _ = check_fit_extras(X, X_val, words_val, valid, "NaiveGMM", need_words=False)
         has_val = xv is not None and len(xv) > 0
+        n, t, _ = X.shape
+        hs = prediction_horizons(t) if horizons_val is None else sorted(horizons_val)
         if self.basis == "auto" or (self.basis != "none" and self.n_basis == "auto"):
             def score_val(model) -> float:
-                return float(np.mean(model.score_samples(xv)))
+                return float(np.mean(prediction_scores(model, xv, hs)))
 
             _fit_over_bases(self, X, dict(words=words, X_val=X_val, words_val=words_val,
-                                          valid=valid),
+                                          valid=valid, horizons_val=horizons_val),
                             score_val if has_val else None, 0 if xv is None else len(xv))
             return self
-        n, t, _ = X.shape
         space = _coarse_space(t, self.time_stride, self.basis, self.n_basis)
         A2 = space.expand
         flat = X.reshape(n, 2 * t)
@@ -921,24 +957,29 @@ class NaiveGMM(_ConditionedGaussianMixture):
                 n_factors=int(self.n_factors),
             )
 
+        def predict(p: ComponentParams, tracks: np.ndarray) -> np.ndarray:
+            return _expanded_prediction_scores(p, tracks, A2, resid_var,
+                                               float(self.obs_noise), hs)
+
         if self.covariance == "auto":
-            noise = space.noise(float(self.obs_noise), resid_var)
             cache: dict = {}
             split = None if has_val else holdout_split(n, float(self.auto_holdout),
                                                        int(self.random_state))
             if has_val:
-                scores = structure_scores(fit_one, space.encode(xv), self.auto_candidates,
-                                          noise, cache)
+                scores = structure_scores(fit_one, lambda p: predict(p, xv),
+                                          self.auto_candidates, cache)
                 source = "validation"
             elif split is not None and len(split[0]) >= k:
                 scores = structure_scores(lambda s: fit_one(s, coarse[split[0]]),
-                                          coarse[split[1]], self.auto_candidates, noise)
+                                          lambda p: predict(p, X[split[1]]),
+                                          self.auto_candidates)
                 source = "holdout"
             else:
                 scores, source = {}, "too_small"
             structure = best_structure(scores, self.auto_candidates) if scores else "diag"
-            log.info("NaiveGMM: covariance=%s chosen on %s (%s)", structure, source,
-                     ", ".join(f"{c}: {v:.4g}" for c, v in scores.items()) or "no scores")
+            log.info("NaiveGMM: covariance=%s chosen by prediction on %s (nats per "
+                     "coordinate: %s)", structure, source,
+                     ", ".join(f"{c}: {v:.4f}" for c, v in scores.items()) or "no scores")
             p = cache.get(structure) or fit_one(structure)
         else:
             structure, scores, source = self.covariance, {}, "given"
@@ -954,9 +995,8 @@ class NaiveGMM(_ConditionedGaussianMixture):
             return covs
 
         def score(weights_k) -> float:
-            ll = mixture_log_likelihood(xv.reshape(len(xv), 2 * t), p.weights, p.means @ A2.T,
-                                        expand(weights_k), noise=float(self.obs_noise))
-            return float(np.mean(ll))
+            return float(np.mean(mixture_prediction_scores(
+                xv, p.weights, p.means @ A2.T, expand(weights_k), float(self.obs_noise), hs)))
 
         if self.pooling == "none":
             kappa, scores, source = None, {}, "none"

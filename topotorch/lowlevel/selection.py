@@ -1,13 +1,16 @@
 """Model selection on the validation split, shared by the Gaussian mixture experts.
 
-The criterion of the task is :func:`prediction_scores`: the mean log-likelihood
-of each validation track's unobserved points given its observed ones, at 25,
-50 and 75% of T (or the protocol's observed counts), per coordinate predicted.
-:func:`choose_by_prediction` makes a choice by it.
+Every choice is made by how well the candidate predicts: the mean
+log-likelihood of each validation track's unobserved points given its observed
+ones, at 25, 50 and 75% of T (or the protocol's observed counts), per
+coordinate predicted. :func:`prediction_scores` scores a fitted expert (the
+whole model, with P(h | p)); :func:`mixture_prediction_scores` scores the same
+quantity for one mixture's raw components (a class's own mixture on its own
+validation tracks, a structure before the expert is assembled). Both give a
+score per track, so a choice can weigh its margin against its noise.
 
-The older choices of the per-class and naive GMMs score the likelihood of
-whole held-out tracks under the noisy model:
-
+- :func:`choose_by_prediction`: a value of a fitted expert's setting, by the
+  one-SE rule (:func:`one_standard_error_choice`);
 - :func:`structure_scores` / :func:`best_structure`: a mixture's covariance
   structure, fitted on some tracks and scored on others (a class's own
   validation tracks, or a seeded holdout of its training tracks from
@@ -34,7 +37,7 @@ from sklearn.utils._param_validation import HasMethods
 
 from topotorch._params import validate_params
 from topotorch.errors import ConfigError
-from topotorch.lowlevel.covariance import ComponentParams, mixture_log_likelihood
+from topotorch.lowlevel.covariance import ComponentParams, prefix_log_densities
 
 __all__ = [
     "PREDICTION_FRACTIONS",
@@ -43,6 +46,7 @@ __all__ = [
     "choose_by_prediction",
     "choose_setting",
     "holdout_split",
+    "mixture_prediction_scores",
     "one_standard_error_choice",
     "prediction_horizons",
     "prediction_scores",
@@ -57,16 +61,15 @@ log = logging.getLogger(__name__)
 
 def structure_scores(
     fit_one: Callable[[str], ComponentParams],
-    X_score: np.ndarray,
+    score: Callable[[ComponentParams], np.ndarray],
     candidates: Sequence[str],
-    noise,
     cache: dict | None = None,
 ) -> dict[str, float]:
-    """{structure: mean log-likelihood of ``X_score``} of each candidate fitted by ``fit_one``.
+    """{structure: mean prediction score} of each candidate fitted by ``fit_one``.
 
-    ``noise`` is the observation noise of the features (a variance, or a
-    covariance matrix in basis-weight space). Fits are kept in ``cache``
-    (structure -> params) when given, for reuse by the caller.
+    ``score`` maps a fitted mixture to its per-track prediction scores on the
+    tracks it is judged on (:func:`mixture_prediction_scores`). Fits are kept
+    in ``cache`` (structure -> params) when given, for reuse by the caller.
     """
     scores = {}
     for s in candidates:
@@ -75,8 +78,7 @@ def structure_scores(
             p = fit_one(s)
             if cache is not None:
                 cache[s] = p
-        ll = mixture_log_likelihood(X_score, p.weights, p.means, p.covs, noise=noise)
-        mean = float(np.mean(ll))
+        mean = float(np.mean(score(p)))
         scores[s] = mean if math.isfinite(mean) else -math.inf
     return scores
 
@@ -130,6 +132,32 @@ def choose_setting(
     log.info("%s: %s %s chosen on %d validation tracks (mean log-likelihood %s)", owner, what,
              label, n_val, ", ".join(f"{k}: {v:.4g}" for k, v in scores.items()))
     return model, label, scores, "validation"
+
+
+def mixture_prediction_scores(X: np.ndarray, weights: np.ndarray, means: np.ndarray,
+                              covs: np.ndarray, noise: float, horizons: Sequence[int]
+                              ) -> np.ndarray:
+    """(M,) the prediction score of :func:`prediction_scores` for one Gaussian mixture.
+
+    ``X`` (M, T, 2) tracks; the mixture is over time-major flattened
+    trajectories: ``weights`` (K,), ``means`` (K, 2T), ``covs`` (K, 2T, 2T), with
+    ``noise`` (sigma^2) on every coordinate. Per track, the mean over ``horizons``
+    of log p(x_{t+1..T} | x_{1..t}) = log p(x_{1..T}) - log p(x_{1..t}), divided by
+    the 2 (T - t) coordinates predicted. Higher is better.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    m, t_all = X.shape[0], X.shape[1]
+    hs = np.asarray(horizons, dtype=np.int64)
+    with np.errstate(divide="ignore"):
+        log_w = np.log(np.asarray(weights, dtype=np.float64))
+    dens = prefix_log_densities(X.reshape(m, 2 * t_all), log_w, means, covs, noise,
+                                np.r_[hs, t_all])  # (M, H + 1, K)
+    top = dens.max(axis=-1, keepdims=True)
+    safe = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        marg = np.log(np.exp(dens - safe).sum(axis=-1)) + safe[..., 0]  # (M, H + 1)
+    future = marg[:, -1:] - marg[:, :-1]
+    return np.mean(future / (2.0 * (t_all - hs))[None, :], axis=1)
 
 
 def prediction_horizons(n_steps: int, fractions: Sequence[float] = PREDICTION_FRACTIONS

@@ -142,7 +142,7 @@ def _build_baselines(cfg: DictConfig, lowlevel) -> dict[str, NaivePredictor]:
                                      n_components=int(lowlevel.n_components_))
         else:
             expert = instantiate(node, _convert_="all")
-        out[name] = NaivePredictor(expert)
+        out[name] = NaivePredictor(expert, validation_horizons=_validation_horizons(cfg))
     return out
 
 
@@ -259,8 +259,7 @@ def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool, out: Path | No
     """Ours and every baseline, fitted on ``train_set``, choosing on ``val_set``; the neural
     models' training curves go to ``<out>/lightning/``."""
     log_dir = None if out is None else out / "lightning"
-    t_obs = cfg.evaluation.get("t_obs")
-    future = cfg.evaluation.get("protocol") == "future" and t_obs is not None
+    horizons = _validation_horizons(cfg)
     low = _build_component(cfg.lowlevel, progress, log_dir)
     if isinstance(low, ExpertChoice):
         low._validate_params()
@@ -269,12 +268,20 @@ def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool, out: Path | No
     for name, expert in experts.items():
         fitted[name] = TopologyInformedPredictor(
             _build_component(cfg.highlevel, progress, log_dir), expert,
-            # choices by prediction: at the protocol's horizons
-            validation_horizons=list(t_obs) if future else None).fit(train_set, val_set)
+            validation_horizons=horizons).fit(train_set, val_set)
     model = _choose_expert(fitted, val_set)
     baselines = {name: b.fit(train_set, val_set)
                  for name, b in _build_baselines(cfg, model.lowlevel).items()}
     return model, baselines
+
+
+def _validation_horizons(cfg: DictConfig) -> list[int] | None:
+    """The observed counts every choice on validation is scored at, for ours and the
+    baselines alike: the protocol's ``evaluation.t_obs`` under the future protocol, else
+    None (25, 50 and 75% of T)."""
+    t_obs = cfg.evaluation.get("t_obs")
+    future = cfg.evaluation.get("protocol") == "future" and t_obs is not None
+    return [int(t) for t in t_obs] if future else None
 
 
 def _choose_expert(fitted: dict, val_set) -> TopologyInformedPredictor:

@@ -4,8 +4,8 @@ defaults:
   - gmm_schema
   - _self_
 n_components: 3
-allocation: validation  # fixed | proportional | bic | validation: per-class counts greedily by validation log-likelihood, up to max_components each, within total_components
-covariance: auto        # full | diag | tied | spherical | shrunk | lowrank | auto: per class by validation log-likelihood (the naive GMM: its own, likewise)
+allocation: validation  # fixed | proportional | bic | validation: per-class counts greedily by how well each class's mixture predicts its validation tracks, up to max_components each, within total_components
+covariance: auto        # full | diag | tied | spherical | shrunk | lowrank | auto: per class by how well it predicts the class's validation tracks (the naive GMM: its own, likewise)
 basis: auto             # none | bspline | dct: fit each component over n_basis weights per axis (ProMP style), expanded to all steps; auto: the best of basis_candidates on validation
 n_basis: auto           # basis functions per axis (bspline >= 4, dct >= 2, < T); auto: 6, 10 or 16 on validation; unused with basis none
 min_class_size: 1       # every class is modelled (a one-track class gets its track and the pooled covariance); larger: smaller classes are skipped
