@@ -129,8 +129,9 @@ def choose_setting(
         if best is None or scores[label] > scores[best[0]]:
             best = (label, model)
     label, model = best
-    log.info("%s: %s %s chosen on %d validation tracks (mean log-likelihood %s)", owner, what,
-             label, n_val, ", ".join(f"{k}: {v:.4g}" for k, v in scores.items()))
+    log.info("%s: %s %s chosen on %d validation tracks (mean prediction score, nats per "
+             "coordinate: %s)", owner, what, label, n_val,
+             ", ".join(f"{k}: {v:.4f}" for k, v in scores.items()))
     return model, label, scores, "validation"
 
 
