@@ -1175,8 +1175,9 @@ CASES: list[Case] = [
          "ModelFileError naming the file", _case_model_truncated, M,
          r"model\.pt is not a readable topotorch model file"),
     Case("model_other_version", "model.pt of format version 99",
-         "ModelFileError naming both versions", _case_model_version, M,
-         r"model\.pt has model format version 99; this topotorch reads version 1"),
+         "ModelFileError naming its version and the versions read", _case_model_version, M,
+         r"model\.pt has model format version 99 \(written by topotorch .*\), newer than "
+         r"this topotorch: topotorch .* reads format versions 1, 2"),
     Case("model_other_format", "a torch file of a state dict",
          "ModelFileError: no topotorch header", _case_model_other_format, M,
          r"model\.pt is not a topotorch model file"),

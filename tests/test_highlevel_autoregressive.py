@@ -84,9 +84,6 @@ def test_file_is_plain_data_with_a_versioned_header(model, tmp_path):
     d["fitted"]["state_dict"]["out.weight"] = torch.zeros(3, 3)
     with pytest.raises(ValueError, match="ar.pt"):
         HighLevelPredictor.from_dict(d, str(path))
-    torch.save(d, path)  # a bare dictionary, as earlier versions wrote
-    with pytest.raises(ValueError, match="ar.pt"):
-        HighLevelPredictor.load(path)
 
 
 def test_bad_hyperparameters():
@@ -174,9 +171,8 @@ def test_validation_source_survives_save_and_load(tmp_path):
     assert back.validation_source_ == "validation" and back.best_epoch_ == m.best_epoch_
     d = m.to_dict()
     d["fitted"]["validation_source"] = "test"
-    torch.save(d, tmp_path / "bad.pt")  # a bare dictionary, as earlier versions wrote
     with pytest.raises(ValueError, match="validation_source"):
-        HighLevelPredictor.load(tmp_path / "bad.pt")
+        HighLevelPredictor.from_dict(d, "bad.pt")
 
 
 def test_bad_validation_words_are_named():
@@ -186,18 +182,25 @@ def test_bad_validation_words_are_named():
         tiny(max_epochs=1).fit(WORDS, alphabet=ALPHABET, validation_words="12")
 
 
-def test_a_file_from_before_the_split_and_the_rename_loads(model, tmp_path):
-    # such files name the module topotorch.highlevel.autoregressive and store ``seed``
+def test_a_version_1_file_loads(model, tmp_path):
+    """Version 1 files may name the package as the module (before the split), store
+    ``seed`` and ``accelerator`` (before the rename and the trainer mapping) and lack
+    ``best_epoch`` and ``validation_source``."""
+    from topotorch.io import FORMAT, encode
+
     d = model.to_dict()
     assert d["module"] == "topotorch.highlevel.autoregressive.estimator"
-    params = {("seed" if k == "random_state" else k): v for k, v in d["params"].items()}
-    old = {**d, "module": "topotorch.highlevel.autoregressive", "params": params}
-    torch.save(old, tmp_path / "old.pt")
+    params = {("seed" if k == "random_state" else k): v for k, v in d["params"].items()
+              if k != "trainer"}
+    fitted = {k: v for k, v in d["fitted"].items()
+              if k not in ("best_epoch", "validation_source")}
+    old = {**d, "module": "topotorch.highlevel.autoregressive",
+           "params": {**params, "accelerator": "cpu"}, "fitted": fitted}
+    component = {"__object__": "topotorch.highlevel.autoregressive:"
+                               "AutoregressiveSignatureModel", "data": encode(old)}
+    torch.save({"format": FORMAT, "format_version": 1, "kind": "component",
+                "payload": {"__dict__": {"component": component}}}, tmp_path / "old.pt")
     back = HighLevelPredictor.load(tmp_path / "old.pt")
-    assert back.get_params() == model.get_params()
+    assert back.get_params() == {**model.get_params(), "trainer": {"accelerator": "cpu"}}
+    assert (back.best_epoch_, back.validation_source_) == (-1, "holdout")
     np.testing.assert_array_equal(back.log_prob(WORDS), model.log_prob(WORDS))
-    # a model bundle records "module:Class"; the old module path still resolves
-    from topotorch.io import resolve_class
-
-    assert resolve_class("topotorch.highlevel.autoregressive", "AutoregressiveSignatureModel",
-                         "test") is AutoregressiveSignatureModel

@@ -247,20 +247,17 @@ def test_bad_files_raise_model_file_error(fitted, tmp_path):
 def test_mismatched_version_and_class(tmp_path):
     m = VOMP().fit(WORDS, alphabet=ALPHA)
     d = m.to_dict()
-    p = tmp_path / "v.json"
-    p.write_text(json.dumps({**d, "version": 99}))
-    with pytest.raises(ModelFileError, match="version 99"):
-        VOMP.load(p)
+    with pytest.raises(ModelFileError, match="v.pt: format version 99"):
+        VOMP.from_dict({**d, "version": 99}, "v.pt")
+    p = tmp_path / "v.pt"
     m.save(p)
     with pytest.raises(ModelFileError, match="holds a VOMP, not a NGram"):
         NGram.load(p)
     broken = {**d, "fitted": {**d["fitted"], "tree_counts": [[1, 2]]}}
-    p.write_text(json.dumps(broken))
-    with pytest.raises(ModelFileError, match="v.json"):
-        VOMP.load(p)
-    p.write_text(json.dumps({**d, "params": {**d["params"], "epsilon": -1}}))
+    with pytest.raises(ModelFileError, match="v.pt"):
+        VOMP.from_dict(broken, "v.pt")
     with pytest.raises(ModelFileError, match="epsilon"):
-        VOMP.load(p)
+        VOMP.from_dict({**d, "params": {**d["params"], "epsilon": -1}}, "v.pt")
 
 
 @pytest.mark.parametrize("name", ["vomp", "ngram"])

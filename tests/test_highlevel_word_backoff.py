@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from topotorch.errors import ConfigError
+from topotorch.errors import ConfigError, ModelFileError
 from topotorch.highlevel import VOMP, FrequencyPrior
 from topotorch.highlevel.vomp import WORD_CONCENTRATION_GRID
 
@@ -118,15 +118,12 @@ def test_model_file_keeps_the_backoff(tmp_path):
     assert back.word_concentration_ == m.word_concentration_
     ps = prefixes(VALID)
     np.testing.assert_allclose(back.predict_proba(ps), m.predict_proba(ps), rtol=0, atol=0)
-    # a file written before the back-off existed holds the paper's VOMP
-    d = VOMP(word_concentration=math.inf).fit(TRAIN, alphabet=ALPHABET).to_dict()
-    for key in ("word_concentration", "words", "word_counts"):
-        del d["fitted"][key]
-    old = VOMP.from_dict(d)
-    assert old.word_concentration_ == math.inf
-    np.testing.assert_allclose(
-        old.predict_proba(ps),
-        VOMP(word_concentration=math.inf).fit(TRAIN, alphabet=ALPHABET).predict_proba(ps))
+    # the back-off's state is part of the stored dictionary (files written before the
+    # back-off are version 1: tests/test_persistence.py)
+    d = m.to_dict()
+    del d["fitted"]["word_concentration"]
+    with pytest.raises(ModelFileError, match="word_concentration"):
+        VOMP.from_dict(d)
 
 
 @pytest.mark.parametrize("bad", [-1.0, float("nan"), "big", True])

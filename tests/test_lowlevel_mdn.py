@@ -474,10 +474,8 @@ def test_corrupt_truncated_foreign_and_old_files(fitted, tmp_path):
     with pytest.raises(ModelFileError, match="foreign.pt"):
         ClassConditionedMDN.load(foreign)
     for version in (1, 99):  # 1: the per-step MDN this one replaced
-        old = tmp_path / f"v{version}.pt"
-        torch.save({**fitted.to_dict(), "version": version}, old)
-        with pytest.raises(ModelFileError, match=f"version {version}"):
-            ClassConditionedMDN.load(old)
+        with pytest.raises(ModelFileError, match=f"v.pt: .* version {version}"):
+            ClassConditionedMDN.from_dict({**fitted.to_dict(), "version": version}, "v.pt")
     broken = fitted.to_dict()
     del broken["state_dict"]["head_diag.weight"]
     with pytest.raises(ModelFileError, match="malformed"):
@@ -487,15 +485,28 @@ def test_corrupt_truncated_foreign_and_old_files(fitted, tmp_path):
                                        "params": {**fitted.get_params(), "rank": -1}})
 
 
-def test_a_file_with_the_old_parameter_names_loads(fitted):
-    # files written before the rename store ``lr`` and ``seed``
+def test_a_version_1_file_loads(fitted, toy, tmp_path):
+    """Version 1 files may name the package as the module (before the split) and store
+    ``lr``, ``seed``, ``accelerator`` and ``devices`` (before the renames and the
+    trainer mapping)."""
+    from topotorch.io import FORMAT, encode
+
     d = fitted.to_dict()
-    old = {"learning_rate": "lr", "random_state": "seed"}
-    params = {old.get(k, k): v for k, v in d["params"].items()}
-    assert "lr" in params and "seed" in params
-    back = ClassConditionedMDN.from_dict({**d, "params": params})
-    assert back.get_params() == fitted.get_params()
-    np.testing.assert_array_equal(back.engine_.means_, fitted.engine_.means_)
+    renamed = {"learning_rate": "lr", "random_state": "seed"}
+    params = {renamed.get(k, k): v for k, v in d["params"].items() if k != "trainer"}
+    old = {**d, "params": {**params, "accelerator": "cpu", "devices": 1}}
+    component = {"__object__": "topotorch.lowlevel.mdn:ClassConditionedMDN",
+                 "data": encode(old)}
+    torch.save({"format": FORMAT, "format_version": 1, "kind": "component",
+                "payload": {"__dict__": {"component": component}}}, tmp_path / "old.pt")
+    back = ClassConditionedMDN.load(tmp_path / "old.pt")
+    assert back.get_params() == {**fitted.get_params(),
+                                 "trainer": {"accelerator": "cpu", "devices": 1}}
+    Y = toy.test.trajectories[:6]
+    probs = np.full((6, len(fitted.classes_)), 1.0 / len(fitted.classes_))
+    a, b = fitted.posterior(Y, 7, probs), back.posterior(Y, 7, probs)
+    np.testing.assert_array_equal(a.log_weights, b.log_weights)
+    np.testing.assert_array_equal(a.means, b.means)
 
 
 # ----------------------------------------------------------------------------- conventions

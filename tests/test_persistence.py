@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ from topotorch.errors import ModelFileError
 from topotorch.highlevel import VOMP, HighLevelPredictor, NGram
 from topotorch.io import (
     FORMAT,
+    FORMAT_VERSION,
+    READABLE_VERSIONS,
     ModelBundle,
     encode,
     load_component,
@@ -49,17 +52,104 @@ def test_every_expert_round_trips_through_to_dict(make, toy, tmp_path):
         np.testing.assert_array_equal(a.covs, b.covs)
 
 
-def test_files_of_the_attribute_dict_format_still_load(toy, tmp_path):
-    """Before every expert had to_dict, a ClassGMM was stored as its class name and
-    attributes: such a file must still load."""
+def _write(path, version, kind, stored) -> None:
+    """A file of format ``version`` holding ``stored`` (a payload in its stored form)."""
+    torch.save({"format": FORMAT, "format_version": version, "topotorch_version": "0.1.0",
+                "kind": kind, "payload": stored}, path)
+
+
+def _same_posteriors(a, b, Y, t) -> None:
+    pa, pb = a.posterior(Y, t), b.posterior(Y, t)
+    np.testing.assert_array_equal(pa.log_weights, pb.log_weights)
+    np.testing.assert_array_equal(pa.means, pb.means)
+    np.testing.assert_array_equal(pa.covs, pb.covs)
+
+
+def test_the_versions_read_are_the_current_one_and_those_with_an_upgrade_step(tmp_path):
+    assert READABLE_VERSIONS == (1, 2) and FORMAT_VERSION == 2
+    save_file(tmp_path / "f.pt", "test", {"x": 1})
+    assert torch.load(tmp_path / "f.pt", weights_only=True)["format_version"] == FORMAT_VERSION
+
+
+def test_a_version_1_model_file_loads_as_the_current_one(toy, tmp_path):
+    """Version 1: one ``baseline``, the time base in the recorded config, a VOMP written
+    before the word back-off and its dictionary without its module."""
+    model = TopologyInformedPredictor(VOMP(word_concentration=math.inf),
+                                      ClassGMM(**paper(n_components=2))).fit(toy.train)
+    naive = NaivePredictor(NaiveGMM(**paper_naive())).fit(toy.train)
+    config = {"dataset": {"time_base": "fixed_rate", "dt": 0.4}}
+    model.save(tmp_path / "v2.pt", baselines={"naive": naive}, meta={"config": config},
+               time_base="fixed_rate", dt=0.4)
+    high = model.highlevel.to_dict()
+    del high["module"]
+    for key in ("word_concentration", "words", "word_counts"):
+        del high["fitted"][key]
+    stored = encode({"scene": model.scene_.to_dict(), "n_steps": model.n_steps_,
+                     "lowlevel": model.lowlevel, "baseline": naive.expert,
+                     "meta": {"config": config}})
+    stored["__dict__"]["highlevel"] = {"__object__": "topotorch.highlevel.vomp:VOMP",
+                                       "data": encode(high)}
+    _write(tmp_path / "v1.pt", 1, "TopologyInformedPredictor", stored)
+    old, new = topotorch.load(tmp_path / "v1.pt"), topotorch.load(tmp_path / "v2.pt")
+    assert (old.time_base, old.dt, sorted(old.baselines)) == ("fixed_rate", 0.4, ["naive"])
+    assert old.model.highlevel.word_concentration_ == math.inf
+    assert old.model.highlevel.get_params() == new.model.highlevel.get_params()
+    Y = toy.test.trajectories[:5]
+    np.testing.assert_array_equal(old.model.highlevel.predict_proba([(), (1,)]),
+                                  new.model.highlevel.predict_proba([(), (1,)]))
+    _same_posteriors(old.model, new.model, Y, 8)
+    _same_posteriors(old.baselines["naive"], new.baselines["naive"], Y, 8)
+
+
+def test_a_version_1_file_without_a_time_base_anywhere_is_normalized(toy, tmp_path):
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(toy.train)
+    _write(tmp_path / "v1.pt", 1, "TopologyInformedPredictor",
+           encode({"scene": model.scene_.to_dict(), "n_steps": model.n_steps_,
+                   "highlevel": model.highlevel, "lowlevel": model.lowlevel}))
+    bundle = topotorch.load(tmp_path / "v1.pt")
+    assert (bundle.time_base, bundle.dt, bundle.baselines) == ("normalized", None, {})
+
+
+def test_a_version_1_gmm_stored_as_its_attributes_without_a_basis_loads(toy, tmp_path):
+    """Before every expert had to_dict a ClassGMM was stored as its class name and
+    attributes; before the basis existed those held none (``basis="none"``)."""
     expert = ClassGMM(**paper(n_components=2)).fit(toy.train.trajectories, toy.train.words)
-    old = {"__estimator__": "topotorch.lowlevel.gmm:ClassGMM",
-           "state": encode(dict(vars(expert)))}
-    blob = {"format": FORMAT, "format_version": 1, "topotorch_version": "0.1.0",
-            "kind": "test", "payload": {"__dict__": {"expert": old}}}
-    torch.save(blob, tmp_path / "old.pt")
+    state = {k: v for k, v in vars(expert).items()
+             if k not in ("basis", "n_basis", "basis_candidates")}
+    old = {"__estimator__": "topotorch.lowlevel.gmm:ClassGMM", "state": encode(state)}
+    _write(tmp_path / "old.pt", 1, "test", {"__dict__": {"expert": old}})
     back = load_file(tmp_path / "old.pt", "test")["expert"]
-    np.testing.assert_array_equal(back.means_, expert.means_)
+    assert back.get_params() == expert.get_params()
+    _same_posteriors(back, expert, toy.test.trajectories[:5], 8)
+    assert NaiveGMM.matching(back).get_params() == NaiveGMM.matching(expert).get_params()
+
+
+@pytest.mark.parametrize("version", [0, 3, 99, "2", None, True])
+def test_a_version_not_read_is_one_line_naming_the_file_and_the_versions(version, toy,
+                                                                         tmp_path):
+    path = tmp_path / "m.pt"
+    _write(path, version, "TopologyInformedPredictor", encode({"n_steps": 3}))
+    with pytest.raises(ModelFileError) as err:
+        topotorch.load(path)
+    text = str(err.value)
+    assert "\n" not in text and str(path) in text and f"version {version!r}" in text, text
+    assert "reads format versions 1, 2" in text, text
+    if version in (3, 99):
+        assert "newer than this topotorch" in text, text
+    _write(path, version, "component", encode({"component": None}))
+    with pytest.raises(ModelFileError, match=r"m\.pt.*reads format versions 1, 2"):
+        load_component(path, VOMP)
+
+
+def test_a_file_without_the_header_is_refused(tmp_path):
+    words = [(1,), (1, 2), (), (-1,)] * 5
+    d = VOMP().fit(words).to_dict()
+    torch.save(d, tmp_path / "bare.pt")
+    with pytest.raises(ModelFileError, match=r"bare\.pt' is not a topotorch model file"):
+        HighLevelPredictor.load(tmp_path / "bare.pt")
+    (tmp_path / "h.json").write_text(json.dumps(d))
+    with pytest.raises(ModelFileError, match=r"h\.json' is not a readable topotorch model"):
+        HighLevelPredictor.load(tmp_path / "h.json")
 
 
 def test_high_levels_are_stored_by_module_with_no_class_registry(tmp_path):
@@ -70,9 +160,6 @@ def test_high_levels_are_stored_by_module_with_no_class_registry(tmp_path):
         back = HighLevelPredictor.load(tmp_path / "h.pt")
         assert type(back) is type(model)
         np.testing.assert_allclose(back.log_prob(words), model.log_prob(words), rtol=1e-12)
-        # an earlier version's JSON file
-        (tmp_path / "h.json").write_text(json.dumps(model.to_dict()))
-        assert type(HighLevelPredictor.load(tmp_path / "h.json")) is type(model)
     with pytest.raises(ModelFileError, match="holds a NGram, not a VOMP"):
         load_component(tmp_path / "h.pt", VOMP)
 

@@ -12,21 +12,27 @@ refused, not loaded.
 
 - :func:`save_file` / :func:`load_file`: any payload under a ``kind``;
 - :func:`save_component` / :func:`load_component`: one component per file (what
-  ``HighLevelPredictor.save`` and ``ClassConditionedMDN.save`` write); files written by
-  earlier versions (bare dictionaries, JSON for the count-based high levels) still load;
+  ``HighLevelPredictor.save`` and ``ClassConditionedMDN.save`` write);
 - :class:`ModelBundle`: what a model file holds (the predictor, the baselines, the
   scene, the time base and metadata), written by ``TopologyInformedPredictor.save``.
+
+A file records the format version that wrote it. A file of an earlier version is
+brought to the current one when it is read, by the steps of :data:`UPGRADES` (version
+N to N + 1, applied in order to the stored plain data, before anything is restored);
+this is the one place that knows the layouts of earlier versions.
+:data:`READABLE_VERSIONS` are the versions this topotorch reads; any other version is
+refused in one line naming the file, its version and those versions.
 """
 
 from __future__ import annotations
 
 import importlib
 import io
-import json
 import os
 import pickle
 import re
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +44,7 @@ from topotorch._atomic import atomic_write
 from topotorch.errors import ModelFileError
 
 FORMAT = "topotorch-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _ALLOWED_MODULES = ("topotorch.", "sklearn.")
 
 
@@ -47,12 +53,6 @@ def _qualname(obj: Any) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"
 
 
-# classes that moved: the (module, name) earlier files record -> the module defining it now
-_MOVED = {
-    ("topotorch.highlevel.autoregressive", "AutoregressiveSignatureModel"):
-        "topotorch.highlevel.autoregressive.estimator",
-    ("topotorch.lowlevel.mdn", "ClassConditionedMDN"): "topotorch.lowlevel.mdn.estimator",
-}
 _MODULE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 _CLASS_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
@@ -75,7 +75,6 @@ def resolve_class(module: str, qualname: str, where: str, base: type | None = No
             and all(_CLASS_NAME.fullmatch(part) for part in qualname.split("."))):
         raise ModelFileError(f"{where}: refusing to restore class {name!r} (not a module "
                              "and class name)")
-    module = _MOVED.get((module, qualname), module)
     library = module.startswith(_ALLOWED_MODULES)
     if library:
         try:
@@ -236,29 +235,213 @@ def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:
     return _decode_blob(blob, path, kind)
 
 
-def _decode_blob(blob: dict, path: Path, kind: str | None) -> Any:
-    """The payload of a loaded file with a ``FORMAT`` header, its version and kind checked."""
-    if blob.get("format_version") != FORMAT_VERSION:
-        raise ModelFileError(
-            f"{path} has model format version {blob.get('format_version')!r}; this topotorch "
-            f"reads version {FORMAT_VERSION} (written by topotorch {blob.get('topotorch_version')})"
-        )
+def _decode_blob(blob: dict, path: Path | str, kind: str | None) -> Any:
+    """The payload of a loaded file with a ``FORMAT`` header: its version checked and
+    brought to the current one (:func:`upgrade`), its kind checked, then restored."""
+    version = blob.get("format_version")
+    if not _readable(version):
+        raise ModelFileError(_version_error(path, version, blob.get("topotorch_version")))
     if kind is not None and blob.get("kind") != kind:
         raise ModelFileError(f"{path} holds a {blob.get('kind')!r}, expected a {kind!r}")
     if "payload" not in blob:
         raise ModelFileError(f"{path}: no payload")
-    bad = _non_finite(blob["payload"])
+    try:
+        payload = upgrade(blob["payload"], version, blob.get("kind"))
+    except Exception as err:  # an earlier version's layout, damaged
+        raise ModelFileError(f"{path}: damaged model data of format version {version} "
+                             f"({type(err).__name__}: {err})") from None
+    bad = _non_finite(payload)
     if bad is not None:
         raise ModelFileError(f"{path}: the model is corrupt: parameter {bad} holds non-finite "
                              "values (NaN or inf); retrain it or restore the file")
     try:
-        return decode(blob["payload"], str(path))
+        return decode(payload, str(path))
     except ModelFileError:
         raise
     except Exception as err:  # a component's from_dict meeting damaged data
         raise ModelFileError(
             f"{path}: damaged model data ({type(err).__name__}: {err})"
         ) from None
+
+
+def _version_error(path: Path | str, version: Any, written_by: Any) -> str:
+    from topotorch._version import __version__
+
+    readable = ", ".join(map(str, READABLE_VERSIONS))
+    newer = (isinstance(version, int) and not isinstance(version, bool)
+             and version > FORMAT_VERSION)
+    return (f"{path} has model format version {version!r}"
+            + (f" (written by topotorch {written_by})" if isinstance(written_by, str) else "")
+            + (", newer than this topotorch" if newer else ", which topotorch does not know")
+            + f": topotorch {__version__} reads format versions {readable}")
+
+
+# ------------------------------------------------------------------ earlier format versions
+# The steps below read and rewrite the *stored* form of a payload (what :func:`encode`
+# returns: a str-keyed mapping is ``{"__dict__": {...}}``, a component
+# ``{"__object__": "module:Class", "data": ...}``, an attribute-dict estimator
+# ``{"__estimator__": "module:Class", "state": ...}``), so nothing is imported or
+# restored before a file is in the current layout.
+
+
+def _nodes(value: Any) -> list[dict]:
+    """Every mapping of a stored payload."""
+    out, todo = [], [value]
+    while todo:
+        v = todo.pop()
+        if isinstance(v, dict):
+            out.append(v)
+            todo.extend(v.values())
+        elif isinstance(v, (list, tuple)):
+            todo.extend(v)
+    return out
+
+
+def _fields(node: Any) -> dict | None:
+    """The entries of a stored str-keyed mapping (``{"__dict__": {...}}``), or None."""
+    if isinstance(node, dict) and isinstance(node.get("__dict__"), dict):
+        return node["__dict__"]
+    return None
+
+
+def _stored(mapping: dict) -> dict:
+    """A str-keyed mapping of plain values in its stored form."""
+    return {"__dict__": dict(mapping)}
+
+
+def rename_classes(payload: Any, moves: dict[str, str]) -> None:
+    """Rename, in place, the classes a stored payload records (``"module:Class"`` ->
+    where the class is defined now): what an upgrade step does when a class moves."""
+    for node in _nodes(payload):
+        for key in ("__object__", "__estimator__"):
+            if isinstance(node.get(key), str) and node[key] in moves:
+                node[key] = moves[node[key]]
+
+
+def _rename_params(params: dict, renames: dict[str, str]) -> None:
+    for old, new in renames.items():
+        if old in params and new not in params:
+            params[new] = params.pop(old)
+
+
+def _trainer_from_params(params: dict, names: tuple[str, ...]) -> None:
+    """Device keywords stored as parameters -> the ``trainer`` mapping that replaced them."""
+    moved = {k: params.pop(k) for k in names if k in params}
+    if moved and params.get("trainer") is None:
+        params["trainer"] = _stored(moved)
+
+
+_GRU_1 = "AutoregressiveSignatureModel"
+_MOVED_1 = {  # the split of the GRU and the MDN into packages
+    "topotorch.highlevel.autoregressive:AutoregressiveSignatureModel":
+        "topotorch.highlevel.autoregressive.estimator:AutoregressiveSignatureModel",
+    "topotorch.lowlevel.mdn:ClassConditionedMDN":
+        "topotorch.lowlevel.mdn.estimator:ClassConditionedMDN",
+}
+_HIGHLEVEL_MODULES_1 = {  # high levels whose stored dictionary names no module
+    "VOMP": "topotorch.highlevel.vomp",
+    "NGram": "topotorch.highlevel.ngram",
+    _GRU_1: "topotorch.highlevel.autoregressive.estimator",
+}
+# a GMM fitted before the basis existed: no basis (the others: the constructor's defaults)
+_GMM_BASIS_1 = {"basis": "none", "n_basis": "auto", "basis_candidates": ("none", "bspline")}
+
+
+def _upgrade_highlevel_1(d: dict) -> None:
+    """A high level's ``to_dict`` as version 1 files may hold it."""
+    name = d.get("class")
+    module = d.get("module")
+    if module is None or (name == _GRU_1 and module == "topotorch.highlevel.autoregressive"):
+        d["module"] = _HIGHLEVEL_MODULES_1.get(name, module)
+    params, fitted = _fields(d.get("params")), _fields(d.get("fitted"))
+    if name == _GRU_1:
+        if params is not None:
+            _rename_params(params, {"seed": "random_state"})
+            _trainer_from_params(params, ("accelerator",))
+        if fitted is not None:
+            fitted.setdefault("best_epoch", -1)  # not recorded
+            fitted.setdefault("validation_source", "holdout")  # the only source there was
+    elif name == "VOMP" and fitted is not None and "word_concentration" not in fitted:
+        # written before the word back-off: the paper's VOMP, beta = inf
+        fitted.update(word_concentration=float("inf"), words=[], word_counts=[])
+
+
+def _upgrade_mdn_1(d: dict) -> None:
+    """A ClassConditionedMDN's ``to_dict`` as version 1 files may hold it."""
+    params = _fields(d.get("params"))
+    if params is not None:
+        _rename_params(params, {"lr": "learning_rate", "seed": "random_state"})
+        _trainer_from_params(params, ("accelerator", "devices"))
+
+
+def _upgrade_bundle_1(top: dict) -> None:
+    """A ``TopologyInformedPredictor`` file's payload as version 1 wrote it."""
+    baselines = _fields(top.get("baselines"))
+    if baselines is None:
+        top["baselines"] = _stored({})
+        baselines = top["baselines"]["__dict__"]
+    single = top.pop("baseline", None)  # one naive baseline, before they were named
+    if single is not None:
+        baselines.setdefault("naive", single)
+    if "time_base" not in top:  # kept in the run's config before it had its own entry
+        dataset = _fields((_fields((_fields(top.get("meta")) or {}).get("config")) or {})
+                          .get("dataset")) or {}
+        base = dataset.get("time_base") or "normalized"
+        dt = dataset.get("dt") if base == "fixed_rate" else None
+        top["time_base"], top["dt"] = base, None if dt is None else float(dt)
+
+
+def _upgrade_1_to_2(payload: Any, kind: str | None) -> Any:
+    """Version 1 -> 2: one layout per component, the current parameter names.
+
+    Version 1 files, written before this reader, may hold: the GRU and the MDN under the
+    modules they had before they became packages; a high level's dictionary without
+    its module; the GRU's ``seed`` and ``accelerator``, the MDN's ``lr``, ``seed``,
+    ``accelerator`` and ``devices``; a GRU without ``best_epoch`` and
+    ``validation_source`` (-1 and ``"holdout"``, the only source then); a VOMP without
+    the word back-off (``beta = inf``, the paper's VOMP); a ClassGMM or NaiveGMM stored
+    as its attributes without a basis (``basis="none"``); a model file with one
+    ``baseline`` (now ``baselines["naive"]``) and without ``time_base`` (then read from
+    the recorded ``dataset`` config, ``normalized`` where it names none).
+    """
+    rename_classes(payload, _MOVED_1)
+    for node in _nodes(payload):
+        data = _fields(node.get("data")) if "__object__" in node else None
+        if data is not None and data.get("format") == "topotorch.highlevel":
+            _upgrade_highlevel_1(data)
+        elif data is not None and data.get("format") == "topotorch.ClassConditionedMDN":
+            _upgrade_mdn_1(data)
+        state = _fields(node.get("state")) if "__estimator__" in node else None
+        if state is not None and node["__estimator__"] in (
+                "topotorch.lowlevel.gmm:ClassGMM", "topotorch.lowlevel.gmm:NaiveGMM"):
+            for key, value in _GMM_BASIS_1.items():
+                state.setdefault(key, value)
+    top = _fields(payload)
+    if kind == "TopologyInformedPredictor" and top is not None:
+        _upgrade_bundle_1(top)
+    return payload
+
+
+#: The upgrade steps: ``UPGRADES[n]`` turns the stored payload of a version ``n`` file
+#: (and its kind) into version ``n + 1``'s. A change to what files hold bumps
+#: FORMAT_VERSION and adds the step from the version before (a class that moves:
+#: :func:`rename_classes`), with a test that builds a file of that version and loads it.
+UPGRADES: dict[int, Callable[[Any, str | None], Any]] = {1: _upgrade_1_to_2}
+READABLE_VERSIONS: tuple[int, ...] = (*sorted(UPGRADES), FORMAT_VERSION)
+
+
+def _readable(version: Any) -> bool:
+    return type(version) is int and version in READABLE_VERSIONS  # True is no version
+
+
+def upgrade(payload: Any, version: int, kind: str | None = None) -> Any:
+    """A stored payload of format ``version`` (one of :data:`READABLE_VERSIONS`) brought
+    to FORMAT_VERSION by the steps of :data:`UPGRADES`, in order."""
+    if not _readable(version):
+        raise ModelFileError(_version_error("payload", version, None))
+    for step in range(version, FORMAT_VERSION):
+        payload = UPGRADES[step](payload, kind)
+    return payload
 
 
 def _non_finite(value: Any, name: str = "") -> str | None:
@@ -314,9 +497,8 @@ def save_component(path: str | os.PathLike, component: Any) -> None:
 def load_component(path: str | os.PathLike, expected: type) -> Any:
     """Read a file written by :func:`save_component`, holding an ``expected`` instance.
 
-    Files written by earlier versions (``expected.to_dict()`` saved bare, as a torch
-    file or JSON) are passed to ``expected.from_dict``. Anything else is a
-    ModelFileError naming the file.
+    A file of an earlier format version is upgraded as :func:`load_file` does; anything
+    else (no header, another kind, another class) is a ModelFileError naming the file.
     """
     path = Path(path)
     where = f"model file {os.fspath(path)!r}"
@@ -324,30 +506,18 @@ def load_component(path: str | os.PathLike, expected: type) -> Any:
         raw = path.read_bytes()
     except OSError as err:
         raise ModelFileError(f"{where}: cannot read ({err.strerror})") from None
-    if raw[:2] == b"PK":  # torch.save writes a zip archive
-        try:
-            data = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
-        except Exception as err:  # torch raises many types for a damaged archive
-            raise _load_error(err, where) from None
-        if isinstance(data, dict) and data.get("format") == FORMAT:
-            obj = _decode_blob(data, path, COMPONENT)
-            obj = obj.get("component") if isinstance(obj, dict) else None
-            if not isinstance(obj, expected):
-                found = type(obj).__name__ if obj is not None else "nothing"
-                raise ModelFileError(f"{where}: holds a {found}, not a {expected.__name__}")
-            return obj
-    else:  # the count-based high levels of earlier versions wrote JSON
-        try:
-            data = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as err:
-            raise ModelFileError(f"{where}: neither a topotorch model file nor JSON "
-                                 f"({err})") from None
     try:
-        return expected.from_dict(data, where)
-    except ModelFileError:
-        raise
-    except (KeyError, TypeError, ValueError, IndexError, RuntimeError) as err:
-        raise ModelFileError(f"{where}: damaged model data ({type(err).__name__}: {err})") from None
+        data = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for a foreign or damaged file
+        raise _load_error(err, where) from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise ModelFileError(f"{where} is not a topotorch model file (no '{FORMAT}' header)")
+    obj = _decode_blob(data, where, COMPONENT)
+    obj = obj.get("component") if isinstance(obj, dict) else None
+    if not isinstance(obj, expected):
+        found = type(obj).__name__ if obj is not None else "nothing"
+        raise ModelFileError(f"{where}: holds a {found}, not a {expected.__name__}")
+    return obj
 
 
 # ----------------------------------------------------------------------------- model files

@@ -280,16 +280,6 @@ class NaivePredictor(BaseEstimator):
         return self.expert.posterior(Y, t_obs)
 
 
-def _legacy_time_base(meta: dict) -> tuple[str, float | None]:
-    """Files written before the time base had its own entry kept it in the run's config."""
-    cfg = meta.get("config") if isinstance(meta, dict) else None
-    ds = (cfg or {}).get("dataset") if isinstance(cfg, dict) else None
-    ds = ds if isinstance(ds, dict) else {}
-    base = ds.get("time_base") or "normalized"
-    dt = ds.get("dt") if base == "fixed_rate" else None
-    return base, (None if dt is None else float(dt))
-
-
 def load_bundle(path: str | os.PathLike) -> ModelBundle:
     """Everything a model file written by :meth:`TopologyInformedPredictor.save` holds."""
     data = load_file(path, kind="TopologyInformedPredictor")
@@ -305,18 +295,12 @@ def load_bundle(path: str | os.PathLike) -> ModelBundle:
     except (SceneError, TypeError, ValueError) as err:
         raise ModelFileError(f"{path}: bad scene or n_steps: {err}") from None
     meta = data.get("meta") or {}
-    if "time_base" in data:
-        time_base, dt = data["time_base"], data.get("dt")
-    else:
-        time_base, dt = _legacy_time_base(meta)
+    time_base, dt = data.get("time_base"), data.get("dt")
     if time_base not in TIME_BASES or (time_base == "fixed_rate" and not (
             isinstance(dt, (int, float)) and dt > 0)):
         raise ModelFileError(f"{path}: bad time base {time_base!r} (dt={dt!r})")
-    experts = dict(data.get("baselines") or {})
-    if data.get("baseline") is not None:  # files of format 1 hold one naive baseline
-        experts.setdefault("naive", data["baseline"])
     baselines = {}
-    for name, expert in experts.items():
+    for name, expert in dict(data.get("baselines") or {}).items():
         b = NaivePredictor(expert)
         b.scene_, b.n_steps_ = model.scene_, model.n_steps_
         baselines[name] = b

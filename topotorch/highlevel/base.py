@@ -119,14 +119,6 @@ def _word_list(obj: Any, where: str) -> list[Word]:
     return out
 
 
-# where the library's predictors live, for model files that do not record their module
-_LIBRARY_MODULES = {
-    "VOMP": "topotorch.highlevel.vomp",
-    "NGram": "topotorch.highlevel.ngram",
-    "AutoregressiveSignatureModel": "topotorch.highlevel.autoregressive",
-}
-
-
 class HighLevelPredictor(BaseEstimator, ABC):
     """Distribution over full words h and the conditional P(h | p) given a partial p.
 
@@ -194,17 +186,6 @@ class HighLevelPredictor(BaseEstimator, ABC):
     @abstractmethod
     def _fitted_from_dict(self, d: dict, where: str) -> None:
         """Restore the model-specific learned state; raise ModelFileError on bad content."""
-
-    @classmethod
-    def _upgrade_params(cls, params: dict) -> dict:
-        """Parameters as a file written by an earlier version stores them, made current.
-
-        The default renames ``_renamed_params`` (old name -> new name).
-        """
-        for old, new in getattr(cls, "_renamed_params", {}).items():
-            if old in params and new not in params:
-                params[new] = params.pop(old)
-        return params
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -506,12 +487,11 @@ class HighLevelPredictor(BaseEstimator, ABC):
                 f"{where}: format version {d.get('version')!r}, this code reads version "
                 f"{FORMAT_VERSION}"
             )
-        _check_keys(d, ["class", "params", "alphabet", "candidates", "length_counts", "fitted"],
-                    where)
-        name = d["class"]
-        # the file names the defining module (files of the first format may not): it is
-        # imported on demand, from topotorch or a module the caller already imported
-        module = d.get("module") or (_LIBRARY_MODULES.get(name) if isinstance(name, str) else None)
+        _check_keys(d, ["class", "module", "params", "alphabet", "candidates", "length_counts",
+                        "fitted"], where)
+        name, module = d["class"], d["module"]
+        # the defining module is imported on demand, from topotorch or a module the caller
+        # already imported
         if not isinstance(name, str) or not isinstance(module, str) or name == "HighLevelPredictor":
             raise ModelFileError(f"{where}: unknown predictor class {name!r}")
         target = resolve_class(module, name, where, base=HighLevelPredictor)
@@ -520,7 +500,7 @@ class HighLevelPredictor(BaseEstimator, ABC):
         params = d["params"]
         if not isinstance(params, dict):
             raise ModelFileError(f"{where}: params must be a mapping")
-        params = target._upgrade_params(dict(params))
+        params = dict(params)
         try:
             model = target(**params)
             model._validate_params()
@@ -567,6 +547,5 @@ class HighLevelPredictor(BaseEstimator, ABC):
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> HighLevelPredictor:
-        """Read a file written by :meth:`save` (or by an earlier version: JSON, or a bare
-        torch dictionary); ModelFileError names the file when it is bad."""
+        """Read a file written by :meth:`save`; ModelFileError names the file when it is bad."""
         return load_component(path, cls)

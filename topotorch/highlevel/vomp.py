@@ -550,9 +550,7 @@ class VOMP(HighLevelPredictor):
         ):
             raise ModelFileError(f"{where}: the tree has no root or is not suffix-closed")
         self._build(grown, codes)
-        # files written before word back-off existed hold the paper's VOMP (beta = inf)
-        beta = d.get("word_concentration", math.inf)
-        words, wc = d.get("words", []), d.get("word_counts", [])
+        beta, words, wc = d["word_concentration"], d["words"], d["word_counts"]
         if not satisfies(beta, _BETA) or not isinstance(words, list) \
                 or not isinstance(wc, list) or len(words) != len(wc):
             raise ModelFileError(f"{where}: bad word back-off state ({beta!r}, "

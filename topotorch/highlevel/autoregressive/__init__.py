@@ -7,10 +7,6 @@
   padding of token batches;
 - :mod:`~topotorch.highlevel.autoregressive.estimator`:
   :class:`AutoregressiveSignatureModel`, the scikit-learn style predictor.
-
-Model files written before the split record this package as the module of
-``AutoregressiveSignatureModel``, files written since ``...autoregressive.estimator``;
-both load.
 """
 
 from topotorch.highlevel.autoregressive.data import WordDataModule

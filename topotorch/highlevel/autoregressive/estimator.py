@@ -64,8 +64,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         The share of the training words held out for early stopping when ``fit``
         gets no ``validation_words``.
     random_state : int
-        Seeds the hold-out, the initialisation and the batches (model files from
-        before store it as ``seed``; they load).
+        Seeds the hold-out, the initialisation and the batches.
     trainer : dict or None
         Lightning ``Trainer`` keywords (the run's ``trainer`` config node:
         ``accelerator``, ``devices``, ``precision``, ``max_epochs``, ``logger``, ...; see
@@ -110,15 +109,6 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
     """
 
     _uses_validation_words = True
-    _renamed_params: ClassVar[dict[str, str]] = {"seed": "random_state"}
-
-    @classmethod
-    def _upgrade_params(cls, params: dict) -> dict:
-        params = super()._upgrade_params(params)
-        if "accelerator" in params:  # before the trainer mapping
-            accelerator = params.pop("accelerator")
-            params.setdefault("trainer", {"accelerator": accelerator})
-        return params
 
     def __init__(
         self,
@@ -290,8 +280,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         self.network_ = net.eval()
         self.best_val_logloss_ = float(d["best_val_logloss"])
         self.n_epochs_ = int(d["n_epochs"])
-        self.best_epoch_ = int(d.get("best_epoch", -1))  # -1: a file from before it was kept
-        source = d.get("validation_source", "holdout")  # older files: always the hold-out
+        self.best_epoch_ = int(d["best_epoch"])
+        source = d["validation_source"]
         if source not in VALIDATION_SOURCES:
             raise ModelFileError(
                 f"{where}: validation_source {source!r} is not one of {VALIDATION_SOURCES}"

@@ -152,7 +152,7 @@ class ClassConditionedMDN(LowLevelExpert):
     batch_size : int
         Training batch size.
     learning_rate : float
-        AdamW's learning rate (model files from before store it as ``lr``).
+        AdamW's learning rate.
     weight_decay : float
         AdamW's (decoupled) weight decay.
     patience : int
@@ -166,9 +166,9 @@ class ClassConditionedMDN(LowLevelExpert):
         training tracks held out for early stopping (0: none, train for
         ``max_epochs``).
     random_state : int
-        Seeds the split, the k-means start, the initialisation and the batches
-        (model files from before store it as ``seed``). The fit leaves the
-        global generators as it found them (Lightning's ``isolate_rng``).
+        Seeds the split, the k-means start, the initialisation and the batches.
+        The fit leaves the global generators as it found them (Lightning's
+        ``isolate_rng``).
     trainer : dict or None
         Lightning ``Trainer`` keywords (the run's ``trainer`` config node:
         ``accelerator``, ``devices``, ``precision``, ``max_epochs``, ``logger``, ...; see
@@ -219,9 +219,6 @@ class ClassConditionedMDN(LowLevelExpert):
     n_fallbacks_ : int
         Queries whose candidates had no modelled mass (training frequencies used).
     """
-
-    # parameters that model files written before store under their old names
-    _renamed_params: ClassVar[dict[str, str]] = {"lr": "learning_rate", "seed": "random_state"}
 
     _parameter_constraints: ClassVar[dict] = {
         **WEIGHTING_CONSTRAINTS,
@@ -826,11 +823,7 @@ class ClassConditionedMDN(LowLevelExpert):
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "model dict") -> ClassConditionedMDN:
-        """Inverse of :meth:`to_dict`; ``source`` names where ``data`` came from in errors.
-
-        Parameters stored under their names from before (``lr``, ``seed``) load as
-        ``learning_rate`` and ``random_state``.
-        """
+        """Inverse of :meth:`to_dict`; ``source`` names where ``data`` came from in errors."""
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             found = data.get("format") if isinstance(data, dict) else type(data).__name__
             raise ModelFileError(f"{source}: not a {FORMAT} model (found format {found!r})")
@@ -841,12 +834,6 @@ class ClassConditionedMDN(LowLevelExpert):
             )
         try:
             params = dict(data["params"])
-            for old, new in cls._renamed_params.items():  # files from before the rename
-                if old in params and new not in params:
-                    params[new] = params.pop(old)
-            moved = {k: params.pop(k) for k in ("accelerator", "devices") if k in params}
-            if moved:  # before the trainer mapping
-                params.setdefault("trainer", moved)
             unknown = set(params) - set(cls._param_names())
             if unknown:
                 raise ModelFileError(f"{source}: unknown hyperparameters {sorted(unknown)}")
@@ -888,6 +875,6 @@ class ClassConditionedMDN(LowLevelExpert):
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ClassConditionedMDN:
-        """Read a file written by :meth:`save` (or a bare :meth:`to_dict` of an earlier
-        version); a corrupt or foreign file raises ModelFileError naming it."""
+        """Read a file written by :meth:`save`; a corrupt or foreign file raises
+        ModelFileError naming it."""
         return load_component(path, cls)
