@@ -46,6 +46,10 @@ nav:
   - Errors and recovery: errors.md
   - Library tour: library.md
   - Benchmarks: benchmarks.md
+  - Contributing:
+      - Adding a high level: contributing/highlevel.md
+      - Adding an expert: contributing/expert.md
+      - Adding a dataset: contributing/dataset.md
   - API reference:
       - api/index.md
       - topotorch: api/topotorch.md
