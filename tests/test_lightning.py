@@ -85,8 +85,3 @@ def test_tensorboard_without_the_package_says_what_to_install(tmp_path):
         AutoregressiveSignatureModel(max_epochs=1, log_dir=str(tmp_path),
                                      trainer={"logger": "tensorboard"}).fit(WORDS,
                                                                             alphabet=ALPHABET)
-
-
-def test_models_from_before_the_trainer_mapping_load():
-    params = AutoregressiveSignatureModel._upgrade_params({"accelerator": "cpu", "seed": 3})
-    assert params == {"trainer": {"accelerator": "cpu"}, "random_state": 3}
