@@ -878,10 +878,9 @@ class NaiveGMM(_ConditionedGaussianMixture):
             # the same validation tracks by how well it predicts them
             covariance=class_gmm.covariance,
             time_stride=class_gmm.time_stride,
-            # models saved before the basis existed have none
-            basis=getattr(class_gmm, "basis", "none"),
-            n_basis=getattr(class_gmm, "n_basis", 10),
-            basis_candidates=getattr(class_gmm, "basis_candidates", AUTO_BASES),
+            basis=class_gmm.basis,
+            n_basis=class_gmm.n_basis,
+            basis_candidates=class_gmm.basis_candidates,
             auto_candidates=class_gmm.auto_candidates,
             auto_holdout=class_gmm.auto_holdout,
             reg_covar=class_gmm.reg_covar,
