@@ -11,7 +11,7 @@ from tests.experts import paper
 from topotorch.cli.aggregate import main
 from topotorch.errors import DataError
 from topotorch.pipeline.outputs import RunStatus
-from topotorch.pipeline.sweep import (
+from topotorch.pipeline.aggregate import (
     aggregate,
     baseline_groups,
     combination_labels,

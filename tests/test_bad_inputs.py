@@ -711,7 +711,7 @@ def _case_model_popen(tmp):
 
 def _case_sweep_shipped_module(tmp):
     from tests.test_security import sweep_folder
-    from topotorch.pipeline.sweep import aggregate
+    from topotorch.pipeline.aggregate import aggregate
 
     return aggregate(sweep_folder(tmp, tmp / "marker", "shipped_case"), figure=False)
 

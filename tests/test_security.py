@@ -315,7 +315,7 @@ def test_aggregate_imports_nothing_a_sweep_folder_names(tmp_path, marker, shippe
 
 
 def test_a_lowlevel_target_that_merely_ends_like_ours_is_not_imported(tmp_path, marker, shipped):
-    from topotorch.pipeline.sweep import load_runs
+    from topotorch.pipeline.aggregate import load_runs
 
     sweep = sweep_folder(tmp_path, marker, shipped)
     config = yaml.safe_load((sweep / "0" / ".hydra" / "config.yaml").read_text())
@@ -329,7 +329,7 @@ def test_a_lowlevel_target_that_merely_ends_like_ours_is_not_imported(tmp_path, 
 
 
 def test_a_sweep_of_topotorchs_own_components_still_fills_in_their_defaults(tmp_path):
-    from topotorch.pipeline.sweep import baseline_settings
+    from topotorch.pipeline.aggregate import baseline_settings
 
     config = {"lowlevel": {"_target_": "topotorch.lowlevel.gmm.ClassGMM"},
               "baseline": {"constant_velocity": {

@@ -2,7 +2,7 @@
 
     python -m topotorch.cli.aggregate <sweep folder> [--at 50%] [--no-figure]
 
-The tables are :func:`topotorch.pipeline.sweep.aggregate`'s; ``--help`` lists the options.
+The tables are :func:`topotorch.pipeline.aggregate.aggregate`'s; ``--help`` lists the options.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 
 from topotorch.cli._guard import guarded
-from topotorch.pipeline.sweep import aggregate
+from topotorch.pipeline.aggregate import aggregate
 
 
 def main(argv=None) -> None:

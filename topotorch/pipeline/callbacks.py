@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from topotorch.errors import ConfigError, DataError, TopotorchError
 from topotorch.pipeline.outputs import write_text
-from topotorch.pipeline.sweep import aggregate
+from topotorch.pipeline.aggregate import aggregate
 
 log = logging.getLogger("topotorch")
 

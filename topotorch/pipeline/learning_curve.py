@@ -3,7 +3,7 @@
 A sweep whose runs differ in ``dataset.n_train`` (``experiment=gc_learning_curve``,
 ``experiment=pillars_learning_curve``) is summarised per *recipe* (the combination
 without its ``dataset.n_train`` override) and training size, with the same per-seed
-statistics as the sweep summary (the cells of :func:`topotorch.pipeline.sweep.summarise`,
+statistics as the sweep summary (the cells of :func:`topotorch.pipeline.aggregate.summarise`,
 which calls this module): the mean ± sd
 over seeds of the paired improvement of ours over a baseline, the mean over seeds of
 its 95% CI bounds, and how many seeds have a CI above / below / around zero.
@@ -40,7 +40,7 @@ __all__ = [
     "write_learning_curve",
 ]
 
-# The cells are topotorch.pipeline.sweep's CellSummary (with their Comparison records), read by
+# The cells are topotorch.pipeline.aggregate's CellSummary (with their Comparison records), read by
 # attribute: aggregate imports this module, so this one does not import it back.
 CellSummary = Comparison = Any
 
