@@ -8,7 +8,7 @@ boxes on a side of its own, at a walking speed of its own, sampled at 10 Hz with
 centimetre noise. The recording (``tracks.csv``: time, id, x, y) and its scene
 (``scene.yaml``) are written to ``--out`` (default: a temporary folder), then
 
-    python -m topotorch.describe dataset=csv dataset.path=... dataset.scene=...
+    python -m topotorch.cli.describe dataset=csv dataset.path=... dataset.scene=...
     python train.py dataset=csv dataset.path=... dataset.scene=...
 
 run with nothing else (``--folds 5`` adds ``evaluation.cv_folds=5``: every track
@@ -134,7 +134,7 @@ def main(argv=None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = args.out or Path(tmp)
         dataset = write_lab_recording(folder, args.n_tracks, args.seed)
-        described, describe_s = _run([sys.executable, "-m", "topotorch.describe", *dataset,
+        described, describe_s = _run([sys.executable, "-m", "topotorch.cli.describe", *dataset,
                                       f"hydra.run.dir={folder / 'describe'}"])
         print(described.stdout)
         run = folder / "run"

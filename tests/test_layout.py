@@ -130,12 +130,11 @@ def test_every_estimator_clones_with_scikit_learn():
 
 
 def test_library_modules_carry_no_command_line():
-    # every command lives in topotorch/cli/; topotorch/describe.py only forwards
-    # ``python -m topotorch.describe`` there
+    # every command lives in topotorch/cli/
     offenders = []
     for p in PACKAGE.rglob("*.py"):
         rel = p.relative_to(PACKAGE).as_posix()
-        if rel.startswith("cli/") or rel == "describe.py":
+        if rel.startswith("cli/"):
             continue
         text = p.read_text()
         if "__main__" in text or "import argparse" in text:

@@ -1,6 +1,6 @@
 """Describe a dataset before training it, with the same config as ``train.py``.
 
-    python -m topotorch.describe dataset=csv dataset.path=tracks.csv dataset.scene=scene.yaml
+    python -m topotorch.cli.describe dataset=csv dataset.path=tracks.csv dataset.scene=scene.yaml
 
 Prints the filter funnel, the classes with their train / validation / test split, track
 lengths and durations, each ray's crossings and the warnings, and writes them with a
@@ -12,7 +12,7 @@ from omegaconf import DictConfig
 
 from topotorch.cli._guard import guard_hydra_writes, guarded
 from topotorch.pipeline import register
-from topotorch.pipeline.describe import describe
+from topotorch.pipeline.dataset_report import report_dataset
 from topotorch.resources import config_dir
 
 register()
@@ -21,7 +21,7 @@ guard_hydra_writes()
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="describe")
 def main(cfg: DictConfig) -> None:
-    guarded(describe, cfg)
+    guarded(report_dataset, cfg)
 
 
 if __name__ == "__main__":

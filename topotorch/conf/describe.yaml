@@ -1,4 +1,4 @@
-# python -m topotorch.describe dataset=csv dataset.path=tracks.csv dataset.scene=scene.yaml
+# python -m topotorch.cli.describe dataset=csv dataset.path=tracks.csv dataset.scene=scene.yaml
 # The dataset exactly as train.py would build it (same group, same keys), described
 # before any training: filter funnel, classes and split, lengths, rays, warnings, figure.
 defaults:

@@ -3,7 +3,7 @@ split, track lengths and durations, the rays' crossings and the warnings worth r
 
 :func:`describe_dataset` builds the report (a JSON-ready dict) from a
 :class:`~topotorch.data.trajectories.DatasetSplits`; :func:`format_report` renders it
-as text. ``python -m topotorch.describe`` (same config as ``train.py``) prints both and
+as text. ``python -m topotorch.cli.describe`` (same config as ``train.py``) prints both and
 draws the scene with the tracks coloured by class.
 """
 

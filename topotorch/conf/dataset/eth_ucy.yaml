@@ -3,7 +3,7 @@
 # a window only if annotated in all of its frames, a window only if min_peds pedestrians
 # are. Files: BIWI obsmat.txt (frame, ped, pos_x, pos_z, pos_y, v_x, v_z, v_y) or the
 # 4-column frame ped x y text files. docs/eth_ucy.md has the protocol and the commands.
-#   python -m topotorch.describe dataset=eth_ucy dataset.path=seq_hotel/obsmat.txt
+#   python -m topotorch.cli.describe dataset=eth_ucy dataset.path=seq_hotel/obsmat.txt
 #   python train.py experiment=eth_ucy_8_12 dataset.path=seq_hotel/obsmat.txt   # split in time
 #   python train.py experiment=eth_ucy_8_12 'dataset.path=[eth.txt,hotel.txt,univ.txt,zara1.txt,zara2.txt]' dataset.test_scene=hotel
 defaults:

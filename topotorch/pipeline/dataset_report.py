@@ -1,4 +1,4 @@
-"""describe(cfg): what a dataset config yields, before any training."""
+"""report_dataset(cfg): what a dataset config yields, before any training."""
 
 from __future__ import annotations
 
@@ -11,12 +11,12 @@ from topotorch.data.report import describe_dataset, format_report
 from topotorch.pipeline.outputs import write_json, write_text
 from topotorch.pipeline.run import _output_dir, build_data
 
-__all__ = ["describe"]
+__all__ = ["report_dataset"]
 
 log = logging.getLogger("topotorch")
 
 
-def describe(cfg: DictConfig, output_dir=None) -> dict:
+def report_dataset(cfg: DictConfig, output_dir=None) -> dict:
     """Build ``cfg.dataset`` as ``train`` would, print its report and write ``describe.txt``,
     ``describe.json`` and ``describe.png`` (the scene, its rays, the tracks by class).
     ``cfg.t_obs`` sets the observed points of the report's constant-velocity line."""
