@@ -357,7 +357,7 @@ def run_config(seed, lowlevel="topotorch.lowlevel.gmm.ClassGMM", covariance="ful
             "naive": {"_target_": "topotorch.lowlevel.gmm.NaiveGMM", "n_components": 3,
                       "covariance": naive_covariance, "obs_noise": "${obs_noise}",
                       "random_state": "${seed}"},
-            "constant_velocity": {"_target_": "topotorch.lowlevel.baselines.ConstantVelocity",
+            "constant_velocity": {"_target_": "topotorch.lowlevel.constant_velocity.ConstantVelocity",
                                   "obs_noise": "${obs_noise}", "random_state": "${seed}"},
         },
         "seed": seed, "obs_noise": 0.1, "name": "${hydra:runtime.choices.highlevel}",
@@ -436,7 +436,7 @@ def test_progress_bars_name_the_method(monkeypatch):
     from topotorch.data.toy import make_toy_dataset
     from topotorch.evaluation.horizons import evaluate, progress_description
     from topotorch.highlevel.vomp import VOMP
-    from topotorch.lowlevel.baselines import ConstantVelocity
+    from topotorch.lowlevel.constant_velocity import ConstantVelocity
     from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
     from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
 

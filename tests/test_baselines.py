@@ -8,7 +8,7 @@ import pytest
 from sklearn.exceptions import NotFittedError
 
 from topotorch.errors import ConfigError, DataError
-from topotorch.lowlevel.baselines import ConstantVelocity, random_walk_scale_tril
+from topotorch.lowlevel.constant_velocity import ConstantVelocity, random_walk_scale_tril
 from topotorch.lowlevel.linear import LinearExtrapolation
 
 T = 30

@@ -22,7 +22,7 @@ from topotorch.data.eth_ucy import (
 from topotorch.data.report import constant_velocity_errors
 from topotorch.data.splits import SplitSpec
 from topotorch.errors import ConfigError, DataError
-from topotorch.lowlevel.baselines import ConstantVelocity
+from topotorch.lowlevel.constant_velocity import ConstantVelocity
 from topotorch.lowlevel.linear import LinearExtrapolation
 from topotorch.pipeline import train
 

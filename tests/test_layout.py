@@ -111,7 +111,7 @@ def test_every_estimator_clones_with_scikit_learn():
 
     from topotorch.data.toy import make_toy_dataset
     from topotorch.highlevel import VOMP, NGram
-    from topotorch.lowlevel.baselines import ConstantVelocity
+    from topotorch.lowlevel.constant_velocity import ConstantVelocity
     from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
     from topotorch.lowlevel.linear import LinearExtrapolation
     from topotorch.lowlevel.mdn import ClassConditionedMDN

@@ -333,16 +333,16 @@ def test_a_sweep_of_topotorchs_own_components_still_fills_in_their_defaults(tmp_
 
     config = {"lowlevel": {"_target_": "topotorch.lowlevel.gmm.ClassGMM"},
               "baseline": {"constant_velocity": {
-                  "_target_": "topotorch.lowlevel.baselines.ConstantVelocity"}}}
+                  "_target_": "topotorch.lowlevel.constant_velocity.ConstantVelocity"}}}
     settings = baseline_settings(config, {"baselines": ["constant_velocity"]})
     import inspect
 
-    from topotorch.lowlevel.baselines import ConstantVelocity
+    from topotorch.lowlevel.constant_velocity import ConstantVelocity
 
     defaults = {k: p.default for k, p in inspect.signature(ConstantVelocity).parameters.items()
                 if k not in ("random_state", "seed")}
     assert settings["constant_velocity"] == {
-        "_target_": "topotorch.lowlevel.baselines.ConstantVelocity", **defaults}
+        "_target_": "topotorch.lowlevel.constant_velocity.ConstantVelocity", **defaults}
 
 
 @pytest.mark.parametrize("option, extra", [

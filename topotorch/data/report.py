@@ -42,7 +42,7 @@ def constant_velocity_errors(X, t_obs: int, valid=None) -> tuple[np.ndarray, np.
 
     The prediction is the last observed displacement repeated: step h after the
     ``t_obs`` observed points is ``x[t_obs-1] + h (x[t_obs-1] - x[t_obs-2])``, the
-    mean of :class:`topotorch.lowlevel.baselines.ConstantVelocity` (with ``t_obs = 1``
+    mean of :class:`topotorch.lowlevel.constant_velocity.ConstantVelocity` (with ``t_obs = 1``
     the velocity is zero). ADE is the mean error over the real unobserved steps,
     FDE the error at the last of them; a track with none (or whose last two observed
     steps are not real) is NaN.

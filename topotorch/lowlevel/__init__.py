@@ -2,7 +2,7 @@
 
 from topotorch.lowlevel.adapted import AdaptedGMM
 from topotorch.lowlevel.base import LowLevelExpert
-from topotorch.lowlevel.baselines import ConstantVelocity
+from topotorch.lowlevel.constant_velocity import ConstantVelocity
 from topotorch.lowlevel.gmm import ClassGMM, GridPosterior, NaiveGMM
 from topotorch.lowlevel.linear import LinearExtrapolation
 from topotorch.lowlevel.mixture import TrajectoryMixture, sample_mixture

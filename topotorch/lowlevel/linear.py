@@ -4,7 +4,7 @@ points, extrapolated.
 :class:`LinearExtrapolation` fits, per query and axis, the line x(s) = a + b s in the
 step index s to the observed points (all of them, or the last ``n_fit``) by least
 squares and predicts the unobserved steps on it. As
-:class:`~topotorch.lowlevel.baselines.ConstantVelocity`, it wraps the line in a random
+:class:`~topotorch.lowlevel.constant_velocity.ConstantVelocity`, it wraps the line in a random
 walk, whose variance grows linearly with the steps ahead and whose scale is the
 maximum-likelihood estimate on the training tracks, so that AMD, NLL and sampling are
 defined; it sees no classes and chooses nothing on validation data.
@@ -23,7 +23,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from topotorch.errors import DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras
-from topotorch.lowlevel.baselines import (
+from topotorch.lowlevel.constant_velocity import (
     RANDOM_WALK_CONSTRAINTS,
     random_walk_posterior,
 )
@@ -116,7 +116,7 @@ class LinearExtrapolation(LowLevelExpert, BaseEstimator):
     have mean y[s] and covariance ``obs_noise * I``; step s >= t has mean m(s) and,
     with h = s - t + 1 steps ahead, covariance ``scale_ * h * I``: the deviation from
     the line is a random walk started at 0 at the last observed step, whose joint
-    factor is :func:`~topotorch.lowlevel.baselines.random_walk_scale_tril`. Its
+    factor is :func:`~topotorch.lowlevel.constant_velocity.random_walk_scale_tril`. Its
     increments are independent N(0, ``scale_`` I), which makes ``scale_`` the mean
     squared increment per coordinate over the training prefixes (an increment over
     g steps, where steps between are not real, counts with variance g ``scale_``).

@@ -77,7 +77,7 @@ COMPONENTS: dict[str, dict[str, str]] = {
     },
     "baseline": {
         "naive_gmm": "topotorch.lowlevel.gmm:NaiveGMM",
-        "constant_velocity": "topotorch.lowlevel.baselines:ConstantVelocity",
+        "constant_velocity": "topotorch.lowlevel.constant_velocity:ConstantVelocity",
         "linear": "topotorch.lowlevel.linear:LinearExtrapolation",
     },
 }

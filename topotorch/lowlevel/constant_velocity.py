@@ -1,4 +1,5 @@
-"""Baselines beside every evaluation: constant velocity, the field's sanity check.
+"""Constant velocity, the field's sanity check beside every evaluation, and the random walk
+it shares with :class:`~topotorch.lowlevel.linear.LinearExtrapolation`.
 
 :class:`ConstantVelocity` extrapolates the last observed displacement and
 wraps it in a random walk: the position h steps ahead is Gaussian around
