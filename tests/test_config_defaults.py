@@ -24,7 +24,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from topotorch.data.atc import default_atc_scene_path
-from topotorch.data.building import scene_path
+from topotorch.data.from_tracks import scene_path
 from topotorch.data.gc import default_gc_scene_path
 from topotorch.data.splits import config_parameters
 from topotorch.pipeline import register

@@ -147,7 +147,7 @@ def test_unions_take_their_types_and_only_the_strings_the_code_takes():
 
 
 def test_the_splits_are_those_build_dataset_accepts():
-    from topotorch.data.building import build_dataset
+    from topotorch.data.from_tracks import build_dataset
     from topotorch.errors import ConfigError
 
     with pytest.raises(ConfigError, match="split must be"):

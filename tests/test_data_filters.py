@@ -3,7 +3,7 @@ import logging
 import numpy as np
 import pytest
 
-from topotorch.data.building import build_dataset, drop_empty
+from topotorch.data.from_tracks import build_dataset, drop_empty
 from topotorch.data.filters import (
     AvoidObstacles,
     BoundaryToBoundary,

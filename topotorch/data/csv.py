@@ -19,7 +19,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from topotorch.data.building import build_dataset, load_scene
+from topotorch.data.from_tracks import build_dataset, load_scene
 from topotorch.data.filters import default_steps, filter_settings
 from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track
@@ -448,7 +448,7 @@ def dataset_from_tracks(tracks: list[Track], scene: Scene, sources: list[str], *
                         monotone="auto", avoid_obstacles: bool = False,
                         **build) -> DatasetSplits:
     """Raw tracks of a recording through a filter preset (with any given thresholds), then
-    resampled, labelled and split by :func:`~topotorch.data.building.build_dataset`
+    resampled, labelled and split by :func:`~topotorch.data.from_tracks.build_dataset`
     (``build``: its keyword arguments)."""
     chosen = filter_settings(scene, filters, boundary_eps=boundary_eps,
                              min_displacement=min_displacement,

@@ -6,7 +6,7 @@ tracks it keeps (possibly shortened) and logs ``"<step>: removed X of Y (<reason
 :func:`apply_filters` adds those counts to a build's ``info``, and
 :func:`filter_settings` and :func:`default_steps` turn a preset into steps. Nothing is
 dropped without a count. Resampling lives in :mod:`topotorch.data.resampling`,
-dataset building in :mod:`topotorch.data.building`, the splits in
+datasets built from tracks in :mod:`topotorch.data.from_tracks`, the splits in
 :mod:`topotorch.data.splits`.
 """
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from topotorch.data.building import build_dataset, load_scene
+from topotorch.data.from_tracks import build_dataset, load_scene
 from topotorch.data.filters import default_steps
 from topotorch.data.splits import PAPER_SPLIT, SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track
@@ -258,7 +258,7 @@ def make_gc_dataset(
     (:data:`~topotorch.data.splits.PAPER_SPLIT`, the default ``split``; a
     :class:`~topotorch.data.splits.SplitSpec`, applied as for every dataset: the
     validation set is carved out of the training part after the split, so the test split
-    does not depend on it). See :func:`topotorch.data.building.build_dataset` for the
+    does not depend on it). See :func:`topotorch.data.from_tracks.build_dataset` for the
     other arguments.
     ``info`` records the count removed by every step.
     """

@@ -96,7 +96,7 @@ COMPONENTS: dict[str, dict[str, str]] = {
 # schema reads them from topotorch.data.splits.config_parameters, not from here.)
 CROPS = ("longest_run", "drop")  # topotorch.data.filters.CropToRegion (None: no crop)
 
-_BUILT = {  # the datasets built by topotorch.data.building.build_dataset
+_BUILT = {  # the datasets built by topotorch.data.from_tracks.build_dataset
     "time_base": ("topotorch.io:TIME_BASES",),
 }
 _FILTERS = ("topotorch.data.filters:FILTER_PRESETS",)

@@ -1,4 +1,4 @@
-"""Building a labelled, split dataset from raw tracks.
+"""Datasets from raw tracks: filtered, resampled, labelled and split.
 
 :func:`build_dataset` filters raw tracks (:mod:`topotorch.data.filters`), resamples
 them (:mod:`topotorch.data.resampling`), labels them with the reduced h-signatures of
