@@ -28,8 +28,8 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from topotorch.evaluation.horizons import BASE_METRICS as METRIC_NAMES
-from topotorch.evaluation.horizons import horizon_metrics, mixture_metrics
+from topotorch.evaluation.driver import BASE_METRICS as METRIC_NAMES
+from topotorch.evaluation.driver import horizon_metrics, mixture_metrics
 from topotorch.evaluation.metrics import kld
 from topotorch.lowlevel.gmm import ClassGMM
 from topotorch.lowlevel.mixture import TrajectoryMixture, sample_mixture

@@ -34,7 +34,7 @@ import numpy as np
 from topotorch._atomic import atomic_write
 from topotorch.data.pillars import make_pillars_dataset
 from topotorch.data.splits import SplitSpec
-from topotorch.evaluation.horizons import CLASS_LOSS_FRACTIONS
+from topotorch.evaluation.driver import CLASS_LOSS_FRACTIONS
 from topotorch.evaluation.signature_metrics import signature_metrics
 from topotorch.evaluation.stats import paired_mean_difference
 from topotorch.highlevel import VOMP, FrequencyPrior, NGram

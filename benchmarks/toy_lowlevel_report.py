@@ -14,7 +14,7 @@ import json
 import numpy as np
 
 from topotorch.data.toy import make_toy_dataset
-from topotorch.evaluation.horizons import horizon_metrics
+from topotorch.evaluation.driver import horizon_metrics
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 
 

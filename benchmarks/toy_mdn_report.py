@@ -5,7 +5,7 @@ Fits both experts with default settings on ``make_toy_dataset(1000, seed=0)``
 MDN's training), then, with the true (one-hot) class probabilities:
 
 - medians of ADE, AMD (the paper's squared form) and KLD at t = 10, 25, 50,
-  75 and 90% of T, from :func:`topotorch.evaluation.horizons.horizon_metrics`
+  75 and 90% of T, from :func:`topotorch.evaluation.driver.horizon_metrics`
   (the all-horizon path), for both experts;
 - the MDN's numbers again from a straightforward reference: one
   ``posterior`` call per horizon and the metrics written out directly (dense
@@ -29,7 +29,7 @@ import time
 import numpy as np
 
 from topotorch.data.toy import make_toy_dataset
-from topotorch.evaluation.horizons import horizon_metrics
+from topotorch.evaluation.driver import horizon_metrics
 from topotorch.lowlevel.gmm import ClassGMM
 from topotorch.lowlevel.mdn import ClassConditionedMDN
 from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS

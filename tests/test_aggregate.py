@@ -434,7 +434,7 @@ def test_progress_bars_name_the_method(monkeypatch):
     import tqdm.auto
 
     from topotorch.data.toy import make_toy_dataset
-    from topotorch.evaluation.horizons import evaluate, progress_description
+    from topotorch.evaluation.driver import evaluate, progress_description
     from topotorch.highlevel.vomp import VOMP
     from topotorch.lowlevel.constant_velocity import ConstantVelocity
     from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM

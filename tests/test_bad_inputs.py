@@ -144,7 +144,7 @@ def load_model(path: Path):
 
 
 def evaluate_on(model, baseline, test):
-    from topotorch.evaluation.horizons import evaluate
+    from topotorch.evaluation.driver import evaluate
 
     return evaluate(model, {"naive": baseline}, test, [5, 10, 20])
 

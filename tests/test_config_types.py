@@ -103,7 +103,7 @@ def test_optional_fields_take_null_and_their_type_only():
 def test_choice_fields_hold_the_library_constants():
     from topotorch.data.pillars import TIME_BASES as PILLARS_TIME_BASES
     from topotorch.data.toy import TIME_BASES as TOY_TIME_BASES
-    from topotorch.evaluation.horizons import PROTOCOLS
+    from topotorch.evaluation.driver import PROTOCOLS
     from topotorch.io import TIME_BASES
     from topotorch.lowlevel.covariance import STRUCTURES as LIBRARY_STRUCTURES
     from topotorch.lowlevel.gmm import ALLOCATIONS

@@ -70,7 +70,7 @@ def _finite(name: str, a) -> None:
 @pytest.mark.parametrize("highlevel", sorted(HIGHLEVEL))
 @pytest.mark.parametrize("data_name", ["toy", "gc"])
 def test_every_number_is_finite(data_name, highlevel, lowlevel):
-    from topotorch.evaluation.horizons import evaluate
+    from topotorch.evaluation.driver import evaluate
     from topotorch.predictor import TopologyInformedPredictor
 
     data = dataset(data_name)

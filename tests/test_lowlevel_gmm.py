@@ -11,7 +11,7 @@ from scipy.stats import multivariate_normal
 from tests.experts import paper, paper_naive
 from topotorch.data.toy import make_toy_dataset
 from topotorch.errors import ConfigError, DataError
-from topotorch.evaluation.horizons import horizon_metrics
+from topotorch.evaluation.driver import horizon_metrics
 from topotorch.lowlevel.covariance import fit_structure, mixture_log_likelihood
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 from topotorch.lowlevel.selection import (

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from topotorch.data.toy import make_toy_dataset
-from topotorch.evaluation.horizons import ORACLE, evaluate, oracle_class_probs
+from topotorch.evaluation.driver import ORACLE, evaluate, oracle_class_probs
 from topotorch.highlevel import VOMP, FrequencyPrior
 from topotorch.lowlevel import AdaptedGMM, NaiveGMM
 from topotorch.lowlevel.selection import choose_by_prediction

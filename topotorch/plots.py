@@ -87,7 +87,7 @@ def plot_horizon_metrics(result, path=None, metrics=("ade", "amd", "kld"), title
     ``curves`` is :meth:`EvaluationResult.curves` ({baseline: {metric: [H comparisons]}});
     without it only the medians are drawn.
     """
-    from topotorch.evaluation.horizons import CONTINUOUS_METRICS
+    from topotorch.evaluation.driver import CONTINUOUS_METRICS
 
     cols = 2 if curves else 1
     fig, axes = plt.subplots(len(metrics), cols, figsize=(5.5 * cols, 2.4 * len(metrics)),

@@ -3,7 +3,7 @@
 Each fold trains on the other folds (with its own validation carve-out, made
 by :func:`topotorch.data.splits.fold_splits`) and is tested on its own
 tracks; the per-track results of all folds are then one
-:class:`~topotorch.evaluation.horizons.EvaluationResult` over every track, so
+:class:`~topotorch.evaluation.driver.EvaluationResult` over every track, so
 medians, paired confidence intervals and figures cover the whole recording.
 """
 
@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from topotorch.data.trajectories import DatasetSplits, TrajectorySet
-from topotorch.evaluation.horizons import EvaluationResult
+from topotorch.evaluation.driver import EvaluationResult
 
 __all__ = ["CrossValidation", "cross_validate"]
 

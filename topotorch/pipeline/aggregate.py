@@ -55,7 +55,7 @@ import numpy as np
 import yaml
 
 from topotorch.errors import DataError
-from topotorch.evaluation.horizons import HEADLINE_METRICS, method_name
+from topotorch.evaluation.driver import HEADLINE_METRICS, method_name
 from topotorch.evaluation.stats import format_number, format_percent
 from topotorch.pipeline.learning_curve import is_learning_curve, write_learning_curve
 from topotorch.pipeline.outputs import is_completed, write_csv, write_text

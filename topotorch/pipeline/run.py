@@ -17,14 +17,14 @@ from topotorch import plots
 from topotorch.data.splits import config_arguments
 from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError, ModelFileError, TopotorchError
-from topotorch.evaluation.horizons import (
+from topotorch.evaluation.driver import (
     HEADLINE_METRICS,
     PROTOCOLS,
     EvaluationResult,
     horizon_grid,
     method_name,
 )
-from topotorch.evaluation.horizons import evaluate as evaluate_models
+from topotorch.evaluation.driver import evaluate as evaluate_models
 from topotorch.evaluation.signature_metrics import FLOOR_PROBABILITY
 from topotorch.evaluation.stats import (
     MeanDifference,

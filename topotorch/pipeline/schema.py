@@ -586,7 +586,7 @@ class TrainerConfig:
 @dataclasses.dataclass
 class EvaluationConfig:
     # paper: all T points | future: the unobserved steps only
-    protocol: str = choice_field("paper", "topotorch.evaluation.horizons:PROTOCOLS")
+    protocol: str = choice_field("paper", "topotorch.evaluation.driver:PROTOCOLS")
     step_fraction: float = 0.05  # horizons at every step_fraction of T ...
     t_obs: Optional[list[int]] = None  # noqa: UP045 - ... or these absolute observed counts
     k: int = 5  # minADE_k / minFDE_k over the top-k components

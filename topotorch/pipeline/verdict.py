@@ -9,7 +9,7 @@ import math
 import sys
 from pathlib import Path
 
-from topotorch.evaluation.horizons import METHOD_NAMES
+from topotorch.evaluation.driver import METHOD_NAMES
 from topotorch.evaluation.stats import format_number
 
 __all__ = ["announce", "read_metrics", "verdict_line"]

@@ -1,4 +1,4 @@
-"""The horizon driver: every metric, every track, every horizon, for ours and each baseline.
+"""The evaluation driver: every metric, every track, every horizon, for ours and each baseline.
 
 A *horizon* is a number of observed points t. The paper's grid is every
 ``step_fraction`` of T; the field's is a list of absolute counts
