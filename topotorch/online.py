@@ -47,7 +47,7 @@ from topotorch.errors import ConfigError, DataError, OffSceneWarning
 from topotorch.io import ModelBundle
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology import geometry
-from topotorch.topology._signature import SignatureTracker
+from topotorch.topology.signature import SignatureTracker
 from topotorch.topology.words import Word, reduce
 
 __all__ = ["OnlinePredictor", "Prediction"]

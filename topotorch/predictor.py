@@ -21,7 +21,7 @@ from topotorch.lowlevel.selection import (
     prediction_horizons,
     prediction_scores,
 )
-from topotorch.topology._signature import partial_signatures
+from topotorch.topology.signature import partial_signatures
 from topotorch.topology.scene import Scene
 from topotorch.topology.words import Word
 

@@ -55,7 +55,7 @@ from topotorch.data.report import constant_velocity_errors, error_summary
 from topotorch.data.splits import FILE_SPLITS, SplitSpec, as_split, time_parts
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError, DataError
-from topotorch.topology._signature import signatures
+from topotorch.topology.signature import signatures
 from topotorch.topology.scene import Scene
 
 __all__ = [

@@ -23,7 +23,7 @@ A path that enters an obstacle or leaves the region gets its lateral noise redra
 collides, a whole new route (at most ``ROUTE_TRIES`` times); both counts are in
 ``info["redraws"]``. The paths are resampled to ``n_steps`` points uniform in time
 over the whole track (the normalized time base), and their words computed with
-:func:`topotorch.topology._signature.signatures`.
+:func:`topotorch.topology.signature.signatures`.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from topotorch.data.atc import default_atc_scene_path
 from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, TrajectorySet
 from topotorch.errors import ConfigError, DataError
-from topotorch.topology._signature import signatures
+from topotorch.topology.signature import signatures
 from topotorch.topology.scene import Scene
 
 __all__ = ["make_pillars_dataset", "make_pillars_trajectories", "pillars_scene"]

@@ -13,7 +13,7 @@ import numpy as np
 
 from topotorch.data._steps import relax_hint
 from topotorch.data.trajectories import DatasetSplits
-from topotorch.topology._signature import signatures
+from topotorch.topology.signature import signatures
 from topotorch.topology.words import Word, format_word
 
 __all__ = [

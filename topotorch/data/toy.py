@@ -31,7 +31,7 @@ from topotorch.data.resampling import resample_by_arclength, resample_fixed_rate
 from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError
-from topotorch.topology._signature import signatures
+from topotorch.topology.signature import signatures
 from topotorch.topology.scene import Obstacle, Scene
 
 log = logging.getLogger(__name__)

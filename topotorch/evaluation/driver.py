@@ -45,7 +45,7 @@ from topotorch.evaluation.stats import (
     paired_share_difference,
 )
 from topotorch.lowlevel.mixture import TrajectoryMixture
-from topotorch.topology._signature import partial_signatures
+from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word, reduce
 
 __all__ = [

@@ -306,7 +306,7 @@ def class_accuracy(paths: np.ndarray, words: Sequence[Word], scene) -> np.ndarra
 
     The trailing path axis matches ``words``; leading axes (samples) broadcast.
     """
-    from topotorch.topology._signature import signatures
+    from topotorch.topology.signature import signatures
     from topotorch.topology.words import reduce
 
     x = np.asarray(paths, dtype=np.float64)

@@ -49,7 +49,7 @@ from topotorch.pipeline.schema import recorded_dataset
 from topotorch.pipeline.verdict import announce, read_metrics, verdict_line
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor, load_bundle
 from topotorch.provenance import environment
-from topotorch.topology._signature import partial_signatures
+from topotorch.topology.signature import partial_signatures
 
 log = logging.getLogger("topotorch")
 

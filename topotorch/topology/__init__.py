@@ -5,7 +5,7 @@ signature functions and :class:`SignatureTracker` (one crossing kernel for both)
 the operations on words.
 """
 
-from topotorch.topology._signature import (
+from topotorch.topology.signature import (
     SignatureTracker,
     partial_signatures,
     signature,
