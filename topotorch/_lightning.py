@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import lightning.pytorch as pl
+import lightning as L
 import torch
 from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.fabric.utilities.warnings import PossibleUserWarning
@@ -70,7 +70,7 @@ def make_trainer(**kwargs):
     """``lightning.pytorch.Trainer(**kwargs)``; an accelerator this machine lacks is a
     one-line ConfigError that names the override to use instead."""
     try:
-        return pl.Trainer(**kwargs)
+        return L.Trainer(**kwargs)
     except MisconfigurationException as err:
         raise ConfigError(
             f"trainer accelerator={kwargs.get('accelerator')!r} devices="
@@ -167,8 +167,8 @@ def _logger(kind: Any, log_dir: str | None, name: str):
 
 
 def fit_system(
-    system: pl.LightningModule,
-    datamodule: pl.LightningDataModule,
+    system: L.LightningModule,
+    datamodule: L.LightningDataModule,
     *,
     max_epochs: int,
     monitor: str | None = None,
@@ -276,7 +276,7 @@ class LogScore(Callback):
         self.score = score
         self.history: dict[int, float] = {}
 
-    def on_validation_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking:
             return
         if self.score is not None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import lightning.pytorch as pl
+import lightning as L
 import numpy as np
 import torch
 from torch.utils.data import DataLoader
@@ -31,7 +31,7 @@ class _Collate:
         return pad_batch(pairs, self.pad)
 
 
-class WordDataModule(pl.LightningDataModule):
+class WordDataModule(L.LightningDataModule):
     """Training and validation (inputs, targets) token sequences.
 
     With ``val_pairs`` (the run's validation words, non-empty) every training pair

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from numbers import Integral, Real
 from typing import ClassVar
 
-import lightning.pytorch as pl
+import lightning as L
 import numpy as np
 import torch
 from lightning.pytorch.callbacks import EarlyStopping
@@ -189,7 +189,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
             )
         # seed_everything reseeds the global generators: the caller gets its own back
         with torch_threads(self.num_threads), isolate_rng():
-            pl.seed_everything(int(self.random_state), workers=True, verbose=False)
+            L.seed_everything(int(self.random_state), workers=True, verbose=False)
             system = SignatureLMSystem(self._new_network(), float(self.learning_rate),
                                        float(self.weight_decay))
             data = WordDataModule(pairs, pad=len(self.alphabet_) + 2,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import lightning.pytorch as pl
+import lightning as L
 import torch
 from torch.nn import functional as F
 
@@ -19,7 +19,7 @@ def _nll_sum(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
     )
 
 
-class SignatureLMSystem(pl.LightningModule):
+class SignatureLMSystem(L.LightningModule):
     """Training system: per-token cross-entropy; held-out log-loss per word as ``val_logloss``.
 
     The checkpoint of :func:`topotorch._lightning.fit_system` keeps the best epoch;
