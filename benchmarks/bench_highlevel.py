@@ -7,7 +7,7 @@ words, some with a stray letter so they need the fallback), asked in batches of
 and the authors' way of answering a query (scan every candidate for compatibility,
 walk the tree for each compatible one, normalise), timed on a subset and extrapolated.
 
-``--model ar``: the autoregressive model's training time on 5,000 words, with the
+``--model autoregressive``: the autoregressive model's training time on 5,000 words, with the
 order-2 n-gram as the reference for held-out log-loss.
 
 Prints one JSON line.
@@ -183,11 +183,11 @@ def bench_ar() -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", choices=["vomp", "ar"], default="vomp")
+    parser.add_argument("--model", choices=["vomp", "autoregressive"], default="vomp")
     parser.add_argument("--queries", type=int, default=100_000)
     parser.add_argument("--reference-queries", type=int, default=2_000)
     args = parser.parse_args()
-    if args.model == "ar":
+    if args.model == "autoregressive":
         result = bench_ar()
     else:
         result = bench_vomp(args.queries, args.reference_queries)

@@ -14,8 +14,8 @@ def predictors():
     return {
         "vomp": VOMP(),
         "ngram": NGram(),
-        "ar": AutoregressiveSignatureModel(embedding_dim=8, hidden_size=16, max_epochs=4,
-                                           batch_size=64),
+        "autoregressive": AutoregressiveSignatureModel(embedding_dim=8, hidden_size=16,
+                                                       max_epochs=4, batch_size=64),
     }
 
 
@@ -26,7 +26,7 @@ def toy():
     return data, [p for row in partials for p in row]
 
 
-@pytest.mark.parametrize("name", ["vomp", "ngram", "ar"])
+@pytest.mark.parametrize("name", ["vomp", "ngram", "autoregressive"])
 def test_toy_rays_decide_the_class(toy, name):
     data, partials = toy
     model = predictors()[name].fit(data.train.words, alphabet=alphabet(len(data.scene.obstacles)))
@@ -52,7 +52,7 @@ def order2():
 
 def test_order2_source_is_learned(order2):
     src, train, test = order2
-    order0 = {"vomp": VOMP(epsilon=1.0), "ngram": NGram(n=1), "ar": NGram(n=1)}
+    order0 = {"vomp": VOMP(epsilon=1.0), "ngram": NGram(n=1), "autoregressive": NGram(n=1)}
     for name, model in predictors().items():
         model.fit(train, alphabet=src.alphabet)
         reference = order0[name].fit(train, alphabet=src.alphabet)

@@ -22,7 +22,7 @@ ALPHA = alphabet(2)
 PARTIALS = [(), (1,), (1, 2), (2,), (1, 2, 1), (2, 2), (1, 2, 2, 1), (-2,), (1, 2, -2), (-1, 1)]
 
 
-def tiny_ar(**kw):
+def tiny_autoregressive(**kw):
     params = dict(embedding_dim=4, hidden_size=8, max_epochs=2, batch_size=8)
     params.update(kw)
     return AutoregressiveSignatureModel(**params)
@@ -32,7 +32,7 @@ FACTORIES = {
     "vomp": lambda **kw: VOMP(**kw),
     "ngram": lambda **kw: NGram(**kw),
     "prior": lambda **kw: FrequencyPrior(**{"length_prior": True, **kw}),
-    "ar": tiny_ar,
+    "autoregressive": tiny_autoregressive,
 }
 
 

@@ -92,11 +92,11 @@ def test_a_saved_gru_loads_in_a_fresh_process_without_importing_it_first(tmp_pat
 
     model = AutoregressiveSignatureModel(max_epochs=1, enable_progress_bar=False)
     model.fit([(1,), (1, 2), ()] * 10, alphabet=(1, 2, -1, -2))
-    model.save(tmp_path / "gru.pt")
+    model.save(tmp_path / "autoregressive.pt")
     code = ("import sys\n"
             "from topotorch.highlevel.base import HighLevelPredictor\n"
             "assert 'topotorch.highlevel.autoregressive' not in sys.modules\n"
-            f"m = HighLevelPredictor.load({str(tmp_path / 'gru.pt')!r})\n"
+            f"m = HighLevelPredictor.load({str(tmp_path / 'autoregressive.pt')!r})\n"
             "print(type(m).__name__, m.predict_proba([()]).shape)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=PACKAGE.parent, timeout=300)

@@ -109,7 +109,7 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     assert (bundle.time_base, bundle.dt) == ("normalized", None)
     # what the fits chose, and on which data, is recorded
     chosen = metrics["chosen"]
-    curves = {"autoregressive": ("highlevel", "gru", "val_logloss"),
+    curves = {"autoregressive": ("highlevel", "autoregressive", "val_logloss"),
               "mdn": ("lowlevel", "mdn", "val_ade")}
     for name in (highlevel, lowlevel):
         if name in curves:  # a neural model: its training curve and epochs are kept

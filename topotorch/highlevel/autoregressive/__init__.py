@@ -1,7 +1,7 @@
 """The autoregressive high-level predictor: a tiny GRU over letters, trained with Lightning.
 
 - :mod:`~topotorch.highlevel.autoregressive.network`: :class:`SignatureGRU` (the nn.Module);
-- :mod:`~topotorch.highlevel.autoregressive.system`: :class:`SignatureLMSystem`
+- :mod:`~topotorch.highlevel.autoregressive.system`: :class:`AutoregressiveSystem`
   (the LightningModule);
 - :mod:`~topotorch.highlevel.autoregressive.data`: :class:`WordDataModule` and the
   padding of token batches;
@@ -12,6 +12,6 @@
 from topotorch.highlevel.autoregressive.data import WordDataModule
 from topotorch.highlevel.autoregressive.estimator import AutoregressiveSignatureModel
 from topotorch.highlevel.autoregressive.network import SignatureGRU
-from topotorch.highlevel.autoregressive.system import SignatureLMSystem
+from topotorch.highlevel.autoregressive.system import AutoregressiveSystem
 
-__all__ = ["AutoregressiveSignatureModel", "SignatureGRU", "SignatureLMSystem", "WordDataModule"]
+__all__ = ["AutoregressiveSignatureModel", "AutoregressiveSystem", "SignatureGRU", "WordDataModule"]

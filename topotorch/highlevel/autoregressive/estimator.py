@@ -27,7 +27,7 @@ from topotorch._params import SEED
 from topotorch.errors import ModelFileError
 from topotorch.highlevel.autoregressive.data import IGNORE, WordDataModule, pad_batch
 from topotorch.highlevel.autoregressive.network import SignatureGRU
-from topotorch.highlevel.autoregressive.system import SignatureLMSystem
+from topotorch.highlevel.autoregressive.system import AutoregressiveSystem
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.topology.words import Word
 
@@ -72,7 +72,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         accelerator there is.
     log_dir : str or None
         Where the training curve (``CSVLogger``) and the best checkpoint go:
-        ``<log_dir>/gru/version_<n>/``; None writes nothing.
+        ``<log_dir>/autoregressive/version_<n>/``; None writes nothing.
     enable_progress_bar : bool
         Show Lightning's progress bar while training.
     num_threads : int or None
@@ -190,7 +190,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         # seed_everything reseeds the global generators: the caller gets its own back
         with torch_threads(self.num_threads), isolate_rng():
             L.seed_everything(int(self.random_state), workers=True, verbose=False)
-            system = SignatureLMSystem(self._new_network(), float(self.learning_rate),
+            system = AutoregressiveSystem(self._new_network(), float(self.learning_rate),
                                        float(self.weight_decay))
             data = WordDataModule(pairs, pad=len(self.alphabet_) + 2,
                                   batch_size=int(self.batch_size),
@@ -202,7 +202,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
                 monitor="val_logloss",
                 trainer=self.trainer,
                 log_dir=self.log_dir,
-                name="gru",
+                name="autoregressive",
                 enable_progress_bar=bool(self.enable_progress_bar),
                 callbacks=[EarlyStopping(monitor="val_logloss", mode="min",
                                          patience=int(self.patience))],

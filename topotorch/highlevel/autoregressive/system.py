@@ -9,7 +9,7 @@ from torch.nn import functional as F
 from topotorch.highlevel.autoregressive.data import IGNORE
 from topotorch.highlevel.autoregressive.network import SignatureGRU
 
-__all__ = ["SignatureLMSystem"]
+__all__ = ["AutoregressiveSystem"]
 
 
 def _nll_sum(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
@@ -19,7 +19,7 @@ def _nll_sum(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
     )
 
 
-class SignatureLMSystem(L.LightningModule):
+class AutoregressiveSystem(L.LightningModule):
     """Training system: per-token cross-entropy; held-out log-loss per word as ``val_logloss``.
 
     The checkpoint of :func:`topotorch._lightning.fit_system` keeps the best epoch;
