@@ -10,7 +10,6 @@ import yaml
 from tests.experts import paper
 from topotorch.cli.aggregate import main
 from topotorch.errors import DataError
-from topotorch.pipeline.outputs import RunStatus
 from topotorch.pipeline.aggregate import (
     aggregate,
     baseline_groups,
@@ -19,6 +18,7 @@ from topotorch.pipeline.aggregate import (
     nearest_half_label,
     summarise,
 )
+from topotorch.pipeline.outputs import RunStatus
 
 HORIZONS = {"24%": 12, "48%": 24, "76%": 38}  # n_steps = 50: "48%" is the nearest to half
 BASELINES = ("naive", "constant_velocity")
@@ -357,7 +357,8 @@ def run_config(seed, lowlevel="topotorch.lowlevel.gmm.ClassGMM", covariance="ful
             "naive": {"_target_": "topotorch.lowlevel.gmm.NaiveGMM", "n_components": 3,
                       "covariance": naive_covariance, "obs_noise": "${obs_noise}",
                       "random_state": "${seed}"},
-            "constant_velocity": {"_target_": "topotorch.lowlevel.constant_velocity.ConstantVelocity",
+            "constant_velocity": {"_target_":
+                                  "topotorch.lowlevel.constant_velocity.ConstantVelocity",
                                   "obs_noise": "${obs_noise}", "random_state": "${seed}"},
         },
         "seed": seed, "obs_noise": 0.1, "name": "${hydra:runtime.choices.highlevel}",

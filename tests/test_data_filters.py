@@ -3,7 +3,6 @@ import logging
 import numpy as np
 import pytest
 
-from topotorch.data.from_tracks import build_dataset, drop_empty
 from topotorch.data.filters import (
     AvoidObstacles,
     BoundaryToBoundary,
@@ -17,6 +16,7 @@ from topotorch.data.filters import (
     apply_filters,
     default_steps,
 )
+from topotorch.data.from_tracks import build_dataset, drop_empty
 from topotorch.data.resampling import resample_fixed_rate, resample_normalized, resample_tracks
 from topotorch.data.splits import SplitSpec, split_per_class, split_random
 from topotorch.data.trajectories import Track, TrajectorySet

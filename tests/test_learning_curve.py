@@ -5,8 +5,8 @@ import csv
 import pytest
 
 from tests.test_aggregate import run_metrics, write_run
-from topotorch.pipeline.learning_curve import curve_points, is_learning_curve, render_learning_curve
 from topotorch.pipeline.aggregate import aggregate, load_runs, summarise
+from topotorch.pipeline.learning_curve import curve_points, is_learning_curve, render_learning_curve
 
 
 def curve_sweep(tmp_path, improvements):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from topotorch.data.from_tracks import build_dataset
 from topotorch.data.csv import make_csv_dataset
+from topotorch.data.from_tracks import build_dataset
 from topotorch.data.gc import make_gc_dataset
 from topotorch.data.splits import (
     SplitSpec,

@@ -21,8 +21,8 @@ from topotorch.lowlevel.selection import (
     prediction_horizons,
     prediction_scores,
 )
-from topotorch.topology.signature import partial_signatures
 from topotorch.topology.scene import Scene
+from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word
 
 if TYPE_CHECKING:  # annotations only: the levels are given, never imported here

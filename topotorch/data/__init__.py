@@ -1,10 +1,10 @@
 """topotorch.data: trajectory containers, the dataset factories and the splits."""
 
 from topotorch.data.atc import make_atc_dataset
-from topotorch.data.from_tracks import build_dataset, load_scene
 from topotorch.data.csv import make_csv_dataset, read_csv_tracks, read_recordings
 from topotorch.data.eth_ucy import cut_windows, make_eth_ucy_dataset, read_frames, read_obsmat
 from topotorch.data.filters import FilterChain, apply_filters, default_steps
+from topotorch.data.from_tracks import build_dataset, load_scene
 from topotorch.data.gc import make_gc_dataset
 from topotorch.data.pillars import make_pillars_dataset
 from topotorch.data.resampling import resample_fixed_rate, resample_normalized, resample_tracks

@@ -19,8 +19,8 @@ from typing import TypeVar
 
 import numpy as np
 
-from topotorch.data.from_tracks import build_dataset, load_scene
 from topotorch.data.filters import default_steps, filter_settings
+from topotorch.data.from_tracks import build_dataset, load_scene
 from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import ConfigError, DataError

@@ -49,14 +49,14 @@ from pathlib import Path
 import numpy as np
 
 from topotorch.data._steps import class_table, record
-from topotorch.data.from_tracks import load_scene
 from topotorch.data.csv import read_csv_tracks, read_recordings
+from topotorch.data.from_tracks import load_scene
 from topotorch.data.report import constant_velocity_errors, error_summary
 from topotorch.data.splits import FILE_SPLITS, SplitSpec, as_split, time_parts
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError, DataError
-from topotorch.topology.signature import signatures
 from topotorch.topology.scene import Scene
+from topotorch.topology.signature import signatures
 
 __all__ = [
     "LAYOUTS",

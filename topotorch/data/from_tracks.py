@@ -24,8 +24,8 @@ from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import DataError, SceneError
 from topotorch.resources import packaged_scenes, scene_path
-from topotorch.topology.signature import signatures
 from topotorch.topology.scene import Scene
+from topotorch.topology.signature import signatures
 
 __all__ = ["build_dataset", "drop_empty", "load_scene"]
 

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from topotorch.data.from_tracks import build_dataset, load_scene
 from topotorch.data.filters import default_steps
+from topotorch.data.from_tracks import build_dataset, load_scene
 from topotorch.data.splits import PAPER_SPLIT, SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track
 from topotorch.errors import ConfigError, DataError

@@ -41,8 +41,8 @@ from topotorch.data.atc import default_atc_scene_path
 from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, TrajectorySet
 from topotorch.errors import ConfigError, DataError
-from topotorch.topology.signature import signatures
 from topotorch.topology.scene import Scene
+from topotorch.topology.signature import signatures
 
 __all__ = ["make_pillars_dataset", "make_pillars_trajectories", "pillars_scene"]
 

@@ -31,8 +31,8 @@ from topotorch.data.resampling import resample_by_arclength, resample_fixed_rate
 from topotorch.data.splits import SplitSpec, as_split
 from topotorch.data.trajectories import DatasetSplits, Track, TrajectorySet
 from topotorch.errors import ConfigError
-from topotorch.topology.signature import signatures
 from topotorch.topology.scene import Obstacle, Scene
+from topotorch.topology.signature import signatures
 
 log = logging.getLogger(__name__)
 

@@ -16,8 +16,8 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from topotorch.errors import ConfigError, DataError, TopotorchError
-from topotorch.pipeline.outputs import write_text
 from topotorch.pipeline.aggregate import aggregate
+from topotorch.pipeline.outputs import write_text
 
 log = logging.getLogger("topotorch")
 

@@ -5,13 +5,13 @@ signature functions and :class:`SignatureTracker` (one crossing kernel for both)
 the operations on words.
 """
 
+from topotorch.topology.scene import Obstacle, Scene
 from topotorch.topology.signature import (
     SignatureTracker,
     partial_signatures,
     signature,
     signatures,
 )
-from topotorch.topology.scene import Obstacle, Scene
 from topotorch.topology.words import (
     Word,
     alphabet,
