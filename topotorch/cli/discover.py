@@ -14,7 +14,6 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 import yaml
@@ -121,20 +120,9 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
 
 
 def _plot(trajs, scene: Scene, path: str, cell: float) -> None:
-    from topotorch.plots import plot_scene, plt
+    from topotorch import plots
 
-    grid = occupancy_grid(trajs, cell)
-    fig, ax = plt.subplots(figsize=(8, 8))
-    ny, nx = grid.shape
-    ext = [grid.origin[0], grid.origin[0] + nx * cell, grid.origin[1], grid.origin[1] + ny * cell]
-    ax.imshow(np.log1p(grid.counts), origin="lower", extent=ext, cmap="Greys", alpha=0.8)
-    plot_scene(scene, ax=ax)
-    ax.set_title(f"{scene.name}: {scene.n_obstacles} obstacles (occupancy, log scale)")
-    try:
-        with atomic_write(path, "wb") as fh:
-            fig.savefig(fh, dpi=100, bbox_inches="tight", format=Path(path).suffix[1:] or "png")
-    finally:
-        plt.close(fig)
+    plots.plot_occupancy(occupancy_grid(trajs, cell), cell, scene, path)
 
 
 if __name__ == "__main__":

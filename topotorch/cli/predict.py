@@ -235,43 +235,12 @@ def run(args: dict) -> int:
             file=sys.stderr,
         )
     if args["plot"] and shown is not None:
-        plot_track(online.scene_, *shown, args["plot"], list(online.candidates_))
+        from topotorch import plots
+
+        plots.plot_online_track(online.scene_, *shown, args["plot"], list(online.candidates_))
     print(f"wrote {n_lines} predictions for {len(tracks) - len(skipped)} tracks to {out_path}",
           file=sys.stderr)
     return n_lines
-
-
-def plot_track(scene, track, preds, path, candidates, max_classes: int = 6) -> None:
-    """The track, the predicted futures at 1/4, 1/2, 3/4 of its steps, and P(h | p, Y)."""
-    import matplotlib.pyplot as plt
-
-    from topotorch import plots
-
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
-    plots.plot_scene(scene, ax)
-    ax.plot(track.points[:, 0], track.points[:, 1], color="0.6", lw=1, label="track")
-    if preds:
-        cmap = plt.get_cmap("viridis")
-        picks = sorted({max(0, min(len(preds) - 1, int(f * len(preds)))) for f in (.25, .5, .75)})
-        for n, i in enumerate(picks):
-            p = preds[i]
-            future = p.future_mean()
-            color = cmap(n / max(1, len(picks) - 1) * 0.8)
-            seen = p.mixture.means[0, p.top_component, : p.step]
-            ax.plot(seen[-1:, 0], seen[-1:, 1], "o", color=color, ms=4)
-            ax.plot(future[:, 0], future[:, 1], "--", color=color, lw=1.4,
-                    label=f"step {p.step}: {plots.word_label(p.top_class)}")
-        probs = np.array([p.class_probs for p in preds])
-        steps = [p.step for p in preds]
-        for j in np.argsort(-probs.max(axis=0))[:max_classes]:
-            bx.plot(steps, probs[:, j], label=plots.word_label(candidates[j]))
-    ax.legend(fontsize=7)
-    ax.set_title(f"track {track.id}")
-    bx.set_xlabel("observed steps")
-    bx.set_ylabel("P(h | p, Y)")
-    bx.set_ylim(-0.02, 1.02)
-    bx.legend(fontsize=7)
-    plots.save(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

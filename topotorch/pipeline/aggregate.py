@@ -825,60 +825,7 @@ def _figure(runs: Sequence[Run], cells: Sequence[CellSummary], path: Path) -> bo
     metrics = [m for m in HEADLINE_METRICS if any(c.metric == m for c in cells)]
     if not metrics:
         return False
-    index = {(c.combination, c.metric, c.label): c for c in cells}
-    combos = sorted({c.combination for c in cells})
-    baselines: list[str] = []
-    for c in cells:
-        baselines += [b for b in c.comparisons if b not in baselines]
-    colors = plots.plt.get_cmap("tab10" if len(combos) <= 10 else "tab20")
-    styles = ["-", "--", ":", "-."]
-    x = np.arange(len(labels), dtype=float)
-    fig, axes = plots.plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6),
-                                   squeeze=False)
-    for ax, metric in zip(axes[0], metrics, strict=True):
-        shown = [0.0]  # the means and seed points set the y range; wide bands are clipped
-        for i, combo in enumerate(combos):
-            color = colors(i % colors.N)
-            for j, b in enumerate(baselines):
-                got = [index.get((combo, metric, lb)) for lb in labels]
-                comps = [g.comparisons.get(b) if g is not None else None for g in got]
-                if all(c is None for c in comps):
-                    continue
-                mean = np.array([c.mean if c else np.nan for c in comps]) * 100
-                lo = np.array([c.ci_low if c else np.nan for c in comps]) * 100
-                hi = np.array([c.ci_high if c else np.nan for c in comps]) * 100
-                shift = (j - (len(baselines) - 1) / 2) * 0.06  # keep the seed points apart
-                ax.plot(x + shift, mean, styles[j % len(styles)], color=color, marker="o", ms=3,
-                        label=f"{combo} vs {b}")
-                shown += list(mean[np.isfinite(mean)])
-                ax.fill_between(x + shift, lo, hi, color=color, alpha=0.15, lw=0)
-                for k, c in enumerate(comps):
-                    if c is not None:
-                        pts = 100 * np.array(c.seeds)
-                        ax.scatter(np.full(len(pts), x[k] + shift), pts, color=color, s=9,
-                                   alpha=0.8, zorder=3)
-                        shown += list(pts[np.isfinite(pts)])
-        lo_y, hi_y = min(shown), max(shown)
-        pad = max(0.15 * (hi_y - lo_y), 2.0)
-        ax.set_ylim(lo_y - pad, hi_y + pad)
-        if lo_y < -200:
-            # one very bad combination (thousands of per cent) would flatten the rest:
-            # linear within +-10%, logarithmic beyond
-            ax.set_yscale("symlog", linthresh=10.0)
-        ax.axhline(0, color="black", lw=0.8)
-        ax.set_xticks(x, labels)
-        ax.set_title(f"{metric.upper()}: improvement over baseline")
-        ax.set_xlabel("observed horizon")
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("(baseline - ours) / baseline, %")
-    handles, names = axes[0][0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, names, fontsize=7, loc="upper center",
-                   bbox_to_anchor=(0.5, 0.0), ncol=min(3, len(handles)))
-    fig.suptitle("Paired improvement, mean over seeds; band: mean 95% CI; points: seeds",
-                 fontsize=9)
-    fig.tight_layout()
-    plots.save(fig, path)
+    plots.plot_sweep(cells, labels, metrics, path)
     return True
 
 

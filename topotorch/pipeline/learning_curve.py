@@ -24,8 +24,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from topotorch.evaluation.stats import ABSOLUTE_METRICS, format_number, format_percent
 from topotorch.pipeline.outputs import write_csv, write_text
 
@@ -246,65 +244,6 @@ def _csv_rows(points: Sequence[CurvePoint], baseline: str) -> list[dict]:
     return rows
 
 
-def plot_learning_curve(points: Sequence[CurvePoint], path, baseline: str = "naive",
-                        title: str = "") -> bool:
-    """learning_curve.png: improvement against n_train (log axis); False if nothing to draw."""
-    from topotorch import plots
-
-    labels = _labels(points)
-    metrics = [m for m in CURVE_METRICS if any(p.metric == m for p in points)]
-    if not labels or not metrics:
-        return False
-    recipes = sorted({p.recipe for p in points})
-    index = {(p.recipe, p.metric, p.n_train, p.label): p for p in points}
-    colors = plots.plt.get_cmap("tab10")
-    fig, axes = plots.plt.subplots(len(metrics), len(labels), squeeze=False,
-                                   figsize=(3.6 * len(labels), 2.9 * len(metrics)))
-    for r, metric in enumerate(metrics):
-        scale = 1.0 if metric in ABSOLUTE_METRICS else 100.0
-        for c, label in enumerate(labels):
-            ax = axes[r][c]
-            for i, recipe in enumerate(recipes):
-                sizes = sorted({p.n_train for p in points if p.recipe == recipe})
-                comps = [getattr(index.get((recipe, metric, n, label)), "comparison", None)
-                         for n in sizes]
-                keep = [(n, cp) for n, cp in zip(sizes, comps, strict=True) if cp is not None]
-                if not keep:
-                    continue
-                x = np.array([n for n, _ in keep], dtype=float)
-                mean = scale * np.array([cp.mean for _, cp in keep])
-                lo = scale * np.array([cp.ci_low for _, cp in keep])
-                hi = scale * np.array([cp.ci_high for _, cp in keep])
-                color = colors(i % colors.N)
-                ax.plot(x, mean, "-o", color=color, ms=3, label=recipe)
-                ax.fill_between(x, lo, hi, color=color, alpha=0.15, lw=0)
-                for n, cp in keep:
-                    pts = scale * np.asarray(cp.seeds, dtype=float)
-                    ax.scatter(np.full(len(pts), n), pts, color=color, s=7, alpha=0.7,
-                               zorder=3)
-            ax.axhline(0, color="black", lw=0.8)
-            ax.set_xscale("log")
-            ax.grid(alpha=0.3)
-            ax.set_title(f"{metric.upper()} at {label} of T", fontsize=9)
-            if r == len(metrics) - 1:
-                ax.set_xlabel("training tracks (n_train)")
-            if c == 0:
-                ax.set_ylabel("improvement, nats" if metric in ABSOLUTE_METRICS
-                              else "improvement, %")
-            low, high = ax.get_ylim()
-            if low < -300:  # one recipe thousands of per cent worse would flatten the rest
-                ax.set_yscale("symlog", linthresh=20.0)
-    handles, names = axes[0][0].get_legend_handles_labels()
-    if handles:
-        fig.legend(handles, names, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, 0.0),
-                   ncol=min(3, len(handles)))
-    fig.suptitle(title or f"Ours against {baseline}: paired improvement, mean over seeds; "
-                 "band: mean 95% CI; points: seeds", fontsize=9)
-    fig.tight_layout()
-    plots.save(fig, path)
-    return True
-
-
 def write_learning_curve(sweep_dir: str | Path, cells: Sequence[CellSummary],
                          baseline: str = "naive", figure: bool = True,
                          fixed: Sequence[str] = ()) -> list[CurvePoint]:
@@ -314,8 +253,13 @@ def write_learning_curve(sweep_dir: str | Path, cells: Sequence[CellSummary],
     points = curve_points(cells, baseline)
     write_text(sweep_dir / "learning_curve.md", render_learning_curve(points, baseline, fixed))
     write_csv(sweep_dir / "learning_curve.csv", _csv_rows(points, baseline))
-    if figure:
-        plot_learning_curve(points, sweep_dir / "learning_curve.png", baseline)
+    labels = _labels(points)
+    metrics = [m for m in CURVE_METRICS if any(p.metric == m for p in points)]
+    if figure and labels and metrics:
+        from topotorch import plots
+
+        plots.plot_learning_curve(points, labels, metrics,
+                                  sweep_dir / "learning_curve.png", baseline)
     log.info("learning curve: %d recipes x %d sizes written to %s",
              len({p.recipe for p in points}), len({p.n_train for p in points}), sweep_dir)
     return points
