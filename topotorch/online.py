@@ -41,7 +41,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from matplotlib.path import Path as MplPath
 
 from topotorch.errors import ConfigError, DataError, OffSceneWarning
 from topotorch.io import ModelBundle
@@ -155,7 +154,6 @@ class OnlinePredictor:
             (k, *map(float, o.polygon.min(0)), *map(float, o.polygon.max(0)))
             for k, o in enumerate(self.scene_.obstacles)
         ]
-        self._region = MplPath(self.scene_.boundary)  # built once, asked at every update
         self._alphabet = tuple(getattr(model.highlevel, "alphabet_", ()))
         self._cand_index = {w: j for j, w in enumerate(self.candidates_)}
         # (modelled classes, component classes) -> (K, C) 0/1 map onto the candidates
@@ -276,7 +274,7 @@ class OnlinePredictor:
 
     def _check_scene(self, point: np.ndarray) -> None:
         scene = self.scene_
-        if not self._outside and not self._region.contains_point(point):
+        if not self._outside and not geometry.contains(self.scene_.boundary, point[None])[0]:
             if scene.distance_to_boundary(point[None])[0] > self.region_tolerance:
                 self._outside = True
                 warnings.warn(
