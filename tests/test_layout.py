@@ -157,6 +157,22 @@ ALLOWED = {
            "topotorch._atomic"},
     "_atomic": {"topotorch.errors"},  # the one atomic write, below every writer
     "provenance": set(),
+    # where the two levels meet: both levels, their data and the file format
+    "predictor": {"topotorch.errors", "topotorch.io", "topotorch.data.trajectories",
+                  "topotorch.highlevel.base", "topotorch.lowlevel*", "topotorch.topology*"},
+    # composed from the levels' incremental states, through the saved bundle
+    "online": {"topotorch.errors", "topotorch.io", "topotorch.lowlevel.mixture",
+               "topotorch.topology*"},
+    # every figure: it draws what it is handed and knows the metric names
+    "plots": {"topotorch._atomic", "topotorch.topology.words", "topotorch.evaluation*"},
+    # the one Trainer factory (torch_threads is the sampling code's, re-exported)
+    "_lightning": {"topotorch.errors", "topotorch.lowlevel.mixture"},
+    # the one reader of Hydra config: everything in the library, no command
+    "pipeline": {"topotorch.errors", "topotorch._atomic", "topotorch._params",
+                 "topotorch.provenance", "topotorch.resources", "topotorch.io",
+                 "topotorch.data*", "topotorch.evaluation*", "topotorch.highlevel*",
+                 "topotorch.lowlevel*", "topotorch.topology*", "topotorch.predictor",
+                 "topotorch.online", "topotorch.plots*"},
 }
 
 
@@ -178,8 +194,10 @@ def test_each_room_imports_only_the_floors_below_it():
         if _room(t) != _room(m) and not _allowed(t, ALLOWED[_room(m)])
     )
     assert offenders == []
-    # the rule bites: topology importing data would be caught
+    # the rule bites: topology importing data would be caught, and so would the
+    # pipeline importing a command
     assert not _allowed("topotorch.data.csv", ALLOWED["topology"])
+    assert not _allowed("topotorch.cli.predict", ALLOWED["pipeline"])
 
 
 def test_only_pipeline_and_cli_read_hydra_config():
@@ -214,3 +232,33 @@ def test_every_estimator_validates_its_parameters_in_one_place():
     for est, name in bad:
         with pytest.raises(ConfigError, match=name):
             est._validate_params()
+
+
+def _imported_modules(path: Path) -> list[str]:
+    names = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            names.append(node.module or "")
+    return names
+
+
+def test_only_plots_imports_matplotlib():
+    # every figure is drawn in topotorch/plots/; the one other use of matplotlib is
+    # topology.geometry's point-in-polygon test (matplotlib.path), which draws nothing
+    offenders = []
+    for p in PACKAGE.rglob("*.py"):
+        rel = p.relative_to(PACKAGE).as_posix()
+        if rel.startswith("plots/"):
+            continue
+        for name in _imported_modules(p):
+            if name.split(".")[0] != "matplotlib":
+                continue
+            if rel == "topology/geometry.py" and name == "matplotlib.path":
+                continue
+            offenders.append(f"{rel}: {name}")
+    assert offenders == []
+    # nor does any module reach pyplot through plots
+    assert not [p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*.py")
+                if "plots.plt" in p.read_text()]
