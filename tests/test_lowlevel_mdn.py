@@ -409,7 +409,7 @@ def test_the_online_predictor_streams_it_as_the_batch_posterior(fitted, toy):
     model.highlevel.fit(toy.train.words, alphabet=toy.train.scene.alphabet)
     model.scene_, model.n_steps_ = toy.train.scene, T
     online = OnlinePredictor(model)
-    assert online._stream is not None  # the incremental Gaussian path, not a recomputation
+    assert online._expert_tracker is not None  # the incremental Gaussian path, not a recomputation
     Y = toy.test.trajectories[0]
     for t in range(1, T + 1):
         pred = online.update(Y[t - 1])

@@ -13,9 +13,9 @@ class. It composes each level's own incremental form and re-implements none:
   the reduced partial (VOMP: its suffix automaton, one table lookup per letter, with a
   stack of states so that a cancelling crossing pops back); P(h | p) rows are computed
   once per distinct partial;
-- the low level's :meth:`~topotorch.lowlevel.base.LowLevelExpert.stream` conditions
+- the low level's :meth:`~topotorch.lowlevel.base.LowLevelExpert.tracker` conditions
   on the growing prefix (ClassGMM / NaiveGMM: O(K T) per point with the Cholesky
-  factors of fit time, :mod:`topotorch.lowlevel.gaussian_stream`; other experts, the
+  factors of fit time, :mod:`topotorch.lowlevel.gaussian_tracker`; other experts, the
   MDN: ``posterior`` on the whole prefix at every step).
 
 Time bases. The model's T steps are either evenly spaced over each whole trajectory
@@ -145,10 +145,10 @@ class OnlinePredictor:
         self.n_steps_ = int(model.n_steps_)
         self.candidates_ = list(model.candidates_)
         # each level's own incremental form: the crossing kernel of the batch path, the
-        # high level's tracker (VOMP: its automaton), the expert's stream (GMMs: O(K T))
+        # high level's tracker (VOMP: its automaton), the expert's tracker (GMMs: O(K T))
         self._signature = SignatureTracker(self.scene_)
-        self._words = model.highlevel.tracker()
-        self._stream = model.lowlevel.stream()
+        self._word_tracker = model.highlevel.tracker()
+        self._expert_tracker = model.lowlevel.tracker()
         # bounding boxes as plain floats: a handful of comparisons beat numpy calls here
         self._obs_boxes = [
             (k, *map(float, o.polygon.min(0)), *map(float, o.polygon.max(0)))
@@ -173,8 +173,8 @@ class OnlinePredictor:
         self._signature.reset()
         self._outside = self._inside_obstacle = False
         self._last: Prediction | None = None
-        self._words.reset()
-        self._stream.reset()
+        self._word_tracker.reset()
+        self._expert_tracker.reset()
         self.n_updates_ = 0
 
     @property
@@ -189,12 +189,12 @@ class OnlinePredictor:
 
     @property
     def partial(self) -> Word:
-        return self._words.word
+        return self._word_tracker.word
 
     @property
     def automaton_state(self) -> int | None:
         """The high level's own state for the partial (VOMP: its automaton state; else None)."""
-        return self._words.state
+        return self._word_tracker.state
 
     # ------------------------------------------------------------------ updates
     def update(self, xy, t: float | None = None) -> Prediction:
@@ -321,8 +321,8 @@ class OnlinePredictor:
 
     def _advance(self, point: np.ndarray) -> None:
         for letter in self._signature.update(point):
-            self._words.push(letter)
-        self._stream.add(point)
+            self._word_tracker.push(letter)
+        self._expert_tracker.add(point)
         self._t += 1
 
     # ------------------------------------------------------------------ prediction
@@ -337,12 +337,12 @@ class OnlinePredictor:
         return row
 
     def _predict(self) -> Prediction:
-        word = self._words.word
+        word = self._word_tracker.word
         prior = self._prior_for(word)
         t = self._t
-        mixture = self._stream.posterior(prior, self.candidates_, key=word)
+        mixture = self._expert_tracker.posterior(prior, self.candidates_, key=word)
         class_probs = self._candidate_probs(mixture)
-        nxt = self._words.next_letter_proba() if self._alphabet else None
+        nxt = self._word_tracker.next_letter_proba() if self._alphabet else None
         return Prediction(
             step=t,
             time=self._step_time,
@@ -380,5 +380,5 @@ class OnlinePredictor:
         total = out.sum()
         if not total > 0:
             # no class-aware expert (or no modelled candidate): the high level's belief
-            return self._prior_for(self._words.word).copy()
+            return self._prior_for(self._word_tracker.word).copy()
         return out / total

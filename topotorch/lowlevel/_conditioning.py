@@ -44,7 +44,7 @@ from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.covariance import (
     robust_cholesky,
 )
-from topotorch.lowlevel.gaussian_stream import GaussianStream
+from topotorch.lowlevel.gaussian_tracker import GaussianTracker
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.lowlevel.weighting import combine_log_weights
 from topotorch.topology.words import Word, reduce
@@ -447,11 +447,11 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             factors=self.future_scale_tril,
         )
 
-    def stream(self) -> GaussianStream:
+    def tracker(self) -> GaussianTracker:
         """Incremental conditioning on a growing prefix: O(K T) per point (see
-        :mod:`topotorch.lowlevel.gaussian_stream`)."""
+        :mod:`topotorch.lowlevel.gaussian_tracker`)."""
         self._check_fitted()
-        return GaussianStream(self)
+        return GaussianTracker(self)
 
     def conditioning_tables(self) -> dict:
         """Read-only views of the fit-time arrays conditioning uses (for incremental updates).

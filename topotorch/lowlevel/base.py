@@ -117,13 +117,13 @@ class LowLevelExpert(BaseEstimator, ABC):
             out.append(self.posterior(Y, int(t), probs, candidates))
         return out
 
-    def stream(self) -> ExpertStream:
+    def tracker(self) -> ExpertTracker:
         """A fresh incremental posterior for one growing prefix (the online predictor's).
 
         The default recomputes :meth:`posterior` on the whole prefix at every step;
         experts with an incremental form (the Gaussian mixtures) override this.
         """
-        return ExpertStream(self)
+        return ExpertTracker(self)
 
     # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict:
@@ -214,11 +214,11 @@ class LowLevelExpert(BaseEstimator, ABC):
             return np.log(mass / total)
 
 
-class ExpertStream:
+class ExpertTracker:
     """An expert's posterior over one growing prefix, one point at a time.
 
     This default keeps the points and asks the expert's ``posterior`` on the whole
-    prefix; :meth:`LowLevelExpert.stream` returns it unless an expert has a faster
+    prefix; :meth:`LowLevelExpert.tracker` returns it unless an expert has a faster
     incremental form.
 
     Parameters

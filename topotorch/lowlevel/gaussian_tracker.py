@@ -1,6 +1,6 @@
 """Incremental conditioning of a Gaussian mixture expert on a growing prefix.
 
-What ``ClassGMM.stream()`` and ``NaiveGMM.stream()`` return: each new point extends the
+What ``ClassGMM.tracker()`` and ``NaiveGMM.tracker()`` return: each new point extends the
 whitened residual z = L^{-1}(y - M) by one 2-vector, by forward substitution against
 one block row of the Cholesky factor L computed at fit time (O(K T)), and updates the
 running sum that gives the conditional means (O(K T)); the per-step covariance
@@ -14,16 +14,16 @@ import math
 
 import numpy as np
 
-from topotorch.lowlevel.base import ExpertStream
+from topotorch.lowlevel.base import ExpertTracker
 from topotorch.lowlevel.mixture import TrajectoryMixture
 
-__all__ = ["GaussianStream"]
+__all__ = ["GaussianTracker"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 _CACHE_KEYS = 4096  # partials whose component prior is kept
 
 
-class GaussianStream(ExpertStream):
+class GaussianTracker(ExpertTracker):
     """Incremental conditioning of a ClassGMM/NaiveGMM on a growing prefix.
 
     Arrays are stored entry-major, (2T, K), so that the observed block is a leading,
