@@ -177,6 +177,35 @@ def test_only_trusted_modules_are_imported():
         resolve_class("topotorch.highlevel.vomp", "Gone", "f")
 
 
+def _renamed(stored, old: str, new: str):
+    """``stored`` with every string starting ``old`` starting ``new`` instead."""
+    if isinstance(stored, dict):
+        return {k: _renamed(v, old, new) for k, v in stored.items()}
+    if isinstance(stored, (list, tuple)):
+        return type(stored)(_renamed(v, old, new) for v in stored)
+    if isinstance(stored, str) and stored.startswith(old):
+        return new + stored[len(old):]
+    return stored
+
+
+def test_a_version_1_file_naming_the_old_constant_velocity_module_loads(toy, tmp_path):
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(toy.train)
+    cv = NaivePredictor(ConstantVelocity()).fit(toy.train)
+    stored = encode({"scene": model.scene_.to_dict(), "n_steps": model.n_steps_,
+                     "highlevel": model.highlevel, "lowlevel": model.lowlevel,
+                     "baselines": {"constant_velocity": cv.expert}, "time_base": "normalized"})
+    old = _renamed(stored, "topotorch.lowlevel.constant_velocity:",
+                   "topotorch.lowlevel.baselines:")
+    assert "topotorch.lowlevel.baselines:ConstantVelocity" in repr(old)
+    _write(tmp_path / "v1.pt", 1, "TopologyInformedPredictor", old)
+    back = topotorch.load(tmp_path / "v1.pt").baselines["constant_velocity"]
+    assert isinstance(back.expert, ConstantVelocity)
+    _same_posteriors(back, cv, toy.test.trajectories[:4], 8)
+    # the current version names only the module the class lives in
+    with pytest.raises(ModelFileError):
+        resolve_class("topotorch.lowlevel.baselines", "ConstantVelocity", "f")
+
+
 def test_a_model_file_is_a_bundle(toy, tmp_path):
     model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(toy.train)
     naive = NaivePredictor(NaiveGMM(**paper_naive())).fit(toy.train)

@@ -332,11 +332,13 @@ def _trainer_from_params(params: dict, names: tuple[str, ...]) -> None:
 
 
 _GRU_1 = "AutoregressiveSignatureModel"
-_MOVED_1 = {  # the split of the GRU and the MDN into packages
+_MOVED_1 = {  # the split of the GRU and the MDN into packages, the constant-velocity module
     "topotorch.highlevel.autoregressive:AutoregressiveSignatureModel":
         "topotorch.highlevel.autoregressive.estimator:AutoregressiveSignatureModel",
     "topotorch.lowlevel.mdn:ClassConditionedMDN":
         "topotorch.lowlevel.mdn.estimator:ClassConditionedMDN",
+    "topotorch.lowlevel.baselines:ConstantVelocity":
+        "topotorch.lowlevel.constant_velocity:ConstantVelocity",
 }
 _HIGHLEVEL_MODULES_1 = {  # high levels whose stored dictionary names no module
     "VOMP": "topotorch.highlevel.vomp",
@@ -395,7 +397,8 @@ def _upgrade_1_to_2(payload: Any, kind: str | None) -> Any:
     """Version 1 -> 2: one layout per component, the current parameter names.
 
     Version 1 files, written before this reader, may hold: the GRU and the MDN under the
-    modules they had before they became packages; a high level's dictionary without
+    modules they had before they became packages, constant velocity under
+    ``topotorch.lowlevel.baselines``; a high level's dictionary without
     its module; the GRU's ``seed`` and ``accelerator``, the MDN's ``lr``, ``seed``,
     ``accelerator`` and ``devices``; a GRU without ``best_epoch`` and
     ``validation_source`` (-1 and ``"holdout"``, the only source then); a VOMP without
