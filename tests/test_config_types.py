@@ -4,6 +4,8 @@ composes (before any work) with a message naming the key."""
 
 from __future__ import annotations
 
+import pkgutil
+import re
 import typing
 from pathlib import Path
 from typing import Literal
@@ -12,8 +14,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf import ListConfig, OmegaConf
-from omegaconf.nodes import IntegerNode
 
+from tests.schemas import element, hint, optional, rule
 from topotorch.data.eth_ucy import LAYOUTS as ETH_LAYOUTS
 from topotorch.data.eth_ucy import SPLITS as ETH_SPLITS
 from topotorch.data.splits import SET_SPLITS as SPLITS
@@ -22,7 +24,6 @@ from topotorch.pipeline.schema import (
     CHOICES,
     COMPONENTS,
     EvaluationConfig,
-    RuleNode,
     TrainConfig,
     choice_values,
     schema_for,
@@ -54,13 +55,12 @@ def _message(err: BaseException) -> str:
     return "\n".join(parts)
 
 
-def _node(cfg, dotted: str):
-    parent, _, key = dotted.rpartition(".")
-    return OmegaConf.select(cfg, parent)._get_node(key)
+def _schema(option_group: str, option: str) -> type:
+    return schema_for(COMPONENTS[option_group][option], option)
 
 
 def _structured(option_group: str, option: str):
-    return OmegaConf.structured(schema_for(COMPONENTS[option_group][option], option))
+    return OmegaConf.structured(_schema(option_group, option))
 
 
 # ------------------------------------------------------------------ typed fields
@@ -68,17 +68,29 @@ def _structured(option_group: str, option: str):
 
 def test_list_fields_are_typed_lists_of_their_element_type():
     mdn = _structured("lowlevel", "mdn")
-    assert isinstance(mdn._get_node("hidden_sizes"), ListConfig)
+    assert isinstance(mdn.hidden_sizes, ListConfig)
     assert OmegaConf.to_container(mdn.hidden_sizes) == [128]  # the tuple default, as a list
-    assert mdn.hidden_sizes._metadata.element_type is int
+    assert element(_schema("lowlevel", "mdn"), "hidden_sizes") is int
+    mdn.hidden_sizes = ["3"]  # the node converts its elements to the element type
+    assert mdn.hidden_sizes == [3] and type(mdn.hidden_sizes[0]) is int
+    with pytest.raises(Exception, match="hidden_sizes"):
+        mdn.hidden_sizes = ["x"]
     gmm = _structured("lowlevel", "gmm")
-    assert gmm.auto_candidates._metadata.element_type is str
-    assert gmm.basis_candidates._metadata.element_type is str
+    for key in ("auto_candidates", "basis_candidates"):
+        assert element(_schema("lowlevel", "gmm"), key) is str
+        gmm[key] = [1]
+        assert gmm[key] == ["1"] and type(gmm[key][0]) is str
     for option in ("gc", "csv", "toy"):  # SplitSpec.per_class_caps: tuple[int | None, ...]
-        caps = _structured("dataset", option).per_class_caps
-        assert caps._metadata.element_type == typing.Optional[int]  # noqa: UP045
+        assert element(_schema("dataset", option), "per_class_caps") == typing.Optional[int]  # noqa: UP045
+        caps = _structured("dataset", option)
+        caps.per_class_caps = [None, "3"]
+        assert caps.per_class_caps == [None, 3]
+        with pytest.raises(Exception, match="per_class_caps"):
+            caps.per_class_caps = ["x"]
+    assert element(EvaluationConfig, "snapshot_fractions") is float
     evaluation = OmegaConf.structured(EvaluationConfig)
-    assert evaluation.snapshot_fractions._metadata.element_type is float
+    evaluation.snapshot_fractions = [1]
+    assert type(evaluation.snapshot_fractions[0]) is float
     evaluation.t_obs = [8, "12"]
     assert evaluation.t_obs == [8, 12]
     with pytest.raises(Exception, match="t_obs"):
@@ -86,16 +98,18 @@ def test_list_fields_are_typed_lists_of_their_element_type():
 
 
 def test_optional_fields_take_null_and_their_type_only():
+    assert hint(_schema("dataset", "toy"), "n_val") == typing.Optional[int]  # noqa: UP045
     toy = _structured("dataset", "toy")
-    node = toy._get_node("n_val")
-    assert isinstance(node, IntegerNode) and node._is_optional()
     toy.n_val = None
-    toy.n_val = 16
+    toy.n_val = "16"  # an integer node: the string converted
+    assert toy.n_val == 16 and type(toy.n_val) is int
     with pytest.raises(Exception, match="n_val"):
         toy.n_val = "many"
+    gmm_schema = _schema("lowlevel", "gmm")
+    assert optional(gmm_schema, "total_components")
+    assert not optional(gmm_schema, "n_components")
     gmm = _structured("lowlevel", "gmm")
-    assert gmm._get_node("total_components")._is_optional()
-    assert not gmm._get_node("n_components")._is_optional()
+    gmm.total_components = None
     with pytest.raises(Exception, match="n_components"):
         gmm.n_components = None
 
@@ -108,23 +122,30 @@ def test_choice_fields_hold_the_library_constants():
     from topotorch.lowlevel.covariance import STRUCTURES as LIBRARY_STRUCTURES
     from topotorch.lowlevel.gmm import ALLOCATIONS
 
-    gmm, naive = _structured("lowlevel", "gmm"), _structured("baseline", "naive_gmm")
-    assert gmm._get_node("allocation").rule.choices == ALLOCATIONS
-    for cfg in (gmm, naive):
-        assert cfg._get_node("covariance").rule.choices == (*LIBRARY_STRUCTURES, "auto")
+    gmm, naive = _schema("lowlevel", "gmm"), _schema("baseline", "naive_gmm")
+    assert rule(gmm, "allocation").choices == ALLOCATIONS
+    for schema in (gmm, naive):
+        assert rule(schema, "covariance").choices == (*LIBRARY_STRUCTURES, "auto")
     for option in ("gc", "csv", "atc"):
-        cfg = _structured("dataset", option)
-        assert cfg._get_node("time_base").rule.choices == TIME_BASES
+        assert rule(_schema("dataset", option), "time_base").choices == TIME_BASES
     for option in ("gc", "csv", "atc", "toy", "pillars"):  # every TrajectorySet split
-        assert _structured("dataset", option)._get_node("split").rule.choices == SPLITS
-    eth = _structured("dataset", "eth_ucy")  # windows at the annotation rate: no time base
-    assert eth._get_node("split").rule.choices == ETH_SPLITS
-    assert eth._get_node("layout").rule.choices == ETH_LAYOUTS
-    assert _structured("dataset", "toy")._get_node("time_base").rule.choices == TOY_TIME_BASES
-    pillars = _structured("dataset", "pillars")
-    assert pillars._get_node("time_base").rule.choices == PILLARS_TIME_BASES
-    protocol = OmegaConf.structured(TrainConfig).evaluation._get_node("protocol")
-    assert isinstance(protocol, RuleNode) and protocol.rule.choices == PROTOCOLS
+        assert rule(_schema("dataset", option), "split").choices == SPLITS
+    eth = _schema("dataset", "eth_ucy")  # windows at the annotation rate: no time base
+    assert rule(eth, "split").choices == ETH_SPLITS
+    assert rule(eth, "layout").choices == ETH_LAYOUTS
+    assert rule(_schema("dataset", "toy"), "time_base").choices == TOY_TIME_BASES
+    assert rule(_schema("dataset", "pillars"), "time_base").choices == PILLARS_TIME_BASES
+    assert hint(TrainConfig, "evaluation") is EvaluationConfig
+    assert rule(EvaluationConfig, "protocol").choices == PROTOCOLS
+    # the structured configs hold those rules: a value off them is refused, naming the key
+    structured = OmegaConf.structured(TrainConfig)
+    structured.evaluation.protocol = PROTOCOLS[-1]
+    with pytest.raises(Exception, match="protocol"):
+        structured.evaluation.protocol = "bogus"
+    for cfg, key in ((_structured("lowlevel", "gmm"), "allocation"),
+                     (_structured("dataset", "eth_ucy"), "layout")):
+        with pytest.raises(Exception, match=key):
+            cfg[key] = "bogus"
 
 
 def test_unions_take_their_types_and_only_the_strings_the_code_takes():
@@ -162,9 +183,9 @@ def test_gmm_choices_are_what_the_gmm_accepts():
     from topotorch.errors import ConfigError
     from topotorch.lowlevel.gmm import ClassGMM
 
-    gmm = _structured("lowlevel", "gmm")
+    gmm = _schema("lowlevel", "gmm")
     for key in ("allocation", "covariance"):
-        for value in gmm._get_node(key).rule.choices:
+        for value in rule(gmm, key).choices:
             ClassGMM(**{key: value})._validate_params()
         with pytest.raises(ConfigError, match=key):
             ClassGMM(**{key: "bogus"})._validate_params()
@@ -173,10 +194,8 @@ def test_gmm_choices_are_what_the_gmm_accepts():
 def test_every_choices_entry_reads_and_names_a_real_parameter(caplog):
     import inspect
 
-    from topotorch.pipeline.schema import _resolve
-
     for target, params in CHOICES.items():
-        fn = _resolve(target)
+        fn = pkgutil.resolve_name(target)  # "module:attribute", as the table names them
         names = inspect.signature(fn.__init__ if inspect.isclass(fn) else fn).parameters
         for key, entries in params.items():
             assert key in names, f"{target} has no parameter {key}"
@@ -208,28 +227,36 @@ def _literal_component(level: Literal["low", "high"] | None = "low", rate: float
 def test_string_annotations_that_do_not_evaluate_are_read_leniently():
     with pytest.raises(NameError):
         typing.get_type_hints(_component)
-    cfg = OmegaConf.structured(schema_for("tests.test_config_types:_component", "c"))
-    assert cfg._get_node("mode").rule.choices == ("fast", "exact")
+    schema = schema_for(f"{__name__}:_component", "c")
+    cfg = OmegaConf.structured(schema)
+    assert rule(schema, "mode").choices == ("fast", "exact")
     with pytest.raises(Exception, match="mode"):
         cfg.mode = "slow"
-    assert cfg.sizes._metadata.element_type is int and cfg.sizes == [8, 4]
+    assert element(schema, "sizes") is int and cfg.sizes == [8, 4]
+    cfg.sizes = ["2"]
+    assert cfg.sizes == [2]
     cfg.scene = "hall.yaml"  # the Scene object is no config value; the path is
-    assert cfg._get_node("scene")._is_optional()
+    cfg.scene = None  # optional
     with pytest.raises(Exception, match="limit"):
         cfg.limit = "x"
     cfg.column = "time"
     cfg.column = 3
     cfg.names = ["a"]
-    assert cfg._get_node("names")._metadata.element_type is str
+    assert element(schema, "names") is str
+    cfg.names = [1]
+    assert cfg.names == ["1"]
     cfg.mapping = {"a": 1}
     assert cfg.mapping.a == 1.0
-    assert type(cfg._get_node("thing")).__name__ == "AnyNode"  # no config value is a Scene
+    assert hint(schema, "thing") is typing.Any  # no config value is a Scene
+    cfg.thing = 3
+    cfg.thing = "anything"  # an untyped node: whatever the code gets, it checks itself
+    assert cfg.thing == "anything"
 
 
 def test_literal_annotations_become_checked_choices():
-    cfg = OmegaConf.structured(schema_for("tests.test_config_types:_literal_component", "l"))
-    node = cfg._get_node("level")
-    assert node.rule.choices == ("low", "high") and node._is_optional()
+    schema = schema_for(f"{__name__}:_literal_component", "l")
+    cfg = OmegaConf.structured(schema)
+    assert rule(schema, "level").choices == ("low", "high")
     cfg.level = None
     cfg.level = "high"
     with pytest.raises(Exception, match=r"level.*'low', 'high'"):
@@ -308,7 +335,11 @@ def test_a_wrong_choice_fails_at_composition_listing_the_allowed_values(
     assert key in text and "'bogus'" in text
     for value in allowed:
         assert repr(value) in text
-    assert tuple(_node(train_cfg(*base), key).rule.choices) == allowed
+    # the message lists exactly the allowed values, in order
+    leaf = key.rpartition(".")[2]
+    said = re.search(rf"{leaf}='bogus': {leaf} must be one of ([^\n]*)", text)
+    assert said is not None, text
+    assert tuple(re.findall(r"'([^']*)'", said.group(1))) == allowed, said.group(0)
 
 
 @pytest.mark.parametrize(("base", "key", "allowed"), CHOICE_KEYS, ids=_IDS)

@@ -19,6 +19,7 @@ from sklearn.utils._param_validation import (
     make_constraint,
 )
 
+from tests.schemas import made_node, rule
 from topotorch._params import ListOf, describe, ordered, string_options, validate_params
 from topotorch.errors import ConfigError
 from topotorch.highlevel import VOMP, NGram
@@ -189,8 +190,9 @@ class _Estimator:
 
 
 def test_the_schema_reads_the_string_options_from_the_estimator(monkeypatch):
-    cfg = OmegaConf.structured(schema_for("tests.test_params:_Estimator", "e"))
-    assert cfg._get_node("mode").rule.choices == ("fast", "exact")
+    schema = schema_for(f"{__name__}:_Estimator", "e")
+    cfg = OmegaConf.structured(schema)
+    assert rule(schema, "mode").choices == ("fast", "exact")
     cfg.mode = "exact"
     with pytest.raises(Exception, match=r"mode.*'fast', 'exact'"):
         cfg.mode = "slow"
@@ -198,12 +200,14 @@ def test_the_schema_reads_the_string_options_from_the_estimator(monkeypatch):
     cfg.rate = "auto"
     with pytest.raises(Exception, match="rate"):
         cfg.rate = "fast"
-    assert cfg._get_node("count")._is_optional()  # None is declared
+    cfg.count = None  # None is declared
+    assert cfg.count is None
     # a changed declaration is what the schema then holds: no table of its own
     monkeypatch.setitem(VOMP._parameter_constraints, "candidates",
                         [StrOptions(ordered(("observed", "all", "some")))])
-    vomp = OmegaConf.structured(schema_for(COMPONENTS["highlevel"]["vomp"], "v"))
-    assert vomp._get_node("candidates").rule.choices == ("observed", "all", "some")
+    vomp = schema_for(COMPONENTS["highlevel"]["vomp"], "v")
+    assert rule(vomp, "candidates").choices == ("observed", "all", "some")
+    OmegaConf.structured(vomp).candidates = "some"
 
 
 def _estimator_paths():
@@ -216,17 +220,19 @@ def _estimator_paths():
 def test_every_string_option_of_an_estimator_is_its_schema_choice(path):
     module, _, name = path.partition(":")
     cls = getattr(__import__(module, fromlist=[name]), name)
-    cfg = OmegaConf.structured(schema_for(path, "s"))
+    schema = schema_for(path, "s")
+    cfg = OmegaConf.structured(schema)
     declared = {k: string_options(v) for k, v in cls._parameter_constraints.items()}
     for key, values in declared.items():
-        node = cfg._get_node(key)
+        node = made_node(schema, key)
         strings = tuple(v for v in values if v is not None)
         if strings:
             assert isinstance(node, RuleNode) and node.rule.choices == strings, key
         else:
             assert not isinstance(node, RuleNode) or not node.rule.choices, key
-        if None in values and not OmegaConf.is_config(node):
-            assert node._is_optional(), key
+        if None in values and not OmegaConf.is_config(cfg[key]):
+            cfg[key] = None  # a key that takes None
+            assert cfg[key] is None, key
 
 
 def test_a_bad_string_option_fails_at_composition_listing_the_declared_ones():
