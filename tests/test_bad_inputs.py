@@ -554,21 +554,21 @@ PREVIOUS = b'{"track": "the previous predictions"}\n'
 def _case_predict_fails_onto_output(tmp):
     from unittest import mock
 
-    from topotorch.cli import predict
+    from topotorch.online import OnlinePredictor
 
-    calls, record = [], predict._record
+    calls, update = [], OnlinePredictor.update
 
     def stopped_on_the_third(*args, **kwargs):  # SIGTERM part way (the guard's SystemExit)
         calls.append(1)
         if len(calls) == 3:
             raise SystemExit(143)
-        return record(*args, **kwargs)
+        return update(*args, **kwargs)
 
     def make_output(tracks):
         tracks.with_name("p.jsonl").write_bytes(PREVIOUS)
         return tracks.with_name("p.jsonl")
 
-    with mock.patch.object(predict, "_record", stopped_on_the_third):
+    with mock.patch.object(OnlinePredictor, "update", stopped_on_the_third):
         return _predict_onto(tmp, make_output)
 
 

@@ -88,18 +88,20 @@ def test_fitted_scale_recovers_the_random_walk_noise():
 
 
 def test_fitted_scale_maximises_the_likelihood_of_the_prefixes():
+    # n_prefixes = T - 2: one stratum per observed count, so the fit scores every prefix
+    # (2 to T - 1 points) of every track, whatever the seed
     X = drifting_walk(40, 20, 0.03, 5)
-    model = ConstantVelocity(n_prefixes=4, random_state=1).fit(X)
-    grid = model._prefix_grid(len(X), 20)
+    model = ConstantVelocity(n_prefixes=18, random_state=1).fit(X)
 
     def loglik(scale):
-        m = ConstantVelocity(n_prefixes=4, random_state=1).fit(X)
+        m = ConstantVelocity(n_prefixes=18, random_state=1).fit(X)
         m.scale_ = scale
         total = 0.0
-        for i in range(len(X)):
-            for t in grid[i]:
-                mix = m.posterior(X[i : i + 1], int(t))
-                total += float(mix.to_distribution().log_prob(mix.flatten_future(X[i : i + 1])))
+        for t in range(2, 20):
+            mix = m.posterior(X, t)
+            lp = mix.to_distribution().log_prob(mix.flatten_future(X))
+            assert lp.shape == (len(X),)
+            total += float(lp.sum())
         return total
 
     best = loglik(model.scale_)
@@ -187,18 +189,20 @@ def test_linear_is_exact_on_lines_and_is_the_least_squares_line():
 
 
 def test_linear_scale_maximises_the_likelihood_of_the_prefixes():
+    # n_prefixes = T - 2: one stratum per observed count, so the fit scores every prefix
+    # (2 to T - 1 points) of every track, whatever the seed
     X = drifting_walk(40, 20, 0.03, 5)
-    model = LinearExtrapolation(n_prefixes=4, random_state=1).fit(X)
-    grid = model._prefix_grid(len(X), 20)
+    model = LinearExtrapolation(n_prefixes=18, random_state=1).fit(X)
 
     def loglik(scale):
-        m = LinearExtrapolation(n_prefixes=4, random_state=1).fit(X)
+        m = LinearExtrapolation(n_prefixes=18, random_state=1).fit(X)
         m.scale_ = scale
         total = 0.0
-        for i in range(len(X)):
-            for t in grid[i]:
-                mix = m.posterior(X[i : i + 1], int(t))
-                total += float(mix.to_distribution().log_prob(mix.flatten_future(X[i : i + 1])))
+        for t in range(2, 20):
+            mix = m.posterior(X, t)
+            lp = mix.to_distribution().log_prob(mix.flatten_future(X))
+            assert lp.shape == (len(X),)
+            total += float(lp.sum())
         return total
 
     best = loglik(model.scale_)

@@ -65,7 +65,7 @@ def test_log_prob_is_the_chain_of_next_token_probabilities(model):
 
 
 def test_keeps_the_weights_with_the_best_held_out_loss(model):
-    data = WordDataModule([model._tokens(w) for w in WORDS], pad=len(ALPHABET) + 2,
+    data = WordDataModule([model.tokens(w) for w in WORDS], pad=len(ALPHABET) + 2,
                           val_fraction=model.val_fraction, seed=model.random_state)
     data.setup()
     held_out = [tuple(ALPHABET[t] for t in x[1:]) for x, _ in data.val_pairs]
@@ -110,8 +110,8 @@ def _words_of(pairs):
 
 
 def test_datamodule_with_validation_words_trains_on_all_and_validates_on_exactly_them(model):
-    train = [model._tokens(w) for w in WORDS]
-    val = [model._tokens(w) for w in VALIDATION]
+    train = [model.tokens(w) for w in WORDS]
+    val = [model.tokens(w) for w in VALIDATION]
     data = WordDataModule(train, pad=len(ALPHABET) + 2, val_fraction=0.3, seed=0,
                           val_pairs=val)
     data.setup()

@@ -50,17 +50,29 @@ def test_mass_over_all_finite_words_is_one():
     m = NGram(n=2, k=1.0).fit([(1, 2), (2, -1, 2), (), (1,), ()], alphabet=ALPHABET)
     li = {a: i for i, a in enumerate(ALPHABET)}
     K = 3
-    # the words of length <= K plus the sequences that go on past K letters hold all the mass
-    finished = sum(
-        np.exp(m._log_prob_reduced(list(itertools.product(ALPHABET, repeat=n)))).sum()
-        for n in range(K + 1)
-    )
-    going_on = sum(
-        np.exp(sum(m._log_dist(m._context(s[:t]))[li[a]] for t, a in enumerate(s)))
-        for s in itertools.product(ALPHABET, repeat=K + 1)
-    )
+
+    def step(seq, t):
+        """P(token t of seq | the tokens before it): a bigram's context is the last letter
+        (the start marker first), which the one-letter prefix gives the public methods."""
+        context = [seq[t - 1:t]]
+        if t == len(seq):
+            return m.end_proba(context)[0]
+        return m.next_letter_proba(context)[0, li[seq[t]]]
+
+    def chain(seq, end: bool):
+        return np.prod([step(seq, t) for t in range(len(seq) + end)])
+
+    # every letter sequence, reduced or not (the model is one over letter sequences): the
+    # words of length <= K plus the sequences that go on past K letters hold all the mass
+    finished = sum(chain(s, end=True) for n in range(K + 1)
+                   for s in itertools.product(ALPHABET, repeat=n))
+    going_on = sum(chain(s, end=False) for s in itertools.product(ALPHABET, repeat=K + 1))
     assert finished + going_on == pytest.approx(1.0, rel=1e-12)
     assert 0 < going_on < 1
+    # and log_prob is that chain: on the reduced words, which it takes
+    reduced = [(), (1,), (1, 2), (2, -1, 2), (-2, -2, 1)]
+    np.testing.assert_allclose(m.log_prob(reduced), [np.log(chain(w, end=True)) for w in reduced],
+                               rtol=1e-12)
 
 
 def test_bad_hyperparameters():

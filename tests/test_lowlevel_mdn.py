@@ -172,7 +172,8 @@ def test_learned_attributes(fitted, toy):
 def test_validation_tracks_choose_the_epoch(fitted, toy, caplog):
     # the validation NLL of the kept weights is what best_val_nll_ records
     index = {w: i for i, w in enumerate(fitted.classes_)}
-    norm = lambda x: fitted._normalise(x).astype(np.float32)  # noqa: E731
+    # the network's units: metres less the fitted centre, over the fitted scale
+    norm = lambda x: ((x - fitted.center_) / fitted.scale_).astype(np.float32)  # noqa: E731
     data = MDNDataModule(
         norm(toy.train.trajectories), np.array([index[w] for w in toy.train.words]),
         X_val=norm(toy.val.trajectories), labels_val=np.array([index[w] for w in toy.val.words]),
@@ -401,6 +402,7 @@ def test_posterior_ignores_points_after_the_horizon(fitted, toy):
 
 def test_the_online_predictor_streams_it_as_the_batch_posterior(fitted, toy):
     from topotorch.highlevel.vomp import VOMP
+    from topotorch.lowlevel.base import ExpertTracker
     from topotorch.online import OnlinePredictor
     from topotorch.predictor import TopologyInformedPredictor
 
@@ -409,7 +411,9 @@ def test_the_online_predictor_streams_it_as_the_batch_posterior(fitted, toy):
     model.highlevel.fit(toy.train.words, alphabet=toy.train.scene.alphabet)
     model.scene_, model.n_steps_ = toy.train.scene, T
     online = OnlinePredictor(model)
-    assert online._expert_tracker is not None  # the incremental Gaussian path, not a recomputation
+    # the MDN has no incremental form of its own: the online predictor tracks it through
+    # the default, the posterior of the whole prefix at every point
+    assert type(fitted.tracker()) is ExpertTracker
     Y = toy.test.trajectories[0]
     for t in range(1, T + 1):
         pred = online.update(Y[t - 1])

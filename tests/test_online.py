@@ -223,6 +223,15 @@ def test_partial_signature_sequence_equals_partial_signatures(highlevel):
     assert n_letters > 50  # the walks do cross rays, in both directions
 
 
+def walked_state(vomp, word) -> int:
+    """The state of the fitted VOMP's automaton after reading ``word`` from its start."""
+    automaton = vomp.automaton_
+    state = automaton.start
+    for letter in word:
+        state = automaton.transitions[state, vomp.alphabet_.index(letter)]
+    return int(state)
+
+
 def test_automaton_state_follows_the_reduced_partial_through_cancellations():
     model = scene_a_model(VOMP(max_context=2, epsilon=0.0))
     online = OnlinePredictor(model)
@@ -232,8 +241,7 @@ def test_automaton_state_follows_the_reduced_partial_through_cancellations():
     for p in path:
         online.update(p)
         partials.append(online.partial)
-        state = model.highlevel._walk([online.partial])[0][0]
-        assert online.automaton_state == state
+        assert online.automaton_state == walked_state(model.highlevel, online.partial)
     assert partials == [(), (1,), (), (1,), (1, 2)]
 
 

@@ -356,7 +356,7 @@ def test_own_recordings_as_csv_and_scene_run_end_to_end(tmp_path):
 
 
 def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
-    from topotorch.pipeline.run import _class_figure_track
+    from topotorch.pipeline.run import class_figure_track
 
     class Model:
         candidates_ = [(), (1,), (1, 2)]
@@ -366,7 +366,7 @@ def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
 
     splits = build_data(data.dataset)
     test = splits.test
-    i = _class_figure_track(test, Model())
+    i = class_figure_track(test, Model())
     assert len(test.words[i]) > 0 and test.words[i] in Model.candidates_
     assert all(len(w) == 0 for w in test.words[:i])
 

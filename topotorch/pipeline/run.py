@@ -456,7 +456,7 @@ def _write_figures(out, fitted, test, result, curves, cfg_eval) -> None:
     mixtures.update({b: [p.posterior(Y, t) for t in ts] for b, p in baselines.items()})
     plots.plot_snapshots(test.scene, truth, mixtures, ts, out / "snapshots.png",
                          classes=model.candidates_, title=f"test trajectory {test.ids[i]}")
-    j = _class_figure_track(test, model)
+    j = class_figure_track(test, model)
     truth = test.trajectories[j]
     partials = partial_signatures(truth, test.scene)
     probs = model.class_probs(partials)
@@ -467,9 +467,24 @@ def _write_figures(out, fitted, test, result, curves, cfg_eval) -> None:
                                          f"{plots.word_label(test.words[j])}")
 
 
-def _class_figure_track(test, model) -> int:
-    """A test track that crosses at least one ray (as the paper's Fig. 4), with a modelled
-    class; the first track when none does."""
+def class_figure_track(test, model) -> int:
+    """The track that the class-probability figure shows.
+
+    The first track whose word crosses at least one ray and is a modelled class (as the
+    paper's Fig. 4 does), else the first that crosses a ray, else the first track.
+
+    Parameters
+    ----------
+    test : TrajectorySet
+        The tracks to choose from (their ``words``).
+    model : TopologyInformedPredictor
+        A fitted predictor; its ``candidates_`` are the modelled classes.
+
+    Returns
+    -------
+    int
+        The index of the chosen track in ``test``.
+    """
     known = set(model.candidates_)
     for i, w in enumerate(test.words):
         if len(w) and w in known:

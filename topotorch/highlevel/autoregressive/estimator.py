@@ -168,7 +168,25 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
     }
 
     # ------------------------------------------------------------------ tokens
-    def _tokens(self, w: Word) -> tuple[list[int], list[int]]:
+    def tokens(self, w: Word) -> tuple[list[int], list[int]]:
+        """The network's input and target token ids of one word (what
+        :class:`~topotorch.highlevel.autoregressive.data.WordDataModule` takes).
+
+        Letters are their index in ``alphabet_``; ``len(alphabet_)`` is the end token and
+        ``len(alphabet_) + 1`` the start token (the padding id is one more).
+
+        Parameters
+        ----------
+        w : tuple of int
+            A word over the fitted alphabet.
+
+        Returns
+        -------
+        inputs : list of int
+            The start token, then the letters.
+        targets : list of int
+            The letters, then the end token: ``inputs`` shifted by one.
+        """
         nA = len(self.alphabet_)
         idx = [self._letter_index[a] for a in w]
         return [nA + 1, *idx], [*idx, nA]
@@ -179,8 +197,8 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
 
     # ------------------------------------------------------------------ fitting
     def _fit(self, words: list[Word], validation_words: list[Word] | None = None) -> None:
-        pairs = [self._tokens(w) for w in words]
-        val_pairs = [self._tokens(w) for w in validation_words] if validation_words else None
+        pairs = [self.tokens(w) for w in words]
+        val_pairs = [self.tokens(w) for w in validation_words] if validation_words else None
         if val_pairs is None:
             log.info(
                 "%s: no validation words; early stopping on a held-out %.0f%% of the %d "
@@ -226,7 +244,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         out = np.empty(len(words))
         pad = len(self.alphabet_) + 2
         for lo in range(0, len(words), _CHUNK):
-            inputs, targets = pad_batch([self._tokens(w) for w in words[lo : lo + _CHUNK]], pad)
+            inputs, targets = pad_batch([self.tokens(w) for w in words[lo : lo + _CHUNK]], pad)
             logp = torch.log_softmax(self.network_(inputs), dim=-1)
             valid = targets != IGNORE
             picked = logp.gather(-1, targets.clamp(min=0).unsqueeze(-1)).squeeze(-1)
@@ -243,7 +261,7 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
         with torch.no_grad():
             for lo in range(0, len(prefixes), _CHUNK):
                 chunk = prefixes[lo : lo + _CHUNK]
-                inputs, _ = pad_batch([self._tokens(p) for p in chunk], pad)
+                inputs, _ = pad_batch([self.tokens(p) for p in chunk], pad)
                 logp = torch.log_softmax(self.network_(inputs), dim=-1)
                 last = torch.tensor([len(p) for p in chunk])  # position of the newest input
                 out[lo : lo + len(chunk)] = logp[torch.arange(len(chunk)), last].numpy()
