@@ -158,7 +158,7 @@ def finite_result(result) -> bool:
 def compose_train(overrides: list[str]):
     from hydra import compose, initialize_config_dir
 
-    from tests.test_pipeline import registered
+    from tests.pipeline.test_run import registered
 
     registered()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="bad"):
@@ -168,7 +168,7 @@ def compose_train(overrides: list[str]):
 def compose_evaluate(overrides: list[str]):
     from hydra import compose, initialize_config_dir
 
-    from tests.test_pipeline import registered
+    from tests.pipeline.test_run import registered
 
     registered()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name="bad"):

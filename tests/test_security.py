@@ -95,7 +95,7 @@ def popen_model_file(tmp: pathlib.Path, marker: pathlib.Path) -> pathlib.Path:
 def sweep_folder(tmp: pathlib.Path, marker: pathlib.Path, module: str) -> pathlib.Path:
     """A finished one-run sweep whose config names a ``_target_`` in ``module``, a module
     shipped inside the folder that touches ``marker`` when imported."""
-    from tests.test_aggregate import run_metrics, write_run
+    from tests.pipeline.test_aggregate import run_metrics, write_run
 
     sweep = tmp / "sweep"
     config = {"lowlevel": {"_target_": "topotorch.lowlevel.gmm.ClassGMM"},

@@ -24,7 +24,7 @@ from topotorch.errors import ConfigError, DataError, SceneError
 from topotorch.resources import config_dir
 from topotorch.topology.scene import Obstacle, Scene
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def box(x0, x1, y0, y1):

@@ -16,7 +16,7 @@ from topotorch.pipeline import register
 from topotorch.pipeline.callbacks import best_experiment
 from topotorch.resources import config_dir
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SEARCHES = ("toy_optuna", "gc_optuna")
 
 
@@ -57,7 +57,7 @@ def test_the_best_trial_is_written_and_reported(tmp_path):
     """The search's last step without the rerun (which the test below runs, in a process of
     its own): the experiment file, and the report of a rerun's metrics."""
     pytest.importorskip("hydra_plugins.hydra_optuna_sweeper")
-    from tests.test_aggregate import run_metrics
+    from tests.pipeline.test_aggregate import run_metrics
     from topotorch.pipeline.callbacks import BestTrial, best_trial_report
 
     register()

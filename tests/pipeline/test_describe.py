@@ -11,7 +11,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from benchmarks.lab_recording import lab_scene_dict, write_lab_recording
-from tests.test_pipeline import CONF
+from tests.pipeline.test_run import CONF
 from topotorch.data.csv import make_csv_dataset
 from topotorch.data.filters import PAPER_FILTERS, filter_settings
 from topotorch.errors import ConfigError, DataError
@@ -106,7 +106,7 @@ def test_a_ray_through_another_obstacle_is_named():
 
 
 def test_a_missing_csv_is_one_line_not_a_hydra_wrapper(tmp_path):
-    from tests.test_pipeline import compose_train
+    from tests.pipeline.test_run import compose_train
 
     folder = tmp_path
     write_lab_recording(folder, 5, 0)
@@ -120,7 +120,7 @@ def test_a_missing_csv_is_one_line_not_a_hydra_wrapper(tmp_path):
 @pytest.mark.slow  # the defaults: both experts, everything chosen on validation
 @pytest.mark.ci_slow
 def test_a_lab_recording_trains_to_the_end_with_no_override(lab, tmp_path):
-    from tests.test_pipeline import compose_train
+    from tests.pipeline.test_run import compose_train
 
     _, dataset = lab
     value = train(compose_train(["name=lab", *dataset]), output_dir=tmp_path / "run")

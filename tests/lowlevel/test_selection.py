@@ -187,7 +187,7 @@ def test_auto_models_round_trip_through_a_model_file(toy, tmp_path):
 
 
 def test_the_default_run_chooses_on_validation_and_records_it(tmp_path):
-    from tests.test_pipeline import compose_train, tiny
+    from tests.pipeline.test_run import compose_train, tiny
 
     cfg = compose_train(tiny("vomp", "gmm", "dataset.n=100", "evaluation.n_samples=0",
                              "evaluation.n_resamples=200"))

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from tests.test_pipeline import compose_evaluate, compose_train, quick
+from tests.pipeline.test_run import compose_evaluate, compose_train, quick
 from topotorch.errors import ConfigError
 from topotorch.pipeline import evaluate, train
 from topotorch.pipeline.outputs import LOCK_FILE, config_differences, run_folder_lock

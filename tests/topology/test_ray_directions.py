@@ -3,11 +3,10 @@
 import numpy as np
 import pytest
 
+from tests.conftest import square
 from topotorch.errors import SceneError
 from topotorch.topology import partial_signatures, signature, signatures
 from topotorch.topology.scene import Obstacle, Scene
-
-from .conftest import square
 
 BOX = [[-10, -10], [10, -10], [10, 10], [-10, 10]]
 

@@ -33,7 +33,7 @@ from topotorch.resources import config_dir
 if typing.TYPE_CHECKING:  # a name only type checkers see: get_type_hints fails on it
     from topotorch.topology.scene import Scene
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONF = config_dir()
 STRUCTURES = ("full", "diag", "tied", "spherical", "shrunk", "lowrank")
 
@@ -435,7 +435,7 @@ def test_the_defaults_instantiate_with_plain_values(train_cfg):
 def _help(command: str, capsys) -> str:
     """``<command> --help``, run by the command's entry point in this process (test_install
     runs the installed commands' --help each in its own)."""
-    from tests.test_pipeline import main_in_process
+    from tests.pipeline.test_run import main_in_process
 
     capsys.readouterr()
     with pytest.raises(SystemExit) as done:

@@ -13,13 +13,13 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 from omegaconf.errors import ConfigKeyError
 
-from tests.test_pipeline import registered
+from tests.pipeline.test_run import registered
 from topotorch.data import load_scene
 from topotorch.pipeline import evaluate, train
 from topotorch.resources import config_dir
 from topotorch.topology import Scene
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONF = config_dir()
 GC_ROOT = Path(os.environ.get("TOPOTORCH_GC_ROOT", ROOT.parent / "shared" / "data" / "gc"))
 needs_data = pytest.mark.skipif(

@@ -20,7 +20,7 @@ import topotorch
 from topotorch.pipeline import evaluate, register, train
 from topotorch.resources import config_dir
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONF = config_dir()
 
 TINY = [

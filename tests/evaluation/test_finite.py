@@ -1,5 +1,5 @@
 """Numbers stay finite: every combination of levels, the toy and Grand Central test sets,
-every horizon. Slow (excluded by default): ``pytest -m slow tests/test_finite.py``."""
+every horizon. Slow (excluded by default): ``pytest -m slow tests/evaluation/test_finite.py``."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 GC_ROOT = Path(os.environ.get("TOPOTORCH_GC_ROOT", REPO.parent / "shared" / "data" / "gc"))
 
 pytestmark = pytest.mark.slow

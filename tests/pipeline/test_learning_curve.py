@@ -4,7 +4,7 @@ import csv
 
 import pytest
 
-from tests.test_aggregate import run_metrics, write_run
+from tests.pipeline.test_aggregate import run_metrics, write_run
 from topotorch.pipeline.aggregate import aggregate, load_runs, summarise
 from topotorch.pipeline.learning_curve import curve_points, is_learning_curve, render_learning_curve
 

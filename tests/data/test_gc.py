@@ -13,7 +13,7 @@ from topotorch.data.gc import (
     read_gc_annotations,
 )
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 GC_ROOT = Path(os.environ.get("TOPOTORCH_GC_ROOT", REPO.parent / "shared" / "data" / "gc"))
 needs_gc = pytest.mark.skipif(
     not (GC_ROOT / "Annotation").is_dir(),

@@ -291,7 +291,7 @@ def test_basis_models_round_trip_through_a_model_file(toy, tmp_path):
 
 
 def test_hydra_run_with_a_bspline_basis(tmp_path):
-    from tests.test_pipeline import compose_train, quick
+    from tests.pipeline.test_run import compose_train, quick
 
     # the counts and covariances pinned (quick): the basis is what is checked
     cfg = compose_train(quick("vomp", "gmm", "lowlevel.basis=bspline", "lowlevel.n_basis=6",

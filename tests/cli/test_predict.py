@@ -28,7 +28,7 @@ from topotorch.resources import config_dir
 from topotorch.topology import partial_signatures
 from topotorch.topology.words import format_word
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 N_STEPS = 20
 
 
