@@ -262,3 +262,73 @@ def test_only_plots_imports_matplotlib():
     # nor does any module reach pyplot through plots
     assert not [p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*.py")
                 if "plots.plt" in p.read_text()]
+
+
+# ------------------------------------------------------------------ the tests' own rule
+
+TESTS = Path(__file__).resolve().parent
+
+# underscore attributes a test may read anywhere: not topotorch's privates
+PUBLIC_UNDERSCORES = {
+    "_target_": "Hydra's config key naming the class a config builds",
+    "_exit": "os._exit, a public function of the standard library",
+    "_parameter_constraints": "scikit-learn's estimator protocol: the declared rules",
+    "_validate_params": "scikit-learn's estimator protocol: the check of those rules",
+}
+
+# (test file, private name) pairs with no public way to test the same behaviour
+ALLOWED_PRIVATE = {
+    # the guard wraps Hydra's own writer of .hydra/config.yaml: the test calls the wrapped
+    # function and checks that a second guard does not wrap it again
+    ("test_atomic_writes.py", "_save_config"),
+    # internal modules of public-named helpers, imported by several floors; their names
+    # are the package's to settle, the tests test the helpers themselves
+    ("test_atomic_writes.py", "topotorch._atomic"),
+    ("test_atomic_writes.py", "topotorch.cli._guard"),
+    ("test_security.py", "topotorch.cli._guard"),
+    ("test_params.py", "topotorch._params"),
+}
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_names(source: str) -> list[tuple[int, str]]:
+    """(line, name) of every private topotorch name a test module imports (an underscore
+    name, or one from an underscore module) and every underscore attribute it reads."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("topotorch"):
+            if any(_private(part) for part in node.module.split(".")):
+                found.append((node.lineno, node.module))
+            found += [(node.lineno, a.name) for a in node.names if _private(a.name)]
+        elif isinstance(node, ast.Import):
+            found += [(node.lineno, a.name) for a in node.names if a.name.startswith(
+                "topotorch") and any(_private(part) for part in a.name.split("."))]
+        elif isinstance(node, ast.Attribute) and _private(node.attr):
+            if node.attr not in PUBLIC_UNDERSCORES:
+                found.append((node.lineno, node.attr))
+    return found
+
+
+def test_the_tests_use_only_public_topotorch_names():
+    offenders, allowed_seen = [], set()
+    for p in sorted(TESTS.rglob("*.py")):
+        for line, name in private_names(p.read_text()):
+            if (p.name, name) in ALLOWED_PRIVATE:
+                allowed_seen.add((p.name, name))
+            else:
+                offenders.append(f"{p.relative_to(TESTS.parent)}:{line}: {name}")
+    assert offenders == []
+    # an exception that no test needs any more goes from the list
+    assert allowed_seen == ALLOWED_PRIVATE
+    # the rule bites: private imports and attributes, OmegaConf's internals among them
+    snippet = ("from topotorch.pipeline.schema import _resolve\n"
+               "from topotorch._params import describe\n"
+               "import topotorch.cli._guard\n"
+               "node = cfg._get_node('x')\n"
+               "ok = cfg.dataset._target_, est.__class__\n")
+    assert [name for _, name in private_names(snippet)] == [
+        "_resolve", "topotorch._params",
+        "topotorch.cli._guard", "_get_node"]
