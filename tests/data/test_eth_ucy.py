@@ -335,7 +335,7 @@ def test_a_scene_yaml_labels_the_windows_by_its_obstacles(tmp_path):
 
 
 def test_describe_reports_the_windows_per_rule_and_constant_velocity(tmp_path, capsys):
-    from tests.pipeline.test_describe import compose_describe
+    from tests.pipeline.test_dataset_report import compose_describe
     from topotorch.pipeline.dataset_report import report_dataset
 
     hand = write_xy(tmp_path / "hand.txt", hand_rows(10))
