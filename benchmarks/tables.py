@@ -1,6 +1,7 @@
 """Markdown tables of finished runs for the README and docs, over seeds, with paired CIs.
 
     python -m benchmarks.tables <run dir or sweep dir> [...] [--metrics ade fde amd nll]
+    python -m benchmarks.tables <sweep dir> --per-seed [--out FILE]
 
 Groups run folders by their Hydra overrides minus ``seed`` (a run folder given directly is
 its own group) and prints, per group, one row per metric and baseline: at each summary
@@ -8,6 +9,12 @@ horizon the mean over seeds of ours' and the baseline's medians, the mean ± sd 
 of the paired improvement (baseline - ours) / baseline, and how many seeds have a 95% CI
 above zero (ours better), below it (ours worse) or around it (a tie). Then the topology
 shares (obstacle cuts, class accuracy) of every method, mean over seeds.
+
+``--per-seed``: one row per run instead, against the naive GMM at 25 / 50 / 75% of T,
+each with its paired 95% CI: ADE of ours and of the oracle (ours told each test
+track's true class), AMD of ours, the median ADE at half way of ours and the naive
+GMM, and what validation chose (the expert, its relevance factors, VOMP's beta).
+``--out`` writes that table, headed by the command that made it, to a markdown file.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from topotorch._atomic import atomic_write
 from topotorch.evaluation.stats import ABSOLUTE_METRICS, format_number
 
 DEFAULT_METRICS = ("ade", "fde", "amd", "nll", "min_ade_n", "kld")
@@ -84,6 +92,47 @@ def seed_table(runs: list[dict], metrics=DEFAULT_METRICS) -> str:
     return "\n".join(lines)
 
 
+def _cell(c) -> str:
+    lo, hi = 100.0 * np.array(c["ci"])
+    return f"{100.0 * c['improvement']:+.1f}% [{lo:+.0f}, {hi:+.0f}]"
+
+
+def _chosen(r: dict) -> str:
+    low, high = r.get("chosen", {}).get("lowlevel", {}), r.get("chosen", {}).get("highlevel", {})
+    parts = [str(low.get("candidate", ""))]
+    for key, label in (("relevance", "r"), ("covariance_relevance", "r_cov")):
+        if key in low:
+            parts.append(f"{label}={low[key]}")
+    if "word_concentration" in high:
+        parts.append(f"beta={high['word_concentration']}")
+    return ", ".join(p for p in parts if p)
+
+
+def per_seed_table(runs: list[tuple[int, dict]], labels=("25%", "50%", "75%")) -> str:
+    """One row per (seed, metrics.json): ours and the oracle against the naive GMM."""
+    lines = ["| seed | ADE 25 / 50 / 75%, ours | ADE, oracle | AMD, ours | "
+             "median ADE 50%: ours / naive (m) | chosen |", "|---|---|---|---|---|---|"]
+    for seed, r in sorted(runs, key=lambda sr: sr[0]):
+        ours, amd = r["paired"]["naive"]["ade"], r["paired"]["naive"]["amd"]
+        oracle = r["oracle"]["bound"]["naive"]["ade"]
+        half = ours["50%"]
+        lines.append(" | ".join([
+            f"| {seed}", " / ".join(_cell(ours[lb]) for lb in labels),
+            " / ".join(_cell(oracle[lb]) for lb in labels),
+            " / ".join(_cell(amd[lb]) for lb in labels),
+            f"{half['ours_median']:.3f} / {half['baseline_median']:.3f}",
+            _chosen(r)]) + " |")
+    return "\n".join(lines)
+
+
+def _seed(run_dir: Path) -> int:
+    ov = run_dir / ".hydra" / "overrides.yaml"
+    for o in (yaml.safe_load(ov.read_text()) or []) if ov.exists() else []:
+        if o.startswith("seed="):
+            return int(o.split("=", 1)[1])
+    return int(yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["seed"])
+
+
 def share_table(runs: list[dict]) -> str:
     labels = list(runs[0]["horizons"])
     methods = list(runs[0]["methods"])
@@ -103,7 +152,21 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("paths", nargs="+")
     parser.add_argument("--metrics", nargs="*", default=list(DEFAULT_METRICS))
+    parser.add_argument("--per-seed", action="store_true",
+                        help="one row per run against the naive GMM, with the oracle")
+    parser.add_argument("--out", help="with --per-seed: also write the table to this file")
     args = parser.parse_args(argv)
+    if args.per_seed:
+        runs = [(_seed(r), json.loads((r / "metrics.json").read_text()))
+                for r in find_runs(args.paths)]
+        table = per_seed_table(runs)
+        print(table)
+        if args.out:
+            command = "python -m benchmarks.tables " + " ".join(
+                [*(Path(p).name for p in args.paths), "--per-seed"])
+            with atomic_write(args.out) as fh:
+                fh.write(f"Made by `{command}` (the sweep's run folders).\n\n{table}\n")
+        return
     for name, runs in group_runs(find_runs(args.paths)).items():
         r0 = runs[0]
         cv = f", {r0['cv_folds']}-fold CV" if r0.get("cv_folds") else ""
