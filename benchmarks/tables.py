@@ -1,7 +1,7 @@
 """Markdown tables of finished runs for the README and docs, over seeds, with paired CIs.
 
     python -m benchmarks.tables <run dir or sweep dir> [...] [--metrics ade fde amd nll]
-    python -m benchmarks.tables <sweep dir> --per-seed [--out FILE]
+    python -m benchmarks.tables <sweep dir> --per-seed [--where KEY=VALUE ...] [--out FILE]
 
 Groups run folders by their Hydra overrides minus ``seed`` (a run folder given directly is
 its own group) and prints, per group, one row per metric and baseline: at each summary
@@ -14,7 +14,8 @@ shares (obstacle cuts, class accuracy) of every method, mean over seeds.
 each with its paired 95% CI: ADE of ours and of the oracle (ours told each test
 track's true class), AMD of ours, the median ADE at half way of ours and the naive
 GMM, and what validation chose (the expert, its relevance factors, VOMP's beta).
-``--out`` writes that table, headed by the command that made it, to a markdown file.
+``--where dataset.n_train=1000`` keeps the runs with that override; ``--out`` writes
+the table, headed by the command that made it, to a markdown file.
 """
 
 from __future__ import annotations
@@ -125,6 +126,12 @@ def per_seed_table(runs: list[tuple[int, dict]], labels=("25%", "50%", "75%")) -
     return "\n".join(lines)
 
 
+def _has_overrides(run_dir: Path, wanted: list[str]) -> bool:
+    ov = run_dir / ".hydra" / "overrides.yaml"
+    have = set(yaml.safe_load(ov.read_text()) or []) if ov.exists() else set()
+    return all(w in have for w in wanted)
+
+
 def _seed(run_dir: Path) -> int:
     ov = run_dir / ".hydra" / "overrides.yaml"
     for o in (yaml.safe_load(ov.read_text()) or []) if ov.exists() else []:
@@ -155,15 +162,18 @@ def main(argv=None) -> None:
     parser.add_argument("--per-seed", action="store_true",
                         help="one row per run against the naive GMM, with the oracle")
     parser.add_argument("--out", help="with --per-seed: also write the table to this file")
+    parser.add_argument("--where", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="with --per-seed: only the runs with these overrides")
     args = parser.parse_args(argv)
     if args.per_seed:
         runs = [(_seed(r), json.loads((r / "metrics.json").read_text()))
-                for r in find_runs(args.paths)]
+                for r in find_runs(args.paths) if _has_overrides(r, args.where)]
         table = per_seed_table(runs)
         print(table)
         if args.out:
             command = "python -m benchmarks.tables " + " ".join(
-                [*(Path(p).name for p in args.paths), "--per-seed"])
+                [*(Path(p).name for p in args.paths), "--per-seed",
+                 *(["--where", *args.where] if args.where else [])])
             with atomic_write(args.out) as fh:
                 fh.write(f"Made by `{command}` (the sweep's run folders).\n\n{table}\n")
         return
