@@ -131,7 +131,7 @@ def reference_sampling(model: ClassGMM, Y, horizons, n_samples, n_queries, ref_h
         for c, L in enumerate(dense):
             diff = max(diff, float(np.max(np.abs(fast[c] - L)) / np.max(np.abs(L))))
     rng = np.random.default_rng(seed)
-    grid = model.condition_grid(Y[:n_queries], horizons)
+    grid = model.posterior_grid(Y[:n_queries], horizons)
     t0 = time.perf_counter()
     for j, t in enumerate(horizons):
         fac = model.future_scale_tril(int(t))

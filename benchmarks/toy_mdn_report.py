@@ -120,7 +120,8 @@ def main() -> None:
     for mode in CLASS_WEIGHTINGS:
         model.class_weighting = mode
         model.tau_ = 0.5 if mode == "tempered" else 1.0
-        lp = [m.class_log_probs() for m in model.posterior_grid(Y, hs, uniform)]
+        by_horizon = model.posterior_grid(Y, hs, uniform)
+        lp = [by_horizon.mixture(j).class_log_probs() for j in range(len(hs))]
         evidence[mode] = {
             "class_accuracy": [round(float((p.argmax(1) == truth).mean()), 3) for p in lp],
             "mean_log_p_true": [round(float(p[rows, truth].mean()), 3) for p in lp],

@@ -194,7 +194,7 @@ def test_conditioning_in_2t_space_equals_conditioning_the_weights(toy, basis):
         assert gmm.means_.shape[1] == 2 * n_basis
         comps = np.flatnonzero(model.component_class_ == ci)
         probs = np.eye(len(model.classes_))[ci][None].repeat(len(Y), 0)
-        grid = model.condition_grid(Y, horizons, probs[:, None].repeat(len(horizons), 1))
+        grid = model.posterior_grid(Y, horizons, probs[:, None].repeat(len(horizons), 1))
         for j, t in enumerate(horizons):
             o = 2 * t
             fac = model.future_scale_tril(t)
@@ -238,7 +238,7 @@ def test_a_one_track_class_with_a_basis_gets_its_reconstruction_and_the_pooled_c
                                model.pooled_covariance_ + np.diag(resid), atol=1e-12)
     assert model.pooling_weights_[k] == 0.0 and model.pooling_basis_ == "components"
     np.linalg.cholesky(model.covariances_[k] + model.obs_noise * np.eye(X.shape[1] * 2))
-    grid = model.condition_grid(X[lone:lone + 1], [0, 10, 30])
+    grid = model.posterior_grid(X[lone:lone + 1], [0, 10, 30])
     assert np.isfinite(grid.log_weights).all() and np.isfinite(grid.means).all()
     assert np.isfinite(model.score_samples(toy.test.trajectories, toy.test.words)[
         [w in model.classes_ for w in toy.test.words]]).all()
@@ -283,7 +283,7 @@ def test_basis_models_round_trip_through_a_model_file(toy, tmp_path):
     for a, b in ((ours, back["ours"]), (naive, back["naive"])):
         assert (b.basis, b.n_basis, b.obs_noise) == (a.basis, a.n_basis, a.obs_noise)
         np.testing.assert_array_equal(b.basis_matrix_, a.basis_matrix_)
-        ga, gb = a.condition_grid(Y, [0, 12, 40]), b.condition_grid(Y, [0, 12, 40])
+        ga, gb = a.posterior_grid(Y, [0, 12, 40]), b.posterior_grid(Y, [0, 12, 40])
         np.testing.assert_array_equal(ga.means, gb.means)
         np.testing.assert_array_equal(ga.log_weights, gb.log_weights)
         np.testing.assert_array_equal(a.future_scale_tril(12), b.future_scale_tril(12))

@@ -10,6 +10,7 @@ from sklearn.exceptions import NotFittedError
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.constant_velocity import ConstantVelocity, random_walk_scale_tril
 from topotorch.lowlevel.linear import LinearExtrapolation
+from topotorch.lowlevel.mixture import GridPosterior
 
 T = 30
 
@@ -137,6 +138,27 @@ def test_prior_is_the_training_mean_and_covariance():
     np.testing.assert_allclose(mix.covs[0, 0, 3], cov[6:8, 6:8], rtol=1e-4)
     lt = mix.future_scale_tril[0, 0]
     np.testing.assert_allclose(lt @ lt.T, model.prior_covariance_, rtol=1e-10, atol=1e-12)
+
+
+def test_posterior_grid_holds_the_posterior_of_every_horizon():
+    # the base class's posterior_grid: one GridPosterior, whatever the expert
+    X = drifting_walk(40, T, 0.02, 3)
+    hs = [0, 2, 11, T]
+    for model in (ConstantVelocity().fit(X), LinearExtrapolation(n_fit=4).fit(X)):
+        grid = model.posterior_grid(X[:5], hs)
+        assert isinstance(grid, GridPosterior)
+        assert grid.log_weights.shape == (5, len(hs), 1)
+        assert grid.means.shape == (5, len(hs), 1, T, 2)
+        for j, t in enumerate(hs):
+            mix, one = grid.mixture(j), model.posterior(X[:5], t)
+            assert mix.t_obs == t and mix.classes == one.classes
+            np.testing.assert_array_equal(mix.log_weights, one.log_weights)
+            np.testing.assert_array_equal(mix.means, one.means)
+            np.testing.assert_array_equal(mix.covs, one.covs)
+            np.testing.assert_array_equal(mix.future_scale_tril, one.future_scale_tril)
+            np.testing.assert_array_equal(mix.sample(3, seed=1), one.sample(3, seed=1))
+        with pytest.raises(DataError, match="horizons"):
+            model.posterior_grid(X[:5], [])
 
 
 def test_bad_input_is_explained():

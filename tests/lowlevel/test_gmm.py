@@ -75,7 +75,7 @@ def test_conditioning_matches_dense_solve_at_every_horizon():
     rng = np.random.default_rng(1)
     Y = rng.normal(scale=2.0, size=(3, T, 2))
     probs = np.array([[0.3, 0.7], [1.0, 0.0], [0.5, 0.5]])
-    grid = model.condition_grid(Y, list(range(T + 1)), np.repeat(probs[:, None], T + 1, 1))
+    grid = model.posterior_grid(Y, list(range(T + 1)), np.repeat(probs[:, None], T + 1, 1))
     for t in range(T + 1):
         mix = model.posterior(Y, t, probs)
         for b in range(3):
@@ -126,7 +126,7 @@ def fitted(toy):
 def test_weights_sum_to_one_and_are_finite_at_every_horizon(fitted, toy):
     Y = toy.test.trajectories[:10]
     hs = list(range(0, fitted.n_steps_ + 1))
-    grid = fitted.condition_grid(Y, hs)
+    grid = fitted.posterior_grid(Y, hs)
     np.testing.assert_allclose(np.logaddexp.reduce(grid.log_weights, axis=-1), 0.0, atol=1e-12)
     assert np.isfinite(grid.log_weights).all()
     assert np.isfinite(grid.means).all() and np.isfinite(grid.covs).all()
@@ -138,7 +138,7 @@ def test_zero_probability_classes_get_exact_zero_weight_and_finite_metrics(fitte
     hs = np.arange(1, fitted.n_steps_ + 1)
     onehot = np.zeros((len(Y), len(hs), n_c))
     onehot[..., 0] = 1.0
-    grid = fitted.condition_grid(Y, hs, onehot)
+    grid = fitted.posterior_grid(Y, hs, onehot)
     dead = fitted.component_class_ != 0
     assert np.all(grid.log_weights[..., dead] == -np.inf)
     assert np.isfinite(grid.log_weights[..., ~dead]).all()
@@ -248,7 +248,7 @@ def test_small_recording_structures_and_auto(toy):
         keep = [i for i, word in enumerate(test.words) if word in model.classes_]
         ll = model.score_samples(test.trajectories[keep], [test.words[i] for i in keep])
         assert np.isfinite(ll).all(), cov
-        grid = model.condition_grid(test.trajectories[:3], [0, 10, 25, 50])
+        grid = model.posterior_grid(test.trajectories[:3], [0, 10, 25, 50])
         assert np.isfinite(grid.log_weights).all() and np.isfinite(grid.means).all(), cov
         scores[cov] = float(np.mean(ll))
     assert scores["auto"] >= scores["full"]
@@ -268,7 +268,7 @@ def test_bad_input_is_explained(fitted):
     with pytest.raises(ValueError, match="shape"):
         fitted.posterior(np.zeros((2, 3)), 2)
     with pytest.raises(ValueError, match="horizons"):
-        fitted.condition_grid(np.zeros((1, 50, 2)), [51])
+        fitted.posterior_grid(np.zeros((1, 50, 2)), [51])
     with pytest.raises(ValueError, match="class_probs"):
         fitted.posterior(np.zeros((1, 50, 2)), 4, np.ones((1, 7)))
     bad = np.zeros((1, 50, 2))
@@ -473,7 +473,7 @@ def test_classes_of_one_to_six_tracks_never_raise(covariance, pooling):
         assert model.n_components_per_class_ == {(s,): min(3, s) for s in range(1, 7)}
         ll = model.score_samples(Xv, wv)
         assert np.isfinite(ll).all()
-        grid = model.condition_grid(Xv, [0, 3, 8])
+        grid = model.posterior_grid(Xv, [0, 3, 8])
         assert np.isfinite(grid.log_weights).all() and np.isfinite(grid.means).all()
         for c in model.covariances_:  # every covariance positive definite on its own
             np.linalg.cholesky(c)

@@ -237,12 +237,14 @@ def test_ade_falls_with_the_observed_steps(fitted, toy):
     Y = toy.test.trajectories
     horizons = [0, T // 4, T // 2, 3 * T // 4, T]
     probs = np.repeat(one_hot(fitted, toy.test.words)[:, None], len(horizons), axis=1)
-    ade = [np.median(top_ade(m, Y)) for m in fitted.posterior_grid(Y, horizons, probs)]
+    grid = fitted.posterior_grid(Y, horizons, probs)
+    ade = [np.median(top_ade(grid.mixture(j), Y)) for j in range(len(horizons))]
     assert all(b < a * 1.02 for a, b in zip(ade, ade[1:], strict=False)), ade
     assert ade[-1] < 0.25 * ade[0], ade
     # uniform class probabilities: the observed points also find the class
     uniform = np.full_like(probs, 1.0 / len(fitted.classes_))
-    ade_u = [np.median(top_ade(m, Y)) for m in fitted.posterior_grid(Y, horizons, uniform)]
+    grid = fitted.posterior_grid(Y, horizons, uniform)
+    ade_u = [np.median(top_ade(grid.mixture(j), Y)) for j in range(len(horizons))]
     assert ade_u[-1] < ade_u[2] < ade_u[0], ade_u
 
 
@@ -386,7 +388,7 @@ def test_grids_match_posterior(fitted, toy):
         np.testing.assert_allclose(log_w[:, j], one.log_weights, atol=1e-12)
         np.testing.assert_allclose(means, one.means, atol=1e-10)
         np.testing.assert_allclose(covs, one.covs[0], atol=1e-12)
-        np.testing.assert_allclose(grid[j].means, one.means, atol=1e-10)
+        np.testing.assert_allclose(grid.mixture(j).means, one.means, atol=1e-10)
         seen.append(horizons[j])
     assert seen == sorted(horizons)
 

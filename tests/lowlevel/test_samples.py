@@ -234,7 +234,7 @@ def test_gmm_future_factor_is_the_conditional_covariance():
     idx = np.arange(t - 2)
     blocks = full.reshape(k, t - 2, 2, t - 2, 2)[:, idx, :, idx, :].transpose(1, 0, 2, 3)
     np.testing.assert_allclose(mix.covs[0, :, 2:], blocks, rtol=1e-9, atol=1e-12)
-    grid = model.condition_grid(rng.normal(size=(3, t, 2)), [1, 4])
+    grid = model.posterior_grid(rng.normal(size=(3, t, 2)), [1, 4])
     assert grid.mixture(1).t_obs == 4 and grid.mixture(1).future_scale_tril.shape == (1, k, 4, 4)
 
 

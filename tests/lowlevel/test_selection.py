@@ -87,8 +87,8 @@ def test_auto_basis_keeps_the_validation_best_and_equals_that_fit(toy, cls):
     got = prediction_scores(model, Xv, prediction_horizons(Xv.shape[1])).mean()
     assert got == pytest.approx(model.basis_scores_[best], rel=1e-12)
     Y = toy.test.trajectories[:5]
-    np.testing.assert_array_equal(model.condition_grid(Y, [3, 20]).means,
-                                  direct.condition_grid(Y, [3, 20]).means)
+    np.testing.assert_array_equal(model.posterior_grid(Y, [3, 20]).means,
+                                  direct.posterior_grid(Y, [3, 20]).means)
 
 
 def test_auto_basis_without_validation_uses_the_first_candidate(toy, caplog):
@@ -182,8 +182,8 @@ def test_auto_models_round_trip_through_a_model_file(toy, tmp_path):
     assert (back.basis_, back.n_basis_, back.basis_scores_) == (
         ours.basis_, ours.n_basis_, ours.basis_scores_)
     Y = toy.test.trajectories[:4]
-    np.testing.assert_array_equal(back.condition_grid(Y, [0, 10]).means,
-                                  ours.condition_grid(Y, [0, 10]).means)
+    np.testing.assert_array_equal(back.posterior_grid(Y, [0, 10]).means,
+                                  ours.posterior_grid(Y, [0, 10]).means)
 
 
 def test_the_default_run_chooses_on_validation_and_records_it(tmp_path):

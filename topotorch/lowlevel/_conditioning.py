@@ -30,8 +30,7 @@ import logging
 import math
 import weakref
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -45,11 +44,11 @@ from topotorch.lowlevel.covariance import (
     robust_cholesky,
 )
 from topotorch.lowlevel.gaussian_tracker import GaussianTracker
-from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.mixture import GridPosterior, TrajectoryMixture
 from topotorch.lowlevel.weighting import combine_log_weights
 from topotorch.topology.words import Word, reduce
 
-__all__ = ["GridPosterior"]
+__all__: list[str] = []
 
 log = logging.getLogger("topotorch.lowlevel.gmm")
 
@@ -58,49 +57,6 @@ _LOG_2PI = math.log(2.0 * math.pi)
 # model's __dict__ so that they never reach a model file
 _FACTOR_CACHE = 4
 _FACTORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-@dataclass
-class GridPosterior:
-    """Posteriors of B queries at H horizons (arrays broadcast over their leading axes).
-
-    Attributes:
-        horizons: (H,) observed steps of each horizon.
-        log_weights: (B, H, K) normalised log weights (-inf only as exact zero).
-        means: (B, H, K, T, 2) conditional mean trajectories (a strided view).
-        covs: (1, H, K, T, 2, 2) per-step covariance blocks (query-independent).
-        component_class: (K,) class index of each component, -1 for none.
-        classes: the words ``component_class`` indexes.
-        factors: ``t_obs -> (K, Du, Du)`` lower Cholesky factors of the
-            unobserved block's conditional covariance (the expert's
-            ``future_scale_tril``), or None.
-    """
-
-    horizons: np.ndarray
-    log_weights: np.ndarray
-    means: np.ndarray
-    covs: np.ndarray
-    component_class: np.ndarray
-    classes: list[Word]
-    factors: Callable[[int], np.ndarray] | None = None
-
-    def mixture(self, h: int) -> TrajectoryMixture:
-        """The TrajectoryMixture of horizon index ``h`` (a copy; the factor is a read-only view)."""
-        b = self.log_weights.shape[0]
-        t_obs = int(self.horizons[h])
-        fac = None
-        if self.factors is not None:
-            factors = self.factors
-            fac = lambda: factors(t_obs)[None]  # noqa: E731 - computed when first used
-        return TrajectoryMixture(
-            log_weights=self.log_weights[:, h].copy(),
-            means=np.ascontiguousarray(self.means[:, h]),
-            covs=np.broadcast_to(self.covs[:, h], (b, *self.covs.shape[2:])).copy(),
-            component_class=self.component_class.copy(),
-            classes=list(self.classes),
-            t_obs=t_obs,
-            future_scale_tril=fac,
-        )
 
 
 def _floor_blocks(c: np.ndarray, floor: float) -> np.ndarray:
@@ -412,26 +368,21 @@ class _ConditionedGaussianMixture(LowLevelExpert):
                 obs.mul_(-noise).add_(y_t[..., :o])
             yield int(j), means.reshape(b, k, t, 2), self._cov_table[:, tt]
 
-    def condition_grid(
+    def posterior_grid(
         self,
         Y: np.ndarray,
         horizons: Sequence[int],
         class_probs: np.ndarray | None = None,
         candidates: Sequence[Word] | None = None,
-        weights_only: bool = False,
     ) -> GridPosterior:
         """Posteriors of every query in ``Y`` (B, >= max(horizons), 2) at every horizon.
 
         ``class_probs`` is (B, H, C) over ``candidates`` (default ``classes_``)
-        or None for the training class frequencies. The means take
-        B * H * K * T * 16 bytes; :meth:`iter_grid` is the memory-bounded form.
-        ``weights_only`` skips the means and covariances (left as None).
+        or None for the training class frequencies. One triangular solve per
+        component serves every horizon. The means take B * H * K * T * 16 bytes;
+        :meth:`stream_grid` is the memory-bounded form.
         """
         hs, y, r, z, log_w, _ = self._whiten(Y, horizons, class_probs, candidates)
-        if weights_only:
-            return GridPosterior(
-                hs, log_w, None, None, self.component_class_.copy(), list(self.classes_), None
-            )
         b, h, k, t = y.shape[0], len(hs), len(self.means_), self.n_steps_
         means = np.empty((b, h, k, t, 2))
         covs = np.empty((1, h, k, t, 2, 2))
@@ -444,8 +395,12 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             covs=covs,
             component_class=self.component_class_.copy(),
             classes=list(self.classes_),
-            factors=self.future_scale_tril,
+            factors=self._shared_future_scale_tril,
         )
+
+    def _shared_future_scale_tril(self, t_obs: int) -> np.ndarray:
+        """(1, K, Du, Du): :meth:`future_scale_tril`, the same for every query."""
+        return self.future_scale_tril(t_obs)[None]
 
     def tracker(self) -> GaussianTracker:
         """Incremental conditioning on a growing prefix: O(K T) per point (see
@@ -515,17 +470,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             if probs.ndim != 2:
                 raise DataError(f"class_probs must have shape (B, C), got {probs.shape}")
             probs = probs[:, None, :]
-        return self.condition_grid(Y, [int(t_obs)], probs, candidates).mixture(0)
-
-    def posterior_grid(
-        self,
-        Y: np.ndarray,
-        horizons: Sequence[int],
-        class_probs: np.ndarray | None = None,
-        candidates: Sequence[Word] | None = None,
-    ) -> list[TrajectoryMixture]:
-        grid = self.condition_grid(Y, horizons, class_probs, candidates)
-        return [grid.mixture(i) for i in range(len(grid.horizons))]
+        return self.posterior_grid(Y, [int(t_obs)], probs, candidates).mixture(0)
 
     def score_samples(self, X: np.ndarray, words: Sequence[Word] | None = None) -> np.ndarray:
         """(N,) log density of whole trajectories under N(M, Sigma + sigma^2 I) mixtures.

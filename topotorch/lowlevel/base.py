@@ -19,7 +19,7 @@ from sklearn.base import BaseEstimator
 
 from topotorch._params import validate_params
 from topotorch.errors import DataError, ModelFileError
-from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.mixture import GridPosterior, TrajectoryMixture
 from topotorch.topology.words import Word, reduce
 
 log = logging.getLogger(__name__)
@@ -35,6 +35,14 @@ class LowLevelExpert(BaseEstimator, ABC):
     - ``classes_``: the words (homotopy classes) the expert has a model for;
     - ``n_components_``: the total number of mixture components over all classes;
     - ``n_steps_``: T, the number of points per trajectory.
+
+    Conditioning has three entry points, one per idea, on every expert:
+
+    - :meth:`posterior`: the mixture given the first ``t_obs`` points (one horizon);
+    - :meth:`posterior_grid`: the mixtures at every horizon of a list at once (a
+      :class:`~topotorch.lowlevel.mixture.GridPosterior`);
+    - :meth:`tracker`: the incremental posterior of one growing prefix (the online
+      predictor's).
     """
 
     # what each hyperparameter may be (scikit-learn's constraints; topotorch._params)
@@ -106,16 +114,49 @@ class LowLevelExpert(BaseEstimator, ABC):
         horizons: Sequence[int],
         class_probs: np.ndarray | None = None,
         candidates: Sequence[Word] | None = None,
-    ) -> list[TrajectoryMixture]:
-        """One posterior per horizon; ``class_probs`` is (B, H, C) or None.
+    ) -> GridPosterior:
+        """The posteriors of every query at every horizon, as one :class:`GridPosterior`.
 
-        Experts with a faster all-horizon form override this.
+        Parameters
+        ----------
+        Y : ndarray of shape (B, >= max(horizons), 2)
+            Queries; at each horizon t only the first t points are read.
+        horizons : sequence of int
+            The observed point counts, each in [0, T].
+        class_probs : ndarray of shape (B, H, C), or None
+            P(h | p) over ``candidates`` at each horizon; None means the training
+            class frequencies.
+        candidates : sequence of Word, or None
+            The words ``class_probs`` is over (default ``classes_``).
+
+        Returns
+        -------
+        GridPosterior
+            ``grid.mixture(j)`` is ``posterior(Y, horizons[j], class_probs[:, j])``.
+            This default asks :meth:`posterior` at each horizon; experts that
+            condition on every horizon at once (the Gaussian mixtures) override it.
         """
-        out = []
-        for i, t in enumerate(horizons):
-            probs = None if class_probs is None else class_probs[:, i, :]
-            out.append(self.posterior(Y, int(t), probs, candidates))
-        return out
+        hs = np.atleast_1d(np.asarray(horizons))
+        if hs.ndim != 1 or hs.size == 0 or not np.issubdtype(hs.dtype, np.integer):
+            raise DataError(f"horizons must be a non-empty 1-D list of ints, got {horizons!r}")
+        hs = hs.astype(np.int64)
+        mixtures = [
+            self.posterior(Y, int(t), None if class_probs is None else class_probs[:, j],
+                           candidates)
+            for j, t in enumerate(hs)
+        ]
+        first = mixtures[0]
+        factors = {int(t): m.future_scale_tril for t, m in zip(hs, mixtures, strict=True)}
+        coherent = all(f is not None for f in factors.values())
+        return GridPosterior(
+            horizons=hs,
+            log_weights=np.stack([m.log_weights for m in mixtures], axis=1),
+            means=np.stack([m.means for m in mixtures], axis=1),
+            covs=np.stack([m.covs for m in mixtures], axis=1),
+            component_class=np.asarray(first.component_class).copy(),
+            classes=list(first.classes),
+            factors=factors.__getitem__ if coherent else None,
+        )
 
     def tracker(self) -> ExpertTracker:
         """A fresh incremental posterior for one growing prefix (the online predictor's).

@@ -24,11 +24,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 
 from topotorch._params import SEED, ListOf, ordered
 from topotorch.errors import ConfigError, DataError
-from topotorch.lowlevel._conditioning import (
-    _FACTORS,
-    GridPosterior,
-    _ConditionedGaussianMixture,
-)
+from topotorch.lowlevel._conditioning import _FACTORS, _ConditionedGaussianMixture
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import (
     AUTO_BASES,
@@ -66,7 +62,7 @@ from topotorch.lowlevel.selection import (
 from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS
 from topotorch.topology.words import Word
 
-__all__ = ["ClassGMM", "GridPosterior", "NaiveGMM"]
+__all__ = ["ClassGMM", "NaiveGMM"]
 
 log = logging.getLogger(__name__)
 

@@ -6,13 +6,15 @@ over the time-major flattened future ``[x_t, y_t, x_{t+1}, y_{t+1}, ...]`` of
 GMMs, constant velocity) store the lower Cholesky factor of it in
 ``future_scale_tril``, so samples are whole coherent futures rather than
 independent per-step jitter; :func:`sample_mixture` is the one sampler.
+:class:`GridPosterior` holds the mixtures of a batch at several horizons at once
+(what an expert's ``posterior_grid`` returns).
 """
 
 from __future__ import annotations
 
 import contextlib
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,7 +29,7 @@ from torch.distributions import (
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology.words import Word
 
-__all__ = ["TrajectoryMixture", "sample_mixture"]
+__all__ = ["GridPosterior", "TrajectoryMixture", "sample_mixture"]
 
 # floats of gathered per-query factors held at once by sample_mixture (32 MiB)
 _GATHER_FLOATS = 1 << 22
@@ -374,3 +376,60 @@ TrajectoryMixture.future_scale_tril = property(
     _get_future_scale_tril, _set_future_scale_tril,
     doc="(1 or B, K, Du, Du) lower Cholesky factor of the unobserved block, or None.",
 )
+
+
+@dataclass
+class GridPosterior:
+    """The posteriors of B queries at H horizons, as arrays over (query, horizon).
+
+    What every expert's ``posterior_grid`` returns; :meth:`mixture` gives the
+    :class:`TrajectoryMixture` of one horizon, the one ``posterior`` gives there.
+    The arrays broadcast over their leading axes: the Gaussian mixtures' covariance
+    blocks do not depend on the query, so their ``covs`` has a leading axis of 1.
+
+    Attributes
+    ----------
+    horizons : ndarray of shape (H,)
+        The observed steps of each horizon.
+    log_weights : ndarray of shape (B, H, K)
+        Normalised log weights (-inf only as an exact zero weight).
+    means : ndarray of shape (B, H, K, T, 2)
+        The components' conditional mean trajectories.
+    covs : ndarray of shape (1 or B, H, K, T, 2, 2)
+        Per-step covariance blocks.
+    component_class : ndarray of shape (K,)
+        Class index of each component, -1 for none.
+    classes : list of Word
+        The words ``component_class`` indexes.
+    factors : callable or None
+        ``t_obs -> (1 or B, K, Du, Du)``, the lower Cholesky factors of the
+        unobserved block's covariance at that horizon (a mixture's
+        ``future_scale_tril``), asked for when a mixture's samples are drawn; None
+        where the expert keeps only per-step blocks.
+    """
+
+    horizons: np.ndarray
+    log_weights: np.ndarray
+    means: np.ndarray
+    covs: np.ndarray
+    component_class: np.ndarray
+    classes: list[Word]
+    factors: Callable[[int], np.ndarray] | None = None
+
+    def mixture(self, h: int) -> TrajectoryMixture:
+        """The TrajectoryMixture of horizon index ``h`` (a copy; the factor is a read-only view)."""
+        b = self.log_weights.shape[0]
+        t_obs = int(self.horizons[h])
+        fac = None
+        if self.factors is not None:
+            factors = self.factors
+            fac = lambda: factors(t_obs)  # noqa: E731 - computed when first used
+        return TrajectoryMixture(
+            log_weights=self.log_weights[:, h].copy(),
+            means=np.ascontiguousarray(self.means[:, h]),
+            covs=np.broadcast_to(self.covs[:, h], (b, *self.covs.shape[2:])).copy(),
+            component_class=self.component_class.copy(),
+            classes=list(self.classes),
+            t_obs=t_obs,
+            future_scale_tril=fac,
+        )

@@ -73,11 +73,11 @@ from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import load_component, save_component
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import MIN_BASIS, basis_matrix
-from topotorch.lowlevel.gmm import WEIGHTING_CONSTRAINTS, ClassGMM, GridPosterior
+from topotorch.lowlevel.gmm import WEIGHTING_CONSTRAINTS, ClassGMM
 from topotorch.lowlevel.mdn.data import MDNDataModule
 from topotorch.lowlevel.mdn.network import MDNNetwork, lowrank_log_prob
 from topotorch.lowlevel.mdn.system import OBJECTIVES, MDNSystem
-from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.mixture import GridPosterior, TrajectoryMixture
 from topotorch.topology.words import Word, reduce
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "ClassConditionedMDN"]
@@ -608,7 +608,7 @@ class ClassConditionedMDN(LowLevelExpert):
         network.train(was_training)
         n_steps = self.n_steps_
         hs = sorted({min(n_steps, max(1, int(round(f * n_steps)))) for f in VAL_FRACTIONS})
-        grid = engine.condition_grid(X_val, hs)
+        grid = engine.posterior_grid(X_val, hs)
         top = np.argmax(grid.log_weights, axis=-1)  # (B, H)
         b, h = top.shape
         best = grid.means[np.arange(b)[:, None], np.arange(h)[None, :], top]  # (B, H, T, 2)
@@ -699,20 +699,10 @@ class ClassConditionedMDN(LowLevelExpert):
         horizons: Sequence[int],
         class_probs: np.ndarray | None = None,
         candidates: Sequence[Word] | None = None,
-    ) -> list[TrajectoryMixture]:
-        """One posterior per horizon; ``class_probs`` is (B, H, C) or None."""
-        return self._engine().posterior_grid(Y, horizons, class_probs, candidates)
-
-    def condition_grid(
-        self,
-        Y: np.ndarray,
-        horizons: Sequence[int],
-        class_probs: np.ndarray | None = None,
-        candidates: Sequence[Word] | None = None,
-        weights_only: bool = False,
     ) -> GridPosterior:
-        """Posteriors of every query at every horizon (see ``ClassGMM.condition_grid``)."""
-        return self._engine().condition_grid(Y, horizons, class_probs, candidates, weights_only)
+        """Posteriors of every query at every horizon (see ``ClassGMM.posterior_grid``);
+        ``class_probs`` is (B, H, C) or None."""
+        return self._engine().posterior_grid(Y, horizons, class_probs, candidates)
 
     def stream_grid(
         self,
