@@ -11,7 +11,7 @@ Also measured in the same run: the added cost of coherent best-of-20
 sampling at every horizon, ``factor_s`` (``future_scale_tril`` at all
 horizons) and ``sample_s`` (``sample_mixture`` for all queries, 20 draws,
 grouped by component), the conditional means coming from the same
-``stream_grid`` the metrics use (its time is not counted). Their reference:
+``iter_posterior_grid`` the metrics use (its time is not counted). Their reference:
 dense conditional covariances (numpy.linalg.solve + cholesky) at a few
 horizons, and a per-draw loop on a few queries, both extrapolated.
 Prints one JSON line.
@@ -98,7 +98,7 @@ def sampling_cost(model: ClassGMM, Y: np.ndarray, horizons, n_samples: int, seed
     import torch
 
     gen = torch.Generator().manual_seed(seed)
-    log_w, _, per_horizon = model.stream_grid(Y, horizons)
+    log_w, _, per_horizon = model.iter_posterior_grid(Y, horizons)
     factor_s = sample_s = 0.0
     finite = True
     for j, means, _ in per_horizon:

@@ -92,7 +92,7 @@ def test_every_number_is_finite(data_name, highlevel, lowlevel):
 
     # mixture weights at every horizon, and the whole posterior at a few of them
     Y = data.test.trajectories
-    log_w, log_w_full, per_horizon = model.lowlevel.stream_grid(
+    log_w, log_w_full, per_horizon = model.lowlevel.iter_posterior_grid(
         Y, horizons, result.class_probs, model.candidates_
     )
     for name, lw in (("log weights", log_w), ("log weights (all T)", log_w_full)):

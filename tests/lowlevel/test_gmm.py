@@ -201,7 +201,7 @@ def test_proportional_allocation_follows_class_sizes(toy):
 
 
 def test_fast_and_generic_horizon_metrics_agree(fitted, toy):
-    class Generic:  # hides stream_grid so that horizon_metrics asks posterior()
+    class Generic:  # hides iter_posterior_grid so that horizon_metrics asks posterior()
         def __init__(self, inner):
             self.inner, self.n_steps_ = inner, inner.n_steps_
 

@@ -380,7 +380,7 @@ def test_grids_match_posterior(fitted, toy):
     probs = np.tile(one_hot(fitted, toy.test.words[:6])[:, None, :], (1, 3, 1))
     grid = fitted.posterior_grid(Y, horizons, probs)
     uniform = np.full((6, len(fitted.classes_)), 1.0 / len(fitted.classes_))
-    log_w, full, per_horizon = fitted.stream_grid(Y, horizons, probs, None, uniform)
+    log_w, full, per_horizon = fitted.iter_posterior_grid(Y, horizons, probs, None, uniform)
     np.testing.assert_allclose(full, fitted.posterior(Y, T, uniform).log_weights, atol=1e-12)
     seen = []
     for j, means, covs in per_horizon:

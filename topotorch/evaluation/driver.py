@@ -123,7 +123,8 @@ def horizon_labels(horizons: Sequence[int], n_steps: int, absolute: bool = False
 def _mixture_of(lw, means, covs, t, factors):
     """A TrajectoryMixture at one horizon, with the expert's coherent future factor.
 
-    ``covs`` (K, T, 2, 2) are the query-independent blocks of the stream; the
+    ``covs`` (K, T, 2, 2) are the query-independent blocks that the expert's
+    ``iter_posterior_grid`` yields; the
     metrics broadcast them over the queries, and sampling uses the factor.
     """
     factor = None if factors is None else factors(int(t))[None]
@@ -135,9 +136,14 @@ def _mixture_of(lw, means, covs, t, factors):
 
 
 def _per_horizon(expert, y, hs, cp, candidates, fcp, factors):
-    """(log weights given all T points, iterator of (j, t, mixture)) for one chunk."""
-    if hasattr(expert, "stream_grid"):
-        lw_grid, full, it = expert.stream_grid(y, hs, cp, candidates, fcp)
+    """(log weights given all T points, iterator of (j, t, mixture)) for one chunk.
+
+    Through the expert's ``iter_posterior_grid`` where it has one (the all-horizon
+    hook of :class:`~topotorch.lowlevel.base.LowLevelExpert`), else ``posterior`` at
+    each horizon.
+    """
+    if hasattr(expert, "iter_posterior_grid"):
+        lw_grid, full, it = expert.iter_posterior_grid(y, hs, cp, candidates, fcp)
 
         def gen():
             for j, means, covs in it:
@@ -240,8 +246,9 @@ def horizon_metrics(
     ``class_probs`` (N, H, C) is P(h | p) over ``candidates`` at each horizon
     and ``full_class_probs`` (N, C) once the whole signature is known (the
     reference of KLD); None means the expert's training class frequencies.
-    Experts with ``stream_grid`` (ClassGMM, NaiveGMM) do all horizons of a
-    chunk at once; any other expert is asked ``posterior`` per horizon.
+    Experts with ``iter_posterior_grid`` (the Gaussian mixtures and the MDN) do
+    all horizons of a chunk at once; any other expert is asked ``posterior`` per
+    horizon.
     ``protocol`` and ``valid`` (N, T) choose the steps scored (see the module
     docstring); ``n_samples`` > 0 adds the best-of-N errors from coherent
     samples (seeded by ``seed``); ``scene`` and ``words`` add the topology
@@ -274,7 +281,7 @@ def horizon_metrics(
     valid = np.ones((n, n_steps), bool) if valid is None else np.asarray(valid, dtype=bool)
     if scene is not None and (words is None or len(words) != n):
         raise ValueError("the topology metrics need one true word per query")
-    fast = hasattr(expert, "stream_grid")
+    fast = hasattr(expert, "iter_posterior_grid")
     if chunk_size is None:
         if fast:
             # a handful of (B, K, T, 2) arrays per horizon, kept near cache size

@@ -313,7 +313,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         with np.errstate(divide="ignore"):
             return np.log(np.sum(np.exp(a - safe), axis=-1)) + safe[..., 0]
 
-    def stream_grid(
+    def iter_posterior_grid(
         self,
         Y: np.ndarray,
         horizons: Sequence[int],
@@ -321,16 +321,17 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         candidates: Sequence[Word] | None = None,
         full_class_probs: np.ndarray | None = None,
     ):
-        """The all-horizon form, memory-bounded: ``(log_w, log_w_full, per_horizon)``.
+        """:meth:`posterior_grid`, memory-bounded: ``(log_w, log_w_full, per_horizon)``.
 
-        ``log_w`` (B, H, K) are the weights at every horizon, ``log_w_full``
-        (B, K) those given all T points of Y under ``full_class_probs``
-        (B, C) (None: training frequencies), and ``per_horizon`` yields
-        ``(j, means (B, K, T, 2), covs (K, T, 2, 2))`` in increasing horizon
-        order (j indexes ``horizons``; the arrays are reused, copy to keep).
-        One triangular solve per component serves the whole chunk; each
-        horizon adds one step's columns to a running sum, so memory stays
-        O(B K T) whatever the number of horizons.
+        The evaluation driver's form of the all-horizon posterior (it calls it where an
+        expert has it). ``Y`` holds all T points of each query. ``log_w`` (B, H, K)
+        are the weights at every horizon, ``log_w_full`` (B, K) those given all T
+        points under ``full_class_probs`` (B, C) (None: training frequencies), and
+        ``per_horizon`` yields ``(j, means (B, K, T, 2), covs (K, T, 2, 2))`` in
+        increasing horizon order (j indexes ``horizons``; the arrays are reused, copy
+        to keep). One triangular solve per component serves every horizon; each
+        horizon adds one step's columns to a running sum, so memory stays O(B K T)
+        whatever the number of horizons.
         """
         hs, y, r, z, log_w, log_w_full = self._whiten(
             Y, horizons, class_probs, candidates, full_class_probs, full=True
@@ -380,7 +381,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         ``class_probs`` is (B, H, C) over ``candidates`` (default ``classes_``)
         or None for the training class frequencies. One triangular solve per
         component serves every horizon. The means take B * H * K * T * 16 bytes;
-        :meth:`stream_grid` is the memory-bounded form.
+        :meth:`iter_posterior_grid` is the memory-bounded form.
         """
         hs, y, r, z, log_w, _ = self._whiten(Y, horizons, class_probs, candidates)
         b, h, k, t = y.shape[0], len(hs), len(self.means_), self.n_steps_
@@ -406,10 +407,10 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         """Incremental conditioning on a growing prefix: O(K T) per point (see
         :mod:`topotorch.lowlevel.gaussian_tracker`)."""
         self._check_fitted()
-        return GaussianTracker(self)
+        return GaussianTracker(self, self._conditioning_tables())
 
-    def conditioning_tables(self) -> dict:
-        """Read-only views of the fit-time arrays conditioning uses (for incremental updates).
+    def _conditioning_tables(self) -> dict:
+        """Read-only views of the fit-time arrays conditioning uses (the tracker's).
 
         ``means`` (K, 2T); ``chol`` (K, 2T, 2T), the lower factors of Sigma + sigma^2 I;
         ``pt`` (K, T, 2, 2T): ``pt[k, s, a, i]`` is L[i, 2s+a] below the diagonal and

@@ -43,6 +43,13 @@ class LowLevelExpert(BaseEstimator, ABC):
       :class:`~topotorch.lowlevel.mixture.GridPosterior`);
     - :meth:`tracker`: the incremental posterior of one growing prefix (the online
       predictor's).
+
+    An expert that conditions on every horizon in one pass may also offer
+    ``iter_posterior_grid(Y, horizons, class_probs, candidates, full_class_probs)``,
+    the memory-bounded form of :meth:`posterior_grid` that the evaluation driver
+    (:func:`topotorch.evaluation.driver.horizon_metrics`) uses where it exists
+    (see ``ClassGMM.iter_posterior_grid``); without it the driver asks
+    :meth:`posterior` at each horizon.
     """
 
     # what each hyperparameter may be (scikit-learn's constraints; topotorch._params)

@@ -30,12 +30,21 @@ class GaussianTracker(ExpertTracker):
     contiguous slice. ``pt[s, a]`` (2T, K) holds row 2s+a of L^{-1} up to the
     diagonal (the whitening of the new entry) and column 2s+a of L below it (its
     contribution to the conditional means of later steps): one table serves both.
+
+    Parameters
+    ----------
+    expert : ClassGMM, NaiveGMM or AdaptedGMM
+        The fitted expert, whose weighting rules (``component_log_prior``,
+        ``combine_log_weights``) the tracker applies, as its batch posterior does.
+    tab : dict
+        The fit-time arrays of the expert's conditioning engine (``means``, ``chol``,
+        ``pt``, ``logdet_cum``, ``cov_table``, ``obs_noise``), the same ones its batch
+        posterior reads; ``expert.tracker()`` passes them.
     """
 
-    def __init__(self, expert):
+    def __init__(self, expert, tab: dict):
         self.expert = expert
         self._comp_prior: dict = {}
-        tab = expert.conditioning_tables()
         k, t = tab["means"].shape[0], tab["means"].shape[1] // 2
         self.k, self.dim, self.n_steps = k, 2 * t, t
         self.m = np.ascontiguousarray(tab["means"].T)  # (2T, K)

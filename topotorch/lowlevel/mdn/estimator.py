@@ -38,8 +38,9 @@ covariances W W^T + diag(d), float64, metres) become a
 :meth:`ClassGMM.from_components <topotorch.lowlevel.gmm.ClassGMM.from_components>`
 that every prediction goes through. So the MDN supports everything the
 evaluation and the online predictor call (``posterior``, ``posterior_grid``,
-``stream_grid``, ``future_scale_tril`` for coherent samples,
-``future_log_likelihood`` for tempering, ``conditioning_tables``).
+``iter_posterior_grid``, ``future_scale_tril`` for coherent samples,
+``future_log_likelihood`` for tempering); its ``tracker()`` is the default one,
+which asks ``posterior`` on the whole prefix.
 
 The prefix is not a network input: the components are a prior over whole
 trajectories, and the observed points enter by conditioning. (A prior that
@@ -704,7 +705,7 @@ class ClassConditionedMDN(LowLevelExpert):
         ``class_probs`` is (B, H, C) or None."""
         return self._engine().posterior_grid(Y, horizons, class_probs, candidates)
 
-    def stream_grid(
+    def iter_posterior_grid(
         self,
         Y: np.ndarray,
         horizons: Sequence[int],
@@ -714,12 +715,12 @@ class ClassConditionedMDN(LowLevelExpert):
     ):
         """All horizons at once, memory-bounded: ``(log_w, log_w_full, per_horizon)``.
 
-        As ``ClassGMM.stream_grid``: ``log_w`` (B, H, K), ``log_w_full`` (B, K)
-        given all T points under ``full_class_probs``, and ``per_horizon``
-        yields ``(j, means (B, K, T, 2), covs (K, T, 2, 2))`` in increasing
-        horizon order.
+        As ``ClassGMM.iter_posterior_grid``: ``log_w`` (B, H, K), ``log_w_full`` (B, K)
+        given all T points under ``full_class_probs``, and ``per_horizon`` yields
+        ``(j, means (B, K, T, 2), covs (K, T, 2, 2))`` in increasing horizon order.
         """
-        return self._engine().stream_grid(Y, horizons, class_probs, candidates, full_class_probs)
+        return self._engine().iter_posterior_grid(Y, horizons, class_probs, candidates,
+                                                  full_class_probs)
 
     def future_scale_tril(self, t_obs: int) -> np.ndarray:
         """(K, Du, Du) lower Cholesky factors of each component's Cov(X_u | Y_o)."""
@@ -744,10 +745,6 @@ class ClassConditionedMDN(LowLevelExpert):
     ) -> np.ndarray:
         """(B, K) log prior weight of each component given P(h | p) (B, C)."""
         return self._engine().component_log_prior(class_probs, candidates)
-
-    def conditioning_tables(self) -> dict:
-        """The fit-time conditioning arrays (for the online predictor's incremental updates)."""
-        return self._engine().conditioning_tables()
 
     def score_samples(self, X: np.ndarray, words: Sequence[Word] | None = None) -> np.ndarray:
         """(N,) log density of whole trajectories under the noisy model (Sigma + sigma^2 I)."""
