@@ -123,10 +123,17 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
         assert set(chosen["lowlevel"]["n_components_per_class"]) == {"()", "(1)", "(1, 2)"}
 
 
-def test_a_run_records_what_produced_it(tmp_path):
-    cfg = compose_train(quick("vomp", "gmm"))
-    train(cfg, output_dir=tmp_path)
-    prov = json.loads((tmp_path / "provenance.json").read_text())
+@pytest.fixture(scope="module")
+def vomp_gmm_run(tmp_path_factory):
+    """One run of ``quick("vomp", "gmm")``, trained once for the tests below that read it
+    and write nothing into it."""
+    run = tmp_path_factory.mktemp("vomp_gmm")
+    train(compose_train(quick("vomp", "gmm")), output_dir=run)
+    return run
+
+
+def test_a_run_records_what_produced_it(vomp_gmm_run):
+    prov = json.loads((vomp_gmm_run / "provenance.json").read_text())
     for lib in ("topotorch", "torch", "numpy", "scipy", "scikit-learn", "lightning",
                 "hydra-core"):
         assert prov["versions"][lib], lib
@@ -137,7 +144,7 @@ def test_a_run_records_what_produced_it(tmp_path):
     counts = prov["classes"]
     assert sum(counts["train"].values()) == 108 and sum(counts["test"].values()) == 30
     assert prov["data"]["dataset"] == "toy"
-    header = torch.load(tmp_path / "model.pt", weights_only=True)
+    header = torch.load(vomp_gmm_run / "model.pt", weights_only=True)
     assert header["provenance"]["versions"] == prov["versions"]
 
 
@@ -148,9 +155,8 @@ def test_figures_are_written(tmp_path):
         assert (tmp_path / name).stat().st_size > 5_000, name
 
 
-def test_same_config_twice_gives_identical_metrics(tmp_path):
-    a, b = tmp_path / "a", tmp_path / "b"
-    train(compose_train(quick("vomp", "gmm")), output_dir=a)
+def test_same_config_twice_gives_identical_metrics(vomp_gmm_run, tmp_path):
+    a, b = vomp_gmm_run, tmp_path / "b"
     train(compose_train(quick("vomp", "gmm")), output_dir=b)
     assert (a / "metrics.json").read_text().replace(str(a), "") == (
         b / "metrics.json"
@@ -171,9 +177,8 @@ def test_evaluate_reproduces_train_metrics(tmp_path):
                 assert again["methods"][method][name][key] == pytest.approx(value, rel=1e-9)
 
 
-def test_evaluate_on_another_dataset(tmp_path):
-    run, ev = tmp_path / "run", tmp_path / "eval"
-    train(compose_train(quick("vomp", "gmm")), output_dir=run)
+def test_evaluate_on_another_dataset(vomp_gmm_run, tmp_path):
+    run, ev = vomp_gmm_run, tmp_path / "eval"
     cfg = compose_evaluate([f"model_path={run / 'model.pt'}", "dataset=toy", "dataset.seed=7",
                             "dataset.n=60", "dataset.n_steps=20", "evaluation.progress=false",
                             "evaluation.figures=false", "evaluation.step_fraction=0.5"])
