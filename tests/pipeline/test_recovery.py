@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -52,9 +53,10 @@ def _assert_outputs_whole(run: Path):
         assert png.read_bytes()[-8:] == b"IEND\xaeB`\x82", f"{png.name} is truncated"
 
 
-# each starts the command afresh (seconds of imports): SIGKILL's case in the slow set
+# each starts the command afresh (seconds of imports, over 10 s on a busy machine): both
+# in the slow set, and in the share of it that .ci/run runs
 @pytest.mark.parametrize("sig, expected", [
-    (signal.SIGTERM, "failed"),
+    pytest.param(signal.SIGTERM, "failed", marks=[pytest.mark.slow, pytest.mark.ci_slow]),
     pytest.param(signal.SIGKILL, "running", marks=[pytest.mark.slow, pytest.mark.ci_slow]),
 ])
 def test_killed_run_leaves_whole_files_and_says_it_did_not_finish(tmp_path, sig, expected):
@@ -70,6 +72,38 @@ def test_killed_run_leaves_whole_files_and_says_it_did_not_finish(tmp_path, sig,
     assert status.get("status") in (expected, "completed")
     if status["status"] != "completed":  # it really was interrupted
         assert proc.returncode != 0
+    _assert_outputs_whole(run)
+
+
+def test_a_run_stopped_by_sigterm_in_process_marks_itself_failed(tmp_path):
+    """The SIGTERM case above in the default suite: the command's entry point in this process
+    (no fresh interpreter), sent SIGTERM once its run folder says it is running."""
+    from tests.pipeline.test_run import main_in_process
+
+    run = tmp_path / "run"
+    finished = threading.Event()
+
+    def stop():
+        while not finished.is_set():
+            if _status(run).get("status") == "running":
+                time.sleep(0.5)
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            time.sleep(0.05)
+
+    # the command installs its own handler while it runs; one that comes after is ignored
+    held = signal.signal(signal.SIGTERM, lambda signum, frame: None)
+    stopper = threading.Thread(target=stop, daemon=True)
+    stopper.start()
+    try:
+        with pytest.raises(SystemExit) as done:
+            main_in_process("train", f"hydra.run.dir={run}", "dataset.n=3000", *QUIET)
+    finally:
+        finished.set()
+        stopper.join(timeout=60)
+        signal.signal(signal.SIGTERM, held)
+    assert done.value.code == 128 + signal.SIGTERM
+    assert _status(run)["status"] == "failed"
     _assert_outputs_whole(run)
 
 
