@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 PACKAGE = Path(__file__).resolve().parents[1] / "topotorch"
 
 
@@ -87,6 +89,8 @@ def test_the_package_has_no_import_cycle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == [["a", "b", "c"]]
 
 
+@pytest.mark.slow  # a fresh interpreter importing torch and Lightning, after a GRU fit
+@pytest.mark.ci_slow
 def test_a_saved_gru_loads_in_a_fresh_process_without_importing_it_first(tmp_path):
     from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
 
