@@ -68,7 +68,7 @@ def test_library_tour_page_holds_the_readme_snippet():
 
 
 def test_readme_test_command_is_what_ci_runs():
-    command = "python -m pytest -q"
+    command = "python -m pytest -q -n auto --maxprocesses=4 --dist loadfile"
     tests = README.read_text().split("## Tests", 1)[1].split("\n## ", 1)[0]
     assert f"bash scripts/setup.sh && {command}\n" in tests
     assert f"\n{command}\n" in (ROOT / ".ci" / "run").read_text()
