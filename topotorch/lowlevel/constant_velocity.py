@@ -29,7 +29,7 @@ from topotorch.lowlevel.covariance import robust_cholesky
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.words import Word
 
-__all__ = ["RANDOM_WALK_CONSTRAINTS", "ConstantVelocity", "random_walk_scale_tril"]
+__all__ = ["RANDOM_WALK_CONSTRAINTS", "ConstantVelocity", "prefix_grid", "random_walk_scale_tril"]
 
 # the settings of the random-walk baselines (ConstantVelocity, LinearExtrapolation)
 RANDOM_WALK_CONSTRAINTS: dict[str, list] = {
@@ -50,6 +50,16 @@ def random_walk_scale_tril(n_ahead: int, scale: float) -> np.ndarray:
     """
     tri = np.tril(np.ones((int(n_ahead), int(n_ahead))))
     return math.sqrt(float(scale)) * np.kron(tri, np.eye(2))
+
+
+def prefix_grid(n: int, t: int, n_prefixes: int, random_state: int) -> np.ndarray:
+    """(N, P) observed counts in [2, T-1] the random-walk baselines fit their scale at:
+    ``n_prefixes`` strata of [2, T), one seeded draw per stratum per track."""
+    n_p = min(int(n_prefixes), t - 2)
+    edges = np.linspace(2.0, float(t), n_p + 1)
+    u = np.random.default_rng(int(random_state)).random((n, n_p))
+    grid = np.floor(edges[None, :-1] + u * np.diff(edges)[None, :]).astype(np.int64)
+    return np.clip(grid, 2, t - 1)
 
 
 class ConstantVelocity(LowLevelExpert, BaseEstimator):
@@ -118,14 +128,6 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
 
     _parameter_constraints: ClassVar[dict] = RANDOM_WALK_CONSTRAINTS
 
-    def _prefix_grid(self, n: int, t: int) -> np.ndarray:
-        """(N, P) observed counts in [2, T-1], one seeded draw per stratum per track."""
-        n_p = min(int(self.n_prefixes), t - 2)
-        edges = np.linspace(2.0, float(t), n_p + 1)
-        u = np.random.default_rng(int(self.random_state)).random((n, n_p))
-        grid = np.floor(edges[None, :-1] + u * np.diff(edges)[None, :]).astype(np.int64)
-        return np.clip(grid, 2, t - 1)
-
     def fit(
         self,
         X: np.ndarray,
@@ -171,7 +173,7 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
         n, t, _ = X.shape
         if mask is None:
             mask = np.ones((n, t), dtype=bool)
-        grid = self._prefix_grid(n, t)
+        grid = prefix_grid(n, t, self.n_prefixes, self.random_state)
         total, count = 0.0, 0
         steps = np.arange(t)
         for lo in range(0, n, _CHUNK):

@@ -25,6 +25,7 @@ from topotorch.errors import DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras
 from topotorch.lowlevel.constant_velocity import (
     RANDOM_WALK_CONSTRAINTS,
+    prefix_grid,
     random_walk_posterior,
 )
 from topotorch.lowlevel.covariance import robust_cholesky
@@ -151,14 +152,6 @@ class LinearExtrapolation(LowLevelExpert, BaseEstimator):
         low = 0 if self.n_fit is None else t - int(self.n_fit)
         return (s < t) & (s >= low)
 
-    def _prefix_grid(self, n: int, t: int) -> np.ndarray:
-        """(N, P) observed counts in [2, T-1], one seeded draw per stratum per track."""
-        n_p = min(int(self.n_prefixes), t - 2)
-        edges = np.linspace(2.0, float(t), n_p + 1)
-        u = np.random.default_rng(int(self.random_state)).random((n, n_p))
-        grid = np.floor(edges[None, :-1] + u * np.diff(edges)[None, :]).astype(np.int64)
-        return np.clip(grid, 2, t - 1)
-
     def fit(
         self,
         X: np.ndarray,
@@ -201,7 +194,7 @@ class LinearExtrapolation(LowLevelExpert, BaseEstimator):
         n, t, _ = X.shape
         if mask is None:
             mask = np.ones((n, t), dtype=bool)
-        grid = self._prefix_grid(n, t)
+        grid = prefix_grid(n, t, self.n_prefixes, self.random_state)
         steps = np.arange(t)
         total, count = 0.0, 0
         for lo in range(0, n, _CHUNK):
