@@ -193,16 +193,24 @@ class _CoarseSpace:
         return (resid**2).mean(axis=0)
 
 
+def _expanded_covariances(covs: np.ndarray, expand: np.ndarray,
+                          resid_var: np.ndarray | None) -> np.ndarray:
+    """(K, 2T, 2T) coarse-space covariances (K, D', D') expanded to all T steps, the
+    residual variance off the expansion (None: none) on the diagonal."""
+    out = expand[None] @ covs @ expand.T[None]
+    if resid_var is not None:
+        out = out + np.diag(resid_var)[None]
+    return out
+
+
 def _expanded_prediction_scores(p: ComponentParams, X: np.ndarray, expand: np.ndarray,
                                 resid_var: np.ndarray | None, noise: float, horizons
                                 ) -> np.ndarray:
     """(M,) prediction scores of tracks ``X`` (M, T, 2) under a mixture fitted in the
-    coarse space, expanded to all T steps (its residual variance on the diagonal) as
-    the fitted expert will hold it."""
-    covs = expand[None] @ p.covs @ expand.T[None]
-    if resid_var is not None:
-        covs = covs + np.diag(resid_var)[None]
-    return mixture_prediction_scores(X, p.weights, p.means @ expand.T, covs, noise, horizons)
+    coarse space, expanded to all T steps as the fitted expert will hold it."""
+    return mixture_prediction_scores(X, p.weights, p.means @ expand.T,
+                                     _expanded_covariances(p.covs, expand, resid_var),
+                                     noise, horizons)
 
 
 def _coarse_space(n_steps: int, time_stride, basis: str, n_basis) -> _CoarseSpace:
@@ -626,11 +634,8 @@ class ClassGMM(_ConditionedGaussianMixture):
             for w, p in zip(kept, fits, strict=True):
                 own = shrink_covariances(p.covs, pooled, weights_k[start:start + p.n_components])
                 start += p.n_components
-                c = A2[None] @ own @ A2.T[None]
-                if resid_var[w] is not None:
-                    c = c + np.diag(resid_var[w])[None]
                 means.append(p.means @ A2.T)
-                covs.append(c)
+                covs.append(_expanded_covariances(own, A2, resid_var[w]))
             return means, covs
 
         val_rows = {ci: val_groups[w] for ci, w in enumerate(kept) if w in val_groups}
@@ -984,10 +989,8 @@ class NaiveGMM(_ConditionedGaussianMixture):
         n_tracks = p.weights * n
 
         def expand(weights_k):
-            covs = A2[None] @ shrink_covariances(p.covs, pooled, weights_k) @ A2.T[None]
-            if resid_var is not None:
-                covs = covs + np.diag(resid_var)[None]
-            return covs
+            return _expanded_covariances(shrink_covariances(p.covs, pooled, weights_k), A2,
+                                         resid_var)
 
         def score(weights_k) -> float:
             return float(np.mean(mixture_prediction_scores(
