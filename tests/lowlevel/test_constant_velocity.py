@@ -88,14 +88,15 @@ def test_fitted_scale_recovers_the_random_walk_noise():
     assert model.n_residuals_ > 300 * 8 * 10
 
 
-def test_fitted_scale_maximises_the_likelihood_of_the_prefixes():
+@pytest.mark.parametrize("cls", [ConstantVelocity, LinearExtrapolation])
+def test_fitted_scale_maximises_the_likelihood_of_the_prefixes(cls):
     # n_prefixes = T - 2: one stratum per observed count, so the fit scores every prefix
     # (2 to T - 1 points) of every track, whatever the seed
     X = drifting_walk(40, 20, 0.03, 5)
-    model = ConstantVelocity(n_prefixes=18, random_state=1).fit(X)
+    model = cls(n_prefixes=18, random_state=1).fit(X)
 
     def loglik(scale):
-        m = ConstantVelocity(n_prefixes=18, random_state=1).fit(X)
+        m = cls(n_prefixes=18, random_state=1).fit(X)
         m.scale_ = scale
         total = 0.0
         for t in range(2, 20):
@@ -208,27 +209,6 @@ def test_linear_is_exact_on_lines_and_is_the_least_squares_line():
             np.testing.assert_allclose(got[i, :, k], np.polyval(line, np.arange(10, T)))
     one = model.posterior(walk, 1).means[:, 0]  # one point: no slope, the point held
     np.testing.assert_allclose(one[:, 1:], np.broadcast_to(walk[:, :1], (5, T - 1, 2)))
-
-
-def test_linear_scale_maximises_the_likelihood_of_the_prefixes():
-    # n_prefixes = T - 2: one stratum per observed count, so the fit scores every prefix
-    # (2 to T - 1 points) of every track, whatever the seed
-    X = drifting_walk(40, 20, 0.03, 5)
-    model = LinearExtrapolation(n_prefixes=18, random_state=1).fit(X)
-
-    def loglik(scale):
-        m = LinearExtrapolation(n_prefixes=18, random_state=1).fit(X)
-        m.scale_ = scale
-        total = 0.0
-        for t in range(2, 20):
-            mix = m.posterior(X, t)
-            lp = mix.to_distribution().log_prob(mix.flatten_future(X))
-            assert lp.shape == (len(X),)
-            total += float(lp.sum())
-        return total
-
-    best = loglik(model.scale_)
-    assert best > loglik(model.scale_ * 0.95) and best > loglik(model.scale_ * 1.05)
 
 
 def test_linear_ignores_what_sits_at_steps_that_are_not_real():
