@@ -274,6 +274,18 @@ class NaivePredictor(BaseEstimator):
         fit_expert(self.expert, data, validation, horizons_val=hs)
         return self
 
+    @classmethod
+    def from_fitted(cls, expert: LowLevelExpert, data: TrajectorySet,
+                    validation_horizons: Sequence[int] | None = None) -> NaivePredictor:
+        """The baseline around an ``expert`` already fitted on ``data`` exactly as
+        :meth:`fit` would fit it (an adapted expert's shared mixture is one), without
+        fitting it again."""
+        check_is_fitted(expert)
+        out = cls(expert, validation_horizons=validation_horizons)
+        out.scene_ = data.scene
+        out.n_steps_ = data.n_steps
+        return out
+
     def posterior(self, Y: np.ndarray, t_obs: int) -> TrajectoryMixture:
         check_is_fitted(self, "n_steps_", msg="%(name)s is not fitted: call fit(data) first")
         Y = _check_queries(Y, t_obs, self.n_steps_)

@@ -387,3 +387,36 @@ def test_fixed_rate_held_steps_are_never_scored(tmp_path):
     assert m["paired"]["naive"]["ade"]["75%"]["n"] == scored["75%"]
     for method in m["methods"].values():
         assert all(v is None or np.isfinite(v) for v in method["ade"].values())
+
+
+
+def test_the_naive_baseline_beside_an_adapted_expert_is_its_shared_fit(tmp_path, monkeypatch):
+    """The baseline is the adapted expert's own shared fit, taken over rather than fitted
+    a second time, and it predicts exactly what fitting it again predicts."""
+    from topotorch.pipeline.run import build_data
+    from topotorch.predictor import NaivePredictor
+
+    cfg = compose_train(quick("vomp", "adapted"))
+    fits = []
+    original = NaivePredictor.fit
+
+    def counting(self, *args, **kwargs):
+        fits.append(type(self.expert).__name__)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(NaivePredictor, "fit", counting)
+    train(cfg, output_dir=tmp_path)
+    assert fits == ["ConstantVelocity"]  # the naive GMM was not fitted again
+    bundle = topotorch.load(tmp_path / "model.pt")
+    naive, shared = bundle.baselines["naive"], bundle.model.lowlevel.shared_
+    assert naive.expert is not shared  # a copy of it
+    data = build_data(cfg.dataset)
+    refit = original(NaivePredictor(bundle.model.lowlevel.shared_model(random_state=cfg.seed),
+                                    validation_horizons=naive.validation_horizons),
+                     data.train, data.val)
+    y = data.test.trajectories[:12]
+    for t in (2, 5, 10):
+        a, b = naive.posterior(y, t), refit.posterior(y, t)
+        np.testing.assert_array_equal(a.log_weights, b.log_weights)
+        np.testing.assert_array_equal(a.means, b.means)
+        np.testing.assert_array_equal(a.covs, b.covs)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import time
@@ -124,10 +125,12 @@ def _baseline_nodes(cfg: DictConfig) -> dict:
     return {str(name): sub for name, sub in node.items() if sub is not None}
 
 
-def _build_baselines(cfg: DictConfig, lowlevel) -> dict[str, NaivePredictor]:
-    """Every baseline; the paper's naive GMM gets as many components as the fitted expert."""
+def _fit_baselines(cfg: DictConfig, lowlevel, train_set, val_set) -> dict[str, NaivePredictor]:
+    """Every baseline, fitted on ``train_set`` and choosing on ``val_set``; the paper's naive
+    GMM gets as many components as the fitted expert."""
     from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 
+    horizons = _validation_horizons(cfg)
     out = {}
     for name, node in _baseline_nodes(cfg).items():
         target = str(node.get("_target_", ""))
@@ -135,6 +138,13 @@ def _build_baselines(cfg: DictConfig, lowlevel) -> dict[str, NaivePredictor]:
             if hasattr(lowlevel, "shared_model"):
                 # an adapted expert: its own shared fit, which relevance=inf reproduces
                 expert = lowlevel.shared_model(random_state=cfg.seed)
+                shared = getattr(lowlevel, "shared_", None)
+                if shared is not None and shared.get_params() == expert.get_params():
+                    # fitted on the same tracks with the same settings and seed: the
+                    # baseline is that fit, not a second one
+                    out[name] = NaivePredictor.from_fitted(copy.deepcopy(shared), train_set,
+                                                           validation_horizons=horizons)
+                    continue
             elif isinstance(lowlevel, ClassGMM):
                 expert = NaiveGMM.matching(lowlevel, random_state=cfg.seed)
             else:
@@ -142,7 +152,7 @@ def _build_baselines(cfg: DictConfig, lowlevel) -> dict[str, NaivePredictor]:
                                      n_components=int(lowlevel.n_components_))
         else:
             expert = instantiate(node, _convert_="all")
-        out[name] = NaivePredictor(expert, validation_horizons=_validation_horizons(cfg))
+        out[name] = NaivePredictor(expert, validation_horizons=horizons).fit(train_set, val_set)
     return out
 
 
@@ -270,9 +280,7 @@ def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool, out: Path | No
             _build_component(cfg.highlevel, progress, log_dir), expert,
             validation_horizons=horizons).fit(train_set, val_set)
     model = _choose_expert(fitted, val_set)
-    baselines = {name: b.fit(train_set, val_set)
-                 for name, b in _build_baselines(cfg, model.lowlevel).items()}
-    return model, baselines
+    return model, _fit_baselines(cfg, model.lowlevel, train_set, val_set)
 
 
 def _validation_horizons(cfg: DictConfig) -> list[int] | None:
