@@ -11,6 +11,7 @@ from topotorch.data.toy import make_toy_dataset
 from topotorch.errors import ConfigError
 from topotorch.io import load_file, save_file
 from topotorch.lowlevel.basis import N_BASIS_GRID, basis_candidates
+from topotorch.lowlevel.covariance import AUTO_STRUCTURES
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 from topotorch.lowlevel.selection import (
     best_structure,
@@ -132,7 +133,7 @@ def test_naive_auto_covariance_is_its_own_validation_choice(toy):
     Xv = toy.val.trajectories
     naive = NaiveGMM(n_components=4, covariance="auto", basis="none").fit(X, X_val=Xv)
     assert naive.auto_source_ == "validation"
-    assert set(naive.auto_scores_) == {"full", "diag", "tied", "shrunk", "lowrank"}
+    assert set(naive.auto_scores_) == set(AUTO_STRUCTURES) == {"full", "diag", "tied", "shrunk"}
     assert naive.covariance_ == max(naive.auto_scores_, key=naive.auto_scores_.get)
     direct = NaiveGMM(n_components=4, covariance=naive.covariance_, basis="none").fit(
         X, X_val=Xv)
@@ -200,8 +201,7 @@ def test_the_default_run_chooses_on_validation_and_records_it(tmp_path):
         assert set(chosen[part]["basis_scores"]) >= {"none", "bspline-6"}
         assert chosen[part]["pooling_source"] == "validation"
     assert chosen["lowlevel"]["allocation_source"]
-    assert chosen["baseline.naive"]["covariance"] in ("full", "diag", "tied", "shrunk",
-                                                      "lowrank")
+    assert chosen["baseline.naive"]["covariance"] in AUTO_STRUCTURES
     assert chosen["lowlevel"]["n_components"] == chosen["baseline.naive"]["n_components"]
 
 

@@ -53,6 +53,7 @@ from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel._conditioning import _ConditionedGaussianMixture
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import AUTO_BASES, check_basis
+from topotorch.lowlevel.covariance import AUTO_STRUCTURES
 from topotorch.lowlevel.gmm import MIXTURE_CONSTRAINTS, NaiveGMM
 from topotorch.lowlevel.selection import (
     choose_by_prediction,
@@ -160,7 +161,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         n_factors: int = 5,
         pooling: str = "shrink",
         pooling_kappa: float | str | None = "auto",
-        auto_candidates: Sequence[str] = ("full", "diag", "tied", "shrunk", "lowrank"),
+        auto_candidates: Sequence[str] = AUTO_STRUCTURES,
         auto_holdout: float = 0.25,
         basis_candidates: Sequence[str] = AUTO_BASES,
         tracks_per_component: int = 10,

@@ -43,6 +43,7 @@ from topotorch.errors import ConfigError
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "AUTO_STRUCTURES",
     "STRUCTURES",
     "ComponentParams",
     "DEFAULT_KAPPA",
@@ -61,6 +62,11 @@ __all__ = [
 ]
 
 STRUCTURES = ("full", "diag", "tied", "spherical", "shrunk", "lowrank")
+# what ``covariance="auto"`` chooses from by default. Not ``lowrank``: its factor analysis
+# per component was over half of the default fit on Grand Central (24 of 57 s in the 200
+# coordinates of basis="none" alone), and it won 2 of the 78 shared fits of the learning
+# curves' runs; it stays one value away (``covariance=lowrank``, or in ``auto_candidates``)
+AUTO_STRUCTURES = ("full", "diag", "tied", "shrunk")
 _SKLEARN = ("full", "diag", "tied", "spherical")
 POOLINGS = ("none", "shrink")
 # kappa values (in tracks) that a validation split chooses from

@@ -37,6 +37,7 @@ from topotorch.lowlevel.basis import (
     projection_matrix,
 )
 from topotorch.lowlevel.covariance import (
+    AUTO_STRUCTURES,
     DEFAULT_KAPPA,
     POOLING_GRID,
     POOLINGS,
@@ -337,7 +338,7 @@ class ClassGMM(_ConditionedGaussianMixture):
         max_iter: int = 100,
         n_init: int = 1,
         random_state: int = 0,
-        auto_candidates: Sequence[str] = ("full", "diag", "tied", "shrunk", "lowrank"),
+        auto_candidates: Sequence[str] = AUTO_STRUCTURES,
         auto_holdout: float = 0.25,
         n_factors: int = 5,
         max_components: int | None = None,
@@ -840,7 +841,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         n_factors: int = 5,
         pooling: str = "shrink",
         pooling_kappa: float | str | None = "auto",
-        auto_candidates: Sequence[str] = ("full", "diag", "tied", "shrunk", "lowrank"),
+        auto_candidates: Sequence[str] = AUTO_STRUCTURES,
         auto_holdout: float = 0.25,
         basis_candidates: Sequence[str] = AUTO_BASES,
     ) -> None:

@@ -11,7 +11,7 @@
 defaults:
   - override /dataset: gc
   - override /highlevel: vomp
-  - override /lowlevel: auto
+  - override /lowlevel: adapted
 dataset:
   scene: gc
   n_steps: 100

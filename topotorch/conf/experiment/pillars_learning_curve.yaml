@@ -10,7 +10,7 @@
 defaults:
   - override /dataset: pillars
   - override /highlevel: vomp
-  - override /lowlevel: auto
+  - override /lowlevel: adapted
 dataset:
   n: 3500
   n_test: 1000
