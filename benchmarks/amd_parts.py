@@ -15,9 +15,10 @@ component k; it splits into
 
 Beside them: the effective number of components 1 / sum_k w_k^2 and the NLL (a proper
 score, which AMD is not). Each cell is the median over the test tracks, ours / naive,
-and (but for ``rest`` and n_eff) the paired improvement (naive - ours) / naive of the medians with its 95%
-bootstrap interval (NLL: the difference in nats). Prints a markdown table and one
-JSON line; ``--out`` writes the table with the command that made it.
+and (but for ``rest`` and n_eff) the paired improvement (naive - ours) / naive of the
+medians with its 95% bootstrap interval (NLL: the difference in nats). Prints a
+markdown table and one JSON line; ``--out`` writes the table with the command that made
+it.
 """
 
 from __future__ import annotations

@@ -1,13 +1,17 @@
 """Fit time on all of Grand Central: the library's default expert against the paper's recipe.
 
-    python -m benchmarks.bench_fit [--root PATH] [--repeats 2]
+    python -m benchmarks.bench_fit [--root PATH] [--repeats 2] [--auto]
 
 One run, one machine, the same tracks (every training track of ``dataset=gc``: 4,984
-to train, 554 to validate), three fits timed (best of ``--repeats``):
+to train, 554 to validate), three fits timed (four with ``--auto``) (best of ``--repeats``):
 
-- ``default``: what ``python train.py dataset=gc`` fits (``lowlevel=auto``): VOMP with
-  ``lowlevel=adapted`` (``adapted_s``) and VOMP with ``lowlevel=gmm`` (``gmm_s``), each
-  choosing on the validation tracks, and the choice between them by prediction;
+- ``default``: what ``python train.py dataset=gc`` fits: VOMP with ``lowlevel=adapted``
+  (the shared GMM choosing its basis, structure, components and pooling on the validation
+  tracks, then the relevance factors of means and covariances), which also gives the
+  naive baseline beside it (its shared fit);
+- ``auto``: ``lowlevel=auto``, the default and the per-class GMM (``lowlevel=gmm``)
+  each choosing on validation, and the choice between them by prediction (only with
+  ``--auto``: it is the slowest fit);
 - ``paper``: the same predictor with the paper's low level (``lowlevel=gmm_paper``: 3
   full-covariance components per class, fixed, no pooling, no basis), fitted with the
   same validation tracks;
@@ -49,6 +53,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", default=os.environ.get("TOPOTORCH_GC_ROOT", "../shared/data/gc"))
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--auto", action="store_true", help="time lowlevel=auto too")
     args = ap.parse_args(argv)
     data = make_gc_dataset(root=args.root, scene="gc", n_steps=100, time_base="normalized",
                            split=PAPER_SPLIT, seed=0)
@@ -61,8 +66,12 @@ def main(argv=None) -> None:
 
     def default():
         fitted["adapted"] = fit(AdaptedGMM(random_state=0))
+
+    def auto():
+        fitted["auto_adapted"] = fit(AdaptedGMM(random_state=0))
         fitted["gmm"] = fit(ClassGMM(random_state=0))
-        scores = {n: m.prediction_scores(val) for n, m in fitted.items()}
+        scores = {n: fitted[k].prediction_scores(val)
+                  for n, k in (("adapted", "auto_adapted"), ("gmm", "gmm"))}
         fitted["chosen"] = one_standard_error_choice(scores, lambda n: n == "adapted")[0]
 
     paper = ClassGMM(n_components=3, allocation="fixed", covariance="full", basis="none",
@@ -76,18 +85,19 @@ def main(argv=None) -> None:
             GaussianMixture(3, covariance_type="full", random_state=0).fit(flat[rows])
 
     t_default = _best(default, args.repeats)
-    t_adapted = _best(lambda: fit(AdaptedGMM(random_state=0)), 1)
+    t_auto = _best(auto, 1) if args.auto else None
     t_paper = _best(lambda: fit(paper), args.repeats)
     t_authors = _best(authors, args.repeats)
     print(json.dumps({
         "benchmark": "fit_gc", "n_train": len(train), "n_val": len(val), "T": train.n_steps,
         "n_classes": len(set(words)),
-        "default_s": round(t_default, 3), "adapted_s": round(t_adapted, 3),
+        "default_s": round(t_default, 3),
+        "auto_s": None if t_auto is None else round(t_auto, 3),
         "paper_s": round(t_paper, 3),
         "authors_s": round(t_authors, 3),
         "default_over_paper": round(t_default / t_paper, 2),
         "paper_over_authors": round(t_paper / t_authors, 2),
-        "default_chosen": fitted["chosen"],
+        "auto_chosen": fitted.get("chosen"),
         "adapted_components": int(fitted["adapted"].lowlevel.n_components_),
         "adapted_relevance": [fitted["adapted"].lowlevel.relevance_,
                               fitted["adapted"].lowlevel.covariance_relevance_],

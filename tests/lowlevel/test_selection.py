@@ -133,7 +133,8 @@ def test_naive_auto_covariance_is_its_own_validation_choice(toy):
     Xv = toy.val.trajectories
     naive = NaiveGMM(n_components=4, covariance="auto", basis="none").fit(X, X_val=Xv)
     assert naive.auto_source_ == "validation"
-    assert set(naive.auto_scores_) == set(AUTO_STRUCTURES) == {"full", "diag", "tied", "shrunk"}
+    assert set(naive.auto_scores_) == set(AUTO_STRUCTURES) == {"full", "diag", "tied", "shrunk",
+                                                               "lowrank"}
     assert naive.covariance_ == max(naive.auto_scores_, key=naive.auto_scores_.get)
     direct = NaiveGMM(n_components=4, covariance=naive.covariance_, basis="none").fit(
         X, X_val=Xv)

@@ -62,11 +62,13 @@ __all__ = [
 ]
 
 STRUCTURES = ("full", "diag", "tied", "spherical", "shrunk", "lowrank")
-# what ``covariance="auto"`` chooses from by default. Not ``lowrank``: its factor analysis
-# per component was over half of the default fit on Grand Central (24 of 57 s in the 200
-# coordinates of basis="none" alone), and it won 2 of the 78 shared fits of the learning
-# curves' runs; it stays one value away (``covariance=lowrank``, or in ``auto_candidates``)
-AUTO_STRUCTURES = ("full", "diag", "tied", "shrunk")
+# what ``covariance="auto"`` chooses from by default. ``lowrank`` is the slowest of them
+# (its factor analysis per component is about half of the default fit on Grand Central)
+# and wins rarely (2 of the 78 shared fits of the learning curves' runs), but where it
+# wins, dropping it costs: on Grand Central with 500 tracks (seed 3) the naive GMM's
+# median ADE at half way went from 0.600 to 0.661 m without it, and ours' from 0.613 to
+# 0.628 m
+AUTO_STRUCTURES = ("full", "diag", "tied", "shrunk", "lowrank")
 _SKLEARN = ("full", "diag", "tied", "spherical")
 POOLINGS = ("none", "shrink")
 # kappa values (in tracks) that a validation split chooses from
