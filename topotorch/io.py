@@ -332,7 +332,10 @@ def _trainer_from_params(params: dict, names: tuple[str, ...]) -> None:
 
 
 _GRU_1 = "AutoregressiveSignatureModel"
-_MOVED_1 = {  # the split of the GRU and the MDN into packages, the constant-velocity module
+# "module:class" of a component before -> after it moved (the split of the GRU and the MDN
+# into packages, the constant-velocity module): version-1 model files are renamed by it,
+# and sweep folders written before the move aggregate through it
+MOVED_COMPONENTS = {
     "topotorch.highlevel.autoregressive:AutoregressiveSignatureModel":
         "topotorch.highlevel.autoregressive.estimator:AutoregressiveSignatureModel",
     "topotorch.lowlevel.mdn:ClassConditionedMDN":
@@ -407,7 +410,7 @@ def _upgrade_1_to_2(payload: Any, kind: str | None) -> Any:
     ``baseline`` (now ``baselines["naive"]``) and without ``time_base`` (then read from
     the recorded ``dataset`` config, ``normalized`` where it names none).
     """
-    rename_classes(payload, _MOVED_1)
+    rename_classes(payload, MOVED_COMPONENTS)
     for node in _nodes(payload):
         data = _fields(node.get("data")) if "__object__" in node else None
         if data is not None and data.get("format") == "topotorch.highlevel":

@@ -430,6 +430,28 @@ def test_baseline_groups_follow_what_the_naive_gmm_copies_and_what_it_is_scored_
                       "naive GMM (n_components 9; runs: evaluation.protocol=paper)"]
 
 
+def test_runs_from_before_a_component_moved_aggregate_with_the_runs_after(tmp_path):
+    """A folder's run whose config names ConstantVelocity where it lived before its move
+    (topotorch.lowlevel.baselines) is the same baseline as a run naming it where it is."""
+    sweep = tmp_path / "sweep"
+    for seed in (0, 1):
+        config = run_config(seed)
+        if seed == 0:
+            config["baseline"]["constant_velocity"]["_target_"] = (
+                "topotorch.lowlevel.baselines.ConstantVelocity")
+        write_run(sweep, str(seed), [f"seed={seed}"], run_metrics(0.3), config=config)
+    aggregate(sweep, figure=False)
+    table = baseline_table((sweep / "results.md").read_text())
+    assert table["constant velocity (runs: all)"][1:3] == ["2", "2"]
+    # a target that is not one of topotorch's components, moved or not, is still refused
+    bad = tmp_path / "bad"
+    config = run_config(0)
+    config["baseline"]["constant_velocity"]["_target_"] = "topotorch.lowlevel.old.Thing"
+    write_run(bad, "0", ["seed=0"], run_metrics(0.3), config=config)
+    with pytest.raises(DataError, match="'topotorch.lowlevel.old.Thing' is not one of"):
+        aggregate(bad, figure=False)
+
+
 # ---------------------------------------------------------------------- progress bars
 def test_progress_bars_name_the_method(monkeypatch):
     import tqdm.auto

@@ -211,10 +211,15 @@ def _read_config(path: Path) -> dict | None:
 def _component_targets() -> dict[str, str]:
     """The ``_target_`` of every component a packaged config can select, exactly as the
     schemas write it, -> its "module:class" (:data:`topotorch.pipeline.schema.COMPONENTS`)."""
+    from topotorch.io import MOVED_COMPONENTS
     from topotorch.pipeline.schema import COMPONENTS
 
-    return {path.replace(":", "."): path for group in ("highlevel", "lowlevel", "baseline")
-            for path in COMPONENTS[group].values()}
+    known = {path.replace(":", "."): path for group in ("highlevel", "lowlevel", "baseline")
+             for path in COMPONENTS[group].values()}
+    # a folder written before a component moved names it where it was
+    known.update({old.replace(":", "."): new for old, new in MOVED_COMPONENTS.items()
+                  if new.replace(":", ".") in known or new in known.values()})
+    return known
 
 
 @functools.cache
@@ -249,8 +254,10 @@ def _defaults(target: str, where: str) -> tuple[tuple[str, object], ...]:
 def _effective(node: dict, where: str = "config") -> dict:
     """A config node as its target gets it: the class's defaults, then the node's keys."""
     written = {k: v for k, v in node.items() if k == "_target_" or not str(k).startswith("_")}
-    return {**dict(_defaults(str(node.get("_target_") or ""), f"{where}._target_")),
-            **written}
+    target = str(node.get("_target_") or "")
+    if target:  # where the component lives now, so that runs before and after a move match
+        written["_target_"] = _component_targets().get(target, target).replace(":", ".")
+    return {**dict(_defaults(target, f"{where}._target_")), **written}
 
 
 def _flatten(d, prefix: str = "") -> dict:
