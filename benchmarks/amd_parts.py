@@ -4,9 +4,10 @@
 
 Trains one run of ``python train.py OVERRIDE ...`` in a temporary folder, loads its
 model file (ours and the naive GMM beside it), and scores the test tracks at 25 / 50 /
-75% of T under the run's protocol. The paper's AMD is a weighted sum over components,
-sum_k w_k d_k, with d_k the mean squared Mahalanobis distance of the truth to
-component k; it splits into
+75% of T under the run's protocol; with ``evaluation.cv_folds=K``, each fold's model
+scores that fold's test tracks, so every track is scored once. The paper's AMD is a
+weighted sum over components, sum_k w_k d_k, with d_k the mean squared Mahalanobis
+distance of the truth to component k; it splits into
 
 - ``top``: d_k of the highest-weight component alone (where the best mode is, and how
   well its covariance fits the truth);
@@ -35,6 +36,7 @@ from hydra import compose, initialize_config_dir
 
 import topotorch
 from topotorch._atomic import atomic_write
+from topotorch.data.splits import fold_splits
 from topotorch.evaluation import metrics
 from topotorch.evaluation.stats import paired_bootstrap
 from topotorch.lowlevel.mixture import TrajectoryMixture
@@ -65,6 +67,25 @@ def parts(truth: np.ndarray, mixture: TrajectoryMixture, steps) -> dict[str, np.
             "n_eff": 1.0 / np.sum(w**2, axis=-1), "nll": metrics.nll(truth, mixture, steps)}
 
 
+def _scored_sets(cfg, folder: Path) -> list[tuple[object, object]]:
+    """(bundle, test tracks) of the run: one pair, or one per fold with
+    ``evaluation.cv_folds`` (each fold's tracks rebuilt as the run split them, and
+    checked against the sizes it recorded)."""
+    data = build_data(cfg.dataset)
+    k = cfg.evaluation.get("cv_folds")
+    if not k:
+        return [(topotorch.load(folder / "model.pt"), data.test)]
+    ds = cfg.dataset
+    folds = fold_splits(data.pooled(), int(k), val_fraction=float(ds.get("val_fraction", 0.1)),
+                        n_val=ds.get("n_val"), seed=int(cfg.seed))
+    recorded = json.loads((folder / "metrics.json").read_text())["folds"]
+    rebuilt = [{"train": len(f.train), "val": len(f.val), "test": len(f.test)} for f in folds]
+    if rebuilt != recorded:
+        raise RuntimeError(f"the folds rebuilt here {rebuilt} are not the run's {recorded}")
+    return [(topotorch.load(folder / "folds" / str(i) / "model.pt"), f.test)
+            for i, f in enumerate(folds)]
+
+
 def measure(overrides: list[str], folder: Path) -> dict:
     register()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3",
@@ -73,16 +94,19 @@ def measure(overrides: list[str], folder: Path) -> dict:
                                           "evaluation.figures=false",
                                           "evaluation.progress=false"])
     train(cfg, output_dir=folder)
-    bundle = topotorch.load(folder / "model.pt")
-    test = build_data(cfg.dataset).test
-    y, n_steps = test.trajectories, test.n_steps
+    scored = _scored_sets(cfg, folder)
     out = {}
     for f in FRACTIONS:
-        t = int(round(f * n_steps))
-        steps = metrics.step_mask(n_steps, t, test.valid,
-                                  future_only=cfg.evaluation.protocol == "future")
-        ours = parts(y, bundle.model.posterior(y, t), steps)
-        naive = parts(y, bundle.baselines["naive"].posterior(y, t), steps)
+        ours, naive = [], []
+        for bundle, test in scored:
+            y, n_steps = test.trajectories, test.n_steps
+            t = int(round(f * n_steps))
+            steps = metrics.step_mask(n_steps, t, test.valid,
+                                      future_only=cfg.evaluation.protocol == "future")
+            ours.append(parts(y, bundle.model.posterior(y, t), steps))
+            naive.append(parts(y, bundle.baselines["naive"].posterior(y, t), steps))
+        ours = {q: np.concatenate([o[q] for o in ours]) for q in QUANTITIES}
+        naive = {q: np.concatenate([o[q] for o in naive]) for q in QUANTITIES}
         out[f"{round(100 * f)}%"] = {
             q: {"ours": float(np.median(ours[q])), "naive": float(np.median(naive[q])),
                 "paired": paired_bootstrap(naive[q], ours[q], seed=int(cfg.seed),
