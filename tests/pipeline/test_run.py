@@ -420,3 +420,20 @@ def test_the_naive_baseline_beside_an_adapted_expert_is_its_shared_fit(tmp_path,
         np.testing.assert_array_equal(a.log_weights, b.log_weights)
         np.testing.assert_array_equal(a.means, b.means)
         np.testing.assert_array_equal(a.covs, b.covs)
+
+
+def test_lowlevel_auto_keeps_the_expert_that_predicts_validation_best(tmp_path):
+    """``lowlevel=auto`` fits both candidates and keeps one; metrics.json says which and
+    the validation scores it was kept by, and the saved model is that expert."""
+    pinned = [f"lowlevel.candidates.{c}.{k}={v}" for c in ("adapted", "gmm")
+              for k, v in (("covariance", "full"), ("basis", "none"))]
+    cfg = compose_train(quick("vomp", "auto", *pinned))
+    train(cfg, output_dir=tmp_path)
+    chosen = json.loads((tmp_path / "metrics.json").read_text())["chosen"]["lowlevel"]
+    scores = chosen["candidate_scores"]
+    assert set(scores) == {"adapted", "gmm"} and all(np.isfinite(list(scores.values())))
+    kept = type(topotorch.load(tmp_path / "model.pt").model.lowlevel).__name__
+    assert kept == {"adapted": "AdaptedGMM", "gmm": "ClassGMM"}[chosen["candidate"]]
+    # the one-SE rule keeps the adapted expert unless the per-class GMM predicts better
+    if chosen["candidate"] == "gmm":
+        assert scores["gmm"] > scores["adapted"]
