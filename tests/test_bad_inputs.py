@@ -779,6 +779,14 @@ def _case_unfitted(what):
     return run
 
 
+def _case_naive_from_unfitted(tmp):
+    from topotorch.lowlevel.gmm import NaiveGMM
+    from topotorch.predictor import NaivePredictor
+
+    data, _, _ = toy()
+    return NaivePredictor.from_fitted(NaiveGMM(), data.train)
+
+
 def _case_empty_batch(tmp):
     _, model, _ = toy()
     return model.posterior(np.zeros((0, 20, 2)), 3)
@@ -1263,6 +1271,9 @@ CASES: list[Case] = [
          "NotFittedError", _case_unfitted("posterior"), _not_fitted, r"not fitted: call fit"),
     Case("predictor_unfitted_save", "TopologyInformedPredictor.save() before fit",
          "NotFittedError", _case_unfitted("save"), _not_fitted, r"not fitted: call fit"),
+    Case("naive_from_unfitted", "NaivePredictor.from_fitted(<an unfitted expert>, data)",
+         "NotFittedError", _case_naive_from_unfitted, _not_fitted,
+         r"NaiveGMM is not fitted: call fit first"),
     Case("empty_query_batch", "posterior() of zero queries", "DataError: empty batch",
          _case_empty_batch, D, r"queries: an empty batch"),
     Case("evaluate_other_t", "evaluate.py model_path=<a T=20 model> dataset=toy dataset.seed=7",

@@ -280,7 +280,8 @@ class NaivePredictor(BaseEstimator):
         """The baseline around an ``expert`` already fitted on ``data`` exactly as
         :meth:`fit` would fit it (an adapted expert's shared mixture is one), without
         fitting it again."""
-        check_is_fitted(expert)
+        check_is_fitted(expert, msg="%(name)s is not fitted: call fit first, or use "
+                        "NaivePredictor(expert).fit(data)")
         out = cls(expert, validation_horizons=validation_horizons)
         out.scene_ = data.scene
         out.n_steps_ = data.n_steps
