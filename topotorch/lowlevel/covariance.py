@@ -62,12 +62,9 @@ __all__ = [
 ]
 
 STRUCTURES = ("full", "diag", "tied", "spherical", "shrunk", "lowrank")
-# what ``covariance="auto"`` chooses from by default. ``lowrank`` is the slowest of them
-# (its factor analysis per component is about half of the default fit on Grand Central)
-# and wins rarely (2 of the 78 shared fits of the learning curves' runs), but where it
-# wins, dropping it costs: on Grand Central with 500 tracks (seed 3) the naive GMM's
-# median ADE at half way went from 0.600 to 0.661 m without it, and ours' from 0.613 to
-# 0.628 m
+# what ``covariance="auto"`` chooses from by default. ``lowrank`` is the slowest (its
+# factor analysis per component is about half of the default fit on Grand Central) and
+# rarely wins, but where it wins, leaving it out made the naive GMM and ours predict worse
 AUTO_STRUCTURES = ("full", "diag", "tied", "shrunk", "lowrank")
 _SKLEARN = ("full", "diag", "tied", "spherical")
 POOLINGS = ("none", "shrink")
