@@ -1,11 +1,12 @@
 """A small many-class recording through the generic CSV path, with its defaults.
 
-    python -m benchmarks.small_recording [--n-tracks 70] [--folds 5] [--seed 0]
+    python -m benchmarks.small_recording [--n-tracks 70] [--folds 5] [--seed 0] [--out FOLDER]
 
 What a user with a lab recording does: ``n_tracks`` seeded pillars walkers
 (``dataset=pillars``'s hall and walker, written out as a CSV of time, id, x, y beside
-the hall's scene YAML) brought in through ``dataset=csv`` with every default, scored by
-``evaluation.cv_folds`` stratified folds so that every track is tested once. Prints
+the hall's scene YAML, kept in ``--out`` when given) brought in through ``dataset=csv``
+with every default, scored by ``evaluation.cv_folds`` stratified folds so that every
+track is tested once. Prints
 one JSON line: the classes and their sizes, how many log lines report a skipped class
 (a class with a training track left out), the tracks tested, the share of queries
 whose P(h | p) had to fall back, the wall time and ours' paired ADE / AMD improvement
@@ -59,9 +60,12 @@ def main(argv=None) -> None:
     parser.add_argument("--n-tracks", type=int, default=70)
     parser.add_argument("--folds", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None,
+                        help="keep the recording (and the run) in this folder")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
+        tmp = args.out or Path(tmp)
+        tmp.mkdir(parents=True, exist_ok=True)
         dataset, counts = write_recording(tmp, args.n_tracks, args.seed)
         run = tmp / "run"
         cmd = [sys.executable, "train.py", *dataset, f"evaluation.cv_folds={args.folds}",
