@@ -1,6 +1,6 @@
 """Fit time on all of Grand Central: the library's default expert against the paper's recipe.
 
-    python -m benchmarks.bench_fit [--root PATH] [--repeats 2] [--auto]
+    python -m benchmarks.bench_fit [--root PATH] [--repeats 2] [--auto] [--by-basis]
 
 One run, one machine, the same tracks (every training track of ``dataset=gc``: 4,984
 to train, 554 to validate), three fits timed (four with ``--auto``) (best of ``--repeats``):
@@ -19,8 +19,10 @@ to train, 554 to validate), three fits timed (four with ``--auto``) (best of ``-
   scikit-learn ``GaussianMixture(3, covariance_type="full")`` per class on the same
   flattened 200-dimensional tracks and nothing else, as their code fits it.
 
-Targets: default <= 1.5 x paper; paper <= 1 x authors (``ClassGMM`` adds the
-conditioning tables to the same EM). Prints one JSON line.
+``--by-basis`` times the default's shared fit once per trajectory basis candidate, that
+basis fixed (what the search over bases spends on each). Targets: default <= 1.5 x
+paper; paper <= 1 x authors (``ClassGMM`` adds the conditioning tables to the same EM).
+Prints one JSON line.
 """
 
 from __future__ import annotations
@@ -30,12 +32,14 @@ import json
 import os
 import time
 
+from sklearn.base import clone
 from sklearn.mixture import GaussianMixture
 
 from topotorch.data.gc import make_gc_dataset
 from topotorch.data.splits import PAPER_SPLIT
 from topotorch.highlevel import VOMP
 from topotorch.lowlevel import AdaptedGMM, ClassGMM
+from topotorch.lowlevel.basis import basis_candidates
 from topotorch.lowlevel.selection import one_standard_error_choice
 from topotorch.predictor import TopologyInformedPredictor
 
@@ -54,6 +58,8 @@ def main(argv=None) -> None:
     ap.add_argument("--root", default=os.environ.get("TOPOTORCH_GC_ROOT", "../shared/data/gc"))
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--auto", action="store_true", help="time lowlevel=auto too")
+    ap.add_argument("--by-basis", action="store_true",
+                    help="time the default's shared fit with each trajectory basis fixed")
     args = ap.parse_args(argv)
     data = make_gc_dataset(root=args.root, scene="gc", n_steps=100, time_base="normalized",
                            split=PAPER_SPLIT, seed=0)
@@ -87,12 +93,21 @@ def main(argv=None) -> None:
     t_default = _best(default, args.repeats)
     t_auto = _best(auto, 1) if args.auto else None
     t_paper = _best(lambda: fit(paper), args.repeats)
+    by_basis = {}
+    if args.by_basis:
+        shared = fitted["adapted"].lowlevel.shared_
+        for b, nb in basis_candidates("auto", "auto", train.n_steps):
+            label = "none" if nb is None else f"{b}-{nb}"
+            one = clone(shared).set_params(basis=b, n_basis=nb or "auto")
+            by_basis[label] = round(_best(lambda one=one: one.fit(
+                train.trajectories, X_val=val.trajectories), 1), 3)
     t_authors = _best(authors, args.repeats)
     print(json.dumps({
         "benchmark": "fit_gc", "n_train": len(train), "n_val": len(val), "T": train.n_steps,
         "n_classes": len(set(words)),
         "default_s": round(t_default, 3),
         "auto_s": None if t_auto is None else round(t_auto, 3),
+        "shared_fit_by_basis_s": by_basis or None,
         "paper_s": round(t_paper, 3),
         "authors_s": round(t_authors, 3),
         "default_over_paper": round(t_default / t_paper, 2),
