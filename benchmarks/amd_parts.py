@@ -36,12 +36,11 @@ from hydra import compose, initialize_config_dir
 
 import topotorch
 from topotorch._atomic import atomic_write
-from topotorch.data.splits import fold_splits
 from topotorch.evaluation import metrics
 from topotorch.evaluation.stats import paired_bootstrap
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.pipeline import register, train
-from topotorch.pipeline.run import build_data
+from topotorch.pipeline.run import build_data, cv_fold_splits
 from topotorch.resources import config_dir
 
 FRACTIONS = (0.25, 0.5, 0.75)
@@ -69,15 +68,12 @@ def parts(truth: np.ndarray, mixture: TrajectoryMixture, steps) -> dict[str, np.
 
 def _scored_sets(cfg, folder: Path) -> list[tuple[object, object]]:
     """(bundle, test tracks) of the run: one pair, or one per fold with
-    ``evaluation.cv_folds`` (each fold's tracks rebuilt as the run split them, and
-    checked against the sizes it recorded)."""
+    ``evaluation.cv_folds`` (each fold's tracks split as the run split them, and checked
+    against the sizes it recorded)."""
     data = build_data(cfg.dataset)
-    k = cfg.evaluation.get("cv_folds")
-    if not k:
+    if not cfg.evaluation.get("cv_folds"):
         return [(topotorch.load(folder / "model.pt"), data.test)]
-    ds = cfg.dataset
-    folds = fold_splits(data.pooled(), int(k), val_fraction=float(ds.get("val_fraction", 0.1)),
-                        n_val=ds.get("n_val"), seed=int(cfg.seed))
+    folds = cv_fold_splits(cfg, data)
     recorded = json.loads((folder / "metrics.json").read_text())["folds"]
     rebuilt = [{"train": len(f.train), "val": len(f.val), "test": len(f.test)} for f in folds]
     if rebuilt != recorded:
@@ -116,14 +112,14 @@ def measure(overrides: list[str], folder: Path) -> dict:
 
 
 def _cell(q: str, c: dict) -> str:
+    if q in MEDIANS_ONLY:
+        return f"{c['ours']:.3g} / {c['naive']:.3g}"
     p = c["paired"]
     lo, hi = p.ci
     if q == "nll":
         change = f"{p.improvement:+.3f} [{lo:+.3f}, {hi:+.3f}]"
     else:
         change = f"{100 * p.improvement:+.1f}% [{100 * lo:+.0f}, {100 * hi:+.0f}]"
-    if q in MEDIANS_ONLY:
-        return f"{c['ours']:.3g} / {c['naive']:.3g}"
     return f"{c['ours']:.3g} / {c['naive']:.3g}, {change}"
 
 

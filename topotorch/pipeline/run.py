@@ -538,19 +538,28 @@ def _evaluate_and_report(out: Path, fitted, data: DatasetSplits, cfg: DictConfig
     return _select(summary, cfg.optimized_metric)
 
 
+def cv_fold_splits(cfg: DictConfig, data) -> list[DatasetSplits]:
+    """The ``evaluation.cv_folds`` folds a run splits ``data`` (a DatasetSplits, whose
+    pooled tracks are split, or those pooled tracks) into; fold ``i``'s model is
+    ``folds/<i>/model.pt`` of the run folder."""
+    from topotorch.data.splits import fold_splits
+
+    ds = cfg.dataset
+    return fold_splits(data, int(cfg.evaluation.cv_folds),
+                       val_fraction=float(ds.get("val_fraction", 0.1)),
+                       n_val=ds.get("n_val"), seed=int(cfg.seed))
+
+
 def _cross_validate(out: Path, cfg: DictConfig, data: DatasetSplits, progress: bool) -> float:
     """``evaluation.cv_folds=K``: K stratified folds; every track tested exactly once.
 
     Each fold's model is kept, in ``folds/<i>/model.pt``.
     """
-    from topotorch.data.splits import fold_splits
     from topotorch.evaluation.crossval import cross_validate
 
     k = int(cfg.evaluation.cv_folds)
     pool = data.pooled()
-    ds = cfg.dataset
-    folds = fold_splits(pool, k, val_fraction=float(ds.get("val_fraction", 0.1)),
-                        n_val=ds.get("n_val"), seed=int(cfg.seed))
+    folds = cv_fold_splits(cfg, pool)
     last = {}
 
     def fit(fold, i):
