@@ -208,6 +208,7 @@ def _read_config(path: Path) -> dict | None:
     return out if isinstance(out, dict) else None
 
 
+@functools.cache
 def _component_targets() -> dict[str, str]:
     """The ``_target_`` of every component a packaged config can select, exactly as the
     schemas write it, -> its "module:class" (:data:`topotorch.pipeline.schema.COMPONENTS`)."""
@@ -218,7 +219,7 @@ def _component_targets() -> dict[str, str]:
              for path in COMPONENTS[group].values()}
     # a folder written before a component moved names it where it was
     known.update({old.replace(":", "."): new for old, new in MOVED_COMPONENTS.items()
-                  if new.replace(":", ".") in known or new in known.values()})
+                  if new in known.values()})
     return known
 
 
