@@ -65,12 +65,14 @@ def _supported(fn, **kwargs) -> dict:
 def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = None,
                class_probs_val: np.ndarray | None = None,
                candidates: Sequence[Word] | None = None,
-               horizons_val: Sequence[int] | None = None):
+               horizons_val: Sequence[int] | None = None,
+               class_probs_train: np.ndarray | None = None):
     """Fit a low-level expert on ``data``; choices it makes use ``validation``.
 
     Experts that choose by how well they predict get the validation tracks'
     P(h | p) at ``horizons_val`` too (``class_probs_val`` (M, H, C) over
-    ``candidates``), when the caller has a high level to give them.
+    ``candidates``), when the caller has a high level to give them, and those
+    that also score held-out training tracks get theirs (``class_probs_train``).
     """
     has_val = validation is not None and len(validation) > 0
     extra = _supported(
@@ -79,10 +81,17 @@ def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = N
         words_val=list(validation.words) if has_val else None,
         valid=data.valid,
         class_probs_val=class_probs_val if has_val else None,
-        candidates=candidates if has_val and class_probs_val is not None else None,
-        horizons_val=horizons_val if has_val else None,
+        candidates=candidates if (has_val and class_probs_val is not None)
+        or class_probs_train is not None else None,
+        horizons_val=horizons_val,
+        class_probs_train=class_probs_train,
     )
     return expert.fit(data.trajectories, data.words, **extra)
+
+
+def _accepts(fn, name: str) -> bool:
+    """Whether ``fn`` takes the keyword argument ``name``."""
+    return name in _supported(fn, **{name: None})
 
 
 # the exponents ``tempered`` class weighting chooses from (0: the paper's, 1: joint)
@@ -117,11 +126,14 @@ class TopologyInformedPredictor(BaseEstimator):
         extra = _supported(self.highlevel.fit,
                            validation_words=list(validation.words) if has_val else None)
         self.highlevel.fit(data.words, alphabet=data.scene.alphabet, **extra)
-        hs = probs = None
+        hs = probs = probs_train = None
         if has_val:
             hs = self._validation_horizons(data.n_steps)
             probs = self.horizon_class_probs(validation, hs)
-        fit_expert(self.lowlevel, data, validation, probs, self.candidates_, hs)
+        if _accepts(self.lowlevel.fit, "class_probs_train"):  # it scores held-out training tracks
+            hs = self._validation_horizons(data.n_steps)
+            probs_train = self.horizon_class_probs(data, hs)
+        fit_expert(self.lowlevel, data, validation, probs, self.candidates_, hs, probs_train)
         self.n_steps_ = data.n_steps
         if (getattr(self.lowlevel, "class_weighting", None) == "tempered"
                 and getattr(self.lowlevel, "tau", None) == "auto"):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 from sklearn.base import clone
+from sklearn.model_selection import KFold
 
 from topotorch.errors import ConfigError
 from topotorch.io import load_component, save_component
@@ -142,6 +143,19 @@ def test_covariance_relevance_limits():
     np.testing.assert_allclose(own.covariances_[~copies], shared_cov.covariances_[~copies])
 
 
+def test_class_covariances_live_in_the_shared_fits_basis():
+    """With a trajectory basis, a class's own covariance is a covariance of its basis
+    weights, expanded to all T steps, plus the shared fit's residual off the basis."""
+    model, _, _ = fitted(basis="bspline", n_basis=4, relevance=0.0, covariance_relevance=0.0)
+    shared = model.shared_
+    copies = np.flatnonzero(model.component_class_ >= 0)
+    assert copies.size
+    resid = np.diag(shared.residual_variance_)
+    for j in copies:
+        within = model.covariances_[j] - resid
+        assert np.linalg.matrix_rank(within, tol=1e-9) <= 2 * 4 < 2 * T
+
+
 def test_relevance_chosen_by_prediction_on_validation():
     X, words = tracks()
     Xv, wv = tracks(seed=5, n=20)
@@ -154,10 +168,63 @@ def test_relevance_chosen_by_prediction_on_validation():
     assert model.covariance_relevance_source_ == "validation"
 
 
-def test_without_validation_the_defaults_are_used():
-    model, _, _ = fitted()
+def test_without_validation_or_folds_the_defaults_are_used():
+    model, _, _ = fitted(relevance_folds=0)
     assert model.relevance_ == 10.0 and model.relevance_source_ == "default"
     assert math.isinf(model.covariance_relevance_)
+    assert model.relevance_folds_ == 0
+
+
+def test_held_out_folds_score_each_training_track_as_a_validation_track():
+    """Each fold's score is that of an expert fitted without the fold, exactly: a shared
+    fit refitted on the rest at the same settings, adapted at each relevance."""
+    grid = [0.0, 3.0, math.inf]
+    model, X, words = fitted(relevance_grid=grid, covariance_relevance=math.inf)
+    assert model.relevance_source_ == "folds" and model.relevance_folds_ == 5
+    hs = [2, 4, 6]  # 25 / 50 / 75% of T = 8
+    per_r = {r: np.empty(len(X)) for r in grid}
+    for fit_idx, out_idx in KFold(5, shuffle=True, random_state=0).split(X):
+        for r in grid:
+            fold = AdaptedGMM(shared_components=3, obs_noise=0.05, random_state=0,
+                              covariance="full", basis="none", pooling="none", relevance=r,
+                              covariance_relevance=math.inf, relevance_folds=0
+                              ).fit(X[fit_idx], [words[i] for i in fit_idx])
+            ll = fold.future_log_likelihood(X[out_idx], hs)
+            per_r[r][out_idx] = np.mean(ll / (2.0 * (T - np.array(hs)))[None], axis=1)
+    for r in grid:
+        assert model.relevance_scores_[r] == pytest.approx(np.mean(per_r[r]), abs=1e-10)
+    # the classes part, so adapting pays on held-out tracks: the folds choose a finite r
+    assert model.relevance_scores_[0.0] > model.relevance_scores_[math.inf]
+    assert math.isfinite(model.relevance_)
+
+
+def test_relevance_is_chosen_again_given_the_chosen_covariances():
+    """Coordinate ascent: r (shared covariances), r_cov given r, then r given r_cov; the
+    last choice of r is the one made with the covariance relevance held where it ended."""
+    grid = [0.0, 3.0, 30.0, math.inf]
+    both, X, words = fitted(relevance_grid=grid)
+    assert both.covariance_relevance_source_ == "folds"
+    assert math.isfinite(both.covariance_relevance_)
+    held, _, _ = fitted(relevance_grid=grid, covariance_relevance=both.covariance_relevance_)
+    assert held.relevance_ == both.relevance_
+    for r in grid:
+        assert both.relevance_scores_[r] == pytest.approx(held.relevance_scores_[r], abs=1e-12)
+
+
+def test_folds_join_the_validation_tracks():
+    X, words = tracks()
+    Xv, wv = tracks(seed=5, n=20)
+    params = dict(shared_components=3, obs_noise=0.05, covariance="full", basis="none",
+                  pooling="none", relevance_grid=[0.0, 10.0, math.inf],
+                  covariance_relevance=math.inf)
+    both = AdaptedGMM(**params).fit(X, words, X_val=Xv, words_val=wv)
+    val = AdaptedGMM(**params, relevance_folds=0).fit(X, words, X_val=Xv, words_val=wv)
+    folds = AdaptedGMM(**params).fit(X, words)
+    assert both.relevance_source_ == "validation" and both.relevance_folds_ == 5
+    # the pooled mean score weighs each track alike: 20 validation and 60 held-out tracks
+    for r in params["relevance_grid"]:
+        pooled = (20 * val.relevance_scores_[r] + 60 * folds.relevance_scores_[r]) / 80
+        assert both.relevance_scores_[r] == pytest.approx(pooled, abs=1e-10)
 
 
 def test_class_conditional_scores_use_the_class_weights():

@@ -46,6 +46,8 @@ from typing import ClassVar
 import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
+from sklearn.base import clone
+from sklearn.model_selection import KFold
 from sklearn.utils._param_validation import Interval, StrOptions
 
 from topotorch._params import ListOf
@@ -54,7 +56,7 @@ from topotorch.lowlevel._conditioning import _ConditionedGaussianMixture
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import AUTO_BASES, check_basis
 from topotorch.lowlevel.covariance import AUTO_STRUCTURES
-from topotorch.lowlevel.gmm import MIXTURE_CONSTRAINTS, NaiveGMM
+from topotorch.lowlevel.gmm import MIXTURE_CONSTRAINTS, NaiveGMM, _coarse_space
 from topotorch.lowlevel.selection import (
     choose_by_prediction,
     prediction_horizons,
@@ -107,6 +109,12 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         The candidates of both ``"auto"`` relevances.
     n_adapt_iter : int, default 1
         MAP steps (the classic GMM-UBM takes one).
+    relevance_folds : int, default 5
+        The ``"auto"`` relevances are scored on the validation tracks and on
+        every training track too, each held out of one of this many folds
+        (the shared fit refitted without the fold at its chosen settings, and
+        adapted from the rest): a few dozen validation tracks cannot tell a
+        relevance that pays from noise. Below 2: the validation tracks only.
     covariance, time_stride, basis, n_basis, reg_covar, obs_noise, max_iter, n_init,
     random_state, n_factors, pooling, pooling_kappa, auto_candidates, auto_holdout,
     basis_candidates
@@ -131,6 +139,8 @@ class AdaptedGMM(_ConditionedGaussianMixture):
     relevance_ : float
         r in use. ``relevance_scores_`` maps each candidate to its validation
         score and ``relevance_source_`` says what chose it.
+    relevance_folds_ : int
+        The folds the relevances were scored on (0: the validation tracks only).
     class_n_tracks_ : ndarray of shape (C, K)
         n_k of each class's last MAP step.
 
@@ -148,6 +158,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         covariance_relevance: float | str = "auto",
         relevance_grid: Sequence[float] = RELEVANCE_GRID,
         n_adapt_iter: int = 1,
+        relevance_folds: int = 5,
         covariance: str = "auto",
         time_stride: int = 1,
         basis: str = "auto",
@@ -173,6 +184,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.covariance_relevance = covariance_relevance
         self.relevance_grid = relevance_grid
         self.n_adapt_iter = n_adapt_iter
+        self.relevance_folds = relevance_folds
         self.covariance = covariance
         self.time_stride = time_stride
         self.basis = basis
@@ -200,6 +212,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         "covariance_relevance": [StrOptions({"auto"}), _RELEVANCE],
         "relevance_grid": [ListOf(_RELEVANCE)],
         "n_adapt_iter": [Interval(Integral, 1, None, closed="left")],
+        "relevance_folds": [Interval(Integral, 0, None, closed="left")],
         "min_class_size": [Interval(Integral, 1, None, closed="left")],
         "tracks_per_component": [Interval(Integral, 1, None, closed="left")],
         "min_tracks": [Interval(Real, 0, None, closed="neither")],
@@ -236,6 +249,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         class_probs_val: np.ndarray | None = None,
         candidates: Sequence[Word] | None = None,
         horizons_val: Sequence[int] | None = None,
+        class_probs_train: np.ndarray | None = None,
     ) -> AdaptedGMM:
         """Fit the shared mixture on all of ``X`` (N, T, 2), adapt it to each class.
 
@@ -257,6 +271,10 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         horizons_val : sequence of int, optional
             The observed counts the prediction score conditions on (default
             25, 50 and 75% of T).
+        class_probs_train : ndarray of shape (N, H, C), optional
+            P(h | p) of each training track at each of ``horizons_val`` over
+            ``candidates``, for the folds of ``relevance_folds``; None: the
+            training class frequencies.
 
         Returns
         -------
@@ -275,62 +293,126 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             k = min(int(self.n_components) * len(kept), n // int(self.tracks_per_component))
         k = max(1, min(k, n))
         shared = self.shared_model(k).fit(X, X_val=X_val, horizons_val=horizons_val)
+        self.classes_ = list(kept)
+        self.class_counts_ = {w: len(groups[w]) for w in kept}
+        adapt = self._start_adaptation(shared, X, [np.asarray(groups[w]) for w in kept])
+
+        has_val = xv is not None and len(xv) > 0
+        hs = prediction_horizons(t) if horizons_val is None else list(horizons_val)
+        autos = [key for key in ("relevance", "covariance_relevance")
+                 if getattr(self, key) == "auto"]
+        folds = self._held_out_folds(X, groups, class_probs_train, hs) if autos else []
+        self.relevance_folds_ = len(folds)
+        can_choose = has_val or bool(folds)
+        # what is not chosen is given, or the default without tracks to choose on
+        value = {}
+        for key, default in (("relevance", 10.0), ("covariance_relevance", math.inf)):
+            if key not in autos:
+                value[key], source = float(getattr(self, key)), "given"
+            elif not can_choose:
+                log.info("AdaptedGMM: no validation tracks to choose %s on; %s = %g tracks",
+                         key, key, default)
+                value[key], source = default, "default"
+            else:  # a start for the search below: the shared covariances
+                value[key], source = math.inf, "validation" if has_val else "folds"
+            setattr(self, f"{key}_scores_", {})
+            setattr(self, f"{key}_source_", source)
+        # coordinate ascent: the means and weights (shared covariances), the covariances
+        # given them, then the means again given the covariances, which change what the
+        # adapted means are worth
+        stages = [] if not can_choose else (
+            ["relevance", "covariance_relevance", "relevance"] if len(autos) == 2 else autos)
+        for step, key in enumerate(stages):
+            if step == 2 and math.isinf(value["covariance_relevance"]):
+                break  # the covariances stayed shared: the first choice of r stands
+
+            def apply(r, key=key):
+                pair = {**value, key: float(r)}
+                for expert_adapt in [adapt] + [f[3] for f in folds]:
+                    expert_adapt(pair["relevance"], pair["covariance_relevance"])
+
+            value[key], scores = choose_by_prediction(
+                "AdaptedGMM", key, [float(r) for r in self.relevance_grid], apply,
+                self, xv, hs, class_probs_val, candidates,
+                # ties go to the larger r: the nearer to the shared fit
+                prefer=lambda r: r, held_out=[f[:3] for f in folds],
+            )
+            setattr(self, f"{key}_scores_", scores)
+        adapt(value["relevance"], value["covariance_relevance"])
+        del self._shared_factors  # fit-time only: never written to a model file
+        return self
+
+    def _start_adaptation(self, shared: NaiveGMM, X: np.ndarray, rows: list[np.ndarray]):
+        """Take on ``shared`` (fitted) as the shared fit and the class tracks ``rows``
+        (indices into ``X``, in ``classes_`` order; a class may have none). Returns
+        ``adapt(r, r_cov)``, which puts the expert in the adapted state of those
+        relevances (the class scatters kept while r stays)."""
+        n, t, _ = X.shape
         self.shared_, self.shared_components_ = shared, int(shared.n_components_)
         self._shared_factors = None
         flat = X.reshape(n, 2 * t)
-        rows = [np.asarray(groups[w]) for w in kept]
-        self.classes_ = list(kept)
-        self.class_counts_ = {w: len(groups[w]) for w in kept}
         sizes = np.array([len(r) for r in rows], dtype=np.float64)
-        self.class_log_prior_ = np.log(sizes / sizes.sum())
+        with np.errstate(divide="ignore"):  # a class without tracks (a fold's) has no prior mass
+            self.class_log_prior_ = np.log(sizes / sizes.sum())
         self.n_fallbacks_ = 0
+        k = self.shared_components_
         # the responsibilities of the first step are the shared fit's, whatever r is
         first = self._class_statistics(flat, rows, shared.means_[None].repeat(len(rows), 0),
                                        np.broadcast_to(shared.component_log_weights_,
                                                        (len(rows), k)))
-
         state = {}
 
-        def apply(r: float) -> None:
-            means, log_w, nk, resps = self._adapt(float(r), flat, rows, first)
-            state.update(means=means, log_w=log_w, nk=nk, resps=resps)
-            self.relevance_, self.class_n_tracks_ = float(r), nk
-            self._set_adapted(means, log_w, None, nk)
-
-        def apply_cov(r_cov: float) -> None:
-            if "scatters" not in state:  # the means are fixed by now: one scatter per class
-                state["scatters"] = self._class_scatters(flat, rows, state["means"],
-                                                         state["nk"], state["resps"])
-            covs = self._adapted_covariances(float(r_cov), state["scatters"], state["nk"])
-            self._set_adapted(state["means"], state["log_w"], covs, state["nk"])
+        def adapt(r: float, r_cov: float) -> None:
+            if state.get("r") != float(r):
+                means, log_w, nk, resps = self._adapt(float(r), flat, rows, first)
+                state.clear()
+                state.update(r=float(r), means=means, log_w=log_w, nk=nk, resps=resps)
+            covs = None
+            if not math.isinf(r_cov):
+                if "scatters" not in state:  # one scatter per class around its adapted means
+                    state["scatters"] = self._class_scatters(flat, rows, state["means"],
+                                                             state["nk"], state["resps"])
+                covs = self._adapted_covariances(float(r_cov), state["scatters"], state["nk"])
+            self.relevance_, self.class_n_tracks_ = float(r), state["nk"]
             self.covariance_relevance_ = float(r_cov)
+            self._set_adapted(state["means"], state["log_w"], covs, state["nk"])
 
-        has_val = xv is not None and len(xv) > 0
-        hs = prediction_horizons(t) if horizons_val is None else list(horizons_val)
-        # means and weights first (shared covariances), then the covariances given them
-        for key, setter, default in (("relevance", apply, 10.0),
-                                     ("covariance_relevance", apply_cov, math.inf)):
-            setting = getattr(self, key)
-            given = None if setting == "auto" else float(setting)
-            if given is not None:
-                best, scores, source = given, {}, "given"
-            elif not has_val:
-                log.info("AdaptedGMM: no validation tracks to choose %s on; %s = %g tracks",
-                         key, key, default)
-                best, scores, source = default, {}, "default"
-            else:
-                best, scores = choose_by_prediction(
-                    "AdaptedGMM", key, [float(r) for r in self.relevance_grid], setter,
-                    self, xv, hs, class_probs_val, candidates,
-                    # ties go to the larger r: the nearer to the shared fit
-                    prefer=lambda r: r,
-                )
-                source = "validation"
-            setter(best)
-            setattr(self, f"{key}_scores_", scores)
-            setattr(self, f"{key}_source_", source)
-        del self._shared_factors  # fit-time only: never written to a model file
-        return self
+        return adapt
+
+    def _held_out_folds(self, X: np.ndarray, groups: dict, class_probs: np.ndarray | None,
+                        horizons: Sequence[int]) -> list[tuple]:
+        """The cross-validation folds of the relevance choice: per fold,
+        ``(expert, X_out, class_probs_out, adapt)``, the expert adapted from a shared
+        fit refitted without the fold's tracks ``X_out`` (the shared fit's chosen basis,
+        structure, components and pooling held), so that every training track scores
+        the relevances as a validation track does. Empty when ``relevance_folds`` is
+        below 2 or there are too few tracks for it."""
+        n_folds, n = int(self.relevance_folds), len(X)
+        if n_folds < 2 or n < 2 * n_folds or n // n_folds < self.shared_components_:
+            return []
+        if class_probs is not None and np.shape(class_probs)[:2] != (n, len(horizons)):
+            raise DataError(f"AdaptedGMM: class_probs_train must have shape (N={n}, "
+                            f"H={len(horizons)}, C), got {np.shape(class_probs)}")
+        sh = self.shared_
+        fixed = dict(basis=sh.basis_, n_basis=sh.n_basis_ or 10, covariance=sh.covariance_,
+                     pooling_kappa=sh.pooling_kappa_)
+        label = np.full(n, -1)
+        for ci, w in enumerate(self.classes_):
+            label[np.asarray(groups[w])] = ci
+        folds = []
+        split = KFold(n_folds, shuffle=True, random_state=int(self.random_state))
+        for fit_idx, out_idx in split.split(np.arange(n)):
+            shared = self.shared_model(self.shared_components_, **fixed).fit(X[fit_idx])
+            fold = clone(self)
+            fold.classes_ = list(self.classes_)
+            lab = label[fit_idx]
+            adapt = fold._start_adaptation(
+                shared, X[fit_idx], [np.flatnonzero(lab == ci) for ci in range(len(self.classes_))])
+            probs = None if class_probs is None else np.asarray(class_probs)[out_idx]
+            folds.append((fold, X[out_idx], probs, adapt))
+        log.info("AdaptedGMM: the relevances are also scored on %d training tracks, each held "
+                 "out of one of %d shared fits refitted without it", n, n_folds)
+        return folds
 
     def _class_statistics(self, flat, rows, means, log_w):
         """Per class (C, K) n_k, (C, K, D) sums of responsibility-weighted tracks and the
@@ -375,28 +457,44 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             means = alpha[..., None] * mean_k + (1.0 - alpha[..., None]) * mu0[None]
             # the weights' MAP under a Dirichlet prior of strength r w_k: (n_k + r w_k) / (N + r)
             size = nk.sum(1, keepdims=True)
-            a_w = size / (size + r) if math.isfinite(r) else np.zeros_like(size)
-            w = a_w * nk / size + (1.0 - a_w) * w0[None]
+            some = size > _MIN_MASS  # a class without tracks (a fold's) keeps the shared weights
+            with np.errstate(invalid="ignore", divide="ignore"):
+                a_w = np.where(some, size / (size + r), 0.0) if math.isfinite(r) else \
+                    np.zeros_like(size)
+                own_w = np.where(some, nk / np.where(some, size, 1.0), 0.0)
+            w = a_w * own_w + (1.0 - a_w) * w0[None]
             w = np.maximum(w / w.sum(1, keepdims=True), _WEIGHT_FLOOR)
             log_w = np.log(w / w.sum(1, keepdims=True))
         return means, log_w, nk, resps
 
     def _class_scatters(self, flat, rows, means, nk, resps) -> np.ndarray:
         """(C, K, D, D) each class's responsibility-weighted scatter around its adapted
-        means (reg_covar on the diagonal; the shared covariance where n_k = 0)."""
-        shared = self.shared_.covariances_
+        means, in the shared fit's own space (its trajectory basis or time stride) and
+        expanded to all T steps as its covariances are, with its residual variance off
+        that space (reg_covar on the coarse diagonal; the shared covariance where
+        n_k = 0). A class's few dozen tracks then estimate the covariance of a few
+        basis weights, not of every coordinate of every step."""
+        shared = self.shared_
         c, k, d = means.shape
+        t = d // 2
+        space = _coarse_space(t, shared.time_stride, shared.basis_, shared.n_basis_ or 10)
+        coarse = space.encode(flat.reshape(-1, t, 2))
+        coarse_means = space.encode(means.reshape(c * k, t, 2)).reshape(c, k, -1)
+        resid = shared.residual_variance_
+        reg = float(self.reg_covar) * np.eye(coarse.shape[1])
         out = np.empty((c, k, d, d))
-        reg = float(self.reg_covar) * np.eye(d)
         for ci, idx in enumerate(rows):
-            x = flat[idx]
+            x = coarse[idx]
             for j in range(k):
                 n = nk[ci, j]
                 if not n > _MIN_MASS:
-                    out[ci, j] = shared[j]
+                    out[ci, j] = shared.covariances_[j]
                     continue
-                diff = x - means[ci, j]
-                out[ci, j] = (resps[ci][:, j, None] * diff).T @ diff / n + reg
+                diff = x - coarse_means[ci, j]
+                scatter = (resps[ci][:, j, None] * diff).T @ diff / n + reg
+                out[ci, j] = space.expand @ scatter @ space.expand.T
+                if resid is not None:
+                    out[ci, j] += np.diag(resid)
         return out
 
     def _adapted_covariances(self, r_cov: float, scatters: np.ndarray, nk: np.ndarray

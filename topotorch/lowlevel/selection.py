@@ -209,26 +209,41 @@ def choose_by_prediction(owner: str, what: str, values: Sequence, apply: Callabl
                          expert, X_val: np.ndarray, horizons: Sequence[int],
                          class_probs: np.ndarray | None = None,
                          candidates: Sequence | None = None,
-                         prefer: Callable[[object], object] | None = None):
+                         prefer: Callable[[object], object] | None = None,
+                         held_out: Sequence[tuple] = ()):
     """The value of ``values`` under which ``expert`` predicts ``X_val`` best, by
     :func:`one_standard_error_choice`.
 
-    ``apply(value)`` puts the expert in that state; each is scored per track by
-    :func:`prediction_scores`. ``prefer`` ranks the values by simplicity (default:
-    the earlier value). Returns ``(chosen, {value: mean score})``, logged with every
-    score and the margin.
+    ``apply(value)`` puts the expert (and the experts of ``held_out``) in that
+    state; each is scored per track by :func:`prediction_scores`. ``held_out``
+    adds ``(fold_expert, X_fold, class_probs_fold)`` triples: experts fitted
+    without the tracks ``X_fold`` they are scored on (cross-validation folds),
+    whose per-track scores join the validation tracks' (``X_val`` may then be
+    empty). ``prefer`` ranks the values by simplicity (default: the earlier
+    value). Returns ``(chosen, {value: mean score})``, logged with every score
+    and the margin.
     """
+    judges = [(expert, X_val, class_probs)] if X_val is not None and len(X_val) else []
+    judges += [tuple(j) for j in held_out]
+    if not judges:
+        raise ConfigError(f"{owner}: no tracks to choose {what} on")
     per_track: dict = {}
     for v in values:
         apply(v)
-        per_track[v] = prediction_scores(expert, X_val, horizons, class_probs, candidates)
+        per_track[v] = np.concatenate([prediction_scores(e, x, horizons, p, candidates)
+                                       for e, x, p in judges])
     order = {v: i for i, v in enumerate(values)}
     chosen, scores = one_standard_error_choice(
         per_track, prefer if prefer is not None else (lambda v: -order[v]))
     best = max(scores, key=scores.get)
-    log.info("%s: %s = %s chosen by prediction on %d validation tracks at t = %s "
+    n_val = 0 if X_val is None else len(X_val)
+    where = f"{n_val} validation tracks"
+    if held_out:
+        where += (f" and {sum(len(j[1]) for j in held_out)} training tracks held out in "
+                  f"{len(held_out)} folds")
+    log.info("%s: %s = %s chosen by prediction on %s at t = %s "
              "(nats per coordinate: %s; best %s, %+.4g over the choice; one-SE rule)", owner,
-             what, chosen, len(X_val), list(map(int, horizons)),
+             what, chosen, where, list(map(int, horizons)),
              ", ".join(f"{v}: {s:.4f}" for v, s in scores.items()), best,
              scores[best] - scores[chosen])
     return chosen, scores

@@ -10,6 +10,7 @@ defaults:
 n_components: 3            # per class: the shared fit has 3 x the number of classes (the paper's naive budget)
 relevance: auto            # means and weights: auto | a number of tracks (.inf: the shared fit)
 covariance_relevance: auto # covariances: auto | a number of tracks (.inf: the shared ones)
+relevance_folds: 5         # auto relevances are scored on every training track too, held out of one of 5 refits (0: validation only)
 covariance: auto           # the shared fit's settings are the naive GMM's (baseline/naive_gmm):
 basis: auto                # structure, trajectory basis and pooling chosen on validation
 n_basis: auto
