@@ -8,7 +8,7 @@ from scipy.special import logsumexp
 from sklearn.base import clone
 from sklearn.model_selection import KFold
 
-from topotorch.errors import ConfigError
+from topotorch.errors import ConfigError, DataError
 from topotorch.io import load_component, save_component
 from topotorch.lowlevel import AdaptedGMM, NaiveGMM
 
@@ -251,3 +251,11 @@ def test_bad_settings_are_named(key, value):
     X, words = tracks()
     with pytest.raises(ConfigError, match=key):
         AdaptedGMM(**{key: value}).fit(X, words)
+
+
+def test_training_class_probabilities_of_the_wrong_shape_are_refused():
+    X, words = tracks()
+    with pytest.raises(DataError, match=r"class_probs_train must have shape \(N=60, H=3"):
+        AdaptedGMM(shared_components=3, obs_noise=0.05, covariance="full", basis="none",
+                   pooling="none").fit(X, words, class_probs_train=np.ones((59, 3, 2)) / 2,
+                                       candidates=[(), (1,)])

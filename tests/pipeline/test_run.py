@@ -422,6 +422,20 @@ def test_the_naive_baseline_beside_an_adapted_expert_is_its_shared_fit(tmp_path,
         np.testing.assert_array_equal(a.covs, b.covs)
 
 
+@pytest.mark.parametrize("folds", [5, 0])
+def test_adapted_relevances_record_the_folds_that_scored_them(tmp_path, folds):
+    """The adapted expert's relevances are scored on the validation tracks and, unless
+    ``relevance_folds=0``, on the training tracks held out of that many refits; the
+    run's metrics.json records how many."""
+    cfg = compose_train(quick("vomp", "adapted", "lowlevel.covariance=full",
+                              "lowlevel.basis=none", f"lowlevel.relevance_folds={folds}"))
+    train(cfg, output_dir=tmp_path)
+    chosen = json.loads((tmp_path / "metrics.json").read_text())["chosen"]["lowlevel"]
+    assert chosen["relevance_folds"] == folds
+    assert chosen["relevance_source"] == "validation"
+    assert str(float(chosen["relevance"])) in chosen["relevance_scores"]  # JSON keys are strings
+
+
 def test_lowlevel_auto_keeps_the_expert_that_predicts_validation_best(tmp_path):
     """``lowlevel=auto`` fits both candidates and keeps one; metrics.json says which and
     the validation scores it was kept by, and the saved model is that expert."""

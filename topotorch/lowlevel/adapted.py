@@ -28,11 +28,15 @@ holding all K components (its pooled ones are unmoved by the data, up to
 ``min_tracks``), at a cost that grows with the data, not with classes times K.
 With r = inf nothing is copied: the pool is the shared fit, exactly.
 
-r is chosen on validation by how well the expert predicts: the mean
-log-likelihood of the unobserved points given the observed ones
+r is chosen by how well the expert predicts: the mean log-likelihood of the
+unobserved points given the observed ones
 (:func:`~topotorch.lowlevel.selection.prediction_scores`), with the class
 probabilities the caller gives (the predictor passes its high level's
-P(h | p) at each horizon).
+P(h | p) at each horizon). The validation tracks are scored, and every
+training track too, held out of one of ``relevance_folds`` refits of the
+shared fit; r and the covariance relevance are chosen by coordinate ascent.
+A class's covariance is estimated in the shared fit's own space (its
+trajectory basis), as the shared covariance is.
 """
 
 from __future__ import annotations
