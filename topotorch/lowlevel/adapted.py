@@ -301,14 +301,25 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.class_counts_ = {w: len(groups[w]) for w in kept}
         adapt = self._start_adaptation(shared, X, [np.asarray(groups[w]) for w in kept])
 
-        has_val = xv is not None and len(xv) > 0
         hs = prediction_horizons(t) if horizons_val is None else list(horizons_val)
         autos = [key for key in ("relevance", "covariance_relevance")
                  if getattr(self, key) == "auto"]
         folds = self._held_out_folds(X, groups, class_probs_train, hs) if autos else []
         self.relevance_folds_ = len(folds)
+        r, r_cov = self._choose_relevances(autos, adapt, folds, xv, hs, class_probs_val,
+                                           candidates)
+        adapt(r, r_cov)
+        del self._shared_factors  # fit-time only: never written to a model file
+        return self
+
+    def _choose_relevances(self, autos, adapt, folds, xv, hs, class_probs_val, candidates
+                           ) -> tuple[float, float]:
+        """(r, r_cov): each of ``autos`` chosen by how well the expert predicts the
+        validation tracks ``xv`` and the held-out tracks of ``folds``, the others given
+        (or their defaults without tracks to choose on). Records ``*_scores_`` and
+        ``*_source_``."""
+        has_val = xv is not None and len(xv) > 0
         can_choose = has_val or bool(folds)
-        # what is not chosen is given, or the default without tracks to choose on
         value = {}
         for key, default in (("relevance", 10.0), ("covariance_relevance", math.inf)):
             if key not in autos:
@@ -342,9 +353,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
                 prefer=lambda r: r, held_out=[f[:3] for f in folds],
             )
             setattr(self, f"{key}_scores_", scores)
-        adapt(value["relevance"], value["covariance_relevance"])
-        del self._shared_factors  # fit-time only: never written to a model file
-        return self
+        return value["relevance"], value["covariance_relevance"]
 
     def _start_adaptation(self, shared: NaiveGMM, X: np.ndarray, rows: list[np.ndarray]):
         """Take on ``shared`` (fitted) as the shared fit and the class tracks ``rows``
