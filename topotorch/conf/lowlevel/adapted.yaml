@@ -1,8 +1,9 @@
 # Per-class mixtures MAP-adapted from one shared GMM (topotorch.lowlevel.adapted):
 # every track shapes the shared fit; each class moves its means, weights and
 # covariances away from it as far as its tracks allow (relevance factors in
-# tracks, chosen on validation by how well the model predicts the unobserved
-# points; inf is the naive GMM itself, 0 the class's own fit).
+# tracks, chosen by how well the model predicts the unobserved points of the
+# validation tracks and of training tracks held out of refits; inf is the naive
+# GMM itself, 0 the class's own fit).
 _target_: topotorch.lowlevel.adapted.AdaptedGMM
 defaults:
   - adapted_schema
