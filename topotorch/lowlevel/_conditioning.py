@@ -132,8 +132,25 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         self._logdet_cum = np.concatenate(
             [np.zeros((k, 1)), np.cumsum(np.log(diag).reshape(k, t, 2).sum(-1), axis=1)], axis=1
         )
-        self._cov_table = self._step_cov_table(chol, linv, covs, noise)
+        # built on first use: a choice by prediction sets the components many times
+        # and scores likelihoods, which never read the per-step blocks
+        self._cov_table_cache = None
         _FACTORS[self] = OrderedDict()  # a new fit: forget the old factors
+
+    @property
+    def _cov_table(self) -> np.ndarray:
+        """(K, T+1, T, 2, 2) per-step covariance blocks at every horizon
+        (:meth:`_step_cov_table`), built from the stored factors on first use."""
+        state = self.__dict__
+        # model files written before the table was built lazily hold it as _cov_table
+        table = state.get("_cov_table_cache", state.get("_cov_table"))
+        if table is None:
+            k, dim = self.means_.shape
+            linv = np.tril(self._pt.reshape(k, dim, dim))  # _pt holds L^{-1} on and below
+            table = self._step_cov_table(self.chol_, linv, self.covariances_,
+                                         float(self.obs_noise))
+            self._cov_table_cache = table
+        return table
 
     def future_scale_tril(self, t_obs: int) -> np.ndarray:
         """(K, Du, Du) lower Cholesky factors of Cov(X_u | Y_o), Du = 2 (T - t_obs).
