@@ -480,13 +480,19 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             log_w = np.log(w / w.sum(1, keepdims=True))
         return means, log_w, nk, resps
 
+    def _own_copies(self, nk: np.ndarray) -> np.ndarray:
+        """(C, K) bool: where a class holds its own copy of a component (at least
+        ``min_tracks`` of its tracks)."""
+        return nk >= float(self.min_tracks)
+
     def _class_scatters(self, flat, rows, means, nk, resps) -> np.ndarray:
-        """(C, K, D, D) each class's responsibility-weighted scatter around its adapted
-        means, in the shared fit's own space (its trajectory basis or time stride) and
+        """(P, D, D) each class's responsibility-weighted scatter around its adapted
+        means, for the P (class, component) copies of :meth:`_own_copies` in class-major
+        order, in the shared fit's own space (its trajectory basis or time stride) and
         expanded to all T steps as its covariances are, with its residual variance off
-        that space (reg_covar on the coarse diagonal; the shared covariance where
-        n_k = 0). A class's few dozen tracks then estimate the covariance of a few
-        basis weights, not of every coordinate of every step."""
+        that space (reg_covar on the coarse diagonal). A class's few dozen tracks then
+        estimate the covariance of a few basis weights, not of every coordinate of every
+        step; and only the copies are kept, not every class times every component."""
         shared = self.shared_
         c, k, d = means.shape
         t = d // 2
@@ -495,39 +501,35 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         coarse_means = space.encode(means.reshape(c * k, t, 2)).reshape(c, k, -1)
         resid = shared.residual_variance_
         reg = float(self.reg_covar) * np.eye(coarse.shape[1])
-        out = np.empty((c, k, d, d))
-        for ci, idx in enumerate(rows):
-            x = coarse[idx]
-            for j in range(k):
-                n = nk[ci, j]
-                if not n > _MIN_MASS:
-                    out[ci, j] = shared.covariances_[j]
-                    continue
-                diff = x - coarse_means[ci, j]
-                scatter = (resps[ci][:, j, None] * diff).T @ diff / n + reg
-                out[ci, j] = space.expand @ scatter @ space.expand.T
-                if resid is not None:
-                    out[ci, j] += np.diag(resid)
+        cls, comp = np.nonzero(self._own_copies(nk))
+        out = np.empty((len(cls), d, d))
+        for p, (ci, j) in enumerate(zip(cls, comp, strict=True)):
+            diff = coarse[rows[ci]] - coarse_means[ci, j]
+            scatter = (resps[ci][:, j, None] * diff).T @ diff / nk[ci, j] + reg
+            out[p] = space.expand @ scatter @ space.expand.T
+            if resid is not None:
+                out[p] += np.diag(resid)
         return out
 
     def _adapted_covariances(self, r_cov: float, scatters: np.ndarray, nk: np.ndarray
                              ) -> np.ndarray | None:
-        """(C, K, D, D): each class's ``scatters`` shrunk toward the shared covariance by
+        """(P, D, D): the copies' ``scatters`` shrunk toward the shared covariance by
         n_k / (n_k + r_cov); None for ``r_cov = inf`` (the shared covariances)."""
         if math.isinf(r_cov):
             return None
-        has = nk > _MIN_MASS
-        a = np.where(has, nk / (nk + r_cov), 0.0) if r_cov > 0 else has.astype(float)
-        a = a[..., None, None]
-        return a * scatters + (1.0 - a) * self.shared_.covariances_[None]
+        cls, comp = np.nonzero(self._own_copies(nk))
+        n = nk[cls, comp]
+        a = (n / (n + r_cov) if r_cov > 0 else np.ones_like(n))[:, None, None]
+        return a * scatters + (1.0 - a) * self.shared_.covariances_[comp]
 
     def _set_adapted(self, means: np.ndarray, log_w: np.ndarray, covs: np.ndarray | None,
                      nk: np.ndarray) -> None:
         """The engine's arrays: the classes' own copies (where ``nk`` (C, K) holds at least
         ``min_tracks``, in class order), then the pool of the shared components the
-        classes did not copy. ``covs`` (C, K, D, D), or None for the shared ones."""
+        classes did not copy. ``covs`` (P, D, D) of the copies (:meth:`_class_scatters`'
+        order), or None for the shared ones."""
         c, k, d = means.shape
-        own = nk >= float(self.min_tracks)
+        own = self._own_copies(nk)
         if math.isinf(self.relevance_) and (covs is None):
             own[:] = False  # nothing moves: the pool is the shared fit
         cls, comp = np.nonzero(own)  # class-major order
@@ -542,7 +544,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             factors = (np.concatenate([chol_s[comp], chol_s[pool]]),
                        np.concatenate([linv_s[comp], linv_s[pool]]))
         else:
-            own_covs = covs[cls, comp]
+            own_covs = covs
             chol_o, linv_o = (self._factors(own_covs, float(self.obs_noise)) if len(cls)
                               else (own_covs, own_covs))
             all_covs = np.concatenate([own_covs, shared.covariances_[pool]])
