@@ -126,13 +126,10 @@ class TopologyInformedPredictor(BaseEstimator):
         extra = _supported(self.highlevel.fit,
                            validation_words=list(validation.words) if has_val else None)
         self.highlevel.fit(data.words, alphabet=data.scene.alphabet, **extra)
-        hs = probs = probs_train = None
-        if has_val:
-            hs = self._validation_horizons(data.n_steps)
-            probs = self.horizon_class_probs(validation, hs)
-        if _accepts(self.lowlevel.fit, "class_probs_train"):  # it scores held-out training tracks
-            hs = self._validation_horizons(data.n_steps)
-            probs_train = self.horizon_class_probs(data, hs)
+        scores_train = _accepts(self.lowlevel.fit, "class_probs_train")  # held-out tracks
+        hs = self._validation_horizons(data.n_steps) if has_val or scores_train else None
+        probs = self.horizon_class_probs(validation, hs) if has_val else None
+        probs_train = self.horizon_class_probs(data, hs) if scores_train else None
         fit_expert(self.lowlevel, data, validation, probs, self.candidates_, hs, probs_train)
         self.n_steps_ = data.n_steps
         if (getattr(self.lowlevel, "class_weighting", None) == "tempered"
