@@ -1,6 +1,7 @@
 """Behaviour every high-level predictor shares: P(h | p), fallbacks, errors, persistence."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -47,7 +48,10 @@ def fitted(make):
 
 
 def manual_rows(model, partials, length_prior=True):
-    """P(h | p) straight from the definition, with the longest-compatible-prefix fallback."""
+    """P(h | p) straight from the definition, with the longest-compatible-prefix fallback.
+    A VOMP with a finite word back-off has the lengths in P(h) already (module notes)."""
+    if isinstance(model, VOMP) and math.isfinite(model.word_concentration_):
+        length_prior = False
     cands = model.candidates_
     logp = model.log_prob(cands)
     w = np.exp(logp - logp.max())

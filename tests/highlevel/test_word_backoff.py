@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from sklearn.model_selection import KFold
 
 from topotorch.errors import ConfigError, ModelFileError
 from topotorch.highlevel import VOMP, FrequencyPrior
@@ -23,7 +24,8 @@ def prefixes(words):
 
 def test_infinite_concentration_is_the_papers_vomp():
     paper = VOMP(word_concentration=math.inf).fit(TRAIN, alphabet=ALPHABET)
-    no_val = VOMP().fit(TRAIN, alphabet=ALPHABET)  # auto without validation words
+    # auto with neither validation words nor folds
+    no_val = VOMP(word_concentration_folds=0).fit(TRAIN, alphabet=ALPHABET)
     assert no_val.word_concentration_ == math.inf
     assert "no validation word" in no_val.word_concentration_source_
     words = sorted(set(TRAIN)) + [(2, 1, 2)]
@@ -93,7 +95,8 @@ def test_next_letters_follow_the_word_probabilities():
 
 
 def test_auto_chooses_the_best_validation_score():
-    m = VOMP(candidates="all").fit(TRAIN, alphabet=ALPHABET, validation_words=VALID)
+    m = VOMP(candidates="all", word_concentration_folds=0).fit(
+        TRAIN, alphabet=ALPHABET, validation_words=VALID)
     scores = m.word_concentration_scores_
     assert set(scores) == set(WORD_CONCENTRATION_GRID)
     assert m.word_concentration_ in WORD_CONCENTRATION_GRID
@@ -108,6 +111,44 @@ def test_auto_chooses_the_best_validation_score():
         truth = [fixed.candidates_.index(w) for w in VALID for _ in range(len(w) + 1)]
         loss = -np.log(rows[np.arange(len(truth)), truth]).mean()
         assert scores[beta] == pytest.approx(loss, rel=1e-10)
+
+
+def held_out_losses(model, words):
+    """-log P(h | h[:k]) over the prefixes of the words the fitted model has as candidates."""
+    words = [w for w in words if w in model.candidates_]
+    rows = model.predict_proba(prefixes(words))
+    truth = [model.candidates_.index(w) for w in words for _ in range(len(w) + 1)]
+    return -np.log(rows[np.arange(len(truth)), truth])
+
+
+@pytest.mark.parametrize("candidates", ["observed", "all"])
+def test_folds_score_every_training_word_held_out(candidates):
+    m = VOMP(candidates=candidates, random_state=3).fit(
+        TRAIN, alphabet=ALPHABET, validation_words=VALID)
+    assert m.word_concentration_folds_ == 5
+    assert "training words, each held out of one of 5 refits" in m.word_concentration_source_
+    split = KFold(5, shuffle=True, random_state=3).split(np.arange(len(TRAIN)))
+    folds = [([TRAIN[i] for i in a], [TRAIN[i] for i in b]) for a, b in split]
+    for beta in (1.0, 30.0, math.inf):
+        # the validation words under the whole fit, each fold's words under a fit without them
+        loss = [held_out_losses(VOMP(word_concentration=beta, candidates=candidates).fit(
+            TRAIN, alphabet=ALPHABET), VALID)]
+        loss += [held_out_losses(VOMP(word_concentration=beta, candidates=candidates).fit(
+            fit, alphabet=ALPHABET), out) for fit, out in folds]
+        assert m.word_concentration_scores_[beta] == pytest.approx(
+            np.concatenate(loss).mean(), rel=1e-10)
+    assert m.word_concentration_scores_[m.word_concentration_] == min(
+        m.word_concentration_scores_.values())
+
+
+def test_folds_alone_choose_without_validation_words():
+    m = VOMP(candidates="all").fit(TRAIN, alphabet=ALPHABET)
+    assert m.word_concentration_source_.startswith("folds:")
+    assert m.word_concentration_ == min(
+        m.word_concentration_scores_, key=lambda b: (m.word_concentration_scores_[b], -b))
+    # too few words for 5 folds of two: the validation words alone, here none
+    few = VOMP().fit(TRAIN[:9], alphabet=ALPHABET)
+    assert few.word_concentration_folds_ == 0 and few.word_concentration_ == math.inf
 
 
 def test_model_file_keeps_the_backoff(tmp_path):

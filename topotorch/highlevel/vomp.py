@@ -29,8 +29,10 @@ histogram. A frequent word keeps its own frequency (which no Markov model of bou
 order reproduces), and beta / (N + beta) of the mass goes to words by the sequence
 model, seen or not. beta = inf is the paper's VOMP (P(h) = P_VOMP(h), the length prior
 applied by the common ``length_prior``); beta = 0 is the frequency prior. ``"auto"``
-chooses beta from :data:`WORD_CONCENTRATION_GRID` by the log-loss of the validation
-words given their own prefixes, -log P(h | h[:k]), the high level's prediction task.
+chooses beta from :data:`WORD_CONCENTRATION_GRID` by the log-loss of held-out words
+given their own prefixes, -log P(h | h[:k]), the high level's prediction task: the
+validation words under this fit, and every training word under a refit without its
+fold (``word_concentration_folds``), all prefixes weighted alike.
 
 Contexts are tuples in time order (oldest first); ``START`` (0) stands for ``^``.
 """
@@ -46,9 +48,11 @@ from typing import ClassVar
 
 import numpy as np
 from scipy.special import logsumexp
+from sklearn.base import clone
+from sklearn.model_selection import KFold
 from sklearn.utils._param_validation import Interval, StrOptions
 
-from topotorch._params import is_integer, satisfies
+from topotorch._params import SEED, is_integer, satisfies
 from topotorch.errors import ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.highlevel.tracking import AutomatonTracker, WordTracker
@@ -175,16 +179,20 @@ class VOMP(HighLevelPredictor):
     Parameters: ``epsilon`` (growth threshold on P(s) * KL), ``max_context`` (the
     maximum context length L, the start marker counting as one symbol),
     ``word_concentration`` (beta of the word-level back-off, a float >= 0, ``inf`` for
-    the paper's VOMP, or ``"auto"``; see the module notes), plus the common ones of
-    :class:`HighLevelPredictor`.
+    the paper's VOMP, or ``"auto"``; see the module notes), ``word_concentration_folds``
+    (default 5: ``"auto"`` also scores every training word, held out of one of that many
+    refits; 0 or too few words: the validation words alone), ``random_state`` (the seed
+    of those folds), plus the common ones of :class:`HighLevelPredictor`.
 
-    ``fit(words, alphabet=None, validation_words=None)``: ``validation_words`` choose
-    beta when ``word_concentration="auto"``; without them beta is inf (the paper's).
+    ``fit(words, alphabet=None, validation_words=None)``: with
+    ``word_concentration="auto"`` the validation words and the folds' held-out training
+    words choose beta; without either, beta is inf (the paper's).
 
     Learned: ``tree_`` (:class:`PredictionSuffixTree`, the grown tree),
     ``automaton_`` (:class:`SuffixAutomaton`, the completed one), ``n_positions_``,
     ``word_counts_`` (training tracks per word), ``word_concentration_`` (beta in use),
-    ``word_concentration_scores_`` (each candidate beta's validation log-loss, nats) and
+    ``word_concentration_scores_`` (each candidate beta's held-out log-loss, nats),
+    ``word_concentration_folds_`` (the refits that scored it, 0 for none) and
     ``word_concentration_source_`` (what chose it).
     """
 
@@ -195,6 +203,8 @@ class VOMP(HighLevelPredictor):
         epsilon: float = 0.001,
         max_context: int = 2,
         word_concentration: float | str = "auto",
+        word_concentration_folds: int = 5,
+        random_state: int = 0,
         candidates: str = "observed",
         length_prior: bool = True,
         uniform_at_start: bool = False,
@@ -209,12 +219,16 @@ class VOMP(HighLevelPredictor):
         self.epsilon = epsilon
         self.max_context = max_context
         self.word_concentration = word_concentration
+        self.word_concentration_folds = word_concentration_folds
+        self.random_state = random_state
 
     _parameter_constraints: ClassVar[dict] = {
         **HighLevelPredictor._parameter_constraints,
         "epsilon": [Interval(Real, 0, None, closed="left")],
         "max_context": [Interval(Integral, 0, None, closed="left")],
         "word_concentration": [StrOptions({"auto"}), _BETA],
+        "word_concentration_folds": [Interval(Integral, 0, None, closed="left")],
+        "random_state": [SEED],
     }
 
     # ------------------------------------------------------------------ fitting
@@ -224,7 +238,7 @@ class VOMP(HighLevelPredictor):
         for w in words:
             counts[w] = counts.get(w, 0) + 1
         self.word_counts_ = counts
-        self._choose_word_concentration(validation_words)
+        self._choose_word_concentration(words, validation_words)
 
     def _fit_sequence_model(self, words: list[Word]) -> None:
         L = int(self.max_context)
@@ -351,27 +365,76 @@ class VOMP(HighLevelPredictor):
         self._codes = codes
 
     # ------------------------------------------------------------------ word back-off
-    def _choose_word_concentration(self, validation_words: list[Word] | None) -> None:
+    def _choose_word_concentration(self, words: list[Word],
+                                   validation_words: list[Word] | None) -> None:
         beta = self.word_concentration
         self.word_concentration_scores_ = {}
+        self.word_concentration_folds_ = 0
         if beta != "auto":
             self.word_concentration_, self.word_concentration_source_ = float(beta), "fixed"
             return
-        queries = [(w, w[:k]) for w in (validation_words or ()) for k in range(len(w) + 1)]
-        index = {h: i for i, h in enumerate(self.candidates_)}
-        queries = [(index[w], p) for w, p in queries if w in index]
-        if not queries:
+        # the validation words scored by this fit, then each training word by a refit
+        # without its fold: every word scores beta as a validation word does
+        parts = [self._backoff_losses(validation_words or [])]
+        folds = self._held_out_folds(words)
+        parts += [fold._backoff_losses(out) for fold, out in folds]
+        n_queries = sum(len(p[math.inf]) for p in parts)
+        if n_queries == 0:
             self.word_concentration_ = math.inf
             self.word_concentration_source_ = "default (no validation word among the candidates)"
             return
-        prefixes = sorted({p for _, p in queries}, key=lambda p: (len(p), p))
-        wanted = set(prefixes)
-        groups: dict[Word, list[int]] = {p: [] for p in prefixes}
+        scores = {}
+        for b in WORD_CONCENTRATION_GRID:
+            loss = np.concatenate([p[b] for p in parts])
+            # a word the candidate beta gives no mass: that beta cannot be chosen
+            scores[b] = float(loss.mean()) if np.all(np.isfinite(loss)) else math.inf
+        best = min(scores.values())
+        # ties (within 1e-9 nats) go to the larger beta, the closer to the paper's model
+        self.word_concentration_ = max(b for b, v in scores.items() if v <= best + 1e-9)
+        self.word_concentration_scores_ = scores
+        self.word_concentration_folds_ = len(folds)
+        n_val = len(parts[0][math.inf])
+        where = [f"{n_val} prefixes of validation words"] if n_val else []
+        if folds:
+            where.append(f"{n_queries - n_val} prefixes of training words, each held out of "
+                         f"one of {len(folds)} refits")
+        self.word_concentration_source_ = (
+            ("validation" if n_val else "folds") + ": log-loss of " + " and ".join(where))
+        log.info("highlevel: word_concentration %s chosen on %s (%s)", self.word_concentration_,
+                 self.word_concentration_source_,
+                 ", ".join(f"{b}: {v:.4f}" for b, v in scores.items()))
+
+    def _held_out_folds(self, words: list[Word]) -> list[tuple[VOMP, list[Word]]]:
+        """``(model, held_out_words)`` per fold of ``word_concentration_folds``: this model
+        refitted (sequence model, word counts, candidates) without the fold's words.
+        Empty when the folds are off or there are fewer than two words per fold."""
+        n_folds = int(self.word_concentration_folds)
+        if n_folds < 2 or len(words) < 2 * n_folds:
+            return []
+        split = KFold(n_folds, shuffle=True, random_state=int(self.random_state))
+        folds = []
+        for fit_idx, out_idx in split.split(np.arange(len(words))):
+            fold = clone(self).set_params(word_concentration=math.inf,
+                                          word_concentration_folds=0)
+            fold.fit([words[i] for i in fit_idx], alphabet=self.alphabet_)
+            folds.append((fold, [words[i] for i in out_idx]))
+        return folds
+
+    def _backoff_losses(self, words: list[Word]) -> dict[float, np.ndarray]:
+        """-log P(h | h[:k]) for every prefix h[:k] (k = 0..|h|) of each word h that is a
+        candidate, under each beta of :data:`WORD_CONCENTRATION_GRID`: the high level's
+        prediction task, with the counts and sequence model of this fit."""
+        index = {h: i for i, h in enumerate(self.candidates_)}
+        queries = [(index[w], w[:k]) for w in words if w in index for k in range(len(w) + 1)]
+        if not queries:
+            return {b: np.zeros(0) for b in WORD_CONCENTRATION_GRID}
+        wanted = {p for _, p in queries}
+        groups: dict[Word, list[int]] = {p: [] for p in wanted}
         for i, h in enumerate(self.candidates_):
             for k in range(len(h) + 1):
                 if h[:k] in wanted:
                     groups[h[:k]].append(i)
-        scores = {}
+        losses = {}
         for b in WORD_CONCENTRATION_GRID:
             # the weights P(h | p) renormalises: the paper's P(h) takes the length prior
             logw = (self._base_log_prob(list(self.candidates_))
@@ -379,18 +442,8 @@ class VOMP(HighLevelPredictor):
                     else self._word_log_prob(list(self.candidates_), b))
             with np.errstate(invalid="ignore"):
                 norm = {p: logsumexp(logw[ix]) for p, ix in groups.items()}
-                loss = np.array([norm[p] - logw[i] for i, p in queries])
-            # a validation word the candidate beta gives no mass: that beta cannot be chosen
-            scores[b] = float(loss.mean()) if np.all(np.isfinite(loss)) else math.inf
-        best = min(scores.values())
-        # ties (within 1e-9 nats) go to the larger beta, the closer to the paper's model
-        self.word_concentration_ = max(b for b, v in scores.items() if v <= best + 1e-9)
-        self.word_concentration_scores_ = scores
-        self.word_concentration_source_ = (
-            f"validation: log-loss of {len(queries)} prefixes of "
-            f"{len({i for i, _ in queries})} distinct validation words")
-        log.info("highlevel: word_concentration %s chosen on validation (%s)",
-                 self.word_concentration_, ", ".join(f"{b}: {v:.4f}" for b, v in scores.items()))
+                losses[b] = np.array([norm[p] - logw[i] for i, p in queries])
+        return losses
 
     def _base_log_prob(self, words: list[Word]) -> np.ndarray:
         """log B(h) = log P_VOMP(h) + log P(|h|), the back-off's base measure."""
@@ -566,4 +619,5 @@ class VOMP(HighLevelPredictor):
         self.word_counts_ = counts
         self.word_concentration_ = float(beta)
         self.word_concentration_scores_ = {}
+        self.word_concentration_folds_ = 0
         self.word_concentration_source_ = "model file"

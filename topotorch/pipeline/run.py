@@ -338,6 +338,7 @@ _CHOICES = ("basis_", "n_basis_", "basis_source_", "basis_scores_",
             "covariance_relevance_source_", "covariance_relevance_scores_", "relevance_folds_",
             "shared_components_", "candidate_", "candidate_scores_",
             "word_concentration_", "word_concentration_source_", "word_concentration_scores_",
+            "word_concentration_folds_",
             "validation_source_", "best_epoch_", "n_epochs_", "best_val_logloss_",
             "best_val_score_", "best_val_nll_")
 

@@ -8,3 +8,7 @@ max_context: 2
 # word-level back-off: 'auto' (chosen on the validation words), a number >= 0
 # (0: the training frequencies), or inf (the paper's VOMP alone)
 word_concentration: auto
+# 'auto' also scores beta on every training word, held out of one of this many refits
+# (0: the validation words alone)
+word_concentration_folds: 5
+random_state: ${seed}
