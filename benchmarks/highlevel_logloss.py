@@ -53,7 +53,7 @@ def _losses(model, split, queries):
     return signature_metrics(model, list(split.words), queries)["log_loss_per_query"]
 
 
-def _models(candidates: str, train, val, val_queries) -> dict:
+def _models(candidates: str, train, val, val_queries, seed: int) -> dict:
     words, val_words = list(train.words), list(val.words)
     if candidates == "observed":
         prior = FrequencyPrior().fit(words)
@@ -64,7 +64,9 @@ def _models(candidates: str, train, val, val_queries) -> dict:
     return {
         "prior": prior,
         "vomp (paper)": VOMP(word_concentration=math.inf, candidates=candidates).fit(words),
-        "vomp": VOMP(candidates=candidates).fit(words, validation_words=val_words),
+        # the folds of beta's choice drawn by the run's seed, as train.py does
+        "vomp": VOMP(candidates=candidates, random_state=seed).fit(
+            words, validation_words=val_words),
         "ngram": NGram(candidates=candidates).fit(words),
     }
 
@@ -76,7 +78,7 @@ def run(seeds, n_train: int) -> list[dict]:
             n_train=n_train, n_test=1000, test_seed=0))
         test_q, val_q = _queries(data.test), _queries(data.val)
         for candidates in ("observed", "all"):
-            models = _models(candidates, data.train, data.val, val_q)
+            models = _models(candidates, data.train, data.val, val_q, seed)
             losses = {name: _losses(m, data.test, test_q) for name, m in models.items()}
             named = np.array([w in set(models["prior"].candidates_) for w in data.test.words])
             for name, loss in losses.items():
