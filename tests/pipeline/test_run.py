@@ -77,6 +77,10 @@ def compose_evaluate(overrides: list[str]):
         return compose("evaluate", overrides=overrides)
 
 
+def _no_constant(name):
+    raise AssertionError(f"metrics.json holds {name}, which is not JSON")
+
+
 @pytest.mark.parametrize("lowlevel", ["gmm", "mdn"])
 @pytest.mark.parametrize("highlevel", ["vomp", "ngram", "autoregressive"])
 def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
@@ -96,6 +100,11 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
         c = metrics["paired"][b]["ade"]["50%"]
         assert c["n"] == 30 and c["ci"][0] <= c["improvement"] <= c["ci"][1]
     assert json.loads((tmp_path / "status.json").read_text())["status"] == "completed"
+    # strict JSON: a comparison a baseline cannot make (constant velocity has no KLD) is
+    # left out, not written as NaN
+    strict = json.loads((tmp_path / "metrics.json").read_text(), parse_constant=_no_constant)
+    assert "kld" not in strict["paired"]["constant_velocity"]
+    assert "kld" in strict["paired"]["naive"]
     rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
     assert rows[0].startswith("t,label,fraction,method,protocol,ade_median")
     # header + (ours, the oracle, naive, constant velocity) x 4 horizons

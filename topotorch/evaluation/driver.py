@@ -410,6 +410,16 @@ class EvaluationResult:
         return [paired_share_difference(base[:, j], ours[:, j], n_resamples, seed + j,
                                         groups=self.groups) for j in cols]
 
+    def _comparable(self, baseline: str, metric: str, cols: Sequence[int]) -> bool:
+        """Whether ours and ``baseline`` both score ``metric`` on some track at one of
+        ``cols``: a baseline without it (constant velocity has no KLD) gets no
+        comparison, rather than one of NaNs."""
+        if metric not in self.methods[baseline] or metric not in self.methods["ours"]:
+            return False
+        both = (np.isfinite(self.methods[baseline][metric][:, cols])
+                & np.isfinite(self.methods["ours"][metric][:, cols]))
+        return bool(both.any())
+
     def _means(self, cols: Sequence[int], n_resamples: int, seed: int) -> dict:
         """The means of :data:`MEAN_METRICS` per method, and ours against each baseline."""
         out: dict = {"methods": {}, "paired": {}}
@@ -424,7 +434,7 @@ class EvaluationResult:
                     row[self.labels[j]] = float(np.mean(v[ok])) if ok.any() else None
         for b in self.baselines:
             for name in MEAN_METRICS:
-                if name not in self.methods[b] or name not in self.methods["ours"]:
+                if not self._comparable(b, name, cols):
                     continue
                 diffs = self.mean_differences(b, name, cols, n_resamples, seed)
                 out["paired"].setdefault(b, {})[name] = {
@@ -460,7 +470,7 @@ class EvaluationResult:
             }
         for b in self.baselines:
             for name in CONTINUOUS_METRICS:
-                if name not in self.methods[b] or name not in self.methods["ours"]:
+                if not self._comparable(b, name, cols):
                     continue
                 comps = self.paired(b, name, cols, n_resamples, seed)
                 out["paired"].setdefault(b, {})[name] = {
