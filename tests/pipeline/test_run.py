@@ -157,6 +157,17 @@ def test_a_run_records_what_produced_it(vomp_gmm_run):
     assert header["provenance"]["versions"] == prov["versions"]
 
 
+def test_vomp_records_the_words_that_chose_its_backoff(vomp_gmm_run):
+    """VOMP's beta is scored on the 12 validation words and on the 108 training words,
+    each held out of one of five refits; metrics.json says so."""
+    chosen = json.loads((vomp_gmm_run / "metrics.json").read_text())["chosen"]["highlevel"]
+    assert chosen["word_concentration_folds"] == 5
+    assert "training words, each held out of one of 5 refits" in \
+        chosen["word_concentration_source"]
+    scores = {float(b): v for b, v in chosen["word_concentration_scores"].items()}
+    assert scores[float(chosen["word_concentration"])] == min(scores.values())
+
+
 def test_figures_are_written(tmp_path):
     cfg = compose_train(quick("vomp", "gmm", "evaluation.figures=true"))
     train(cfg, output_dir=tmp_path)
