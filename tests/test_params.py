@@ -20,7 +20,15 @@ from sklearn.utils._param_validation import (
 )
 
 from tests.schemas import made_node, rule
-from topotorch._params import ListOf, describe, ordered, string_options, validate_params
+from topotorch._params import (
+    ListOf,
+    describe,
+    is_integer,
+    ordered,
+    satisfies,
+    string_options,
+    validate_params,
+)
 from topotorch.errors import ConfigError
 from topotorch.highlevel import VOMP, NGram
 from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
@@ -268,3 +276,14 @@ def test_validate_params_checks_given_params_against_the_declared_ones():
     validate_params(Thing(), "x.", {"n": 3, "free": object(), "undeclared": -1})
     with pytest.raises(ConfigError, match=r"^x\.n must be an integer >= 1, got 0$"):
         validate_params(Thing(), "x.", {"n": 0})
+
+
+@pytest.mark.parametrize("low", [None, 0, 1, -5])
+def test_is_integer_is_the_integral_interval(low):
+    """The letters' and counts' test is an Interval(Integral, low, None) of the
+    parameters' rules (a boolean is no number), checked without building one."""
+    closed = "neither" if low is None else "left"
+    rule = Interval(Integral, low, None, closed=closed)
+    for v in (0, 1, -3, 5, 10**30, -10**30, True, False, np.True_, np.int64(4), np.int8(-2),
+              np.uint8(3), 3.0, 2.5, np.float64(2.0), "3", None, [1]):
+        assert is_integer(v, low) == satisfies(v, rule), (v, low)

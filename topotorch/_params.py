@@ -88,8 +88,10 @@ def is_integer(value: Any, low: int | None = None) -> bool:
     """Whether ``value`` is an int or a numpy integer (never a boolean), ``>= low`` when
     given: :func:`satisfies` with ``Interval(Integral, low, None)``, for letters and
     counts."""
-    closed = "neither" if low is None else "left"
-    return satisfies(value, Interval(Integral, low, None, closed=closed))
+    # the same test as the Interval, without building one per value (letters are many)
+    if type(value) is not int and (_is_bool(value) or not isinstance(value, Integral)):
+        return False
+    return low is None or value >= low
 
 
 def is_whole(value: Any) -> bool:
