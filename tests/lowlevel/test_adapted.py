@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from scipy.special import logsumexp
+from scipy.stats import multivariate_normal
 from sklearn.base import clone
 from sklearn.model_selection import KFold
 
@@ -57,6 +58,28 @@ def test_infinite_relevance_is_the_naive_gmm():
     mean = np.einsum("bk,bktd->btd", np.exp(mix.log_weights), mix.means)
     ref_mean = np.einsum("bk,bktd->btd", np.exp(ref.log_weights), ref.means)
     np.testing.assert_allclose(mean, ref_mean, atol=1e-8)
+
+
+@pytest.mark.parametrize("covariance", ["full", "tied"])
+def test_copies_of_one_covariance_predict_as_separate_components(covariance):
+    """Class copies that keep their shared component's covariance (and a tied fit's
+    components, which all have one) whiten through one factor; the prediction is still
+    each component's own Gaussian, computed here from the public arrays alone."""
+    model, _, _ = fitted(relevance=3.0, covariance_relevance=math.inf, covariance=covariance)
+    assert (model.component_class_ >= 0).any() and (model.component_class_ == -1).any()
+    Y, _ = tracks(seed=1, n=10)
+    probs = np.random.default_rng(3).dirichlet(np.ones(2), size=(10, 3))
+    hs, cands = [2, 4, 6], [(), (1,)]
+    got = model.future_log_likelihood(Y, hs, probs, cands)
+    flat = Y.reshape(len(Y), -1)
+    cov = model.covariances_ + model.obs_noise * np.eye(2 * T)
+    for j, t in enumerate(hs):
+        lp = model.component_log_prior(probs[:, j], cands)  # (B, K)
+        whole, seen = (np.array([multivariate_normal(m[:d], c[:d, :d]).logpdf(flat[:, :d])
+                                 for m, c in zip(model.means_, cov, strict=True)]).T
+                       for d in (2 * T, 2 * t))
+        want = logsumexp(lp + whole, axis=1) - logsumexp(lp + seen, axis=1)
+        np.testing.assert_allclose(got[:, j], want, rtol=1e-9, atol=1e-9)
 
 
 def _responsibilities(gmm, X):

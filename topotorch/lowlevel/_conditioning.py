@@ -68,6 +68,15 @@ def _floor_blocks(c: np.ndarray, floor: float) -> np.ndarray:
     return np.stack([np.stack([a, b], -1), np.stack([b, d], -1)], -2)
 
 
+def _same_covariance_groups(covs: np.ndarray) -> np.ndarray:
+    """(K,) one label for all when every covariance is the same (a tied fit), else each
+    component its own."""
+    k = len(covs)
+    if k > 1 and all(np.array_equal(covs[0], covs[c]) for c in range(1, k)):
+        return np.zeros(k, dtype=np.int64)
+    return np.arange(k)
+
+
 class _ConditionedGaussianMixture(LowLevelExpert):
     """Conditioning shared by ClassGMM and NaiveGMM; subclasses fill the component arrays."""
 
@@ -108,11 +117,16 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         return chol, linv
 
     def _set_components(self, means: np.ndarray, covs: np.ndarray,
-                        factors: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                        factors: tuple[np.ndarray, np.ndarray] | None = None,
+                        factor_groups: np.ndarray | None = None) -> None:
         """Cholesky factors of Sigma + sigma^2 I and the tables every horizon uses.
 
         ``factors``: (L, L^{-1}) of ``covs`` already at hand (components that share
         a covariance share its factors), instead of factorising again.
+        ``factor_groups`` (K,): components with one label have one covariance (a
+        shared component's class copies), so that one triangular solve whitens the
+        queries for all of them; None: every covariance the same (a tied fit) or each
+        its own.
         """
         noise = float(self.obs_noise)
         if not noise > 0:
@@ -120,6 +134,8 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         k, dim = means.shape
         t = dim // 2
         chol, linv = self._factors(covs, noise) if factors is None else factors
+        groups = _same_covariance_groups(covs) if factor_groups is None else factor_groups
+        self._factor_rows = [np.flatnonzero(groups == g) for g in np.unique(groups)]
         self.means_ = means
         self.covariances_ = covs
         self.chol_ = chol
@@ -256,10 +272,19 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         if dy:
             # small solves: BLAS threads only add overhead (and stall on a busy machine)
             with threadpool_limits(1, user_api="blas"):
-                for c in range(k):
-                    zk[c] = solve_triangular(
-                        self.chol_[c, :dy, :dy], rk[c].T, lower=True, check_finite=False
-                    ).T
+                for rows in self._shared_factor_rows():
+                    chol = self.chol_[rows[0], :dy, :dy]
+                    if len(rows) == 1:
+                        zk[rows[0]] = solve_triangular(chol, rk[rows[0]].T, lower=True,
+                                                       check_finite=False).T
+                        continue
+                    # one factor for the group: L^-1 (y - mu_c) = L^-1 y - L^-1 mu_c, one
+                    # solve for the queries and the group's means together
+                    rhs = np.concatenate([y.T, self.means_[rows, :dy].T], axis=1)
+                    w = solve_triangular(chol, rhs, lower=True, check_finite=False)
+                    wy, wmu = w[:, :b].T, w[:, b:].T
+                    for i in range(0, len(rows), 64):  # bounded temporaries
+                        zk[rows[i:i + 64]] = wy[None] - wmu[i:i + 64, None]
         r, z = np.swapaxes(rk, 0, 1), np.swapaxes(zk, 0, 1)  # (B, K, Dy) views
         # log marginal likelihood of every prefix: cumulative sums over steps
         with np.errstate(over="ignore", invalid="ignore"):
@@ -286,6 +311,12 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         if return_loglik:
             return hs, y, r, z, log_w, log_w_full, loglik
         return hs, y, r, z, log_w, log_w_full
+
+    def _shared_factor_rows(self) -> list[np.ndarray]:
+        """The components in groups of one covariance (:meth:`_set_components`); each
+        its own for a model file written before the groups were kept."""
+        rows = self.__dict__.get("_factor_rows")
+        return rows if rows is not None else [np.array([c]) for c in range(len(self.chol_))]
 
     def combine_log_weights(self, log_prior: np.ndarray, loglik: np.ndarray) -> np.ndarray:
         """Normalised log weights from the prior log weights and the observed points'

@@ -539,6 +539,13 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             self._shared_factors = self._factors(shared.covariances_, float(self.obs_noise))
         chol_s, linv_s = self._shared_factors
         all_means = np.concatenate([means[cls, comp], shared.means_[pool]])
+        # a copy with the shared covariance whitens with its shared component's factor
+        shared_groups = np.zeros(len(chol_s), dtype=np.int64)
+        for g, rows in enumerate(shared._shared_factor_rows()):
+            shared_groups[rows] = g
+        own_groups = (shared_groups[comp] if covs is None
+                      else len(chol_s) + np.arange(len(cls)))
+        groups = np.concatenate([own_groups, shared_groups[pool]])
         if covs is None:
             all_covs = np.concatenate([shared.covariances_[comp], shared.covariances_[pool]])
             factors = (np.concatenate([chol_s[comp], chol_s[pool]]),
@@ -558,7 +565,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.n_components_ = int(len(all_means))
         self.n_components_per_class_ = {w: int(own[i].sum() + (~own[i, pool]).sum())
                                         for i, w in enumerate(self.classes_)}
-        self._set_components(all_means, np.ascontiguousarray(all_covs), factors)
+        self._set_components(all_means, np.ascontiguousarray(all_covs), factors, groups)
 
     # ------------------------------------------------------------------ classes
     def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:
