@@ -15,13 +15,16 @@ to train, 554 to validate), three fits timed (four with ``--auto``) (best of ``-
 - ``paper``: the same predictor with the paper's low level (``lowlevel=gmm_paper``: 3
   full-covariance components per class, fixed, no pooling, no basis), fitted with the
   same validation tracks;
+- ``paper_lowlevel``: that low level alone, ``ClassGMM.fit`` on the training tracks and
+  their words (no high level): the like-for-like figure against ``authors``;
 - ``authors``: the reference for the per-class GMM at the authors' settings: one
   scikit-learn ``GaussianMixture(3, covariance_type="full")`` per class on the same
   flattened 200-dimensional tracks and nothing else, as their code fits it.
 
 ``--by-basis`` times the default's shared fit once per trajectory basis candidate, that
 basis fixed (what the search over bases spends on each). Targets: default <= 1.5 x
-paper; paper <= 1 x authors (``ClassGMM`` adds the conditioning tables to the same EM).
+paper; the per-class GMM at the authors' settings <= 1 x authors (``ClassGMM`` adds the
+conditioning tables to the same EM; ``paper`` adds VOMP's fit too).
 Prints one JSON line.
 """
 
@@ -93,6 +96,7 @@ def main(argv=None) -> None:
     t_default = _best(default, args.repeats)
     t_auto = _best(auto, 1) if args.auto else None
     t_paper = _best(lambda: fit(paper), args.repeats)
+    t_paper_low = _best(lambda: clone(paper).fit(train.trajectories, words), args.repeats)
     by_basis = {}
     if args.by_basis:
         shared = fitted["adapted"].lowlevel.shared_
@@ -112,12 +116,14 @@ def main(argv=None) -> None:
         "authors_s": round(t_authors, 3),
         "default_over_paper": round(t_default / t_paper, 2),
         "paper_over_authors": round(t_paper / t_authors, 2),
+        "paper_lowlevel_s": round(t_paper_low, 3),
+        "paper_lowlevel_over_authors": round(t_paper_low / t_authors, 2),
         "auto_chosen": fitted.get("chosen"),
         "adapted_components": int(fitted["adapted"].lowlevel.n_components_),
         "adapted_relevance": [fitted["adapted"].lowlevel.relevance_,
                               fitted["adapted"].lowlevel.covariance_relevance_],
         "paper_components": int(paper.n_components_),
-        "targets_met": bool(t_default <= 1.5 * t_paper and t_paper <= t_authors),
+        "targets_met": bool(t_default <= 1.5 * t_paper and t_paper_low <= t_authors),
         "cpu_count": os.cpu_count(),
     }))
 
