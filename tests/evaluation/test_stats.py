@@ -45,6 +45,18 @@ def test_a_clear_improvement_is_not_a_tie_and_no_difference_is():
     assert noise.tie and noise.ci[0] <= 0 <= noise.ci[1]
 
 
+def test_values_equal_but_for_rounding_are_no_win():
+    """A track both sides predict alike, up to the last bits of a different order of
+    operations, is no win for either: the share counts only real differences."""
+    rng = np.random.default_rng(4)
+    base = rng.gamma(2.0, 1.0, size=200)
+    rounded = base * (1 + rng.choice([-1, 1], size=200) * 4e-16)
+    assert (rounded != base).any()
+    assert paired_bootstrap(base, rounded, seed=0).better_share == 0.0
+    mixed = np.where(np.arange(200) < 50, 0.9 * base, rounded)  # a quarter truly better
+    assert paired_bootstrap(base, mixed, seed=0).better_share == 0.25
+
+
 def test_seeded_and_nan_pairs_left_out():
     rng = np.random.default_rng(3)
     a, b = rng.random(50), rng.random(50)

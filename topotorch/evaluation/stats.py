@@ -60,7 +60,8 @@ class PairedComparison:
         ci: its 95% bootstrap interval (low, high).
         median_diff: median over tracks of baseline - ours, in the metric's units.
         median_diff_ci: its bootstrap interval.
-        better_share: share of tracks on which ours is strictly better.
+        better_share: share of tracks on which ours is better by more than rounding
+            (a relative 1e-9: two predictions equal but for the last bits tie).
         tie: True when the improvement's interval contains 0.
     """
 
@@ -78,6 +79,10 @@ class PairedComparison:
         d = asdict(self)
         d["ci"], d["median_diff_ci"] = list(self.ci), list(self.median_diff_ci)
         return d
+
+
+# relative difference below which a track's two values are the same prediction, rounded
+_SAME = 1e-9
 
 
 def _relative(base: np.ndarray, ours: np.ndarray) -> np.ndarray:
@@ -218,7 +223,7 @@ def paired_bootstrap(
         ci=(float(rel_lo), float(rel_hi)),
         median_diff=float(np.median(diff)),
         median_diff_ci=(float(d_lo), float(d_hi)),
-        better_share=float(np.mean(mine < base)),
+        better_share=float(np.mean((mine < base) & ~np.isclose(mine, base, rtol=_SAME, atol=0))),
         tie=bool(rel_lo <= 0.0 <= rel_hi),
     )
 
