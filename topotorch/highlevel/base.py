@@ -197,8 +197,9 @@ class HighLevelPredictor(BaseEstimator, ABC):
         """Learn P(h) from training words (reduced first). Returns self.
 
         ``validation_words`` are the run's validation split, for models that choose
-        something while fitting (the GRU's early-stopping epoch and checkpoint). Models
-        that choose nothing (VOMP, NGram) accept it and ignore it; models that use it
+        something while fitting (the GRU's early-stopping epoch and checkpoint, VOMP's
+        word back-off). Models that choose nothing (NGram, the frequency prior) accept
+        it and ignore it; models that use it
         reduce it and check its letters against the alphabet like the training words.
         None or an empty sequence means no validation words.
         """

@@ -5,7 +5,7 @@ defaults:
   - _self_
 epsilon: 0.001
 max_context: 2
-# word-level back-off: 'auto' (chosen on the validation words), a number >= 0
+# word-level back-off: 'auto' (chosen on held-out words), a number >= 0
 # (0: the training frequencies), or inf (the paper's VOMP alone)
 word_concentration: auto
 # 'auto' also scores beta on every training word, held out of one of this many refits
