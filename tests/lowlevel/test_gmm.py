@@ -458,6 +458,24 @@ def test_a_one_track_class_is_its_track_with_the_pooled_covariance(pooling, capl
     np.linalg.cholesky(model.covariances_[k] + model.obs_noise * np.eye(16))
 
 
+def test_without_pooling_no_pooled_covariance_is_made():
+    """pooling="none" with every class of two tracks or more keeps each component's own
+    covariance, the EM's, even one of a single track's weight, and makes no pooled
+    covariance (it would be read by nothing)."""
+    X = np.concatenate([correlated_class(40, 0), independent_class(30, 1)])
+    words = [(1,)] * 40 + [(2,)] * 30
+    plain = ClassGMM(**paper(n_components=2, pooling="none")).fit(X, words)
+    assert plain.pooled_covariance_ is None and plain.pooling_basis_ is None
+    assert plain.component_n_tracks_.min() < 2  # a component shrinkage would pool
+    em = np.concatenate([plain.gmms_[w].covariances_ for w in plain.classes_])
+    np.testing.assert_allclose(plain.covariances_, em, rtol=0, atol=1e-12)
+    # the same fit with shrinkage pools that component's covariance
+    shrunk = ClassGMM(**paper(n_components=2, pooling="shrink", pooling_kappa=0.0)).fit(
+        X, words)
+    single = shrunk.component_n_tracks_ < 2
+    np.testing.assert_array_equal(shrunk.covariances_[single][0], shrunk.pooled_covariance_)
+
+
 @pytest.mark.parametrize("covariance", ["full", "diag", "tied", "spherical", "shrunk",
                                         "lowrank", "auto"])
 @pytest.mark.parametrize("pooling", ["shrink", "none"])

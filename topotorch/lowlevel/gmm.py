@@ -519,9 +519,11 @@ class ClassGMM(_ConditionedGaussianMixture):
             validation prediction score; empty unless chosen on validation),
             ``pooling_source_`` (``"validation"``, ``"given"``, ``"default"`` or
             ``"none"``), ``pooled_covariance_`` (2T, 2T) (S_pooled expanded to
-            all steps, reg_covar included), ``pooling_basis_`` (what it is
+            all steps, reg_covar included; None with ``pooling="none"`` when no
+            class of one track takes it), ``pooling_basis_`` (what it is
             taken around: ``"components"`` unless no degrees of freedom are
-            left), ``component_n_tracks_`` (n_k) and ``pooling_weights_`` (w).
+            left; None with the pooled covariance), ``component_n_tracks_``
+            (n_k) and ``pooling_weights_`` (w).
             ``basis_matrix_`` (T, n_basis): the basis functions at the T steps
             (None without a basis); ``residual_variance_``: class -> (2T,)
             per-coordinate mean squared residual off the basis reconstruction
@@ -621,11 +623,14 @@ class ClassGMM(_ConditionedGaussianMixture):
                 for ci, w in enumerate(kept)
             ]
         # pooling: the EM fits stay; only each component's covariance is shrunk (coarse space)
-        pooled, pool_basis = pooled_within_covariance(
-            [(coarse[groups[w]], p) for w, p in zip(kept, fits, strict=True)], float(self.reg_covar)
-        )
         n_tracks = np.concatenate([p.weights * sizes[ci] for ci, p in enumerate(fits)])
         singles = [w for ci, w in enumerate(kept) if sizes[ci] < 2]
+        if self.pooling == "none" and not singles:  # nothing would read it
+            pooled, pool_basis = None, None
+        else:
+            pooled, pool_basis = pooled_within_covariance(
+                [(coarse[groups[w]], p) for w, p in zip(kept, fits, strict=True)],
+                float(self.reg_covar))
         if singles:
             log.info("ClassGMM: %d classes of one track: mean = the track, covariance = the "
                      "pooled one: %s", len(singles), ", ".join(str(w) for w in singles[:10]))
@@ -633,7 +638,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         def expand(weights_k):
             means, covs, start = [], [], 0
             for w, p in zip(kept, fits, strict=True):
-                own = shrink_covariances(p.covs, pooled, weights_k[start:start + p.n_components])
+                own = (p.covs if pooled is None else
+                       shrink_covariances(p.covs, pooled, weights_k[start:start + p.n_components]))
                 start += p.n_components
                 means.append(p.means @ A2.T)
                 covs.append(_expanded_covariances(own, A2, resid_var[w]))
@@ -663,7 +669,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         comp_class = [np.full(p.n_components, ci) for ci, p in enumerate(fits)]
         log_w = [np.log(p.weights) for p in fits]
         self._set_pooling_state(kappa, scores, source, pool_basis, weights_k, n_tracks,
-                                A2 @ pooled @ A2.T, space.phi, resid_var)
+                                None if pooled is None else A2 @ pooled @ A2.T, space.phi,
+                                resid_var)
         self.classes_ = list(kept)
         self.class_counts_ = {w: len(groups[w]) for w in kept}
         self.class_log_prior_ = np.log(sizes / sizes.sum())
