@@ -107,6 +107,7 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     assert "kld" in strict["paired"]["naive"]
     rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
     assert rows[0].startswith("t,label,fraction,method,protocol,ade_median")
+    assert "nan" not in (tmp_path / "metrics_by_horizon.csv").read_text().lower()
     # header + (ours, the oracle, naive, constant velocity) x 4 horizons
     assert len(rows) == 1 + 4 * 4
     bundle = topotorch.load(tmp_path / "model.pt")

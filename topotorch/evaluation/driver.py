@@ -321,6 +321,11 @@ def horizon_metrics(
     return out
 
 
+def _number(value: float) -> float | None:
+    """A comparison's figure for the CSV; None (an empty cell) where nothing was scored."""
+    return None if value is None or np.isnan(value) else float(value)
+
+
 @dataclass
 class EvaluationResult:
     """Per-track metrics (N, H) per method, the signature metrics of ours, and their labels.
@@ -540,7 +545,7 @@ class EvaluationResult:
         for b in self.baselines:
             out[b] = {}
             for m in metrics:
-                if m not in self.methods[b] or m not in self.methods["ours"]:
+                if not self._comparable(b, m, range(len(self.horizons))):
                     continue
                 out[b][m] = (self.share_differences(b, m, None, n_resamples, seed)
                              if m in SHARE_METRICS else self.paired(b, m, None, n_resamples, seed))
@@ -559,26 +564,28 @@ class EvaluationResult:
                 for name, values in metrics.items():
                     v = values[:, j]
                     v = v[np.isfinite(v)]
+                    # a metric the method does not score (constant velocity's KLD) is
+                    # left empty, not NaN
                     if name in CONTINUOUS_METRICS:
-                        q25, q50, q75 = (np.quantile(v, [0.25, 0.5, 0.75]) if v.size
-                                         else (np.nan,) * 3)
+                        q25, q50, q75 = (map(float, np.quantile(v, [0.25, 0.5, 0.75]))
+                                         if v.size else (None,) * 3)
                         row[f"{name}_median"], row[f"{name}_q25"], row[f"{name}_q75"] = (
-                            float(q50), float(q25), float(q75))
-                        row[f"{name}_mean"] = float(v.mean()) if v.size else np.nan
+                            q50, q25, q75)
+                        row[f"{name}_mean"] = float(v.mean()) if v.size else None
                     else:
-                        row[name] = float(v.mean()) if v.size else np.nan
+                        row[name] = float(v.mean()) if v.size else None
                 row["n_scored"] = int(np.isfinite(metrics["ade"][:, j]).sum())
                 if curves and method in curves:
                     for name, comps in curves[method].items():
                         c = comps[j]
                         if isinstance(c, ShareDifference):
-                            row[f"{name}_ours_minus_this"] = c.difference
+                            row[f"{name}_ours_minus_this"] = _number(c.difference)
                             row[f"{name}_difference_ci_low"], row[f"{name}_difference_ci_high"] = (
-                                c.ci)
+                                map(_number, c.ci))
                         else:
-                            row[f"{name}_improvement_of_ours"] = c.improvement
+                            row[f"{name}_improvement_of_ours"] = _number(c.improvement)
                             (row[f"{name}_improvement_ci_low"],
-                             row[f"{name}_improvement_ci_high"]) = c.ci
+                             row[f"{name}_improvement_ci_high"]) = map(_number, c.ci)
                 if method == "ours" and self.signature:
                     for name in SIGNATURE_SUMMARY:
                         row[f"sig_{name}"] = float(self.signature[name][j])
