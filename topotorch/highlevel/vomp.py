@@ -435,36 +435,46 @@ class VOMP(HighLevelPredictor):
                 if h[:k] in wanted:
                     groups[h[:k]].append(i)
         losses = {}
+        cands = list(self.candidates_)
+        walked = self._walk(cands)[1]
+        base = self._base_log_prob(cands, walked)
         for b in WORD_CONCENTRATION_GRID:
             # the weights P(h | p) renormalises: the paper's P(h) takes the length prior
-            logw = (self._base_log_prob(list(self.candidates_))
-                    if math.isinf(b) and self.length_prior
-                    else self._word_log_prob(list(self.candidates_), b))
+            logw = (base if math.isinf(b) and self.length_prior
+                    else self._word_log_prob(cands, b, walked, base))
             with np.errstate(invalid="ignore"):
                 norm = {p: logsumexp(logw[ix]) for p, ix in groups.items()}
                 losses[b] = np.array([norm[p] - logw[i] for i, p in queries])
         return losses
 
-    def _base_log_prob(self, words: list[Word]) -> np.ndarray:
-        """log B(h) = log P_VOMP(h) + log P(|h|), the back-off's base measure."""
+    def _base_log_prob(self, words: list[Word], walked: np.ndarray | None = None
+                       ) -> np.ndarray:
+        """log B(h) = log P_VOMP(h) + log P(|h|), the back-off's base measure
+        (``walked``: log P_VOMP of ``words``, when at hand)."""
         lengths = np.array([len(w) for w in words], dtype=np.int64)
         lc = self.length_counts_
         share = np.where(lengths < len(lc), lc[np.minimum(lengths, len(lc) - 1)], 0) / lc.sum()
+        if walked is None:
+            walked = self._walk(words)[1]
         with np.errstate(divide="ignore"):
-            return self._walk(words)[1] + np.log(share)
+            return walked + np.log(share)
 
-    def _word_log_prob(self, words: list[Word], beta: float) -> np.ndarray:
-        """log P(h) under word-level back-off with concentration beta (inf: P_VOMP(h))."""
+    def _word_log_prob(self, words: list[Word], beta: float, walked: np.ndarray | None = None,
+                       base: np.ndarray | None = None) -> np.ndarray:
+        """log P(h) under word-level back-off with concentration beta (inf: P_VOMP(h));
+        ``walked`` (log P_VOMP) and ``base`` (:meth:`_base_log_prob`) of ``words`` when at
+        hand, so that a search over beta walks the automaton once."""
         if math.isinf(beta):
-            return self._walk(words)[1]
+            return self._walk(words)[1] if walked is None else walked
         counts = np.array([self.word_counts_.get(w, 0) for w in words], dtype=np.float64)
         n = float(sum(self.word_counts_.values()))
         with np.errstate(divide="ignore"):
             own = np.log(counts)
             if beta == 0:
                 return own - math.log(n)
-            return np.logaddexp(own, math.log(beta) + self._base_log_prob(words)) \
-                - math.log(n + beta)
+            if base is None:
+                base = self._base_log_prob(words, walked)
+            return np.logaddexp(own, math.log(beta) + base) - math.log(n + beta)
 
     def _applies_length_prior(self) -> bool:
         # with a finite beta, P(h) already holds the lengths (counts and base measure)
