@@ -536,13 +536,14 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         pool = np.flatnonzero(~own.all(0))
         shared = self.shared_
         if getattr(self, "_shared_factors", None) is None:
-            self._shared_factors = self._factors(shared.covariances_, float(self.obs_noise))
-        chol_s, linv_s = self._shared_factors
+            chol, linv = self._factors(shared.covariances_, float(self.obs_noise))
+            # a copy with the shared covariance whitens with its shared component's factor
+            groups = np.zeros(len(chol), dtype=np.int64)
+            for g, rows in enumerate(shared._shared_factor_rows()):
+                groups[rows] = g
+            self._shared_factors = (chol, linv, groups)
+        chol_s, linv_s, shared_groups = self._shared_factors
         all_means = np.concatenate([means[cls, comp], shared.means_[pool]])
-        # a copy with the shared covariance whitens with its shared component's factor
-        shared_groups = np.zeros(len(chol_s), dtype=np.int64)
-        for g, rows in enumerate(shared._shared_factor_rows()):
-            shared_groups[rows] = g
         own_groups = (shared_groups[comp] if covs is None
                       else len(chol_s) + np.arange(len(cls)))
         groups = np.concatenate([own_groups, shared_groups[pool]])
