@@ -124,6 +124,31 @@ def test_a_version_1_gmm_stored_as_its_attributes_without_a_basis_loads(toy, tmp
     assert NaiveGMM.matching(back).get_params() == NaiveGMM.matching(expert).get_params()
 
 
+@pytest.mark.parametrize("make", [lambda: ClassGMM(**paper(n_components=2)),
+                                  lambda: NaiveGMM(**paper_naive())])
+def test_a_file_holding_the_conditioning_table_under_its_old_name_loads(make, toy, tmp_path):
+    """The table of factors that conditioning reads (L below the diagonal, L^-1 on and
+    above it) is built on first use, not at every fit a choice on validation makes.
+    Files written before hold it, built, under the name ``_pt``: they predict as the
+    expert they were written from, and so does an expert stored before its first use."""
+    expert = make().fit(toy.train.trajectories, toy.train.words)
+    Y = toy.test.trajectories[:5]
+    unbuilt = dict(vars(expert))
+    expert.posterior(Y, 8)  # builds the table
+    built = dict(vars(expert))
+    # the (K, T, 2, 2T) table, unset until the posterior needed it
+    table = [k for k in unbuilt if unbuilt[k] is None and np.ndim(built[k]) == 4]
+    assert len(table) == 1
+    old = {("_pt" if k == table[0] else k): v for k, v in built.items()}
+    stored = {"__estimator__": f"topotorch.lowlevel.gmm:{type(expert).__name__}",
+              "state": encode(old)}
+    _write(tmp_path / "old.pt", 1, "test", {"__dict__": {"expert": stored}})
+    _same_posteriors(load_file(tmp_path / "old.pt", "test")["expert"], expert, Y, 8)
+    save_file(tmp_path / "new.pt", "test", {"expert": type(expert).from_dict(
+        {"params": expert.get_params(deep=False), "state": unbuilt})})
+    _same_posteriors(load_file(tmp_path / "new.pt", "test")["expert"], expert, Y, 8)
+
+
 @pytest.mark.parametrize("version", [0, 3, 99, "2", None, True])
 def test_a_version_not_read_is_one_line_naming_the_file_and_the_versions(version, toy,
                                                                          tmp_path):

@@ -96,12 +96,13 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         return X
 
     @staticmethod
-    def _factors(covs: np.ndarray, noise: float) -> tuple[np.ndarray, np.ndarray]:
-        """(L, L^{-1}) of every Sigma_k + sigma^2 I, (K, D, D) each, batched."""
+    def _cholesky(covs: np.ndarray, noise: float) -> np.ndarray:
+        """L of every Sigma_k + sigma^2 I, (K, D, D), batched; a ConfigError names the
+        first component that is not positive definite."""
         k, dim, _ = covs.shape
         eye = np.eye(dim)
         try:
-            chol = np.linalg.cholesky(covs + noise * eye)
+            return np.linalg.cholesky(covs + noise * eye)
         except np.linalg.LinAlgError:
             for c in range(k):  # name the first component that fails
                 try:
@@ -111,18 +112,21 @@ class _ConditionedGaussianMixture(LowLevelExpert):
                         f"component {c}: Sigma + sigma^2 I is not positive definite"
                     ) from err
             raise
-        linv = torch.linalg.solve_triangular(
-            torch.from_numpy(chol), torch.from_numpy(eye).expand(k, dim, dim), upper=False
-        ).numpy()
-        return chol, linv
+
+    @staticmethod
+    def _inverse_factors(chol: np.ndarray) -> np.ndarray:
+        """L^{-1} of every lower factor of ``chol`` (K, D, D), batched."""
+        k, dim, _ = chol.shape
+        eye = torch.from_numpy(np.eye(dim)).expand(k, dim, dim)
+        return torch.linalg.solve_triangular(torch.from_numpy(chol), eye, upper=False).numpy()
 
     def _set_components(self, means: np.ndarray, covs: np.ndarray,
-                        factors: tuple[np.ndarray, np.ndarray] | None = None,
+                        chol: np.ndarray | None = None,
                         factor_groups: np.ndarray | None = None) -> None:
         """Cholesky factors of Sigma + sigma^2 I and the tables every horizon uses.
 
-        ``factors``: (L, L^{-1}) of ``covs`` already at hand (components that share
-        a covariance share its factors), instead of factorising again.
+        ``chol``: the lower factors of ``covs`` + sigma^2 I already at hand (components
+        that share a covariance share its factor), instead of factorising again.
         ``factor_groups`` (K,): components with one label have one covariance (a
         shared component's class copies), so that one triangular solve whitens the
         queries for all of them; None: every covariance the same (a tied fit) or each
@@ -133,25 +137,40 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
         k, dim = means.shape
         t = dim // 2
-        chol, linv = self._factors(covs, noise) if factors is None else factors
+        chol = self._cholesky(covs, noise) if chol is None else chol
         groups = _same_covariance_groups(covs) if factor_groups is None else factor_groups
         self._factor_rows = [np.flatnonzero(groups == g) for g in np.unique(groups)]
         self.means_ = means
         self.covariances_ = covs
         self.chol_ = chol
         self.n_steps_ = t
-        # PT[k, j, i]: L[i, j] where j < i (unobserved mean), L^{-1}[j, i] where j >= i
-        # (observed posterior): one array, one cumulative sum serves both.
-        self._pt = (np.triu(np.swapaxes(chol, 1, 2), 1) + np.tril(linv)).reshape(k, t, 2, dim)
         diag = np.diagonal(chol, axis1=1, axis2=2)
         self._diag = diag
         self._logdet_cum = np.concatenate(
             [np.zeros((k, 1)), np.cumsum(np.log(diag).reshape(k, t, 2).sum(-1), axis=1)], axis=1
         )
         # built on first use: a choice by prediction sets the components many times
-        # and scores likelihoods, which never read the per-step blocks
+        # and scores likelihoods, which read only L, never L^{-1} or the per-step blocks
+        self._pt_cache = None
         self._cov_table_cache = None
         _FACTORS[self] = OrderedDict()  # a new fit: forget the old factors
+
+    @property
+    def _pt(self) -> np.ndarray:
+        """(K, T, 2, 2T): ``[k, j, i]`` holds L[i, j] where j < i (the unobserved means)
+        and L^{-1}[j, i] where j >= i (the observed posterior), so one cumulative sum
+        serves both; built from the stored factors on first use."""
+        state = self.__dict__
+        # model files written before it was built lazily hold it as _pt
+        pt = state.get("_pt_cache", state.get("_pt"))
+        if pt is None:
+            chol = self.chol_
+            k, dim, _ = chol.shape
+            linv = self._inverse_factors(chol)
+            pt = (np.triu(np.swapaxes(chol, 1, 2), 1) + np.tril(linv)).reshape(
+                k, self.n_steps_, 2, dim)
+            self._pt_cache = pt
+        return pt
 
     @property
     def _cov_table(self) -> np.ndarray:

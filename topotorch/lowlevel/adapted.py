@@ -536,28 +536,24 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         pool = np.flatnonzero(~own.all(0))
         shared = self.shared_
         if getattr(self, "_shared_factors", None) is None:
-            chol, linv = self._factors(shared.covariances_, float(self.obs_noise))
+            chol = self._cholesky(shared.covariances_, float(self.obs_noise))
             # a copy with the shared covariance whitens with its shared component's factor
             groups = np.zeros(len(chol), dtype=np.int64)
             for g, rows in enumerate(shared._shared_factor_rows()):
                 groups[rows] = g
-            self._shared_factors = (chol, linv, groups)
-        chol_s, linv_s, shared_groups = self._shared_factors
+            self._shared_factors = (chol, groups)
+        chol_s, shared_groups = self._shared_factors
         all_means = np.concatenate([means[cls, comp], shared.means_[pool]])
         own_groups = (shared_groups[comp] if covs is None
                       else len(chol_s) + np.arange(len(cls)))
         groups = np.concatenate([own_groups, shared_groups[pool]])
         if covs is None:
             all_covs = np.concatenate([shared.covariances_[comp], shared.covariances_[pool]])
-            factors = (np.concatenate([chol_s[comp], chol_s[pool]]),
-                       np.concatenate([linv_s[comp], linv_s[pool]]))
+            chol = np.concatenate([chol_s[comp], chol_s[pool]])
         else:
-            own_covs = covs
-            chol_o, linv_o = (self._factors(own_covs, float(self.obs_noise)) if len(cls)
-                              else (own_covs, own_covs))
-            all_covs = np.concatenate([own_covs, shared.covariances_[pool]])
-            factors = (np.concatenate([chol_o, chol_s[pool]]),
-                       np.concatenate([linv_o, linv_s[pool]]))
+            chol_o = self._cholesky(covs, float(self.obs_noise)) if len(cls) else covs
+            all_covs = np.concatenate([covs, shared.covariances_[pool]])
+            chol = np.concatenate([chol_o, chol_s[pool]])
         self.component_class_ = np.concatenate([cls, np.full(len(pool), -1)]).astype(np.int64)
         self.component_log_weights_ = np.concatenate([log_w[cls, comp], np.zeros(len(pool))])
         # log w_hk of each pooled component in each class (-inf where the class has its copy)
@@ -566,7 +562,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.n_components_ = int(len(all_means))
         self.n_components_per_class_ = {w: int(own[i].sum() + (~own[i, pool]).sum())
                                         for i, w in enumerate(self.classes_)}
-        self._set_components(all_means, np.ascontiguousarray(all_covs), factors, groups)
+        self._set_components(all_means, np.ascontiguousarray(all_covs), chol, groups)
 
     # ------------------------------------------------------------------ classes
     def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:
