@@ -166,6 +166,29 @@ def test_covariance_relevance_limits():
     np.testing.assert_allclose(own.covariances_[~copies], shared_cov.covariances_[~copies])
 
 
+@pytest.mark.parametrize("relevance", [0.0, 10.0])
+def test_a_class_covariance_is_its_scatter_around_its_adapted_means(relevance):
+    """With covariance relevance 0 a class's copy of component k has the covariance of
+    its tracks around the copy's adapted mean, each weighted by its responsibility
+    under the shared fit (one MAP step), plus reg_covar: recomputed here with scipy."""
+    model, X, words = fitted(relevance=relevance, covariance_relevance=0.0)
+    shared = model.shared_
+    flat = X.reshape(len(X), -1)
+    noisy = shared.covariances_ + model.obs_noise * np.eye(flat.shape[1])
+    cls, comp = np.nonzero(model.class_n_tracks_ >= model.min_tracks)
+    copies = np.flatnonzero(model.component_class_ >= 0)
+    assert len(copies) == len(cls) > 0
+    for p, ci, j in zip(copies, cls, comp, strict=True):
+        x = flat[[i for i, w in enumerate(words) if w == model.classes_[ci]]]
+        ll = np.stack([multivariate_normal(shared.means_[c], noisy[c]).logpdf(x)
+                       for c in range(len(noisy))], axis=1) + shared.component_log_weights_
+        resp = np.exp(ll - logsumexp(ll, axis=1, keepdims=True))[:, j]
+        diff = x - model.means_[p]
+        expected = (resp[:, None] * diff).T @ diff / resp.sum()
+        expected += model.reg_covar * np.eye(flat.shape[1])
+        np.testing.assert_allclose(model.covariances_[p], expected, rtol=1e-8, atol=1e-12)
+
+
 def test_class_covariances_live_in_the_shared_fits_basis():
     """With a trajectory basis, a class's own covariance is a covariance of its basis
     weights, expanded to all T steps, plus the shared fit's residual off the basis."""

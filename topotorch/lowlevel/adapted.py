@@ -373,18 +373,22 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         first = self._class_statistics(flat, rows, shared.means_[None].repeat(len(rows), 0),
                                        np.broadcast_to(shared.component_log_weights_,
                                                        (len(rows), k)))
-        state = {}
+        state, within = {}, {}
 
         def adapt(r: float, r_cov: float) -> None:
             if state.get("r") != float(r):
-                means, log_w, nk, resps = self._adapt(float(r), flat, rows, first)
+                means, log_w, stats = self._adapt(float(r), flat, rows, first)
                 state.clear()
-                state.update(r=float(r), means=means, log_w=log_w, nk=nk, resps=resps)
+                state.update(r=float(r), means=means, log_w=log_w, nk=stats[0], stats=stats)
             covs = None
             if not math.isinf(r_cov):
                 if "scatters" not in state:  # one scatter per class around its adapted means
-                    state["scatters"] = self._class_scatters(flat, rows, state["means"],
-                                                             state["nk"], state["resps"])
+                    if within.get("stats") is not state["stats"]:
+                        # with one MAP step the statistics are the first step's for every r
+                        within.clear()
+                        within.update(self._within_scatters(flat, rows, state["stats"]),
+                                      stats=state["stats"])
+                    state["scatters"] = self._scatters_around(within, state["means"])
                 covs = self._adapted_covariances(float(r_cov), state["scatters"], state["nk"])
             self.relevance_, self.class_n_tracks_ = float(r), state["nk"]
             self.covariance_relevance_ = float(r_cov)
@@ -451,16 +455,18 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         return nk, sx, resps
 
     def _adapt(self, r: float, flat, rows, first):
-        """(means (C, K, D), log weights (C, K), n_k (C, K), responsibilities) after
-        ``n_adapt_iter`` MAP steps with relevance ``r``, the first from the shared
-        responsibilities ``first``."""
+        """(means (C, K, D), log weights (C, K), statistics) after ``n_adapt_iter`` MAP
+        steps with relevance ``r``, the first from the shared responsibilities ``first``;
+        the statistics (:meth:`_class_statistics`) are those of the last step, ``first``
+        itself after one."""
         mu0 = self.shared_.means_
         w0 = np.exp(self.shared_.component_log_weights_)
-        nk, sx, resps = first
+        stats = first
         means = log_w = None  # set by the first step, read by the next ones
         for step in range(int(self.n_adapt_iter)):
             if step:
-                nk, sx, resps = self._class_statistics(flat, rows, means, log_w)
+                stats = self._class_statistics(flat, rows, means, log_w)
+            nk, sx, _ = stats
             has = nk > _MIN_MASS
             with np.errstate(invalid="ignore", divide="ignore"):
                 alpha = np.where(has, nk / (nk + r), 0.0) if math.isfinite(r) else \
@@ -478,38 +484,51 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             w = a_w * own_w + (1.0 - a_w) * w0[None]
             w = np.maximum(w / w.sum(1, keepdims=True), _WEIGHT_FLOOR)
             log_w = np.log(w / w.sum(1, keepdims=True))
-        return means, log_w, nk, resps
+        return means, log_w, stats
 
     def _own_copies(self, nk: np.ndarray) -> np.ndarray:
         """(C, K) bool: where a class holds its own copy of a component (at least
         ``min_tracks`` of its tracks)."""
         return nk >= float(self.min_tracks)
 
-    def _class_scatters(self, flat, rows, means, nk, resps) -> np.ndarray:
-        """(P, D, D) each class's responsibility-weighted scatter around its adapted
-        means, for the P (class, component) copies of :meth:`_own_copies` in class-major
-        order, in the shared fit's own space (its trajectory basis or time stride) and
-        expanded to all T steps as its covariances are, with its residual variance off
-        that space (reg_covar on the coarse diagonal). A class's few dozen tracks then
-        estimate the covariance of a few basis weights, not of every coordinate of every
-        step; and only the copies are kept, not every class times every component."""
+    def _within_scatters(self, flat, rows, stats) -> dict:
+        """What every r's class scatters share, from a MAP step's ``stats``: each
+        copy's scatter around its own responsibility-weighted mean E, and E. The copies
+        are the (class, component) pairs of :meth:`_own_copies`, in class-major order.
+        Scatters are taken in the shared fit's own space (its trajectory basis or time
+        stride) and expanded to all T steps as its covariances are, with its residual
+        variance off that space (reg_covar on the coarse diagonal): a class's few dozen
+        tracks then estimate the covariance of a few basis weights, not of every
+        coordinate of every step."""
+        nk, sx, resps = stats
         shared = self.shared_
-        c, k, d = means.shape
-        t = d // 2
+        t = flat.shape[1] // 2
         space = _coarse_space(t, shared.time_stride, shared.basis_, shared.n_basis_ or 10)
-        coarse = space.encode(flat.reshape(-1, t, 2))
-        coarse_means = space.encode(means.reshape(c * k, t, 2)).reshape(c, k, -1)
-        resid = shared.residual_variance_
-        reg = float(self.reg_covar) * np.eye(coarse.shape[1])
         cls, comp = np.nonzero(self._own_copies(nk))
-        out = np.empty((len(cls), d, d))
+        own_means = sx[cls, comp] / nk[cls, comp][:, None]
+        coarse_means = space.encode(own_means.reshape(-1, t, 2))
+        coarse = space.encode(flat.reshape(-1, t, 2))
+        reg = float(self.reg_covar) * np.eye(coarse.shape[1])
+        resid = shared.residual_variance_
+        base = np.empty((len(cls), flat.shape[1], flat.shape[1]))
         for p, (ci, j) in enumerate(zip(cls, comp, strict=True)):
-            diff = coarse[rows[ci]] - coarse_means[ci, j]
-            scatter = (resps[ci][:, j, None] * diff).T @ diff / nk[ci, j] + reg
-            out[p] = space.expand @ scatter @ space.expand.T
+            diff = coarse[rows[ci]] - coarse_means[p]
+            base[p] = space.expand @ ((resps[ci][:, j, None] * diff).T @ diff / nk[ci, j]
+                                      + reg) @ space.expand.T
             if resid is not None:
-                out[p] += np.diag(resid)
-        return out
+                base[p] += np.diag(resid)
+        return {"base": base, "coarse_means": coarse_means, "space": space,
+                "copies": (cls, comp)}
+
+    @staticmethod
+    def _scatters_around(within: dict, means: np.ndarray) -> np.ndarray:
+        """(P, D, D) each copy's scatter around its adapted mean m: the scatter around
+        its own weighted mean E plus (E - m)(E - m)^T, in the shared fit's space."""
+        cls, comp = within["copies"]
+        space, t = within["space"], means.shape[-1] // 2
+        d = within["coarse_means"] - space.encode(means[cls, comp].reshape(-1, t, 2))
+        u = d @ space.expand.T  # (P, D)
+        return within["base"] + u[:, :, None] * u[:, None, :]
 
     def _adapted_covariances(self, r_cov: float, scatters: np.ndarray, nk: np.ndarray
                              ) -> np.ndarray | None:
@@ -526,7 +545,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
                      nk: np.ndarray) -> None:
         """The engine's arrays: the classes' own copies (where ``nk`` (C, K) holds at least
         ``min_tracks``, in class order), then the pool of the shared components the
-        classes did not copy. ``covs`` (P, D, D) of the copies (:meth:`_class_scatters`'
+        classes did not copy. ``covs`` (P, D, D) of the copies (:meth:`_within_scatters`'
         order), or None for the shared ones."""
         c, k, d = means.shape
         own = self._own_copies(nk)
