@@ -66,13 +66,15 @@ def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = N
                class_probs_val: np.ndarray | None = None,
                candidates: Sequence[Word] | None = None,
                horizons_val: Sequence[int] | None = None,
-               class_probs_train: np.ndarray | None = None):
+               class_probs_train: np.ndarray | None = None,
+               horizons_train: Sequence[int] | None = None):
     """Fit a low-level expert on ``data``; choices it makes use ``validation``.
 
     Experts that choose by how well they predict get the validation tracks'
     P(h | p) at ``horizons_val`` too (``class_probs_val`` (M, H, C) over
     ``candidates``), when the caller has a high level to give them, and those
-    that also score held-out training tracks get theirs (``class_probs_train``).
+    that also score held-out training tracks, or train on their prefixes, get theirs
+    (``class_probs_train`` at ``horizons_train``).
     """
     has_val = validation is not None and len(validation) > 0
     extra = _supported(
@@ -85,6 +87,7 @@ def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = N
         or class_probs_train is not None else None,
         horizons_val=horizons_val,
         class_probs_train=class_probs_train,
+        horizons_train=horizons_train,
     )
     return expert.fit(data.trajectories, data.words, **extra)
 
@@ -129,8 +132,11 @@ class TopologyInformedPredictor(BaseEstimator):
         scores_train = _accepts(self.lowlevel.fit, "class_probs_train")  # held-out tracks
         hs = self._validation_horizons(data.n_steps) if has_val or scores_train else None
         probs = self.horizon_class_probs(validation, hs) if has_val else None
-        probs_train = self.horizon_class_probs(data, hs) if scores_train else None
-        fit_expert(self.lowlevel, data, validation, probs, self.candidates_, hs, probs_train)
+        # the training tracks' P(h | p) where the expert reads them (its prefixes' cuts)
+        hs_train = self.lowlevel.training_horizons(data.n_steps, hs) if scores_train else None
+        probs_train = self.horizon_class_probs(data, hs_train) if scores_train else None
+        fit_expert(self.lowlevel, data, validation, probs, self.candidates_, hs, probs_train,
+                   hs_train)
         self.n_steps_ = data.n_steps
         if (getattr(self.lowlevel, "class_weighting", None) == "tempered"
                 and getattr(self.lowlevel, "tau", None) == "auto"):

@@ -1,4 +1,5 @@
-"""Low-level experts: whole-trajectory mixtures per homotopy class, and baselines."""
+"""Low-level experts: whole-trajectory mixtures per homotopy class, the conditional MDN, and
+baselines."""
 
 from topotorch.lowlevel.adapted import AdaptedGMM
 from topotorch.lowlevel.base import LowLevelExpert
@@ -9,13 +10,14 @@ from topotorch.lowlevel.mixture import GridPosterior, TrajectoryMixture, sample_
 
 __all__ = [
     "AdaptedGMM",
-    "ClassConditionedMDN",
     "ClassGMM",
+    "ConditionalMDN",
     "ConstantVelocity",
     "GridPosterior",
     "LinearExtrapolation",
     "LowLevelExpert",
     "NaiveGMM",
+    "NaiveMDN",
     "TrajectoryMixture",
     "sample_mixture",
 ]
@@ -23,8 +25,8 @@ __all__ = [
 
 def __getattr__(name: str):
     # the MDN pulls in Lightning: import it only when asked for
-    if name == "ClassConditionedMDN":
-        from topotorch.lowlevel.mdn import ClassConditionedMDN
+    if name in ("ConditionalMDN", "NaiveMDN"):
+        from topotorch.lowlevel import mdn
 
-        return ClassConditionedMDN
+        return getattr(mdn, name)
     raise AttributeError(f"module 'topotorch.lowlevel' has no attribute {name!r}")

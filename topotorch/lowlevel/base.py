@@ -165,6 +165,12 @@ class LowLevelExpert(BaseEstimator, ABC):
             factors=factors.__getitem__ if coherent else None,
         )
 
+    def training_horizons(self, n_steps: int, horizons: Sequence[int] | None) -> list[int] | None:
+        """The observed counts at which :meth:`fit` reads the training tracks' P(h | p)
+        (``class_probs_train``): by default the validation ``horizons``; an expert that
+        trains on prefixes (the conditional MDN) gives its own cuts."""
+        return None if horizons is None else [int(h) for h in horizons]
+
     def tracker(self) -> ExpertTracker:
         """A fresh incremental posterior for one growing prefix (the online predictor's).
 

@@ -221,3 +221,21 @@ def reconstruct(W: np.ndarray, phi: np.ndarray) -> np.ndarray:
     W = np.asarray(W, dtype=np.float64)
     phi = np.asarray(phi, dtype=np.float64)
     return np.einsum("tk,nkd->ntd", phi, W.reshape(len(W), phi.shape[1], 2))
+
+
+def future_basis(n_future: int, n_basis: int) -> np.ndarray:
+    """(n_future, n_basis) float64 cubic B-splines over the unobserved steps of a track.
+
+    The steps after the last observed point are put at tau = i / n_future, i = 1 ..
+    n_future, so one basis serves any number of future steps; of the ``n_basis + 1``
+    clamped cubic B-splines on [0, 1], the first (the only one nonzero at tau = 0) is
+    left out, so every function vanishes at the last observed point: a combination of
+    them is a displacement from it, and smooth in time (the conditional MDN's).
+    """
+    if int(n_future) < 1:
+        raise ConfigError(f"future_basis: n_future must be >= 1, got {n_future}")
+    if int(n_basis) + 1 < MIN_BASIS["bspline"]:
+        raise ConfigError(f"future_basis: n_basis must be >= {MIN_BASIS['bspline'] - 1}, "
+                          f"got {n_basis}")
+    tau = np.arange(1, int(n_future) + 1, dtype=np.float64) / int(n_future)
+    return _bspline(tau, int(n_basis) + 1)[:, 1:]

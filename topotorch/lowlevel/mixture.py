@@ -22,6 +22,7 @@ import torch
 from torch.distributions import (
     Categorical,
     Independent,
+    LowRankMultivariateNormal,
     MixtureSameFamily,
     MultivariateNormal,
 )
@@ -94,6 +95,8 @@ def sample_mixture(
     generator: torch.Generator | None = None,
     seed: int | None = None,
     num_threads: int | None = 1,
+    future_cov_factor: np.ndarray | None = None,
+    future_cov_diag: np.ndarray | None = None,
 ) -> np.ndarray:
     """(n, B, T, 2) samples of B mixtures over trajectories of T points.
 
@@ -106,7 +109,10 @@ def sample_mixture(
       flattened future, eps ~ N(0, I) (coherent futures). Draws are grouped by
       component, so a query-independent factor (leading axis 1, the GMMs')
       costs one matmul per component for all queries and samples;
-    - without a factor, each unobserved step is drawn on its own from its 2x2
+    - with a low-rank form instead, ``future_cov_factor`` G (B, K, Du, R) and
+      ``future_cov_diag`` v (B, K) (covariance G G^T + v I, the conditional MDN's),
+      the unobserved steps are mean + G eps_R + sqrt(v) eps_Du, as coherent;
+    - without either, each unobserved step is drawn on its own from its 2x2
       block of ``covs`` (B, K, T, 2, 2) (block-diagonal: what the MDN gives,
       whose components carry no cross-step correlation). ``t_obs=None`` then
       draws every step.
@@ -118,10 +124,28 @@ def sample_mixture(
     a second thread that waits for a free core made calls 100x slower.
     """
     with torch_threads(num_threads):
-        return _sample(log_weights, means, future_scale_tril, covs, t_obs, n, generator, seed)
+        return _sample(log_weights, means, future_scale_tril, covs, t_obs, n, generator, seed,
+                       future_cov_factor, future_cov_diag)
 
 
-def _sample(log_weights, means, future_scale_tril, covs, t_obs, n, generator, seed) -> np.ndarray:
+def _low_rank_noise(factor, diag, rows, comp, t_obs, t, gen) -> torch.Tensor:
+    """(n, B, T - t_obs, 2) draws of G eps_R + sqrt(v) eps_Du for the drawn components."""
+    g, v = _tensor(factor), _tensor(diag)
+    n, b = comp.shape
+    du = 2 * (t - t_obs)
+    if g.ndim != 4 or g.shape[:3] != (b, v.shape[1], du) or v.shape != (b, g.shape[1]):
+        raise DataError(f"future_cov_factor must have shape (B={b}, K, {du}, R) and "
+                        f"future_cov_diag (B, K) for t_obs={t_obs}, T={t}; got "
+                        f"{tuple(g.shape)} and {tuple(v.shape)}")
+    picked = g[rows, comp]  # (n, B, Du, R)
+    eps_r = torch.randn((n, b, g.shape[-1], 1), generator=gen, dtype=torch.float64)
+    eps_d = torch.randn((n, b, du), generator=gen, dtype=torch.float64)
+    noise = (picked @ eps_r)[..., 0] + v[rows, comp].clamp_min(0.0).sqrt()[..., None] * eps_d
+    return noise.reshape(n, b, t - t_obs, 2)
+
+
+def _sample(log_weights, means, future_scale_tril, covs, t_obs, n, generator, seed,
+            future_cov_factor=None, future_cov_diag=None) -> np.ndarray:
     lw = np.asarray(log_weights, dtype=np.float64)
     mu = np.asarray(means, dtype=np.float64)
     if lw.ndim != 2 or mu.ndim != 4 or mu.shape[:2] != lw.shape or mu.shape[-1] != 2:
@@ -146,6 +170,12 @@ def _sample(log_weights, means, future_scale_tril, covs, t_obs, n, generator, se
     out = mu_t[rows, comp].clone()  # (n, B, T, 2)
     start = 0 if t_obs is None else t_obs
     if start >= t:
+        return out.numpy()
+    if future_scale_tril is None and future_cov_factor is not None:
+        if t_obs is None or future_cov_diag is None:
+            raise DataError("future_cov_factor needs t_obs and future_cov_diag")
+        out[:, :, t_obs:] += _low_rank_noise(future_cov_factor, future_cov_diag, rows, comp,
+                                             t_obs, t, gen)
         return out.numpy()
     if future_scale_tril is not None:
         if t_obs is None:
@@ -215,6 +245,11 @@ class TrajectoryMixture:
             zero-argument callable may stand in for the array: it is called on
             first access (the GMM experts pass one, so that a posterior whose
             samples nobody draws never pays for the Cholesky factors).
+        future_cov_factor: (B, K, Du, R), with ``future_cov_diag`` (B, K): the
+            unobserved block's covariance as G G^T + v I, low rank plus white noise
+            (the conditional MDN's); samples and :meth:`to_distribution` use it
+            directly, and ``future_scale_tril`` is its Cholesky factor, computed
+            when first asked for.
     """
 
     log_weights: np.ndarray
@@ -224,10 +259,17 @@ class TrajectoryMixture:
     classes: list[Word] = field(default_factory=list)
     t_obs: int | None = None
     future_scale_tril: np.ndarray | None = None
+    future_cov_factor: np.ndarray | None = None
+    future_cov_diag: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.t_obs is not None:
             self.t_obs = _check_t_obs(self.t_obs, self.means.shape[2])
+        if self.future_cov_factor is not None:
+            if self.t_obs is None or self.future_cov_diag is None:
+                raise DataError("future_cov_factor needs t_obs and future_cov_diag")
+            if self.__dict__.get("_future_scale_tril") is None:
+                self.__dict__["_future_scale_tril"] = self._low_rank_tril
         factor = self.__dict__.get("_future_scale_tril")
         if factor is not None:
             if self.t_obs is None:
@@ -247,6 +289,14 @@ class TrajectoryMixture:
                 f"future_scale_tril must have shape (1 or B, K={self.n_components}, "
                 f"{du}, {du}) for t_obs={self.t_obs}, T={self.n_steps}; got {shape}"
             )
+
+    def _low_rank_tril(self) -> np.ndarray:
+        """(B, K, Du, Du) Cholesky factors of G G^T + v I."""
+        g = _tensor(self.future_cov_factor)
+        v = _tensor(self.future_cov_diag)
+        cov = g @ g.transpose(-1, -2) + v[..., None, None] * torch.eye(g.shape[2],
+                                                                         dtype=g.dtype)
+        return torch.linalg.cholesky(cov).numpy()
 
     @property
     def weights(self) -> np.ndarray:
@@ -312,6 +362,12 @@ class TrajectoryMixture:
         (B, T, 2). :meth:`step_distribution` gives per-step log-likelihoods.
         """
         mix = Categorical(logits=torch.as_tensor(self.log_weights))
+        if self.is_coherent and self.future_cov_factor is not None:
+            b, k = self.batch_size, self.n_components
+            loc = torch.as_tensor(self.means)[:, :, self.t_obs :].reshape(b, k, -1)
+            diag = _tensor(self.future_cov_diag)[..., None].expand(b, k, loc.shape[-1])
+            return MixtureSameFamily(mix, LowRankMultivariateNormal(
+                loc, _tensor(self.future_cov_factor), diag.contiguous(), validate_args=False))
         if self.is_coherent:
             b, k = self.batch_size, self.n_components
             loc = torch.as_tensor(self.means)[:, :, self.t_obs :].reshape(b, k, -1)
@@ -346,15 +402,18 @@ class TrajectoryMixture:
         the component means); otherwise steps drawn independently from their
         2x2 blocks. ``generator`` or ``seed`` (default 0) makes it repeatable.
         """
+        low_rank = self.future_cov_factor is not None  # drawn from directly, never factored
         return sample_mixture(
             self.log_weights,
             self.means,
-            self.future_scale_tril,
+            None if low_rank else self.future_scale_tril,
             self.covs,
             self.t_obs,
             n,
             generator=generator,
             seed=seed,
+            future_cov_factor=self.future_cov_factor,
+            future_cov_diag=self.future_cov_diag,
         )
 
 

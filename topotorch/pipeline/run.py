@@ -105,11 +105,12 @@ def _splits(data, target) -> DatasetSplits:
     return data
 
 
-def _build_component(node, progress: bool, log_dir: Path | None = None):
+def _build_component(node, progress: bool, log_dir: Path | None = None, **kwargs):
     """Instantiate a component; neural ones show Lightning's progress bar unless quiet and
     log their training curves under ``log_dir`` (the run's ``lightning/``) unless told
     otherwise."""
     extra = {"enable_progress_bar": progress} if "enable_progress_bar" in node else {}
+    extra.update(kwargs)
     if "log_dir" in node and node.get("log_dir") is None and log_dir is not None:
         extra["log_dir"] = str(log_dir)
     return instantiate(node, _convert_="all", **extra)
@@ -125,7 +126,8 @@ def _baseline_nodes(cfg: DictConfig) -> dict:
     return {str(name): sub for name, sub in node.items() if sub is not None}
 
 
-def _fit_baselines(cfg: DictConfig, lowlevel, train_set, val_set) -> dict[str, NaivePredictor]:
+def _fit_baselines(cfg: DictConfig, lowlevel, train_set, val_set,
+                   log_dir: Path | None = None) -> dict[str, NaivePredictor]:
     """Every baseline, fitted on ``train_set`` and choosing on ``val_set``; the paper's naive
     GMM gets as many components as the fitted expert."""
     from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
@@ -150,6 +152,9 @@ def _fit_baselines(cfg: DictConfig, lowlevel, train_set, val_set) -> dict[str, N
             else:
                 expert = instantiate(node, _convert_="all",
                                      n_components=int(lowlevel.n_components_))
+        elif target.endswith("NaiveMDN"):  # ours' total budget, in one class
+            expert = _build_component(node, False, log_dir,
+                                      n_components=int(lowlevel.n_components_))
         else:
             expert = instantiate(node, _convert_="all")
         out[name] = NaivePredictor(expert, validation_horizons=horizons).fit(train_set, val_set)
@@ -280,7 +285,7 @@ def _fit_all(cfg: DictConfig, train_set, val_set, progress: bool, out: Path | No
             _build_component(cfg.highlevel, progress, log_dir), expert,
             validation_horizons=horizons).fit(train_set, val_set)
     model = _choose_expert(fitted, val_set)
-    return model, _fit_baselines(cfg, model.lowlevel, train_set, val_set)
+    return model, _fit_baselines(cfg, model.lowlevel, train_set, val_set, log_dir)
 
 
 def _validation_horizons(cfg: DictConfig) -> list[int] | None:

@@ -73,10 +73,11 @@ COMPONENTS: dict[str, dict[str, str]] = {
     "lowlevel": {
         "gmm": "topotorch.lowlevel.gmm:ClassGMM",
         "adapted": "topotorch.lowlevel.adapted:AdaptedGMM",
-        "mdn": "topotorch.lowlevel.mdn:ClassConditionedMDN",
+        "mdn": "topotorch.lowlevel.mdn:ConditionalMDN",
     },
     "baseline": {
         "naive_gmm": "topotorch.lowlevel.gmm:NaiveGMM",
+        "naive_mdn": "topotorch.lowlevel.mdn:NaiveMDN",
         "constant_velocity": "topotorch.lowlevel.constant_velocity:ConstantVelocity",
         "linear": "topotorch.lowlevel.linear:LinearExtrapolation",
     },

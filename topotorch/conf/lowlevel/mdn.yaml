@@ -1,19 +1,30 @@
-# One network over every class (a class embedding): K Gaussian components per class over
-# the whole trajectory, each a full Gaussian over the weights of a smooth basis (low rank)
-# plus a per-step residual (diagonal), conditioned exactly on the observed points as the
-# GMM is. Started from each class's k-means clusters; training keeps the epoch with the
-# best validation ADE (monitor: ade) or NLL (monitor: nll).
-_target_: topotorch.lowlevel.mdn.ClassConditionedMDN
+# A conditional mixture density network, p(future | observed prefix, h): the prefix in
+# the agent's own frame in, for every homotopy class a class score and K Gaussian
+# components over the unobserved points out (a smooth mean and a covariance low rank
+# plus diagonal over a future basis). Component weights: P(h | p) from the high level
+# times exp(class score), renormalised. Trained on every training track cut at every
+# evaluation.step_fraction of T (and at the validation horizons) by the exact
+# log-likelihood of the future, with Lightning; the epoch with the best validation NLL
+# is kept. Its naive twin (baseline.naive_mdn) is the same network with one class.
+_target_: topotorch.lowlevel.mdn.ConditionalMDN
 defaults:
   - mdn_schema
+  - /baseline@_global_.baseline.naive_mdn: naive_mdn
   - _self_
 n_components: 3
-basis: bspline          # bspline | dct: the temporal basis of the correlated modes
-n_basis: 20             # functions per axis (capped at T)
-rank: null              # correlated modes per component (null: 2 n_basis, full over the weights)
-objective: joint        # joint: NLL of whole tracks | conditional: of the future given a prefix
-monitor: ade            # ade | nll: what the validation split chooses the epoch by
-class_weighting: joint  # joint | paper | tempered (tau chosen on validation)
+n_basis: 8              # smooth future functions per axis
+rank: 2                 # low-rank part of each component's coefficient covariance
+history: 8              # observed points the network reads (the last ones)
+hidden_sizes: [128, 128]
+frame: auto             # auto | heading | world: rotated to the heading? chosen on validation
+absolute: true          # also read where the agent is (training and test share a scene)
+objective: marginal     # marginal: log p(future | prefix) | joint: log p(future, own class | prefix)
+train_step: ${evaluation.step_fraction}
+learning_rate: 0.003
+weight_decay: 0.0001
+batch_size: 512
+max_epochs: 60
+patience: 6
 obs_noise: ${obs_noise}
 random_state: ${seed}
 trainer: ${trainer}        # the run's Lightning Trainer settings (topotorch/conf/trainer/)

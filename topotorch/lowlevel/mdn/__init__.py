@@ -1,38 +1,34 @@
-"""The class-conditioned mixture density network.
+"""The conditional mixture density network: p(future | observed prefix, h).
 
-One network maps a homotopy class (an embedding) to K Gaussian components over
-the whole trajectory, with a low-rank-plus-diagonal covariance whose modes are
-smooth in time; queries are conditioned on their observed points exactly.
-
-- :mod:`~topotorch.lowlevel.mdn.network`: :class:`MDNNetwork` (the nn.Module)
-  and the exact low-rank Gaussian log-density;
-- :mod:`~topotorch.lowlevel.mdn.system`: :class:`MDNSystem` (the LightningModule);
-- :mod:`~topotorch.lowlevel.mdn.data`: :class:`MDNDataModule`;
-- :mod:`~topotorch.lowlevel.mdn.estimator`: :class:`ClassConditionedMDN`, the
-  scikit-learn style expert.
+- :mod:`~topotorch.lowlevel.mdn.features`: the prefix in the agent's frame, and back;
+- :mod:`~topotorch.lowlevel.mdn.network`: :class:`ConditionalMDNNetwork` (the nn.Module)
+  and the exact log-density of a future;
+- :mod:`~topotorch.lowlevel.mdn.system`: :class:`ConditionalMDNSystem` (the LightningModule);
+- :mod:`~topotorch.lowlevel.mdn.data`: :class:`MDNDataModule` (windows of prefix and future);
+- :mod:`~topotorch.lowlevel.mdn.estimator`: :class:`ConditionalMDN` and its naive twin
+  :class:`NaiveMDN`, the scikit-learn style experts.
 """
 
 from topotorch.lowlevel.mdn.data import MDNDataModule
-from topotorch.lowlevel.mdn.estimator import FORMAT, FORMAT_VERSION, ClassConditionedMDN
-from topotorch.lowlevel.mdn.network import (
-    MDNNetwork,
-    conditional_log_prob,
-    lowrank_log_prob,
-    masked_lowrank_log_prob,
-    mixture_log_prob,
+from topotorch.lowlevel.mdn.estimator import (
+    FORMAT,
+    FORMAT_VERSION,
+    FRAMES,
+    ConditionalMDN,
+    NaiveMDN,
 )
-from topotorch.lowlevel.mdn.system import OBJECTIVES, MDNSystem
+from topotorch.lowlevel.mdn.network import ConditionalMDNNetwork, future_log_prob
+from topotorch.lowlevel.mdn.system import OBJECTIVES, ConditionalMDNSystem
 
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
+    "FRAMES",
     "OBJECTIVES",
-    "ClassConditionedMDN",
+    "ConditionalMDN",
+    "ConditionalMDNNetwork",
+    "ConditionalMDNSystem",
     "MDNDataModule",
-    "MDNNetwork",
-    "MDNSystem",
-    "conditional_log_prob",
-    "lowrank_log_prob",
-    "masked_lowrank_log_prob",
-    "mixture_log_prob",
+    "NaiveMDN",
+    "future_log_prob",
 ]

@@ -1,58 +1,34 @@
-"""ClassConditionedMDN: one network, a class embedding, K structured Gaussians per class.
+"""ConditionalMDN: p(future | observed prefix, h), a mixture density network (Bishop 1994).
 
-Each class has K Gaussian components over the whole flattened trajectory
-(:class:`~topotorch.lowlevel.mdn.network.MDNNetwork`): a mean trajectory and
-a within-class weight per component (a per-class table), and a covariance
-W W^T + diag(d) whose loadings W live in a smooth temporal basis
-(:func:`topotorch.lowlevel.basis.basis_matrix`; by default ``rank = 2 n_basis``,
-a full Gaussian over the basis weights) and come, with d, from one network
-over class embeddings that every class shares.
+The network (:class:`~topotorch.lowlevel.mdn.network.ConditionalMDNNetwork`) reads the
+observed prefix in the agent's own frame (:mod:`~topotorch.lowlevel.mdn.features`) and
+gives, for every homotopy class h, a class score and K Gaussian components over the
+unobserved points: a smooth mean displacement from the last observed point and a
+covariance that is low rank plus diagonal over the future basis, plus white noise.
 
-Fitting starts from the data: each class's training tracks are split by
-k-means into K clusters, and each component starts at its cluster's share,
-mean and residual principal directions in basis coordinates (the hard-EM
-solution of this structure). Lightning then trains the network on the exact
-log-likelihood of whole training trajectories under their class's mixture
-(``objective="joint"``; ``noise_in_fit`` adds sigma^2 I) or on the exact
-predictive density of the future given a noisy prefix
-(``objective="conditional"``). The validation split chooses the epoch:
-by default (``monitor="ade"``) the one whose posterior gives the validation
-tracks the lowest ADE over horizons at 10..90% of T, the start included, so
-training is kept only where it predicts better than the start
-(``monitor="nll"``: the training loss on validation).
+The weight of component k of class h is
 
-A query is then conditioned on its observed points *exactly*, as the
-per-class GMM is: with observations y_o = x_o + e, e ~ N(0, sigma^2 I), each
-component's future follows
+    P(h | p, prefix) pi_hk(prefix),   P(h | p, prefix) proportional to P(h | p) exp(score_h),
 
-    E[x_u | y_o] = mu_u + Sigma_uo (Sigma_oo + sigma^2 I)^-1 (y_o - mu_o),
+so P(h | p) from the high level enters both the training and the prediction
+(``highlevel=prior`` against ``vomp`` stays the ablation). Training maximises the exact
+log-likelihood of the future (``objective="marginal"``: under the whole mixture, a
+proper score; ``"joint"``: of the future and its own class) over windows: every training
+track cut at every horizon of ``train_step`` of T and at the validation horizons, with
+Lightning's Trainer; early stopping and the checkpoint keep the epoch of the best
+validation NLL. Whether the frame is rotated to the heading (``frame="auto"``) is chosen
+by the same validation NLL, one-SE rule.
 
-its observed steps report the posterior of the noise-free positions (which
-reproduces the observations up to the noise), and the component weights
-combine P(h | p), the within-class weights and the exact marginal likelihood
-N(y_o | mu_o, Sigma_oo + sigma^2 I) by the expert's ``class_weighting``
-(:mod:`topotorch.lowlevel.weighting`, shared with ClassGMM). The
-conditioning is ClassGMM's all-horizon engine, in float64 through Cholesky
-factors: after training, the network's components (means and dense
-covariances W W^T + diag(d), float64, metres) become a
-:meth:`ClassGMM.from_components <topotorch.lowlevel.gmm.ClassGMM.from_components>`
-that every prediction goes through. So the MDN supports everything the
-evaluation and the online predictor call (``posterior``, ``posterior_grid``,
-``iter_posterior_grid``, ``future_scale_tril`` for coherent samples,
-``future_log_likelihood`` for tempering); its ``tracker()`` is the default one,
-which asks ``posterior`` on the whole prefix.
+:class:`NaiveMDN` is its twin without topology: the same network with one class and as
+many components in total, trained the same way.
 
-The prefix is not a network input: the components are a prior over whole
-trajectories, and the observed points enter by conditioning. (A prior that
-already depended on the prefix would count it twice, and its marginal
-likelihood would no longer be evidence for the class.)
+A fitted expert hands back the library's :class:`~topotorch.lowlevel.mixture.TrajectoryMixture`:
+the observed points with the observation noise, then each component's future, with its
+covariance as a low-rank factor (smooth coherent samples).
 """
 
 from __future__ import annotations
 
-import copy
-import functools
-import inspect
 import logging
 import math
 import os
@@ -63,796 +39,541 @@ from typing import Any, ClassVar
 import lightning as L
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import Callback, EarlyStopping
-from sklearn.cluster import KMeans
+from lightning.pytorch.callbacks import EarlyStopping
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from topotorch._lightning import FitResult, LogScore, fit_system, isolate_rng, torch_threads
+from topotorch._lightning import fit_system, isolate_rng, torch_threads
 from topotorch._params import SEED, ListOf, ordered
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import load_component, save_component
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
-from topotorch.lowlevel.basis import MIN_BASIS, basis_matrix
-from topotorch.lowlevel.gmm import WEIGHTING_CONSTRAINTS, ClassGMM
+from topotorch.lowlevel.basis import future_basis
 from topotorch.lowlevel.mdn.data import MDNDataModule
-from topotorch.lowlevel.mdn.network import MDNNetwork, lowrank_log_prob
-from topotorch.lowlevel.mdn.system import OBJECTIVES, MDNSystem
-from topotorch.lowlevel.mixture import GridPosterior, TrajectoryMixture
+from topotorch.lowlevel.mdn.features import n_features, prefix_features, to_frame, to_world
+from topotorch.lowlevel.mdn.network import ConditionalMDNNetwork, future_projection
+from topotorch.lowlevel.mdn.system import OBJECTIVES, ConditionalMDNSystem, window_log_likelihood
+from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.lowlevel.selection import one_standard_error_choice, prediction_horizons
 from topotorch.topology.words import Word, reduce
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "ClassConditionedMDN"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "FRAMES", "ConditionalMDN", "NaiveMDN"]
 
 log = logging.getLogger("topotorch.lowlevel.mdn")
 
-FORMAT = "topotorch.ClassConditionedMDN"
-# 2: structured whole-trajectory components conditioned exactly (1: per-step MDN)
-FORMAT_VERSION = 2
-# horizons drawn per validation track by the conditional objective
-VAL_HORIZONS = 4
-# fractions of T at which monitor="ade" scores the validation tracks
-VAL_FRACTIONS = (0.1, 0.25, 0.5, 0.75, 0.9)
-MONITORS = ("ade", "nll")
-
+FORMAT = "topotorch.ConditionalMDN"
+FORMAT_VERSION = 1
+# heading: rotated to the last step's direction; world: only moved to the last point
+FRAMES = ("auto", "heading", "world")
 _AT_LEAST_ONE = Interval(Integral, 1, None, closed="left")
 _POSITIVE = Interval(Real, 0, None, closed="neither")
 
 
-class ClassConditionedMDN(LowLevelExpert):
-    """Mixture density network with K structured Gaussian components per homotopy class.
+class ConditionalMDN(LowLevelExpert):
+    """A mixture density network over the future given the observed prefix and the class.
 
     Parameters
     ----------
     n_components : int
         K, components per class.
-    rank : int or None
-        r, correlated modes per component (the low-rank part of its
-        covariance, capped at 2 ``n_basis``); None: 2 ``n_basis``, a full
-        covariance over the weights of the basis (each component a Gaussian
-        over ProMP-style basis weights plus a per-entry residual).
-    basis : {"bspline", "dct"}
-        Temporal basis of the loadings (:func:`topotorch.lowlevel.basis.basis_matrix`).
     n_basis : int
-        Functions per axis (capped at T; bspline >= 4, dct >= 2).
+        J, smooth future basis functions per axis (>= 3).
+    rank : int
+        r, the low-rank part of each component's coefficient covariance.
+    history : int
+        Observed points the network reads (the last ones; >= 2).
     hidden_sizes : sequence of int
-        Widths of the MLP trunk over the class embedding.
-    embedding_dim : int
-        Size of the class embedding.
-    min_scale : float
-        Floor on the standard deviation of the diagonal part, metres.
-    obs_noise : float
-        sigma^2 (m^2, > 0) of the observation noise, in the conditioning and
-        the class evidence (as ClassGMM's).
-    noise_in_fit : bool
-        Also add sigma^2 I to the training likelihood (the components then
-        model the noise-free trajectories). Default False, as ClassGMM, whose
-        EM fits the recorded trajectories.
-    objective : {"joint", "conditional"}
-        The training loss (:class:`~topotorch.lowlevel.mdn.system.MDNSystem`):
-        the exact NLL of whole trajectories under their class's mixture, or
-        of the unobserved steps given the first t noisy ones (t uniform over
-        0 .. T-1), the predictive density the posterior gives.
-    learn_location : bool
-        Also train the per-class mean trajectories and within-class weights
-        (default False: they stay at the k-means clusters of each class's
-        training tracks, the start of every fit, and training shapes the
-        covariances only).
-    monitor : {"ade", "nll"}
-        What the validation split chooses the epoch by (the start, epoch -1,
-        is a candidate): ``ade``, the mean over horizons at 10, 25, 50, 75
-        and 90% of T of the log median ADE of the validation tracks under
-        their posterior (training class frequencies: the class must come
-        from the points); ``nll``, the training loss on them.
-    class_weighting : {"joint", "paper", "tempered"}
-        How P(h | p) and the observed points combine into class weights.
-    tau : float or "auto"
-        Exponent of ``tempered``; ``"auto"``: chosen by the predictor on the
-        validation split (``tau_`` is the value in use).
-    max_epochs : int
-        Upper bound on the training epochs (0: keep the k-means start).
+        Widths of the MLP trunk.
+    frame : {"auto", "heading", "world"}
+        The agent's frame: rotated to the heading or not; auto: chosen on validation.
+    absolute : bool
+        Also read the last observed point and the heading in world coordinates (for
+        data whose training and test tracks share a scene).
+    objective : {"marginal", "joint"}
+        The training loss (the module docstring).
+    train_step : float
+        Training tracks are cut at every ``train_step`` of T (and at the validation
+        horizons), each cut in [2, T - 1].
+    learning_rate, weight_decay : float
+        AdamW's.
     batch_size : int
-        Training batch size.
-    learning_rate : float
-        AdamW's learning rate.
-    weight_decay : float
-        AdamW's (decoupled) weight decay.
+        Windows per batch.
+    max_epochs : int
+        Epoch budget (``trainer.max_epochs`` overrides it).
     patience : int
-        Early stopping on ``monitor`` after this many epochs without
-        improvement; the best epoch's weights are kept.
-    lr_patience : int
-        > 0: halve the learning rate after this many epochs without a better
-        validation NLL (0: a constant rate).
-    val_fraction : float
-        Without validation tracks given to ``fit``: the seeded share of the
-        training tracks held out for early stopping (0: none, train for
-        ``max_epochs``).
-    random_state : int
-        Seeds the split, the k-means start, the initialisation and the batches.
-        The fit leaves the global generators as it found them (Lightning's
-        ``isolate_rng``).
-    trainer : dict or None
-        Lightning ``Trainer`` keywords (the run's ``trainer`` config node:
-        ``accelerator``, ``devices``, ``precision``, ``max_epochs``, ``logger``, ...; see
-        :func:`topotorch._lightning.fit_system`); None: one device of the best
-        accelerator there is.
-    log_dir : str or None
-        Where the training curve (``CSVLogger``) and the best checkpoint go:
-        ``<log_dir>/mdn/version_<n>/``; None writes nothing.
-    enable_progress_bar : bool
-        Show Lightning's progress bar while training.
+        Early stopping: epochs without a better validation NLL.
+    obs_noise : float
+        sigma^2 (m^2) reported for the observed points.
     min_class_size : int
-        Classes with fewer training trajectories get no model (warning).
+        Classes with fewer training tracks are left out (their mass goes to the others).
+    random_state : int
+        Seeds the network, the shuffling and Lightning.
+    trainer : mapping or None
+        The run's Lightning Trainer settings (:func:`topotorch._lightning.fit_system`).
+    log_dir : str or None
+        Where the training curves (validation NLL per epoch) and checkpoints go.
+    enable_progress_bar : bool
+        Lightning's progress bar.
     num_threads : int or None
-        torch intra-op threads while training (restored after; None: leave).
-
-    Attributes
-    ----------
-    classes_ : list of Word
-        The modelled classes, in component order.
-    class_counts_ : dict of Word to int
-        Training trajectories per class.
-    n_components_ : int
-        Components over all classes (K per class).
-    n_steps_ : int
-        T, the steps of a trajectory.
-    center_ : ndarray of shape (2,)
-        The normaliser's origin (metres).
-    scale_ : float
-        The normaliser (metres) of the network's units.
-    network_ : MDNNetwork
-        The kept weights, on the CPU, in eval mode.
-    engine_ : ClassGMM
-        The network's components as a ClassGMM (what conditioning runs on).
-    component_class_ : ndarray of shape (n_components_,)
-        The class index of each component.
-    n_epochs_ : int
-        Epochs trained.
-    best_epoch_ : int
-        0-based epoch of the kept weights (-1: the k-means start).
-    best_val_score_ : float
-        The kept weights' ``monitor`` value (NaN without validation).
-    best_val_nll_ : float
-        Their validation loss (per step, normalised units; NaN without validation).
-    validation_source_ : {"validation", "holdout", "none"}
-        What chose the epoch.
-    tau_ : float
-        The exponent of ``tempered`` in use.
-    n_fallbacks_ : int
-        Queries whose candidates had no modelled mass (training frequencies used).
+        torch threads while fitting and predicting (None: as set).
     """
 
     _parameter_constraints: ClassVar[dict] = {
-        **WEIGHTING_CONSTRAINTS,
         "n_components": [_AT_LEAST_ONE],
-        "rank": [Interval(Integral, 0, None, closed="left"), None],
-        "basis": [StrOptions(ordered(MIN_BASIS))],
-        "n_basis": [Interval(Integral, min(MIN_BASIS.values()), None, closed="left")],
+        "n_basis": [Interval(Integral, 3, None, closed="left")],
+        "rank": [Interval(Integral, 0, None, closed="left")],
+        "history": [Interval(Integral, 2, None, closed="left")],
         "hidden_sizes": [ListOf(_AT_LEAST_ONE, min_length=0)],
-        "embedding_dim": [_AT_LEAST_ONE],
-        "min_scale": [_POSITIVE],  # metres
-        "obs_noise": [_POSITIVE],  # sigma^2, m^2
-        "noise_in_fit": ["boolean"],
+        "frame": [StrOptions(ordered(FRAMES))],
+        "absolute": ["boolean"],
         "objective": [StrOptions(ordered(OBJECTIVES))],
-        "learn_location": ["boolean"],
-        "monitor": [StrOptions(ordered(MONITORS))],
-        "max_epochs": [Interval(Integral, 0, None, closed="left")],
-        "batch_size": [_AT_LEAST_ONE],
+        "train_step": [Interval(Real, 0, 1, closed="right")],
         "learning_rate": [_POSITIVE],
         "weight_decay": [Interval(Real, 0, None, closed="left")],
+        "batch_size": [_AT_LEAST_ONE],
+        "max_epochs": [_AT_LEAST_ONE],
         "patience": [_AT_LEAST_ONE],
-        "lr_patience": [Interval(Integral, 0, None, closed="left")],
-        "val_fraction": [Interval(Real, 0, 1, closed="left")],
+        "obs_noise": [_POSITIVE],
+        "min_class_size": [_AT_LEAST_ONE],
         "random_state": [SEED],
         "trainer": [Mapping, None],
         "log_dir": [str, os.PathLike, None],
         "enable_progress_bar": ["boolean"],
-        "min_class_size": [_AT_LEAST_ONE],
         "num_threads": [_AT_LEAST_ONE, None],
     }
+    _naive: ClassVar[bool] = False
 
-    def __init__(
-        self,
-        n_components: int = 3,
-        rank: int | None = None,
-        basis: str = "bspline",
-        n_basis: int = 20,
-        hidden_sizes: Sequence[int] = (128,),
-        embedding_dim: int = 16,
-        min_scale: float = 0.01,
-        obs_noise: float = 0.1,
-        noise_in_fit: bool = False,
-        objective: str = "joint",
-        learn_location: bool = False,
-        monitor: str = "ade",
-        class_weighting: str = "joint",
-        tau: float | str = "auto",
-        max_epochs: int = 500,
-        batch_size: int = 128,
-        learning_rate: float = 1e-4,
-        weight_decay: float = 0.0,
-        patience: int = 30,
-        lr_patience: int = 0,
-        val_fraction: float = 0.2,
-        random_state: int = 0,
-        trainer: dict | None = None,
-        log_dir: str | None = None,
-        enable_progress_bar: bool = False,
-        min_class_size: int = 2,
-        num_threads: int | None = 1,
-    ) -> None:
+    def __init__(self, n_components: int = 3, n_basis: int = 8, rank: int = 2,
+                 history: int = 8, hidden_sizes: Sequence[int] = (128, 128),
+                 frame: str = "auto", absolute: bool = True, objective: str = "marginal",
+                 train_step: float = 0.05, learning_rate: float = 3e-3,
+                 weight_decay: float = 1e-4, batch_size: int = 512, max_epochs: int = 60,
+                 patience: int = 6, obs_noise: float = 0.1, min_class_size: int = 1,
+                 random_state: int = 0, trainer: Mapping | None = None,
+                 log_dir: str | None = None, enable_progress_bar: bool = False,
+                 num_threads: int | None = None) -> None:
         self.n_components = n_components
-        self.rank = rank
-        self.basis = basis
         self.n_basis = n_basis
+        self.rank = rank
+        self.history = history
         self.hidden_sizes = hidden_sizes
-        self.embedding_dim = embedding_dim
-        self.min_scale = min_scale
-        self.obs_noise = obs_noise
-        self.noise_in_fit = noise_in_fit
+        self.frame = frame
+        self.absolute = absolute
         self.objective = objective
-        self.learn_location = learn_location
-        self.monitor = monitor
-        self.class_weighting = class_weighting
-        self.tau = tau
-        self.max_epochs = max_epochs
-        self.batch_size = batch_size
+        self.train_step = train_step
         self.learning_rate = learning_rate
         self.weight_decay = weight_decay
+        self.batch_size = batch_size
+        self.max_epochs = max_epochs
         self.patience = patience
-        self.lr_patience = lr_patience
-        self.val_fraction = val_fraction
+        self.obs_noise = obs_noise
+        self.min_class_size = min_class_size
         self.random_state = random_state
         self.trainer = trainer
         self.log_dir = log_dir
         self.enable_progress_bar = enable_progress_bar
-        self.min_class_size = min_class_size
         self.num_threads = num_threads
 
-    # -- scikit-learn conventions -----------------------------------------------------
-
-    @classmethod
-    def _param_names(cls) -> list[str]:
-        sig = inspect.signature(cls.__init__)
-        return [p for p in sig.parameters if p != "self"]
-
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        """Hyperparameters as given to ``__init__``."""
-        return {name: getattr(self, name) for name in self._param_names()}
-
-    def set_params(self, **params: Any) -> ClassConditionedMDN:
-        """Set hyperparameters (they take effect at the next ``fit``)."""
-        unknown = set(params) - set(self._param_names())
-        if unknown:
-            raise ConfigError(f"ClassConditionedMDN has no parameters {sorted(unknown)}")
-        for name, value in params.items():
-            setattr(self, name, value)
-        return self
-
-    def _validate_params(self) -> None:
-        super()._validate_params()
-        if int(self.n_basis) < MIN_BASIS[self.basis]:
-            raise ConfigError(f"ClassConditionedMDN: n_basis must be >= {MIN_BASIS[self.basis]} "
-                              f"for basis={self.basis!r}, got {self.n_basis}")
-
-    # -- fitting ----------------------------------------------------------------------
-
-    def fit(
-        self,
-        X: np.ndarray,
-        words: Sequence[Word],
-        *,
-        X_val: np.ndarray | None = None,
-        words_val: Sequence[Word] | None = None,
-        valid: np.ndarray | None = None,
-    ) -> ClassConditionedMDN:
-        """Fit on trajectories ``X`` (N, T, 2) in metres with their full words.
-
-        Parameters
-        ----------
-        X : ndarray of shape (N, T, 2)
-            Training trajectories.
-        words : sequence of Word, length N
-            Their full words.
-        X_val, words_val : ndarray of shape (M, T, 2) and M words, optional
-            Validation tracks: early stopping, the learning-rate schedule and
-            the kept epoch watch their ``monitor`` (ADE of their posterior, or
-            NLL), and every training track trains.
-            Tracks of classes without a model are left out (logged); without
-            any left (or without ``X_val``) a seeded ``val_fraction`` of the
-            training tracks validates instead.
-        valid : bool ndarray of shape (N, T), optional
-            Accepted for the common interface and ignored (checked for shape):
-            the network models the whole resampled trajectory.
-
-        Returns
-        -------
-        self
-        """
-        self._validate_params()
-        if int(self.max_epochs) == 0:
-            log.warning("ClassConditionedMDN: max_epochs=0 trains nothing: the network stays "
-                        "at its k-means start (set lowlevel.max_epochs >= 1 to train it)")
-        X = np.asarray(X, dtype=np.float64)
-        if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < 2:
-            raise DataError(f"X must have shape (N, T >= 2, 2), got {X.shape}")
-        if len(words) != len(X):
-            raise DataError(f"{len(words)} words for {len(X)} trajectories in X")
-        bad = np.flatnonzero(~np.isfinite(X).all(axis=(1, 2)))
-        if bad.size:
-            raise DataError(f"X has non-finite values in trajectories {bad[:10].tolist()}")
-        words = [reduce(w) for w in words]
-        xv, wv, _ = check_fit_extras(X, X_val, words_val, valid, "ClassConditionedMDN")
-        classes, groups = group_by_class(words, int(self.min_class_size), "ClassConditionedMDN")
-        index = {w: i for i, w in enumerate(classes)}
-        rows = np.array([i for i, w in enumerate(words) if w in index], dtype=int)
-        labels = np.array([index[words[i]] for i in rows], dtype=np.int64)
-        Xk = X[rows]
-
-        self.classes_ = classes
-        self.class_counts_ = {w: len(groups[w]) for w in classes}
-        self.n_steps_ = X.shape[1]
-        self.n_components_ = len(classes) * int(self.n_components)
-        self.center_ = Xk.reshape(-1, 2).mean(axis=0)
-        spread = float(np.sqrt(((Xk.reshape(-1, 2) - self.center_) ** 2).mean()))
-        self.scale_ = spread if spread > 0 else 1.0
-
-        x_val = labels_val = None
-        if xv is not None:
-            val_rows = np.array([i for i, w in enumerate(wv) if w in index], dtype=int)
-            if len(val_rows) < len(xv):
-                log.info("ClassConditionedMDN: %d of %d validation tracks are of classes "
-                         "without a model and do not validate", len(xv) - len(val_rows), len(xv))
-            if len(val_rows):
-                x_val = self._normalise(xv[val_rows]).astype(np.float32)
-                labels_val = np.array([index[wv[i]] for i in val_rows], dtype=np.int64)
-            else:
-                log.info("ClassConditionedMDN: no usable validation tracks; holding out "
-                         "val_fraction=%s of the training tracks instead", self.val_fraction)
-
-        # seeded for the fit and everything after it; the caller's generators come back after
-        with isolate_rng():
-            L.seed_everything(int(self.random_state), workers=True, verbose=False)
-            network, system, data, fitted, start = self._train(Xk, labels, x_val, labels_val)
-            self.validation_source_ = data.validation_source
-            # the data-driven start is a candidate too: training keeps it unless it does better
-            if fitted.best_state is not None and fitted.best_score < start[0]:
-                network.load_state_dict(fitted.best_state)
-                self.best_epoch_, self.best_val_score_ = int(fitted.best_epoch), fitted.best_score
-            elif start[1] is not None:
-                network.load_state_dict(start[1])
-                self.best_epoch_, self.best_val_score_ = -1, float(start[0])
-            else:
-                self.best_epoch_, self.best_val_score_ = -1, float("nan")
-            self.n_epochs_ = fitted.n_epochs
-            self.training_log_ = fitted.log_dir
-            self.best_val_nll_ = (system.validation_nll(data) if data.has_validation
-                                  else float("nan"))
-            self.network_ = network.cpu().eval()
-            self._build_engine(1.0 if self.tau == "auto" else float(self.tau))
-        return self
-
-    def _train(self, Xk, labels, x_val, labels_val):
-        """Build the network, its start and its system, and train; inside the seeded block.
-
-        Returns the network, the system, the data, the :class:`~topotorch._lightning.FitResult`
-        and the start as (its validation criterion, a copy of its weights) (``inf``, None
-        without validation).
-        """
-        data = MDNDataModule(
-            self._normalise(Xk).astype(np.float32), labels, batch_size=int(self.batch_size),
-            val_fraction=float(self.val_fraction), seed=int(self.random_state),
-            X_val=x_val, labels_val=labels_val,
-            val_horizons=VAL_HORIZONS if self.objective == "conditional" else 0,
-        )
-        network = self._build_network()
-        # the start is computed from the tracks that train (not an internal holdout)
-        x_fit, y_fit = (t.numpy() for t in data.train_set.tensors)
-        network.set_outputs(*self._initial_outputs(x_fit.astype(np.float64), y_fit,
-                                                   network.basis.double()))
-        system = MDNSystem(
-            network, learning_rate=float(self.learning_rate),
-            weight_decay=float(self.weight_decay),
-            noise_var=self._fit_noise_var(),
-            lr_patience=int(self.lr_patience) if data.has_validation else 0,
-            objective=self.objective, obs_var=float(self.obs_noise) / self.scale_**2,
-        )
-        key, score = "val_nll", None
-        if data.has_validation and self.monitor == "ade":
-            # the validation tracks in metres, as the posterior sees them
-            xv_m = data.val_tracks.double().numpy()
-            xv_m = xv_m.reshape(len(xv_m), -1, 2) * self.scale_ + self.center_
-            key, score = "val_ade", functools.partial(self._validation_ade, xv_m)
-        callbacks: list[Callback] = []
-        start: tuple[float, dict | None] = (math.inf, None)
-        if data.has_validation:
-            value = score(network) if score is not None else system.validation_nll(data)
-            if math.isfinite(value):
-                start = (value, {k: v.detach().cpu().clone()
-                                 for k, v in network.state_dict().items()})
-            callbacks += [LogScore(key, score),
-                          EarlyStopping(monitor=key, patience=int(self.patience))]
-        fitted = FitResult(n_epochs=0)
-        if int(self.max_epochs) > 0:
-            with torch_threads(self.num_threads):
-                fitted = fit_system(
-                    system, data, max_epochs=int(self.max_epochs),
-                    monitor=key if data.has_validation else None, trainer=self.trainer,
-                    log_dir=self.log_dir, name="mdn", callbacks=callbacks,
-                    enable_progress_bar=bool(self.enable_progress_bar),
-                )
-        return network, system, data, fitted, start
-
-    def _initial_outputs(self, flat: np.ndarray, labels: np.ndarray, basis: torch.Tensor):
-        """Per-class starting components: k-means clusters and their residual PCA.
-
-        Each class's tracks (flattened, normalised) are split by k-means into K
-        clusters (seeded); a component starts at its cluster's share and mean,
-        the top-r principal directions of its residuals in basis coordinates,
-        and the per-entry residual variance those leave. A component with
-        fewer than two tracks (a class smaller than K) starts from the pooled
-        residuals of every component instead. Without a data-driven start, K
-        components that start alike are not all used: the first to fit a
-        track takes its class and the others die. (EM over the basis weights
-        as the start was measured worse: toy ADE at 50% +6%, Grand Central
-        at 10% +32%.)
-        """
-        k, r, n_cls = int(self.n_components), self._rank(), len(self.classes_)
-        dim = flat.shape[1]
-        full = torch.kron(basis, torch.eye(2, dtype=basis.dtype)).numpy()  # (2T, 2 n_basis)
-        pinv = np.linalg.pinv(full)
-        floor = 2.0 * self._min_var()
-
-        def shape(res: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            """(2 n_basis, r) loadings and (2T,) diagonal of residuals (n, 2T)."""
-            var = (res**2).mean(0)
-            loads = np.zeros((full.shape[1], r))
-            if r:
-                coef = res @ pinv.T  # basis coordinates of the residuals
-                vals, vecs = np.linalg.eigh(coef.T @ coef / len(res))
-                a = vecs[:, ::-1][:, :r] * np.sqrt(np.clip(vals[::-1][:r], 0.0, None))
-                loads[:, : a.shape[1]] = a
-                var = var - ((full @ a) ** 2).sum(1)
-            return loads, np.maximum(var, floor)
-
-        log_w = np.zeros((n_cls, k))
-        means = np.zeros((n_cls, k, dim))
-        members: dict[tuple[int, int], np.ndarray] = {}
-        for c in range(n_cls):
-            xc = flat[labels == c]
-            if len(xc) >= k:
-                km = KMeans(n_clusters=k, n_init=3, random_state=int(self.random_state)).fit(xc)
-                groups = [xc[km.labels_ == j] for j in range(k)]
-            else:  # fewer tracks than components: one track each, repeated
-                groups = [xc[[j % len(xc)]] for j in range(k)]
-            for j, m in enumerate(groups):
-                if len(m) == 0:  # k-means found fewer distinct tracks than K
-                    m = xc[[j % len(xc)]]
-                log_w[c, j] = math.log(len(m))
-                means[c, j] = m.mean(0)
-                members[c, j] = m - means[c, j]
-        own = {key: len(res) >= 2 for key, res in members.items()}
-        pooled_res = [res for key, res in members.items() if own[key]]
-        if pooled_res:
-            pooled = shape(np.concatenate(pooled_res))
-        else:  # every class a single track: the spread of all tracks
-            pooled = shape(flat - flat.mean(0))
-        loads = np.zeros((n_cls, k, full.shape[1], r))
-        diag = np.zeros((n_cls, k, dim))
-        for (c, j), res in members.items():
-            loads[c, j], diag[c, j] = shape(res) if own[c, j] else pooled
-        log_w -= np.logaddexp.reduce(log_w, axis=1, keepdims=True)
-        return tuple(torch.as_tensor(a) for a in (log_w, means, loads, diag))
-
-    def _normalise(self, X: np.ndarray) -> np.ndarray:
-        return (np.asarray(X, dtype=np.float64) - self.center_) / self.scale_
-
-    def _min_var(self) -> float:
-        return (float(self.min_scale) / self.scale_) ** 2
-
-    def _fit_noise_var(self) -> float:
-        return float(self.obs_noise) / self.scale_**2 if bool(self.noise_in_fit) else 0.0
-
-    def _n_basis(self) -> int:
-        return min(self.n_steps_, int(self.n_basis))
-
-    def _rank(self) -> int:
-        full = 2 * self._n_basis()
-        return full if self.rank is None else min(int(self.rank), full)
-
-    def _build_network(self) -> MDNNetwork:
-        return MDNNetwork(
-            n_classes=len(self.classes_),
-            basis=basis_matrix(self.basis, self.n_steps_, self._n_basis()),
-            n_components=int(self.n_components),
-            rank=self._rank(),
-            hidden_sizes=tuple(int(h) for h in self.hidden_sizes),
-            embedding_dim=int(self.embedding_dim),
-            min_var=self._min_var(),
-            learn_location=bool(self.learn_location),
-        )
-
-    @torch.no_grad()
-    def components(self) -> dict[str, np.ndarray]:
-        """Every class's components in metres, float64, components class by class.
-
-        Returns a dict with ``log_weights`` (K_tot,) within each class,
-        ``means`` (K_tot, 2T) time-major, ``factor`` (K_tot, 2T, r) and
-        ``diag`` (K_tot, 2T): each covariance is factor factor^T + diag(diag).
-        """
-        self._check_fitted()
-        return self._components(self.network_)
-
-    @torch.no_grad()
-    def _components(self, network: MDNNetwork) -> dict[str, np.ndarray]:
-        net = copy.deepcopy(network).cpu().double()
-        log_w, means, factor, diag = net.per_class()
-        k_tot, dim = self.n_components_, 2 * self.n_steps_
-        center = np.tile(self.center_, self.n_steps_)
-        return {
-            "log_weights": log_w.reshape(k_tot).numpy(),
-            "means": means.reshape(k_tot, dim).numpy() * self.scale_ + center,
-            "factor": factor.reshape(k_tot, dim, -1).numpy() * self.scale_,
-            "diag": diag.reshape(k_tot, dim).numpy() * self.scale_**2,
-        }
-
-    def _validation_ade(self, X_val: np.ndarray, network: MDNNetwork) -> float:
-        """Mean over horizons of the log median ADE of validation tracks (what ``ade`` watches).
-
-        Horizons at ``VAL_FRACTIONS`` of T; each track is conditioned on its
-        first t points with the training class frequencies (the class must
-        come from the points too), and scored by the top component's mean
-        over all T steps (the paper protocol's ADE). The log makes every
-        horizon count alike whatever its scale.
-        """
-        was_training = network.training
-        engine = self._engine_from(network.eval(), 1.0)
-        network.train(was_training)
-        n_steps = self.n_steps_
-        hs = sorted({min(n_steps, max(1, int(round(f * n_steps)))) for f in VAL_FRACTIONS})
-        grid = engine.posterior_grid(X_val, hs)
-        top = np.argmax(grid.log_weights, axis=-1)  # (B, H)
-        b, h = top.shape
-        best = grid.means[np.arange(b)[:, None], np.arange(h)[None, :], top]  # (B, H, T, 2)
-        ade = np.linalg.norm(best - X_val[:, None], axis=-1).mean(-1)
-        return float(np.mean(np.log(np.median(ade, axis=0) + 1e-12)))
-
-    def _engine_from(self, network: MDNNetwork, tau: float) -> ClassGMM:
-        """The components of ``network`` as a fitted ClassGMM (float64, metres)."""
-        comp = self._components(network)
-        f = comp["factor"]
-        covs = f @ np.swapaxes(f, 1, 2)
-        idx = np.arange(covs.shape[1])
-        covs[:, idx, idx] += comp["diag"]
-        counts = [self.class_counts_[w] for w in self.classes_]
-        engine = ClassGMM.from_components(
-            comp["means"], covs, np.repeat(np.arange(len(self.classes_)), int(self.n_components)),
-            self.classes_, log_weights=comp["log_weights"], class_counts=counts,
-            obs_noise=float(self.obs_noise), class_weighting=self.class_weighting,
-        )
-        engine.tau_ = float(tau)
-        return engine
-
-    def _build_engine(self, tau: float) -> None:
-        self.engine_ = self._engine_from(self.network_, tau)
-
-    def _check_fitted(self) -> None:
-        check_is_fitted(self, "network_", msg="%(name)s is not fitted: call fit(X, words) first")
-
-    def _engine(self) -> ClassGMM:
-        self._check_fitted()
-        engine = self.__dict__["engine_"]
-        engine.class_weighting = self.class_weighting  # a changed weighting takes effect
-        return engine
-
-    # -- learned attributes kept by the engine -------------------------------------------
-
-    @property
-    def tau_(self) -> float:
-        if "engine_" not in self.__dict__:
-            raise AttributeError("tau_")
-        return float(self.engine_.tau_)
-
-    @tau_.setter
-    def tau_(self, value: float) -> None:
-        self._engine().tau_ = float(value)
-
-    @property
-    def n_fallbacks_(self) -> int:
-        if "engine_" not in self.__dict__:
-            raise AttributeError("n_fallbacks_")
-        return int(self.engine_.n_fallbacks_)
-
-    @property
-    def component_class_(self) -> np.ndarray:
-        if "engine_" not in self.__dict__:
-            raise AttributeError("component_class_")
-        return self.engine_.component_class_
-
-    @property
-    def component_log_weights_(self) -> np.ndarray:
-        if "engine_" not in self.__dict__:
-            raise AttributeError("component_log_weights_")
-        return self.engine_.component_log_weights_
-
-    # -- prediction: exact conditioning (ClassGMM's engine) --------------------------------
-
-    def posterior(
-        self,
-        Y: np.ndarray,
-        t_obs: int,
-        class_probs: np.ndarray | None = None,
-        candidates: Sequence[Word] | None = None,
-    ) -> TrajectoryMixture:
-        """Mixture over whole trajectories given the first ``t_obs`` points of ``Y``.
-
-        Each component is conditioned exactly on the noisy observed points;
-        its observed steps report the posterior of the noise-free positions
-        (the observations up to the noise). Components are ordered class by
-        class (``classes_`` order), K each; a class with P(h | p) = 0 keeps its
-        components with weight exactly 0. ``future_scale_tril`` is set, so
-        samples are coherent futures.
-        """
-        return self._engine().posterior(Y, t_obs, class_probs, candidates)
-
-    def posterior_grid(
-        self,
-        Y: np.ndarray,
-        horizons: Sequence[int],
-        class_probs: np.ndarray | None = None,
-        candidates: Sequence[Word] | None = None,
-    ) -> GridPosterior:
-        """Posteriors of every query at every horizon (see ``ClassGMM.posterior_grid``);
-        ``class_probs`` is (B, H, C) or None."""
-        return self._engine().posterior_grid(Y, horizons, class_probs, candidates)
-
-    def iter_posterior_grid(
-        self,
-        Y: np.ndarray,
-        horizons: Sequence[int],
-        class_probs: np.ndarray | None = None,
-        candidates: Sequence[Word] | None = None,
-        full_class_probs: np.ndarray | None = None,
-    ):
-        """All horizons at once, memory-bounded: ``(log_w, log_w_full, per_horizon)``.
-
-        As ``ClassGMM.iter_posterior_grid``: ``log_w`` (B, H, K), ``log_w_full`` (B, K)
-        given all T points under ``full_class_probs``, and ``per_horizon`` yields
-        ``(j, means (B, K, T, 2), covs (K, T, 2, 2))`` in increasing horizon order.
-        """
-        return self._engine().iter_posterior_grid(Y, horizons, class_probs, candidates,
-                                                  full_class_probs)
-
-    def future_scale_tril(self, t_obs: int) -> np.ndarray:
-        """(K, Du, Du) lower Cholesky factors of each component's Cov(X_u | Y_o)."""
-        return self._engine().future_scale_tril(t_obs)
-
-    def future_log_likelihood(
-        self,
-        Y: np.ndarray,
-        horizons: Sequence[int],
-        class_probs: np.ndarray | None = None,
-        candidates: Sequence[Word] | None = None,
-    ) -> np.ndarray:
-        """(B, H) log p(y_{t+1..T} | y_{1..t}) under the mixture conditioned on the prefix."""
-        return self._engine().future_log_likelihood(Y, horizons, class_probs, candidates)
-
-    def combine_log_weights(self, log_prior: np.ndarray, loglik: np.ndarray) -> np.ndarray:
-        """Normalised log weights by the expert's ``class_weighting`` (the online path)."""
-        return self._engine().combine_log_weights(log_prior, loglik)
-
-    def component_log_prior(
-        self, class_probs: np.ndarray | None = None, candidates: Sequence[Word] | None = None
-    ) -> np.ndarray:
-        """(B, K) log prior weight of each component given P(h | p) (B, C)."""
-        return self._engine().component_log_prior(class_probs, candidates)
-
-    def score_samples(self, X: np.ndarray, words: Sequence[Word] | None = None) -> np.ndarray:
-        """(N,) log density of whole trajectories under the noisy model (Sigma + sigma^2 I)."""
-        return self._engine().score_samples(X, words)
-
-    @torch.no_grad()
-    def nll(self, X: np.ndarray, words: Sequence[Word]) -> np.ndarray:
-        """(N,) NLL per step (nats, metres) of each trajectory under its own class's mixture.
-
-        The density the network was trained on (sigma^2 I included only with
-        ``noise_in_fit``), in float64. Trajectories of classes without a
-        model get ``inf``.
-        """
-        self._check_fitted()
-        X = np.asarray(X, dtype=np.float64)
-        if X.ndim != 3 or X.shape[1:] != (self.n_steps_, 2):
-            raise DataError(f"X must have shape (N, {self.n_steps_}, 2), got {X.shape}")
-        if len(words) != len(X):
-            raise DataError(f"{len(words)} words for {len(X)} trajectories in X")
-        index = {w: i for i, w in enumerate(self.classes_)}
-        labels = np.array([index.get(reduce(w), -1) for w in words], dtype=np.int64)
-        out = np.full(len(X), np.inf)
-        ok = labels >= 0
-        if ok.any():
-            net = copy.deepcopy(self.network_).double()
-            log_w, means, factor, diag = net(torch.as_tensor(labels[ok]))
-            x = torch.as_tensor(self._normalise(X[ok]).reshape(int(ok.sum()), -1))
-            comp = lowrank_log_prob(x[:, None], means, factor, diag, self._fit_noise_var())
-            ll = torch.logsumexp(log_w + comp, dim=-1).numpy()
-            # normalised units to metres: the density scales by 1/scale per coordinate
-            out[ok] = -ll / self.n_steps_ + 2.0 * math.log(self.scale_)
+    # ------------------------------------------------------------------ fitting
+    def training_horizons(self, n_steps: int, horizons: Sequence[int] | None) -> list[int]:
+        """The cuts of the training tracks: every ``train_step`` of T and ``horizons``
+        (the validation's), each in [2, T - 1]."""
+        t = int(n_steps)
+        step = np.arange(1, int(math.floor(1.0 / float(self.train_step) + 1e-9)) + 1) \
+            * float(self.train_step)
+        cuts = {int(round(f * t)) for f in step} | {int(h) for h in (horizons or ())}
+        out = sorted(h for h in cuts if 2 <= h <= t - 1)
+        if not out:
+            raise ConfigError(f"{type(self).__name__}: no training cut in [2, T-1] for "
+                              f"T={t} (train_step={self.train_step}); T must be >= 3")
         return out
 
-    # -- persistence ------------------------------------------------------------------
+    def fit(self, X: np.ndarray, words: Sequence[Word] | None = None, *,
+            X_val: np.ndarray | None = None, words_val: Sequence[Word] | None = None,
+            valid: np.ndarray | None = None, class_probs_val: np.ndarray | None = None,
+            candidates: Sequence[Word] | None = None,
+            horizons_val: Sequence[int] | None = None,
+            class_probs_train: np.ndarray | None = None,
+            horizons_train: Sequence[int] | None = None) -> ConditionalMDN:
+        """Train on tracks ``X`` (N, T, 2) with their words; the epoch and the frame are
+        chosen on ``X_val`` at ``horizons_val`` (P(h | p) in ``class_probs_val``
+        (M, H, C) over ``candidates``). ``class_probs_train`` (N, H', C) is P(h | p) of
+        the training tracks at ``horizons_train`` (default: the training class
+        frequencies at every cut)."""
+        self._validate_params()
+        X = self._check_X(X)
+        n, t_all = X.shape[:2]
+        owner = type(self).__name__
+        words = [()] * n if self._naive or words is None else [reduce(w) for w in words]
+        if len(words) != n:
+            raise DataError(f"{owner}: {len(words)} words for {n} trajectories")
+        xv, wv, _ = check_fit_extras(X, X_val, words_val, valid, owner, need_words=False)
+        if self._naive:
+            self.classes_, index = [], {(): 0}
+            self.class_log_prior_ = np.zeros(1)
+        else:
+            kept, groups = group_by_class(words, int(self.min_class_size), owner)
+            self.classes_ = list(kept)
+            sizes = np.array([len(groups[w]) for w in kept], dtype=np.float64)
+            self.class_log_prior_ = np.log(sizes / sizes.sum())
+            index = {w: i for i, w in enumerate(kept)}
+        self.n_steps_ = int(t_all)
+        self.n_components_ = self._n_classes() * int(self.n_components)
+        hs_val = sorted({int(h) for h in (horizons_val or prediction_horizons(t_all))})
+        cuts = self.training_horizons(t_all, hs_val)
+        if horizons_train is not None and class_probs_train is not None:
+            given = [int(h) for h in horizons_train]
+            if sorted(set(given)) != list(given) or not set(cuts) <= set(given):
+                raise DataError(f"{owner}: horizons_train {given} must hold every cut {cuts}")
+            cols = [given.index(h) for h in cuts]
+            prior_train = self._class_log_probs(np.asarray(class_probs_train)[:, cols],
+                                                candidates, (n, len(cuts)))
+        else:
+            prior_train = self._class_log_probs(None, None, (n, len(cuts)))
+        if self.objective == "joint":  # a track's own class must keep some weight
+            prior_train = np.maximum(prior_train, math.log(1e-8))
+        keep = np.array([w in index for w in words])
+        labels = np.array([index.get(w, 0) for w in words])
+        self._set_scales(X[keep], cuts)
+        val = None
+        if xv is not None and len(xv):
+            probs = None if class_probs_val is None else np.asarray(class_probs_val)
+            val = (xv, hs_val, self._class_log_probs(probs, candidates, (len(xv), len(hs_val))),
+                   np.array([index.get(w, 0) for w in (wv or [()] * len(xv))]))
+        self.validation_source_ = "validation" if val is not None else "none"
+        frames = ["heading", "world"] if self.frame == "auto" else [self.frame]
+        fits = {f: self._train(f, X[keep], cuts, prior_train[keep], labels[keep], val)
+                for f in frames}
+        self.frame_scores_ = {f: float(np.mean(r["val_scores"])) for f, r in fits.items()
+                              if r["val_scores"] is not None}
+        if len(fits) > 1 and val is not None:
+            chosen, _ = one_standard_error_choice(
+                {f: r["val_scores"] for f, r in fits.items()},
+                prefer=lambda f: -frames.index(f))
+        else:
+            chosen = frames[0]
+        self._adopt(chosen, fits[chosen])
+        log.info("%s: frame %s (validation NLL per coordinate, nats: %s), epoch %d of %d; "
+                 "validation NLL %.4f at the start, %.4f at the chosen epoch", owner,
+                 chosen, ", ".join(f"{f} {-s:.4f}" for f, s in self.frame_scores_.items())
+                 or "no validation", self.best_epoch_, self.n_epochs_,
+                 self.initial_val_nll_, self.best_val_nll_)
+        if val is not None and self.best_epoch_ == 0:
+            log.warning("%s: validation chose epoch 0 (the first epoch's weights): "
+                        "training did not improve on it", owner)
+        return self
 
+    def _n_classes(self) -> int:
+        return 1 if self._naive else len(self.classes_)
+
+    def _class_log_probs(self, class_probs, candidates, shape) -> np.ndarray:
+        if self._naive:
+            return np.zeros((*shape, 1))
+        return np.asarray(self.modelled_class_log_probs(class_probs, candidates, shape))
+
+    def _set_scales(self, X: np.ndarray, cuts: Sequence[int]) -> None:
+        """The length scale of the futures (RMS displacement per coordinate)."""
+        sq, count = 0.0, 0
+        for t in cuts:
+            d = X[:, t:] - X[:, t - 1:t]
+            sq += float(np.sum(d * d))
+            count += d.size
+        self.scale_ = float(max(math.sqrt(sq / max(count, 1)), 1e-6))
+
+    def _projection(self, n_future: int) -> tuple[np.ndarray, int]:
+        """(Phi_t (Tu, J), q) of ``n_future`` steps: the orthogonalised future basis
+        (:func:`~topotorch.lowlevel.mdn.network.future_projection`), cached."""
+        cache = self.__dict__.setdefault("_projections", {})
+        if n_future not in cache:
+            cache[n_future] = future_projection(future_basis(n_future, int(self.n_basis)))
+        return cache[n_future]
+
+    def _windows(self, X: np.ndarray, cuts: Sequence[int], class_log_prior: np.ndarray,
+                 labels: np.ndarray, rotate: bool) -> dict[str, torch.Tensor]:
+        """Every track of ``X`` cut at every horizon of ``cuts``, as window tensors."""
+        parts: dict[str, list] = {k: [] for k in ("features", "coef", "mask", "n_future",
+                                                  "perp2", "class_log_prior", "label")}
+        j2 = 2 * int(self.n_basis)
+        t_all = X.shape[1]
+        for j, t in enumerate(cuts):
+            feats, origin, rot = prefix_features(X, t, t_all, int(self.history), rotate,
+                                                 bool(self.absolute))
+            future = to_frame(X[:, t:], origin, rot) / self.scale_  # (N, Tu, 2)
+            tu = t_all - t
+            phi, q = self._projection(tu)
+            coef = np.einsum("ij,bia->bja", phi, future).reshape(len(X), -1) / tu
+            mask = np.zeros(j2)
+            mask[:2 * q] = 1.0
+            parts["features"].append(feats)
+            parts["coef"].append(coef)
+            parts["mask"].append(np.broadcast_to(mask, (len(X), j2)))
+            parts["n_future"].append(np.full(len(X), float(tu)))
+            parts["perp2"].append(np.maximum(np.sum(future ** 2, axis=(1, 2))
+                                             - tu * np.sum(coef ** 2, axis=1), 0.0))
+            parts["class_log_prior"].append(class_log_prior[:, j])
+            parts["label"].append(labels)
+        out = {k: np.concatenate(v) for k, v in parts.items()}
+        out["features"] = (out["features"] - self.feature_mean_) / self.feature_scale_
+        # a -inf prior (a class P(h | p) rules out) stays -inf: torch's softmax keeps it 0
+        tensors = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in out.items()
+                   if k != "label"}
+        tensors["label"] = torch.as_tensor(out["label"], dtype=torch.long)
+        return tensors
+
+    def _network(self, n_feat: int) -> ConditionalMDNNetwork:
+        return ConditionalMDNNetwork(n_feat, self._n_classes(), int(self.n_components),
+                                     int(self.n_basis), int(self.rank),
+                                     [int(h) for h in self.hidden_sizes])
+
+    def _train(self, frame: str, X, cuts, prior, labels, val) -> dict:
+        """One network trained in ``frame``: its weights, epochs and validation scores."""
+        rotate = frame == "heading"
+        feats = np.concatenate([prefix_features(X, t, X.shape[1], int(self.history), rotate,
+                                                bool(self.absolute))[0] for t in cuts])
+        self.feature_mean_ = feats.mean(axis=0)
+        self.feature_scale_ = np.maximum(feats.std(axis=0), 1e-6)
+        train = self._windows(X, cuts, prior, labels, rotate)
+        val_windows = None if val is None else self._windows(val[0], val[1], val[2], val[3],
+                                                              rotate)
+        offset = math.log(self.scale_)
+        with torch_threads(self.num_threads), isolate_rng():
+            L.seed_everything(int(self.random_state), workers=True, verbose=False)
+            network = self._network(feats.shape[1])
+            system = ConditionalMDNSystem(network, float(self.learning_rate),
+                                          float(self.weight_decay), self.objective, offset)
+            initial = None
+            if val_windows is not None:
+                with torch.no_grad():
+                    initial = -float(window_log_likelihood(network, val_windows).mean()) \
+                        + offset
+            data = MDNDataModule(train, val_windows, int(self.batch_size),
+                                 int(self.random_state))
+            monitor = "val_nll" if val_windows is not None else None
+            callbacks = [] if monitor is None else [
+                EarlyStopping(monitor=monitor, mode="min", patience=int(self.patience))]
+            fitted = fit_system(system, data, max_epochs=int(self.max_epochs),
+                                monitor=monitor, trainer=self.trainer, log_dir=self.log_dir,
+                                name=f"{type(self).__name__}-{frame}", callbacks=callbacks,
+                                enable_progress_bar=bool(self.enable_progress_bar))
+        network = system.network.cpu().float()
+        if fitted.best_state is not None:
+            network.load_state_dict(fitted.best_state)
+        network.eval()
+        scores = None
+        if val_windows is not None:
+            with torch.no_grad():
+                ll = window_log_likelihood(network, val_windows).double().numpy() - offset
+            m = len(val[0])
+            scores = ll.reshape(len(val[1]), m).mean(axis=0)  # per validation track
+        return {"network": network, "fitted": fitted, "val_scores": scores,
+                "initial": initial, "feature_mean": self.feature_mean_,
+                "feature_scale": self.feature_scale_}
+
+    def _adopt(self, frame: str, fit: dict) -> None:
+        self.frame_ = frame
+        self.network_ = fit["network"]
+        self.feature_mean_, self.feature_scale_ = fit["feature_mean"], fit["feature_scale"]
+        fitted = fit["fitted"]
+        self.n_epochs_ = int(fitted.n_epochs)
+        self.best_epoch_ = -1 if fitted.best_epoch is None else int(fitted.best_epoch)
+        self.val_nll_history_ = {int(k): float(v) for k, v in fitted.history.items()}
+        self.initial_val_nll_ = math.nan if fit["initial"] is None else float(fit["initial"])
+        self.best_val_nll_ = (-float(np.mean(fit["val_scores"]))
+                              if fit["val_scores"] is not None else math.nan)
+
+    # ------------------------------------------------------------------ prediction
+    def _check_fitted(self) -> None:
+        check_is_fitted(self, "network_", msg="%(name)s is not fitted: call fit first")
+
+    @staticmethod
+    def _check_X(X: np.ndarray) -> np.ndarray:
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 3 or X.shape[-1] != 2 or len(X) == 0:
+            raise DataError(f"X must have shape (N >= 1, T, 2), got {X.shape}")
+        bad = np.flatnonzero(~np.isfinite(X).all(axis=(1, 2)))
+        if bad.size:
+            raise DataError(f"X has non-finite points in trajectories {bad[:10].tolist()}")
+        return X
+
+    def _outputs(self, Y: np.ndarray, t: int, class_log_prior: np.ndarray):
+        """The network's components for prefixes ``Y[:, :t]``, float64: (log weights
+        (B, C K), coefficient means (B, C K, J, 2), factors (B, C K, 2J, r + 2J), white
+        noise (B, C K), origins, rotations)."""
+        feats, origin, rot = prefix_features(Y, t, self.n_steps_, int(self.history),
+                                             self.frame_ == "heading", bool(self.absolute))
+        feats = (feats - self.feature_mean_) / self.feature_scale_
+        with torch_threads(self.num_threads), torch.no_grad():
+            out = self.network_(torch.as_tensor(feats, dtype=torch.float32))
+            logits = torch.as_tensor(class_log_prior, dtype=torch.float32) + out.class_scores
+            log_w = (torch.log_softmax(logits.double(), -1)[..., None]
+                     + out.log_pi.double()).flatten(1)
+            log_w = log_w - log_w.logsumexp(-1, keepdim=True)  # float64's normalisation
+            b = len(Y)
+            mean = out.coef_mean.double().reshape(b, self.n_components_, -1, 2)
+            w = out.coef_factor.double().reshape(b, self.n_components_, *out.coef_factor.shape[3:])
+            d = out.coef_diag.double().reshape(b, self.n_components_, -1)
+            factor = torch.cat([w, torch.diag_embed(d.sqrt())], dim=-1)
+            noise = out.noise_var.double().reshape(b, self.n_components_)
+        return log_w.numpy(), mean.numpy(), factor.numpy(), noise.numpy(), origin, rot
+
+    def _check_query(self, Y, t_obs) -> tuple[np.ndarray, int]:
+        self._check_fitted()
+        if isinstance(t_obs, bool) or not isinstance(t_obs, (Integral, np.integer)):
+            raise DataError(f"t_obs must be an int, got {t_obs!r}")
+        t = int(t_obs)
+        if not 1 <= t <= self.n_steps_:
+            raise DataError(f"{type(self).__name__}: t_obs must be in [1, T={self.n_steps_}] "
+                            f"(the network reads the observed points), got {t_obs}")
+        Y = np.asarray(Y, dtype=np.float64)
+        if Y.ndim == 2:
+            Y = Y[None]
+        if Y.ndim != 3 or Y.shape[-1] != 2 or Y.shape[1] < t or len(Y) == 0:
+            raise DataError(f"Y must have shape (B, >= t_obs={t}, 2), got {Y.shape}")
+        bad = np.flatnonzero(~np.isfinite(Y[:, :t]).all(axis=(1, 2)))
+        if bad.size:
+            raise DataError(f"Y has non-finite observed points in queries {bad[:10].tolist()}")
+        return Y, t
+
+    def posterior(self, Y: np.ndarray, t_obs: int, class_probs: np.ndarray | None = None,
+                  candidates: Sequence[Word] | None = None) -> TrajectoryMixture:
+        """The mixture over whole trajectories given the first ``t_obs`` (>= 1) points.
+
+        Observed steps are the observed points with covariance ``obs_noise`` I; each
+        component's future is its mean displacement in the world, with per-step blocks
+        in ``covs`` and the whole future's covariance as a low-rank factor
+        (``future_cov_factor``, ``future_cov_diag``) for coherent samples.
+        """
+        Y, t = self._check_query(Y, t_obs)
+        b, t_all, kk = len(Y), self.n_steps_, self.n_components_
+        prior = self._class_log_probs(class_probs, candidates, (b,))
+        log_w, mean, factor, noise, origin, rot = self._outputs(Y, t, prior)
+        means = np.empty((b, kk, t_all, 2))
+        means[:, :, :t] = Y[:, None, :t]
+        covs = np.empty((b, kk, t_all, 2, 2))
+        covs[:, :, :t] = float(self.obs_noise) * np.eye(2)
+        fut_factor = fut_diag = None
+        if t < t_all:
+            phi = self._projection(t_all - t)[0]  # (Tu, J), orthogonalised
+            s = self.scale_
+            disp = np.einsum("ij,bkja->bkia", phi, mean) * s  # (B, K, Tu, 2)
+            means[:, :, t:] = to_world(disp, origin, rot)
+            r = factor.shape[-1]
+            f = np.einsum("ij,bkjar->bkiar", phi, factor.reshape(b, kk, -1, 2, r)) * s
+            f = np.einsum("bxa,bkiar->bkixr", rot, f)  # the frame's axes into the world
+            blocks = f @ np.swapaxes(f, -1, -2)
+            covs[:, :, t:] = blocks + (noise * s * s)[..., None, None, None] * np.eye(2)
+            fut_factor = f.reshape(b, kk, 2 * (t_all - t), r)
+            fut_diag = noise * s * s
+        cls = np.zeros(kk, dtype=np.int64) - 1 if self._naive else \
+            np.repeat(np.arange(len(self.classes_)), int(self.n_components))
+        return TrajectoryMixture(log_weights=log_w, means=means, covs=covs,
+                                 component_class=cls, classes=list(self.classes_), t_obs=t,
+                                 future_cov_factor=fut_factor, future_cov_diag=fut_diag)
+
+    def future_log_likelihood(self, X: np.ndarray, horizons: Sequence[int],
+                              class_probs: np.ndarray | None = None,
+                              candidates: Sequence[Word] | None = None) -> np.ndarray:
+        """(M, H) log p(x_{t+1..T} | x_{1..t}) of tracks ``X`` at each horizon t (nats,
+        metres): the exact density of the mixture :meth:`posterior` gives."""
+        self._check_fitted()
+        X = self._check_X(X)
+        hs = [int(h) for h in horizons]
+        if not hs or min(hs) < 1 or max(hs) >= self.n_steps_:
+            raise DataError(f"horizons must lie in [1, T-1={self.n_steps_ - 1}], got {hs}")
+        m = len(X)
+        prior = self._class_log_probs(class_probs, candidates, (m, len(hs)))
+        windows = self._windows(X, hs, prior, np.zeros(m, dtype=np.int64),
+                                self.frame_ == "heading")
+        with torch_threads(self.num_threads), torch.no_grad():
+            ll = window_log_likelihood(self.network_, windows).double().numpy()
+        n_dims = 2.0 * windows["n_future"].double().numpy()
+        ll = (ll - math.log(self.scale_)) * n_dims
+        return ll.reshape(len(hs), m).T
+
+    # ------------------------------------------------------------------ persistence
     def to_dict(self) -> dict[str, Any]:
         """Tensors and plain types only, loadable with ``torch.load(weights_only=True)``."""
         self._check_fitted()
         params = self.get_params()
         params["hidden_sizes"] = [int(h) for h in params["hidden_sizes"]]
-        scores = getattr(self, "tau_scores_", None) or {}
+        params["log_dir"] = None if params["log_dir"] is None else str(params["log_dir"])
         return {
-            "format": FORMAT,
-            "version": FORMAT_VERSION,
+            "format": FORMAT, "version": FORMAT_VERSION, "naive": self._naive,
             "params": params,
             "classes": [list(w) for w in self.classes_],
-            "class_counts": [int(self.class_counts_[w]) for w in self.classes_],
+            "class_log_prior": torch.as_tensor(self.class_log_prior_, dtype=torch.float64),
             "n_steps": int(self.n_steps_),
-            "center": torch.as_tensor(self.center_, dtype=torch.float64),
             "scale": float(self.scale_),
-            "n_epochs": int(self.n_epochs_),
-            "best_epoch": int(self.best_epoch_),
+            "frame": str(self.frame_),
+            "feature_mean": torch.as_tensor(self.feature_mean_, dtype=torch.float64),
+            "feature_scale": torch.as_tensor(self.feature_scale_, dtype=torch.float64),
+            "n_epochs": int(self.n_epochs_), "best_epoch": int(self.best_epoch_),
+            "initial_val_nll": float(self.initial_val_nll_),
             "best_val_nll": float(self.best_val_nll_),
-            "best_val_score": float(self.best_val_score_),
+            "val_nll_history": [[int(k), float(v)] for k, v in self.val_nll_history_.items()],
+            "frame_scores": [[str(k), float(v)] for k, v in self.frame_scores_.items()],
             "validation_source": str(self.validation_source_),
-            "tau": float(self.tau_),
-            "tau_source": getattr(self, "tau_source_", None),
-            "tau_scores": [[float(k), float(v)] for k, v in scores.items()],
-            "state_dict": {
-                k: v.detach().cpu().clone() for k, v in self.network_.state_dict().items()
-            },
+            "state_dict": {k: v.detach().cpu().clone()
+                           for k, v in self.network_.state_dict().items()},
         }
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "model dict") -> ClassConditionedMDN:
-        """Inverse of :meth:`to_dict`; ``source`` names where ``data`` came from in errors."""
+    def from_dict(cls, data: Any, source: str = "model dict") -> ConditionalMDN:
+        """Inverse of :meth:`to_dict`, checked: a bad entry is a ModelFileError naming it."""
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             found = data.get("format") if isinstance(data, dict) else type(data).__name__
             raise ModelFileError(f"{source}: not a {FORMAT} model (found format {found!r})")
-        if data.get("version") != FORMAT_VERSION:
-            raise ModelFileError(
-                f"{source}: {FORMAT} version {data.get('version')!r}, "
-                f"this topotorch reads version {FORMAT_VERSION}"
-            )
+        if data.get("version") != FORMAT_VERSION or data.get("naive") is not cls._naive:
+            raise ModelFileError(f"{source}: {FORMAT} version {data.get('version')!r} "
+                                 f"(naive={data.get('naive')!r}); this topotorch reads "
+                                 f"version {FORMAT_VERSION} of a {cls.__name__}")
         try:
             params = dict(data["params"])
-            unknown = set(params) - set(cls._param_names())
+            unknown = set(params) - set(cls._get_param_names())
             if unknown:
                 raise ModelFileError(f"{source}: unknown hyperparameters {sorted(unknown)}")
             params["hidden_sizes"] = tuple(params["hidden_sizes"])
             model = cls(**params)
             model._validate_params()
             model.classes_ = [tuple(int(a) for a in w) for w in data["classes"]]
-            counts = [int(c) for c in data["class_counts"]]
-            if len(counts) != len(model.classes_):
-                raise ValueError(f"{len(counts)} class counts for {len(model.classes_)} classes")
-            model.class_counts_ = dict(zip(model.classes_, counts, strict=True))
+            model.class_log_prior_ = data["class_log_prior"].double().numpy().copy()
             model.n_steps_ = int(data["n_steps"])
-            model.n_components_ = len(model.classes_) * int(model.n_components)
-            model.center_ = data["center"].double().numpy().copy()
+            model.n_components_ = model._n_classes() * int(model.n_components)
             model.scale_ = float(data["scale"])
-            model.n_epochs_ = int(data["n_epochs"])
-            model.best_epoch_ = int(data["best_epoch"])
+            model.frame_ = str(data["frame"])
+            model.feature_mean_ = data["feature_mean"].double().numpy().copy()
+            model.feature_scale_ = data["feature_scale"].double().numpy().copy()
+            model.n_epochs_, model.best_epoch_ = int(data["n_epochs"]), int(data["best_epoch"])
+            model.initial_val_nll_ = float(data["initial_val_nll"])
             model.best_val_nll_ = float(data["best_val_nll"])
-            model.best_val_score_ = float(data["best_val_score"])
+            model.val_nll_history_ = {int(k): float(v) for k, v in data["val_nll_history"]}
+            model.frame_scores_ = {str(k): float(v) for k, v in data["frame_scores"]}
             model.validation_source_ = str(data["validation_source"])
-            network = model._build_network()
+            checks = {
+                "class_log_prior": model.class_log_prior_.shape == (model._n_classes(),)
+                and np.isclose(np.logaddexp.reduce(model.class_log_prior_), 0.0),
+                "n_steps": model.n_steps_ >= 2,
+                "scale": math.isfinite(model.scale_) and model.scale_ > 0,
+                "frame": model.frame_ in FRAMES[1:],
+                "feature_mean": model.feature_mean_.shape == (
+                    n_features(int(model.history), bool(model.absolute)),)
+                and np.isfinite(model.feature_mean_).all(),
+                "feature_scale": model.feature_scale_.shape == model.feature_mean_.shape
+                and bool((model.feature_scale_ > 0).all())
+                and np.isfinite(model.feature_scale_).all(),
+            }
+            bad = [k for k, ok in checks.items() if not ok]
+            if bad:
+                raise ModelFileError(f"{source}: {FORMAT}: bad {bad[0]}")
+            network = model._network(len(model.feature_mean_))
             network.load_state_dict(data["state_dict"])
+            if not all(bool(torch.isfinite(v).all()) for v in network.state_dict().values()):
+                raise ModelFileError(f"{source}: {FORMAT}: non-finite network weights")
             model.network_ = network.eval()
-            model._build_engine(float(data["tau"]))
-            if data.get("tau_source") is not None:
-                model.tau_source_ = str(data["tau_source"])
-            if data.get("tau_scores"):
-                model.tau_scores_ = {float(k): float(v) for k, v in data["tau_scores"]}
         except ModelFileError:
             raise
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as err:
-            raise ModelFileError(f"{source}: malformed {FORMAT} model: {err}") from err
+            raise ModelFileError(f"{source}: malformed {FORMAT} model: {err}") from None
         return model
 
     def save(self, path: str | os.PathLike) -> None:
@@ -861,7 +582,14 @@ class ClassConditionedMDN(LowLevelExpert):
         save_component(path, self)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> ClassConditionedMDN:
-        """Read a file written by :meth:`save`; a corrupt or foreign file raises
-        ModelFileError naming it."""
+    def load(cls, path: str | os.PathLike) -> ConditionalMDN:
+        """Read a file written by :meth:`save`; a bad file raises ModelFileError naming it."""
         return load_component(path, cls)
+
+
+class NaiveMDN(ConditionalMDN):
+    """The conditional MDN without topology: one class, ``n_components`` in all, trained
+    and scored as :class:`ConditionalMDN` is (its naive twin, as the naive GMM is the
+    GMM's). Words and class probabilities are accepted and ignored."""
+
+    _naive: ClassVar[bool] = True
