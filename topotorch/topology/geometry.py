@@ -59,10 +59,9 @@ def _orient(a, b, c):
     )
 
 
-def segments_intersect(p1, p2, q1, q2) -> np.ndarray:
-    """Pairwise proper-or-touching intersection of segments p (n,2,.) against q (m,2,.)."""
-    p1, p2 = p1[:, None, :], p2[:, None, :]
-    q1, q2 = q1[None, :, :], q2[None, :, :]
+def segments_meet(p1, p2, q1, q2) -> np.ndarray:
+    """Whether segment p meets segment q (a proper crossing or a touch), elementwise over
+    broadcastable (..., 2) endpoint arrays."""
     d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
     d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
     # bounding boxes must overlap too: this settles the collinear case, where
@@ -76,16 +75,99 @@ def segments_intersect(p1, p2, q1, q2) -> np.ndarray:
     return (d1 * d2 <= 0) & (d3 * d4 <= 0) & box
 
 
+def segments_intersect(p1, p2, q1, q2) -> np.ndarray:
+    """Pairwise proper-or-touching intersection of segments p (n,2,.) against q (m,2,.)."""
+    return segments_meet(p1[:, None, :], p2[:, None, :], q1[None, :, :], q2[None, :, :])
+
+
+_PAIRS = 1 << 18  # segment pairs tested at once: temporaries of a few MB whatever the size
+
+
+def _runs(starts: np.ndarray, stops: np.ndarray):
+    """Chunks (owner, position) of every position in [starts[i], stops[i]) of every i,
+    about _PAIRS at a time (one owner's run may exceed it: at most the array's length)."""
+    counts = np.maximum(stops - starts, 0)
+    owners = np.flatnonzero(counts)
+    ends = np.cumsum(counts[owners])
+    begin = 0
+    while begin < len(owners):
+        done = ends[begin - 1] if begin else 0
+        end = max(int(np.searchsorted(ends, done + _PAIRS, side="right")), begin + 1)
+        o = owners[begin:end]
+        c = counts[o]
+        offsets = np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c)
+        yield np.repeat(o, c), np.repeat(starts[o], c) + offsets
+        begin = end
+
+
+def _box_pairs(lo_a, hi_a, lo_b=None, hi_b=None):
+    """Chunks (i, j) of the pairs of boxes [lo, hi] (n, 2) of ``a`` and ``b`` whose extents
+    overlap along one axis, each pair once; without ``b``, the pairs i < j of ``a``.
+
+    A sort and sweep along the axis where fewer pairs overlap: O(n log n) plus the
+    pairs, in bounded memory (the all-pairs matrix of 20,000 edges takes gigabytes).
+    """
+    if lo_b is None:
+        best = None
+        for axis in (0, 1):
+            order = np.argsort(lo_a[:, axis], kind="stable")
+            lo = lo_a[order, axis]
+            # after sorting by lo, box k overlaps the boxes after it whose lo <= its hi
+            stops = np.searchsorted(lo, hi_a[order, axis], side="right")
+            starts = np.arange(1, len(lo) + 1)
+            n = int(np.maximum(stops - starts, 0).sum())
+            if best is None or n < best[0]:
+                best = (n, order, starts, stops)
+        _, order, starts, stops = best
+        for i, j in _runs(starts, stops):
+            yield order[i], order[j]
+        return
+    best = None
+    for axis in (0, 1):
+        # boxes of b whose lo lies in [lo_a, hi_a], and boxes of a whose lo lies in
+        # (lo_b, hi_b]: every overlapping pair exactly once
+        ob, oa = np.argsort(lo_b[:, axis]), np.argsort(lo_a[:, axis])
+        lb, la = lo_b[ob, axis], lo_a[oa, axis]
+        runs_b = (np.searchsorted(lb, lo_a[:, axis], side="left"),
+                  np.searchsorted(lb, hi_a[:, axis], side="right"))
+        runs_a = (np.searchsorted(la, lo_b[:, axis], side="right"),
+                  np.searchsorted(la, hi_b[:, axis], side="right"))
+        n = int(np.maximum(runs_b[1] - runs_b[0], 0).sum()
+                + np.maximum(runs_a[1] - runs_a[0], 0).sum())
+        if best is None or n < best[0]:
+            best = (n, ob, oa, runs_b, runs_a)
+    _, ob, oa, runs_b, runs_a = best
+    for i, k in _runs(*runs_b):
+        yield i, ob[k]
+    for j, k in _runs(*runs_a):
+        yield oa[k], j
+
+
+def _segment_boxes(p1, p2):
+    return np.minimum(p1, p2), np.maximum(p1, p2)
+
+
+def any_segments_meet(p1, p2, q1, q2) -> bool:
+    """Whether any segment p (n, 2) meets any segment q (m, 2): as
+    ``segments_intersect(p1, p2, q1, q2).any()`` in O(n + m) memory."""
+    lo_p, hi_p = _segment_boxes(p1, p2)
+    lo_q, hi_q = _segment_boxes(q1, q2)
+    return any(segments_meet(p1[i], p2[i], q1[j], q2[j]).any()
+               for i, j in _box_pairs(lo_p, hi_p, lo_q, hi_q))
+
+
 def is_simple(poly: np.ndarray) -> bool:
-    """No two non-adjacent edges touch."""
+    """No two non-adjacent edges touch (in O(M) memory, about O(M log M) time)."""
     a, b = edges(poly)
-    hit = segments_intersect(a, b, a, b)
     m = len(poly)
-    idx = np.arange(m)
-    adjacent = (np.abs(idx[:, None] - idx[None, :]) <= 1) | (
-        np.abs(idx[:, None] - idx[None, :]) == m - 1
-    )
-    return not (hit & ~adjacent).any()
+    lo, hi = _segment_boxes(a, b)
+    for i, j in _box_pairs(lo, hi):
+        gap = np.abs(i - j)
+        far = (gap > 1) & (gap != m - 1)  # adjacent edges share a vertex
+        i, j = i[far], j[far]
+        if segments_meet(a[i], b[i], a[j], b[j]).any():
+            return False
+    return True
 
 
 def contains(poly: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -154,7 +236,7 @@ def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 def polygons_touch(a: np.ndarray, b: np.ndarray) -> bool:
     """Whether the outlines of two polygons meet (true of overlapping ones too)."""
     ea, eb = edges(a), edges(b)
-    return bool(segments_intersect(ea[0], ea[1], eb[0], eb[1]).any())
+    return any_segments_meet(ea[0], ea[1], eb[0], eb[1])
 
 
 def polygon_inside(inner: np.ndarray, outer: np.ndarray) -> bool:
@@ -162,7 +244,7 @@ def polygon_inside(inner: np.ndarray, outer: np.ndarray) -> bool:
     if not contains(outer, inner).all():
         return False
     ei, eo = edges(inner), edges(outer)
-    return not segments_intersect(ei[0], ei[1], eo[0], eo[1]).any()
+    return not any_segments_meet(ei[0], ei[1], eo[0], eo[1])
 
 
 def ray_exit_length(origin: np.ndarray, direction: np.ndarray, poly: np.ndarray) -> float:
@@ -190,10 +272,15 @@ def distance_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     a, b = edges(poly)
     ab = b - a
-    ap = points[:, None, :] - a[None]
-    t = np.clip((ap * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
-    closest = a[None] + t[..., None] * ab[None]
-    return np.sqrt(((points[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)
+    length2 = np.maximum((ab * ab).sum(-1), 1e-300)
+    out = np.empty(len(points))
+    step = max(1, _PAIRS // len(a))  # points at a time: bounded (points, edges) temporaries
+    for k in range(0, len(points), step):
+        p = points[k : k + step, None, :]
+        t = np.clip(((p - a[None]) * ab[None]).sum(-1) / length2, 0.0, 1.0)
+        closest = a[None] + t[..., None] * ab[None]
+        out[k : k + step] = np.sqrt(((p - closest) ** 2).sum(-1)).min(axis=1)
+    return out
 
 
 def interior_point(poly: np.ndarray, resolution: int = 64) -> np.ndarray:
