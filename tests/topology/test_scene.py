@@ -149,3 +149,43 @@ def test_obstacle_names_are_unique():
         Scene(boundary=BOX, obstacles=[Obstacle(square(2, 2), name="a"),
                                        Obstacle(square(5, 5), name="b"),
                                        Obstacle(square(8, 8), name="a")])
+
+
+def test_yaml_aliases_are_refused_in_scene_files(tmp_path):
+    path = tmp_path / "scene.yaml"
+    path.write_text("boundary: &b [[0, 0], [10, 0], [10, 10], [0, 10]]\n"
+                    "obstacles: [{polygon: [[4, 4], [6, 4], [6, 6], [4, 6]]}]\n"
+                    "name: *b\n")
+    with pytest.raises(SceneError, match=r"scene\.yaml, line 3: YAML aliases \(\*b\) are not "
+                       r"allowed in a scene file"):
+        Scene.from_yaml(path)
+
+
+@pytest.mark.parametrize("direction", [[1.7e308, 1.7e308], [5e-324, 5e-324]],
+                         ids=["overflowing-length", "subnormal"])
+def test_ray_directions_of_any_finite_size_are_unit_vectors(direction):
+    scene = Scene(boundary=BOX, obstacles=[Obstacle(square(5, 5, 1), ray_direction=direction)],
+                  ray_direction=direction)
+    for d in (scene.ray_direction, scene.ray_directions[0]):
+        np.testing.assert_allclose(d, [0.5**0.5, 0.5**0.5], rtol=1e-15)
+    assert np.isfinite(scene.ray_lengths).all()
+
+
+def test_simplicity_and_edge_contacts_agree_with_every_pair_tested():
+    """The sweep over edge boxes decides as testing all pairs of edges does, on lattice
+    polygons (collinear edges, touching vertices) and random ones."""
+    from topotorch.topology import geometry as geo
+
+    rng = np.random.default_rng(0)
+    for trial in range(600):
+        m = int(rng.integers(3, 12))
+        poly = (rng.integers(0, 5, (m, 2)).astype(float) if trial % 2
+                else rng.normal(size=(m, 2)))
+        a, b = geo.edges(poly)
+        idx = np.arange(m)
+        gap = np.abs(idx[:, None] - idx[None, :])
+        hit = geo.segments_intersect(a, b, a, b) & (gap > 1) & (gap != m - 1)
+        assert geo.is_simple(poly) == (not hit.any())
+        other = rng.integers(0, 5, (int(rng.integers(3, 8)), 2)).astype(float)
+        c, d = geo.edges(other)
+        assert geo.any_segments_meet(a, b, c, d) == geo.segments_intersect(a, b, c, d).any()

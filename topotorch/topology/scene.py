@@ -60,8 +60,11 @@ def _vector(value, what: str) -> np.ndarray:
 
 def _unit(direction, what: str) -> np.ndarray:
     d = _vector(direction, what)
-    if d.shape != (2,) or not np.isfinite(d).all() or np.hypot(*d) == 0:
+    if d.shape != (2,) or not np.isfinite(d).all() or not np.abs(d).max() > 0:
         raise SceneError(f"{what} must be a non-zero 2-vector, got {d}")
+    # scaled to a largest entry of 1 first: the length of [1.7e308, 1.7e308] overflows
+    # (a zero ray) and that of [5e-324, 5e-324] rounds (not a unit vector)
+    d = d / np.abs(d).max()
     return d / np.hypot(*d)
 
 
@@ -224,20 +227,25 @@ class Scene:
                 f"'obstacles'{where} must be a list of obstacles, got {raw_obstacles!r}"
             )
         obstacles = []
+        # an unnamed obstacle is named by its number, which must not be another one's name
+        named = {str(o["name"]): k for k, o in enumerate(raw_obstacles, start=1)
+                 if isinstance(o, dict) and o.get("name")}
         for k, o in enumerate(raw_obstacles, start=1):
             if not isinstance(o, dict) or "polygon" not in o:
                 raise SceneError(f"obstacle {k}{where}: expected a mapping with key 'polygon'")
             extra = set(o) - {"name", "polygon", "reference_point", "ray_direction"}
             if extra:
                 raise SceneError(f"obstacle {k}{where}: unknown keys {sorted(extra)}")
+            name = str(o.get("name") or k)
+            if not o.get("name") and named.get(name, k) != k:
+                raise SceneError(
+                    f"obstacle {named[name]}'s name {name!r} is the default name of obstacle "
+                    f"{k}, which has none (unnamed obstacles are named by their number)"
+                    f"{where}: name obstacle {k}, or rename obstacle {named[name]}")
             try:
                 obstacles.append(
-                    Obstacle(
-                        o["polygon"],
-                        o.get("reference_point"),
-                        str(o.get("name") or k),
-                        o.get("ray_direction"),
-                    )
+                    Obstacle(o["polygon"], o.get("reference_point"), name,
+                             o.get("ray_direction"))
                 )
             except SceneError as err:
                 raise SceneError(f"{err}{where}") from None
@@ -257,7 +265,13 @@ class Scene:
         except OSError as err:
             raise SceneError(f"cannot read scene file {path}: {err.strerror}") from None
         try:
-            data = yaml.safe_load(text)
+            data = yaml.load(text, Loader=_SceneLoader)  # a SafeLoader, less aliases
+        except _AliasError as err:
+            raise SceneError(
+                f"scene file {path}, line {err.line}: YAML aliases (*{err.anchor}) are not "
+                "allowed in a scene file (nested ones expand a few bytes into billions of "
+                "values): write the values out"
+            ) from None
         except yaml.YAMLError as err:
             raise SceneError(f"scene file {path} is not valid YAML: {err}") from None
         return cls.from_dict(data, source=str(path))
@@ -298,6 +312,23 @@ class Scene:
     def same_as(self, other: Scene, atol: float = 1e-6) -> bool:
         """Geometric equality within ``atol`` metres (names ignored): see :meth:`differences`."""
         return not self.differences(other, atol)
+
+
+class _AliasError(yaml.YAMLError):
+    def __init__(self, anchor: str, line: int):
+        super().__init__(anchor, line)
+        self.anchor, self.line = anchor, line
+
+
+class _SceneLoader(yaml.SafeLoader):
+    """yaml.SafeLoader refusing aliases: a scene needs none, and aliases nested 9 deep, 9
+    at each level, make 575 bytes a list of 9**9 elements that numpy then walks."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise _AliasError(event.anchor, event.start_mark.line + 1)
+        return super().compose_node(parent, index)
 
 
 def _obstacle_dict(o: Obstacle) -> dict:
