@@ -175,3 +175,24 @@ def test_a_bad_line_is_named_whichever_path_reads_the_file(tmp_path):
     path.write_text("\n".join(good[:17] + ["17.0,p2,oops,1"] + good[18:]) + "\n")
     with pytest.raises(DataError, match=r"t\.csv:18: expected a number, got 'oops'"):
         read_csv_tracks(path)
+
+
+@pytest.mark.parametrize("fast", [True, False], ids=["fast", "line-by-line"])
+@pytest.mark.parametrize("column", [-1, 4])
+def test_a_column_index_outside_the_file_names_the_key_and_the_column_count(tmp_path, fast,
+                                                                           column):
+    path = tmp_path / "walk.csv"
+    path.write_text("".join(f"{0.5 * k},1,{k},0\n" for k in range(5)))
+    # -1 would count from the end: x read from the y column
+    with pytest.raises(DataError, match=rf"walk\.csv:1: column x={column} is out of range: "
+                       r"the file has 4 columns \(indices 0 to 3"):
+        read_csv_tracks(path, x=column, fast=fast)
+
+
+@pytest.mark.parametrize("fast", [True, False], ids=["fast", "line-by-line"])
+@pytest.mark.parametrize("field", ["100_25", "\u0661\u0662"])  # Arabic-Indic 12
+def test_numbers_are_what_numpy_reads_not_all_that_float_takes(tmp_path, fast, field):
+    path = tmp_path / "walk.csv"
+    path.write_text("".join(f"{0.5 * k},1,{k},0\n" for k in range(3)) + f"{field},1,5,0\n")
+    with pytest.raises(DataError, match=rf"walk\.csv:4: expected a number, got '{field}'"):
+        read_csv_tracks(path, fast=fast)

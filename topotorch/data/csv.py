@@ -22,7 +22,7 @@ import numpy as np
 from topotorch.data.filters import default_steps, filter_settings
 from topotorch.data.from_tracks import build_dataset, load_scene
 from topotorch.data.splits import SplitSpec, as_split
-from topotorch.data.trajectories import DatasetSplits, Track
+from topotorch.data.trajectories import SPAN_OVERFLOW, DatasetSplits, Track, span_overflows
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology.scene import Scene
 
@@ -39,6 +39,10 @@ T = TypeVar("T")
 _LINE_END = re.compile(r"\r\n|\r|\n")
 # fields of a whitespace-separated file: ASCII blanks (as numpy's parser), not U+2028
 _BLANKS = re.compile(r"[ \t\f\v]+")
+# a number as numpy's parser reads one: Python's float also takes "100_25" (10025) and
+# digits of other scripts, which the line-by-line path must refuse as the fast one does
+_NUMBER = re.compile(r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:e[+-]?\d+)?|inf|infinity|nan)",
+                     re.IGNORECASE | re.ASCII)
 
 
 def _lines(text: str) -> list[str]:
@@ -75,9 +79,16 @@ def check_scale(scale, key: str = "scale") -> None:
                           f"got {scale!r}")
 
 
+def _number(text: str) -> float:
+    """``float(text)`` for the numbers numpy's parser reads; ValueError for any other text."""
+    if not _NUMBER.fullmatch(text.strip()):
+        raise ValueError(f"not a number: {text!r}")
+    return float(text)
+
+
 def _is_number(text: str) -> bool:
     try:
-        float(text)
+        _number(text)
     except ValueError:
         return False
     return True
@@ -95,6 +106,7 @@ def read_csv_tracks(
     scale: float = 1.0,
     id_prefix: str = "",
     fast: bool = True,
+    key_prefix: str = "",
 ) -> list[Track]:
     """Tracks from a CSV: one row per observation, ``scale`` times x, y in metres.
 
@@ -105,7 +117,8 @@ def read_csv_tracks(
     ``time``/``agent``/``x``/``y`` are column indices (from 0) or header names;
     ``delimiter="auto"`` sniffs it (None: whitespace); ``header=None`` detects one (the
     first line has a non-numeric time, x or y). An agent's rows must have distinct times.
-    Tracks come sorted by first time; ids are ``id_prefix + agent``.
+    Tracks come sorted by first time; ids are ``id_prefix + agent``. ``key_prefix`` is
+    put before the column keys in messages (``"dataset."``: the config's keys).
     """
     check_scale(scale)
     path = Path(path)
@@ -123,6 +136,14 @@ def read_csv_tracks(
     if delimiter == "auto":
         delimiter = _sniff("\n".join(lines[first : first + 20]))
     names = _split(lines[first], delimiter)
+    for what, c in (("time", time), ("agent", agent), ("x", x), ("y", y)):
+        # a negative index would count from the end (x=-1: the y column of four)
+        if not isinstance(c, str) and not 0 <= c < len(names):
+            raise DataError(
+                f"{path}:{first + 1}: column {key_prefix}{what}={c!r} is out of range: the "
+                f"file has {len(names)} columns (indices 0 to {len(names) - 1}, delimiter "
+                f"{delimiter!r}); give an index in that range or a header name"
+            )
     by_name = any(isinstance(c, str) for c in (time, agent, x, y))
     if header is None:
         header = by_name or not all(
@@ -170,7 +191,7 @@ def _parse_rows(path, lines, start, delimiter, cols):
                 f"(delimiter {delimiter!r})"
             )
         try:
-            tv, xv, yv = float(f[t_col]), float(f[x_col]), float(f[y_col])
+            tv, xv, yv = _number(f[t_col]), _number(f[x_col]), _number(f[y_col])
         except ValueError:
             bad = next(f[c] for c in (t_col, x_col, y_col) if not _is_number(f[c]))
             raise DataError(f"{path}:{lineno + 1}: expected a number, got {bad!r}") from None
@@ -335,14 +356,12 @@ def _check_time_spans(t_s, order, firsts, lasts, times, rows, inv, labels, path)
     """DataError naming the file, line and agent of the first track whose time span
     overflows (from -1e308 s to 1e308 s: finite times, an infinite difference), which
     resampling would turn into NaN points."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        spans = t_s[lasts] - t_s[firsts]
-    bad = np.flatnonzero(~np.isfinite(spans))
+    bad = np.flatnonzero(span_overflows(t_s[firsts], t_s[lasts]))
     if len(bad):
         a, b = order[firsts[bad[0]]], order[lasts[bad[0]]]
         raise DataError(
             f"{path}:{rows[b]}: agent {labels[inv[b]]!r} runs from time {times[a]:g} (line "
-            f"{rows[a]}) to {times[b]:g}, a time span too large to compute (not finite)"
+            f"{rows[a]}) to {times[b]:g}, {SPAN_OVERFLOW}"
         )
 
 
@@ -429,7 +448,7 @@ def make_csv_dataset(
     scene_obj = load_scene(scene)
     files = read_recordings(path, lambda p: read_csv_tracks(
         p, time=time, agent=agent, x=x, y=y, delimiter=delimiter, header=header,
-        scale=scale))
+        scale=scale, key_prefix="dataset."))
     many = len(files) > 1
     tracks = [Track(f"{name}/{t.id}", t.times, t.points, t.source) if many else t
               for _, name, read in files for t in read]

@@ -12,6 +12,16 @@ from topotorch.errors import DataError, SceneError
 from topotorch.topology.scene import Scene
 from topotorch.topology.words import Word
 
+SPAN_OVERFLOW = "a time span too large to compute (not finite)"
+
+
+def span_overflows(first, last) -> np.ndarray:
+    """Where the time span ``last - first`` of finite times overflows (from -1e308 s to
+    1e308 s), which resampling would turn into NaN points: the CSV reader and the online
+    predictor refuse such a track, the message ending in :data:`SPAN_OVERFLOW`."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return ~np.isfinite(np.subtract(last, first))
+
 
 @dataclass
 class Track:
