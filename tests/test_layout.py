@@ -166,7 +166,7 @@ ALLOWED = {
                   "topotorch.highlevel.base", "topotorch.lowlevel*", "topotorch.topology*"},
     # composed from the levels' incremental states, through the saved bundle
     "online": {"topotorch.errors", "topotorch.io", "topotorch.lowlevel.mixture",
-               "topotorch.topology*"},
+               "topotorch.topology*", "topotorch.data.trajectories"},
     # every figure: it draws what it is handed and knows the metric names
     "plots": {"topotorch._atomic", "topotorch.topology.words", "topotorch.evaluation*"},
     # the one Trainer factory (torch_threads is the sampling code's, re-exported)

@@ -449,3 +449,28 @@ def test_online_partials_equal_the_batch_ones_with_mixed_ray_directions():
             warnings.simplefilter("ignore")
             got = [online.update(p, t=k * 1.0).partial for k, p in enumerate(X[i])]
         assert got == list(expected), i
+
+
+def test_points_and_times_the_batch_path_refuses_are_refused_and_change_nothing(
+        toy, toy_model, fixed_rate_model):
+    Y = toy.test.trajectories[0]
+    online = OnlinePredictor(toy_model)
+    online.update(Y[0])
+    # squared residuals of such a point overflow: every weight would be NaN
+    with pytest.raises(DataError, match=r"update 2 of this track: point .* beyond 1e\+12 m"):
+        online.update([1e200, -1e200])
+    pred = online.update(Y[1])
+    assert pred.step == 2
+    assert_same_posterior(pred, toy_model.posterior(Y[None, :2], 2))
+    # the CSV reader's span check: -1e308 s to 1e308 s would complete every step at once
+    online = OnlinePredictor(fixed_rate(fixed_rate_model))
+    online.update([1.0, 5.0], t=-1e308)
+    with pytest.raises(DataError, match=r"a time span too large to compute \(not finite\)"):
+        online.update([2.0, 5.0], t=1e308)
+    assert online.step == 1
+
+
+@pytest.mark.parametrize("tolerance", [float("nan"), -1.0, "far"])
+def test_region_tolerance_is_a_finite_distance(toy_model, tolerance):
+    with pytest.raises(ConfigError, match=r"region_tolerance must be a finite number of metres"):
+        OnlinePredictor(toy_model, region_tolerance=tolerance)

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from topotorch.data.trajectories import SPAN_OVERFLOW, span_overflows
 from topotorch.errors import ConfigError, DataError, OffSceneWarning
 from topotorch.io import ModelBundle
 from topotorch.lowlevel.mixture import TrajectoryMixture
@@ -120,8 +121,8 @@ class OnlinePredictor:
         Seconds between model steps, for ``update(xy, t)``; default: the bundle's ``dt``
         for a model trained with ``time_base: fixed_rate``.
     region_tolerance : float
-        Metres a point may lie outside the region before the track is flagged (points
-        on the boundary count as inside).
+        Metres (finite, >= 0) a point may lie outside the region before the track is
+        flagged (points on the boundary count as inside).
     """
 
     def __init__(self, model, dt: float | None = None, region_tolerance: float = 1e-6):
@@ -140,7 +141,14 @@ class OnlinePredictor:
                 self.dt = float("nan")
             if not (np.isfinite(self.dt) and self.dt > 0):
                 raise ConfigError(f"dt must be a positive number of seconds, got {dt!r}")
-        self.region_tolerance = float(region_tolerance)
+        try:
+            self.region_tolerance = float(region_tolerance)
+        except (TypeError, ValueError):
+            self.region_tolerance = float("nan")
+        # NaN compares false: no point would ever be flagged outside the region
+        if not (np.isfinite(self.region_tolerance) and self.region_tolerance >= 0):
+            raise ConfigError("region_tolerance must be a finite number of metres >= 0, "
+                              f"got {region_tolerance!r}")
         self.scene_ = model.scene_
         self.n_steps_ = int(model.n_steps_)
         self.candidates_ = list(model.candidates_)
@@ -165,7 +173,7 @@ class OnlinePredictor:
     def reset(self) -> None:
         """Forget the current track; the next update starts a new one."""
         self._t = 0
-        self._t0: float | None = None
+        self._t0: float | None = None  # the track's first time
         self._last_time: float | None = None
         self._last_point: np.ndarray | None = None
         self._timed: bool | None = None
@@ -216,6 +224,8 @@ class OnlinePredictor:
             )
         if timed:
             t = self._check_time(t)
+            if self._t0 is None:
+                self._t0 = t
         self._timed = timed  # only once the update is accepted
         self._check_scene(point)
         if timed and self.dt is not None:
@@ -251,6 +261,14 @@ class OnlinePredictor:
                 f"update {self.n_updates_ + 1} of this track: xy must be two finite numbers "
                 f"(x, y) in metres, got {xy!r}"
             )
+        if np.abs(point).max() > geometry.MAX_COORDINATE:
+            # the bound of scene vertices: squared residuals of such points overflow, and
+            # the mixture's weights would all be NaN
+            raise DataError(
+                f"update {self.n_updates_ + 1} of this track: point {point.tolist()} lies "
+                f"{np.abs(point).max():.3g} m from the origin, beyond "
+                f"{geometry.MAX_COORDINATE:g} m (coordinates are metres)"
+            )
         return point
 
     def _check_time(self, t) -> float:
@@ -269,6 +287,12 @@ class OnlinePredictor:
                 f"update {self.n_updates_ + 1} of this track: time {t!r} s {what} the "
                 f"previous time {self._last_time!r} s; timestamps must strictly increase "
                 "(call reset() before a new track)"
+            )
+        if self._t0 is not None and span_overflows(self._t0, t):
+            # the CSV reader's check: grid steps over an infinite span are all NaN or one point
+            raise DataError(
+                f"update {self.n_updates_ + 1} of this track: time {t!r} s after the track's "
+                f"first time {self._t0!r} s is {SPAN_OVERFLOW}"
             )
         return t
 
@@ -302,8 +326,7 @@ class OnlinePredictor:
 
     def _grid_points(self, point: np.ndarray, t: float) -> list[tuple[np.ndarray, float]]:
         """The grid steps t0 + k dt reached by this observation, linearly interpolated."""
-        if self._t0 is None:
-            self._t0 = t
+        if self._last_point is None:  # the track's first point: step 1, at t0
             return [(point, t)]
         out = []
         prev, t_prev = self._last_point, self._last_time
