@@ -661,6 +661,55 @@ def _case_online_ray_direction(tmp):
     return tracker.word, signatures(np.array([[[8.0, 1.0], [8.0, 9.0]]]), scene)[0]
 
 
+# issue 33, data readers, scenes and the online predictor: helpers of its cases
+def _case_scene_alias_bomb(tmp):
+    from topotorch.topology.scene import Scene
+
+    # nine levels of aliases, nine at each: under 600 bytes, 9**9 pairs once expanded
+    levels = ["&l0 [0.0, 0.0]"] + [f"&l{k} [" + ", ".join([f"*l{k - 1}"] * 9) + "]"
+                                   for k in range(1, 10)]
+    path = tmp / "scene.yaml"
+    path.write_text("name: bomb\nboundary: [" + ", ".join(levels) + "]\n")
+    return Scene.from_yaml(path)
+
+
+def _case_scene_huge_boundary(tmp):
+    import tracemalloc
+
+    from topotorch.topology.scene import Scene
+
+    t = np.linspace(0.0, 2 * np.pi, 20_000, endpoint=False)
+    tracemalloc.start()
+    try:
+        scene = Scene(boundary=10 + 10 * np.c_[np.cos(t), np.sin(t)],
+                      obstacles=[{"polygon": BOX}])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    return len(scene.boundary), peak
+
+
+def _case_online_far_point(tmp):
+    from topotorch.online import OnlinePredictor
+
+    return OnlinePredictor(toy()[1]).update([1e200, 1e200])
+
+
+def _case_online_time_overflow(tmp):
+    from topotorch.io import ModelBundle
+    from topotorch.online import OnlinePredictor
+
+    online = OnlinePredictor(ModelBundle(toy()[1], time_base="fixed_rate", dt=0.4))
+    online.update([1.0, 5.0], t=-1e308)
+    return online.update([2.0, 5.0], t=1e308)
+
+
+def _case_online_nan_tolerance(tmp):
+    from topotorch.online import OnlinePredictor
+
+    return OnlinePredictor(toy()[1], region_tolerance=float("nan"))
+
+
 def _case_model_missing(tmp):
     return load_model(tmp / "model.pt")
 
@@ -1316,6 +1365,47 @@ CASES: list[Case] = [
          "one line naming the path (error: ..., exit 2), before Hydra's FileExistsError",
          _case_run_dir_file, _cfg_error,
          r"hydra\.run\.dir=.*results\.txt is a file, not a folder"),
+    # issue 33, data readers, scenes and the online predictor
+    Case("scene_alias_bomb", "a 497-byte scene YAML of aliases nested 9 deep, 9 at each level",
+         "SceneError naming the file and line: aliases are refused (not a hang)",
+         _case_scene_alias_bomb, S, r"scene file .*scene\.yaml, line 2: YAML aliases \(\*l0\) "
+         r"are not allowed in a scene file"),
+    Case("scene_huge_boundary", "a region boundary of 20,000 vertices",
+         "validated in O(n) memory (under 64 MB; not the 3 GB pair matrices)",
+         _case_scene_huge_boundary, check=lambda out: out[0] == 20_000 and out[1] < 64e6),
+    Case("csv_column_negative", "override dataset.x=-1 (a CSV of 4 columns)",
+         "DataError naming the key and the file's column count (not x from the y column)",
+         lambda tmp: csv_dataset(tmp, good_rows(), x=-1), D,
+         r"tracks\.csv:1: column dataset\.x=-1 is out of range: the file has 4 columns "
+         r"\(indices 0 to 3"),
+    Case("csv_time_underscore", "a time field 100_25",
+         "DataError naming file:line and the field (not 10025 s, as Python's float reads it)",
+         _case_csv(["100_25,99,1.0,5.0"]), D,
+         r"tracks\.csv:202: expected a number, got '100_25'"),
+    Case("online_far_point", "OnlinePredictor.update((1e200, 1e200))",
+         "DataError naming the update and the bound (not a mixture of NaN weights)",
+         _case_online_far_point, D, r"update 1 of this track: point \[1e\+200, 1e\+200\] lies "
+         r"1e\+200 m from the origin, beyond 1e\+12 m"),
+    Case("online_time_overflow", "OnlinePredictor.update at t = -1e308 s, then 1e308 s",
+         "DataError: the CSV reader's span check (not 20 steps from 2 points)",
+         _case_online_time_overflow, D, r"update 2 of this track: time 1e\+308 s after the "
+         r"track's first time -1e\+308 s is a time span too large to compute \(not finite\)"),
+    Case("online_nan_tolerance", "OnlinePredictor(model, region_tolerance=nan)",
+         "ConfigError naming the key (not a track never flagged outside the region)",
+         _case_online_nan_tolerance, _cfg_error,
+         r"region_tolerance must be a finite number of metres >= 0, got nan"),
+    Case("scene_ray_direction_huge", "ray_direction: [1.7e308, 1.7e308]",
+         "the unit diagonal, a finite ray (not a zero direction and an infinite ray)",
+         _load_scene(ray_direction=[1.7e308, 1.7e308]),
+         check=lambda scene: np.allclose(scene.ray_direction, [0.5**0.5, 0.5**0.5])
+         and np.isfinite(scene.ray_lengths).all()),
+    Case("scene_name_is_default_name", "obstacle 1 named '2' beside an unnamed obstacle 2",
+         "SceneError: obstacle 1's name is obstacle 2's default name (not \"both named '2'\")",
+         _load_scene(obstacles=[{"name": "2", "polygon": BOX},
+                                {"polygon": [[2, 2], [4, 2], [4, 4], [2, 4]]}]), S,
+         r"obstacle 1's name '2' is the default name of obstacle 2, which has none \(unnamed "
+         r"obstacles are named by their number\) in .*scene\.yaml: name obstacle 2, or "
+         r"rename obstacle 1"),
 ]
 
 
