@@ -115,6 +115,11 @@ def horizon_grid(n_steps: int, step_fraction: float = 0.05,
 
 def horizon_labels(horizons: Sequence[int], n_steps: int, absolute: bool = False) -> list[str]:
     """What each horizon is: ``"24%"`` (t of T, as a percentage) or ``"t=8"``."""
+    if step_fraction * n_steps <= 1:
+        # a step of at most one point: the rounded fractions hit every t from 1 to T (the
+        # last fraction is within step_fraction / 2 of 1), and there are at most T
+        # horizons, so 1 / step_fraction of them are never made (1e-12: 7.28 TiB)
+        return np.arange(1, n_steps + 1)
     if absolute:
         return [f"t={int(t)}" for t in horizons]
     return [f"{100.0 * int(t) / n_steps:.3g}%" for t in horizons]
