@@ -54,6 +54,9 @@ class LowLevelExpert(BaseEstimator, ABC):
 
     # what each hyperparameter may be (scikit-learn's constraints; topotorch._params)
     _parameter_constraints: ClassVar[dict] = {}
+    # the fewest points per track the expert fits on (one observed, one to predict); a
+    # run checks the data's T against it before any fit
+    min_steps: ClassVar[int] = 2
 
     def _validate_params(self) -> None:
         """Check the hyperparameters against ``_parameter_constraints`` (a ConfigError

@@ -127,6 +127,7 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
     # -- fitting --------------------------------------------------------------------
 
     _parameter_constraints: ClassVar[dict] = RANDOM_WALK_CONSTRAINTS
+    min_steps: ClassVar[int] = 3  # two observed points give the velocity, one to predict
 
     def fit(
         self,
@@ -160,8 +161,9 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
         """
         self._validate_params()
         X = np.asarray(X, dtype=np.float64)
-        if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < 3 or X.shape[0] < 1:
-            raise DataError(f"X must have shape (N >= 1, T >= 3, 2), got {X.shape}")
+        if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < self.min_steps or X.shape[0] < 1:
+            raise DataError(f"X must have shape (N >= 1, T >= {self.min_steps}, 2), got "
+                            f"{X.shape}")
         bad = np.flatnonzero(~np.isfinite(X).all(axis=(1, 2)))
         if bad.size:
             raise DataError(f"X has non-finite points in trajectories {bad[:10].tolist()}")

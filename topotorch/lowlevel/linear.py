@@ -144,6 +144,7 @@ class LinearExtrapolation(LowLevelExpert, BaseEstimator):
         # the last n_fit observed points (None: every one)
         "n_fit": [Interval(Integral, 2, None, closed="left"), None],
     }
+    min_steps: ClassVar[int] = 3  # a line through two observed points, one to predict
 
     def _fitted_steps(self, t: np.ndarray, n_steps: int) -> np.ndarray:
         """(..., T) bool: the observed steps the line is fitted to, for observed counts t."""
@@ -182,8 +183,9 @@ class LinearExtrapolation(LowLevelExpert, BaseEstimator):
         """
         self._validate_params()
         X = np.asarray(X, dtype=np.float64)
-        if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < 3 or X.shape[0] < 1:
-            raise DataError(f"X must have shape (N >= 1, T >= 3, 2), got {X.shape}")
+        if X.ndim != 3 or X.shape[-1] != 2 or X.shape[1] < self.min_steps or X.shape[0] < 1:
+            raise DataError(f"X must have shape (N >= 1, T >= {self.min_steps}, 2), got "
+                            f"{X.shape}")
         bad = np.flatnonzero(~np.isfinite(X).all(axis=(1, 2)))
         if bad.size:
             raise DataError(f"X has non-finite points in trajectories {bad[:10].tolist()}")
