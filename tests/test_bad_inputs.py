@@ -910,6 +910,20 @@ def _case_run_dir_file(tmp):
         return OutputFolderCheck().on_run_start(cfg)
 
 
+def _case_step_fraction_tiny(tmp):
+    """The up-front check of a run, then the grid it scores at (T=50)."""
+    from topotorch.evaluation.driver import horizon_grid
+    from topotorch.pipeline.run import check_evaluation
+
+    cfg = compose_train(["evaluation.step_fraction=1e-12"])
+    check_evaluation(cfg, 50)
+    return horizon_grid(50, cfg.evaluation.step_fraction)
+
+
+def _no_model_file(tmp: Path) -> bool:
+    return not (tmp / "run" / "model.pt").exists()
+
+
 D, S, M = _data_error, _scene_error, _model_error
 # the Grand Central reader still raises ValueError/FileNotFoundError (being edited elsewhere)
 
@@ -1316,6 +1330,49 @@ CASES: list[Case] = [
          "one line naming the path (error: ..., exit 2), before Hydra's FileExistsError",
          _case_run_dir_file, _cfg_error,
          r"hydra\.run\.dir=.*results\.txt is a file, not a folder"),
+    # --- issue 33: the up-front checks of a run's configuration, before any fit
+    Case("config_step_fraction_tiny", "override evaluation.step_fraction=1e-12 (T=50)",
+         "a horizon at every step 1..50, made in O(T) before any fit (not 1e12 fractions: "
+         "7.28 TiB; 1e-9 hung)", _case_step_fraction_tiny,
+         check=lambda hs: list(hs) == list(range(1, 51))),
+    Case("config_n_samples_memory", "override evaluation.n_samples=1000000000 (T=50)",
+         "ConfigError naming the key, the GiB one track's samples take and the 1 GiB bound, "
+         "before any fit", _before_any_fit("evaluation.n_samples=1000000000"), _cfg_error,
+         r"evaluation\.n_samples=1000000000: one track's samples of T=50 points take 745 GiB, "
+         r"above the bound of 1 GiB; use at most 1342177 samples", after=_no_model_file),
+    Case("config_future_t_obs_at_t", "override evaluation.protocol=future evaluation.t_obs=[50] "
+         "(T=50)", "ConfigError naming evaluation.t_obs and [1, T-1], before any fit (not the "
+         "internal validation_horizons during it)",
+         _before_any_fit("evaluation.protocol=future", "evaluation.t_obs=[50]"), _cfg_error,
+         r"evaluation\.t_obs must lie in \[1, T-1=49\] under evaluation\.protocol=future .*"
+         r"got \[50\]", after=_no_model_file),
+    Case("config_val_fraction_zero", "override dataset.val_fraction=0 (optimized_metric reads "
+         "validation)", "ConfigError naming the key and optimized_metric, before any fit (no "
+         "model.pt)", _before_any_fit("dataset.val_fraction=0"), _cfg_error,
+         r"dataset\.val_fraction=0\.0 leaves the validation split empty \(of 96 training "
+         r"tracks\), and optimized_metric='validation\.", after=_no_model_file),
+    Case("config_tiny_dataset", "override dataset.n=5 (validation: round(0.1 x 4) = 0 tracks)",
+         "ConfigError naming dataset.val_fraction, before any fit (no model.pt)",
+         _before_any_fit("dataset.n=5"), _cfg_error,
+         r"dataset\.val_fraction=0\.1 leaves the validation split empty \(of 4 training "
+         r"tracks\)", after=_no_model_file),
+    Case("config_score_test_no_validation", "override evaluation.score_test=false "
+         "dataset.val_fraction=0 optimized_metric=methods.ours.ade.50%",
+         "ConfigError naming the key and score_test, before any fit (was after it)",
+         _before_any_fit("evaluation.score_test=false", "dataset.val_fraction=0",
+                         "optimized_metric=methods.ours.ade.50%"), _cfg_error,
+         r"dataset\.val_fraction=0\.0 leaves the validation split empty .* "
+         r"evaluation\.score_test=false scores it only", after=_no_model_file),
+    Case("config_n_steps_two", "override dataset.n_steps=2 (the constant-velocity baseline)",
+         "ConfigError naming dataset.n_steps and the expert that needs T >= 3, before any fit",
+         _before_any_fit("dataset.n_steps=2"), _cfg_error,
+         r"dataset\.n_steps=2: baseline\.constant_velocity \(ConstantVelocity\) fits on tracks "
+         r"of at least 3 points", after=_no_model_file),
+    Case("config_n_steps_one", "override dataset.n_steps=1",
+         "ConfigError naming dataset.n_steps and the expert that needs T >= 2, before any fit",
+         _before_any_fit("dataset.n_steps=1"), _cfg_error,
+         r"dataset\.n_steps=1: lowlevel \(ClassGMM\) fits on tracks of at least 2 points",
+         after=_no_model_file),
 ]
 
 

@@ -52,10 +52,12 @@ __all__ = [
     "BASE_METRICS",
     "CONTINUOUS_METRICS",
     "HEADLINE_METRICS",
+    "MAX_SAMPLE_BYTES",
     "MEAN_METRICS",
     "PROTOCOLS",
     "SHARE_METRICS",
     "EvaluationResult",
+    "check_n_samples",
     "evaluate",
     "horizon_grid",
     "horizon_labels",
@@ -91,6 +93,10 @@ BASE_METRICS = ("ade", "fde", "amd", "amd_sqrt", "kld", "nll", "min_ade_k", "min
 SIGNATURE_SUMMARY = ("log_loss", "top1_accuracy", "brier", "fallback_rate")
 # where the high level's log-loss of the true class is reported, whatever the grid
 CLASS_LOSS_FRACTIONS = (0.1, 0.25, 0.5)
+# the bound on one query's best-of-N samples, n_samples x T x 2 float64 (1 GiB): the
+# driver draws them a chunk of queries at a time, but never fewer than one query's, and
+# holds a few arrays of that size at once (the draws, their noise, their errors)
+MAX_SAMPLE_BYTES = 2**30
 
 log = logging.getLogger(__name__)
 
@@ -109,17 +115,34 @@ def horizon_grid(n_steps: int, step_fraction: float = 0.05,
         return np.unique(hs.astype(int))
     if not 0 < step_fraction <= 1:
         raise ConfigError(f"evaluation.step_fraction must be in (0, 1], got {step_fraction}")
-    fractions = np.arange(1, int(round(1 / step_fraction)) + 1) * step_fraction
-    return np.unique(np.clip(np.round(fractions * n_steps).astype(int), 1, n_steps))
-
-
-def horizon_labels(horizons: Sequence[int], n_steps: int, absolute: bool = False) -> list[str]:
-    """What each horizon is: ``"24%"`` (t of T, as a percentage) or ``"t=8"``."""
     if step_fraction * n_steps <= 1:
         # a step of at most one point: the rounded fractions hit every t from 1 to T (the
         # last fraction is within step_fraction / 2 of 1), and there are at most T
         # horizons, so 1 / step_fraction of them are never made (1e-12: 7.28 TiB)
         return np.arange(1, n_steps + 1)
+    fractions = np.arange(1, int(round(1 / step_fraction)) + 1) * step_fraction
+    return np.unique(np.clip(np.round(fractions * n_steps).astype(int), 1, n_steps))
+
+
+def check_n_samples(n_samples: int, n_steps: int) -> None:
+    """ConfigError naming ``evaluation.n_samples`` when one query's samples of T points
+    exceed :data:`MAX_SAMPLE_BYTES`.
+
+    That is the least the best-of-N metrics hold at once: the chunks of queries shrink
+    as ``n_samples`` grows (to 2e5 sampled points, one query at the least), so neither
+    the number of tracks scored nor the experts' components (their means are gathered
+    into the samples' shape) raise it.
+    """
+    need = int(n_samples) * int(n_steps) * 2 * 8
+    if need > MAX_SAMPLE_BYTES:
+        raise ConfigError(
+            f"evaluation.n_samples={n_samples}: one track's samples of T={n_steps} points take "
+            f"{need / 2**30:.3g} GiB, above the bound of {MAX_SAMPLE_BYTES / 2**30:g} GiB; "
+            f"use at most {MAX_SAMPLE_BYTES // (16 * int(n_steps))} samples (0: no best-of-N)")
+
+
+def horizon_labels(horizons: Sequence[int], n_steps: int, absolute: bool = False) -> list[str]:
+    """What each horizon is: ``"24%"`` (t of T, as a percentage) or ``"t=8"``."""
     if absolute:
         return [f"t={int(t)}" for t in horizons]
     return [f"{100.0 * int(t) / n_steps:.3g}%" for t in horizons]
@@ -270,6 +293,7 @@ def horizon_metrics(
         raise ValueError(f"Y must have shape (N, T={n_steps}, 2), got {Y.shape}")
     if hs.ndim != 1 or hs.size == 0:
         raise ValueError(f"horizons must be a non-empty 1-D list of ints, got {horizons!r}")
+    check_n_samples(n_samples, n_steps)
     n, h = len(Y), len(hs)
     if class_probs is not None:
         class_probs = np.asarray(class_probs, dtype=np.float64)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 from hydra.errors import InstantiationException
-from hydra.utils import instantiate
+from hydra.utils import get_object, instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from topotorch import plots
@@ -22,6 +22,7 @@ from topotorch.evaluation.driver import (
     HEADLINE_METRICS,
     PROTOCOLS,
     EvaluationResult,
+    check_n_samples,
     horizon_grid,
     method_name,
 )
@@ -522,10 +523,8 @@ def _evaluate_and_report(out: Path, fitted, data: DatasetSplits, cfg: DictConfig
     validation = None
     if len(data.val):
         validation = _evaluate_split(cfg, fitted, data.val, progress)
+    # false with no validation split was refused before the fit (check_validation_split)
     score_test = bool(cfg.evaluation.get("score_test", True))
-    if not score_test and validation is None:
-        raise ConfigError("evaluation.score_test=false scores the validation split only, and "
-                          "this dataset has none (set dataset.val_fraction or dataset.n_val)")
     # a search's trials choose on validation and leave the test split unscored
     result = _evaluate_split(cfg, fitted, data.test, progress) if score_test else validation
     info = {"splits": data.sizes, "cv_folds": None, **(extra or {})}
@@ -561,6 +560,7 @@ def _cross_validate(out: Path, cfg: DictConfig, data: DatasetSplits, progress: b
     k = int(cfg.evaluation.cv_folds)
     pool = data.pooled()
     folds = cv_fold_splits(cfg, pool)
+    check_validation_split(cfg, sum(len(f.val) for f in folds), len(pool), cross_validated=True)
     last = {}
 
     def fit(fold, i):
@@ -637,11 +637,95 @@ def _check_evaluation_numbers(ev) -> None:
         raise ConfigError(f"evaluation.cv_folds must be null or an integer >= 2, got {folds!r}")
 
 
-def check_horizons(cfg: DictConfig, n_steps: int) -> None:
-    """The evaluation horizons against the data's T, before any fit (a ConfigError)."""
+def check_evaluation(cfg: DictConfig, n_steps: int) -> None:
+    """The evaluation's horizons and samples against the data's T, before any fit (a
+    ConfigError naming the key)."""
     t_obs = cfg.evaluation.get("t_obs")
     horizon_grid(int(n_steps), cfg.evaluation.step_fraction,
                  None if t_obs is None else list(t_obs))
+    validation = _validation_horizons(cfg)
+    if validation is not None and max(validation) >= n_steps:
+        # what the fit's choices score on validation (TopologyInformedPredictor), and
+        # what the test scores: the steps after t_obs, of which t = T leaves none
+        raise ConfigError(f"evaluation.t_obs must lie in [1, T-1={n_steps - 1}] under "
+                          "evaluation.protocol=future (it scores the steps after t_obs), got "
+                          f"{validation}")
+    check_n_samples(int(cfg.evaluation.n_samples), int(n_steps))
+
+
+def _steps_setting(node, n_steps: int) -> str:
+    """The dataset key(s) that set T, with its value, for a message."""
+    if node is not None and "n_steps" in node:
+        return f"dataset.n_steps={n_steps}"
+    if node is not None and "obs_len" in node and "pred_len" in node:
+        return f"dataset.obs_len + dataset.pred_len = {n_steps}"
+    return f"the dataset's T={n_steps}"
+
+
+def _targets(value, key: str):
+    """(dotted key, ``_target_``) of every component a plain config value names
+    (``lowlevel=auto``: its candidates)."""
+    if isinstance(value, dict):
+        if isinstance(value.get("_target_"), str):
+            yield key, value["_target_"]
+        for k, v in value.items():
+            yield from _targets(v, f"{key}.{k}")
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield from _targets(v, f"{key}[{i}]")
+
+
+def check_steps(cfg: DictConfig, n_steps: int) -> None:
+    """T against the fewest points per track that each configured expert fits on (its
+    ``min_steps``), before any fit: a ConfigError naming the dataset key."""
+    parts = {"lowlevel": cfg.lowlevel,
+             **{f"baseline.{name}": node for name, node in _baseline_nodes(cfg).items()}}
+    for key, node in parts.items():
+        for where, target in _targets(OmegaConf.to_container(node, resolve=True), key):
+            try:
+                need = getattr(get_object(target), "min_steps", None)
+            except (ImportError, AttributeError, ValueError):
+                continue  # not importable: instantiating it says so
+            if isinstance(need, int) and n_steps < need:
+                raise ConfigError(
+                    f"{_steps_setting(cfg.get('dataset'), n_steps)}: {where} "
+                    f"({target.rsplit('.', 1)[-1]}) fits on tracks of at least {need} points")
+
+
+def check_validation_split(cfg: DictConfig, n_val: int, n_pool: int,
+                           cross_validated: bool = False) -> None:
+    """An empty validation split against what reads it (``optimized_metric`` under
+    ``validation.``, ``evaluation.score_test=false`` outside cross-validation), before
+    any fit: a ConfigError naming the dataset key that sized it. ``n_pool``: the tracks
+    it was taken from."""
+    if n_val:
+        return
+    metric = str(cfg.get("optimized_metric") or "")
+    readers, others = [], []
+    if metric.split(".")[0] == "validation":
+        readers.append(f"optimized_metric={metric!r} is read on it")
+        others.append("an optimized_metric outside validation")
+    if not cross_validated and not bool(cfg.evaluation.get("score_test", True)):
+        readers.append("evaluation.score_test=false scores it only")
+        others.append("evaluation.score_test=true")
+    if not readers:
+        return
+    node = cfg.get("dataset")
+    key = "n_val" if node is not None and node.get("n_val") is not None else "val_fraction"
+    value = node.get(key) if node is not None and key in node else None
+    setting = f"dataset.{key}={value}" if value is not None else "the dataset's split"
+    raise ConfigError(
+        f"{setting} leaves the validation split empty (of {n_pool} training tracks), and "
+        f"{' and '.join(readers)}: set dataset.val_fraction or dataset.n_val to keep at least "
+        f"one validation track, or {' and '.join(others)}")
+
+
+def check_data(cfg: DictConfig, data: DatasetSplits) -> None:
+    """The settings that depend on the data (T, the split sizes), before any fit."""
+    check_evaluation(cfg, data.train.n_steps)
+    check_steps(cfg, data.train.n_steps)
+    if not cfg.evaluation.get("cv_folds"):  # the folds carve their own: _cross_validate
+        check_validation_split(cfg, len(data.val), len(data.train) + len(data.val))
 
 
 def train(cfg: DictConfig, output_dir=None) -> float:
@@ -685,7 +769,7 @@ def _train_in(out: Path, cfg: DictConfig) -> float:
         log.info("dataset: %d train, %d validation, %d test, classes %s", len(data.train),
                  len(data.val), len(data.test),
                  {str(k): v for k, v in data.train.class_counts().items()})
-        check_horizons(cfg, data.train.n_steps)
+        check_data(cfg, data)
         note_data(cfg, data)
         write_provenance(out, data)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
@@ -738,7 +822,7 @@ def _evaluate_in(out: Path, cfg: DictConfig) -> float:
     path = Path(cfg.model_path) if cfg.model_path else Path(cfg.run_dir) / MODEL_FILE
     bundle = load_bundle(path)
     model = bundle.model
-    check_horizons(cfg, model.n_steps_)
+    check_evaluation(cfg, model.n_steps_)
     if not bundle.baselines:
         raise ConfigError(f"{path} holds no baseline to compare against")
     status = RunStatus(out)
@@ -765,6 +849,7 @@ def _evaluate_in(out: Path, cfg: DictConfig) -> float:
                          node.n_steps, model.n_steps_, model.n_steps_)
                 node = OmegaConf.merge(node, {"n_steps": int(model.n_steps_)})
         data = build_data(node) if node is not None else _splits(factory(**kwargs), factory)
+        check_validation_split(cfg, len(data.val), len(data.train) + len(data.val))
         write_provenance(out, data)
         progress = bool(cfg.evaluation.progress) and not _is_multirun()
         value = _evaluate_and_report(out, (model, bundle.baselines), data, cfg, progress,
