@@ -47,6 +47,7 @@ import inspect
 import json
 import logging
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,7 +59,7 @@ from topotorch.errors import DataError
 from topotorch.evaluation.driver import HEADLINE_METRICS, method_name
 from topotorch.evaluation.stats import format_number, format_percent
 from topotorch.pipeline.learning_curve import is_learning_curve, write_learning_curve
-from topotorch.pipeline.outputs import is_completed, write_csv, write_text
+from topotorch.pipeline.outputs import is_completed, read_status, write_csv, write_text
 
 __all__ = [
     "BaselineGroup",
@@ -71,6 +72,7 @@ __all__ = [
     "fixed_overrides",
     "load_runs",
     "nearest_half_label",
+    "not_a_number",
     "render_markdown",
     "summarise",
     "varying_keys",
@@ -170,11 +172,43 @@ def _read_metrics(path: Path) -> dict:
     missing = [k for k in _REQUIRED if k not in m]
     if missing:
         raise DataError(f"{path}: metrics.json lacks {missing} (written by an older topotorch?)")
-    if "ours" not in m["methods"]:
+    horizons, methods = m["horizons"], m["methods"]
+    if not isinstance(horizons, dict) or not all(_is_number(t) for t in horizons.values()):
+        raise DataError(f"{path}: metrics.json horizons must map each label to its observed "
+                        f"count, e.g. {{\"48%\": 24}}, got {horizons!r:.80}")
+    if not _is_number(m["n_steps"]):
+        raise DataError(f"{path}: metrics.json n_steps must be a number, got {m['n_steps']!r:.80}")
+    if not isinstance(methods, dict) or "ours" not in methods:
         raise DataError(f"{path}: metrics.json has no 'ours' under 'methods'")
-    if not m["horizons"] or not float(m["n_steps"]) > 0:
+    for name, per_metric in methods.items():
+        if not isinstance(per_metric, dict) or not all(
+                isinstance(v, dict) for v in per_metric.values()):
+            raise DataError(f"{path}: metrics.json methods.{name} must map each metric to its "
+                            f"values per horizon label, got {per_metric!r:.80}")
+    if not horizons or not float(m["n_steps"]) > 0:
         raise DataError(f"{path}: metrics.json needs horizons and n_steps > 0")
     return m
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _read_overrides(path: Path) -> list[str]:
+    """``.hydra/overrides.yaml``: Hydra's list of ``key=value`` strings ([] without one)."""
+    if not path.exists():
+        return []
+    try:
+        overrides = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise DataError(f"{path}: unreadable overrides.yaml "
+                        f"({' '.join(str(err).split())})") from None
+    if overrides is None:
+        return []
+    if not isinstance(overrides, list):
+        raise DataError(f"{path}: overrides.yaml must be a list of overrides (key=value), "
+                        f"got {type(overrides).__name__} {overrides!r:.80}")
+    return [str(o) for o in overrides]
 
 
 # what NaiveGMM.matching copies from a per-class GMM (the baseline node's own settings
@@ -186,26 +220,57 @@ _NAIVE_COPIES = ("covariance", "time_stride", "basis", "n_basis", "basis_candida
 _SEED_SETTINGS = ("random_state", "seed")
 
 
+# an interpolation that only names another key of the same file (``${obs_noise}``)
+_REFERENCE = re.compile(r"\$\{([A-Za-z_][\w-]*(?:\.[\w-]+)*)\}")
+
+
 def _read_config(path: Path) -> dict | None:
-    """``.hydra/config.yaml`` as plain data, ``baseline`` and ``lowlevel`` resolved where
-    they can be (``${obs_noise}``); None when there is none or it cannot be read."""
+    """``.hydra/config.yaml`` as plain data, ``baseline`` and ``lowlevel`` with their
+    references to the file's own keys (``${obs_noise}``) followed; None when there is none
+    or it cannot be read. A sweep folder is data: no resolver runs (``${oc.env:...}``
+    would read an environment variable into the tables), any other interpolation is a
+    DataError naming the file and the key."""
     if not path.exists():
         return None
     try:
-        from omegaconf import OmegaConf
-
-        cfg = OmegaConf.load(path)
-        out = OmegaConf.to_container(cfg, resolve=False)
-        for node in ("baseline", "lowlevel"):
-            if cfg.get(node) is not None:
-                try:
-                    out[node] = OmegaConf.to_container(cfg[node], resolve=True)
-                except Exception:  # a resolver only Hydra has: keep the node as written
-                    pass
-    except Exception as err:  # noqa: BLE001 - the summary still works without it
-        log.warning("aggregate: cannot read %s (%s); baselines grouped without it", path, err)
+        out = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as err:  # the summary still works without it
+        log.warning("aggregate: cannot read %s (%s); baselines grouped without it", path,
+                    " ".join(str(err).split()))
         return None
-    return out if isinstance(out, dict) else None
+    if not isinstance(out, dict):
+        return None
+    for node in ("baseline", "lowlevel"):
+        if node in out:
+            out[node] = _followed(out[node], out, node, path)
+    return out
+
+
+def _followed(value, config: dict, key: str, path: Path, depth: int = 0):
+    """``value`` with each ``${a.b}`` that is the whole string replaced by the file's value
+    at ``a.b``; an interpolation of any other form is refused, never resolved."""
+    if isinstance(value, dict):
+        return {k: _followed(v, config, f"{key}.{k}", path, depth) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_followed(v, config, f"{key}[{i}]", path, depth) for i, v in enumerate(value)]
+    if not isinstance(value, str) or "${" not in value:
+        return value
+    ref = _REFERENCE.fullmatch(value)
+    target = _get(config, *ref.group(1).split(".")) if ref else None
+    if ref is None or depth >= 10 or (target is None and not _has(config, ref.group(1))):
+        raise DataError(f"{path}: {key}: {value!r} is an interpolation that aggregation does "
+                        "not resolve (it reads a sweep folder as data: only a reference to a "
+                        "key of the same file, such as ${obs_noise}, is followed)")
+    return _followed(target, config, key, path, depth + 1)
+
+
+def _has(config: dict, dotted: str) -> bool:
+    node = config
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return False
+        node = node[part]
+    return True
 
 
 @functools.cache
@@ -318,15 +383,24 @@ def load_runs(sweep_dir: str | Path) -> list[Run]:
     overrides that differ between the completed runs (:func:`combination_labels`).
     """
     sweep_dir = Path(sweep_dir)
-    runs, skipped = [], 0
-    for path in sorted(sweep_dir.glob("**/metrics.json")):
+    if not sweep_dir.is_dir():
+        what = "is not a folder" if sweep_dir.exists() else "does not exist"
+        raise DataError(f"sweep folder {sweep_dir} {what}: give the multirun folder "
+                        "(hydra.sweep.dir) that holds one subfolder per run")
+    runs, skipped, evaluations = [], 0, []
+    found = sorted(sweep_dir.glob("**/metrics.json"))
+    trained = {p.parent for p in found if read_status(p.parent).get("kind") != "evaluate"}
+    for path in found:
         run = path.parent
+        if any(parent in trained for parent in run.parents):
+            # evaluate.py into a run's folder writes <run>/evaluations/<time>/: an
+            # evaluation of that run, not one more run of the sweep
+            evaluations.append(str(run.relative_to(sweep_dir)))
+            continue
         if not is_completed(run):
             skipped += 1
             continue
-        overrides_file = run / ".hydra" / "overrides.yaml"
-        overrides = yaml.safe_load(overrides_file.read_text()) if overrides_file.exists() else []
-        overrides = [str(o) for o in overrides or []]
+        overrides = _read_overrides(run / ".hydra" / "overrides.yaml")
         metrics = _read_metrics(path)
         runs.append(Run(str(run.relative_to(sweep_dir)), "", _seed(overrides), metrics,
                         [o for o in overrides if _is_grouping(o)],
@@ -338,6 +412,9 @@ def load_runs(sweep_dir: str | Path) -> list[Run]:
         r.combination = label
     if skipped:
         log.info("aggregate: left out %d run(s) of %s that did not complete", skipped, sweep_dir)
+    if evaluations:
+        log.info("aggregate: left out %d evaluation(s) of the runs, not runs of the sweep: %s",
+                 len(evaluations), ", ".join(evaluations))
     return runs
 
 
@@ -735,6 +812,12 @@ def render_markdown(runs: Sequence[Run], cells: Sequence[CellSummary], at: str |
         "improvement (difference below sqrt(sd_a² + sd_b²) over seeds; with one seed, "
         "overlapping CIs).",
     ]
+    nans = not_a_number(runs, chosen)
+    if nans:
+        more = f" (and {len(nans) - 10} more)" if len(nans) > 10 else ""
+        lines += ["", f"**Not a number**: {len(nans)} value(s) of the tables are NaN in their "
+                  f"run's metrics.json: {'; '.join(nans[:10])}{more}. A mean or sd over seeds "
+                  "with a NaN is `nan`: rerun or leave out those runs."]
     index = {(c.combination, c.metric, c.label): c for c in cells}
     for metric in HEADLINE_METRICS:
         rows = [index[(combo, metric, label)] for combo, label in sorted(chosen.items())
@@ -769,6 +852,25 @@ def render_markdown(runs: Sequence[Run], cells: Sequence[CellSummary], at: str |
             lines.append("| " + " | ".join(cells_) + " |")
     lines += _baseline_lines(baseline_groups(runs), chosen)
     return "\n".join(lines) + "\n"
+
+
+def not_a_number(runs: Sequence[Run], chosen: dict[str, str]) -> list[str]:
+    """``<run>: <method> <METRIC> <label>`` for each headline value of the tables (at each
+    run's table label) that its metrics.json holds as NaN, in run order."""
+    out = []
+    for r in runs:
+        label = chosen[r.combination]
+        for metric in HEADLINE_METRICS:
+            for method in ["ours", *r.baselines]:
+                sections = {"": ("methods", method), "improvement over ": ("paired", method)}
+                for what, (section, name) in sections.items():
+                    v = _get(r.metrics, section, name, metric, label)
+                    if isinstance(v, dict):
+                        v = v.get("improvement")
+                    if isinstance(v, float) and math.isnan(v):
+                        who = f"{what}{method}" if what else method
+                        out.append(f"{r.name}: {who} {metric.upper()} {label}")
+    return out
 
 
 def _csv_rows(runs: Sequence[Run], cells: Sequence[CellSummary], chosen: dict[str, str]
@@ -850,6 +952,11 @@ def aggregate(sweep_dir: str | Path, at: str | None = None, figure: bool = True)
     if not runs:
         raise DataError(f"no finished runs (completed, with metrics.json) in {sweep_dir}")
     chosen = _chosen_labels(runs, at)
+    nans = not_a_number(runs, chosen)
+    if nans:
+        log.warning("aggregate: %d value(s) are NaN in their run's metrics.json (%s%s): "
+                    "their cells in results.md are nan", len(nans), "; ".join(nans[:5]),
+                    " ..." if len(nans) > 5 else "")
     cells = summarise(runs)
     run_rows = _run_rows(runs, chosen)
     write_csv(sweep_dir / "results.csv", _csv_rows(runs, cells, chosen))
