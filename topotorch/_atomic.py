@@ -20,10 +20,12 @@ from typing import IO, Any
 
 from topotorch.errors import DiskFullError
 
-__all__ = ["TEMPORARY_GLOB", "atomic_write", "disk_full_error", "disk_full_message",
-           "same_file"]
+__all__ = ["atomic_write", "disk_full_error", "disk_full_message",
+           "open_temporaries", "same_file"]
 
-TEMPORARY_GLOB = ".*.tmp"  # what an interrupted write can leave in a folder
+# the temporary files this process created and has not yet renamed or removed: cleaning
+# up after a failed run removes these, by exact name, never whatever matches the glob
+_OPEN: set[Path] = set()
 _FULL = {errno.ENOSPC, errno.EFBIG, getattr(errno, "EDQUOT", errno.ENOSPC)}
 
 
@@ -33,9 +35,18 @@ def _temporary(path: Path) -> tuple[int, Path]:
     while True:
         tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
         try:
-            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         except FileExistsError:  # pragma: no cover - 32 random bits taken
             continue
+        _OPEN.add(tmp)
+        return fd, tmp
+
+
+def open_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """The temporary files this process created in ``folder`` (or below it) and has not
+    renamed into place or removed yet."""
+    folder = Path(folder).absolute()
+    return sorted(p for p in _OPEN if folder in p.absolute().parents)
 
 
 def _disk_full_cause(err: BaseException) -> OSError | None:
@@ -95,8 +106,10 @@ def atomic_write(path: str | os.PathLike, mode: str = "w",
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+        _OPEN.discard(tmp)
     except BaseException as err:
         tmp.unlink(missing_ok=True)
+        _OPEN.discard(tmp)
         full = disk_full_error(err, path)
         if full is not None:
             raise full from err

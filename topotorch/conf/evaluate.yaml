@@ -41,6 +41,6 @@ hydra:
     chdir: false
   callbacks:
     output_folder:  # a hydra.run.dir that is a file: one line, before Hydra's FileExistsError
-      _target_: topotorch.pipeline.callbacks.OutputFolderCheck
+      _target_: topotorch.pipeline.callbacks.EvaluateOutputFolderCheck  # and taken before Hydra writes
   run:
     dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}

@@ -57,6 +57,6 @@ hydra:
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   callbacks:
     output_folder:  # a hydra.run.dir that is a file: one line, before Hydra's FileExistsError
-      _target_: topotorch.pipeline.callbacks.OutputFolderCheck
+      _target_: topotorch.pipeline.callbacks.TrainOutputFolderCheck  # and taken before Hydra writes
     sweep_summary:
       _target_: topotorch.pipeline.callbacks.SweepSummary

@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from topotorch.errors import ConfigError, DataError, TopotorchError
 from topotorch.pipeline.aggregate import aggregate
-from topotorch.pipeline.outputs import write_text
+from topotorch.pipeline.outputs import release_run_folder, write_text
 
 log = logging.getLogger("topotorch")
 
@@ -41,10 +41,28 @@ def check_output_folder(folder: str | os.PathLike, key: str = "hydra.run.dir") -
 
 class OutputFolderCheck(Callback):
     """Before Hydra creates the run (or sweep) folder: a path that is a file is one line,
-    ``error: ...``, and exit status 2, as the commands report every bad input."""
+    ``error: ...``, and exit status 2, as the commands report every bad input.
+
+    The subclasses of a command (``command``: ``train`` or ``evaluate``) also prepare a
+    single run's folder before Hydra writes its record into it
+    (:func:`topotorch.pipeline.run.prepare_run_folder`: an evaluation into a training run
+    goes to its own ``evaluations/<time>/``; a folder held by another run, holding an
+    evaluation's results, or where an output would replace an input, is refused with
+    nothing written).
+    """
+
+    command: str | None = None
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         self._check(config, "hydra.run.dir")
+        if self.command is not None:
+            from topotorch.pipeline.run import prepare_run_folder
+
+            _one_line(prepare_run_folder, config, self.command)
+
+    def on_run_end(self, config: DictConfig, **kwargs: Any) -> None:
+        if self.command is not None:
+            release_run_folder(str(config.hydra.run.dir))  # a run that never took it
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         self._check(config, "hydra.sweep.dir")
@@ -57,13 +75,32 @@ class OutputFolderCheck(Callback):
         folder = OmegaConf.select(config, key, throw_on_resolution_failure=False)
         if folder is None:
             return
-        try:
-            check_output_folder(str(folder), key)
-        except TopotorchError as err:
-            if "1" in (os.environ.get("TOPOTORCH_DEBUG"), os.environ.get("HYDRA_FULL_ERROR")):
-                raise  # the traceback, as the commands give it
-            print(f"error: {err}", file=sys.stderr)
-            raise SystemExit(2) from None
+        _one_line(check_output_folder, str(folder), key)
+
+
+class TrainOutputFolderCheck(OutputFolderCheck):
+    """train.py's: the run folder checked and taken before Hydra writes into it."""
+
+    command = "train"
+
+
+class EvaluateOutputFolderCheck(OutputFolderCheck):
+    """evaluate.py's: the evaluation's folder chosen, checked and taken before Hydra
+    writes into it."""
+
+    command = "evaluate"
+
+
+def _one_line(fn, *args) -> None:
+    """``fn(*args)``; a topotorch error is one line, ``error: ...``, and exit status 2 (the
+    commands' own handler does not run yet), or the traceback when debugging."""
+    try:
+        fn(*args)
+    except TopotorchError as err:
+        if "1" in (os.environ.get("TOPOTORCH_DEBUG"), os.environ.get("HYDRA_FULL_ERROR")):
+            raise  # the traceback, as the commands give it
+        print(f"error: {' '.join(str(err).split())}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 class SweepSummary(Callback):

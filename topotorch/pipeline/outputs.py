@@ -12,9 +12,10 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import IO
 
-from topotorch._atomic import TEMPORARY_GLOB, atomic_write
-from topotorch.errors import ConfigError
+from topotorch._atomic import atomic_write, open_temporaries
+from topotorch.errors import ConfigError, DataError
 
 try:  # POSIX; elsewhere runs go unlocked
     import fcntl
@@ -82,10 +83,17 @@ class RunStatus:
 
 
 def read_status(run_dir: str | os.PathLike) -> dict:
+    """A run folder's ``status.json`` ({} when it has none, or it cannot be read); one that
+    is not a mapping is a DataError naming the file."""
+    path = Path(run_dir) / STATUS_FILE
     try:
-        return json.loads((Path(run_dir) / STATUS_FILE).read_text())
+        status = json.loads(path.read_text())
     except (OSError, ValueError):
         return {}
+    if not isinstance(status, dict):
+        raise DataError(f"{path}: not a run status (a {type(status).__name__}; expected a "
+                        "mapping such as {\"status\": \"completed\", ...})")
+    return status
 
 
 def is_completed(run_dir: str | os.PathLike) -> bool:
@@ -93,8 +101,9 @@ def is_completed(run_dir: str | os.PathLike) -> bool:
 
 
 def remove_partial_files(run_dir: str | os.PathLike) -> None:
-    """Delete temporary files an interrupted write left behind."""
-    for tmp in Path(run_dir).glob(TEMPORARY_GLOB):
+    """Delete the temporary files this run's interrupted writes left in ``run_dir``, by
+    their exact names: a user's own ``.notes.tmp`` there is not the run's to delete."""
+    for tmp in open_temporaries(run_dir):
         tmp.unlink(missing_ok=True)
 
 
@@ -121,22 +130,17 @@ def _describe_holder(pid: int | None, host: str | None) -> str:
     return f"pid {pid}" + ("" if here else f" on host {host}")
 
 
-@contextmanager
-def run_folder_lock(run_dir: str | os.PathLike) -> Iterator[None]:
-    """Hold an exclusive lock on a run folder while a run writes it.
+# run folders whose lock this process took before Hydra wrote into them (claim_run_folder)
+_CLAIMED: dict[Path, IO] = {}
 
-    A second run into the same folder is refused with a ConfigError naming the
-    folder and the process holding it, instead of both writing and the last one
-    silently winning. The lock is the operating system's (released if the holder dies);
-    ``.lock`` records the holder as ``<pid> <host>`` and is emptied on release, so a
-    pid found there by the next run was left by a run that was killed or crashed: that
-    run takes the lock over and logs a warning naming the folder and the dead pid.
-    """
-    folder = Path(run_dir)
+
+def _key(run_dir) -> Path:
+    return Path(os.path.abspath(run_dir))
+
+
+def _acquire(folder: Path) -> IO:
+    """The open ``.lock`` of ``folder``, exclusively locked and naming this process."""
     folder.mkdir(parents=True, exist_ok=True)
-    if fcntl is None:  # pragma: no cover
-        yield
-        return
     fh = open(folder / LOCK_FILE, "a+")
     try:
         try:
@@ -170,17 +174,61 @@ def run_folder_lock(run_dir: str | os.PathLike) -> Iterator[None]:
         fh.truncate()
         fh.write(f"{os.getpid()} {socket.gethostname()}\n")
         fh.flush()
-        try:
-            yield
-        finally:
-            try:  # released cleanly: no pid left for the next run to find
-                fh.seek(0)
-                fh.truncate()
-                fh.flush()
-            except OSError:  # pragma: no cover - the next run then warns, nothing worse
-                pass
+    except BaseException:
+        fh.close()
+        raise
+    return fh
+
+
+def _release(fh: IO) -> None:
+    try:  # released cleanly: no pid left for the next run to find
+        fh.seek(0)
+        fh.truncate()
+        fh.flush()
+    except OSError:  # pragma: no cover - the next run then warns, nothing worse
+        pass
     finally:
         fh.close()  # closing releases the lock
+
+
+def claim_run_folder(run_dir: str | os.PathLike) -> None:
+    """Take ``run_dir``'s lock now, before anything is written into it (a ConfigError as
+    :func:`run_folder_lock` gives when another run holds it); this process's next
+    :func:`run_folder_lock` of the folder keeps it, :func:`release_run_folder` gives it up."""
+    if fcntl is None or _key(run_dir) in _CLAIMED:  # pragma: no cover
+        return
+    _CLAIMED[_key(run_dir)] = _acquire(_key(run_dir))
+
+
+def release_run_folder(run_dir: str | os.PathLike) -> None:
+    """Give up a claim that no run took over (the run failed before it started)."""
+    fh = _CLAIMED.pop(_key(run_dir), None)
+    if fh is not None:
+        _release(fh)
+
+
+@contextmanager
+def run_folder_lock(run_dir: str | os.PathLike) -> Iterator[None]:
+    """Hold an exclusive lock on a run folder while a run writes it.
+
+    A second run into the same folder is refused with a ConfigError naming the
+    folder and the process holding it, instead of both writing and the last one
+    silently winning. The lock is the operating system's (released if the holder dies);
+    ``.lock`` records the holder as ``<pid> <host>`` and is emptied on release, so a
+    pid found there by the next run was left by a run that was killed or crashed: that
+    run takes the lock over and logs a warning naming the folder and the dead pid. A
+    lock this process claimed already (:func:`claim_run_folder`) is the one held.
+    """
+    folder = Path(run_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    if fcntl is None:  # pragma: no cover
+        yield
+        return
+    fh = _CLAIMED.pop(_key(folder), None) or _acquire(folder)
+    try:
+        yield
+    finally:
+        _release(fh)
 
 
 def config_differences(old, new, prefix: str = "") -> list[str]:

@@ -36,7 +36,9 @@ from topotorch.evaluation.stats import (
 )
 from topotorch.lowlevel.selection import ExpertChoice, one_standard_error_choice
 from topotorch.pipeline.outputs import (
+    STATUS_FILE,
     RunStatus,
+    claim_run_folder,
     config_differences,
     is_completed,
     read_status,
@@ -55,6 +57,13 @@ from topotorch.topology.signature import partial_signatures
 log = logging.getLogger("topotorch")
 
 MODEL_FILE = "model.pt"
+# what a run writes at the top of its folder (and Hydra's record, its <job>.log aside):
+# an input there would be replaced before, or while, the run reads it
+RUN_OUTPUTS = ("config.yaml", STATUS_FILE, ".lock", "metrics.json", "metrics_by_horizon.csv",
+               "provenance.json", MODEL_FILE, "horizon_metrics.png", "snapshots.png",
+               "class_probabilities.png", ".hydra", "lightning", "folds", "evaluations")
+# the config keys that name the files a run reads
+DATASET_INPUTS = ("path", "paths", "scene", "root", "test_scene")
 # the horizon figure and the per-horizon CIs of metrics_by_horizon.csv
 FIGURE_METRICS = (*HEADLINE_METRICS, "obstacle_cut", "class_accuracy")
 
@@ -644,10 +653,104 @@ def check_horizons(cfg: DictConfig, n_steps: int) -> None:
                  None if t_obs is None else list(t_obs))
 
 
+def input_paths(cfg: DictConfig) -> list[tuple[str, str]]:
+    """(key, path) of every file or folder the config names for a run to read: the
+    dataset's recordings and scene, evaluate's model_path and run_dir."""
+    found = []
+    node = OmegaConf.select(cfg, "dataset", default=None, throw_on_missing=False)
+    keys = [f"dataset.{k}" for k in DATASET_INPUTS if node is not None and k in node]
+    for key in [*keys, "model_path", "run_dir"]:
+        value = OmegaConf.select(cfg, key, default=None, throw_on_missing=False,
+                                 throw_on_resolution_failure=False)
+        many = OmegaConf.is_list(value) or isinstance(value, (list, tuple))
+        found += [(key, v) for v in (value if many else [value]) if isinstance(v, str) and v]
+    return found
+
+
+def check_inputs_kept(cfg: DictConfig, out: Path) -> None:
+    """A ConfigError naming the key when one of the run's outputs in ``out`` would replace
+    a file the run reads (``hydra.run.dir=X dataset.scene=X/config.yaml``)."""
+    folder = Path(out).resolve()
+    for key, value in input_paths(cfg):
+        path = Path(value).resolve()  # through a symbolic link: the output replaces its target
+        if folder not in path.parents:
+            continue
+        top = path.relative_to(folder).parts[0]
+        if top in RUN_OUTPUTS or top.endswith(".log"):
+            raise ConfigError(f"{key}={value} is in the run folder {out}, where the run writes "
+                              f"its own {top}: it would be replaced before it is read; move "
+                              "it, or give the run another hydra.run.dir")
+
+
+def check_relative_inputs(cfg: DictConfig) -> None:
+    """With ``hydra.job.chdir=true`` a run works in its own folder: a relative input path
+    that exists from the folder the command was started in, but not from there, is a
+    ConfigError saying so (not the reader's "no such file" for a file that exists)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        hydra_cfg = HydraConfig.get()
+    except ValueError:  # no Hydra app running (compose API)
+        return
+    launched = Path(hydra_cfg.runtime.cwd)
+    if not hydra_cfg.job.get("chdir") or Path.cwd() == launched:
+        return
+    for key, value in input_paths(cfg):
+        path = Path(value)
+        if not path.is_absolute() and not path.exists() and (launched / path).exists():
+            raise ConfigError(f"{key}={value}: hydra.job.chdir=true runs the job in {Path.cwd()}, "
+                              f"where this relative path does not exist (it does in {launched}, "
+                              "where the command started): give an absolute path, or leave "
+                              "hydra.job.chdir=false")
+
+
+def evaluation_folder(out: Path) -> Path:
+    """Where an evaluation into ``out`` writes: ``out``, or, when ``out`` holds a training
+    run, a new ``out/evaluations/<time>/`` (a training run's results are never replaced)."""
+    if not _holds_training_run(out):
+        return out
+    new = out / "evaluations" / time.strftime("%Y-%m-%d_%H-%M-%S")
+    log.info("%s holds a training run; writing this evaluation to %s", out, new)
+    return new
+
+
+def check_evaluation_folder(out: Path) -> None:
+    """A ConfigError when ``out`` already holds an evaluation's results: a second
+    evaluation into it would replace them (train.py refuses such a folder too)."""
+    if (out / "metrics.json").exists():
+        raise ConfigError(f"run folder {out} already holds the results of an evaluation "
+                          "(metrics.json): give this evaluation another hydra.run.dir")
+
+
+def prepare_run_folder(config: DictConfig, command: str) -> Path | None:
+    """Before Hydra writes its record into ``hydra.run.dir`` (``config`` with its ``hydra``
+    node): pin the folder (an evaluation into a training run's folder goes to its own
+    ``evaluations/<time>/``), refuse one whose outputs would replace an input or, for an
+    evaluation, that holds results, and take its lock, so that a run refused because
+    another one holds the folder has written nothing into it. Returns the folder (None
+    when ``hydra.run.dir`` cannot be resolved: Hydra reports that)."""
+    from omegaconf import open_dict, read_write
+
+    found = OmegaConf.select(config, "hydra.run.dir", throw_on_resolution_failure=False)
+    if found is None:  # Hydra reports a folder it cannot name
+        return None
+    folder = Path(str(found))
+    if command == "evaluate":
+        folder = evaluation_folder(folder)
+        check_evaluation_folder(folder)
+    check_inputs_kept(config, folder)
+    claim_run_folder(folder)
+    with read_write(config.hydra.run), open_dict(config.hydra.run):
+        config.hydra.run.dir = str(folder)  # the folder claimed, whatever ${now:} says later
+    return folder
+
+
 def train(cfg: DictConfig, output_dir=None) -> float:
     """Fit ours and the baselines (choosing on validation), score the test split once, write
     the run folder; with ``evaluation.cv_folds`` cross-validate instead."""
     out = _output_dir(output_dir)
+    check_relative_inputs(cfg)
+    check_inputs_kept(cfg, out)
     with run_folder_lock(out):
         return _train_in(out, cfg)
 
@@ -718,11 +821,11 @@ def evaluate(cfg: DictConfig, output_dir=None) -> float:
     out = _output_dir(output_dir)
     if (cfg.run_dir is None) == (cfg.model_path is None):
         raise ConfigError("give exactly one of run_dir=<run folder> or model_path=<model file>")
-    if _holds_training_run(out):
-        # never overwrite a training run's results: evaluations get their own folder
-        out = out / "evaluations" / time.strftime("%Y-%m-%d_%H-%M-%S")
-        log.info("%s holds a training run; writing this evaluation to %s", out.parents[1], out)
+    check_relative_inputs(cfg)
+    out = evaluation_folder(out)
+    check_inputs_kept(cfg, out)
     with run_folder_lock(out):
+        check_evaluation_folder(out)
         return _evaluate_in(out, cfg)
 
 
