@@ -23,9 +23,29 @@ def _debugging() -> bool:
     return os.environ.get("TOPOTORCH_DEBUG") == "1" or os.environ.get("HYDRA_FULL_ERROR") == "1"
 
 
+# "<job>: <error>" of each job of this process's multirun that failed (see guarded)
+FAILED_JOBS: list[str] = []
+
+
+def _sweep_job() -> str | None:
+    """``job <num> (<overrides>)`` while Hydra runs a job of a multirun, else None."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        hydra_cfg = HydraConfig.get()
+    except (ImportError, ValueError):  # no Hydra app running
+        return None
+    if hydra_cfg.mode != RunMode.MULTIRUN:
+        return None
+    return f"job {hydra_cfg.job.num} ({hydra_cfg.job.override_dirname or 'no override'})"
+
+
 def guarded(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     """Call ``fn(*args, **kwargs)``; an expected error prints ``error: <one line>`` and exits 2.
 
+    In a job of a multirun the line names the job, the job's value is NaN and the sweep
+    goes on with its other jobs; the command then ends with :func:`exit_if_jobs_failed`.
     SIGTERM becomes ``SystemExit`` while ``fn`` runs, so a run that is stopped marks
     itself failed and releases its folder.
     """
@@ -40,6 +60,11 @@ def guarded(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         if _debugging():
             raise
         message = " ".join(str(err).split()) or type(err).__name__  # one line, whatever its layout
+        job = _sweep_job()
+        if job is not None:  # one job's bad setting does not drop the rest of the sweep
+            FAILED_JOBS.append(f"{job}: {message}")
+            print(f"error: {job}: {message}", file=sys.stderr)
+            return float("nan")
         print(f"error: {message}", file=sys.stderr)
         raise SystemExit(2) from None
     finally:
@@ -71,3 +96,33 @@ def guard_hydra_writes() -> None:
 
     _save_config._topotorch_guarded = True
     hydra_utils._save_config = _save_config
+
+
+def exit_if_jobs_failed() -> None:
+    """After a multirun: when some of its jobs failed, one line counting and naming them,
+    and exit status 2 (the other jobs ran, and the sweep summary covers them)."""
+    if not FAILED_JOBS:
+        return
+    first = FAILED_JOBS[0] + ("" if len(FAILED_JOBS) == 1 else f"; and {len(FAILED_JOBS) - 1} more")
+    print(f"error: {len(FAILED_JOBS)} job(s) of the sweep failed, the others ran: {first}",
+          file=sys.stderr)
+    raise SystemExit(2)
+
+
+# keys whose values are paths: Hydra's own sweep folders hold '=' (1_seed=1)
+PATH_KEYS = ("run_dir", "model_path", "hydra.run.dir", "hydra.sweep.dir", "dataset.path",
+             "dataset.scene", "dataset.root")
+
+
+def quote_path_values(argv: list[str]) -> list[str]:
+    """``run_dir=S/1_seed=1`` as ``run_dir='S/1_seed=1'``: Hydra's override grammar takes no
+    unquoted '=' in a value (``mismatched input '='``). Only the :data:`PATH_KEYS`, and
+    only plain values: one already quoted, a sweep (``a,b``) or a list is left alone."""
+    out = []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        plain = not any(c in value for c in "'\",[]()") and not value.startswith("$")
+        if sep and key.lstrip("+") in PATH_KEYS and "=" in value and plain:
+            arg = f"{key}='{value}'"
+        out.append(arg)
+    return out

@@ -4,10 +4,17 @@
     topotorch-evaluate model_path=<file> dataset=toy dataset.seed=7
 """
 
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
-from topotorch.cli._guard import guard_hydra_writes, guarded
+from topotorch.cli._guard import (
+    exit_if_jobs_failed,
+    guard_hydra_writes,
+    guarded,
+    quote_path_values,
+)
 from topotorch.pipeline import evaluate, register
 from topotorch.resources import config_dir
 
@@ -16,8 +23,14 @@ guard_hydra_writes()
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="evaluate")
-def main(cfg: DictConfig) -> float:
+def run(cfg: DictConfig) -> float:
     return guarded(evaluate, cfg)
+
+
+def main() -> None:
+    sys.argv[1:] = quote_path_values(sys.argv[1:])  # Hydra's sweep folders hold '='
+    run()
+    exit_if_jobs_failed()
 
 
 if __name__ == "__main__":
