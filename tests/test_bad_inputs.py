@@ -716,6 +716,250 @@ def _case_sweep_shipped_module(tmp):
     return aggregate(sweep_folder(tmp, tmp / "marker", "shipped_case"), figure=False)
 
 
+# --- run records and sweep folders (issue 33) ---------------------------------------------
+def _records_sweep(tmp, config=None, metrics=None, overrides=("seed=0",)):
+    """A finished one-run sweep, ``tmp/sweep/0``."""
+    from tests.pipeline.test_aggregate import run_metrics, write_run
+
+    write_run(tmp / "sweep", "0", list(overrides),
+              run_metrics(0.3) if metrics is None else metrics, config=config)
+    return tmp / "sweep"
+
+
+def _aggregate_records(tmp):
+    from topotorch.pipeline.aggregate import aggregate
+
+    return aggregate(tmp / "sweep", figure=False)
+
+
+SECRET = "s3cr3t-of-the-user"
+
+
+def _case_sweep_env_interpolation(tmp):
+    import os
+    from unittest import mock
+
+    from tests.pipeline.test_aggregate import run_config
+
+    config = run_config(0)
+    config["baseline"]["naive"]["covariance"] = "${oc.env:SECRET_TOKEN}"
+    _records_sweep(tmp, config)
+    with mock.patch.dict(os.environ, {"SECRET_TOKEN": SECRET}):
+        return _aggregate_records(tmp)
+
+
+def _nothing_leaked(tmp) -> bool:
+    return not [p for p in (tmp / "sweep").rglob("*") if p.is_file()
+                and SECRET in p.read_text(errors="replace")]
+
+
+def _case_sweep_nan(tmp):
+    from tests.pipeline.test_aggregate import run_metrics
+
+    metrics = run_metrics(0.3)
+    metrics["methods"]["ours"]["ade"]["48%"] = float("nan")
+    _records_sweep(tmp, metrics=metrics)
+    _aggregate_records(tmp)
+    return (tmp / "sweep" / "results.md").read_text()
+
+
+def _bad_metrics(change):
+    def run(tmp):
+        from tests.pipeline.test_aggregate import run_metrics
+
+        metrics = run_metrics(0.3)
+        change(metrics)
+        _records_sweep(tmp, metrics=metrics)
+        return _aggregate_records(tmp)
+
+    return run
+
+
+def _bad_record(name, text):
+    """A finished run whose ``name`` (relative to the run folder) holds ``text``."""
+    def run(tmp):
+        _records_sweep(tmp)
+        (tmp / "sweep" / "0" / name).write_text(text)
+        return _aggregate_records(tmp)
+
+    return run
+
+
+def _case_aggregate_missing(tmp):
+    from topotorch.pipeline.aggregate import aggregate
+
+    return aggregate(tmp / "no_such_sweep", figure=False)
+
+
+def _case_sweep_with_evaluation(tmp):
+    from tests.pipeline.test_aggregate import run_metrics
+    from topotorch.pipeline.aggregate import load_runs
+    from topotorch.pipeline.outputs import RunStatus
+
+    _records_sweep(tmp)
+    evaluation = tmp / "sweep" / "0" / "evaluations" / "2024-01-01_00-00-00"
+    (evaluation / ".hydra").mkdir(parents=True)
+    (evaluation / ".hydra" / "overrides.yaml").write_text("- run_dir=..\n")
+    (evaluation / "metrics.json").write_text(json.dumps(run_metrics(0.5)))
+    status = RunStatus(evaluation)
+    status.start(kind="evaluate")
+    status.finish()
+    return [r.name for r in load_runs(tmp / "sweep")]
+
+
+def _records_hydra_config(command, overrides):
+    from hydra import compose, initialize_config_dir
+
+    from topotorch.pipeline import register
+
+    register()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3", job_name=command):
+        return compose(command, overrides=overrides, return_hydra_config=True)
+
+
+def _before_hydra_writes(command, cfg):
+    """What happens before Hydra writes its record into the run folder: the command's
+    output folder check (its error raised, not its exit)."""
+    import os
+    from unittest import mock
+
+    from topotorch.pipeline.callbacks import EvaluateOutputFolderCheck, TrainOutputFolderCheck
+
+    check = {"train": TrainOutputFolderCheck, "evaluate": EvaluateOutputFolderCheck}[command]()
+    with mock.patch.dict(os.environ, {"TOPOTORCH_DEBUG": "1"}):
+        try:
+            check.on_run_start(cfg)
+        finally:
+            check.on_run_end(cfg)
+    return cfg
+
+
+def _case_refused_run_writes_nothing(tmp):
+    from topotorch.pipeline.outputs import run_folder_lock
+
+    (tmp / "run" / ".hydra").mkdir(parents=True)
+    (tmp / "run" / ".hydra" / "overrides.yaml").write_text("- seed=0\n")
+    cfg = _records_hydra_config("train", [f"hydra.run.dir={tmp / 'run'}", "seed=1"])
+    with run_folder_lock(tmp / "run"):  # the seed-0 run, still running
+        return _before_hydra_writes("train", cfg)
+
+
+def _first_run_record_kept(tmp) -> bool:
+    return (tmp / "run" / ".hydra" / "overrides.yaml").read_text() == "- seed=0\n"
+
+
+def _case_evaluation_record(tmp):
+    from topotorch.pipeline.outputs import RunStatus
+
+    status = RunStatus(tmp / "run")
+    status.start(kind="train")
+    status.finish()
+    cfg = _records_hydra_config("evaluate", [f"hydra.run.dir={tmp / 'run'}",
+                                             f"run_dir={tmp / 'run'}"])
+    return Path(str(_before_hydra_writes("evaluate", cfg).hydra.run.dir))
+
+
+def _case_evaluate_twice(tmp):
+    from topotorch.pipeline import evaluate
+    from topotorch.pipeline.outputs import RunStatus
+
+    model = toy_model_file(tmp)
+    (tmp / "eval").mkdir()
+    (tmp / "eval" / "metrics.json").write_text('{"first": "evaluation"}\n')
+    status = RunStatus(tmp / "eval")
+    status.start(kind="evaluate")
+    status.finish()
+    return evaluate(compose_evaluate([f"model_path={model}", "evaluation.progress=false",
+                                      "evaluation.figures=false", "evaluation.n_samples=0",
+                                      "evaluation.n_resamples=10"]), output_dir=tmp / "eval")
+
+
+def _first_evaluation_kept(tmp) -> bool:
+    return (tmp / "eval" / "metrics.json").read_text() == '{"first": "evaluation"}\n'
+
+
+def _case_failed_train_user_tmp(tmp):
+    (tmp / "run").mkdir()
+    (tmp / "run" / ".notes.tmp").write_text("the user's own notes\n")
+    return _train_with("seed=-1")(tmp)
+
+
+def _case_scene_in_run_folder(tmp):
+    from topotorch.pipeline import train
+
+    (tmp / "run").mkdir()
+    scene = write_scene(tmp / "run", "config.yaml")
+    csv = write_csv(tmp / "tracks.csv", good_rows(12))
+    return train(compose_train(["name=bad", "dataset=csv", f"dataset.path={csv}",
+                                f"dataset.scene={scene}", "dataset.n_steps=20",
+                                "dataset.n_test=3", "lowlevel=gmm",
+                                "evaluation.progress=false"]), output_dir=tmp / "run")
+
+
+def _scene_kept(tmp) -> bool:
+    return yaml.safe_load((tmp / "run" / "config.yaml").read_text())["name"] == "box"
+
+
+def _command(module, argv, cwd=None):
+    """A command's ``main()`` in this process with ``argv``: (exit code, stderr)."""
+    import contextlib
+    import importlib
+    import io
+    import os
+    from unittest import mock
+
+    err = io.StringIO()
+    env = {k: v for k, v in os.environ.items() if k not in ("TOPOTORCH_DEBUG",
+                                                            "HYDRA_FULL_ERROR")}
+    main = importlib.import_module(f"topotorch.cli.{module}").main
+    here = os.getcwd()
+    try:
+        os.chdir(cwd or here)
+        with mock.patch.object(sys, "argv", [f"{module}.py", *argv]), \
+                mock.patch.dict(os.environ, env, clear=True), contextlib.redirect_stderr(err):
+            try:
+                main()
+                code = 0
+            except SystemExit as done:
+                code = done.code
+    finally:
+        os.chdir(here)
+    return code, err.getvalue()
+
+
+def _case_run_dir_with_equals(tmp):
+    return _command("evaluate", [f"run_dir={tmp / 'S' / '1_seed=1'}",
+                                 f"hydra.run.dir={tmp / 'eval'}"])
+
+
+def _case_chdir_relative(tmp):
+    write_scene(tmp)
+    write_csv(tmp / "tracks.csv", good_rows(12))
+    return _command("train", ["dataset=csv", "dataset.path=tracks.csv",
+                              "dataset.scene=scene.yaml", "dataset.n_steps=20",
+                              "hydra.job.chdir=true", f"hydra.run.dir={tmp / 'run'}"], cwd=tmp)
+
+
+def _case_sweep_job_fails(tmp):
+    return _command("train", ["-m", "seed=4294967296,4294967297", "dataset.n=120",
+                              f"hydra.sweep.dir={tmp / 'sweep'}"])
+
+
+def _one_line_error(code_err, *parts) -> bool:
+    code, err = code_err
+    lines = [line for line in err.splitlines() if line.startswith("error: ")]
+    return code == 2 and len(lines) == 1 and all(p in lines[0] for p in parts)
+
+
+def _every_job_named(code_err) -> bool:
+    code, err = code_err
+    lines = [line for line in err.splitlines() if line.startswith("error: ")]
+    seed = r"seed must be an integer in \[0, 2\*\*32 - 1\], got 42949672(96|97)$"
+    return code == 2 and len(lines) == 3 and all(
+        re.match(rf"error: job {i} \(dataset\.n=120,seed=42949672{96 + i}\): {seed}", lines[i])
+        for i in (0, 1)) and lines[2].startswith("error: 2 job(s) of the sweep failed")
+
+
 def _case_model_renamed(tmp):
     path = tmp / "model.pt"
     path.write_bytes(write_scene(tmp).read_bytes())
@@ -1316,6 +1560,77 @@ CASES: list[Case] = [
          "one line naming the path (error: ..., exit 2), before Hydra's FileExistsError",
          _case_run_dir_file, _cfg_error,
          r"hydra\.run\.dir=.*results\.txt is a file, not a folder"),
+    # run records and sweep folders (issue 33)
+    Case("sweep_env_interpolation", "aggregate a sweep whose .hydra/config.yaml sets "
+         "baseline.naive.covariance: ${oc.env:SECRET_TOKEN}",
+         "DataError naming the file and key; nothing resolved, the value in no output",
+         _case_sweep_env_interpolation, D, r"config\.yaml: baseline\.naive\.covariance: "
+         r"'\$\{oc\.env:SECRET_TOKEN\}' is an interpolation that aggregation does not resolve",
+         after=_nothing_leaked),
+    Case("sweep_nan", "aggregate a run whose metrics.json holds NaN (ours ADE at 48%)",
+         "results.md says which values are NaN, and a warning", _case_sweep_nan,
+         match=r"1 value\(s\) are NaN in their run's metrics\.json \(0: ours ADE 48%\)",
+         check=lambda md: "**Not a number**: 1 value(s)" in md and "0: ours ADE 48%" in md),
+    Case("sweep_status_list", "aggregate a run whose status.json holds a list",
+         "DataError naming the file", _bad_record("status.json", "[1, 2]\n"), D,
+         r"0/status\.json: not a run status \(a list; expected a mapping"),
+    Case("sweep_horizons_strings", "aggregate a metrics.json whose horizons are strings",
+         "DataError naming the file and key",
+         _bad_metrics(lambda m: m.update(horizons={"48%": "half"})), D,
+         r"metrics\.json: metrics\.json horizons must map each label to its observed count"),
+    Case("sweep_horizons_list", "aggregate a metrics.json whose horizons are a list",
+         "DataError naming the file and key",
+         _bad_metrics(lambda m: m.update(horizons=["48%"])), D,
+         r"metrics\.json: metrics\.json horizons must map each label"),
+    Case("sweep_ours_number", "aggregate a metrics.json whose methods.ours is a number",
+         "DataError naming the file and key",
+         _bad_metrics(lambda m: m["methods"].update(ours=3)), D,
+         r"metrics\.json: metrics\.json methods\.ours must map each metric to its values"),
+    Case("sweep_overrides_invalid", "aggregate a run whose overrides.yaml is invalid YAML",
+         "DataError naming the file", _bad_record(".hydra/overrides.yaml", "[seed=0\n"), D,
+         r"overrides\.yaml: unreadable overrides\.yaml"),
+    Case("sweep_overrides_int", "aggregate a run whose overrides.yaml is an int",
+         "DataError naming the file", _bad_record(".hydra/overrides.yaml", "3\n"), D,
+         r"overrides\.yaml: overrides\.yaml must be a list of overrides \(key=value\), got int"),
+    Case("aggregate_missing", "python -m topotorch.cli.aggregate <a path that does not exist>",
+         "DataError: the folder does not exist (not \"no finished runs\")",
+         _case_aggregate_missing, D, r"sweep folder .*no_such_sweep does not exist"),
+    Case("sweep_with_evaluation", "aggregate a sweep whose run 0 holds evaluate.py's "
+         "evaluations/<time>/", "one run: the evaluation is read as the run's, logged",
+         _case_sweep_with_evaluation, match=r"left out 1 evaluation\(s\) of the runs",
+         check=lambda names: names == ["0"]),
+    Case("refused_run_writes_nothing", "train.py seed=1 into a folder a seed-0 run holds",
+         "ConfigError before Hydra writes: the seed-0 run's .hydra/overrides.yaml kept",
+         _case_refused_run_writes_nothing, _cfg_error,
+         r"run folder .*run is in use by another run \(pid \d+\)",
+         after=_first_run_record_kept),
+    Case("evaluation_record", "evaluate.py hydra.run.dir=<a training run> (documented)",
+         "Hydra's record goes to <run>/evaluations/<time>/.hydra, the run's .hydra kept",
+         _case_evaluation_record,
+         check=lambda d: d.parent.name == "evaluations" and not (d.parents[1] / ".hydra").exists()),
+    Case("evaluate_twice", "a second evaluate.py into a folder holding an evaluation's results",
+         "ConfigError naming the folder; the first metrics.json kept", _case_evaluate_twice,
+         _cfg_error, r"run folder .*eval already holds the results of an evaluation "
+         r"\(metrics\.json\)", after=_first_evaluation_kept),
+    Case("failed_train_user_tmp", "a failing train into a folder holding the user's .notes.tmp",
+         "the run's own temporary files removed by name; .notes.tmp kept",
+         _case_failed_train_user_tmp, _cfg_error, r"seed must be an integer",
+         after=lambda tmp: (tmp / "run" / ".notes.tmp").exists()),
+    Case("scene_in_run_folder", "hydra.run.dir=X dataset.scene=X/config.yaml",
+         "ConfigError naming the key, before the run writes; the scene kept",
+         _case_scene_in_run_folder, _cfg_error, r"dataset\.scene=.*run/config\.yaml is in the "
+         r"run folder .*run, where the run writes its own config\.yaml", after=_scene_kept),
+    Case("run_dir_with_equals", "evaluate.py run_dir=S/1_seed=1 (Hydra's sweep folder names)",
+         "accepted: the path is read as it is (here: no model there, one line)",
+         _case_run_dir_with_equals,
+         check=lambda r: _one_line_error(r, "1_seed=1/model.pt does not exist")),
+    Case("chdir_relative", "hydra.job.chdir=true dataset.scene=scene.yaml (relative, exists)",
+         "one line: the job runs in the run folder, where the relative path does not exist",
+         _case_chdir_relative, check=lambda r: _one_line_error(
+             r, "hydra.job.chdir=true runs the job in", "where the command started")),
+    Case("sweep_job_fails", "train.py -m seed=4294967296,4294967297",
+         "every job runs; one line per failed job naming it (seed and its range), then one "
+         "counting them; exit 2", _case_sweep_job_fails, check=_every_job_named),
 ]
 
 

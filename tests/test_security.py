@@ -368,3 +368,26 @@ def test_every_packaged_dataset_config_as_a_model_file_records_it_is_rebuilt(opt
     assert all(getattr(spec, k) == (tuple(recorded[k]) if isinstance(recorded[k], list)
                                     else recorded[k]) for k in keys if k != "split")
     assert kwargs == {k: v for k, v in recorded.items() if k != "_target_" and k not in keys}
+
+
+def test_aggregate_resolves_no_interpolation_a_sweep_folder_holds(tmp_path, monkeypatch, capsys):
+    """``${oc.env:...}`` in a run's config would put the user's environment into the
+    tables and the terminal: the command refuses it in one line, and the value is nowhere."""
+    from tests.pipeline.test_aggregate import run_config, run_metrics, write_run
+    from topotorch.cli.aggregate import main
+
+    monkeypatch.setenv("SECRET_TOKEN", "s3cr3t-of-the-user")
+    monkeypatch.delenv("TOPOTORCH_DEBUG", raising=False)
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    config = run_config(0)
+    config["baseline"]["naive"]["covariance"] = "${oc.env:SECRET_TOKEN}"
+    sweep = tmp_path / "sweep"
+    write_run(sweep, "0", ["seed=0"], run_metrics(0.3), config=config)
+    with pytest.raises(SystemExit) as info:
+        main([str(sweep), "--no-figure"])
+    assert info.value.code == 2
+    out, err = capsys.readouterr()
+    assert err.count("\n") == 1 and err.startswith("error: "), err
+    assert "0/.hydra/config.yaml: baseline.naive.covariance: '${oc.env:SECRET_TOKEN}'" in err
+    assert "s3cr3t" not in out + err
+    assert not [p for p in sweep.rglob("*") if p.is_file() and "s3cr3t" in p.read_text()]
