@@ -157,8 +157,9 @@ ALLOWED = {
     "data": {"topotorch.errors", "topotorch.resources", "topotorch.topology*"},
     "evaluation": {"topotorch.errors", "topotorch.data.trajectories", "topotorch.topology*",
                    "topotorch.highlevel.base", "topotorch.lowlevel.mixture"},
+    # the file format; the estimators' declared rules check what it restores
     "io": {"topotorch.errors", "topotorch._version", "topotorch.provenance",
-           "topotorch._atomic"},
+           "topotorch._atomic", "topotorch._params"},
     "_atomic": {"topotorch.errors"},  # the one atomic write, below every writer
     "provenance": set(),
     # where the two levels meet: both levels, their data and the file format

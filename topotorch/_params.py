@@ -31,6 +31,10 @@ Two rules of this package on top of scikit-learn's:
 given constraints (``auto_candidates``, ``hidden_sizes``). Rules that tie parameters to
 each other (``n_basis`` at least the basis' minimum) stay small checks in the
 estimator's ``_validate_params``, after these.
+
+:class:`Array` declares a learned array the same way, for what a model file restores
+(an estimator's ``_state_constraints``, checked by :mod:`topotorch.io` at load): its
+dtype kind, its shape in named dimensions, the values its entries may take.
 """
 
 from __future__ import annotations
@@ -54,7 +58,7 @@ from sklearn.utils._param_validation import (
 
 from topotorch.errors import ConfigError
 
-__all__ = ["SEED", "ListOf", "describe", "is_integer", "is_whole", "ordered", "satisfies",
+__all__ = ["SEED", "Array", "ListOf", "describe", "is_integer", "is_whole", "ordered", "satisfies",
            "string_options", "validate_params"]
 
 # a seed: what numpy, torch and scikit-learn's GaussianMixture all take
@@ -125,6 +129,42 @@ class ListOf(Options):
         kind = "a non-empty list" if self.min_length == 1 else (
             "a list" if self.min_length < 1 else f"a list of at least {self.min_length} items")
         return f"{kind}, each {describe(self.constraints)}"
+
+
+_KIND_WORDS = {"f": "a float array", "i": "an integer array", "b": "a boolean array"}
+
+
+class Array:
+    """A learned array as a model file may hold it (an entry of ``_state_constraints``).
+
+    Parameters
+    ----------
+    kind : {"f", "i", "b"}
+        float, integer (signed or unsigned) or boolean dtype.
+    shape : tuple
+        One entry per axis: an int, or a dimension named by a letter with an optional
+        factor and offset (``"K"``, ``"2T"``, ``"T+1"``). A letter is bound by the
+        estimator's ``_state_dims`` (the value or the length of an attribute), or else by
+        the first array declared with it alone on an axis; every use must agree.
+    values : Interval, optional
+        What every entry may be (NaN never); ``None``: any finite number.
+    below : str, optional
+        A dimension every entry must be less than (indices into it).
+    any_finite : bool
+        At least one entry is finite (log weights that are not all zero weight).
+    lower_factor : bool
+        Every trailing square matrix is lower-triangular with a positive diagonal (a
+        Cholesky factor).
+    """
+
+    def __init__(self, kind: str, shape: tuple, values: Interval | None = None,
+                 below: str | None = None, any_finite: bool = False,
+                 lower_factor: bool = False) -> None:
+        self.kind, self.shape, self.values, self.below = kind, tuple(shape), values, below
+        self.any_finite, self.lower_factor = any_finite, lower_factor
+
+    def __str__(self) -> str:
+        return f"{_KIND_WORDS[self.kind]} of shape ({', '.join(map(str, self.shape))})"
 
 
 def _number(value: Any) -> str:

@@ -22,6 +22,13 @@ N to N + 1, applied in order to the stored plain data, before anything is restor
 this is the one place that knows the layouts of earlier versions.
 :data:`READABLE_VERSIONS` are the versions this topotorch reads; any other version is
 refused in one line naming the file, its version and those versions.
+
+A file is checked when it is read, before anything uses it: its archive may not unpack
+to more than :data:`MAX_EXPANSION` times its size (by the sizes the archive declares),
+its data may not nest deeper than :data:`MAX_DEPTH`, and every restored estimator's
+parameters and learned state must be what it declares (:func:`check_restored`:
+``_parameter_constraints`` and ``_state_constraints``); each failure is one
+ModelFileError naming the file and the parameter.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ import os
 import pickle
 import re
 import sys
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,11 +49,19 @@ import numpy as np
 import torch
 
 from topotorch._atomic import atomic_write
-from topotorch.errors import ModelFileError
+from topotorch._params import Array, describe, satisfies, validate_params
+from topotorch.errors import ConfigError, ModelFileError
 
 FORMAT = "topotorch-model"
 FORMAT_VERSION = 2
 _ALLOWED_MODULES = ("topotorch.", "sklearn.")
+#: The deepest nesting of lists, tuples and mappings a file's payload may hold (a model
+#: file nests about 15 deep): deeper is refused before anything walks it recursively.
+MAX_DEPTH = 100
+#: How many times its own size a file may unpack to, by the sizes its archive declares
+#: (torch stores entries uncompressed, about once its size): more is a compressed archive
+#: refused before anything is unpacked. Raise it to read a file re-packed with more.
+MAX_EXPANSION = 16
 
 
 def _qualname(obj: Any) -> str:
@@ -145,11 +161,25 @@ def encode(value: Any, path: str = "model") -> Any:
     raise ModelFileError(f"cannot store {path} of type {type(value).__name__}")
 
 
-def decode(value: Any, where: str) -> Any:
+# the mappings a component's stored form wraps its content in: not part of a name
+_WRAPPERS = ("data", "state", "params")
+
+
+def _child(name: str, key: Any) -> str:
+    """The dotted name of entry ``key`` of the stored mapping ``name``."""
+    key = str(key)
+    if key.startswith("__") or key in _WRAPPERS:
+        return name
+    return f"{name}.{key}" if name else key
+
+
+def decode(value: Any, where: str, name: str = "") -> Any:
+    """The value a stored form holds; every estimator it restores is checked against what
+    its class declares (:func:`check_restored`), ``name`` its dotted name in the file."""
     if isinstance(value, tuple):
-        return tuple(decode(v, where) for v in value)
+        return tuple(decode(v, where, name) for v in value)
     if isinstance(value, list):
-        return [decode(v, where) for v in value]
+        return [decode(v, where, name) for v in value]
     if not isinstance(value, dict):
         return value
     if "__ndarray__" in value:
@@ -158,20 +188,166 @@ def decode(value: Any, where: str) -> Any:
         return value["__tensor__"]
     if "__list__" in value:
         out = np.empty(len(value["__list__"]), dtype=object)
-        out[:] = [decode(v, where) for v in value["__list__"]]
+        out[:] = [decode(v, where, name) for v in value["__list__"]]
         return out
     if "__dict__" in value:
-        return {k: decode(v, where) for k, v in value["__dict__"].items()}
+        return {k: decode(v, where, _child(name, k)) for k, v in value["__dict__"].items()}
     if "__items__" in value:
-        return {decode(k, where): decode(v, where) for k, v in value["__items__"]}
+        return {decode(k, where, name): decode(v, where, name) for k, v in value["__items__"]}
     if "__object__" in value:
-        return _import(value["__object__"], where).from_dict(decode(value["data"], where))
+        cls = _import(value["__object__"], where)
+        return check_restored(cls.from_dict(decode(value["data"], where, name)), where, name)
     if "__estimator__" in value:
         cls = _import(value["__estimator__"], where)
         obj = cls.__new__(cls)
-        obj.__dict__.update(decode(value["state"], where))
-        return obj
+        obj.__dict__.update(decode(value["state"], where, name))
+        return check_restored(obj, where, name)
     raise ModelFileError(f"{where}: unrecognised entry with keys {sorted(value)[:5]}")
+
+
+# ------------------------------------------------------------------ restored estimators
+# An estimator declares what it restores beside ``_parameter_constraints``:
+# ``_state_constraints`` maps each learned attribute to its constraints (those of
+# topotorch._params, an :class:`~topotorch._params.Array` for an array, or ``"derived"``:
+# rebuilt from the others on first use, never read from a file), and ``_state_dims``
+# binds the letters of the arrays' shapes to an attribute (its value, or its length).
+DERIVED = "derived"
+_DIM = re.compile(r"(\d*)([A-Za-z])([+-]\d+)?")
+_KINDS = {"f": "f", "i": "iu", "b": "b"}
+
+
+def check_restored(obj: Any, where: str, name: str = "") -> Any:
+    """``obj``, restored from a file, once its parameters and learned state are what its
+    class declares: a ModelFileError naming ``where`` and the parameter otherwise.
+
+    Parameters go through :func:`~topotorch._params.validate_params` (the rules ``fit``
+    checks); learned attributes declared in ``_state_constraints`` must all be there
+    (or none: an unfitted estimator) and satisfy their constraints, arrays their dtype
+    kind, shape and values; ``"derived"`` attributes are dropped, for the estimator to
+    rebuild. Nothing else is checked for a class that declares neither.
+    """
+    cls = type(obj)
+    label = f"{where}: parameter {name + '.' if name else ''}"
+    if getattr(cls, "_parameter_constraints", None) and hasattr(obj, "get_params"):
+        try:
+            params = obj.get_params(deep=False)
+        except AttributeError as err:  # stored as bare attributes, without its parameters
+            raise ModelFileError(f"{label}{err.name} is missing: not a restorable "
+                                 f"{cls.__name__}") from None
+        try:
+            validate_params(obj, label, params)
+        except ConfigError as err:
+            raise ModelFileError(str(err)) from None
+    declared = getattr(cls, "_state_constraints", None)
+    if not declared:
+        return obj
+    state = vars(obj)
+    for key, constraints in declared.items():
+        if constraints == DERIVED:
+            state.pop(key, None)
+    required = [k for k, c in declared.items() if c != DERIVED]
+    missing = [k for k in required if k not in state]
+    if len(missing) == len(required):
+        return obj  # not fitted: it says so where it is used
+    if missing:
+        raise ModelFileError(f"{label}{missing[0]} is missing (a fitted {cls.__name__} "
+                             f"has it)")
+    scalars = [k for k in required if not any(isinstance(c, Array) for c in declared[k])]
+    for key in scalars:  # the dimensions' sources first
+        check_field(state[key], declared[key], f"{label}{key}")
+    dims = {}
+    for letter, attr in getattr(cls, "_state_dims", {}).items():
+        value = state.get(attr)
+        dims[letter] = value if isinstance(value, (int, np.integer)) else len(value)
+    for key in required:
+        if key not in scalars:
+            _check_array(state[key], declared[key], dims, f"{label}{key}")
+    return obj
+
+
+def check_field(value: Any, constraints: list, label: str) -> None:
+    """A restored value against its declared constraints (those of a parameter): a
+    ModelFileError ``<label> must be <what it may be>, got <value>`` otherwise."""
+    if not satisfies(value, *constraints):
+        got = " ".join(repr(value).split())[:80]
+        raise ModelFileError(f"{label} must be {describe(constraints)}, got {got}")
+
+
+def _dim(entry: int | str, dims: dict) -> tuple[int | None, str | None]:
+    """(size, letter to bind) of one declared axis: a size, or a letter not bound yet."""
+    if isinstance(entry, int):
+        return entry, None
+    factor, letter, offset = _DIM.fullmatch(entry).groups()
+    if letter not in dims:
+        if factor or offset:
+            raise ValueError(f"dimension {entry!r} before {letter} is bound")
+        return None, letter
+    return int(factor or 1) * dims[letter] + int(offset or 0), None
+
+
+def _check_array(value: Any, constraints: list, dims: dict, label: str) -> None:
+    """One restored array against its declared constraints (an Array, or None)."""
+    if value is None and None in constraints:
+        return
+    spec = next(c for c in constraints if isinstance(c, Array))
+    want = [_dim(e, dims) for e in spec.shape]
+    sizes = tuple(dims.get(e, e) if size is None else size
+                  for e, (size, _) in zip(spec.shape, want, strict=True))
+    words = f"{spec}" + (f" = {sizes}" if all(isinstance(n, int) for n in sizes) else "")
+    if isinstance(value, torch.Tensor):
+        value = value.numpy()
+    if not isinstance(value, np.ndarray):
+        raise ModelFileError(f"{label} must be {words}, got a {type(value).__name__}")
+    if value.dtype.kind not in _KINDS[spec.kind]:
+        raise ModelFileError(f"{label} must be {words}, got dtype {value.dtype}")
+    ok = value.ndim == len(spec.shape)
+    for axis, (size, letter) in enumerate(want if ok else []):
+        if letter is not None:  # bound here: the first array that has it
+            size = dims.setdefault(letter, value.shape[axis])
+            ok = ok and size >= 1
+        ok = ok and value.shape[axis] == size
+    if not ok:
+        raise ModelFileError(f"{label} must be {words}, got shape {value.shape}")
+    _check_values(value, spec, dims, label)
+
+
+def _inside(flat: np.ndarray, c: Any) -> np.ndarray:
+    """Which entries an Interval holds, as scikit-learn's ``Interval`` decides for one
+    value (an open end excludes it, a missing end is infinite, NaN is never held)."""
+    left = -np.inf if c.left is None else c.left
+    right = np.inf if c.right is None else c.right
+    lo = flat >= left if c.closed in ("left", "both") else flat > left
+    hi = flat <= right if c.closed in ("right", "both") else flat < right
+    return lo & hi
+
+
+def _check_values(value: np.ndarray, spec: Array, dims: dict, label: str) -> None:
+    flat = value.reshape(-1)
+    ok = np.ones(flat.shape, dtype=bool)
+    words = []
+    if spec.values is not None:
+        ok &= _inside(flat, spec.values)
+        words.append(describe([spec.values]))
+    elif spec.kind == "f":
+        ok &= np.isfinite(flat)
+        words.append("a finite number")
+    if spec.below is not None:
+        ok &= flat < dims[spec.below]
+        words.append(f"< {spec.below}={dims[spec.below]}")
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        at = tuple(int(i) for i in np.unravel_index(bad[0], value.shape))
+        raise ModelFileError(f"{label} entries must each be {' and '.join(words)}, got "
+                             f"{flat[bad[0]].item()!r} at {list(at)}")
+    if spec.any_finite and value.size and not np.isfinite(flat).any():
+        raise ModelFileError(f"{label} must not be all -inf (every weight zero)")
+    if spec.lower_factor:
+        diag = np.diagonal(value, axis1=-2, axis2=-1)
+        upper = np.triu(value, 1)
+        bad = np.flatnonzero(~((diag > 0).all(-1) & (upper == 0).all((-2, -1))).reshape(-1))
+        if bad.size:
+            raise ModelFileError(f"{label} must be lower-triangular with a positive "
+                                 f"diagonal (a Cholesky factor); matrix {int(bad[0])} is not")
 
 
 def save_file(path: str | os.PathLike, kind: str, payload: dict) -> None:
@@ -226,6 +402,7 @@ def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:
             "model file (a training run's <run folder>/model.pt)")
     if not path.is_file():
         raise ModelFileError(f"model file {path} does not exist")
+    _check_archive(path, path.stat().st_size, str(path))
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for foreign or truncated files
@@ -233,6 +410,42 @@ def load_file(path: str | os.PathLike, kind: str | None = None) -> dict:
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise ModelFileError(f"{path} is not a topotorch model file (no '{FORMAT}' header)")
     return _decode_blob(blob, path, kind)
+
+
+def _check_archive(source: Any, size: int, where: str) -> None:
+    """Refuse an archive whose entries declare more than :data:`MAX_EXPANSION` times its
+    size, before torch unpacks them (it allocates what they declare); anything that is
+    not a zip archive is left to ``torch.load`` to name."""
+    try:
+        with zipfile.ZipFile(source) as archive:
+            declared = sum(info.file_size for info in archive.infolist())
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError):
+        return
+    if declared > MAX_EXPANSION * max(size, 1):
+        raise ModelFileError(
+            f"{where} declares {declared:,} bytes unpacked from {size:,}, more than "
+            f"topotorch.io.MAX_EXPANSION={MAX_EXPANSION} times its size: a compressed "
+            "archive, not a file torch wrote; it is not loaded")
+
+
+def _check_depth(payload: Any, where: str) -> None:
+    """Refuse a payload nested deeper than :data:`MAX_DEPTH`, walking it without
+    recursion (everything after walks it recursively)."""
+    todo = [(payload, 1, "")]
+    while todo:
+        value, depth, top = todo.pop()
+        if isinstance(value, dict):
+            children = list(value.items())
+        elif isinstance(value, (list, tuple)):
+            children = [("", v) for v in value]
+        else:
+            continue
+        if depth > MAX_DEPTH:
+            raise ModelFileError(f"{where}: {top or 'the payload'} is nested more than "
+                                 f"{MAX_DEPTH} levels deep: not a topotorch model file; it "
+                                 "is not loaded")
+        for key, v in children:
+            todo.append((v, depth + 1, top or _child("", key)))
 
 
 def _decode_blob(blob: dict, path: Path | str, kind: str | None) -> Any:
@@ -245,6 +458,7 @@ def _decode_blob(blob: dict, path: Path | str, kind: str | None) -> Any:
         raise ModelFileError(f"{path} holds a {blob.get('kind')!r}, expected a {kind!r}")
     if "payload" not in blob:
         raise ModelFileError(f"{path}: no payload")
+    _check_depth(blob["payload"], str(path))
     try:
         payload = upgrade(blob["payload"], version, blob.get("kind"))
     except Exception as err:  # an earlier version's layout, damaged
@@ -483,10 +697,9 @@ def _non_finite(value: Any, name: str = "") -> str | None:
                 return bad
         return None
     for key, v in value.items():
-        wrapper = key.startswith("__") or key in ("data", "state", "params")
         if any(w in str(key) for w in ("score", "bound", "provenance")):
             continue
-        if (bad := _non_finite(v, name if wrapper else f"{name}.{key}".lstrip("."))) is not None:
+        if (bad := _non_finite(v, _child(name, key))) is not None:
             return bad
     return None
 
@@ -512,6 +725,7 @@ def load_component(path: str | os.PathLike, expected: type) -> Any:
         raw = path.read_bytes()
     except OSError as err:
         raise ModelFileError(f"{where}: cannot read ({err.strerror})") from None
+    _check_archive(io.BytesIO(raw), len(raw), where)
     try:
         data = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a foreign or damaged file
