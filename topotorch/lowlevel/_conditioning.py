@@ -26,19 +26,25 @@ log weight -inf (weight exactly 0); nothing else is ever -inf, NaN or inf.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import weakref
 from collections import OrderedDict
 from collections.abc import Sequence
+from numbers import Integral, Real
+from typing import ClassVar
 
 import numpy as np
 import torch
 from scipy.linalg import cholesky, solve_triangular
+from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
-from topotorch.errors import ConfigError, DataError
+from topotorch._params import Array
+from topotorch.errors import ConfigError, DataError, ModelFileError
+from topotorch.io import DERIVED
 from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.covariance import (
     robust_cholesky,
@@ -77,8 +83,30 @@ def _same_covariance_groups(covs: np.ndarray) -> np.ndarray:
     return np.arange(k)
 
 
+# a log weight: a probability's log, -inf a zero weight
+LOG_PROBABILITY = Interval(Real, None, 0, closed="both")
+
+
 class _ConditionedGaussianMixture(LowLevelExpert):
     """Conditioning shared by ClassGMM and NaiveGMM; subclasses fill the component arrays."""
+
+    # the learned state a model file restores, checked by topotorch.io at load: K
+    # components over D = 2T coordinates; what the factors give is rebuilt, not read
+    _state_dims: ClassVar[dict] = {"T": "n_steps_", "K": "n_components_", "C": "classes_"}
+    _state_constraints: ClassVar[dict] = {
+        "n_steps_": [Interval(Integral, 2, None, closed="left")],
+        "n_components_": [Interval(Integral, 1, None, closed="left")],
+        "classes_": [list],
+        "means_": [Array("f", ("K", "2T"))],
+        "covariances_": [Array("f", ("K", "2T", "2T"))],
+        "chol_": [Array("f", ("K", "2T", "2T"), lower_factor=True)],
+        # -1: a component of no class (the naive mixture's, the adapted expert's pool)
+        "component_class_": [Array("i", ("K",), Interval(Integral, -1, None, closed="left"),
+                                   below="C")],
+        "component_log_weights_": [Array("f", ("K",), LOG_PROBABILITY, any_finite=True)],
+        **dict.fromkeys(("_diag", "_logdet_cum", "_logdet_cum_cache", "_factor_rows", "_pt",
+                         "_pt_cache", "_cov_table", "_cov_table_cache"), DERIVED),
+    }
 
     # -- set up after fit -----------------------------------------------------------
 
@@ -144,11 +172,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         self.covariances_ = covs
         self.chol_ = chol
         self.n_steps_ = t
-        diag = np.diagonal(chol, axis1=1, axis2=2)
-        self._diag = diag
-        self._logdet_cum = np.concatenate(
-            [np.zeros((k, 1)), np.cumsum(np.log(diag).reshape(k, t, 2).sum(-1), axis=1)], axis=1
-        )
+        self._logdet_cum_cache = None
         # built on first use: a choice by prediction sets the components many times
         # and scores likelihoods, which read only L, never L^{-1} or the per-step blocks
         self._pt_cache = None
@@ -156,13 +180,35 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         _FACTORS[self] = OrderedDict()  # a new fit: forget the old factors
 
     @property
+    def _diag(self) -> np.ndarray:
+        """(K, D) the diagonals of the stored factors (a view)."""
+        return np.diagonal(self.chol_, axis1=1, axis2=2)
+
+    @property
+    def _logdet_cum(self) -> np.ndarray:
+        """(K, T+1) log det of each prefix block of L, from the stored factors on first
+        use (a model file's own is never read)."""
+        table = self.__dict__.get("_logdet_cum_cache")
+        if table is None:
+            k, dim, _ = self.chol_.shape
+            with np.errstate(divide="ignore"):
+                steps = np.log(self._diag).reshape(k, dim // 2, 2).sum(-1)
+            table = np.concatenate([np.zeros((k, 1)), np.cumsum(steps, axis=1)], axis=1)
+            bad = np.flatnonzero(~np.isfinite(table[:, -1]))
+            if bad.size:  # the model's covariance, not the queries: say so
+                raise ModelFileError(
+                    f"{type(self).__name__}: chol_, the Cholesky factors of Sigma + sigma^2 I, "
+                    f"of components {bad[:10].tolist()} have zero or non-finite diagonals: "
+                    "the model is damaged; refit it or restore its file")
+            self._logdet_cum_cache = table
+        return table
+
+    @property
     def _pt(self) -> np.ndarray:
         """(K, T, 2, 2T): ``[k, j, i]`` holds L[i, j] where j < i (the unobserved means)
         and L^{-1}[j, i] where j >= i (the observed posterior), so one cumulative sum
         serves both; built from the stored factors on first use."""
-        state = self.__dict__
-        # model files written before it was built lazily hold it as _pt
-        pt = state.get("_pt_cache", state.get("_pt"))
+        pt = self.__dict__.get("_pt_cache")  # a model file's own is never read
         if pt is None:
             chol = self.chol_
             k, dim, _ = chol.shape
@@ -176,9 +222,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
     def _cov_table(self) -> np.ndarray:
         """(K, T+1, T, 2, 2) per-step covariance blocks at every horizon
         (:meth:`_step_cov_table`), built from the stored factors on first use."""
-        state = self.__dict__
-        # model files written before the table was built lazily hold it as _cov_table
-        table = state.get("_cov_table_cache", state.get("_cov_table"))
+        table = self.__dict__.get("_cov_table_cache")  # a model file's own is never read
         if table is None:
             k, dim = self.means_.shape
             linv = np.tril(self._pt.reshape(k, dim, dim))  # _pt holds L^{-1} on and below
@@ -332,10 +376,17 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         return hs, y, r, z, log_w, log_w_full
 
     def _shared_factor_rows(self) -> list[np.ndarray]:
-        """The components in groups of one covariance (:meth:`_set_components`); each
-        its own for a model file written before the groups were kept."""
+        """The components in groups of one covariance (:meth:`_set_components`); for a
+        model restored from a file, the groups of identical factors."""
         rows = self.__dict__.get("_factor_rows")
-        return rows if rows is not None else [np.array([c]) for c in range(len(self.chol_))]
+        if rows is None:
+            # identical factors by their digests (not a copy of each factor's bytes)
+            groups: dict[bytes, list[int]] = {}
+            for c, factor in enumerate(self.chol_):
+                key = hashlib.blake2b(np.ascontiguousarray(factor)).digest()
+                groups.setdefault(key, []).append(c)
+            rows = self._factor_rows = [np.array(g) for g in groups.values()]
+        return rows
 
     def combine_log_weights(self, log_prior: np.ndarray, loglik: np.ndarray) -> np.ndarray:
         """Normalised log weights from the prior log weights and the observed points'

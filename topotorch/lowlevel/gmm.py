@@ -22,9 +22,13 @@ from sklearn.base import clone
 from sklearn.mixture import GaussianMixture
 from sklearn.utils._param_validation import Interval, StrOptions
 
-from topotorch._params import SEED, ListOf, ordered
+from topotorch._params import SEED, Array, ListOf, ordered
 from topotorch.errors import ConfigError, DataError
-from topotorch.lowlevel._conditioning import _FACTORS, _ConditionedGaussianMixture
+from topotorch.lowlevel._conditioning import (
+    _FACTORS,
+    LOG_PROBABILITY,
+    _ConditionedGaussianMixture,
+)
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import (
     AUTO_BASES,
@@ -378,6 +382,13 @@ class ClassGMM(_ConditionedGaussianMixture):
         "total_components": [_AT_LEAST_ONE, None],
         "min_class_size": [_AT_LEAST_ONE],
         "max_components": [_AT_LEAST_ONE, None],
+    }
+    # every component belongs to one of the classes, whose training frequencies it keeps
+    _state_constraints: ClassVar[dict] = {
+        **_ConditionedGaussianMixture._state_constraints,
+        "component_class_": [Array("i", ("K",), Interval(Integral, 0, None, closed="left"),
+                                   below="C")],
+        "class_log_prior_": [Array("f", ("C",), LOG_PROBABILITY, any_finite=True)],
     }
 
     def _validate_params(self) -> None:
