@@ -6,15 +6,17 @@ import inspect
 import logging
 import os
 from collections.abc import Mapping, Sequence
+from numbers import Integral
 from typing import TYPE_CHECKING
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
 from topotorch.data.trajectories import TrajectorySet
 from topotorch.errors import ConfigError, DataError, ModelFileError, SceneError
-from topotorch.io import TIME_BASES, ModelBundle, load_file, save_file
+from topotorch.io import TIME_BASES, ModelBundle, check_field, load_file, save_file
 from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.lowlevel.selection import (
     choose_by_prediction,
@@ -310,6 +312,24 @@ def load_bundle(path: str | os.PathLike) -> ModelBundle:
     missing = [k for k in ("scene", "n_steps", "highlevel", "lowlevel") if k not in data]
     if missing:
         raise ModelFileError(f"{path}: missing {', '.join(map(repr, missing))}")
+    # the levels the file restored (their modules are imported by now)
+    from topotorch.highlevel.base import HighLevelPredictor
+    from topotorch.lowlevel.base import LowLevelExpert
+
+    baseline_experts = dict(data.get("baselines") or {})
+    parts = {"highlevel": (data["highlevel"], HighLevelPredictor),
+             "lowlevel": (data["lowlevel"], LowLevelExpert),
+             **{f"baselines.{name}": (e, LowLevelExpert) for name, e in baseline_experts.items()}}
+    for key, (part, base) in parts.items():
+        if not isinstance(part, base):
+            raise ModelFileError(f"{path}: {key} holds a {type(part).__name__}, not a "
+                                 f"{base.__name__}")
+    check_field(data["n_steps"], [Interval(Integral, 2, None, closed="left")],
+                f"{path}: parameter n_steps")
+    for key, (part, _) in parts.items():
+        if key != "highlevel" and getattr(part, "n_steps_", data["n_steps"]) != data["n_steps"]:
+            raise ModelFileError(f"{path}: parameter {key}.n_steps_ is {part.n_steps_}, "
+                                 f"not the model's n_steps={data['n_steps']}")
     model = TopologyInformedPredictor(data["highlevel"], data["lowlevel"])
     try:
         model.scene_ = Scene.from_dict(data["scene"], source=str(path))
@@ -322,7 +342,7 @@ def load_bundle(path: str | os.PathLike) -> ModelBundle:
             isinstance(dt, (int, float)) and dt > 0)):
         raise ModelFileError(f"{path}: bad time base {time_base!r} (dt={dt!r})")
     baselines = {}
-    for name, expert in dict(data.get("baselines") or {}).items():
+    for name, expert in baseline_experts.items():
         b = NaivePredictor(expert)
         b.scene_, b.n_steps_ = model.scene_, model.n_steps_
         baselines[name] = b
