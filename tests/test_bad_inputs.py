@@ -876,6 +876,92 @@ def _case_model_non_finite(tmp):
     return load_model(path)
 
 
+# --- issue 33: model files checked at load (the model file format) ---------------------
+
+
+def _crafted_model(edit):
+    """Load the toy model file after ``edit(payload)`` changed its stored payload."""
+    def run(tmp):
+        path = toy_model_file(tmp)
+        blob = torch.load(path, weights_only=True)
+        edit(blob["payload"]["__dict__"])
+        limit = sys.getrecursionlimit()
+        sys.setrecursionlimit(10_000)  # torch.save itself recurses into nested lists
+        try:
+            torch.save(blob, path)
+        finally:
+            sys.setrecursionlimit(limit)
+        return load_model(path)
+
+    return run
+
+
+def _expert_part(payload, key):
+    return payload["lowlevel"]["data"]["__dict__"][key]["__dict__"]
+
+
+def _lowlevel_array(name, change, like="means_"):
+    """The low level's stored array ``name`` replaced by ``change(array)`` (of the array
+    ``like`` where the file holds no ``name``)."""
+    def edit(payload):
+        state = _expert_part(payload, "state")
+        old = state.get(name) or state[like]
+        state[name] = {"__ndarray__": torch.from_numpy(
+            np.array(change(old["__ndarray__"].numpy()), order="C"))}
+
+    return _crafted_model(edit)
+
+
+def _lowlevel_param(name, value):
+    return _crafted_model(lambda payload: _expert_part(payload, "params").update({name: value}))
+
+
+def _bare_state(payload):
+    payload["lowlevel"] = payload["lowlevel"]["data"]  # its to_dict, without its class
+
+
+def _bare_attributes(payload):
+    lowlevel = payload["lowlevel"]
+    payload["lowlevel"] = {"__estimator__": lowlevel["__object__"],
+                           "state": lowlevel["data"]["__dict__"]["state"]}
+
+
+def _scene_as_expert(payload):
+    payload["lowlevel"] = {"__object__": "topotorch.topology.scene:Scene",
+                           "data": payload["scene"]}
+
+
+def _nested_meta(payload):
+    deep: list = []
+    for _ in range(1500):
+        deep = [deep]
+    payload["meta"] = {"__dict__": {"notes": deep}}
+
+
+def _case_model_deflated(tmp):
+    """The toy model file with 16 MB of zeros in meta, re-packed deflated (0.5 MB)."""
+    import zipfile
+
+    path = toy_model_file(tmp)
+    blob = torch.load(path, weights_only=True)
+    blob["payload"]["__dict__"]["meta"] = {"__dict__": {"pad": {
+        "__ndarray__": torch.zeros(2_000_000, dtype=torch.float64)}}}
+    torch.save(blob, tmp / "plain.pt")
+    with zipfile.ZipFile(tmp / "plain.pt") as src, \
+            zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as out:
+        for info in src.infolist():
+            out.writestr(info.filename, src.read(info.filename))
+    return load_model(path)
+
+
+def _predicts_as_saved(bundle) -> bool:
+    data, model, _ = toy()
+    Y = data.test.trajectories[:5]
+    a, b = model.posterior(Y, 8), bundle.model.posterior(Y, 8)
+    return (np.array_equal(a.log_weights, b.log_weights) and np.array_equal(a.means, b.means)
+            and np.isfinite(b.sample(4)).all())
+
+
 def _before_any_fit(*overrides):
     """A tiny toy training run that must stop before anything is fitted (a fit fails it)."""
     def run(tmp):
@@ -1316,6 +1402,78 @@ CASES: list[Case] = [
          "one line naming the path (error: ..., exit 2), before Hydra's FileExistsError",
          _case_run_dir_file, _cfg_error,
          r"hydra\.run\.dir=.*results\.txt is a file, not a folder"),
+    # issue 33: model files checked at load (the model file format)
+    Case("model_means_shape", "a model file whose low-level means_ are (6, 39) for T=20",
+         "ModelFileError at load naming the parameter and the shape expected",
+         _lowlevel_array("means_", lambda a: a[:, :39]), M,
+         r"model\.pt: parameter lowlevel\.means_ must be a float array of shape \(K, 2T\) = "
+         r"\(6, 40\), got shape \(6, 39\)"),
+    Case("model_means_0d", "a model file whose low-level means_ are one number",
+         "ModelFileError at load naming the parameter", _lowlevel_array("means_", np.sum), M,
+         r"parameter lowlevel\.means_ must be a float array .*, got shape \(\)"),
+    Case("model_means_empty", "a model file whose low-level means_ are empty (0, 40)",
+         "ModelFileError at load naming the parameter", _lowlevel_array("means_", lambda a: a[:0]),
+         M, r"parameter lowlevel\.means_ must be a float array .*, got shape \(0, 40\)"),
+    Case("model_means_bool", "a model file whose low-level means_ are stored as bool",
+         "ModelFileError at load naming the parameter and its dtype (not a silent ADE)",
+         _lowlevel_array("means_", lambda a: a > 5), M,
+         r"parameter lowlevel\.means_ must be a float array .*, got dtype bool"),
+    Case("model_means_int", "a model file whose low-level means_ are stored as int64",
+         "ModelFileError at load naming the parameter and its dtype (not a silent ADE)",
+         _lowlevel_array("means_", lambda a: a.astype(np.int64)), M,
+         r"parameter lowlevel\.means_ must be a float array .*, got dtype int64"),
+    Case("model_component_class_range", "a model file whose component_class_ names class 7 "
+         "of 3", "ModelFileError at load naming the parameter, the entry and the range",
+         _lowlevel_array("component_class_", lambda a: np.r_[a[:-1], 7]), M,
+         r"parameter lowlevel\.component_class_ entries must each be an integer >= 0 and "
+         r"< C=3, got 7 at \[5\]"),
+    Case("model_chol_zero", "a model file whose Cholesky factors chol_ are all zero",
+         "ModelFileError at load naming the parameter (not a JSON error in predict)",
+         _lowlevel_array("chol_", np.zeros_like), M,
+         r"parameter lowlevel\.chol_ must be lower-triangular with a positive diagonal"),
+    Case("model_log_weights_all_inf", "a model file whose component log weights are all -inf",
+         "ModelFileError at load naming the parameter (not exit 0)",
+         _lowlevel_array("component_log_weights_", lambda a: np.full_like(a, -np.inf)), M,
+         r"parameter lowlevel\.component_log_weights_ must not be all -inf"),
+    Case("model_obs_noise_negative", "a model file whose low-level obs_noise is -0.1",
+         "ModelFileError at load naming the parameter (not exit 0 with a wrong ADE)",
+         _lowlevel_param("obs_noise", -0.1), M,
+         r"parameter lowlevel\.obs_noise must be a finite number > 0, got -0\.1"),
+    Case("model_obs_noise_nan", "a model file whose low-level obs_noise is NaN",
+         "ModelFileError at load naming the parameter (not NaN metrics)",
+         _lowlevel_param("obs_noise", float("nan")), M,
+         r"parameter lowlevel\.obs_noise must be a finite number > 0, got nan"),
+    Case("model_n_steps_negative", "a model file whose n_steps is -5",
+         "ModelFileError at load naming n_steps", _crafted_model(lambda p: p.update(n_steps=-5)),
+         M, r"model\.pt: parameter n_steps must be an integer >= 2, got -5"),
+    Case("model_n_steps_zero", "a model file whose n_steps is 0",
+         "ModelFileError at load naming n_steps", _crafted_model(lambda p: p.update(n_steps=0)),
+         M, r"model\.pt: parameter n_steps must be an integer >= 2, got 0"),
+    Case("model_bare_state", "a model file whose lowlevel is a ClassGMM's to_dict without its "
+         "class", "ModelFileError at load: what it holds, not an expert",
+         _crafted_model(_bare_state), M, r"model\.pt: lowlevel holds a dict, not a LowLevelExpert"),
+    Case("model_bare_attributes", "a model file whose lowlevel is a ClassGMM's learned "
+         "attributes alone", "ModelFileError at load naming a missing parameter",
+         _crafted_model(_bare_attributes), M,
+         r"parameter lowlevel\.\w+ is missing: not a restorable ClassGMM"),
+    Case("model_scene_as_expert", "a model file whose lowlevel is a Scene",
+         "ModelFileError at load: what it holds, not an expert", _crafted_model(_scene_as_expert),
+         M, r"model\.pt: lowlevel holds a Scene, not a LowLevelExpert"),
+    Case("model_nested_meta", "a model file whose meta holds a list nested 1,500 deep",
+         "ModelFileError at load (topotorch.io.MAX_DEPTH, 100), not a RecursionError",
+         _crafted_model(_nested_meta), M,
+         r"model\.pt: meta is nested more than 100 levels deep"),
+    Case("model_deflated", "a model file re-packed deflated: 0.5 MB that unpacks to 17 MB",
+         "ModelFileError before anything is unpacked (topotorch.io.MAX_EXPANSION, 16 times "
+         "the file's size, by the sizes the archive declares)", _case_model_deflated, M,
+         r"model\.pt declares 16,\d{3},\d{3} bytes unpacked from .*, more than "
+         r"topotorch\.io\.MAX_EXPANSION=16 times its size"),
+    Case("model_logdet_inf", "a model file holding a low-level _logdet_cum of -inf (as "
+         "files written before it was built on first use hold it)",
+         "it predicts as the model saved (not NaN weights blamed on the queries): what the "
+         "factors give is rebuilt from chol_, checked, never read from the file",
+         _lowlevel_array("_logdet_cum", lambda a: np.full((6, 21), -np.inf)),
+         check=_predicts_as_saved),
 ]
 
 
