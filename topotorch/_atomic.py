@@ -5,6 +5,10 @@ a write that fails leaves the old file as it was and no temporary file behind. A
 output that is a symbolic link is replaced by the new file: the file it pointed to
 is never written. A disk that fills (or a file size limit, ``ulimit -f``) is reported
 as :class:`~topotorch.errors.DiskFullError`, one line naming the file and the free space.
+
+A FIFO, a character device (a terminal, ``/dev/null``) and a file descriptor's link
+(``/dev/stdout``, ``/proc/self/fd/1``) are written in place, appending, as a shell's
+``>>`` would: renaming a file over them would take them from their reader.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import errno
 import os
 import secrets
 import shutil
+import stat
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,7 +26,7 @@ from typing import IO, Any
 from topotorch.errors import DiskFullError
 
 __all__ = ["TEMPORARY_GLOB", "atomic_write", "disk_full_error", "disk_full_message",
-           "same_file"]
+           "same_file", "same_output", "written_in_place"]
 
 TEMPORARY_GLOB = ".*.tmp"  # what an interrupted write can leave in a folder
 _FULL = {errno.ENOSPC, errno.EFBIG, getattr(errno, "EDQUOT", errno.ENOSPC)}
@@ -76,17 +81,44 @@ def disk_full_message(path: str | os.PathLike, err: OSError, kept: bool = True) 
     return f"could not write {path}: {why} ({free}); {previous}: {fix} and run again"
 
 
+def written_in_place(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is written in place: it is (a link to) a FIFO or a character
+    device, or a link through a process's file descriptors (``/dev/stdout`` of a command
+    whose output is redirected to a file), which only the descriptor reaches."""
+    try:
+        kind = os.stat(path).st_mode
+        if stat.S_ISFIFO(kind) or stat.S_ISCHR(kind):
+            return True
+    except OSError:  # nothing there yet (or a dangling link): an ordinary new file
+        return False
+    hop = Path(path)
+    for _ in range(40):  # the kernel's own limit on links followed
+        if not hop.is_symlink():
+            return False
+        folder = Path(os.path.realpath(hop.parent))
+        if folder.name == "fd" and folder.parent.parent == Path("/proc"):
+            return True
+        hop = hop.parent / os.readlink(hop)
+    return False
+
+
 @contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w",
                  encoding: str | None = "utf-8") -> Iterator[IO[Any]]:
     """``with atomic_write(path, "w") as fh:`` writes ``fh`` to ``path`` in one rename.
 
     ``mode`` is ``"w"`` (text, ``encoding``) or ``"wb"``. The file is flushed to the
-    disk before the rename. Any error inside the block leaves ``path`` untouched.
+    disk before the rename. Any error inside the block leaves ``path`` untouched. A
+    special file is written in place (:func:`written_in_place`).
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_write: mode must be 'w' or 'wb', got {mode!r}")
     path = Path(path)
+    if written_in_place(path):  # nothing to rename, and a pipe cannot be fsynced
+        with open(path, mode.replace("w", "a"),
+                  encoding=None if "b" in mode else encoding) as fh:
+            yield fh
+        return
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = _temporary(path)
     try:
@@ -127,3 +159,12 @@ def same_file(output: str | os.PathLike, source: str | os.PathLike) -> str | Non
     if output.resolve() == source.resolve():
         return "the same path"
     return "a hard link to it"
+
+
+def same_output(first: str | os.PathLike, second: str | os.PathLike) -> str | None:
+    """How two outputs are one file (as :func:`same_file` says, or ``"the same path"``
+    when they resolve to one path, which neither need exist for), or None."""
+    how = same_file(first, second)
+    if how is None and Path(first).resolve() == Path(second).resolve():
+        how = "the same path"
+    return how
