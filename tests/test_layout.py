@@ -168,7 +168,8 @@ ALLOWED = {
     "online": {"topotorch.errors", "topotorch.io", "topotorch.lowlevel.mixture",
                "topotorch.topology*"},
     # every figure: it draws what it is handed and knows the metric names
-    "plots": {"topotorch._atomic", "topotorch.topology.words", "topotorch.evaluation*"},
+    "plots": {"topotorch.errors", "topotorch._atomic", "topotorch.topology.words",
+              "topotorch.evaluation*"},
     # the one Trainer factory (torch_threads is the sampling code's, re-exported)
     "_lightning": {"topotorch.errors", "topotorch.lowlevel.mixture"},
     # the one reader of Hydra config: everything in the library, no command

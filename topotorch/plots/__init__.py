@@ -12,7 +12,7 @@ themselves.
   sweep's improvements and a learning curve.
 """
 
-from topotorch.plots._canvas import class_colors, save, word_label
+from topotorch.plots._canvas import class_colors, figure_format, save, word_label
 from topotorch.plots.curves import (
     plot_class_probabilities,
     plot_horizon_metrics,
@@ -24,6 +24,7 @@ from topotorch.plots.trajectories import plot_online_track, plot_snapshots
 
 __all__ = [
     "class_colors",
+    "figure_format",
     "plot_class_probabilities",
     "plot_dataset",
     "plot_horizon_metrics",
