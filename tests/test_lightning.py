@@ -85,3 +85,23 @@ def test_tensorboard_without_the_package_says_what_to_install(tmp_path):
         AutoregressiveSignatureModel(max_epochs=1, log_dir=str(tmp_path),
                                      trainer={"logger": "tensorboard"}).fit(WORDS,
                                                                             alphabet=ALPHABET)
+
+
+def test_a_ctrl_c_in_a_fit_stays_a_ctrl_c(toy):
+    """Lightning turns a Ctrl-C into ``exit(1)`` and ignores SIGINT after it: the fit gives
+    the KeyboardInterrupt back (for the command's one line and exit 130) and Ctrl-C works
+    again."""
+    import signal
+    from unittest import mock
+
+    def ctrl_c(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        with mock.patch.object(torch.optim.Optimizer, "zero_grad", ctrl_c), \
+                pytest.raises(KeyboardInterrupt):
+            tiny_mdn(trainer={"logger": "none"}).fit(toy.train.trajectories, toy.train.words)
+        assert signal.getsignal(signal.SIGINT) is before
+    finally:
+        signal.signal(signal.SIGINT, before)

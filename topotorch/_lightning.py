@@ -22,6 +22,7 @@ import contextlib
 import importlib.util
 import logging
 import math
+import signal
 import tempfile
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -237,7 +238,16 @@ def fit_system(
         fit = make_trainer(**kwargs, logger=logger, callbacks=own,
                            enable_checkpointing=checkpoint is not None,
                            default_root_dir=log_dir or tmp)
-        fit.fit(system, datamodule=datamodule)
+        on_ctrl_c = signal.getsignal(signal.SIGINT)
+        try:
+            fit.fit(system, datamodule=datamodule)
+        except SystemExit:
+            if not fit.interrupted:
+                raise
+            # Lightning turns a Ctrl-C into exit(1) and ignores SIGINT after it: it is
+            # the Ctrl-C again, for the run to mark itself failed and say so in one line
+            signal.signal(signal.SIGINT, on_ctrl_c)
+            raise KeyboardInterrupt from None
         result = FitResult(n_epochs=int(fit.current_epoch),
                            log_dir=str(logger.log_dir) if logger else None)
         for cb in own:

@@ -53,3 +53,9 @@ class CollisionWarning(UserWarning):
 
 class OffSceneWarning(UserWarning):
     """A streamed track left the region or entered an obstacle."""
+
+
+def add_note(err: BaseException, note: str) -> None:
+    """``err.add_note(note)``, on Python 3.10 too: a note on a Ctrl-C's KeyboardInterrupt
+    says what was kept, and the command's one line prints it."""
+    err.__notes__ = [*getattr(err, "__notes__", ()), note]

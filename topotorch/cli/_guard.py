@@ -1,10 +1,13 @@
-"""The one error handler of every command: a topotorch error becomes one line and exit 2.
+"""The one error handler of every command: a topotorch error becomes one line and exit 2,
+a Ctrl-C one line saying what was kept and exit 130.
 
 ``TOPOTORCH_DEBUG=1`` (or Hydra's ``HYDRA_FULL_ERROR=1``) shows the full traceback instead.
 """
 
 from __future__ import annotations
 
+import argparse
+import math
 import os
 import signal
 import sys
@@ -17,6 +20,7 @@ from topotorch.errors import TopotorchError
 
 # what a user's input can cause: our own errors, and files that cannot be read or written
 EXPECTED = (TopotorchError, OSError)
+INTERRUPTED = 128 + signal.SIGINT  # the exit status a shell gives a command stopped by Ctrl-C
 
 
 def _debugging() -> bool:
@@ -27,7 +31,9 @@ def guarded(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     """Call ``fn(*args, **kwargs)``; an expected error prints ``error: <one line>`` and exits 2.
 
     SIGTERM becomes ``SystemExit`` while ``fn`` runs, so a run that is stopped marks
-    itself failed and releases its folder.
+    itself failed and releases its folder. A Ctrl-C (KeyboardInterrupt) prints
+    ``interrupted: <what was kept>`` and exits 130; what was kept is the notes the code
+    that knows it added on the way out (``err.add_note``).
     """
     def _terminate(signum, frame):
         raise SystemExit(128 + signum)
@@ -42,9 +48,35 @@ def guarded(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         message = " ".join(str(err).split()) or type(err).__name__  # one line, whatever its layout
         print(f"error: {message}", file=sys.stderr)
         raise SystemExit(2) from None
+    except KeyboardInterrupt as err:
+        if _debugging():
+            raise
+        kept = "; ".join(" ".join(n.split()) for n in getattr(err, "__notes__", ()))
+        print(f"interrupted: {kept or 'stopped before it finished'}", file=sys.stderr)
+        raise SystemExit(INTERRUPTED) from None
     finally:
         if main_thread:
             signal.signal(signal.SIGTERM, previous)
+
+
+def number(kind: type, minimum: float = 0, inclusive: bool = False) -> Callable[[str], Any]:
+    """An argparse ``type``: ``kind`` (int or float), finite, above ``minimum`` (or at
+    least it, ``inclusive``); anything else is argparse's one-line error naming the flag."""
+    def convert(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not a{'n integer' if kind is int else ' number'}") from None
+        if not math.isfinite(value) or value < minimum or (value == minimum and not inclusive):
+            bound = ("finite" if minimum == -math.inf else
+                     "positive" if minimum == 0 and not inclusive else
+                     f"{'at least' if inclusive else 'above'} {minimum:g}")
+            raise argparse.ArgumentTypeError(f"{text!r} must be {bound}")
+        return value
+
+    convert.__name__ = kind.__name__  # argparse names the type in its message
+    return convert
 
 
 def guard_hydra_writes() -> None:

@@ -8,13 +8,14 @@ import json
 import logging
 import os
 import socket
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 from topotorch._atomic import TEMPORARY_GLOB, atomic_write
-from topotorch.errors import ConfigError
+from topotorch.errors import ConfigError, add_note
 
 try:  # POSIX; elsewhere runs go unlocked
     import fcntl
@@ -75,10 +76,17 @@ class RunStatus:
         self._write("completed", wall_s=round(time.time() - self.started, 2), **extra)
 
     def fail(self, error: str) -> None:
+        """Mark the run failed; a Ctrl-C being handled gets a note saying so, which the
+        command prints as its one line."""
+        marked = f"{self.path.parent} is marked failed in {STATUS_FILE}"
         try:
             self._write("failed", error=error)
         except OSError as err:  # the full disk that failed the run may refuse this too
             log.error("could not mark %s failed (%s): it still says running", self.path, err)
+            marked = f"{self.path} could not be marked failed ({err}): it still says running"
+        handled = sys.exc_info()[1]
+        if isinstance(handled, KeyboardInterrupt):
+            add_note(handled, f"{marked}; its files are whole but the run is not complete")
 
 
 def read_status(run_dir: str | os.PathLike) -> dict:
