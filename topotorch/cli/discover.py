@@ -18,13 +18,19 @@ from collections.abc import Sequence
 import numpy as np
 import yaml
 
-from topotorch._atomic import atomic_write, same_file
-from topotorch.cli._guard import guarded
+from topotorch._atomic import atomic_write, same_file, same_output
+from topotorch.cli._guard import guarded, number
 from topotorch.errors import ConfigError
 from topotorch.topology import geometry as geo
 from topotorch.topology.discover import discover_scene, occupancy_grid
 from topotorch.topology.scene import Scene
 
+# bounds on the work the grids take, checked before any is allocated: a grid array of
+# MAX_CELLS cells is 80 MB (several are made), a segment sample some 70 bytes, and a
+# structuring element of radius MAX_RADIUS cells makes each erosion 31,000 times a grid
+MAX_CELLS = 10**7
+MAX_SAMPLES = 2 * 10**7
+MAX_RADIUS = 100
 
 def _load_trajectories(args) -> list[np.ndarray]:
     if args.dataset == "gc":
@@ -56,27 +62,57 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="format of a CSV path")
     p.add_argument("--out", required=True, help="scene YAML to write")
     p.add_argument("--plot", help="PNG figure of the occupancy and the scene")
-    p.add_argument("--cell", type=float, default=0.25, help="obstacle grid cell (m)")
-    p.add_argument("--region-cell", type=float, default=None,
+    positive, at_least_0, count = number(float), number(float, 0, True), number(int, 1, True)
+    p.add_argument("--cell", type=positive, default=0.25, help="obstacle grid cell (m)")
+    p.add_argument("--region-cell", type=positive, default=None,
                    help="region grid cell (m), default twice --cell")
-    p.add_argument("--min-area", type=float, default=1.0, help="smallest obstacle (m^2)")
-    p.add_argument("--min-count", type=int, default=1,
+    p.add_argument("--min-area", type=positive, default=1.0, help="smallest obstacle (m^2)")
+    p.add_argument("--min-count", type=count, default=1,
                    help="trajectories through a cell for it to count as walked")
-    p.add_argument("--region-min-count", type=int, default=None,
+    p.add_argument("--region-min-count", type=count, default=None,
                    help="trajectories through a cell for it to count as inside the region "
                         "(default: --min-count)")
-    p.add_argument("--clearance", type=float, default=0.3,
+    p.add_argument("--clearance", type=at_least_0, default=0.3,
                    help="distance people keep from an obstacle (m)")
-    p.add_argument("--closing", type=float, default=1.0, help="region gaps to close (m)")
+    p.add_argument("--closing", type=at_least_0, default=1.0, help="region gaps to close (m)")
     p.add_argument("--shape", choices=["hull", "outline"], default="hull",
                    help="each obstacle: the convex hull of its hole, or its simplified outline")
-    p.add_argument("--ray", type=float, nargs=2, default=(0.0, 1.0),
+    p.add_argument("--ray", type=number(float, -np.inf, True), nargs=2, default=(0.0, 1.0),
                    help="preferred ray direction")
     p.add_argument("--name", default=None, help="the scene's name (default: the dataset argument)")
-    p.add_argument("--n-toy", type=int, default=1000, help="toy trajectories to draw (for toy)")
+    p.add_argument("--n-toy", type=count, default=1000, help="toy trajectories to draw (for toy)")
     p.add_argument("--seed", type=int, default=0, help="the toy data's seed (for toy)")
     args = p.parse_args(argv)
+    if not any(args.ray):
+        p.error(f"argument --ray: {args.ray[0]:g} {args.ray[1]:g} is no direction: give two "
+                "numbers, not both 0")
     return guarded(_run, args, argv)
+
+
+def _check_work(trajs: list[np.ndarray], args: argparse.Namespace) -> None:
+    """A ConfigError naming the option, before any grid is made, when a grid, its segment
+    samples or a structuring element would pass its bound (a MemoryError, or hours)."""
+    points = np.concatenate([t for t in trajs if len(t)])
+    extent = points.max(axis=0) - points.min(axis=0)
+    length = sum(float(np.hypot(*np.diff(t, axis=0).T).sum()) for t in trajs if len(t) > 1)
+    region_cell = args.region_cell or 2 * args.cell
+    # the default region cell, twice --cell, makes a coarser grid than --cell's
+    grids = [("--cell", args.cell)] + [("--region-cell", region_cell)] * bool(args.region_cell)
+    for flag, cell in grids:
+        cells = float(np.prod(np.ceil(extent / cell) + 5))
+        samples = 3 * length / cell + len(points)
+        if cells > MAX_CELLS or samples > MAX_SAMPLES:
+            raise ConfigError(
+                f"{flag} {cell:g}: the tracks span {extent[0]:.4g} x {extent[1]:.4g} m and "
+                f"{length:.4g} m of path, a grid of {cells:.3g} cells and {samples:.3g} "
+                f"samples; at most {MAX_CELLS:.0e} cells and {MAX_SAMPLES:.0e} samples: "
+                f"give a larger {flag}")
+    for flag, metres, cell, of in (("--clearance", args.clearance, args.cell, "--cell"),
+                                   ("--closing", args.closing, region_cell, "--region-cell")):
+        if metres / cell > MAX_RADIUS:
+            raise ConfigError(
+                f"{flag} {metres:g}: {metres / cell:.0f} cells of {of} {cell:g}; at most "
+                f"{MAX_RADIUS} cells ({MAX_RADIUS * cell:g} m)")
 
 
 def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
@@ -87,7 +123,16 @@ def _run(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         if how:
             raise ConfigError(f"--{key} {getattr(args, key)} is the input recording "
                               f"{args.dataset} ({how}): give the {key} another file")
+    if args.plot:
+        from topotorch import plots
+
+        how = same_output(args.plot, args.out)
+        if how:  # the figure would replace the scene
+            raise ConfigError(f"--plot {args.plot} is the scene file (--out {args.out}; "
+                              f"{how}): give the figure another file")
+        plots.figure_format(args.plot, f"--plot {args.plot}")  # before any work
     trajs = _load_trajectories(args)
+    _check_work(trajs, args)
     scene = discover_scene(
         trajs, cell=args.cell, min_area=args.min_area, min_count=args.min_count,
         clearance=args.clearance, region_cell=args.region_cell,

@@ -42,9 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from topotorch._atomic import atomic_write, same_file
-from topotorch.cli._guard import guarded
-from topotorch.errors import ConfigError, DataError
+from topotorch._atomic import atomic_write, same_file, same_output
+from topotorch.cli._guard import guarded, number
+from topotorch.errors import ConfigError, DataError, add_note
 from topotorch.topology.words import format_word
 
 # option -> (dest, help); ``dest=value`` is accepted too, as in the train and evaluate commands
@@ -61,21 +61,6 @@ OPTIONS = {
 _BY_DEST = {dest: flag for flag, (dest, _, _) in OPTIONS.items()}
 
 
-def _positive(kind):
-    def convert(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{text!r} is not a{'n integer' if kind is int else ' number'}") from None
-        if not (np.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"{text!r} must be positive")
-        return value
-
-    convert.__name__ = kind.__name__
-    return convert
-
-
 def build_parser() -> argparse.ArgumentParser:
     doc = __doc__.strip()
     parser = argparse.ArgumentParser(
@@ -83,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="\n".join(doc.splitlines()[2:]),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    types = {"top_k": _positive(int), "dt": _positive(float), "scale": _positive(float)}
+    types = {"top_k": number(int), "dt": number(float), "scale": number(float)}
     defaults = {"top_k": 3, "scale": 1.0}
     for flag, (dest, metavar, help_text) in OPTIONS.items():
         parser.add_argument(flag, dest=dest, help=help_text, type=types.get(dest, str),
@@ -150,7 +135,8 @@ def _stream(online, track, replay: bool, n_steps: int):
 
 
 def refuse_writing_inputs(args: dict) -> None:
-    """A ConfigError when ``output`` or ``plot`` is the input recording or the model file."""
+    """A ConfigError when ``output`` or ``plot`` is the input recording or the model file,
+    or one is the other (the figure would replace the predictions)."""
     inputs = {"input": "the input recording", "model_path": "the model file"}
     for out_key, what in (("output", "the predictions"), ("plot", "the figure")):
         if not args.get(out_key):
@@ -160,16 +146,37 @@ def refuse_writing_inputs(args: dict) -> None:
             if how is not None:
                 raise ConfigError(f"{out_key}={args[out_key]} is {name} ({in_key}="
                                   f"{args[in_key]}; {how}): give {what} another file")
+    how = args.get("plot") and same_output(args["plot"], args["output"])
+    if how:
+        raise ConfigError(f"plot={args['plot']} is the predictions' file (output="
+                          f"{args['output']}; {how}): give the figure another file")
 
 
 def run(args: dict) -> int:
-    """Predict every track; returns the number of lines written."""
+    """Predict every track; returns the number of lines written. A Ctrl-C says which
+    outputs were written and which are as they were (each is written whole or not)."""
+    written: list[str] = []
+    try:
+        return _predict(args, written)
+    except KeyboardInterrupt as err:
+        left = [args[k] for k in ("output", "plot") if args[k] and args[k] not in written]
+        add_note(err, "; ".join(
+            ([f"wrote {', '.join(written)}"] if written else ["nothing written"])
+            + ([f"{' and '.join(left)} kept as before"] if left else [])))
+        raise
+
+
+def _predict(args: dict, written: list[str]) -> int:
     import topotorch
     from topotorch.data.csv import read_csv_tracks
     from topotorch.errors import OffSceneWarning
     from topotorch.online import OnlinePredictor
 
     refuse_writing_inputs(args)
+    if args["plot"]:  # an unknown figure format is refused before any work
+        from topotorch import plots
+
+        plots.figure_format(args["plot"], f"plot={args['plot']}")
     bundle = topotorch.load(args["model_path"])
     online = OnlinePredictor(bundle, dt=args["dt"])
     replay = online.dt is None
@@ -212,6 +219,7 @@ def run(args: dict) -> int:
                 flagged.append(track.id)
             if track.id == plot_id:
                 shown = (track, preds)
+    written.append(args["output"])
     if skipped:
         print(
             f"note: skipped {len(skipped)} track(s) with one point (cannot be resampled): "
@@ -235,9 +243,8 @@ def run(args: dict) -> int:
             file=sys.stderr,
         )
     if args["plot"] and shown is not None:
-        from topotorch import plots
-
         plots.plot_online_track(online.scene_, *shown, args["plot"], list(online.candidates_))
+        written.append(args["plot"])
     print(f"wrote {n_lines} predictions for {len(tracks) - len(skipped)} tracks to {out_path}",
           file=sys.stderr)
     return n_lines

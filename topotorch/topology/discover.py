@@ -19,6 +19,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull
 
+from topotorch.errors import ConfigError
 from topotorch.topology import geometry as geo
 from topotorch.topology.scene import Obstacle, Scene
 
@@ -240,8 +241,10 @@ def discover_region(
     if r > 0:
         occ = ndimage.binary_closing(occ, structure=_disk(r), border_value=0)
     labels, n = ndimage.label(occ)
-    if n == 0:
-        raise ValueError("discover_region: no occupied cell (lower min_count)")
+    if n == 0:  # a setting, not a fault in the tracks: one line from the command
+        raise ConfigError(f"discover_region: no cell is walked by min_count={min_count} "
+                          f"trajectories (at most {int(grid.counts.max())} pass one cell); "
+                          "lower min_count")
     sizes = np.bincount(labels.ravel())[1:]
     main = ndimage.binary_fill_holes(labels == 1 + int(np.argmax(sizes)))
     loops = mask_outline(main)
@@ -354,7 +357,7 @@ def choose_ray_direction(
         d[np.abs(d) < 1e-12] = 0.0
         if _ray_conflicts(d, obs, region) == 0:
             return d
-    raise ValueError(
+    raise ConfigError(
         f"no ray direction among {n_directions} keeps every ray clear of the other "
         "obstacles; set one per scene by hand"
     )
