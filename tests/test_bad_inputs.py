@@ -913,6 +913,157 @@ def _case_run_dir_file(tmp):
 D, S, M = _data_error, _scene_error, _model_error
 # the Grand Central reader still raises ValueError/FileNotFoundError (being edited elsewhere)
 
+# --- issue 33, the command-line tools: outputs, Ctrl-C, formats and ranges ----------------
+
+
+def _command(main, *argv) -> tuple[int | None, str]:
+    """(exit code, stderr) of a command's ``main(argv)``. A KeyboardInterrupt that gets
+    out is (None, its type): the case fails without stopping the test session."""
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            main([str(a) for a in argv])
+            code = 0
+        except SystemExit as exit_:
+            code = exit_.code
+        except KeyboardInterrupt:
+            return None, "KeyboardInterrupt escaped"
+    return code, err.getvalue()
+
+
+def _one_line(code: int, pattern: str):
+    """The check of :func:`_command`'s result: exit ``code`` and ``pattern`` on the last
+    line of stderr, which has that one line (argparse's usage before it aside)."""
+    def check(result) -> bool:
+        got, err = result
+        lines = [line for line in err.splitlines() if not line.startswith((" ", "usage:"))]
+        return (got == code and len(lines) == 1 and "Traceback" not in err
+                and re.search(pattern, lines[0]) is not None)
+
+    return check
+
+
+def _predict_command(tmp, *extra):
+    from topotorch.cli.predict import main
+
+    model, tracks = _saved_toy_model(tmp)
+    return _command(main, f"model_path={model}", f"input={tracks}", *extra)
+
+
+def _case_predict_plot_is_output(tmp):
+    from topotorch.cli.predict import parse_args, run
+
+    model, tracks = _saved_toy_model(tmp)
+    return run(parse_args([f"model_path={model}", f"input={tracks}",
+                           f"output={tmp / 'same.png'}", f"plot={tmp / 'same.png'}"]))
+
+
+def _discover(tmp, *extra):
+    from topotorch.cli.discover import main
+
+    return _command(main, "toy", "--n-toy", "60", "--out", tmp / "scene.yaml", *extra)
+
+
+def _reading(open_for_reading):
+    """A thread reading all of what ``open_for_reading()`` opens (it blocks until a
+    writer comes): (thread, the bytes read so far)."""
+    import threading
+
+    got = bytearray()
+
+    def read():
+        with open_for_reading() as fh:
+            got.extend(fh.read())
+
+    thread = threading.Thread(target=read, daemon=True)
+    thread.start()
+    return thread, got
+
+
+def _case_predict_into_fifo(tmp):
+    import os
+
+    os.mkfifo(tmp / "p.jsonl")
+    thread, got = _reading(lambda: open(tmp / "p.jsonl", "rb"))
+    result = _predict_command(tmp, f"output={tmp / 'p.jsonl'}")
+    thread.join(timeout=30)  # a FIFO replaced by a file never sees its writer
+    return result, bytes(got), (tmp / "p.jsonl").is_fifo()
+
+
+def _case_predict_into_descriptor(tmp):
+    import os
+
+    if not Path("/proc/self/fd").is_dir():
+        pytest.skip("no /proc/self/fd on this system")
+    read_end, write_end = os.pipe()
+    link = tmp / "p.jsonl"
+    link.symlink_to(f"/proc/self/fd/{write_end}")
+    thread, got = _reading(lambda: open(read_end, "rb"))
+    try:
+        result = _predict_command(tmp, f"output={link}")
+    finally:
+        os.close(write_end)  # the reader's end of file
+    thread.join(timeout=30)
+    return result, bytes(got), link.is_symlink()
+
+
+def _streamed(result) -> bool:
+    """Every prediction reached the reader, and the special file is still there."""
+    (code, _), got, kept = result
+    lines = got.decode().splitlines()
+    return code == 0 and kept and len(lines) == 40 and json.loads(lines[0])["track"] == "1"
+
+
+def _nothing_at(*names: str):
+    return lambda tmp: not any((tmp / n).exists() for n in names) and _no_temporary_left(tmp)
+
+
+def _case_predict_interrupted(tmp):
+    from unittest import mock
+
+    from topotorch.online import OnlinePredictor
+
+    calls, update = [], OnlinePredictor.update
+
+    def ctrl_c_on_the_third(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return update(*args, **kwargs)
+
+    (tmp / "p.jsonl").write_bytes(PREVIOUS)
+    with mock.patch.object(OnlinePredictor, "update", ctrl_c_on_the_third):
+        return _predict_command(tmp, f"output={tmp / 'p.jsonl'}")
+
+
+def _case_train_interrupted(tmp):
+    from unittest import mock
+
+    from tests.pipeline.test_run import main_in_process
+    from topotorch.predictor import TopologyInformedPredictor
+
+    def ctrl_c(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    with mock.patch.object(TopologyInformedPredictor, "fit", ctrl_c):
+        return _command(lambda argv: main_in_process("train", *argv),
+                        f"hydra.run.dir={tmp / 'run'}", *FAST_TRAIN)
+
+
+def _marked_failed(tmp) -> bool:
+    status = json.loads((tmp / "run" / "status.json").read_text())
+    return status["status"] == "failed" and status["error"].startswith("KeyboardInterrupt")
+
+
+def _case_toy_unknown_format(tmp):
+    from topotorch.cli.toy import main
+
+    return _command(main, "--n", "20", "--out", tmp / "toy.txt")
+
+
 CASES: list[Case] = [
     # trajectory files: CSV reader
     Case("csv_missing_file", "CSV path that does not exist",
@@ -1316,6 +1467,77 @@ CASES: list[Case] = [
          "one line naming the path (error: ..., exit 2), before Hydra's FileExistsError",
          _case_run_dir_file, _cfg_error,
          r"hydra\.run\.dir=.*results\.txt is a file, not a folder"),
+    # issue 33, the command-line tools: outputs, Ctrl-C, formats and ranges
+    Case("predict_plot_is_output", "predict output=same.png plot=same.png",
+         "ConfigError before any work: the figure would replace the predictions",
+         _case_predict_plot_is_output, _cfg_error,
+         r"plot=.*same\.png is the predictions' file \(output=.*same\.png; the same path\): "
+         r"give the figure another file", after=_nothing_at("same.png")),
+    Case("discover_plot_is_out", "discover --out s.png --plot s.png",
+         "one line, exit 2, before any work: the figure would replace the scene",
+         lambda tmp: _discover(tmp, "--out", tmp / "s.png", "--plot", tmp / "s.png"),
+         check=_one_line(2, r"^error: --plot .*s\.png is the scene file \(--out .*s\.png; "
+                            r"the same path\)"), after=_nothing_at("s.png")),
+    Case("predict_into_fifo", "predict output=<a FIFO with a reader>",
+         "written in place: the reader gets every line, the FIFO stays a FIFO",
+         _case_predict_into_fifo, check=_streamed),
+    Case("predict_into_descriptor", "predict output=<a link to /proc/self/fd/N, a pipe>",
+         "written in place through the descriptor: the pipe's reader gets every line, the "
+         "link stays", _case_predict_into_descriptor, check=_streamed),
+    Case("predict_interrupted", "Ctrl-C in predict part way, onto an existing output",
+         "one line `interrupted: nothing written; p.jsonl kept as before`, exit 130; the old "
+         "output unchanged", _case_predict_interrupted,
+         check=_one_line(130, r"^interrupted: nothing written; .*p\.jsonl kept as before$"),
+         after=lambda tmp: ((tmp / "p.jsonl").read_bytes() == PREVIOUS
+                            and _no_temporary_left(tmp))),
+    Case("train_interrupted", "Ctrl-C during the fit of train.py",
+         "one line `interrupted: <run> is marked failed in status.json; ...`, exit 130",
+         _case_train_interrupted,
+         check=_one_line(130, r"^interrupted: .*run is marked failed in status\.json; its "
+                              r"files are whole but the run is not complete$"),
+         after=_marked_failed),
+    Case("predict_plot_unknown_format", "predict plot=fig.jpgg",
+         "ConfigError naming the extensions allowed, before any work (no predictions)",
+         lambda tmp: _predict_command(tmp, f"output={tmp / 'p.jsonl'}",
+                                      f"plot={tmp / 'fig.jpgg'}"),
+         check=_one_line(2, r"^error: plot=.*fig\.jpgg: \.jpgg is not a figure format; give "
+                            r"a file ending in one of .*\.pdf, .*\.png, .*\.svg"),
+         after=_nothing_at("p.jsonl", "fig.jpgg")),
+    Case("toy_unknown_format", "python -m topotorch.cli.toy --out toy.txt",
+         "one line naming the extensions allowed, exit 2, before any work",
+         _case_toy_unknown_format,
+         check=_one_line(2, r"^error: --out .*toy\.txt: \.txt is not a figure format; .*"
+                            r"\.png"), after=_nothing_at("toy.txt")),
+    Case("discover_cell_not_positive", "discover --cell 0, -1 or nan",
+         "argparse's one line naming --cell and the value, exit 2 (not the region's -2)",
+         lambda tmp: [_discover(tmp, "--cell", v) for v in ("0", "-1", "nan")],
+         check=lambda results: all(
+             _one_line(2, rf"error: argument --cell: '{v}' must be positive$")(r)
+             for v, r in zip(("0", "-1", "nan"), results, strict=True))),
+    Case("discover_cell_too_fine", "discover --cell 0.001 (a grid of 1e8 cells)",
+         "one line naming --cell and the bound on the grid, before any is allocated "
+         "(not a MemoryError)", lambda tmp: _discover(tmp, "--cell", "0.001"),
+         check=_one_line(2, r"^error: --cell 0\.001: .* a grid of 1e\+08 cells .*; at most "
+                            r"1e\+07 cells and 2e\+07 samples: give a larger --cell$")),
+    Case("discover_clearance_too_wide", "discover --clearance 100",
+         "one line naming --clearance and the bound, before any grid (not a MemoryError)",
+         lambda tmp: _discover(tmp, "--clearance", "100"),
+         check=_one_line(2, r"^error: --clearance 100: 400 cells of --cell 0\.25; at most "
+                            r"100 cells \(25 m\)$")),
+    Case("discover_min_area_negative", "discover --min-area -1",
+         "argparse's one line naming --min-area, exit 2 (not qhull's 'No points given')",
+         lambda tmp: _discover(tmp, "--min-area", "-1"),
+         check=_one_line(2, r"error: argument --min-area: '-1' must be positive$")),
+    Case("discover_min_count_too_high", "discover --min-count 100000 (60 tracks)",
+         "one line naming min_count and the most tracks through one cell, exit 2",
+         lambda tmp: _discover(tmp, "--min-count", "100000"),
+         check=_one_line(2, r"^error: discover_region: no cell is walked by min_count=100000 "
+                            r"trajectories \(at most \d+ pass one cell\); lower min_count$")),
+    Case("discover_ray_zero", "discover --ray 0 0",
+         "argparse's one line: no direction (not a scene error about [nan nan])",
+         lambda tmp: _discover(tmp, "--ray", "0", "0"),
+         check=_one_line(2, r"error: argument --ray: 0 0 is no direction: give two numbers, "
+                            r"not both 0$")),
 ]
 
 
