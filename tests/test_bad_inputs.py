@@ -1309,7 +1309,7 @@ D, S, M = _data_error, _scene_error, _model_error
 # --- issue 33, the command-line tools: outputs, Ctrl-C, formats and ranges ----------------
 
 
-def _command(main, *argv) -> tuple[int | None, str]:
+def _command_main(main, *argv) -> tuple[int | None, str]:
     """(exit code, stderr) of a command's ``main(argv)``. A KeyboardInterrupt that gets
     out is (None, its type): the case fails without stopping the test session."""
     import contextlib
@@ -1343,7 +1343,7 @@ def _predict_command(tmp, *extra):
     from topotorch.cli.predict import main
 
     model, tracks = _saved_toy_model(tmp)
-    return _command(main, f"model_path={model}", f"input={tracks}", *extra)
+    return _command_main(main, f"model_path={model}", f"input={tracks}", *extra)
 
 
 def _case_predict_plot_is_output(tmp):
@@ -1357,7 +1357,7 @@ def _case_predict_plot_is_output(tmp):
 def _discover(tmp, *extra):
     from topotorch.cli.discover import main
 
-    return _command(main, "toy", "--n-toy", "60", "--out", tmp / "scene.yaml", *extra)
+    return _command_main(main, "toy", "--n-toy", "60", "--out", tmp / "scene.yaml", *extra)
 
 
 def _reading(open_for_reading):
@@ -1442,7 +1442,7 @@ def _case_train_interrupted(tmp):
         raise KeyboardInterrupt
 
     with mock.patch.object(TopologyInformedPredictor, "fit", ctrl_c):
-        return _command(lambda argv: main_in_process("train", *argv),
+        return _command_main(lambda argv: main_in_process("train", *argv),
                         f"hydra.run.dir={tmp / 'run'}", *FAST_TRAIN)
 
 
@@ -1454,7 +1454,7 @@ def _marked_failed(tmp) -> bool:
 def _case_toy_unknown_format(tmp):
     from topotorch.cli.toy import main
 
-    return _command(main, "--n", "20", "--out", tmp / "toy.txt")
+    return _command_main(main, "--n", "20", "--out", tmp / "toy.txt")
 
 
 CASES: list[Case] = [
@@ -1807,10 +1807,9 @@ CASES: list[Case] = [
          _train_with("trainer=gpu", "lowlevel=mdn", "lowlevel.max_epochs=1"), _cfg_error,
          r"accelerator='gpu'.* on this machine; use trainer=cpu", pending=_gpu_pending()),
     Case("mdn_no_epochs", "override lowlevel=mdn lowlevel.max_epochs=0",
-         "the k-means start is scored, with a warning saying nothing was trained",
-         _train_with("lowlevel=mdn", "lowlevel.max_epochs=0", "baseline.naive.covariance=full",
-                     "baseline.naive.basis=none", *QUICK_RUN),
-         match=r"max_epochs=0 trains nothing: the network stays at its k-means start"),
+         "ConfigError naming max_epochs, before any fit (an untrained network predicts nothing)",
+         _train_with("lowlevel=mdn", "lowlevel.max_epochs=0", *QUICK_RUN), _cfg_error,
+         r"ConditionalMDN: max_epochs must be an integer >= 1, got 0"),
     Case("predictor_unfitted_posterior", "TopologyInformedPredictor.posterior() before fit",
          "NotFittedError", _case_unfitted("posterior"), _not_fitted, r"not fitted: call fit"),
     Case("predictor_unfitted_save", "TopologyInformedPredictor.save() before fit",
@@ -2079,7 +2078,7 @@ CASES: list[Case] = [
     Case("model_deflated", "a model file re-packed deflated: 0.5 MB that unpacks to 17 MB",
          "ModelFileError before anything is unpacked (topotorch.io.MAX_EXPANSION, 16 times "
          "the file's size, by the sizes the archive declares)", _case_model_deflated, M,
-         r"model\.pt declares 16,\d{3},\d{3} bytes unpacked from .*, more than "
+         r"model\.pt declares 1\d,\d{3},\d{3} bytes unpacked from .*, more than "
          r"topotorch\.io\.MAX_EXPANSION=16 times its size"),
     Case("model_logdet_inf", "a model file holding a low-level _logdet_cum of -inf (as "
          "files written before it was built on first use hold it)",

@@ -118,11 +118,11 @@ def test_every_estimator_clones_with_scikit_learn():
     from topotorch.lowlevel.constant_velocity import ConstantVelocity
     from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
     from topotorch.lowlevel.linear import LinearExtrapolation
-    from topotorch.lowlevel.mdn import ClassConditionedMDN
+    from topotorch.lowlevel.mdn import ConditionalMDN
 
     for est in (ClassGMM(n_components=2, basis="auto"), NaiveGMM(covariance="auto"),
                 ConstantVelocity(), LinearExtrapolation(n_fit=4),
-                ClassConditionedMDN(max_epochs=3), VOMP(epsilon=0.01), NGram()):
+                ConditionalMDN(max_epochs=3), VOMP(epsilon=0.01), NGram()):
         twin = clone(est)
         assert type(twin) is type(est) and twin.get_params() == est.get_params()
     data = make_toy_dataset(120, seed=0, n_steps=20)
@@ -226,7 +226,7 @@ def test_every_estimator_validates_its_parameters_in_one_place():
     from topotorch.highlevel import VOMP, NGram
     from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
     from topotorch.lowlevel import ClassGMM, ConstantVelocity, LinearExtrapolation, NaiveGMM
-    from topotorch.lowlevel.mdn import ClassConditionedMDN
+    from topotorch.lowlevel.mdn import ConditionalMDN
 
     bad = [(VOMP(epsilon=-1.0), "epsilon"), (NGram(n=0), "n"),
            (AutoregressiveSignatureModel(hidden_size=0), "hidden_size"),
@@ -234,7 +234,7 @@ def test_every_estimator_validates_its_parameters_in_one_place():
            (NaiveGMM(covariance="bogus"), "covariance"),
            (ConstantVelocity(n_prefixes=0), "n_prefixes"),
            (LinearExtrapolation(n_fit=1), "n_fit"),
-           (ClassConditionedMDN(objective="bogus"), "objective")]
+           (ConditionalMDN(objective="bogus"), "objective")]
     for est, name in bad:
         with pytest.raises(ConfigError, match=name):
             est._validate_params()

@@ -13,7 +13,7 @@ import torch
 from topotorch.data import make_toy_dataset
 from topotorch.errors import ConfigError
 from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
-from topotorch.lowlevel.mdn import ClassConditionedMDN
+from topotorch.lowlevel.mdn import ConditionalMDN
 
 WORDS = [(1,), (1, 2), (), (-1,), (2,)] * 12
 ALPHABET = (1, 2, -1, -2)
@@ -25,23 +25,24 @@ def toy():
 
 
 def tiny_mdn(**kw):
-    settings = {"n_components": 2, "hidden_sizes": (16,), "n_basis": 6, "max_epochs": 6,
-                "patience": 50, "batch_size": 32}
-    return ClassConditionedMDN(**{**settings, **kw})
+    settings = {"n_components": 2, "hidden_sizes": (16,), "n_basis": 4, "max_epochs": 6,
+                "patience": 50, "batch_size": 64, "frame": "heading", "history": 4,
+                "train_step": 0.2}
+    return ConditionalMDN(**{**settings, **kw})
 
 
 def test_the_mdn_logs_its_curve_and_keeps_the_checkpointed_epoch(toy, tmp_path):
     mdn = tiny_mdn(log_dir=str(tmp_path)).fit(toy.train.trajectories, toy.train.words,
                                                X_val=toy.val.trajectories,
                                                words_val=toy.val.words)
-    rows = list(csv.DictReader(open(tmp_path / "mdn" / "version_0" / "metrics.csv")))
-    val = {int(r["epoch"]): float(r["val_ade"]) for r in rows if r.get("val_ade")}
+    folder = tmp_path / "ConditionalMDN-heading" / "version_0"
+    rows = list(csv.DictReader(open(folder / "metrics.csv")))
+    val = {int(r["epoch"]): float(r["val_nll"]) for r in rows if r.get("val_nll")}
     assert sorted(val) == list(range(mdn.n_epochs_))
     assert any(r.get("train_nll") for r in rows)
-    assert (tmp_path / "mdn" / "version_0" / "checkpoints" / "best.ckpt").is_file()
-    if mdn.best_epoch_ >= 0:  # an epoch beat the start: it is the curve's minimum
-        assert mdn.best_epoch_ == min(val, key=val.get)
-        assert mdn.best_val_score_ == pytest.approx(val[mdn.best_epoch_], rel=1e-6)
+    assert (folder / "checkpoints" / "best.ckpt").is_file()
+    assert mdn.best_epoch_ == min(val, key=val.get)  # the checkpoint is the curve's minimum
+    assert mdn.best_val_nll_ == pytest.approx(val[mdn.best_epoch_], abs=1e-4)
 
 
 def test_trainer_keywords_pass_through(toy):

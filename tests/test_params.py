@@ -35,12 +35,12 @@ from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
 from topotorch.highlevel.prior import FrequencyPrior
 from topotorch.lowlevel import ClassGMM, ConstantVelocity, LinearExtrapolation, NaiveGMM
 from topotorch.lowlevel.adapted import AdaptedGMM
-from topotorch.lowlevel.mdn import ClassConditionedMDN
+from topotorch.lowlevel.mdn import ConditionalMDN, NaiveMDN
 from topotorch.lowlevel.selection import ExpertChoice
 from topotorch.pipeline.schema import COMPONENTS, RuleNode, schema_for
 
 HIGH = [VOMP, NGram, FrequencyPrior, AutoregressiveSignatureModel]
-LOW = [ClassGMM, NaiveGMM, AdaptedGMM, ClassConditionedMDN, ConstantVelocity,
+LOW = [ClassGMM, NaiveGMM, AdaptedGMM, ConditionalMDN, NaiveMDN, ConstantVelocity,
        LinearExtrapolation]
 ESTIMATORS = HIGH + LOW
 
@@ -132,9 +132,9 @@ def test_expert_choice_declares_its_candidates():
     (NaiveGMM(n_init=0), "NaiveGMM: n_init must be an integer >= 1, got 0"),
     (AdaptedGMM(relevance=-1), "AdaptedGMM: relevance must be 'auto' or a number in "
      "[0, inf], got -1"),
-    (ClassConditionedMDN(noise_in_fit="yes"),
-     "ClassConditionedMDN: noise_in_fit must be True or False, got 'yes'"),
-    (ClassConditionedMDN(hidden_sizes=(64, 0)), "ClassConditionedMDN: hidden_sizes must be a "
+    (ConditionalMDN(absolute="yes"),
+     "ConditionalMDN: absolute must be True or False, got 'yes'"),
+    (ConditionalMDN(hidden_sizes=(64, 0)), "ConditionalMDN: hidden_sizes must be a "
      "list, each an integer >= 1, got (64, 0)"),
     (LinearExtrapolation(n_fit=1), "LinearExtrapolation: n_fit must be an integer >= 2 or "
      "None, got 1"),
@@ -153,9 +153,6 @@ def test_rules_that_tie_parameters_together_are_checked_after_the_constraints():
     with pytest.raises(ConfigError, match="AdaptedGMM: basis='dct' cannot be combined with "
                                           "time_stride=2"):
         AdaptedGMM(basis="dct", time_stride=2)._validate_params()
-    with pytest.raises(ConfigError, match="ClassConditionedMDN: n_basis must be >= 4"):
-        ClassConditionedMDN(basis="bspline", n_basis=3)._validate_params()
-    ClassConditionedMDN(basis="dct", n_basis=3)._validate_params()
 
 
 def test_numpy_scalars_pass_and_booleans_are_no_numbers():

@@ -66,7 +66,7 @@ def _same_posteriors(a, b, Y, t) -> None:
 
 
 def test_the_versions_read_are_the_current_one_and_those_with_an_upgrade_step(tmp_path):
-    assert READABLE_VERSIONS == (1, 2) and FORMAT_VERSION == 2
+    assert READABLE_VERSIONS == (1, 2, 3) and FORMAT_VERSION == 3
     save_file(tmp_path / "f.pt", "test", {"x": 1})
     assert torch.load(tmp_path / "f.pt", weights_only=True)["format_version"] == FORMAT_VERSION
 
@@ -149,7 +149,7 @@ def test_a_file_holding_the_conditioning_table_under_its_old_name_loads(make, to
     _same_posteriors(load_file(tmp_path / "new.pt", "test")["expert"], expert, Y, 8)
 
 
-@pytest.mark.parametrize("version", [0, 3, 99, "2", None, True])
+@pytest.mark.parametrize("version", [0, 4, 99, "2", None, True])
 def test_a_version_not_read_is_one_line_naming_the_file_and_the_versions(version, toy,
                                                                          tmp_path):
     path = tmp_path / "m.pt"
@@ -158,11 +158,11 @@ def test_a_version_not_read_is_one_line_naming_the_file_and_the_versions(version
         topotorch.load(path)
     text = str(err.value)
     assert "\n" not in text and str(path) in text and f"version {version!r}" in text, text
-    assert "reads format versions 1, 2" in text, text
-    if version in (3, 99):
+    assert "reads format versions 1, 2, 3" in text, text
+    if version in (4, 99):
         assert "newer than this topotorch" in text, text
     _write(path, version, "component", encode({"component": None}))
-    with pytest.raises(ModelFileError, match=r"m\.pt.*reads format versions 1, 2"):
+    with pytest.raises(ModelFileError, match=r"m\.pt.*reads format versions 1, 2, 3"):
         load_component(path, VOMP)
 
 

@@ -53,7 +53,7 @@ from topotorch._params import Array, describe, satisfies, validate_params
 from topotorch.errors import ConfigError, ModelFileError
 
 FORMAT = "topotorch-model"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 _ALLOWED_MODULES = ("topotorch.", "sklearn.")
 #: The deepest nesting of lists, tuples and mappings a file's payload may hold (a model
 #: file nests about 15 deep): deeper is refused before anything walks it recursively.
@@ -73,6 +73,17 @@ _MODULE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 _CLASS_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
+# classes of earlier versions whose files cannot be brought forward: what to do instead
+RETIRED_CLASSES = {
+    "topotorch.lowlevel.mdn.estimator:ClassConditionedMDN":
+        "holds a whole-trajectory MDN (ClassConditionedMDN) of an earlier topotorch, which "
+        "the conditional MDN replaced; retrain it (python train.py lowlevel=mdn)",
+    "topotorch.lowlevel.mdn:ClassConditionedMDN":
+        "holds a whole-trajectory MDN (ClassConditionedMDN) of an earlier topotorch, which "
+        "the conditional MDN replaced; retrain it (python train.py lowlevel=mdn)",
+}
+
+
 def resolve_class(module: str, qualname: str, where: str, base: type | None = None) -> type:
     """The class ``module:qualname`` names in a file: a class *defined* in that module.
 
@@ -86,6 +97,8 @@ def resolve_class(module: str, qualname: str, where: str, base: type | None = No
     trusted too, and its module is not imported.
     """
     name = f"{module}:{qualname}"
+    if name in RETIRED_CLASSES:
+        raise ModelFileError(f"{where}: {RETIRED_CLASSES[name]}")
     if not (isinstance(module, str) and isinstance(qualname, str)
             and _MODULE_NAME.fullmatch(module)
             and all(_CLASS_NAME.fullmatch(part) for part in qualname.split("."))):
@@ -646,7 +659,18 @@ def _upgrade_1_to_2(payload: Any, kind: str | None) -> Any:
 #: (and its kind) into version ``n + 1``'s. A change to what files hold bumps
 #: FORMAT_VERSION and adds the step from the version before (a class that moves:
 #: :func:`rename_classes`), with a test that builds a file of that version and loads it.
-UPGRADES: dict[int, Callable[[Any, str | None], Any]] = {1: _upgrade_1_to_2}
+def _upgrade_2_to_3(payload: Any, kind: str | None) -> Any:
+    """Version 2 -> 3: the conditional MDN replaced the whole-trajectory one, whose files
+    cannot be brought forward (a ModelFileError that says to retrain); nothing else moved."""
+    for node in _nodes(payload):
+        name = node.get("__object__")
+        if isinstance(name, str) and name in RETIRED_CLASSES:
+            raise ModelFileError(f"model file: {RETIRED_CLASSES[name]}")
+    return payload
+
+
+UPGRADES: dict[int, Callable[[Any, str | None], Any]] = {1: _upgrade_1_to_2,
+                                                        2: _upgrade_2_to_3}
 READABLE_VERSIONS: tuple[int, ...] = (*sorted(UPGRADES), FORMAT_VERSION)
 
 

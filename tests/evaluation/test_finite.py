@@ -23,9 +23,9 @@ HIGHLEVEL = {
 }
 LOWLEVEL = {
     "gmm": ("topotorch.lowlevel.gmm", "ClassGMM", {"n_components": 3}),
-    "mdn": ("topotorch.lowlevel.mdn", "ClassConditionedMDN",
+    "mdn": ("topotorch.lowlevel.mdn", "ConditionalMDN",
             {"n_components": 3, "max_epochs": 3, "hidden_sizes": [32], "patience": 1,
-             "trainer": {"accelerator": "cpu"}}),
+             "frame": "heading", "trainer": {"accelerator": "cpu"}}),
 }
 
 

@@ -69,7 +69,7 @@ def _structured(option_group: str, option: str):
 def test_list_fields_are_typed_lists_of_their_element_type():
     mdn = _structured("lowlevel", "mdn")
     assert isinstance(mdn.hidden_sizes, ListConfig)
-    assert OmegaConf.to_container(mdn.hidden_sizes) == [128]  # the tuple default, as a list
+    assert OmegaConf.to_container(mdn.hidden_sizes) == [128, 128]  # the tuple, as a list
     assert element(_schema("lowlevel", "mdn"), "hidden_sizes") is int
     mdn.hidden_sizes = ["3"]  # the node converts its elements to the element type
     assert mdn.hidden_sizes == [3] and type(mdn.hidden_sizes[0]) is int
@@ -319,9 +319,8 @@ CHOICE_KEYS = [
     (["dataset=csv", "dataset.path=x", "dataset.scene=y"], "dataset.crop",
      ("longest_run", "drop")),
     ([], "evaluation.protocol", ("paper", "future")),
-    (["lowlevel=mdn"], "lowlevel.objective", ("joint", "conditional")),
-    (["lowlevel=mdn"], "lowlevel.monitor", ("ade", "nll")),
-    (["lowlevel=mdn"], "lowlevel.basis", ("bspline", "dct")),
+    (["lowlevel=mdn"], "lowlevel.objective", ("marginal", "joint")),
+    (["lowlevel=mdn"], "lowlevel.frame", ("auto", "heading", "world")),
     ([], "trainer.logger", ("csv", "tensorboard", "none")),
 ]
 _IDS = [f"{o[0] if o else 'default'}:{k}" for o, k, _ in CHOICE_KEYS]

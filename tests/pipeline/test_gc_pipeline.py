@@ -84,7 +84,7 @@ def test_gc_experiments_compose_with_existing_scenes():
         assert cfg.lowlevel.obs_noise == cfg.obs_noise == cfg.baseline.naive.obs_noise
     # the paper's recipe leaves the low level swappable too
     mdn = compose_cfg("train", ["experiment=gc_paper", "lowlevel=mdn"])
-    assert mdn.lowlevel._target_.endswith("ClassConditionedMDN")
+    assert mdn.lowlevel._target_.endswith("ConditionalMDN")
 
 
 def test_gc_scene_variants_are_valid():

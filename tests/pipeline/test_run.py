@@ -34,7 +34,8 @@ TINY = [
 ]
 NEURAL = {
     "autoregressive": ["highlevel.max_epochs=2", "highlevel.hidden_size=8"],
-    "mdn": ["lowlevel.max_epochs=2", "lowlevel.hidden_sizes=[16]", "lowlevel.patience=1"],
+    "mdn": ["lowlevel.max_epochs=2", "lowlevel.hidden_sizes=[16]", "lowlevel.patience=1",
+            "lowlevel.frame=heading"],
 }
 
 
@@ -92,7 +93,8 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     assert metrics["scored_on"] == "test" and metrics["validation"]["scored_on"] == "validation"
     assert metrics["splits"] == {"train": 108, "val": 12, "test": 30}
     assert metrics["n_components"]["ours"] == metrics["n_components"]["naive"]
-    assert metrics["baselines"] == ["naive", "constant_velocity"]
+    twin = ["naive_mdn"] if lowlevel == "mdn" else []  # the MDN brings its naive twin
+    assert metrics["baselines"] == [*twin, "naive", "constant_velocity"]
     for method in ("ours", "naive", "constant_velocity"):
         for name in ("ade", "amd", "nll", "min_ade_n", "obstacle_cut", "class_accuracy"):
             assert set(metrics["methods"][method][name]) == {"25%", "50%", "75%"}
@@ -108,8 +110,8 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     rows = (tmp_path / "metrics_by_horizon.csv").read_text().splitlines()
     assert rows[0].startswith("t,label,fraction,method,protocol,ade_median")
     assert "nan" not in (tmp_path / "metrics_by_horizon.csv").read_text().lower()
-    # header + (ours, the oracle, naive, constant velocity) x 4 horizons
-    assert len(rows) == 1 + 4 * 4
+    # header + (ours, the oracle, the baselines) x 4 horizons
+    assert len(rows) == 1 + (2 + len(metrics["baselines"])) * 4
     bundle = topotorch.load(tmp_path / "model.pt")
     model = bundle.model
     assert type(model.highlevel).__name__ == cfg.highlevel._target_.rsplit(".", 1)[1]
@@ -120,7 +122,7 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     # what the fits chose, and on which data, is recorded
     chosen = metrics["chosen"]
     curves = {"autoregressive": ("highlevel", "autoregressive", "val_logloss"),
-              "mdn": ("lowlevel", "mdn", "val_ade")}
+              "mdn": ("lowlevel", "ConditionalMDN-heading", "val_nll")}
     for name in (highlevel, lowlevel):
         if name in curves:  # a neural model: its training curve and epochs are kept
             part, folder, column = curves[name]

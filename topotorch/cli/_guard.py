@@ -40,9 +40,14 @@ def _sweep_job() -> str | None:
         hydra_cfg = HydraConfig.get()
     except (ImportError, ValueError):  # no Hydra app running
         return None
-    if hydra_cfg.mode != RunMode.MULTIRUN:
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        if hydra_cfg.mode != RunMode.MULTIRUN:
+            return None
+        return f"job {hydra_cfg.job.num} ({hydra_cfg.job.override_dirname or 'no override'})"
+    except OmegaConfBaseException:  # a multirun's config left behind after its jobs ended
         return None
-    return f"job {hydra_cfg.job.num} ({hydra_cfg.job.override_dirname or 'no override'})"
 
 
 def guarded(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:

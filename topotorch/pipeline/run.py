@@ -163,8 +163,12 @@ def _fit_baselines(cfg: DictConfig, lowlevel, train_set, val_set,
                 expert = instantiate(node, _convert_="all",
                                      n_components=int(lowlevel.n_components_))
         elif target.endswith("NaiveMDN"):  # ours' total budget, in one class
-            expert = _build_component(node, False, log_dir,
-                                      n_components=int(lowlevel.n_components_))
+            from topotorch.lowlevel.mdn import ConditionalMDN, NaiveMDN
+
+            expert = NaiveMDN.matching(lowlevel, log_dir=None if log_dir is None else
+                                       str(log_dir)) \
+                if isinstance(lowlevel, ConditionalMDN) else _build_component(
+                    node, False, log_dir, n_components=int(lowlevel.n_components_))
         else:
             expert = instantiate(node, _convert_="all")
         out[name] = NaivePredictor(expert, validation_horizons=horizons).fit(train_set, val_set)
@@ -355,7 +359,7 @@ _CHOICES = ("basis_", "n_basis_", "basis_source_", "basis_scores_",
             "word_concentration_", "word_concentration_source_", "word_concentration_scores_",
             "word_concentration_folds_",
             "validation_source_", "best_epoch_", "n_epochs_", "best_val_logloss_",
-            "best_val_score_", "best_val_nll_")
+            "best_val_score_", "best_val_nll_", "initial_val_nll_", "frame_", "frame_scores_")
 
 
 def _plain(value):

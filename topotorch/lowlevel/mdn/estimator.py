@@ -593,3 +593,10 @@ class NaiveMDN(ConditionalMDN):
     GMM's). Words and class probabilities are accepted and ignored."""
 
     _naive: ClassVar[bool] = True
+
+    @classmethod
+    def matching(cls, expert: ConditionalMDN, **changes) -> NaiveMDN:
+        """The twin of a fitted ``expert``: its settings, its total number of components."""
+        check_is_fitted(expert, "n_components_")
+        params = {**expert.get_params(deep=False), "n_components": int(expert.n_components_)}
+        return cls(**{**params, **changes})
