@@ -167,7 +167,8 @@ def test_a_one_hot_class_probability_picks_that_class(model, toy):
         probs[:, c] = 1.0
         mix = low.posterior(Y, 8, probs, low.classes_)
         mass = np.exp(mix.class_log_probs())
-        assert np.allclose(mass[:, c], 1.0) and (mix.weights[:, mix.component_class != c] == 0).all()
+        assert np.allclose(mass[:, c], 1.0)
+        assert (mix.weights[:, mix.component_class != c] == 0).all()
 
 
 def test_the_class_score_moves_the_weights_off_the_prior(model, toy):
