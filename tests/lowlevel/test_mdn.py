@@ -100,6 +100,7 @@ def test_it_learns_and_logs_its_validation_curve(model):
     assert sorted(curve) == list(range(low.n_epochs_))
     assert low.best_epoch_ == min(curve, key=curve.get)
     assert curve[low.best_epoch_] == pytest.approx(low.best_val_nll_, abs=1e-4)
+    assert low.val_nll_history_ == pytest.approx(curve, abs=1e-4)
 
 
 def test_the_naive_twin_has_one_class_and_the_same_budget(model, naive):

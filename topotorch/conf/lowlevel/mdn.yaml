@@ -20,11 +20,13 @@ frame: auto             # auto | heading | world: rotated to the heading? chosen
 absolute: true          # also read where the agent is (training and test share a scene)
 objective: marginal     # marginal: log p(future | prefix) | joint: log p(future, own class | prefix)
 train_step: ${evaluation.step_fraction}
-learning_rate: 0.003
+learning_rate: 0.01
 weight_decay: 0.0001
 batch_size: 512
-max_epochs: 60
-patience: 6
+windows_per_epoch: 20000  # windows drawn per epoch (null: every one, every epoch)
+max_epochs: 150
+patience: 10            # early stopping on the validation NLL
+frame_epochs: 10        # frame=auto: each frame's pilot, before validation picks one
 obs_noise: ${obs_noise}
 random_state: ${seed}
 trainer: ${trainer}        # the run's Lightning Trainer settings (topotorch/conf/trainer/)

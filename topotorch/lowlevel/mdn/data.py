@@ -44,18 +44,26 @@ class MDNDataModule(L.LightningDataModule):
         Windows per training batch.
     seed : int
         Seeds the shuffling.
+    windows_per_epoch : int or None
+        An epoch draws this many training windows at random, without replacement (all of
+        them when there are fewer, or with None): the cost of an epoch, and so of the
+        validation between epochs, does not grow with the data.
     """
 
     def __init__(self, train: dict, val: dict | None, batch_size: int = 512,
-                 seed: int = 0) -> None:
+                 seed: int = 0, windows_per_epoch: int | None = None) -> None:
         super().__init__()
         self.train_set = WindowSet(train)
         self.val_set = None if val is None else WindowSet(val)
         self.batch_size = int(batch_size)
         self.seed = int(seed)
+        self.windows_per_epoch = windows_per_epoch
 
     def _loader(self, data: WindowSet, shuffle: bool, batch_size: int) -> DataLoader:
-        sampler = RandomSampler(data, generator=torch.Generator().manual_seed(self.seed)) \
+        n = len(data) if self.windows_per_epoch is None else min(len(data),
+                                                                  int(self.windows_per_epoch))
+        sampler = RandomSampler(data, num_samples=n,
+                                generator=torch.Generator().manual_seed(self.seed)) \
             if shuffle else SequentialSampler(data)
         return DataLoader(data, sampler=BatchSampler(sampler, batch_size, drop_last=False),
                           batch_size=None)

@@ -43,14 +43,20 @@ from lightning.pytorch.callbacks import EarlyStopping
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from topotorch._lightning import fit_system, isolate_rng, torch_threads
+from topotorch._lightning import LogScore, fit_system, isolate_rng, torch_threads
 from topotorch._params import SEED, ListOf, ordered
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import load_component, save_component
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import future_basis
 from topotorch.lowlevel.mdn.data import MDNDataModule
-from topotorch.lowlevel.mdn.features import n_features, prefix_features, to_frame, to_world
+from topotorch.lowlevel.mdn.features import (
+    n_features,
+    prefix_features,
+    to_frame,
+    to_world,
+    velocity_extrapolation,
+)
 from topotorch.lowlevel.mdn.network import ConditionalMDNNetwork, future_projection
 from topotorch.lowlevel.mdn.system import OBJECTIVES, ConditionalMDNSystem, window_log_likelihood
 from topotorch.lowlevel.mixture import TrajectoryMixture
@@ -98,10 +104,15 @@ class ConditionalMDN(LowLevelExpert):
         AdamW's.
     batch_size : int
         Windows per batch.
+    windows_per_epoch : int or None
+        Training windows drawn per epoch (None: all of them every epoch).
     max_epochs : int
         Epoch budget (``trainer.max_epochs`` overrides it).
     patience : int
         Early stopping: epochs without a better validation NLL.
+    frame_epochs : int
+        With ``frame="auto"``: epochs each frame trains before the validation NLL chooses
+        one, which then trains on (the pilot's epochs count in ``max_epochs``).
     obs_noise : float
         sigma^2 (m^2) reported for the observed points.
     min_class_size : int
@@ -131,8 +142,10 @@ class ConditionalMDN(LowLevelExpert):
         "learning_rate": [_POSITIVE],
         "weight_decay": [Interval(Real, 0, None, closed="left")],
         "batch_size": [_AT_LEAST_ONE],
+        "windows_per_epoch": [_AT_LEAST_ONE, None],
         "max_epochs": [_AT_LEAST_ONE],
         "patience": [_AT_LEAST_ONE],
+        "frame_epochs": [_AT_LEAST_ONE],
         "obs_noise": [_POSITIVE],
         "min_class_size": [_AT_LEAST_ONE],
         "random_state": [SEED],
@@ -146,9 +159,11 @@ class ConditionalMDN(LowLevelExpert):
     def __init__(self, n_components: int = 3, n_basis: int = 8, rank: int = 2,
                  history: int = 8, hidden_sizes: Sequence[int] = (128, 128),
                  frame: str = "auto", absolute: bool = True, objective: str = "marginal",
-                 train_step: float = 0.05, learning_rate: float = 3e-3,
-                 weight_decay: float = 1e-4, batch_size: int = 512, max_epochs: int = 60,
-                 patience: int = 6, obs_noise: float = 0.1, min_class_size: int = 1,
+                 train_step: float = 0.05, learning_rate: float = 0.01,
+                 weight_decay: float = 1e-4, batch_size: int = 512,
+                 windows_per_epoch: int | None = 20000, max_epochs: int = 150,
+                 patience: int = 10, frame_epochs: int = 10, obs_noise: float = 0.1,
+                 min_class_size: int = 1,
                  random_state: int = 0, trainer: Mapping | None = None,
                  log_dir: str | None = None, enable_progress_bar: bool = False,
                  num_threads: int | None = None) -> None:
@@ -164,8 +179,10 @@ class ConditionalMDN(LowLevelExpert):
         self.learning_rate = learning_rate
         self.weight_decay = weight_decay
         self.batch_size = batch_size
+        self.windows_per_epoch = windows_per_epoch
         self.max_epochs = max_epochs
         self.patience = patience
+        self.frame_epochs = frame_epochs
         self.obs_noise = obs_noise
         self.min_class_size = min_class_size
         self.random_state = random_state
@@ -242,17 +259,26 @@ class ConditionalMDN(LowLevelExpert):
                    np.array([index.get(w, 0) for w in (wv or [()] * len(xv))]))
         self.validation_source_ = "validation" if val is not None else "none"
         frames = ["heading", "world"] if self.frame == "auto" else [self.frame]
-        fits = {f: self._train(f, X[keep], cuts, prior_train[keep], labels[keep], val)
-                for f in frames}
-        self.frame_scores_ = {f: float(np.mean(r["val_scores"])) for f, r in fits.items()
-                              if r["val_scores"] is not None}
-        if len(fits) > 1 and val is not None:
+        train = (X[keep], cuts, prior_train[keep], labels[keep], val)
+        budget = int((self.trainer or {}).get("max_epochs") or self.max_epochs)
+        self.frame_scores_ = {}
+        if len(frames) > 1 and val is not None:
+            # a pilot of each frame, scored on validation; the chosen one trains on
+            pilot = min(int(self.frame_epochs), budget)
+            pilots = {f: self._train(f, *train, max_epochs=pilot) for f in frames}
+            self.frame_scores_ = {f: float(np.mean(r["val_scores"])) for f, r in pilots.items()}
             chosen, _ = one_standard_error_choice(
-                {f: r["val_scores"] for f, r in fits.items()},
+                {f: r["val_scores"] for f, r in pilots.items()},
                 prefer=lambda f: -frames.index(f))
+            fit = pilots[chosen]
+            if budget > pilot:
+                fit = self._train(chosen, *train, max_epochs=budget - pilot, start=fit)
         else:
             chosen = frames[0]
-        self._adopt(chosen, fits[chosen])
+            fit = self._train(chosen, *train, max_epochs=budget)
+            if fit["val_scores"] is not None:
+                self.frame_scores_ = {chosen: float(np.mean(fit["val_scores"]))}
+        self._adopt(chosen, fit)
         log.info("%s: frame %s (validation NLL per coordinate, nats: %s), epoch %d of %d; "
                  "validation NLL %.4f at the start, %.4f at the chosen epoch", owner,
                  chosen, ", ".join(f"{f} {-s:.4f}" for f, s in self.frame_scores_.items())
@@ -272,10 +298,12 @@ class ConditionalMDN(LowLevelExpert):
         return np.asarray(self.modelled_class_log_probs(class_probs, candidates, shape))
 
     def _set_scales(self, X: np.ndarray, cuts: Sequence[int]) -> None:
-        """The length scale of the futures (RMS displacement per coordinate)."""
+        """The length scale of the futures: the RMS per coordinate of their departure from
+        constant velocity (what the network predicts)."""
         sq, count = 0.0, 0
         for t in cuts:
-            d = X[:, t:] - X[:, t - 1:t]
+            step = X[:, t - 1:t] - X[:, t - 2:t - 1]
+            d = X[:, t:] - X[:, t - 1:t] - step * np.arange(1, X.shape[1] - t + 1)[None, :, None]
             sq += float(np.sum(d * d))
             count += d.size
         self.scale_ = float(max(math.sqrt(sq / max(count, 1)), 1e-6))
@@ -298,8 +326,9 @@ class ConditionalMDN(LowLevelExpert):
         for j, t in enumerate(cuts):
             feats, origin, rot = prefix_features(X, t, t_all, int(self.history), rotate,
                                                  bool(self.absolute))
-            future = to_frame(X[:, t:], origin, rot) / self.scale_  # (N, Tu, 2)
             tu = t_all - t
+            future = (to_frame(X[:, t:], origin, rot)
+                      - velocity_extrapolation(X, t, rot, tu)) / self.scale_  # (N, Tu, 2)
             phi, q = self._projection(tu)
             coef = np.einsum("ij,bia->bja", phi, future).reshape(len(X), -1) / tu
             mask = np.zeros(j2)
@@ -325,47 +354,69 @@ class ConditionalMDN(LowLevelExpert):
                                      int(self.n_basis), int(self.rank),
                                      [int(h) for h in self.hidden_sizes])
 
-    def _train(self, frame: str, X, cuts, prior, labels, val) -> dict:
-        """One network trained in ``frame``: its weights, epochs and validation scores."""
+    def _train(self, frame: str, X, cuts, prior, labels, val, max_epochs: int,
+               start: dict | None = None) -> dict:
+        """A network trained in ``frame`` for up to ``max_epochs`` (from ``start``, an
+        earlier result of this method, or from scratch): its weights, epochs, curve and
+        validation scores."""
         rotate = frame == "heading"
-        feats = np.concatenate([prefix_features(X, t, X.shape[1], int(self.history), rotate,
-                                                bool(self.absolute))[0] for t in cuts])
-        self.feature_mean_ = feats.mean(axis=0)
-        self.feature_scale_ = np.maximum(feats.std(axis=0), 1e-6)
+        if start is None:
+            feats = np.concatenate([prefix_features(X, t, X.shape[1], int(self.history),
+                                                    rotate, bool(self.absolute))[0]
+                                    for t in cuts])
+            self.feature_mean_ = feats.mean(axis=0)
+            self.feature_scale_ = np.maximum(feats.std(axis=0), 1e-6)
+        else:
+            self.feature_mean_, self.feature_scale_ = start["feature_mean"], start["feature_scale"]
         train = self._windows(X, cuts, prior, labels, rotate)
         val_windows = None if val is None else self._windows(val[0], val[1], val[2], val[3],
                                                               rotate)
         offset = math.log(self.scale_)
         with torch_threads(self.num_threads), isolate_rng():
             L.seed_everything(int(self.random_state), workers=True, verbose=False)
-            network = self._network(feats.shape[1])
+            network = self._network(len(self.feature_mean_))
+            if start is not None:
+                network.load_state_dict(start["network"].state_dict())
             system = ConditionalMDNSystem(network, float(self.learning_rate),
                                           float(self.weight_decay), self.objective, offset)
-            initial = None
-            if val_windows is not None:
+            initial = None if start is None else start["initial"]
+            if val_windows is not None and start is None:
                 with torch.no_grad():
                     initial = -float(window_log_likelihood(network, val_windows).mean()) \
                         + offset
             data = MDNDataModule(train, val_windows, int(self.batch_size),
-                                 int(self.random_state))
+                                 int(self.random_state) + (0 if start is None else 1),
+                                 self.windows_per_epoch)
             monitor = "val_nll" if val_windows is not None else None
             callbacks = [] if monitor is None else [
+                LogScore(monitor),  # each epoch's validation NLL, for the record
                 EarlyStopping(monitor=monitor, mode="min", patience=int(self.patience))]
-            fitted = fit_system(system, data, max_epochs=int(self.max_epochs),
-                                monitor=monitor, trainer=self.trainer, log_dir=self.log_dir,
+            trainer = {**(self.trainer or {}), "max_epochs": int(max_epochs)}
+            fitted = fit_system(system, data, max_epochs=int(max_epochs),
+                                monitor=monitor, trainer=trainer, log_dir=self.log_dir,
                                 name=f"{type(self).__name__}-{frame}", callbacks=callbacks,
                                 enable_progress_bar=bool(self.enable_progress_bar))
         network = system.network.cpu().float()
         if fitted.best_state is not None:
             network.load_state_dict(fitted.best_state)
         network.eval()
+        done = 0 if start is None else start["n_epochs"]
+        history = {} if start is None else dict(start["history"])
+        history.update({done + int(k): float(v) for k, v in fitted.history.items()})
+        best = None if fitted.best_epoch is None else done + int(fitted.best_epoch)
+        if start is not None and start["best_epoch"] is not None and (
+                best is None or history[start["best_epoch"]] <= history[best]):
+            # the pilot's best epoch stays the best: continuing did not beat it
+            network.load_state_dict(start["network"].state_dict())
+            best = start["best_epoch"]
         scores = None
         if val_windows is not None:
             with torch.no_grad():
                 ll = window_log_likelihood(network, val_windows).double().numpy() - offset
             m = len(val[0])
             scores = ll.reshape(len(val[1]), m).mean(axis=0)  # per validation track
-        return {"network": network, "fitted": fitted, "val_scores": scores,
+        return {"network": network, "n_epochs": done + int(fitted.n_epochs),
+                "best_epoch": best, "history": history, "val_scores": scores,
                 "initial": initial, "feature_mean": self.feature_mean_,
                 "feature_scale": self.feature_scale_}
 
@@ -373,10 +424,9 @@ class ConditionalMDN(LowLevelExpert):
         self.frame_ = frame
         self.network_ = fit["network"]
         self.feature_mean_, self.feature_scale_ = fit["feature_mean"], fit["feature_scale"]
-        fitted = fit["fitted"]
-        self.n_epochs_ = int(fitted.n_epochs)
-        self.best_epoch_ = -1 if fitted.best_epoch is None else int(fitted.best_epoch)
-        self.val_nll_history_ = {int(k): float(v) for k, v in fitted.history.items()}
+        self.n_epochs_ = int(fit["n_epochs"])
+        self.best_epoch_ = -1 if fit["best_epoch"] is None else int(fit["best_epoch"])
+        self.val_nll_history_ = dict(fit["history"])
         self.initial_val_nll_ = math.nan if fit["initial"] is None else float(fit["initial"])
         self.best_val_nll_ = (-float(np.mean(fit["val_scores"]))
                               if fit["val_scores"] is not None else math.nan)
@@ -455,7 +505,8 @@ class ConditionalMDN(LowLevelExpert):
         if t < t_all:
             phi = self._projection(t_all - t)[0]  # (Tu, J), orthogonalised
             s = self.scale_
-            disp = np.einsum("ij,bkja->bkia", phi, mean) * s  # (B, K, Tu, 2)
+            disp = np.einsum("ij,bkja->bkia", phi, mean) * s \
+                + velocity_extrapolation(Y, t, rot, t_all - t)[:, None]  # (B, K, Tu, 2)
             means[:, :, t:] = to_world(disp, origin, rot)
             r = factor.shape[-1]
             f = np.einsum("ij,bkjar->bkiar", phi, factor.reshape(b, kk, -1, 2, r)) * s

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["agent_frame", "n_features", "prefix_features", "to_frame", "to_world"]
+__all__ = ["agent_frame", "n_features", "prefix_features", "to_frame", "to_world",
+           "velocity_extrapolation"]
 
 _STILL = 1e-9  # metres: a step shorter than this gives no heading
 
@@ -74,3 +75,14 @@ def prefix_features(Y: np.ndarray, t: int, n_steps: int, history: int, rotate: b
     if absolute:
         parts += [origin, rot[:, :, 0]]
     return np.concatenate(parts, axis=1), origin, rot
+
+
+def velocity_extrapolation(Y: np.ndarray, t: int, rot: np.ndarray, n_future: int) -> np.ndarray:
+    """(B, n_future, 2) constant-velocity displacements from the last observed point, in
+    each prefix's frame: the last observed step repeated (zero from a single point). The
+    network predicts the future around them, so that an untrained network already says
+    that a walker keeps going."""
+    Y = np.asarray(Y, dtype=np.float64)
+    step = Y[:, t - 1] - Y[:, max(t - 2, 0)]
+    local = np.einsum("bji,bj->bi", rot, step)
+    return local[:, None, :] * np.arange(1, int(n_future) + 1, dtype=np.float64)[None, :, None]
