@@ -55,6 +55,7 @@ nav:
       - topotorch: api/topotorch.md
       - topotorch.topology: api/topology.md
       - topotorch.data: api/data.md
+      - topotorch.distributions: api/distributions.md
       - topotorch.highlevel: api/highlevel.md
       - topotorch.lowlevel: api/lowlevel.md
       - topotorch.evaluation: api/evaluation.md

@@ -36,9 +36,9 @@ from hydra import compose, initialize_config_dir
 
 import topotorch
 from topotorch._atomic import atomic_write
+from topotorch.distributions import TrajectoryMixture
 from topotorch.evaluation import metrics
 from topotorch.evaluation.stats import paired_bootstrap
-from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.pipeline import register, train
 from topotorch.pipeline.run import build_data, cv_fold_splits
 from topotorch.resources import config_dir

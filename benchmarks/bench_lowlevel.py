@@ -28,11 +28,11 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from topotorch.distributions import TrajectoryMixture, sample_mixture
 from topotorch.evaluation.driver import BASE_METRICS as METRIC_NAMES
 from topotorch.evaluation.driver import horizon_metrics, mixture_metrics
 from topotorch.evaluation.metrics import kld
 from topotorch.lowlevel.gmm import ClassGMM
-from topotorch.lowlevel.mixture import TrajectoryMixture, sample_mixture
 
 
 def synthetic(n_classes: int, per_class: int, n_test: int, n_steps: int, seed: int):

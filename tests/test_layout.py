@@ -152,11 +152,14 @@ ALLOWED = {
     "highlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
                   "topotorch._params", "topotorch.topology.words"},
     "lowlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
-                 "topotorch._params", "topotorch.topology.words"},
+                 "topotorch._params", "topotorch.topology.words", "topotorch.distributions*"},
+    # the ground floor: the mixture types a fitted expert hands back, their sampler and
+    # torch's thread limits; it fits nothing and imports nothing above it
+    "distributions": {"topotorch.errors", "topotorch.topology.words"},
     "_params": {"topotorch.errors"},  # the estimators' parameter rules, below them all
     "data": {"topotorch.errors", "topotorch.resources", "topotorch.topology*"},
     "evaluation": {"topotorch.errors", "topotorch.data.trajectories", "topotorch.topology*",
-                   "topotorch.highlevel.base", "topotorch.lowlevel.mixture"},
+                   "topotorch.highlevel.base", "topotorch.distributions*"},
     # the file format; the estimators' declared rules check what it restores
     "io": {"topotorch.errors", "topotorch._version", "topotorch.provenance",
            "topotorch._atomic", "topotorch._params"},
@@ -164,20 +167,22 @@ ALLOWED = {
     "provenance": set(),
     # where the two levels meet: both levels, their data and the file format
     "predictor": {"topotorch.errors", "topotorch.io", "topotorch.data.trajectories",
-                  "topotorch.highlevel.base", "topotorch.lowlevel*", "topotorch.topology*"},
+                  "topotorch.highlevel.base", "topotorch.lowlevel*", "topotorch.topology*",
+                  "topotorch.distributions*"},
     # composed from the levels' incremental states, through the saved bundle
-    "online": {"topotorch.errors", "topotorch.io", "topotorch.lowlevel.mixture",
+    "online": {"topotorch.errors", "topotorch.io", "topotorch.distributions*",
                "topotorch.topology*", "topotorch.data.trajectories"},
     # every figure: it draws what it is handed and knows the metric names
     "plots": {"topotorch.errors", "topotorch._atomic", "topotorch.topology.words",
               "topotorch.evaluation*"},
-    # the one Trainer factory (torch_threads is the sampling code's, re-exported)
-    "_lightning": {"topotorch.errors", "topotorch.lowlevel.mixture"},
+    # the one Trainer factory (torch_threads is the ground floor's, re-exported): no level
+    "_lightning": {"topotorch.errors", "topotorch.distributions*"},
     # the one reader of Hydra config: everything in the library, no command
     "pipeline": {"topotorch.errors", "topotorch._atomic", "topotorch._params",
                  "topotorch.provenance", "topotorch.resources", "topotorch.io",
                  "topotorch.data*", "topotorch.evaluation*", "topotorch.highlevel*",
                  "topotorch.lowlevel*", "topotorch.topology*", "topotorch.predictor",
+                 "topotorch.distributions*",
                  "topotorch.online", "topotorch.plots*"},
 }
 
@@ -204,6 +209,9 @@ def test_each_room_imports_only_the_floors_below_it():
     # pipeline importing a command
     assert not _allowed("topotorch.data.csv", ALLOWED["topology"])
     assert not _allowed("topotorch.cli.predict", ALLOWED["pipeline"])
+    # and the ground floor reaching up to an expert, or Lightning's plumbing to a level
+    assert not _allowed("topotorch.lowlevel.base", ALLOWED["distributions"])
+    assert not _allowed("topotorch.lowlevel.base", ALLOWED["_lightning"])
 
 
 def test_only_pipeline_and_cli_read_hydra_config():

@@ -12,8 +12,9 @@
 - :class:`LogScore`: a validation criterion that is not a loss (the MDN's ADE), computed
   after every validation epoch and logged for the checkpoint and early stopping;
 - :func:`quiet_lightning`, :func:`restored_torch_flags` and :func:`torch_threads`
-  (:mod:`topotorch.lowlevel.mixture`'s, re-exported); the global random state is
-  isolated with Lightning's ``isolate_rng``.
+  (:mod:`topotorch.distributions.runtime`'s, re-exported: the ground floor's, so this
+  module imports no level); the global random state is isolated with Lightning's
+  ``isolate_rng``.
 """
 
 from __future__ import annotations
@@ -38,8 +39,8 @@ from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.utilities.seed import isolate_rng
 
+from topotorch.distributions.runtime import torch_threads  # the ground floor's, re-exported
 from topotorch.errors import ConfigError
-from topotorch.lowlevel.mixture import torch_threads  # the sampling code's, re-exported
 
 __all__ = [
     "LOGGERS",

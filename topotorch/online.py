@@ -43,9 +43,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from topotorch.data.trajectories import SPAN_OVERFLOW, span_overflows
+from topotorch.distributions import TrajectoryMixture
 from topotorch.errors import ConfigError, DataError, OffSceneWarning
 from topotorch.io import ModelBundle
-from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology import geometry
 from topotorch.topology.signature import SignatureTracker
 from topotorch.topology.words import Word, reduce

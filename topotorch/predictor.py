@@ -15,9 +15,9 @@ from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
 from topotorch.data.trajectories import TrajectorySet
+from topotorch.distributions import TrajectoryMixture
 from topotorch.errors import ConfigError, DataError, ModelFileError, SceneError
 from topotorch.io import TIME_BASES, ModelBundle, check_field, load_file, save_file
-from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.lowlevel.selection import (
     choose_by_prediction,
     prediction_horizons,

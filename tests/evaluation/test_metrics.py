@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from topotorch.distributions import TrajectoryMixture
 from topotorch.evaluation.metrics import (
     LOG_FLOOR,
     ade,
@@ -18,7 +19,6 @@ from topotorch.evaluation.metrics import (
     min_fde_k,
     nll,
 )
-from topotorch.lowlevel.mixture import TrajectoryMixture
 
 
 def mixture(weights, offsets, covs=None, t=2):

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from sklearn.exceptions import NotFittedError
 
+from topotorch.distributions import GridPosterior
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel.constant_velocity import ConstantVelocity, random_walk_scale_tril
 from topotorch.lowlevel.linear import LinearExtrapolation
-from topotorch.lowlevel.mixture import GridPosterior
 
 T = 30
 

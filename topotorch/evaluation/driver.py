@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from topotorch.data.trajectories import TrajectorySet
+from topotorch.distributions import TrajectoryMixture
 from topotorch.errors import ConfigError
 from topotorch.evaluation import metrics as M
 from topotorch.evaluation.stats import (
@@ -44,7 +45,6 @@ from topotorch.evaluation.stats import (
     paired_mean_difference,
     paired_share_difference,
 )
-from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.topology.signature import partial_signatures
 from topotorch.topology.words import Word, reduce
 

@@ -1,7 +1,7 @@
 """Trajectory metrics, per query, as small pure functions over arrays.
 
 Every mixture metric takes the truth (..., T, 2) and a mixture: a
-:class:`~topotorch.lowlevel.mixture.TrajectoryMixture`, or any object with
+:class:`~topotorch.distributions.TrajectoryMixture`, or any object with
 ``log_weights`` (..., K), ``means`` (..., K, T, 2) and ``covs``
 (..., K, T, 2, 2) whose leading axes broadcast against the truth's. By
 default the steps scored are the T points of the whole trajectory (observed

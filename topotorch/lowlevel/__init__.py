@@ -1,12 +1,12 @@
 """Low-level experts: whole-trajectory mixtures per homotopy class, the conditional MDN, and
 baselines."""
 
+from topotorch.distributions import GridPosterior, TrajectoryMixture, sample_mixture
 from topotorch.lowlevel.adapted import AdaptedGMM
 from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.constant_velocity import ConstantVelocity
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 from topotorch.lowlevel.linear import LinearExtrapolation
-from topotorch.lowlevel.mixture import GridPosterior, TrajectoryMixture, sample_mixture
 
 __all__ = [
     "AdaptedGMM",

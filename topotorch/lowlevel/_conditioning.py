@@ -43,6 +43,7 @@ from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
 from topotorch._params import Array
+from topotorch.distributions import GridPosterior, TrajectoryMixture
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import DERIVED
 from topotorch.lowlevel.base import LowLevelExpert
@@ -50,7 +51,6 @@ from topotorch.lowlevel.covariance import (
     robust_cholesky,
 )
 from topotorch.lowlevel.gaussian_tracker import GaussianTracker
-from topotorch.lowlevel.mixture import GridPosterior, TrajectoryMixture
 from topotorch.lowlevel.weighting import combine_log_weights
 from topotorch.topology.words import Word, reduce
 
@@ -237,7 +237,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         The conditional covariance of each component's whole unobserved block
         given ``t_obs`` noisy observed points, Sigma_uu - L_uo L_uo^T with L
         the stored factor of Sigma + sigma^2 I; the same for every query. It
-        is what :func:`~topotorch.lowlevel.mixture.sample_mixture` draws
+        is what :func:`~topotorch.distributions.sample_mixture` draws
         coherent futures from. float64; a tiny relative jitter is added only
         where rounding left it not positive definite. The last few horizons
         asked for are cached (read-only arrays; the cache is cleared on fit).

@@ -4,7 +4,7 @@ A low-level expert sees only arrays and class labels (words): it never looks
 at a scene. It models whole trajectories X of shape (T, 2) per homotopy class
 and, given the first ``t_obs`` noisy points of a query and the class
 probabilities P(h | p) from a high-level predictor, returns a
-:class:`~topotorch.lowlevel.mixture.TrajectoryMixture` over the whole trajectory.
+:class:`~topotorch.distributions.TrajectoryMixture` over the whole trajectory.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import numpy as np
 from sklearn.base import BaseEstimator
 
 from topotorch._params import validate_params
+from topotorch.distributions import GridPosterior, TrajectoryMixture
 from topotorch.errors import DataError, ModelFileError
-from topotorch.lowlevel.mixture import GridPosterior, TrajectoryMixture
 from topotorch.topology.words import Word, reduce
 
 log = logging.getLogger(__name__)
@@ -40,7 +40,7 @@ class LowLevelExpert(BaseEstimator, ABC):
 
     - :meth:`posterior`: the mixture given the first ``t_obs`` points (one horizon);
     - :meth:`posterior_grid`: the mixtures at every horizon of a list at once (a
-      :class:`~topotorch.lowlevel.mixture.GridPosterior`);
+      :class:`~topotorch.distributions.GridPosterior`);
     - :meth:`tracker`: the incremental posterior of one growing prefix (the online
       predictor's).
 

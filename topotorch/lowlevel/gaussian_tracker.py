@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
+from topotorch.distributions import TrajectoryMixture
 from topotorch.lowlevel.base import ExpertTracker
-from topotorch.lowlevel.mixture import TrajectoryMixture
 
 __all__ = ["GaussianTracker"]
 

@@ -22,7 +22,7 @@ by the same validation NLL, one-SE rule.
 :class:`NaiveMDN` is its twin without topology: the same network with one class and as
 many components in total, trained the same way.
 
-A fitted expert hands back the library's :class:`~topotorch.lowlevel.mixture.TrajectoryMixture`:
+A fitted expert hands back the library's :class:`~topotorch.distributions.TrajectoryMixture`:
 the observed points with the observation noise, then each component's future, with its
 covariance as a low-rank factor (smooth coherent samples).
 """
@@ -45,6 +45,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from topotorch._lightning import LogScore, fit_system, isolate_rng, torch_threads
 from topotorch._params import SEED, ListOf, ordered
+from topotorch.distributions import TrajectoryMixture
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import load_component, save_component
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
@@ -59,7 +60,6 @@ from topotorch.lowlevel.mdn.features import (
 )
 from topotorch.lowlevel.mdn.network import ConditionalMDNNetwork, future_projection
 from topotorch.lowlevel.mdn.system import OBJECTIVES, ConditionalMDNSystem, window_log_likelihood
-from topotorch.lowlevel.mixture import TrajectoryMixture
 from topotorch.lowlevel.selection import one_standard_error_choice, prediction_horizons
 from topotorch.topology.words import Word, reduce
 

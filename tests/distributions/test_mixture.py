@@ -6,7 +6,7 @@ import numpy as np
 import torch
 from scipy.stats import multivariate_normal
 
-from topotorch.lowlevel.mixture import TrajectoryMixture
+from topotorch.distributions import TrajectoryMixture
 
 
 def make(seed=0, b=2, k=3, t=4):

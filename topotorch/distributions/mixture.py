@@ -12,9 +12,8 @@ independent per-step jitter; :func:`sample_mixture` is the one sampler.
 
 from __future__ import annotations
 
-import contextlib
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,6 +26,7 @@ from torch.distributions import (
     MultivariateNormal,
 )
 
+from topotorch.distributions.runtime import torch_threads
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology.words import Word
 
@@ -61,19 +61,6 @@ def _chol2x2(c: torch.Tensor) -> torch.Tensor:
     l22 = torch.sqrt((d - l21 * l21).clamp_min(0.0))
     zero = torch.zeros_like(l11)
     return torch.stack([torch.stack([l11, zero], -1), torch.stack([l21, l22], -1)], -2)
-
-
-@contextlib.contextmanager
-def torch_threads(n: int | None) -> Iterator[None]:
-    """Run the block with ``n`` torch threads (None: as set), restoring the count after."""
-    before = torch.get_num_threads()
-    if n is not None and int(n) != before:
-        torch.set_num_threads(int(n))
-    try:
-        yield
-    finally:
-        if torch.get_num_threads() != before:
-            torch.set_num_threads(before)
 
 
 def _check_t_obs(t_obs: int | None, n_steps: int) -> int | None:
