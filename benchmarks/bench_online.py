@@ -1,6 +1,6 @@
 """Online updates against recomputing the posterior from scratch at every step.
 
-    python -m benchmarks.bench_online [--tracks 100] [--ref-tracks 20]
+    python -m benchmarks.bench_online [--tracks 100] [--ref-tracks 20] [--expert gmm|mdn]
 
 A Grand Central-sized model (30 classes x 3 components, T = 100, on an ATC-like
 scene with five pillars; seeded synthetic data) streams ``--tracks`` test tracks
@@ -10,6 +10,11 @@ so each update completes one step). The reference calls
 the first ``--ref-tracks`` tracks (20 by default: recomputing is the slow part, about
 15 ms a step); both must agree to 1e-8 on every step (weights, means, covariance
 blocks). The speed-up compares the two on the same steps. Prints one JSON line.
+
+``--expert mdn``: the conditional MDN (:class:`topotorch.lowlevel.mdn.ConditionalMDN`,
+trained for a few epochs on the same 4000 paths, one torch thread) in place of the GMM.
+Its online update is one network call on the prefix; the target is a median of at most
+2 ms, and the batch posterior on the same prefix is the agreement reference.
 """
 
 from __future__ import annotations
@@ -61,6 +66,19 @@ def build_model(seed: int):
     return model
 
 
+def build_mdn_model(seed: int):
+    """VOMP and a ConditionalMDN (3 components per class, one thread) on 4000 paths."""
+    from topotorch.data.trajectories import TrajectorySet
+    from topotorch.lowlevel.mdn import ConditionalMDN
+
+    scene = atc_like_scene()
+    X = random_boundary_trajectories(scene, 4000, T, seed)
+    data = TrajectorySet(X, signatures(X, scene), scene)
+    mdn = ConditionalMDN(frame="heading", max_epochs=3, windows_per_epoch=5000,
+                         train_step=0.1, num_threads=1, random_state=seed)
+    return TopologyInformedPredictor(VOMP(), mdn).fit(data)
+
+
 def max_diff(a, b) -> float:
     return max(
         float(np.abs(a.weights - b.weights).max()),
@@ -74,9 +92,10 @@ def main(argv=None):
     parser.add_argument("--tracks", type=int, default=100)
     parser.add_argument("--ref-tracks", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--expert", choices=("gmm", "mdn"), default="gmm")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")  # random paths may cut through pillars: flagged, not shown
-    model = build_model(args.seed)
+    model = build_model(args.seed) if args.expert == "gmm" else build_mdn_model(args.seed)
     tracks = random_boundary_trajectories(model.scene_, args.tracks, T, args.seed + 1)
     online = OnlinePredictor(model, dt=DT)
     n_ref = min(args.ref_tracks, args.tracks)
@@ -95,13 +114,15 @@ def main(argv=None):
     on, ref = np.array(online_s) * 1e3, np.array(ref_s) * 1e3
     on_ref = on[: len(ref)]
     speedup = float(np.median(ref) / np.median(on_ref))
+    mdn = args.expert == "mdn"
     out = {
         "benchmark": "online_update",
+        "expert": type(model.lowlevel).__name__,
         "n_tracks": args.tracks,
         "n_ref_tracks": n_ref,
         "T": T,
-        "n_classes": N_CLASSES,
-        "n_components": N_CLASSES * N_PER_CLASS,
+        "n_classes": len(model.lowlevel.classes_),
+        "n_components": int(model.lowlevel.n_components_),
         "online_median_ms": round(float(np.median(on)), 4),
         "online_p99_ms": round(float(np.percentile(on, 99)), 4),
         "recompute_median_ms": round(float(np.median(ref)), 4),
@@ -110,9 +131,8 @@ def main(argv=None):
         "speedup_total": round(float(ref.sum() / on_ref.sum()), 1),
         "max_abs_diff": float(worst),
         "agree": bool(worst <= 1e-8),
-        "targets_met": bool(
-            np.median(on) <= 2.0 and np.percentile(on, 99) <= 10.0 and speedup >= 20.0
-        ),
+        "targets_met": bool(np.median(on) <= 2.0 and worst <= 1e-8 and (mdn or (
+            np.percentile(on, 99) <= 10.0 and speedup >= 20.0))),
     }
     print(json.dumps(out))
 

@@ -20,7 +20,7 @@ frame: auto             # auto | heading | world: rotated to the heading? chosen
 absolute: true          # also read where the agent is (training and test share a scene)
 objective: marginal     # marginal: log p(future | prefix) | joint: log p(future, own class | prefix)
 train_step: ${evaluation.step_fraction}
-learning_rate: 0.01
+learning_rate: 0.003
 weight_decay: 0.0001
 batch_size: 512
 windows_per_epoch: 20000  # windows drawn per epoch (null: every one, every epoch)

@@ -159,7 +159,7 @@ class ConditionalMDN(LowLevelExpert):
     def __init__(self, n_components: int = 3, n_basis: int = 8, rank: int = 2,
                  history: int = 8, hidden_sizes: Sequence[int] = (128, 128),
                  frame: str = "auto", absolute: bool = True, objective: str = "marginal",
-                 train_step: float = 0.05, learning_rate: float = 0.01,
+                 train_step: float = 0.05, learning_rate: float = 0.003,
                  weight_decay: float = 1e-4, batch_size: int = 512,
                  windows_per_epoch: int | None = 20000, max_epochs: int = 150,
                  patience: int = 10, frame_epochs: int = 10, obs_noise: float = 0.1,
@@ -503,18 +503,24 @@ class ConditionalMDN(LowLevelExpert):
         covs[:, :, :t] = float(self.obs_noise) * np.eye(2)
         fut_factor = fut_diag = None
         if t < t_all:
-            phi = self._projection(t_all - t)[0]  # (Tu, J), orthogonalised
-            s = self.scale_
-            disp = np.einsum("ij,bkja->bkia", phi, mean) * s \
-                + velocity_extrapolation(Y, t, rot, t_all - t)[:, None]  # (B, K, Tu, 2)
-            means[:, :, t:] = to_world(disp, origin, rot)
-            r = factor.shape[-1]
-            f = np.einsum("ij,bkjar->bkiar", phi, factor.reshape(b, kk, -1, 2, r)) * s
-            f = np.einsum("bxa,bkiar->bkixr", rot, f)  # the frame's axes into the world
-            blocks = f @ np.swapaxes(f, -1, -2)
-            covs[:, :, t:] = blocks + (noise * s * s)[..., None, None, None] * np.eye(2)
-            fut_factor = f.reshape(b, kk, 2 * (t_all - t), r)
-            fut_diag = noise * s * s
+            tu, s = t_all - t, self.scale_
+            phi = self._projection(tu)[0]  # (Tu, J), orthogonalised
+            j, r = phi.shape[1], factor.shape[-1]
+            # into the world on the J coefficients first (Tu is larger), then over time
+            turn = rot[:, None, None]  # (B, 1, 1, 2, 2)
+            mean_w = (turn @ mean[..., None])[..., 0]  # (B, K, J, 2)
+            fac_w = turn @ factor.reshape(b, kk, j, 2, r)  # (B, K, J, 2, r)
+            step = Y[:, t - 1] - Y[:, max(t - 2, 0)]  # constant velocity, in the world
+            ahead = np.arange(1, tu + 1, dtype=np.float64)[None, :, None] * step[:, None, :]
+            means[:, :, t:] = (Y[:, t - 1][:, None, None, :] + ahead[:, None]
+                               + s * (phi @ mean_w))
+            f = (phi @ fac_w.reshape(b, kk, j, 2 * r)).reshape(b, kk, tu, 2, r) * s
+            v = noise * s * s
+            xx = np.einsum("...r,...r->...", f[..., 0, :], f[..., 0, :]) + v[..., None]
+            xy = np.einsum("...r,...r->...", f[..., 0, :], f[..., 1, :])
+            yy = np.einsum("...r,...r->...", f[..., 1, :], f[..., 1, :]) + v[..., None]
+            covs[:, :, t:] = np.stack([np.stack([xx, xy], -1), np.stack([xy, yy], -1)], -2)
+            fut_factor, fut_diag = f.reshape(b, kk, 2 * tu, r), v
         cls = np.zeros(kk, dtype=np.int64) - 1 if self._naive else \
             np.repeat(np.arange(len(self.classes_)), int(self.n_components))
         return TrajectoryMixture(log_weights=log_w, means=means, covs=covs,

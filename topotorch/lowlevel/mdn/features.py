@@ -9,9 +9,10 @@ queries alike.
 
 :func:`prefix_features` (B, F) reads the last ``history`` points of each prefix
 (repeating the first where the prefix is shorter): their positions relative to the
-origin and their steps, in the frame; the share of T observed; and, with
-``absolute``, the origin and the heading in world coordinates (for data whose
-training and test tracks share one scene).
+origin and their steps, in the frame; ``history`` points spread evenly over the whole
+prefix, relative to the origin (its shape); the share of T observed; and, with
+``absolute``, the origin, the heading and the first observed point in world coordinates
+(for data whose training and test tracks share one scene).
 """
 
 from __future__ import annotations
@@ -60,20 +61,24 @@ def to_world(points: np.ndarray, origin: np.ndarray, rot: np.ndarray) -> np.ndar
 
 def n_features(history: int, absolute: bool) -> int:
     """The length of :func:`prefix_features`' rows."""
-    return 4 * (int(history) - 1) + 1 + (4 if absolute else 0)
+    return 6 * (int(history) - 1) + 1 + (6 if absolute else 0)
 
 
 def prefix_features(Y: np.ndarray, t: int, n_steps: int, history: int, rotate: bool,
                     absolute: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(features (B, F), origins (B, 2), rotations (B, 2, 2)) of prefixes ``Y[:, :t]``."""
+    Y = np.asarray(Y, dtype=np.float64)
     origin, rot = agent_frame(Y, t, rotate)
-    idx = np.clip(np.arange(t - int(history), t), 0, t - 1)
-    local = to_frame(np.asarray(Y, dtype=np.float64)[:, idx], origin, rot)  # (B, L, 2)
+    recent = np.clip(np.arange(t - int(history), t), 0, t - 1)
+    local = to_frame(Y[:, recent], origin, rot)  # (B, L, 2)
     steps = np.diff(local, axis=1)
+    # the whole prefix's shape: L points evenly spread from its first point to its last
+    spread = np.round(np.linspace(0, t - 1, int(history))).astype(int)
+    shape = to_frame(Y[:, spread], origin, rot)
     parts = [local[:, :-1].reshape(len(Y), -1), steps.reshape(len(Y), -1),
-             np.full((len(Y), 1), t / float(n_steps))]
+             shape[:, :-1].reshape(len(Y), -1), np.full((len(Y), 1), t / float(n_steps))]
     if absolute:
-        parts += [origin, rot[:, :, 0]]
+        parts += [origin, rot[:, :, 0], Y[:, 0]]
     return np.concatenate(parts, axis=1), origin, rot
 
 

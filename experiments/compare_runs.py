@@ -1,0 +1,83 @@
+"""Two finished runs on the same data, scored on their shared test split and paired per track.
+
+    python -m experiments.compare_runs RUN_A RUN_B [--fractions 0.25 0.5 0.75] [--methods ...]
+
+Each run folder holds its ``config.yaml`` and ``model.pt``; the test split is rebuilt from
+RUN_A's dataset node (RUN_B's must be the same, or the command refuses). Every method of
+both files (ours, and each stored baseline, named ``<run>:<method>``) is scored at the
+given fractions of T under RUN_A's protocol, by the library's own metrics
+(:func:`topotorch.evaluation.driver.horizon_metrics`); RUN_B's ours is then compared with
+each of RUN_A's methods, paired per track with a 95% bootstrap interval: the median ADE's
+relative improvement (the paper's) and the difference of the mean NLL of the scored
+points. Prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from omegaconf import OmegaConf
+
+import topotorch
+from topotorch.evaluation.driver import horizon_metrics
+from topotorch.evaluation.stats import paired_bootstrap, paired_mean_difference
+from topotorch.pipeline.run import build_data
+
+
+def _scores(model, baselines, test, hs, protocol) -> dict[str, dict[str, np.ndarray]]:
+    out = {"ours": horizon_metrics(model.lowlevel, test.trajectories, hs,
+                                   model.horizon_class_probs(test, hs), model.candidates_,
+                                   protocol=protocol, valid=test.valid)}
+    for name, b in baselines.items():
+        out[name] = horizon_metrics(b.expert, test.trajectories, hs, protocol=protocol,
+                                    valid=test.valid)
+    return out
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_a", type=Path)
+    parser.add_argument("run_b", type=Path)
+    parser.add_argument("--fractions", type=float, nargs="+", default=[0.25, 0.5, 0.75])
+    args = parser.parse_args(argv)
+    cfgs = [OmegaConf.load(r / "config.yaml") for r in (args.run_a, args.run_b)]
+    if OmegaConf.to_container(cfgs[0].dataset) != OmegaConf.to_container(cfgs[1].dataset) \
+            or cfgs[0].get("seed") != cfgs[1].get("seed"):
+        sys.exit("error: the two runs were not made on the same data (dataset node and seed)")
+    OmegaConf.resolve(cfgs[0])
+    data = build_data(cfgs[0].dataset)
+    test = data.test
+    hs = sorted({max(1, min(test.n_steps - 1, round(f * test.n_steps))) for f in args.fractions})
+    protocol = str(cfgs[0].evaluation.get("protocol", "paper"))
+    scored = {}
+    for run in (args.run_a, args.run_b):
+        bundle = topotorch.load(run / "model.pt")
+        for name, values in _scores(bundle.model, bundle.baselines, test, hs, protocol).items():
+            scored[f"{run.name}:{name}"] = values
+    ours_b = scored[f"{args.run_b.name}:ours"]
+    labels = [f"{100 * t / test.n_steps:.0f}%" for t in hs]
+    print(f"{args.run_b.name}:ours against each method, {len(test)} test tracks, paired "
+          f"per track (95% bootstrap CI; ADE: median improvement, NLL: mean difference, "
+          f"nats per point, positive favours {args.run_b.name}:ours)\n")
+    print("| method | " + " | ".join(f"ADE {x}" for x in labels) + " | "
+          + " | ".join(f"NLL {x}" for x in labels) + " |")
+    print("|---" * (1 + 2 * len(hs)) + "|")
+    for name, values in scored.items():
+        if name == f"{args.run_b.name}:ours":
+            continue
+        ade = [paired_bootstrap(values["ade"][:, j], ours_b["ade"][:, j], seed=j)
+               for j in range(len(hs))]
+        nll = [paired_mean_difference(values["nll"][:, j], ours_b["nll"][:, j], seed=j)
+               for j in range(len(hs))]
+        cells = [f"{100 * c.improvement:+.1f}% [{100 * c.ci[0]:+.1f}, {100 * c.ci[1]:+.1f}]"
+                 f"{' tie' if c.tie else ''} ({c.baseline_median:.3g} vs {c.ours_median:.3g})"
+                 for c in ade]
+        cells += [f"{d.difference:+.3f} [{d.ci[0]:+.3f}, {d.ci[1]:+.3f}]" for d in nll]
+        print(f"| {name} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
