@@ -55,7 +55,6 @@ from topotorch.lowlevel.mdn.features import (
     n_features,
     prefix_features,
     to_frame,
-    to_world,
     velocity_extrapolation,
 )
 from topotorch.lowlevel.mdn.network import ConditionalMDNNetwork, future_projection
