@@ -38,6 +38,7 @@ nav:
       - Grand Central: results/grand-central.md
       - "Grand Central: the details": gc_results.md
       - Where topology pays: results/topology.md
+      - "The conditional MDN": results/mdn.md
       - Learning curves: learning_curve.md
       - Experts told the class: experts.md
       - ETH/UCY: eth_ucy.md

@@ -103,6 +103,18 @@ def test_it_learns_and_logs_its_validation_curve(model):
     assert low.val_nll_history_ == pytest.approx(curve, abs=1e-4)
 
 
+def test_the_training_curve_figure(model, naive, tmp_path):
+    from topotorch import plots
+
+    curves = {name: (e.val_nll_history_, e.initial_val_nll_, e.best_epoch_)
+              for name, e in (("ours", model[0].lowlevel), ("naive_mdn", naive.expert))}
+    fig = plots.plot_training_curves(curves, tmp_path / "training_curves.png")
+    assert (tmp_path / "training_curves.png").stat().st_size > 0
+    lines = fig.axes[0].get_lines()
+    assert len(lines) == 6  # per model: its curve, the start, the epoch kept
+    assert list(lines[0].get_xdata()) == [e + 1 for e in sorted(curves["ours"][0])]
+
+
 def test_the_naive_twin_has_one_class_and_the_same_budget(model, naive):
     low, twin = model[0].lowlevel, naive.expert
     assert twin.classes_ == [] and twin.n_components_ == low.n_components_

@@ -484,6 +484,13 @@ def _write_figures(out, fitted, test, result, curves, cfg_eval) -> None:
     mixtures.update({b: [p.posterior(Y, t) for t in ts] for b, p in baselines.items()})
     plots.plot_snapshots(test.scene, truth, mixtures, ts, out / "snapshots.png",
                          classes=model.candidates_, title=f"test trajectory {test.ids[i]}")
+    trained = {name: (dict(e.val_nll_history_), getattr(e, "initial_val_nll_", None),
+                      getattr(e, "best_epoch_", None))
+               for name, e in [("ours", model.lowlevel),
+                               *((b, p.expert) for b, p in baselines.items())]
+               if getattr(e, "val_nll_history_", None)}
+    if trained:  # the neural experts' validation NLL against the epoch
+        plots.plot_training_curves(trained, out / "training_curves.png")
     j = class_figure_track(test, model)
     truth = test.trajectories[j]
     partials = partial_signatures(truth, test.scene)

@@ -17,6 +17,7 @@ from topotorch.plots.curves import (
     plot_class_probabilities,
     plot_horizon_metrics,
     plot_learning_curve,
+    plot_training_curves,
     plot_sweep,
 )
 from topotorch.plots.scenes import plot_dataset, plot_occupancy, plot_scene
@@ -29,6 +30,7 @@ __all__ = [
     "plot_dataset",
     "plot_horizon_metrics",
     "plot_learning_curve",
+    "plot_training_curves",
     "plot_occupancy",
     "plot_online_track",
     "plot_scene",

@@ -9,7 +9,7 @@ from topotorch.evaluation.stats import ABSOLUTE_METRICS
 from topotorch.plots._canvas import class_colors, plt, save, style, word_label
 
 __all__ = ["plot_class_probabilities", "plot_horizon_metrics", "plot_learning_curve",
-           "plot_sweep"]
+           "plot_sweep", "plot_training_curves"]
 
 
 def plot_horizon_metrics(result, path=None, metrics=("ade", "amd", "kld"), title: str = "",
@@ -229,6 +229,33 @@ def plot_learning_curve(points, labels, metrics, path=None, baseline: str = "nai
                    ncol=min(3, len(handles)))
     fig.suptitle(title or f"Ours against {baseline}: paired improvement, mean over seeds; "
                  "band: mean 95% CI; points: seeds", fontsize=9)
+    fig.tight_layout()
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def plot_training_curves(curves, path=None, title: str = ""):
+    """A training_curves.png: each neural model's validation NLL (nats per coordinate)
+    against the epoch, its value before training (at epoch 0, a hollow point) and
+    its chosen epoch (a filled point): ``curves`` maps a name to ``(curve, start,
+    chosen_epoch)``, ``start`` the value before training (or None)."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    colors = plt.get_cmap("tab10")
+    for i, (name, (curve, start, chosen)) in enumerate(curves.items()):
+        color = colors(i % colors.N)
+        epochs = sorted(curve)
+        ax.plot([e + 1 for e in epochs], [curve[e] for e in epochs], "-", color=color,
+                lw=1.2, label=name)
+        if start is not None and np.isfinite(start):
+            ax.plot([0], [start], "o", mfc="none", color=color, ms=5)
+        if chosen in curve:
+            ax.plot([chosen + 1], [curve[chosen]], "o", color=color, ms=5)
+    ax.set_xlabel("epoch (0: before training)")
+    ax.set_ylabel("validation NLL, nats per coordinate")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title or "Validation NLL per epoch; filled: the epoch kept", fontsize=9)
     fig.tight_layout()
     if path is not None:
         save(fig, path)
