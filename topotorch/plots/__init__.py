@@ -17,8 +17,8 @@ from topotorch.plots.curves import (
     plot_class_probabilities,
     plot_horizon_metrics,
     plot_learning_curve,
-    plot_training_curves,
     plot_sweep,
+    plot_training_curves,
 )
 from topotorch.plots.scenes import plot_dataset, plot_occupancy, plot_scene
 from topotorch.plots.trajectories import plot_online_track, plot_snapshots
