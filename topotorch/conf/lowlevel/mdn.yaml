@@ -2,8 +2,8 @@
 # the agent's own frame in, for every homotopy class a class score and K Gaussian
 # components over the unobserved points out (a smooth mean and a covariance low rank
 # plus diagonal over a future basis). Component weights: P(h | p) from the high level
-# times exp(class score), renormalised. Trained on every training track cut at every
-# evaluation.step_fraction of T (and at the validation horizons) by the exact
+# times exp(class score), renormalised. Trained on every training track cut at every 5%
+# of T (and at the validation horizons) by the exact
 # log-likelihood of the future, with Lightning; the epoch with the best validation NLL
 # is kept. Its naive twin (baseline.naive_mdn) is the same network with one class.
 _target_: topotorch.lowlevel.mdn.ConditionalMDN
@@ -19,7 +19,7 @@ hidden_sizes: [128, 128]
 frame: auto             # auto | heading | world: rotated to the heading? chosen on validation
 absolute: true          # also read where the agent is (training and test share a scene)
 objective: marginal     # marginal: log p(future | prefix) | joint: log p(future, own class | prefix)
-train_step: ${evaluation.step_fraction}
+train_step: 0.05        # training tracks are cut at every 5% of T (and at the validation horizons)
 learning_rate: 0.003
 weight_decay: 0.0001
 batch_size: 512
