@@ -1,11 +1,12 @@
 """Two finished runs on the same data, scored on their shared test split and paired per track.
 
-    python -m experiments.compare_runs RUN_A RUN_B [--fractions 0.25 0.5 0.75] [--methods ...]
+    python -m experiments.compare_runs RUN_A RUN_B [--fractions 0.25 0.5 0.75] [--protocol future]
 
 Each run folder holds its ``config.yaml`` and ``model.pt``; the test split is rebuilt from
 RUN_A's dataset node (RUN_B's must be the same, or the command refuses). Every method of
 both files (ours, and each stored baseline, named ``<run>:<method>``) is scored at the
-given fractions of T under RUN_A's protocol, by the library's own metrics
+given fractions of T under RUN_A's protocol (or ``--protocol``: ``future`` scores the
+unobserved points alone, the same models), by the library's own metrics
 (:func:`topotorch.evaluation.driver.horizon_metrics`); RUN_B's ours is then compared with
 each of RUN_A's methods, paired per track with a 95% bootstrap interval: the median ADE's
 relative improvement (the paper's) and the difference of the mean NLL of the scored
@@ -42,6 +43,8 @@ def main(argv=None) -> None:
     parser.add_argument("run_a", type=Path)
     parser.add_argument("run_b", type=Path)
     parser.add_argument("--fractions", type=float, nargs="+", default=[0.25, 0.5, 0.75])
+    parser.add_argument("--protocol", choices=("paper", "future"), default=None,
+                        help="the steps scored (default: RUN_A's evaluation.protocol)")
     args = parser.parse_args(argv)
     cfgs = [OmegaConf.load(r / "config.yaml") for r in (args.run_a, args.run_b)]
     if OmegaConf.to_container(cfgs[0].dataset) != OmegaConf.to_container(cfgs[1].dataset) \
@@ -51,7 +54,7 @@ def main(argv=None) -> None:
     data = build_data(cfgs[0].dataset)
     test = data.test
     hs = sorted({max(1, min(test.n_steps - 1, round(f * test.n_steps))) for f in args.fractions})
-    protocol = str(cfgs[0].evaluation.get("protocol", "paper"))
+    protocol = args.protocol or str(cfgs[0].evaluation.get("protocol", "paper"))
     scored = {}
     for run in (args.run_a, args.run_b):
         bundle = topotorch.load(run / "model.pt")
@@ -59,7 +62,8 @@ def main(argv=None) -> None:
             scored[f"{run.name}:{name}"] = values
     ours_b = scored[f"{args.run_b.name}:ours"]
     labels = [f"{100 * t / test.n_steps:.0f}%" for t in hs]
-    print(f"{args.run_b.name}:ours against each method, {len(test)} test tracks, paired "
+    print(f"{args.run_b.name}:ours against each method, {len(test)} test tracks, protocol "
+          f"{protocol}, paired "
           f"per track (95% bootstrap CI; ADE: median improvement, NLL: mean difference, "
           f"nats per point, positive favours {args.run_b.name}:ours)\n")
     print("| method | " + " | ".join(f"ADE {x}" for x in labels) + " | "

@@ -50,7 +50,7 @@ def naive(toy, model):
 def test_the_future_density_is_the_dense_gaussian(n_future):
     """With a future shorter than the basis too (q < J): N(Phi mu, Phi S Phi^T + s2 I)."""
     rng = np.random.default_rng(0)
-    net = ConditionalMDNNetwork(5, 2, 3, 4, 2).double()
+    net = ConditionalMDNNetwork(5, [0, 0, 0, 1, 1, 1], 4, 2).double()
     torch.manual_seed(0)
     for p in net.parameters():
         torch.nn.init.normal_(p, std=0.3)
@@ -67,12 +67,29 @@ def test_the_future_density_is_the_dense_gaussian(n_future):
                          torch.tensor(perp2)).detach().numpy()
     p2 = np.kron(phi, np.eye(2))
     cov = out.coef_cov().detach().numpy()
-    mu = out.coef_mean.detach().numpy().reshape(3, 2, 3, -1)
+    mu = out.coef_mean.detach().numpy().reshape(3, 6, -1)
     s2 = out.noise_var.detach().numpy()
-    for b, c, k in np.ndindex(3, 2, 3):
-        dense = multivariate_normal(p2 @ mu[b, c, k],
-                                    p2 @ cov[b, c, k] @ p2.T + s2[b, c, k] * np.eye(2 * n_future))
-        assert lp[b, c, k] == pytest.approx(dense.logpdf(u[b].ravel()), rel=1e-9, abs=1e-9)
+    for b, k in np.ndindex(3, 6):
+        dense = multivariate_normal(p2 @ mu[b, k],
+                                    p2 @ cov[b, k] @ p2.T + s2[b, k] * np.eye(2 * n_future))
+        assert lp[b, k] == pytest.approx(dense.logpdf(u[b].ravel()), rel=1e-9, abs=1e-9)
+
+
+def test_within_class_weights_sum_to_one_per_class():
+    net = ConditionalMDNNetwork(5, [0, 0, 1, 2, 2, 2], 4, 2)
+    out = net(torch.randn(4, 5))
+    for c, members in ((0, [0, 1]), (1, [2]), (2, [3, 4, 5])):
+        assert torch.allclose(out.log_pi[:, members].exp().sum(-1), torch.ones(4))
+    with pytest.raises(ValueError, match="every class"):
+        ConditionalMDNNetwork(5, [0, 2], 4, 2)
+
+
+def test_components_are_shared_out_in_proportion_to_the_classes():
+    from topotorch.lowlevel.mdn.estimator import allocate_components
+
+    assert allocate_components(np.array([800, 150, 50]), 3, "proportional").tolist() == [6, 2, 1]
+    assert allocate_components(np.array([5, 5]), 3, "proportional").tolist() == [3, 3]
+    assert allocate_components(np.array([1, 100]), 2, "fixed").tolist() == [2, 2]
 
 
 def test_the_frame_and_its_inverse():

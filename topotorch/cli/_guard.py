@@ -138,10 +138,12 @@ def guard_hydra_writes() -> None:
 def exit_if_jobs_failed() -> None:
     """After a multirun: when some of its jobs failed, one line counting and naming them,
     and exit status 2 (the other jobs ran, and the sweep summary covers them)."""
-    if not FAILED_JOBS:
+    failed = list(FAILED_JOBS)
+    FAILED_JOBS.clear()  # the next command in this process starts with none
+    if not failed:
         return
-    first = FAILED_JOBS[0] + ("" if len(FAILED_JOBS) == 1 else f"; and {len(FAILED_JOBS) - 1} more")
-    print(f"error: {len(FAILED_JOBS)} job(s) of the sweep failed, the others ran: {first}",
+    first = failed[0] + ("" if len(failed) == 1 else f"; and {len(failed) - 1} more")
+    print(f"error: {len(failed)} job(s) of the sweep failed, the others ran: {first}",
           file=sys.stderr)
     raise SystemExit(2)
 

@@ -12,6 +12,7 @@ import hydra
 from omegaconf import DictConfig
 
 from topotorch.cli._guard import (
+    FAILED_JOBS,
     exit_if_jobs_failed,
     guard_hydra_writes,
     guarded,
@@ -31,6 +32,7 @@ def run(cfg: DictConfig) -> float:
 
 def main() -> None:
     sys.argv[1:] = quote_path_values(sys.argv[1:])  # Hydra's sweep folders hold '='
+    FAILED_JOBS.clear()  # this command's jobs only
     run()
     exit_if_jobs_failed()
 

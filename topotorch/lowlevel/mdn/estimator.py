@@ -62,7 +62,8 @@ from topotorch.lowlevel.mdn.system import OBJECTIVES, ConditionalMDNSystem, wind
 from topotorch.lowlevel.selection import one_standard_error_choice, prediction_horizons
 from topotorch.topology.words import Word, reduce
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "FRAMES", "ConditionalMDN", "NaiveMDN"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "FRAMES", "ConditionalMDN", "NaiveMDN",
+           "allocate_components"]
 
 log = logging.getLogger("topotorch.lowlevel.mdn")
 
@@ -80,7 +81,10 @@ class ConditionalMDN(LowLevelExpert):
     Parameters
     ----------
     n_components : int
-        K, components per class.
+        K: the C classes share K C components (ours' naive twin has as many in one class).
+    allocation : {"proportional", "fixed"}
+        proportional: each class gets a share of the K C components in proportion to its
+        training tracks (one at least, largest remainders); fixed: K each.
     n_basis : int
         J, smooth future basis functions per axis (>= 3).
     rank : int
@@ -130,6 +134,7 @@ class ConditionalMDN(LowLevelExpert):
 
     _parameter_constraints: ClassVar[dict] = {
         "n_components": [_AT_LEAST_ONE],
+        "allocation": [StrOptions({"proportional", "fixed"})],
         "n_basis": [Interval(Integral, 3, None, closed="left")],
         "rank": [Interval(Integral, 0, None, closed="left")],
         "history": [Interval(Integral, 2, None, closed="left")],
@@ -155,7 +160,8 @@ class ConditionalMDN(LowLevelExpert):
     }
     _naive: ClassVar[bool] = False
 
-    def __init__(self, n_components: int = 3, n_basis: int = 8, rank: int = 2,
+    def __init__(self, n_components: int = 3, allocation: str = "proportional",
+                 n_basis: int = 8, rank: int = 2,
                  history: int = 8, hidden_sizes: Sequence[int] = (128, 128),
                  frame: str = "auto", absolute: bool = True, objective: str = "marginal",
                  train_step: float = 0.05, learning_rate: float = 0.003,
@@ -167,6 +173,7 @@ class ConditionalMDN(LowLevelExpert):
                  log_dir: str | None = None, enable_progress_bar: bool = False,
                  num_threads: int | None = None) -> None:
         self.n_components = n_components
+        self.allocation = allocation
         self.n_basis = n_basis
         self.rank = rank
         self.history = history
@@ -227,6 +234,7 @@ class ConditionalMDN(LowLevelExpert):
         if self._naive:
             self.classes_, index = [], {(): 0}
             self.class_log_prior_ = np.zeros(1)
+            sizes = np.ones(1)
         else:
             kept, groups = group_by_class(words, int(self.min_class_size), owner)
             self.classes_ = list(kept)
@@ -234,7 +242,9 @@ class ConditionalMDN(LowLevelExpert):
             self.class_log_prior_ = np.log(sizes / sizes.sum())
             index = {w: i for i, w in enumerate(kept)}
         self.n_steps_ = int(t_all)
-        self.n_components_ = self._n_classes() * int(self.n_components)
+        counts = allocate_components(sizes, int(self.n_components), self.allocation)
+        self.component_class_ = np.repeat(np.arange(len(counts)), counts)
+        self.n_components_ = int(counts.sum())
         hs_val = sorted({int(h) for h in (horizons_val or prediction_horizons(t_all))})
         cuts = self.training_horizons(t_all, hs_val)
         if horizons_train is not None and class_probs_train is not None:
@@ -349,9 +359,8 @@ class ConditionalMDN(LowLevelExpert):
         return tensors
 
     def _network(self, n_feat: int) -> ConditionalMDNNetwork:
-        return ConditionalMDNNetwork(n_feat, self._n_classes(), int(self.n_components),
-                                     int(self.n_basis), int(self.rank),
-                                     [int(h) for h in self.hidden_sizes])
+        return ConditionalMDNNetwork(n_feat, self.component_class_.tolist(), int(self.n_basis),
+                                     int(self.rank), [int(h) for h in self.hidden_sizes])
 
     def _train(self, frame: str, X, cuts, prior, labels, val, max_epochs: int,
                start: dict | None = None) -> dict:
@@ -454,15 +463,13 @@ class ConditionalMDN(LowLevelExpert):
         with torch_threads(self.num_threads), torch.no_grad():
             out = self.network_(torch.as_tensor(feats, dtype=torch.float32))
             logits = torch.as_tensor(class_log_prior, dtype=torch.float32) + out.class_scores
-            log_w = (torch.log_softmax(logits.double(), -1)[..., None]
-                     + out.log_pi.double()).flatten(1)
+            log_w = (torch.log_softmax(logits.double(), -1)[:, out.component_class]
+                     + out.log_pi.double())
             log_w = log_w - log_w.logsumexp(-1, keepdim=True)  # float64's normalisation
-            b = len(Y)
-            mean = out.coef_mean.double().reshape(b, self.n_components_, -1, 2)
-            w = out.coef_factor.double().reshape(b, self.n_components_, *out.coef_factor.shape[3:])
-            d = out.coef_diag.double().reshape(b, self.n_components_, -1)
-            factor = torch.cat([w, torch.diag_embed(d.sqrt())], dim=-1)
-            noise = out.noise_var.double().reshape(b, self.n_components_)
+            mean = out.coef_mean.double()  # (B, M, J, 2)
+            factor = torch.cat([out.coef_factor.double(),
+                                torch.diag_embed(out.coef_diag.double().sqrt())], dim=-1)
+            noise = out.noise_var.double()
         return log_w.numpy(), mean.numpy(), factor.numpy(), noise.numpy(), origin, rot
 
     def _check_query(self, Y, t_obs) -> tuple[np.ndarray, int]:
@@ -520,8 +527,7 @@ class ConditionalMDN(LowLevelExpert):
             yy = np.einsum("...r,...r->...", f[..., 1, :], f[..., 1, :]) + v[..., None]
             covs[:, :, t:] = np.stack([np.stack([xx, xy], -1), np.stack([xy, yy], -1)], -2)
             fut_factor, fut_diag = f.reshape(b, kk, 2 * tu, r), v
-        cls = np.zeros(kk, dtype=np.int64) - 1 if self._naive else \
-            np.repeat(np.arange(len(self.classes_)), int(self.n_components))
+        cls = np.full(kk, -1) if self._naive else self.component_class_.copy()
         return TrajectoryMixture(log_weights=log_w, means=means, covs=covs,
                                  component_class=cls, classes=list(self.classes_), t_obs=t,
                                  future_cov_factor=fut_factor, future_cov_diag=fut_diag)
@@ -558,6 +564,7 @@ class ConditionalMDN(LowLevelExpert):
             "params": params,
             "classes": [list(w) for w in self.classes_],
             "class_log_prior": torch.as_tensor(self.class_log_prior_, dtype=torch.float64),
+            "component_class": torch.as_tensor(self.component_class_, dtype=torch.long),
             "n_steps": int(self.n_steps_),
             "scale": float(self.scale_),
             "frame": str(self.frame_),
@@ -594,7 +601,8 @@ class ConditionalMDN(LowLevelExpert):
             model.classes_ = [tuple(int(a) for a in w) for w in data["classes"]]
             model.class_log_prior_ = data["class_log_prior"].double().numpy().copy()
             model.n_steps_ = int(data["n_steps"])
-            model.n_components_ = model._n_classes() * int(model.n_components)
+            model.component_class_ = data["component_class"].long().numpy().copy()
+            model.n_components_ = len(model.component_class_)
             model.scale_ = float(data["scale"])
             model.frame_ = str(data["frame"])
             model.feature_mean_ = data["feature_mean"].double().numpy().copy()
@@ -608,6 +616,8 @@ class ConditionalMDN(LowLevelExpert):
             checks = {
                 "class_log_prior": model.class_log_prior_.shape == (model._n_classes(),)
                 and np.isclose(np.logaddexp.reduce(model.class_log_prior_), 0.0),
+                "component_class": model.component_class_.ndim == 1 and sorted(
+                    set(model.component_class_.tolist())) == list(range(model._n_classes())),
                 "n_steps": model.n_steps_ >= 2,
                 "scale": math.isfinite(model.scale_) and model.scale_ > 0,
                 "frame": model.frame_ in FRAMES[1:],
@@ -641,6 +651,22 @@ class ConditionalMDN(LowLevelExpert):
     def load(cls, path: str | os.PathLike) -> ConditionalMDN:
         """Read a file written by :meth:`save`; a bad file raises ModelFileError naming it."""
         return load_component(path, cls)
+
+
+def allocate_components(sizes: np.ndarray, per_class: int, allocation: str) -> np.ndarray:
+    """(C,) components per class: ``per_class`` each (fixed), or ``per_class * C`` shared in
+    proportion to the class sizes, one at least, by largest remainders (proportional)."""
+    sizes = np.asarray(sizes, dtype=np.float64)
+    c = len(sizes)
+    if allocation == "fixed" or c == 1:
+        return np.full(c, int(per_class))
+    total = int(per_class) * c
+    share = (total - c) * sizes / sizes.sum()  # beyond the one every class gets
+    counts = 1 + np.floor(share).astype(int)
+    left = total - int(counts.sum())
+    order = np.argsort(-(share - np.floor(share)), kind="stable")
+    counts[order[:left]] += 1
+    return counts
 
 
 class NaiveMDN(ConditionalMDN):

@@ -2,8 +2,8 @@
 
 :class:`ConditionalMDNNetwork` maps the features of an observed prefix (in the agent's
 frame, :mod:`~topotorch.lowlevel.mdn.features`) to, for each homotopy class h, a class
-score and K Gaussian components over the future displacement from the last observed
-point. A component's future is written in the future basis Phi (``Tu`` steps by ``J``
+score and its Gaussian components over the future displacement from the last observed
+point (M in all, each of one class). A component's future is written in the future basis Phi (``Tu`` steps by ``J``
 functions, :func:`~topotorch.lowlevel.basis.future_basis`): coefficients c (J, 2) with
 mean ``mu`` and covariance ``S = W W^T + diag(d)`` (low rank plus diagonal, 2J x 2J),
 plus white noise ``s2`` on every coordinate, so the flattened future u (2 Tu) is
@@ -36,22 +36,25 @@ _LOG_2PI = math.log(2.0 * math.pi)
 
 @dataclass
 class MDNOutput:
-    """What the network gives for a batch of B prefixes, C classes, K components each.
+    """What the network gives for a batch of B prefixes: C class scores and M components,
+    each of one class (``component_class``).
 
     Attributes
     ----------
     class_scores : Tensor (B, C)
         The score of each class read from the prefix (added to log P(h | p)).
-    log_pi : Tensor (B, C, K)
-        Within-class log weights, normalised over K.
-    coef_mean : Tensor (B, C, K, J, 2)
+    log_pi : Tensor (B, M)
+        Within-class log weights, normalised over each class's components.
+    coef_mean : Tensor (B, M, J, 2)
         Mean basis coefficients of each component's displacement.
-    coef_factor : Tensor (B, C, K, 2J, r)
+    coef_factor : Tensor (B, M, 2J, r)
         W, the low-rank part of the coefficients' covariance (basis-major, axis-minor).
-    coef_diag : Tensor (B, C, K, 2J)
+    coef_diag : Tensor (B, M, 2J)
         d, its diagonal part.
-    noise_var : Tensor (B, C, K)
+    noise_var : Tensor (B, M)
         s2, the white noise of every future coordinate.
+    component_class : Tensor (M,)
+        The class of each component.
     """
 
     class_scores: torch.Tensor
@@ -60,9 +63,10 @@ class MDNOutput:
     coef_factor: torch.Tensor
     coef_diag: torch.Tensor
     noise_var: torch.Tensor
+    component_class: torch.Tensor
 
     def coef_cov(self) -> torch.Tensor:
-        """(B, C, K, 2J, 2J) S = W W^T + diag(d)."""
+        """(B, M, 2J, 2J) S = W W^T + diag(d)."""
         w = self.coef_factor
         return w @ w.transpose(-1, -2) + torch.diag_embed(self.coef_diag)
 
@@ -74,10 +78,9 @@ class ConditionalMDNNetwork(nn.Module):
     ----------
     n_features : int
         Size of the feature vector of a prefix.
-    n_classes : int
-        C, the homotopy classes (1: the naive twin).
-    n_components : int
-        K, components per class.
+    component_class : sequence of int
+        The class (0 .. C-1) of each of the M components; every class has one at least
+        (the naive twin: one class).
     n_basis : int
         J, future basis functions per axis.
     rank : int
@@ -88,10 +91,20 @@ class ConditionalMDNNetwork(nn.Module):
         Floor of d and s2 (normalised units squared).
     """
 
-    def __init__(self, n_features: int, n_classes: int, n_components: int, n_basis: int,
+    def __init__(self, n_features: int, component_class: Sequence[int], n_basis: int,
                  rank: int, hidden_sizes: Sequence[int] = (128, 128), min_var: float = 1e-4):
         super().__init__()
-        self.n_classes, self.n_components = int(n_classes), int(n_components)
+        cls = torch.as_tensor(list(component_class), dtype=torch.long)
+        self.n_classes = int(cls.max()) + 1
+        if cls.ndim != 1 or sorted(set(cls.tolist())) != list(range(self.n_classes)):
+            raise ValueError(f"component_class must give every class 0..C-1 a component, "
+                             f"got {cls.tolist()}")
+        self.register_buffer("component_class", cls, persistent=False)
+        # (C, M): 0 where a component is of the class, -inf elsewhere
+        member = torch.full((self.n_classes, len(cls)), -math.inf)
+        member[cls, torch.arange(len(cls))] = 0.0
+        self.register_buffer("membership", member, persistent=False)
+        self.n_components = len(cls)
         self.n_basis, self.rank, self.min_var = int(n_basis), int(rank), float(min_var)
         layers: list[nn.Module] = []
         width = int(n_features)
@@ -102,16 +115,15 @@ class ConditionalMDNNetwork(nn.Module):
         j2 = 2 * self.n_basis
         # per component: log pi, mean (2J), W (2J r), d (2J), s2
         self._per_component = 1 + j2 + j2 * self.rank + j2 + 1
-        self.head = nn.Linear(width, self.n_classes * (1 + self.n_components
-                                                        * self._per_component))
+        self.head = nn.Linear(width, self.n_classes + self.n_components * self._per_component)
         with torch.no_grad():  # a calm start: near-equal weights, unit coefficients
             self.head.weight.mul_(0.1)
             self.head.bias.zero_()
 
     def forward(self, features: torch.Tensor) -> MDNOutput:
-        b, c, k, j = features.shape[0], self.n_classes, self.n_components, self.n_basis
+        b, c, m, j = features.shape[0], self.n_classes, self.n_components, self.n_basis
         raw = self.head(self.trunk(features))
-        scores, comps = raw[:, :c], raw[:, c:].reshape(b, c, k, self._per_component)
+        scores, comps = raw[:, :c], raw[:, c:].reshape(b, m, self._per_component)
         j2 = 2 * j
         lo = 0
 
@@ -121,13 +133,16 @@ class ConditionalMDNNetwork(nn.Module):
             lo += n
             return out
 
-        log_pi = torch.log_softmax(take(1)[..., 0], dim=-1)
-        mean = take(j2).reshape(b, c, k, j, 2)
-        factor = take(j2 * self.rank).reshape(b, c, k, j2, self.rank)
+        logits = take(1)[..., 0]
+        # normalised within each class: minus the logsumexp over the class's components
+        per_class = (logits[:, None, :] + self.membership).logsumexp(-1)  # (B, C)
+        log_pi = logits - per_class[:, self.component_class]
+        mean = take(j2).reshape(b, m, j, 2)
+        factor = take(j2 * self.rank).reshape(b, m, j2, self.rank)
         diag = nn.functional.softplus(take(j2) + 0.5413) + self.min_var  # softplus(.54) = 1
         # white noise starts at 1% of the unit coefficient variance
         noise = nn.functional.softplus(take(1)[..., 0] - 4.6) + self.min_var
-        return MDNOutput(scores, log_pi, mean, factor, diag, noise)
+        return MDNOutput(scores, log_pi, mean, factor, diag, noise, self.component_class)
 
 
 def future_projection(phi: np.ndarray) -> tuple[np.ndarray, int]:
@@ -145,15 +160,15 @@ def future_projection(phi: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 def mixture_log_weights(out: MDNOutput, class_log_prior: torch.Tensor) -> torch.Tensor:
-    """(B, C, K) log weight of every component: P(h | p, prefix) proportional to
+    """(B, M) log weight of every component: P(h | p, prefix) proportional to
     P(h | p) exp(score_h), times the within-class weights."""
     logits = class_log_prior + out.class_scores
-    return torch.log_softmax(logits, dim=-1)[..., None] + out.log_pi
+    return torch.log_softmax(logits, dim=-1)[:, out.component_class] + out.log_pi
 
 
 def future_log_prob(out: MDNOutput, coef: torch.Tensor, mask: torch.Tensor,
                     n_future: torch.Tensor, perp2: torch.Tensor) -> torch.Tensor:
-    """(B, C, K) log N(u | component) of each window's future u (2 Tu coordinates), exactly.
+    """(B, M) log N(u | component) of each window's future u (2 Tu coordinates), exactly.
 
     With Phi_t^T Phi_t = Tu I (:func:`future_projection`), u splits into its
     least-squares coefficients c = Phi_t^T u / Tu, distributed N(mu, W W^T + diag(d) +
@@ -174,17 +189,17 @@ def future_log_prob(out: MDNOutput, coef: torch.Tensor, mask: torch.Tensor,
     """
     j2 = coef.shape[-1]
     tu = n_future.to(coef.dtype)
-    m = mask[:, None, None, :]
+    m = mask[:, None, :]
     s2 = out.noise_var
-    loc = out.coef_mean.reshape(*out.coef_mean.shape[:3], j2) * m
+    loc = out.coef_mean.reshape(*out.coef_mean.shape[:2], j2) * m
     factor = out.coef_factor * m[..., None]
     # past 2q: unit variance, zero residual, a known constant taken off below
-    diag = torch.where(m > 0, out.coef_diag + s2[..., None] / tu[:, None, None, None], 1.0)
+    diag = torch.where(m > 0, out.coef_diag + s2[..., None] / tu[:, None, None], 1.0)
     inside = LowRankMultivariateNormal(loc, factor, diag, validate_args=False).log_prob(
-        coef[:, None, None, :])
+        coef[:, None, :])
     n_in = mask.sum(-1)  # 2q
     n_all = 2.0 * tu
     const = 0.5 * (j2 - n_in) * _LOG_2PI - 0.5 * n_in * torch.log(tu)
-    rest = (n_all - n_in)[:, None, None]
-    outside = -0.5 * rest * (_LOG_2PI + torch.log(s2)) - 0.5 * perp2[:, None, None] / s2
-    return inside + const[:, None, None] + outside
+    rest = (n_all - n_in)[:, None]
+    outside = -0.5 * rest * (_LOG_2PI + torch.log(s2)) - 0.5 * perp2[:, None] / s2
+    return inside + const[:, None] + outside

@@ -31,11 +31,11 @@ def window_log_likelihood(network: ConditionalMDNNetwork, batch: dict,
     lp = future_log_prob(out, batch["coef"], batch["mask"], batch["n_future"], batch["perp2"])
     log_w = mixture_log_weights(out, batch["class_log_prior"])
     if objective == "joint":
-        rows, own = torch.arange(len(lp), device=lp.device), batch["label"]
         # log P(h | p, prefix) + log p(u | h, prefix), h the track's own class
-        ll = (log_w[rows, own] + lp[rows, own]).logsumexp(-1)
+        own = out.component_class[None, :] == batch["label"][:, None]
+        ll = torch.where(own, log_w + lp, -torch.inf).logsumexp(-1)
     else:
-        ll = (log_w + lp).flatten(1).logsumexp(-1)
+        ll = (log_w + lp).logsumexp(-1)
     return ll / (2.0 * batch["n_future"]).to(ll.dtype)
 
 
