@@ -78,7 +78,7 @@ def test_the_future_density_is_the_dense_gaussian(n_future):
 def test_within_class_weights_sum_to_one_per_class():
     net = ConditionalMDNNetwork(5, [0, 0, 1, 2, 2, 2], 4, 2)
     out = net(torch.randn(4, 5))
-    for c, members in ((0, [0, 1]), (1, [2]), (2, [3, 4, 5])):
+    for members in ([0, 1], [2], [3, 4, 5]):
         assert torch.allclose(out.log_pi[:, members].exp().sum(-1), torch.ones(4))
     with pytest.raises(ValueError, match="every class"):
         ConditionalMDNNetwork(5, [0, 2], 4, 2)
