@@ -99,6 +99,9 @@ def _accepts(fn, name: str) -> bool:
     return name in _supported(fn, **{name: None})
 
 
+# folds of the high level whose P(h | p) an expert that learns from it gets for its own
+# training tracks (TopologyInformedPredictor.held_out_class_probs)
+HELD_OUT_FOLDS = 5
 # the exponents ``tempered`` class weighting chooses from (0: the paper's, 1: joint)
 TAU_GRID = (0.0, 0.01, 0.03, 0.1, 0.3, 1.0)
 
@@ -134,9 +137,14 @@ class TopologyInformedPredictor(BaseEstimator):
         scores_train = _accepts(self.lowlevel.fit, "class_probs_train")  # held-out tracks
         hs = self._validation_horizons(data.n_steps) if has_val or scores_train else None
         probs = self.horizon_class_probs(validation, hs) if has_val else None
-        # the training tracks' P(h | p) where the expert reads them (its prefixes' cuts)
+        # the training tracks' P(h | p) where the expert reads them (its prefixes' cuts);
+        # an expert that trains on them gets each track's from a high level fitted
+        # without it, as a test track's is
         hs_train = self.lowlevel.training_horizons(data.n_steps, hs) if scores_train else None
-        probs_train = self.horizon_class_probs(data, hs_train) if scores_train else None
+        held_out = getattr(self.lowlevel, "held_out_class_probs", False)
+        probs_train = None if not scores_train else (
+            self.held_out_class_probs(data, hs_train) if held_out
+            else self.horizon_class_probs(data, hs_train))
         fit_expert(self.lowlevel, data, validation, probs, self.candidates_, hs, probs_train,
                    hs_train)
         self.n_steps_ = data.n_steps
@@ -192,6 +200,36 @@ class TopologyInformedPredictor(BaseEstimator):
         partials = partial_signatures(data.trajectories, self.scene_)
         return np.stack([self.class_probs([p[t - 1] for p in partials]) for t in horizons],
                         axis=1)
+
+    def held_out_class_probs(self, data: TrajectorySet, horizons: Sequence[int],
+                             n_folds: int = HELD_OUT_FOLDS, seed: int = 0) -> np.ndarray:
+        """(N, H, C) P(h | p) of each track of ``data`` (the training tracks) after each
+        horizon, from a copy of the high level fitted on the other folds of a seeded
+        ``n_folds``-fold split: probabilities as out of sample as a test track's, for an
+        expert that learns from them (P(h | p) of a track whose word the high level has
+        seen is sharper than any test track's). Over ``candidates_``; a candidate a fold
+        cannot name has probability 0 there."""
+        from sklearn.base import clone
+
+        n = len(data)
+        col = {w: j for j, w in enumerate(self.candidates_)}
+        partials = partial_signatures(data.trajectories, self.scene_)
+        out = np.zeros((n, len(horizons), len(col)))
+        folds = np.array_split(np.random.default_rng(seed).permutation(n), min(n_folds, n))
+        for fold in folds:
+            rest = np.setdiff1d(np.arange(n), fold)
+            if len(rest) == 0:
+                out[fold] = self.horizon_class_probs(data.subset(fold), horizons)
+                continue
+            high = clone(self.highlevel).fit([data.words[i] for i in rest],
+                                             alphabet=data.scene.alphabet)
+            keep = [(k, col[w]) for k, w in enumerate(high.candidates_) if w in col]
+            src, dst = (np.array([a for a, _ in keep], dtype=int),
+                        np.array([b for _, b in keep], dtype=int))
+            for j, t in enumerate(horizons):
+                probs = high.predict_proba([partials[i][t - 1] for i in fold])
+                out[fold[:, None], j, dst[None, :]] = probs[:, src]
+        return out
 
     @property
     def candidates_(self) -> list[Word]:

@@ -140,6 +140,27 @@ def test_the_naive_twin_has_one_class_and_the_same_budget(model, naive):
     assert (mix.component_class == -1).all() and mix.n_components == low.n_components_
 
 
+def test_its_training_tracks_class_probabilities_are_held_out(model, toy):
+    """P(h | p) of a training track comes from a high level fitted without it: the fold's
+    own refit gives exactly those rows, and they differ from the in-sample ones."""
+    from sklearn.base import clone
+
+    m = model[0]
+    hs = [5, 10]
+    held = m.held_out_class_probs(toy.train, hs)
+    inside = m.horizon_class_probs(toy.train, hs)
+    assert held.shape == inside.shape and np.all(held >= 0)
+    assert np.all(held.sum(-1) <= 1 + 1e-9) and not np.allclose(held, inside)
+    fold = np.array_split(np.random.default_rng(0).permutation(len(toy.train)), 5)[0]
+    rest = np.setdiff1d(np.arange(len(toy.train)), fold)
+    high = clone(m.highlevel).fit([toy.train.words[i] for i in rest],
+                                  alphabet=toy.scene.alphabet)
+    part = [m.partial_words(toy.train.trajectories[i][None], 10)[0] for i in fold]
+    probs = high.predict_proba(part)
+    cols = [m.candidates_.index(w) for w in high.candidates_]
+    assert np.allclose(held[fold][:, 1][:, cols], probs)
+
+
 def test_the_frame_is_chosen_on_validation(toy, caplog):
     caplog.set_level(logging.INFO)
     low = ConditionalMDN(**{**SMALL, "frame": "auto", "max_epochs": 2}).fit(
