@@ -3,8 +3,9 @@
 :class:`ConditionalMDNNetwork` maps the features of an observed prefix (in the agent's
 frame, :mod:`~topotorch.lowlevel.mdn.features`) to, for each homotopy class h, a class
 score and its Gaussian components over the future displacement from the last observed
-point (M in all, each of one class). A component's future is written in the future basis Phi (``Tu`` steps by ``J``
-functions, :func:`~topotorch.lowlevel.basis.future_basis`): coefficients c (J, 2) with
+point (M in all, each of one class). A component's future is written in the future
+basis Phi (``Tu`` steps by ``J`` functions,
+:func:`~topotorch.lowlevel.basis.future_basis`): coefficients c (J, 2) with
 mean ``mu`` and covariance ``S = W W^T + diag(d)`` (low rank plus diagonal, 2J x 2J),
 plus white noise ``s2`` on every coordinate, so the flattened future u (2 Tu) is
 
