@@ -26,7 +26,6 @@ batch_size: 512
 windows_per_epoch: 20000  # windows drawn per epoch (null: every one, every epoch)
 max_epochs: 150
 patience: 10            # early stopping on the validation NLL
-frame_epochs: 10        # frame=auto: each frame's pilot, before validation picks one
 obs_noise: ${obs_noise}
 random_state: ${seed}
 trainer: ${trainer}        # the run's Lightning Trainer settings (topotorch/conf/trainer/)

@@ -113,9 +113,7 @@ class ConditionalMDN(LowLevelExpert):
         Epoch budget (``trainer.max_epochs`` overrides it).
     patience : int
         Early stopping: epochs without a better validation NLL.
-    frame_epochs : int
-        With ``frame="auto"``: epochs each frame trains before the validation NLL chooses
-        one, which then trains on (the pilot's epochs count in ``max_epochs``).
+
     obs_noise : float
         sigma^2 (m^2) reported for the observed points.
     min_class_size : int
@@ -149,7 +147,6 @@ class ConditionalMDN(LowLevelExpert):
         "windows_per_epoch": [_AT_LEAST_ONE, None],
         "max_epochs": [_AT_LEAST_ONE],
         "patience": [_AT_LEAST_ONE],
-        "frame_epochs": [_AT_LEAST_ONE],
         "obs_noise": [_POSITIVE],
         "min_class_size": [_AT_LEAST_ONE],
         "random_state": [SEED],
@@ -170,7 +167,7 @@ class ConditionalMDN(LowLevelExpert):
                  train_step: float = 0.05, learning_rate: float = 0.003,
                  weight_decay: float = 1e-4, batch_size: int = 512,
                  windows_per_epoch: int | None = 20000, max_epochs: int = 150,
-                 patience: int = 10, frame_epochs: int = 10, obs_noise: float = 0.1,
+                 patience: int = 10, obs_noise: float = 0.1,
                  min_class_size: int = 1,
                  random_state: int = 0, trainer: Mapping | None = None,
                  log_dir: str | None = None, enable_progress_bar: bool = False,
@@ -191,7 +188,6 @@ class ConditionalMDN(LowLevelExpert):
         self.windows_per_epoch = windows_per_epoch
         self.max_epochs = max_epochs
         self.patience = patience
-        self.frame_epochs = frame_epochs
         self.obs_noise = obs_noise
         self.min_class_size = min_class_size
         self.random_state = random_state
@@ -273,23 +269,17 @@ class ConditionalMDN(LowLevelExpert):
         frames = ["heading", "world"] if self.frame == "auto" else [self.frame]
         train = (X[keep], cuts, prior_train[keep], labels[keep], val)
         budget = int((self.trainer or {}).get("max_epochs") or self.max_epochs)
-        self.frame_scores_ = {}
-        if len(frames) > 1 and val is not None:
-            # a pilot of each frame, scored on validation; the chosen one trains on
-            pilot = min(int(self.frame_epochs), budget)
-            pilots = {f: self._train(f, *train, max_epochs=pilot) for f in frames}
-            self.frame_scores_ = {f: float(np.mean(r["val_scores"])) for f, r in pilots.items()}
+        if len(frames) > 1 and val is None:
+            frames = frames[:1]  # nothing to choose on: the heading frame
+        fits = {f: self._train(f, *train, max_epochs=budget) for f in frames}
+        self.frame_scores_ = {f: float(np.mean(r["val_scores"])) for f, r in fits.items()
+                              if r["val_scores"] is not None}
+        chosen = frames[0]
+        if len(fits) > 1:
             chosen, _ = one_standard_error_choice(
-                {f: r["val_scores"] for f, r in pilots.items()},
+                {f: r["val_scores"] for f, r in fits.items()},
                 prefer=lambda f: -frames.index(f))
-            fit = pilots[chosen]
-            if budget > pilot:
-                fit = self._train(chosen, *train, max_epochs=budget - pilot, start=fit)
-        else:
-            chosen = frames[0]
-            fit = self._train(chosen, *train, max_epochs=budget)
-            if fit["val_scores"] is not None:
-                self.frame_scores_ = {chosen: float(np.mean(fit["val_scores"]))}
+        fit = fits[chosen]
         self._adopt(chosen, fit)
         log.info("%s: frame %s (validation NLL per coordinate, nats: %s), epoch %d of %d; "
                  "validation NLL %.4f at the start, %.4f at the chosen epoch", owner,
@@ -365,20 +355,14 @@ class ConditionalMDN(LowLevelExpert):
         return ConditionalMDNNetwork(n_feat, self.component_class_.tolist(), int(self.n_basis),
                                      int(self.rank), [int(h) for h in self.hidden_sizes])
 
-    def _train(self, frame: str, X, cuts, prior, labels, val, max_epochs: int,
-               start: dict | None = None) -> dict:
-        """A network trained in ``frame`` for up to ``max_epochs`` (from ``start``, an
-        earlier result of this method, or from scratch): its weights, epochs, curve and
-        validation scores."""
+    def _train(self, frame: str, X, cuts, prior, labels, val, max_epochs: int) -> dict:
+        """A network trained in ``frame`` for up to ``max_epochs``: its weights, epochs,
+        curve and validation scores."""
         rotate = frame == "heading"
-        if start is None:
-            feats = np.concatenate([prefix_features(X, t, X.shape[1], int(self.history),
-                                                    rotate, bool(self.absolute))[0]
-                                    for t in cuts])
-            self.feature_mean_ = feats.mean(axis=0)
-            self.feature_scale_ = np.maximum(feats.std(axis=0), 1e-6)
-        else:
-            self.feature_mean_, self.feature_scale_ = start["feature_mean"], start["feature_scale"]
+        feats = np.concatenate([prefix_features(X, t, X.shape[1], int(self.history), rotate,
+                                                bool(self.absolute))[0] for t in cuts])
+        self.feature_mean_ = feats.mean(axis=0)
+        self.feature_scale_ = np.maximum(feats.std(axis=0), 1e-6)
         train = self._windows(X, cuts, prior, labels, rotate)
         val_windows = None if val is None else self._windows(val[0], val[1], val[2], val[3],
                                                               rotate)
@@ -386,50 +370,37 @@ class ConditionalMDN(LowLevelExpert):
         with torch_threads(self.num_threads), isolate_rng():
             L.seed_everything(int(self.random_state), workers=True, verbose=False)
             network = self._network(len(self.feature_mean_))
-            if start is not None:
-                network.load_state_dict(start["network"].state_dict())
             system = ConditionalMDNSystem(network, float(self.learning_rate),
                                           float(self.weight_decay), self.objective, offset)
-            initial = None if start is None else start["initial"]
-            if val_windows is not None and start is None:
+            initial = None
+            if val_windows is not None:
                 with torch.no_grad():
                     initial = -float(window_log_likelihood(network, val_windows).mean()) \
                         + offset
             data = MDNDataModule(train, val_windows, int(self.batch_size),
-                                 int(self.random_state) + (0 if start is None else 1),
-                                 self.windows_per_epoch)
+                                 int(self.random_state), self.windows_per_epoch)
             monitor = "val_nll" if val_windows is not None else None
             callbacks = [] if monitor is None else [
                 LogScore(monitor),  # each epoch's validation NLL, for the record
                 EarlyStopping(monitor=monitor, mode="min", patience=int(self.patience))]
-            trainer = {**(self.trainer or {}), "max_epochs": int(max_epochs)}
             fitted = fit_system(system, data, max_epochs=int(max_epochs),
-                                monitor=monitor, trainer=trainer, log_dir=self.log_dir,
+                                monitor=monitor, trainer=self.trainer, log_dir=self.log_dir,
                                 name=f"{type(self).__name__}-{frame}", callbacks=callbacks,
                                 enable_progress_bar=bool(self.enable_progress_bar))
         network = system.network.cpu().float()
         if fitted.best_state is not None:
             network.load_state_dict(fitted.best_state)
         network.eval()
-        done = 0 if start is None else start["n_epochs"]
-        history = {} if start is None else dict(start["history"])
-        history.update({done + int(k): float(v) for k, v in fitted.history.items()})
-        best = None if fitted.best_epoch is None else done + int(fitted.best_epoch)
-        if start is not None and start["best_epoch"] is not None and (
-                best is None or history[start["best_epoch"]] <= history[best]):
-            # the pilot's best epoch stays the best: continuing did not beat it
-            network.load_state_dict(start["network"].state_dict())
-            best = start["best_epoch"]
         scores = None
         if val_windows is not None:
             with torch.no_grad():
                 ll = window_log_likelihood(network, val_windows).double().numpy() - offset
             m = len(val[0])
             scores = ll.reshape(len(val[1]), m).mean(axis=0)  # per validation track
-        return {"network": network, "n_epochs": done + int(fitted.n_epochs),
-                "best_epoch": best, "history": history, "val_scores": scores,
-                "initial": initial, "feature_mean": self.feature_mean_,
-                "feature_scale": self.feature_scale_}
+        return {"network": network, "n_epochs": int(fitted.n_epochs),
+                "best_epoch": fitted.best_epoch, "history": dict(fitted.history),
+                "val_scores": scores, "initial": initial,
+                "feature_mean": self.feature_mean_, "feature_scale": self.feature_scale_}
 
     def _adopt(self, frame: str, fit: dict) -> None:
         self.frame_ = frame
