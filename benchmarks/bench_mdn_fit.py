@@ -7,9 +7,10 @@ train, 554 to validate, T = 100). Timed, once each:
 
 - ``mdn``: ``python train.py dataset=gc lowlevel=mdn``'s expert, the defaults of
   :class:`~topotorch.lowlevel.mdn.ConditionalMDN` (frame chosen after a pilot of each,
-  early stopping on the validation NLL), given VOMP's P(h | p) of every training and
-  validation prefix, as :class:`~topotorch.predictor.TopologyInformedPredictor` fits it;
-  the high level's fit and its class probabilities are timed apart (``highlevel_s``);
+  early stopping on the validation NLL, both frames trained), given VOMP's P(h | p) of
+  every validation prefix and, from five folds' refits, of every training prefix, as
+  :class:`~topotorch.predictor.TopologyInformedPredictor` fits it; the high level's fits
+  and those class probabilities are timed apart (``highlevel_s``);
 - ``paper``: the reference, the paper's per-class GMM (``lowlevel=gmm_paper``: three
   full-covariance components per class) on the same training tracks.
 
@@ -53,7 +54,7 @@ def main(argv=None) -> None:
     hs = prediction_horizons(train.n_steps)
     cuts = mdn.training_horizons(train.n_steps, hs)
     probs_val = model.horizon_class_probs(val, hs)
-    probs_train = model.horizon_class_probs(train, cuts)
+    probs_train = model.held_out_class_probs(train, cuts)  # as the predictor gives them
     t_high = time.perf_counter() - t0
     t0 = time.perf_counter()
     fit_expert(mdn, train, val, probs_val, model.candidates_, hs, probs_train, cuts)
