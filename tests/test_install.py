@@ -26,14 +26,14 @@ from sklearn.base import clone
 from topotorch.highlevel import VOMP, NGram
 from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
 from topotorch.lowlevel import ClassGMM, ConstantVelocity, NaiveGMM
-from topotorch.lowlevel.mdn import ClassConditionedMDN
+from topotorch.lowlevel.mdn import ConditionalMDN, NaiveMDN
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
 from topotorch.topology import Scene, signature
 from topotorch.data.gc import default_gc_scene_path
 from topotorch.data.atc import default_atc_scene_path
 from topotorch.resources import config_dir
 for est in (VOMP(), NGram(), AutoregressiveSignatureModel(), ClassGMM(), NaiveGMM(),
-            ConstantVelocity(), ClassConditionedMDN(),
+            ConstantVelocity(), ConditionalMDN(), NaiveMDN(),
             TopologyInformedPredictor(VOMP(), ClassGMM()), NaivePredictor(NaiveGMM())):
     twin = clone(est)
     assert type(twin) is type(est), est

@@ -12,7 +12,7 @@ refused, not loaded.
 
 - :func:`save_file` / :func:`load_file`: any payload under a ``kind``;
 - :func:`save_component` / :func:`load_component`: one component per file (what
-  ``HighLevelPredictor.save`` and ``ClassConditionedMDN.save`` write);
+  ``HighLevelPredictor.save`` and ``ConditionalMDN.save`` write);
 - :class:`ModelBundle`: what a model file holds (the predictor, the baselines, the
   scene, the time base and metadata), written by ``TopologyInformedPredictor.save``.
 

@@ -97,7 +97,7 @@ MIXTURE_CONSTRAINTS: dict[str, list] = {
     "auto_holdout": [Interval(Real, 0, 1, closed="neither")],
     "basis_candidates": [ListOf(StrOptions(ordered(BASES)))],
 }
-# the class weighting of the experts with classes (ClassGMM, ClassConditionedMDN)
+# the class weighting of the experts with classes (ClassGMM)
 WEIGHTING_CONSTRAINTS: dict[str, list] = {
     "class_weighting": [StrOptions(ordered(CLASS_WEIGHTINGS))],
     "tau": [StrOptions({"auto"}), Interval(Real, 0, 10, closed="both")],
