@@ -2,8 +2,10 @@
 
     python -m experiments.compare_runs RUN_A RUN_B [--fractions 0.25 0.5 0.75] [--protocol future]
 
-Each run folder holds its ``config.yaml`` and ``model.pt``; the test split is rebuilt from
-RUN_A's dataset node (RUN_B's must be the same, or the command refuses). Every method of
+Each run folder holds its ``model.pt``; the test split is rebuilt from the dataset that
+RUN_A's file records (RUN_B's record must be the same, or the command refuses), read as
+data by :func:`topotorch.pipeline.schema.recorded_dataset` (an allowlisted factory with
+checked arguments: nothing in a folder is instantiated by name). Every method of
 both files (ours, and each stored baseline, named ``<run>:<method>``) is scored at the
 given fractions of T under RUN_A's protocol (or ``--protocol``: ``future`` scores the
 unobserved points alone, the same models), by the library's own metrics
@@ -20,12 +22,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from omegaconf import OmegaConf
 
 import topotorch
 from topotorch.evaluation.driver import horizon_metrics
 from topotorch.evaluation.stats import paired_bootstrap, paired_mean_difference
-from topotorch.pipeline.run import build_data
+from topotorch.pipeline.schema import recorded_dataset
 
 
 def _scores(model, baselines, test, hs, protocol) -> dict[str, dict[str, np.ndarray]]:
@@ -46,18 +47,20 @@ def main(argv=None) -> None:
     parser.add_argument("--protocol", choices=("paper", "future"), default=None,
                         help="the steps scored (default: RUN_A's evaluation.protocol)")
     args = parser.parse_args(argv)
-    cfgs = [OmegaConf.load(r / "config.yaml") for r in (args.run_a, args.run_b)]
-    if OmegaConf.to_container(cfgs[0].dataset) != OmegaConf.to_container(cfgs[1].dataset) \
-            or cfgs[0].get("seed") != cfgs[1].get("seed"):
-        sys.exit("error: the two runs were not made on the same data (dataset node and seed)")
-    OmegaConf.resolve(cfgs[0])
-    data = build_data(cfgs[0].dataset)
-    test = data.test
+    bundles = [topotorch.load(r / "model.pt") for r in (args.run_a, args.run_b)]
+    records = [b.meta.get("config", {}) if isinstance(b.meta, dict) else {} for b in bundles]
+    if any("dataset" not in r for r in records):
+        sys.exit("error: a model file does not record its dataset")
+    if records[0]["dataset"] != records[1]["dataset"] \
+            or records[0].get("seed") != records[1].get("seed"):
+        sys.exit("error: the two runs were not made on the same data (dataset and seed)")
+    factory, kwargs = recorded_dataset(records[0]["dataset"], str(args.run_a / "model.pt"))
+    test = factory(**kwargs).test
     hs = sorted({max(1, min(test.n_steps - 1, round(f * test.n_steps))) for f in args.fractions})
-    protocol = args.protocol or str(cfgs[0].evaluation.get("protocol", "paper"))
+    recorded = (records[0].get("evaluation") or {}).get("protocol", "paper")
+    protocol = args.protocol or ("future" if recorded == "future" else "paper")
     scored = {}
-    for run in (args.run_a, args.run_b):
-        bundle = topotorch.load(run / "model.pt")
+    for run, bundle in zip((args.run_a, args.run_b), bundles, strict=True):
         for name, values in _scores(bundle.model, bundle.baselines, test, hs, protocol).items():
             scored[f"{run.name}:{name}"] = values
     ours_b = scored[f"{args.run_b.name}:ours"]
