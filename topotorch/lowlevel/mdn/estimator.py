@@ -304,8 +304,7 @@ class ConditionalMDN(LowLevelExpert):
         constant velocity (what the network predicts)."""
         sq, count = 0.0, 0
         for t in cuts:
-            step = X[:, t - 1:t] - X[:, t - 2:t - 1]
-            d = X[:, t:] - X[:, t - 1:t] - step * np.arange(1, X.shape[1] - t + 1)[None, :, None]
+            d = X[:, t:] - X[:, t - 1:t] - velocity_extrapolation(X, t, None, X.shape[1] - t)
             sq += float(np.sum(d * d))
             count += d.size
         self.scale_ = float(max(math.sqrt(sq / max(count, 1)), 1e-6))
@@ -319,8 +318,11 @@ class ConditionalMDN(LowLevelExpert):
         return cache[n_future]
 
     def _windows(self, X: np.ndarray, cuts: Sequence[int], class_log_prior: np.ndarray,
-                 labels: np.ndarray, rotate: bool) -> dict[str, torch.Tensor]:
-        """Every track of ``X`` cut at every horizon of ``cuts``, as window tensors."""
+                 labels: np.ndarray, rotate: bool,
+                 fit_features: bool = False) -> dict[str, torch.Tensor]:
+        """Every track of ``X`` cut at every horizon of ``cuts``, as window tensors; the
+        features standardised by ``feature_mean_`` and ``feature_scale_``, which
+        ``fit_features`` sets from these windows first."""
         parts: dict[str, list] = {k: [] for k in ("features", "coef", "mask", "n_future",
                                                   "perp2", "class_log_prior", "label")}
         j2 = 2 * int(self.n_basis)
@@ -344,6 +346,9 @@ class ConditionalMDN(LowLevelExpert):
             parts["class_log_prior"].append(class_log_prior[:, j])
             parts["label"].append(labels)
         out = {k: np.concatenate(v) for k, v in parts.items()}
+        if fit_features:  # a training set: its features' own mean and spread
+            self.feature_mean_ = out["features"].mean(axis=0)
+            self.feature_scale_ = np.maximum(out["features"].std(axis=0), 1e-6)
         out["features"] = (out["features"] - self.feature_mean_) / self.feature_scale_
         # a -inf prior (a class P(h | p) rules out) stays -inf: torch's softmax keeps it 0
         tensors = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in out.items()
@@ -359,11 +364,7 @@ class ConditionalMDN(LowLevelExpert):
         """A network trained in ``frame`` for up to ``max_epochs``: its weights, epochs,
         curve and validation scores."""
         rotate = frame == "heading"
-        feats = np.concatenate([prefix_features(X, t, X.shape[1], int(self.history), rotate,
-                                                bool(self.absolute))[0] for t in cuts])
-        self.feature_mean_ = feats.mean(axis=0)
-        self.feature_scale_ = np.maximum(feats.std(axis=0), 1e-6)
-        train = self._windows(X, cuts, prior, labels, rotate)
+        train = self._windows(X, cuts, prior, labels, rotate, fit_features=True)
         val_windows = None if val is None else self._windows(val[0], val[1], val[2], val[3],
                                                               rotate)
         offset = math.log(self.scale_)
@@ -490,8 +491,7 @@ class ConditionalMDN(LowLevelExpert):
             turn = rot[:, None, None]  # (B, 1, 1, 2, 2)
             mean_w = (turn @ mean[..., None])[..., 0]  # (B, K, J, 2)
             fac_w = turn @ factor.reshape(b, kk, j, 2, r)  # (B, K, J, 2, r)
-            step = Y[:, t - 1] - Y[:, max(t - 2, 0)]  # constant velocity, in the world
-            ahead = np.arange(1, tu + 1, dtype=np.float64)[None, :, None] * step[:, None, :]
+            ahead = velocity_extrapolation(Y, t, None, tu)  # in the world
             means[:, :, t:] = (Y[:, t - 1][:, None, None, :] + ahead[:, None]
                                + s * (phi @ mean_w))
             f = (phi @ fac_w.reshape(b, kk, j, 2 * r)).reshape(b, kk, tu, 2, r) * s

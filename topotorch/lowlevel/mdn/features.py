@@ -82,12 +82,13 @@ def prefix_features(Y: np.ndarray, t: int, n_steps: int, history: int, rotate: b
     return np.concatenate(parts, axis=1), origin, rot
 
 
-def velocity_extrapolation(Y: np.ndarray, t: int, rot: np.ndarray, n_future: int) -> np.ndarray:
+def velocity_extrapolation(Y: np.ndarray, t: int, rot: np.ndarray | None,
+                           n_future: int) -> np.ndarray:
     """(B, n_future, 2) constant-velocity displacements from the last observed point, in
-    each prefix's frame: the last observed step repeated (zero from a single point). The
-    network predicts the future around them, so that an untrained network already says
-    that a walker keeps going."""
+    each prefix's frame (``rot``; None: the world's axes): the last observed step
+    repeated (zero from a single point). The network predicts the future around them, so
+    that an untrained network already says that a walker keeps going."""
     Y = np.asarray(Y, dtype=np.float64)
     step = Y[:, t - 1] - Y[:, max(t - 2, 0)]
-    local = np.einsum("bji,bj->bi", rot, step)
+    local = step if rot is None else np.einsum("bji,bj->bi", rot, step)
     return local[:, None, :] * np.arange(1, int(n_future) + 1, dtype=np.float64)[None, :, None]
