@@ -74,13 +74,11 @@ _CLASS_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 # classes of earlier versions whose files cannot be brought forward: what to do instead
+_RETIRED_MDN = ("holds a whole-trajectory MDN (ClassConditionedMDN) of an earlier topotorch, "
+                "which the conditional MDN replaced; retrain it (python train.py lowlevel=mdn)")
 RETIRED_CLASSES = {
-    "topotorch.lowlevel.mdn.estimator:ClassConditionedMDN":
-        "holds a whole-trajectory MDN (ClassConditionedMDN) of an earlier topotorch, which "
-        "the conditional MDN replaced; retrain it (python train.py lowlevel=mdn)",
-    "topotorch.lowlevel.mdn:ClassConditionedMDN":
-        "holds a whole-trajectory MDN (ClassConditionedMDN) of an earlier topotorch, which "
-        "the conditional MDN replaced; retrain it (python train.py lowlevel=mdn)",
+    "topotorch.lowlevel.mdn.estimator:ClassConditionedMDN": _RETIRED_MDN,
+    "topotorch.lowlevel.mdn:ClassConditionedMDN": _RETIRED_MDN,
 }
 
 
@@ -660,12 +658,9 @@ def _upgrade_1_to_2(payload: Any, kind: str | None) -> Any:
 #: FORMAT_VERSION and adds the step from the version before (a class that moves:
 #: :func:`rename_classes`), with a test that builds a file of that version and loads it.
 def _upgrade_2_to_3(payload: Any, kind: str | None) -> Any:
-    """Version 2 -> 3: the conditional MDN replaced the whole-trajectory one, whose files
-    cannot be brought forward (a ModelFileError that says to retrain); nothing else moved."""
-    for node in _nodes(payload):
-        name = node.get("__object__")
-        if isinstance(name, str) and name in RETIRED_CLASSES:
-            raise ModelFileError(f"model file: {RETIRED_CLASSES[name]}")
+    """Version 2 -> 3: the conditional MDN replaced the whole-trajectory one. Nothing
+    stored moves; a file holding the old MDN cannot be brought forward and is refused
+    where its class is resolved (:data:`RETIRED_CLASSES`, a line that says to retrain)."""
     return payload
 
 

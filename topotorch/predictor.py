@@ -141,7 +141,7 @@ class TopologyInformedPredictor(BaseEstimator):
         # an expert that trains on them gets each track's from a high level fitted
         # without it, as a test track's is
         hs_train = self.lowlevel.training_horizons(data.n_steps, hs) if scores_train else None
-        held_out = getattr(self.lowlevel, "held_out_class_probs", False)
+        held_out = getattr(self.lowlevel, "wants_held_out_class_probs", False)
         probs_train = None if not scores_train else (
             self.held_out_class_probs(data, hs_train) if held_out
             else self.horizon_class_probs(data, hs_train))

@@ -158,7 +158,7 @@ class ConditionalMDN(LowLevelExpert):
     _naive: ClassVar[bool] = False
     # it learns from P(h | p) of its training tracks: the predictor gives it each track's
     # from a high level that has not seen the track (TopologyInformedPredictor)
-    held_out_class_probs: ClassVar[bool] = True
+    wants_held_out_class_probs: ClassVar[bool] = True
 
     def __init__(self, n_components: int = 3, allocation: str = "proportional",
                  n_basis: int = 8, rank: int = 2,
