@@ -59,6 +59,7 @@ nav:
       - topotorch.distributions: api/distributions.md
       - topotorch.highlevel: api/highlevel.md
       - topotorch.lowlevel: api/lowlevel.md
+      - topotorch.selection: api/selection.md
       - topotorch.evaluation: api/evaluation.md
 
 markdown_extensions:

@@ -43,8 +43,8 @@ from topotorch.data.splits import PAPER_SPLIT
 from topotorch.highlevel import VOMP
 from topotorch.lowlevel import AdaptedGMM, ClassGMM
 from topotorch.lowlevel.basis import basis_candidates
-from topotorch.lowlevel.selection import one_standard_error_choice
 from topotorch.predictor import TopologyInformedPredictor
+from topotorch.selection import one_standard_error_choice
 
 
 def _best(fn, repeats: int) -> float:

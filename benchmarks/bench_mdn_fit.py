@@ -33,8 +33,8 @@ from topotorch.data.splits import PAPER_SPLIT
 from topotorch.highlevel import VOMP
 from topotorch.lowlevel import ClassGMM
 from topotorch.lowlevel.mdn import ConditionalMDN
-from topotorch.lowlevel.selection import prediction_horizons
 from topotorch.predictor import TopologyInformedPredictor, fit_expert
+from topotorch.selection import prediction_horizons
 
 
 def main(argv=None) -> None:

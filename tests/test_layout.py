@@ -150,9 +150,13 @@ def test_library_modules_carry_no_command_line():
 ALLOWED = {
     "topology": {"topotorch.errors"},
     "highlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
-                  "topotorch._params", "topotorch.topology.words"},
+                  "topotorch._params", "topotorch.topology.words", "topotorch.selection*"},
     "lowlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
-                 "topotorch._params", "topotorch.topology.words", "topotorch.distributions*"},
+                 "topotorch._params", "topotorch.topology.words", "topotorch.distributions*",
+                 "topotorch.selection*"},
+    # every choice by prediction: it scores what the estimators hand it (a mixture's
+    # components through the low level's covariance helpers) and fits nothing itself
+    "selection": {"topotorch.errors", "topotorch._params", "topotorch.lowlevel.covariance"},
     # the ground floor: the mixture types a fitted expert hands back, their sampler and
     # torch's thread limits; it fits nothing and imports nothing above it
     "distributions": {"topotorch.errors", "topotorch.topology.words"},
@@ -168,7 +172,7 @@ ALLOWED = {
     # where the two levels meet: both levels, their data and the file format
     "predictor": {"topotorch.errors", "topotorch.io", "topotorch.data.trajectories",
                   "topotorch.highlevel.base", "topotorch.lowlevel*", "topotorch.topology*",
-                  "topotorch.distributions*"},
+                  "topotorch.distributions*", "topotorch.selection*"},
     # composed from the levels' incremental states, through the saved bundle
     "online": {"topotorch.errors", "topotorch.io", "topotorch.distributions*",
                "topotorch.topology*", "topotorch.data.trajectories"},
@@ -182,7 +186,7 @@ ALLOWED = {
                  "topotorch.provenance", "topotorch.resources", "topotorch.io",
                  "topotorch.data*", "topotorch.evaluation*", "topotorch.highlevel*",
                  "topotorch.lowlevel*", "topotorch.topology*", "topotorch.predictor",
-                 "topotorch.distributions*",
+                 "topotorch.distributions*", "topotorch.selection*",
                  "topotorch.online", "topotorch.plots*"},
 }
 

@@ -36,8 +36,8 @@ from topotorch.highlevel.prior import FrequencyPrior
 from topotorch.lowlevel import ClassGMM, ConstantVelocity, LinearExtrapolation, NaiveGMM
 from topotorch.lowlevel.adapted import AdaptedGMM
 from topotorch.lowlevel.mdn import ConditionalMDN, NaiveMDN
-from topotorch.lowlevel.selection import ExpertChoice
 from topotorch.pipeline.schema import COMPONENTS, RuleNode, schema_for
+from topotorch.selection import ExpertChoice
 
 HIGH = [VOMP, NGram, FrequencyPrior, AutoregressiveSignatureModel]
 LOW = [ClassGMM, NaiveGMM, AdaptedGMM, ConditionalMDN, NaiveMDN, ConstantVelocity,

@@ -18,7 +18,7 @@ from topotorch.data.trajectories import TrajectorySet
 from topotorch.distributions import TrajectoryMixture
 from topotorch.errors import ConfigError, DataError, ModelFileError, SceneError
 from topotorch.io import TIME_BASES, ModelBundle, check_field, load_file, save_file
-from topotorch.lowlevel.selection import (
+from topotorch.selection import (
     choose_by_prediction,
     prediction_horizons,
     prediction_scores,
@@ -157,7 +157,7 @@ class TopologyInformedPredictor(BaseEstimator):
         """``tempered`` weighting: the exponent of P(Y | h) under which the model predicts
         the validation tracks' unobserved points from their observed ones best (P(h | p)
         from the fitted high level), by the one criterion and the one-SE rule of every
-        choice (:func:`~topotorch.lowlevel.selection.choose_by_prediction`; within noise
+        choice (:func:`~topotorch.selection.choose_by_prediction`; within noise
         the larger tau, the nearer to the joint rule); 1 without validation."""
         low = self.lowlevel
         low.tau_scores_ = {}
@@ -188,7 +188,7 @@ class TopologyInformedPredictor(BaseEstimator):
 
     def prediction_scores(self, data: TrajectorySet) -> np.ndarray:
         """(N,) how well the fitted model predicts each track of ``data`` from its start
-        (:func:`~topotorch.lowlevel.selection.prediction_scores` at the validation horizons,
+        (:func:`~topotorch.selection.prediction_scores` at the validation horizons,
         with this model's P(h | p)): the criterion every choice on validation uses."""
         self._check_fitted()
         hs = self._validation_horizons(data.n_steps)

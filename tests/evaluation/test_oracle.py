@@ -9,8 +9,8 @@ from topotorch.data.toy import make_toy_dataset
 from topotorch.evaluation.driver import ORACLE, evaluate, oracle_class_probs
 from topotorch.highlevel import VOMP, FrequencyPrior
 from topotorch.lowlevel import AdaptedGMM, NaiveGMM
-from topotorch.lowlevel.selection import choose_by_prediction
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
+from topotorch.selection import choose_by_prediction
 
 
 def test_oracle_rows_are_one_hot_on_the_true_class():

@@ -11,10 +11,10 @@ from topotorch.data.toy import make_toy_dataset
 from topotorch.errors import ConfigError
 from topotorch.highlevel.vomp import VOMP
 from topotorch.lowlevel.gmm import ClassGMM
-from topotorch.lowlevel.selection import one_standard_error_choice
 from topotorch.lowlevel.weighting import combine_log_weights, log_normalise
 from topotorch.online import OnlinePredictor
 from topotorch.predictor import TAU_GRID, TopologyInformedPredictor
+from topotorch.selection import one_standard_error_choice
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from topotorch.errors import ConfigError, DataError
 from topotorch.evaluation.driver import horizon_metrics
 from topotorch.lowlevel.covariance import fit_structure, mixture_log_likelihood
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
-from topotorch.lowlevel.selection import (
+from topotorch.selection import (
     holdout_split,
     mixture_prediction_scores,
     prediction_horizons,

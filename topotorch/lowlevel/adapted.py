@@ -30,7 +30,7 @@ With r = inf nothing is copied: the pool is the shared fit, exactly.
 
 r is chosen by how well the expert predicts: the mean log-likelihood of the
 unobserved points given the observed ones
-(:func:`~topotorch.lowlevel.selection.prediction_scores`), with the class
+(:func:`~topotorch.selection.prediction_scores`), with the class
 probabilities the caller gives (the predictor passes its high level's
 P(h | p) at each horizon). The validation tracks are scored, and every
 training track too, held out of one of ``relevance_folds`` refits of the
@@ -61,7 +61,7 @@ from topotorch.lowlevel.base import check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import AUTO_BASES, check_basis
 from topotorch.lowlevel.covariance import AUTO_STRUCTURES
 from topotorch.lowlevel.gmm import MIXTURE_CONSTRAINTS, NaiveGMM, _coarse_space
-from topotorch.lowlevel.selection import (
+from topotorch.selection import (
     choose_by_prediction,
     prediction_horizons,
 )

@@ -19,7 +19,7 @@ Bases (:func:`basis_matrix`):
 
 Both need ``n_basis <= T``. ``basis="auto"`` and ``n_basis="auto"`` leave the
 choice to the validation split (:func:`basis_candidates` lists what is tried;
-:mod:`topotorch.lowlevel.selection` tries it). Everything is float64 and uses the repository's
+:mod:`topotorch.selection` tries it). Everything is float64 and uses the repository's
 time-major flattening (x0, y0, x1, y1, ...); the weight vector is likewise
 basis-major, axis-minor (wx0, wy0, wx1, wy1, ...), so that the expansion is
 ``kron(Phi, I2)``, the same form as the time-stride interpolation's

@@ -55,7 +55,8 @@ from topotorch.lowlevel.covariance import (
     shrink_covariances,
     shrinkage_weights,
 )
-from topotorch.lowlevel.selection import (
+from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS
+from topotorch.selection import (
     best_structure,
     choose_setting,
     holdout_split,
@@ -64,7 +65,6 @@ from topotorch.lowlevel.selection import (
     prediction_scores,
     structure_scores,
 )
-from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS
 from topotorch.topology.words import Word
 
 __all__ = ["ClassGMM", "NaiveGMM"]
@@ -497,7 +497,7 @@ class ClassGMM(_ConditionedGaussianMixture):
             Validation tracks. Every choice is made by how well the candidate
             predicts them: the mean log-likelihood of their unobserved points
             given their first t at each of ``horizons_val``
-            (:mod:`topotorch.lowlevel.selection`). With ``covariance="auto"``,
+            (:mod:`topotorch.selection`). With ``covariance="auto"``,
             each class's structure is the candidate (fitted on that class's
             training tracks) whose mixture predicts that class's validation
             tracks best; classes without validation tracks (or every class,

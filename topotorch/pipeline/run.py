@@ -35,7 +35,6 @@ from topotorch.evaluation.stats import (
     format_mean_difference,
     format_number,
 )
-from topotorch.lowlevel.selection import ExpertChoice, one_standard_error_choice
 from topotorch.pipeline.outputs import (
     STATUS_FILE,
     RunStatus,
@@ -53,6 +52,7 @@ from topotorch.pipeline.schema import recorded_dataset
 from topotorch.pipeline.verdict import announce, read_metrics, verdict_line
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor, load_bundle
 from topotorch.provenance import environment
+from topotorch.selection import ExpertChoice, choose_expert
 from topotorch.topology.signature import partial_signatures
 
 log = logging.getLogger("topotorch")
@@ -312,28 +312,9 @@ def _validation_horizons(cfg: DictConfig) -> list[int] | None:
 
 
 def _choose_expert(fitted: dict, val_set) -> TopologyInformedPredictor:
-    """``lowlevel=auto``: the fitted model that predicts the validation tracks best (one-SE
-    rule, ties to the earlier candidate); its expert records the choice in ``candidate_``
-    and ``candidate_scores_``. A single expert is returned as it is."""
-    if list(fitted) == [None]:
-        return fitted[None]
-    names = list(fitted)
-    if val_set is None or len(val_set) == 0:
-        log.info("lowlevel=auto: no validation tracks to choose the expert on; keeping %s",
-                 names[0])
-        chosen, scores = names[0], {}
-    else:
-        per_track = {n: m.prediction_scores(val_set) for n, m in fitted.items()}
-        chosen, scores = one_standard_error_choice(per_track, lambda n: -names.index(n))
-        best = max(scores, key=scores.get)
-        log.info("lowlevel=auto: expert %s chosen by prediction on %d validation tracks "
-                 "(nats per coordinate: %s; best %s, %+.4g over the choice; one-SE rule)",
-                 chosen, len(val_set), ", ".join(f"{n}: {v:.4f}" for n, v in scores.items()),
-                 best, scores[best] - scores[chosen])
-    model = fitted[chosen]
-    model.lowlevel.candidate_ = chosen
-    model.lowlevel.candidate_scores_ = scores
-    return model
+    """``lowlevel=auto``: the fitted model chosen by :func:`~topotorch.selection.choose_expert`
+    (one-SE rule, ties to the earlier candidate). A single expert is returned as it is."""
+    return fitted[None] if list(fitted) == [None] else choose_expert(fitted, val_set)
 
 
 def _evaluate_split(cfg: DictConfig, fitted, tracks, progress: bool) -> EvaluationResult:

@@ -3,7 +3,7 @@
 # unobserved points given the observed ones at 25 / 50 / 75% of T, one-SE rule, ties to
 # the earlier candidate). metrics.json's chosen.lowlevel.candidate says which won and
 # chosen.lowlevel.candidate_scores by how much; the naive GMM follows the chosen one.
-_target_: topotorch.lowlevel.selection.ExpertChoice
+_target_: topotorch.selection.ExpertChoice
 defaults:
   - adapted@candidates.adapted   # one shared GMM, MAP-adapted to each class
   - gmm@candidates.gmm           # one GMM per class, everything chosen on validation

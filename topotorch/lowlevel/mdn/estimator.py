@@ -59,7 +59,7 @@ from topotorch.lowlevel.mdn.features import (
 )
 from topotorch.lowlevel.mdn.network import ConditionalMDNNetwork, future_projection
 from topotorch.lowlevel.mdn.system import OBJECTIVES, ConditionalMDNSystem, window_log_likelihood
-from topotorch.lowlevel.selection import one_standard_error_choice, prediction_horizons
+from topotorch.selection import one_standard_error_choice, prediction_horizons
 from topotorch.topology.words import Word, reduce
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "FRAMES", "ConditionalMDN", "NaiveMDN",

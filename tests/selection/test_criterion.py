@@ -1,4 +1,5 @@
-"""Model selection on validation: the trajectory basis and its size, the naive GMM's structure."""
+"""The prediction criterion, and the choices on validation scored by it: the trajectory
+basis and its size, the naive GMM's structure."""
 
 from __future__ import annotations
 
@@ -13,15 +14,12 @@ from topotorch.io import load_file, save_file
 from topotorch.lowlevel.basis import N_BASIS_GRID, basis_candidates
 from topotorch.lowlevel.covariance import AUTO_STRUCTURES
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
-from topotorch.lowlevel.selection import (
-    best_structure,
-    choose_setting,
-    holdout_split,
+from topotorch.pipeline import train
+from topotorch.selection import (
     mixture_prediction_scores,
     prediction_horizons,
     prediction_scores,
 )
-from topotorch.pipeline import train
 
 # Counts and covariance structure pinned (fixed, full) where a test is about the basis or
 # the naive GMM's structure: the defaults choose them on validation as well.
@@ -43,29 +41,6 @@ def test_basis_candidates_cover_the_grid_below_T():
     # ... and only "none" for auto (a basis of T functions spans everything)
     assert basis_candidates("auto", "auto", 5) == [("none", None)]
     assert basis_candidates("none", "auto", 50) == [("none", None)]
-
-
-def test_choose_setting_keeps_the_best_and_breaks_ties_to_the_first():
-    fits = []
-
-    def fit(setting):
-        fits.append(setting["v"])
-        return setting["v"]
-
-    model, label, scores, source = choose_setting(
-        "X", "thing", [("a", {"v": 1.0}), ("b", {"v": 3.0}), ("c", {"v": 3.0}),
-                       ("d", {"v": float("nan")})], fit, lambda m: m)
-    assert (model, label, source) == (3.0, "b", "validation")
-    assert scores == {"a": 1.0, "b": 3.0, "c": 3.0, "d": -np.inf}
-    fits.clear()
-    model, label, scores, source = choose_setting("X", "thing", [("a", {"v": 1.0}),
-                                                                 ("b", {"v": 2.0})], fit, None)
-    assert (model, label, scores, source, fits) == (1.0, "a", {}, "default", [1.0])
-    assert choose_setting("X", "t", [("a", {"v": 5.0})], fit, lambda m: m)[3] == "given"
-    assert best_structure({"full": 1.0, "diag": 1.0}, ["diag", "full"]) == "diag"
-    assert holdout_split(2, 0.25, 0) is None
-    train_idx, test_idx = holdout_split(20, 0.25, 0)
-    assert len(test_idx) == 5 and sorted([*train_idx, *test_idx]) == list(range(20))
 
 
 @pytest.mark.parametrize("cls", [ClassGMM, NaiveGMM])
