@@ -94,23 +94,34 @@ def test_next_letters_follow_the_word_probabilities():
         np.testing.assert_allclose(tracker.next_letter_proba(), expect, rtol=1e-10)
 
 
-def test_auto_chooses_the_best_validation_score():
+def one_standard_error_beta(losses):
+    """The largest beta whose per-prefix loss is within one standard error (of the paired
+    difference) of the best mean loss: the rule every choice applies."""
+    best = min(losses, key=lambda b: (losses[b].mean(), -b))
+    for b in sorted(losses, reverse=True):
+        diff = losses[b] - losses[best]
+        if b == best or (np.isfinite(diff).all() and diff.mean() <= np.std(diff, ddof=1)
+                         / math.sqrt(len(diff))):
+            return b
+    raise AssertionError("unreachable: the best is within reach of itself")
+
+
+def test_auto_chooses_by_the_one_standard_error_rule():
     m = VOMP(candidates="all", word_concentration_folds=0).fit(
         TRAIN, alphabet=ALPHABET, validation_words=VALID)
     scores = m.word_concentration_scores_
     assert set(scores) == set(WORD_CONCENTRATION_GRID)
-    assert m.word_concentration_ in WORD_CONCENTRATION_GRID
-    assert scores[m.word_concentration_] == min(scores.values())
     assert "validation" in m.word_concentration_source_
     # (2, 1, 2) is no training word: beta = 0 gives it nothing and cannot be chosen
     assert scores[0.0] == math.inf
     # each score is the mean -log P(h | h[:k]) over the validation words' prefixes
-    for beta in (1.0, math.inf):
+    losses = {}
+    for beta in WORD_CONCENTRATION_GRID:
         fixed = VOMP(word_concentration=beta, candidates="all").fit(TRAIN, alphabet=ALPHABET)
-        rows = fixed.predict_proba(prefixes(VALID))
-        truth = [fixed.candidates_.index(w) for w in VALID for _ in range(len(w) + 1)]
-        loss = -np.log(rows[np.arange(len(truth)), truth]).mean()
-        assert scores[beta] == pytest.approx(loss, rel=1e-10)
+        losses[beta] = held_out_losses(fixed, VALID)
+        assert scores[beta] == pytest.approx(losses[beta].mean(), rel=1e-10)
+    # the largest beta within one standard error of the best, not the best itself
+    assert m.word_concentration_ == one_standard_error_beta(losses)
 
 
 def held_out_losses(model, words):
@@ -129,22 +140,28 @@ def test_folds_score_every_training_word_held_out(candidates):
     assert "training words, each held out of one of 5 refits" in m.word_concentration_source_
     split = KFold(5, shuffle=True, random_state=3).split(np.arange(len(TRAIN)))
     folds = [([TRAIN[i] for i in a], [TRAIN[i] for i in b]) for a, b in split]
-    for beta in (1.0, 30.0, math.inf):
+    losses = {}
+    for beta in WORD_CONCENTRATION_GRID:
         # the validation words under the whole fit, each fold's words under a fit without them
         loss = [held_out_losses(VOMP(word_concentration=beta, candidates=candidates).fit(
             TRAIN, alphabet=ALPHABET), VALID)]
         loss += [held_out_losses(VOMP(word_concentration=beta, candidates=candidates).fit(
             fit, alphabet=ALPHABET), out) for fit, out in folds]
-        assert m.word_concentration_scores_[beta] == pytest.approx(
-            np.concatenate(loss).mean(), rel=1e-10)
-    assert m.word_concentration_scores_[m.word_concentration_] == min(
-        m.word_concentration_scores_.values())
+        losses[beta] = np.concatenate(loss)
+        assert m.word_concentration_scores_[beta] == pytest.approx(losses[beta].mean(),
+                                                                   rel=1e-10)
+    # every held-out prefix is one sample of the rule, validation and folds alike
+    assert m.word_concentration_ == one_standard_error_beta(losses)
+    if candidates == "all":  # 100 predicts best, by less than its noise: the rule takes inf
+        scores = m.word_concentration_scores_
+        assert (min(scores, key=scores.get), m.word_concentration_) == (100.0, math.inf)
 
 
 def test_folds_alone_choose_without_validation_words():
     m = VOMP(candidates="all").fit(TRAIN, alphabet=ALPHABET)
     assert m.word_concentration_source_.startswith("folds:")
-    assert m.word_concentration_ == min(
+    # the rule leans to the larger beta: never below the best-scoring one
+    assert m.word_concentration_ >= min(
         m.word_concentration_scores_, key=lambda b: (m.word_concentration_scores_[b], -b))
     # too few words for 5 folds of two: the validation words alone, here none
     few = VOMP().fit(TRAIN[:9], alphabet=ALPHABET)

@@ -32,7 +32,10 @@ applied by the common ``length_prior``); beta = 0 is the frequency prior. ``"aut
 chooses beta from :data:`WORD_CONCENTRATION_GRID` by the log-loss of held-out words
 given their own prefixes, -log P(h | h[:k]), the high level's prediction task: the
 validation words under this fit, and every training word under a refit without its
-fold (``word_concentration_folds``), all prefixes weighted alike.
+fold (``word_concentration_folds``), all prefixes weighted alike. The rule is every
+choice's (:class:`~topotorch.selection.PredictiveSearch`): the best mean, unless a
+larger beta is within one standard error of it (per prefix); the larger beta is the
+simpler, the nearer to the sequence model alone.
 
 Contexts are tuples in time order (oldest first); ``START`` (0) stands for ``^``.
 """
@@ -56,6 +59,7 @@ from topotorch._params import SEED, is_integer, satisfies
 from topotorch.errors import ModelFileError
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.highlevel.tracking import AutomatonTracker, WordTracker
+from topotorch.selection import PredictiveSearch
 from topotorch.topology.words import Word
 
 __all__ = ["START", "VOMP", "WORD_CONCENTRATION_GRID", "PredictionSuffixTree",
@@ -383,26 +387,24 @@ class VOMP(HighLevelPredictor):
             self.word_concentration_ = math.inf
             self.word_concentration_source_ = "default (no validation word among the candidates)"
             return
-        scores = {}
-        for b in WORD_CONCENTRATION_GRID:
-            loss = np.concatenate([p[b] for p in parts])
-            # a word the candidate beta gives no mass: that beta cannot be chosen
-            scores[b] = float(loss.mean()) if np.all(np.isfinite(loss)) else math.inf
-        best = min(scores.values())
-        # ties (within 1e-9 nats) go to the larger beta, the closer to the paper's model
-        self.word_concentration_ = max(b for b, v in scores.items() if v <= best + 1e-9)
-        self.word_concentration_scores_ = scores
-        self.word_concentration_folds_ = len(folds)
         n_val = len(parts[0][math.inf])
         where = [f"{n_val} prefixes of validation words"] if n_val else []
         if folds:
             where.append(f"{n_queries - n_val} prefixes of training words, each held out of "
                          f"one of {len(folds)} refits")
+        # scored per prefix by log P(h | h[:k]) (higher is better), one-SE rule: the larger
+        # beta is the simpler, the nearer to the paper's sequence model (inf: no word's own
+        # count weighs in); a beta that gives a held-out word no mass cannot be chosen
+        found = PredictiveSearch(
+            "highlevel", "word_concentration", WORD_CONCENTRATION_GRID, prefer=lambda b: b,
+            where=" and ".join(where), unit="log P(h | prefix), nats").choose(
+            {b: -np.concatenate([p[b] for p in parts]) for b in WORD_CONCENTRATION_GRID})
+        self.word_concentration_ = float(found.chosen_)
+        # recorded as the held-out log-loss of each beta, as the model file has it
+        self.word_concentration_scores_ = {b: -v for b, v in found.scores_.items()}
+        self.word_concentration_folds_ = len(folds)
         self.word_concentration_source_ = (
             ("validation" if n_val else "folds") + ": log-loss of " + " and ".join(where))
-        log.info("highlevel: word_concentration %s chosen on %s (%s)", self.word_concentration_,
-                 self.word_concentration_source_,
-                 ", ".join(f"{b}: {v:.4f}" for b, v in scores.items()))
 
     def _held_out_folds(self, words: list[Word]) -> list[tuple[VOMP, list[Word]]]:
         """``(model, held_out_words)`` per fold of ``word_concentration_folds``: this model
