@@ -126,7 +126,7 @@ class PredictiveSearch:
                  "choice; %s)", self.owner, self.what, self.chosen_, self.where, at, self.unit,
                  ", ".join(f"{c}: {s:.4f}" for c, s in self.scores_.items()), self.best_,
                  self.scores_[self.best_] - self.scores_[self.chosen_],
-                 "one-SE rule" if one_se else "the best score")
+                 "one-SE rule" if one_se else "one score each: the best")
         return self
 
 
