@@ -40,7 +40,7 @@ from topotorch.distributions import TrajectoryMixture
 from topotorch.evaluation import metrics
 from topotorch.evaluation.stats import paired_bootstrap
 from topotorch.pipeline import register, train
-from topotorch.pipeline.run import build_data, cv_fold_splits
+from topotorch.pipeline.build import build_data, cv_fold_splits
 from topotorch.resources import config_dir
 
 FRACTIONS = (0.25, 0.5, 0.75)

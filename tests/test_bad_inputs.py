@@ -1292,7 +1292,7 @@ def _case_run_dir_file(tmp):
 def _case_step_fraction_tiny(tmp):
     """The up-front check of a run, then the grid it scores at (T=50)."""
     from topotorch.evaluation.driver import horizon_grid
-    from topotorch.pipeline.run import check_evaluation
+    from topotorch.pipeline.checks import check_evaluation
 
     cfg = compose_train(["evaluation.step_fraction=1e-12"])
     check_evaluation(cfg, 50)

@@ -2,7 +2,7 @@
 
 :func:`environment` is recorded in every model file's header (:mod:`topotorch.io`) and,
 with the data funnel and the class histogram of each split, in every run folder's
-``provenance.json`` (:mod:`topotorch.pipeline.run`).
+``provenance.json`` (:mod:`topotorch.pipeline.report`).
 """
 
 from __future__ import annotations

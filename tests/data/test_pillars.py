@@ -11,7 +11,7 @@ from topotorch.data.splits import SplitSpec
 from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError
 from topotorch.pipeline import register
-from topotorch.pipeline.run import build_data
+from topotorch.pipeline.build import build_data
 from topotorch.resources import config_dir
 from topotorch.topology.words import format_word
 

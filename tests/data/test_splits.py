@@ -550,7 +550,7 @@ def test_flat_overrides_compose_into_the_one_spec():
     from hydra import compose, initialize_config_dir
 
     from topotorch.pipeline import register
-    from topotorch.pipeline.run import build_data
+    from topotorch.pipeline.build import build_data
 
     register()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3",

@@ -124,7 +124,7 @@ def test_gc_trains_evaluates_and_reloads(tmp_path):
 
 @needs_data
 def test_gc_virtual_obstacle_splits_classes_of_the_same_tracks():
-    from topotorch.pipeline.run import build_data
+    from topotorch.pipeline.build import build_data
 
     small = [*SMALL, "dataset.limit=400", "dataset.n_train=120", "dataset.n_test=40"]
     plain = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *small])

@@ -384,13 +384,13 @@ def test_own_recordings_as_csv_and_scene_run_end_to_end(tmp_path):
 
 
 def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
-    from topotorch.pipeline.run import class_figure_track
+    from topotorch.pipeline.report import class_figure_track
 
     class Model:
         candidates_ = [(), (1,), (1, 2)]
 
     data = compose_train(tiny("vomp", "gmm"))  # only for the toy settings below
-    from topotorch.pipeline.run import build_data
+    from topotorch.pipeline.build import build_data
 
     splits = build_data(data.dataset)
     test = splits.test
@@ -416,7 +416,7 @@ def test_fixed_rate_held_steps_are_never_scored(tmp_path):
 def test_the_naive_baseline_beside_an_adapted_expert_is_its_shared_fit(tmp_path, monkeypatch):
     """The baseline is the adapted expert's own shared fit, taken over rather than fitted
     a second time, and it predicts exactly what fitting it again predicts."""
-    from topotorch.pipeline.run import build_data
+    from topotorch.pipeline.build import build_data
     from topotorch.predictor import NaivePredictor
 
     cfg = compose_train(quick("vomp", "adapted"))

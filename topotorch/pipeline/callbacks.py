@@ -45,7 +45,7 @@ class OutputFolderCheck(Callback):
 
     The subclasses of a command (``command``: ``train`` or ``evaluate``) also prepare a
     single run's folder before Hydra writes its record into it
-    (:func:`topotorch.pipeline.run.prepare_run_folder`: an evaluation into a training run
+    (:func:`topotorch.pipeline.checks.prepare_run_folder`: an evaluation into a training run
     goes to its own ``evaluations/<time>/``; a folder held by another run, holding an
     evaluation's results, or where an output would replace an input, is refused with
     nothing written).
@@ -56,7 +56,7 @@ class OutputFolderCheck(Callback):
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         self._check(config, "hydra.run.dir")
         if self.command is not None:
-            from topotorch.pipeline.run import prepare_run_folder
+            from topotorch.pipeline.checks import prepare_run_folder
 
             _one_line(prepare_run_folder, config, self.command)
 

@@ -9,7 +9,7 @@ from omegaconf import DictConfig
 from topotorch import plots
 from topotorch.data.report import describe_dataset, format_report
 from topotorch.pipeline.outputs import write_json, write_text
-from topotorch.pipeline.run import _output_dir, build_data
+from topotorch.pipeline.run import build_data, output_folder
 
 __all__ = ["report_dataset"]
 
@@ -20,7 +20,7 @@ def report_dataset(cfg: DictConfig, output_dir=None) -> dict:
     """Build ``cfg.dataset`` as ``train`` would, print its report and write ``describe.txt``,
     ``describe.json`` and ``describe.png`` (the scene, its rays, the tracks by class).
     ``cfg.t_obs`` sets the observed points of the report's constant-velocity line."""
-    out = _output_dir(output_dir)
+    out = output_folder(output_dir)
     data = build_data(cfg.dataset)
     report = describe_dataset(data, t_obs=cfg.get("t_obs"))
     text = format_report(report)

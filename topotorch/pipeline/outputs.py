@@ -24,6 +24,7 @@ except ImportError:  # pragma: no cover
     fcntl = None
 
 STATUS_FILE = "status.json"
+MODEL_FILE = "model.pt"
 LOCK_FILE = ".lock"
 
 log = logging.getLogger("topotorch")
