@@ -3,23 +3,23 @@
     python -m benchmarks.gc_sweep_report multirun/<sweep> [more runs or sweeps] \
         [--fractions 0.1 0.25 0.5 0.75 0.9] [--figure out.png] [--figure-runs 0 1]
 
-Reads each run's ``metrics_by_horizon.csv`` (medians at every 5% of T) and
-``.hydra/overrides.yaml``; prints, per run, the medians of ADE, AMD and KLD of
-ours and the naive GMM at the given fractions with the relative improvement
-(naive - ours) / naive, and the worst improvement over the whole grid and over
-its second half (the "at least as good everywhere" check). Ends with one JSON
-line holding the same numbers.
+Reads each completed run's ``metrics_by_horizon.csv`` (medians at every 5% of T) and its
+overrides (:func:`topotorch.pipeline.aggregate.read_run`); prints, per run, the medians of
+ADE, AMD and KLD of ours and the naive GMM at the given fractions with the relative
+improvement (naive - ours) / naive, and the worst improvement over the whole grid and over
+its second half (the "at least as good everywhere" check). Ends with one JSON line holding
+the same numbers.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 
 import numpy as np
-import yaml
+
+from topotorch.pipeline.aggregate import Run, read_run, run_folders
 
 METRICS = ("ade", "amd", "kld")
 # below this the naive median is numerically zero: the improvement is not defined
@@ -27,31 +27,22 @@ _ZERO = 1e-6
 _KLD_FLOOR = 1e-6
 
 
-def find_runs(paths: list[str]) -> list[Path]:
-    runs: list[Path] = []
-    for p in map(Path, paths):
-        if (p / "metrics_by_horizon.csv").exists():
-            runs.append(p)
-        else:
-            runs.extend(sorted(q.parent for q in p.glob("**/metrics_by_horizon.csv")))
+def read_runs(paths: list[str]) -> list[Run]:
+    """The completed runs at or under each of ``paths`` (run or sweep folders), read."""
+    runs = [read_run(folder) for p in paths for folder in run_folders(p)]
     if not runs:
-        raise SystemExit(f"no metrics_by_horizon.csv under {paths}")
+        raise SystemExit(f"no completed run under {paths}")
     return runs
 
 
-def label(run: Path) -> str:
-    f = run / ".hydra" / "overrides.yaml"
-    if f.exists():
-        kept = [o for o in yaml.safe_load(f.read_text()) or [] if not o.startswith("hydra")]
-        if kept:
-            return " ".join(kept)
-    return run.name
+def label(run: Run) -> str:
+    """The run's overrides and seed, or its folder's name when it has no overrides."""
+    return " ".join([*run.overrides, f"seed={run.seed}"]) if run.overrides else run.folder.name
 
 
-def read_curves(run: Path) -> dict:
+def read_curves(run: Run) -> dict:
     """{method: {metric: (H,) medians}, "fraction": (H,)}."""
-    with open(run / "metrics_by_horizon.csv") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = run.by_horizon()
     out: dict = {}
     for method in ("ours", "naive"):
         mine = sorted((r for r in rows if r["method"] == method), key=lambda r: int(r["t"]))
@@ -77,11 +68,11 @@ def _nan_safe(fn, values: np.ndarray) -> float | None:
     return round(float(fn(values)), 4) if values.size else None
 
 
-def summarise(run: Path, fractions: list[float]) -> dict:
+def summarise(run: Run, fractions: list[float]) -> dict:
     c = read_curves(run)
     fr = c["fraction"]
     cols = [int(np.argmin(np.abs(fr - f))) for f in fractions]
-    res: dict = {"run": str(run), "label": label(run), "metrics": {}}
+    res: dict = {"run": str(run.folder), "label": label(run), "metrics": {}}
     for m in METRICS:
         o, n = c["ours"][m]["median"], c["naive"][m]["median"]
         imp = improvement(o, n)
@@ -119,7 +110,7 @@ def markdown(results: list[dict], fractions: list[float]) -> str:
     return "\n".join(lines)
 
 
-def figure(runs: list[Path], names: list[str], path: Path) -> None:
+def figure(runs: list[Run], names: list[str], path: Path) -> None:
     """Median ADE, AMD and KLD against the observed fraction (Fig. 6): each run's
     topology-informed model (solid, interquartile band) and its naive GMM (dashed)."""
     import matplotlib
@@ -162,7 +153,7 @@ def main(argv=None) -> None:
     ap.add_argument("--figure-runs", nargs="+", type=int, help="indices of the runs to draw")
     ap.add_argument("--names", nargs="+", help="legend names of the drawn runs")
     args = ap.parse_args(argv)
-    runs = find_runs(args.paths)
+    runs = read_runs(args.paths)
     results = [summarise(r, args.fractions) for r in runs]
     print(markdown(results, args.fractions))
     if args.figure:

@@ -3,12 +3,13 @@
     python -m benchmarks.tables <run dir or sweep dir> [...] [--metrics ade fde amd nll]
     python -m benchmarks.tables <sweep dir> --per-seed [--where KEY=VALUE ...] [--out FILE]
 
-Groups run folders by their Hydra overrides minus ``seed`` (a run folder given directly is
-its own group) and prints, per group, one row per metric and baseline: at each summary
-horizon the mean over seeds of ours' and the baseline's medians, the mean ± sd over seeds
-of the paired improvement (baseline - ours) / baseline, and how many seeds have a 95% CI
-above zero (ours better), below it (ours worse) or around it (a tie). Then the topology
-shares (obstacle cuts, class accuracy) of every method, mean over seeds.
+Reads the completed run folders (:func:`topotorch.pipeline.aggregate.read_run`), groups
+them by their Hydra overrides minus ``seed`` and prints, per group, one row per metric and
+baseline: at each summary horizon the mean over seeds of ours' and the baseline's medians,
+the mean ± sd over seeds of the paired improvement (baseline - ours) / baseline, and how
+many seeds have a 95% CI above zero (ours better), below it (ours worse) or around it (a
+tie). Then the topology shares (obstacle cuts, class accuracy) of every method, mean over
+seeds.
 
 ``--per-seed``: one row per run instead, against the naive GMM at 25 / 50 / 75% of T,
 each with its paired 95% CI: ADE of ours and of the oracle (ours told each test
@@ -21,39 +22,29 @@ the table, headed by the command that made it, to a markdown file.
 from __future__ import annotations
 
 import argparse
-import json
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from topotorch._atomic import atomic_write
 from topotorch.evaluation.stats import ABSOLUTE_METRICS, format_number
+from topotorch.pipeline.aggregate import Run, read_run, run_folders
 
 DEFAULT_METRICS = ("ade", "fde", "amd", "nll", "min_ade_n", "kld")
 SHARES = ("obstacle_cut", "obstacle_cut_samples", "class_accuracy", "class_accuracy_samples")
 
 
-def find_runs(paths) -> list[Path]:
-    out = []
-    for p in map(Path, paths):
-        out += sorted(m.parent for m in p.rglob("metrics.json")) if p.is_dir() else []
-    return [r for r in out if json.loads((r / "status.json").read_text()).get("status")
-            == "completed"]
+def read_runs(paths) -> list[Run]:
+    """The completed runs at or under each of ``paths`` (run or sweep folders), read."""
+    return [read_run(folder) for p in paths for folder in run_folders(p)]
 
 
-def group_runs(runs: list[Path]) -> dict[str, list[dict]]:
+def group_runs(runs: list[Run]) -> dict[str, list[dict]]:
+    """metrics.json of each run, grouped by its overrides (``seed`` and ``hydra.*`` aside)."""
     groups: dict[str, list[dict]] = defaultdict(list)
     for r in runs:
-        ov = r / ".hydra" / "overrides.yaml"
-        if ov.exists():
-            keep = [o for o in yaml.safe_load(ov.read_text()) or []
-                    if not o.startswith(("seed=", "hydra"))]
-            name = " ".join(keep) or "(defaults)"
-        else:
-            name = r.parent.name
-        groups[name].append(json.loads((r / "metrics.json").read_text()))
+        groups[" ".join(r.overrides) or "(defaults)"].append(r.metrics)
     return dict(groups)
 
 
@@ -126,18 +117,8 @@ def per_seed_table(runs: list[tuple[int, dict]], labels=("25%", "50%", "75%")) -
     return "\n".join(lines)
 
 
-def _has_overrides(run_dir: Path, wanted: list[str]) -> bool:
-    ov = run_dir / ".hydra" / "overrides.yaml"
-    have = set(yaml.safe_load(ov.read_text()) or []) if ov.exists() else set()
-    return all(w in have for w in wanted)
-
-
-def _seed(run_dir: Path) -> int:
-    ov = run_dir / ".hydra" / "overrides.yaml"
-    for o in (yaml.safe_load(ov.read_text()) or []) if ov.exists() else []:
-        if o.startswith("seed="):
-            return int(o.split("=", 1)[1])
-    return int(yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["seed"])
+def _has_overrides(run: Run, wanted: list[str]) -> bool:
+    return set(wanted) <= {*run.overrides, f"seed={run.seed}"}
 
 
 def share_table(runs: list[dict]) -> str:
@@ -166,8 +147,8 @@ def main(argv=None) -> None:
                         help="with --per-seed: only the runs with these overrides")
     args = parser.parse_args(argv)
     if args.per_seed:
-        runs = [(_seed(r), json.loads((r / "metrics.json").read_text()))
-                for r in find_runs(args.paths) if _has_overrides(r, args.where)]
+        runs = [(int(r.seed), r.metrics) for r in read_runs(args.paths)
+                if _has_overrides(r, args.where)]
         table = per_seed_table(runs)
         print(table)
         if args.out:
@@ -177,7 +158,7 @@ def main(argv=None) -> None:
             with atomic_write(args.out) as fh:
                 fh.write(f"Made by `{command}` (the sweep's run folders).\n\n{table}\n")
         return
-    for name, runs in group_runs(find_runs(args.paths)).items():
+    for name, runs in group_runs(read_runs(args.paths)).items():
         r0 = runs[0]
         cv = f", {r0['cv_folds']}-fold CV" if r0.get("cv_folds") else ""
         print(f"### {name}: {len(runs)} seed(s), {r0['protocol']} protocol, splits "

@@ -16,6 +16,8 @@ from topotorch.pipeline.aggregate import (
     combination_labels,
     load_runs,
     nearest_half_label,
+    read_run,
+    run_folders,
     summarise,
 )
 from topotorch.pipeline.outputs import RunStatus
@@ -509,3 +511,28 @@ def test_a_table_never_mixes_the_splits_runs_were_scored_on(tmp_path):
     assert sorted(r.name for r in runs) == ["0", "1", "2"]
     assert "scored on validation" in (aggregate(sweep, figure=False) and
                                       (sweep / "results.md").read_text())
+
+
+def test_one_reader_of_run_folders_for_a_run_and_a_sweep(tmp_path):
+    """A run folder given itself reads as the one run; a sweep's are read in folder order,
+    its unfinished runs and the evaluations written into a run's folder left out."""
+    sweep = tmp_path / "sweep"
+    write_run(sweep, "0", ["highlevel=vomp", "seed=3"], run_metrics(0.3))
+    write_run(sweep, "1", ["highlevel=ngram"], run_metrics(0.4), completed=False)
+    only = write_run(sweep, "2", ["+lowlevel.kappa=2"], run_metrics(0.5),
+                     config={"seed": 7, "baseline": {}})
+    evaluation = sweep / "0" / "evaluations" / "t"
+    evaluation.mkdir(parents=True)
+    (evaluation / "metrics.json").write_text(json.dumps(run_metrics(0.9)))
+    RunStatus(evaluation).finish()
+    assert [p.name for p in run_folders(sweep)] == ["0", "2"]
+    assert run_folders(only) == [only]
+    run = read_run(only)
+    assert (run.name, run.seed, run.overrides, run.folder) == ("2", "7", ["+lowlevel.kappa=2"],
+                                                               only)
+    assert run.metrics["methods"]["ours"]["ade"]["48%"] == 0.5
+    assert read_run(sweep / "0").seed == "3"
+    with pytest.raises(DataError, match="metrics_by_horizon.csv"):
+        run.by_horizon()
+    (only / "metrics_by_horizon.csv").write_text("method,t,ade_median\nours,12,0.5\n")
+    assert run.by_horizon() == [{"method": "ours", "t": "12", "ade_median": "0.5"}]

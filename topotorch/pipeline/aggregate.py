@@ -42,6 +42,7 @@ Writes, atomically, into the sweep folder:
 
 from __future__ import annotations
 
+import csv
 import functools
 import inspect
 import json
@@ -73,7 +74,9 @@ __all__ = [
     "load_runs",
     "nearest_half_label",
     "not_a_number",
+    "read_run",
     "render_markdown",
+    "run_folders",
     "summarise",
     "varying_keys",
 ]
@@ -100,6 +103,17 @@ class Run:
     metrics: dict
     overrides: list[str] = field(default_factory=list)
     baseline_settings: dict[str, dict] = field(default_factory=dict)
+    folder: Path | None = None
+
+    def by_horizon(self) -> list[dict]:
+        """The rows of the run's ``metrics_by_horizon.csv`` (one per method and observed
+        count ``t``; every value a string, as the file holds it)."""
+        path = Path(self.folder) / "metrics_by_horizon.csv"
+        try:
+            with open(path, newline="") as fh:
+                return list(csv.DictReader(fh))
+        except OSError as err:
+            raise DataError(f"{path}: unreadable ({err})") from None
 
     @property
     def baselines(self) -> list[str]:
@@ -374,47 +388,60 @@ def baseline_settings(config: dict | None, metrics: dict,
     return out
 
 
-def load_runs(sweep_dir: str | Path) -> list[Run]:
-    """Every completed run with a metrics.json under ``sweep_dir``, in folder order.
+def run_folders(path: str | Path) -> list[Path]:
+    """The completed training runs with a metrics.json at or under ``path`` (a run folder,
+    or a sweep's), in folder order.
 
-    Runs whose status is not ``completed`` (still running, failed, interrupted) are
-    left out and counted in the log; a completed run with a malformed metrics.json
-    is a DataError naming the file. Each run's combination is labelled by the
-    overrides that differ between the completed runs (:func:`combination_labels`).
+    Runs whose status is not ``completed`` (still running, failed, interrupted) and the
+    evaluations written into a run's folder (``<run>/evaluations/<time>/``: an evaluation
+    of that run, not one more run) are left out and counted in the log.
     """
-    sweep_dir = Path(sweep_dir)
-    if not sweep_dir.is_dir():
-        what = "is not a folder" if sweep_dir.exists() else "does not exist"
-        raise DataError(f"sweep folder {sweep_dir} {what}: give the multirun folder "
-                        "(hydra.sweep.dir) that holds one subfolder per run")
-    runs, skipped, evaluations = [], 0, []
-    found = sorted(sweep_dir.glob("**/metrics.json"))
-    trained = {p.parent for p in found if read_status(p.parent).get("kind") != "evaluate"}
-    for path in found:
-        run = path.parent
-        if any(parent in trained for parent in run.parents):
-            # evaluate.py into a run's folder writes <run>/evaluations/<time>/: an
-            # evaluation of that run, not one more run of the sweep
-            evaluations.append(str(run.relative_to(sweep_dir)))
-            continue
-        if not is_completed(run):
-            skipped += 1
-            continue
-        overrides = _read_overrides(run / ".hydra" / "overrides.yaml")
-        metrics = _read_metrics(path)
-        runs.append(Run(str(run.relative_to(sweep_dir)), "", _seed(overrides), metrics,
-                        [o for o in overrides if _is_grouping(o)],
-                        baseline_settings(_read_config(run / ".hydra" / "config.yaml"),
-                                          metrics, str(run / ".hydra" / "config.yaml"))))
-    runs = _one_split(runs, sweep_dir)
+    path = Path(path)
+    if not path.is_dir():
+        what = "is not a folder" if path.exists() else "does not exist"
+        raise DataError(f"run or sweep folder {path} {what}: give a run folder or the multirun "
+                        "folder (hydra.sweep.dir) that holds one subfolder per run")
+    found = sorted(m.parent for m in path.glob("**/metrics.json"))
+    trained = {f for f in found if read_status(f).get("kind") != "evaluate"}
+    evaluations = [f for f in found if any(p in trained for p in f.parents)]
+    kept = [f for f in found if f not in evaluations and is_completed(f)]
+    if len(found) - len(evaluations) > len(kept):
+        log.info("aggregate: left out %d run(s) of %s that did not complete",
+                 len(found) - len(evaluations) - len(kept), path)
+    if evaluations:
+        log.info("aggregate: left out %d evaluation(s) of the runs, not runs of the sweep: %s",
+                 len(evaluations), ", ".join(str(f.relative_to(path)) for f in evaluations))
+    return kept
+
+
+def read_run(folder: str | Path, root: str | Path | None = None) -> Run:
+    """One finished run folder: its metrics.json (checked: a DataError names the file),
+    Hydra's overrides and config, named relative to ``root`` (default: the folder's
+    parent). Its ``combination`` is left to :func:`load_runs`, which labels a sweep's."""
+    folder = Path(folder)
+    overrides = _read_overrides(folder / ".hydra" / "overrides.yaml")
+    config = _read_config(folder / ".hydra" / "config.yaml")
+    metrics = _read_metrics(folder / "metrics.json")
+    seed = _seed(overrides) if any(_strip(o).startswith("seed=") for o in overrides) else \
+        str((config or {}).get("seed", 0))
+    return Run(str(folder.relative_to(folder.parent if root is None else root)), "", seed,
+               metrics, [o for o in overrides if _is_grouping(o)],
+               baseline_settings(config, metrics, str(folder / ".hydra" / "config.yaml")),
+               folder)
+
+
+def load_runs(sweep_dir: str | Path) -> list[Run]:
+    """Every completed run with a metrics.json under ``sweep_dir`` (:func:`run_folders`),
+    read (:func:`read_run`), in folder order.
+
+    A completed run with a malformed metrics.json is a DataError naming the file. Each
+    run's combination is labelled by the overrides that differ between the completed
+    runs (:func:`combination_labels`).
+    """
+    runs = _one_split([read_run(f, sweep_dir) for f in run_folders(sweep_dir)], Path(sweep_dir))
     labels, _ = combination_labels([r.overrides for r in runs])
     for r, label in zip(runs, labels, strict=True):
         r.combination = label
-    if skipped:
-        log.info("aggregate: left out %d run(s) of %s that did not complete", skipped, sweep_dir)
-    if evaluations:
-        log.info("aggregate: left out %d evaluation(s) of the runs, not runs of the sweep: %s",
-                 len(evaluations), ", ".join(evaluations))
     return runs
 
 
