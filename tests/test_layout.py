@@ -146,6 +146,13 @@ def test_library_modules_carry_no_command_line():
     assert offenders == []
 
 
+def test_benchmarks_hold_timings_only():
+    # a benchmark times a path against its reference (bench_*, and the scenes they share);
+    # the studies and report scripts live in experiments/
+    here = sorted(p.stem for p in (PACKAGE.parent / "benchmarks").glob("*.py"))
+    assert [n for n in here if not n.startswith("bench_")] == ["__init__", "scenes"]
+
+
 # what each room may import from outside itself (design.md, "Target layout")
 ALLOWED = {
     "topology": {"topotorch.errors"},

@@ -110,7 +110,8 @@ def test_documented_modules_exist():
     """Every ``python -m <module>`` of this repository that a page names is there."""
     named = set()
     for name, text in documented_text():
-        for module in re.findall(r"python -m ((?:topotorch|benchmarks|tests)(?:\.\w+)+)", text):
+        for module in re.findall(
+                r"python -m ((?:topotorch|benchmarks|experiments|tests)(?:\.\w+)+)", text):
             named.add(module)
             parts = module.split(".")
             base = ROOT.joinpath(*parts)

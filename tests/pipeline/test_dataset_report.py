@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
-from benchmarks.lab_recording import lab_scene_dict, write_lab_recording
+from experiments.lab_recording import lab_scene_dict, write_lab_recording
 from tests.pipeline.test_run import CONF
 from topotorch.data.csv import make_csv_dataset
 from topotorch.data.filters import PAPER_FILTERS, filter_settings

@@ -1,6 +1,6 @@
 # @package _global_
 # The Grand Central setting chosen on the validation split (docs/gc_results.md,
-# `python -m benchmarks.gc_validation_screen`): of nine settings run on seed 0, the one
+# `python -m experiments.gc_validation_screen`): of nine settings run on seed 0, the one
 # with the lowest validation median ADE of ours at half way. The booth's ray pointing
 # west (topotorch/conf/scenes/gc_left.yaml), 18 components shared in proportion to class size,
 # each covariance shrunk toward its diagonal (the naive GMM gets the same 18 and the same

@@ -1,6 +1,6 @@
 """A small many-class recording through the generic CSV path, with its defaults.
 
-    python -m benchmarks.small_recording [--n-tracks 70] [--folds 5] [--seed 0] [--out FOLDER]
+    python -m experiments.small_recording [--n-tracks 70] [--folds 5] [--seed 0] [--out FOLDER]
 
 What a user with a lab recording does: ``n_tracks`` seeded pillars walkers
 (``dataset=pillars``'s hall and walker, written out as a CSV of time, id, x, y beside

@@ -1,6 +1,6 @@
 """Where AMD is lost: the highest-weight component against the weight on the others.
 
-    python -m benchmarks.amd_parts [--out FILE] OVERRIDE [OVERRIDE ...]
+    python -m experiments.amd_parts [--out FILE] OVERRIDE [OVERRIDE ...]
 
 Trains one run of ``python train.py OVERRIDE ...`` in a temporary folder, loads its
 model file (ours and the naive GMM beside it), and scores the test tracks at 25 / 50 /
@@ -147,7 +147,7 @@ def main(argv=None) -> None:
                                      for q, c in cells.items()}
                                  for h, cells in result.items()}}))
     if args.out is not None:
-        command = "python -m benchmarks.amd_parts " + " ".join(map(shlex.quote,
+        command = "python -m experiments.amd_parts " + " ".join(map(shlex.quote,
                                                                     args.overrides))
         with atomic_write(args.out) as fh:
             fh.write(f"Made by `{command}`.\n\n{text}\n")

@@ -1,7 +1,7 @@
 """Markdown tables of finished runs for the README and docs, over seeds, with paired CIs.
 
-    python -m benchmarks.tables <run dir or sweep dir> [...] [--metrics ade fde amd nll]
-    python -m benchmarks.tables <sweep dir> --per-seed [--where KEY=VALUE ...] [--out FILE]
+    python -m experiments.tables <run dir or sweep dir> [...] [--metrics ade fde amd nll]
+    python -m experiments.tables <sweep dir> --per-seed [--where KEY=VALUE ...] [--out FILE]
 
 Reads the completed run folders (:func:`topotorch.pipeline.aggregate.read_run`), groups
 them by their Hydra overrides minus ``seed`` and prints, per group, one row per metric and
@@ -152,7 +152,7 @@ def main(argv=None) -> None:
         table = per_seed_table(runs)
         print(table)
         if args.out:
-            command = "python -m benchmarks.tables " + " ".join(
+            command = "python -m experiments.tables " + " ".join(
                 [*(Path(p).name for p in args.paths), "--per-seed",
                  *(["--where", *args.where] if args.where else [])])
             with atomic_write(args.out) as fh:

@@ -1,6 +1,6 @@
 """Tables and a Fig. 6-style figure from finished runs (single runs or multirun folders).
 
-    python -m benchmarks.gc_sweep_report multirun/<sweep> [more runs or sweeps] \
+    python -m experiments.gc_sweep_report multirun/<sweep> [more runs or sweeps] \
         [--fractions 0.1 0.25 0.5 0.75 0.9] [--figure out.png] [--figure-runs 0 1]
 
 Reads each completed run's ``metrics_by_horizon.csv`` (medians at every 5% of T) and its

@@ -1,6 +1,6 @@
 """Grand Central screen, chosen on validation and scored on test once.
 
-    python -m benchmarks.gc_validation_screen [--out outputs/gc_screen] [--seeds 0 1 2]
+    python -m experiments.gc_validation_screen [--out outputs/gc_screen] [--seeds 0 1 2]
         [--screen-seed 0] [--settings paper shrunk_prop18_down ...]
 
 Step 1 (the screen) runs every setting on ``--screen-seed`` and ranks them by the
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
-from benchmarks.tables import seed_table, share_table
+from experiments.tables import seed_table, share_table
 from topotorch.evaluation.stats import format_number, format_percent
 from topotorch.pipeline import register, train
 from topotorch.resources import config_dir

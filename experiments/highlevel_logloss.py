@@ -1,6 +1,6 @@
 """The high levels' log-loss of the true class on the pillars hall, paired per test track.
 
-    python -m benchmarks.highlevel_logloss [--seeds 0 1 2 3 4] [--n-train 200] [--out FILE]
+    python -m experiments.highlevel_logloss [--seeds 0 1 2 3 4] [--n-train 200] [--out FILE]
 
 The hall and the split of ``experiment=pillars_learning_curve`` (3,500 walkers, one
 test set of 1,000, ``seed`` drawing the training tracks and their 10% validation).
@@ -127,7 +127,7 @@ def main(argv=None) -> None:
     if args.out:
         seeds = " ".join(str(s) for s in args.seeds)
         with atomic_write(args.out) as f:
-            f.write(f"Made by `python -m benchmarks.highlevel_logloss --seeds {seeds} "
+            f.write(f"Made by `python -m experiments.highlevel_logloss --seeds {seeds} "
                     f"--n-train {args.n_train}`.\n\n{table}\n")
     print(json.dumps({"n_train": args.n_train, "rows": rows}))
 

@@ -1,6 +1,6 @@
 """A goal-to-goal lab recording, tried as a new user would: describe, then train, no overrides.
 
-    python -m benchmarks.lab_recording [--n-tracks 70] [--seed 0] [--folds 0] [--out FOLDER]
+    python -m experiments.lab_recording [--n-tracks 70] [--seed 0] [--folds 0] [--out FOLDER]
 
 A 12 m x 9 m lab with three boxes (a table, a shelf, a crate) and five goals inside
 the room (not on its walls): each walker goes from one goal to another, around the
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.small_recording import paired_vs_naive
+from experiments.small_recording import paired_vs_naive
 
 ROOT = Path(__file__).resolve().parents[1]
 
