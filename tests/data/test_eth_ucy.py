@@ -335,13 +335,13 @@ def test_a_scene_yaml_labels_the_windows_by_its_obstacles(tmp_path):
 
 
 def test_describe_reports_the_windows_per_rule_and_constant_velocity(tmp_path, capsys):
-    from tests.pipeline.test_dataset_report import compose_describe
-    from topotorch.pipeline.dataset_report import report_dataset
+    from tests.cli.test_describe import compose_describe
+    from topotorch.cli.describe import describe
 
     hand = write_xy(tmp_path / "hand.txt", hand_rows(10))
     crowd = write_xy(tmp_path / "crowd.txt", crowd_rows())
-    report = report_dataset(compose_describe(["dataset=eth_ucy", f"dataset.path=[{crowd},{hand}]",
-                                        "dataset.test_scene=hand"]), output_dir=tmp_path)
+    report = describe(compose_describe(["dataset=eth_ucy", f"dataset.path=[{crowd},{hand}]",
+                                "dataset.test_scene=hand"]), output_dir=tmp_path)
     out = capsys.readouterr().out
     protocol = report["protocol"]
     assert protocol["unit"] == "pedestrian-windows" and protocol["t_obs"] == 8
@@ -354,7 +354,7 @@ def test_describe_reports_the_windows_per_rule_and_constant_velocity(tmp_path, c
     assert "constant velocity over them: ADE mean 0.000 / median 0.000 m" in out
     assert any("no obstacles" in w for w in report["warnings"])
     # every dataset: its tracks, and constant velocity at half of T unless told
-    toy = report_dataset(compose_describe(["dataset.n=60", "dataset.n_steps=20", "t_obs=8"]),
-                   output_dir=tmp_path / "toy")
+    toy = describe(compose_describe(["dataset.n=60", "dataset.n_steps=20", "t_obs=8"]),
+               output_dir=tmp_path / "toy")
     assert toy["protocol"]["unit"] == "tracks" and toy["protocol"]["n"] == toy["n_tracks"]
     assert toy["protocol"]["t_obs"] == 8 and toy["protocol"]["constant_velocity"]["ade_mean"] > 0

@@ -12,11 +12,11 @@ from hydra import compose, initialize_config_dir
 
 from experiments.lab_recording import lab_scene_dict, write_lab_recording
 from tests.pipeline.test_run import CONF
+from topotorch.cli.describe import describe
 from topotorch.data.csv import make_csv_dataset
 from topotorch.data.filters import PAPER_FILTERS, filter_settings
 from topotorch.errors import ConfigError, DataError
 from topotorch.pipeline import register, train
-from topotorch.pipeline.dataset_report import report_dataset
 from topotorch.topology import signatures
 from topotorch.topology.scene import Scene
 
@@ -69,7 +69,7 @@ def test_goal_to_goal_tracks_pass_the_defaults_and_the_paper_filters_say_why_not
 
 def test_describe_reports_the_funnel_classes_rays_and_warnings(lab, tmp_path, capsys):
     folder, dataset = lab
-    report = report_dataset(compose_describe(dataset), output_dir=tmp_path)
+    report = describe(compose_describe(dataset), output_dir=tmp_path)
     out = capsys.readouterr().out
     assert "filter funnel:" in out and "rays (tracks crossing" in out
     data = make_csv_dataset(folder / "tracks.csv", folder / "scene.yaml")
