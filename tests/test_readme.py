@@ -126,7 +126,7 @@ GROUPS = ("dataset", "highlevel", "lowlevel", "trainer", "experiment", "hparams_
 
 def test_documented_config_options_exist():
     """Every ``group=option`` of the config groups above that a page names is a config."""
-    conf = ROOT / "topotorch" / "conf"
+    conf = ROOT / "conf"
     pattern = re.compile(r"(?<![\w.@/+-])\+?(" + "|".join(GROUPS) + r")=([\w,]+)")
     checked = 0
     for name, text in documented_text():

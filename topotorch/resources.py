@@ -1,8 +1,9 @@
-"""Files shipped inside the package: the Hydra configs and the scene YAMLs.
+"""Files shipped with the package: the Hydra configs and the scene YAMLs.
 
-They live in ``topotorch/conf/`` and are found with :mod:`importlib.resources`, so an
-installed wheel finds them as a source checkout does. A scene is named by a path, or by
-the name of a packaged scene (``gc``, ``gc_left.yaml`` or ``conf/scenes/gc.yaml``, the
+They live in ``conf/`` at the top of the repository, which the wheel installs as the
+package data ``topotorch/conf/`` (``setup.py``); :func:`config_dir` finds the wheel's
+copy with :mod:`importlib.resources`, else the checkout's. A scene is named by a path, or
+by the name of a packaged scene (``gc``, ``gc_left.yaml`` or ``conf/scenes/gc.yaml``, the
 spelling relative to the source tree).
 """
 
@@ -16,8 +17,10 @@ __all__ = ["config_dir", "packaged_scenes", "scene_path"]
 
 
 def config_dir() -> Path:
-    """The folder of the packaged Hydra configs (``train.yaml``, ``dataset/``, ...)."""
-    return Path(str(files("topotorch") / "conf"))
+    """The folder of the Hydra configs (``train.yaml``, ``dataset/``, ...): an installed
+    wheel's ``topotorch/conf/``, else the ``conf/`` beside the package in a checkout."""
+    installed = Path(str(files("topotorch") / "conf"))
+    return installed if installed.is_dir() else Path(__file__).resolve().parents[1] / "conf"
 
 
 def packaged_scenes() -> list[str]:

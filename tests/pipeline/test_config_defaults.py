@@ -4,10 +4,10 @@ is ``lowlevel=gmm`` on the command line (and likewise for every estimator and da
 dataset factory's SplitSpec is its config's flat split keys, each defaulting to the field of
 the factory's default split, ``topotorch.data.splits.config_parameters``).
 
-Each option of a component group (``topotorch/conf/<group>/<option>.yaml``) is composed
+Each option of a component group (``conf/<group>/<option>.yaml``) is composed
 with Hydra inside ``train.yaml``, so interpolations (``${seed}``, ``${obs_noise}``) are
 resolved against the primary config; every ``_target_`` node written out in any other
-YAML under ``topotorch/conf/`` (Hydra callbacks) is read as written. The exceptions are
+YAML under ``conf/`` (Hydra callbacks) is read as written. The exceptions are
 listed below, each with its reason; an option that pins another recipe on purpose says
 which keys it pins, and each of them must really differ.
 """

@@ -23,7 +23,7 @@ ATC_COLUMNS = ("time", "person_id", "x_mm", "y_mm", "z_mm", "velocity", "motion_
 
 
 def default_atc_scene_path() -> Path:
-    """The packaged ``atc`` scene (``topotorch/conf/scenes/atc.yaml``)."""
+    """The packaged ``atc`` scene (``conf/scenes/atc.yaml``)."""
     return config_dir() / "scenes" / "atc.yaml"
 
 

@@ -45,7 +45,7 @@ IMAGE_SIZE = (1920, 1080)  # width, height in pixels
 
 
 def default_gc_scene_path() -> Path:
-    """The packaged ``gc`` scene (``topotorch/conf/scenes/gc.yaml``)."""
+    """The packaged ``gc`` scene (``conf/scenes/gc.yaml``)."""
     return config_dir() / "scenes" / "gc.yaml"
 
 

@@ -2,7 +2,7 @@
 # The Grand Central setting chosen on the validation split (docs/gc_results.md,
 # `python -m experiments.gc_validation_screen`): of nine settings run on seed 0, the one
 # with the lowest validation median ADE of ours at half way. The booth's ray pointing
-# west (topotorch/conf/scenes/gc_left.yaml), 18 components shared in proportion to class size,
+# west (conf/scenes/gc_left.yaml), 18 components shared in proportion to class size,
 # each covariance shrunk toward its diagonal (the naive GMM gets the same 18 and the same
 # structure), and sigma^2 = 0.01 m^2 (10 cm annotation noise) in likelihood and
 # conditioning alike. The test split played no part in the choice.

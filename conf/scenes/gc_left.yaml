@@ -1,5 +1,5 @@
 # Grand Central with the booth's ray pointing west (21.5 m to the west wall).
-# Otherwise topotorch/conf/scenes/gc.yaml.
+# Otherwise conf/scenes/gc.yaml.
 name: grand_central
 ray_direction: [-1.0, 0.0]
 boundary:

@@ -28,4 +28,4 @@ max_epochs: 150
 patience: 10            # early stopping on the validation NLL
 obs_noise: ${obs_noise}
 random_state: ${seed}
-trainer: ${trainer}        # the run's Lightning Trainer settings (topotorch/conf/trainer/)
+trainer: ${trainer}        # the run's Lightning Trainer settings (conf/trainer/)

@@ -1,5 +1,5 @@
 # Grand Central with the booth's ray pointing down (through the open floor below it,
-# 39.9 m, instead of 15.6 m up to the top gates). Otherwise topotorch/conf/scenes/gc.yaml.
+# 39.9 m, instead of 15.6 m up to the top gates). Otherwise conf/scenes/gc.yaml.
 name: grand_central
 ray_direction: [0.0, -1.0]
 boundary:

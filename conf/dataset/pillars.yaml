@@ -1,4 +1,4 @@
-# An ATC-like benchmark: seeded walkers crossing the ATC hall (topotorch/conf/scenes/atc.yaml, five
+# An ATC-like benchmark: seeded walkers crossing the ATC hall (conf/scenes/atc.yaml, five
 # pillars), passing the pillars near their route left or right by a Markov chain.
 defaults:
   - pillars_schema

@@ -4,4 +4,4 @@ defaults:
   - autoregressive_schema
   - _self_
 random_state: ${seed}
-trainer: ${trainer}        # the run's Lightning Trainer settings (topotorch/conf/trainer/)
+trainer: ${trainer}        # the run's Lightning Trainer settings (conf/trainer/)

@@ -1,5 +1,5 @@
 # ATC shopping-centre recordings (raw CSV: time s, person id, x/y/z mm, ...), the paper's
-# recipe: region and five pillars of topotorch/conf/scenes/atc.yaml, start and end within 2 m of the
+# recipe: region and five pillars of conf/scenes/atc.yaml, start and end within 2 m of the
 # boundary, displacement and path length over 10 m, monotone progress, 5,538 / 1,000.
 #   python train.py dataset=atc dataset.paths='[atc-20121024.csv,atc-20121028.csv]'
 defaults:

@@ -1,4 +1,4 @@
-# made by: python -m topotorch.cli.discover gc --root <root> --out topotorch/conf/scenes/gc.yaml --cell 0.25 --min-count 3 --region-min-count 2 --min-area 1.0 --name grand_central
+# made by: python -m topotorch.cli.discover gc --root <root> --out conf/scenes/gc.yaml --cell 0.25 --min-count 3 --region-min-count 2 --min-area 1.0 --name grand_central
 name: grand_central
 ray_direction:
 - 0.0
