@@ -110,7 +110,8 @@ def test_documented_modules_exist():
     """Every ``python -m <module>`` of this repository that a page names is there."""
     named = set()
     for name, text in documented_text():
-        for module in re.findall(r"python -m ((?:topotorch|benchmarks|tests)(?:\.\w+)+)", text):
+        for module in re.findall(
+                r"python -m ((?:topotorch|benchmarks|experiments|tests)(?:\.\w+)+)", text):
             named.add(module)
             parts = module.split(".")
             base = ROOT.joinpath(*parts)
@@ -125,7 +126,7 @@ GROUPS = ("dataset", "highlevel", "lowlevel", "trainer", "experiment", "hparams_
 
 def test_documented_config_options_exist():
     """Every ``group=option`` of the config groups above that a page names is a config."""
-    conf = ROOT / "topotorch" / "conf"
+    conf = ROOT / "conf"
     pattern = re.compile(r"(?<![\w.@/+-])\+?(" + "|".join(GROUPS) + r")=([\w,]+)")
     checked = 0
     for name, text in documented_text():

@@ -100,7 +100,7 @@ def test_gc_scene_variants_are_valid():
 def test_gc_trains_evaluates_and_reloads(tmp_path):
     # the per-class GMM (lowlevel=auto's other candidate): its budget is what is checked,
     # spent on validation; its covariance and basis are pinned (chosen on validation as
-    # well by default, which test_lowlevel_selection checks)
+    # well by default, which tests/selection checks)
     cfg = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), "lowlevel=gmm",
                                 "lowlevel.covariance=full", "lowlevel.basis=none", *SMALL])
     value = train(cfg, output_dir=tmp_path / "run")
@@ -124,7 +124,7 @@ def test_gc_trains_evaluates_and_reloads(tmp_path):
 
 @needs_data
 def test_gc_virtual_obstacle_splits_classes_of_the_same_tracks():
-    from topotorch.pipeline.run import build_data
+    from topotorch.pipeline.build import build_data
 
     small = [*SMALL, "dataset.limit=400", "dataset.n_train=120", "dataset.n_test=40"]
     plain = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *small])

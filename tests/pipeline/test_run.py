@@ -47,7 +47,7 @@ def tiny(highlevel: str, lowlevel: str, *extra: str) -> list[str]:
 
 # The GMMs' structure pinned to the paper's (fixed counts, full covariances, no basis) and
 # fewer bootstrap resamples: for tests of the application rather than of what the GMMs
-# choose on validation, which takes many fits (test_lowlevel_selection runs those defaults
+# choose on validation, which takes many fits (tests/selection runs those defaults
 # end to end). The naive GMM copies a per-class GMM's settings; beside another expert it
 # uses its own.
 PINNED_GMM = ["lowlevel.allocation=fixed", "lowlevel.covariance=full", "lowlevel.basis=none"]
@@ -162,13 +162,17 @@ def test_a_run_records_what_produced_it(vomp_gmm_run):
 
 def test_vomp_records_the_words_that_chose_its_backoff(vomp_gmm_run):
     """VOMP's beta is scored on the 12 validation words and on the 108 training words,
-    each held out of one of five refits; metrics.json says so."""
+    each held out of one of five refits; metrics.json says so. Under the one-SE rule the
+    choice is the best mean or a larger (simpler) beta, never a smaller one
+    (tests/highlevel/test_word_backoff.py checks the rule itself)."""
     chosen = json.loads((vomp_gmm_run / "metrics.json").read_text())["chosen"]["highlevel"]
     assert chosen["word_concentration_folds"] == 5
     assert "training words, each held out of one of 5 refits" in \
         chosen["word_concentration_source"]
     scores = {float(b): v for b, v in chosen["word_concentration_scores"].items()}
-    assert scores[float(chosen["word_concentration"])] == min(scores.values())
+    best = min(scores, key=scores.get)
+    assert float(chosen["word_concentration"]) in scores
+    assert float(chosen["word_concentration"]) >= best
 
 
 def test_figures_are_written(tmp_path):
@@ -384,13 +388,13 @@ def test_own_recordings_as_csv_and_scene_run_end_to_end(tmp_path):
 
 
 def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
-    from topotorch.pipeline.run import class_figure_track
+    from topotorch.pipeline.report import class_figure_track
 
     class Model:
         candidates_ = [(), (1,), (1, 2)]
 
     data = compose_train(tiny("vomp", "gmm"))  # only for the toy settings below
-    from topotorch.pipeline.run import build_data
+    from topotorch.pipeline.build import build_data
 
     splits = build_data(data.dataset)
     test = splits.test
@@ -416,7 +420,7 @@ def test_fixed_rate_held_steps_are_never_scored(tmp_path):
 def test_the_naive_baseline_beside_an_adapted_expert_is_its_shared_fit(tmp_path, monkeypatch):
     """The baseline is the adapted expert's own shared fit, taken over rather than fitted
     a second time, and it predicts exactly what fitting it again predicts."""
-    from topotorch.pipeline.run import build_data
+    from topotorch.pipeline.build import build_data
     from topotorch.predictor import NaivePredictor
 
     cfg = compose_train(quick("vomp", "adapted"))
