@@ -150,9 +150,9 @@ def test_the_messages_say_what_the_key_may_be(est, message):
 def test_rules_that_tie_parameters_together_are_checked_after_the_constraints():
     with pytest.raises(ConfigError, match="ClassGMM: n_basis must be >= 4 for basis='bspline'"):
         ClassGMM(basis="bspline", n_basis=2)._validate_params()
-    with pytest.raises(ConfigError, match="AdaptedGMM: basis='dct' cannot be combined with "
-                                          "time_stride=2"):
-        AdaptedGMM(basis="dct", time_stride=2)._validate_params()
+    with pytest.raises(ConfigError, match="NaiveGMM: basis='dct' cannot be combined with "
+                                          "time_stride=2"):  # the adapted expert's shared fit
+        AdaptedGMM(shared=NaiveGMM(basis="dct", time_stride=2))._validate_params()
 
 
 def test_numpy_scalars_pass_and_booleans_are_no_numbers():

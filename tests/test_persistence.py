@@ -15,6 +15,7 @@ from topotorch.data import make_toy_dataset
 from topotorch.errors import ModelFileError
 from topotorch.highlevel import VOMP, HighLevelPredictor, NGram
 from topotorch.io import (
+    COMPONENT,
     FORMAT,
     FORMAT_VERSION,
     READABLE_VERSIONS,
@@ -26,7 +27,7 @@ from topotorch.io import (
     save_component,
     save_file,
 )
-from topotorch.lowlevel import ClassGMM, ConstantVelocity, NaiveGMM
+from topotorch.lowlevel import AdaptedGMM, ClassGMM, ConstantVelocity, NaiveGMM
 from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
 
 
@@ -66,7 +67,7 @@ def _same_posteriors(a, b, Y, t) -> None:
 
 
 def test_the_versions_read_are_the_current_one_and_those_with_an_upgrade_step(tmp_path):
-    assert READABLE_VERSIONS == (1, 2, 3) and FORMAT_VERSION == 3
+    assert READABLE_VERSIONS == (1, 2, 3, 4) and FORMAT_VERSION == 4
     save_file(tmp_path / "f.pt", "test", {"x": 1})
     assert torch.load(tmp_path / "f.pt", weights_only=True)["format_version"] == FORMAT_VERSION
 
@@ -149,7 +150,7 @@ def test_a_file_holding_the_conditioning_table_under_its_old_name_loads(make, to
     _same_posteriors(load_file(tmp_path / "new.pt", "test")["expert"], expert, Y, 8)
 
 
-@pytest.mark.parametrize("version", [0, 4, 99, "2", None, True])
+@pytest.mark.parametrize("version", [0, 5, 99, "2", None, True])
 def test_a_version_not_read_is_one_line_naming_the_file_and_the_versions(version, toy,
                                                                          tmp_path):
     path = tmp_path / "m.pt"
@@ -158,8 +159,8 @@ def test_a_version_not_read_is_one_line_naming_the_file_and_the_versions(version
         topotorch.load(path)
     text = str(err.value)
     assert "\n" not in text and str(path) in text and f"version {version!r}" in text, text
-    assert "reads format versions 1, 2, 3" in text, text
-    if version in (4, 99):
+    assert "reads format versions 1, 2, 3, 4" in text, text
+    if version in (5, 99):
         assert "newer than this topotorch" in text, text
     _write(path, version, "component", encode({"component": None}))
     with pytest.raises(ModelFileError, match=r"m\.pt.*reads format versions 1, 2, 3"):
@@ -247,3 +248,24 @@ def test_a_model_file_is_a_bundle(toy, tmp_path):
                                   naive.posterior(Y, 5).means)
     header = torch.load(tmp_path / "m.pt", weights_only=True)
     assert {"topotorch_version", "torch_version", "numpy_version"} <= set(header)
+
+
+def test_a_version_3_adapted_expert_with_flat_shared_settings_loads(toy, tmp_path):
+    """Version 3: the adapted expert held its shared fit's 15 settings as its own
+    parameters; they move into its nested ``shared`` NaiveGMM, and it predicts alike."""
+    shared = NaiveGMM(covariance="diag", basis="none", pooling="none", obs_noise=0.05)
+    expert = AdaptedGMM(shared=shared, shared_components=2, relevance=3.0,
+                        covariance_relevance=30.0).fit(toy.train.trajectories, toy.train.words)
+    data = expert.to_dict()
+    flat = data["params"].pop("shared").get_params()
+    flat.pop("n_components")
+    data["params"].update(flat)  # the version-3 layout
+    _write(tmp_path / "old.pt", 3, COMPONENT, {"__dict__": {"component": {
+        "__object__": "topotorch.lowlevel.adapted:AdaptedGMM", "data": encode(data)}}})
+    stored = torch.load(tmp_path / "old.pt", weights_only=True)["payload"]
+    assert "covariance" in stored["__dict__"]["component"]["data"]["__dict__"]["params"][
+        "__dict__"]
+    back = load_component(tmp_path / "old.pt", AdaptedGMM)
+    assert back.shared.get_params() == {**shared.get_params(), "n_components": 2}
+    assert "covariance" not in back.get_params(deep=False)
+    _same_posteriors(expert, back, toy.test.trajectories[:5], 8)

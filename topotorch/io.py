@@ -53,7 +53,7 @@ from topotorch._params import Array, describe, satisfies, validate_params
 from topotorch.errors import ConfigError, ModelFileError
 
 FORMAT = "topotorch-model"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 _ALLOWED_MODULES = ("topotorch.", "sklearn.")
 #: The deepest nesting of lists, tuples and mappings a file's payload may hold (a model
 #: file nests about 15 deep): deeper is refused before anything walks it recursively.
@@ -664,8 +664,37 @@ def _upgrade_2_to_3(payload: Any, kind: str | None) -> Any:
     return payload
 
 
+# the settings a version-3 AdaptedGMM held as its own, forwarded to its shared NaiveGMM
+_ADAPTED_SHARED_3 = ("covariance", "time_stride", "basis", "n_basis", "reg_covar", "obs_noise",
+                     "max_iter", "n_init", "random_state", "n_factors", "pooling",
+                     "pooling_kappa", "auto_candidates", "auto_holdout", "basis_candidates")
+_NAIVE_GMM = "topotorch.lowlevel.gmm:NaiveGMM"
+_ADAPTED = "topotorch.lowlevel.adapted:AdaptedGMM"
+
+
+def _upgrade_3_to_4(payload: Any, kind: str | None) -> Any:
+    """Version 3 -> 4: the adapted expert holds its shared fit's settings as one nested
+    estimator, ``shared`` (an unfitted NaiveGMM), instead of as its own parameters. The
+    stored settings move into it, with the fitted K as its ``n_components`` (which the
+    expert replaces at every fit)."""
+    for node in _nodes(payload):
+        if node.get("__object__") != _ADAPTED:
+            continue
+        data = _fields(node.get("data")) or {}
+        params, state = _fields(data.get("params")), _fields(data.get("state")) or {}
+        if params is None or "shared" in params:
+            continue
+        settings = {k: params.pop(k) for k in _ADAPTED_SHARED_3 if k in params}
+        if state.get("shared_components_") is not None:
+            settings["n_components"] = state["shared_components_"]
+        params["shared"] = {"__object__": _NAIVE_GMM, "data": _stored(
+            {"params": _stored(settings), "state": _stored({})})}
+    return payload
+
+
 UPGRADES: dict[int, Callable[[Any, str | None], Any]] = {1: _upgrade_1_to_2,
-                                                        2: _upgrade_2_to_3}
+                                                        2: _upgrade_2_to_3,
+                                                        3: _upgrade_3_to_4}
 READABLE_VERSIONS: tuple[int, ...] = (*sorted(UPGRADES), FORMAT_VERSION)
 
 

@@ -31,11 +31,16 @@ def tracks(seed: int = 0, n: int = 60):
     return np.array(X), words
 
 
+def plain_shared(**kw) -> NaiveGMM:
+    """A shared fit of one plain structure, nothing chosen: the adaptation itself is tested."""
+    return NaiveGMM(**{**dict(obs_noise=0.05, random_state=0, covariance="full", basis="none",
+                              pooling="none"), **kw})
+
+
 def fitted(**kw):
     X, words = tracks()
-    # the adaptation itself: a shared fit of one plain structure, nothing chosen
-    params = dict(shared_components=3, obs_noise=0.05, random_state=0, covariance="full",
-                  basis="none", pooling="none")
+    shared = {k: kw.pop(k) for k in ("covariance", "basis", "n_basis") if k in kw}
+    params = dict(shared_components=3, shared=plain_shared(**shared))
     params.update(kw)
     return AdaptedGMM(**params).fit(X, words), X, words
 
@@ -185,7 +190,7 @@ def test_a_class_covariance_is_its_scatter_around_its_adapted_means(relevance):
         resp = np.exp(ll - logsumexp(ll, axis=1, keepdims=True))[:, j]
         diff = x - model.means_[p]
         expected = (resp[:, None] * diff).T @ diff / resp.sum()
-        expected += model.reg_covar * np.eye(flat.shape[1])
+        expected += model.shared.reg_covar * np.eye(flat.shape[1])
         np.testing.assert_allclose(model.covariances_[p], expected, rtol=1e-8, atol=1e-12)
 
 
@@ -205,8 +210,8 @@ def test_class_covariances_live_in_the_shared_fits_basis():
 def test_relevance_chosen_by_prediction_on_validation():
     X, words = tracks()
     Xv, wv = tracks(seed=5, n=20)
-    model = AdaptedGMM(shared_components=3, obs_noise=0.05, covariance="full", basis="none",
-                       pooling="none", relevance_grid=[0.0, 10.0, math.inf]
+    model = AdaptedGMM(shared_components=3, shared=plain_shared(),
+                       relevance_grid=[0.0, 10.0, math.inf]
                        ).fit(X, words, X_val=Xv, words_val=wv)
     assert model.relevance_source_ == "validation"
     assert set(model.relevance_scores_) == {0.0, 10.0, math.inf}
@@ -231,8 +236,7 @@ def test_held_out_folds_score_each_training_track_as_a_validation_track():
     per_r = {r: np.empty(len(X)) for r in grid}
     for fit_idx, out_idx in KFold(5, shuffle=True, random_state=0).split(X):
         for r in grid:
-            fold = AdaptedGMM(shared_components=3, obs_noise=0.05, random_state=0,
-                              covariance="full", basis="none", pooling="none", relevance=r,
+            fold = AdaptedGMM(shared_components=3, shared=plain_shared(), relevance=r,
                               covariance_relevance=math.inf, relevance_folds=0
                               ).fit(X[fit_idx], [words[i] for i in fit_idx])
             ll = fold.future_log_likelihood(X[out_idx], hs)
@@ -260,8 +264,7 @@ def test_relevance_is_chosen_again_given_the_chosen_covariances():
 def test_folds_join_the_validation_tracks():
     X, words = tracks()
     Xv, wv = tracks(seed=5, n=20)
-    params = dict(shared_components=3, obs_noise=0.05, covariance="full", basis="none",
-                  pooling="none", relevance_grid=[0.0, 10.0, math.inf],
+    params = dict(shared_components=3, shared=plain_shared(), relevance_grid=[0.0, 10.0, math.inf],
                   covariance_relevance=math.inf)
     both = AdaptedGMM(**params).fit(X, words, X_val=Xv, words_val=wv)
     val = AdaptedGMM(**params, relevance_folds=0).fit(X, words, X_val=Xv, words_val=wv)
@@ -288,7 +291,27 @@ def test_roundtrip_and_clone(tmp_path):
     Y, _ = tracks(seed=3, n=5)
     np.testing.assert_array_equal(back.future_log_likelihood(Y, [3]),
                                   model.future_log_likelihood(Y, [3]))
-    assert clone(model).get_params() == model.get_params()
+    # the shared fit is a nested estimator: its settings are the expert's deep parameters
+    deep = model.get_params(deep=True)
+    assert deep["shared__covariance"] == "full" and deep["shared__obs_noise"] == 0.05
+    copy = clone(model)
+    assert copy.shared is not model.shared
+    assert ({k: v for k, v in copy.get_params(deep=True).items() if k != "shared"}
+            == {k: v for k, v in deep.items() if k != "shared"})
+    assert copy.set_params(shared__covariance="diag").shared.covariance == "diag"
+    assert model.shared.covariance == "full"
+
+
+def test_the_naive_twin_is_the_shared_fit():
+    """The baseline beside the expert is its shared fit, fitted already; with another
+    seed it is the same settings, unfitted."""
+    model, X, _ = fitted(relevance=3.0, covariance_relevance=30.0)
+    twin = model.naive_twin()
+    assert isinstance(twin, NaiveGMM) and twin is not model.shared_
+    np.testing.assert_array_equal(twin.means_, model.shared_.means_)
+    other = model.naive_twin(random_state=7)
+    assert not hasattr(other, "means_") and other.n_components == model.shared_components_
+    assert other.get_params()["covariance"] == "full"
 
 
 @pytest.mark.parametrize("key,value", [("relevance", -1.0), ("covariance_relevance", "big"),
@@ -302,6 +325,5 @@ def test_bad_settings_are_named(key, value):
 def test_training_class_probabilities_of_the_wrong_shape_are_refused():
     X, words = tracks()
     with pytest.raises(DataError, match=r"class_probs_train must have shape \(N=60, H=3"):
-        AdaptedGMM(shared_components=3, obs_noise=0.05, covariance="full", basis="none",
-                   pooling="none").fit(X, words, class_probs_train=np.ones((59, 3, 2)) / 2,
-                                       candidates=[(), (1,)])
+        AdaptedGMM(shared_components=3, shared=plain_shared()).fit(
+            X, words, class_probs_train=np.ones((59, 3, 2)) / 2, candidates=[(), (1,)])

@@ -300,7 +300,7 @@ CHOICE_KEYS = [
     (["lowlevel=gmm"], "lowlevel.allocation", ("fixed", "proportional", "bic", "validation")),
     (["lowlevel=gmm"], "lowlevel.covariance", (*STRUCTURES, "auto")),
     ([], "baseline.naive.covariance", (*STRUCTURES, "auto")),
-    (["lowlevel=adapted"], "lowlevel.covariance", (*STRUCTURES, "auto")),
+    (["lowlevel=adapted"], "lowlevel.shared.covariance", (*STRUCTURES, "auto")),
     (["lowlevel=auto"], "lowlevel.candidates.gmm.allocation",
      ("fixed", "proportional", "bic", "validation")),
     (["lowlevel=gmm"], "lowlevel.basis", ("none", "bspline", "dct", "auto")),

@@ -450,8 +450,8 @@ def test_adapted_relevances_record_the_folds_that_scored_them(tmp_path, folds):
     """The adapted expert's relevances are scored on the validation tracks and, unless
     ``relevance_folds=0``, on the training tracks held out of that many refits; the
     run's metrics.json records how many."""
-    cfg = compose_train(quick("vomp", "adapted", "lowlevel.covariance=full",
-                              "lowlevel.basis=none", f"lowlevel.relevance_folds={folds}"))
+    cfg = compose_train(quick("vomp", "adapted", "lowlevel.shared.covariance=full",
+                              "lowlevel.shared.basis=none", f"lowlevel.relevance_folds={folds}"))
     train(cfg, output_dir=tmp_path)
     chosen = json.loads((tmp_path / "metrics.json").read_text())["chosen"]["lowlevel"]
     assert chosen["relevance_folds"] == folds
@@ -462,7 +462,7 @@ def test_adapted_relevances_record_the_folds_that_scored_them(tmp_path, folds):
 def test_lowlevel_auto_keeps_the_expert_that_predicts_validation_best(tmp_path):
     """``lowlevel=auto`` fits both candidates and keeps one; metrics.json says which and
     the validation scores it was kept by, and the saved model is that expert."""
-    pinned = [f"lowlevel.candidates.{c}.{k}={v}" for c in ("adapted", "gmm")
+    pinned = [f"lowlevel.candidates.{c}.{k}={v}" for c in ("adapted.shared", "gmm")
               for k, v in (("covariance", "full"), ("basis", "none"))]
     cfg = compose_train(quick("vomp", "auto", *pinned))
     train(cfg, output_dir=tmp_path)

@@ -41,6 +41,7 @@ trajectory basis), as the shared covariance is.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 from collections.abc import Sequence
@@ -58,9 +59,7 @@ from topotorch._params import ListOf
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel._conditioning import _ConditionedGaussianMixture
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
-from topotorch.lowlevel.basis import AUTO_BASES, check_basis
-from topotorch.lowlevel.covariance import AUTO_STRUCTURES
-from topotorch.lowlevel.gmm import MIXTURE_CONSTRAINTS, NaiveGMM, _coarse_space
+from topotorch.lowlevel.gmm import NaiveGMM, _coarse_space
 from topotorch.lowlevel.selection import (
     choose_by_prediction,
     prediction_horizons,
@@ -78,12 +77,6 @@ _WEIGHT_FLOOR = 1e-12
 # a component with less of a class's tracks than this has no data of it: it stays shared
 _MIN_MASS = 1e-8
 
-# the parameters passed on to the shared NaiveGMM, by the same names
-_SHARED_PARAMS = ("covariance", "time_stride", "basis", "n_basis", "reg_covar", "obs_noise",
-                  "max_iter", "n_init", "random_state", "n_factors", "pooling", "pooling_kappa",
-                  "auto_candidates", "auto_holdout", "basis_candidates")
-
-
 # a relevance factor: a number of tracks >= 0, inf (the shared fit) included
 _RELEVANCE = Interval(Real, 0, None, closed="both")
 
@@ -93,6 +86,14 @@ class AdaptedGMM(_ConditionedGaussianMixture):
 
     Parameters
     ----------
+    shared : NaiveGMM or None, default None
+        The shared fit, unfitted (None: ``NaiveGMM()``): its structure, trajectory
+        basis, pooling, noise and seed, chosen or given as the naive GMM's are, so
+        that the shared fit is the library's naive GMM and ours differs from it
+        only by what the classes adapt. Its ``n_components`` is replaced by K
+        (below); ``obs_noise``, ``reg_covar`` and ``random_state`` are the whole
+        expert's. In a config it is the nested node ``lowlevel.shared``, and the
+        naive baseline beside this expert is that node (:meth:`naive_twin`).
     n_components : int, default 3
         Components per class of the paper's budget: the shared fit has
         ``n_components`` times the number of classes (the paper's naive GMM),
@@ -119,13 +120,6 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         (the shared fit refitted without the fold at its chosen settings, and
         adapted from the rest): a few dozen validation tracks cannot tell a
         relevance that pays from noise. Below 2: the validation tracks only.
-    covariance, time_stride, basis, n_basis, reg_covar, obs_noise, max_iter, n_init,
-    random_state, n_factors, pooling, pooling_kappa, auto_candidates, auto_holdout,
-    basis_candidates
-        The shared fit's, with :class:`~topotorch.lowlevel.gmm.NaiveGMM`'s defaults:
-        its structure, trajectory basis and pooling are chosen on the validation
-        tracks as the naive GMM's are, so the shared fit is the naive GMM of the
-        library, and ours differs from it only by what the classes adapt.
     min_class_size : int, default 1
         Smaller classes are skipped (their tracks still shape the shared fit).
     tracks_per_component : int, default 10
@@ -156,6 +150,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
 
     def __init__(
         self,
+        shared: NaiveGMM | None = None,
         n_components: int = 3,
         shared_components: int | None = None,
         relevance: float | str = "auto",
@@ -163,25 +158,11 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         relevance_grid: Sequence[float] = RELEVANCE_GRID,
         n_adapt_iter: int = 1,
         relevance_folds: int = 5,
-        covariance: str = "auto",
-        time_stride: int = 1,
-        basis: str = "auto",
-        n_basis: int | str = "auto",
-        reg_covar: float = 1e-6,
-        obs_noise: float = 0.1,
         min_class_size: int = 1,
-        max_iter: int = 100,
-        n_init: int = 1,
-        random_state: int = 0,
-        n_factors: int = 5,
-        pooling: str = "shrink",
-        pooling_kappa: float | str | None = "auto",
-        auto_candidates: Sequence[str] = AUTO_STRUCTURES,
-        auto_holdout: float = 0.25,
-        basis_candidates: Sequence[str] = AUTO_BASES,
         tracks_per_component: int = 10,
         min_tracks: float = 0.5,
     ) -> None:
+        self.shared = shared
         self.n_components = n_components
         self.shared_components = shared_components
         self.relevance = relevance
@@ -189,28 +170,14 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.relevance_grid = relevance_grid
         self.n_adapt_iter = n_adapt_iter
         self.relevance_folds = relevance_folds
-        self.covariance = covariance
-        self.time_stride = time_stride
-        self.basis = basis
-        self.n_basis = n_basis
-        self.reg_covar = reg_covar
-        self.obs_noise = obs_noise
         self.min_class_size = min_class_size
-        self.max_iter = max_iter
-        self.n_init = n_init
-        self.random_state = random_state
-        self.n_factors = n_factors
-        self.pooling = pooling
-        self.pooling_kappa = pooling_kappa
-        self.auto_candidates = auto_candidates
-        self.auto_holdout = auto_holdout
-        self.basis_candidates = basis_candidates
         self.tracks_per_component = tracks_per_component
         self.min_tracks = min_tracks
 
     # ------------------------------------------------------------------ settings
     _parameter_constraints: ClassVar[dict] = {
-        **MIXTURE_CONSTRAINTS,  # the shared fit's, as NaiveGMM's
+        "shared": [NaiveGMM, None],
+        "n_components": [Interval(Integral, 1, None, closed="left")],
         "shared_components": [Interval(Integral, 1, None, closed="left"), None],
         "relevance": [StrOptions({"auto"}), _RELEVANCE],
         "covariance_relevance": [StrOptions({"auto"}), _RELEVANCE],
@@ -224,22 +191,36 @@ class AdaptedGMM(_ConditionedGaussianMixture):
 
     def _validate_params(self) -> None:
         super()._validate_params()
-        check_basis(self.basis, self.n_basis, self.time_stride, "AdaptedGMM",
-                    self.basis_candidates)
+        self._shared_settings()._validate_params()
+
+    def _shared_settings(self) -> NaiveGMM:
+        """The shared fit's estimator as given (not a copy: read, never fitted)."""
+        return NaiveGMM() if self.shared is None else self.shared
+
+    @property
+    def obs_noise(self) -> float:
+        """sigma^2 (m^2) of the observations: the shared fit's, in every conditioning."""
+        return self._shared_settings().obs_noise
 
     def shared_model(self, n_components: int | None = None, **overrides) -> NaiveGMM:
-        """The shared fit's NaiveGMM (unfitted), with this expert's settings.
-
-        Also the naive baseline beside this expert: the same fit with no classes,
-        which is what ``relevance=inf`` reproduces.
-        """
+        """The shared fit's NaiveGMM (unfitted): a clone of ``shared`` with
+        ``n_components`` (default: the fitted K) and ``overrides`` set."""
         k = n_components if n_components is not None else getattr(self, "shared_components_",
                                                                    None)
         if k is None:
             raise ConfigError("AdaptedGMM.shared_model: give n_components or fit first")
-        params = {p: getattr(self, p) for p in _SHARED_PARAMS}
-        params.update(overrides)
-        return NaiveGMM(n_components=int(k), **params)
+        return clone(self._shared_settings()).set_params(n_components=int(k), **overrides)
+
+    def naive_twin(self, **overrides) -> NaiveGMM:
+        """The naive baseline beside this fitted expert: its shared fit, which
+        ``relevance=inf`` reproduces. That very fit (a copy of ``shared_``) when
+        ``overrides`` leave its settings as they are, since the baseline would be fitted
+        on the same tracks with the same settings and seed; else unfitted."""
+        twin = self.shared_model(**overrides)
+        fitted = getattr(self, "shared_", None)
+        if fitted is not None and fitted.get_params() == twin.get_params():
+            return copy.deepcopy(fitted)
+        return twin
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -417,7 +398,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         for ci, w in enumerate(self.classes_):
             label[np.asarray(groups[w])] = ci
         folds = []
-        split = KFold(n_folds, shuffle=True, random_state=int(self.random_state))
+        split = KFold(n_folds, shuffle=True, random_state=int(self._shared_settings().random_state))
         for fit_idx, out_idx in split.split(np.arange(n)):
             shared = self.shared_model(self.shared_components_, **fixed).fit(X[fit_idx])
             fold = clone(self)
@@ -508,7 +489,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         own_means = sx[cls, comp] / nk[cls, comp][:, None]
         coarse_means = space.encode(own_means.reshape(-1, t, 2))
         coarse = space.encode(flat.reshape(-1, t, 2))
-        reg = float(self.reg_covar) * np.eye(coarse.shape[1])
+        reg = float(shared.reg_covar) * np.eye(coarse.shape[1])
         resid = shared.residual_variance_
         base = np.empty((len(cls), flat.shape[1], flat.shape[1]))
         for p, (ci, j) in enumerate(zip(cls, comp, strict=True)):

@@ -400,6 +400,11 @@ class ClassGMM(_ConditionedGaussianMixture):
                         "(n_components=%s per class); set allocation=proportional, bic or "
                         "validation to use it", self.total_components, self.n_components)
 
+    def naive_twin(self, **overrides) -> NaiveGMM:
+        """The naive baseline beside this fitted expert, unfitted:
+        :meth:`NaiveGMM.matching` (as many components, the same settings)."""
+        return NaiveGMM.matching(self, **overrides)
+
     # -- fitting --------------------------------------------------------------------
 
     def _coarse(self, n_steps: int) -> _CoarseSpace:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
 import time
@@ -138,30 +137,22 @@ def _baseline_nodes(cfg: DictConfig) -> dict:
 
 def _fit_baselines(cfg: DictConfig, lowlevel, train_set, val_set,
                    log_dir: Path | None = None) -> dict[str, NaivePredictor]:
-    """Every baseline, fitted on ``train_set`` and choosing on ``val_set``; the paper's naive
-    GMM gets as many components as the fitted expert."""
-    from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
-
+    """Every baseline, fitted on ``train_set`` and choosing on ``val_set``. A baseline of
+    the class of the expert's naive twin (``naive_twin``: a GMM expert's naive GMM) is that
+    twin, fitted already where the expert holds that very fit; another naive mixture gets
+    as many components as the fitted expert."""
     horizons = _validation_horizons(cfg)
     out = {}
     for name, node in _baseline_nodes(cfg).items():
         target = str(node.get("_target_", ""))
-        if target.endswith("NaiveGMM"):
-            if hasattr(lowlevel, "shared_model"):
-                # an adapted expert: its own shared fit, which relevance=inf reproduces
-                expert = lowlevel.shared_model(random_state=cfg.seed)
-                shared = getattr(lowlevel, "shared_", None)
-                if shared is not None and shared.get_params() == expert.get_params():
-                    # fitted on the same tracks with the same settings and seed: the
-                    # baseline is that fit, not a second one
-                    out[name] = NaivePredictor.from_fitted(copy.deepcopy(shared), train_set,
-                                                           validation_horizons=horizons)
-                    continue
-            elif isinstance(lowlevel, ClassGMM):
-                expert = NaiveGMM.matching(lowlevel, random_state=cfg.seed)
-            else:
-                expert = instantiate(node, _convert_="all",
-                                     n_components=int(lowlevel.n_components_))
+        twin = (lowlevel.naive_twin(random_state=cfg.seed) if hasattr(lowlevel, "naive_twin")
+                else None)
+        if twin is not None and type(twin) is get_object(target):
+            if hasattr(twin, "n_steps_"):  # fitted: the expert's own fit of it
+                out[name] = NaivePredictor.from_fitted(twin, train_set,
+                                                       validation_horizons=horizons)
+                continue
+            expert = twin
         elif target.endswith("NaiveMDN"):  # ours' total budget, in one class
             from topotorch.lowlevel.mdn import ConditionalMDN, NaiveMDN
 
@@ -171,6 +162,8 @@ def _fit_baselines(cfg: DictConfig, lowlevel, train_set, val_set,
                     node, False, log_dir, n_components=int(lowlevel.n_components_))
         else:
             expert = instantiate(node, _convert_="all")
+            if "n_components" in expert.get_params():  # a naive mixture: ours' budget
+                expert.set_params(n_components=int(lowlevel.n_components_))
         out[name] = NaivePredictor(expert, validation_horizons=horizons).fit(train_set, val_set)
     return out
 

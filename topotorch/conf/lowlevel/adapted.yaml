@@ -7,14 +7,11 @@
 _target_: topotorch.lowlevel.adapted.AdaptedGMM
 defaults:
   - adapted_schema
+  # the shared fit is the naive GMM of baseline/naive_gmm (structure, trajectory basis
+  # and pooling chosen on validation), and the naive baseline beside this expert is it
+  - /baseline/naive_gmm@shared
   - _self_
 n_components: 3            # per class: the shared fit has 3 x the number of classes (the paper's naive budget)
 relevance: auto            # means and weights: auto | a number of tracks (.inf: the shared fit)
 covariance_relevance: auto # covariances: auto | a number of tracks (.inf: the shared ones)
 relevance_folds: 5         # auto relevances are scored on every training track too, held out of one of 5 refits (0: validation only)
-covariance: auto           # the shared fit's settings are the naive GMM's (baseline/naive_gmm):
-basis: auto                # structure, trajectory basis and pooling chosen on validation
-n_basis: auto
-pooling: shrink
-obs_noise: ${obs_noise}
-random_state: ${seed}
