@@ -21,7 +21,6 @@ import pytest
 import torch
 import yaml
 
-from tests.experts import paper
 from topotorch.resources import config_dir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,7 +124,8 @@ def toy():
     from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
 
     data = make_toy_dataset(120, seed=0, n_steps=20)
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(data.train)
+    expert = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2)
+    model = TopologyInformedPredictor(VOMP(), expert).fit(data.train)
     baseline = NaivePredictor(NaiveGMM.matching(model.lowlevel)).fit(data.train)
     return data, model, baseline
 
@@ -304,7 +304,8 @@ def _case_unseen_signature(tmp):
 
     seen = [i for i, w in enumerate(data.train.words) if w != (1, 2)]
     unseen = [i for i, w in enumerate(data.train.words) if w == (1, 2)]
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2)))
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(allocation="fixed", covariance="full",
+                                                       basis="none", n_components=2))
     model.fit(data.train.subset(seen))
     return evaluate_on(model, baseline, data.train.subset(unseen))
 
@@ -322,7 +323,8 @@ def _case_small_class(min_class_size):
         keep = [i for i, w in enumerate(data.train.words) if w != (1, 2)]
         keep += [i for i, w in enumerate(data.train.words) if w == (1, 2)][:2]
         sub = data.train.subset(sorted(keep))
-        gmm = ClassGMM(**paper(n_components=3, min_class_size=min_class_size)).fit(
+        gmm = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=3,
+                       min_class_size=min_class_size).fit(
             sub.trajectories, sub.words
         )
         return gmm.posterior(data.test.trajectories, 10)
@@ -337,7 +339,8 @@ def _case_one_track_class(tmp):
     keep = [i for i, w in enumerate(data.train.words) if w != (1, 2)]
     one = [i for i, w in enumerate(data.train.words) if w == (1, 2)][0]
     sub = data.train.subset(sorted([*keep, one]))
-    gmm = ClassGMM(**paper(n_components=3, min_class_size=1, pooling="shrink")).fit(
+    gmm = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=3,
+                   min_class_size=1, pooling="shrink").fit(
         sub.trajectories, sub.words)
     return gmm, data.train.trajectories[one], gmm.posterior(data.test.trajectories, 10)
 
@@ -367,7 +370,8 @@ def _case_one_class(tmp):
 
     data, _, baseline = toy()
     one = [i for i, w in enumerate(data.train.words) if w == (1,)]
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2)))
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(allocation="fixed", covariance="full",
+                                                       basis="none", n_components=2))
     model.fit(data.train.subset(one))
     test = data.test.subset([i for i, w in enumerate(data.test.words) if w == (1,)])
     return model.candidates_, evaluate_on(model, baseline, test)

@@ -19,7 +19,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from tests.experts import paper
 from topotorch.errors import DataError, ModelFileError, SceneError
 
 # deterministic examples so the suite gives the same verdict on every run
@@ -211,7 +210,8 @@ def toy_models():
     from topotorch.predictor import NaivePredictor, TopologyInformedPredictor
 
     data = make_toy_dataset(120, seed=0, n_steps=12)
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(data.train)
+    expert = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2)
+    model = TopologyInformedPredictor(VOMP(), expert).fit(data.train)
     baseline = NaivePredictor(NaiveGMM.matching(model.lowlevel)).fit(data.train)
     path = _workdir() / "good.pt"
     model.save(path, baselines={"naive": baseline})

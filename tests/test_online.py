@@ -12,7 +12,6 @@ import pytest
 
 import topotorch
 from tests.conftest import make_scene_a
-from tests.experts import paper
 from topotorch.data.resampling import resample_fixed_rate
 from topotorch.data.toy import make_toy_dataset
 from topotorch.data.trajectories import Track
@@ -38,13 +37,15 @@ def toy():
 
 @pytest.fixture(scope="module")
 def toy_model(toy):
-    return TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(toy.train)
+    return TopologyInformedPredictor(VOMP(), ClassGMM(allocation="fixed", covariance="full",
+                                                      basis="none", n_components=2)).fit(toy.train)
 
 
 @pytest.fixture(scope="module")
 def fixed_rate_model():
     data = make_toy_dataset(300, seed=2, n_steps=25, time_base="fixed_rate", dt=DT)
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(data.train)
+    expert = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2)
+    model = TopologyInformedPredictor(VOMP(), expert).fit(data.train)
     return model
 
 
@@ -368,7 +369,8 @@ def test_grand_central_fixed_rate_model_streams_like_the_batch_posterior():
                            split={"n_train": 150, "n_test": 30})
     valid = data.test.valid_mask.sum(axis=1)
     assert valid.min() >= 1 and valid.max() <= 20
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(data.train)
+    expert = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2)
+    model = TopologyInformedPredictor(VOMP(), expert).fit(data.train)
     online = OnlinePredictor(model, dt=dt)
     Y = data.test.trajectories[int(np.argmax(valid))]
     for k in range(20):
@@ -440,7 +442,8 @@ def test_online_partials_equal_the_batch_ones_with_mixed_ray_directions():
     from topotorch.data.trajectories import TrajectorySet
 
     data = TrajectorySet(X, signatures(X, scene, on_collision="ignore"), scene)
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=1))).fit(data)
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(allocation="fixed", covariance="full",
+                                                       basis="none", n_components=1)).fit(data)
     online = OnlinePredictor(model)
     for i in range(10):
         online.reset()

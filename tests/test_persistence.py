@@ -10,7 +10,6 @@ import pytest
 import torch
 
 import topotorch
-from tests.experts import paper, paper_naive
 from topotorch.data import make_toy_dataset
 from topotorch.errors import ModelFileError
 from topotorch.highlevel import VOMP, HighLevelPredictor, NGram
@@ -36,8 +35,9 @@ def toy():
     return make_toy_dataset(150, seed=4, n_steps=20)
 
 
-@pytest.mark.parametrize("make", [lambda: ClassGMM(**paper(n_components=2)),
-                                  lambda: NaiveGMM(**paper_naive()),
+@pytest.mark.parametrize("make", [lambda: ClassGMM(allocation="fixed", covariance="full",
+                                                   basis="none", n_components=2),
+                                  lambda: NaiveGMM(covariance="full", basis="none"),
                                   ConstantVelocity])
 def test_every_expert_round_trips_through_to_dict(make, toy, tmp_path):
     expert = make().fit(toy.train.trajectories, toy.train.words)
@@ -76,8 +76,9 @@ def test_a_version_1_model_file_loads_as_the_current_one(toy, tmp_path):
     """Version 1: one ``baseline``, the time base in the recorded config, a VOMP written
     before the word back-off and its dictionary without its module."""
     model = TopologyInformedPredictor(VOMP(word_concentration=math.inf),
-                                      ClassGMM(**paper(n_components=2))).fit(toy.train)
-    naive = NaivePredictor(NaiveGMM(**paper_naive())).fit(toy.train)
+                                      ClassGMM(allocation="fixed", covariance="full",
+                                               basis="none", n_components=2)).fit(toy.train)
+    naive = NaivePredictor(NaiveGMM(covariance="full", basis="none")).fit(toy.train)
     config = {"dataset": {"time_base": "fixed_rate", "dt": 0.4}}
     model.save(tmp_path / "v2.pt", baselines={"naive": naive}, meta={"config": config},
                time_base="fixed_rate", dt=0.4)
@@ -103,7 +104,8 @@ def test_a_version_1_model_file_loads_as_the_current_one(toy, tmp_path):
 
 
 def test_a_version_1_file_without_a_time_base_anywhere_is_normalized(toy, tmp_path):
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(toy.train)
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(allocation="fixed", covariance="full",
+                                                       basis="none", n_components=2)).fit(toy.train)
     _write(tmp_path / "v1.pt", 1, "TopologyInformedPredictor",
            encode({"scene": model.scene_.to_dict(), "n_steps": model.n_steps_,
                    "highlevel": model.highlevel, "lowlevel": model.lowlevel}))
@@ -114,7 +116,8 @@ def test_a_version_1_file_without_a_time_base_anywhere_is_normalized(toy, tmp_pa
 def test_a_version_1_gmm_stored_as_its_attributes_without_a_basis_loads(toy, tmp_path):
     """Before every expert had to_dict a ClassGMM was stored as its class name and
     attributes; before the basis existed those held none (``basis="none"``)."""
-    expert = ClassGMM(**paper(n_components=2)).fit(toy.train.trajectories, toy.train.words)
+    expert = ClassGMM(allocation="fixed", covariance="full", basis="none",
+                      n_components=2).fit(toy.train.trajectories, toy.train.words)
     state = {k: v for k, v in vars(expert).items()
              if k not in ("basis", "n_basis", "basis_candidates")}
     old = {"__estimator__": "topotorch.lowlevel.gmm:ClassGMM", "state": encode(state)}
@@ -125,8 +128,9 @@ def test_a_version_1_gmm_stored_as_its_attributes_without_a_basis_loads(toy, tmp
     assert NaiveGMM.matching(back).get_params() == NaiveGMM.matching(expert).get_params()
 
 
-@pytest.mark.parametrize("make", [lambda: ClassGMM(**paper(n_components=2)),
-                                  lambda: NaiveGMM(**paper_naive())])
+@pytest.mark.parametrize("make", [lambda: ClassGMM(allocation="fixed", covariance="full",
+                                                   basis="none", n_components=2),
+                                  lambda: NaiveGMM(covariance="full", basis="none")])
 def test_a_file_holding_the_conditioning_table_under_its_old_name_loads(make, toy, tmp_path):
     """The table of factors that conditioning reads (L below the diagonal, L^-1 on and
     above it) is built on first use, not at every fit a choice on validation makes.
@@ -215,7 +219,8 @@ def _renamed(stored, old: str, new: str):
 
 
 def test_a_version_1_file_naming_the_old_constant_velocity_module_loads(toy, tmp_path):
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(toy.train)
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(allocation="fixed", covariance="full",
+                                                       basis="none", n_components=2)).fit(toy.train)
     cv = NaivePredictor(ConstantVelocity()).fit(toy.train)
     stored = encode({"scene": model.scene_.to_dict(), "n_steps": model.n_steps_,
                      "highlevel": model.highlevel, "lowlevel": model.lowlevel,
@@ -233,8 +238,9 @@ def test_a_version_1_file_naming_the_old_constant_velocity_module_loads(toy, tmp
 
 
 def test_a_model_file_is_a_bundle(toy, tmp_path):
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(toy.train)
-    naive = NaivePredictor(NaiveGMM(**paper_naive())).fit(toy.train)
+    model = TopologyInformedPredictor(VOMP(), ClassGMM(allocation="fixed", covariance="full",
+                                                       basis="none", n_components=2)).fit(toy.train)
+    naive = NaivePredictor(NaiveGMM(covariance="full", basis="none")).fit(toy.train)
     model.save(tmp_path / "m.pt", baselines={"naive": naive}, meta={"note": "x"},
                time_base="fixed_rate", dt=0.4)
     bundle = topotorch.load(tmp_path / "m.pt")

@@ -13,7 +13,6 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 import topotorch
-from tests.experts import paper
 from topotorch.cli.predict import main
 from topotorch.data.csv import read_csv_tracks
 from topotorch.data.resampling import resample_fixed_rate, resample_normalized
@@ -131,7 +130,8 @@ def test_rows_past_the_models_horizon_are_reported_not_dropped_silently(
 
 def test_a_normalized_model_replays_each_resampled_track(tracks_csv, tmp_path, capsys):
     data = make_toy_dataset(150, seed=3, n_steps=N_STEPS)
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(data.train)
+    expert = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2)
+    model = TopologyInformedPredictor(VOMP(), expert).fit(data.train)
     model.save(tmp_path / "model.pt")
     out = tmp_path / "pred.jsonl"
     assert main([f"model_path={tmp_path / 'model.pt'}", f"input={tracks_csv}",

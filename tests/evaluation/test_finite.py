@@ -53,11 +53,11 @@ def dataset(name: str):
 
 @functools.cache
 def baseline(name: str):
-    from tests.experts import paper_naive
     from topotorch.lowlevel.gmm import NaiveGMM
     from topotorch.predictor import NaivePredictor
 
-    return NaivePredictor(NaiveGMM(**paper_naive(n_components=6))).fit(dataset(name).train)
+    return NaivePredictor(NaiveGMM(covariance="full", basis="none",
+                                   n_components=6)).fit(dataset(name).train)
 
 
 def _finite(name: str, a) -> None:

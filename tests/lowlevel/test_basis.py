@@ -224,7 +224,7 @@ def test_a_one_track_class_with_a_basis_gets_its_reconstruction_and_the_pooled_c
     X, words = toy.train.trajectories, list(toy.train.words)
     lone = next(i for i, w in enumerate(words) if words.count(w) >= 5)
     words[lone] = (9, 9)  # a class of one track
-    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
+    with caplog.at_level(logging.INFO, logger="topotorch"):
         model = ClassGMM(**PINNED, basis="bspline", n_basis=8, min_class_size=1,
                          pooling=pooling, obs_noise=0.01).fit(X, words)
     assert "1 classes of one track" in caplog.text

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from tests.experts import paper
 from topotorch.data.toy import make_toy_dataset
 from topotorch.errors import ConfigError
 from topotorch.highlevel.vomp import VOMP
@@ -63,7 +62,8 @@ def test_class_gmm_paper_weighting_keeps_p_h_given_p(toy):
     Y = toy.test.trajectories[:5]
     probs = np.tile([0.5, 0.3, 0.2], (5, 1))
     for mode in ("joint", "paper"):
-        model = ClassGMM(**paper(n_components=2, class_weighting=mode)).fit(toy.train.trajectories,
+        model = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2,
+                         class_weighting=mode).fit(toy.train.trajectories,
                                                                     toy.train.words)
         mix = model.posterior(Y, 12, probs, model.classes_)
         cls = np.exp(mix.class_log_probs())
@@ -93,7 +93,8 @@ def test_future_log_likelihood_is_the_conditional_density():
 
 
 def test_tau_is_chosen_on_the_validation_split(toy):
-    low = ClassGMM(**paper(n_components=2, class_weighting="tempered", tau="auto"))
+    low = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2,
+                   class_weighting="tempered", tau="auto")
     model = TopologyInformedPredictor(VOMP(), low).fit(toy.train, toy.val)
     assert low.tau_source_ == "validation" and set(low.tau_scores_) == set(TAU_GRID)
     # the scores are the whole model's prediction scores on validation, and the choice
@@ -107,7 +108,8 @@ def test_tau_is_chosen_on_the_validation_split(toy):
     assert one_standard_error_choice(per_track, lambda t: t)[0] == picked
     assert picked >= max(low.tau_scores_, key=low.tau_scores_.get)
     # without validation: tau = 1, the joint rule, and said so
-    other = ClassGMM(**paper(n_components=2, class_weighting="tempered", tau="auto"))
+    other = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2,
+                     class_weighting="tempered", tau="auto")
     TopologyInformedPredictor(VOMP(), other).fit(toy.train)
     assert (other.tau_, other.tau_source_) == (1.0, "default")
     assert model.lowlevel is low
@@ -115,7 +117,8 @@ def test_tau_is_chosen_on_the_validation_split(toy):
 
 def test_online_follows_the_weighting(toy):
     model = TopologyInformedPredictor(
-        VOMP(), ClassGMM(**paper(n_components=2, class_weighting="tempered", tau=0.1))
+        VOMP(), ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2,
+                         class_weighting="tempered", tau=0.1)
     ).fit(toy.train)
     online = OnlinePredictor(model)
     Y = toy.test.trajectories[0]

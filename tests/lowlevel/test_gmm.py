@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
-from tests.experts import paper, paper_naive
 from topotorch.data.toy import make_toy_dataset
 from topotorch.errors import ConfigError, DataError
 from topotorch.evaluation.driver import horizon_metrics
@@ -120,7 +119,8 @@ def toy():
 
 @pytest.fixture(scope="module")
 def fitted(toy):
-    return ClassGMM(**paper(random_state=0)).fit(toy.train.trajectories, toy.train.words)
+    return ClassGMM(allocation="fixed", covariance="full", basis="none",
+                    random_state=0).fit(toy.train.trajectories, toy.train.words)
 
 
 def test_weights_sum_to_one_and_are_finite_at_every_horizon(fitted, toy):
@@ -162,7 +162,8 @@ def test_singular_sample_covariance_stays_finite(toy):
     X, words = toy.train.trajectories, list(toy.train.words)
     small = [i for i, w in enumerate(words) if w == (1, 2)][:8]  # 8 tracks in 100 dims
     keep = [i for i, w in enumerate(words) if w != (1, 2)] + small
-    model = ClassGMM(**paper(random_state=0)).fit(X[keep], [words[i] for i in keep])
+    model = ClassGMM(allocation="fixed", covariance="full", basis="none",
+                     random_state=0).fit(X[keep], [words[i] for i in keep])
     assert (1, 2) in model.classes_
     hs = np.arange(0, model.n_steps_ + 1)
     res = horizon_metrics(model, toy.test.trajectories[:6], hs)
@@ -175,7 +176,8 @@ def test_small_classes_are_skipped_with_a_warning(toy, caplog):
     keep = [i for i, w in enumerate(words) if w != (1, 2)]
     keep += [i for i, w in enumerate(words) if w == (1, 2)][:3]
     with caplog.at_level(logging.WARNING):
-        model = ClassGMM(**paper(min_class_size=5)).fit(X[keep], [words[i] for i in keep])
+        model = ClassGMM(allocation="fixed", covariance="full", basis="none",
+                         min_class_size=5).fit(X[keep], [words[i] for i in keep])
     assert (1, 2) not in model.classes_
     assert "skipping 1 classes" in caplog.text
 
@@ -183,7 +185,8 @@ def test_small_classes_are_skipped_with_a_warning(toy, caplog):
 @pytest.mark.parametrize("allocation", ["fixed", "proportional", "bic"])
 def test_naive_baseline_has_as_many_components(toy, allocation):
     X, words = toy.train.trajectories, toy.train.words
-    model = ClassGMM(**paper(allocation=allocation, covariance="diag", max_iter=20)).fit(X, words)
+    model = ClassGMM(basis="none", allocation=allocation, covariance="diag", max_iter=20).fit(X,
+                                                                                              words)
     naive = NaiveGMM.matching(model, max_iter=20).fit(X)
     assert naive.n_components_ == model.n_components_
     assert model.n_components_ <= 3 * len(model.classes_)
@@ -193,7 +196,7 @@ def test_naive_baseline_has_as_many_components(toy, allocation):
 
 
 def test_proportional_allocation_follows_class_sizes(toy):
-    model = ClassGMM(**paper(allocation="proportional", total_components=6, covariance="diag"))
+    model = ClassGMM(basis="none", allocation="proportional", total_components=6, covariance="diag")
     model.fit(toy.train.trajectories, toy.train.words)
     counts = [model.n_components_per_class_[w] for w in model.classes_]
     assert sum(counts) == 6 and min(counts) >= 1
@@ -218,15 +221,15 @@ def test_fast_and_generic_horizon_metrics_agree(fitted, toy):
 
 def test_same_seed_same_numbers(toy):
     X, w = toy.train.trajectories, toy.train.words
-    a = ClassGMM(**paper(random_state=3, covariance="diag")).fit(X, w)
-    b = ClassGMM(**paper(random_state=3, covariance="diag")).fit(X, w)
+    a = ClassGMM(allocation="fixed", basis="none", random_state=3, covariance="diag").fit(X, w)
+    b = ClassGMM(allocation="fixed", basis="none", random_state=3, covariance="diag").fit(X, w)
     np.testing.assert_array_equal(a.means_, b.means_)
     np.testing.assert_array_equal(a.chol_, b.chol_)
 
 
 def test_time_stride_fits_coarse_and_predicts_all_steps(toy):
     X, w = toy.train.trajectories, toy.train.words
-    model = ClassGMM(**paper(time_stride=5, covariance="diag")).fit(X, w)
+    model = ClassGMM(allocation="fixed", basis="none", time_stride=5, covariance="diag").fit(X, w)
     assert model.means_.shape[1] == 2 * X.shape[1]
     ll = model.score_samples(toy.test.trajectories, toy.test.words)
     assert np.isfinite(ll).all()
@@ -243,8 +246,8 @@ def test_small_recording_structures_and_auto(toy):
     scores = {}
     for cov in ["full", "diag", "tied", "spherical", "shrunk", "lowrank", "auto"]:
         # the structures as fitted (pooling is applied after the structure is chosen)
-        model = ClassGMM(**paper(covariance=cov, min_class_size=5, random_state=0,
-                                 pooling="none")).fit(X, w)
+        model = ClassGMM(allocation="fixed", basis="none", covariance=cov, min_class_size=5,
+                         random_state=0, pooling="none").fit(X, w)
         keep = [i for i, word in enumerate(test.words) if word in model.classes_]
         ll = model.score_samples(test.trajectories[keep], [test.words[i] for i in keep])
         assert np.isfinite(ll).all(), cov
@@ -290,8 +293,9 @@ def correlated_class(n, seed, t=8):
 def test_auto_structure_follows_the_validation_tracks(caplog):
     X = correlated_class(200, 0)
     words = [(1,)] * 100 + [(2,)] * 100
-    params = paper(covariance="auto", auto_candidates=("full", "diag"), n_components=1,
-                   obs_noise=0.01, min_class_size=5)
+    params = dict(allocation="fixed", basis="none", covariance="auto",
+                  auto_candidates=("full", "diag"), n_components=1, obs_noise=0.01,
+                  min_class_size=5)
     # validation A: tracks like the training ones (correlated steps) -> full
     val_a = correlated_class(40, 1)
     # validation B: the class mean plus independent per-step noise of the same marginal
@@ -299,7 +303,7 @@ def test_auto_structure_follows_the_validation_tracks(caplog):
     rng = np.random.default_rng(2)
     val_b = X.mean(0) + X.std(0) * rng.normal(size=(40, *X.shape[1:]))
     words_val = [(1,)] * 20 + [(2,)] * 20
-    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
+    with caplog.at_level(logging.INFO, logger="topotorch"):
         a = ClassGMM(**params).fit(X, words, X_val=val_a, words_val=words_val)
     assert not any("holdout" in r.message for r in caplog.records)
     b = ClassGMM(**params).fit(X, words, X_val=val_b, words_val=words_val)
@@ -321,9 +325,10 @@ def test_auto_structure_follows_the_validation_tracks(caplog):
 def test_auto_without_validation_uses_the_seeded_holdout(caplog):
     X = correlated_class(200, 0)
     words = [(1,)] * 100 + [(2,)] * 100
-    params = paper(covariance="auto", auto_candidates=("full", "diag"), n_components=1,
-                   obs_noise=0.01, min_class_size=5)
-    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
+    params = dict(allocation="fixed", basis="none", covariance="auto",
+                  auto_candidates=("full", "diag"), n_components=1, obs_noise=0.01,
+                  min_class_size=5)
+    with caplog.at_level(logging.INFO, logger="topotorch"):
         plain = ClassGMM(**params).fit(X, words)
     notes = [r.message for r in caplog.records if "holdout" in r.message]
     assert len(notes) == 1 and "no validation tracks given" in notes[0]
@@ -351,10 +356,10 @@ def test_auto_without_validation_uses_the_seeded_holdout(caplog):
     assert mixed.auto_scores_[(1,)] == plain.auto_scores_[(1,)]
     assert mixed.covariance_[(2,)] == "diag"
     # NaiveGMM accepts the same keywords and ignores them
-    naive = NaiveGMM(**paper_naive(n_components=1, covariance="diag"))
+    naive = NaiveGMM(basis="none", n_components=1, covariance="diag")
     a = naive.fit(X, X_val=val_b, words_val=[(2,)] * 20).means_
     np.testing.assert_array_equal(
-        a, NaiveGMM(**paper_naive(n_components=1, covariance="diag")).fit(X).means_)
+        a, NaiveGMM(basis="none", n_components=1, covariance="diag").fit(X).means_)
 
 
 def test_validation_arguments_are_checked():
@@ -388,8 +393,8 @@ def test_validation_allocation_follows_the_validation_split():
     the allocation (the training tracks are the same)."""
     rng = np.random.default_rng(0)
     X, words = _join(_bundles(rng, 60, [0.0, 3.0], (1,)), _bundles(rng, 60, [8.0, 11.0], ()))
-    params = paper(allocation="validation", total_components=3, covariance="diag",
-                   obs_noise=0.01)
+    params = dict(basis="none", allocation="validation", total_components=3, covariance="diag",
+                  obs_noise=0.01)
     v1 = _join(_bundles(rng, 20, [0.0, 3.0], (1,)), _bundles(rng, 2, [8.0, 11.0], ()))
     v2 = _join(_bundles(rng, 2, [0.0, 3.0], (1,)), _bundles(rng, 20, [8.0, 11.0], ()))
     a = ClassGMM(**params).fit(X, words, X_val=v1[0], words_val=v1[1])
@@ -436,9 +441,9 @@ def test_a_one_track_class_is_its_track_with_the_pooled_covariance(pooling, capl
     X = np.concatenate([correlated_class(40, 0), independent_class(30, 1),
                         independent_class(1, 2, centre=-4.0)])
     words = [(1,)] * 40 + [(2,)] * 30 + [(3,)]
-    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
-        model = ClassGMM(**paper(min_class_size=1, n_components=2, obs_noise=0.01,
-                                 pooling=pooling)).fit(X, words)
+    with caplog.at_level(logging.INFO, logger="topotorch"):
+        model = ClassGMM(allocation="fixed", covariance="full", basis="none", min_class_size=1,
+                         n_components=2, obs_noise=0.01, pooling=pooling).fit(X, words)
     assert "1 classes of one track" in caplog.text
     assert model.classes_[-1] == (3,) and model.n_components_per_class_[(3,)] == 1
     (k,) = np.flatnonzero(model.component_class_ == 2)
@@ -464,13 +469,15 @@ def test_without_pooling_no_pooled_covariance_is_made():
     covariance (it would be read by nothing)."""
     X = np.concatenate([correlated_class(40, 0), independent_class(30, 1)])
     words = [(1,)] * 40 + [(2,)] * 30
-    plain = ClassGMM(**paper(n_components=2, pooling="none")).fit(X, words)
+    plain = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2,
+                     pooling="none").fit(X, words)
     assert plain.pooled_covariance_ is None and plain.pooling_basis_ is None
     assert plain.component_n_tracks_.min() < 2  # a component shrinkage would pool
     em = np.concatenate([plain.gmms_[w].covariances_ for w in plain.classes_])
     np.testing.assert_allclose(plain.covariances_, em, rtol=0, atol=1e-12)
     # the same fit with shrinkage pools that component's covariance
-    shrunk = ClassGMM(**paper(n_components=2, pooling="shrink", pooling_kappa=0.0)).fit(
+    shrunk = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2,
+                      pooling="shrink", pooling_kappa=0.0).fit(
         X, words)
     single = shrunk.component_n_tracks_ < 2
     np.testing.assert_array_equal(shrunk.covariances_[single][0], shrunk.pooled_covariance_)
@@ -485,8 +492,9 @@ def test_classes_of_one_to_six_tracks_never_raise(covariance, pooling):
     Xv = np.concatenate([independent_class(2, 10 + s, centre=3.0 * s) for s in range(1, 7)])
     wv = [(s,) for s in range(1, 7) for _ in range(2)]
     for val in ({}, {"X_val": Xv, "words_val": wv}):
-        model = ClassGMM(**paper(min_class_size=1, n_components=3, covariance=covariance,
-                                 pooling=pooling, obs_noise=0.01)).fit(X, words, **val)
+        model = ClassGMM(allocation="fixed", basis="none", min_class_size=1, n_components=3,
+                         covariance=covariance, pooling=pooling, obs_noise=0.01).fit(X, words,
+                                                                                     **val)
         assert model.classes_ == [(s,) for s in range(6, 0, -1)]
         assert model.n_components_per_class_ == {(s,): min(3, s) for s in range(1, 7)}
         ll = model.score_samples(Xv, wv)
@@ -514,7 +522,8 @@ def test_pooling_kappa_is_chosen_on_the_validation_split():
     # B: the classes' spreads swapped -> only the pooled covariance knows both (large kappa)
     vb = np.concatenate([independent_class(20, 5, centre=0.0), correlated_class(20, 6) + 5.0,
                          independent_class(3, 7, centre=50.0)])
-    params = paper(pooling="shrink", min_class_size=1, n_components=1, obs_noise=0.01)
+    params = dict(allocation="fixed", covariance="full", basis="none", pooling="shrink",
+                  min_class_size=1, n_components=1, obs_noise=0.01)
     a = ClassGMM(**params).fit(X, words, X_val=va, words_val=wv)
     b = ClassGMM(**params).fit(X, words, X_val=vb, words_val=wv)
     assert a.pooling_source_ == b.pooling_source_ == "validation"
@@ -540,8 +549,8 @@ def test_pooling_kappa_is_chosen_on_the_validation_split():
         np.testing.assert_array_equal(m.pooling_weights_, w)
     # the EM fits are shared: only the covariances differ
     np.testing.assert_array_equal(a.means_, b.means_)
-    raw = ClassGMM(**paper(min_class_size=1, n_components=1, obs_noise=0.01,
-                           pooling="none")).fit(X, words)
+    raw = ClassGMM(allocation="fixed", covariance="full", basis="none", min_class_size=1,
+                   n_components=1, obs_noise=0.01, pooling="none").fit(X, words)
     np.testing.assert_array_equal(a.covariances_, raw.covariances_)
     w = b.pooling_weights_[:, None, None]
     np.testing.assert_allclose(b.covariances_, w * raw.covariances_
@@ -551,27 +560,30 @@ def test_pooling_kappa_is_chosen_on_the_validation_split():
 def test_pooling_kappa_given_or_defaulted(caplog):
     X = np.concatenate([correlated_class(40, 0), independent_class(40, 1)])
     words = [(1,)] * 40 + [(2,)] * 40
-    given = ClassGMM(**paper(pooling="shrink", min_class_size=1, n_components=1,
-                             pooling_kappa=30))
+    given = ClassGMM(allocation="fixed", covariance="full", basis="none", pooling="shrink",
+                     min_class_size=1, n_components=1, pooling_kappa=30)
     given.fit(X, words, X_val=X[:3], words_val=words[:3])
     assert (given.pooling_kappa_, given.pooling_source_, given.pooling_scores_) == (30.0,
                                                                                     "given", {})
     np.testing.assert_array_equal(given.pooling_weights_, [40 / 70, 40 / 70])
-    with caplog.at_level(logging.INFO, logger="topotorch.lowlevel.gmm"):
-        plain = ClassGMM(**paper(pooling="shrink", min_class_size=1, n_components=1,
-                                 pooling_kappa=None)).fit(X, words)
+    with caplog.at_level(logging.INFO, logger="topotorch"):
+        plain = ClassGMM(allocation="fixed", covariance="full", basis="none", pooling="shrink",
+                         min_class_size=1, n_components=1, pooling_kappa=None).fit(X, words)
     assert (plain.pooling_kappa_, plain.pooling_source_) == (3.0, "default")
     assert "no validation tracks to choose pooling_kappa on" in caplog.text
     # validation tracks only of classes the model lacks: nothing to choose on either
-    other = ClassGMM(**paper(pooling="shrink", min_class_size=1, n_components=1)).fit(
+    other = ClassGMM(allocation="fixed", covariance="full", basis="none", pooling="shrink",
+                     min_class_size=1, n_components=1).fit(
         X, words, X_val=X[:2], words_val=[(7,), (7,)])
     assert other.pooling_source_ == "default"
 
 
 def test_pooling_none_is_the_plain_per_class_fit(toy):
     X, words = toy.train.trajectories, list(toy.train.words)
-    model = ClassGMM(**paper(min_class_size=1, pooling="none")).fit(X, words)
-    zero = ClassGMM(**paper(pooling="shrink", min_class_size=1, pooling_kappa=0.0)).fit(X, words)
+    model = ClassGMM(allocation="fixed", covariance="full", basis="none", min_class_size=1,
+                     pooling="none").fit(X, words)
+    zero = ClassGMM(allocation="fixed", covariance="full", basis="none", pooling="shrink",
+                    min_class_size=1, pooling_kappa=0.0).fit(X, words)
     assert model.pooling_kappa_ is None and model.pooling_source_ == "none"
     seeds = np.random.SeedSequence(0).generate_state(len(model.classes_))
     start = 0
@@ -592,9 +604,10 @@ def test_pooling_none_is_the_plain_per_class_fit(toy):
 
 def test_naive_gmm_pools_toward_its_own_within_component_covariance():
     X = np.concatenate([correlated_class(40, 0), independent_class(40, 1)])
-    raw = NaiveGMM(**paper_naive(n_components=2, obs_noise=0.01, pooling="none")).fit(X)
-    shrunk = NaiveGMM(**paper_naive(pooling="shrink", n_components=2, obs_noise=0.01,
-                                    pooling_kappa=10)).fit(X)
+    raw = NaiveGMM(covariance="full", basis="none", n_components=2, obs_noise=0.01,
+                   pooling="none").fit(X)
+    shrunk = NaiveGMM(covariance="full", basis="none", pooling="shrink", n_components=2,
+                      obs_noise=0.01, pooling_kappa=10).fit(X)
     np.testing.assert_array_equal(shrunk.means_, raw.means_)
     flat = X.reshape(len(X), -1)
     resp = raw.gmm_.predict_proba(flat)
@@ -612,7 +625,8 @@ def test_naive_gmm_pools_toward_its_own_within_component_covariance():
     words = [(1,)] * 40 + [(2,)] * 40
     vb = np.concatenate([independent_class(20, 5, centre=0.0), correlated_class(20, 6) + 5.0])
     wv = [(1,)] * 20 + [(2,)] * 20
-    ours = ClassGMM(**paper(pooling="shrink", min_class_size=1, n_components=1, obs_noise=0.01))
+    ours = ClassGMM(allocation="fixed", covariance="full", basis="none", pooling="shrink",
+                    min_class_size=1, n_components=1, obs_noise=0.01)
     ours.fit(X, words, X_val=vb, words_val=wv)
     naive = NaiveGMM.matching(ours)
     assert (naive.pooling, naive.pooling_kappa) == ("shrink", "auto")
@@ -621,14 +635,15 @@ def test_naive_gmm_pools_toward_its_own_within_component_covariance():
     assert naive.pooling_kappa_ == max(naive.pooling_scores_, key=naive.pooling_scores_.get)
     assert naive.pooling_scores_[naive.pooling_kappa_] == pytest.approx(
         prediction_scores(naive, vb, prediction_horizons(vb.shape[1])).mean(), rel=1e-10)
-    fixed = NaiveGMM.matching(ClassGMM(**paper(pooling="shrink", min_class_size=1,
-                                               n_components=1, pooling_kappa=3)).fit(X, words))
+    fixed = NaiveGMM.matching(ClassGMM(allocation="fixed", covariance="full", basis="none",
+                                       pooling="shrink", min_class_size=1, n_components=1,
+                                       pooling_kappa=3).fit(X, words))
     assert fixed.fit(X, X_val=vb).pooling_kappa_ == 3.0 and fixed.pooling_source_ == "given"
-    assert NaiveGMM.matching(raw_class := ClassGMM(**paper(min_class_size=1, n_components=1,
-                                                           pooling="none")).fit(
-        X, words)).pooling == raw_class.pooling == "none"
+    raw_class = ClassGMM(allocation="fixed", covariance="full", basis="none", min_class_size=1,
+                         n_components=1, pooling="none").fit(X, words)
+    assert NaiveGMM.matching(raw_class).pooling == raw_class.pooling == "none"
     # a single track: its mean, reg_covar * I (no spread to pool)
-    one = NaiveGMM(**paper_naive(pooling="shrink", n_components=3)).fit(X[:1])
+    one = NaiveGMM(covariance="full", basis="none", pooling="shrink", n_components=3).fit(X[:1])
     assert one.n_components_ == 1 and one.pooling_basis_ == "none"
     np.testing.assert_array_equal(one.covariances_[0], one.reg_covar * np.eye(16))
 

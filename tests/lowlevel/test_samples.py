@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.experts import paper
 from topotorch.data.toy import make_toy_dataset
 from topotorch.lowlevel.gmm import ClassGMM
 
@@ -29,7 +28,8 @@ def toy():
 
 def test_toy_samples_are_coherent_futures(toy):
     t_obs = 10
-    model = ClassGMM(**paper(n_components=3, obs_noise=0.1)).fit(toy.train.trajectories,
+    model = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=3,
+                     obs_noise=0.1).fit(toy.train.trajectories,
                                                                  toy.train.words)
     truth = toy.test.trajectories[:, t_obs:]
     mix = model.posterior(toy.test.trajectories, t_obs)
@@ -65,7 +65,8 @@ def test_grand_central_samples_are_coherent_futures():
     data = make_gc_dataset(root, limit=1500, split={
         "n_train": None, "n_test": 100, "min_class_train": 20, "per_class_caps": (20, 5)})
     t_obs = 10
-    model = ClassGMM(**paper(n_components=3, obs_noise=0.1)).fit(data.train.trajectories,
+    model = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=3,
+                     obs_noise=0.1).fit(data.train.trajectories,
                                                                  data.train.words)
     truth = data.test.trajectories[:, t_obs:]
     fut = model.posterior(data.test.trajectories, t_obs).sample(20, seed=0)[:, :, t_obs:]
@@ -108,7 +109,7 @@ def test_gmm_future_factor_is_the_conditional_covariance():
 
 def test_gmm_factor_cache_is_cleared_on_refit(toy):
     X, w = toy.train.trajectories[:300], toy.train.words[:300]
-    model = ClassGMM(**paper(covariance="diag", max_iter=20)).fit(X, w)
+    model = ClassGMM(allocation="fixed", basis="none", covariance="diag", max_iter=20).fit(X, w)
     before = model.future_scale_tril(10)
     model.fit(X[:200], w[:200])
     after = model.future_scale_tril(10)

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import yaml
 
-from tests.experts import paper
 from topotorch.cli.aggregate import main
 from topotorch.errors import DataError
 from topotorch.pipeline.aggregate import (
@@ -474,7 +473,8 @@ def test_progress_bars_name_the_method(monkeypatch):
 
     monkeypatch.setattr(tqdm.auto, "tqdm", recording_tqdm)
     data = make_toy_dataset(120, seed=0, n_steps=20)
-    model = TopologyInformedPredictor(VOMP(), ClassGMM(**paper(n_components=2))).fit(data.train)
+    expert = ClassGMM(allocation="fixed", covariance="full", basis="none", n_components=2)
+    model = TopologyInformedPredictor(VOMP(), expert).fit(data.train)
     baselines = {"naive": NaivePredictor(NaiveGMM.matching(model.lowlevel)).fit(data.train),
                  "constant_velocity": NaivePredictor(ConstantVelocity()).fit(data.train)}
     evaluate(model, baselines, data.test, [5, 10], progress=True, n_samples=0)
