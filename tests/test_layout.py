@@ -151,8 +151,12 @@ ALLOWED = {
     "topology": {"topotorch.errors"},
     "highlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
                   "topotorch._params", "topotorch.topology.words"},
+    # an expert's fit hands an "auto" setting over to the choice made apart from it
     "lowlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
-                 "topotorch._params", "topotorch.topology.words", "topotorch.distributions*"},
+                 "topotorch._params", "topotorch.topology.words", "topotorch.distributions*",
+                 "topotorch.selection*"},
+    # every choice: it fits and scores the experts' candidates (no module cycle with them)
+    "selection": {"topotorch.errors", "topotorch._params", "topotorch.lowlevel*"},
     # the ground floor: the mixture types a fitted expert hands back, their sampler and
     # torch's thread limits; it fits nothing and imports nothing above it
     "distributions": {"topotorch.errors", "topotorch.topology.words"},

@@ -25,9 +25,10 @@ def test_oracle_rows_are_one_hot_on_the_true_class():
 @pytest.fixture(scope="module")
 def result():
     data = make_toy_dataset(240, seed=0, n_steps=20)
-    model = TopologyInformedPredictor(VOMP(), AdaptedGMM(n_components=2, obs_noise=0.05))
+    model = TopologyInformedPredictor(VOMP(), AdaptedGMM(NaiveGMM(obs_noise=0.05),
+                                                         n_components=2))
     model.fit(data.train, data.val)
-    naive = NaivePredictor(model.lowlevel.shared_model()).fit(data.train, data.val)
+    naive = NaivePredictor.from_fitted(model.lowlevel.naive_twin(), data.train)
     return model, evaluate(model, {"naive": naive}, data.test, [5, 10, 15], n_samples=0)
 
 

@@ -102,6 +102,14 @@ def mismatches(where: str, node: dict, target_path: str, pinned: set[str] = froz
         default = params[key].default
         if default is inspect.Parameter.empty:
             continue  # required: the config gives the user's value or ??? (nothing to match)
+        if isinstance(value, dict) and "_target_" in value:
+            # a nested component (the adapted expert's shared fit): the default None is
+            # the component's own default, so the node gives its signature's defaults
+            if default is not None:
+                bad.append(f"{where}: {key}: a nested node where {target_path} defaults to "
+                           f"{default!r}")
+            bad += mismatches(f"{where}.{key}", value, value["_target_"])
+            continue
         if (target_path, key) in SAME_AS_NONE and default is None:
             used, _ = SAME_AS_NONE[(target_path, key)]
             if scene_path(value).resolve() != Path(used()).resolve():

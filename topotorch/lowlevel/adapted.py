@@ -60,10 +60,8 @@ from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel._conditioning import _ConditionedGaussianMixture
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
 from topotorch.lowlevel.gmm import NaiveGMM, _coarse_space
-from topotorch.lowlevel.selection import (
-    choose_by_prediction,
-    prediction_horizons,
-)
+from topotorch.lowlevel.selection import prediction_horizons
+from topotorch.selection.relevance import choose_relevances
 from topotorch.topology.words import Word, reduce
 
 __all__ = ["RELEVANCE_GRID", "AdaptedGMM"]
@@ -287,54 +285,11 @@ class AdaptedGMM(_ConditionedGaussianMixture):
                  if getattr(self, key) == "auto"]
         folds = self._held_out_folds(X, groups, class_probs_train, hs) if autos else []
         self.relevance_folds_ = len(folds)
-        r, r_cov = self._choose_relevances(autos, adapt, folds, xv, hs, class_probs_val,
-                                           candidates)
+        r, r_cov = choose_relevances(self, autos, adapt, folds, xv, hs, class_probs_val,
+                                     candidates)
         adapt(r, r_cov)
         del self._shared_factors  # fit-time only: never written to a model file
         return self
-
-    def _choose_relevances(self, autos, adapt, folds, xv, hs, class_probs_val, candidates
-                           ) -> tuple[float, float]:
-        """(r, r_cov): each of ``autos`` chosen by how well the expert predicts the
-        validation tracks ``xv`` and the held-out tracks of ``folds``, the others given
-        (or their defaults without tracks to choose on). Records ``*_scores_`` and
-        ``*_source_``."""
-        has_val = xv is not None and len(xv) > 0
-        can_choose = has_val or bool(folds)
-        value = {}
-        for key, default in (("relevance", 10.0), ("covariance_relevance", math.inf)):
-            if key not in autos:
-                value[key], source = float(getattr(self, key)), "given"
-            elif not can_choose:
-                log.info("AdaptedGMM: no validation tracks to choose %s on; %s = %g tracks",
-                         key, key, default)
-                value[key], source = default, "default"
-            else:  # a start for the search below: the shared covariances
-                value[key], source = math.inf, "validation" if has_val else "folds"
-            setattr(self, f"{key}_scores_", {})
-            setattr(self, f"{key}_source_", source)
-        # coordinate ascent: the means and weights (shared covariances), the covariances
-        # given them, then the means again given the covariances, which change what the
-        # adapted means are worth
-        stages = [] if not can_choose else (
-            ["relevance", "covariance_relevance", "relevance"] if len(autos) == 2 else autos)
-        for step, key in enumerate(stages):
-            if step == 2 and math.isinf(value["covariance_relevance"]):
-                break  # the covariances stayed shared: the first choice of r stands
-
-            def apply(r, key=key):
-                pair = {**value, key: float(r)}
-                for expert_adapt in [adapt] + [f[3] for f in folds]:
-                    expert_adapt(pair["relevance"], pair["covariance_relevance"])
-
-            value[key], scores = choose_by_prediction(
-                "AdaptedGMM", key, [float(r) for r in self.relevance_grid], apply,
-                self, xv, hs, class_probs_val, candidates,
-                # ties go to the larger r: the nearer to the shared fit
-                prefer=lambda r: r, held_out=[f[:3] for f in folds],
-            )
-            setattr(self, f"{key}_scores_", scores)
-        return value["relevance"], value["covariance_relevance"]
 
     def _start_adaptation(self, shared: NaiveGMM, X: np.ndarray, rows: list[np.ndarray]):
         """Take on ``shared`` (fitted) as the shared fit and the class tracks ``rows``

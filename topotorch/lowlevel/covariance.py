@@ -28,8 +28,10 @@ takes S_pooled (w = 0) whatever kappa is (:func:`shrinkage_weights`).
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -125,6 +127,32 @@ def _shrunk_covariance(X: np.ndarray, resp: np.ndarray, reg: float) -> tuple:
     return mean, cov
 
 
+# the last EM fits, by their data and settings: "diag", "shrunk" and "lowrank" start from
+# one diagonal EM, and a setting chosen on validation is fitted again once chosen, so the
+# same EM is asked for several times in one fit (it is a pure function of these inputs)
+_EM_FITS: OrderedDict = OrderedDict()
+_EM_FITS_KEPT = 32
+
+
+def _em(X: np.ndarray, k: int, base: str, reg_covar: float, max_iter: int, n_init: int,
+        random_state: int) -> GaussianMixture:
+    """scikit-learn's EM of X (n, D), fitted once per data and settings (never mutated
+    afterwards: callers only read it)."""
+    key = (X.shape, hashlib.blake2b(np.ascontiguousarray(X).tobytes(), digest_size=16).digest(),
+           k, base, float(reg_covar), int(max_iter), int(n_init), int(random_state))
+    gmm = _EM_FITS.get(key)
+    if gmm is None:
+        gmm = GaussianMixture(n_components=k, covariance_type=base, reg_covar=reg_covar,
+                              max_iter=max_iter, n_init=n_init, random_state=random_state
+                              ).fit(X)
+        _EM_FITS[key] = gmm
+        if len(_EM_FITS) > _EM_FITS_KEPT:
+            _EM_FITS.popitem(last=False)
+    else:
+        _EM_FITS.move_to_end(key)
+    return gmm
+
+
 def fit_structure(
     X: np.ndarray,
     n_components: int,
@@ -150,16 +178,10 @@ def fit_structure(
         return ComponentParams(np.ones(1), X.copy(), reg_covar * np.eye(dim)[None],
                                structure, None)
     base = structure if structure in _SKLEARN else "diag"
-    gmm = GaussianMixture(
-        n_components=k,
-        covariance_type=base,
-        reg_covar=reg_covar,
-        max_iter=max_iter,
-        n_init=n_init,
-        random_state=random_state,
-    ).fit(X)
-    weights = np.asarray(gmm.weights_, dtype=np.float64)
-    means = np.asarray(gmm.means_, dtype=np.float64)
+    gmm = _em(X, k, base, reg_covar, max_iter, n_init, random_state)
+    # copies: the EM is shared (``_em``), and "shrunk" and "lowrank" rewrite the means
+    weights = np.array(gmm.weights_, dtype=np.float64)
+    means = np.array(gmm.means_, dtype=np.float64)
     covs = _full_covariances(gmm, dim)
     rank = 0
     if structure == "shrunk":

@@ -4,28 +4,29 @@
 ``NaiveGMM`` one over all trajectories; both condition on an observed prefix with
 the engine of :mod:`topotorch.lowlevel._conditioning` (whose docstring gives the
 algebra): whitened residuals through Cholesky factors, every horizon at once.
+
+``fit`` fits the setting it is given; a setting left ``"auto"`` (the basis, each
+class's covariance structure, the component counts of ``allocation="validation"`` /
+``"bic"``, ``pooling_kappa``) is chosen by :mod:`topotorch.selection.mixture`, which
+leaves the expert fitted at the winner.
 """
 
 
 from __future__ import annotations
 
 import logging
-import math
-from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from numbers import Integral, Real
 from typing import ClassVar
 
 import numpy as np
-from sklearn.base import clone
 from sklearn.mixture import GaussianMixture
 from sklearn.utils._param_validation import Interval, StrOptions
 
 from topotorch._params import SEED, Array, ListOf, ordered
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel._conditioning import (
-    _FACTORS,
     LOG_PROBABILITY,
     _ConditionedGaussianMixture,
 )
@@ -34,7 +35,6 @@ from topotorch.lowlevel.basis import (
     AUTO_BASES,
     BASES,
     MIN_BASIS,
-    basis_candidates,
     basis_matrix,
     check_basis,
     expansion_matrix,
@@ -42,29 +42,28 @@ from topotorch.lowlevel.basis import (
 )
 from topotorch.lowlevel.covariance import (
     AUTO_STRUCTURES,
-    DEFAULT_KAPPA,
-    POOLING_GRID,
     POOLINGS,
     STRUCTURES,
     ComponentParams,
     fit_structure,
     interpolation_matrix,
-    mixture_log_likelihood,
-    n_parameters,
     pooled_within_covariance,
     shrink_covariances,
     shrinkage_weights,
 )
 from topotorch.lowlevel.selection import (
-    best_structure,
-    choose_setting,
-    holdout_split,
     mixture_prediction_scores,
     prediction_horizons,
     prediction_scores,
-    structure_scores,
 )
 from topotorch.lowlevel.weighting import CLASS_WEIGHTINGS
+from topotorch.selection.mixture import (
+    allocate_components,
+    bic_curve,
+    choose_basis,
+    choose_kappa,
+    choose_structure,
+)
 from topotorch.topology.words import Word
 
 __all__ = ["ClassGMM", "NaiveGMM"]
@@ -104,65 +103,11 @@ WEIGHTING_CONSTRAINTS: dict[str, list] = {
 }
 
 
-def _choose_kappa(owner: str, setting, n_tracks: np.ndarray,
-                  score: Callable[[np.ndarray], float] | None, n_val: int):
-    """(kappa, {kappa: validation score}, source) of ``pooling="shrink"``.
-
-    A given kappa is kept (``"given"``); otherwise each of ``POOLING_GRID`` is
-    scored by ``score(shrinkage weights)`` (the validation tracks' mean prediction
-    score) and the best kept, ties to the smaller kappa (``"validation"``);
-    without validation tracks (``score`` None), ``DEFAULT_KAPPA`` (``"default"``).
-    """
-    if setting is not None and setting != "auto":
-        return float(setting), {}, "given"
-    if score is None:
-        log.info("%s: no validation tracks to choose pooling_kappa on; using kappa=%g tracks",
-                 owner, DEFAULT_KAPPA)
-        return DEFAULT_KAPPA, {}, "default"
-    scores = {}
-    for kappa in POOLING_GRID:
-        s = score(shrinkage_weights(n_tracks, kappa))
-        scores[float(kappa)] = s if math.isfinite(s) else -math.inf
-    best = max(scores, key=lambda k: (scores[k], -k))
-    log.info("%s: pooling_kappa=%g tracks chosen by prediction on %d validation tracks "
-             "(nats per coordinate %.4f; kappa=0: %.4f)", owner, best, n_val, scores[best],
-             scores[0.0])
-    return best, scores, "validation"
-
-
-def _basis_label(basis: str, n_basis) -> str:
-    return "none" if basis == "none" else f"{basis}-{int(n_basis)}"
-
-
-def _fit_over_bases(est, X, fit_kwargs: dict, score, n_val: int) -> None:
-    """``basis`` / ``n_basis`` ``"auto"``: fit a copy of ``est`` per candidate of
-    :func:`~topotorch.lowlevel.basis.basis_candidates` (each choosing its
-    structure, components and pooling as ``est`` would), keep the one with the
-    best validation ``score`` (a callable of the fitted copy), and take on its
-    fitted state. Records ``basis_``, ``n_basis_`` (None for ``"none"``),
-    ``basis_scores_`` (label -> score) and ``basis_source_``."""
-    params = est.get_params(deep=False)
-    spare = est.n_basis if est.n_basis != "auto" else 10  # unused by "none"
-    settings = [(_basis_label(b, nb), {"basis": b, "n_basis": spare if nb is None else nb})
-                for b, nb in basis_candidates(est.basis, est.n_basis, X.shape[1],
-                                              est.basis_candidates)]
-
-    def fit(setting):
-        return clone(est).set_params(**setting).fit(X, **fit_kwargs)
-
-    model, label, scores, source = choose_setting(type(est).__name__, "trajectory basis",
-                                                  settings, fit, score, n_val)
-    est.__dict__.update({k: v for k, v in vars(model).items() if k not in params})
-    _FACTORS[est] = OrderedDict()
-    est.basis_ = model.basis
-    est.n_basis_ = None if model.basis == "none" else int(model.n_basis)
-    est.basis_scores_, est.basis_source_ = scores, source
-
-
-def _record_basis(est) -> None:
-    """A fixed basis: record it as :func:`_fit_over_bases` records a chosen one."""
-    est.basis_ = est.basis
-    est.n_basis_ = None if est.basis == "none" else int(est.n_basis)
+def _record_basis(est, basis: str, n_basis) -> None:
+    """A given basis, recorded as :func:`topotorch.selection.mixture.choose_basis`
+    records a chosen one."""
+    est.basis_ = basis
+    est.n_basis_ = None if basis == "none" else int(n_basis)
     est.basis_scores_, est.basis_source_ = {}, "given"
 
 
@@ -407,10 +352,6 @@ class ClassGMM(_ConditionedGaussianMixture):
 
     # -- fitting --------------------------------------------------------------------
 
-    def _coarse(self, n_steps: int) -> _CoarseSpace:
-        """The fitting space: time-stride steps or basis weights, and its (2T, D') expansion."""
-        return _coarse_space(n_steps, self.time_stride, self.basis, self.n_basis)
-
     def _fit_one(self, Xc: np.ndarray, k: int, structure: str, seed: int) -> ComponentParams:
         return fit_structure(
             Xc,
@@ -423,34 +364,90 @@ class ClassGMM(_ConditionedGaussianMixture):
             n_factors=int(self.n_factors),
         )
 
-    def _choose_on_validation(
-        self, Xc: np.ndarray, k: int, seed: int, fitted: dict, ci: int,
-        predict: Callable[[ComponentParams], np.ndarray],
-    ) -> tuple[str, dict]:
-        """Best of ``auto_candidates`` fitted on the class's training features ``Xc``,
-        by the mean prediction score ``predict(params)`` of its validation tracks.
+    def _structures(self, kept, groups, coarse, X, xv, sizes, seeds, val_groups, predict,
+                    fitted: dict) -> dict:
+        """class -> covariance structure: the given one, or (``"auto"``) each class's by
+        :func:`~topotorch.selection.mixture.choose_structure` on its validation tracks
+        (else a seeded holdout of its training tracks), its fits kept in ``fitted``
+        ((class index, structure, k) -> params). Records ``auto_scores_`` and
+        ``auto_source_``."""
+        self.auto_scores_, self.auto_source_ = {}, {}
+        if self.covariance != "auto":
+            return {w: self.covariance for w in kept}
+        structures, on_holdout = {}, []
+        k_default = np.minimum(int(self.n_components), sizes)
+        for ci, w in enumerate(kept):
+            k_c, seed_c, Xc = int(k_default[ci]), int(seeds[ci]), coarse[groups[w]]
+            if sizes[ci] < 2:  # one track: no EM, the pooled covariance
+                s, scores, source = "diag", {}, "too_small"
+            else:
+                cache: dict = {}
+                s, scores, source = choose_structure(
+                    self.auto_candidates,
+                    lambda st, rows, Xc=Xc, k=k_c, sd=seed_c: self._fit_one(
+                        Xc if rows is None else Xc[rows], k, st, sd),
+                    lambda p, rows, w=w: predict(p, w, xv[val_groups[w]] if rows is None
+                                                 else X[groups[w]][rows]),
+                    w in val_groups, len(Xc), float(self.auto_holdout), seed_c, cache)
+                fitted.update({(ci, st, k_c): p for st, p in cache.items()})
+                if w not in val_groups:
+                    on_holdout.append(w)
+            structures[w], self.auto_scores_[w], self.auto_source_[w] = s, scores, source
+        if on_holdout:
+            log.info(
+                "ClassGMM: %s; covariance='auto' chooses the structure of %d classes on a "
+                "seeded %.0f%% holdout of their training tracks: %s",
+                "no validation tracks given" if xv is None else "no validation tracks of them",
+                len(on_holdout), 100 * float(self.auto_holdout),
+                ", ".join(str(w) for w in on_holdout[:10]),
+            )
+        return structures
 
-        The fits land in ``fitted[(ci, structure, k)]`` for reuse.
-        """
-        cache = {s: fitted[(ci, s, k)] for s in self.auto_candidates if (ci, s, k) in fitted}
-        scores = structure_scores(lambda s: self._fit_one(Xc, k, s, seed), predict,
-                                  self.auto_candidates, cache)
-        fitted.update({(ci, s, k): p for s, p in cache.items()})
-        return best_structure(scores, self.auto_candidates), scores
+    def _counts(self, kept, groups, coarse, xv, t, hs, sizes, seeds, val_groups, structures,
+                predict, fitted: dict) -> list[ComponentParams]:
+        """Each class's mixture at its count: ``fixed`` / ``proportional`` by rule,
+        ``bic`` / ``validation`` greedily under the budget
+        (:func:`~topotorch.selection.mixture.allocate_components`) by BIC on the class's
+        training tracks, or -2 times how well its mixture predicts its validation tracks
+        (per-track scores in nats per coordinate, summed and scaled by the mean number of
+        coordinates predicted: nats of the future points, BIC's units). Fits already in
+        ``fitted`` are reused. Records ``allocation_source_`` for the greedy ones."""
+        def fit(ci, w, k):
+            p = fitted.get((ci, structures[w], k))
+            return self._fit_one(coarse[groups[w]], k, structures[w], int(seeds[ci])) \
+                if p is None else p
 
-    def _choose_structure(self, Xc: np.ndarray, tracks: np.ndarray, k: int, seed: int,
-                          predict: Callable[[ComponentParams, np.ndarray], np.ndarray]
-                          ) -> tuple[str, dict]:
-        """Best of ``auto_candidates`` on a seeded holdout of the class's training tracks:
-        fitted on the features ``Xc`` of the rest, scored by ``predict(params, held-out
-        tracks)`` (``tracks`` (n, T, 2) are the same tracks as ``Xc``)."""
-        split = holdout_split(len(Xc), float(self.auto_holdout), seed)
-        if split is None:
-            return "diag", {}  # too small to split: the most robust structure
-        train, held = Xc[split[0]], tracks[split[1]]
-        scores = structure_scores(lambda s: self._fit_one(train, k, s, seed),
-                                  lambda p: predict(p, held), self.auto_candidates)
-        return best_structure(scores, self.auto_candidates), scores
+        if self.allocation in ("fixed", "proportional"):
+            alloc = self._allocate(sizes)
+            for ci, w in enumerate(kept):
+                if alloc[ci] < int(self.n_components) and self.allocation == "fixed":
+                    log.info(
+                        "ClassGMM: class %s has %d trajectories, fewer than n_components=%d; "
+                        "fitting %d components", w, sizes[ci], self.n_components, alloc[ci],
+                    )
+            return [fit(ci, w, int(alloc[ci])) for ci, w in enumerate(kept)]
+        val = ({w: xv[val_groups[w]] for w in kept if w in val_groups}
+               if self.allocation == "validation" else {})
+        missing = [w for w in kept if w not in val]
+        if self.allocation == "validation" and missing:
+            log.info("ClassGMM: allocation='validation': %d classes have no validation "
+                     "tracks and are sized by BIC on their training tracks: %s",
+                     len(missing), ", ".join(str(w) for w in missing[:10]))
+        self.allocation_source_ = {w: "validation" if w in val else "bic" for w in kept}
+        n_future = float(np.mean([2 * (t - h) for h in hs]))
+
+        def curve(ci, largest):
+            w = kept[ci]
+            fits = [fit(ci, w, k) for k in range(1, largest + 1)]
+            if w not in val:
+                return bic_curve(coarse[groups[w]], fits)
+            return [(-2.0 * float(np.sum(predict(p, w, val[w]))) * n_future, p) for p in fits]
+
+        n_classes = len(kept)
+        total = (int(self.total_components) if self.total_components
+                 else int(self.n_components) * n_classes)
+        cap = int(self.max_components) if self.max_components else 2 * int(self.n_components)
+        return allocate_components(curve, n_classes, cap, sizes, total)
 
     def _allocate(self, sizes: np.ndarray) -> np.ndarray:
         n_classes = len(sizes)
@@ -554,15 +551,22 @@ class ClassGMM(_ConditionedGaussianMixture):
         n, t, _ = X.shape
         hs = prediction_horizons(t) if horizons_val is None else sorted(horizons_val)
         if self.basis == "auto" or (self.basis != "none" and self.n_basis == "auto"):
-            self._fit_basis_on_validation(
-                X, words, xv,
-                dict(words=words, X_val=X_val, words_val=words_val, valid=valid,
-                     class_probs_val=class_probs_val, candidates=candidates,
-                     horizons_val=horizons_val),
-                hs, class_probs_val, candidates)
+            def score(model) -> float:
+                """How well the whole fitted model predicts the validation tracks."""
+                return float(np.mean(prediction_scores(model, xv, hs, class_probs_val,
+                                                       candidates)))
+
+            has_val = xv is not None and len(xv) > 0
+            choose_basis(self, X, lambda m, b, nb: m._fit_basis(X, words, xv, wv, hs, b, nb),
+                         score if has_val else None, len(xv) if has_val else 0)
             return self
+        return self._fit_basis(X, words, xv, wv, hs, self.basis, self.n_basis)
+
+    def _fit_basis(self, X, words, xv, wv, hs, basis: str, n_basis) -> ClassGMM:
+        """The fit of :meth:`fit` (checked inputs) in the trajectory basis given."""
+        n, t, _ = X.shape
         kept, groups = group_by_class(words, int(self.min_class_size), "ClassGMM")
-        space = self._coarse(t)
+        space = _coarse_space(t, self.time_stride, basis, n_basis)
         A2 = space.expand  # time-major (2T, D')
         flat = X.reshape(n, 2 * t)
         coarse = space.encode(X)
@@ -577,68 +581,41 @@ class ClassGMM(_ConditionedGaussianMixture):
 
         sizes = np.array([len(groups[w]) for w in kept])
         seeds = np.random.SeedSequence(int(self.random_state)).generate_state(len(kept))
-        structures, self.auto_scores_, self.auto_source_ = {}, {}, {}
-        k_default = np.minimum(int(self.n_components), sizes)
         fitted: dict[tuple[int, str, int], ComponentParams] = {}
         val_groups: dict[Word, list[int]] = {}
         for i, w in enumerate(wv or []):
             val_groups.setdefault(w, []).append(i)
-        on_holdout = []
-        for ci, w in enumerate(kept):
-            if self.covariance == "auto":
-                k_c, seed_c = int(k_default[ci]), int(seeds[ci])
-                if sizes[ci] < 2:  # one track: no EM, the pooled covariance
-                    s, scores, source = "diag", {}, "too_small"
-                elif w in val_groups:
-                    s, scores = self._choose_on_validation(
-                        coarse[groups[w]], k_c, seed_c, fitted, ci,
-                        lambda p, w=w: predict(p, w, xv[val_groups[w]]),
-                    )
-                    source = "validation"
-                else:
-                    s, scores = self._choose_structure(
-                        coarse[groups[w]], X[groups[w]], k_c, seed_c,
-                        lambda p, held, w=w: predict(p, w, held))
-                    source = "holdout" if scores else "too_small"
-                    on_holdout.append(w)
-                structures[w], self.auto_scores_[w] = s, scores
-                self.auto_source_[w] = source
-            else:
-                structures[w] = self.covariance
-        if on_holdout:
-            log.info(
-                "ClassGMM: %s; covariance='auto' chooses the structure of %d classes on a "
-                "seeded %.0f%% holdout of their training tracks: %s",
-                "no validation tracks given" if xv is None else "no validation tracks of them",
-                len(on_holdout),
-                100 * float(self.auto_holdout),
-                ", ".join(str(w) for w in on_holdout[:10]),
-            )
-        if self.allocation == "validation":
-            val = {w: xv[val_groups[w]] for w in kept if w in val_groups}
-            missing = [w for w in kept if w not in val]
-            if missing:
-                log.info("ClassGMM: allocation='validation': %d classes have no validation "
-                         "tracks and are sized by BIC on their training tracks: %s",
-                         len(missing), ", ".join(str(w) for w in missing[:10]))
-            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, val, predict,
-                                 fitted, float(np.mean([2 * (t - h) for h in hs])))
-        elif self.allocation == "bic":
-            fits = self._fit_bic(kept, groups, coarse, sizes, structures, seeds, fitted=fitted)
-        else:
-            alloc = self._allocate(sizes)
-            for ci, w in enumerate(kept):
-                if alloc[ci] < int(self.n_components) and self.allocation == "fixed":
-                    log.info(
-                        "ClassGMM: class %s has %d trajectories, fewer than n_components=%d; "
-                        "fitting %d components", w, sizes[ci], self.n_components, alloc[ci],
-                    )
-            fits = [
-                fitted.get((ci, structures[w], int(alloc[ci])))
-                or self._fit_one(coarse[groups[w]], int(alloc[ci]), structures[w], int(seeds[ci]))
-                for ci, w in enumerate(kept)
-            ]
-        # pooling: the EM fits stay; only each component's covariance is shrunk (coarse space)
+        structures = self._structures(kept, groups, coarse, X, xv, sizes, seeds, val_groups,
+                                      predict, fitted)
+        fits = self._counts(kept, groups, coarse, xv, t, hs, sizes, seeds, val_groups,
+                            structures, predict, fitted)
+        means, covs = self._pool(kept, groups, coarse, fits, sizes, space, resid_var, xv,
+                                 val_groups, hs)
+        comp_class = [np.full(p.n_components, ci) for ci, p in enumerate(fits)]
+        log_w = [np.log(p.weights) for p in fits]
+        self.classes_ = list(kept)
+        self.class_counts_ = {w: len(groups[w]) for w in kept}
+        self.class_log_prior_ = np.log(sizes / sizes.sum())
+        self.gmms_ = {w: p.gmm for w, p in zip(kept, fits, strict=True)}
+        self.covariance_ = structures
+        self.n_components_per_class_ = {w: p.n_components for w, p in zip(kept, fits, strict=True)}
+        self.component_class_ = np.concatenate(comp_class)
+        self.component_log_weights_ = np.concatenate(log_w)
+        self.n_components_ = int(len(self.component_class_))
+        self.n_fallbacks_ = 0
+        # "auto" starts at 1 (joint) until the predictor chooses tau on validation
+        self.tau_ = 1.0 if self.tau == "auto" else float(self.tau)
+        _record_basis(self, basis, n_basis)
+        self._set_components(np.concatenate(means), np.concatenate(covs))
+        return self
+
+    def _pool(self, kept, groups, coarse, fits, sizes, space, resid_var, xv, val_groups, hs):
+        """Each class's (means, covariances) expanded to all T steps, the covariances
+        pooled toward the within-component one at the given kappa, or (``"auto"``) at
+        the kappa of :func:`~topotorch.selection.mixture.choose_kappa` by each class's
+        validation tracks under its own mixture. The EM fits stay; only each component's
+        covariance is shrunk, in the coarse space. Records the pooling state."""
+        A2 = space.expand
         n_tracks = np.concatenate([p.weights * sizes[ci] for ci, p in enumerate(fits)])
         singles = [w for ci, w in enumerate(kept) if sizes[ci] < 2]
         if self.pooling == "none" and not singles:  # nothing would read it
@@ -676,45 +653,16 @@ class ClassGMM(_ConditionedGaussianMixture):
             weights_k = np.concatenate([np.full(p.n_components, 0.0 if sizes[ci] < 2 else 1.0)
                                         for ci, p in enumerate(fits)])
         else:
-            kappa, scores, source = _choose_kappa(
+            kappa, scores, source = choose_kappa(
                 "ClassGMM", self.pooling_kappa, n_tracks, score if val_rows else None,
                 sum(len(r) for r in val_rows.values()),
             )
             weights_k = shrinkage_weights(n_tracks, kappa)
         means, covs = expand(weights_k)
-        comp_class = [np.full(p.n_components, ci) for ci, p in enumerate(fits)]
-        log_w = [np.log(p.weights) for p in fits]
         self._set_pooling_state(kappa, scores, source, pool_basis, weights_k, n_tracks,
                                 None if pooled is None else A2 @ pooled @ A2.T, space.phi,
                                 resid_var)
-        self.classes_ = list(kept)
-        self.class_counts_ = {w: len(groups[w]) for w in kept}
-        self.class_log_prior_ = np.log(sizes / sizes.sum())
-        self.gmms_ = {w: p.gmm for w, p in zip(kept, fits, strict=True)}
-        self.covariance_ = structures
-        self.n_components_per_class_ = {w: p.n_components for w, p in zip(kept, fits, strict=True)}
-        self.component_class_ = np.concatenate(comp_class)
-        self.component_log_weights_ = np.concatenate(log_w)
-        self.n_components_ = int(len(self.component_class_))
-        self.n_fallbacks_ = 0
-        # "auto" starts at 1 (joint) until the predictor chooses tau on validation
-        self.tau_ = 1.0 if self.tau == "auto" else float(self.tau)
-        _record_basis(self)
-        self._set_components(np.concatenate(means), np.concatenate(covs))
-        return self
-
-    def _fit_basis_on_validation(self, X, words, xv, fit_kwargs: dict, horizons,
-                                 class_probs_val, candidates) -> None:
-        """The basis (and size) under which the whole fitted model predicts the validation
-        tracks best (P(h | p) from ``class_probs_val`` over ``candidates``, or the
-        training class frequencies)."""
-        def score(model) -> float:
-            return float(np.mean(prediction_scores(model, xv, horizons, class_probs_val,
-                                                   candidates)))
-
-        has_val = xv is not None and len(xv) > 0
-        _fit_over_bases(self, X, fit_kwargs, score if has_val else None,
-                        len(xv) if has_val else 0)
+        return means, covs
 
     @classmethod
     def from_components(
@@ -758,63 +706,6 @@ class ClassGMM(_ConditionedGaussianMixture):
         self.n_fallbacks_ = 0
         self._set_components(means, covs)
         return self
-
-    def _fit_bic(self, kept, groups, coarse, sizes, structures, seeds,
-                 val: dict | None = None, predict: Callable | None = None,
-                 fitted: dict | None = None, n_future: float = 1.0) -> list[ComponentParams]:
-        """Component counts per class, greedily under the budget, by each class's criterion:
-        BIC on its training tracks, or (``val``: class -> validation tracks (M, T, 2))
-        -2 times how well its mixture predicts them: ``predict(params, class, tracks)``,
-        the per-track prediction score in nats per coordinate, summed over the tracks and
-        scaled by ``n_future``, the mean number of coordinates predicted (nats of the
-        future points, the units of BIC's log-likelihood). Fits already in ``fitted`` ((class index,
-        structure, k) -> params, same seed) are reused."""
-        fitted = {} if fitted is None else fitted
-        n_classes = len(kept)
-        self.allocation_source_ = {}
-        total = (
-            int(self.total_components)
-            if self.total_components
-            else int(self.n_components) * n_classes
-        )
-        if total < n_classes:
-            raise ConfigError(
-                f"total_components={total} is below the number of classes ({n_classes}): "
-                "every class needs a component"
-            )
-        cap = int(self.max_components) if self.max_components else 2 * int(self.n_components)
-        curves: list[list[tuple[float, ComponentParams]]] = []
-        for ci, w in enumerate(kept):
-            Xc = coarse[groups[w]]
-            curve = []
-            Xv = None if val is None else val.get(w)
-            self.allocation_source_[w] = "bic" if Xv is None else "validation"
-            for k in range(1, min(cap, int(sizes[ci]), total - n_classes + 1) + 1):
-                p = fitted.get((ci, structures[w], k))
-                if p is None:
-                    p = self._fit_one(Xc, k, structures[w], int(seeds[ci]))
-                if Xv is None:
-                    ll = mixture_log_likelihood(Xc, p.weights, p.means, p.covs).sum()
-                    curve.append((-2.0 * ll + n_parameters(p) * math.log(len(Xc)), p))
-                else:
-                    per_coord = float(np.sum(predict(p, w, Xv)))
-                    curve.append((-2.0 * per_coord * n_future, p))
-            curves.append(curve)
-        chosen = [0] * n_classes
-        budget = total - n_classes
-        while budget > 0:
-            gains = [
-                curves[c][chosen[c]][0] - curves[c][chosen[c] + 1][0]
-                if chosen[c] + 1 < len(curves[c])
-                else -np.inf
-                for c in range(n_classes)
-            ]
-            best = int(np.argmax(gains))
-            if not gains[best] > 0:
-                break
-            chosen[best] += 1
-            budget -= 1
-        return [curves[c][chosen[c]][1] for c in range(n_classes)]
 
     # -- class probabilities --------------------------------------------------------
 
@@ -960,11 +851,16 @@ class NaiveGMM(_ConditionedGaussianMixture):
             def score_val(model) -> float:
                 return float(np.mean(prediction_scores(model, xv, hs)))
 
-            _fit_over_bases(self, X, dict(words=words, X_val=X_val, words_val=words_val,
-                                          valid=valid, horizons_val=horizons_val),
-                            score_val if has_val else None, 0 if xv is None else len(xv))
+            choose_basis(self, X, lambda m, b, nb: m._fit_basis(X, xv, hs, b, nb),
+                         score_val if has_val else None, 0 if xv is None else len(xv))
             return self
-        space = _coarse_space(t, self.time_stride, self.basis, self.n_basis)
+        return self._fit_basis(X, xv, hs, self.basis, self.n_basis)
+
+    def _fit_basis(self, X, xv, hs, basis: str, n_basis) -> NaiveGMM:
+        """The fit of :meth:`fit` (checked inputs) in the trajectory basis given."""
+        has_val = xv is not None and len(xv) > 0
+        n, t, _ = X.shape
+        space = _coarse_space(t, self.time_stride, basis, n_basis)
         A2 = space.expand
         flat = X.reshape(n, 2 * t)
         coarse = space.encode(X)
@@ -987,20 +883,12 @@ class NaiveGMM(_ConditionedGaussianMixture):
 
         if self.covariance == "auto":
             cache: dict = {}
-            split = None if has_val else holdout_split(n, float(self.auto_holdout),
-                                                       int(self.random_state))
-            if has_val:
-                scores = structure_scores(fit_one, lambda p: predict(p, xv),
-                                          self.auto_candidates, cache)
-                source = "validation"
-            elif split is not None and len(split[0]) >= k:
-                scores = structure_scores(lambda s: fit_one(s, coarse[split[0]]),
-                                          lambda p: predict(p, X[split[1]]),
-                                          self.auto_candidates)
-                source = "holdout"
-            else:
-                scores, source = {}, "too_small"
-            structure = best_structure(scores, self.auto_candidates) if scores else "diag"
+            structure, scores, source = choose_structure(
+                self.auto_candidates,
+                lambda st, rows: fit_one(st) if rows is None else fit_one(st, coarse[rows]),
+                lambda p, rows: predict(p, xv if rows is None else X[rows]),
+                has_val, n, float(self.auto_holdout), int(self.random_state), cache,
+                min_train=k)
             log.info("NaiveGMM: covariance=%s chosen by prediction on %s (nats per "
                      "coordinate: %s)", structure, source,
                      ", ".join(f"{c}: {v:.4f}" for c, v in scores.items()) or "no scores")
@@ -1009,6 +897,22 @@ class NaiveGMM(_ConditionedGaussianMixture):
             structure, scores, source = self.covariance, {}, "given"
             p = fit_one(structure)
         self.covariance_, self.auto_scores_, self.auto_source_ = structure, scores, source
+        covs = self._pool(p, coarse, space, resid_var, xv, hs)
+        self.classes_ = []
+        self.gmm_: GaussianMixture = p.gmm
+        self.component_class_ = np.full(p.n_components, -1)
+        self.component_log_weights_ = np.log(p.weights)
+        self.n_components_ = int(p.n_components)
+        _record_basis(self, basis, n_basis)
+        self._set_components(p.means @ A2.T, covs)
+        return self
+
+    def _pool(self, p: ComponentParams, coarse, space, resid_var, xv, hs) -> np.ndarray:
+        """The mixture's covariances expanded to all T steps, pooled toward its
+        within-component one at the given kappa or (``"auto"``) at the kappa of
+        :func:`~topotorch.selection.mixture.choose_kappa` by all validation tracks under
+        the whole mixture. Records the pooling state."""
+        A2, n = space.expand, len(coarse)
         pooled, pool_basis = pooled_within_covariance([(coarse, p)], float(self.reg_covar))
         n_tracks = p.weights * n
 
@@ -1024,7 +928,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
             kappa, scores, source = None, {}, "none"
             weights_k = np.full(p.n_components, 0.0 if n < 2 else 1.0)
         else:
-            kappa, scores, source = _choose_kappa(
+            kappa, scores, source = choose_kappa(
                 "NaiveGMM", self.pooling_kappa, n_tracks,
                 score if xv is not None and len(xv) else None, 0 if xv is None else len(xv),
             )
@@ -1032,14 +936,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         covs = expand(weights_k)
         self._set_pooling_state(kappa, scores, source, pool_basis, weights_k, n_tracks,
                                 A2 @ pooled @ A2.T, space.phi, resid_var)
-        self.classes_ = []
-        self.gmm_: GaussianMixture = p.gmm
-        self.component_class_ = np.full(p.n_components, -1)
-        self.component_log_weights_ = np.log(p.weights)
-        self.n_components_ = int(p.n_components)
-        _record_basis(self)
-        self._set_components(p.means @ A2.T, covs)
-        return self
+        return covs
 
     def _component_log_prior(self, class_probs, candidates, shape) -> np.ndarray:
         return np.broadcast_to(self.component_log_weights_, (*shape, self.n_components_))
