@@ -127,29 +127,53 @@ def _shrunk_covariance(X: np.ndarray, resp: np.ndarray, reg: float) -> tuple:
     return mean, cov
 
 
-# the last EM fits, by their data and settings: "diag", "shrunk" and "lowrank" start from
-# one diagonal EM, and a setting chosen on validation is fitted again once chosen, so the
-# same EM is asked for several times in one fit (it is a pure function of these inputs)
-_EM_FITS: OrderedDict = OrderedDict()
-_EM_FITS_KEPT = 32
+class _Kept:
+    """The last results of a pure function, by key, up to ``budget`` bytes (least
+    recently used first out)."""
+
+    def __init__(self, budget: int) -> None:
+        self.budget, self.used, self.items = budget, 0, OrderedDict()
+
+    def get(self, key):
+        hit = self.items.get(key)
+        if hit is not None:
+            self.items.move_to_end(key)
+            return hit[0]
+        return None
+
+    def put(self, key, value, nbytes: int):
+        self.items[key] = (value, nbytes)
+        self.used += nbytes
+        while self.used > self.budget and len(self.items) > 1:
+            _, (_, gone) = self.items.popitem(last=False)
+            self.used -= gone
+        return value
+
+
+# The mixtures fitted last, by their data and settings: "diag", "shrunk" and "lowrank"
+# start from one diagonal EM, a class's fit at one count serves its structure choice and
+# its allocation, and a basis chosen on validation is fitted again on the expert once
+# chosen. Fits are pure functions of these inputs, and never mutated once made.
+_FITS = _Kept(256 * 2**20)
+
+
+def _digest(X: np.ndarray) -> tuple:
+    return X.shape, hashlib.blake2b(np.ascontiguousarray(X).tobytes(),
+                                    digest_size=16).digest()
 
 
 def _em(X: np.ndarray, k: int, base: str, reg_covar: float, max_iter: int, n_init: int,
         random_state: int) -> GaussianMixture:
-    """scikit-learn's EM of X (n, D), fitted once per data and settings (never mutated
-    afterwards: callers only read it)."""
-    key = (X.shape, hashlib.blake2b(np.ascontiguousarray(X).tobytes(), digest_size=16).digest(),
-           k, base, float(reg_covar), int(max_iter), int(n_init), int(random_state))
-    gmm = _EM_FITS.get(key)
+    """scikit-learn's EM of X (n, D), fitted once per data and settings."""
+    key = ("em", _digest(X), k, base, float(reg_covar), int(max_iter), int(n_init),
+           int(random_state))
+    gmm = _FITS.get(key)
     if gmm is None:
         gmm = GaussianMixture(n_components=k, covariance_type=base, reg_covar=reg_covar,
                               max_iter=max_iter, n_init=n_init, random_state=random_state
                               ).fit(X)
-        _EM_FITS[key] = gmm
-        if len(_EM_FITS) > _EM_FITS_KEPT:
-            _EM_FITS.popitem(last=False)
-    else:
-        _EM_FITS.move_to_end(key)
+        _FITS.put(key, gmm, sum(np.asarray(a).nbytes for a in (
+            gmm.means_, gmm.covariances_, gmm.precisions_, gmm.precisions_cholesky_)))
     return gmm
 
 
@@ -164,10 +188,25 @@ def fit_structure(
     random_state: int = 0,
     n_factors: int = 5,
 ) -> ComponentParams:
-    """Fit a ``n_components`` mixture with covariance ``structure`` to X (n, D)."""
+    """Fit a ``n_components`` mixture with covariance ``structure`` to X (n, D), once
+    per data and settings (the fit asked for again is the one kept: read it, never
+    change it)."""
     if structure not in STRUCTURES:
         raise ConfigError(f"covariance must be one of {STRUCTURES}, got {structure!r}")
     X = np.asarray(X, dtype=np.float64)
+    key = ("params", _digest(X), int(n_components), structure, float(reg_covar),
+           int(max_iter), int(n_init), int(random_state), int(n_factors))
+    params = _FITS.get(key)
+    if params is None:
+        params = _fit_structure(X, n_components, structure, reg_covar, max_iter, n_init,
+                                random_state, n_factors)
+        _FITS.put(key, params, params.means.nbytes + params.covs.nbytes)
+    return params
+
+
+def _fit_structure(X: np.ndarray, n_components: int, structure: str, reg_covar: float,
+                   max_iter: int, n_init: int, random_state: int, n_factors: int
+                   ) -> ComponentParams:
     n, dim = X.shape
     k = int(min(n_components, n))
     if k < 1:
