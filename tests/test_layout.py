@@ -158,12 +158,14 @@ ALLOWED = {
     "topology": {"topotorch.errors"},
     "highlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
                   "topotorch._params", "topotorch.topology.words", "topotorch.selection*"},
+    # an expert's fit hands an "auto" setting over to the choice made apart from it
     "lowlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
                  "topotorch._params", "topotorch.topology.words", "topotorch.distributions*",
                  "topotorch.selection*"},
-    # every choice by prediction: it scores what the estimators hand it (a mixture's
-    # components through the low level's covariance helpers) and fits nothing itself
-    "selection": {"topotorch.errors", "topotorch._params", "topotorch.lowlevel.covariance"},
+    # every choice by prediction: it fits and scores the candidates the estimators hand
+    # it, through the low level's covariance and basis helpers (no module cycle with them)
+    "selection": {"topotorch.errors", "topotorch._params", "topotorch.lowlevel.covariance",
+                  "topotorch.lowlevel.basis"},
     # the ground floor: the mixture types a fitted expert hands back, their sampler and
     # torch's thread limits; it fits nothing and imports nothing above it
     "distributions": {"topotorch.errors", "topotorch.topology.words"},

@@ -41,6 +41,7 @@ trajectory basis), as the shared covariance is.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 from collections.abc import Sequence
@@ -58,13 +59,9 @@ from topotorch._params import ListOf
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel._conditioning import _ConditionedGaussianMixture
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
-from topotorch.lowlevel.basis import AUTO_BASES, check_basis
-from topotorch.lowlevel.covariance import AUTO_STRUCTURES
-from topotorch.lowlevel.gmm import MIXTURE_CONSTRAINTS, NaiveGMM, _coarse_space
-from topotorch.selection import (
-    choose_by_prediction,
-    prediction_horizons,
-)
+from topotorch.lowlevel.gmm import NaiveGMM, _coarse_space
+from topotorch.selection import prediction_horizons
+from topotorch.selection.relevance import choose_relevances
 from topotorch.topology.words import Word, reduce
 
 __all__ = ["RELEVANCE_GRID", "AdaptedGMM"]
@@ -78,12 +75,6 @@ _WEIGHT_FLOOR = 1e-12
 # a component with less of a class's tracks than this has no data of it: it stays shared
 _MIN_MASS = 1e-8
 
-# the parameters passed on to the shared NaiveGMM, by the same names
-_SHARED_PARAMS = ("covariance", "time_stride", "basis", "n_basis", "reg_covar", "obs_noise",
-                  "max_iter", "n_init", "random_state", "n_factors", "pooling", "pooling_kappa",
-                  "auto_candidates", "auto_holdout", "basis_candidates")
-
-
 # a relevance factor: a number of tracks >= 0, inf (the shared fit) included
 _RELEVANCE = Interval(Real, 0, None, closed="both")
 
@@ -93,6 +84,14 @@ class AdaptedGMM(_ConditionedGaussianMixture):
 
     Parameters
     ----------
+    shared : NaiveGMM or None, default None
+        The shared fit, unfitted (None: ``NaiveGMM()``): its structure, trajectory
+        basis, pooling, noise and seed, chosen or given as the naive GMM's are, so
+        that the shared fit is the library's naive GMM and ours differs from it
+        only by what the classes adapt. Its ``n_components`` is replaced by K
+        (below); ``obs_noise``, ``reg_covar`` and ``random_state`` are the whole
+        expert's. In a config it is the nested node ``lowlevel.shared``, and the
+        naive baseline beside this expert is that node (:meth:`naive_twin`).
     n_components : int, default 3
         Components per class of the paper's budget: the shared fit has
         ``n_components`` times the number of classes (the paper's naive GMM),
@@ -119,13 +118,6 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         (the shared fit refitted without the fold at its chosen settings, and
         adapted from the rest): a few dozen validation tracks cannot tell a
         relevance that pays from noise. Below 2: the validation tracks only.
-    covariance, time_stride, basis, n_basis, reg_covar, obs_noise, max_iter, n_init,
-    random_state, n_factors, pooling, pooling_kappa, auto_candidates, auto_holdout,
-    basis_candidates
-        The shared fit's, with :class:`~topotorch.lowlevel.gmm.NaiveGMM`'s defaults:
-        its structure, trajectory basis and pooling are chosen on the validation
-        tracks as the naive GMM's are, so the shared fit is the naive GMM of the
-        library, and ours differs from it only by what the classes adapt.
     min_class_size : int, default 1
         Smaller classes are skipped (their tracks still shape the shared fit).
     tracks_per_component : int, default 10
@@ -156,6 +148,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
 
     def __init__(
         self,
+        shared: NaiveGMM | None = None,
         n_components: int = 3,
         shared_components: int | None = None,
         relevance: float | str = "auto",
@@ -163,25 +156,11 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         relevance_grid: Sequence[float] = RELEVANCE_GRID,
         n_adapt_iter: int = 1,
         relevance_folds: int = 5,
-        covariance: str = "auto",
-        time_stride: int = 1,
-        basis: str = "auto",
-        n_basis: int | str = "auto",
-        reg_covar: float = 1e-6,
-        obs_noise: float = 0.1,
         min_class_size: int = 1,
-        max_iter: int = 100,
-        n_init: int = 1,
-        random_state: int = 0,
-        n_factors: int = 5,
-        pooling: str = "shrink",
-        pooling_kappa: float | str | None = "auto",
-        auto_candidates: Sequence[str] = AUTO_STRUCTURES,
-        auto_holdout: float = 0.25,
-        basis_candidates: Sequence[str] = AUTO_BASES,
         tracks_per_component: int = 10,
         min_tracks: float = 0.5,
     ) -> None:
+        self.shared = shared
         self.n_components = n_components
         self.shared_components = shared_components
         self.relevance = relevance
@@ -189,28 +168,14 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.relevance_grid = relevance_grid
         self.n_adapt_iter = n_adapt_iter
         self.relevance_folds = relevance_folds
-        self.covariance = covariance
-        self.time_stride = time_stride
-        self.basis = basis
-        self.n_basis = n_basis
-        self.reg_covar = reg_covar
-        self.obs_noise = obs_noise
         self.min_class_size = min_class_size
-        self.max_iter = max_iter
-        self.n_init = n_init
-        self.random_state = random_state
-        self.n_factors = n_factors
-        self.pooling = pooling
-        self.pooling_kappa = pooling_kappa
-        self.auto_candidates = auto_candidates
-        self.auto_holdout = auto_holdout
-        self.basis_candidates = basis_candidates
         self.tracks_per_component = tracks_per_component
         self.min_tracks = min_tracks
 
     # ------------------------------------------------------------------ settings
     _parameter_constraints: ClassVar[dict] = {
-        **MIXTURE_CONSTRAINTS,  # the shared fit's, as NaiveGMM's
+        "shared": [NaiveGMM, None],
+        "n_components": [Interval(Integral, 1, None, closed="left")],
         "shared_components": [Interval(Integral, 1, None, closed="left"), None],
         "relevance": [StrOptions({"auto"}), _RELEVANCE],
         "covariance_relevance": [StrOptions({"auto"}), _RELEVANCE],
@@ -224,22 +189,36 @@ class AdaptedGMM(_ConditionedGaussianMixture):
 
     def _validate_params(self) -> None:
         super()._validate_params()
-        check_basis(self.basis, self.n_basis, self.time_stride, "AdaptedGMM",
-                    self.basis_candidates)
+        self._shared_settings()._validate_params()
+
+    def _shared_settings(self) -> NaiveGMM:
+        """The shared fit's estimator as given (not a copy: read, never fitted)."""
+        return NaiveGMM() if self.shared is None else self.shared
+
+    @property
+    def obs_noise(self) -> float:
+        """sigma^2 (m^2) of the observations: the shared fit's, in every conditioning."""
+        return self._shared_settings().obs_noise
 
     def shared_model(self, n_components: int | None = None, **overrides) -> NaiveGMM:
-        """The shared fit's NaiveGMM (unfitted), with this expert's settings.
-
-        Also the naive baseline beside this expert: the same fit with no classes,
-        which is what ``relevance=inf`` reproduces.
-        """
+        """The shared fit's NaiveGMM (unfitted): a clone of ``shared`` with
+        ``n_components`` (default: the fitted K) and ``overrides`` set."""
         k = n_components if n_components is not None else getattr(self, "shared_components_",
                                                                    None)
         if k is None:
             raise ConfigError("AdaptedGMM.shared_model: give n_components or fit first")
-        params = {p: getattr(self, p) for p in _SHARED_PARAMS}
-        params.update(overrides)
-        return NaiveGMM(n_components=int(k), **params)
+        return clone(self._shared_settings()).set_params(n_components=int(k), **overrides)
+
+    def naive_twin(self, **overrides) -> NaiveGMM:
+        """The naive baseline beside this fitted expert: its shared fit, which
+        ``relevance=inf`` reproduces. That very fit (a copy of ``shared_``) when
+        ``overrides`` leave its settings as they are, since the baseline would be fitted
+        on the same tracks with the same settings and seed; else unfitted."""
+        twin = self.shared_model(**overrides)
+        fitted = getattr(self, "shared_", None)
+        if fitted is not None and fitted.get_params() == twin.get_params():
+            return copy.deepcopy(fitted)
+        return twin
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -306,54 +285,11 @@ class AdaptedGMM(_ConditionedGaussianMixture):
                  if getattr(self, key) == "auto"]
         folds = self._held_out_folds(X, groups, class_probs_train, hs) if autos else []
         self.relevance_folds_ = len(folds)
-        r, r_cov = self._choose_relevances(autos, adapt, folds, xv, hs, class_probs_val,
-                                           candidates)
+        r, r_cov = choose_relevances(self, autos, adapt, folds, xv, hs, class_probs_val,
+                                     candidates)
         adapt(r, r_cov)
         del self._shared_factors  # fit-time only: never written to a model file
         return self
-
-    def _choose_relevances(self, autos, adapt, folds, xv, hs, class_probs_val, candidates
-                           ) -> tuple[float, float]:
-        """(r, r_cov): each of ``autos`` chosen by how well the expert predicts the
-        validation tracks ``xv`` and the held-out tracks of ``folds``, the others given
-        (or their defaults without tracks to choose on). Records ``*_scores_`` and
-        ``*_source_``."""
-        has_val = xv is not None and len(xv) > 0
-        can_choose = has_val or bool(folds)
-        value = {}
-        for key, default in (("relevance", 10.0), ("covariance_relevance", math.inf)):
-            if key not in autos:
-                value[key], source = float(getattr(self, key)), "given"
-            elif not can_choose:
-                log.info("AdaptedGMM: no validation tracks to choose %s on; %s = %g tracks",
-                         key, key, default)
-                value[key], source = default, "default"
-            else:  # a start for the search below: the shared covariances
-                value[key], source = math.inf, "validation" if has_val else "folds"
-            setattr(self, f"{key}_scores_", {})
-            setattr(self, f"{key}_source_", source)
-        # coordinate ascent: the means and weights (shared covariances), the covariances
-        # given them, then the means again given the covariances, which change what the
-        # adapted means are worth
-        stages = [] if not can_choose else (
-            ["relevance", "covariance_relevance", "relevance"] if len(autos) == 2 else autos)
-        for step, key in enumerate(stages):
-            if step == 2 and math.isinf(value["covariance_relevance"]):
-                break  # the covariances stayed shared: the first choice of r stands
-
-            def apply(r, key=key):
-                pair = {**value, key: float(r)}
-                for expert_adapt in [adapt] + [f[3] for f in folds]:
-                    expert_adapt(pair["relevance"], pair["covariance_relevance"])
-
-            value[key], scores = choose_by_prediction(
-                "AdaptedGMM", key, [float(r) for r in self.relevance_grid], apply,
-                self, xv, hs, class_probs_val, candidates,
-                # ties go to the larger r: the nearer to the shared fit
-                prefer=lambda r: r, held_out=[f[:3] for f in folds],
-            )
-            setattr(self, f"{key}_scores_", scores)
-        return value["relevance"], value["covariance_relevance"]
 
     def _start_adaptation(self, shared: NaiveGMM, X: np.ndarray, rows: list[np.ndarray]):
         """Take on ``shared`` (fitted) as the shared fit and the class tracks ``rows``
@@ -417,7 +353,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         for ci, w in enumerate(self.classes_):
             label[np.asarray(groups[w])] = ci
         folds = []
-        split = KFold(n_folds, shuffle=True, random_state=int(self.random_state))
+        split = KFold(n_folds, shuffle=True, random_state=int(self._shared_settings().random_state))
         for fit_idx, out_idx in split.split(np.arange(n)):
             shared = self.shared_model(self.shared_components_, **fixed).fit(X[fit_idx])
             fold = clone(self)
@@ -508,7 +444,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         own_means = sx[cls, comp] / nk[cls, comp][:, None]
         coarse_means = space.encode(own_means.reshape(-1, t, 2))
         coarse = space.encode(flat.reshape(-1, t, 2))
-        reg = float(self.reg_covar) * np.eye(coarse.shape[1])
+        reg = float(shared.reg_covar) * np.eye(coarse.shape[1])
         resid = shared.residual_variance_
         base = np.empty((len(cls), flat.shape[1], flat.shape[1]))
         for p, (ci, j) in enumerate(zip(cls, comp, strict=True)):

@@ -210,6 +210,11 @@ class ConditionalMDN(LowLevelExpert):
                               f"T={t} (train_step={self.train_step}); T must be >= 3")
         return out
 
+    def naive_twin(self, **changes) -> NaiveMDN:
+        """The naive baseline beside this fitted MDN, unfitted: the same network with one
+        class and as many components in all (:meth:`NaiveMDN.matching`)."""
+        return NaiveMDN.matching(self, **changes)
+
     def fit(self, X: np.ndarray, words: Sequence[Word] | None = None, *,
             X_val: np.ndarray | None = None, words_val: Sequence[Word] | None = None,
             valid: np.ndarray | None = None, class_probs_val: np.ndarray | None = None,
