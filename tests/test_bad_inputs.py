@@ -275,7 +275,7 @@ def _case_no_obstacles(tmp):
     csv = write_csv(tmp / "tracks.csv", good_rows(12))
     scene = write_scene(tmp, obstacles=[])
     overrides = ["name=no_obstacles", "dataset=csv", f"dataset.path={csv}",
-                 f"dataset.scene={scene}", "dataset.n_steps=20", "dataset.n_test=3",
+                 f"dataset.scene={scene}", "dataset.n_steps=20", "dataset.split.n_test=3",
                  "lowlevel=gmm", "lowlevel.n_components=2",
                  "evaluation.step_fraction=0.25", "evaluation.progress=false",
                  "evaluation.figures=false"]
@@ -941,7 +941,7 @@ def _case_scene_in_run_folder(tmp):
     csv = write_csv(tmp / "tracks.csv", good_rows(12))
     return train(compose_train(["name=bad", "dataset=csv", f"dataset.path={csv}",
                                 f"dataset.scene={scene}", "dataset.n_steps=20",
-                                "dataset.n_test=3", "lowlevel=gmm",
+                                "dataset.split.n_test=3", "lowlevel=gmm",
                                 "evaluation.progress=false"]), output_dir=tmp / "run")
 
 

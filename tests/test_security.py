@@ -355,19 +355,18 @@ def test_every_packaged_dataset_config_as_a_model_file_records_it_is_rebuilt(opt
     from omegaconf import OmegaConf
 
     from tests.test_bad_inputs import compose_train
-    from topotorch.data.splits import SplitSpec, config_keys
+    from topotorch.data.splits import SplitSpec
     from topotorch.pipeline.schema import COMPONENTS, recorded_dataset
 
     recorded = OmegaConf.to_container(compose_train([f"dataset={option}", *extra]).dataset,
                                       resolve=True)  # what train.py writes into meta.config
     factory, kwargs = recorded_dataset(recorded, "m.pt")
     assert factory is pkgutil.resolve_name(COMPONENTS["dataset"][option])
-    spec = kwargs.pop("split")  # the flat split keys, as one SplitSpec
-    assert isinstance(spec, SplitSpec) and spec.method == recorded["split"]
-    keys = config_keys(spec)
-    assert all(getattr(spec, k) == (tuple(recorded[k]) if isinstance(recorded[k], list)
-                                    else recorded[k]) for k in keys if k != "split")
-    assert kwargs == {k: v for k, v in recorded.items() if k != "_target_" and k not in keys}
+    spec = kwargs.pop("split")  # the split node, as one SplitSpec
+    assert isinstance(spec, SplitSpec) and spec.method == recorded["split"]["method"]
+    assert all(getattr(spec, k) == (tuple(v) if isinstance(v, list) else v)
+               for k, v in recorded["split"].items())
+    assert kwargs == {k: v for k, v in recorded.items() if k not in ("_target_", "split")}
 
 
 def test_aggregate_resolves_no_interpolation_a_sweep_folder_holds(tmp_path, monkeypatch, capsys):

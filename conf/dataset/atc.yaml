@@ -14,10 +14,10 @@ min_displacement: 10.0
 min_path_length: 10.0
 monotone: true
 drop_empty: false
-# the split: these keys make one topotorch.data.splits.SplitSpec (split: its method)
-split: random                   # per_class (with drop_empty=true) is the authors' code
-n_train: 5538
-n_test: 1000
-val_fraction: 0.1               # validation: this share of the training part (after the split)
-n_val: null                     # or this many tracks (overrides val_fraction)
+split:                          # the fields of one topotorch.data.splits.SplitSpec
+  method: random                # per_class (with drop_empty=true) is the authors' code
+  n_train: 5538
+  n_test: 1000
+  val_fraction: 0.1             # validation: this share of the training part (after the split)
+  n_val: null                   # or this many tracks (overrides val_fraction)
 seed: ${seed}

@@ -25,14 +25,14 @@ min_path_length: auto           # metres walked; auto: the preset's (scene: 20% 
 monotone: auto                  # no step against the start-to-end direction; auto: the preset's (scene: off)
 avoid_obstacles: false
 drop_empty: false
-# the split: these keys make one topotorch.data.splits.SplitSpec (split: its method)
-split: random                   # random | per_class
-n_train: null                   # null: all the rest
-n_test: null                    # null: test_fraction of the tracks
-test_fraction: 0.2
-test_seed: null                 # an int fixes the test set whatever seed and n_train are
-val_fraction: 0.1               # validation: this share of the training part (after the split)
-n_val: null                     # or this many tracks (overrides val_fraction)
-min_class_train: 100            # per_class: classes with fewer training tracks are dropped
-train_fraction: 0.8             # per_class: the share of each class that trains
+split:                          # the fields of one topotorch.data.splits.SplitSpec
+  method: random                # random | per_class
+  n_train: null                 # null: all the rest
+  n_test: null                  # null: test_fraction of the tracks
+  test_fraction: 0.2
+  test_seed: null               # an int fixes the test set whatever seed and n_train are
+  val_fraction: 0.1             # validation: this share of the training part (after the split)
+  n_val: null                   # or this many tracks (overrides val_fraction)
+  min_class_train: 100          # per_class: classes with fewer training tracks are dropped
+  train_fraction: 0.8           # per_class: the share of each class that trains
 seed: ${seed}

@@ -5,7 +5,7 @@
 # 4-column frame ped x y text files. docs/eth_ucy.md has the protocol and the commands.
 #   python -m topotorch.cli.describe dataset=eth_ucy dataset.path=seq_hotel/obsmat.txt
 #   python train.py experiment=eth_ucy_8_12 dataset.path=seq_hotel/obsmat.txt   # split in time
-#   python train.py experiment=eth_ucy_8_12 'dataset.path=[eth.txt,hotel.txt,univ.txt,zara1.txt,zara2.txt]' dataset.test_scene=hotel
+#   python train.py experiment=eth_ucy_8_12 'dataset.path=[eth.txt,hotel.txt,univ.txt,zara1.txt,zara2.txt]' dataset.split.test_scene=hotel
 defaults:
   - eth_ucy_schema
   - _self_
@@ -17,8 +17,8 @@ frame_step: auto                # video frames per annotation (Hotel 10, ETH's o
 obs_len: 8                      # observed points of a window
 pred_len: 12                    # predicted points of a window
 min_peds: 2                     # a window is kept if this many pedestrians are in all its frames (the reference; 1: every one)
-# the split: these keys make one topotorch.data.splits.SplitSpec (split: its method)
-split: auto                     # scene: leave test_scene out | time: the last test_fraction of frames tests | auto: scene if test_scene is set
-test_scene: null                # the left-out scene: a file's path, its scene name or a word of it (hotel)
-test_fraction: 0.2              # split=time: the last 20% of each file's frames test
-val_fraction: 0.1               # the last 10% of each training file's frames (before the test part) validate
+split:                          # the fields of one topotorch.data.splits.SplitSpec
+  method: auto                  # scene: leave test_scene out | time: the last test_fraction of frames tests | auto: scene if test_scene is set
+  test_scene: null              # the left-out scene: a file's path, its scene name or a word of it (hotel)
+  test_fraction: 0.2            # method=time: the last 20% of each file's frames test
+  val_fraction: 0.1             # the last 10% of each training file's frames (before the test part) validate

@@ -13,12 +13,12 @@ min_displacement: 10.0
 min_path_length: 10.0
 monotone: false
 drop_empty: false
-# the split: these keys make one topotorch.data.splits.SplitSpec (split: its method)
-split: random                   # random (n_train / n_test) | per_class (the authors' caps)
-n_train: 5538
-n_test: 1000
-test_seed: null                 # an int fixes the test set whatever seed and n_train are
-val_fraction: 0.1               # validation: this share of the training part (after the split)
-n_val: null                     # or this many tracks (overrides val_fraction)
+split:                          # the fields of one topotorch.data.splits.SplitSpec
+  method: random                # random (n_train / n_test) | per_class (the authors' caps)
+  n_train: 5538
+  n_test: 1000
+  test_seed: null               # an int fixes the test set whatever seed and n_train are
+  val_fraction: 0.1             # validation: this share of the training part (after the split)
+  n_val: null                   # or this many tracks (overrides val_fraction)
 limit: null                     # read only the first files (quick looks, tests)
 seed: ${seed}

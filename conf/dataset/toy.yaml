@@ -5,7 +5,7 @@ defaults:
 n: 1000
 seed: ${seed}
 n_steps: 50
-# the split: these keys make one topotorch.data.splits.SplitSpec (split: its method)
-test_fraction: 0.2
-val_fraction: 0.1     # validation: this share of the training part (after the split)
-n_val: null           # or this many tracks (overrides val_fraction)
+split:                # the fields of one topotorch.data.splits.SplitSpec
+  test_fraction: 0.2
+  val_fraction: 0.1   # validation: this share of the training part (after the split)
+  n_val: null         # or this many tracks (overrides val_fraction)

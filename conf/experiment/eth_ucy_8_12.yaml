@@ -5,7 +5,7 @@
 # per-agent minADE_20 / minFDE_20, paired bootstrap CIs resampling pedestrians. The
 # constant-velocity and Linear baselines are scored beside ours on the same test windows.
 #   python train.py experiment=eth_ucy_8_12 dataset.path=seq_hotel/obsmat.txt        # split in time
-#   python train.py experiment=eth_ucy_8_12 'dataset.path=[...five scene files...]' dataset.test_scene=hotel
+#   python train.py experiment=eth_ucy_8_12 'dataset.path=[...five scene files...]' dataset.split.test_scene=hotel
 # Under leave-one-scene-out only the baselines' rows compare with published tables: ours
 # is fitted in absolute coordinates, its classes are one scene's (docs/eth_ucy.md).
 defaults:

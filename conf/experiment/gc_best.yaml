@@ -15,8 +15,9 @@ dataset:
   scene: gc_left
   n_steps: 100
   time_base: normalized
-  n_train: 5538
-  n_test: 1000
+  split:
+    n_train: 5538
+    n_test: 1000
 lowlevel:
   allocation: proportional
   total_components: 18

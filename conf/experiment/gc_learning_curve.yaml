@@ -16,9 +16,10 @@ dataset:
   scene: gc
   n_steps: 100
   time_base: normalized
-  n_train: 5538
-  n_test: 1000
-  test_seed: 0
+  split:
+    n_train: 5538
+    n_test: 1000
+    test_seed: 0
 obs_noise: 0.1
 save_model: false
 evaluation:
@@ -31,5 +32,5 @@ hydra:
   sweeper:
     params:
       +recipe: paper,library
-      dataset.n_train: 30,60,120,250,500,1000,2500,5538
+      dataset.split.n_train: 30,60,120,250,500,1000,2500,5538
       seed: 0,1,2,3,4

@@ -14,6 +14,7 @@ dataset:
   scene: gc
   n_steps: 100
   time_base: normalized
-  n_train: 5538
-  n_test: 1000
+  split:
+    n_train: 5538
+    n_test: 1000
 obs_noise: 0.1

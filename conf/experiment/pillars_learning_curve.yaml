@@ -13,10 +13,11 @@ defaults:
   - override /lowlevel: adapted
 dataset:
   n: 3500
-  n_test: 1000
-  n_train: 2500
   data_seed: 0
-  test_seed: 0
+  split:
+    n_test: 1000
+    n_train: 2500
+    test_seed: 0
 save_model: false
 evaluation:
   step_fraction: 0.25   # 25 / 50 / 75 / 100% of T
@@ -28,5 +29,5 @@ hydra:
   sweeper:
     params:
       +recipe: paper,library
-      dataset.n_train: 30,60,120,250,500,1000,2500
+      dataset.split.n_train: 30,60,120,250,500,1000,2500
       seed: 0,1,2,3,4

@@ -230,9 +230,9 @@ def test_leave_one_scene_out_tests_the_named_scene_and_trains_on_the_others(tmp_
     assert data.scene.n_obstacles == 0 and set(data.pooled().words) == {()}
     with pytest.raises(ConfigError, match="matches none of the scenes.*biwi_eth"):
         make_eth_ucy_dataset(paths, split={"test_scene": "univ"})
-    with pytest.raises(ConfigError, match="split=time does not"):
+    with pytest.raises(ConfigError, match="dataset.split.method=time does not"):
         make_eth_ucy_dataset(paths, split={"method": "time", "test_scene": "hotel"})
-    with pytest.raises(ConfigError, match="name it with dataset.test_scene"):
+    with pytest.raises(ConfigError, match="name it with dataset.split.test_scene"):
         make_eth_ucy_dataset(paths, split="scene")
 
 
@@ -341,7 +341,7 @@ def test_describe_reports_the_windows_per_rule_and_constant_velocity(tmp_path, c
     hand = write_xy(tmp_path / "hand.txt", hand_rows(10))
     crowd = write_xy(tmp_path / "crowd.txt", crowd_rows())
     report = describe(compose_describe(["dataset=eth_ucy", f"dataset.path=[{crowd},{hand}]",
-                                "dataset.test_scene=hand"]), output_dir=tmp_path)
+                                "dataset.split.test_scene=hand"]), output_dir=tmp_path)
     out = capsys.readouterr().out
     protocol = report["protocol"]
     assert protocol["unit"] == "pedestrian-windows" and protocol["t_obs"] == 8

@@ -7,13 +7,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from omegaconf.errors import ValidationError
 
 from topotorch.data.csv import make_csv_dataset
 from topotorch.data.from_tracks import build_dataset
 from topotorch.data.gc import make_gc_dataset
 from topotorch.data.splits import (
+    PAPER_SPLIT,
     SplitSpec,
     carve_validation,
+    config_fields,
     fold_splits,
     split_random,
     stratified_folds,
@@ -269,8 +272,9 @@ def test_dataset_configs_name_the_validation_settings(name):
     from topotorch.pipeline.schema import COMPONENTS, schema_for
 
     cfg = yaml.safe_load((config_dir() / "dataset" / f"{name}.yaml").read_text())
-    assert cfg["val_fraction"] == 0.1 and cfg["n_val"] is None
-    fields = schema_for(COMPONENTS["dataset"][name], name).__dataclass_fields__
+    assert cfg["split"]["val_fraction"] == 0.1 and cfg["split"]["n_val"] is None
+    split = schema_for(COMPONENTS["dataset"][name], name).__dataclass_fields__["split"]
+    fields = split.default_factory.__dataclass_fields__
     assert fields["val_fraction"].default == 0.1 and fields["n_val"].default is None
 
 
@@ -383,31 +387,31 @@ def test_build_dataset_test_seed_only_with_the_random_split(scene):
 # ------------------------------------------------------------------ SplitSpec
 
 BAD_SPECS = [
-    ({"method": "bogus"}, "dataset.split"),
-    ({"n_train": 0}, "dataset.n_train"),
-    ({"n_train": True}, "dataset.n_train"),
-    ({"n_test": -1}, "dataset.n_test"),
-    ({"n_test": 2.5}, "dataset.n_test"),
-    ({"test_fraction": 0}, "dataset.test_fraction"),
-    ({"test_fraction": 1.0}, "dataset.test_fraction"),
-    ({"test_fraction": "0.2"}, "dataset.test_fraction"),
-    ({"test_seed": -1}, "dataset.test_seed"),
-    ({"test_seed": 1.5}, "dataset.test_seed"),
-    ({"val_fraction": 1.0}, "dataset.val_fraction"),
-    ({"val_fraction": float("nan")}, "dataset.val_fraction"),
-    ({"n_val": -1}, "dataset.n_val"),
-    ({"per_class_caps": (100,)}, "dataset.per_class_caps"),
-    ({"per_class_caps": (0, 20)}, "dataset.per_class_caps"),
-    ({"per_class_caps": "100,20"}, "dataset.per_class_caps"),
-    ({"min_class_train": 0}, "dataset.min_class_train"),
-    ({"min_class_train": None}, "dataset.min_class_train"),
-    ({"train_fraction": 1.0}, "dataset.train_fraction"),
-    ({"test_scene": 3}, "dataset.test_scene"),
+    ({"method": "bogus"}, "dataset.split.method"),
+    ({"n_train": 0}, "dataset.split.n_train"),
+    ({"n_train": True}, "dataset.split.n_train"),
+    ({"n_test": -1}, "dataset.split.n_test"),
+    ({"n_test": 2.5}, "dataset.split.n_test"),
+    ({"test_fraction": 0}, "dataset.split.test_fraction"),
+    ({"test_fraction": 1.0}, "dataset.split.test_fraction"),
+    ({"test_fraction": "0.2"}, "dataset.split.test_fraction"),
+    ({"test_seed": -1}, "dataset.split.test_seed"),
+    ({"test_seed": 1.5}, "dataset.split.test_seed"),
+    ({"val_fraction": 1.0}, "dataset.split.val_fraction"),
+    ({"val_fraction": float("nan")}, "dataset.split.val_fraction"),
+    ({"n_val": -1}, "dataset.split.n_val"),
+    ({"per_class_caps": (100,)}, "dataset.split.per_class_caps"),
+    ({"per_class_caps": (0, 20)}, "dataset.split.per_class_caps"),
+    ({"per_class_caps": "100,20"}, "dataset.split.per_class_caps"),
+    ({"min_class_train": 0}, "dataset.split.min_class_train"),
+    ({"min_class_train": None}, "dataset.split.min_class_train"),
+    ({"train_fraction": 1.0}, "dataset.split.train_fraction"),
+    ({"test_scene": 3}, "dataset.split.test_scene"),
     # fields that the method does not read, set anyway
-    ({"method": "per_class", "test_seed": 0}, "dataset.test_seed"),
-    ({"test_scene": "hotel"}, "dataset.test_scene"),
-    ({"method": "time", "test_scene": "hotel"}, "dataset.test_scene"),
-    ({"method": "scene"}, "dataset.test_scene"),
+    ({"method": "per_class", "test_seed": 0}, "dataset.split.test_seed"),
+    ({"test_scene": "hotel"}, "dataset.split.test_scene"),
+    ({"method": "time", "test_scene": "hotel"}, "dataset.split.test_scene"),
+    ({"method": "scene"}, "dataset.split.test_scene"),
 ]
 
 
@@ -430,19 +434,19 @@ def test_a_split_spec_holds_plain_values_and_compares_by_them():
 
 
 def test_a_factory_takes_a_spec_a_method_name_or_a_mapping_of_fields():
-    from topotorch.data.splits import PAPER_SPLIT, as_split
+    from topotorch.data.splits import as_split
 
     assert as_split(None, PAPER_SPLIT) is PAPER_SPLIT
     assert as_split("per_class", PAPER_SPLIT) == dataclasses.replace(PAPER_SPLIT,
                                                                      method="per_class")
     assert as_split({"n_val": 5}, PAPER_SPLIT) == SplitSpec(n_train=5538, n_test=1000, n_val=5)
     assert as_split(SplitSpec(), PAPER_SPLIT) == SplitSpec()  # a whole spec: taken as it is
-    with pytest.raises(ConfigError, match=r"dataset\.split must be one of \('random', "
+    with pytest.raises(ConfigError, match=r"dataset\.split\.method must be one of \('random', "
                                           r"'per_class'\), got 'time'"):
         as_split("time", PAPER_SPLIT)
-    with pytest.raises(ConfigError, match="'n_tran' is not a field of SplitSpec"):
+    with pytest.raises(ConfigError, match="dataset.split: 'n_tran' is not a field of SplitSpec"):
         as_split({"n_tran": 5}, PAPER_SPLIT)
-    with pytest.raises(ConfigError, match=r"dataset\.n_val=5: the auto/time/scene splits do "
+    with pytest.raises(ConfigError, match=r"dataset\.split\.n_val=5: the auto/time/scene splits do "
                                           "not read it"):
         as_split({"n_val": 5}, SplitSpec("auto"))
     with pytest.raises(ConfigError, match="split must be a SplitSpec"):
@@ -526,27 +530,27 @@ def test_time_parts_split_a_recording_in_time():
     assert set(time_parts(starts, ends, 0, 100, 0.0, 0.0)) == {"train"}
 
 
-def test_a_dataset_config_spells_its_split_out_as_flat_keys():
-    from topotorch.data.eth_ucy import make_eth_ucy_dataset
-    from topotorch.data.gc import make_gc_dataset
-    from topotorch.data.splits import config_arguments, config_keys, config_parameters
+def test_a_dataset_config_holds_its_split_as_one_node_of_spec_fields():
+    from omegaconf import OmegaConf
 
-    params = {p.name: p for p in config_parameters(make_gc_dataset)}
-    assert params["n_train"].default == 5538 and params["split"].default == "random"
-    assert "test_scene" not in params and "root" in params and "seed" in params
-    eth = [p.name for p in config_parameters(make_eth_ucy_dataset)]
-    assert eth[-4:] == ["split", "test_fraction", "val_fraction", "test_scene"]
-    assert config_keys(SplitSpec("time")) == ("split", "test_fraction", "val_fraction",
-                                              "test_scene")
-    kwargs = config_arguments(make_gc_dataset, {"root": "r", "split": "random", "n_train": 30,
-                                                "test_seed": 0, "limit": 5})
-    assert kwargs == {"root": "r", "limit": 5,
-                      "split": SplitSpec(n_train=30, n_test=1000, test_seed=0)}
-    with pytest.raises(ConfigError, match=r"dataset\.n_train must be"):
-        config_arguments(make_gc_dataset, {"n_train": -3})
+    from topotorch.pipeline.schema import COMPONENTS, schema_for
+
+    assert config_fields(SplitSpec("time")) == ("method", "test_fraction", "val_fraction",
+                                                "test_scene")
+    gc = OmegaConf.structured(schema_for(COMPONENTS["dataset"]["gc"], "gc"))
+    assert list(gc.split) == list(config_fields(PAPER_SPLIT))  # the split node, typed ...
+    assert (gc.split.method, gc.split.n_train, gc.split.n_test) == ("random", 5538, 1000)
+    assert "n_train" not in gc and "test_scene" not in gc.split  # ... and nothing flat
+    with pytest.raises(ValidationError, match="n_train"):
+        gc.split.n_train = "many"
+    with pytest.raises(ValidationError, match="per_class"):  # the family's methods only
+        gc.split.method = "time"
+    eth = OmegaConf.structured(schema_for(COMPONENTS["dataset"]["eth_ucy"], "eth"))
+    assert OmegaConf.to_container(eth.split) == {"method": "auto", "test_fraction": 0.2,
+                                                 "val_fraction": 0.1, "test_scene": None}
 
 
-def test_flat_overrides_compose_into_the_one_spec():
+def test_split_overrides_compose_into_the_one_spec():
     from hydra import compose, initialize_config_dir
 
     from topotorch.pipeline import register
@@ -556,8 +560,8 @@ def test_flat_overrides_compose_into_the_one_spec():
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3",
                                job_name="splits"):
         cfg = compose("train", overrides=["dataset.n=120", "dataset.n_steps=10",
-                                          "dataset.n_train=50", "dataset.n_test=20",
-                                          "dataset.n_val=5", "seed=1"])
+                                          "dataset.split.n_train=50", "dataset.split.n_test=20",
+                                          "dataset.split.n_val=5", "seed=1"])
     data = build_data(cfg.dataset)
     assert data.sizes == {"train": 45, "val": 5, "test": 20}
     expect = make_toy_dataset(120, seed=1, n_steps=10,
@@ -569,15 +573,26 @@ def test_a_recorded_split_from_a_model_file_is_rebuilt_or_refused():
     from topotorch.errors import ModelFileError
     from topotorch.pipeline.schema import recorded_dataset
 
-    # flat keys, as every model file records its dataset config
-    node = {"_target_": "topotorch.data.gc.make_gc_dataset", "root": "gc", "n_train": 250,
-            "n_test": 80, "test_seed": 0, "split": "random", "seed": 2}
+    # the split node, as a model file records its dataset config
+    node = {"_target_": "topotorch.data.gc.make_gc_dataset", "root": "gc", "seed": 2,
+            "split": {"method": "random", "n_train": 250, "n_test": 80, "test_seed": 0}}
     factory, kwargs = recorded_dataset(node, "m.pt")
+    assert factory is make_gc_dataset
     assert kwargs["split"] == SplitSpec(n_train=250, n_test=80, test_seed=0)
-    assert kwargs["seed"] == 2 and "n_train" not in kwargs
-    with pytest.raises(ModelFileError, match=r"^m\.pt: meta\.config\.dataset: dataset\."
+    assert (kwargs["root"], kwargs["seed"]) == ("gc", 2) and "n_train" not in kwargs
+    # flat keys beside the others (``split``: the method), as older model files hold them
+    flat = {"_target_": "topotorch.data.gc.make_gc_dataset", "root": "gc", "n_train": 250,
+            "n_test": 80, "test_seed": 0, "split": "random", "seed": 2}
+    assert recorded_dataset(flat, "m.pt") == (factory, kwargs)
+    assert recorded_dataset({k: v for k, v in flat.items() if k != "split"}, "m.pt")[1] == kwargs
+    with pytest.raises(ModelFileError, match=r"^m\.pt: meta\.config\.dataset: dataset\.split\."
                                              r"test_seed=0 fixes the random split"):
-        recorded_dataset({**node, "split": "per_class"}, "m.pt")
-    with pytest.raises(ModelFileError, match=r"^m\.pt: meta\.config\.dataset: dataset\."
+        recorded_dataset({**node, "split": {**node["split"], "method": "per_class"}}, "m.pt")
+    with pytest.raises(ModelFileError, match=r"^m\.pt: meta\.config\.dataset: dataset\.split\."
+                                             r"test_seed=0 fixes the random split"):
+        recorded_dataset({**flat, "split": "per_class"}, "m.pt")
+    with pytest.raises(ModelFileError, match=r"^m\.pt: meta\.config\.dataset: dataset\.split\."
                                              r"val_fraction must be in \[0, 1\)"):
-        recorded_dataset({**node, "val_fraction": 1.5}, "m.pt")
+        recorded_dataset({**flat, "val_fraction": 1.5}, "m.pt")
+    with pytest.raises(ModelFileError, match=r"meta\.config\.dataset\.n_val is not a parameter"):
+        recorded_dataset({**node, "n_val": 5}, "m.pt")  # a flat key beside the node

@@ -1,8 +1,8 @@
 """One set of defaults: every config option that builds a topotorch component gives each
 key the value the component's own signature defaults to, so that ``ClassGMM()`` in Python
 is ``lowlevel=gmm`` on the command line (and likewise for every estimator and dataset: a
-dataset factory's SplitSpec is its config's flat split keys, each defaulting to the field of
-the factory's default split, ``topotorch.data.splits.config_parameters``).
+dataset factory's SplitSpec is its config's ``split`` node, each key of it defaulting to
+that field of the factory's default split, ``topotorch.data.splits.config_fields``).
 
 Each option of a component group (``conf/<group>/<option>.yaml``) is composed
 with Hydra inside ``train.yaml``, so interpolations (``${seed}``, ``${obs_noise}``) are
@@ -26,7 +26,7 @@ from omegaconf import OmegaConf
 from topotorch.data.atc import default_atc_scene_path
 from topotorch.data.from_tracks import scene_path
 from topotorch.data.gc import default_gc_scene_path
-from topotorch.data.splits import config_parameters
+from topotorch.data.splits import SplitSpec, config_fields
 from topotorch.pipeline import register
 from topotorch.pipeline.schema import COMPONENTS
 from topotorch.resources import config_dir
@@ -74,7 +74,7 @@ def _target(path: str):
 
 def _parameters(target) -> dict[str, inspect.Parameter]:
     fn = target.__init__ if inspect.isclass(target) else target
-    return {p.name: p for p in config_parameters(fn)
+    return {p.name: p for p in inspect.signature(fn).parameters.values()
             if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
 
 
@@ -107,6 +107,9 @@ def mismatches(where: str, node: dict, target_path: str, pinned: set[str] = froz
             if scene_path(value).resolve() != Path(used()).resolve():
                 bad.append(f"{where}: {key}: {value!r} is not what {target_path} uses for None")
             continue
+        if isinstance(default, SplitSpec):  # the split node: field by field
+            bad += split_mismatches(f"{where}: {key}", value, default)
+            continue
         if key in pinned:
             if _same(value, default):
                 bad.append(f"{where}: {key} is listed as pinned but equals the default "
@@ -120,6 +123,17 @@ def mismatches(where: str, node: dict, target_path: str, pinned: set[str] = froz
             bad.append(f"{where}: {key}: required by {target_path}, missing from the config")
     for key in pinned - set(node):
         bad.append(f"{where}: {key} is listed as pinned but not set")
+    return bad
+
+
+def split_mismatches(where: str, node: dict, default: SplitSpec) -> list[str]:
+    """One line per key of a ``split`` node that is not a field the factory's family of
+    splits reads, or not the field of its default split."""
+    fields = config_fields(default)
+    bad = [f"{where}.{k}: not a field the factory's splits read ({', '.join(fields)})"
+           for k in node if k not in fields]
+    bad += [f"{where}.{k}: config {v!r}, default {getattr(default, k)!r}"
+            for k, v in node.items() if k in fields and not _same(v, getattr(default, k))]
     return bad
 
 
@@ -219,3 +233,10 @@ def test_a_changed_default_is_caught():
     assert len(bad) == 3, bad
     assert any("allocation" in b for b in bad) and any("bogus" in b for b in bad)
     assert any("pooling" in b for b in bad)
+    # a dataset's split node, field by field: one off its default, one its splits don't read
+    node = {"_target_": "topotorch.data.gc.make_gc_dataset", "root": "r",
+            "split": {"method": "random", "n_train": 30, "n_test": 1000, "test_scene": "x"}}
+    bad = mismatches("d", node, node["_target_"])
+    assert len(bad) == 2, bad
+    assert any("split.n_train: config 30" in b for b in bad)
+    assert any("split.test_scene: not a field" in b for b in bad)

@@ -81,8 +81,9 @@ def test_list_fields_are_typed_lists_of_their_element_type():
         gmm[key] = [1]
         assert gmm[key] == ["1"] and type(gmm[key][0]) is str
     for option in ("gc", "csv", "toy"):  # SplitSpec.per_class_caps: tuple[int | None, ...]
-        assert element(_schema("dataset", option), "per_class_caps") == typing.Optional[int]  # noqa: UP045
-        caps = _structured("dataset", option)
+        split = hint(_schema("dataset", option), "split")
+        assert element(split, "per_class_caps") == typing.Optional[int]  # noqa: UP045
+        caps = _structured("dataset", option).split
         caps.per_class_caps = [None, "3"]
         assert caps.per_class_caps == [None, 3]
         with pytest.raises(Exception, match="per_class_caps"):
@@ -98,8 +99,9 @@ def test_list_fields_are_typed_lists_of_their_element_type():
 
 
 def test_optional_fields_take_null_and_their_type_only():
-    assert hint(_schema("dataset", "toy"), "n_val") == typing.Optional[int]  # noqa: UP045
-    toy = _structured("dataset", "toy")
+    split = hint(_schema("dataset", "toy"), "split")
+    assert hint(split, "n_val") == typing.Optional[int]  # noqa: UP045
+    toy = _structured("dataset", "toy").split
     toy.n_val = None
     toy.n_val = "16"  # an integer node: the string converted
     assert toy.n_val == 16 and type(toy.n_val) is int
@@ -129,9 +131,9 @@ def test_choice_fields_hold_the_library_constants():
     for option in ("gc", "csv", "atc"):
         assert rule(_schema("dataset", option), "time_base").choices == TIME_BASES
     for option in ("gc", "csv", "atc", "toy", "pillars"):  # every TrajectorySet split
-        assert rule(_schema("dataset", option), "split").choices == SPLITS
+        assert rule(hint(_schema("dataset", option), "split"), "method").choices == SPLITS
     eth = _schema("dataset", "eth_ucy")  # windows at the annotation rate: no time base
-    assert rule(eth, "split").choices == ETH_SPLITS
+    assert rule(hint(eth, "split"), "method").choices == ETH_SPLITS
     assert rule(eth, "layout").choices == ETH_LAYOUTS
     assert rule(_schema("dataset", "toy"), "time_base").choices == TOY_TIME_BASES
     assert rule(_schema("dataset", "pillars"), "time_base").choices == PILLARS_TIME_BASES
@@ -171,12 +173,12 @@ def test_the_splits_are_those_build_dataset_accepts():
     from topotorch.data.from_tracks import build_dataset
     from topotorch.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="split must be"):
+    with pytest.raises(ConfigError, match=r"split\.method must be"):
         build_dataset([], None, [], split="bogus")
     for split in SPLITS:  # past the split check: the empty track list is what fails
         with pytest.raises(Exception) as info:
             build_dataset([], None, [], split=split)
-        assert "split must be" not in str(info.value)
+        assert "split.method must be" not in str(info.value)
 
 
 def test_gmm_choices_are_what_the_gmm_accepts():
@@ -278,7 +280,8 @@ WRONG_TYPES = [
     (["dataset=gc", "dataset.monotone=banana"], "dataset.monotone"),
     (["dataset=csv", "dataset.path=x", "dataset.scene=y", "dataset.boundary_eps=far"],
      "dataset.boundary_eps"),
-    (["dataset=gc", "dataset.per_class_caps=[100,many]"], "dataset.per_class_caps"),
+    (["dataset=gc", "dataset.split.per_class_caps=[100,many]"],
+     "dataset.split.per_class_caps"),
     (["dataset.n=abc"], "dataset.n"),
     (["lowlevel.n_basis=abc"], "lowlevel.n_basis"),
     (["lowlevel.tau=x"], "lowlevel.tau"),
@@ -309,11 +312,11 @@ CHOICE_KEYS = [
     ([], "dataset.time_base", ("normalized", "fixed_rate")),
     (["dataset=gc"], "dataset.time_base", ("normalized", "index", "fixed_rate")),
     (["dataset=pillars"], "dataset.time_base", ("normalized",)),
-    (["dataset=gc"], "dataset.split", SPLITS),
-    (["dataset=atc"], "dataset.split", SPLITS),
-    (["dataset=eth_ucy"], "dataset.split", ETH_SPLITS),
+    (["dataset=gc"], "dataset.split.method", SPLITS),
+    (["dataset=atc"], "dataset.split.method", SPLITS),
+    (["dataset=eth_ucy"], "dataset.split.method", ETH_SPLITS),
     (["dataset=eth_ucy"], "dataset.layout", ETH_LAYOUTS),
-    (["dataset=csv", "dataset.path=x", "dataset.scene=y"], "dataset.split", SPLITS),
+    (["dataset=csv", "dataset.path=x", "dataset.scene=y"], "dataset.split.method", SPLITS),
     (["dataset=csv", "dataset.path=x", "dataset.scene=y"], "dataset.filters",
      ("scene", "paper", "none")),
     (["dataset=csv", "dataset.path=x", "dataset.scene=y"], "dataset.crop",

@@ -32,8 +32,8 @@ SMALL = [
     f"dataset.root={GC_ROOT}",
     "dataset.limit=800",
     "dataset.n_steps=20",
-    "dataset.n_train=250",
-    "dataset.n_test=80",
+    "dataset.split.n_train=250",
+    "dataset.split.n_test=80",
     "evaluation.step_fraction=0.25",
     "evaluation.progress=false",
     "evaluation.figures=false",
@@ -54,7 +54,8 @@ def with_scene(name: str) -> str:
 def test_gc_config_defaults_and_validation():
     cfg = compose_cfg("train", ["dataset=gc"])
     assert cfg.dataset._target_ == "topotorch.data.gc.make_gc_dataset"
-    assert (cfg.dataset.n_train, cfg.dataset.n_test, cfg.dataset.n_steps) == (5538, 1000, 100)
+    split = cfg.dataset.split
+    assert (split.n_train, split.n_test, cfg.dataset.n_steps) == (5538, 1000, 100)
     assert load_scene(cfg.dataset.scene).n_obstacles == 1
     with pytest.raises((ConfigKeyError, ConfigCompositionException)):
         compose_cfg("train", ["dataset=gc", "dataset.n_tset=1000"])
@@ -126,7 +127,7 @@ def test_gc_trains_evaluates_and_reloads(tmp_path):
 def test_gc_virtual_obstacle_splits_classes_of_the_same_tracks():
     from topotorch.pipeline.build import build_data
 
-    small = [*SMALL, "dataset.limit=400", "dataset.n_train=120", "dataset.n_test=40"]
+    small = [*SMALL, "dataset.limit=400", "dataset.split.n_train=120", "dataset.split.n_test=40"]
     plain = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), *small])
     virtual = compose_cfg("train", ["dataset=gc", with_scene("gc_virtual.yaml"), *small])
     a = build_data(plain.dataset)

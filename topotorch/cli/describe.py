@@ -10,6 +10,8 @@ itself is :func:`topotorch.data.report.describe_dataset`'s.
 
 from __future__ import annotations
 
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
@@ -18,6 +20,7 @@ from topotorch.cli._guard import guard_hydra_writes, guarded
 from topotorch.data.report import describe_dataset, format_report
 from topotorch.pipeline import register
 from topotorch.pipeline.build import build_data
+from topotorch.pipeline.checks import check_split_overrides
 from topotorch.pipeline.outputs import write_json, write_text
 from topotorch.pipeline.run import output_folder
 from topotorch.resources import config_dir
@@ -47,8 +50,13 @@ def describe(cfg: DictConfig, output_dir=None) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="describe")
-def main(cfg: DictConfig) -> None:
+def run(cfg: DictConfig) -> None:
     guarded(describe, cfg)
+
+
+def main() -> None:
+    guarded(check_split_overrides, sys.argv[1:])  # an old flat split key: its new name
+    run()
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from topotorch.cli._guard import (
     quote_path_values,
 )
 from topotorch.pipeline import register, train
+from topotorch.pipeline.checks import check_split_overrides
 from topotorch.resources import config_dir
 
 register()
@@ -31,6 +32,7 @@ def run(cfg: DictConfig) -> float:
 
 
 def main() -> None:
+    guarded(check_split_overrides, sys.argv[1:])  # an old flat split key: its new name
     sys.argv[1:] = quote_path_values(sys.argv[1:])  # Hydra's sweep folders hold '='
     FAILED_JOBS.clear()  # this command's jobs only
     run()

@@ -403,13 +403,13 @@ def make_eth_ucy_dataset(
     if method == "scene":
         for t in tests:
             if not any(_matches(str(t), str(p), n) for p, n in zip(paths, names, strict=True)):
-                raise ConfigError(f"dataset.test_scene={t!r} matches none of the scenes of "
-                                  f"dataset.path ({', '.join(names)})")
+                raise ConfigError(f"dataset.split.test_scene={t!r} matches none of the scenes "
+                                  f"of dataset.path ({', '.join(names)})")
         role = ["test" if any(_matches(str(t), str(p), n) for t in tests) else "train"
                 for p, n in zip(paths, names, strict=True)]
         if "train" not in role:
-            raise ConfigError(f"dataset.test_scene={spec.test_scene!r} matches every file of "
-                              "dataset.path: none is left to train on")
+            raise ConfigError(f"dataset.split.test_scene={spec.test_scene!r} matches every "
+                              "file of dataset.path: none is left to train on")
     info: dict = {"source": [str(p) for p in paths], "n_steps": length, "t_obs": int(obs_len),
                   "obs_len": int(obs_len), "pred_len": int(pred_len),
                   "min_peds": int(min_peds), "time_base": "fixed_rate", "dt": 1.0 / fps,
@@ -468,10 +468,10 @@ def make_eth_ucy_dataset(
         if not parts[part]:
             raise DataError(
                 f"the {part} split holds no window ({n_rule} pedestrian-windows in all, "
-                f"split={method}): " + ("give dataset.test_scene a scene with windows" if
-                                        method == "scene" and part == "test" else
-                                        "lower dataset.test_fraction / val_fraction or add "
-                                        "recordings"))
+                f"split.method={method}): " + (
+                    "give dataset.split.test_scene a scene with windows"
+                    if method == "scene" and part == "test" else
+                    "lower dataset.split.test_fraction / val_fraction or add recordings"))
     if scene is None:
         scene_obj = _no_obstacles(every, "+".join(names))
     else:

@@ -296,7 +296,7 @@ def make_pillars_dataset(
     if (spec.method == "random" and spec.n_test is None and _is_int(n) and n >= 10
             and not 1 <= round(spec.test_fraction * n) <= n - 2):
         raise ConfigError(
-            f"dataset.test_fraction={spec.test_fraction} of n={n} tracks leaves no test "
+            f"dataset.split.test_fraction={spec.test_fraction} of n={n} tracks leaves no test "
             "track or too few to train on"
         )
     if data_seed is not None and not _is_int(data_seed):

@@ -6,8 +6,9 @@ Every split is seeded and disjoint, and counts what it leaves out in ``info["ste
   made: every dataset factory takes one (``split=``), and :meth:`SplitSpec.apply` splits
   any :class:`~topotorch.data.trajectories.TrajectorySet` by it, so the same
   specification gives the same split whichever factory built the set. A dataset config
-  spells it out as flat keys (``dataset.n_train=200``, ``dataset.split=per_class``):
-  :func:`config_parameters` and :func:`config_arguments` translate, in one place.
+  holds it as its ``split`` node, SplitSpec's fields by name (``dataset.split.n_train=200``,
+  ``dataset.split.method=per_class``; :func:`config_fields`), which the factory takes as
+  it is (:func:`as_split`).
 - :func:`split_random` and :func:`split_per_class` split a filtered set into train and
   test (the paper's random split and the authors' per-class recipe); :func:`time_parts`
   splits the windows of one recording in time (ETH/UCY).
@@ -23,9 +24,8 @@ import dataclasses
 import inspect
 import logging
 import numbers
-import typing
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -43,9 +43,7 @@ __all__ = [
     "as_split",
     "carve_validation",
     "check_validation_settings",
-    "config_arguments",
-    "config_keys",
-    "config_parameters",
+    "config_fields",
     "fold_splits",
     "split_parameter",
     "split_per_class",
@@ -101,15 +99,19 @@ SPLIT_FIELDS: dict[str, tuple[str, ...]] = {
     "scene": ("val_fraction", "test_scene"),
 }
 """The :class:`SplitSpec` fields each split method reads."""
-_METHOD_KEY = "split"  # the method's key in a dataset config
 
 
 def _family(method: str) -> tuple[str, ...]:
     return SET_SPLITS if method in SET_SPLITS else FILE_SPLITS
 
 
-def _bad(key: str, what: str, value: Any) -> ConfigError:
-    return ConfigError(f"dataset.{key} must be {what}, got {value!r}")
+def _key(field: str) -> str:
+    """The config key of a SplitSpec field: the dataset config's ``split`` node holds them."""
+    return f"dataset.split.{field}"
+
+
+def _bad(field: str, what: str, value: Any) -> ConfigError:
+    return ConfigError(f"{_key(field)} must be {what}, got {value!r}")
 
 
 def _count(key: str, value: Any, low: int, optional: bool = True) -> int | None:
@@ -135,9 +137,9 @@ class SplitSpec:
     checked when it is made (a bad value is a ConfigError naming its key), that every
     dataset factory takes as ``split=`` and applies the same way.
 
-    A dataset config spells it out as flat keys of the ``dataset`` node, ``split`` for
-    :attr:`method` and the field names for the rest (``dataset.n_train=200``); see
-    :func:`config_arguments`.
+    A dataset config holds it as its ``split`` node, the fields by name
+    (``dataset.split.n_train=200``, ``dataset.split.method=per_class``); see
+    :func:`config_fields`.
 
     Parameters
     ----------
@@ -195,7 +197,7 @@ class SplitSpec:
     def __post_init__(self) -> None:
         methods = (*SET_SPLITS, *FILE_SPLITS)
         if not isinstance(self.method, str) or self.method not in methods:
-            raise _bad(_METHOD_KEY, f"one of {methods}", self.method)
+            raise _bad("method", f"one of {methods}", self.method)
         caps = self.per_class_caps
         if isinstance(caps, (str, bytes)) or not isinstance(caps, Sequence) or len(caps) != 2:
             raise _bad("per_class_caps", "a pair [train cap, test cap], each null or an "
@@ -216,16 +218,16 @@ class SplitSpec:
         for key, value in checked.items():
             object.__setattr__(self, key, value)
         if self.test_seed is not None and self.method != "random":
-            raise ConfigError(f"dataset.test_seed={self.test_seed} fixes the random split's "
-                              f"test set; dataset.split={self.method} has none (use "
-                              "split=random or test_seed=null)")
+            raise ConfigError(f"{_key('test_seed')}={self.test_seed} fixes the random split's "
+                              f"test set; {_key('method')}={self.method} has none (use "
+                              "method=random or test_seed=null)")
         if self.test_scene is not None and self.method not in ("auto", "scene"):
-            raise ConfigError(f"dataset.test_scene={self.test_scene!r} leaves a scene out, "
-                              f"which dataset.split={self.method} does not (use split=auto "
-                              "or split=scene)")
+            raise ConfigError(f"{_key('test_scene')}={self.test_scene!r} leaves a scene out, "
+                              f"which {_key('method')}={self.method} does not (use "
+                              "method=auto or method=scene)")
         if self.method == "scene" and self.test_scene is None:
-            raise ConfigError("dataset.split=scene leaves a scene out: name it with "
-                              "dataset.test_scene (e.g. hotel)")
+            raise ConfigError(f"{_key('method')}=scene leaves a scene out: name it with "
+                              f"{_key('test_scene')} (e.g. hotel)")
 
     @staticmethod
     def _scenes(value: Any) -> str | tuple[str, ...] | None:
@@ -246,12 +248,12 @@ class SplitSpec:
         """ConfigError unless :attr:`method` is one of ``methods`` (those a factory
         takes) and every field none of them reads is at its default."""
         if self.method not in methods:
-            raise _bad(_METHOD_KEY, f"one of {tuple(methods)}", self.method)
+            raise _bad("method", f"one of {tuple(methods)}", self.method)
         read = {key for m in methods for key in SPLIT_FIELDS[m]}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if f.name != "method" and f.name not in read and value != f.default:
-                raise ConfigError(f"dataset.{f.name}={value!r}: the {'/'.join(methods)} "
+                raise ConfigError(f"{_key(f.name)}={value!r}: the {'/'.join(methods)} "
                                   f"splits do not read it (leave it at {f.default!r})")
 
     def apply(self, data: TrajectorySet, seed: int = 0,
@@ -318,13 +320,13 @@ def as_split(value: SplitSpec | str | Mapping[str, Any] | None,
         spec = value
     elif isinstance(value, str):
         if value not in family:
-            raise _bad(_METHOD_KEY, f"one of {family}", value)
+            raise _bad("method", f"one of {family}", value)
         spec = dataclasses.replace(default, method=value)
     elif isinstance(value, Mapping):
         names = [f.name for f in dataclasses.fields(SplitSpec)]
         unknown = [k for k in value if k not in names]
         if unknown:
-            raise ConfigError(f"split: {unknown[0]!r} is not a field of SplitSpec (one of "
+            raise ConfigError(f"dataset.split: {unknown[0]!r} is not a field of SplitSpec (one of "
                               f"{', '.join(names)})")
         spec = dataclasses.replace(default, **value)
     else:
@@ -344,51 +346,13 @@ def split_parameter(fn: Callable) -> inspect.Parameter | None:
     return next((p for p in params if isinstance(p.default, SplitSpec)), None)
 
 
-def config_keys(default: SplitSpec) -> tuple[str, ...]:
-    """The keys of a dataset config that make the SplitSpec of a factory defaulting to
-    ``default``: ``split`` (the method) and every field the methods of its family read,
-    in the order of SplitSpec's fields."""
+def config_fields(default: SplitSpec) -> tuple[str, ...]:
+    """The keys of the ``split`` node of a dataset config whose factory defaults to
+    ``default``: ``method`` and every field the methods of its family read, in the order
+    of SplitSpec's fields (the config schema types and defaults them as those fields)."""
     read = {key for m in _family(default.method) for key in SPLIT_FIELDS[m]}
-    return (_METHOD_KEY, *(f.name for f in dataclasses.fields(SplitSpec) if f.name in read))
-
-
-def config_parameters(fn: Callable) -> list[inspect.Parameter]:
-    """The parameters of ``fn`` as a config node of it names them.
-
-    A dataset factory's SplitSpec parameter is spelled out as one keyword-only
-    parameter per :func:`config_keys` key, annotated as the SplitSpec field (``split``:
-    a ``Literal`` of the methods the factory takes) and defaulted as the factory's
-    default split; every other parameter is as ``inspect.signature`` gives it.
-    """
-    params = list(inspect.signature(fn).parameters.values())
-    split = split_parameter(fn)
-    if split is None:
-        return params
-    default = split.default
-    hints = typing.get_type_hints(SplitSpec)
-    hints["method"] = Literal[_family(default.method)]
-    flat = []
-    for key in config_keys(default):
-        name = "method" if key == _METHOD_KEY else key
-        flat.append(inspect.Parameter(key, inspect.Parameter.KEYWORD_ONLY,
-                                      default=getattr(default, name), annotation=hints[name]))
-    at = params.index(split)
-    return [*params[:at], *flat, *params[at + 1:]]
-
-
-def config_arguments(fn: Callable, kwargs: Mapping[str, Any]) -> dict:
-    """The keyword arguments of ``fn`` for the keys of a config node of it (less its
-    ``_target_``): the :func:`config_keys` keys gathered into the one SplitSpec that
-    ``fn`` takes (checked here), the others as given. Where ``fn`` takes no SplitSpec,
-    ``kwargs`` as given."""
-    split = split_parameter(fn)
-    if split is None:
-        return dict(kwargs)
-    keys = config_keys(split.default)
-    out = {k: v for k, v in kwargs.items() if k not in keys}
-    fields = {("method" if k == _METHOD_KEY else k): kwargs[k] for k in keys if k in kwargs}
-    out[split.name] = as_split(fields, split.default)
-    return out
+    return tuple(f.name for f in dataclasses.fields(SplitSpec)
+                 if f.name == "method" or f.name in read)
 
 
 def time_parts(starts: np.ndarray, ends: np.ndarray, first: float, last: float,
@@ -434,7 +398,7 @@ def split_random(
     n = len(data)
     if n_test is None:
         if not 0.0 < float(test_fraction) < 1.0:
-            raise ConfigError(f"dataset.test_fraction must be in (0, 1), got {test_fraction}")
+            raise ConfigError(f"{_key('test_fraction')} must be in (0, 1), got {test_fraction}")
         n_test = max(1, int(round(test_fraction * n)))
     if n < 2:
         raise DataError(

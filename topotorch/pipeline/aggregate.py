@@ -36,7 +36,8 @@ Writes, atomically, into the sweep folder:
   band (mean CI bounds over seeds) and the seeds as points, one panel per
   headline metric, over the summary horizons every run shares
   (``aggregate(..., figure=False)`` skips it);
-- and, when the combinations differ in ``dataset.n_train`` (a learning curve),
+- and, when the combinations differ in ``dataset.split.n_train`` (a learning curve;
+  ``dataset.n_train`` in sweeps run before the split was one node),
   ``learning_curve.md``, ``.csv`` and ``.png`` (:mod:`topotorch.pipeline.learning_curve`).
 """
 

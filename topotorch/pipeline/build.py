@@ -11,7 +11,6 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from topotorch.data.splits import config_arguments
 from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError, ModelFileError, TopotorchError
 from topotorch.pipeline.schema import recorded_dataset
@@ -120,24 +119,23 @@ def cv_fold_splits(cfg: DictConfig, data) -> list[DatasetSplits]:
     ``folds/<i>/model.pt`` of the run folder."""
     from topotorch.data.splits import fold_splits
 
-    ds = cfg.dataset
+    split = cfg.dataset.get("split") or {}
     return fold_splits(data, int(cfg.evaluation.cv_folds),
-                       val_fraction=float(ds.get("val_fraction", 0.1)),
-                       n_val=ds.get("n_val"), seed=int(cfg.seed))
+                       val_fraction=float(split.get("val_fraction", 0.1)),
+                       n_val=split.get("n_val"), seed=int(cfg.seed))
 
 
 def build_data(node) -> DatasetSplits:
     """The dataset of a ``dataset`` config node; a topotorch error raised while building
     it arrives as itself (one line), not wrapped in Hydra's "Error in call to target".
-    The node's flat split keys (``split``, ``n_train``, ...) reach the factory as its one
-    SplitSpec (:func:`topotorch.data.splits.config_arguments`)."""
+    The node's ``split`` node reaches the factory as a mapping of SplitSpec fields."""
     try:
         make = instantiate(node, _convert_="all", _partial_=True)
     except InstantiationException as err:
         if isinstance(err.__cause__, TopotorchError):
             raise err.__cause__ from None
         raise
-    data = make.func(*make.args, **config_arguments(make.func, make.keywords))
+    data = make()  # called here, so that what it raises is not wrapped either
     return _splits(data, node.get("_target_"))
 
 

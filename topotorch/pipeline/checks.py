@@ -3,8 +3,10 @@ the data (a ConfigError naming the key), and its folder against its inputs and r
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +14,7 @@ import yaml
 from hydra.utils import get_object
 from omegaconf import DictConfig, OmegaConf
 
+from topotorch.data.splits import SplitSpec
 from topotorch.data.trajectories import DatasetSplits
 from topotorch.errors import ConfigError
 from topotorch.evaluation.driver import PROTOCOLS, check_n_samples, horizon_grid
@@ -34,7 +37,30 @@ RUN_OUTPUTS = ("config.yaml", STATUS_FILE, ".lock", "metrics.json", "metrics_by_
                "class_probabilities.png", ".hydra", "lightning", "folds", "evaluations")
 
 # the config keys that name the files a run reads
-DATASET_INPUTS = ("path", "paths", "scene", "root", "test_scene")
+DATASET_INPUTS = ("path", "paths", "scene", "root", "split.test_scene")
+
+
+def check_split_overrides(overrides: Sequence[str]) -> None:
+    """A ConfigError for a command-line override that names a split setting by its key
+    from before the split was one node of the dataset config (``dataset.n_train=1000``,
+    ``dataset.split=per_class``), naming the key it is now (``dataset.split.n_train``,
+    ``dataset.split.method``): Hydra itself would only say the old key is not in the
+    config. Checked before Hydra composes."""
+    fields = {f.name for f in dataclasses.fields(SplitSpec)} - {"method"}
+    for override in overrides:
+        key, sep, value = override.partition("=")
+        name = key.lstrip("~+")
+        field = name.removeprefix("dataset.")
+        if not sep or field == name:
+            continue
+        if field in fields:
+            now = f"dataset.split.{field}"
+        elif field == "split" and not value.lstrip().startswith("{"):  # not a whole node
+            now = "dataset.split.method"
+        else:
+            continue
+        raise ConfigError(f"{name} is now {now} (the split is one node of the dataset "
+                          f"config): write {now}={value}")
 
 
 def check_run_settings(cfg: DictConfig) -> None:
@@ -150,14 +176,14 @@ def check_validation_split(cfg: DictConfig, n_val: int, n_pool: int,
         others.append("evaluation.score_test=true")
     if not readers:
         return
-    node = cfg.get("dataset")
-    key = "n_val" if node is not None and node.get("n_val") is not None else "val_fraction"
-    value = node.get(key) if node is not None and key in node else None
-    setting = f"dataset.{key}={value}" if value is not None else "the dataset's split"
+    split = OmegaConf.select(cfg, "dataset.split", default=None) or {}
+    key = "n_val" if split.get("n_val") is not None else "val_fraction"
+    value = split.get(key)
+    setting = f"dataset.split.{key}={value}" if value is not None else "the dataset's split"
     raise ConfigError(
         f"{setting} leaves the validation split empty (of {n_pool} training tracks), and "
-        f"{' and '.join(readers)}: set dataset.val_fraction or dataset.n_val to keep at least "
-        f"one validation track, or {' and '.join(others)}")
+        f"{' and '.join(readers)}: set dataset.split.val_fraction or dataset.split.n_val to "
+        f"keep at least one validation track, or {' and '.join(others)}")
 
 def check_data(cfg: DictConfig, data: DatasetSplits) -> None:
     """The settings that depend on the data (T, the split sizes), before any fit."""
@@ -193,7 +219,8 @@ def input_paths(cfg: DictConfig) -> list[tuple[str, str]]:
     dataset's recordings and scene, evaluate's model_path and run_dir."""
     found = []
     node = OmegaConf.select(cfg, "dataset", default=None, throw_on_missing=False)
-    keys = [f"dataset.{k}" for k in DATASET_INPUTS if node is not None and k in node]
+    keys = [f"dataset.{k}" for k in DATASET_INPUTS if node is not None
+            and OmegaConf.select(node, k, default=None, throw_on_missing=False) is not None]
     for key in [*keys, "model_path", "run_dir"]:
         value = OmegaConf.select(cfg, key, default=None, throw_on_missing=False,
                                  throw_on_resolution_failure=False)

@@ -1,8 +1,9 @@
 """The learning curve of a sweep over the training size: ``python -m topotorch.cli.aggregate``.
 
-A sweep whose runs differ in ``dataset.n_train`` (``experiment=gc_learning_curve``,
-``experiment=pillars_learning_curve``) is summarised per *recipe* (the combination
-without its ``dataset.n_train`` override) and training size, with the same per-seed
+A sweep whose runs differ in ``dataset.split.n_train`` (``experiment=gc_learning_curve``,
+``experiment=pillars_learning_curve``; sweeps run before the split was one node of the
+dataset config override ``dataset.n_train``, read alike) is summarised per *recipe* (the
+combination without its training-size override) and training size, with the same per-seed
 statistics as the sweep summary (the cells of :func:`topotorch.pipeline.aggregate.summarise`,
 which calls this module): the mean ± sd
 over seeds of the paired improvement of ours over a baseline, the mean over seeds of
@@ -44,9 +45,12 @@ CellSummary = Comparison = Any
 
 log = logging.getLogger(__name__)
 
-SIZE_KEY = "dataset.n_train"
+SIZE_KEY = "dataset.split.n_train"
+# the same override in the sweep folders of runs made before the split was one node
+_OLD_SIZE_KEY = "dataset.n_train"
 CURVE_METRICS = ("ade", "amd", "nll")
-_SIZE = re.compile(r"^\+{0,2}" + re.escape(SIZE_KEY) + r"=(\S+)$")
+_SIZE = re.compile(r"^\+{0,2}(?:" + re.escape(SIZE_KEY) + "|" + re.escape(_OLD_SIZE_KEY)
+                   + r")=(\S+)$")
 
 
 @dataclass
@@ -65,7 +69,8 @@ class CurvePoint:
 
 
 def _split_size(combination: str) -> tuple[str, int | None]:
-    """(the combination without its n_train override, the n_train) of a combination name."""
+    """(the combination without its training-size override, the size) of a combination
+    name."""
     rest, size = [], None
     for part in combination.split(" "):
         m = _SIZE.match(part)
@@ -77,7 +82,8 @@ def _split_size(combination: str) -> tuple[str, int | None]:
 
 
 def is_learning_curve(combinations: Sequence[str]) -> bool:
-    """True when every combination sets ``dataset.n_train`` and they use two values or more."""
+    """True when every combination sets the training size (:data:`SIZE_KEY`, or the
+    key of older sweeps) and they use two values or more."""
     sizes = {_split_size(c)[1] for c in combinations}
     return None not in sizes and len(sizes) >= 2
 

@@ -93,8 +93,8 @@ COMPONENTS: dict[str, dict[str, str]] = {
 # tuple (or a mapping's keys) that the library module checks the value against, read
 # when the schema is built, so the two cannot drift. Where the library checks a literal
 # tuple of its own, the tuple is copied below with the place it comes from.
-# (A dataset factory's ``split`` takes the methods of its SplitSpec's family: the
-# schema reads them from topotorch.data.splits.config_parameters, not from here.)
+# (A dataset factory's ``split`` node takes the methods of its SplitSpec's family: the
+# schema reads them from topotorch.data.splits, not from here: split_schema.)
 CROPS = ("longest_run", "drop")  # topotorch.data.filters.CropToRegion (None: no crop)
 
 _BUILT = {  # the datasets built by topotorch.data.from_tracks.build_dataset
@@ -458,28 +458,45 @@ def field_spec(hint: Any, default: Any, choices: tuple | Rule | None = None) -> 
     return Any, rule_field(rule, default, optional)
 
 
+def split_schema(default: Any, name: str) -> type:
+    """The dataclass of a dataset config's ``split`` node for a factory whose default
+    split is the SplitSpec ``default``: one field per
+    :func:`topotorch.data.splits.config_fields` key, typed as the SplitSpec field and
+    defaulted as ``default`` (``method``: the methods of its family)."""
+    from topotorch.data.splits import FILE_SPLITS, SET_SPLITS, SplitSpec, config_fields
+
+    hints = typing.get_type_hints(SplitSpec)
+    family = SET_SPLITS if default.method in SET_SPLITS else FILE_SPLITS
+    hints["method"] = typing.Literal[family]
+    fields = [(key, *field_spec(hints[key], getattr(default, key)))
+              for key in config_fields(default)]
+    return dataclasses.make_dataclass(name, fields)
+
+
 def schema_for(target_path: str, name: str) -> type:
     """A dataclass with ``_target_`` and one typed field per parameter of the target (a
-    dataset factory's SplitSpec: one per flat key of it,
-    :func:`topotorch.data.splits.config_parameters`)."""
-    from topotorch.data.splits import config_keys, config_parameters, split_parameter
+    dataset factory's SplitSpec: a nested node, :func:`split_schema`)."""
+    from topotorch.data.splits import split_parameter
 
     target = _resolve(target_path)
     fn = target.__init__ if inspect.isclass(target) else target
     hints = type_hints(fn)
     split = split_parameter(fn)
-    flat = set(config_keys(split.default)) if split is not None else set()
     chosen = estimator_choices(target)
     if chosen is None:
         chosen = {key: choice_values(entries)
                   for key, entries in CHOICES.get(target_path, {}).items()}
     fields: list = [("_target_", str, field(default=target_path.replace(":", ".")))]
-    for p in config_parameters(fn):
+    for p in inspect.signature(fn).parameters.values():
         if p.name == "self" or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             continue
+        if split is not None and p.name == split.name:
+            node = split_schema(split.default, f"{name}_{p.name}")
+            fields.append((p.name, node, field(default_factory=node)))
+            continue
         default = MISSING if p.default is inspect.Parameter.empty else p.default
-        hint = p.annotation if p.name in flat else hints.get(p.name, Any)
-        fields.append((p.name, *field_spec(hint, default, chosen.get(p.name))))
+        fields.append((p.name, *field_spec(hints.get(p.name, Any), default,
+                                           chosen.get(p.name))))
     return dataclasses.make_dataclass(name, fields)
 
 
@@ -515,20 +532,39 @@ def _plain_values(value: Any, key: str) -> None:
         raise ModelFileError(f"{key}: a {type(value).__name__} is not plain config data")
 
 
+def _nest_flat_split(kwargs: dict, default: Any) -> dict:
+    """``kwargs`` of a dataset config recorded before its split was one node (model files
+    written then: ``split`` the method's name, the other fields beside it) with those
+    keys gathered into the ``split`` node; any other ``kwargs`` as they are."""
+    from topotorch.data.splits import config_fields
+
+    method = kwargs.get("split")
+    if isinstance(method, dict):  # the node: a flat key beside it is no parameter
+        return kwargs
+    flat = {k: kwargs[k] for k in config_fields(default) if k != "method" and k in kwargs}
+    if not flat and method is None:
+        return kwargs
+    out = {k: v for k, v in kwargs.items() if k != "split" and k not in flat}
+    out["split"] = {**({} if method is None else {"method": method}), **flat}
+    return out
+
+
 def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
     """The dataset factory and its keyword arguments that a model file's recorded config
     (``meta.config.dataset``) names, checked as data: nothing read from the file is
     imported or instantiated by name.
 
     The ``_target_`` must be one of :data:`DATASET_TARGETS`, exactly; the other keys
-    must be keys of that factory's config (its parameters, its SplitSpec as flat keys),
-    with values its schema (:func:`schema_for`) accepts; the split keys become the one
-    SplitSpec the factory takes (:func:`topotorch.data.splits.config_arguments`).
-    Anything else is a one-line ModelFileError naming ``where`` and the key.
+    must be keys of that factory's config (its parameters, its ``split`` node of
+    SplitSpec fields), with values its schema (:func:`schema_for`) accepts; the split
+    becomes the one SplitSpec the factory takes. A file written before the split was a
+    node records its fields as flat keys beside the others (``n_train``, and ``split``
+    for the method): they are read as that node. Anything else is a one-line
+    ModelFileError naming ``where`` and the key.
     """
     from omegaconf.errors import OmegaConfBaseException
 
-    from topotorch.data.splits import config_arguments, config_parameters
+    from topotorch.data.splits import as_split, split_parameter
     from topotorch.errors import ConfigError, ModelFileError
 
     key = "meta.config.dataset"
@@ -542,9 +578,12 @@ def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
             f"factories ({', '.join(DATASET_TARGETS)}); pass dataset=<name> to choose one")
     path = DATASET_TARGETS[target]
     factory = _resolve(path)
-    params = {p.name for p in config_parameters(factory)
+    params = {p.name for p in inspect.signature(factory).parameters.values()
               if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+    split = split_parameter(factory)
     kwargs = {k: v for k, v in node.items() if k != "_target_"}
+    if split is not None:
+        kwargs = _nest_flat_split(kwargs, split.default)
     for k, v in kwargs.items():
         if k not in params:
             raise ModelFileError(f"{where}: {key}.{k} is not a parameter of {target}")
@@ -562,10 +601,12 @@ def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
         text = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise ModelFileError(f"{where}: {key}.{bad}: {text}") from None
     values.pop("_target_", None)
-    try:
-        return factory, config_arguments(factory, values)
-    except ConfigError as err:
-        raise ModelFileError(f"{where}: {key}: {err}") from None
+    if split is not None:
+        try:
+            values[split.name] = as_split(values[split.name], split.default)
+        except ConfigError as err:
+            raise ModelFileError(f"{where}: {key}: {err}") from None
+    return factory, values
 
 
 @dataclasses.dataclass
