@@ -1828,13 +1828,13 @@ CASES: list[Case] = [
          _train_with("lowlevel.allocation=fixed", "lowlevel.total_components=1",
                      "lowlevel.covariance=full", "lowlevel.basis=none", *QUICK_RUN),
          match=r"total_components=1 is not used with allocation='fixed'"),
-    Case("config_test_fraction_toy", "override dataset.test_fraction=0 (the toy data)",
-         "ConfigError naming the key", _train_with("dataset.test_fraction=0"), _cfg_error,
-         r"dataset.test_fraction must be in \(0, 1\), got 0"),
-    Case("config_test_fraction", "override dataset.test_fraction=-0.5 (a CSV recording)",
+    Case("config_test_fraction_toy", "override dataset.split.test_fraction=0 (the toy data)",
+         "ConfigError naming the key", _train_with("dataset.split.test_fraction=0"),
+         _cfg_error, r"dataset.split.test_fraction must be in \(0, 1\), got 0"),
+    Case("config_test_fraction", "override dataset.split.test_fraction=-0.5 (a CSV recording)",
          "ConfigError naming the key (not a 50/50 split)",
          lambda tmp: csv_dataset(tmp, good_rows(), n_test=None, test_fraction=-0.5), _cfg_error,
-         r"dataset.test_fraction must be in \(0, 1\), got -0.5"),
+         r"dataset.split.test_fraction must be in \(0, 1\), got -0.5"),
     Case("config_step_fraction_zero", "override evaluation.step_fraction=0",
          "ConfigError naming the key, before any fit",
          _before_any_fit("evaluation.step_fraction=0"), _cfg_error,
@@ -1916,22 +1916,22 @@ CASES: list[Case] = [
          _before_any_fit("evaluation.protocol=future", "evaluation.t_obs=[50]"), _cfg_error,
          r"evaluation\.t_obs must lie in \[1, T-1=49\] under evaluation\.protocol=future .*"
          r"got \[50\]", after=_no_model_file),
-    Case("config_val_fraction_zero", "override dataset.val_fraction=0 (optimized_metric reads "
-         "validation)", "ConfigError naming the key and optimized_metric, before any fit (no "
-         "model.pt)", _before_any_fit("dataset.val_fraction=0"), _cfg_error,
-         r"dataset\.val_fraction=0\.0 leaves the validation split empty \(of 96 training "
-         r"tracks\), and optimized_metric='validation\.", after=_no_model_file),
+    Case("config_val_fraction_zero", "override dataset.split.val_fraction=0 (optimized_metric "
+         "reads validation)", "ConfigError naming the key and optimized_metric, before any fit (no "
+         "model.pt)", _before_any_fit("dataset.split.val_fraction=0"), _cfg_error,
+         r"dataset\.split\.val_fraction=0\.0 leaves the validation split empty \(of 96 "
+         r"training tracks\), and optimized_metric='validation\.", after=_no_model_file),
     Case("config_tiny_dataset", "override dataset.n=5 (validation: round(0.1 x 4) = 0 tracks)",
-         "ConfigError naming dataset.val_fraction, before any fit (no model.pt)",
+         "ConfigError naming dataset.split.val_fraction, before any fit (no model.pt)",
          _before_any_fit("dataset.n=5"), _cfg_error,
-         r"dataset\.val_fraction=0\.1 leaves the validation split empty \(of 4 training "
-         r"tracks\)", after=_no_model_file),
+         r"dataset\.split\.val_fraction=0\.1 leaves the validation split empty \(of 4 "
+         r"training tracks\)", after=_no_model_file),
     Case("config_score_test_no_validation", "override evaluation.score_test=false "
-         "dataset.val_fraction=0 optimized_metric=methods.ours.ade.50%",
+         "dataset.split.val_fraction=0 optimized_metric=methods.ours.ade.50%",
          "ConfigError naming the key and score_test, before any fit (was after it)",
-         _before_any_fit("evaluation.score_test=false", "dataset.val_fraction=0",
+         _before_any_fit("evaluation.score_test=false", "dataset.split.val_fraction=0",
                          "optimized_metric=methods.ours.ade.50%"), _cfg_error,
-         r"dataset\.val_fraction=0\.0 leaves the validation split empty .* "
+         r"dataset\.split\.val_fraction=0\.0 leaves the validation split empty .* "
          r"evaluation\.score_test=false scores it only", after=_no_model_file),
     Case("config_n_steps_two", "override dataset.n_steps=2 (the constant-velocity baseline)",
          "ConfigError naming dataset.n_steps and the expert that needs T >= 3, before any fit",
@@ -2157,6 +2157,19 @@ CASES: list[Case] = [
          lambda tmp: _discover(tmp, "--ray", "0", "0"),
          check=_one_line(2, r"error: argument --ray: 0 0 is no direction: give two numbers, "
                             r"not both 0$")),
+    # issue 35: the split is one node of the dataset config
+    Case("config_flat_split_key", "train.py dataset.n_train=1000 (the key before the split "
+         "was one node)", "one line naming the key it is now, dataset.split.n_train, exit 2 "
+         "(not Hydra's 'not in struct')",
+         lambda tmp: _command("train", ["dataset.n_train=1000", f"hydra.run.dir={tmp}"]),
+         check=_one_line(2, r"^error: dataset\.n_train is now dataset\.split\.n_train .*: "
+                            r"write dataset\.split\.n_train=1000$")),
+    Case("config_flat_split_method", "describe dataset=gc dataset.split=per_class",
+         "one line naming the key it is now, dataset.split.method, exit 2",
+         lambda tmp: _command("describe", ["dataset=gc", "dataset.split=per_class",
+                                           f"hydra.run.dir={tmp}"]),
+         check=_one_line(2, r"^error: dataset\.split is now dataset\.split\.method .*: "
+                            r"write dataset\.split\.method=per_class$")),
 ]
 
 

@@ -1,16 +1,25 @@
-"""The learning curve of a sweep over dataset.n_train: per recipe and size, over seeds."""
+"""The learning curve of a sweep over dataset.split.n_train: per recipe and size, over
+seeds."""
 
 import csv
 
 import pytest
+import yaml
 
 from tests.pipeline.test_aggregate import run_metrics, write_run
 from topotorch.pipeline.aggregate import aggregate, load_runs, summarise
-from topotorch.pipeline.learning_curve import curve_points, is_learning_curve, render_learning_curve
+from topotorch.pipeline.learning_curve import (
+    SIZE_KEY,
+    curve_points,
+    is_learning_curve,
+    render_learning_curve,
+)
+from topotorch.resources import config_dir
 
 
-def curve_sweep(tmp_path, improvements):
-    """improvements: {(recipe, n_train): [improvement of seed 0, seed 1, ...]}."""
+def curve_sweep(tmp_path, improvements, size_key=SIZE_KEY):
+    """improvements: {(recipe, n_train): [improvement of seed 0, seed 1, ...]}; each run
+    overrides ``size_key``."""
     sweep = tmp_path / "sweep"
     k = 0
     for (recipe, n), imps in improvements.items():
@@ -19,7 +28,7 @@ def curve_sweep(tmp_path, improvements):
             m = run_metrics(1.0, imp={"naive": imp, "constant_velocity": 0.0},
                             ci={"naive": ci, "constant_velocity": (-0.1, 0.1)})
             write_run(sweep, str(k), ["experiment=curve", f"+recipe={recipe}",
-                                      f"dataset.n_train={n}", f"seed={seed}"], m)
+                                      f"{size_key}={n}", f"seed={seed}"], m)
             k += 1
     return sweep
 
@@ -46,8 +55,15 @@ def test_points_per_recipe_and_size_with_seed_statistics(tmp_path):
     assert "+30.0% ± 14.1% [+25, +35] (2/0/0)" in rows[0]
 
 
-def test_aggregate_writes_the_curve_only_for_a_size_sweep(tmp_path):
-    sweep = curve_sweep(tmp_path, {("paper", 30): [0.2], ("paper", 60): [0.1]})
+@pytest.mark.parametrize("experiment", ["gc_learning_curve", "pillars_learning_curve"])
+def test_the_packaged_curves_sweep_the_size_key(experiment):
+    data = yaml.safe_load((config_dir() / "experiment" / f"{experiment}.yaml").read_text())
+    assert SIZE_KEY in data["hydra"]["sweeper"]["params"]
+
+
+@pytest.mark.parametrize("size_key", [SIZE_KEY, "dataset.n_train"])  # and older sweeps
+def test_aggregate_writes_the_curve_only_for_a_size_sweep(tmp_path, size_key):
+    sweep = curve_sweep(tmp_path, {("paper", 30): [0.2], ("paper", 60): [0.1]}, size_key)
     aggregate(sweep)
     assert (sweep / "learning_curve.md").exists() and (sweep / "learning_curve.png").exists()
     md = (sweep / "learning_curve.md").read_text()
@@ -63,7 +79,7 @@ def test_aggregate_writes_the_curve_only_for_a_size_sweep(tmp_path):
     write_run(other, "1", ["lowlevel.n_components=3", "seed=0"], run_metrics(1.0))
     aggregate(other)
     assert not (other / "learning_curve.md").exists()
-    assert not is_learning_curve(["dataset.n_train=30 x=1", "x=2"])  # one without a size
+    assert not is_learning_curve([f"{size_key}=30 x=1", "x=2"])  # one without a size
 
 
 def test_the_oracle_bound_gets_its_own_row(tmp_path):
@@ -78,9 +94,9 @@ def test_the_oracle_bound_gets_its_own_row(tmp_path):
             for metric, per in m["paired"]["naive"].items()}}}
         m["methods"]["oracle"] = {metric: {lb: 0.8 for lb in per}
                                   for metric, per in m["methods"]["ours"].items()}
-        write_run(sweep, str(seed), ["experiment=curve", "dataset.n_train=30",
+        write_run(sweep, str(seed), ["experiment=curve", f"{SIZE_KEY}=30",
                                      f"seed={seed}"], m)
-        write_run(sweep, f"b{seed}", ["experiment=curve", "dataset.n_train=60",
+        write_run(sweep, f"b{seed}", ["experiment=curve", f"{SIZE_KEY}=60",
                                       f"seed={seed}"], run_metrics(1.0))
     points = curve_points(summarise(load_runs(sweep)), "naive")
     p = next(p for p in points if p.metric == "ade" and p.n_train == 30)
