@@ -15,7 +15,7 @@ seeds.
 each with its paired 95% CI: ADE of ours and of the oracle (ours told each test
 track's true class), AMD of ours, the median ADE at half way of ours and the naive
 GMM, and what validation chose (the expert, its relevance factors, VOMP's beta).
-``--where dataset.n_train=1000`` keeps the runs with that override; ``--out`` writes
+``--where dataset.split.n_train=1000`` keeps the runs with that override; ``--out`` writes
 the table, headed by the command that made it, to a markdown file.
 """
 
