@@ -3,7 +3,7 @@ defaults:
   - train_schema
   - dataset: toy
   - highlevel: vomp
-  - lowlevel: adapted
+  - lowlevel: gmm
   - baseline@baseline.naive: naive_gmm
   - baseline@baseline.constant_velocity: constant_velocity
   - trainer: default

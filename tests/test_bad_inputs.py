@@ -276,7 +276,7 @@ def _case_no_obstacles(tmp):
     scene = write_scene(tmp, obstacles=[])
     overrides = ["name=no_obstacles", "dataset=csv", f"dataset.path={csv}",
                  f"dataset.scene={scene}", "dataset.n_steps=20", "dataset.split.n_test=3",
-                 "lowlevel=gmm", "lowlevel.n_components=2",
+                 "lowlevel=per_class", "lowlevel.n_components=2",
                  "evaluation.step_fraction=0.25", "evaluation.progress=false",
                  "evaluation.figures=false"]
     train(compose_train(overrides), output_dir=tmp / "run")
@@ -438,7 +438,7 @@ def _case_concave_obstacle(tmp):
 
 def _tiny_train(extra=()):
     # the GMM's covariance and basis pinned: a run folder's checks do not need them chosen
-    return compose_train(["name=folder", "lowlevel=gmm", "lowlevel.covariance=full",
+    return compose_train(["name=folder", "lowlevel=per_class", "lowlevel.covariance=full",
                           "lowlevel.basis=none", "dataset.n=120", "evaluation.n_samples=0",
                           "evaluation.n_resamples=50", "evaluation.progress=false",
                           "evaluation.figures=false", *extra])
@@ -581,7 +581,7 @@ def _previous_output_kept(tmp: Path) -> bool:
 
 
 # the smallest training run (about a second): one component per class, nothing searched
-FAST_TRAIN = ["name=fast", "dataset.n=60", "dataset.n_steps=10", "lowlevel=gmm",
+FAST_TRAIN = ["name=fast", "dataset.n=60", "dataset.n_steps=10", "lowlevel=per_class",
               "lowlevel.allocation=fixed",
               "lowlevel.n_components=1", "lowlevel.covariance=full", "lowlevel.basis=none",
               "lowlevel.pooling=none", "evaluation.step_fraction=0.5", "evaluation.n_samples=0",
@@ -945,7 +945,7 @@ def _case_scene_in_run_folder(tmp):
     csv = write_csv(tmp / "tracks.csv", good_rows(12))
     return train(compose_train(["name=bad", "dataset=csv", f"dataset.path={csv}",
                                 f"dataset.scene={scene}", "dataset.n_steps=20",
-                                "dataset.split.n_test=3", "lowlevel=gmm",
+                                "dataset.split.n_test=3", "lowlevel=per_class",
                                 "evaluation.progress=false"]), output_dir=tmp / "run")
 
 
@@ -1043,7 +1043,7 @@ def _train_with(*overrides):
     def run(tmp):
         from topotorch.pipeline import train
 
-        base = ["name=bad", "lowlevel=gmm", "dataset.n=120", "evaluation.n_samples=0",
+        base = ["name=bad", "lowlevel=per_class", "dataset.n=120", "evaluation.n_samples=0",
                 "evaluation.n_resamples=50", "evaluation.progress=false"]
         return train(compose_train([*base, *overrides]), output_dir=tmp / "run")
 
@@ -1777,7 +1777,7 @@ CASES: list[Case] = [
          _config_error, r"epsilonn"),
     Case("config_wrong_type", "override lowlevel.n_components=three",
          "Hydra composition error naming the key and value",
-         _compose("lowlevel=gmm", "lowlevel.n_components=three"), _config_error,
+         _compose("lowlevel=per_class", "lowlevel.n_components=three"), _config_error,
          r"n_components.*three"),
     Case("config_unknown_option", "override highlevel=lstm",
          "Hydra composition error listing the options", _compose("highlevel=lstm"),

@@ -46,7 +46,7 @@ ESTIMATORS = HIGH + LOW
 
 
 def _new(cls):
-    return ExpertChoice({"gmm": ClassGMM()}) if cls is ExpertChoice else cls()
+    return ExpertChoice({"per_class": ClassGMM()}) if cls is ExpertChoice else cls()
 
 
 def _prefix(cls) -> str:
@@ -103,12 +103,12 @@ def test_every_parameter_is_declared_once_and_the_defaults_satisfy_it(cls):
 
 
 def test_expert_choice_declares_its_candidates():
-    choice = ExpertChoice({"gmm": ClassGMM(n_components=2), "naive": NaiveGMM()})
+    choice = ExpertChoice({"per_class": ClassGMM(n_components=2), "naive": NaiveGMM()})
     choice._validate_params()
     twin = clone(choice)
-    assert list(twin.candidates) == ["gmm", "naive"]
-    assert twin.candidates["gmm"].n_components == 2 and twin.candidates["gmm"] is not \
-        choice.candidates["gmm"]
+    assert list(twin.candidates) == ["per_class", "naive"]
+    assert twin.candidates["per_class"].n_components == 2 and \
+        twin.candidates["per_class"] is not choice.candidates["per_class"]
     with pytest.raises(ConfigError, match="ExpertChoice: candidates must name at least one"):
         ExpertChoice({})._validate_params()
     with pytest.raises(ConfigError, match=r"ExpertChoice: candidates\.x must be an object "

@@ -10,7 +10,7 @@
 defaults:
   - override /dataset: gc
   - override /highlevel: vomp
-  - override /lowlevel: gmm
+  - override /lowlevel: per_class
 dataset:
   scene: gc_left
   n_steps: 100

@@ -11,7 +11,7 @@
 defaults:
   - override /dataset: gc
   - override /highlevel: vomp
-  - override /lowlevel: adapted
+  - override /lowlevel: gmm
 dataset:
   scene: gc
   n_steps: 100

@@ -10,7 +10,7 @@
 defaults:
   - override /dataset: pillars
   - override /highlevel: vomp
-  - override /lowlevel: adapted
+  - override /lowlevel: gmm
 dataset:
   n: 3500
   data_seed: 0

@@ -6,7 +6,7 @@
 # A trial fits in about 2-3 minutes on two cores: 30 trials take an hour or more.
 defaults:
   - override /dataset: gc
-  - override /lowlevel: gmm   # the search space is the per-class GMM's
+  - override /lowlevel: per_class   # the search space is the per-class GMM's
   - override /hydra/sweeper: optuna
   - override /hydra/sweeper/sampler: tpe
 

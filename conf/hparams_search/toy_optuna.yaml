@@ -8,7 +8,7 @@
 # (<sweep>/best/, summarised in <sweep>/best_trial.md):
 #   python train.py --config-dir <sweep> experiment=best      # the same run again
 defaults:
-  - override /lowlevel: gmm   # the search space is the per-class GMM's
+  - override /lowlevel: per_class   # the search space is the per-class GMM's
   - override /hydra/sweeper: optuna
   - override /hydra/sweeper/sampler: tpe
 

@@ -1,15 +1,19 @@
-# One scikit-learn GaussianMixture per homotopy class, conditioned on the observed points.
-_target_: topotorch.lowlevel.gmm.ClassGMM
+# The GMM family (topotorch.lowlevel.adapted): one GMM shared by every track, MAP-adapted
+# to each homotopy class. The relevance r (in tracks) says how far a class may move its
+# means, weights and covariances away from the shared fit: r = 0 is each class's own
+# adaptation, r = inf the shared fit itself, that is the naive GMM. r is chosen on
+# validation, by how well the model predicts the unobserved points of the validation
+# tracks and of training tracks held out of refits. lowlevel=adapted is the same config
+# under its former name; lowlevel=per_class fits one GMM per class (everything chosen on
+# validation), lowlevel=gmm_paper is the paper's per-class recipe exactly.
+_target_: topotorch.lowlevel.adapted.AdaptedGMM
 defaults:
   - gmm_schema
+  # the shared fit is the naive GMM of baseline/naive_gmm (structure, trajectory basis
+  # and pooling chosen on validation), and the naive baseline beside this expert is it
+  - /baseline/naive_gmm@shared
   - _self_
-n_components: 3
-allocation: validation  # fixed | proportional | bic | validation: per-class counts greedily by how well each class's mixture predicts its validation tracks, up to max_components each, within total_components
-covariance: auto        # full | diag | tied | spherical | shrunk | lowrank | auto: per class by how well it predicts the class's validation tracks (the naive GMM: its own, likewise)
-basis: auto             # none | bspline | dct: fit each component over n_basis weights per axis (ProMP style), expanded to all steps; auto: the best of basis_candidates on validation
-n_basis: auto           # basis functions per axis (bspline >= 4, dct >= 2, < T); auto: 6, 10 or 16 on validation; unused with basis none
-min_class_size: 1       # every class is modelled (a one-track class gets its track and the pooled covariance); larger: smaller classes are skipped
-pooling: shrink         # covariances shrunk toward the pooled within-component one by n_k / (n_k + kappa); none: the per-class fits as they are
-pooling_kappa: auto     # tracks; auto: chosen on the validation split (0..300), 3 without one
-obs_noise: ${obs_noise}
-random_state: ${seed}
+n_components: 3            # per class: the shared fit has 3 x the number of classes (the paper's naive budget)
+relevance: auto            # means and weights: auto | a number of tracks (.inf: the shared fit)
+covariance_relevance: auto # covariances: auto | a number of tracks (.inf: the shared ones)
+relevance_folds: 5         # auto relevances are scored on every training track too, held out of one of 5 refits (0: validation only)

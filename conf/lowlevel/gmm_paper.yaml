@@ -2,7 +2,7 @@
 # per class, 3 full-covariance components each, and no strength pooled across classes.
 _target_: topotorch.lowlevel.gmm.ClassGMM
 defaults:
-  - gmm
+  - per_class
   - _self_
 n_components: 3
 allocation: fixed

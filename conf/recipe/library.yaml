@@ -1,2 +1,2 @@
 # @package _global_
-# The library's defaults (conf/train.yaml's lowlevel, adapted), as they are: nothing pinned here.
+# The library's defaults (conf/train.yaml's lowlevel, gmm), as they are: nothing pinned here.

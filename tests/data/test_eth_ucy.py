@@ -288,7 +288,7 @@ def test_eth_ucy_8_12_scores_every_method_on_the_same_windows_without_obstacles(
         tmp_path, caplog):
     path = write_xy(tmp_path / "crowd.txt", crowd_rows(n_peds=60, n_frames=300))
     cfg = compose_train(["name=eth", "experiment=eth_ucy_8_12", f"dataset.path={path}",
-                         "highlevel=prior", "lowlevel=gmm", "lowlevel.basis=none",
+                         "highlevel=prior", "lowlevel=per_class", "lowlevel.basis=none",
                          "lowlevel.covariance=diag", "lowlevel.allocation=fixed",
                          "lowlevel.n_components=2", "lowlevel.pooling=none",
                          "evaluation.n_samples=5", "evaluation.n_resamples=50",

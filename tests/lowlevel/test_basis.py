@@ -294,7 +294,7 @@ def test_hydra_run_with_a_bspline_basis(tmp_path):
     from tests.pipeline.test_run import compose_train, quick
 
     # the counts and covariances pinned (quick): the basis is what is checked
-    cfg = compose_train(quick("vomp", "gmm", "lowlevel.basis=bspline", "lowlevel.n_basis=6",
+    cfg = compose_train(quick("vomp", "per_class", "lowlevel.basis=bspline", "lowlevel.n_basis=6",
                               "evaluation.n_samples=0", "evaluation.n_resamples=200"))
     assert cfg.lowlevel.basis == "bspline" and cfg.lowlevel.n_basis == 6
     train(cfg, output_dir=tmp_path)

@@ -1,6 +1,6 @@
 """One set of defaults: every config option that builds a topotorch component gives each
 key the value the component's own signature defaults to, so that ``ClassGMM()`` in Python
-is ``lowlevel=gmm`` on the command line (and likewise for every estimator and dataset: a
+is ``lowlevel=per_class`` on the command line (and likewise for every estimator and dataset: a
 dataset factory's SplitSpec is its config's ``split`` node, each key of it defaulting to
 that field of the factory's default split, ``topotorch.data.splits.config_fields``).
 
@@ -202,6 +202,18 @@ def test_every_component_option_names_its_target():
         schema = next((COMPONENTS[group][n] for n in names if n in COMPONENTS[group]), None)
         if schema is not None:
             assert target == schema.replace(":", "."), (option, target, schema)
+
+
+def test_the_default_expert_is_the_gmm_family_and_adapted_its_alias(composed):
+    """``lowlevel=gmm`` (train.yaml's default) is the adapted GMM family; its former name
+    ``lowlevel=adapted`` composes to the very same node; ``per_class`` is ClassGMM."""
+    family = OmegaConf.to_container(composed().lowlevel)
+    assert family["_target_"] == "topotorch.lowlevel.adapted.AdaptedGMM"
+    assert family["shared"]["_target_"] == "topotorch.lowlevel.gmm.NaiveGMM"
+    for option in ("gmm", "adapted"):
+        assert OmegaConf.to_container(composed(f"lowlevel={option}").lowlevel) == family
+    per_class = composed("lowlevel=per_class").lowlevel
+    assert per_class._target_ == "topotorch.lowlevel.gmm.ClassGMM"
 
 
 def test_written_target_nodes_are_the_signature_defaults():

@@ -75,9 +75,9 @@ def test_list_fields_are_typed_lists_of_their_element_type():
     assert mdn.hidden_sizes == [3] and type(mdn.hidden_sizes[0]) is int
     with pytest.raises(Exception, match="hidden_sizes"):
         mdn.hidden_sizes = ["x"]
-    gmm = _structured("lowlevel", "gmm")
+    gmm = _structured("lowlevel", "per_class")
     for key in ("auto_candidates", "basis_candidates"):
-        assert element(_schema("lowlevel", "gmm"), key) is str
+        assert element(_schema("lowlevel", "per_class"), key) is str
         gmm[key] = [1]
         assert gmm[key] == ["1"] and type(gmm[key][0]) is str
     for option in ("gc", "csv", "toy"):  # SplitSpec.per_class_caps: tuple[int | None, ...]
@@ -107,10 +107,10 @@ def test_optional_fields_take_null_and_their_type_only():
     assert toy.n_val == 16 and type(toy.n_val) is int
     with pytest.raises(Exception, match="n_val"):
         toy.n_val = "many"
-    gmm_schema = _schema("lowlevel", "gmm")
+    gmm_schema = _schema("lowlevel", "per_class")
     assert optional(gmm_schema, "total_components")
     assert not optional(gmm_schema, "n_components")
-    gmm = _structured("lowlevel", "gmm")
+    gmm = _structured("lowlevel", "per_class")
     gmm.total_components = None
     with pytest.raises(Exception, match="n_components"):
         gmm.n_components = None
@@ -124,7 +124,7 @@ def test_choice_fields_hold_the_library_constants():
     from topotorch.lowlevel.covariance import STRUCTURES as LIBRARY_STRUCTURES
     from topotorch.lowlevel.gmm import ALLOCATIONS
 
-    gmm, naive = _schema("lowlevel", "gmm"), _schema("baseline", "naive_gmm")
+    gmm, naive = _schema("lowlevel", "per_class"), _schema("baseline", "naive_gmm")
     assert rule(gmm, "allocation").choices == ALLOCATIONS
     for schema in (gmm, naive):
         assert rule(schema, "covariance").choices == (*LIBRARY_STRUCTURES, "auto")
@@ -144,7 +144,7 @@ def test_choice_fields_hold_the_library_constants():
     structured.evaluation.protocol = PROTOCOLS[-1]
     with pytest.raises(Exception, match="protocol"):
         structured.evaluation.protocol = "bogus"
-    for cfg, key in ((_structured("lowlevel", "gmm"), "allocation"),
+    for cfg, key in ((_structured("lowlevel", "per_class"), "allocation"),
                      (_structured("dataset", "eth_ucy"), "layout")):
         with pytest.raises(Exception, match=key):
             cfg[key] = "bogus"
@@ -159,7 +159,7 @@ def test_unions_take_their_types_and_only_the_strings_the_code_takes():
         csv.monotone = "banana"
     csv.time = "t"  # a column: an index or a header name
     csv.time = 0
-    gmm = _structured("lowlevel", "gmm")  # n_basis: int | str ("auto")
+    gmm = _structured("lowlevel", "per_class")  # n_basis: int | str ("auto")
     gmm.n_basis = "16"
     assert gmm.n_basis == 16
     with pytest.raises(Exception, match="n_basis"):
@@ -185,7 +185,7 @@ def test_gmm_choices_are_what_the_gmm_accepts():
     from topotorch.errors import ConfigError
     from topotorch.lowlevel.gmm import ClassGMM
 
-    gmm = _schema("lowlevel", "gmm")
+    gmm = _schema("lowlevel", "per_class")
     for key in ("allocation", "covariance"):
         for value in rule(gmm, key).choices:
             ClassGMM(**{key: value})._validate_params()
@@ -300,15 +300,15 @@ def test_a_wrong_type_fails_at_composition_naming_the_key(train_cfg, overrides, 
 
 
 CHOICE_KEYS = [
-    (["lowlevel=gmm"], "lowlevel.allocation", ("fixed", "proportional", "bic", "validation")),
-    (["lowlevel=gmm"], "lowlevel.covariance", (*STRUCTURES, "auto")),
+    (["lowlevel=per_class"], "lowlevel.allocation", ("fixed", "proportional", "bic", "validation")),
+    (["lowlevel=per_class"], "lowlevel.covariance", (*STRUCTURES, "auto")),
     ([], "baseline.naive.covariance", (*STRUCTURES, "auto")),
-    (["lowlevel=adapted"], "lowlevel.shared.covariance", (*STRUCTURES, "auto")),
-    (["lowlevel=auto"], "lowlevel.candidates.gmm.allocation",
+    (["lowlevel=gmm"], "lowlevel.shared.covariance", (*STRUCTURES, "auto")),
+    (["lowlevel=auto"], "lowlevel.candidates.per_class.allocation",
      ("fixed", "proportional", "bic", "validation")),
-    (["lowlevel=gmm"], "lowlevel.basis", ("none", "bspline", "dct", "auto")),
-    (["lowlevel=gmm"], "lowlevel.pooling", ("none", "shrink")),
-    (["lowlevel=gmm"], "lowlevel.class_weighting", ("joint", "paper", "tempered")),
+    (["lowlevel=per_class"], "lowlevel.basis", ("none", "bspline", "dct", "auto")),
+    (["lowlevel=per_class"], "lowlevel.pooling", ("none", "shrink")),
+    (["lowlevel=per_class"], "lowlevel.class_weighting", ("joint", "paper", "tempered")),
     ([], "dataset.time_base", ("normalized", "fixed_rate")),
     (["dataset=gc"], "dataset.time_base", ("normalized", "index", "fixed_rate")),
     (["dataset=pillars"], "dataset.time_base", ("normalized",)),
@@ -353,17 +353,18 @@ def test_every_allowed_choice_composes(train_cfg, base, key, allowed):
 
 
 VALID = [
-    (["lowlevel=gmm", "lowlevel.n_basis=16"], "lowlevel.n_basis", 16),
-    (["lowlevel=gmm", "lowlevel.n_basis=auto"], "lowlevel.n_basis", "auto"),
-    (["lowlevel=gmm", "lowlevel.tau=0.5"], "lowlevel.tau", 0.5),
-    (["lowlevel=gmm", "lowlevel.pooling_kappa=null"], "lowlevel.pooling_kappa", None),
-    (["lowlevel=gmm", "lowlevel.auto_candidates=[full,diag]"], "lowlevel.auto_candidates",
+    (["lowlevel=per_class", "lowlevel.n_basis=16"], "lowlevel.n_basis", 16),
+    (["lowlevel=per_class", "lowlevel.n_basis=auto"], "lowlevel.n_basis", "auto"),
+    (["lowlevel=per_class", "lowlevel.tau=0.5"], "lowlevel.tau", 0.5),
+    (["lowlevel=per_class", "lowlevel.pooling_kappa=null"], "lowlevel.pooling_kappa", None),
+    (["lowlevel=per_class", "lowlevel.auto_candidates=[full,diag]"], "lowlevel.auto_candidates",
      ["full", "diag"]),
     (["lowlevel=mdn", "lowlevel.hidden_sizes=[64,32]"], "lowlevel.hidden_sizes", [64, 32]),
     (["lowlevel=mdn", "lowlevel.rank=4"], "lowlevel.rank", 4),
+    (["lowlevel=gmm", "lowlevel.relevance=inf"], "lowlevel.relevance", float("inf")),
     (["lowlevel=adapted", "lowlevel.relevance=inf"], "lowlevel.relevance", float("inf")),
-    (["lowlevel=auto", "lowlevel.candidates.adapted.relevance=3"],
-     "lowlevel.candidates.adapted.relevance", 3.0),
+    (["lowlevel=auto", "lowlevel.candidates.gmm.relevance=3"],
+     "lowlevel.candidates.gmm.relevance", 3.0),
     (["trainer.devices=auto"], "trainer.devices", "auto"),
     (["trainer.devices=-1"], "trainer.devices", -1),
     (["trainer.devices=2"], "trainer.devices", 2),
@@ -425,10 +426,14 @@ def test_every_experiment_and_recipe_composes(train_cfg):
 def test_the_defaults_instantiate_with_plain_values(train_cfg):
     from hydra.utils import instantiate
 
-    cfg = train_cfg("lowlevel=gmm", "lowlevel.n_basis=16")
+    cfg = train_cfg("lowlevel.shared.n_basis=16")  # the default expert, the GMM family
     gmm = instantiate(cfg.lowlevel, _convert_="all")
-    assert gmm.n_basis == 16 and type(gmm.covariance) is str
-    assert type(gmm.auto_candidates) is list
+    assert gmm.shared.n_basis == 16 and type(gmm.shared.covariance) is str
+    assert type(gmm.shared.auto_candidates) is list and type(gmm.relevance_grid) is list
+    per_class = instantiate(train_cfg("lowlevel=per_class", "lowlevel.n_basis=16").lowlevel,
+                            _convert_="all")
+    assert per_class.n_basis == 16 and type(per_class.covariance) is str
+    assert type(per_class.auto_candidates) is list
     naive = instantiate(cfg.baseline.naive, _convert_="all", n_components=7)
     assert naive.n_components == 7
 

@@ -102,7 +102,7 @@ def test_gc_trains_evaluates_and_reloads(tmp_path):
     # the per-class GMM (lowlevel=auto's other candidate): its budget is what is checked,
     # spent on validation; its covariance and basis are pinned (chosen on validation as
     # well by default, which tests/selection checks)
-    cfg = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), "lowlevel=gmm",
+    cfg = compose_cfg("train", ["dataset=gc", with_scene("gc.yaml"), "lowlevel=per_class",
                                 "lowlevel.covariance=full", "lowlevel.basis=none", *SMALL])
     value = train(cfg, output_dir=tmp_path / "run")
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())

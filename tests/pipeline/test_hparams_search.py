@@ -37,12 +37,12 @@ def test_searches_optimise_a_validation_figure_and_leave_test_alone(name):
 def test_the_best_experiment_pins_the_trial_and_scores_test():
     register()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["lowlevel=gmm", "lowlevel.basis=bspline",
+        cfg = compose("train", overrides=["lowlevel=per_class", "lowlevel.basis=bspline",
                                           "evaluation.protocol=future",
                                           "evaluation.score_test=false"],
                       return_hydra_config=True)
     OmegaConf.set_struct(cfg, False)
-    cfg.hydra.runtime.choices = {"dataset": "toy", "highlevel": "vomp", "lowlevel": "gmm",
+    cfg.hydra.runtime.choices = {"dataset": "toy", "highlevel": "vomp", "lowlevel": "per_class",
                                  "trainer": "default"}
     exp = best_experiment(cfg, {"lowlevel.n_components": 4, "highlevel.epsilon": 0.01})
     assert {"override /dataset": "toy"} in exp["defaults"]
@@ -66,7 +66,7 @@ def test_the_best_trial_is_written_and_reported(tmp_path):
                                           f"hydra.sweep.dir={tmp_path}"],
                       return_hydra_config=True)
     OmegaConf.set_struct(cfg, False)
-    cfg.hydra.runtime.choices = {"dataset": "toy", "highlevel": "vomp", "lowlevel": "gmm",
+    cfg.hydra.runtime.choices = {"dataset": "toy", "highlevel": "vomp", "lowlevel": "per_class",
                                  "trainer": "default"}
     params = {"lowlevel.n_components": 2, "highlevel.epsilon": 0.01}
     (tmp_path / "optimization_results.yaml").write_text(

@@ -45,17 +45,17 @@ def tiny(highlevel: str, lowlevel: str, *extra: str) -> list[str]:
             *NEURAL.get(highlevel, []), *NEURAL.get(lowlevel, []), *extra]
 
 
-# The GMMs' structure pinned to the paper's (fixed counts, full covariances, no basis) and
-# fewer bootstrap resamples: for tests of the application rather than of what the GMMs
-# choose on validation, which takes many fits (tests/selection runs those defaults
-# end to end). The naive GMM copies a per-class GMM's settings; beside another expert it
-# uses its own.
+# The per-class GMM's structure pinned to the paper's (fixed counts, full covariances, no
+# basis) and fewer bootstrap resamples: for tests of the application rather than of what
+# the GMMs choose on validation, which takes many fits (tests/selection runs those
+# defaults end to end). The naive GMM copies a per-class GMM's settings; beside another
+# expert it uses its own.
 PINNED_GMM = ["lowlevel.allocation=fixed", "lowlevel.covariance=full", "lowlevel.basis=none"]
 PINNED_NAIVE = ["baseline.naive.covariance=full", "baseline.naive.basis=none"]
 
 
 def quick(highlevel: str, lowlevel: str, *extra: str) -> list[str]:
-    pinned = PINNED_GMM if lowlevel == "gmm" else PINNED_NAIVE
+    pinned = PINNED_GMM if lowlevel == "per_class" else PINNED_NAIVE
     return tiny(highlevel, lowlevel, *pinned, "evaluation.n_resamples=200", *extra)
 
 
@@ -82,7 +82,7 @@ def _no_constant(name):
     raise AssertionError(f"metrics.json holds {name}, which is not JSON")
 
 
-@pytest.mark.parametrize("lowlevel", ["gmm", "mdn"])
+@pytest.mark.parametrize("lowlevel", ["per_class", "mdn"])
 @pytest.mark.parametrize("highlevel", ["vomp", "ngram", "autoregressive"])
 def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     cfg = compose_train(quick(highlevel, lowlevel))
@@ -136,16 +136,16 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
 
 
 @pytest.fixture(scope="module")
-def vomp_gmm_run(tmp_path_factory):
-    """One run of ``quick("vomp", "gmm")``, trained once for the tests below that read it
+def vomp_per_class_run(tmp_path_factory):
+    """One run of ``quick("vomp", "per_class")``, trained once for the tests below that read it
     and write nothing into it."""
-    run = tmp_path_factory.mktemp("vomp_gmm")
-    train(compose_train(quick("vomp", "gmm")), output_dir=run)
+    run = tmp_path_factory.mktemp("vomp_per_class")
+    train(compose_train(quick("vomp", "per_class")), output_dir=run)
     return run
 
 
-def test_a_run_records_what_produced_it(vomp_gmm_run):
-    prov = json.loads((vomp_gmm_run / "provenance.json").read_text())
+def test_a_run_records_what_produced_it(vomp_per_class_run):
+    prov = json.loads((vomp_per_class_run / "provenance.json").read_text())
     for lib in ("topotorch", "torch", "numpy", "scipy", "scikit-learn", "lightning",
                 "hydra-core"):
         assert prov["versions"][lib], lib
@@ -156,16 +156,16 @@ def test_a_run_records_what_produced_it(vomp_gmm_run):
     counts = prov["classes"]
     assert sum(counts["train"].values()) == 108 and sum(counts["test"].values()) == 30
     assert prov["data"]["dataset"] == "toy"
-    header = torch.load(vomp_gmm_run / "model.pt", weights_only=True)
+    header = torch.load(vomp_per_class_run / "model.pt", weights_only=True)
     assert header["provenance"]["versions"] == prov["versions"]
 
 
-def test_vomp_records_the_words_that_chose_its_backoff(vomp_gmm_run):
+def test_vomp_records_the_words_that_chose_its_backoff(vomp_per_class_run):
     """VOMP's beta is scored on the 12 validation words and on the 108 training words,
     each held out of one of five refits; metrics.json says so. Under the one-SE rule the
     choice is the best mean or a larger (simpler) beta, never a smaller one
     (tests/highlevel/test_word_backoff.py checks the rule itself)."""
-    chosen = json.loads((vomp_gmm_run / "metrics.json").read_text())["chosen"]["highlevel"]
+    chosen = json.loads((vomp_per_class_run / "metrics.json").read_text())["chosen"]["highlevel"]
     assert chosen["word_concentration_folds"] == 5
     assert "training words, each held out of one of 5 refits" in \
         chosen["word_concentration_source"]
@@ -176,15 +176,15 @@ def test_vomp_records_the_words_that_chose_its_backoff(vomp_gmm_run):
 
 
 def test_figures_are_written(tmp_path):
-    cfg = compose_train(quick("vomp", "gmm", "evaluation.figures=true"))
+    cfg = compose_train(quick("vomp", "per_class", "evaluation.figures=true"))
     train(cfg, output_dir=tmp_path)
     for name in ("horizon_metrics.png", "snapshots.png", "class_probabilities.png"):
         assert (tmp_path / name).stat().st_size > 5_000, name
 
 
-def test_same_config_twice_gives_identical_metrics(vomp_gmm_run, tmp_path):
-    a, b = vomp_gmm_run, tmp_path / "b"
-    train(compose_train(quick("vomp", "gmm")), output_dir=b)
+def test_same_config_twice_gives_identical_metrics(vomp_per_class_run, tmp_path):
+    a, b = vomp_per_class_run, tmp_path / "b"
+    train(compose_train(quick("vomp", "per_class")), output_dir=b)
     assert (a / "metrics.json").read_text().replace(str(a), "") == (
         b / "metrics.json"
     ).read_text().replace(str(b), "")
@@ -192,7 +192,7 @@ def test_same_config_twice_gives_identical_metrics(vomp_gmm_run, tmp_path):
 
 def test_evaluate_reproduces_train_metrics(tmp_path):
     run, ev = tmp_path / "run", tmp_path / "eval"
-    train(compose_train(quick("ngram", "gmm")), output_dir=run)
+    train(compose_train(quick("ngram", "per_class")), output_dir=run)
     evaluate(compose_evaluate([f"run_dir={run}", "evaluation.step_fraction=0.25",
                                "evaluation.progress=false", "evaluation.figures=false"]),
              output_dir=ev)
@@ -204,8 +204,8 @@ def test_evaluate_reproduces_train_metrics(tmp_path):
                 assert again["methods"][method][name][key] == pytest.approx(value, rel=1e-9)
 
 
-def test_evaluate_on_another_dataset(vomp_gmm_run, tmp_path):
-    run, ev = vomp_gmm_run, tmp_path / "eval"
+def test_evaluate_on_another_dataset(vomp_per_class_run, tmp_path):
+    run, ev = vomp_per_class_run, tmp_path / "eval"
     cfg = compose_evaluate([f"model_path={run / 'model.pt'}", "dataset=toy", "dataset.seed=7",
                             "dataset.n=60", "dataset.n_steps=20", "evaluation.progress=false",
                             "evaluation.figures=false", "evaluation.step_fraction=0.5"])
@@ -219,7 +219,7 @@ def test_nothing_is_chosen_on_test(tmp_path, monkeypatch):
     from topotorch.data.trajectories import TrajectorySet
     from topotorch.pipeline import run
 
-    overrides = quick("autoregressive", "gmm", "lowlevel.covariance=auto")
+    overrides = quick("autoregressive", "per_class", "lowlevel.covariance=auto")
     clean = tmp_path / "clean"
     value = train(compose_train(overrides), output_dir=clean)
     original = run.build_data
@@ -244,7 +244,7 @@ def test_nothing_is_chosen_on_test(tmp_path, monkeypatch):
 
 
 def test_cross_validation_tests_every_track_once(tmp_path):
-    cfg = compose_train(quick("vomp", "gmm", "dataset.n=60", "evaluation.cv_folds=3"))
+    cfg = compose_train(quick("vomp", "per_class", "dataset.n=60", "evaluation.cv_folds=3"))
     train(cfg, output_dir=tmp_path)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["cv_folds"] == 3 and metrics["splits"]["test"] == 60
@@ -261,8 +261,8 @@ def test_cross_validation_tests_every_track_once(tmp_path):
 def test_future_protocol_at_absolute_horizons(tmp_path):
     paper, future = tmp_path / "paper", tmp_path / "future"
     common = ["evaluation.t_obs=[8,12]"]
-    train(compose_train(quick("vomp", "gmm", *common)), output_dir=paper)
-    train(compose_train(quick("vomp", "gmm", *common, "evaluation.protocol=future")),
+    train(compose_train(quick("vomp", "per_class", *common)), output_dir=paper)
+    train(compose_train(quick("vomp", "per_class", *common, "evaluation.protocol=future")),
           output_dir=future)
     p, f = (json.loads((d / "metrics.json").read_text()) for d in (paper, future))
     assert list(f["horizons"]) == ["t=8", "t=12"] and f["protocol"] == "future"
@@ -329,7 +329,7 @@ def main_in_process(command: str, *args: str):
         root.setLevel(level)
 
 
-SWEEP_TINY = [o for o in quick("vomp", "gmm") if not o.startswith(("highlevel=", "name="))]
+SWEEP_TINY = [o for o in quick("vomp", "per_class") if not o.startswith(("highlevel=", "name="))]
 
 
 # the basic launcher runs the jobs in the command's process: the command runs in this one;
@@ -378,7 +378,7 @@ def test_own_recordings_as_csv_and_scene_run_end_to_end(tmp_path):
         for i, traj in enumerate(data.trajectories) for k, (x, y) in enumerate(traj)
     ]
     (tmp_path / "tracks.csv").write_text("\n".join(lines) + "\n")
-    overrides = [o for o in quick("vomp", "gmm") if not o.startswith("dataset.")]
+    overrides = [o for o in quick("vomp", "per_class") if not o.startswith("dataset.")]
     cfg = compose_train([*overrides, "dataset=csv", f"dataset.path={tmp_path / 'tracks.csv'}",
                          f"dataset.scene={tmp_path / 'scene.yaml'}", "dataset.n_steps=20"])
     train(cfg, output_dir=tmp_path / "run")
@@ -393,7 +393,7 @@ def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
     class Model:
         candidates_ = [(), (1,), (1, 2)]
 
-    data = compose_train(tiny("vomp", "gmm"))  # only for the toy settings below
+    data = compose_train(tiny("vomp", "per_class"))  # only for the toy settings below
     from topotorch.pipeline.build import build_data
 
     splits = build_data(data.dataset)
@@ -404,7 +404,7 @@ def test_class_probability_figure_picks_a_track_that_crosses_a_ray():
 
 
 def test_fixed_rate_held_steps_are_never_scored(tmp_path):
-    cfg = compose_train(quick("vomp", "gmm", "dataset.time_base=fixed_rate",
+    cfg = compose_train(quick("vomp", "per_class", "dataset.time_base=fixed_rate",
                               "evaluation.protocol=future"))
     train(cfg, output_dir=tmp_path)
     m = json.loads((tmp_path / "metrics.json").read_text())
@@ -423,7 +423,7 @@ def test_the_naive_baseline_beside_an_adapted_expert_is_its_shared_fit(tmp_path,
     from topotorch.pipeline.build import build_data
     from topotorch.predictor import NaivePredictor
 
-    cfg = compose_train(quick("vomp", "adapted"))
+    cfg = compose_train(quick("vomp", "gmm"))
     fits = []
     original = NaivePredictor.fit
 
@@ -454,7 +454,7 @@ def test_adapted_relevances_record_the_folds_that_scored_them(tmp_path, folds):
     """The adapted expert's relevances are scored on the validation tracks and, unless
     ``relevance_folds=0``, on the training tracks held out of that many refits; the
     run's metrics.json records how many."""
-    cfg = compose_train(quick("vomp", "adapted", "lowlevel.shared.covariance=full",
+    cfg = compose_train(quick("vomp", "gmm", "lowlevel.shared.covariance=full",
                               "lowlevel.shared.basis=none", f"lowlevel.relevance_folds={folds}"))
     train(cfg, output_dir=tmp_path)
     chosen = json.loads((tmp_path / "metrics.json").read_text())["chosen"]["lowlevel"]
@@ -466,15 +466,15 @@ def test_adapted_relevances_record_the_folds_that_scored_them(tmp_path, folds):
 def test_lowlevel_auto_keeps_the_expert_that_predicts_validation_best(tmp_path):
     """``lowlevel=auto`` fits both candidates and keeps one; metrics.json says which and
     the validation scores it was kept by, and the saved model is that expert."""
-    pinned = [f"lowlevel.candidates.{c}.{k}={v}" for c in ("adapted.shared", "gmm")
+    pinned = [f"lowlevel.candidates.{c}.{k}={v}" for c in ("gmm.shared", "per_class")
               for k, v in (("covariance", "full"), ("basis", "none"))]
     cfg = compose_train(quick("vomp", "auto", *pinned))
     train(cfg, output_dir=tmp_path)
     chosen = json.loads((tmp_path / "metrics.json").read_text())["chosen"]["lowlevel"]
     scores = chosen["candidate_scores"]
-    assert set(scores) == {"adapted", "gmm"} and all(np.isfinite(list(scores.values())))
+    assert set(scores) == {"gmm", "per_class"} and all(np.isfinite(list(scores.values())))
     kept = type(topotorch.load(tmp_path / "model.pt").model.lowlevel).__name__
-    assert kept == {"adapted": "AdaptedGMM", "gmm": "ClassGMM"}[chosen["candidate"]]
-    # the one-SE rule keeps the adapted expert unless the per-class GMM predicts better
-    if chosen["candidate"] == "gmm":
-        assert scores["gmm"] > scores["adapted"]
+    assert kept == {"gmm": "AdaptedGMM", "per_class": "ClassGMM"}[chosen["candidate"]]
+    # the one-SE rule keeps the GMM family unless the per-class GMM predicts better
+    if chosen["candidate"] == "per_class":
+        assert scores["per_class"] > scores["gmm"]

@@ -51,13 +51,13 @@ def test_config_differences_name_every_differing_key():
 
 def test_a_rerun_is_skipped_only_with_the_same_config(tmp_path, caplog):
     out = tmp_path / "run"
-    cfg = compose_train(quick("vomp", "gmm", *QUICK))
+    cfg = compose_train(quick("vomp", "per_class", *QUICK))
     first = train(cfg, output_dir=out)
     stamp = (out / "metrics.json").stat().st_mtime_ns
     with caplog.at_level("INFO"):
         assert train(cfg, output_dir=out) == first
     assert "skipping" in caplog.text and (out / "metrics.json").stat().st_mtime_ns == stamp
-    other = compose_train(quick("vomp", "gmm", *QUICK, "lowlevel.n_components=2"))
+    other = compose_train(quick("vomp", "per_class", *QUICK, "lowlevel.n_components=2"))
     with pytest.raises(ConfigError, match=r"holds a completed run of another config "
                                           r"\(lowlevel.n_components: 3 -> 2\)"):
         train(other, output_dir=out)
@@ -66,7 +66,7 @@ def test_a_rerun_is_skipped_only_with_the_same_config(tmp_path, caplog):
 
 def test_evaluating_into_a_training_folder_writes_its_own_subfolder(tmp_path):
     out = tmp_path / "run"
-    train(compose_train(quick("vomp", "gmm", *QUICK, "evaluation.figures=false")),
+    train(compose_train(quick("vomp", "per_class", *QUICK, "evaluation.figures=false")),
           output_dir=out)
     before = (out / "metrics.json").read_text()
     time.sleep(1.1)  # the subfolder is named by the second

@@ -163,10 +163,10 @@ def test_auto_models_round_trip_through_a_model_file(toy, tmp_path):
                                   ours.posterior_grid(Y, [0, 10]).means)
 
 
-def test_the_default_run_chooses_on_validation_and_records_it(tmp_path):
+def test_the_per_class_run_chooses_on_validation_and_records_it(tmp_path):
     from tests.pipeline.test_run import compose_train, tiny
 
-    cfg = compose_train(tiny("vomp", "gmm", "dataset.n=100", "evaluation.n_samples=0",
+    cfg = compose_train(tiny("vomp", "per_class", "dataset.n=100", "evaluation.n_samples=0",
                              "evaluation.n_resamples=200"))
     assert (cfg.lowlevel.basis, cfg.lowlevel.n_basis, cfg.lowlevel.covariance,
             cfg.lowlevel.allocation) == ("auto", "auto", "auto", "validation")

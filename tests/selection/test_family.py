@@ -27,12 +27,12 @@ class Fitted:
 def test_the_earlier_expert_wins_within_one_standard_error_and_records_the_choice():
     val = list(range(30))
     simple, rich = Fitted(np.zeros(30)), Fitted(0.1 * NOISE + 0.5 * SE)
-    model = choose_expert({"adapted": simple, "gmm": rich}, val)
-    assert model is simple and model.lowlevel.candidate_ == "adapted"
-    assert model.lowlevel.candidate_scores_ == {"adapted": 0.0,
-                                                "gmm": float(np.mean(rich.per_track))}
+    model = choose_expert({"gmm": simple, "per_class": rich}, val)
+    assert model is simple and model.lowlevel.candidate_ == "gmm"
+    assert model.lowlevel.candidate_scores_ == {"gmm": 0.0,
+                                                "per_class": float(np.mean(rich.per_track))}
     far = Fitted(0.1 * NOISE + 2 * SE)
-    assert choose_expert({"adapted": Fitted(np.zeros(30)), "gmm": far}, val) is far
+    assert choose_expert({"gmm": Fitted(np.zeros(30)), "per_class": far}, val) is far
 
 
 def test_without_validation_tracks_the_first_expert_is_kept():

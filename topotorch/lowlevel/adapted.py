@@ -82,6 +82,11 @@ _RELEVANCE = Interval(Real, 0, None, closed="both")
 class AdaptedGMM(_ConditionedGaussianMixture):
     """Per-class mixtures MAP-adapted from one shared Gaussian mixture.
 
+    The library's GMM expert, ``lowlevel=gmm`` (``conf/lowlevel/gmm.yaml``; its
+    former name ``lowlevel=adapted`` is an alias): a family that runs from each
+    class's own adaptation (relevance 0) to the shared fit, the naive GMM
+    (relevance inf), the relevances chosen on validation.
+
     Parameters
     ----------
     shared : NaiveGMM or None, default None

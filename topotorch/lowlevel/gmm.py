@@ -178,8 +178,8 @@ def _coarse_space(n_steps: int, time_stride, basis: str, n_basis) -> _CoarseSpac
 class ClassGMM(_ConditionedGaussianMixture):
     """One Gaussian mixture per homotopy class over the flattened (2T,) trajectory.
 
-    The defaults are the library's recipe, those of ``lowlevel=gmm``
-    (``topotorch/conf/lowlevel/gmm.yaml``): counts, covariance structures,
+    The defaults are those of ``lowlevel=per_class``
+    (``conf/lowlevel/per_class.yaml``): counts, covariance structures,
     basis and pooling strength chosen on the validation tracks given to
     :meth:`fit` (each falls back as described below without them). The
     paper's low level is ``allocation="fixed", covariance="full",
@@ -734,7 +734,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
     :meth:`matching` copies them, so the baseline is fitted in the same space.
 
     The defaults are those of ``baseline=naive_gmm``
-    (``topotorch/conf/baseline/naive_gmm.yaml``): ``covariance``, ``basis`` and
+    (``conf/baseline/naive_gmm.yaml``): ``covariance``, ``basis`` and
     ``n_basis`` ``"auto"``, chosen by how well the baseline predicts the
     validation tracks given to :meth:`fit` (without them: the structure on a
     seeded holdout of the training tracks, and no basis).

@@ -71,8 +71,9 @@ COMPONENTS: dict[str, dict[str, str]] = {
         "autoregressive": "topotorch.highlevel.autoregressive:AutoregressiveSignatureModel",
     },
     "lowlevel": {
-        "gmm": "topotorch.lowlevel.gmm:ClassGMM",
-        "adapted": "topotorch.lowlevel.adapted:AdaptedGMM",
+        # the GMM family (lowlevel=adapted, its former name, is an alias of it)
+        "gmm": "topotorch.lowlevel.adapted:AdaptedGMM",
+        "per_class": "topotorch.lowlevel.gmm:ClassGMM",
         "mdn": "topotorch.lowlevel.mdn:ConditionalMDN",
     },
     "baseline": {
