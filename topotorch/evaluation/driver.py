@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from topotorch.data.trajectories import TrajectorySet
-from topotorch.distributions import TrajectoryMixture
+from topotorch.distributions import TrajectoryMixture, torch_threads
 from topotorch.errors import ConfigError
 from topotorch.evaluation import metrics as M
 from topotorch.evaluation.stats import (
@@ -194,8 +194,17 @@ def mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol="paper", k=5, 
 
     ``full_lw`` (B, K) are the weights given all T points (KLD's reference);
     ``valid`` (B, T) or None; ``words`` and ``scene`` for the topology metrics.
-    The metrics without samples or scene are :data:`BASE_METRICS`.
+    The metrics without samples or scene are :data:`BASE_METRICS`. Their torch kernels
+    run on one thread (on these arrays more threads only wait for a core on a busy
+    machine); the caller's count is restored on return.
     """
+    with torch_threads(1):
+        return _mixture_metrics(y, words, valid, t, mix, full_lw, protocol=protocol, k=k,
+                                n_samples=n_samples, generator=generator, scene=scene)
+
+
+def _mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol, k, n_samples, generator,
+                     scene) -> dict[str, np.ndarray]:
     n_steps = y.shape[1]
     if valid is None:
         valid = np.ones(y.shape[:2], dtype=bool)

@@ -40,10 +40,9 @@ import torch
 from scipy.linalg import cholesky, solve_triangular
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
-from threadpoolctl import threadpool_limits
 
 from topotorch._params import Array
-from topotorch.distributions import GridPosterior, TrajectoryMixture
+from topotorch.distributions import GridPosterior, TrajectoryMixture, blas_threads, torch_threads
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import DERIVED
 from topotorch.lowlevel.base import LowLevelExpert
@@ -146,7 +145,9 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         """L^{-1} of every lower factor of ``chol`` (K, D, D), batched."""
         k, dim, _ = chol.shape
         eye = torch.from_numpy(np.eye(dim)).expand(k, dim, dim)
-        return torch.linalg.solve_triangular(torch.from_numpy(chol), eye, upper=False).numpy()
+        with torch_threads(1):  # many small solves: a second thread only waits for a core
+            return torch.linalg.solve_triangular(torch.from_numpy(chol), eye,
+                                                 upper=False).numpy()
 
     def _set_components(self, means: np.ndarray, covs: np.ndarray,
                         chol: np.ndarray | None = None,
@@ -255,7 +256,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             return hit
         o = 2 * t
         l_uo = self.chol_[:, o:, :o]
-        with threadpool_limits(1, user_api="blas"):
+        with blas_threads(1):
             cond = self.covariances_[:, o:, o:] - l_uo @ np.swapaxes(l_uo, 1, 2)
         fac = robust_cholesky(cond)
         fac.flags.writeable = False
@@ -334,7 +335,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         zk = np.empty_like(rk)
         if dy:
             # small solves: BLAS threads only add overhead (and stall on a busy machine)
-            with threadpool_limits(1, user_api="blas"):
+            with blas_threads(1):
                 for rows in self._shared_factor_rows():
                     chol = self.chol_[rows[0], :dy, :dy]
                     if len(rows) == 1:
@@ -457,16 +458,23 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         return log_w, log_w_full, self._iter_means(hs, y, r, z)
 
     def _iter_means(self, hs, y, r, z):
+        """Yield ``(j, means, covs)`` per horizon, in increasing horizon order.
+
+        The running sum over observed entries j' of PT[k, j'] z[b, k, j'] gives both the
+        unobserved means (L_uo z_o) and the observed posterior (L_oo^-T z_o); each horizon
+        adds the steps since the one before in one batched product, so one horizon is one
+        direct product and all horizons together cost what one does.
+        """
         b, k, t = y.shape[0], self.means_.shape[0], self.n_steps_
         dim = 2 * t
         noise = float(self.obs_noise)
         # sum_{j<i} L_ij z_j = r_i - L_ii z_i: the part of the running sum that
         # is not the observed-step sum
         offset = r - self._diag[None, :, : r.shape[2]] * z
-        # component-major (k, b, .) so each step's update is one batched matmul
-        # accumulated in place (torch's baddbmm: no temporaries, threaded)
-        zp = torch.from_numpy(np.ascontiguousarray(z.reshape(b, k, -1, 2).transpose(1, 2, 0, 3)))
-        pt = torch.from_numpy(self._pt)
+        # component-major (k, b, .) so that each horizon's update is one batched matmul
+        # accumulated in place (torch's baddbmm: no temporaries)
+        zp = torch.from_numpy(np.ascontiguousarray(np.swapaxes(z, 0, 1)))
+        pt = torch.from_numpy(self._pt.reshape(k, dim, dim))
         running = torch.zeros((k, b, dim), dtype=torch.float64)
         run_v = running.permute(1, 0, 2)  # (b, k, dim) view of the same memory
         means = np.empty((b, k, dim))
@@ -474,18 +482,19 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         offset_t, y_t = torch.from_numpy(offset), torch.from_numpy(y)[:, None]
         done = 0
         for j in np.argsort(hs, kind="stable"):
-            tt = int(hs[j])
-            # running[k, b, i] = sum_{j' < 2 tt} PT[k, j', i] z[b, k, j']
-            for p in range(done, tt):
-                running.baddbmm_(zp[:, p], pt[:, p])
-            done = max(done, tt)
-            o = 2 * tt
-            torch.add(run_v[..., o:], prior_t[..., o:], out=means_t[..., o:])
-            if o:
-                obs = means_t[..., :o]
-                torch.sub(run_v[..., :o], offset_t[..., :o], out=obs)
-                obs.mul_(-noise).add_(y_t[..., :o])
-            yield int(j), means.reshape(b, k, t, 2), self._cov_table[:, tt]
+            o = 2 * int(hs[j])
+            # small products: one thread (more only wait for a core on a busy machine);
+            # set per horizon, so the caller's count holds between the yields
+            with torch_threads(1):
+                if o > done:
+                    running.baddbmm_(zp[:, :, done:o], pt[:, done:o])
+                    done = o
+                torch.add(run_v[..., o:], prior_t[..., o:], out=means_t[..., o:])
+                if o:
+                    obs = means_t[..., :o]
+                    torch.sub(run_v[..., :o], offset_t[..., :o], out=obs)
+                    obs.mul_(-noise).add_(y_t[..., :o])
+            yield int(j), means.reshape(b, k, t, 2), self._cov_table[:, o // 2]
 
     def posterior_grid(
         self,

@@ -36,8 +36,8 @@ import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from sklearn.decomposition import FactorAnalysis
 from sklearn.mixture import GaussianMixture
-from threadpoolctl import threadpool_limits
 
+from topotorch.distributions import blas_threads
 from topotorch.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -267,7 +267,7 @@ def prefix_log_densities(
     steps = np.asarray(steps, dtype=np.int64)
     out = np.empty((n, len(steps), len(log_weights)))
     eye = np.eye(dim)
-    with threadpool_limits(1, user_api="blas"):
+    with blas_threads(1):
         for c in range(len(log_weights)):
             L = cholesky(covs[c] + float(noise) * eye, lower=True)
             z = solve_triangular(L, (X - means[c]).T, lower=True, check_finite=False)
@@ -375,7 +375,7 @@ def robust_cholesky(c: np.ndarray) -> np.ndarray:
     if c.shape[-1] == 0:
         return out
     eye = np.eye(c.shape[-1])
-    with threadpool_limits(1, user_api="blas"):
+    with blas_threads(1):
         for i, ci in enumerate(c):
             scale = float(np.mean(np.diag(ci)))
             scale = scale if scale > 0 and math.isfinite(scale) else 1.0
