@@ -7,6 +7,11 @@ every horizon for every component with numpy.linalg.solve on the observed
 block, then evaluates the same metric functions. The reference runs on a few
 queries and is extrapolated linearly to all of them (the JSON says so).
 
+The model is the paper's per-class mixture (3 full-covariance components per
+class, scikit-learn's EM on each class's tracks, assembled with
+``ClassGMM.from_components``): what is timed here is the conditioning, not the
+library's fit and its choices on validation (``benchmarks.bench_fit`` times those).
+
 Also measured in the same run: the added cost of coherent best-of-20
 sampling at every horizon, ``factor_s`` (``future_scale_tril`` at all
 horizons) and ``sample_s`` (``sample_mixture`` for all queries, 20 draws,
@@ -26,9 +31,9 @@ import resource
 import time
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from sklearn.mixture import GaussianMixture
 
-from topotorch.distributions import TrajectoryMixture, sample_mixture
+from topotorch.distributions import TrajectoryMixture, blas_threads, sample_mixture
 from topotorch.evaluation.driver import BASE_METRICS as METRIC_NAMES
 from topotorch.evaluation.driver import horizon_metrics, mixture_metrics
 from topotorch.evaluation.metrics import kld
@@ -52,6 +57,24 @@ def synthetic(n_classes: int, per_class: int, n_test: int, n_steps: int, seed: i
     train_labels = np.repeat(np.arange(n_classes), per_class)
     test_labels = rng.integers(0, n_classes, size=n_test)
     return draw(train_labels), train_labels, draw(test_labels)
+
+
+def per_class_mixture(X: np.ndarray, labels: np.ndarray, n_components: int,
+                      seed: int) -> ClassGMM:
+    """The paper's per-class GMM: one EM (full covariances) per class, as a ClassGMM."""
+    means, covs, comp_class, log_w = [], [], [], []
+    classes = np.unique(labels)
+    for c, label in enumerate(classes):
+        flat = X[labels == label].reshape(int(np.sum(labels == label)), -1)
+        gm = GaussianMixture(n_components, covariance_type="full", random_state=seed).fit(flat)
+        means.append(gm.means_)
+        covs.append(gm.covariances_)
+        log_w.append(np.log(gm.weights_))
+        comp_class += [c] * n_components
+    counts = np.bincount(np.searchsorted(classes, labels))
+    return ClassGMM.from_components(
+        np.concatenate(means), np.concatenate(covs), np.array(comp_class),
+        [(int(label) + 1,) for label in classes], np.concatenate(log_w), counts)
 
 
 def reference_metrics(model: ClassGMM, Y: np.ndarray, horizons, k: int) -> dict:
@@ -158,11 +181,8 @@ def main() -> None:
     args = parser.parse_args()
 
     X, labels, Y = synthetic(args.classes, args.per_class, args.test, args.steps, args.seed)
-    words = [(int(c) + 1,) for c in labels]
     t0 = time.perf_counter()
-    # the paper's structure (fixed counts, full covariances, no basis): what is timed
-    model = ClassGMM(n_components=3, allocation="fixed", covariance="full", basis="none",
-                     random_state=args.seed).fit(X, words)
+    model = per_class_mixture(X, labels, 3, args.seed)
     fit_s = time.perf_counter() - t0
     horizons = np.arange(1, args.steps + 1)
 
@@ -174,7 +194,7 @@ def main() -> None:
     n_ref = min(args.ref_queries, args.test)
     t0 = time.perf_counter()
     # one BLAS thread, as the fast path's solves use: both see the same machine
-    with threadpool_limits(1, user_api="blas"):
+    with blas_threads(1):
         ref = reference_metrics(model, Y[:n_ref], horizons, k=5)
     ref_s = time.perf_counter() - t0
     ref_full_s = ref_s * args.test / n_ref
@@ -186,7 +206,7 @@ def main() -> None:
 
     samp = sampling_cost(model, Y, horizons, args.samples, args.seed)
     ref_h = np.unique(np.linspace(1, args.steps - 1, args.ref_horizons).astype(int))
-    with threadpool_limits(1, user_api="blas"):
+    with blas_threads(1):
         ref_samp = reference_sampling(model, Y, horizons, args.samples, n_ref, ref_h, args.seed)
     ref_factor_full = ref_samp["factor_s"] * len(horizons) / len(ref_h)
     ref_sample_full = ref_samp["loop_s"] * args.test / n_ref

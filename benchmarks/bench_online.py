@@ -7,13 +7,14 @@ scene with five pillars; seeded synthetic data) streams ``--tracks`` test tracks
 point by point through :class:`topotorch.OnlinePredictor` (timestamps every dt,
 so each update completes one step). The reference calls
 ``TopologyInformedPredictor.posterior`` on the whole prefix after every point of
-the first ``--ref-tracks`` tracks (20 by default: recomputing is the slow part, about
-15 ms a step); both must agree to 1e-8 on every step (weights, means, covariance
-blocks). The speed-up compares the two on the same steps. Prints one JSON line.
+the first ``--ref-tracks`` tracks (20 by default: a few milliseconds a step, one direct
+conditioning of the prefix); both must agree to 1e-9 on every step (weights, means,
+covariance blocks). The speed-up compares the two on the same steps. The targets: a
+median update of at most 1 ms, and that agreement. Prints one JSON line.
 
 ``--expert mdn``: the conditional MDN (:class:`topotorch.lowlevel.mdn.ConditionalMDN`,
 trained for a few epochs on the same 4000 paths, one torch thread) in place of the GMM.
-Its online update is one network call on the prefix; the target is a median of at most
+Its online update is one network call on the prefix; its target is a median of at most
 2 ms, and the batch posterior on the same prefix is the agreement reference.
 """
 
@@ -35,6 +36,7 @@ from topotorch.predictor import TopologyInformedPredictor
 from topotorch.topology import signatures
 
 N_CLASSES, N_PER_CLASS, T, DT = 30, 3, 100, 0.5
+AGREEMENT = 1e-9  # the largest difference from the batch posterior allowed
 
 
 def build_model(seed: int):
@@ -130,9 +132,8 @@ def main(argv=None):
         "speedup_median": round(speedup, 1),
         "speedup_total": round(float(ref.sum() / on_ref.sum()), 1),
         "max_abs_diff": float(worst),
-        "agree": bool(worst <= 1e-8),
-        "targets_met": bool(np.median(on) <= 2.0 and worst <= 1e-8 and (mdn or (
-            np.percentile(on, 99) <= 10.0 and speedup >= 20.0))),
+        "agree": bool(worst <= AGREEMENT),
+        "targets_met": bool(np.median(on) <= (2.0 if mdn else 1.0) and worst <= AGREEMENT),
     }
     print(json.dumps(out))
 
