@@ -15,6 +15,7 @@ from topotorch.evaluation.stats import (
     paired_bootstrap_columns,
     paired_mean_difference,
     paired_share_difference,
+    resampled_medians,
     weighted_medians,
 )
 
@@ -134,6 +135,15 @@ def test_weighted_medians_are_the_medians_of_the_expanded_samples():
     np.testing.assert_array_equal(got, want)
     codes, n = group_codes(["b", "a", "b", "c", "a"])
     assert codes.tolist() == [0, 1, 0, 2, 1] and n == 3  # numbered by first appearance
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 8])
+def test_resampled_medians_are_numpys_medians_of_the_resamples(n):
+    rng = np.random.default_rng(n)
+    values = np.round(rng.normal(size=n), 1)  # ties among the values
+    idx = rng.integers(0, n, size=(300, n))
+    np.testing.assert_array_equal(resampled_medians(values, idx),
+                                  np.median(values[idx], axis=1))
 
 
 def test_groups_of_unequal_size_left_out_with_their_nan_pairs():

@@ -39,6 +39,7 @@ __all__ = [
     "paired_bootstrap_columns",
     "paired_mean_difference",
     "paired_share_difference",
+    "resampled_medians",
     "weighted_medians",
 ]
 
@@ -151,6 +152,26 @@ def weighted_medians(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return (v[lo] + v[hi]) / 2.0
 
 
+def resampled_medians(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """The median of each resample ``values[idx[r]]``: ``np.median(values[idx], axis=1)``.
+
+    Exactly that (the mean of the two middle values when a resample's size is even),
+    read from the sorted ranks of the drawn items: integers sort several times faster
+    than the gathered values partition, and a bootstrap takes thousands of medians.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    idx = np.asarray(idx, dtype=np.int64)
+    order = np.argsort(values, kind="stable")
+    ranks = np.empty(len(values), dtype=np.int64)
+    ranks[order] = np.arange(len(values))
+    drawn = np.sort(ranks[idx], axis=1)
+    mid = idx.shape[1] // 2
+    upper = values[order[drawn[:, mid]]]
+    if idx.shape[1] % 2:
+        return upper
+    return (values[order[drawn[:, mid - 1]]] + upper) / 2.0
+
+
 def _grouped(groups, ok: np.ndarray, n_all: int) -> tuple[np.ndarray, int] | None:
     """Group codes of the kept items, or None without groups; a ValueError on a bad length."""
     if groups is None:
@@ -200,9 +221,7 @@ def paired_bootstrap(
     rng = np.random.default_rng(seed)
     if coded is None:
         idx = rng.integers(0, n, size=(int(n_resamples), n))
-        mb = np.median(base[idx], axis=1)
-        mo = np.median(mine[idx], axis=1)
-        md = np.median(diff[idx], axis=1)
+        mb, mo, md = (resampled_medians(v, idx) for v in (base, mine, diff))
     else:
         parts = [(weighted_medians(base, c), weighted_medians(mine, c),
                   weighted_medians(diff, c))
