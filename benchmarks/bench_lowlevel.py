@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
 
 from topotorch.distributions import TrajectoryMixture, blas_threads, sample_mixture
 from topotorch.evaluation.driver import BASE_METRICS as METRIC_NAMES
@@ -182,7 +183,8 @@ def main() -> None:
 
     X, labels, Y = synthetic(args.classes, args.per_class, args.test, args.steps, args.seed)
     t0 = time.perf_counter()
-    model = per_class_mixture(X, labels, 3, args.seed)
+    with threadpool_limits(1):  # small EMs: on a busy machine a second thread waits for a core
+        model = per_class_mixture(X, labels, 3, args.seed)
     fit_s = time.perf_counter() - t0
     horizons = np.arange(1, args.steps + 1)
 
