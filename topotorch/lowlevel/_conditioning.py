@@ -462,8 +462,8 @@ class _ConditionedGaussianMixture(LowLevelExpert):
 
         The running sum over observed entries j' of PT[k, j'] z[b, k, j'] gives both the
         unobserved means (L_uo z_o) and the observed posterior (L_oo^-T z_o); each horizon
-        adds the steps since the one before in one batched product, so one horizon is one
-        direct product and all horizons together cost what one does.
+        adds the steps since the one before in one batched product: one horizon is one
+        direct product, and a grid of horizons costs what its longest one does alone.
         """
         b, k, t = y.shape[0], self.means_.shape[0], self.n_steps_
         dim = 2 * t
