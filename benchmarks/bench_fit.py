@@ -5,11 +5,11 @@
 One run, one machine, the same tracks (every training track of ``dataset=gc``: 4,984
 to train, 554 to validate), three fits timed (four with ``--auto``) (best of ``--repeats``):
 
-- ``default``: what ``python train.py dataset=gc`` fits: VOMP with ``lowlevel=adapted``
+- ``default``: what ``python train.py dataset=gc`` fits: VOMP with ``lowlevel=gmm`` (the GMM family, ``AdaptedGMM``)
   (the shared GMM choosing its basis, structure, components and pooling on the validation
   tracks, then the relevance factors of means and covariances), which also gives the
   naive baseline beside it (its shared fit);
-- ``auto``: ``lowlevel=auto``, the default and the per-class GMM (``lowlevel=gmm``)
+- ``auto``: ``lowlevel=auto``, the default and the per-class GMM (``lowlevel=per_class``)
   each choosing on validation, and the choice between them by prediction (only with
   ``--auto``: it is the slowest fit);
 - ``paper``: the same predictor with the paper's low level (``lowlevel=gmm_paper``: 3
@@ -41,7 +41,7 @@ from sklearn.mixture import GaussianMixture
 from topotorch.data.gc import make_gc_dataset
 from topotorch.data.splits import PAPER_SPLIT
 from topotorch.highlevel import VOMP
-from topotorch.lowlevel import AdaptedGMM, ClassGMM
+from topotorch.lowlevel import AdaptedGMM, ClassGMM, NaiveGMM
 from topotorch.lowlevel.basis import basis_candidates
 from topotorch.predictor import TopologyInformedPredictor
 from topotorch.selection import one_standard_error_choice
@@ -74,10 +74,10 @@ def main(argv=None) -> None:
     fitted = {}
 
     def default():
-        fitted["adapted"] = fit(AdaptedGMM(random_state=0))
+        fitted["adapted"] = fit(AdaptedGMM(shared=NaiveGMM(random_state=0)))
 
     def auto():
-        fitted["auto_adapted"] = fit(AdaptedGMM(random_state=0))
+        fitted["auto_adapted"] = fit(AdaptedGMM(shared=NaiveGMM(random_state=0)))
         fitted["gmm"] = fit(ClassGMM(random_state=0))
         scores = {n: fitted[k].prediction_scores(val)
                   for n, k in (("adapted", "auto_adapted"), ("gmm", "gmm"))}
