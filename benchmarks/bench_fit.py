@@ -5,10 +5,10 @@
 One run, one machine, the same tracks (every training track of ``dataset=gc``: 4,984
 to train, 554 to validate), three fits timed (four with ``--auto``) (best of ``--repeats``):
 
-- ``default``: what ``python train.py dataset=gc`` fits: VOMP with ``lowlevel=gmm`` (the GMM family, ``AdaptedGMM``)
-  (the shared GMM choosing its basis, structure, components and pooling on the validation
-  tracks, then the relevance factors of means and covariances), which also gives the
-  naive baseline beside it (its shared fit);
+- ``default``: what ``python train.py dataset=gc`` fits: VOMP with ``lowlevel=gmm``
+  (the GMM family, ``AdaptedGMM``: the shared GMM choosing its basis, structure,
+  components and pooling on the validation tracks, then the relevance factors of means
+  and covariances), which also gives the naive baseline beside it (its shared fit);
 - ``auto``: ``lowlevel=auto``, the default and the per-class GMM (``lowlevel=per_class``)
   each choosing on validation, and the choice between them by prediction (only with
   ``--auto``: it is the slowest fit);
