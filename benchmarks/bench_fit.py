@@ -43,6 +43,7 @@ from topotorch.data.splits import PAPER_SPLIT
 from topotorch.highlevel import VOMP
 from topotorch.lowlevel import AdaptedGMM, ClassGMM, NaiveGMM
 from topotorch.lowlevel.basis import basis_candidates
+from topotorch.lowlevel.covariance import forget_fits
 from topotorch.predictor import TopologyInformedPredictor
 from topotorch.selection import one_standard_error_choice
 
@@ -50,6 +51,7 @@ from topotorch.selection import one_standard_error_choice
 def _best(fn, repeats: int) -> float:
     times = []
     for _ in range(repeats):
+        forget_fits()  # every timed fit runs its EM: none is served from an earlier one
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from topotorch.lowlevel.covariance import fit_structure
+from topotorch.lowlevel.covariance import fit_structure, forget_fits
 
 
 def features(seed: int = 0) -> np.ndarray:
@@ -27,3 +27,13 @@ def test_diag_shrunk_and_lowrank_share_one_diagonal_em_and_keep_their_own_means(
     np.testing.assert_array_equal(diag.means, diag.gmm.means_)
     assert not np.array_equal(shrunk.means, diag.means)
     assert diag.means is not diag.gmm.means_
+
+
+def test_forgotten_fits_are_made_again_with_the_same_result():
+    X = features(2)
+    first = fit_structure(X, 2, "full", random_state=3)
+    forget_fits()
+    again = fit_structure(X, 2, "full", random_state=3)
+    assert again is not first  # its EM ran again
+    np.testing.assert_array_equal(again.means, first.means)
+    np.testing.assert_array_equal(again.covs, first.covs)

@@ -48,6 +48,7 @@ __all__ = [
     "AUTO_STRUCTURES",
     "STRUCTURES",
     "ComponentParams",
+    "forget_fits",
     "DEFAULT_KAPPA",
     "POOLINGS",
     "POOLING_GRID",
@@ -155,6 +156,13 @@ class _Kept:
 # its allocation, and a basis chosen on validation is fitted again on the expert once
 # chosen. Fits are pure functions of these inputs, and never mutated once made.
 _FITS = _Kept(256 * 2**20)
+
+
+def forget_fits() -> None:
+    """Drop every kept fit, so that the next fits run their EM again (a benchmark timing
+    a fit, or a caller releasing the memory)."""
+    _FITS.items.clear()
+    _FITS.used = 0
 
 
 def _digest(X: np.ndarray) -> tuple:
