@@ -107,3 +107,15 @@ def test_a_basis_without_validation_tracks_is_the_first_candidate_fitted_once():
     choose_basis(est, walks(0, 20), fit_at, None, 0)
     assert calls == [(True, "none")]
     assert (est.basis_, est.n_basis_, est.basis_source_) == ("none", None, "default")
+
+
+@pytest.mark.parametrize("module", ["topotorch.selection.mixture", "topotorch.selection.relevance",
+                                    "topotorch.selection", "topotorch.lowlevel.gmm"])
+def test_each_module_imports_first_in_a_fresh_interpreter(module):
+    """No import cycle between the experts and their choices, whichever is imported first."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True,
+                          text=True)
+    assert done.returncode == 0, done.stderr.splitlines()[-1:]

@@ -13,26 +13,25 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 import numpy as np
 from sklearn.base import clone
 
 from topotorch.errors import ConfigError
-from topotorch.lowlevel.basis import basis_candidates
-from topotorch.lowlevel.covariance import (
-    DEFAULT_KAPPA,
-    POOLING_GRID,
-    ComponentParams,
-    mixture_log_likelihood,
-    n_parameters,
-    shrinkage_weights,
-)
 from topotorch.selection import (
     best_structure,
     choose_setting,
     holdout_split,
     structure_scores,
 )
+
+if TYPE_CHECKING:
+    from topotorch.lowlevel.covariance import ComponentParams
+
+# The low level's helpers are imported where they are used: the GMM experts import this
+# module, and importing topotorch.lowlevel.* first would run the package's __init__,
+# which imports those experts (a cycle when this module is imported first).
 
 __all__ = ["allocate_components", "basis_label", "choose_basis", "choose_kappa",
            "choose_structure"]
@@ -49,6 +48,8 @@ def choose_kappa(owner: str, setting, n_tracks: np.ndarray,
     score) and the best kept, ties to the smaller kappa (``"validation"``);
     without validation tracks (``score`` None), ``DEFAULT_KAPPA`` (``"default"``).
     """
+    from topotorch.lowlevel.covariance import DEFAULT_KAPPA, POOLING_GRID, shrinkage_weights
+
     if setting is not None and setting != "auto":
         return float(setting), {}, "given"
     if score is None:
@@ -124,6 +125,8 @@ def allocate_components(curves_of: Callable[[int, int], list], n_classes: int, c
 
 def bic_curve(Xc: np.ndarray, fits: Sequence[ComponentParams]) -> list[tuple]:
     """(BIC on the class's training features ``Xc``, params) of each fit."""
+    from topotorch.lowlevel.covariance import mixture_log_likelihood, n_parameters
+
     return [(-2.0 * mixture_log_likelihood(Xc, p.weights, p.means, p.covs).sum()
              + n_parameters(p) * math.log(len(Xc)), p) for p in fits]
 
@@ -158,6 +161,8 @@ def choose_basis(est, X: np.ndarray, fit_at: Callable[[object, str, object], obj
     ``basis_``, ``n_basis_`` (None for ``"none"``), ``basis_scores_`` (label -> score)
     and ``basis_source_``.
     """
+    from topotorch.lowlevel.basis import basis_candidates
+
     spare = est.n_basis if est.n_basis != "auto" else 10  # unused by "none"
     settings = [(basis_label(b, nb), (b, spare if nb is None else nb))
                 for b, nb in basis_candidates(est.basis, est.n_basis, X.shape[1],
