@@ -20,6 +20,7 @@ from sklearn.base import clone
 
 from topotorch.errors import ConfigError
 from topotorch.selection import (
+    PredictiveSearch,
     best_structure,
     choose_setting,
     holdout_split,
@@ -56,15 +57,12 @@ def choose_kappa(owner: str, setting, n_tracks: np.ndarray,
         log.info("%s: no validation tracks to choose pooling_kappa on; using kappa=%g tracks",
                  owner, DEFAULT_KAPPA)
         return DEFAULT_KAPPA, {}, "default"
-    scores = {}
-    for kappa in POOLING_GRID:
-        s = score(shrinkage_weights(n_tracks, kappa))
-        scores[float(kappa)] = s if math.isfinite(s) else -math.inf
-    best = max(scores, key=lambda k: (scores[k], -k))
-    log.info("%s: pooling_kappa=%g tracks chosen by prediction on %d validation tracks "
-             "(nats per coordinate %.4f; kappa=0: %.4f)", owner, best, n_val, scores[best],
-             scores[0.0])
-    return best, scores, "validation"
+    grid = [float(kappa) for kappa in POOLING_GRID]
+    found = PredictiveSearch(owner, "pooling_kappa (tracks)", grid, prefer=lambda k: -k,
+                             where=f"{n_val} validation tracks",
+                             unit="mean prediction score, nats per coordinate").choose(
+        {kappa: score(shrinkage_weights(n_tracks, kappa)) for kappa in grid})
+    return found.chosen_, found.scores_, "validation"
 
 
 def choose_structure(candidates, fit: Callable[[str, np.ndarray | None], ComponentParams],
