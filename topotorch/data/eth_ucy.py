@@ -63,8 +63,10 @@ __all__ = [
     "SPLITS",
     "FrameFile",
     "Windows",
+    "FOLD_PARTS",
     "cut_windows",
     "detect_frame_step",
+    "fold_files",
     "make_eth_ucy_dataset",
     "read_frames",
     "read_obsmat",
@@ -338,6 +340,41 @@ def _check_settings(obs_len, pred_len, min_peds, fps) -> None:
         raise ConfigError(f"dataset.fps (annotations a second) must be > 0, got {fps!r}")
 
 
+FOLD_PARTS = ("train", "val", "test")
+"""The folders of one stored leave-one-scene-out fold, each the split of its files."""
+
+
+def fold_files(root: str | os.PathLike, scene: str) -> list[tuple[Path, str]]:
+    """(file, split) of every file of the stored fold ``root/scene/{train,val,test}/``
+    (Social-GAN's layout: the fold of a scene tests on its own files and trains and
+    validates on the other scenes'), sorted by split then name.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the folder: ``root`` holds no folder ``scene`` (the ones it
+        holds are listed), or the fold lacks a split folder or files in it.
+    """
+    root = Path(root)
+    scenes = sorted(p.name for p in root.iterdir()
+                    if p.is_dir() and all((p / part).is_dir() for part in FOLD_PARTS))
+    fold = root / str(scene)
+    if str(scene) not in scenes:
+        raise ConfigError(
+            f"{fold}: no stored fold (a folder with {'/, '.join(FOLD_PARTS)}/): "
+            f"dataset.split.test_scene must be one of {scenes or 'the folds in'} "
+            f"{'' if scenes else str(root)}".rstrip())
+    out = []
+    for part in FOLD_PARTS:
+        found = sorted(p for p in (fold / part).iterdir() if p.is_file()
+                       and not p.name.startswith("."))
+        if not found:
+            raise ConfigError(f"{fold / part}: no file (each split folder of a fold holds "
+                              "its frame ped x y files)")
+        out += [(p, part) for p in found]
+    return out
+
+
 def make_eth_ucy_dataset(
     path: str | os.PathLike | Sequence[str | os.PathLike],
     scene: Scene | str | os.PathLike | None = None,
@@ -356,7 +393,8 @@ def make_eth_ucy_dataset(
     ----------
     path : path-like or sequence of path-like
         One file, or the scene files of a leave-one-scene-out run (each file's scene
-        is :func:`scene_name`).
+        is :func:`scene_name`), or a folder of stored folds
+        (``<scene>/{train,val,test}/``, read with ``split.method="fold"``).
     scene : Scene, path-like or None, default=None
         The scene YAML (obstacles, rays) the windows are labelled in, or a packaged
         scene's name; None: the data's bounding box without obstacles (one class).
@@ -371,12 +409,15 @@ def make_eth_ucy_dataset(
     min_peds : int, default=2
         A window is kept only if at least this many pedestrians are annotated in all
         of its frames (the reference loader's rule; 1 keeps every pedestrian-window).
-    split : SplitSpec, {"auto", "time", "scene"} or mapping, default=SplitSpec("auto")
+    split : SplitSpec, {"auto", "time", "scene", "fold"} or mapping, default=SplitSpec("auto")
         The split (:class:`~topotorch.data.splits.SplitSpec`), by its method:
         ``scene`` leaves its ``test_scene`` out (a file's path, its scene name or a
         word of it: ``hotel`` matches ``seq_hotel`` and ``biwi_hotel``); ``time``: the
         last ``test_fraction`` of each file's frames test, earlier frames train;
-        ``auto``: ``scene`` when ``test_scene`` is given. Under both the last
+        ``fold``: the stored fold of ``test_scene`` in the folder ``path``, each
+        file's windows in its folder's split (:func:`fold_files`); ``auto``:
+        ``fold`` when ``path`` is a folder and ``test_scene`` is given, ``scene``
+        when only ``test_scene`` is. Under ``scene`` and ``time`` the last
         ``val_fraction`` of each training file's frames (before its test part)
         validates; 0: no validation set. A method's name or a mapping of fields
         changes the default in those alone.
@@ -388,18 +429,30 @@ def make_eth_ucy_dataset(
         ``scene/ped@frame``, groups ``scene/ped``. ``info`` holds each file's frame
         step and window counts with and without the ``min_peds`` rule (``files``),
         the totals (``windows``), the constant-velocity errors over the kept windows
-        (``constant_velocity``), ``t_obs`` (= obs_len), ``time_base`` and ``dt``.
+        (``constant_velocity``) and per split (``parts``: each split's
+        pedestrian-windows and constant velocity), ``t_obs`` (= obs_len),
+        ``time_base`` and ``dt``.
     """
     _check_settings(obs_len, pred_len, min_peds, fps)
     spec = as_split(split, SplitSpec("auto"))
     tests = spec.test_scenes
-    method = spec.method if spec.method != "auto" else "scene" if tests else "time"
+    folder = isinstance(path, (str, os.PathLike)) and Path(path).is_dir()
+    method = spec.method if spec.method != "auto" else (
+        "fold" if tests and folder else "scene" if tests else "time")
+    if folder != (method == "fold"):
+        raise ConfigError(
+            f"dataset.path={str(path)!r} is a folder: it holds stored folds, read with "
+            "dataset.split.method=fold and dataset.split.test_scene=<scene>" if folder else
+            f"dataset.split.method=fold reads a folder of stored folds "
+            f"(<scene>/{{train,val,test}}/); dataset.path={path!r} is not one")
+    stored = fold_files(path, tests[0]) if method == "fold" else None
     # named by their scenes (two hotels: by their paths)
-    files = read_recordings(path, lambda p: read_frames(p, layout), name=scene_name)
+    files = read_recordings([f for f, _ in stored] if stored else path,
+                            lambda p: read_frames(p, layout), name=scene_name)
     paths = [p for p, _, _ in files]
     names = [n for _, n, _ in files]
     length = int(obs_len) + int(pred_len)
-    role = ["time"] * len(paths)
+    role = [part for _, part in stored] if stored else ["time"] * len(paths)
     if method == "scene":
         for t in tests:
             if not any(_matches(str(t), str(p), n) for p, n in zip(paths, names, strict=True)):
@@ -415,8 +468,10 @@ def make_eth_ucy_dataset(
                   "min_peds": int(min_peds), "time_base": "fixed_rate", "dt": 1.0 / fps,
                   "split": method, "test_scene": [n for n, r in zip(names, role, strict=True)
                                                   if r == "test"] or None,
+                  "fold": str(tests[0]) if method == "fold" else None,
                   "test_fraction": spec.test_fraction if method == "time" else None,
-                  "val_fraction": spec.val_fraction, "files": [], "steps": []}
+                  "val_fraction": None if method == "fold" else spec.val_fraction,
+                  "files": [], "steps": []}
     parts: dict[str, list] = {"train": [], "val": [], "test": []}
     n_read = n_any = n_rule = n_straddle = 0
     kept_points = []
@@ -437,7 +492,7 @@ def make_eth_ucy_dataset(
                  "constant_velocity": error_summary(ade, fde)}
         info["files"].append(entry)
         _log_file(entry, int(min_peds), length)
-        where = np.full(len(win), "test") if r == "test" else time_parts(
+        where = np.full(len(win), r) if r == "test" or method == "fold" else time_parts(
             win.starts, win.ends, frames.first_frame, frames.last_frame, spec.val_fraction,
             spec.test_fraction if r == "time" else 0.0)
         for i in np.flatnonzero(keep):
@@ -456,6 +511,9 @@ def make_eth_ucy_dataset(
             "or check dataset.frame_step")
     info["n_read"] = n_read
     info["windows"] = {"every": n_any, "min_peds": n_rule}
+    info["parts"] = {part: {"pedestrian_windows": len(rows), "constant_velocity": error_summary(
+        *constant_velocity_errors(np.stack([r[0] for r in rows]), int(obs_len)))}
+        for part, rows in parts.items() if rows}
     every = np.concatenate(kept_points)
     info["constant_velocity"] = error_summary(*constant_velocity_errors(every, int(obs_len)))
     info["steps"].append(record(
@@ -476,7 +534,7 @@ def make_eth_ucy_dataset(
         scene_obj = _no_obstacles(every, "+".join(names))
     else:
         scene_obj = load_scene(scene)
-        if method == "scene":
+        if method in ("scene", "fold"):
             log.warning("dataset.scene=%s labels the windows of every file, the training "
                         "scenes' too: under leave-one-scene-out its obstacles are the test "
                         "scene's alone", scene)

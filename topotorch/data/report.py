@@ -118,6 +118,8 @@ def _protocol(data: DatasetSplits, pooled, t_obs: int | None) -> dict:
                            "constant_velocity": f["constant_velocity"]}
                           for f in info["files"]]
         out["constant_velocity_every_window"] = info.get("constant_velocity")
+        if info.get("parts"):
+            out["parts"] = info["parts"]
     return out
 
 
@@ -217,6 +219,9 @@ def _format_protocol(p: dict | None) -> list[str]:
         if len(p["windows"]) > 1:
             lines.append("  constant velocity over every file's windows: "
                          f"{_errors(p.get('constant_velocity_every_window'))}")
+        for part, entry in p.get("parts", {}).items():
+            lines.append(f"  {part}: {entry['pedestrian_windows']} pedestrian-windows; "
+                         f"constant velocity {_errors(entry['constant_velocity'])}")
     return lines
 
 

@@ -87,7 +87,7 @@ def check_validation_settings(val_fraction: float, n_val: int | None) -> None:
 SET_SPLITS = ("random", "per_class")
 """The splits of a TrajectorySet (:meth:`SplitSpec.apply`): those of every factory but
 ETH/UCY's."""
-FILE_SPLITS = ("auto", "time", "scene")
+FILE_SPLITS = ("auto", "time", "scene", "fold")
 """The splits of ETH/UCY recordings, file by file
 (:func:`~topotorch.data.eth_ucy.make_eth_ucy_dataset`)."""
 SPLIT_FIELDS: dict[str, tuple[str, ...]] = {
@@ -97,6 +97,7 @@ SPLIT_FIELDS: dict[str, tuple[str, ...]] = {
     "auto": ("test_fraction", "val_fraction", "test_scene"),
     "time": ("test_fraction", "val_fraction"),
     "scene": ("val_fraction", "test_scene"),
+    "fold": ("test_scene",),
 }
 """The :class:`SplitSpec` fields each split method reads."""
 
@@ -143,13 +144,16 @@ class SplitSpec:
 
     Parameters
     ----------
-    method : {"random", "per_class", "auto", "time", "scene"}, default="random"
+    method : {"random", "per_class", "auto", "time", "scene", "fold"}, default="random"
         ``random``: a seeded random split (:func:`split_random`); ``per_class``: the
         authors' per-class recipe (:func:`split_per_class`). These two split any
         TrajectorySet (:meth:`apply`). ``time``, ``scene`` and ``auto`` split ETH/UCY
         recordings file by file: the last ``test_fraction`` of each file's frames
-        test (``time``), or the files of ``test_scene`` do (``scene``); ``auto``:
-        ``scene`` when ``test_scene`` is given, else ``time``.
+        test (``time``), or the files of ``test_scene`` do (``scene``); ``fold``
+        reads the leave-one-scene-out fold of ``test_scene`` as it is stored (a
+        folder of ``<scene>/{train,val,test}/`` files: each file's windows go to its
+        folder's split); ``auto``: ``fold`` when the path is such a folder and
+        ``test_scene`` is given, ``scene`` when only ``test_scene`` is, else ``time``.
     n_train : int, optional
         Training tracks of the random split; None: every track not in test.
     n_test : int, optional
@@ -172,7 +176,7 @@ class SplitSpec:
         ``per_class``: the share of each class that trains.
     test_scene : str or tuple of str, optional
         ``scene``: the scene(s) left out for test (a file's path, its scene name or a
-        word of it, ``hotel``).
+        word of it, ``hotel``); ``fold``: the fold's folder name (one scene).
 
     Examples
     --------
@@ -221,13 +225,17 @@ class SplitSpec:
             raise ConfigError(f"{_key('test_seed')}={self.test_seed} fixes the random split's "
                               f"test set; {_key('method')}={self.method} has none (use "
                               "method=random or test_seed=null)")
-        if self.test_scene is not None and self.method not in ("auto", "scene"):
+        if self.test_scene is not None and self.method not in ("auto", "scene", "fold"):
             raise ConfigError(f"{_key('test_scene')}={self.test_scene!r} leaves a scene out, "
                               f"which {_key('method')}={self.method} does not (use "
                               "method=auto or method=scene)")
-        if self.method == "scene" and self.test_scene is None:
-            raise ConfigError(f"{_key('method')}=scene leaves a scene out: name it with "
-                              f"{_key('test_scene')} (e.g. hotel)")
+        if self.method in ("scene", "fold") and self.test_scene is None:
+            raise ConfigError(f"{_key('method')}={self.method} leaves a scene out: name it "
+                              f"with {_key('test_scene')} (e.g. hotel)")
+        if self.method == "fold" and len(self.test_scenes) != 1:
+            raise ConfigError(f"{_key('method')}=fold reads one stored fold: "
+                              f"{_key('test_scene')} must name one scene, got "
+                              f"{self.test_scene!r}")
 
     @staticmethod
     def _scenes(value: Any) -> str | tuple[str, ...] | None:
