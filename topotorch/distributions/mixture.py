@@ -380,6 +380,50 @@ class TrajectoryMixture:
             Categorical(logits=logits), MultivariateNormal(means, covariance_matrix=covs)
         )
 
+    def moved(self, origin: np.ndarray, rotation: np.ndarray) -> TrajectoryMixture:
+        """The mixture of ``origin[b] + rotation[b] @ x`` for each query b's trajectories x:
+        a rigid motion per query (the way back from an agent-centric frame,
+        :mod:`topotorch.data.frames`).
+
+        Means are moved, every covariance rotated (the per-step blocks R C R^T, the
+        unobserved block's low-rank factor row-block by row-block; its Cholesky factor
+        refactored from the rotated covariance, on first use); weights are unchanged,
+        so are log-densities of points moved alike.
+
+        Parameters
+        ----------
+        origin : ndarray of shape (B, 2)
+        rotation : ndarray of shape (B, 2, 2)
+            Orthogonal matrices.
+        """
+        origin = np.asarray(origin, dtype=np.float64)
+        rot = np.asarray(rotation, dtype=np.float64)
+        b = self.batch_size
+        if origin.shape != (b, 2) or rot.shape != (b, 2, 2):
+            raise DataError(f"moved: origin (B={b}, 2) and rotation (B={b}, 2, 2) expected, "
+                            f"got {origin.shape} and {rot.shape}")
+        means = np.einsum("bij,bktj->bkti", rot, self.means) + origin[:, None, None, :]
+        covs = np.einsum("bij,bktjl,bml->bktim", rot, self.covs, rot)
+
+        def rotate_rows(a: np.ndarray) -> np.ndarray:  # (B, K, Du, R): (I kron R_b) a
+            shape = a.shape
+            a = np.broadcast_to(a, (b, *shape[1:])).reshape(b, shape[1], -1, 2, shape[-1])
+            return np.einsum("bij,bknjr->bknir", rot, a).reshape(b, *shape[1:])
+
+        factor = cov_factor = None
+        if self.future_cov_factor is not None:
+            cov_factor = rotate_rows(np.asarray(self.future_cov_factor, dtype=np.float64))
+        elif self.__dict__.get("_future_scale_tril") is not None:
+            def factor():
+                root = _tensor(rotate_rows(np.asarray(self.future_scale_tril)))
+                return torch.linalg.cholesky(root @ root.transpose(-1, -2)).numpy()
+        return TrajectoryMixture(
+            self.log_weights.copy(), means, covs, np.asarray(self.component_class).copy(),
+            list(self.classes), self.t_obs, future_scale_tril=factor,
+            future_cov_factor=cov_factor,
+            future_cov_diag=None if self.future_cov_diag is None
+            else np.asarray(self.future_cov_diag).copy())
+
     def sample(
         self, n: int, generator: torch.Generator | None = None, seed: int | None = None
     ) -> np.ndarray:

@@ -75,12 +75,14 @@ COMPONENTS: dict[str, dict[str, str]] = {
         "gmm": "topotorch.lowlevel.adapted:AdaptedGMM",
         "per_class": "topotorch.lowlevel.gmm:ClassGMM",
         "mdn": "topotorch.lowlevel.mdn:ConditionalMDN",
+        "agent_centric": "topotorch.lowlevel.agent_centric:AgentCentric",
     },
     "baseline": {
         "naive_gmm": "topotorch.lowlevel.gmm:NaiveGMM",
         "naive_mdn": "topotorch.lowlevel.mdn:NaiveMDN",
         "constant_velocity": "topotorch.lowlevel.constant_velocity:ConstantVelocity",
         "linear": "topotorch.lowlevel.linear:LinearExtrapolation",
+        "naive_gmm_agent_centric": "topotorch.lowlevel.agent_centric:AgentCentric",
     },
 }
 

@@ -7,7 +7,8 @@ standard error (:mod:`~topotorch.selection.rule`); one wrapper, in the spirit of
 scikit-learn's ``GridSearchCV``, fits or sets each candidate, scores it, applies the
 rule, logs the choice and keeps the winner (:mod:`~topotorch.selection.search`).
 The expert family of ``lowlevel=auto`` is chosen so too
-(:mod:`~topotorch.selection.family`).
+(:mod:`~topotorch.selection.family`), and the agent-centric frame
+(:mod:`~topotorch.selection.frame`).
 
 The estimators decide *what* is scored (each track under its own class, or under the
 whole mixture); this package only fits, scores and picks, so that ours and the
@@ -21,6 +22,7 @@ from topotorch.selection.criterion import (
     prediction_scores,
 )
 from topotorch.selection.family import ExpertChoice, choose_expert
+from topotorch.selection.frame import choose_frame
 from topotorch.selection.rule import (
     best_structure,
     holdout_split,
@@ -36,6 +38,7 @@ __all__ = [
     "best_structure",
     "choose_by_prediction",
     "choose_expert",
+    "choose_frame",
     "choose_setting",
     "holdout_split",
     "mixture_prediction_scores",
