@@ -334,6 +334,31 @@ def test_a_scene_yaml_labels_the_windows_by_its_obstacles(tmp_path):
     assert words["kiosk/2@0"] == (1,) and words["kiosk/1@0"] == ()
 
 
+def test_each_file_counts_its_classes_and_the_windows_through_an_obstacle(tmp_path):
+    # walkers 1 and 2 pass below and above the kiosk; walker 3 walks through it
+    rows = [(10 * k, p, -3.0 + 0.2 * k, y) for p, y in ((1, -1.0), (2, 1.5), (3, 0.0))
+            for k in range(60)]
+    path = write_xy(tmp_path / "kiosk.txt", sorted(rows))
+    scene = {"name": "kiosk", "boundary": [[-10, -5], [10, -5], [10, 5], [-10, 5]],
+             "obstacles": [{"name": "kiosk", "polygon": [[-0.5, -0.5], [0.5, -0.5],
+                                                          [0.5, 0.5], [-0.5, 0.5]]}]}
+    (tmp_path / "kiosk.yaml").write_text(yaml.safe_dump(scene))
+    data = make_eth_ucy_dataset(path, tmp_path / "kiosk.yaml", min_peds=3,
+                                split=SplitSpec("time", test_fraction=0.4, val_fraction=0.0))
+    ids = data.pooled().ids
+    start = {i: int(i.split("@")[1]) // 10 for i in ids}  # a window's first k
+    # the ray points up from the kiosk's centre (0, 0): walker 2, and walker 3 through the
+    # kiosk, cross it (x = 0, at k = 15) in their windows starting at k <= 14
+    crossing = sum(1 for i in ids if i.split("@")[0] in ("kiosk/2", "kiosk/3")
+                   and start[i] <= 14)
+    (entry,) = data.info["files"]
+    assert crossing > 0 and entry["classes"] == {"": len(ids) - crossing, "1": crossing}
+    # walker 3 is inside the kiosk at k = 13..17: in every window starting at k <= 17
+    through = sorted(i for i in ids if i.startswith("kiosk/3@") and start[i] <= 17)
+    assert through and data.info["n_collisions"] == len(through)
+    assert sorted(data.info["collisions"]) == through
+
+
 def test_describe_reports_the_windows_per_rule_and_constant_velocity(tmp_path, capsys):
     from tests.cli.test_describe import compose_describe
     from topotorch.cli.describe import describe

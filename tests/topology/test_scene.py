@@ -189,3 +189,18 @@ def test_simplicity_and_edge_contacts_agree_with_every_pair_tested():
         other = rng.integers(0, 5, (int(rng.integers(3, 8)), 2)).astype(float)
         c, d = geo.edges(other)
         assert geo.any_segments_meet(a, b, c, d) == geo.segments_intersect(a, b, c, d).any()
+
+
+def test_collisions_see_a_step_through_an_obstacle_as_well_as_a_point_inside():
+    scene = Scene(BOX, [Obstacle([[4, 4], [6, 4], [6, 6], [4, 6]])])
+    X = np.array([
+        [[1, 5], [3, 5], [7, 5], [9, 5]],    # a step from x=3 to x=7 through the square
+        [[1, 5], [3, 5], [5, 5], [9, 5]],    # a point inside it
+        [[1, 1], [3, 1], [7, 1], [9, 1]],    # below it
+        [[1, 3], [3.5, 3.5], [4.5, 3.9], [9, 3]],  # near its corner, not touching
+    ], dtype=np.float64)
+    assert scene.collisions(X).tolist() == [True, True, False, False]
+    assert scene.in_obstacle(X).any(axis=1).tolist() == [False, True, False, False]
+    assert Scene(BOX).collisions(X).tolist() == [False] * 4
+    with pytest.raises(ValueError, match=r"expected shape \(N, T, 2\)"):
+        scene.collisions(X[0])

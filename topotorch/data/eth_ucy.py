@@ -388,7 +388,10 @@ def make_eth_ucy_dataset(
         ``scene/ped@frame``, groups ``scene/ped``. ``info`` holds each file's frame
         step and window counts with and without the ``min_peds`` rule (``files``),
         the totals (``windows``), the constant-velocity errors over the kept windows
-        (``constant_velocity``), ``t_obs`` (= obs_len), ``time_base`` and ``dt``.
+        (``constant_velocity``), ``t_obs`` (= obs_len), ``time_base`` and ``dt``; each
+        file's classes over its windows in a split (``files[k]["classes"]``); the windows
+        with a point inside an obstacle or a step through one (``n_collisions``,
+        ``collisions``: their ids), kept and logged.
     """
     _check_settings(obs_len, pred_len, min_peds, fps)
     spec = as_split(split, SplitSpec("auto"))
@@ -446,7 +449,8 @@ def make_eth_ucy_dataset(
                 n_straddle += 1
                 continue
             ped = f"{name}/{win.peds[i]}"
-            parts[part].append((win.points[i], f"{ped}@{_frame_text(win.starts[i])}", ped))
+            parts[part].append((win.points[i], f"{ped}@{_frame_text(win.starts[i])}", ped,
+                                len(info["files"]) - 1))
         kept_points.append(win.points[keep])
     if n_rule == 0:
         raise DataError(
@@ -491,6 +495,7 @@ def make_eth_ucy_dataset(
     info["train_classes"] = class_table(train.words)
     info["val_classes"] = class_table(val.words)
     info["test_classes"] = class_table(sets["test"].words)
+    _count_by_file(info, parts, sets, scene_obj)
     return DatasetSplits(train=train, val=val, test=sets["test"], info=info)
 
 
@@ -502,6 +507,28 @@ def _window_set(rows: list, scene: Scene, length: int, fps: float) -> Trajectory
     return TrajectorySet(X, words, scene, ids=[r[1] for r in rows],
                          durations=np.full(len(rows), (length - 1) / fps),
                          groups=[r[2] for r in rows])
+
+
+def _count_by_file(info: dict, parts: dict, sets: dict, scene: Scene) -> None:
+    """Each file's classes (``info["files"][k]["classes"]``, over its windows in a split)
+    and the windows with a point inside an obstacle or a step through one: kept with the
+    words their points give, counted (``n_collisions``, ``collisions``) and logged."""
+    words: list[list] = [[] for _ in info["files"]]
+    hits = []
+    for name, rows in parts.items():
+        for r, w in zip(rows, sets[name].words, strict=True):
+            words[r[3]].append(w)
+        if scene.n_obstacles and rows:
+            bad = scene.collisions(sets[name].trajectories)
+            hits += [rows[i][1] for i in np.flatnonzero(bad)]
+    for entry, ws in zip(info["files"], words, strict=True):
+        entry["classes"] = class_table(ws)
+    info["n_collisions"] = len(hits)
+    info["collisions"] = hits
+    if hits:
+        log.warning("%d pedestrian-windows have a point inside an obstacle or a step through "
+                    "one (%s%s): kept, with the words their points give", len(hits),
+                    ", ".join(hits[:5]), ", ..." if len(hits) > 5 else "")
 
 
 def _log_file(entry: dict, min_peds: int, length: int) -> None:

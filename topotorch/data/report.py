@@ -115,7 +115,8 @@ def _protocol(data: DatasetSplits, pooled, t_obs: int | None) -> dict:
         out["windows"] = [{"name": f["name"], "role": f["role"], "layout": f["layout"],
                            "frame_step": f["frame_step"], "pedestrians": f["n_pedestrians"],
                            **{rule: f["windows"][rule] for rule in ("every", "min_peds")},
-                           "constant_velocity": f["constant_velocity"]}
+                           "constant_velocity": f["constant_velocity"],
+                           "classes": f.get("classes")}
                           for f in info["files"]]
         out["constant_velocity_every_window"] = info.get("constant_velocity")
     return out
@@ -160,12 +161,13 @@ def describe_dataset(data: DatasetSplits, t_obs: int | None = None) -> dict:
         warnings.append(f"{len(unseen)} classes have no training track "
                         f"({', '.join(unseen[:8])}): their tracks can only be predicted as "
                         "other classes")
-    inside = scene.in_obstacle(pooled.trajectories).any(axis=1) if scene.n_obstacles else []
+    inside = scene.collisions(pooled.trajectories) if scene.n_obstacles else []
     if np.any(inside):
         ids = [pooled.ids[i] for i in np.flatnonzero(inside)[:5]]
-        warnings.append(f"{int(np.sum(inside))} tracks have a point inside an obstacle "
-                        f"(e.g. {', '.join(ids)}): check the scene's polygons, or drop them "
-                        "with dataset.avoid_obstacles=true")
+        warnings.append(f"{int(np.sum(inside))} tracks have a point inside an obstacle or a "
+                        f"step through one (e.g. {', '.join(ids)}): kept, with the words "
+                        "their points give; check the scene's polygons (dataset=csv drops "
+                        "tracks with a point inside with dataset.avoid_obstacles=true)")
     if scene.n_obstacles == 0:
         warnings.append("the scene has no obstacles: every track has the empty signature (), "
                         "one class, and topology is inert (give a scene YAML with obstacles)")
@@ -214,6 +216,9 @@ def _format_protocol(p: dict | None) -> list[str]:
                          f"{every['pedestrian_windows']} in {every['windows']} | "
                          f"{rule['pedestrian_windows']} in {rule['windows']}")
             lines.append(f"    constant velocity: {_errors(f['constant_velocity'])}")
+            if f.get("classes") is not None:
+                lines.append("    classes (pedestrian-windows in a split): " + (", ".join(
+                    f"({w}) {n}" for w, n in f["classes"].items()) or "none"))
         if len(p["windows"]) > 1:
             lines.append("  constant velocity over every file's windows: "
                          f"{_errors(p.get('constant_velocity_every_window'))}")

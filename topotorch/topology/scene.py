@@ -192,6 +192,28 @@ class Scene:
                 out[cand] |= geo.contains(obs.polygon, flat[cand])
         return out.reshape(pts.shape[:-1])
 
+    def collisions(self, trajectories) -> np.ndarray:
+        """(N,) whether each of the (N, T, 2) trajectories has a point inside an obstacle
+        or a step (the segment between consecutive points) that meets one's outline: a
+        step can pass through an obstacle with both of its points outside it."""
+        X = np.asarray(trajectories, dtype=np.float64)
+        if X.ndim != 3 or X.shape[-1] != 2:
+            raise ValueError(f"trajectories: expected shape (N, T, 2), got {X.shape}")
+        out = self.in_obstacle(X).any(axis=1) if self.n_obstacles else np.zeros(len(X), bool)
+        if X.shape[1] < 2 or not self.n_obstacles:
+            return out
+        p1, p2 = X[:, :-1].reshape(-1, 2), X[:, 1:].reshape(-1, 2)
+        lo, hi = np.fmin(p1, p2), np.fmax(p1, p2)
+        for obs in self.obstacles:
+            box_lo, box_hi = obs.polygon.min(0), obs.polygon.max(0)
+            near = np.flatnonzero(((lo <= box_hi) & (hi >= box_lo)).all(axis=1))
+            if not len(near):
+                continue
+            a, b = geo.edges(obs.polygon)
+            hit = geo.segments_intersect(p1[near], p2[near], a, b).any(axis=1)
+            out[near[hit] // (X.shape[1] - 1)] = True
+        return out
+
     def contains(self, points) -> np.ndarray:
         """Inside the region and outside every obstacle."""
         return self.in_region(points) & ~self.in_obstacle(points)
