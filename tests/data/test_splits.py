@@ -446,8 +446,8 @@ def test_a_factory_takes_a_spec_a_method_name_or_a_mapping_of_fields():
         as_split("time", PAPER_SPLIT)
     with pytest.raises(ConfigError, match="dataset.split: 'n_tran' is not a field of SplitSpec"):
         as_split({"n_tran": 5}, PAPER_SPLIT)
-    with pytest.raises(ConfigError, match=r"dataset\.split\.n_val=5: the auto/time/scene splits do "
-                                          "not read it"):
+    with pytest.raises(ConfigError, match=r"dataset\.split\.n_val=5: the auto/time/scene/fold "
+                                          "splits do not read it"):
         as_split({"n_val": 5}, SplitSpec("auto"))
     with pytest.raises(ConfigError, match="split must be a SplitSpec"):
         as_split(0.2, PAPER_SPLIT)
