@@ -5,6 +5,7 @@ what the config schema reads."""
 from __future__ import annotations
 
 import inspect
+import pkgutil
 from numbers import Integral, Real
 from typing import ClassVar
 
@@ -36,13 +37,25 @@ from topotorch.highlevel.prior import FrequencyPrior
 from topotorch.lowlevel import ClassGMM, ConstantVelocity, LinearExtrapolation, NaiveGMM
 from topotorch.lowlevel.adapted import AdaptedGMM
 from topotorch.lowlevel.mdn import ConditionalMDN, NaiveMDN
-from topotorch.pipeline.schema import COMPONENTS, RuleNode, schema_for
+from topotorch.pipeline.schema import RuleNode, components, schema_for
 from topotorch.selection import ExpertChoice
 
-HIGH = [VOMP, NGram, FrequencyPrior, AutoregressiveSignatureModel]
-LOW = [ClassGMM, NaiveGMM, AdaptedGMM, ConditionalMDN, NaiveMDN, ConstantVelocity,
-       LinearExtrapolation]
+
+def _classes(*groups: str) -> list:
+    """The estimator classes of the packaged config groups (their one registry)."""
+    return [pkgutil.resolve_name(path) for group in groups
+            for path in components()[group].values()]
+
+
+HIGH = _classes("highlevel")
+LOW = _classes("lowlevel", "baseline")
 ESTIMATORS = HIGH + LOW
+
+
+def test_the_estimators_are_read_from_the_packaged_configs():
+    assert set(HIGH) == {VOMP, NGram, FrequencyPrior, AutoregressiveSignatureModel}
+    assert set(LOW) == {ClassGMM, NaiveGMM, AdaptedGMM, ConditionalMDN, NaiveMDN,
+                        ConstantVelocity, LinearExtrapolation}
 
 
 def _new(cls):
@@ -210,14 +223,14 @@ def test_the_schema_reads_the_string_options_from_the_estimator(monkeypatch):
     # a changed declaration is what the schema then holds: no table of its own
     monkeypatch.setitem(VOMP._parameter_constraints, "candidates",
                         [StrOptions(ordered(("observed", "all", "some")))])
-    vomp = schema_for(COMPONENTS["highlevel"]["vomp"], "v")
+    vomp = schema_for(components()["highlevel"]["vomp"], "v")
     assert rule(vomp, "candidates").choices == ("observed", "all", "some")
     OmegaConf.structured(vomp).candidates = "some"
 
 
 def _estimator_paths():
     for group in ("highlevel", "lowlevel", "baseline"):
-        for option, path in COMPONENTS[group].items():
+        for option, path in components()[group].items():
             yield pytest.param(path, id=f"{group}/{option}")
 
 

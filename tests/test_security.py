@@ -356,12 +356,12 @@ def test_every_packaged_dataset_config_as_a_model_file_records_it_is_rebuilt(opt
 
     from tests.test_bad_inputs import compose_train
     from topotorch.data.splits import SplitSpec
-    from topotorch.pipeline.schema import COMPONENTS, recorded_dataset
+    from topotorch.pipeline.schema import components, recorded_dataset
 
     recorded = OmegaConf.to_container(compose_train([f"dataset={option}", *extra]).dataset,
                                       resolve=True)  # what train.py writes into meta.config
     factory, kwargs = recorded_dataset(recorded, "m.pt")
-    assert factory is pkgutil.resolve_name(COMPONENTS["dataset"][option])
+    assert factory is pkgutil.resolve_name(components()["dataset"][option])
     spec = kwargs.pop("split")  # the split node, as one SplitSpec
     assert isinstance(spec, SplitSpec) and spec.method == recorded["split"]["method"]
     assert all(getattr(spec, k) == (tuple(v) if isinstance(v, list) else v)

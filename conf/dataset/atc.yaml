@@ -2,6 +2,7 @@
 # recipe: region and five pillars of conf/scenes/atc.yaml, start and end within 2 m of the
 # boundary, displacement and path length over 10 m, monotone progress, 5,538 / 1,000.
 #   python train.py dataset=atc dataset.paths='[atc-20121024.csv,atc-20121028.csv]'
+_target_: topotorch.data.atc.make_atc_dataset
 defaults:
   - atc_schema
   - _self_

@@ -1,6 +1,7 @@
 # Your own recordings: a CSV of (time s, agent id, x m, y m) rows and a scene YAML.
 #   python train.py dataset=csv dataset.path=tracks.csv dataset.scene=my_scene.yaml
 # Columns are indices or header names; scale converts units to metres (0.001 for mm).
+_target_: topotorch.data.csv.make_csv_dataset
 defaults:
   - csv_schema
   - _self_

@@ -6,6 +6,7 @@
 #   python -m topotorch.cli.describe dataset=eth_ucy dataset.path=seq_hotel/obsmat.txt
 #   python train.py experiment=eth_ucy_8_12 dataset.path=seq_hotel/obsmat.txt   # split in time
 #   python train.py experiment=eth_ucy_8_12 'dataset.path=[eth.txt,hotel.txt,univ.txt,zara1.txt,zara2.txt]' dataset.split.test_scene=hotel
+_target_: topotorch.data.eth_ucy.make_eth_ucy_dataset
 defaults:
   - eth_ucy_schema
   - _self_

@@ -1,6 +1,7 @@
 # Grand Central Station concourse pedestrians (OpenTraj layout), the paper's recipe:
 # boundary-to-boundary tracks, 100 points uniform in time, 5,538 train / 1,000 test.
 # The data stays where it is: root=<path> or TOPOTORCH_GC_ROOT points at it.
+_target_: topotorch.data.gc.make_gc_dataset
 defaults:
   - gc_schema
   - _self_

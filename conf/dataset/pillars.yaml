@@ -1,5 +1,6 @@
 # An ATC-like benchmark: seeded walkers crossing the ATC hall (conf/scenes/atc.yaml, five
 # pillars), passing the pillars near their route left or right by a Markov chain.
+_target_: topotorch.data.pillars.make_pillars_dataset
 defaults:
   - pillars_schema
   - _self_

@@ -1,4 +1,5 @@
 # The paper's synthetic dataset: grid shortest paths around two obstacles, classes (), (1), (1, 2).
+_target_: topotorch.data.toy.make_toy_dataset
 defaults:
   - toy_schema
   - _self_

@@ -269,11 +269,11 @@ def test_factories_check_validation_settings_first(tmp_path):
 
 @pytest.mark.parametrize("name", ["toy", "gc", "csv", "atc"])
 def test_dataset_configs_name_the_validation_settings(name):
-    from topotorch.pipeline.schema import COMPONENTS, schema_for
+    from topotorch.pipeline.schema import components, schema_for
 
     cfg = yaml.safe_load((config_dir() / "dataset" / f"{name}.yaml").read_text())
     assert cfg["split"]["val_fraction"] == 0.1 and cfg["split"]["n_val"] is None
-    split = schema_for(COMPONENTS["dataset"][name], name).__dataclass_fields__["split"]
+    split = schema_for(components()["dataset"][name], name).__dataclass_fields__["split"]
     fields = split.default_factory.__dataclass_fields__
     assert fields["val_fraction"].default == 0.1 and fields["n_val"].default is None
 
@@ -533,11 +533,11 @@ def test_time_parts_split_a_recording_in_time():
 def test_a_dataset_config_holds_its_split_as_one_node_of_spec_fields():
     from omegaconf import OmegaConf
 
-    from topotorch.pipeline.schema import COMPONENTS, schema_for
+    from topotorch.pipeline.schema import components, schema_for
 
     assert config_fields(SplitSpec("time")) == ("method", "test_fraction", "val_fraction",
                                                 "test_scene")
-    gc = OmegaConf.structured(schema_for(COMPONENTS["dataset"]["gc"], "gc"))
+    gc = OmegaConf.structured(schema_for(components()["dataset"]["gc"], "gc"))
     assert list(gc.split) == list(config_fields(PAPER_SPLIT))  # the split node, typed ...
     assert (gc.split.method, gc.split.n_train, gc.split.n_test) == ("random", 5538, 1000)
     assert "n_train" not in gc and "test_scene" not in gc.split  # ... and nothing flat
@@ -545,7 +545,7 @@ def test_a_dataset_config_holds_its_split_as_one_node_of_spec_fields():
         gc.split.n_train = "many"
     with pytest.raises(ValidationError, match="per_class"):  # the family's methods only
         gc.split.method = "time"
-    eth = OmegaConf.structured(schema_for(COMPONENTS["dataset"]["eth_ucy"], "eth"))
+    eth = OmegaConf.structured(schema_for(components()["dataset"]["eth_ucy"], "eth"))
     assert OmegaConf.to_container(eth.split) == {"method": "auto", "test_fraction": 0.2,
                                                  "val_fraction": 0.1, "test_scene": None}
 

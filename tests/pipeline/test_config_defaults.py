@@ -28,7 +28,7 @@ from topotorch.data.from_tracks import scene_path
 from topotorch.data.gc import default_gc_scene_path
 from topotorch.data.splits import SplitSpec, config_fields
 from topotorch.pipeline import register
-from topotorch.pipeline.schema import COMPONENTS
+from topotorch.pipeline.schema import components
 from topotorch.resources import config_dir
 
 CONF = config_dir()
@@ -62,7 +62,7 @@ SLOTS = {"dataset": ("dataset", "dataset"), "highlevel": ("highlevel", "highleve
 
 
 def _options() -> list[str]:
-    found = sorted(f"{group}/{p.stem}" for group in COMPONENTS
+    found = sorted(f"{group}/{p.stem}" for group in components()
                    for p in (CONF / group).glob("*.yaml"))
     return found
 
@@ -154,7 +154,7 @@ def composed():
 
 def test_every_component_option_is_checked():
     options = _options()
-    for group, names in COMPONENTS.items():
+    for group, names in components().items():
         for name in names:
             assert f"{group}/{name}" in options, f"no {group}/{name}.yaml under {CONF}"
     assert set(VARIANTS) <= set(options), set(VARIANTS) - set(options)
@@ -186,22 +186,67 @@ def _target_nodes(data, where: str):
 
 
 def test_every_component_option_names_its_target():
-    """A reader sees which class a YAML builds: each option of the estimator groups (and
-    every dataset option that names one) gives its ``_target_`` in the file, the one its
-    schema (``<option>_schema``, :data:`COMPONENTS`) is derived from."""
+    """A reader sees which class or factory a YAML builds: each option of the component
+    groups gives its ``_target_`` in the file, the one its schema (``<option>_schema``,
+    :func:`components`) is derived from."""
     for option in _options():
         group, name = option.split("/")
         data = yaml.safe_load((CONF / f"{option}.yaml").read_text()) or {}
         target = data.get("_target_")
-        if group == "dataset" and target is None:
-            continue
         assert isinstance(target, str), f"{option}.yaml names no _target_"
         _target(target)  # it imports
         # its own schema, or (a variant of another option) the one it starts from
         names = [name, *(str(d).removesuffix("_schema") for d in data.get("defaults", []))]
-        schema = next((COMPONENTS[group][n] for n in names if n in COMPONENTS[group]), None)
+        schema = next((components()[group][n] for n in names if n in components()[group]), None)
         if schema is not None:
             assert target == schema.replace(":", "."), (option, target, schema)
+
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+
+
+def test_the_packaged_configs_are_the_registry_of_components(tmp_path, monkeypatch):
+    """A config that names its own schema is a component, built by its ``_target_``; one
+    that composes another option is not; a component config without a ``_target_`` is
+    refused naming its file. Nothing but the YAML files is read."""
+    import topotorch.resources
+    from topotorch.errors import ConfigError
+
+    target = "topotorch.lowlevel.constant_velocity.ConstantVelocity"
+    _write(tmp_path / "lowlevel" / "mine.yaml",
+           f"_target_: {target}\ndefaults:\n  - mine_schema\n  - _self_\n")
+    _write(tmp_path / "lowlevel" / "alias.yaml",
+           f"_target_: {target}\ndefaults:\n  - mine\n  - _self_\n")
+    _write(tmp_path / "scenes" / "hall.yaml", "defaults:\n  - hall_schema\n")
+    _write(tmp_path / "dataset" / "notes.yaml", "# no config\n")
+    monkeypatch.setattr(topotorch.resources, "config_dir", lambda: tmp_path)
+    components.cache_clear()
+    try:
+        assert components() == {
+            "lowlevel": {"mine": "topotorch.lowlevel.constant_velocity:ConstantVelocity"}}
+        _write(tmp_path / "dataset" / "mine.yaml", "defaults:\n  - mine_schema\n")
+        components.cache_clear()
+        with pytest.raises(ConfigError, match=r"dataset.mine\.yaml: _target_ None: .*mine_schema"):
+            components()
+    finally:
+        components.cache_clear()
+
+
+def test_every_component_has_its_schema_in_the_config_store():
+    from hydra.core.config_store import ConfigStore
+
+    register()
+    stored = ConfigStore.instance().repo
+    for group, options in components().items():
+        for option, path in options.items():
+            node = stored[group][f"{option}_schema.yaml"].node
+            assert node._target_ == path.replace(":", "."), (group, option)
+    # the options that compose another (a variant, an alias, a wrapper) have no schema
+    assert "gmm_paper_schema.yaml" not in stored["lowlevel"]
+    assert "adapted_schema.yaml" not in stored["lowlevel"]
+    assert set(components()["dataset"]) == {p.stem for p in (CONF / "dataset").glob("*.yaml")}
 
 
 def test_the_default_expert_is_the_gmm_family_and_adapted_its_alias(composed):

@@ -22,10 +22,10 @@ from topotorch.data.splits import SET_SPLITS as SPLITS
 from topotorch.pipeline import register
 from topotorch.pipeline.schema import (
     CHOICES,
-    COMPONENTS,
     EvaluationConfig,
     TrainConfig,
     choice_values,
+    components,
     schema_for,
 )
 from topotorch.resources import config_dir
@@ -56,7 +56,7 @@ def _message(err: BaseException) -> str:
 
 
 def _schema(option_group: str, option: str) -> type:
-    return schema_for(COMPONENTS[option_group][option], option)
+    return schema_for(components()[option_group][option], option)
 
 
 def _structured(option_group: str, option: str):

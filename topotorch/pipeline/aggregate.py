@@ -291,12 +291,13 @@ def _has(config: dict, dotted: str) -> bool:
 @functools.cache
 def _component_targets() -> dict[str, str]:
     """The ``_target_`` of every component a packaged config can select, exactly as the
-    schemas write it, -> its "module:class" (:data:`topotorch.pipeline.schema.COMPONENTS`)."""
+    schemas write it, -> its "module:class" (:func:`topotorch.pipeline.schema.components`)."""
     from topotorch.io import MOVED_COMPONENTS
-    from topotorch.pipeline.schema import COMPONENTS
+    from topotorch.pipeline.schema import components
 
+    registry = components()
     known = {path.replace(":", "."): path for group in ("highlevel", "lowlevel", "baseline")
-             for path in COMPONENTS[group].values()}
+             for path in registry.get(group, {}).values()}
     # a folder written before a component moved names it where it was
     known.update({old.replace(":", "."): new for old, new in MOVED_COMPONENTS.items()
                   if new in known.values()})

@@ -35,6 +35,7 @@ from __future__ import annotations
 import builtins
 import collections.abc
 import dataclasses
+import functools
 import importlib
 import inspect
 import logging
@@ -54,35 +55,47 @@ from omegaconf.errors import ValidationError
 
 log = logging.getLogger(__name__)
 
-# group -> option -> "module:callable": the components a config can select
-COMPONENTS: dict[str, dict[str, str]] = {
-    "dataset": {
-        "toy": "topotorch.data.toy:make_toy_dataset",
-        "gc": "topotorch.data.gc:make_gc_dataset",
-        "csv": "topotorch.data.csv:make_csv_dataset",
-        "atc": "topotorch.data.atc:make_atc_dataset",
-        "eth_ucy": "topotorch.data.eth_ucy:make_eth_ucy_dataset",
-        "pillars": "topotorch.data.pillars:make_pillars_dataset",
-    },
-    "highlevel": {
-        "vomp": "topotorch.highlevel.vomp:VOMP",
-        "ngram": "topotorch.highlevel.ngram:NGram",
-        "prior": "topotorch.highlevel.prior:FrequencyPrior",
-        "autoregressive": "topotorch.highlevel.autoregressive:AutoregressiveSignatureModel",
-    },
-    "lowlevel": {
-        # the GMM family (lowlevel=adapted, its former name, is an alias of it)
-        "gmm": "topotorch.lowlevel.adapted:AdaptedGMM",
-        "per_class": "topotorch.lowlevel.gmm:ClassGMM",
-        "mdn": "topotorch.lowlevel.mdn:ConditionalMDN",
-    },
-    "baseline": {
-        "naive_gmm": "topotorch.lowlevel.gmm:NaiveGMM",
-        "naive_mdn": "topotorch.lowlevel.mdn:NaiveMDN",
-        "constant_velocity": "topotorch.lowlevel.constant_velocity:ConstantVelocity",
-        "linear": "topotorch.lowlevel.linear:LinearExtrapolation",
-    },
-}
+# ---------------------------------------------------------------- components
+
+
+@functools.cache
+def components() -> dict[str, dict[str, str]]:
+    """group -> option -> "module:callable": the components a config can select, read
+    from the packaged configs (:func:`topotorch.resources.config_dir`), which are their
+    one registry.
+
+    A component's config ``<group>/<option>.yaml`` names its own schema in its defaults
+    (``<option>_schema``, put in Hydra's ConfigStore by :func:`register`) and the factory
+    or class it builds in its ``_target_``; the schema is derived from that target. A
+    config that names no schema of its own is a variant or an alias of another option
+    (``lowlevel/gmm_paper``, ``lowlevel/adapted``) or a wrapper of several
+    (``lowlevel/auto``): it is no component of its own. The files are read as YAML data:
+    nothing is imported or instantiated here.
+    """
+    import yaml
+
+    from topotorch.errors import ConfigError
+    from topotorch.resources import config_dir
+
+    root = config_dir()
+    found: dict[str, dict[str, str]] = {}
+    for folder in sorted(p for p in root.iterdir() if p.is_dir()):
+        if folder.name in (*NOT_GROUPS, "hydra"):
+            continue
+        for path in sorted(folder.glob("*.yaml")):
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+            defaults = data.get("defaults") if isinstance(data, dict) else None
+            if not isinstance(defaults, list) or f"{path.stem}_schema" not in defaults:
+                continue  # a variant, an alias or no component config at all
+            target = data.get("_target_")
+            if not isinstance(target, str) or not re.fullmatch(r"[\w.]+\.\w+", target):
+                raise ConfigError(f"{path}: _target_ {target!r}: a config that names its "
+                                  f"schema ({path.stem}_schema) must name the dotted path "
+                                  "of the factory or class it builds in _target_")
+            module, _, name = target.rpartition(".")
+            found.setdefault(folder.name, {})[path.stem] = f"{module}:{name}"
+    return found
+
 
 # ---------------------------------------------------------------- choices
 
@@ -503,9 +516,11 @@ def schema_for(target_path: str, name: str) -> type:
 
 # ---------------------------------------------------------------- recorded datasets
 
-# the dataset factories a model file's recorded config may name, by the exact
-# ``_target_`` the packaged dataset configs give them: "module.callable" -> "module:callable"
-DATASET_TARGETS = {path.replace(":", "."): path for path in COMPONENTS["dataset"].values()}
+def dataset_targets() -> dict[str, str]:
+    """The dataset factories a model file's recorded config may name, by the exact
+    ``_target_`` the packaged dataset configs give them: "module.callable" ->
+    "module:callable" (:func:`components`)."""
+    return {path.replace(":", "."): path for path in components().get("dataset", {}).values()}
 
 
 def _plain_values(value: Any, key: str) -> None:
@@ -555,7 +570,7 @@ def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
     (``meta.config.dataset``) names, checked as data: nothing read from the file is
     imported or instantiated by name.
 
-    The ``_target_`` must be one of :data:`DATASET_TARGETS`, exactly; the other keys
+    The ``_target_`` must be one of :func:`dataset_targets`, exactly; the other keys
     must be keys of that factory's config (its parameters, its ``split`` node of
     SplitSpec fields), with values its schema (:func:`schema_for`) accepts; the split
     becomes the one SplitSpec the factory takes. A file written before the split was a
@@ -573,11 +588,12 @@ def recorded_dataset(node: Any, where: str) -> tuple[Callable, dict]:
         raise ModelFileError(f"{where}: {key} must be a mapping, got "
                              f"{type(node).__name__}")
     target = node.get("_target_")
-    if not isinstance(target, str) or target not in DATASET_TARGETS:
+    allowed = dataset_targets()
+    if not isinstance(target, str) or target not in allowed:
         raise ModelFileError(
             f"{where}: {key}._target_ {target!r} is not one of topotorch's dataset "
-            f"factories ({', '.join(DATASET_TARGETS)}); pass dataset=<name> to choose one")
-    path = DATASET_TARGETS[target]
+            f"factories ({', '.join(allowed)}); pass dataset=<name> to choose one")
+    path = allowed[target]
     factory = _resolve(path)
     params = {p.name for p in inspect.signature(factory).parameters.values()
               if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
@@ -727,7 +743,7 @@ def register() -> None:
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="evaluate_schema", node=EvaluateConfig)
     cs.store(name="describe_schema", node=DescribeConfig)
-    for group, options in COMPONENTS.items():
+    for group, options in components().items():
         for option, path in options.items():
             try:
                 node = schema_for(path, f"{option}_schema")
