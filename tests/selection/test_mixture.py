@@ -110,7 +110,9 @@ def test_a_basis_without_validation_tracks_is_the_first_candidate_fitted_once():
 
 
 @pytest.mark.parametrize("module", ["topotorch.selection.mixture", "topotorch.selection.relevance",
-                                    "topotorch.selection", "topotorch.lowlevel.gmm"])
+                                    "topotorch.selection", "topotorch.lowlevel.gmm",
+                                    "topotorch.distributions.conditioning",
+                                    "topotorch.lowlevel._gaussian_mixture"])
 def test_each_module_imports_first_in_a_fresh_interpreter(module):
     """No import cycle between the experts and their choices, whichever is imported first."""
     import subprocess

@@ -56,8 +56,9 @@ from sklearn.model_selection import KFold
 from sklearn.utils._param_validation import Interval, StrOptions
 
 from topotorch._params import ListOf
+from topotorch.distributions.conditioning import noisy_cholesky
 from topotorch.errors import ConfigError, DataError
-from topotorch.lowlevel._conditioning import _ConditionedGaussianMixture
+from topotorch.lowlevel._gaussian_mixture import _ConditionedGaussianMixture
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
 from topotorch.lowlevel.gmm import NaiveGMM, _coarse_space
 from topotorch.selection import prediction_horizons
@@ -496,7 +497,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         pool = np.flatnonzero(~own.all(0))
         shared = self.shared_
         if getattr(self, "_shared_factors", None) is None:
-            chol = self._cholesky(shared.covariances_, float(self.obs_noise))
+            chol = noisy_cholesky(shared.covariances_, float(self.obs_noise))
             # a copy with the shared covariance whitens with its shared component's factor
             groups = np.zeros(len(chol), dtype=np.int64)
             for g, rows in enumerate(shared._shared_factor_rows()):
@@ -511,7 +512,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             all_covs = np.concatenate([shared.covariances_[comp], shared.covariances_[pool]])
             chol = np.concatenate([chol_s[comp], chol_s[pool]])
         else:
-            chol_o = self._cholesky(covs, float(self.obs_noise)) if len(cls) else covs
+            chol_o = noisy_cholesky(covs, float(self.obs_noise)) if len(cls) else covs
             all_covs = np.concatenate([covs, shared.covariances_[pool]])
             chol = np.concatenate([chol_o, chol_s[pool]])
         self.component_class_ = np.concatenate([cls, np.full(len(pool), -1)]).astype(np.int64)

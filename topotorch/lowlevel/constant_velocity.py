@@ -24,9 +24,9 @@ from sklearn.utils.validation import check_is_fitted
 
 from topotorch._params import SEED, is_whole
 from topotorch.distributions import TrajectoryMixture
+from topotorch.distributions.conditioning import robust_cholesky
 from topotorch.errors import DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras
-from topotorch.lowlevel.covariance import robust_cholesky
 from topotorch.topology.words import Word
 
 __all__ = ["RANDOM_WALK_CONSTRAINTS", "ConstantVelocity", "prefix_grid", "random_walk_scale_tril"]

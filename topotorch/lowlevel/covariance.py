@@ -59,7 +59,6 @@ __all__ = [
     "n_parameters",
     "prefix_log_densities",
     "pooled_within_covariance",
-    "robust_cholesky",
     "shrink_covariances",
     "shrinkage_weights",
 ]
@@ -429,38 +428,3 @@ def interpolation_matrix(n_steps: int, stride: int) -> tuple[np.ndarray, np.ndar
             frac = (s - idx[j]) / (idx[j + 1] - idx[j])
             A[s, j], A[s, j + 1] = 1.0 - frac, frac
     return idx, A
-
-
-def robust_cholesky(c: np.ndarray) -> np.ndarray:
-    """(K, D, D) lower Cholesky factors of symmetric PSD matrices, float64.
-
-    One LAPACK factorisation per matrix, on one BLAS thread (these are small:
-    extra threads only wait for a core on a busy machine); only a matrix that
-    rounding left not positive definite gets a tiny relative jitter (1e-12 ..
-    1e-6 of its mean variance), and, should that fail too, its eigenvalues floored.
-    """
-    c = 0.5 * (c + np.swapaxes(c, -1, -2))
-    out = np.zeros_like(c)
-    if c.shape[-1] == 0:
-        return out
-    eye = np.eye(c.shape[-1])
-    with blas_threads(1):
-        for i, ci in enumerate(c):
-            scale = float(np.mean(np.diag(ci)))
-            scale = scale if scale > 0 and math.isfinite(scale) else 1.0
-            for rel in (0.0, 1e-12, 1e-10, 1e-8, 1e-6):
-                try:
-                    out[i] = cholesky(ci + rel * scale * eye if rel else ci, lower=True,
-                                      check_finite=False)
-                    if rel:
-                        log.debug("covariance %d: Cholesky with jitter %.0e", i, rel)
-                    break
-                except np.linalg.LinAlgError:
-                    continue
-            else:
-                vals, vecs = np.linalg.eigh(ci)
-                floor = 1e-6 * scale
-                fixed = (vecs * np.maximum(vals, floor)) @ vecs.T
-                out[i] = cholesky(0.5 * (fixed + fixed.T) + floor * eye, lower=True)
-                log.debug("covariance %d: eigenvalues floored at %.3g", i, floor)
-    return out

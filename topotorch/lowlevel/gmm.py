@@ -2,8 +2,9 @@
 
 ``ClassGMM`` fits one scikit-learn ``GaussianMixture`` per homotopy class,
 ``NaiveGMM`` one over all trajectories; both condition on an observed prefix with
-the engine of :mod:`topotorch.lowlevel._conditioning` (whose docstring gives the
-algebra): whitened residuals through Cholesky factors, every horizon at once.
+the algebra of :mod:`topotorch.distributions.conditioning` (through the experts' common
+layer, :mod:`topotorch.lowlevel._gaussian_mixture`): whitened residuals through
+Cholesky factors, every horizon at once.
 
 ``fit`` fits the setting it is given; a setting left ``"auto"`` (the basis, each
 class's covariance structure, the component counts of ``allocation="validation"`` /
@@ -26,7 +27,7 @@ from sklearn.utils._param_validation import Interval, StrOptions
 
 from topotorch._params import SEED, Array, ListOf, ordered
 from topotorch.errors import ConfigError, DataError
-from topotorch.lowlevel._conditioning import (
+from topotorch.lowlevel._gaussian_mixture import (
     LOG_PROBABILITY,
     _ConditionedGaussianMixture,
 )

@@ -22,6 +22,7 @@ from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
 from topotorch.distributions import TrajectoryMixture
+from topotorch.distributions.conditioning import robust_cholesky
 from topotorch.errors import DataError
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras
 from topotorch.lowlevel.constant_velocity import (
@@ -29,7 +30,6 @@ from topotorch.lowlevel.constant_velocity import (
     prefix_grid,
     random_walk_posterior,
 )
-from topotorch.lowlevel.covariance import robust_cholesky
 from topotorch.topology.words import Word
 
 __all__ = ["LinearExtrapolation", "line_fit"]

@@ -1,23 +1,13 @@
-"""The all-horizon conditioning engine of the Gaussian mixture experts.
+"""The Gaussian mixture experts' common layer over the conditioning algebra.
 
-A trajectory of T points is the time-major vector x = [x1, y1, x2, y2, ...]
-of D = 2T entries, so an observed prefix of t points is the leading 2t block.
-Each component k is N(M_k, Sigma_k); observations are Y_o = X_o + e with
-e ~ N(0, sigma^2 I). With L the Cholesky factor of Sigma + sigma^2 I and the
-whitened residual z = L^{-1}(y - M) (whose first 2t entries are the whitened
-residual of the t-point prefix), every horizon t follows from one triangular
-solve per component and query:
-
-- log N(Y_o | M_o, Sigma_oo + sigma^2 I): cumulative sums of z^2 and log diag L;
-- unobserved steps u: E[X_u | Y_o] = M_u + L_uo z_o and
-  Cov = Sigma_uu - L_uo L_uo^T (per-step 2x2 blocks, the same for every query);
-- observed steps o (the posterior of the noise-free X_o given Y_o):
-  E[X_o | Y_o] = Y_o - sigma^2 L_oo^{-T} z_o and Cov = sigma^2 I - sigma^4 (L_oo L_oo^T)^{-1}.
-
-The leading 2t block of L^{-1} is the inverse of the leading block of L, so
-the observed-step terms are partial sums too. L^{-1} (the whitening operator,
-one triangular solve against the identity per component) is formed once at
-fit time; the covariance itself is never inverted.
+:mod:`topotorch.distributions.conditioning` conditions whole-trajectory Gaussian
+components on an observed prefix, at every horizon from one triangular solve per
+component and query (its docstring gives the algebra). This layer is what the experts
+built on it share (``ClassGMM``, ``NaiveGMM``, ``AdaptedGMM``): the fitted arrays
+(``means_``, ``covariances_``, ``chol_``) and the tables built from them on first use,
+the checks of the queries, the component weights, and the expert's interface
+(``posterior``, ``posterior_grid``, ``iter_posterior_grid``, ``future_log_likelihood``,
+``future_scale_tril``, ``tracker``, ``score_samples``).
 
 Component weights are w_k P(h | p) N(Y_o | M_o, Sigma_oo + sigma^2 I),
 normalised in log space. A class with P(h | p) = 0 keeps its components with
@@ -26,9 +16,6 @@ log weight -inf (weight exactly 0); nothing else is ever -inf, NaN or inf.
 
 from __future__ import annotations
 
-import hashlib
-import logging
-import math
 import weakref
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -36,50 +23,25 @@ from numbers import Integral, Real
 from typing import ClassVar
 
 import numpy as np
-import torch
-from scipy.linalg import cholesky, solve_triangular
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
 from topotorch._params import Array
-from topotorch.distributions import GridPosterior, TrajectoryMixture, blas_threads, torch_threads
+from topotorch.distributions import GridPosterior, TrajectoryMixture
+from topotorch.distributions import conditioning as gaussian
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import DERIVED
 from topotorch.lowlevel.base import LowLevelExpert
-from topotorch.lowlevel.covariance import (
-    robust_cholesky,
-)
 from topotorch.lowlevel.gaussian_tracker import GaussianTracker
 from topotorch.lowlevel.weighting import combine_log_weights
 from topotorch.topology.words import Word, reduce
 
 __all__: list[str] = []
 
-log = logging.getLogger("topotorch.lowlevel.gmm")
-
-_LOG_2PI = math.log(2.0 * math.pi)
 # future_scale_tril factors kept per fitted model (K * Du^2 floats each), outside the
 # model's __dict__ so that they never reach a model file
 _FACTOR_CACHE = 4
 _FACTORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _floor_blocks(c: np.ndarray, floor: float) -> np.ndarray:
-    """Keep 2x2 blocks symmetric positive definite against rounding."""
-    a = np.maximum(c[..., 0, 0], floor)
-    d = np.maximum(c[..., 1, 1], floor)
-    lim = np.sqrt(a * d) * (1.0 - 1e-9)
-    b = np.clip(0.5 * (c[..., 0, 1] + c[..., 1, 0]), -lim, lim)
-    return np.stack([np.stack([a, b], -1), np.stack([b, d], -1)], -2)
-
-
-def _same_covariance_groups(covs: np.ndarray) -> np.ndarray:
-    """(K,) one label for all when every covariance is the same (a tied fit), else each
-    component its own."""
-    k = len(covs)
-    if k > 1 and all(np.array_equal(covs[0], covs[c]) for c in range(1, k)):
-        return np.zeros(k, dtype=np.int64)
-    return np.arange(k)
 
 
 # a log weight: a probability's log, -inf a zero weight
@@ -87,7 +49,8 @@ LOG_PROBABILITY = Interval(Real, None, 0, closed="both")
 
 
 class _ConditionedGaussianMixture(LowLevelExpert):
-    """Conditioning shared by ClassGMM and NaiveGMM; subclasses fill the component arrays."""
+    """Conditioning shared by the Gaussian mixture experts; subclasses fill the component
+    arrays (:meth:`_set_components`) and weight them (:meth:`_component_log_prior`)."""
 
     # the learned state a model file restores, checked by topotorch.io at load: K
     # components over D = 2T coordinates; what the factors give is rebuilt, not read
@@ -122,33 +85,6 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             raise DataError(f"{what} has non-finite points in trajectories {bad[:10].tolist()}")
         return X
 
-    @staticmethod
-    def _cholesky(covs: np.ndarray, noise: float) -> np.ndarray:
-        """L of every Sigma_k + sigma^2 I, (K, D, D), batched; a ConfigError names the
-        first component that is not positive definite."""
-        k, dim, _ = covs.shape
-        eye = np.eye(dim)
-        try:
-            return np.linalg.cholesky(covs + noise * eye)
-        except np.linalg.LinAlgError:
-            for c in range(k):  # name the first component that fails
-                try:
-                    cholesky(covs[c] + noise * eye, lower=True)
-                except np.linalg.LinAlgError as err:
-                    raise ConfigError(
-                        f"component {c}: Sigma + sigma^2 I is not positive definite"
-                    ) from err
-            raise
-
-    @staticmethod
-    def _inverse_factors(chol: np.ndarray) -> np.ndarray:
-        """L^{-1} of every lower factor of ``chol`` (K, D, D), batched."""
-        k, dim, _ = chol.shape
-        eye = torch.from_numpy(np.eye(dim)).expand(k, dim, dim)
-        with torch_threads(1):  # many small solves: a second thread only waits for a core
-            return torch.linalg.solve_triangular(torch.from_numpy(chol), eye,
-                                                 upper=False).numpy()
-
     def _set_components(self, means: np.ndarray, covs: np.ndarray,
                         chol: np.ndarray | None = None,
                         factor_groups: np.ndarray | None = None) -> None:
@@ -166,8 +102,8 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             raise ConfigError(f"obs_noise (sigma^2, m^2) must be > 0, got {self.obs_noise}")
         k, dim = means.shape
         t = dim // 2
-        chol = self._cholesky(covs, noise) if chol is None else chol
-        groups = _same_covariance_groups(covs) if factor_groups is None else factor_groups
+        chol = gaussian.noisy_cholesky(covs, noise) if chol is None else chol
+        groups = gaussian.same_covariance_groups(covs) if factor_groups is None else factor_groups
         self._factor_rows = [np.flatnonzero(groups == g) for g in np.unique(groups)]
         self.means_ = means
         self.covariances_ = covs
@@ -181,20 +117,12 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         _FACTORS[self] = OrderedDict()  # a new fit: forget the old factors
 
     @property
-    def _diag(self) -> np.ndarray:
-        """(K, D) the diagonals of the stored factors (a view)."""
-        return np.diagonal(self.chol_, axis1=1, axis2=2)
-
-    @property
     def _logdet_cum(self) -> np.ndarray:
         """(K, T+1) log det of each prefix block of L, from the stored factors on first
         use (a model file's own is never read)."""
         table = self.__dict__.get("_logdet_cum_cache")
         if table is None:
-            k, dim, _ = self.chol_.shape
-            with np.errstate(divide="ignore"):
-                steps = np.log(self._diag).reshape(k, dim // 2, 2).sum(-1)
-            table = np.concatenate([np.zeros((k, 1)), np.cumsum(steps, axis=1)], axis=1)
+            table = gaussian.prefix_logdet_table(self.chol_)
             bad = np.flatnonzero(~np.isfinite(table[:, -1]))
             if bad.size:  # the model's covariance, not the queries: say so
                 raise ModelFileError(
@@ -206,29 +134,24 @@ class _ConditionedGaussianMixture(LowLevelExpert):
 
     @property
     def _pt(self) -> np.ndarray:
-        """(K, T, 2, 2T): ``[k, j, i]`` holds L[i, j] where j < i (the unobserved means)
-        and L^{-1}[j, i] where j >= i (the observed posterior), so one cumulative sum
-        serves both; built from the stored factors on first use."""
+        """(K, T, 2, 2T) :func:`~topotorch.distributions.conditioning.whitening_table` of
+        the stored factors, built on first use."""
         pt = self.__dict__.get("_pt_cache")  # a model file's own is never read
         if pt is None:
-            chol = self.chol_
-            k, dim, _ = chol.shape
-            linv = self._inverse_factors(chol)
-            pt = (np.triu(np.swapaxes(chol, 1, 2), 1) + np.tril(linv)).reshape(
-                k, self.n_steps_, 2, dim)
-            self._pt_cache = pt
+            pt = self._pt_cache = gaussian.whitening_table(self.chol_)
         return pt
 
     @property
     def _cov_table(self) -> np.ndarray:
         """(K, T+1, T, 2, 2) per-step covariance blocks at every horizon
-        (:meth:`_step_cov_table`), built from the stored factors on first use."""
+        (:func:`~topotorch.distributions.conditioning.step_covariance_table`), built from
+        the stored factors on first use."""
         table = self.__dict__.get("_cov_table_cache")  # a model file's own is never read
         if table is None:
             k, dim = self.means_.shape
             linv = np.tril(self._pt.reshape(k, dim, dim))  # _pt holds L^{-1} on and below
-            table = self._step_cov_table(self.chol_, linv, self.covariances_,
-                                         float(self.obs_noise))
+            table = gaussian.step_covariance_table(self.chol_, linv, self.covariances_,
+                                                   float(self.obs_noise))
             self._cov_table_cache = table
         return table
 
@@ -254,37 +177,12 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         if hit is not None:
             cache.move_to_end(t)
             return hit
-        o = 2 * t
-        l_uo = self.chol_[:, o:, :o]
-        with blas_threads(1):
-            cond = self.covariances_[:, o:, o:] - l_uo @ np.swapaxes(l_uo, 1, 2)
-        fac = robust_cholesky(cond)
+        fac = gaussian.future_scale_tril(self.chol_, self.covariances_, t)
         fac.flags.writeable = False
         cache[t] = fac
         while len(cache) > _FACTOR_CACHE:
             cache.popitem(last=False)
         return fac
-
-    @staticmethod
-    def _step_cov_table(chol, linv, covs, noise) -> np.ndarray:
-        """(K, T+1, T, 2, 2) per-step covariance blocks for every horizon t = 0..T."""
-        k, dim, _ = chol.shape
-        t = dim // 2
-        lr = chol.reshape(k, t, 2, t, 2)  # rows (s, a), columns (p, q)
-        unobs_cum = np.einsum("ksapq,ksbpq->kpsab", lr, lr)
-        li = linv.reshape(k, t, 2, t, 2)  # rows (p, q), columns (s, a)
-        obs_cum = np.einsum("kpqsa,kpqsb->kpsab", li, li)
-        zeros = np.zeros((k, 1, t, 2, 2))
-        unobs_cum = np.concatenate([zeros, np.cumsum(unobs_cum, axis=1)], axis=1)
-        obs_cum = np.concatenate([zeros, np.cumsum(obs_cum, axis=1)], axis=1)
-        prior = covs.reshape(k, t, 2, t, 2)[:, np.arange(t), :, np.arange(t), :]  # (T, K, 2, 2)
-        prior = np.moveaxis(prior, 0, 1)
-        unobs = prior[:, None] - unobs_cum
-        obs = noise * np.eye(2) - noise**2 * obs_cum
-        observed = np.arange(t)[None, :] < np.arange(t + 1)[:, None]  # (T+1, T): s < t
-        table = np.where(observed[None, :, :, None, None], obs, unobs)
-        scale = float(np.max(np.abs(prior))) if prior.size else 1.0
-        return _floor_blocks(table, max(1e-14 * scale, 1e-300))
 
     # -- conditioning ---------------------------------------------------------------
 
@@ -328,44 +226,11 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         Y = self._check_Y(Y, t_max)
         b, h = Y.shape[0], len(hs)
         log_prior = self._component_log_prior(class_probs, candidates, (b, h))
-        k, dy = self.means_.shape[0], 2 * t_max
-        y = Y[:, :t_max].reshape(b, dy)
-        # component-major so that each solve sees a Fortran-ordered right-hand side
-        rk = np.ascontiguousarray(y[None, :, :] - self.means_[:, None, :dy])  # (K, B, Dy)
-        zk = np.empty_like(rk)
-        if dy:
-            # small solves: BLAS threads only add overhead (and stall on a busy machine)
-            with blas_threads(1):
-                for rows in self._shared_factor_rows():
-                    chol = self.chol_[rows[0], :dy, :dy]
-                    if len(rows) == 1:
-                        zk[rows[0]] = solve_triangular(chol, rk[rows[0]].T, lower=True,
-                                                       check_finite=False).T
-                        continue
-                    # one factor for the group: L^-1 (y - mu_c) = L^-1 y - L^-1 mu_c, one
-                    # solve for the queries and the group's means together
-                    rhs = np.concatenate([y.T, self.means_[rows, :dy].T], axis=1)
-                    w = solve_triangular(chol, rhs, lower=True, check_finite=False)
-                    wy, wmu = w[:, :b].T, w[:, b:].T
-                    for i in range(0, len(rows), 64):  # bounded temporaries
-                        zk[rows[i:i + 64]] = wy[None] - wmu[i:i + 64, None]
-        r, z = np.swapaxes(rk, 0, 1), np.swapaxes(zk, 0, 1)  # (B, K, Dy) views
-        # log marginal likelihood of every prefix: cumulative sums over steps
-        with np.errstate(over="ignore", invalid="ignore"):
-            zz = np.concatenate(
-                [np.zeros((b, k, 1)), np.cumsum((z**2).reshape(b, k, t_max, 2).sum(-1), axis=2)],
-                axis=2,
-            )
-        far = np.flatnonzero(~np.isfinite(zz[:, :, -1]).all(axis=1))
-        if far.size:
-            # finite but astronomically far points overflow the squared residual
-            raise DataError(
-                f"Y: observed points of queries {far[:10].tolist()} are too far from every "
-                f"component to condition on (largest |coordinate| {np.abs(y[far]).max():.3g} m)"
-            )
+        y = Y[:, :t_max].reshape(b, 2 * t_max)
+        r, z = gaussian.whitened_residuals(y, self.means_, self.chol_,
+                                           self._shared_factor_rows())
         ht = np.r_[hs, self.n_steps_] if full else hs
-        loglik = -0.5 * zz[:, :, ht] - self._logdet_cum[None, :, ht] - ht * _LOG_2PI  # (B,K,H)
-        loglik = np.swapaxes(loglik, 1, 2)
+        loglik = gaussian.prefix_log_likelihoods(y, z, self._logdet_cum, ht)  # (B, H, K)
         log_w = self.combine_log_weights(log_prior, loglik[:, :h])
         log_w_full = None
         if full:
@@ -381,12 +246,7 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         model restored from a file, the groups of identical factors."""
         rows = self.__dict__.get("_factor_rows")
         if rows is None:
-            # identical factors by their digests (not a copy of each factor's bytes)
-            groups: dict[bytes, list[int]] = {}
-            for c, factor in enumerate(self.chol_):
-                key = hashlib.blake2b(np.ascontiguousarray(factor)).digest()
-                groups.setdefault(key, []).append(c)
-            rows = self._factor_rows = [np.array(g) for g in groups.values()]
+            rows = self._factor_rows = gaussian.identical_factor_groups(self.chol_)
         return rows
 
     def combine_log_weights(self, log_prior: np.ndarray, loglik: np.ndarray) -> np.ndarray:
@@ -458,43 +318,13 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         return log_w, log_w_full, self._iter_means(hs, y, r, z)
 
     def _iter_means(self, hs, y, r, z):
-        """Yield ``(j, means, covs)`` per horizon, in increasing horizon order.
-
-        The running sum over observed entries j' of PT[k, j'] z[b, k, j'] gives both the
-        unobserved means (L_uo z_o) and the observed posterior (L_oo^-T z_o); each horizon
-        adds the steps since the one before in one batched product: one horizon is one
-        direct product, and a grid of horizons costs what its longest one does alone.
-        """
+        """Yield ``(j, means (B, K, T, 2), covs (K, T, 2, 2))`` per horizon, in increasing
+        horizon order (:func:`~topotorch.distributions.conditioning.conditional_means`)."""
         b, k, t = y.shape[0], self.means_.shape[0], self.n_steps_
-        dim = 2 * t
-        noise = float(self.obs_noise)
-        # sum_{j<i} L_ij z_j = r_i - L_ii z_i: the part of the running sum that
-        # is not the observed-step sum
-        offset = r - self._diag[None, :, : r.shape[2]] * z
-        # component-major (k, b, .) so that each horizon's update is one batched matmul
-        # accumulated in place (torch's baddbmm: no temporaries)
-        zp = torch.from_numpy(np.ascontiguousarray(np.swapaxes(z, 0, 1)))
-        pt = torch.from_numpy(self._pt.reshape(k, dim, dim))
-        running = torch.zeros((k, b, dim), dtype=torch.float64)
-        run_v = running.permute(1, 0, 2)  # (b, k, dim) view of the same memory
-        means = np.empty((b, k, dim))
-        means_t, prior_t = torch.from_numpy(means), torch.from_numpy(self.means_)[None]
-        offset_t, y_t = torch.from_numpy(offset), torch.from_numpy(y)[:, None]
-        done = 0
-        for j in np.argsort(hs, kind="stable"):
-            o = 2 * int(hs[j])
-            # small products: one thread (more only wait for a core on a busy machine);
-            # set per horizon, so the caller's count holds between the yields
-            with torch_threads(1):
-                if o > done:
-                    running.baddbmm_(zp[:, :, done:o], pt[:, done:o])
-                    done = o
-                torch.add(run_v[..., o:], prior_t[..., o:], out=means_t[..., o:])
-                if o:
-                    obs = means_t[..., :o]
-                    torch.sub(run_v[..., :o], offset_t[..., :o], out=obs)
-                    obs.mul_(-noise).add_(y_t[..., :o])
-            yield int(j), means.reshape(b, k, t, 2), self._cov_table[:, o // 2]
+        table, cov_table = self._pt, self._cov_table
+        for j, means in gaussian.conditional_means(hs, y, r, z, self.means_, self.chol_,
+                                                   table, float(self.obs_noise)):
+            yield j, means.reshape(b, k, t, 2), cov_table[:, int(hs[j])]
 
     def posterior_grid(
         self,
@@ -611,12 +441,9 @@ class _ConditionedGaussianMixture(LowLevelExpert):
         X = self._check_X(X)
         if X.shape[1] != self.n_steps_:
             raise ValueError(f"X must have T={self.n_steps_} points, got {X.shape[1]}")
-        n, k = len(X), self.means_.shape[0]
-        z = np.empty((n, k, 2 * self.n_steps_))
-        flat = X.reshape(n, -1)
-        for c in range(k):
-            z[:, c] = solve_triangular(self.chol_[c], (flat - self.means_[c]).T, lower=True).T
-        ll = -0.5 * (z**2).sum(-1) - self._logdet_cum[None, :, -1] - self.n_steps_ * _LOG_2PI
+        n = len(X)
+        ll = gaussian.trajectory_log_densities(X.reshape(n, -1), self.means_, self.chol_,
+                                               self._logdet_cum[:, -1])
         lp = self._component_log_prior(None, None, (n,))
         if words is not None:
             if len(words) != n:
