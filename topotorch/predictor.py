@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 import logging
 import os
 from collections.abc import Mapping, Sequence
@@ -56,14 +55,6 @@ def _check_queries(Y: np.ndarray, t_obs: int, n_steps: int) -> np.ndarray:
     return Y
 
 
-def _supported(fn, **kwargs) -> dict:
-    """The keyword arguments ``fn`` accepts (a third-party component may predate them)."""
-    params = inspect.signature(fn).parameters
-    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
-        return kwargs
-    return {k: v for k, v in kwargs.items() if k in params}
-
-
 def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = None,
                class_probs_val: np.ndarray | None = None,
                candidates: Sequence[Word] | None = None,
@@ -72,18 +63,19 @@ def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = N
                horizons_train: Sequence[int] | None = None):
     """Fit a low-level expert on ``data``; choices it makes use ``validation``.
 
-    Experts that choose by how well they predict get the validation tracks'
-    P(h | p) at ``horizons_val`` too (``class_probs_val`` (M, H, C) over
-    ``candidates``), when the caller has a high level to give them, and those
-    that also score held-out training tracks, or train on their prefixes, get theirs
-    (``class_probs_train`` at ``horizons_train``).
+    Every expert's ``fit`` takes the same arguments
+    (:meth:`~topotorch.lowlevel.base.LowLevelExpert.fit`), and each gets them all: the
+    validation tracks' P(h | p) at ``horizons_val`` (``class_probs_val`` (M, H, C) over
+    ``candidates``) when the caller has a high level to give them, and the training
+    tracks' (``class_probs_train`` at ``horizons_train``) when the expert reads them.
+    An expert ignores what it does not use.
     """
     has_val = validation is not None and len(validation) > 0
-    extra = _supported(
-        expert.fit,
+    return expert.fit(
+        data.trajectories, data.words,
+        valid=data.valid,
         X_val=validation.trajectories if has_val else None,
         words_val=list(validation.words) if has_val else None,
-        valid=data.valid,
         class_probs_val=class_probs_val if has_val else None,
         candidates=candidates if (has_val and class_probs_val is not None)
         or class_probs_train is not None else None,
@@ -91,12 +83,6 @@ def fit_expert(expert, data: TrajectorySet, validation: TrajectorySet | None = N
         class_probs_train=class_probs_train,
         horizons_train=horizons_train,
     )
-    return expert.fit(data.trajectories, data.words, **extra)
-
-
-def _accepts(fn, name: str) -> bool:
-    """Whether ``fn`` takes the keyword argument ``name``."""
-    return name in _supported(fn, **{name: None})
 
 
 # folds of the high level whose P(h | p) an expert that learns from it gets for its own
@@ -131,17 +117,16 @@ class TopologyInformedPredictor(BaseEstimator):
         """
         self.scene_ = data.scene
         has_val = validation is not None and len(validation) > 0
-        extra = _supported(self.highlevel.fit,
+        self.highlevel.fit(data.words, alphabet=data.scene.alphabet,
                            validation_words=list(validation.words) if has_val else None)
-        self.highlevel.fit(data.words, alphabet=data.scene.alphabet, **extra)
-        scores_train = _accepts(self.lowlevel.fit, "class_probs_train")  # held-out tracks
+        scores_train = self.lowlevel.reads_training_class_probs
         hs = self._validation_horizons(data.n_steps) if has_val or scores_train else None
         probs = self.horizon_class_probs(validation, hs) if has_val else None
         # the training tracks' P(h | p) where the expert reads them (its prefixes' cuts);
         # an expert that trains on them gets each track's from a high level fitted
         # without it, as a test track's is
         hs_train = self.lowlevel.training_horizons(data.n_steps, hs) if scores_train else None
-        held_out = getattr(self.lowlevel, "wants_held_out_class_probs", False)
+        held_out = self.lowlevel.wants_held_out_class_probs
         probs_train = None if not scores_train else (
             self.held_out_class_probs(data, hs_train) if held_out
             else self.horizon_class_probs(data, hs_train))

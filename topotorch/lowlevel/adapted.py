@@ -178,6 +178,9 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.tracks_per_component = tracks_per_component
         self.min_tracks = min_tracks
 
+    # the relevance folds score held-out training tracks under their own P(h | p)
+    reads_training_class_probs: ClassVar[bool] = True
+
     # ------------------------------------------------------------------ settings
     _parameter_constraints: ClassVar[dict] = {
         "shared": [NaiveGMM, None],
@@ -230,22 +233,25 @@ class AdaptedGMM(_ConditionedGaussianMixture):
     def fit(
         self,
         X: np.ndarray,
-        words: Sequence[Word],
+        words: Sequence[Word] | None = None,
         *,
+        valid: np.ndarray | None = None,
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
-        valid: np.ndarray | None = None,
         class_probs_val: np.ndarray | None = None,
         candidates: Sequence[Word] | None = None,
         horizons_val: Sequence[int] | None = None,
         class_probs_train: np.ndarray | None = None,
+        horizons_train: Sequence[int] | None = None,
     ) -> AdaptedGMM:
         """Fit the shared mixture on all of ``X`` (N, T, 2), adapt it to each class.
+
+        The arguments are :meth:`LowLevelExpert.fit`'s.
 
         Parameters
         ----------
         X, words
-            Training tracks and their full words.
+            Training tracks and their full words (required: they are the classes).
         X_val, words_val
             Validation tracks: the shared fit's own choices use them, and
             ``relevance="auto"`` is chosen by their prediction score.
@@ -264,6 +270,9 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             P(h | p) of each training track at each of ``horizons_val`` over
             ``candidates``, for the folds of ``relevance_folds``; None: the
             training class frequencies.
+        horizons_train : sequence of int, optional
+            The horizons of ``class_probs_train``: those of ``horizons_val``
+            (:meth:`~LowLevelExpert.training_horizons`), else a DataError.
 
         Returns
         -------
@@ -271,6 +280,8 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         """
         self._validate_params()
         X = self._check_X(X)
+        if words is None:
+            raise DataError("AdaptedGMM: fit needs the words of X (its classes), got None")
         if len(words) != len(X):
             raise DataError(f"AdaptedGMM: {len(words)} words for {len(X)} trajectories")
         xv, _, _ = check_fit_extras(X, X_val, words_val, valid, "AdaptedGMM", need_words=False)
@@ -287,6 +298,9 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         adapt = self._start_adaptation(shared, X, [np.asarray(groups[w]) for w in kept])
 
         hs = prediction_horizons(t) if horizons_val is None else list(horizons_val)
+        if horizons_train is not None and [int(h) for h in horizons_train] != hs:
+            raise DataError(f"AdaptedGMM: horizons_train {list(horizons_train)} must be the "
+                            f"validation horizons {hs}, where it reads class_probs_train")
         autos = [key for key in ("relevance", "covariance_relevance")
                  if getattr(self, key) == "auto"]
         folds = self._held_out_folds(X, groups, class_probs_train, hs) if autos else []

@@ -65,24 +65,46 @@ class LowLevelExpert(BaseEstimator, ABC):
         together checks them after calling this."""
         validate_params(self, f"{type(self).__name__}: ")
 
+    # whether fit reads the training tracks' P(h | p) (``class_probs_train`` at
+    # :meth:`training_horizons`): the high level pays a pass over the training tracks for
+    # them, so the predictor computes them only for an expert that says so; and whether
+    # each track's must come from a high level fitted without it (an expert that learns
+    # from them: P(h | p) as out of sample as a test track's)
+    reads_training_class_probs: ClassVar[bool] = False
+    wants_held_out_class_probs: ClassVar[bool] = False
+
     @abstractmethod
     def fit(
         self,
         X: np.ndarray,
         words: Sequence[Word] | None = None,
         *,
+        valid: np.ndarray | None = None,
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
-        valid: np.ndarray | None = None,
+        class_probs_val: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        horizons_val: Sequence[int] | None = None,
+        class_probs_train: np.ndarray | None = None,
+        horizons_train: Sequence[int] | None = None,
     ) -> LowLevelExpert:
         """Fit on trajectories ``X`` (N, T, 2) in metres with their full words.
+
+        Every expert's ``fit`` takes these arguments, so that the predictor
+        (:func:`topotorch.predictor.fit_expert`) hands every expert the same ones. An
+        expert that does not use one accepts it and ignores it, and its docstring says
+        which it ignores.
 
         Parameters
         ----------
         X : ndarray of shape (N, T, 2)
             Training trajectories in metres.
         words : sequence of Word, length N, or None
-            Their full h-signatures (experts without classes ignore them).
+            Their full h-signatures (experts without classes ignore them; an expert
+            with classes needs them).
+        valid : bool ndarray of shape (N, T), optional
+            True at real steps, False at steps held at the exit point (fixed
+            time base); experts that use residuals ignore the invalid ones.
         X_val : ndarray of shape (M, T, 2), optional
             Validation trajectories. Everything the expert chooses (covariance
             structures, early stopping) is chosen on them when given; without
@@ -90,9 +112,21 @@ class LowLevelExpert(BaseEstimator, ABC):
             The test split is never passed here.
         words_val : sequence of Word, length M, optional
             The words of ``X_val``.
-        valid : bool ndarray of shape (N, T), optional
-            True at real steps, False at steps held at the exit point (fixed
-            time base); experts that use residuals ignore the invalid ones.
+        class_probs_val : ndarray of shape (M, H, C), optional
+            P(h | p) of each validation track at each of ``horizons_val`` over
+            ``candidates``, from the predictor's high level: an expert that chooses by
+            how well the whole model predicts scores its candidates under them; None:
+            the training class frequencies.
+        candidates : sequence of Word, optional
+            The words ``class_probs_val`` and ``class_probs_train`` are over.
+        horizons_val : sequence of int, optional
+            The observed counts the prediction score conditions on (default 25, 50
+            and 75% of T: :func:`topotorch.selection.prediction_horizons`).
+        class_probs_train : ndarray of shape (N, H', C), optional
+            P(h | p) of each training track at each of ``horizons_train``; given only
+            to an expert whose ``reads_training_class_probs`` is True.
+        horizons_train : sequence of int, optional
+            The observed counts of ``class_probs_train`` (:meth:`training_horizons`).
 
         Returns
         -------

@@ -134,9 +134,14 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
         X: np.ndarray,
         words: Sequence[Word] | None = None,
         *,
+        valid: np.ndarray | None = None,
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
-        valid: np.ndarray | None = None,
+        class_probs_val: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        horizons_val: Sequence[int] | None = None,
+        class_probs_train: np.ndarray | None = None,
+        horizons_train: Sequence[int] | None = None,
     ) -> ConstantVelocity:
         """Fit ``scale_`` (and the t_obs = 0 prior) on training tracks ``X``.
 
@@ -154,6 +159,9 @@ class ConstantVelocity(LowLevelExpert, BaseEstimator):
             fixed time base). A prefix is used only when its last two observed
             steps are valid; invalid future steps are left out of its
             likelihood (the random walk is marginalised over them).
+        class_probs_val, candidates, horizons_val, class_probs_train, horizons_train : ignored
+            Accepted for the common interface (:meth:`LowLevelExpert.fit`): nothing
+            is chosen or scored by prediction.
 
         Returns
         -------

@@ -479,23 +479,30 @@ class ClassGMM(_ConditionedGaussianMixture):
     def fit(
         self,
         X: np.ndarray,
-        words: Sequence[Word],
+        words: Sequence[Word] | None = None,
         *,
+        valid: np.ndarray | None = None,
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
-        valid: np.ndarray | None = None,
         class_probs_val: np.ndarray | None = None,
         candidates: Sequence[Word] | None = None,
         horizons_val: Sequence[int] | None = None,
+        class_probs_train: np.ndarray | None = None,
+        horizons_train: Sequence[int] | None = None,
     ) -> ClassGMM:
         """Fit one mixture per class of ``words`` on ``X`` (N, T, 2) metres.
+
+        The arguments are :meth:`LowLevelExpert.fit`'s; ``class_probs_train`` and
+        ``horizons_train`` are accepted and ignored (nothing here is scored on the
+        training tracks' P(h | p)).
 
         Parameters
         ----------
         X : ndarray of shape (N, T, 2)
             Training trajectories.
         words : sequence of Word, length N
-            Their full words; classes are the reduced words.
+            Their full words (required: they are the classes); classes are the
+            reduced words.
         X_val, words_val : ndarray of shape (M, T, 2) and M words, optional
             Validation tracks. Every choice is made by how well the candidate
             predicts them: the mean log-likelihood of their unobserved points
@@ -546,6 +553,8 @@ class ClassGMM(_ConditionedGaussianMixture):
         """
         self._validate_params()
         X = self._check_X(X)
+        if words is None:
+            raise DataError("ClassGMM: fit needs the words of X (its classes), got None")
         if len(words) != len(X):
             raise DataError(f"{len(words)} words for {len(X)} trajectories")
         xv, wv, _ = check_fit_extras(X, X_val, words_val, valid, "ClassGMM")
@@ -824,15 +833,21 @@ class NaiveGMM(_ConditionedGaussianMixture):
         X: np.ndarray,
         words: Sequence[Word] | None = None,
         *,
+        valid: np.ndarray | None = None,
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
-        valid: np.ndarray | None = None,
+        class_probs_val: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
         horizons_val: Sequence[int] | None = None,
+        class_probs_train: np.ndarray | None = None,
+        horizons_train: Sequence[int] | None = None,
     ) -> NaiveGMM:
         """Fit one mixture to all of ``X`` (N, T, 2).
 
-        ``words``, ``words_val`` and ``valid`` are accepted for the common
-        interface and ignored; they are still checked for shape. ``X_val``
+        The arguments are :meth:`LowLevelExpert.fit`'s. ``words``, ``words_val``
+        and ``valid`` are accepted and ignored (still checked for shape), and so
+        are the class probabilities and their ``candidates`` and
+        ``horizons_train`` (the mixture has no classes). ``X_val``
         chooses what is ``"auto"`` (structure, basis, ``pooling_kappa``) by the
         procedure of :meth:`ClassGMM.fit`: how well the mixture predicts the
         validation tracks' unobserved points from their first t, at each t of

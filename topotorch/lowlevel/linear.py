@@ -158,9 +158,14 @@ class LinearExtrapolation(LowLevelExpert, BaseEstimator):
         X: np.ndarray,
         words: Sequence[Word] | None = None,
         *,
+        valid: np.ndarray | None = None,
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
-        valid: np.ndarray | None = None,
+        class_probs_val: np.ndarray | None = None,
+        candidates: Sequence[Word] | None = None,
+        horizons_val: Sequence[int] | None = None,
+        class_probs_train: np.ndarray | None = None,
+        horizons_train: Sequence[int] | None = None,
     ) -> LinearExtrapolation:
         """Fit ``scale_`` (and the t_obs = 0 prior) on training tracks ``X``.
 
@@ -176,6 +181,9 @@ class LinearExtrapolation(LowLevelExpert, BaseEstimator):
             False at steps that are not real: they are left out of the line fits,
             and of the residuals (the random walk is marginalised over them). A
             prefix is used when its line rests on at least two real points.
+        class_probs_val, candidates, horizons_val, class_probs_train, horizons_train : ignored
+            Accepted for the common interface (:meth:`LowLevelExpert.fit`): nothing
+            is chosen or scored by prediction.
 
         Returns
         -------

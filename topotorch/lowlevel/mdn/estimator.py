@@ -158,6 +158,7 @@ class ConditionalMDN(LowLevelExpert):
     _naive: ClassVar[bool] = False
     # it learns from P(h | p) of its training tracks: the predictor gives it each track's
     # from a high level that has not seen the track (TopologyInformedPredictor)
+    reads_training_class_probs: ClassVar[bool] = True
     wants_held_out_class_probs: ClassVar[bool] = True
 
     def __init__(self, n_components: int = 3, allocation: str = "proportional",
@@ -216,8 +217,9 @@ class ConditionalMDN(LowLevelExpert):
         return NaiveMDN.matching(self, **changes)
 
     def fit(self, X: np.ndarray, words: Sequence[Word] | None = None, *,
-            X_val: np.ndarray | None = None, words_val: Sequence[Word] | None = None,
-            valid: np.ndarray | None = None, class_probs_val: np.ndarray | None = None,
+            valid: np.ndarray | None = None, X_val: np.ndarray | None = None,
+            words_val: Sequence[Word] | None = None,
+            class_probs_val: np.ndarray | None = None,
             candidates: Sequence[Word] | None = None,
             horizons_val: Sequence[int] | None = None,
             class_probs_train: np.ndarray | None = None,
@@ -226,7 +228,8 @@ class ConditionalMDN(LowLevelExpert):
         chosen on ``X_val`` at ``horizons_val`` (P(h | p) in ``class_probs_val``
         (M, H, C) over ``candidates``). ``class_probs_train`` (N, H', C) is P(h | p) of
         the training tracks at ``horizons_train`` (default: the training class
-        frequencies at every cut)."""
+        frequencies at every cut). ``valid`` is checked and ignored (the network reads
+        the resampled tracks whole). The arguments are :meth:`LowLevelExpert.fit`'s."""
         self._validate_params()
         X = self._check_X(X)
         n, t_all = X.shape[:2]
