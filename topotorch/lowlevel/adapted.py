@@ -56,8 +56,9 @@ from sklearn.model_selection import KFold
 from sklearn.utils._param_validation import Interval, StrOptions
 
 from topotorch._params import ListOf
+from topotorch.distributions.conditioning import noisy_cholesky
 from topotorch.errors import ConfigError, DataError
-from topotorch.lowlevel._conditioning import _ConditionedGaussianMixture
+from topotorch.lowlevel._gaussian_mixture import _ConditionedGaussianMixture
 from topotorch.lowlevel.base import check_fit_extras, group_by_class
 from topotorch.lowlevel.gmm import NaiveGMM, _coarse_space
 from topotorch.selection import prediction_horizons
@@ -177,6 +178,9 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.tracks_per_component = tracks_per_component
         self.min_tracks = min_tracks
 
+    # the relevance folds score held-out training tracks under their own P(h | p)
+    reads_training_class_probs: ClassVar[bool] = True
+
     # ------------------------------------------------------------------ settings
     _parameter_constraints: ClassVar[dict] = {
         "shared": [NaiveGMM, None],
@@ -229,22 +233,25 @@ class AdaptedGMM(_ConditionedGaussianMixture):
     def fit(
         self,
         X: np.ndarray,
-        words: Sequence[Word],
+        words: Sequence[Word] | None = None,
         *,
+        valid: np.ndarray | None = None,
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
-        valid: np.ndarray | None = None,
         class_probs_val: np.ndarray | None = None,
         candidates: Sequence[Word] | None = None,
         horizons_val: Sequence[int] | None = None,
         class_probs_train: np.ndarray | None = None,
+        horizons_train: Sequence[int] | None = None,
     ) -> AdaptedGMM:
         """Fit the shared mixture on all of ``X`` (N, T, 2), adapt it to each class.
+
+        The arguments are :meth:`LowLevelExpert.fit`'s.
 
         Parameters
         ----------
         X, words
-            Training tracks and their full words.
+            Training tracks and their full words (required: they are the classes).
         X_val, words_val
             Validation tracks: the shared fit's own choices use them, and
             ``relevance="auto"`` is chosen by their prediction score.
@@ -263,6 +270,9 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             P(h | p) of each training track at each of ``horizons_val`` over
             ``candidates``, for the folds of ``relevance_folds``; None: the
             training class frequencies.
+        horizons_train : sequence of int, optional
+            The horizons of ``class_probs_train``: those of ``horizons_val``
+            (:meth:`~LowLevelExpert.training_horizons`), else a DataError.
 
         Returns
         -------
@@ -270,6 +280,8 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         """
         self._validate_params()
         X = self._check_X(X)
+        if words is None:
+            raise DataError("AdaptedGMM: fit needs the words of X (its classes), got None")
         if len(words) != len(X):
             raise DataError(f"AdaptedGMM: {len(words)} words for {len(X)} trajectories")
         xv, _, _ = check_fit_extras(X, X_val, words_val, valid, "AdaptedGMM", need_words=False)
@@ -286,6 +298,9 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         adapt = self._start_adaptation(shared, X, [np.asarray(groups[w]) for w in kept])
 
         hs = prediction_horizons(t) if horizons_val is None else list(horizons_val)
+        if horizons_train is not None and [int(h) for h in horizons_train] != hs:
+            raise DataError(f"AdaptedGMM: horizons_train {list(horizons_train)} must be the "
+                            f"validation horizons {hs}, where it reads class_probs_train")
         autos = [key for key in ("relevance", "covariance_relevance")
                  if getattr(self, key) == "auto"]
         folds = self._held_out_folds(X, groups, class_probs_train, hs) if autos else []
@@ -496,7 +511,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         pool = np.flatnonzero(~own.all(0))
         shared = self.shared_
         if getattr(self, "_shared_factors", None) is None:
-            chol = self._cholesky(shared.covariances_, float(self.obs_noise))
+            chol = noisy_cholesky(shared.covariances_, float(self.obs_noise))
             # a copy with the shared covariance whitens with its shared component's factor
             groups = np.zeros(len(chol), dtype=np.int64)
             for g, rows in enumerate(shared._shared_factor_rows()):
@@ -511,7 +526,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             all_covs = np.concatenate([shared.covariances_[comp], shared.covariances_[pool]])
             chol = np.concatenate([chol_s[comp], chol_s[pool]])
         else:
-            chol_o = self._cholesky(covs, float(self.obs_noise)) if len(cls) else covs
+            chol_o = noisy_cholesky(covs, float(self.obs_noise)) if len(cls) else covs
             all_covs = np.concatenate([covs, shared.covariances_[pool]])
             chol = np.concatenate([chol_o, chol_s[pool]])
         self.component_class_ = np.concatenate([cls, np.full(len(pool), -1)]).astype(np.int64)
