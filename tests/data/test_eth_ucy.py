@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -383,3 +384,81 @@ def test_describe_reports_the_windows_per_rule_and_constant_velocity(tmp_path, c
                output_dir=tmp_path / "toy")
     assert toy["protocol"]["unit"] == "tracks" and toy["protocol"]["n"] == toy["n_tracks"]
     assert toy["protocol"]["t_obs"] == 8 and toy["protocol"]["constant_velocity"]["ade_mean"] > 0
+
+
+FOLDS = Path(__file__).parent / "eth_ucy_folds"
+
+
+def _xy_rows(path):
+    rows = []
+    for line in path.read_text().splitlines():
+        f, p, x, y = line.split()
+        rows.append((float(f), p.split(".")[0], float(x), float(y)))
+    return rows
+
+
+@pytest.mark.parametrize("scene", ["hotel", "zara1"])
+def test_a_stored_fold_puts_each_files_windows_in_its_folders_split(scene):
+    data = make_eth_ucy_dataset(FOLDS, split={"method": "fold", "test_scene": scene})
+    assert data.info["split"] == "fold" and data.info["fold"] == scene
+    for part in ("train", "val", "test"):
+        files = sorted((FOLDS / scene / part).iterdir())
+        pairs = set()
+        for path in files:
+            kept, _ = reference_windows(_xy_rows(path))
+            pairs |= {(path.stem, ped, start) for ped, start in kept}
+        split = getattr(data, part)
+        got = {(i.split("/")[0], i.split("/")[1].split("@")[0], float(i.split("@")[1]))
+               for i in split.ids}
+        assert got == pairs, part
+        cv_ade, cv_fde = constant_velocity_errors(split.trajectories, 8)
+        summary = data.info["parts"][part]
+        assert summary["pedestrian_windows"] == len(pairs)
+        assert summary["constant_velocity"]["ade_mean"] == round(float(cv_ade.mean()), 4)
+        assert summary["constant_velocity"]["fde_mean"] == round(float(cv_fde.mean()), 4)
+    assert [f["role"] for f in data.info["files"]] == ["train", "val", "test"]
+
+
+def test_a_stored_fold_is_named_by_its_folder_or_refused_in_one_line(tmp_path):
+    with pytest.raises(ConfigError, match=r"eth_ucy_folds/univ: no stored fold .* must be one "
+                                          r"of \['hotel', 'zara1'\]"):
+        make_eth_ucy_dataset(FOLDS, split={"method": "fold", "test_scene": "univ"})
+    with pytest.raises(ConfigError, match="is a folder: it holds stored folds"):
+        make_eth_ucy_dataset(FOLDS, split={"method": "time"})
+    with pytest.raises(ConfigError, match="reads a folder of stored folds"):
+        make_eth_ucy_dataset(FOLDS / "hotel" / "test" / "biwi_hotel.txt",
+                             split={"method": "fold", "test_scene": "hotel"})
+    (tmp_path / "eth" / "train").mkdir(parents=True)
+    (tmp_path / "eth" / "val").mkdir()
+    (tmp_path / "eth" / "test").mkdir()
+    with pytest.raises(ConfigError, match=r"eth/train: no file"):
+        make_eth_ucy_dataset(tmp_path, split={"method": "fold", "test_scene": "eth"})
+    # auto reads a folder's fold when a scene is named
+    auto = make_eth_ucy_dataset(FOLDS, split={"test_scene": "hotel"})
+    assert auto.info["split"] == "fold" and auto.sizes["test"] > 0
+
+
+def test_experiment_eth_ucy_loo_runs_a_fold_in_the_agents_frame(tmp_path):
+    cfg = compose_train(["name=loo", "experiment=eth_ucy_loo", f"dataset.path={FOLDS}",
+                         "dataset.split.test_scene=hotel", "highlevel=prior",
+                         "lowlevel.expert.n_components=1",
+                         "lowlevel.expert.shared.covariance=full",
+                         "lowlevel.expert.shared.basis=none",
+                         "lowlevel.expert.shared.pooling=none", "save_model=true",
+                         "evaluation.n_samples=5", "evaluation.n_resamples=50",
+                         "evaluation.progress=false"])
+    assert cfg.lowlevel.anchor == 8 and cfg.baseline.naive.anchor == 8
+    train(cfg, output_dir=tmp_path / "run")
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["baselines"] == ["naive", "constant_velocity", "linear"]
+    n = metrics["n_scored"]["ours"]["t=8"]
+    assert n == make_eth_ucy_dataset(FOLDS, split={"method": "fold",
+                                                   "test_scene": "hotel"}).sizes["test"]
+    means = metrics["means"]["methods"]
+    # one class: ours is its naive twin, in the frame it chose
+    assert means["ours"]["ade"]["t=8"] == pytest.approx(means["naive"]["ade"]["t=8"])
+    bundle = topotorch.load(tmp_path / "run" / "model.pt")
+    assert bundle.model.lowlevel.frame_ in ("heading", "world")
+    test = make_eth_ucy_dataset(FOLDS, split={"method": "fold", "test_scene": "hotel"}).test
+    again = bundle.model.lowlevel.posterior(test.trajectories, 8)
+    assert np.all(np.isfinite(again.means))

@@ -22,7 +22,6 @@ Queries must observe at least ``anchor`` points, since the frame is read from th
 
 from __future__ import annotations
 
-import inspect
 import logging
 from collections.abc import Sequence
 from numbers import Integral
@@ -110,9 +109,9 @@ class AgentCentric(LowLevelExpert):
         X: np.ndarray,
         words: Sequence[Word] | None = None,
         *,
+        valid: np.ndarray | None = None,
         X_val: np.ndarray | None = None,
         words_val: Sequence[Word] | None = None,
-        valid: np.ndarray | None = None,
         class_probs_val: np.ndarray | None = None,
         candidates: Sequence[Word] | None = None,
         horizons_val: Sequence[int] | None = None,
@@ -138,9 +137,8 @@ class AgentCentric(LowLevelExpert):
                   "class_probs_train": class_probs_train, "horizons_train": horizons_train}
 
         def fit_in(frame: str) -> LowLevelExpert:
-            expert = clone(self.expert)
-            given = _accepted(expert.fit, {**extras, "X_val": self._in_frame(X_val, frame)})
-            return expert.fit(self._in_frame(X, frame), words, **given)
+            return clone(self.expert).fit(self._in_frame(X, frame), words,
+                                          X_val=self._in_frame(X_val, frame), **extras)
 
         horizons = [int(h) for h in horizons_val] if horizons_val else [int(self.anchor)]
         frames = ["heading", "world"] if self.frame == "auto" else [self.frame]
@@ -152,6 +150,11 @@ class AgentCentric(LowLevelExpert):
             n_val=len(X_val) if has_val else 0)
         self.n_steps_ = int(X.shape[1])
         return self
+
+    @property
+    def reads_training_class_probs(self) -> bool:
+        """Whether the expert inside reads the training tracks' P(h | p)."""
+        return bool(getattr(self.expert, "reads_training_class_probs", False))
 
     # ------------------------------------------------------------------ learned state
     def _check_fitted(self) -> None:
@@ -211,12 +214,6 @@ class AgentCentric(LowLevelExpert):
             self._check_horizon(h)
         return self.expert_.future_log_likelihood(self._in_frame(Y, self.frame_), horizons,
                                                   class_probs, candidates)
-
-
-def _accepted(fit, extras: dict) -> dict:
-    """The non-None ``extras`` that ``fit`` takes by name."""
-    names = inspect.signature(fit).parameters
-    return {k: v for k, v in extras.items() if v is not None and k in names}
 
 
 def _scores(model, X: np.ndarray, horizons, class_probs, candidates) -> np.ndarray:
