@@ -10,7 +10,7 @@ from scipy.stats import multivariate_normal
 
 from topotorch.data.toy import make_toy_dataset
 from topotorch.errors import ConfigError, DataError
-from topotorch.evaluation.driver import horizon_metrics
+from topotorch.evaluation.driver import COVERAGE_METRICS, horizon_metrics
 from topotorch.lowlevel.covariance import fit_structure, mixture_log_likelihood
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 from topotorch.selection import (
@@ -132,6 +132,15 @@ def test_weights_sum_to_one_and_are_finite_at_every_horizon(fitted, toy):
     assert np.isfinite(grid.means).all() and np.isfinite(grid.covs).all()
 
 
+def finite_but_empty_futures(name, values, horizons, n_steps) -> bool:
+    """Every value finite, but the coverage of the future points where t = T leaves none:
+    NaN there (nothing to score)."""
+    if name not in COVERAGE_METRICS:
+        return bool(np.isfinite(values).all())
+    empty = np.asarray(horizons) >= n_steps
+    return bool(np.isfinite(values[:, ~empty]).all() and np.isnan(values[:, empty]).all())
+
+
 def test_zero_probability_classes_get_exact_zero_weight_and_finite_metrics(fitted, toy):
     Y = toy.test.trajectories[:8]
     n_c = len(fitted.classes_)
@@ -144,7 +153,8 @@ def test_zero_probability_classes_get_exact_zero_weight_and_finite_metrics(fitte
     assert np.isfinite(grid.log_weights[..., ~dead]).all()
     res = horizon_metrics(fitted, Y, hs, class_probs=onehot, full_class_probs=onehot[:, 0])
     for name, v in res.items():
-        assert v.shape == (len(Y), len(hs)) and np.isfinite(v).all(), name
+        assert v.shape == (len(Y), len(hs)), name
+        assert finite_but_empty_futures(name, v, hs, fitted.n_steps_), name
 
 
 def test_unmodelled_candidates_lose_mass_and_empty_rows_fall_back(fitted, toy):
@@ -168,7 +178,7 @@ def test_singular_sample_covariance_stays_finite(toy):
     hs = np.arange(0, model.n_steps_ + 1)
     res = horizon_metrics(model, toy.test.trajectories[:6], hs)
     for name, v in res.items():
-        assert np.isfinite(v).all(), name
+        assert finite_but_empty_futures(name, v, hs, model.n_steps_), name
 
 
 def test_small_classes_are_skipped_with_a_warning(toy, caplog):

@@ -96,8 +96,18 @@ def test_every_combination_trains_and_evaluates(tmp_path, highlevel, lowlevel):
     twin = ["naive_mdn"] if lowlevel == "mdn" else []  # the MDN brings its naive twin
     assert metrics["baselines"] == [*twin, "naive", "constant_velocity"]
     for method in ("ours", "naive", "constant_velocity"):
-        for name in ("ade", "amd", "nll", "min_ade_n", "obstacle_cut", "class_accuracy"):
+        for name in ("ade", "amd", "nll", "min_ade_n", "obstacle_cut", "class_accuracy",
+                     "coverage_50", "coverage_90", "energy_score"):
             assert set(metrics["methods"][method][name]) == {"25%", "50%", "75%"}
+        for label in ("25%", "50%", "75%"):
+            low, high = (metrics["methods"][method][f"coverage_{p}"][label] for p in (50, 90))
+            assert 0.0 <= low <= high <= 1.0
+            assert metrics["methods"][method]["energy_score"][label] > 0.0
+    assert metrics["coverage_levels"] == {"coverage_50": 0.5, "coverage_90": 0.9}
+    # coverage has no better direction: never compared paired; the energy score is
+    assert "coverage_90" not in metrics["paired"]["naive"]
+    assert "energy_score" in metrics["paired"]["naive"]
+    assert "energy_score" in metrics["means"]["methods"]["ours"]
     for b in ("naive", "constant_velocity"):
         c = metrics["paired"][b]["ade"]["50%"]
         assert c["n"] == 30 and c["ci"][0] <= c["improvement"] <= c["ci"][1]

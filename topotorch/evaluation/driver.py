@@ -51,6 +51,7 @@ from topotorch.topology.words import Word, reduce
 __all__ = [
     "BASE_METRICS",
     "CONTINUOUS_METRICS",
+    "COVERAGE_METRICS",
     "HEADLINE_METRICS",
     "MAX_SAMPLE_BYTES",
     "MEAN_METRICS",
@@ -81,15 +82,19 @@ PROTOCOLS = ("paper", "future")
 # per-track values, lower is better: summarised by medians, compared paired
 CONTINUOUS_METRICS = (
     "ade", "fde", "amd", "amd_sqrt", "kld", "nll", "min_ade_k", "min_fde_k", "min_ade_n",
-    "min_fde_n",
+    "min_fde_n", "energy_score",
 )
+# per-track shares of the future points inside each step's central p region: summarised
+# by their means and compared with p, not paired (neither more nor less is better)
+COVERAGE_METRICS = tuple(M.COVERAGE_LEVELS)
 # per-track shares in [0, 1]: summarised by their means
 SHARE_METRICS = ("obstacle_cut", "obstacle_cut_samples", "class_accuracy",
                  "class_accuracy_samples")
 # per-track errors whose means the summary reports beside the medians (the field's tables)
-MEAN_METRICS = ("ade", "fde", "min_ade_n", "min_fde_n")
+MEAN_METRICS = ("ade", "fde", "min_ade_n", "min_fde_n", "energy_score")
 # what every mixture gets, without samples or a scene
-BASE_METRICS = ("ade", "fde", "amd", "amd_sqrt", "kld", "nll", "min_ade_k", "min_fde_k")
+BASE_METRICS = ("ade", "fde", "amd", "amd_sqrt", "kld", "nll", "min_ade_k", "min_fde_k",
+                *COVERAGE_METRICS)
 SIGNATURE_SUMMARY = ("log_loss", "top1_accuracy", "brier", "fallback_rate")
 # where the high level's log-loss of the true class is reported, whatever the grid
 CLASS_LOSS_FRACTIONS = (0.1, 0.25, 0.5)
@@ -97,6 +102,9 @@ CLASS_LOSS_FRACTIONS = (0.1, 0.25, 0.5)
 # driver draws them a chunk of queries at a time, but never fewer than one query's, and
 # holds a few arrays of that size at once (the draws, their noise, their errors)
 MAX_SAMPLE_BYTES = 2**30
+# with the seed and the horizon, what seeds each query's coverage draws (apart from the
+# samples' stream, which they leave as it was)
+COVERAGE_STREAM = 36
 
 log = logging.getLogger(__name__)
 
@@ -189,22 +197,28 @@ def _per_horizon(expert, y, hs, cp, candidates, fcp, factors):
 
 
 def mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol="paper", k=5, n_samples=0,
-                    generator=None, scene=None) -> dict[str, np.ndarray]:
+                    generator=None, scene=None, coverage_key=(0,),
+                    queries=None) -> dict[str, np.ndarray]:
     """Every metric of a batch of queries y (B, T, 2) under their mixture at horizon t.
 
     ``full_lw`` (B, K) are the weights given all T points (KLD's reference);
     ``valid`` (B, T) or None; ``words`` and ``scene`` for the topology metrics.
+    ``generator`` draws the samples (best-of-N, the energy score); the coverage's Monte
+    Carlo draws come from a stream per query, seeded by the ints ``coverage_key`` and the
+    query's index in ``queries`` (B,) (default 0 .. B-1), so that neither moves the other
+    and no query's coverage depends on the others in its batch.
     The metrics without samples or scene are :data:`BASE_METRICS`. Their torch kernels
     run on one thread (on these arrays more threads only wait for a core on a busy
     machine); the caller's count is restored on return.
     """
     with torch_threads(1):
         return _mixture_metrics(y, words, valid, t, mix, full_lw, protocol=protocol, k=k,
-                                n_samples=n_samples, generator=generator, scene=scene)
+                                n_samples=n_samples, generator=generator, scene=scene,
+                                coverage_key=coverage_key, queries=queries)
 
 
 def _mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol, k, n_samples, generator,
-                     scene) -> dict[str, np.ndarray]:
+                     scene, coverage_key=(0,), queries=None) -> dict[str, np.ndarray]:
     n_steps = y.shape[1]
     if valid is None:
         valid = np.ones(y.shape[:2], dtype=bool)
@@ -217,16 +231,24 @@ def _mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol, k, n_samples
     per_k = M._masked_mean(err, scored[:, None])
     last_k = M._last_step_error(err, scored[:, None])
     full_valid = M.step_mask(n_steps, t, valid)
+    log_f = M._log_density(lw, maha, log_det)  # (B, T)
     out = {
         "ade": per_k[:, 0],
         "fde": last_k[:, 0],
         "amd": M._weighted(lw, M._masked_mean(maha, full_valid[:, None])),
         "amd_sqrt": M._weighted(lw, M._masked_mean(np.sqrt(maha), full_valid[:, None])),
         "kld": M.kld(full_lw, lw),
-        "nll": M._nll_from(lw, maha, log_det, scored),
+        "nll": M._masked_mean(-log_f, scored),
         "min_ade_k": np.min(np.where(alive, per_k, np.inf), axis=-1),
         "min_fde_k": np.min(np.where(alive, last_k, np.inf), axis=-1),
     }
+    # coverage always of the future points (the observed ones are conditioned on)
+    covered = M._covered_from(lw, means, covs, log_det, log_f, future,
+                              list(M.COVERAGE_LEVELS.values()), M.COVERAGE_DRAWS,
+                              tuple(coverage_key),
+                              np.arange(len(y)) if queries is None else queries)
+    for name, inside in zip(COVERAGE_METRICS, covered, strict=True):
+        out[name] = M._masked_mean(np.nan_to_num(inside), future)
     top = M._top_means(means, idx[:, :1])[:, 0]  # (B, T, 2)
     if scene is not None:
         out["obstacle_cut"] = M.cuts_obstacle(top, scene, future).astype(float)
@@ -235,6 +257,8 @@ def _mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol, k, n_samples
         samples = mix.sample(int(n_samples), generator=generator)  # (n, B, T, 2)
         out["min_ade_n"] = M.min_ade_n(y, samples, scored)
         out["min_fde_n"] = M.min_fde_n(y, samples, scored)
+        if int(n_samples) >= 2:
+            out["energy_score"] = M.energy_score(y, samples, future)
         if scene is not None:
             out["obstacle_cut_samples"] = M.cuts_obstacle(samples, scene, future).mean(0)
             out["class_accuracy_samples"] = M.class_accuracy(samples, words, scene).mean(0)
@@ -288,10 +312,12 @@ def horizon_metrics(
     horizon.
     ``protocol`` and ``valid`` (N, T) choose the steps scored (see the module
     docstring); ``n_samples`` > 0 adds the best-of-N errors from coherent
-    samples (seeded by ``seed``); ``scene`` and ``words`` add the topology
-    metrics (``obstacle_cut`` and ``class_accuracy``, of the top component's
-    mean path and of the samples). ``method`` names what is scored in the
-    progress bar (``progress=True``).
+    samples (seeded by ``seed``), and from 2 samples on their energy score; the
+    coverage of the central regions (:data:`COVERAGE_METRICS`, of the future points
+    whatever the protocol) draws from its own stream, seeded by ``seed`` too;
+    ``scene`` and ``words`` add the topology metrics (``obstacle_cut`` and
+    ``class_accuracy``, of the top component's mean path and of the samples).
+    ``method`` names what is scored in the progress bar (``progress=True``).
     """
     Y = np.asarray(Y, dtype=np.float64)
     hs = np.asarray(horizons, dtype=np.int64)
@@ -351,7 +377,9 @@ def horizon_metrics(
         full, per_horizon = _per_horizon(expert, y, hs, cp, candidates, fcp, factors)
         for j, t, mix in per_horizon:
             res = mixture_metrics(y, w, valid[sl], t, mix, full, protocol=protocol, k=k,
-                                 n_samples=n_samples, generator=generator, scene=scene)
+                                 n_samples=n_samples, generator=generator, scene=scene,
+                                 coverage_key=(int(seed), COVERAGE_STREAM, j),
+                                 queries=np.arange(sl.start, sl.stop))
             for name, values in res.items():
                 if name not in out:
                     out[name] = np.full((n, h), np.nan)
@@ -529,6 +557,9 @@ class EvaluationResult:
                 out.setdefault("share_difference", {}).setdefault(b, {})[name] = {
                     self.labels[j]: d.to_dict() for j, d in zip(cols, diffs, strict=True)
                 }
+        if any(name in m for m in self.methods.values() for name in COVERAGE_METRICS):
+            # the level each coverage is to be read against: a calibrated forecaster's share
+            out["coverage_levels"] = dict(M.COVERAGE_LEVELS)
         out["means"] = self._means(cols, n_resamples, seed)
         out["bootstrap"] = {**self.bootstrap_unit(), "n_tracks": self.n_tracks}
         if self.n_samples:

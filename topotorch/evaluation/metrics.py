@@ -35,8 +35,12 @@ __all__ = [
     "ade",
     "amd",
     "amd_sqrt",
+    "COVERAGE_DRAWS",
+    "COVERAGE_LEVELS",
     "class_accuracy",
+    "coverage",
     "cuts_obstacle",
+    "energy_score",
     "fde",
     "kld",
     "min_ade_k",
@@ -44,6 +48,7 @@ __all__ = [
     "min_fde_k",
     "min_fde_n",
     "nll",
+    "region_mass",
     "step_mask",
 ]
 
@@ -207,6 +212,11 @@ def _weighted(lw: np.ndarray, per_component: np.ndarray) -> np.ndarray:
 
 
 def _nll_from(lw, maha, log_det, steps=None) -> np.ndarray:
+    return _masked_mean(-_log_density(lw, maha, log_det), steps)
+
+
+def _log_density(lw, maha, log_det) -> np.ndarray:
+    """(..., T) log of each step's mixture density at the truth, from the blocks' forms."""
     # log of w_k N(x_t | m_kt, S_kt), then a stable log-sum-exp over k
     a = maha * -0.5
     a += lw[..., None] - (log_det + _LOG_2PI)
@@ -219,8 +229,7 @@ def _nll_from(lw, maha, log_det, steps=None) -> np.ndarray:
     # CPUs without AVX-512; from_numpy shares the buffer, so this is in place.
     ta = torch.from_numpy(a)
     ta.clamp_(min=-700.0).exp_()
-    lse = np.log(np.sum(a, axis=-2)) + top[..., 0, :]
-    return _masked_mean(-lse, steps)
+    return np.log(np.sum(a, axis=-2)) + top[..., 0, :]
 
 
 def amd(truth: np.ndarray, mixture, steps=None) -> np.ndarray:
@@ -256,6 +265,274 @@ def kld(log_w_full: np.ndarray, log_w_obs: np.ndarray) -> np.ndarray:
     p = np.exp(lf)
     safe_lf = np.where(p > 0, lf, 0.0)
     return np.maximum(np.sum(np.where(p > 0, p * (safe_lf - lo), 0.0), axis=-1), 0.0)
+
+
+# --------------------------------------------------------------------------- calibration
+
+# importance draws per point of the Monte Carlo part of :func:`region_mass`, where the
+# bounds do not decide (on the toy run the mean coverage moves by < 5e-4 from 64 to 2048)
+COVERAGE_DRAWS = 64
+# the central regions whose coverage the evaluation reports
+COVERAGE_LEVELS = {"coverage_50": 0.5, "coverage_90": 0.9}
+# exp() arguments are clamped here: beyond it a term decides every comparison alone
+_EXP_CLAMP = 700.0
+# points x draws x components handled at once by the Monte Carlo part
+_DRAW_BLOCK = 1 << 20
+_MASK64 = (1 << 64) - 1
+
+
+def _exclusive_sums(v: np.ndarray) -> np.ndarray:
+    """sum_{k != j} v_k over the last axis, from prefix and suffix sums (no cancellation)."""
+    before = np.cumsum(v, axis=-1) - v
+    after = np.cumsum(v[..., ::-1], axis=-1)[..., ::-1] - v
+    # a cumulative sum minus its own term can round below 0 by an ulp; the terms are >= 0
+    return np.maximum(before, 0.0) + np.maximum(after, 0.0)
+
+
+def _mass_bounds(lw, log_peak, log_f):
+    """What bounds the mass P(f(X) > c), c = f(y), of each point, per component j.
+
+    ``lw`` (P, K) log weights, ``log_peak`` (P, K) log of each component's peak
+    density w_j / (2 pi |L_j|), ``log_f`` (P,) log f(y). With s_j = log(peak_j / c),
+    the part of N_j where w_j N_j alone exceeds c has mass A_j = 1 - exp(-s_j^+)
+    (a 2-D Gaussian's r^2 / 2 is Exp(1)); beyond it, the others' densities add at most
+    rho_j c = sum_{k != j} peak_k, so f > c needs r^2 / 2 - s_j^+ < delta_j =
+    min(s_j, 0) - log(1 - rho_j) (inf where rho_j >= 1). Returns s, A, delta and the
+    gap_j = w_j (1 - A_j)(1 - exp(-delta_j)): L = sum w A <= P <= L + sum gap.
+    """
+    s = np.minimum(log_peak - log_f[:, None], _EXP_CLAMP)
+    own = -np.expm1(-np.maximum(s, 0.0))
+    rho = _exclusive_sums(np.exp(s))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        delta = np.where(rho < 1.0, np.minimum(s, 0.0) - np.log1p(-np.minimum(rho, 1.0)),
+                         np.inf)
+    w = np.exp(lw)
+    gap = np.where(w > 0, w * (1.0 - own) * -np.expm1(-np.maximum(delta, 0.0)), 0.0)
+    lower = np.sum(np.where(w > 0, w * own, 0.0), axis=-1)
+    return s, own, delta, gap, lower
+
+
+def _stream_seed(key: Sequence[int], query: int) -> int:
+    """A 63-bit seed for one query's draws from ``key`` (seed, horizon, ...) and its
+    index: splitmix64 steps over the integers, so that every query has its own stream."""
+    state = 0
+    for v in (*key, query):
+        state = (state + 0x9E3779B97F4A7C15 + (int(v) & 0xFFFFFFFFFFFFFFFF)) & _MASK64
+        z = state
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK64
+        state = z ^ (z >> 31)
+    return state >> 1
+
+
+def _uniforms(queries: np.ndarray, n_draws: int, key: Sequence[int]) -> torch.Tensor:
+    """(P, n_draws, 3) uniforms for points of the sorted ``queries`` (P,): each query's
+    from its own seeded generator, so no point's draws depend on the others scored."""
+    parts = []
+    cuts = np.flatnonzero(np.diff(queries)) + 1
+    for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(queries)], strict=True):
+        gen = torch.Generator().manual_seed(_stream_seed(key, int(queries[lo])))
+        parts.append(torch.rand((int(hi - lo), n_draws, 3), generator=gen, dtype=torch.float64))
+    return torch.cat(parts)
+
+
+def _mc_share(s, delta, gap, means, l11, l21, l22, a11, a21, a22, u):
+    """Share of the importance draws per point that land where f(X) > c.
+
+    All arguments are per point and component, (P, K) (``means`` (P, K, 2)); ``u``
+    (P, n, 3) uniforms. Component j is drawn with probability gap_j / sum(gap), then
+    X = m_j + L_j z with z at angle theta ~ U(0, 2 pi) and r^2 / 2 = s_j^+ + E,
+    E ~ Exp(1) truncated to [0, delta_j]: the part of N_j outside its own level set
+    where f can still exceed c.
+    """
+    p_all, k = s.shape
+    n_draws = u.shape[1]
+    out = np.empty(p_all)
+    step = max(1, _DRAW_BLOCK // (n_draws * k))
+    cum = np.cumsum(gap, axis=-1)
+    # the last component with a gap: where a rounded-up draw of the inverse CDF must stop
+    last = k - 1 - np.argmax(gap[:, ::-1] > 0, axis=-1)
+    for lo in range(0, p_all, step):
+        sl = slice(lo, min(lo + step, p_all))
+        c = torch.from_numpy(cum[sl])
+        pick = torch.searchsorted(c, u[sl, :, 0] * c[:, -1:], right=True)
+        pick = torch.minimum(pick, torch.from_numpy(last[sl])[:, None])  # (P, n)
+
+        def at(a, sl=sl, pick=pick):
+            return torch.gather(torch.from_numpy(np.ascontiguousarray(a[sl])), 1, pick)
+
+        e = -torch.log1p(u[sl, :, 1] * torch.expm1(-at(delta)))
+        r = torch.sqrt(2.0 * (at(np.maximum(s, 0.0)) + e))
+        theta = u[sl, :, 2] * (2 * math.pi)
+        z0, z1 = r * torch.cos(theta), r * torch.sin(theta)
+        m = torch.from_numpy(np.ascontiguousarray(means[sl]))
+        x0 = torch.gather(m[..., 0], 1, pick) + at(l11) * z0
+        x1 = torch.gather(m[..., 1], 1, pick) + at(l21) * z0 + at(l22) * z1
+        # f(X) / c = sum_k exp(s_k - maha_k(X) / 2), every component at every draw
+        d0 = x0[..., None] - m[:, None, :, 0]
+        d1 = x1[..., None] - m[:, None, :, 1]
+        d1.mul_(torch.from_numpy(np.ascontiguousarray(a22[sl]))[:, None])
+        d1.addcmul_(d0, torch.from_numpy(np.ascontiguousarray(a21[sl]))[:, None])
+        d0.mul_(torch.from_numpy(np.ascontiguousarray(a11[sl]))[:, None])
+        d0.square_().add_(d1.square_()).mul_(-0.5)
+        # s <= _EXP_CLAMP and maha >= 0: no overflow, and zero weights (s = -inf) add 0
+        d0.add_(torch.from_numpy(np.ascontiguousarray(s[sl]))[:, None])
+        above = d0.exp_().sum(-1) > 1.0
+        out[sl] = above.to(torch.float64).mean(-1).numpy()
+    return out
+
+
+def _region_masses(lw, means, covs, log_det, log_f, steps, need, n_draws, key, queries):
+    """Bounds and estimates of P(f(X) > f(y)) at the scored points.
+
+    ``lw`` (B, K), ``means`` (B, K, T, 2), ``covs`` broadcasting to (B, K, T, 2, 2),
+    ``log_det`` their factors' log determinants, ``log_f`` (B, T) log f(y); ``steps``
+    (B, T) the points scored; ``need(lower, upper)`` which of them to estimate;
+    ``key`` and ``queries`` (B,) the ints that seed each query's draws. Returns
+    (lower, upper, estimate), each (B, T), NaN off ``steps`` (and the estimate NaN
+    where not needed).
+    """
+    b, k, t = means.shape[:3]
+    a11, a21, a22, _ = _block_factors(covs)
+    bi, ti = np.nonzero(np.broadcast_to(np.asarray(steps, dtype=bool), (b, t)))
+    shape = (b, k, t)
+
+    def points(a):  # (B, K, T)-broadcastable -> (P, K) at the scored points
+        return np.broadcast_to(a, shape)[bi, :, ti]
+
+    log_peak = points(lw[:, :, None] - (log_det + _LOG_2PI))
+    s, own, delta, gap, lower = _mass_bounds(lw[bi], log_peak, log_f[bi, ti])
+    width = gap.sum(-1)
+    upper = lower + width
+    est = np.full(len(bi), np.nan)
+    todo = np.flatnonzero(need(lower, upper))
+    exact = todo[width[todo] == 0]
+    est[exact] = lower[exact]
+    todo = todo[width[todo] > 0]
+    if todo.size:
+        f11, f21, f22 = points(a11)[todo], points(a21)[todo], points(a22)[todo]
+        l11, l22 = 1.0 / f11, 1.0 / f22
+        u = _uniforms(np.asarray(queries)[bi[todo]], int(n_draws), key)
+        share = _mc_share(s[todo], delta[todo], gap[todo], means[bi[todo], :, ti[todo]],
+                          l11, -f21 * l11 * l22, l22, f11, f21, f22, u)
+        est[todo] = np.clip(lower[todo] + width[todo] * share, 0.0, 1.0)
+    full = []
+    for v in (lower, np.minimum(upper, 1.0), est):
+        grid = np.full((b, t), np.nan)
+        grid[bi, ti] = v
+        full.append(grid)
+    return tuple(full)
+
+
+def _mixture_parts(truth, mixture):
+    """(truth, lw, means, covs, maha, log_det) with the leading axes flattened to one."""
+    lw, means, covs = _arrays(mixture)
+    truth = np.asarray(truth, dtype=np.float64)
+    lead = np.broadcast_shapes(truth.shape[:-2], lw.shape[:-1], means.shape[:-3],
+                               covs.shape[:-4])
+    k, t = means.shape[-3], means.shape[-2]
+    # copies: torch shares (and may not share read-only) broadcast views
+    truth = np.array(np.broadcast_to(truth, (*lead, t, 2)).reshape(-1, t, 2))
+    lw = np.broadcast_to(lw, (*lead, k)).reshape(-1, k)
+    means = np.array(np.broadcast_to(means, (*lead, k, t, 2)).reshape(-1, k, t, 2))
+    covs = np.broadcast_to(covs, (*lead, k, t, 2, 2)).reshape(-1, k, t, 2, 2)
+    maha, log_det = _step_mahalanobis(truth, means, covs)
+    return lead, truth, lw, means, covs, maha, log_det
+
+
+def region_mass(truth: np.ndarray, mixture, steps=None, n_draws: int = COVERAGE_DRAWS,
+                seed: int = 0) -> np.ndarray:
+    """(..., T) the mass of the highest-density region whose edge passes through each truth
+    point: P_X(f(X) > f(y_t)) under the step's 2-D mixture f (its marginal at step t).
+
+    The point is in the central p region of its step iff this is <= p (see
+    :func:`coverage`). One component: exactly 1 - exp(-d^2 / 2), d the Mahalanobis
+    distance. Several: L + (U - L) q, where L <= P <= U are the closed-form bounds of
+    :func:`_mass_bounds` and q is the share of ``n_draws`` seeded importance draws of
+    the region between them that lands in {f > f(y)} (an unbiased estimate of P with
+    standard error at most (U - L) / (2 sqrt(n_draws)); exact where U = L). Each query
+    (a flattened leading index) draws from its own stream seeded by ``seed`` and its
+    index. NaN where ``steps`` (..., T) is False.
+    """
+    lead, truth, lw, means, covs, maha, log_det = _mixture_parts(truth, mixture)
+    steps = step_mask(truth.shape[1]) if steps is None else steps
+    steps = np.broadcast_to(np.asarray(steps, dtype=bool), (*lead, truth.shape[1]))
+    log_f = _log_density(lw, maha, log_det)
+    _, _, est = _region_masses(lw, means, covs, log_det, log_f, steps.reshape(len(lw), -1),
+                               lambda lo, hi: np.ones(lo.shape, dtype=bool), int(n_draws),
+                               (int(seed),), np.arange(len(lw)))
+    return est.reshape(*lead, truth.shape[1])
+
+
+def _covered_from(lw, means, covs, log_det, log_f, steps, levels, n_draws, key, queries):
+    """(len(levels), B, T) whether each scored point is in each central region (NaN off
+    ``steps``), estimating P(f(X) > f(y)) only where its bounds straddle a level; ``key``
+    and ``queries`` as for :func:`_region_masses`."""
+    levels = np.asarray(levels, dtype=np.float64)
+
+    def undecided(lower, upper):
+        return ((lower[:, None] <= levels) & (upper[:, None] > levels)).any(-1)
+
+    lower, upper, est = _region_masses(lw, means, covs, log_det, log_f, steps, undecided,
+                                       int(n_draws), key, queries)
+    out = []
+    for p in levels:
+        inside = np.where(lower > p, 0.0, np.where(upper <= p, 1.0, (est <= p) * 1.0))
+        out.append(np.where(np.isnan(lower), np.nan, inside))
+    return np.stack(out)
+
+
+def coverage(truth: np.ndarray, mixture, level: float = 0.9, steps=None,
+             n_draws: int = COVERAGE_DRAWS, seed: int = 0) -> np.ndarray:
+    """Share of the scored steps whose truth lies in the step's central ``level`` region.
+
+    The central p region of a step's 2-D mixture f is its highest-density region of
+    mass p: y is covered iff P_X(f(X) > f(y)) <= p (:func:`region_mass`). A calibrated
+    forecaster covers a share p of the points. Mixtures of several components use the
+    Monte Carlo estimate of :func:`region_mass` only at points whose closed-form bounds
+    lie on both sides of ``level``; elsewhere the answer is exact. NaN where no step is
+    scored.
+    """
+    if not 0.0 < float(level) < 1.0:
+        raise ValueError(f"coverage level must be in (0, 1), got {level!r}")
+    lead, truth, lw, means, covs, maha, log_det = _mixture_parts(truth, mixture)
+    steps = step_mask(truth.shape[1]) if steps is None else steps
+    steps = np.broadcast_to(np.asarray(steps, dtype=bool), (*lead, truth.shape[1]))
+    log_f = _log_density(lw, maha, log_det)
+    inside = _covered_from(lw, means, covs, log_det, log_f, steps.reshape(len(lw), -1),
+                           [float(level)], n_draws, (int(seed),), np.arange(len(lw)))[0]
+    return _masked_mean(np.nan_to_num(inside), steps.reshape(len(lw), -1)).reshape(lead)
+
+
+def energy_score(truth: np.ndarray, samples: np.ndarray, steps=None) -> np.ndarray:
+    """The energy score of m sampled trajectories (m, ..., T, 2) at the truth (..., T, 2).
+
+    ES = (1/m) sum_i ||X_i - y|| - 1/(2 m^2) sum_{i,j} ||X_i - X_j||, the norms over
+    the scored steps (``steps`` (..., T)) flattened into one vector: the V-statistic
+    form, the energy score of the samples' empirical distribution (>= 0 by the triangle
+    inequality; its mean exceeds the predictive distribution's score by
+    E||X - X'|| / (2m)). Lower is better; a proper score of the whole joint future.
+    NaN where no step is scored or m < 2.
+    """
+    x = np.asarray(samples, dtype=np.float64)
+    m = x.shape[0]
+    truth = np.asarray(truth, dtype=np.float64)
+    lead = np.broadcast_shapes(x.shape[1:-2], truth.shape[:-2])
+    t = x.shape[-2]
+    mask = step_mask(t) if steps is None else np.asarray(steps, dtype=bool)
+    mask = np.broadcast_to(mask, (*lead, t))
+    # residuals to the truth, zero off the scored steps: (..., m, D)
+    d = (np.broadcast_to(x, (m, *lead, t, 2)) - truth) * mask[..., None]
+    d = torch.from_numpy(np.ascontiguousarray(np.moveaxis(d, 0, -3).reshape(*lead, m, 2 * t)))
+    sq = (d * d).sum(-1)  # (..., m)
+    to_truth = sq.sqrt().mean(-1)
+    gram = d @ d.transpose(-1, -2)
+    pair = (sq[..., :, None] + sq[..., None, :] - 2.0 * gram).clamp_(min=0.0).sqrt_()
+    pair.diagonal(dim1=-2, dim2=-1).zero_()
+    out = (to_truth - pair.sum((-1, -2)) / (2.0 * m * m)).numpy()
+    if m < 2:
+        return np.full(lead, np.nan)
+    return np.where(mask.any(-1), out, np.nan)
 
 
 

@@ -93,9 +93,25 @@ def log_summary(summary: dict, split: str) -> None:
             if c is not None and c["n"] > 0:
                 log.info("[%s] given away by the high level: %s", split,
                          format_comparison(name, label, _comparison(c), "the oracle"))
+    _log_coverage(summary, split)
     _log_class_loss(summary, split)
     if summary.get("protocol") == "future":
         _log_means(summary, split)
+
+def _log_coverage(summary: dict, split: str) -> None:
+    """Each method's share of future points inside the central 50% / 90% regions: a
+    calibrated forecaster's is the level itself (no direction is better)."""
+    levels = summary.get("coverage_levels") or {}
+    methods = summary["methods"]
+    for label in summary["horizons"]:
+        for name, p in levels.items():
+            got = {m: v[name][label] for m, v in methods.items()
+                   if v.get(name, {}).get(label) is not None}
+            if got:
+                log.info("[%s] coverage of the central %.0f%% regions %s: %s", split, 100 * p,
+                         label, ", ".join(f"{method_name(m)} {100 * c:.1f}%"
+                                          for m, c in got.items()))
+
 
 def _log_class_loss(summary: dict, split: str) -> None:
     """The high level's own score: -log P(true class | p) at fractions of T, over every
@@ -116,7 +132,8 @@ def _log_class_loss(summary: dict, split: str) -> None:
 
 # the means the log gives beside the medians, with their names in the field's tables
 _MEAN_NAMES = {"ade": "ADE", "fde": "FDE", "min_ade_n": "minADE_{n} (per agent)",
-               "min_fde_n": "minFDE_{n} (per agent)"}
+               "min_fde_n": "minFDE_{n} (per agent)",
+               "energy_score": "energy score of {n} samples"}
 
 def _log_means(summary: dict, split: str) -> None:
     """The field's table in the log: per metric, every method's mean over the scored

@@ -1,0 +1,155 @@
+"""Coverage of the central regions and the energy score, on cases whose answer is known."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from topotorch.distributions import TrajectoryMixture
+from topotorch.evaluation.driver import mixture_metrics
+from topotorch.evaluation.metrics import coverage, energy_score, region_mass
+
+COV = np.array([[2.0, 0.6], [0.6, 0.5]])
+MEAN = np.array([1.0, -2.0])
+
+
+def gaussian_mixture(weights, means, covs):
+    """One step's mixture, broadcast over queries: (1, K) weights, (1, K, 1, 2) means."""
+    w = np.asarray(weights, dtype=np.float64)
+    k = len(w)
+    return TrajectoryMixture(np.log(w)[None], np.asarray(means, float)[None, :, None, :],
+                             np.asarray(covs, float)[None, :, None], np.full(k, -1))
+
+
+def draw(weights, means, covs, n, seed):
+    """n points (n, 1, 2) drawn from the mixture itself."""
+    rng = np.random.default_rng(seed)
+    comp = rng.choice(len(weights), size=n, p=weights)
+    chol = np.linalg.cholesky(np.asarray(covs))
+    z = rng.standard_normal((n, 2))
+    return (np.asarray(means)[comp] + np.einsum("nij,nj->ni", chol[comp], z))[:, None, :]
+
+
+def binomial_tolerance(p: float, n: int, sd: float = 4.0) -> float:
+    return sd * math.sqrt(p * (1.0 - p) / n)
+
+
+@pytest.mark.parametrize("level", [0.5, 0.9])
+def test_points_drawn_from_a_gaussian_are_covered_at_its_level(level):
+    n = 4000
+    y = draw([1.0], [MEAN], [COV], n, seed=1)
+    got = coverage(y, gaussian_mixture([1.0], [MEAN], [COV]), level).mean()
+    assert abs(got - level) <= binomial_tolerance(level, n)
+
+
+@pytest.mark.parametrize("level", [0.5, 0.9])
+def test_points_drawn_from_a_mixture_are_covered_at_its_level(level):
+    # three overlapping components: the Monte Carlo part decides many points
+    w = [0.5, 0.3, 0.2]
+    means = [[0.0, 0.0], [1.5, 0.5], [-1.0, 2.0]]
+    covs = [COV, np.eye(2), [[0.3, -0.1], [-0.1, 0.8]]]
+    n = 4000
+    y = draw(w, means, covs, n, seed=2)
+    got = coverage(y, gaussian_mixture(w, means, covs), level, seed=3).mean()
+    assert abs(got - level) <= binomial_tolerance(level, n)
+
+
+def test_one_component_mass_is_the_closed_form():
+    y = draw([1.0], [MEAN], [COV], 200, seed=4)
+    d = (y[:, 0] - MEAN) @ np.linalg.inv(np.linalg.cholesky(COV)).T
+    want = 1.0 - np.exp(-0.5 * (d**2).sum(-1))
+    got = region_mass(y, gaussian_mixture([1.0], [MEAN], [COV]))[:, 0]
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
+def test_two_identical_components_agree_with_the_closed_form():
+    n_points, n_draws = 300, 4096
+    y = draw([1.0], [MEAN], [COV], n_points, seed=5)
+    d = (y[:, 0] - MEAN) @ np.linalg.inv(np.linalg.cholesky(COV)).T
+    want = 1.0 - np.exp(-0.5 * (d**2).sum(-1))
+    twice = gaussian_mixture([0.5, 0.5], [MEAN, MEAN], [COV, COV])
+    got = region_mass(y, twice, n_draws=n_draws, seed=6)[:, 0]
+    # each estimate's standard error is at most 1 / (2 sqrt(n_draws))
+    se = 0.5 / math.sqrt(n_draws)
+    assert np.abs(got - want).max() <= 5 * se
+    assert abs((got - want).mean()) <= 5 * se / math.sqrt(n_points)
+    assert np.isfinite(got).all() and (got >= 0).all() and (got <= 1).all()
+
+
+@pytest.mark.parametrize("mixture", [
+    gaussian_mixture([1.0], [MEAN], [COV]),
+    gaussian_mixture([0.5, 0.5], [MEAN, MEAN], [COV, COV]),
+])
+def test_the_mean_is_covered_at_every_level_and_a_far_point_never(mixture):
+    at_mean = MEAN[None, None, :]
+    far = (MEAN + 40.0)[None, None, :]
+    for level in (0.01, 0.5, 0.9, 0.99):
+        assert coverage(at_mean, mixture, level)[0] == 1.0
+        assert coverage(far, mixture, level)[0] == 0.0
+    assert region_mass(at_mean, mixture)[0, 0] == 0.0
+    assert region_mass(far, mixture)[0, 0] == 1.0
+
+
+def test_coverage_is_seeded_and_per_query():
+    w = [0.6, 0.4]
+    means = [[0.0, 0.0], [1.0, 0.3]]
+    covs = [COV, np.eye(2)]
+    y = draw(w, means, covs, 50, seed=7)
+    mix = gaussian_mixture(w, means, covs)
+    a = region_mass(y, mix, seed=1)
+    np.testing.assert_array_equal(a, region_mass(y, mix, seed=1))
+    assert not np.array_equal(a, region_mass(y, mix, seed=2))
+
+
+def test_coverage_honours_the_steps_scored():
+    y = np.stack([MEAN, MEAN + 40.0, MEAN])[None]  # (1, 3, 2): covered, missed, covered
+    mix = TrajectoryMixture(np.zeros((1, 1)), np.broadcast_to(MEAN, (1, 1, 3, 2)).copy(),
+                            np.broadcast_to(COV, (1, 1, 3, 2, 2)).copy(), np.full(1, -1))
+    assert coverage(y, mix, 0.9)[0] == pytest.approx(2 / 3)
+    assert coverage(y, mix, 0.9, steps=np.array([[True, False, True]]))[0] == 1.0
+    assert np.isnan(coverage(y, mix, 0.9, steps=np.zeros((1, 3), bool))[0])
+    with pytest.raises(ValueError, match="coverage level"):
+        coverage(y, mix, 1.0)
+
+
+def test_energy_score_equals_a_direct_computation():
+    rng = np.random.default_rng(8)
+    m, b, t = 7, 3, 5
+    samples = rng.normal(size=(m, b, t, 2)) * 3.0 + 10.0
+    truth = rng.normal(size=(b, t, 2)) + 10.0
+    steps = np.ones((b, t), bool)
+    steps[:, :2] = False  # observed
+    steps[1, 4] = False  # held after the track ended
+    got = energy_score(truth, samples, steps)
+    for q in range(b):
+        x = samples[:, q][:, steps[q]].reshape(m, -1)
+        y = truth[q][steps[q]].reshape(-1)
+        first = np.mean([np.linalg.norm(x[i] - y) for i in range(m)])
+        second = sum(np.linalg.norm(x[i] - x[j]) for i in range(m) for j in range(m))
+        assert got[q] == pytest.approx(first - second / (2 * m * m), rel=1e-12)
+    assert (got >= 0).all()
+    assert np.isnan(energy_score(truth, samples, np.zeros((b, t), bool))).all()
+    assert np.isnan(energy_score(truth, samples[:1], steps)).all()
+
+
+def test_the_driver_scores_coverage_always_and_the_energy_score_from_two_samples():
+    rng = np.random.default_rng(9)
+    b, k, t = 4, 2, 6
+    means = rng.normal(size=(b, k, t, 2))
+    covs = np.broadcast_to(np.eye(2) * 0.5, (b, k, t, 2, 2)).copy()
+    mix = TrajectoryMixture(np.log(np.full((b, k), 0.5)), means, covs, np.full(k, -1), t_obs=2)
+    y = means[:, 0] + rng.normal(size=(b, t, 2)) * 0.3
+    one = mixture_metrics(y, None, None, 2, mix, mix.log_weights, n_samples=1)
+    assert "min_ade_n" in one and "energy_score" not in one
+    two = mixture_metrics(y, None, None, 2, mix, mix.log_weights, n_samples=5)
+    assert np.isfinite(two["energy_score"]).all()
+    for name in ("coverage_50", "coverage_90"):
+        assert ((two[name] >= 0) & (two[name] <= 1)).all()
+        np.testing.assert_array_equal(two[name], one[name])  # not moved by the samples
+    # the future steps only, whatever the protocol: the same under both
+    paper = mixture_metrics(y, None, None, 2, mix, mix.log_weights, protocol="paper")
+    future = mixture_metrics(y, None, None, 2, mix, mix.log_weights, protocol="future")
+    np.testing.assert_array_equal(paper["coverage_90"], future["coverage_90"])
+    assert (two["coverage_90"] >= two["coverage_50"]).all()
