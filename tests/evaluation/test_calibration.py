@@ -153,3 +153,17 @@ def test_the_driver_scores_coverage_always_and_the_energy_score_from_two_samples
     future = mixture_metrics(y, None, None, 2, mix, mix.log_weights, protocol="future")
     np.testing.assert_array_equal(paper["coverage_90"], future["coverage_90"])
     assert (two["coverage_90"] >= two["coverage_50"]).all()
+
+
+@pytest.mark.parametrize("name", ["ConstantVelocity", "LinearExtrapolation"])
+def test_the_one_component_baselines_get_coverage_and_the_energy_score(name):
+    from topotorch import lowlevel
+    from topotorch.data.toy import make_toy_dataset
+    from topotorch.evaluation.driver import horizon_metrics
+
+    data = make_toy_dataset(120, seed=0, n_steps=20)
+    expert = getattr(lowlevel, name)().fit(data.train.trajectories, data.train.words)
+    res = horizon_metrics(expert, data.test.trajectories, [5, 10, 15], n_samples=8)
+    for metric in ("coverage_50", "coverage_90", "energy_score"):
+        assert np.isfinite(res[metric]).all(), metric
+    assert (res["coverage_90"] >= res["coverage_50"]).all()
