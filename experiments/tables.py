@@ -8,8 +8,8 @@ them by their Hydra overrides minus ``seed`` and prints, per group, one row per 
 baseline: at each summary horizon the mean over seeds of ours' and the baseline's medians,
 the mean ± sd over seeds of the paired improvement (baseline - ours) / baseline, and how
 many seeds have a 95% CI above zero (ours better), below it (ours worse) or around it (a
-tie). Then the topology shares (obstacle cuts, class accuracy) of every method, mean over
-seeds.
+tie). Then the shares of every method, mean over seeds: the topology metrics (obstacle
+cuts, class accuracy) and the coverage of the central 50% / 90% regions.
 
 ``--per-seed``: one row per run instead, against the naive GMM at 25 / 50 / 75% of T,
 each with its paired 95% CI: ADE of ours and of the oracle (ours told each test
@@ -31,8 +31,11 @@ from topotorch._atomic import atomic_write
 from topotorch.evaluation.stats import ABSOLUTE_METRICS, format_number
 from topotorch.pipeline.aggregate import Run, read_run, run_folders
 
-DEFAULT_METRICS = ("ade", "fde", "amd", "nll", "min_ade_n", "kld")
-SHARES = ("obstacle_cut", "obstacle_cut_samples", "class_accuracy", "class_accuracy_samples")
+DEFAULT_METRICS = ("ade", "fde", "amd", "nll", "min_ade_n", "energy_score", "kld")
+# shares of each method, mean over seeds: the topology metrics, and the coverage of the
+# central 50% / 90% regions (read against 50% / 90%; no direction is better)
+SHARES = ("obstacle_cut", "obstacle_cut_samples", "class_accuracy", "class_accuracy_samples",
+          "coverage_50", "coverage_90")
 
 
 def read_runs(paths) -> list[Run]:
