@@ -149,9 +149,20 @@ def evaluate_on(model, baseline, test):
     return evaluate(model, {"naive": baseline}, test, [5, 10, 20])
 
 
+# scored over the unobserved steps whatever the protocol: NaN (nothing to score) at t = T
+FUTURE_ONLY = ("coverage_50", "coverage_90", "energy_score")
+
+
 def finite_result(result) -> bool:
     arrays = [result.class_probs, *result.signature.values()]
-    arrays += [v for m in result.methods.values() for v in m.values()]
+    arrays += [v for m in result.methods.values() for k, v in m.items() if k not in FUTURE_ONLY]
+    open_future = np.asarray(result.horizons) < result.n_steps
+    for m in result.methods.values():
+        for name in FUTURE_ONLY:
+            if name in m:
+                arrays.append(m[name][:, open_future])
+                if not np.isnan(m[name][:, ~open_future]).all():
+                    return False
     return all(np.isfinite(np.asarray(a, dtype=np.float64)).all() for a in arrays)
 
 
