@@ -44,6 +44,11 @@ from topotorch.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
+# FactorAnalysis takes one SVD of a component's members an iteration: exact (LAPACK) up
+# to this many features, where it is several times cheaper than the randomized one,
+# which pays only with many features
+_EXACT_SVD_DIM = 64
+
 __all__ = [
     "AUTO_STRUCTURES",
     "STRUCTURES",
@@ -244,7 +249,8 @@ def _fit_structure(X: np.ndarray, n_components: int, structure: str, reg_covar: 
                 continue  # too few to fit factors: keep the diagonal component
             rank = max(rank, min(n_factors, len(members) - 1))
             fa = FactorAnalysis(
-                n_components=min(n_factors, len(members) - 1), random_state=random_state
+                n_components=min(n_factors, len(members) - 1), random_state=random_state,
+                svd_method="lapack" if dim <= _EXACT_SVD_DIM else "randomized",
             ).fit(members)
             means[c] = fa.mean_
             covs[c] = fa.get_covariance() + reg_covar * np.eye(dim)
