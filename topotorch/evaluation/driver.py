@@ -91,7 +91,7 @@ COVERAGE_METRICS = tuple(M.COVERAGE_LEVELS)
 SHARE_METRICS = ("obstacle_cut", "obstacle_cut_samples", "class_accuracy",
                  "class_accuracy_samples")
 # per-track errors whose means the summary reports beside the medians (the field's tables)
-MEAN_METRICS = ("ade", "fde", "min_ade_n", "min_fde_n", "energy_score")
+MEAN_METRICS = ("ade", "fde", "nll", "min_ade_n", "min_fde_n", "energy_score")
 # what every mixture gets, without samples or a scene
 BASE_METRICS = ("ade", "fde", "amd", "amd_sqrt", "kld", "nll", "min_ade_k", "min_fde_k",
                 *COVERAGE_METRICS)

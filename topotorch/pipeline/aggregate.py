@@ -62,6 +62,7 @@ from topotorch.evaluation.driver import HEADLINE_METRICS, method_name
 from topotorch.evaluation.stats import format_number, format_percent
 from topotorch.pipeline.learning_curve import is_learning_curve, write_learning_curve
 from topotorch.pipeline.outputs import is_completed, read_status, write_csv, write_text
+from topotorch.pipeline.scene_table import is_scene_sweep, write_scene_table
 
 __all__ = [
     "BaselineGroup",
@@ -993,6 +994,8 @@ def aggregate(sweep_dir: str | Path, at: str | None = None, figure: bool = True)
     write_text(sweep_dir / "results.md", render_markdown(runs, cells, at))
     if figure:
         _figure(runs, cells, sweep_dir / "results.png")
+    if is_scene_sweep(runs):
+        write_scene_table(sweep_dir, runs)
     if is_learning_curve([r.combination for r in runs]):
         baselines = _baselines_of(runs)
         if baselines:
