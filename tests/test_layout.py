@@ -158,10 +158,11 @@ ALLOWED = {
     "topology": {"topotorch.errors"},
     "highlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
                   "topotorch._params", "topotorch.topology.words", "topotorch.selection*"},
-    # an expert's fit hands an "auto" setting over to the choice made apart from it
+    # an expert's fit hands an "auto" setting over to the choice made apart from it; the
+    # agent-centric frame is the data room's, plain array geometry (numpy only)
     "lowlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
                  "topotorch._params", "topotorch.topology.words", "topotorch.distributions*",
-                 "topotorch.selection*"},
+                 "topotorch.selection*", "topotorch.data.frames"},
     # every choice by prediction: it fits and scores the candidates the estimators hand
     # it, through the low level's covariance and basis helpers (no module cycle with them)
     "selection": {"topotorch.errors", "topotorch._params", "topotorch.lowlevel.covariance",
