@@ -125,10 +125,40 @@ def test_the_command_writes_a_scene_yaml_that_reads_back_with_its_notes(tmp_path
 
 
 @pytest.mark.parametrize("name, n_obstacles", [("eth_ucy_hotel", 4), ("eth_ucy_zara", 1),
-                                               ("eth_ucy_eth", 0)])
+                                               ("eth_ucy_eth", 0), ("eth_ucy_hotel_east", 4),
+                                               ("eth_ucy_zara_down", 1)])
 def test_the_packaged_eth_ucy_scenes_load_with_rays_that_cut_no_other_obstacle(
         name, n_obstacles):
     from topotorch.data.from_tracks import load_scene
 
     scene = load_scene(name)
     assert scene.n_obstacles == n_obstacles and scene.ray_conflicts() == []
+
+
+@pytest.mark.parametrize("variant, default, ray", [("eth_ucy_hotel_east", "eth_ucy_hotel", [1, 0]),
+                                                   ("eth_ucy_zara_down", "eth_ucy_zara", [0, -1])])
+def test_the_walkway_variants_differ_from_their_scene_only_in_the_rays(variant, default, ray):
+    from topotorch.data.from_tracks import load_scene
+
+    moved, kept = load_scene(variant), load_scene(default)
+    assert moved.ray_direction.tolist() == ray
+    differences = moved.differences(kept)
+    assert len(differences) == moved.n_obstacles
+    assert all(d.startswith(f"the ray of obstacle {k} points along")
+               for k, d in enumerate(differences, start=1))
+
+
+def test_the_walkway_variants_give_letters_to_a_walk_along_the_walkway():
+    from topotorch.data.from_tracks import load_scene
+    from topotorch.topology.signature import signature
+
+    # hotel: south along x = 2 m, east of the posts, past the lines of posts 4, 3, 2
+    south = np.stack([np.full(10, 2.0), np.linspace(3.0, -6.0, 10)], -1)
+    assert signature(south, load_scene("eth_ucy_hotel_east")) == (4, 3, 2)
+    assert signature(south, load_scene("eth_ucy_hotel")) == ()
+    assert signature(south[::-1], load_scene("eth_ucy_hotel_east")) == (-2, -3, -4)
+    # zara: west along y = 5 m, across the line x = 11.018 below the circle
+    west = np.stack([np.linspace(13.0, 9.0, 9), np.full(9, 5.0)], -1)
+    assert signature(west, load_scene("eth_ucy_zara_down")) == (1,)
+    assert signature(west[::-1], load_scene("eth_ucy_zara_down")) == (-1,)
+    assert signature(west, load_scene("eth_ucy_zara")) == ()
