@@ -36,6 +36,7 @@ from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
 from topotorch.highlevel.prior import FrequencyPrior
 from topotorch.lowlevel import ClassGMM, ConstantVelocity, LinearExtrapolation, NaiveGMM
 from topotorch.lowlevel.adapted import AdaptedGMM
+from topotorch.lowlevel.agent_centric import AgentCentric
 from topotorch.lowlevel.mdn import ConditionalMDN, NaiveMDN
 from topotorch.pipeline.schema import RuleNode, components, schema_for
 from topotorch.selection import ExpertChoice
@@ -55,7 +56,7 @@ ESTIMATORS = HIGH + LOW
 def test_the_estimators_are_read_from_the_packaged_configs():
     assert set(HIGH) == {VOMP, NGram, FrequencyPrior, AutoregressiveSignatureModel}
     assert set(LOW) == {ClassGMM, NaiveGMM, AdaptedGMM, ConditionalMDN, NaiveMDN,
-                        ConstantVelocity, LinearExtrapolation}
+                        ConstantVelocity, LinearExtrapolation, AgentCentric}
 
 
 def _new(cls):

@@ -71,7 +71,7 @@ class AgentCentric(LowLevelExpert):
     """
 
     _parameter_constraints: ClassVar[dict] = {
-        "expert": [HasMethods(["fit", "posterior"])],
+        "expert": [HasMethods(["fit", "posterior"]), None],
         "anchor": [Interval(Integral, 1, None, closed="left")],
         "frame": [StrOptions(ordered(FRAMES))],
     }
