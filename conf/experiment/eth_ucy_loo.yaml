@@ -5,7 +5,8 @@
 # dt = 0.4 s (experiment=eth_ucy_8_12's protocol). The experts predict in each track's
 # agent-centric frame (lowlevel=agent_centric, and the naive GMM in the same frame); the
 # homotopy classes stay the world frame's (scene: null here, so one class: topology is
-# inert, and ours is its naive twin). docs/eth_ucy.md has the table and its commands.
+# inert; ours is the GMM family's one class MAP-adapted from the shared fit, the naive
+# GMM beside it that shared fit). docs/eth_ucy.md has the table and its commands.
 #   python train.py -m experiment=eth_ucy_loo
 #   python -m topotorch.cli.aggregate multirun/eth_ucy_loo      # eth_ucy.md / .csv
 # The data stays where it is: dataset.path=<root> or TOPOTORCH_ETH_UCY_ROOT points at it.
