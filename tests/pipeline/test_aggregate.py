@@ -536,3 +536,20 @@ def test_one_reader_of_run_folders_for_a_run_and_a_sweep(tmp_path):
         run.by_horizon()
     (only / "metrics_by_horizon.csv").write_text("method,t,ade_median\nours,12,0.5\n")
     assert run.by_horizon() == [{"method": "ours", "t": "12", "ade_median": "0.5"}]
+
+
+def test_a_selected_key_is_followed_where_the_file_has_it_else_its_default(tmp_path):
+    # the agent-centric experts read their anchor as ${oc.select:dataset.obs_len,8}
+    with_key, without = run_config(0), run_config(1)
+    for config in (with_key, without):
+        config["baseline"]["naive"] = {
+            "_target_": "topotorch.lowlevel.agent_centric.AgentCentric",
+            "anchor": "${oc.select:dataset.obs_len,8}", "frame": "auto",
+            "expert": config["baseline"]["naive"]}
+    with_key["dataset"] = {"obs_len": 6}
+    sweep = tmp_path / "sweep"
+    write_run(sweep, "0", ["seed=0"], run_metrics(0.3), config=with_key)
+    write_run(sweep, "1", ["seed=1"], run_metrics(0.3), config=without)
+    runs = {r.seed: r for r in load_runs(sweep)}
+    assert runs["0"].baseline_settings["naive"]["anchor"] == 6
+    assert runs["1"].baseline_settings["naive"]["anchor"] == 8

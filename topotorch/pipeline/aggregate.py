@@ -238,6 +238,8 @@ _SEED_SETTINGS = ("random_state", "seed")
 
 # an interpolation that only names another key of the same file (``${obs_noise}``)
 _REFERENCE = re.compile(r"\$\{([A-Za-z_][\w-]*(?:\.[\w-]+)*)\}")
+# ${oc.select:a.b,default}: the file's a.b where it has the key, else a plain default
+_SELECT = re.compile(r"\$\{oc\.select:([A-Za-z_][\w-]*(?:\.[\w-]+)*),([^${}]*)\}")
 
 
 def _read_config(path: Path) -> dict | None:
@@ -271,6 +273,12 @@ def _followed(value, config: dict, key: str, path: Path, depth: int = 0):
         return [_followed(v, config, f"{key}[{i}]", path, depth) for i, v in enumerate(value)]
     if not isinstance(value, str) or "${" not in value:
         return value
+    select = _SELECT.fullmatch(value)
+    if select is not None and depth < 10:  # the key where the file has it, else the default
+        if _has(config, select.group(1)):
+            return _followed(_get(config, *select.group(1).split(".")), config, key, path,
+                             depth + 1)
+        return yaml.safe_load(select.group(2))
     ref = _REFERENCE.fullmatch(value)
     target = _get(config, *ref.group(1).split(".")) if ref else None
     if ref is None or depth >= 10 or (target is None and not _has(config, ref.group(1))):
