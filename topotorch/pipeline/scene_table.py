@@ -39,7 +39,8 @@ SCENES = ("eth", "hotel", "univ", "zara1", "zara2")
 # the field's columns, and the calibration table's
 ERRORS = ("ade", "fde", "min_ade_n", "min_fde_n")
 CALIBRATION = ("nll", "coverage_50", "coverage_90", "energy_score")
-_NAMES = {"ours": "ours", "naive": "naive GMM", "constant_velocity": "constant velocity",
+_NAMES = {"ours": "ours", "naive": "naive GMM", "naive_mdn": "naive MDN",
+          "constant_velocity": "constant velocity",
           "linear": "linear", "oracle": "ours with the true class"}
 
 # (method, per-scene (ADE, FDE) or None, average (ADE, FDE), source and protocol note)
