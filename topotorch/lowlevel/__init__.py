@@ -3,6 +3,7 @@ baselines."""
 
 from topotorch.distributions import GridPosterior, TrajectoryMixture, sample_mixture
 from topotorch.lowlevel.adapted import AdaptedGMM
+from topotorch.lowlevel.agent_centric import AgentCentric
 from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.constant_velocity import ConstantVelocity
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
@@ -10,6 +11,7 @@ from topotorch.lowlevel.linear import LinearExtrapolation
 
 __all__ = [
     "AdaptedGMM",
+    "AgentCentric",
     "ClassGMM",
     "ConditionalMDN",
     "ConstantVelocity",
