@@ -212,9 +212,9 @@ def main() -> None:
         ref_samp = reference_sampling(model, Y, horizons, args.samples, n_ref, ref_h, args.seed)
     ref_factor_full = ref_samp["factor_s"] * len(horizons) / len(ref_h)
     ref_sample_full = ref_samp["loop_s"] * args.test / n_ref
-    # the metrics compared with the reference (coverage and the energy score have no value
-    # at t = T, where no future point is left)
-    finite = all(np.isfinite(fast[name]).all() for name in METRIC_NAMES)
+    # every metric at every horizon that leaves a future point (at t = T coverage has none)
+    before_end = horizons < args.steps
+    finite = all(np.isfinite(v[:, before_end]).all() for v in fast.values())
     speedup = ref_full_s / eval_s
     print(
         json.dumps(
