@@ -278,6 +278,10 @@ COVERAGE_LEVELS = {"coverage_50": 0.5, "coverage_90": 0.9}
 _EXP_CLAMP = 700.0
 # points x draws x components handled at once by the Monte Carlo part
 _DRAW_BLOCK = 1 << 20
+# components whose terms exp(s_k - maha_k / 2) <= exp(s_k) add up to less than this at a
+# point are left out of its draws' density sums: they cannot move a sum across 1 but by
+# this much
+_NEGLIGIBLE = 1e-12
 _MASK64 = (1 << 64) - 1
 
 
@@ -336,6 +340,17 @@ def _uniforms(queries: np.ndarray, n_draws: int, key: Sequence[int]) -> torch.Te
     return torch.cat(parts)
 
 
+def _blocks(needed: np.ndarray, n_draws: int):
+    """(lo, hi) runs of the sorted ``needed`` whose draws hold at most _DRAW_BLOCK terms."""
+    lo, n = 0, len(needed)
+    while lo < n:
+        hi = min(n, lo + max(1, _DRAW_BLOCK // (n_draws * int(needed[lo]))))
+        while hi > lo + 1 and (hi - lo) * n_draws * int(needed[hi - 1]) > _DRAW_BLOCK:
+            hi = lo + (hi - lo) // 2
+        yield lo, hi
+        lo = hi
+
+
 def _mc_share(s, delta, gap, means, l11, l21, l22, a11, a21, a22, u):
     """Share of the importance draws per point that land where f(X) > c.
 
@@ -348,35 +363,48 @@ def _mc_share(s, delta, gap, means, l11, l21, l22, a11, a21, a22, u):
     p_all, k = s.shape
     n_draws = u.shape[1]
     out = np.empty(p_all)
-    step = max(1, _DRAW_BLOCK // (n_draws * k))
     cum = np.cumsum(gap, axis=-1)
     # the last component with a gap: where a rounded-up draw of the inverse CDF must stop
     last = k - 1 - np.argmax(gap[:, ::-1] > 0, axis=-1)
-    for lo in range(0, p_all, step):
-        sl = slice(lo, min(lo + step, p_all))
+    # per point, its components by s, and how many of them the density sums need: the rest
+    # add less than _NEGLIGIBLE together
+    order = np.argsort(-s, axis=-1, kind="stable")
+    ranked = np.take_along_axis(s, order, -1)
+    tail = np.cumsum(np.exp(ranked[:, ::-1]), axis=-1)[:, ::-1]  # sum from rank m on
+    needed = np.maximum(1, np.sum(tail >= _NEGLIGIBLE, axis=-1))
+    by_need = np.argsort(needed, kind="stable")  # blocks of alike needs
+    for lo, hi in _blocks(needed[by_need], n_draws):
+        sl = by_need[lo:hi]
+        m_k = int(needed[sl].max())
+        top = order[sl, :m_k]
+        ui = u[torch.from_numpy(sl)]
         c = torch.from_numpy(cum[sl])
-        pick = torch.searchsorted(c, u[sl, :, 0] * c[:, -1:], right=True)
+        pick = torch.searchsorted(c, ui[:, :, 0] * c[:, -1:], right=True)
         pick = torch.minimum(pick, torch.from_numpy(last[sl])[:, None])  # (P, n)
 
         def at(a, sl=sl, pick=pick):
             return torch.gather(torch.from_numpy(np.ascontiguousarray(a[sl])), 1, pick)
 
-        e = -torch.log1p(u[sl, :, 1] * torch.expm1(-at(delta)))
+        e = -torch.log1p(ui[:, :, 1] * torch.expm1(-at(delta)))
         r = torch.sqrt(2.0 * (at(np.maximum(s, 0.0)) + e))
-        theta = u[sl, :, 2] * (2 * math.pi)
+        theta = ui[:, :, 2] * (2 * math.pi)
         z0, z1 = r * torch.cos(theta), r * torch.sin(theta)
         m = torch.from_numpy(np.ascontiguousarray(means[sl]))
         x0 = torch.gather(m[..., 0], 1, pick) + at(l11) * z0
         x1 = torch.gather(m[..., 1], 1, pick) + at(l21) * z0 + at(l22) * z1
-        # f(X) / c = sum_k exp(s_k - maha_k(X) / 2), every component at every draw
-        d0 = x0[..., None] - m[:, None, :, 0]
-        d1 = x1[..., None] - m[:, None, :, 1]
-        d1.mul_(torch.from_numpy(np.ascontiguousarray(a22[sl]))[:, None])
-        d1.addcmul_(d0, torch.from_numpy(np.ascontiguousarray(a21[sl]))[:, None])
-        d0.mul_(torch.from_numpy(np.ascontiguousarray(a11[sl]))[:, None])
+
+        def kept(a, sl=sl, top=top):  # (P, m_k): the components the sums need
+            return torch.from_numpy(np.ascontiguousarray(np.take_along_axis(a[sl], top, -1)))
+
+        # f(X) / c = sum_k exp(s_k - maha_k(X) / 2) over the components that can matter
+        d0 = x0[..., None] - kept(means[..., 0])[:, None]
+        d1 = x1[..., None] - kept(means[..., 1])[:, None]
+        d1.mul_(kept(a22)[:, None])
+        d1.addcmul_(d0, kept(a21)[:, None])
+        d0.mul_(kept(a11)[:, None])
         d0.square_().add_(d1.square_()).mul_(-0.5)
         # s <= _EXP_CLAMP and maha >= 0: no overflow, and zero weights (s = -inf) add 0
-        d0.add_(torch.from_numpy(np.ascontiguousarray(s[sl]))[:, None])
+        d0.add_(kept(s)[:, None])
         above = d0.exp_().sum(-1) > 1.0
         out[sl] = above.to(torch.float64).mean(-1).numpy()
     return out
