@@ -49,6 +49,18 @@ def _validation_horizons(cfg: DictConfig) -> list[int] | None:
     return [int(t) for t in t_obs] if future else None
 
 
+def _is_built_by(estimator, node) -> bool:
+    """Whether ``node`` builds an estimator of ``estimator``'s kind: its ``_target_`` is
+    the estimator's class, and each nested component node builds the estimator's
+    parameter of that name (an agent-centric naive GMM is not an agent-centric MDN)."""
+    if type(estimator) is not get_object(str(node.get("_target_", ""))):
+        return False
+    params = estimator.get_params(deep=False)
+    return all(_is_built_by(params[key], sub) for key, sub in node.items()
+               if OmegaConf.is_dict(sub) and "_target_" in sub and key in params
+               and params[key] is not None)
+
+
 def _fit_baselines(cfg: DictConfig, lowlevel, train_set, val_set,
                    log_dir: Path | None = None) -> dict[str, NaivePredictor]:
     """Every baseline, fitted on ``train_set`` and choosing on ``val_set``. A baseline of
@@ -60,7 +72,7 @@ def _fit_baselines(cfg: DictConfig, lowlevel, train_set, val_set,
             else None)
     out = {}
     for name, node in _baseline_nodes(cfg).items():
-        if twin is not None and type(twin) is get_object(str(node.get("_target_", ""))):
+        if twin is not None and _is_built_by(twin, node):
             if hasattr(twin, "n_steps_"):  # fitted: the expert's own fit of it
                 out[name] = NaivePredictor.from_fitted(twin, train_set,
                                                        validation_horizons=horizons)
