@@ -477,6 +477,8 @@ def make_eth_ucy_dataset(
     parts: dict[str, list] = {"train": [], "val": [], "test": []}
     n_read = n_any = n_rule = n_straddle = 0
     kept_points = []
+    # constant velocity's (ADE, FDE) of each kept window, once: per file, split and in all
+    errors: dict[str, list] = {part: [] for part in (*parts, "every")}
     for (p, name, frames), r in zip(files, role, strict=True):
         win = cut_windows(frames, length, frame_step)
         n_read += len(frames.tracks)
@@ -497,11 +499,13 @@ def make_eth_ucy_dataset(
         where = np.full(len(win), r) if r == "test" or method == "fold" else time_parts(
             win.starts, win.ends, frames.first_frame, frames.last_frame, spec.val_fraction,
             spec.test_fraction if r == "time" else 0.0)
-        for i in np.flatnonzero(keep):
+        errors["every"].append(np.stack([ade, fde], axis=1))
+        for j, i in enumerate(np.flatnonzero(keep)):
             part = str(where[i])
             if not part:
                 n_straddle += 1
                 continue
+            errors[part].append(np.array([[ade[j], fde[j]]]))
             ped = f"{name}/{win.peds[i]}"
             parts[part].append((win.points[i], f"{ped}@{_frame_text(win.starts[i])}", ped,
                                 len(info["files"]) - 1))
@@ -514,11 +518,11 @@ def make_eth_ucy_dataset(
             "or check dataset.frame_step")
     info["n_read"] = n_read
     info["windows"] = {"every": n_any, "min_peds": n_rule}
-    info["parts"] = {part: {"pedestrian_windows": len(rows), "constant_velocity": error_summary(
-        *constant_velocity_errors(np.stack([r[0] for r in rows]), int(obs_len)))}
-        for part, rows in parts.items() if rows}
+    summary = {part: error_summary(*np.concatenate(e).T) for part, e in errors.items() if e}
+    info["parts"] = {part: {"pedestrian_windows": len(rows), "constant_velocity": summary[part]}
+                     for part, rows in parts.items() if rows}
     every = np.concatenate(kept_points)
-    info["constant_velocity"] = error_summary(*constant_velocity_errors(every, int(obs_len)))
+    info["constant_velocity"] = summary["every"]
     info["steps"].append(record(
         "min_peds", n_any - n_rule, n_any,
         f"pedestrian-windows in windows of fewer than {min_peds} fully annotated pedestrians"))
