@@ -80,6 +80,13 @@ def is_scene_sweep(runs: Sequence[Run]) -> bool:
     return len(runs) > 1 and None not in scenes and len(set(scenes)) == len(scenes)
 
 
+def _by_scene(runs: Sequence[Run]) -> dict[str, Run]:
+    """The runs by test scene, in the field's order of the scenes (others after, sorted)."""
+    found = {_scene(r): r for r in runs}
+    order = [s for s in SCENES if s in found] + sorted(set(found) - set(SCENES))
+    return {s: found[s] for s in order}
+
+
 def _label(run: Run) -> str:
     return sorted(run.metrics["horizons"])[0]
 
@@ -99,8 +106,8 @@ def _value(run: Run, method: str, metric: str) -> float:
 def scene_rows(runs: Sequence[Run]) -> list[dict]:
     """One row per method: ``{"method", "<scene>/<metric>", "average/<metric>"}`` over
     :data:`ERRORS` and :data:`CALIBRATION` (the average over the scenes present)."""
-    by_scene = {_scene(r): r for r in runs}
-    order = [s for s in SCENES if s in by_scene] + sorted(set(by_scene) - set(SCENES))
+    by_scene = _by_scene(runs)
+    order = list(by_scene)
     methods: list[str] = []
     for r in runs:
         methods += [m for m in r.metrics["methods"] if m not in methods and m != "oracle"]
@@ -126,8 +133,8 @@ def _pair(row: dict, scene: str, a: str, b: str) -> str:
 
 def render_scene_table(runs: Sequence[Run], rows: Sequence[dict]) -> str:
     """``eth_ucy.md``: the field's table, the calibration table, the published rows."""
-    by_scene = {_scene(r): r for r in runs}
-    order = [s for s in SCENES if s in by_scene] + sorted(set(by_scene) - set(SCENES))
+    by_scene = _by_scene(runs)
+    order = list(by_scene)
     n = {s: by_scene[s].metrics["n_scored"]["ours"][_label(by_scene[s])] for s in order}
     best_of = next((r.metrics.get("best_of_n", {}).get("n") for r in runs), None)
     cols = [*order, "average"]
