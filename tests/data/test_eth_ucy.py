@@ -319,16 +319,22 @@ def test_eth_ucy_8_12_scores_every_method_on_the_same_windows_without_obstacles(
     assert (bundle.time_base, bundle.dt) == ("fixed_rate", pytest.approx(0.4))
 
 
-def test_a_scene_yaml_labels_the_windows_by_its_obstacles(tmp_path):
-    rows = [(10 * k, p, -3.0 + 0.2 * k, y) for p, y in ((1, -1.0), (2, 1.5), (3, -1.2))
-            for k in range(60)]
-    path = write_xy(tmp_path / "kiosk.txt", sorted(rows))
+def kiosk_windows(tmp_path, path):
+    """The windows of ``path`` labelled in a 20 x 10 m scene with one 1 m kiosk at the
+    origin (its ray up, +y), split in time."""
     scene = {"name": "kiosk", "boundary": [[-10, -5], [10, -5], [10, 5], [-10, 5]],
              "obstacles": [{"name": "kiosk", "polygon": [[-0.5, -0.5], [0.5, -0.5],
                                                           [0.5, 0.5], [-0.5, 0.5]]}]}
     (tmp_path / "kiosk.yaml").write_text(yaml.safe_dump(scene))
-    data = make_eth_ucy_dataset(path, tmp_path / "kiosk.yaml", min_peds=3,
+    return make_eth_ucy_dataset(path, tmp_path / "kiosk.yaml", min_peds=3,
                                 split=SplitSpec("time", test_fraction=0.4, val_fraction=0.0))
+
+
+def test_a_scene_yaml_labels_the_windows_by_its_obstacles(tmp_path):
+    rows = [(10 * k, p, -3.0 + 0.2 * k, y) for p, y in ((1, -1.0), (2, 1.5), (3, -1.2))
+            for k in range(60)]
+    path = write_xy(tmp_path / "kiosk.txt", sorted(rows))
+    data = kiosk_windows(tmp_path, path)
     assert data.scene.name == "kiosk" and data.scene.n_obstacles == 1
     # the ray points up (+y) from the kiosk: the walker above it crosses it, left to right
     words = dict(zip(data.train.ids, data.train.words, strict=True))
@@ -340,12 +346,7 @@ def test_each_file_counts_its_classes_and_the_windows_through_an_obstacle(tmp_pa
     rows = [(10 * k, p, -3.0 + 0.2 * k, y) for p, y in ((1, -1.0), (2, 1.5), (3, 0.0))
             for k in range(60)]
     path = write_xy(tmp_path / "kiosk.txt", sorted(rows))
-    scene = {"name": "kiosk", "boundary": [[-10, -5], [10, -5], [10, 5], [-10, 5]],
-             "obstacles": [{"name": "kiosk", "polygon": [[-0.5, -0.5], [0.5, -0.5],
-                                                          [0.5, 0.5], [-0.5, 0.5]]}]}
-    (tmp_path / "kiosk.yaml").write_text(yaml.safe_dump(scene))
-    data = make_eth_ucy_dataset(path, tmp_path / "kiosk.yaml", min_peds=3,
-                                split=SplitSpec("time", test_fraction=0.4, val_fraction=0.0))
+    data = kiosk_windows(tmp_path, path)
     ids = data.pooled().ids
     start = {i: int(i.split("@")[1]) // 10 for i in ids}  # a window's first k
     # the ray points up from the kiosk's centre (0, 0): walker 2, and walker 3 through the
