@@ -103,6 +103,37 @@ def test_coverage_is_seeded_and_per_query():
     assert not np.array_equal(a, region_mass(y, mix, seed=2))
 
 
+def test_a_points_draws_do_not_depend_on_the_other_points_scored():
+    # two overlapping components over 4 steps: the Monte Carlo part decides each point
+    w = np.array([0.6, 0.4])
+    means = np.stack([np.zeros((4, 2)), np.full((4, 2), 0.8)])[None]  # (1, 2, 4, 2)
+    covs = np.broadcast_to(np.stack([COV, np.eye(2)])[:, None], (2, 4, 2, 2))[None]
+    mix = TrajectoryMixture(np.log(w)[None], means, covs.copy(), np.full(2, -1))
+    y = draw(list(w), [[0.0, 0.0], [0.8, 0.8]], [COV, np.eye(2)], 4, seed=8)[:, 0][None]
+    every = region_mass(y, mix, seed=3)
+    for keep in ([True, False, True, False], [False, False, False, True]):
+        steps = np.array([keep])
+        some = region_mass(y, mix, steps=steps, seed=3)
+        np.testing.assert_array_equal(some[steps], every[steps])
+        assert np.isnan(some[~steps]).all()
+
+
+def test_components_of_negligible_weight_are_left_out_without_moving_the_mass():
+    w = np.array([0.5, 0.3, 0.2])
+    means = [[0.0, 0.0], [1.5, 0.5], [-1.0, 2.0]]
+    covs = [COV, np.eye(2), [[0.3, -0.1], [-0.1, 0.8]]]
+    y = draw(list(w), means, covs, 300, seed=10)
+    base = region_mass(y, gaussian_mixture(w, means, covs), seed=4)
+    # the same mixture with two components of weight 1e-40 of the others' inserted among
+    # them (far away, and narrow at the points themselves): neither may move the mass
+    far, narrow = [60.0, -60.0], y[0, 0]
+    heavy = np.r_[w[0], 1e-40, w[1], 1e-40, w[2]]
+    more = gaussian_mixture(heavy / heavy.sum(), [means[0], far, means[1], narrow, means[2]],
+                            [covs[0], np.eye(2), covs[1], 1e-6 * np.eye(2), covs[2]])
+    got = region_mass(y, more, seed=4)
+    np.testing.assert_allclose(got, base, rtol=0, atol=1e-12)
+
+
 def test_coverage_honours_the_steps_scored():
     y = np.stack([MEAN, MEAN + 40.0, MEAN])[None]  # (1, 3, 2): covered, missed, covered
     mix = TrajectoryMixture(np.zeros((1, 1)), np.broadcast_to(MEAN, (1, 1, 3, 2)).copy(),

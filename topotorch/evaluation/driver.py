@@ -102,7 +102,7 @@ CLASS_LOSS_FRACTIONS = (0.1, 0.25, 0.5)
 # driver draws them a chunk of queries at a time, but never fewer than one query's, and
 # holds a few arrays of that size at once (the draws, their noise, their errors)
 MAX_SAMPLE_BYTES = 2**30
-# with the seed and the horizon, what seeds each query's coverage draws (apart from the
+# with the seed and the horizon, what seeds each point's coverage draws (apart from the
 # samples' stream, which they leave as it was)
 COVERAGE_STREAM = 36
 
@@ -204,9 +204,9 @@ def mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol="paper", k=5, 
     ``full_lw`` (B, K) are the weights given all T points (KLD's reference);
     ``valid`` (B, T) or None; ``words`` and ``scene`` for the topology metrics.
     ``generator`` draws the samples (best-of-N, the energy score); the coverage's Monte
-    Carlo draws come from a stream per query, seeded by the ints ``coverage_key`` and the
-    query's index in ``queries`` (B,) (default 0 .. B-1), so that neither moves the other
-    and no query's coverage depends on the others in its batch.
+    Carlo draws are a hash of the ints ``coverage_key``, the query's index in ``queries``
+    (B,) (default 0 .. B-1) and the step, so that neither moves the other and no point's
+    coverage depends on the others in its batch.
     The metrics without samples or scene are :data:`BASE_METRICS`. Their torch kernels
     run on one thread (on these arrays more threads only wait for a core on a busy
     machine); the caller's count is restored on return.

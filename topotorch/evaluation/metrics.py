@@ -282,6 +282,10 @@ _DRAW_BLOCK = 1 << 20
 # point are left out of its draws' density sums: they cannot move a sum across 1 but by
 # this much
 _NEGLIGIBLE = 1e-12
+# components lighter than this share of their query's heaviest are left out of its region
+# masses; their weight and a bound on their density enter the bounds instead, so that
+# these stay bounds (after a few observed steps most of a mixture's components are here)
+_NEGLIGIBLE_WEIGHT = 1e-30
 _MASK64 = (1 << 64) - 1
 
 
@@ -293,20 +297,24 @@ def _exclusive_sums(v: np.ndarray) -> np.ndarray:
     return np.maximum(before, 0.0) + np.maximum(after, 0.0)
 
 
-def _mass_bounds(lw, log_peak, log_f):
+def _mass_bounds(lw, log_peak, log_f, log_rest_peak):
     """What bounds the mass P(f(X) > c), c = f(y), of each point, per component j.
 
     ``lw`` (P, K) log weights, ``log_peak`` (P, K) log of each component's peak
-    density w_j / (2 pi |L_j|), ``log_f`` (P,) log f(y). With s_j = log(peak_j / c),
+    density w_j / (2 pi |L_j|), ``log_f`` (P,) log f(y), ``log_rest_peak`` (P,) log of
+    a bound on the density of the mixture's components left out of ``lw`` (-inf if
+    none). With s_j = log(peak_j / c),
     the part of N_j where w_j N_j alone exceeds c has mass A_j = 1 - exp(-s_j^+)
     (a 2-D Gaussian's r^2 / 2 is Exp(1)); beyond it, the others' densities add at most
     rho_j c = sum_{k != j} peak_k, so f > c needs r^2 / 2 - s_j^+ < delta_j =
     min(s_j, 0) - log(1 - rho_j) (inf where rho_j >= 1). Returns s, A, delta and the
-    gap_j = w_j (1 - A_j)(1 - exp(-delta_j)): L = sum w A <= P <= L + sum gap.
+    gap_j = w_j (1 - A_j)(1 - exp(-delta_j)): L = sum w A <= P <= L + sum gap (plus
+    the left-out weight).
     """
     s = np.minimum(log_peak - log_f[:, None], _EXP_CLAMP)
     own = -np.expm1(-np.maximum(s, 0.0))
-    rho = _exclusive_sums(np.exp(s))
+    rest = np.exp(np.minimum(log_rest_peak - log_f, _EXP_CLAMP))
+    rho = _exclusive_sums(np.exp(s)) + rest[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         delta = np.where(rho < 1.0, np.minimum(s, 0.0) - np.log1p(-np.minimum(rho, 1.0)),
                          np.inf)
@@ -316,28 +324,36 @@ def _mass_bounds(lw, log_peak, log_f):
     return s, own, delta, gap, lower
 
 
-def _stream_seed(key: Sequence[int], query: int) -> int:
-    """A 63-bit seed for one query's draws from ``key`` (seed, horizon, ...) and its
-    index: splitmix64 steps over the integers, so that every query has its own stream."""
-    state = 0
-    for v in (*key, query):
-        state = (state + 0x9E3779B97F4A7C15 + (int(v) & 0xFFFFFFFFFFFFFFFF)) & _MASK64
-        z = state
-        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
-        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK64
-        state = z ^ (z >> 31)
-    return state >> 1
+_GOLDEN = 0x9E3779B97F4A7C15
 
 
-def _uniforms(queries: np.ndarray, n_draws: int, key: Sequence[int]) -> torch.Tensor:
-    """(P, n_draws, 3) uniforms for points of the sorted ``queries`` (P,): each query's
-    from its own seeded generator, so no point's draws depend on the others scored."""
-    parts = []
-    cuts = np.flatnonzero(np.diff(queries)) + 1
-    for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(queries)], strict=True):
-        gen = torch.Generator().manual_seed(_stream_seed(key, int(queries[lo])))
-        parts.append(torch.rand((int(hi - lo), n_draws, 3), generator=gen, dtype=torch.float64))
-    return torch.cat(parts)
+def _mix64(z: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser over uint64 arrays (wrapping arithmetic)."""
+    z = z ^ (z >> np.uint64(30))
+    z = z * np.uint64(0xBF58476D1CE4E5B9)
+    z = z ^ (z >> np.uint64(27))
+    z = z * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+def _uniforms(queries: np.ndarray, steps: np.ndarray, n_draws: int,
+              key: Sequence[int]) -> torch.Tensor:
+    """(P, n_draws, 3) uniforms in [0, 1) for the points (``queries``, ``steps``) (P,).
+
+    Counter-based: each is a hash of the ints ``key``, its point and its own index, so
+    that a point's draws depend on nothing else, neither the other queries scored nor
+    which of its query's other points need draws.
+    """
+    with np.errstate(over="ignore"):
+        state = np.uint64(0)
+        for v in key:
+            state = _mix64(np.uint64((int(state) + _GOLDEN + int(v)) & _MASK64))
+        point = _mix64(state + np.uint64(_GOLDEN) + np.asarray(queries, dtype=np.uint64))
+        point = _mix64(point + np.uint64(_GOLDEN) + np.asarray(steps, dtype=np.uint64))
+        count = np.arange(1, 3 * int(n_draws) + 1, dtype=np.uint64) * np.uint64(_GOLDEN)
+        bits = _mix64(point[:, None] + count)
+    u = (bits >> np.uint64(11)).astype(np.float64) * 2.0**-53
+    return torch.from_numpy(u.reshape(len(point), int(n_draws), 3))
 
 
 def _blocks(needed: np.ndarray, n_draws: int):
@@ -373,41 +389,81 @@ def _mc_share(s, delta, gap, means, l11, l21, l22, a11, a21, a22, u):
     tail = np.cumsum(np.exp(ranked[:, ::-1]), axis=-1)[:, ::-1]  # sum from rank m on
     needed = np.maximum(1, np.sum(tail >= _NEGLIGIBLE, axis=-1))
     by_need = np.argsort(needed, kind="stable")  # blocks of alike needs
+    # what a draw reads of its component, gathered at once: expm1(-delta), s^+, L, mean
+    drawn = np.stack([np.expm1(-delta), np.maximum(s, 0.0), l11, l21, l22,
+                      means[..., 0], means[..., 1]], axis=-1)  # (P, K, 7)
+    # what the density sums read of every component: mean, L^-1, s
+    summed = np.stack([means[..., 0], means[..., 1], a11, a21, a22, s], axis=-1)  # (P, K, 6)
     for lo, hi in _blocks(needed[by_need], n_draws):
         sl = by_need[lo:hi]
         m_k = int(needed[sl].max())
-        top = order[sl, :m_k]
         ui = u[torch.from_numpy(sl)]
         c = torch.from_numpy(cum[sl])
         pick = torch.searchsorted(c, ui[:, :, 0] * c[:, -1:], right=True)
         pick = torch.minimum(pick, torch.from_numpy(last[sl])[:, None])  # (P, n)
-
-        def at(a, sl=sl, pick=pick):
-            return torch.gather(torch.from_numpy(np.ascontiguousarray(a[sl])), 1, pick)
-
-        e = -torch.log1p(ui[:, :, 1] * torch.expm1(-at(delta)))
-        r = torch.sqrt(2.0 * (at(np.maximum(s, 0.0)) + e))
+        at = torch.gather(torch.from_numpy(drawn[sl]), 1,
+                          pick[..., None].expand(-1, -1, drawn.shape[-1])).unbind(-1)
+        q, s_plus, f11, f21, f22, m0, m1 = at
+        e = -torch.log1p(ui[:, :, 1] * q)
+        r = torch.sqrt(2.0 * (s_plus + e))
         theta = ui[:, :, 2] * (2 * math.pi)
         z0, z1 = r * torch.cos(theta), r * torch.sin(theta)
-        m = torch.from_numpy(np.ascontiguousarray(means[sl]))
-        x0 = torch.gather(m[..., 0], 1, pick) + at(l11) * z0
-        x1 = torch.gather(m[..., 1], 1, pick) + at(l21) * z0 + at(l22) * z1
-
-        def kept(a, sl=sl, top=top):  # (P, m_k): the components the sums need
-            return torch.from_numpy(np.ascontiguousarray(np.take_along_axis(a[sl], top, -1)))
+        x0 = m0 + f11 * z0
+        x1 = m1 + f21 * z0 + f22 * z1
+        # (P, 1, m_k) each: the components the sums need
+        km0, km1, k11, k21, k22, ks = torch.from_numpy(np.take_along_axis(
+            summed[sl], order[sl, :m_k, None], 1)).unsqueeze(1).unbind(-1)
 
         # f(X) / c = sum_k exp(s_k - maha_k(X) / 2) over the components that can matter
-        d0 = x0[..., None] - kept(means[..., 0])[:, None]
-        d1 = x1[..., None] - kept(means[..., 1])[:, None]
-        d1.mul_(kept(a22)[:, None])
-        d1.addcmul_(d0, kept(a21)[:, None])
-        d0.mul_(kept(a11)[:, None])
+        d0 = x0[..., None] - km0
+        d1 = x1[..., None] - km1
+        d1.mul_(k22)
+        d1.addcmul_(d0, k21)
+        d0.mul_(k11)
         d0.square_().add_(d1.square_()).mul_(-0.5)
         # s <= _EXP_CLAMP and maha >= 0: no overflow, and zero weights (s = -inf) add 0
-        d0.add_(kept(s)[:, None])
+        d0.add_(ks)
         above = d0.exp_().sum(-1) > 1.0
         out[sl] = above.to(torch.float64).mean(-1).numpy()
     return out
+
+
+def _component_groups(lw):
+    """Queries grouped by how many components their region masses need.
+
+    Yields (queries (G,), components (G, m)): each query's m heaviest components, in
+    their order in the mixture (so that the draws pick the same ones as over all K), m
+    the power of 2 (or K) at or above its count of components of at least
+    _NEGLIGIBLE_WEIGHT times its heaviest's weight.
+    """
+    n_comp = lw.shape[-1]
+    top = np.max(lw, axis=-1, keepdims=True)
+    heavy = np.sum(lw >= top + math.log(_NEGLIGIBLE_WEIGHT), axis=-1)
+    size = np.minimum(n_comp, 2 ** np.ceil(np.log2(np.maximum(heavy, 1))).astype(int))
+    order = np.argsort(-lw, axis=-1, kind="stable")
+    for m in np.unique(size):
+        queries = np.flatnonzero(size == m)
+        yield queries, np.sort(order[queries, :m], axis=-1)
+
+
+def _left_out(lw, log_det, steps, queries, comps):
+    """The weight (G,) of the components of ``queries`` not in ``comps``, and the log of
+    a bound (G,) on their density at any scored step: their peak densities' sum, each
+    peak at its narrowest block from the query's first scored step on."""
+    rest = np.ones((len(queries), lw.shape[-1]), dtype=bool)
+    np.put_along_axis(rest, comps, False, axis=-1)
+    lw_rest = np.where(rest, lw[queries], -np.inf)
+    # the largest -log det from each step on, per component
+    sharpest = np.maximum.accumulate(-log_det[..., ::-1], axis=-1)[..., ::-1]
+    first = np.argmax(steps[queries], axis=-1)
+    sharpest = np.broadcast_to(sharpest, (*lw.shape, steps.shape[-1]))[queries, :, first]
+    with np.errstate(divide="ignore"):
+        weight = np.sum(np.exp(lw_rest), axis=-1)
+        top = np.max(lw_rest + sharpest, axis=-1)
+        finite = np.isfinite(top)
+        safe = np.where(finite, top, 0.0)
+        log_peak = safe + np.log(np.sum(np.exp(lw_rest + sharpest - safe[:, None]), axis=-1))
+    return weight, np.where(finite, log_peak - _LOG_2PI, -np.inf)
 
 
 def _region_masses(lw, means, covs, log_det, log_f, steps, need, n_draws, key, queries):
@@ -422,34 +478,42 @@ def _region_masses(lw, means, covs, log_det, log_f, steps, need, n_draws, key, q
     """
     b, k, t = means.shape[:3]
     a11, a21, a22, _ = _block_factors(covs)
-    bi, ti = np.nonzero(np.broadcast_to(np.asarray(steps, dtype=bool), (b, t)))
+    steps = np.broadcast_to(np.asarray(steps, dtype=bool), (b, t))
     shape = (b, k, t)
+    grids = [np.full((b, t), np.nan) for _ in range(3)]
+    for group, comps in _component_groups(lw):
+        bi, ti = np.nonzero(steps[group])
+        if not bi.size:
+            continue
+        rest_w, rest_peak = _left_out(lw, log_det, steps, group, comps)
+        pc = comps[bi]  # (P, m) each point's components
+        qi = group[bi]
 
-    def points(a):  # (B, K, T)-broadcastable -> (P, K) at the scored points
-        return np.broadcast_to(a, shape)[bi, :, ti]
+        def points(a, pc=pc, qi=qi, ti=ti):  # (B, K, T)-broadcastable -> (P, m)
+            return np.broadcast_to(a, shape)[qi[:, None], pc, ti[:, None]]
 
-    log_peak = points(lw[:, :, None] - (log_det + _LOG_2PI))
-    s, own, delta, gap, lower = _mass_bounds(lw[bi], log_peak, log_f[bi, ti])
-    width = gap.sum(-1)
-    upper = lower + width
-    est = np.full(len(bi), np.nan)
-    todo = np.flatnonzero(need(lower, upper))
-    exact = todo[width[todo] == 0]
-    est[exact] = lower[exact]
-    todo = todo[width[todo] > 0]
-    if todo.size:
-        f11, f21, f22 = points(a11)[todo], points(a21)[todo], points(a22)[todo]
-        l11, l22 = 1.0 / f11, 1.0 / f22
-        u = _uniforms(np.asarray(queries)[bi[todo]], int(n_draws), key)
-        share = _mc_share(s[todo], delta[todo], gap[todo], means[bi[todo], :, ti[todo]],
-                          l11, -f21 * l11 * l22, l22, f11, f21, f22, u)
-        est[todo] = np.clip(lower[todo] + width[todo] * share, 0.0, 1.0)
-    full = []
-    for v in (lower, np.minimum(upper, 1.0), est):
-        grid = np.full((b, t), np.nan)
-        grid[bi, ti] = v
-        full.append(grid)
-    return tuple(full)
+        lw_p = lw[qi[:, None], pc]
+        log_peak = lw_p - (points(log_det) + _LOG_2PI)
+        s, own, delta, gap, lower = _mass_bounds(lw_p, log_peak, log_f[qi, ti], rest_peak[bi])
+        width = gap.sum(-1)
+        upper = lower + width + rest_w[bi]
+        est = np.full(len(bi), np.nan)
+        todo = np.flatnonzero(need(lower, upper))
+        exact = todo[width[todo] == 0]
+        est[exact] = lower[exact]
+        todo = todo[width[todo] > 0]
+        if todo.size:
+            at = (qi[todo, None], pc[todo], ti[todo, None])
+            f11, f21, f22 = (np.broadcast_to(a, shape)[at] for a in (a11, a21, a22))
+            l11, l22 = 1.0 / f11, 1.0 / f22
+            u = _uniforms(np.asarray(queries)[qi[todo]], ti[todo], int(n_draws), key)
+            m = np.broadcast_to(means, (*shape, 2))[at]
+            share = _mc_share(s[todo], delta[todo], gap[todo], m,
+                              l11, -f21 * l11 * l22, l22, f11, f21, f22, u)
+            est[todo] = np.clip(lower[todo] + width[todo] * share, 0.0, 1.0)
+        for grid, v in zip(grids, (lower, np.minimum(upper, 1.0), est), strict=True):
+            grid[qi, ti] = v
+    return tuple(grids)
 
 
 def _mixture_parts(truth, mixture):
@@ -478,9 +542,11 @@ def region_mass(truth: np.ndarray, mixture, steps=None, n_draws: int = COVERAGE_
     distance. Several: L + (U - L) q, where L <= P <= U are the closed-form bounds of
     :func:`_mass_bounds` and q is the share of ``n_draws`` seeded importance draws of
     the region between them that lands in {f > f(y)} (an unbiased estimate of P with
-    standard error at most (U - L) / (2 sqrt(n_draws)); exact where U = L). Each query
-    (a flattened leading index) draws from its own stream seeded by ``seed`` and its
-    index. NaN where ``steps`` (..., T) is False.
+    standard error at most (U - L) / (2 sqrt(n_draws)); exact where U = L). Each point's
+    draws are a hash of ``seed``, its query (a flattened leading index) and its step, so
+    they do not depend on which other points are scored. Components lighter than 1e-30
+    of their query's heaviest are left out, their weight and a bound on their density
+    added to the bounds. NaN where ``steps`` (..., T) is False.
     """
     lead, truth, lw, means, covs, maha, log_det = _mixture_parts(truth, mixture)
     steps = step_mask(truth.shape[1]) if steps is None else steps
