@@ -42,8 +42,11 @@ def test_every_horizon_equals_the_dense_conditional_gaussian(groups):
     y = np.random.default_rng(1).normal(scale=2.0, size=(4, D))
     horizons = np.array([5, 0, 2, 3])
     r, z = gaussian.whitened_residuals(y, means, chol, rows)
-    loglik = gaussian.prefix_log_likelihoods(y, z, gaussian.prefix_logdet_table(chol),
-                                             horizons)
+    logdet = gaussian.prefix_logdet_table(chol)
+    loglik = gaussian.prefix_log_likelihoods(y, z, logdet, horizons)
+    # the likelihoods alone, without the residuals: the same at the same horizons
+    direct = gaussian.prefix_log_likelihoods_at(y, means, chol, rows, logdet, horizons)
+    np.testing.assert_allclose(direct, loglik, rtol=0, atol=1e-9)
     table = gaussian.whitening_table(chol)
     steps = gaussian.step_covariance_table(chol, np.linalg.inv(chol), covs, NOISE)
     seen = []
@@ -92,3 +95,6 @@ def test_a_query_too_far_to_condition_on_is_a_data_error_naming_it():
     with pytest.raises(DataError, match=r"queries \[1\] are too far"):
         gaussian.prefix_log_likelihoods(y, z, gaussian.prefix_logdet_table(chol),
                                         np.array([T]))
+    with pytest.raises(DataError, match=r"queries \[1\] are too far"):
+        gaussian.prefix_log_likelihoods_at(y, means, chol, gaussian.identical_factor_groups(chol),
+                                           gaussian.prefix_logdet_table(chol), np.array([T]))

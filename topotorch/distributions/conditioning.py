@@ -46,6 +46,7 @@ __all__ = [
     "inverse_factors",
     "noisy_cholesky",
     "prefix_log_likelihoods",
+    "prefix_log_likelihoods_at",
     "prefix_logdet_table",
     "robust_cholesky",
     "same_covariance_groups",
@@ -262,6 +263,47 @@ def prefix_log_likelihoods(y: np.ndarray, z: np.ndarray, logdet: np.ndarray,
             f"component to condition on (largest |coordinate| {np.abs(y[far]).max():.3g} m)"
         )
     loglik = -0.5 * zz[:, :, horizons] - logdet[None, :, horizons] - horizons * LOG_2PI
+    return np.swapaxes(loglik, 1, 2)
+
+
+def prefix_log_likelihoods_at(y: np.ndarray, means: np.ndarray, chol: np.ndarray,
+                              factor_groups: list[np.ndarray], logdet: np.ndarray,
+                              horizons: np.ndarray) -> np.ndarray:
+    """(B, H, K) :func:`prefix_log_likelihoods` of the prefixes ``y`` (B, Dy) at
+    ``horizons`` (H,) only, without forming the residuals.
+
+    Per group of components sharing a factor, one solve whitens the queries and the
+    means, both centred on the group's first mean (so that the norms below are of the
+    size of the residuals, not of the coordinates); each component's squared residual
+    over a block of steps is then |w_y|^2 - 2 w_y . w_k + |w_k|^2, the cross term one
+    matrix product, instead of a pass over (B, K, Dy) residuals. What selection's scores
+    need: the likelihoods at a few horizons, not the residuals every horizon's means do.
+    """
+    b, dy = y.shape
+    k = len(means)
+    hs = np.asarray(horizons, dtype=np.int64)
+    cuts = np.unique(np.r_[0, 2 * hs])  # prefix lengths in coordinates, 0 first
+    zz = np.zeros((b, k, len(cuts)))
+    with blas_threads(1), np.errstate(over="ignore", invalid="ignore"):
+        for rows in factor_groups:
+            centre = means[rows[0], :dy]
+            rhs = np.concatenate([(y - centre).T, (means[rows, :dy] - centre).T], axis=1)
+            w = solve_triangular(chol[rows[0], :dy, :dy], rhs, lower=True, check_finite=False)
+            wy, wm = w[:, :b], w[:, b:]
+            for j in range(1, len(cuts)):
+                blk = slice(int(cuts[j - 1]), int(cuts[j]))
+                part = (wy[blk] ** 2).sum(0)[:, None] - 2.0 * (wy[blk].T @ wm[blk])
+                part += (wm[blk] ** 2).sum(0)[None]
+                zz[:, rows, j] = np.maximum(part, 0.0)  # rounding below 0 at a mean
+        zz = np.cumsum(zz, axis=2)
+    far = np.flatnonzero(~np.isfinite(zz[:, :, -1]).all(axis=1))
+    if far.size:
+        raise DataError(
+            f"Y: observed points of queries {far[:10].tolist()} are too far from every "
+            f"component to condition on (largest |coordinate| {np.abs(y[far]).max():.3g} m)"
+        )
+    at = np.searchsorted(cuts, 2 * hs)
+    loglik = -0.5 * zz[:, :, at] - logdet[None, :, hs] - hs * LOG_2PI
     return np.swapaxes(loglik, 1, 2)
 
 

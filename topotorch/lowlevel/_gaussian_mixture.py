@@ -212,13 +212,11 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             raise DataError(f"horizons must lie in [0, T={self.n_steps_}], got {hs.tolist()}")
         return hs.astype(np.int64)
 
-    def _whiten(self, Y, horizons, class_probs, candidates, full_class_probs=None, full=False,
-                return_loglik=False):
+    def _whiten(self, Y, horizons, class_probs, candidates, full_class_probs=None, full=False):
         """Whitened residuals of every prefix and the normalised log weights (B, H, K).
 
         With ``full``, also the log weights given all T points under
-        ``full_class_probs`` (B, C), from the same solves; with ``return_loglik``
-        also the components' log-likelihoods (B, H (+1 with ``full``), K).
+        ``full_class_probs`` (B, C), from the same solves.
         """
         self._check_fitted()
         hs = self._check_horizons(horizons)
@@ -237,9 +235,20 @@ class _ConditionedGaussianMixture(LowLevelExpert):
             probs = None if full_class_probs is None else np.asarray(full_class_probs)[:, None]
             prior_full = self._component_log_prior(probs, candidates, (b, 1))
             log_w_full = self.combine_log_weights(prior_full, loglik[:, h:])[:, 0]
-        if return_loglik:
-            return hs, y, r, z, log_w, log_w_full, loglik
         return hs, y, r, z, log_w, log_w_full
+
+    def prefix_log_likelihoods(self, Y: np.ndarray, horizons) -> np.ndarray:
+        """(B, H, K) log N(y_{1..t} | k) of each query's first t points under every
+        component (noisy model), at each t of ``horizons``: the likelihoods alone, without
+        the residuals that the conditional means need."""
+        self._check_fitted()
+        hs = self._check_horizons(horizons)
+        t_max = int(hs.max())
+        Y = self._check_Y(Y, t_max)
+        y = Y[:, :t_max].reshape(len(Y), 2 * t_max)
+        return gaussian.prefix_log_likelihoods_at(y, self.means_, self.chol_,
+                                                  self._shared_factor_rows(),
+                                                  self._logdet_cum, hs)
 
     def _shared_factor_rows(self) -> list[np.ndarray]:
         """The components in groups of one covariance (:meth:`_set_components`); for a
@@ -280,10 +289,11 @@ class _ConditionedGaussianMixture(LowLevelExpert):
     ) -> np.ndarray:
         """(B, H) log p(y_{t+1..T} | y_{1..t}) of each query's unobserved points under the
         mixture conditioned on its first t points (noisy model), at every horizon t."""
-        hs, _, _, _, log_w, _, loglik = self._whiten(
-            Y, horizons, class_probs, candidates, None, full=True, return_loglik=True
-        )
+        hs = self._check_horizons(horizons)
+        loglik = self.prefix_log_likelihoods(Y, np.r_[hs, self.n_steps_])  # (B, H + 1, K)
         h = len(hs)
+        log_prior = self._component_log_prior(class_probs, candidates, (len(loglik), h))
+        log_w = self.combine_log_weights(log_prior, loglik[:, :h])
         future = loglik[:, h:] - loglik[:, :h]  # log N(y | k) - log N(y_o | k)
         with np.errstate(invalid="ignore"):
             a = log_w + future

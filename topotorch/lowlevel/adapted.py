@@ -559,8 +559,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         probs = np.zeros((len(rows), len(self.classes_)))
         probs[np.flatnonzero(rows >= 0), rows[rows >= 0]] = 1.0
         X = self._check_X(X)
-        hs, _, _, _, _, _, loglik = self._whiten(X, [self.n_steps_], probs[:, None], None,
-                                                 full=False, return_loglik=True)
+        loglik = self.prefix_log_likelihoods(X, [self.n_steps_])
         with np.errstate(divide="ignore"):
             a = self._component_log_prior(probs[:, None], None, (len(rows), 1)) + loglik
         out = logsumexp(a[:, 0], axis=-1)
