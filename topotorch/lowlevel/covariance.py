@@ -210,8 +210,13 @@ def fit_structure(
            int(max_iter), int(n_init), int(random_state), int(n_factors))
     params = _FITS.get(key)
     if params is None:
-        params = _fit_structure(X, n_components, structure, reg_covar, max_iter, n_init,
-                                random_state, n_factors)
+        # one BLAS thread: a class's EM and factor analysis are many small products and
+        # factorisations, for which a second thread costs more than it gives (on all of
+        # Grand Central the factor analyses took 16.4 s with two threads, 2.0 s with
+        # one; a 200-coordinate full EM 7.1 s and 5.9 s) and makes the fit depend on it
+        with blas_threads(1):
+            params = _fit_structure(X, n_components, structure, reg_covar, max_iter,
+                                    n_init, random_state, n_factors)
         _FITS.put(key, params, params.means.nbytes + params.covs.nbytes)
     return params
 
