@@ -198,3 +198,30 @@ def test_the_one_component_baselines_get_coverage_and_the_energy_score(name):
     for metric in ("coverage_50", "coverage_90", "energy_score"):
         assert np.isfinite(res[metric]).all(), metric
     assert (res["coverage_90"] >= res["coverage_50"]).all()
+
+
+def test_the_drivers_metrics_leave_out_zero_weight_components_and_agree_with_each_metric():
+    """The driver takes each query's components of positive weight only (most, after a
+    few observed steps): its numbers are every metric's own over all K components."""
+    from topotorch.evaluation.metrics import amd, fde, min_ade_k, nll, step_mask
+
+    rng = np.random.default_rng(11)
+    b, k, t = 4, 7, 6
+    lw = rng.normal(size=(b, k))
+    lw[0, [1, 4, 5]] = -800.0  # weight exactly 0 in float64, yet finite
+    lw[1, :5] = -np.inf  # two components left: fewer than the top-k's 5
+    lw -= np.logaddexp.reduce(lw, axis=-1, keepdims=True)
+    means = rng.normal(scale=2.0, size=(b, k, t, 2))
+    a = rng.normal(size=(k, t, 2, 2))
+    covs = a @ np.swapaxes(a, -1, -2) + 0.2 * np.eye(2)
+    mix = TrajectoryMixture(lw, means, covs, np.full(k, -1))
+    y = rng.normal(scale=2.0, size=(b, t, 2))
+    got = mixture_metrics(y, None, None, 2, mix, lw)
+    np.testing.assert_allclose(got["fde"], fde(y, mix), rtol=1e-12)
+    np.testing.assert_allclose(got["min_ade_k"], min_ade_k(y, mix, 5), rtol=1e-12)
+    np.testing.assert_allclose(got["amd"], amd(y, mix), rtol=1e-12)
+    np.testing.assert_allclose(got["nll"], nll(y, mix), rtol=1e-12)
+    future = step_mask(t, 2, np.ones((b, t), bool), future_only=True)
+    for name, level in (("coverage_50", 0.5), ("coverage_90", 0.9)):
+        np.testing.assert_array_equal(got[name], coverage(y, mix, level, steps=future,
+                                                          seed=0))

@@ -224,8 +224,11 @@ def _mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol, k, n_samples
         valid = np.ones(y.shape[:2], dtype=bool)
     future = M.step_mask(n_steps, t, valid, future_only=True)
     scored = future if protocol == "future" else M.step_mask(n_steps, t, valid)
-    lw, means, covs = M._arrays(mix)
-    maha, log_det = M._step_mahalanobis(y, means, covs)
+    lw_all, means, covs = M._arrays(mix)
+    # the blocks' factors once per mixture (their (K, T) are shared by the queries), then
+    # each query's components of positive weight: the others add nothing but work
+    lw, means, factors = M._heaviest_components(lw_all, means, M._block_factors(covs), k)
+    maha, log_det = M._step_mahalanobis(y, means, factors=factors)
     idx, alive = M._top_k(lw, k)
     err = M._distances(y, M._top_means(means, idx))  # (B, k, T)
     per_k = M._masked_mean(err, scored[:, None])
@@ -237,13 +240,13 @@ def _mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol, k, n_samples
         "fde": last_k[:, 0],
         "amd": M._weighted(lw, M._masked_mean(maha, full_valid[:, None])),
         "amd_sqrt": M._weighted(lw, M._masked_mean(np.sqrt(maha), full_valid[:, None])),
-        "kld": M.kld(full_lw, lw),
+        "kld": M.kld(full_lw, lw_all),
         "nll": M._masked_mean(-log_f, scored),
         "min_ade_k": np.min(np.where(alive, per_k, np.inf), axis=-1),
         "min_fde_k": np.min(np.where(alive, last_k, np.inf), axis=-1),
     }
     # coverage always of the future points (the observed ones are conditioned on)
-    covered = M._covered_from(lw, means, covs, log_det, log_f, future,
+    covered = M._covered_from(lw, means, factors, log_f, future,
                               list(M.COVERAGE_LEVELS.values()), M.COVERAGE_DRAWS,
                               tuple(coverage_key),
                               np.arange(len(y)) if queries is None else queries)
@@ -262,7 +265,7 @@ def _mixture_metrics(y, words, valid, t, mix, full_lw, *, protocol, k, n_samples
         if scene is not None:
             out["obstacle_cut_samples"] = M.cuts_obstacle(samples, scene, future).mean(0)
             out["class_accuracy_samples"] = M.class_accuracy(samples, words, scene).mean(0)
-    if lw.shape[-1] == 1:
+    if lw_all.shape[-1] == 1:
         # one component (constant velocity): the weights cannot move, KLD says nothing
         out["kld"] = np.full(len(y), np.nan)
     # a query with no step to score stays NaN; nothing else may be

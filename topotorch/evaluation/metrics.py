@@ -80,6 +80,31 @@ def _top_k(lw: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return idx, alive
 
 
+def _heaviest_components(lw, means, factors, at_least: int):
+    """Each query's m heaviest components, in their order in the mixture: ``lw`` (B, m),
+    ``means`` (B, m, T, 2) and the blocks' factors (each (B, m, T)) of ``lw`` (B, K),
+    ``means`` (B, K, T, 2) and ``factors`` (each broadcasting to (B, K, T)).
+
+    m is the most components of positive weight any query has, and at least
+    ``at_least`` (the top-k metrics'): a component of weight exactly 0 adds exactly
+    nothing to a metric's sums over components, so after a few observed steps, when
+    most are ruled out, the metrics take a fraction of the work and give the same
+    numbers. The arrays as they are when every component is needed.
+    """
+    b, k = lw.shape
+    with np.errstate(under="ignore"):
+        heavy = int(np.max(np.sum(np.exp(lw) > 0, axis=-1), initial=0))
+    m = min(k, max(heavy, int(at_least), 1))
+    if m == k:
+        return lw, means, factors
+    keep = np.sort(np.argsort(-lw, axis=-1, kind="stable")[:, :m], axis=-1)  # (B, m)
+    rows = np.arange(b)[:, None]
+    t = means.shape[-2]
+    means = np.broadcast_to(means, (b, k, t, 2))[rows, keep]
+    factors = tuple(np.broadcast_to(f, (b, k, t))[rows, keep] for f in factors)
+    return lw[rows, keep], means, factors
+
+
 def _distances(truth: np.ndarray, means: np.ndarray) -> np.ndarray:
     """(..., k, T) Euclidean distances of truth (..., T, 2) to means (..., k, T, 2)."""
     d = np.asarray(truth, dtype=np.float64)[..., None, :, :] - means
@@ -190,9 +215,10 @@ def _block_factors(covs: np.ndarray):
     return 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22, np.log(l11) + np.log(l22)
 
 
-def _step_mahalanobis(truth, means, covs) -> tuple[np.ndarray, np.ndarray]:
-    """Squared 2x2-block Mahalanobis distances (..., K, T) and log det of each block's factor."""
-    a11, a21, a22, log_det = _block_factors(covs)
+def _step_mahalanobis(truth, means, covs=None, factors=None) -> tuple[np.ndarray, np.ndarray]:
+    """Squared 2x2-block Mahalanobis distances (..., K, T) and log det of each block's factor,
+    from the blocks ``covs`` or their :func:`_block_factors` ``factors``."""
+    a11, a21, a22, log_det = _block_factors(covs) if factors is None else factors
     truth = torch.from_numpy(np.asarray(truth, dtype=np.float64))
     means = torch.from_numpy(np.ascontiguousarray(means, dtype=np.float64))
     # whitened residual u = L^{-1} (x - m), one step at a time; torch for its
@@ -350,10 +376,15 @@ def _uniforms(queries: np.ndarray, steps: np.ndarray, n_draws: int,
             state = _mix64(np.uint64((int(state) + _GOLDEN + int(v)) & _MASK64))
         point = _mix64(state + np.uint64(_GOLDEN) + np.asarray(queries, dtype=np.uint64))
         point = _mix64(point + np.uint64(_GOLDEN) + np.asarray(steps, dtype=np.uint64))
-        count = np.arange(1, 3 * int(n_draws) + 1, dtype=np.uint64) * np.uint64(_GOLDEN)
-        bits = _mix64(point[:, None] + count)
-    u = (bits >> np.uint64(11)).astype(np.float64) * 2.0**-53
-    return torch.from_numpy(u.reshape(len(point), int(n_draws), 3))
+        count = np.arange(1, 2 * int(n_draws) + 1, dtype=np.uint64) * np.uint64(_GOLDEN)
+        bits = _mix64(point[:, None] + count).reshape(len(point), int(n_draws), 2)
+    # two hashes a draw: the radius's uniform from 53 bits of one, the component's and
+    # the angle's from 32 bits each of the other (finer than either needs)
+    u = np.empty((len(point), int(n_draws), 3))
+    u[..., 1] = (bits[..., 0] >> np.uint64(11)).astype(np.float64) * 2.0**-53
+    u[..., 0] = (bits[..., 1] >> np.uint64(32)).astype(np.float64) * 2.0**-32
+    u[..., 2] = (bits[..., 1] & np.uint64(0xFFFFFFFF)).astype(np.float64) * 2.0**-32
+    return torch.from_numpy(u)
 
 
 def _blocks(needed: np.ndarray, n_draws: int):
@@ -452,11 +483,14 @@ def _left_out(lw, log_det, steps, queries, comps):
     peak at its narrowest block from the query's first scored step on."""
     rest = np.ones((len(queries), lw.shape[-1]), dtype=bool)
     np.put_along_axis(rest, comps, False, axis=-1)
+    if not rest.any():
+        return np.zeros(len(queries)), np.full(len(queries), -np.inf)
     lw_rest = np.where(rest, lw[queries], -np.inf)
-    # the largest -log det from each step on, per component
-    sharpest = np.maximum.accumulate(-log_det[..., ::-1], axis=-1)[..., ::-1]
-    first = np.argmax(steps[queries], axis=-1)
-    sharpest = np.broadcast_to(sharpest, (*lw.shape, steps.shape[-1]))[queries, :, first]
+    # per component, the largest -log det from the query's first scored step on
+    t = steps.shape[-1]
+    after = np.arange(t) >= np.argmax(steps[queries], axis=-1)[:, None]  # (G, T)
+    log_det = np.broadcast_to(log_det, (*lw.shape, t))[queries]
+    sharpest = np.max(np.where(after[:, None], -log_det, -np.inf), axis=-1)
     with np.errstate(divide="ignore"):
         weight = np.sum(np.exp(lw_rest), axis=-1)
         top = np.max(lw_rest + sharpest, axis=-1)
@@ -466,18 +500,18 @@ def _left_out(lw, log_det, steps, queries, comps):
     return weight, np.where(finite, log_peak - _LOG_2PI, -np.inf)
 
 
-def _region_masses(lw, means, covs, log_det, log_f, steps, need, n_draws, key, queries):
+def _region_masses(lw, means, factors, log_f, steps, need, n_draws, key, queries):
     """Bounds and estimates of P(f(X) > f(y)) at the scored points.
 
-    ``lw`` (B, K), ``means`` (B, K, T, 2), ``covs`` broadcasting to (B, K, T, 2, 2),
-    ``log_det`` their factors' log determinants, ``log_f`` (B, T) log f(y); ``steps``
+    ``lw`` (B, K), ``means`` (B, K, T, 2), ``factors`` the blocks' :func:`_block_factors`
+    (each broadcasting to (B, K, T)), ``log_f`` (B, T) log f(y); ``steps``
     (B, T) the points scored; ``need(lower, upper)`` which of them to estimate;
     ``key`` and ``queries`` (B,) the ints that seed each query's draws. Returns
     (lower, upper, estimate), each (B, T), NaN off ``steps`` (and the estimate NaN
     where not needed).
     """
     b, k, t = means.shape[:3]
-    a11, a21, a22, _ = _block_factors(covs)
+    a11, a21, a22, log_det = factors
     steps = np.broadcast_to(np.asarray(steps, dtype=bool), (b, t))
     shape = (b, k, t)
     grids = [np.full((b, t), np.nan) for _ in range(3)]
@@ -517,7 +551,8 @@ def _region_masses(lw, means, covs, log_det, log_f, steps, need, n_draws, key, q
 
 
 def _mixture_parts(truth, mixture):
-    """(truth, lw, means, covs, maha, log_det) with the leading axes flattened to one."""
+    """(lead, truth, lw, means, factors, maha) with the leading axes flattened to one;
+    ``factors`` the blocks' :func:`_block_factors`."""
     lw, means, covs = _arrays(mixture)
     truth = np.asarray(truth, dtype=np.float64)
     lead = np.broadcast_shapes(truth.shape[:-2], lw.shape[:-1], means.shape[:-3],
@@ -528,8 +563,9 @@ def _mixture_parts(truth, mixture):
     lw = np.broadcast_to(lw, (*lead, k)).reshape(-1, k)
     means = np.array(np.broadcast_to(means, (*lead, k, t, 2)).reshape(-1, k, t, 2))
     covs = np.broadcast_to(covs, (*lead, k, t, 2, 2)).reshape(-1, k, t, 2, 2)
-    maha, log_det = _step_mahalanobis(truth, means, covs)
-    return lead, truth, lw, means, covs, maha, log_det
+    factors = _block_factors(covs)
+    maha, _ = _step_mahalanobis(truth, means, factors=factors)
+    return lead, truth, lw, means, factors, maha
 
 
 def region_mass(truth: np.ndarray, mixture, steps=None, n_draws: int = COVERAGE_DRAWS,
@@ -548,17 +584,17 @@ def region_mass(truth: np.ndarray, mixture, steps=None, n_draws: int = COVERAGE_
     of their query's heaviest are left out, their weight and a bound on their density
     added to the bounds. NaN where ``steps`` (..., T) is False.
     """
-    lead, truth, lw, means, covs, maha, log_det = _mixture_parts(truth, mixture)
+    lead, truth, lw, means, factors, maha = _mixture_parts(truth, mixture)
     steps = step_mask(truth.shape[1]) if steps is None else steps
     steps = np.broadcast_to(np.asarray(steps, dtype=bool), (*lead, truth.shape[1]))
-    log_f = _log_density(lw, maha, log_det)
-    _, _, est = _region_masses(lw, means, covs, log_det, log_f, steps.reshape(len(lw), -1),
+    log_f = _log_density(lw, maha, factors[3])
+    _, _, est = _region_masses(lw, means, factors, log_f, steps.reshape(len(lw), -1),
                                lambda lo, hi: np.ones(lo.shape, dtype=bool), int(n_draws),
                                (int(seed),), np.arange(len(lw)))
     return est.reshape(*lead, truth.shape[1])
 
 
-def _covered_from(lw, means, covs, log_det, log_f, steps, levels, n_draws, key, queries):
+def _covered_from(lw, means, factors, log_f, steps, levels, n_draws, key, queries):
     """(len(levels), B, T) whether each scored point is in each central region (NaN off
     ``steps``), estimating P(f(X) > f(y)) only where its bounds straddle a level; ``key``
     and ``queries`` as for :func:`_region_masses`."""
@@ -567,7 +603,7 @@ def _covered_from(lw, means, covs, log_det, log_f, steps, levels, n_draws, key, 
     def undecided(lower, upper):
         return ((lower[:, None] <= levels) & (upper[:, None] > levels)).any(-1)
 
-    lower, upper, est = _region_masses(lw, means, covs, log_det, log_f, steps, undecided,
+    lower, upper, est = _region_masses(lw, means, factors, log_f, steps, undecided,
                                        int(n_draws), key, queries)
     out = []
     for p in levels:
@@ -589,11 +625,11 @@ def coverage(truth: np.ndarray, mixture, level: float = 0.9, steps=None,
     """
     if not 0.0 < float(level) < 1.0:
         raise ValueError(f"coverage level must be in (0, 1), got {level!r}")
-    lead, truth, lw, means, covs, maha, log_det = _mixture_parts(truth, mixture)
+    lead, truth, lw, means, factors, maha = _mixture_parts(truth, mixture)
     steps = step_mask(truth.shape[1]) if steps is None else steps
     steps = np.broadcast_to(np.asarray(steps, dtype=bool), (*lead, truth.shape[1]))
-    log_f = _log_density(lw, maha, log_det)
-    inside = _covered_from(lw, means, covs, log_det, log_f, steps.reshape(len(lw), -1),
+    log_f = _log_density(lw, maha, factors[3])
+    inside = _covered_from(lw, means, factors, log_f, steps.reshape(len(lw), -1),
                            [float(level)], n_draws, (int(seed),), np.arange(len(lw)))[0]
     return _masked_mean(np.nan_to_num(inside), steps.reshape(len(lw), -1)).reshape(lead)
 
