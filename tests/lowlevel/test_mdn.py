@@ -111,8 +111,8 @@ def test_it_learns_and_logs_its_validation_curve(model):
     assert low.validation_source_ == "validation"
     assert low.best_val_nll_ < low.initial_val_nll_  # the chosen epoch beats the start
     assert low.best_epoch_ >= 1
-    rows = list(csv.DictReader(open(log_dir / "ConditionalMDN-heading" / "version_0"
-                                    / "metrics.csv")))
+    with open(log_dir / "ConditionalMDN-heading" / "version_0" / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
     curve = {int(r["epoch"]): float(r["val_nll"]) for r in rows if r.get("val_nll")}
     assert sorted(curve) == list(range(low.n_epochs_))
     assert low.best_epoch_ == min(curve, key=curve.get)

@@ -445,7 +445,9 @@ class ConditionalMDN(LowLevelExpert):
         feats = (feats - self.feature_mean_) / self.feature_scale_
         with torch_threads(self.num_threads), torch.no_grad():
             out = self.network_(torch.as_tensor(feats, dtype=torch.float32))
-            logits = torch.as_tensor(class_log_prior, dtype=torch.float32) + out.class_scores
+            # a copy: the prior may be a read-only broadcast view, which torch warns of
+            prior = torch.tensor(np.asarray(class_log_prior), dtype=torch.float32)
+            logits = prior + out.class_scores
             log_w = (torch.log_softmax(logits.double(), -1)[:, out.component_class]
                      + out.log_pi.double())
             log_w = log_w - log_w.logsumexp(-1, keepdim=True)  # float64's normalisation
