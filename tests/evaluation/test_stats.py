@@ -159,3 +159,19 @@ def test_groups_of_unequal_size_left_out_with_their_nan_pairs():
     assert d.n == 35 and d.difference == pytest.approx(np.nanmean(a) - np.mean(b[5:]))
     line = format_mean_difference("ade", "t=8", d, "linear")
     assert line.startswith("mean ADE t=8 vs linear: ours ")
+
+
+def test_values_equal_but_for_rounding_pair_as_a_tie():
+    """The same predictions summed in another order differ in the last bits: every paired
+    comparison calls them equal, a tie with a zero interval, not a difference of 1e-16."""
+    rng = np.random.default_rng(5)
+    base = rng.uniform(0.5, 2.0, size=200)
+    ours = base * (1.0 - 2e-16 * rng.integers(1, 4, size=200))  # lower by an ulp or so
+    assert (ours < base).any()
+    med = paired_bootstrap(base, ours)
+    assert med.tie and med.ci == (0.0, 0.0) and med.better_share == 0.0
+    mean = paired_mean_difference(base, ours)
+    assert mean.tie and mean.ci == (0.0, 0.0) and mean.difference == 0.0
+    assert paired_share_difference(base, ours).ci == (0.0, 0.0)
+    # a real difference, however small against the values, is still one
+    assert not paired_mean_difference(base, base * (1.0 - 1e-6)).tie

@@ -187,6 +187,14 @@ def _nan_comparison() -> PairedComparison:
     return PairedComparison(0, nan, nan, nan, (nan, nan), nan, (nan, nan), nan, True)
 
 
+def _same_as_baseline(base: np.ndarray, mine: np.ndarray) -> np.ndarray:
+    """``mine`` with every value equal to the baseline's but for the last bits (a relative
+    :data:`_SAME`) set to it exactly, so that two predictions that differ by rounding alone
+    (the same mixture summed in another order) pair as equal rather than as a difference
+    of 1e-16 whose interval need not hold 0."""
+    return np.where(np.isclose(mine, base, rtol=_SAME, atol=0), base, mine)
+
+
 def paired_bootstrap(
     baseline,
     ours,
@@ -214,6 +222,7 @@ def paired_bootstrap(
     ok = np.isfinite(base) & np.isfinite(mine)
     coded = _grouped(groups, ok, len(ok))
     base, mine = base[ok], mine[ok]
+    mine = _same_as_baseline(base, mine)
     n = len(base)
     if n == 0:
         return _nan_comparison()
@@ -300,7 +309,7 @@ def paired_share_difference(baseline, ours, n_resamples: int = 2000, seed: int =
     mine = np.asarray(ours, dtype=np.float64).ravel()
     ok = np.isfinite(base) & np.isfinite(mine)
     coded = _grouped(groups, ok, len(ok))
-    d = mine[ok] - base[ok]
+    d = _same_as_baseline(base[ok], mine[ok]) - base[ok]
     if d.size == 0:
         nan = float("nan")
         return ShareDifference(0, nan, nan, nan, (nan, nan))
@@ -346,7 +355,7 @@ def paired_mean_difference(baseline, ours, n_resamples: int = 2000, seed: int = 
         raise ValueError(f"paired values need equal shapes, got {base.shape} and {mine.shape}")
     ok = np.isfinite(base) & np.isfinite(mine)
     coded = _grouped(groups, ok, len(ok))
-    d = base[ok] - mine[ok]
+    d = base[ok] - _same_as_baseline(base[ok], mine[ok])
     if d.size == 0:
         nan = float("nan")
         return MeanDifference(0, nan, nan, nan, (nan, nan), True)
