@@ -63,8 +63,35 @@ def guarded(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
     def _terminate(signum, frame):
         raise SystemExit(128 + signum)
 
+    def _unraisable(info) -> None:
+        # a signal handled inside a weakref callback or a __del__ raises where Python
+        # ignores exceptions: the stop would be lost, so the signal is sent again, from
+        # another thread a moment later (sent from here, it would be handled here, where
+        # it is ignored again), to be raised at the next point that can raise
+        tb = info.exc_traceback
+        while tb is not None and tb.tb_next is not None:
+            tb = tb.tb_next
+        if isinstance(info.exc_value, SystemExit) and tb is not None and \
+                tb.tb_frame.f_code is _terminate.__code__:
+            signum = int(info.exc_value.code) - 128
+
+            def resend() -> None:
+                if running.is_set():  # not once the work is over and the handler restored
+                    os.kill(os.getpid(), signum)
+
+            again = threading.Timer(0.01, resend)
+            again.daemon = True
+            again.start()
+            return
+        unraisable_before(info)
+
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    unraisable_before = sys.unraisablehook
+    running = threading.Event()
+    if main_thread:
+        running.set()
+        sys.unraisablehook = _unraisable
     try:
         return fn(*args, **kwargs)
     except EXPECTED as err:
@@ -86,7 +113,9 @@ def guarded(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         raise SystemExit(INTERRUPTED) from None
     finally:
         if main_thread:
+            running.clear()
             signal.signal(signal.SIGTERM, previous)
+            sys.unraisablehook = unraisable_before
 
 
 def number(kind: type, minimum: float = 0, inclusive: bool = False) -> Callable[[str], Any]:
