@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = ("train", "evaluate", "predict", "describe", "discover", "aggregate", "toy")
 # the top-level modules of the dependencies in pyproject.toml
 DEPENDENCIES = ("torch", "numpy", "scipy", "sklearn", "lightning", "hydra", "omegaconf",
-                "matplotlib", "yaml", "tqdm", "threadpoolctl")
+                "matplotlib", "yaml", "tqdm", "threadpoolctl", "joblib")
 
 CHECKS = """
 import sys

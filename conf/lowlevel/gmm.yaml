@@ -17,3 +17,4 @@ n_components: 3            # per class: the shared fit has 3 x the number of cla
 relevance: auto            # means and weights: auto | a number of tracks (.inf: the shared fit)
 covariance_relevance: auto # covariances: auto | a number of tracks (.inf: the shared ones)
 relevance_folds: 5         # auto relevances are scored on every training track too, held out of one of 5 refits (0: validation only)
+n_jobs: -1                 # threads for those refits (-1: every core, at most one a fold); the result does not depend on it

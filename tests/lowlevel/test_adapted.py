@@ -327,3 +327,13 @@ def test_training_class_probabilities_of_the_wrong_shape_are_refused():
     with pytest.raises(DataError, match=r"class_probs_train must have shape \(N=60, H=3"):
         AdaptedGMM(shared_components=3, shared=plain_shared()).fit(
             X, words, class_probs_train=np.ones((59, 3, 2)) / 2, candidates=[(), (1,)])
+
+
+def test_the_held_out_refits_give_the_same_expert_on_one_thread_or_several():
+    """The refits run in threads, each EM on one BLAS thread: the count changes nothing."""
+    one, _, _ = fitted(relevance_grid=[0.0, 3.0, math.inf], n_jobs=1)
+    two, _, _ = fitted(relevance_grid=[0.0, 3.0, math.inf], n_jobs=2)
+    assert one.relevance_folds_ == two.relevance_folds_ == 5
+    assert one.relevance_scores_ == two.relevance_scores_
+    assert one.covariance_relevance_scores_ == two.covariance_relevance_scores_
+    np.testing.assert_array_equal(one.means_, two.means_)

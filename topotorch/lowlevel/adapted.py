@@ -49,6 +49,7 @@ from numbers import Integral, Real
 from typing import ClassVar
 
 import numpy as np
+from joblib import Parallel, delayed
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 from sklearn.base import clone
@@ -56,6 +57,7 @@ from sklearn.model_selection import KFold
 from sklearn.utils._param_validation import Interval, StrOptions
 
 from topotorch._params import ListOf
+from topotorch.distributions import blas_threads
 from topotorch.distributions.conditioning import noisy_cholesky
 from topotorch.errors import ConfigError, DataError
 from topotorch.lowlevel._gaussian_mixture import _ConditionedGaussianMixture
@@ -133,6 +135,10 @@ class AdaptedGMM(_ConditionedGaussianMixture):
     min_tracks : float, default 0.5
         A class gets its own copy of a component holding at least this many
         of its tracks; the rest stay in the pool.
+    n_jobs : int or None, default -1
+        Threads for the held-out refits of the shared fit (joblib's count: -1 every
+        core, None one; never more than one a fold). Each refit's EM runs on one BLAS
+        thread, so the result is the same whatever the count.
 
     Attributes
     ----------
@@ -165,6 +171,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         min_class_size: int = 1,
         tracks_per_component: int = 10,
         min_tracks: float = 0.5,
+        n_jobs: int | None = -1,
     ) -> None:
         self.shared = shared
         self.n_components = n_components
@@ -177,6 +184,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         self.min_class_size = min_class_size
         self.tracks_per_component = tracks_per_component
         self.min_tracks = min_tracks
+        self.n_jobs = n_jobs
 
     # the relevance folds score held-out training tracks under their own P(h | p)
     reads_training_class_probs: ClassVar[bool] = True
@@ -194,6 +202,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         "min_class_size": [Interval(Integral, 1, None, closed="left")],
         "tracks_per_component": [Interval(Integral, 1, None, closed="left")],
         "min_tracks": [Interval(Real, 0, None, closed="neither")],
+        "n_jobs": [Integral, None],
     }
 
     def _validate_params(self) -> None:
@@ -374,8 +383,14 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             label[np.asarray(groups[w])] = ci
         folds = []
         split = KFold(n_folds, shuffle=True, random_state=int(self._shared_settings().random_state))
-        for fit_idx, out_idx in split.split(np.arange(n)):
-            shared = self.shared_model(self.shared_components_, **fixed).fit(X[fit_idx])
+        parts = list(split.split(np.arange(n)))
+        # the refits are independent EMs of seconds each: threads, each EM on one BLAS
+        # thread (set here, around them all, so that no thread's exit restores more)
+        with blas_threads(1):
+            refits = Parallel(n_jobs=self.n_jobs, prefer="threads")(
+                delayed(self.shared_model(self.shared_components_, **fixed).fit)(X[fit_idx])
+                for fit_idx, _ in parts)
+        for (fit_idx, out_idx), shared in zip(parts, refits, strict=True):
             fold = clone(self)
             fold.classes_ = list(self.classes_)
             lab = label[fit_idx]

@@ -31,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -138,20 +139,25 @@ class _Kept:
 
     def __init__(self, budget: int) -> None:
         self.budget, self.used, self.items = budget, 0, OrderedDict()
+        self.lock = threading.Lock()  # fits run in threads (the adapted expert's refits)
 
     def get(self, key):
-        hit = self.items.get(key)
-        if hit is not None:
-            self.items.move_to_end(key)
-            return hit[0]
-        return None
+        with self.lock:
+            hit = self.items.get(key)
+            if hit is not None:
+                self.items.move_to_end(key)
+                return hit[0]
+            return None
 
     def put(self, key, value, nbytes: int):
-        self.items[key] = (value, nbytes)
-        self.used += nbytes
-        while self.used > self.budget and len(self.items) > 1:
-            _, (_, gone) = self.items.popitem(last=False)
-            self.used -= gone
+        with self.lock:
+            if key in self.items:  # another thread made the same fit meanwhile
+                self.used -= self.items.pop(key)[1]
+            self.items[key] = (value, nbytes)
+            self.used += nbytes
+            while self.used > self.budget and len(self.items) > 1:
+                _, (_, gone) = self.items.popitem(last=False)
+                self.used -= gone
         return value
 
 
@@ -165,8 +171,9 @@ _FITS = _Kept(256 * 2**20)
 def forget_fits() -> None:
     """Drop every kept fit, so that the next fits run their EM again (a benchmark timing
     a fit, or a caller releasing the memory)."""
-    _FITS.items.clear()
-    _FITS.used = 0
+    with _FITS.lock:
+        _FITS.items.clear()
+        _FITS.used = 0
 
 
 def _digest(X: np.ndarray) -> tuple:
