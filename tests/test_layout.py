@@ -314,6 +314,7 @@ ALLOWED_PRIVATE = {
     ("test_atomic_writes.py", "topotorch._atomic"),
     ("test_atomic_writes.py", "topotorch.cli._guard"),
     ("test_security.py", "topotorch.cli._guard"),
+    ("test_guard.py", "topotorch.cli._guard"),
     ("test_params.py", "topotorch._params"),
 }
 

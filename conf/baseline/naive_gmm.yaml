@@ -12,3 +12,4 @@ basis: auto
 n_basis: auto
 obs_noise: ${obs_noise}
 random_state: ${seed}
+n_jobs: -1            # threads for the candidate structures' fits (-1: every core); the result does not depend on it

@@ -676,3 +676,16 @@ def test_bad_pooling_settings_name_the_key(params, key):
     if "min_class_size" not in params:
         with pytest.raises(ConfigError, match=key):
             NaiveGMM(**params).fit(X)
+
+
+def test_the_naive_gmms_structure_search_is_the_same_on_one_thread_or_several(toy):
+    """The candidate structures are fitted in threads, each EM on one BLAS thread: the
+    thread count changes neither the scores nor the choice nor the fit."""
+    X, xv = toy.train.trajectories[:120], toy.val.trajectories
+    one = NaiveGMM(n_components=4, basis="none", n_jobs=1).fit(X, X_val=xv)
+    two = NaiveGMM(n_components=4, basis="none", n_jobs=2).fit(X, X_val=xv)
+    assert one.auto_source_ == "validation" and len(one.auto_scores_) > 1
+    assert one.auto_scores_ == two.auto_scores_
+    assert one.covariance_ == two.covariance_
+    np.testing.assert_array_equal(one.means_, two.means_)
+    np.testing.assert_array_equal(one.covariances_, two.covariances_)

@@ -748,6 +748,10 @@ class NaiveGMM(_ConditionedGaussianMixture):
     ``n_basis`` ``"auto"``, chosen by how well the baseline predicts the
     validation tracks given to :meth:`fit` (without them: the structure on a
     seeded holdout of the training tracks, and no basis).
+
+    ``n_jobs`` (joblib's count: -1 every core, None one) fits the candidate
+    structures of ``covariance="auto"`` in threads, each EM on one BLAS thread: the
+    choice and the fit are the same whatever the count.
     """
 
     def __init__(
@@ -768,6 +772,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         auto_candidates: Sequence[str] = AUTO_STRUCTURES,
         auto_holdout: float = 0.25,
         basis_candidates: Sequence[str] = AUTO_BASES,
+        n_jobs: int | None = -1,
     ) -> None:
         self.n_components = n_components
         self.covariance = covariance
@@ -785,6 +790,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         self.auto_candidates = auto_candidates
         self.auto_holdout = auto_holdout
         self.basis_candidates = basis_candidates
+        self.n_jobs = n_jobs
 
     @classmethod
     def matching(cls, class_gmm: ClassGMM, **overrides) -> NaiveGMM:
@@ -821,7 +827,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
         params.update(overrides)
         return cls(**params)
 
-    _parameter_constraints: ClassVar[dict] = MIXTURE_CONSTRAINTS
+    _parameter_constraints: ClassVar[dict] = {**MIXTURE_CONSTRAINTS, "n_jobs": [Integral, None]}
 
     def _validate_params(self) -> None:
         super()._validate_params()
@@ -904,7 +910,7 @@ class NaiveGMM(_ConditionedGaussianMixture):
                 lambda st, rows: fit_one(st) if rows is None else fit_one(st, coarse[rows]),
                 lambda p, rows: predict(p, xv if rows is None else X[rows]),
                 has_val, n, float(self.auto_holdout), int(self.random_state), cache,
-                min_train=k)
+                min_train=k, n_jobs=self.n_jobs)
             log.info("NaiveGMM: covariance=%s chosen by prediction on %s (nats per "
                      "coordinate: %s)", structure, source,
                      ", ".join(f"{c}: {v:.4f}" for c, v in scores.items()) or "no scores")

@@ -68,7 +68,8 @@ def choose_kappa(owner: str, setting, n_tracks: np.ndarray,
 def choose_structure(candidates, fit: Callable[[str, np.ndarray | None], ComponentParams],
                      score: Callable[[ComponentParams, np.ndarray | None], np.ndarray],
                      has_val: bool, n: int, holdout: float, seed: int,
-                     cache: dict | None = None, min_train: int = 1):
+                     cache: dict | None = None, min_train: int = 1,
+                     n_jobs: int | None = None):
     """(structure, {structure: mean prediction score}, source) of ``covariance="auto"``.
 
     With validation tracks (``has_val``), each of ``candidates`` is fitted on all the
@@ -77,17 +78,18 @@ def choose_structure(candidates, fit: Callable[[str, np.ndarray | None], Compone
     seeded holdout of the n training rows (``fit(structure, train rows)``,
     ``score(params, held-out rows)``): ``"holdout"``; too few rows to split (or fewer
     than ``min_train`` left to fit on): ``"diag"``, ``"too_small"``. Ties go to the
-    earlier candidate.
+    earlier candidate. ``n_jobs`` fits the candidates in threads
+    (:func:`~topotorch.selection.rule.structure_scores`).
     """
     if has_val:
         scores = structure_scores(lambda s: fit(s, None), lambda p: score(p, None),
-                                  candidates, cache)
+                                  candidates, cache, n_jobs)
         return best_structure(scores, candidates), scores, "validation"
     split = holdout_split(n, holdout, seed)
     if split is None or len(split[0]) < min_train:
         return "diag", {}, "too_small"  # the most robust structure
     scores = structure_scores(lambda s: fit(s, split[0]), lambda p: score(p, split[1]),
-                              candidates)
+                              candidates, n_jobs=n_jobs)
     return best_structure(scores, candidates), scores, "holdout"
 
 

@@ -15,6 +15,8 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
+from joblib import Parallel, delayed
+from threadpoolctl import threadpool_limits
 
 if TYPE_CHECKING:
     from topotorch.lowlevel.covariance import ComponentParams
@@ -58,6 +60,7 @@ def structure_scores(
     score: Callable[[ComponentParams], np.ndarray],
     candidates: Sequence[str],
     cache: dict | None = None,
+    n_jobs: int | None = None,
 ) -> dict[str, float]:
     """{structure: mean prediction score} of each candidate fitted by ``fit_one``.
 
@@ -65,14 +68,22 @@ def structure_scores(
     tracks it is judged on
     (:func:`~topotorch.selection.criterion.mixture_prediction_scores`). Fits are
     kept in ``cache`` (structure -> params) when given, for reuse by the caller.
+    ``n_jobs`` (joblib's count; None: one) fits the candidates in threads, every
+    BLAS call on one thread meanwhile, so the fits are the ones a single thread makes.
     """
+    fitted = {} if cache is None else {s: cache[s] for s in candidates if s in cache}
+    todo = [s for s in candidates if fitted.get(s) is None]
+    if todo and n_jobs not in (None, 1):
+        with threadpool_limits(limits=1, user_api="blas"):
+            made = Parallel(n_jobs=n_jobs, prefer="threads")(delayed(fit_one)(s) for s in todo)
+        fitted.update(zip(todo, made, strict=True))
     scores = {}
     for s in candidates:
-        p = None if cache is None else cache.get(s)
+        p = fitted.get(s)
         if p is None:
-            p = fit_one(s)
-            if cache is not None:
-                cache[s] = p
+            p = fitted[s] = fit_one(s)
+        if cache is not None:
+            cache[s] = p
         mean = float(np.mean(score(p)))
         scores[s] = mean if math.isfinite(mean) else -math.inf
     return scores
