@@ -26,7 +26,7 @@ from topotorch.data.trajectories import SPAN_OVERFLOW, DatasetSplits, Track, spa
 from topotorch.errors import ConfigError, DataError
 from topotorch.topology.scene import Scene
 
-__all__ = ["make_csv_dataset", "read_csv_tracks", "read_recordings"]
+__all__ = ["make_csv_dataset", "read_csv_tracks", "read_recordings", "read_text_file"]
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +43,17 @@ _BLANKS = re.compile(r"[ \t\f\v]+")
 # digits of other scripts, which the line-by-line path must refuse as the fast one does
 _NUMBER = re.compile(r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:e[+-]?\d+)?|inf|infinity|nan)",
                      re.IGNORECASE | re.ASCII)
+
+
+def read_text_file(path: Path) -> str:
+    """The text of a recording or obstacle file; a DataError naming it if it cannot be
+    read or is no text. utf-8-sig: a byte-order mark is not part of the first field."""
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except OSError as err:
+        raise DataError(f"{path}: cannot read ({err.strerror})") from None
+    except UnicodeDecodeError as err:
+        raise DataError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
 
 
 def _lines(text: str) -> list[str]:
@@ -122,13 +133,7 @@ def read_csv_tracks(
     """
     check_scale(scale)
     path = Path(path)
-    try:
-        # utf-8-sig: a byte-order mark is not part of the first field (nor a header)
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as err:
-        raise DataError(f"{path}: cannot read ({err.strerror})") from None
-    except UnicodeDecodeError as err:
-        raise DataError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
+    text = read_text_file(path)
     lines = _lines(text)
     first = next((i for i, ln in enumerate(lines) if ln.strip()), None)
     if first is None:

@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from topotorch.data._steps import class_table, record
-from topotorch.data.csv import read_csv_tracks, read_recordings
+from topotorch.data.csv import read_csv_tracks, read_recordings, read_text_file
 from topotorch.data.from_tracks import load_scene
 from topotorch.data.report import constant_velocity_errors, error_summary
 from topotorch.data.splits import FILE_SPLITS, SplitSpec, as_split, time_parts
@@ -143,13 +143,7 @@ class Windows:
 
 
 def _lines(path: Path) -> list[str]:
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as err:
-        raise DataError(f"{path}: cannot read ({err.strerror})") from None
-    except UnicodeDecodeError as err:
-        raise DataError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
-    return _LINE_END.split(text)
+    return _LINE_END.split(read_text_file(path))
 
 
 def _fields(line: str) -> list[str]:

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from topotorch.data.csv import read_text_file
 from topotorch.errors import DataError, SceneError
 from topotorch.topology.scene import Obstacle, Scene
 
@@ -90,12 +91,7 @@ def _numbers(fields: list[str], path: str, lineno: int, what: str) -> list[float
 def read_obstacle_file(path: str | os.PathLike) -> ObstacleFile:
     """Parse an obstacle file; a DataError naming the file and line of a bad line."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as err:
-        raise DataError(f"{path}: cannot read ({err.strerror})") from None
-    except UnicodeDecodeError as err:
-        raise DataError(f"{path}: not a text file ({err.reason} at byte {err.start})") from None
+    text = read_text_file(path)
     out = ObstacleFile(str(path))
     in_bounds = False
     for lineno, line in enumerate(text.splitlines(), start=1):
