@@ -12,6 +12,12 @@ to train, 554 to validate), three fits timed (four with ``--auto``) (best of ``-
 - ``auto``: ``lowlevel=auto``, the default and the per-class GMM (``lowlevel=per_class``)
   each choosing on validation, and the choice between them by prediction (only with
   ``--auto``: it is the slowest fit);
+- ``chosen_setting``: the default's expert refitted with every choice it made given
+  (:meth:`~topotorch.lowlevel.AdaptedGMM.chosen_params`: relevances, K, the shared fit's
+  basis, structure and pooling; no search, no held-out refits): what fitting the model
+  the default ends with costs, choices apart, the floor under any search that ends
+  there. ``chosen_setting_agrees`` is the largest difference between the two experts'
+  validation log-likelihoods (0: the same model);
 - ``paper``: the same predictor with the paper's low level (``lowlevel=gmm_paper``: 3
   full-covariance components per class, fixed, no pooling, no basis), fitted with the
   same validation tracks;
@@ -22,9 +28,10 @@ to train, 554 to validate), three fits timed (four with ``--auto``) (best of ``-
   flattened 200-dimensional tracks and nothing else, as their code fits it.
 
 ``--by-basis`` times the default's shared fit once per trajectory basis candidate, that
-basis fixed (what the search over bases spends on each). Targets: default <= 1.5 x
-paper; the per-class GMM at the authors' settings <= 1 x authors (``ClassGMM`` adds the
-conditioning tables to the same EM; ``paper`` adds VOMP's fit too).
+basis fixed (what the search over bases spends on each). Targets: default <= 10 x
+paper (it was 1.5 x before the default chose by prediction); the per-class GMM at the
+authors' settings <= 1 x authors (``ClassGMM`` adds the conditioning tables to the same
+EM; ``paper`` adds VOMP's fit too).
 Prints one JSON line.
 """
 
@@ -35,6 +42,7 @@ import json
 import os
 import time
 
+import numpy as np
 from sklearn.base import clone
 from sklearn.mixture import GaussianMixture
 
@@ -96,6 +104,17 @@ def main(argv=None) -> None:
             GaussianMixture(3, covariance_type="full", random_state=0).fit(flat[rows])
 
     t_default = _best(default, args.repeats)
+    chosen = fitted["adapted"].lowlevel
+    setting = clone(chosen).set_params(**chosen.chosen_params())
+
+    def chosen_setting():
+        fitted["chosen_setting"] = fit(clone(setting))
+
+    t_setting = _best(chosen_setting, args.repeats)
+    hs = [25, 50, 75]
+    agrees = float(np.max(np.abs(
+        fitted["chosen_setting"].lowlevel.future_log_likelihood(val.trajectories, hs)
+        - chosen.future_log_likelihood(val.trajectories, hs))))
     t_auto = _best(auto, 1) if args.auto else None
     t_paper = _best(lambda: fit(paper), args.repeats)
     t_paper_low = _best(lambda: clone(paper).fit(train.trajectories, words), args.repeats)
@@ -113,10 +132,13 @@ def main(argv=None) -> None:
         "n_classes": len(set(words)),
         "default_s": round(t_default, 3),
         "auto_s": None if t_auto is None else round(t_auto, 3),
+        "chosen_setting_s": round(t_setting, 3),
+        "chosen_setting_agrees": agrees,
         "shared_fit_by_basis_s": by_basis or None,
         "paper_s": round(t_paper, 3),
         "authors_s": round(t_authors, 3),
         "default_over_paper": round(t_default / t_paper, 2),
+        "chosen_setting_over_paper": round(t_setting / t_paper, 2),
         "paper_over_authors": round(t_paper / t_authors, 2),
         "paper_lowlevel_s": round(t_paper_low, 3),
         "paper_lowlevel_over_authors": round(t_paper_low / t_authors, 2),
@@ -125,7 +147,7 @@ def main(argv=None) -> None:
         "adapted_relevance": [fitted["adapted"].lowlevel.relevance_,
                               fitted["adapted"].lowlevel.covariance_relevance_],
         "paper_components": int(paper.n_components_),
-        "targets_met": bool(t_default <= 1.5 * t_paper and t_paper_low <= t_authors),
+        "targets_met": bool(t_default <= 10 * t_paper and t_paper_low <= t_authors),
         "cpu_count": os.cpu_count(),
     }))
 

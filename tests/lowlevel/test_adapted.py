@@ -337,3 +337,28 @@ def test_the_held_out_refits_give_the_same_expert_on_one_thread_or_several():
     assert one.relevance_scores_ == two.relevance_scores_
     assert one.covariance_relevance_scores_ == two.covariance_relevance_scores_
     np.testing.assert_array_equal(one.means_, two.means_)
+
+
+def test_a_refit_at_the_chosen_settings_is_the_same_expert():
+    """The relevances, K and the shared fit's choices, given to a clone, fit the same
+    expert with no search and no held-out refits."""
+    X, words = tracks()
+    Xv, wv = tracks(seed=5, n=20)
+    searched = AdaptedGMM(shared_components=3, shared=NaiveGMM(obs_noise=0.05, random_state=0,
+                                                               n_jobs=1),
+                          relevance_grid=[0.0, 10.0, math.inf], n_jobs=1
+                          ).fit(X, words, X_val=Xv, words_val=wv)
+    assert searched.relevance_source_ == "validation" and searched.relevance_folds_ == 5
+    params = searched.chosen_params()
+    assert params["relevance"] == searched.relevance_
+    assert params["shared"].get_params()["covariance"] == searched.shared_.covariance_
+    refit = clone(searched).set_params(**params).fit(X, words, X_val=Xv, words_val=wv)
+    assert refit.relevance_source_ == refit.covariance_relevance_source_ == "given"
+    assert refit.relevance_folds_ == 0
+    assert refit.shared_.auto_source_ == refit.shared_.basis_source_ == "given"
+    np.testing.assert_array_equal(refit.means_, searched.means_)
+    np.testing.assert_array_equal(refit.covariances_, searched.covariances_)
+    probs = np.full((20, 3, 2), 0.5)
+    np.testing.assert_array_equal(
+        refit.future_log_likelihood(Xv, [2, 4, 6], probs, [(), (1,)]),
+        searched.future_log_likelihood(Xv, [2, 4, 6], probs, [(), (1,)]))

@@ -7,11 +7,12 @@ import logging
 import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
+from sklearn.base import clone
 
 from topotorch.data.toy import make_toy_dataset
 from topotorch.errors import ConfigError, DataError
 from topotorch.evaluation.driver import COVERAGE_METRICS, horizon_metrics
-from topotorch.lowlevel.covariance import fit_structure, mixture_log_likelihood
+from topotorch.lowlevel.covariance import fit_structure, forget_fits, mixture_log_likelihood
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 from topotorch.selection import (
     holdout_split,
@@ -689,3 +690,22 @@ def test_the_naive_gmms_structure_search_is_the_same_on_one_thread_or_several(to
     assert one.covariance_ == two.covariance_
     np.testing.assert_array_equal(one.means_, two.means_)
     np.testing.assert_array_equal(one.covariances_, two.covariances_)
+
+
+def test_a_refit_at_the_chosen_settings_is_the_same_mixture(toy):
+    """Choosing apart from fitting: the settings a search chose, given to a clone, fit
+    the same mixture with nothing chosen (its EM run again, not served from the first)."""
+    X, xv = toy.train.trajectories[:120], toy.val.trajectories
+    searched = NaiveGMM(n_components=4, n_jobs=1).fit(X, X_val=xv)
+    assert searched.basis_source_ == searched.auto_source_ == "validation"
+    params = searched.chosen_params()
+    assert "auto" not in params.values() and params["covariance"] == searched.covariance_
+    forget_fits()
+    refit = clone(searched).set_params(**params).fit(X, X_val=xv)
+    assert refit.basis_source_ == refit.auto_source_ == refit.pooling_source_ == "given"
+    assert (refit.basis_, refit.n_basis_) == (searched.basis_, searched.n_basis_)
+    np.testing.assert_array_equal(refit.means_, searched.means_)
+    np.testing.assert_array_equal(refit.covariances_, searched.covariances_)
+    hs = [5, 10]
+    np.testing.assert_array_equal(refit.future_log_likelihood(xv, hs),
+                                  searched.future_log_likelihood(xv, hs))

@@ -238,6 +238,16 @@ class AdaptedGMM(_ConditionedGaussianMixture):
             return copy.deepcopy(fitted)
         return twin
 
+    def chosen_params(self) -> dict:
+        """The settings this fit ran at, as ``set_params`` keywords: the relevances
+        chosen, K, and the shared fit's node with its own choices given
+        (:meth:`NaiveGMM.chosen_params`). A clone with them set fits the same expert on
+        the same tracks without choosing anything (no search, no held-out refits)."""
+        self._check_fitted()
+        shared = clone(self._shared_settings()).set_params(**self.shared_.chosen_params())
+        return {"shared": shared, "shared_components": self.shared_components_,
+                "relevance": self.relevance_, "covariance_relevance": self.covariance_relevance_}
+
     # ------------------------------------------------------------------ fitting
     def fit(
         self,
@@ -375,9 +385,7 @@ class AdaptedGMM(_ConditionedGaussianMixture):
         if class_probs is not None and np.shape(class_probs)[:2] != (n, len(horizons)):
             raise DataError(f"AdaptedGMM: class_probs_train must have shape (N={n}, "
                             f"H={len(horizons)}, C), got {np.shape(class_probs)}")
-        sh = self.shared_
-        fixed = dict(basis=sh.basis_, n_basis=sh.n_basis_ or 10, covariance=sh.covariance_,
-                     pooling_kappa=sh.pooling_kappa_)
+        fixed = self.shared_.chosen_params()
         label = np.full(n, -1)
         for ci, w in enumerate(self.classes_):
             label[np.asarray(groups[w])] = ci

@@ -878,6 +878,19 @@ class NaiveGMM(_ConditionedGaussianMixture):
             return self
         return self._fit_basis(X, xv, hs, self.basis, self.n_basis)
 
+    def chosen_params(self) -> dict:
+        """The settings this fit ran at, as ``set_params`` keywords: each ``"auto"``
+        (covariance structure, trajectory basis and its size, pooling kappa) replaced by
+        the value chosen. A clone with them set fits the same mixture on the same tracks
+        without choosing (as ``LassoCV``'s ``alpha_`` refits a plain ``Lasso``)."""
+        self._check_fitted()
+        params = {"covariance": self.covariance_, "basis": self.basis_}
+        if self.basis_ != "none":
+            params["n_basis"] = int(self.n_basis_)
+        if self.pooling != "none":
+            params["pooling_kappa"] = float(self.pooling_kappa_)
+        return params
+
     def _fit_basis(self, X, xv, hs, basis: str, n_basis) -> NaiveGMM:
         """The fit of :meth:`fit` (checked inputs) in the trajectory basis given."""
         has_val = xv is not None and len(xv) > 0
