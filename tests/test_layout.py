@@ -108,6 +108,34 @@ def test_a_saved_gru_loads_in_a_fresh_process_without_importing_it_first(tmp_pat
     assert out.stdout.split() == ["AutoregressiveSignatureModel", "(1,", "3)"]
 
 
+def test_a_run_that_trains_no_network_never_imports_lightning():
+    """Lightning takes seconds to import (and to tear down): the command, its config
+    schema, the default config's components and their fit leave it to the networks."""
+    code = (
+        "import sys\n"
+        "from hydra import compose, initialize_config_dir\n"
+        "from hydra.utils import instantiate\n"
+        "import topotorch.cli.train  # registers the config schema\n"
+        "from topotorch.data.toy import make_toy_dataset\n"
+        "from topotorch.pipeline.build import seed_everything\n"
+        "from topotorch.predictor import TopologyInformedPredictor\n"
+        "from topotorch.resources import config_dir\n"
+        "with initialize_config_dir(config_dir=str(config_dir()), version_base='1.3'):\n"
+        "    cfg = compose('train', overrides=['highlevel=vomp', 'lowlevel=gmm'])\n"
+        "seed_everything(0)\n"
+        "data = make_toy_dataset(120, seed=0, n_steps=12)\n"
+        "TopologyInformedPredictor(instantiate(cfg.highlevel), instantiate(cfg.lowlevel)"
+        ").fit(data.train, data.val)\n"
+        "from topotorch.lowlevel.mdn import ConditionalMDN  # its constraints, not its fit\n"
+        "from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'lightning')[:3])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=PACKAGE.parent, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["[]"]
+
+
 def test_every_estimator_clones_with_scikit_learn():
     import numpy as np
     from sklearn.base import clone
@@ -156,8 +184,10 @@ def test_benchmarks_hold_timings_only():
 # what each room may import from outside itself (design.md, "Target layout")
 ALLOWED = {
     "topology": {"topotorch.errors"},
+    # the GRU's thread limits are the ground floor's (distributions.runtime), as the experts'
     "highlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
-                  "topotorch._params", "topotorch.topology.words", "topotorch.selection*"},
+                  "topotorch._params", "topotorch.topology.words", "topotorch.selection*",
+                  "topotorch.distributions.runtime"},
     # an expert's fit hands an "auto" setting over to the choice made apart from it; the
     # agent-centric frame is the data room's, plain array geometry (numpy only)
     "lowlevel": {"topotorch.errors", "topotorch.io", "topotorch._lightning",
@@ -190,7 +220,7 @@ ALLOWED = {
     "plots": {"topotorch.errors", "topotorch._atomic", "topotorch.topology.words",
               "topotorch.evaluation*"},
     # the one Trainer factory (torch_threads is the ground floor's, re-exported): no level
-    "_lightning": {"topotorch.errors", "topotorch.distributions*"},
+    "_lightning": {"topotorch.errors", "topotorch._params", "topotorch.distributions*"},
     # the one reader of Hydra config: everything in the library, no command
     "pipeline": {"topotorch.errors", "topotorch._atomic", "topotorch._params",
                  "topotorch.provenance", "topotorch.resources", "topotorch.io",

@@ -39,6 +39,7 @@ from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 from lightning.pytorch.utilities.seed import isolate_rng
 
+from topotorch._params import LOGGERS
 from topotorch.distributions.runtime import torch_threads  # the ground floor's, re-exported
 from topotorch.errors import ConfigError
 
@@ -54,7 +55,6 @@ __all__ = [
     "torch_threads",
 ]
 
-LOGGERS = ("csv", "tensorboard", "none")
 
 # Lightning's loggers: their banner lines ("GPU available", tips) are noise inside a pipeline
 LIGHTNING_LOGGERS = ("lightning.pytorch", "lightning.fabric", "lightning")

@@ -58,11 +58,14 @@ from sklearn.utils._param_validation import (
 
 from topotorch.errors import ConfigError
 
-__all__ = ["SEED", "Array", "ListOf", "describe", "is_integer", "is_whole", "ordered", "satisfies",
-           "string_options", "validate_params"]
+__all__ = ["LOGGERS", "SEED", "Array", "ListOf", "describe", "is_integer", "is_whole", "ordered",
+           "satisfies", "string_options", "validate_params"]
 
 # a seed: what numpy, torch and scikit-learn's GaussianMixture all take
 SEED = Interval(Integral, 0, 2**32 - 1, closed="both")
+# the training loggers ``trainer.logger`` names (topotorch._lightning builds them): here,
+# where the config schema reads them without importing Lightning
+LOGGERS = ("csv", "tensorboard", "none")
 
 
 def ordered(values: Iterable[str]) -> Any:

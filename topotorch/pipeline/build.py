@@ -4,8 +4,11 @@ on the training split and choosing on validation (``lowlevel=auto``: the expert 
 from __future__ import annotations
 
 import logging
+import random
 from pathlib import Path
 
+import numpy as np
+import torch
 from hydra.errors import InstantiationException
 from hydra.utils import get_object, instantiate
 from omegaconf import DictConfig, OmegaConf
@@ -173,6 +176,9 @@ def evaluation_data(cfg: DictConfig, bundle, path: Path) -> DatasetSplits:
 
 
 def seed_everything(seed: int) -> None:
-    import lightning
-
-    lightning.seed_everything(seed, workers=True, verbose=False)
+    """Seed the run's global generators, Python's, numpy's and torch's: what Lightning's
+    ``seed_everything`` seeds. Lightning itself (seconds to import) is left to the
+    networks, whose fits seed with it inside their own isolated random state."""
+    random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 (the legacy global generator is what is seeded)
+    torch.manual_seed(seed)

@@ -638,7 +638,7 @@ class TrainerConfig:
     max_epochs: Optional[int] = None  # noqa: UP045
     gradient_clip_val: Optional[float] = None  # noqa: UP045
     accumulate_grad_batches: Optional[int] = None  # noqa: UP045
-    logger: str = choice_field("csv", "topotorch._lightning:LOGGERS")  # csv | tensorboard | none
+    logger: str = choice_field("csv", "topotorch._params:LOGGERS")  # csv | tensorboard | none
     options: dict = field(default_factory=dict)
 
 

@@ -9,9 +9,20 @@
   :class:`AutoregressiveSignatureModel`, the scikit-learn style predictor.
 """
 
-from topotorch.highlevel.autoregressive.data import WordDataModule
 from topotorch.highlevel.autoregressive.estimator import AutoregressiveSignatureModel
 from topotorch.highlevel.autoregressive.network import SignatureGRU
-from topotorch.highlevel.autoregressive.system import AutoregressiveSystem
 
 __all__ = ["AutoregressiveSignatureModel", "AutoregressiveSystem", "SignatureGRU", "WordDataModule"]
+
+# the Lightning parts (seconds to import), loaded when asked for: the predictor, its
+# network and its constraints import without Lightning
+_LIGHTNING = {"AutoregressiveSystem": "topotorch.highlevel.autoregressive.system",
+              "WordDataModule": "topotorch.highlevel.autoregressive.data"}
+
+
+def __getattr__(name: str):
+    if name in _LIGHTNING:
+        import importlib
+
+        return getattr(importlib.import_module(_LIGHTNING[name]), name)
+    raise AttributeError(f"module 'topotorch.highlevel.autoregressive' has no attribute {name!r}")

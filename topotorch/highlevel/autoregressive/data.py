@@ -7,21 +7,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
+from topotorch.highlevel.autoregressive.network import IGNORE, pad_batch
+
 __all__ = ["IGNORE", "WordDataModule", "pad_batch"]
-
-IGNORE = -100  # target value cross_entropy skips
-
-
-def pad_batch(pairs: list[tuple[list[int], list[int]]], pad: int):
-    """(inputs, targets) lists -> (B, T) int64 tensors, inputs padded with ``pad``."""
-    T = max(len(x) for x, _ in pairs)
-    inputs = torch.full((len(pairs), T), pad, dtype=torch.int64)
-    targets = torch.full((len(pairs), T), IGNORE, dtype=torch.int64)
-    for i, (x, y) in enumerate(pairs):
-        inputs[i, : len(x)] = torch.tensor(x, dtype=torch.int64)
-        targets[i, : len(y)] = torch.tensor(y, dtype=torch.int64)
-    return inputs, targets
-
 
 class _Collate:
     def __init__(self, pad: int):

@@ -16,18 +16,14 @@ from collections.abc import Mapping
 from numbers import Integral, Real
 from typing import ClassVar
 
-import lightning as L
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import EarlyStopping
 from sklearn.utils._param_validation import Interval
 
-from topotorch._lightning import fit_system, isolate_rng, torch_threads
 from topotorch._params import SEED
+from topotorch.distributions.runtime import torch_threads
 from topotorch.errors import ModelFileError
-from topotorch.highlevel.autoregressive.data import IGNORE, WordDataModule, pad_batch
-from topotorch.highlevel.autoregressive.network import SignatureGRU
-from topotorch.highlevel.autoregressive.system import AutoregressiveSystem
+from topotorch.highlevel.autoregressive.network import IGNORE, SignatureGRU, pad_batch
 from topotorch.highlevel.base import HighLevelPredictor
 from topotorch.topology.words import Word
 
@@ -197,6 +193,15 @@ class AutoregressiveSignatureModel(HighLevelPredictor):
 
     # ------------------------------------------------------------------ fitting
     def _fit(self, words: list[Word], validation_words: list[Word] | None = None) -> None:
+        # Lightning takes seconds to import: only a fit imports it (the config schema
+        # reads this module's constraints in every run)
+        import lightning as L
+        from lightning.pytorch.callbacks import EarlyStopping
+
+        from topotorch._lightning import fit_system, isolate_rng
+        from topotorch.highlevel.autoregressive.data import WordDataModule
+        from topotorch.highlevel.autoregressive.system import AutoregressiveSystem
+
         pairs = [self.tokens(w) for w in words]
         val_pairs = [self.tokens(w) for w in validation_words] if validation_words else None
         if val_pairs is None:

@@ -1,11 +1,12 @@
-"""The GRU itself: embedding -> GRU -> linear logits over the letters and the end token."""
+"""The GRU itself: embedding -> GRU -> linear logits over the letters and the end token;
+and its input, token sequences padded to one length."""
 
 from __future__ import annotations
 
 import torch
 from torch import nn
 
-__all__ = ["SignatureGRU"]
+__all__ = ["IGNORE", "SignatureGRU", "pad_batch"]
 
 
 class SignatureGRU(nn.Module):
@@ -47,3 +48,17 @@ class SignatureGRU(nn.Module):
         """(B, T) input tokens -> (B, T, |A| + 1) logits of the next token."""
         h, _ = self.gru(self.embed(tokens))
         return self.out(h)
+
+
+IGNORE = -100  # target value cross_entropy skips
+
+
+def pad_batch(pairs: list[tuple[list[int], list[int]]], pad: int):
+    """(inputs, targets) lists -> (B, T) int64 tensors, inputs padded with ``pad``."""
+    T = max(len(x) for x, _ in pairs)
+    inputs = torch.full((len(pairs), T), pad, dtype=torch.int64)
+    targets = torch.full((len(pairs), T), IGNORE, dtype=torch.int64)
+    for i, (x, y) in enumerate(pairs):
+        inputs[i, : len(x)] = torch.tensor(x, dtype=torch.int64)
+        targets[i, : len(y)] = torch.tensor(y, dtype=torch.int64)
+    return inputs, targets

@@ -6,8 +6,7 @@ import lightning as L
 import torch
 from torch.nn import functional as F
 
-from topotorch.highlevel.autoregressive.data import IGNORE
-from topotorch.highlevel.autoregressive.network import SignatureGRU
+from topotorch.highlevel.autoregressive.network import IGNORE, SignatureGRU
 
 __all__ = ["AutoregressiveSystem"]
 

@@ -9,7 +9,6 @@
   :class:`NaiveMDN`, the scikit-learn style experts.
 """
 
-from topotorch.lowlevel.mdn.data import MDNDataModule
 from topotorch.lowlevel.mdn.estimator import (
     FORMAT,
     FORMAT_VERSION,
@@ -17,8 +16,7 @@ from topotorch.lowlevel.mdn.estimator import (
     ConditionalMDN,
     NaiveMDN,
 )
-from topotorch.lowlevel.mdn.network import ConditionalMDNNetwork, future_log_prob
-from topotorch.lowlevel.mdn.system import OBJECTIVES, ConditionalMDNSystem
+from topotorch.lowlevel.mdn.network import OBJECTIVES, ConditionalMDNNetwork, future_log_prob
 
 __all__ = [
     "FORMAT",
@@ -32,3 +30,16 @@ __all__ = [
     "NaiveMDN",
     "future_log_prob",
 ]
+
+# the Lightning parts (seconds to import), loaded when asked for: the experts, their
+# network and their constraints import without Lightning
+_LIGHTNING = {"ConditionalMDNSystem": "topotorch.lowlevel.mdn.system",
+              "MDNDataModule": "topotorch.lowlevel.mdn.data"}
+
+
+def __getattr__(name: str):
+    if name in _LIGHTNING:
+        import importlib
+
+        return getattr(importlib.import_module(_LIGHTNING[name]), name)
+    raise AttributeError(f"module 'topotorch.lowlevel.mdn' has no attribute {name!r}")

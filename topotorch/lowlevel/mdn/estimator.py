@@ -36,29 +36,30 @@ from collections.abc import Mapping, Sequence
 from numbers import Integral, Real
 from typing import Any, ClassVar
 
-import lightning as L
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import EarlyStopping
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted
 
-from topotorch._lightning import LogScore, fit_system, isolate_rng, torch_threads
 from topotorch._params import SEED, ListOf, ordered
 from topotorch.distributions import TrajectoryMixture
+from topotorch.distributions.runtime import torch_threads
 from topotorch.errors import ConfigError, DataError, ModelFileError
 from topotorch.io import load_component, save_component
 from topotorch.lowlevel.base import LowLevelExpert, check_fit_extras, group_by_class
 from topotorch.lowlevel.basis import future_basis
-from topotorch.lowlevel.mdn.data import MDNDataModule
 from topotorch.lowlevel.mdn.features import (
     n_features,
     prefix_features,
     to_frame,
     velocity_extrapolation,
 )
-from topotorch.lowlevel.mdn.network import ConditionalMDNNetwork, future_projection
-from topotorch.lowlevel.mdn.system import OBJECTIVES, ConditionalMDNSystem, window_log_likelihood
+from topotorch.lowlevel.mdn.network import (
+    OBJECTIVES,
+    ConditionalMDNNetwork,
+    future_projection,
+    window_log_likelihood,
+)
 from topotorch.selection import one_standard_error_choice, prediction_horizons
 from topotorch.topology.words import Word, reduce
 
@@ -371,6 +372,15 @@ class ConditionalMDN(LowLevelExpert):
     def _train(self, frame: str, X, cuts, prior, labels, val, max_epochs: int) -> dict:
         """A network trained in ``frame`` for up to ``max_epochs``: its weights, epochs,
         curve and validation scores."""
+        # Lightning takes seconds to import: only a fit that trains imports it (the config
+        # schema reads this module's constraints in every run)
+        import lightning as L
+        from lightning.pytorch.callbacks import EarlyStopping
+
+        from topotorch._lightning import LogScore, fit_system, isolate_rng
+        from topotorch.lowlevel.mdn.data import MDNDataModule
+        from topotorch.lowlevel.mdn.system import ConditionalMDNSystem
+
         rotate = frame == "heading"
         train = self._windows(X, cuts, prior, labels, rotate, fit_features=True)
         val_windows = None if val is None else self._windows(val[0], val[1], val[2], val[3],

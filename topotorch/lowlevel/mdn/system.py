@@ -7,36 +7,9 @@ from typing import Any
 import lightning as L
 import torch
 
-from topotorch.lowlevel.mdn.network import (
-    ConditionalMDNNetwork,
-    future_log_prob,
-    mixture_log_weights,
-)
+from topotorch.lowlevel.mdn.network import ConditionalMDNNetwork, window_log_likelihood
 
-__all__ = ["OBJECTIVES", "ConditionalMDNSystem", "window_log_likelihood"]
-
-# marginal: log p(u | prefix) under the whole mixture; joint: log p(u, h | prefix) of the
-# track's own class h (a class's components then model that class's futures)
-OBJECTIVES = ("marginal", "joint")
-
-
-def window_log_likelihood(network: ConditionalMDNNetwork, batch: dict,
-                          objective: str = "marginal") -> torch.Tensor:
-    """(B,) log-likelihood of each window's future (normalised units), per coordinate.
-
-    ``batch`` holds ``features``, ``coef``, ``mask``, ``n_future``, ``perp2``, ``class_log_prior``
-    (B, C) and ``label`` (B,) (:meth:`ConditionalMDN._windows`).
-    """
-    out = network(batch["features"])
-    lp = future_log_prob(out, batch["coef"], batch["mask"], batch["n_future"], batch["perp2"])
-    log_w = mixture_log_weights(out, batch["class_log_prior"])
-    if objective == "joint":
-        # log P(h | p, prefix) + log p(u | h, prefix), h the track's own class
-        own = out.component_class[None, :] == batch["label"][:, None]
-        ll = torch.where(own, log_w + lp, -torch.inf).logsumexp(-1)
-    else:
-        ll = (log_w + lp).logsumexp(-1)
-    return ll / (2.0 * batch["n_future"]).to(ll.dtype)
+__all__ = ["ConditionalMDNSystem"]
 
 
 class ConditionalMDNSystem(L.LightningModule):
