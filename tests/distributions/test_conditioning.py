@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.linalg import LinAlgError, solve_triangular
 from scipy.stats import multivariate_normal
 
 from topotorch.distributions import conditioning as gaussian
@@ -98,3 +99,26 @@ def test_a_query_too_far_to_condition_on_is_a_data_error_naming_it():
     with pytest.raises(DataError, match=r"queries \[1\] are too far"):
         gaussian.prefix_log_likelihoods_at(y, means, chol, gaussian.identical_factor_groups(chol),
                                            gaussian.prefix_logdet_table(chol), np.array([T]))
+
+
+@pytest.mark.parametrize("dy", [200, 120, 2])
+def test_the_lower_solve_is_scipys_exactly(dy):
+    """The per-component solve skips scipy's checks, not its arithmetic: the same LAPACK
+    call, so the same bits, for a C- or Fortran-ordered factor and block, and the
+    right-hand side left as it was."""
+    rng = np.random.default_rng(dy)
+    a = rng.normal(size=(200, 200))
+    chol = np.linalg.cholesky(a @ a.T + 200 * np.eye(200))
+    for factor in (chol[:dy, :dy], np.asfortranarray(chol[:dy, :dy])):
+        for rhs in (rng.normal(size=(dy, 7)), np.ascontiguousarray(rng.normal(size=(7, dy))).T):
+            before = rhs.copy()
+            np.testing.assert_array_equal(
+                gaussian.solve_lower(factor, rhs), solve_triangular(factor, rhs, lower=True))
+            np.testing.assert_array_equal(rhs, before)
+
+
+def test_a_singular_factor_is_refused_by_the_lower_solve():
+    factor = np.tril(np.ones((3, 3)))
+    factor[1, 1] = 0.0
+    with pytest.raises(LinAlgError, match="singular matrix"):
+        gaussian.solve_lower(factor, np.ones((3, 1)))

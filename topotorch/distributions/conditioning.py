@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 import torch
-from scipy.linalg import cholesky, solve_triangular
+from scipy.linalg import LinAlgError, cholesky, get_lapack_funcs, solve_triangular
 
 from topotorch.distributions.runtime import blas_threads, torch_threads
 from topotorch.errors import ConfigError, DataError
@@ -50,6 +50,7 @@ __all__ = [
     "prefix_logdet_table",
     "robust_cholesky",
     "same_covariance_groups",
+    "solve_lower",
     "step_covariance_table",
     "trajectory_log_densities",
     "whitened_residuals",
@@ -212,6 +213,26 @@ def future_scale_tril(chol: np.ndarray, covs: np.ndarray, t_obs: int) -> np.ndar
 
 # ---------------------------------------------------------------- queries
 
+_TRTRS = get_lapack_funcs("trtrs", dtype=np.float64)
+
+
+def solve_lower(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """L^{-1} rhs for a lower-triangular float64 ``factor`` (D, D) and ``rhs`` (D, N):
+    the LAPACK call scipy's ``solve_triangular(factor, rhs, lower=True)`` makes, without
+    its checks, which cost more than the solve itself in the per-component loops of a
+    one-query posterior (90 components at T = 100: about 20 us a call, a third of it).
+    A C-ordered factor is passed as the upper factor of its transpose, as scipy does."""
+    if factor.flags.f_contiguous:
+        x, info = _TRTRS(factor, rhs, lower=1, trans=0)
+    else:
+        x, info = _TRTRS(factor.T, rhs, lower=0, trans=1)
+    if info > 0:
+        raise LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
+    if info < 0:
+        raise ValueError(f"illegal value in the {-info}-th argument of LAPACK's trtrs")
+    return x
+
+
 
 def whitened_residuals(y: np.ndarray, means: np.ndarray, chol: np.ndarray,
                        factor_groups: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -232,11 +253,10 @@ def whitened_residuals(y: np.ndarray, means: np.ndarray, chol: np.ndarray,
             for rows in factor_groups:
                 factor = chol[rows[0], :dy, :dy]
                 if len(rows) == 1:
-                    zk[rows[0]] = solve_triangular(factor, rk[rows[0]].T, lower=True,
-                                                   check_finite=False).T
+                    zk[rows[0]] = solve_lower(factor, rk[rows[0]].T).T
                     continue
                 rhs = np.concatenate([y.T, means[rows, :dy].T], axis=1)
-                w = solve_triangular(factor, rhs, lower=True, check_finite=False)
+                w = solve_lower(factor, rhs)
                 wy, wmu = w[:, :b].T, w[:, b:].T
                 for i in range(0, len(rows), 64):  # bounded temporaries
                     zk[rows[i:i + 64]] = wy[None] - wmu[i:i + 64, None]
@@ -288,7 +308,7 @@ def prefix_log_likelihoods_at(y: np.ndarray, means: np.ndarray, chol: np.ndarray
         for rows in factor_groups:
             centre = means[rows[0], :dy]
             rhs = np.concatenate([(y - centre).T, (means[rows, :dy] - centre).T], axis=1)
-            w = solve_triangular(chol[rows[0], :dy, :dy], rhs, lower=True, check_finite=False)
+            w = solve_lower(chol[rows[0], :dy, :dy], rhs)
             wy, wm = w[:, :b], w[:, b:]
             for j in range(1, len(cuts)):
                 blk = slice(int(cuts[j - 1]), int(cuts[j]))
