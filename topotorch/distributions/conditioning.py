@@ -219,8 +219,8 @@ _TRTRS = get_lapack_funcs("trtrs", dtype=np.float64)
 def solve_lower(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """L^{-1} rhs for a lower-triangular float64 ``factor`` (D, D) and ``rhs`` (D, N):
     the LAPACK call scipy's ``solve_triangular(factor, rhs, lower=True)`` makes, without
-    its checks, which cost more than the solve itself in the per-component loops of a
-    one-query posterior (90 components at T = 100: about 20 us a call, a third of it).
+    its checks, which cost about as much as the solve in the per-component loops of a
+    one-query posterior (90 solves at T = 100, some 20 us of checks each).
     A C-ordered factor is passed as the upper factor of its transpose, as scipy does."""
     if factor.flags.f_contiguous:
         x, info = _TRTRS(factor, rhs, lower=1, trans=0)
@@ -231,7 +231,6 @@ def solve_lower(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     if info < 0:
         raise ValueError(f"illegal value in the {-info}-th argument of LAPACK's trtrs")
     return x
-
 
 
 def whitened_residuals(y: np.ndarray, means: np.ndarray, chol: np.ndarray,

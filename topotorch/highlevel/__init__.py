@@ -17,7 +17,7 @@ __all__ = [
 
 
 def __getattr__(name: str):
-    # the GRU model pulls in Lightning (seconds to import): load it only when asked for
+    # the GRU model is torch's and stays unloaded until asked for (a model file names it)
     if name == "AutoregressiveSignatureModel":
         from topotorch.highlevel.autoregressive import AutoregressiveSignatureModel
 

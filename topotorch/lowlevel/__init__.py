@@ -8,6 +8,7 @@ from topotorch.lowlevel.base import LowLevelExpert
 from topotorch.lowlevel.constant_velocity import ConstantVelocity
 from topotorch.lowlevel.gmm import ClassGMM, NaiveGMM
 from topotorch.lowlevel.linear import LinearExtrapolation
+from topotorch.lowlevel.mdn import ConditionalMDN, NaiveMDN
 
 __all__ = [
     "AdaptedGMM",
@@ -23,12 +24,3 @@ __all__ = [
     "TrajectoryMixture",
     "sample_mixture",
 ]
-
-
-def __getattr__(name: str):
-    # the MDN pulls in Lightning: import it only when asked for
-    if name in ("ConditionalMDN", "NaiveMDN"):
-        from topotorch.lowlevel import mdn
-
-        return getattr(mdn, name)
-    raise AttributeError(f"module 'topotorch.lowlevel' has no attribute {name!r}")

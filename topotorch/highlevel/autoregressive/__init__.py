@@ -14,15 +14,16 @@ from topotorch.highlevel.autoregressive.network import SignatureGRU
 
 __all__ = ["AutoregressiveSignatureModel", "AutoregressiveSystem", "SignatureGRU", "WordDataModule"]
 
-# the Lightning parts (seconds to import), loaded when asked for: the predictor, its
-# network and its constraints import without Lightning
-_LIGHTNING = {"AutoregressiveSystem": "topotorch.highlevel.autoregressive.system",
-              "WordDataModule": "topotorch.highlevel.autoregressive.data"}
-
 
 def __getattr__(name: str):
-    if name in _LIGHTNING:
-        import importlib
+    # the Lightning parts (seconds to import), loaded when asked for: the predictor, its
+    # network and its constraints import without Lightning
+    if name == "AutoregressiveSystem":
+        from topotorch.highlevel.autoregressive.system import AutoregressiveSystem
 
-        return getattr(importlib.import_module(_LIGHTNING[name]), name)
+        return AutoregressiveSystem
+    if name == "WordDataModule":
+        from topotorch.highlevel.autoregressive.data import WordDataModule
+
+        return WordDataModule
     raise AttributeError(f"module 'topotorch.highlevel.autoregressive' has no attribute {name!r}")

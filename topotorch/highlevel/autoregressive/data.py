@@ -11,6 +11,7 @@ from topotorch.highlevel.autoregressive.network import IGNORE, pad_batch
 
 __all__ = ["IGNORE", "WordDataModule", "pad_batch"]
 
+
 class _Collate:
     def __init__(self, pad: int):
         self.pad = pad

@@ -31,15 +31,16 @@ __all__ = [
     "future_log_prob",
 ]
 
-# the Lightning parts (seconds to import), loaded when asked for: the experts, their
-# network and their constraints import without Lightning
-_LIGHTNING = {"ConditionalMDNSystem": "topotorch.lowlevel.mdn.system",
-              "MDNDataModule": "topotorch.lowlevel.mdn.data"}
-
 
 def __getattr__(name: str):
-    if name in _LIGHTNING:
-        import importlib
+    # the Lightning parts (seconds to import), loaded when asked for: the experts, their
+    # network and their constraints import without Lightning
+    if name == "ConditionalMDNSystem":
+        from topotorch.lowlevel.mdn.system import ConditionalMDNSystem
 
-        return getattr(importlib.import_module(_LIGHTNING[name]), name)
+        return ConditionalMDNSystem
+    if name == "MDNDataModule":
+        from topotorch.lowlevel.mdn.data import MDNDataModule
+
+        return MDNDataModule
     raise AttributeError(f"module 'topotorch.lowlevel.mdn' has no attribute {name!r}")
